@@ -1,0 +1,18 @@
+"""The numerical core of cannula: numpy and scipy only, no I/O, no printing.
+
+Internal unit system (one for the whole core, converted once by ``specs``):
+lengths in mm, angles in rad, forces in N, moduli in MPa (N/mm^2). So a
+bending stiffness E I is in N mm^2, a transmission stiffness c = G J / L in
+N mm/rad, a curvature in 1/mm and an energy in N mm = mJ.
+
+Where each equation of the paper lives:
+
+==========  ===============================================  =====================
+eq. (1)     link lengths from sorted transition points       ``core.links``
+eq. (2)     link curvature components and arc parameters     ``core.kinematics``
+eq. (3)     elastic energy, its gradient and Hessian         ``core.energy``
+eq. (4)     product of exponentials, shape and tip pose      ``core.kinematics``
+eqs. (5)-(11), (7), (12)  the two-tube closed forms          ``core.two_tube``
+Sec. IV-B   local minimum by continuation along a path       ``core.equilibrium``
+==========  ===============================================  =====================
+"""

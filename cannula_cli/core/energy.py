@@ -1,0 +1,118 @@
+"""Elastic energy of a tube set, eq. (3), with its gradient and Hessian.
+
+Glossary:
+
+``psi``    tube angles at the end of each transmission (the first transition
+           point), shape (..., n) [rad]
+``alpha``  actuator rotations, shape (..., n) [rad]
+``c``      transmission stiffnesses G_i J_i / L_i, shape (n,) [N mm/rad]
+``A``      bending coupling between tubes a and b, shape (..., n, n) [N mm]
+``U0``     the part of the bending energy that does not depend on psi [mJ]
+
+Eq. (3) sums, over links j, the bending energy of each tube about the link's
+equilibrium curvature (chi_j, gamma_j) of eq. (2). With
+W_j = sum_{i in Lambda_j} K_i, that sum equals
+
+    sum_i K_i l_j / 2 |u_j - k_ij e(psi_i)|^2
+        = l_j / 2 (sum_i K_i k_ij^2 - |sum_i K_i k_ij e(psi_i)|^2 / W_j),
+
+so the whole energy is a set of pairwise couplings:
+
+    U(psi) = sum_i c_i/2 (alpha_i - psi_i)^2 + U0 - sum_{a<b} A_ab cos(psi_a - psi_b),
+    A_ab   = sum_j l_j K_a K_b k_aj k_bj / W_j.
+
+For two tubes A_12 = l_2 c_3 of Sec. V, and the gradient below is eq. (5).
+(The two-tube energy printed in Sec. V lacks the factor 1/2 that eq. (3) has;
+its gradient, eq. (5), is consistent with eq. (3) and with this module.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .links import Links
+from .tubes import TubeSet
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """The psi-independent data of eq. (3) at one or many translations."""
+
+    c: np.ndarray
+    A: np.ndarray
+    U0: np.ndarray
+
+
+def coupling_from_links(tubes: TubeSet, links: Links) -> Coupling:
+    """Pairwise bending couplings A_ab and the constant U0 of eq. (3).
+
+    Returns a ``Coupling`` with ``A`` of shape (..., n, n) [N mm] (zero
+    diagonal) and ``U0`` of shape (...) [mJ].
+
+    Examples
+    --------
+    >>> from cannula_cli.core.tubes import Tube, TubeSet
+    >>> from cannula_cli.core.links import links_from_translations
+    >>> a = Tube(2.0, 1.0, 50e3, 2e4, 100.0, (50.0,), (0.01,))
+    >>> b = Tube(0.8, 0.0, 50e3, 2e4, 200.0, (50.0,), (0.01,))
+    >>> tubes = TubeSet((a, b))
+    >>> cp = coupling_from_links(tubes, links_from_translations(tubes, [10.0, 10.0]))
+    >>> bool(np.isclose(cp.A[0, 1], 50 * a.K * b.K * 1e-4 / (a.K + b.K)))
+    True
+    """
+    K = tubes.K
+    present = links.present
+    Kk = K[:, None] * links.k * present
+    W = np.einsum("i,...ij->...j", K, present.astype(float))
+    weight = np.divide(links.ell, W, out=np.zeros_like(links.ell), where=W > 0)
+    A = np.einsum("...aj,...bj,...j->...ab", Kk, Kk, weight)
+    diagonal = np.einsum("...aa->...a", A).copy()
+    total_precurvature_energy = 0.5 * np.einsum("...j,i,...ij->...", links.ell, K, links.k**2 * present)
+    U0 = total_precurvature_energy - 0.5 * diagonal.sum(axis=-1)
+    A = A - diagonal[..., :, None] * np.eye(tubes.n)
+    return Coupling(c=tubes.c, A=A, U0=U0)
+
+
+def _differences(psi: np.ndarray) -> np.ndarray:
+    return psi[..., :, None] - psi[..., None, :]
+
+
+def energy(psi: np.ndarray, alpha: np.ndarray, coupling: Coupling) -> np.ndarray:
+    """Total elastic energy, eq. (3) [mJ]; shape (...)."""
+    torsion = 0.5 * np.sum(coupling.c * (alpha - psi) ** 2, axis=-1)
+    bending = coupling.U0 - 0.5 * np.sum(coupling.A * np.cos(_differences(psi)), axis=(-2, -1))
+    return torsion + bending
+
+
+def torsion_energy(psi: np.ndarray, alpha: np.ndarray, coupling: Coupling) -> np.ndarray:
+    """Energy stored in the wound-up transmissions, the first term of eq. (3) [mJ]."""
+    return 0.5 * np.sum(coupling.c * (alpha - psi) ** 2, axis=-1)
+
+
+def energy_gradient(psi: np.ndarray, alpha: np.ndarray, coupling: Coupling) -> np.ndarray:
+    """dU/dpsi of eq. (3), shape (..., n) [N mm]; for n = 2 this is eq. (5)."""
+    coupling_torque = np.sum(coupling.A * np.sin(_differences(psi)), axis=-1)
+    return -coupling.c * (alpha - psi) + coupling_torque
+
+
+def energy_hessian(psi: np.ndarray, coupling: Coupling) -> np.ndarray:
+    """d^2U/dpsi^2 of eq. (3), shape (..., n, n) [N mm]; its determinant for n = 2 is eq. (8)."""
+    off = coupling.A * np.cos(_differences(psi))
+    n = psi.shape[-1]
+    diagonal = coupling.c + off.sum(axis=-1)
+    return -off + diagonal[..., :, None] * np.eye(n)
+
+
+def energy_gradient_and_hessian(
+    psi: np.ndarray, alpha: np.ndarray, coupling: Coupling
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gradient (..., n) and Hessian (..., n, n) of eq. (3), sharing one sin/cos evaluation."""
+    d = _differences(psi)
+    A_sin = coupling.A * np.sin(d)
+    A_cos = coupling.A * np.cos(d)
+    gradient = -coupling.c * (alpha - psi) + A_sin.sum(axis=-1)
+    diagonal = coupling.c + A_cos.sum(axis=-1)
+    hessian = -A_cos + diagonal[..., :, None] * np.eye(psi.shape[-1])
+    return gradient, hessian

@@ -1,0 +1,200 @@
+"""From tube angles to arc parameters, eq. (2), and to the shape, eq. (4).
+
+Glossary:
+
+``theta``        tube angles in each link, shape (..., n) [rad]: psi for the
+                 transmission model, alpha for the rigid one. Tubes are
+                 torsionally rigid beyond their first transition point, so one
+                 angle per tube serves every link (Sec. IV-B).
+``chi, gamma``   x and y components of a link's bending direction times its
+                 curvature, eq. (2) [1/mm]
+``kappa, phi``   link curvature [1/mm] and bending-plane angle [rad]: the link
+                 bends toward (cos phi, sin phi, 0) of its frame
+``T``            homogeneous transforms, shape (..., 4, 4); ``T_0x`` maps
+                 coordinates in frame x to the base frame 0.
+
+Frames (CONVENTIONS.md): the base frame has +z along the straight entry; a
+link frame is the base frame slid along the backbone without rotation about
+its own z axis, so a single tube at angle 0 bends toward +x. In twist terms
+each link is exp(l_j xi_j) with linear part (0, 0, 1) and angular part
+kappa_j (-sin phi_j, cos phi_j, 0). Eq. (4) writes the same product as
+prod_j exp(xi_phi dphi_j) exp(xi_j l_j) with an in-plane twist; its factors
+telescope to prod_j Rz(phi_j) Arc(kappa_j, l_j) Rz(-phi_j) Rz(phi_m), which
+differs from ours only by the final rotation Rz(phi_m) of the tip frame about
+its own axis. We report the tip frame without it: the frame in which the
+tube angles are measured.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .links import Links, transition_points
+from .tubes import TubeSet
+
+
+def arc_parameters(tubes: TubeSet, links: Links, theta: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Link curvature components (chi, gamma) and arc parameters (kappa, phi), eq. (2).
+
+    chi_j = sum_i E_i I_i k_ij cos(theta_i) / sum_i E_i I_i over the tubes
+    present in link j; gamma_j likewise with sin. Returns arrays of shape
+    (..., m): ``chi, gamma, kappa, phi``.
+
+    Examples
+    --------
+    >>> from cannula_cli.core.tubes import Tube, TubeSet
+    >>> from cannula_cli.core.links import links_from_translations
+    >>> t = Tube(2.0, 1.0, 50e3, 2e4, 100.0, (50.0,), (0.02,))
+    >>> tubes = TubeSet((t,))
+    >>> chi, gamma, kappa, phi = arc_parameters(tubes, links_from_translations(tubes, [0.0]), [np.pi / 2])
+    >>> round(float(kappa[0]), 6), round(float(np.degrees(phi[0])), 6)
+    (0.02, 90.0)
+    """
+    theta = np.asarray(theta, dtype=float)
+    K = tubes.K
+    weights = K[:, None] * links.present
+    W = weights.sum(axis=-2)
+    safe_W = np.where(W > 0, W, 1.0)
+    bend = weights * links.k
+    chi = np.einsum("...ij,...i->...j", bend, np.cos(theta)) / safe_W
+    gamma = np.einsum("...ij,...i->...j", bend, np.sin(theta)) / safe_W
+    return chi, gamma, np.hypot(chi, gamma), np.arctan2(gamma, chi)
+
+
+def transform_from_arc(chi: np.ndarray, gamma: np.ndarray, ell: np.ndarray) -> np.ndarray:
+    """exp(l xi) for a constant-curvature arc, the factor of eq. (4); shape (..., 4, 4).
+
+    The arc starts along +z and bends toward (chi, gamma, 0)/kappa with
+    curvature kappa = |(chi, gamma)|, for arc length ``ell`` [mm].
+
+    Examples
+    --------
+    A quarter circle of radius 10 mm bending toward +x ends at (10, 0, 10):
+
+    >>> T = transform_from_arc(np.array(0.1), np.array(0.0), np.array(5 * np.pi))
+    >>> np.round(T[:3, 3], 6).tolist()
+    [10.0, 0.0, 10.0]
+    """
+    chi, gamma, ell = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (chi, gamma, ell)))
+    kappa = np.hypot(chi, gamma)
+    angle = kappa * ell
+    safe_kappa = np.where(kappa > 0, kappa, 1.0)
+    dx = np.where(kappa > 0, chi / safe_kappa, 1.0)
+    dy = np.where(kappa > 0, gamma / safe_kappa, 0.0)
+    s, c = np.sin(angle), np.cos(angle)
+    # (1 - cos x)/kappa and sin x / kappa, written to stay exact as kappa -> 0
+    sinc = np.sinc(angle / np.pi)
+    one_minus_cos_over_kappa = ell * angle * 0.5 * np.sinc(angle / (2 * np.pi)) ** 2
+    T = np.zeros(chi.shape + (4, 4))
+    # rotation about the axis (-dy, dx, 0) by angle (Rodrigues)
+    v = 1.0 - c
+    T[..., 0, 0] = c + dy * dy * v
+    T[..., 0, 1] = -dx * dy * v
+    T[..., 0, 2] = dx * s
+    T[..., 1, 0] = -dx * dy * v
+    T[..., 1, 1] = c + dx * dx * v
+    T[..., 1, 2] = dy * s
+    T[..., 2, 0] = -dx * s
+    T[..., 2, 1] = -dy * s
+    T[..., 2, 2] = c
+    T[..., 0, 3] = dx * one_minus_cos_over_kappa
+    T[..., 1, 3] = dy * one_minus_cos_over_kappa
+    T[..., 2, 3] = ell * sinc
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def link_frames(chi: np.ndarray, gamma: np.ndarray, ell: np.ndarray) -> np.ndarray:
+    """Frames at the start of every link and at the tip: the running product of eq. (4).
+
+    Returns ``T_0j`` of shape (..., m + 1, 4, 4); the last entry is the tip.
+    """
+    arcs = transform_from_arc(chi, gamma, ell)
+    m = arcs.shape[-3]
+    frames = np.empty(arcs.shape[:-3] + (m + 1, 4, 4))
+    frames[..., 0, :, :] = np.eye(4)
+    for j in range(m):
+        frames[..., j + 1, :, :] = frames[..., j, :, :] @ arcs[..., j, :, :]
+    return frames
+
+
+def frames_at_arc_length(
+    links: Links, chi: np.ndarray, gamma: np.ndarray, s: np.ndarray
+) -> np.ndarray:
+    """Backbone frames ``T_0s`` at arc lengths ``s`` (..., P) [mm]; shape (..., P, 4, 4).
+
+    Arc lengths beyond the robot's distal end are clamped to it; callers that
+    accept user input check the range first.
+    """
+    s = np.asarray(s, dtype=float)
+    frames = link_frames(chi, gamma, links.ell)
+    m = links.ell.shape[-1]
+    end = links.end[..., -1:]
+    s = np.minimum(s, end)
+    # the link holding each s: the last link whose start is at or before s
+    j = np.sum(links.start[..., None, :] <= s[..., :, None], axis=-1) - 1
+    j = np.clip(j, 0, m - 1)
+    start = np.take_along_axis(links.start, j, axis=-1)
+    ch = np.take_along_axis(chi, j, axis=-1)
+    ga = np.take_along_axis(gamma, j, axis=-1)
+    base = np.take_along_axis(frames, j[..., None, None], axis=-3)
+    return base @ transform_from_arc(ch, ga, s - start)
+
+
+@dataclass(frozen=True)
+class Shape:
+    """The cannula's backbone: samples ``s`` (P,) [mm], positions ``p`` (P, 3) [mm],
+    rotations ``R`` (P, 3, 3); the tip pose ``T_tip`` (4, 4); and each tube's
+    distal end ``ends`` (n, 3) [mm] with its arc length ``end_s`` (n,)."""
+
+    s: np.ndarray
+    p: np.ndarray
+    R: np.ndarray
+    T_tip: np.ndarray
+    ends: np.ndarray
+    end_s: np.ndarray
+
+
+def tube_end_arc_lengths(tubes: TubeSet, rho: np.ndarray) -> np.ndarray:
+    """Arc length of each tube's distal end, rho_i + its pre-shaped length, shape (..., n)."""
+    return np.asarray(rho, dtype=float) + tubes.preshaped_lengths
+
+
+def tip_and_ends(
+    tubes: TubeSet, links: Links, theta: np.ndarray, rho: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Tip pose (..., 4, 4) and tube distal-end positions (..., n, 3) by eq. (4)."""
+    chi, gamma, _, _ = arc_parameters(tubes, links, theta)
+    end_s = tube_end_arc_lengths(tubes, rho)
+    tip_s = np.max(end_s, axis=-1, keepdims=True)
+    T = frames_at_arc_length(links, chi, gamma, np.concatenate([end_s, tip_s], axis=-1))
+    return T[..., -1, :, :], T[..., :-1, :3, 3]
+
+
+def backbone_shape(
+    tubes: TubeSet, links: Links, theta: np.ndarray, rho: np.ndarray, spacing: float = 1.0
+) -> Shape:
+    """The sampled backbone of one configuration by eq. (4) (``spacing`` in mm)."""
+    chi, gamma, _, _ = arc_parameters(tubes, links, theta)
+    end_s = tube_end_arc_lengths(tubes, rho)
+    total = float(np.max(end_s))
+    count = max(2, int(np.ceil(total / spacing)) + 1)
+    s = np.unique(np.concatenate([np.linspace(0.0, total, count), links.start, end_s]))
+    T = frames_at_arc_length(links, chi, gamma, s)
+    T_ends = frames_at_arc_length(links, chi, gamma, end_s)
+    return Shape(s=s, p=T[:, :3, 3], R=T[:, :3, :3], T_tip=T[-1], ends=T_ends[:, :3, 3], end_s=end_s)
+
+
+__all__ = [
+    "arc_parameters",
+    "transform_from_arc",
+    "link_frames",
+    "frames_at_arc_length",
+    "tip_and_ends",
+    "backbone_shape",
+    "tube_end_arc_lengths",
+    "transition_points",
+    "Shape",
+]
