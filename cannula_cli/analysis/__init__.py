@@ -1,0 +1,1 @@
+"""Analyses built on the core: design rules, bifurcation, tolerance, calibration."""

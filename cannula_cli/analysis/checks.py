@@ -1,0 +1,55 @@
+"""Checking one design file: validation, then every design rule."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..specs.errors import SpecError
+from .design_rules import RuleResult, static_rules
+
+
+@dataclass
+class FileCheck:
+    path: str
+    status: str  # "pass", "fail" or "invalid"
+    rules: list[RuleResult] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)
+    lines: dict = field(default_factory=dict)
+
+    def problem_lines(self) -> list[str]:
+        if self.status == "invalid":
+            return self.errors
+        out = []
+        for r in self.rules:
+            if not r.passed:
+                line = self.lines.get(r.field)
+                where = f"{self.path}:{line}" if line else self.path
+                out.append(f"{where}: {r.rule}: {r.message}")
+        return out
+
+    def as_dict(self) -> dict:
+        return {
+            "file": self.path,
+            "status": self.status,
+            "errors": self.errors,
+            "rules": [
+                {"rule": r.rule, "passed": r.passed, "message": r.message, "line": self.lines.get(r.field), "worst": r.worst}
+                for r in self.rules
+            ],
+        }
+
+
+def check_design_file(path) -> FileCheck:
+    from ..specs.loading import load_design, read_toml
+    from ..specs.toml_lines import index_lines, line_of
+
+    try:
+        design = load_design(path)
+    except SpecError as exc:
+        return FileCheck(str(path), "invalid", errors=exc.lines())
+    rules = static_rules(design)
+    _, text = read_toml(path)
+    index = index_lines(text)
+    lines = {r.field: line_of(index, r.field) for r in rules}
+    status = "pass" if all(r.passed for r in rules) else "fail"
+    return FileCheck(str(path), status, rules, lines=lines)

@@ -1,0 +1,43 @@
+"""The ``cannula`` command. Heavy modules (numpy, matplotlib) load inside commands."""
+
+from __future__ import annotations
+
+from typing import Annotated, Optional
+
+import typer
+
+from .. import __version__
+from . import check as check_command
+from . import fk as fk_command
+
+app = typer.Typer(
+    name="cannula",
+    help=(
+        "Design and analysis of concentric-tube robots (active cannulas), after Webster, Romano and "
+        "Cowan, 'Kinematics and Calibration of Active Cannulas'. Units: mm, degrees, GPa, 1/mm."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"cannula {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(
+    version: Annotated[Optional[bool], typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")] = None,
+) -> None:
+    """Concentric-tube robot design tool."""
+
+
+app.command("fk")(fk_command.fk)
+app.command("check")(check_command.check)
+
+
+def main() -> None:
+    app()

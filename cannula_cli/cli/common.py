@@ -1,0 +1,71 @@
+"""What every command shares: option types, the one place errors become exit codes, output."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+DesignArg = Annotated[Path, typer.Argument(help="Design file (TOML).", show_default=False)]
+JsonFlag = Annotated[bool, typer.Option("--json", help="Print only JSON on stdout.")]
+ReportFlag = Annotated[bool, typer.Option("--report", help="Write a markdown report (with its plots) under --reports-dir/<design name>/.")]
+ReportsDirOption = Annotated[Path, typer.Option("--reports-dir", help="Root folder for reports.")]
+ModelOption = Annotated[
+    Optional[str],
+    typer.Option("--model", help="Mechanics model: 'rigid' (torsionless, Sec. IV-B) or 'transmission' (transmission torsion, eq. 3). Default: the design's [model] mechanics."),
+]
+
+EXIT_INVALID = 2
+EXIT_CHECK_FAILED = 1
+
+
+def error(message: str) -> None:
+    print(message, file=sys.stderr)
+
+
+@contextlib.contextmanager
+def user_errors():
+    """Turn invalid input into a message on stderr and exit code 2 (never a traceback)."""
+    from ..specs.errors import SpecError
+
+    try:
+        yield
+    except SpecError as exc:
+        for line in exc.lines():
+            error(line)
+        raise typer.Exit(EXIT_INVALID) from None
+
+
+def emit_json(payload) -> None:
+    print(json.dumps(payload, indent=2, default=_json_default))
+
+
+def _json_default(value):
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    raise TypeError(f"cannot serialise {type(value).__name__}")
+
+
+def resolve_model(option: str | None, design, source: str) -> str:
+    from ..core.forward import MECHANICS
+    from ..specs.errors import Problem, SpecError
+
+    if option is None:
+        return design.model.mechanics
+    if option not in MECHANICS:
+        raise SpecError(source, [Problem("--model", f"{option!r} is not a mechanics model; expected one of {', '.join(MECHANICS)}")])
+    return option
+
+
+def console():
+    from rich.console import Console
+
+    return Console()

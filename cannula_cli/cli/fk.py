@@ -1,0 +1,113 @@
+"""``cannula fk``: links, arc parameters, tube angles, shape and tip pose."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
+
+
+def fk(
+    design: DesignArg,
+    rho: Annotated[Optional[str], typer.Option("--rho", help="Target translations, one per tube, outermost first [mm], e.g. 30,40.")] = None,
+    alpha: Annotated[Optional[str], typer.Option("--alpha", help="Target rotations, one per tube [deg], e.g. 0,120.")] = None,
+    config: Annotated[Optional[str], typer.Option("--config", help="A named configuration of the design ([joints.configurations]).")] = None,
+    configs: Annotated[Optional[Path], typer.Option("--configs", help="CSV of configurations (columns config, rho1_mm, alpha1_deg, ...), followed in row order.")] = None,
+    model: ModelOption = None,
+    json_out: JsonFlag = False,
+    plot: Annotated[Optional[Path], typer.Option("--plot", help="Write the 3-D shape to this PNG.")] = None,
+    report: ReportFlag = False,
+    reports_dir: ReportsDirOption = Path("reports"),
+) -> None:
+    """Forward kinematics of a tube set: links (eq. 1), arcs (eq. 2), tube angles (eq. 3), pose (eq. 4).
+
+    Without a target, solves the design's home configuration. A target
+    (--rho/--alpha, --config) is reached from home along a straight line in
+    joint space; --configs visits each row in order. The transmission model
+    follows the path by continuation, so the robot stays in the local energy
+    minimum it came from (and the snaps on the way are reported).
+    """
+    with user_errors():
+        _run(design, rho, alpha, config, configs, model, json_out, plot, report, reports_dir)
+
+
+def _run(design_path, rho, alpha, config, configs, model, json_out, plot, report, reports_dir):
+    from ..core.forward import forward_kinematics
+    from ..reports.fk import fk_payload, write_fk_plot, write_fk_report
+    from ..specs.errors import Problem, SpecError
+    from ..specs.loading import load_design
+    from ..specs.paths import path_from_home, read_configurations_csv, target_from_flags
+
+    source = str(design_path)
+    design = load_design(design_path)
+    mechanics = resolve_model(model, design, source)
+    chosen = sum(x is not None for x in (config, configs)) + (rho is not None or alpha is not None)
+    if chosen > 1:
+        raise SpecError(source, [Problem("options", "give one of --rho/--alpha, --config or --configs")])
+    if configs is not None:
+        targets = read_configurations_csv(design, configs)
+    elif config is not None:
+        names = ["home"] + list(design.joints.configurations)
+        if config not in names:
+            raise SpecError(source, [Problem("--config", f"{config!r} is not a configuration of the design; expected one of {names}")])
+        targets = [(config, design.named_configuration(config))]
+    elif rho is not None or alpha is not None:
+        targets = [("target", target_from_flags(design, rho, alpha, source))]
+    else:
+        targets = []
+    path = path_from_home(design, targets)
+    result = forward_kinematics(design.to_core(), path.rho_mm, path.alpha_rad, mechanics)
+    show = list(range(1, len(path.labels))) if targets else [0]
+
+    if plot is not None:
+        write_fk_plot(design, result, path.labels, show, plot)
+    report_path = write_fk_report(design, path, result, show, reports_dir) if report else None
+    payload = fk_payload(design, path, result, show)
+    if json_out:
+        emit_json(payload)
+        return
+    _print_human(payload, design, plot, report_path)
+
+
+def _print_human(payload, design, plot, report_path):
+    from rich.markup import escape
+    from rich.table import Table
+
+    out = console()
+    out.print(f"[bold]{payload['design']}[/bold]: {payload['mechanics']} model, {len(design.tubes)} tubes")
+    names = [t.name for t in design.tubes]
+    for rec in payload["configurations"]:
+        out.print(f"\n[bold]{rec['label']}[/bold]: rho = {_fmt(rec['rho_mm'])} mm, alpha = {_fmt(rec['alpha_deg'])} deg")
+        links = Table(title="Links (eq. 1) and arc parameters (eq. 2)")
+        for col in ("start [mm]", "length [mm]", "curvature [1/mm]", "plane [deg]", "tubes (curved*)"):
+            links.add_column(escape(col), justify="right" if "[" in col else "left")
+        for lk in rec["links"]:
+            tubes = ", ".join(t + ("*" if t in lk["curved_tubes"] else "") for t in lk["tubes"])
+            links.add_row(f"{lk['start_mm']:.2f}", f"{lk['length_mm']:.2f}", f"{lk['curvature_per_mm']:.5f}", f"{lk['plane_deg']:.2f}", tubes)
+        out.print(links)
+        angles = Table(title="Tube angles")
+        for col in ("tube", "alpha [deg]", "psi [deg]", "wind-up [deg]", "distal end [mm]"):
+            angles.add_column(escape(col), justify="left" if col == "tube" else "right")
+        for i, name in enumerate(names):
+            a, p = rec["alpha_deg"][i], rec["psi_deg"][i]
+            angles.add_row(f"{i + 1} ({name})", f"{a:.2f}", f"{p:.2f}", f"{a - p:.2f}", _fmt(rec["ends_mm"][i]))
+        out.print(angles)
+        R = rec["tip_rotation"]
+        out.print(f"tip position {_fmt(rec['tip_mm'])} mm; tip direction (z axis) {_fmt([R[0][2], R[1][2], R[2][2]], 4)}")
+        eig = rec["hessian_min_eig_Nmm"]
+        stability = "stable" if rec["stable"] else "[red]NOT stable[/red]"
+        eig_text = f", smallest Hessian eigenvalue {eig:.4g} N mm" if eig is not None else " (rigid model: no torsional freedom)"
+        out.print(f"stored energy {rec['energy_mJ']:.3f} mJ (transmissions {rec['torsion_energy_mJ']:.3f} mJ); {stability}{eig_text}")
+    for s in payload["snaps"]:
+        out.print(f"[yellow]snap[/yellow] between {s['after_waypoint']} and {s['toward_waypoint']} at alpha = {_fmt(s['alpha_deg'])} deg, releasing {s['energy_released_mJ']:.2f} mJ")
+    if plot is not None:
+        out.print(f"plot written to {plot}")
+    if report_path is not None:
+        out.print(f"report written to {report_path}")
+
+
+def _fmt(values, digits: int = 2) -> str:
+    return "(" + ", ".join(f"{v:.{digits}f}" for v in values) + ")"

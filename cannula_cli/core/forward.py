@@ -1,0 +1,98 @@
+"""Forward kinematics of a path through joint space: links, angles, arcs, pose.
+
+The mechanics models:
+
+``rigid``         torsionless (Sec. IV-B): theta = alpha everywhere; eq. (2)
+                  gives the arcs in closed form.
+``transmission``  the paper's model: the straight transmissions twist, psi
+                  minimises eq. (3) locally, found by continuation along the
+                  path (``core.equilibrium``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .energy import coupling_from_links, energy, torsion_energy
+from .equilibrium import Snap, follow_paths
+from .kinematics import arc_parameters, tip_and_ends
+from .links import Links, links_from_translations
+from .tubes import TubeSet
+
+MECHANICS = ("rigid", "transmission")
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """One solved configuration (rho [mm], alpha and theta [rad], pose in mm)."""
+
+    rho: np.ndarray
+    alpha: np.ndarray
+    theta: np.ndarray
+    links: Links
+    chi: np.ndarray
+    gamma: np.ndarray
+    kappa: np.ndarray
+    phi: np.ndarray
+    T_tip: np.ndarray
+    ends: np.ndarray
+    energy: float
+    torsion_energy: float
+    hessian_min_eig: float
+    stable: bool
+
+
+@dataclass(frozen=True)
+class ForwardKinematics:
+    mechanics: str
+    configurations: list[Configuration]
+    snaps: list[Snap] = field(default_factory=list)
+
+
+def tube_angles_along_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "transmission"):
+    """theta at each waypoint (K, n) [rad], min Hessian eigenvalue (K,), stability (K,), snaps."""
+    rho_path = np.asarray(rho_path, dtype=float)
+    alpha_path = np.asarray(alpha_path, dtype=float)
+    if mechanics == "rigid":
+        K = rho_path.shape[0]
+        return alpha_path.copy(), np.full(K, np.nan), np.ones(K, dtype=bool), []
+    if mechanics != "transmission":
+        raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
+    solution = follow_paths(tubes, rho_path, alpha_path)
+    return solution.psi, solution.hessian_min_eig, solution.stable, solution.snaps
+
+
+def forward_kinematics(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "transmission") -> ForwardKinematics:
+    """Solve every waypoint of a path, in order (the mechanics is path dependent).
+
+    Parameters
+    ----------
+    rho_path : array (K, n) [mm]; alpha_path : array (K, n) [rad].
+    mechanics : "rigid" or "transmission".
+    """
+    rho_path = np.atleast_2d(np.asarray(rho_path, dtype=float))
+    alpha_path = np.atleast_2d(np.asarray(alpha_path, dtype=float))
+    theta, min_eig, stable, snaps = tube_angles_along_path(tubes, rho_path, alpha_path, mechanics)
+    configurations = []
+    for k in range(rho_path.shape[0]):
+        links = links_from_translations(tubes, rho_path[k])
+        coupling = coupling_from_links(tubes, links)
+        chi, gamma, kappa, phi = arc_parameters(tubes, links, theta[k])
+        T_tip, ends = tip_and_ends(tubes, links, theta[k], rho_path[k])
+        configurations.append(Configuration(
+            rho=rho_path[k], alpha=alpha_path[k], theta=theta[k], links=links,
+            chi=chi, gamma=gamma, kappa=kappa, phi=phi, T_tip=T_tip, ends=ends,
+            energy=float(energy(theta[k], alpha_path[k], coupling)),
+            torsion_energy=float(torsion_energy(theta[k], alpha_path[k], coupling)),
+            hessian_min_eig=float(min_eig[k]), stable=bool(stable[k]),
+        ))
+    return ForwardKinematics(mechanics, configurations, snaps)
+
+
+def tip_positions(tubes: TubeSet, rho: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Tip positions (N, 3) [mm] of many configurations with known tube angles, vectorised."""
+    links = links_from_translations(tubes, rho)
+    T_tip, _ = tip_and_ends(tubes, links, theta, rho)
+    return T_tip[..., :3, 3]

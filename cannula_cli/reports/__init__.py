@@ -1,0 +1,1 @@
+"""Markdown reports and matplotlib figures, fed by result objects."""

@@ -1,0 +1,119 @@
+"""Forward-kinematics results as JSON records, a rich-free table model and a markdown report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..core.forward import ForwardKinematics
+from ..core.kinematics import backbone_shape
+from .figures import plot_shapes
+from .markdown import report_dir, table, write_report
+
+
+def link_records(configuration, tube_names) -> list[dict]:
+    """The non-empty links of one configuration, in file units."""
+    out = []
+    links = configuration.links
+    for j in range(links.ell.shape[-1]):
+        if links.ell[j] <= 1e-12:
+            continue
+        present = [tube_names[i] for i in range(len(tube_names)) if links.present[i, j]]
+        curved = [tube_names[i] for i in range(len(tube_names)) if links.present[i, j] and links.k[i, j] != 0]
+        out.append({
+            "start_mm": float(links.start[j]),
+            "length_mm": float(links.ell[j]),
+            "curvature_per_mm": float(configuration.kappa[j]),
+            "plane_deg": float(np.degrees(configuration.phi[j])) if configuration.kappa[j] > 0 else 0.0,
+            "tubes": present,
+            "curved_tubes": curved,
+        })
+    return out
+
+
+def configuration_record(label, configuration, tube_names, alpha_deg) -> dict:
+    """``alpha_deg`` is the user's own value, echoed unchanged (not a round trip through radians)."""
+    return {
+        "label": label,
+        "rho_mm": configuration.rho.tolist(),
+        "alpha_deg": list(alpha_deg),
+        "psi_deg": np.degrees(configuration.theta).tolist(),
+        "tip_mm": configuration.T_tip[:3, 3].tolist(),
+        "tip_rotation": configuration.T_tip[:3, :3].tolist(),
+        "ends_mm": configuration.ends.tolist(),
+        "links": link_records(configuration, tube_names),
+        "energy_mJ": configuration.energy,
+        "torsion_energy_mJ": configuration.torsion_energy,
+        "hessian_min_eig_Nmm": None if np.isnan(configuration.hessian_min_eig) else configuration.hessian_min_eig,
+        "stable": configuration.stable,
+    }
+
+
+def snap_records(result: ForwardKinematics, labels) -> list[dict]:
+    return [
+        {
+            "after_waypoint": labels[s.segment],
+            "toward_waypoint": labels[s.segment + 1],
+            "rho_mm": s.rho.tolist(),
+            "alpha_deg": np.degrees(s.alpha).tolist(),
+            "psi_before_deg": np.degrees(s.psi_before).tolist(),
+            "psi_after_deg": np.degrees(s.psi_after).tolist(),
+            "energy_released_mJ": s.energy_released,
+        }
+        for s in result.snaps
+    ]
+
+
+def fk_payload(design, path, result: ForwardKinematics, show) -> dict:
+    names = [t.name for t in design.tubes]
+    return {
+        "design": design.name,
+        "mechanics": result.mechanics,
+        "path": "straight lines in joint space from home through each configuration in order",
+        "configurations": [
+            configuration_record(path.labels[k], result.configurations[k], names, path.alpha_deg[k].tolist()) for k in show
+        ],
+        "snaps": snap_records(result, path.labels),
+    }
+
+
+def shapes_for(design, result: ForwardKinematics, labels, show):
+    tubes = design.to_core()
+    return [
+        (labels[k], backbone_shape(tubes, c.links, c.theta, c.rho))
+        for k, c in ((k, result.configurations[k]) for k in show)
+    ]
+
+
+def write_fk_plot(design, result, labels, show, path) -> Path:
+    names = [t.name for t in design.tubes]
+    title = f"{design.name}: shape under the {result.mechanics} model"
+    return plot_shapes(shapes_for(design, result, labels, show), names, title, path)
+
+
+def write_fk_report(design, path, result, show, root) -> Path:
+    folder = report_dir(root, design.name)
+    plot = write_fk_plot(design, result, path.labels, show, folder / "fk_shape.png")
+    payload = fk_payload(design, path, result, show)
+    sections = [("Model", (
+        f"Mechanics model: **{result.mechanics}**. Each configuration is reached from home along a straight "
+        "line in joint space, by continuation (the robot stays in the local energy minimum it came from)."
+    ))]
+    for rec in payload["configurations"]:
+        rows = [[f"{lk['start_mm']:.1f}", f"{lk['length_mm']:.1f}", f"{lk['curvature_per_mm']:.5f}",
+                 f"{lk['plane_deg']:.1f}", ", ".join(lk["tubes"])] for lk in rec["links"]]
+        text = (
+            f"rho = {rec['rho_mm']} mm, alpha = {[round(a, 2) for a in rec['alpha_deg']]} deg, "
+            f"psi = {[round(a, 2) for a in rec['psi_deg']]} deg\n\n"
+            + table(["start [mm]", "length [mm]", "curvature [1/mm]", "plane [deg]", "tubes"], rows)
+            + f"\n\nTip at ({', '.join(f'{x:.2f}' for x in rec['tip_mm'])}) mm; stored energy "
+            f"{rec['energy_mJ']:.3f} mJ; {'stable' if rec['stable'] else 'NOT stable'}."
+        )
+        sections.append((f"Configuration: {rec['label']}", text))
+    if payload["snaps"]:
+        rows = [[s["after_waypoint"], s["toward_waypoint"], [round(a, 2) for a in s["alpha_deg"]], f"{s['energy_released_mJ']:.2f}"]
+                for s in payload["snaps"]]
+        sections.append(("Snaps on the path", table(["after", "toward", "alpha at snap [deg]", "energy released [mJ]"], rows)))
+    sections.append(("Shape", f"![shape]({plot.name})"))
+    return write_report(folder / "fk.md", f"Forward kinematics: {design.name}", sections)

@@ -1,0 +1,297 @@
+"""The design file: a tube set, its tolerances, joint values and model choice.
+
+Defaults (stated here and in the README): a tube's material defaults to
+nitinol with E = 58 GPa (the middle of the 41-75 GPa the paper quotes),
+Poisson's ratio 0.35 ("often taken to be approximately 0.35", Sec. VI-B),
+recoverable strain 8 % and density 6450 kg/m^3.
+
+Tolerances: a number is a symmetric +- tolerance, a two-element list
+``[low, high]`` a range whose middle must be the nominal value (the paper's
+propagation treats a range as +-1 sigma about its middle), and a string such
+as ``"10%"`` a relative +- tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from ..core.joints import joint_space_violations
+from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
+from .errors import FieldError
+
+NITINOL_E_GPA = 58.0
+NITINOL_POISSON = 0.35
+MECHANICS_MODELS = ("rigid", "transmission")
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+ToleranceValue = Union[float, tuple[float, float], str]
+_PERCENT = re.compile(r"^\s*(\d+(\.\d*)?|\.\d+)\s*%\s*$")
+
+
+def check_tolerance(value: ToleranceValue | None) -> ToleranceValue | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        if not _PERCENT.match(value):
+            raise ValueError(f"tolerance {value!r} is not a number, a [low, high] range or a percentage like '10%'")
+        return value
+    if isinstance(value, tuple):
+        low, high = value
+        if not (math.isfinite(low) and math.isfinite(high)) or low > high:
+            raise ValueError(f"range [{low}, {high}] must be finite with low <= high")
+        return value
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"tolerance {value} must be a finite +- value >= 0")
+    return value
+
+
+def tolerance_interval(value: ToleranceValue, nominal: float) -> tuple[float, float]:
+    """The (low, high) interval a tolerance states about ``nominal``."""
+    if isinstance(value, str):
+        delta = abs(nominal) * float(value.strip().rstrip("%")) / 100.0
+        return nominal - delta, nominal + delta
+    if isinstance(value, tuple):
+        return value
+    return nominal - value, nominal + value
+
+
+def _check_range_middle(value, nominal: float, path: tuple, name: str) -> None:
+    if isinstance(value, tuple):
+        middle = 0.5 * (value[0] + value[1])
+        if not math.isclose(middle, nominal, rel_tol=1e-9, abs_tol=1e-12):
+            raise FieldError(path, (
+                f"range [{value[0]:g}, {value[1]:g}] has its middle at {middle:g} but the nominal {name} is "
+                f"{nominal:g}; a range is read as +-1 sigma about its middle, so set the nominal to {middle:g} "
+                f"or state the tolerance as +- value"
+            ))
+
+
+class MaterialTolerance(Strict):
+    E_GPa: ToleranceValue | None = None
+    poisson: ToleranceValue | None = None
+    G_GPa: ToleranceValue | None = None
+
+    _check = field_validator("E_GPa", "poisson", "G_GPa")(check_tolerance)
+
+
+class Material(Strict):
+    """Elastic properties; give Poisson's ratio or the shear modulus, not both."""
+
+    name: str = "nitinol"
+    E_GPa: float = Field(NITINOL_E_GPA, gt=0, description="Young's modulus [GPa]")
+    poisson: float | None = Field(None, gt=0, lt=0.5, description="Poisson's ratio, in (0, 0.5)")
+    G_GPa: float | None = Field(None, gt=0, description="shear modulus [GPa]")
+    max_strain: float = Field(0.08, gt=0, lt=1, description="recoverable strain [-]")
+    density_kg_per_m3: float = Field(6450.0, gt=0)
+    tolerance: MaterialTolerance = MaterialTolerance()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Material":
+        if self.poisson is not None and self.G_GPa is not None:
+            raise FieldError(("G_GPa",), (
+                f"give either poisson ({self.poisson}) or G_GPa ({self.G_GPa}), not both: "
+                f"they are tied by E = 2 G (1 + poisson)"
+            ))
+        if self.G_GPa is not None:
+            nu = self.E_GPa / (2 * self.G_GPa) - 1
+            if not 0 < nu < 0.5:
+                raise FieldError(("G_GPa",), (
+                    f"{self.G_GPa:g} GPa with E_GPa {self.E_GPa:g} implies Poisson's ratio {nu:.3f}, "
+                    f"outside (0, 0.5); expected G_GPa between {self.E_GPa / 3:.4g} and {self.E_GPa / 2:.4g}"
+                ))
+        _check_range_middle(self.tolerance.E_GPa, self.E_GPa, ("tolerance", "E_GPa"), "E_GPa")
+        if self.poisson is not None:
+            _check_range_middle(self.tolerance.poisson, self.poisson, ("tolerance", "poisson"), "poisson")
+        if self.G_GPa is not None:
+            _check_range_middle(self.tolerance.G_GPa, self.G_GPa, ("tolerance", "G_GPa"), "G_GPa")
+        return self
+
+    @property
+    def nu(self) -> float:
+        if self.poisson is not None:
+            return self.poisson
+        if self.G_GPa is not None:
+            return self.E_GPa / (2 * self.G_GPa) - 1
+        return NITINOL_POISSON
+
+    @property
+    def shear_GPa(self) -> float:
+        return self.G_GPa if self.G_GPa is not None else shear_modulus_from_poisson(self.E_GPa, self.nu)
+
+
+class SectionTolerance(Strict):
+    length_mm: ToleranceValue | None = None
+    curvature_per_mm: ToleranceValue | None = None
+
+    _check = field_validator("length_mm", "curvature_per_mm")(check_tolerance)
+
+
+class Section(Strict):
+    """A pre-shaped section of constant curvature (0 for straight)."""
+
+    length_mm: float = Field(gt=0, description="arc length [mm]")
+    curvature_per_mm: float = Field(allow_inf_nan=False, description="curvature [1/mm], 0 for straight")
+    tolerance: SectionTolerance = SectionTolerance()
+
+    @model_validator(mode="after")
+    def _ranges(self) -> "Section":
+        _check_range_middle(self.tolerance.length_mm, self.length_mm, ("tolerance", "length_mm"), "length_mm")
+        _check_range_middle(
+            self.tolerance.curvature_per_mm, self.curvature_per_mm, ("tolerance", "curvature_per_mm"), "curvature_per_mm"
+        )
+        return self
+
+
+class TubeTolerance(Strict):
+    od_mm: ToleranceValue | None = None
+    id_mm: ToleranceValue | None = None
+    transmission_mm: ToleranceValue | None = None
+
+    _check = field_validator("od_mm", "id_mm", "transmission_mm")(check_tolerance)
+
+
+class TubeSpec(Strict):
+    """One tube: a straight transmission then one or more pre-shaped sections."""
+
+    name: str = Field(min_length=1)
+    od_mm: float = Field(gt=0, description="outer diameter [mm]")
+    id_mm: float = Field(ge=0, description="inner diameter [mm], 0 for a solid wire")
+    transmission_mm: float = Field(gt=0, description="straight transmission length L, actuator to first section [mm]")
+    sections: list[Section] = Field(min_length=1)
+    material: Material = Material()
+    tolerance: TubeTolerance = TubeTolerance()
+
+    @model_validator(mode="after")
+    def _geometry(self) -> "TubeSpec":
+        if self.id_mm >= self.od_mm:
+            raise FieldError(("id_mm",), f"{self.id_mm:g} must be below od_mm {self.od_mm:g}")
+        for name in ("od_mm", "id_mm", "transmission_mm"):
+            _check_range_middle(getattr(self.tolerance, name), getattr(self, name), ("tolerance", name), name)
+        return self
+
+    @property
+    def preshaped_mm(self) -> float:
+        return sum(s.length_mm for s in self.sections)
+
+    def to_core(self) -> Tube:
+        return Tube(
+            od=self.od_mm,
+            id=self.id_mm,
+            E=self.material.E_GPa * 1e3,
+            G=self.material.shear_GPa * 1e3,
+            L=self.transmission_mm,
+            section_lengths=tuple(s.length_mm for s in self.sections),
+            section_curvatures=tuple(s.curvature_per_mm for s in self.sections),
+            name=self.name,
+        )
+
+
+class JointValues(Strict):
+    """One configuration: a translation and a rotation per tube, outermost first."""
+
+    rho_mm: list[float] = Field(description="translation of each tube [mm]")
+    alpha_deg: list[float] = Field(description="rotation of each tube [deg]")
+
+    @field_validator("rho_mm", "alpha_deg")
+    @classmethod
+    def _finite(cls, values: list[float]) -> list[float]:
+        for v in values:
+            if not math.isfinite(v):
+                raise ValueError(f"{v} is not a finite number")
+        return values
+
+
+class JointLimits(Strict):
+    rho_mm: list[tuple[float, float]] | None = None
+    alpha_deg: list[tuple[float, float]] | None = None
+
+
+class Joints(Strict):
+    home: JointValues
+    limits: JointLimits = JointLimits()
+    configurations: dict[str, JointValues] = {}
+
+
+class ModelSpec(Strict):
+    mechanics: Literal["rigid", "transmission"] = "transmission"
+
+
+class Requirements(Strict):
+    snap_free: bool = False
+    min_clearance_mm: float = Field(0.05, ge=0, description="least diametral clearance between nested tubes [mm]")
+
+
+class Design(Strict):
+    """A whole design file."""
+
+    name: str = Field(min_length=1)
+    description: str = ""
+    tubes: list[TubeSpec] = Field(min_length=1)
+    joints: Joints
+    model: ModelSpec = ModelSpec()
+    requirements: Requirements = Requirements()
+
+    @model_validator(mode="after")
+    def _cross_checks(self) -> "Design":
+        for i in range(1, len(self.tubes)):
+            outer, inner = self.tubes[i - 1], self.tubes[i]
+            if inner.od_mm >= outer.id_mm:
+                raise FieldError(("tubes", i, "od_mm"), (
+                    f"tube {i + 1} ({inner.name}): od_mm {inner.od_mm:g} must be below tube {i}'s "
+                    f"({outer.name}) id_mm {outer.id_mm:g}: the tubes do not nest"
+                ))
+        n = len(self.tubes)
+        limits = self.joints.limits
+        for key in ("rho_mm", "alpha_deg"):
+            bounds = getattr(limits, key)
+            if bounds is None:
+                continue
+            if len(bounds) != n:
+                raise FieldError(("joints", "limits", key), f"has {len(bounds)} entries; expected one [min, max] per tube ({n})")
+            for i, (low, high) in enumerate(bounds):
+                if low > high:
+                    raise FieldError(("joints", "limits", key, i), f"[{low:g}, {high:g}] has min above max")
+        self.check_joint_values(self.joints.home, ("joints", "home"))
+        for name, values in self.joints.configurations.items():
+            self.check_joint_values(values, ("joints", "configurations", name))
+        return self
+
+    def check_joint_values(self, values: JointValues, path: tuple) -> None:
+        """Raise FieldError unless ``values`` fit this design's tubes and joint space."""
+        n = len(self.tubes)
+        for key in ("rho_mm", "alpha_deg"):
+            got = len(getattr(values, key))
+            if got != n:
+                raise FieldError(path + (key,), f"has {got} values; expected {n}, one per tube (outermost first)")
+        for key in ("rho_mm", "alpha_deg"):
+            bounds = getattr(self.joints.limits, key)
+            if bounds is None:
+                continue
+            for i, (v, (low, high)) in enumerate(zip(getattr(values, key), bounds)):
+                if not low - 1e-9 <= v <= high + 1e-9:
+                    raise FieldError(path + (key, i), (
+                        f"tube {i + 1} ({self.tubes[i].name}): {v:g} is outside the joint limits [{low:g}, {high:g}]"
+                    ))
+        violations = joint_space_violations(self.to_core(), np.array(values.rho_mm))
+        if violations:
+            i, reason = violations[0]
+            raise FieldError(path + ("rho_mm", i), (
+                f"tube {i + 1} ({self.tubes[i].name}): {values.rho_mm[i]:g} is not reachable: {reason}"
+            ))
+
+    def to_core(self) -> TubeSet:
+        return TubeSet(tuple(t.to_core() for t in self.tubes))
+
+    def named_configuration(self, name: str) -> JointValues:
+        if name == "home":
+            return self.joints.home
+        return self.joints.configurations[name]

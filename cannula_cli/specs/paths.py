@@ -1,0 +1,119 @@
+"""Joint-space paths from user input: home, named configurations, flags, CSV files.
+
+A path starts at the design's home configuration and visits each target in
+order along straight lines in joint space (the reachable set is convex, so a
+straight line between reachable configurations stays reachable).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .design import Design, JointValues
+from .errors import Problem, SpecError
+from .loading import joint_values_from_lists
+
+
+@dataclass(frozen=True)
+class JointPath:
+    """Waypoints in file units, the first being home: labels, rho (K, n) [mm], alpha (K, n) [deg]."""
+
+    labels: list[str]
+    rho_mm: np.ndarray
+    alpha_deg: np.ndarray
+
+    @property
+    def alpha_rad(self) -> np.ndarray:
+        return np.radians(self.alpha_deg)
+
+
+def path_from_home(design: Design, targets: list[tuple[str, JointValues]]) -> JointPath:
+    home = design.joints.home
+    labels = ["home"] + [label for label, _ in targets]
+    rho = [home.rho_mm] + [t.rho_mm for _, t in targets]
+    alpha = [home.alpha_deg] + [t.alpha_deg for _, t in targets]
+    return JointPath(labels, np.array(rho, dtype=float), np.array(alpha, dtype=float))
+
+
+def parse_number_list(text: str, option: str, count: int, source: str) -> list[float]:
+    """``"30,40"`` -> [30.0, 40.0]; a clear SpecError otherwise."""
+    parts = [p.strip() for p in text.split(",")]
+    values = []
+    for p in parts:
+        try:
+            v = float(p)
+        except ValueError:
+            raise SpecError(source, [Problem(option, f"{p!r} is not a number; expected {count} comma-separated numbers")]) from None
+        if not math.isfinite(v):
+            raise SpecError(source, [Problem(option, f"{p!r} is not a finite number")])
+        values.append(v)
+    if len(values) != count:
+        raise SpecError(source, [Problem(option, f"{text!r} has {len(values)} values; expected {count}, one per tube (outermost first)")])
+    return values
+
+
+def target_from_flags(design: Design, rho: str | None, alpha: str | None, design_path: str) -> JointValues:
+    """A single target from ``--rho``/``--alpha``; an omitted one keeps the home value."""
+    n = len(design.tubes)
+    home = design.joints.home
+    rho_mm = parse_number_list(rho, "--rho", n, design_path) if rho is not None else home.rho_mm
+    alpha_deg = parse_number_list(alpha, "--alpha", n, design_path) if alpha is not None else home.alpha_deg
+    return joint_values_from_lists(design, rho_mm, alpha_deg, design_path, "--rho/--alpha")
+
+
+def joint_columns(n: int) -> list[str]:
+    cols = []
+    for i in range(1, n + 1):
+        cols += [f"rho{i}_mm", f"alpha{i}_deg"]
+    return cols
+
+
+def read_configurations_csv(design: Design, path: str | Path) -> list[tuple[str, JointValues]]:
+    """Configurations, one a row (``config`` optional, then rho<i>_mm, alpha<i>_deg)."""
+    path = Path(path)
+    n = len(design.tubes)
+    expected = joint_columns(n)
+    try:
+        handle = path.open(newline="", encoding="utf-8")
+    except OSError as exc:
+        raise SpecError(str(path), [Problem("", f"cannot read the file: {exc.strerror or exc}")]) from None
+    with handle:
+        reader = csv.DictReader(handle)
+        header = reader.fieldnames or []
+        missing = [c for c in expected if c not in header]
+        extra = [c for c in header if c not in expected and c != "config"]
+        if missing or extra:
+            parts = []
+            if missing:
+                parts.append(f"missing columns {missing}")
+            if extra:
+                parts.append(f"unknown columns {extra}")
+            raise SpecError(str(path), [Problem("header", "; ".join(parts) + f"; expected {['config'] + expected} for {n} tubes", 1)])
+        out = []
+        for line, row in enumerate(reader, start=2):
+            values = {}
+            for col in expected:
+                text = (row.get(col) or "").strip()
+                try:
+                    v = float(text)
+                except ValueError:
+                    raise SpecError(str(path), [Problem(col, f"{text!r} is not a number", line)]) from None
+                if not math.isfinite(v):
+                    raise SpecError(str(path), [Problem(col, f"{text!r} is not a finite number", line)])
+                values[col] = v
+            rho = [values[f"rho{i}_mm"] for i in range(1, n + 1)]
+            alpha = [values[f"alpha{i}_deg"] for i in range(1, n + 1)]
+            label = (row.get("config") or "").strip() or f"row {line}"
+            try:
+                jv = joint_values_from_lists(design, rho, alpha, str(path), "row")
+            except SpecError as exc:
+                raise SpecError(str(path), [Problem(p.field, p.message, line) for p in exc.problems]) from None
+            out.append((label, jv))
+    if not out:
+        raise SpecError(str(path), [Problem("", "no configurations in the file")])
+    return out

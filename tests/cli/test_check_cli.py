@@ -1,0 +1,35 @@
+import json
+
+from typer.testing import CliRunner
+
+from cannula_cli.cli.app import app
+
+from ..conftest import DESIGNS
+
+runner = CliRunner()
+BASE = (DESIGNS / "webster2008.toml").read_text()
+
+
+def test_bundled_designs_pass():
+    result = runner.invoke(app, ["check", *map(str, sorted(DESIGNS.glob("*.toml")))])
+    assert result.exit_code == 0, result.output
+    assert result.stdout.count(": pass") == len(list(DESIGNS.glob("*.toml")))
+
+
+def test_rule_failures_exit_1_with_file_line_and_numbers(tmp_path):
+    path = tmp_path / "tight.toml"
+    path.write_text(BASE.replace("min_clearance_mm = 0.05", "min_clearance_mm = 0.5").replace("curvature_per_mm = 0.0138", "curvature_per_mm = 0.12"))
+    result = runner.invoke(app, ["check", str(path)])
+    assert result.exit_code == 1
+    assert f"{path}:34: clearance: tube 2 (wire) in tube 1 (tube): diametral clearance 0.410 mm is below the required 0.5 mm" in result.stdout
+    assert "strain: tube 2 (wire) section 1: straightening strain 9.60 % exceeds the recoverable 8 %" in result.stdout
+
+
+def test_invalid_beats_failed_and_json_lists_every_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 1\n")
+    result = runner.invoke(app, ["check", str(DESIGNS / "webster2008.toml"), str(bad), "--json"])
+    assert result.exit_code == 2
+    payload = json.loads(result.stdout)
+    assert [f["status"] for f in payload["files"]] == ["pass", "invalid"]
+    assert payload["passed"] is False

@@ -1,0 +1,100 @@
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cannula_cli.cli.app import app
+
+from ..conftest import DESIGNS
+
+runner = CliRunner()
+WEBSTER = str(DESIGNS / "webster2008.toml")
+
+
+def run(*args):
+    return runner.invoke(app, list(args))
+
+
+def test_fk_json_has_the_promised_fields():
+    result = run("fk", WEBSTER, "--alpha", "0,120", "--json")
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.stdout)
+    rec = payload["configurations"][0]
+    for key in ("rho_mm", "alpha_deg", "psi_deg", "tip_mm", "tip_rotation", "ends_mm", "links", "energy_mJ", "stable"):
+        assert key in rec
+    assert rec["alpha_deg"] == [0.0, 120.0]
+    assert len(rec["ends_mm"]) == 2 and np.array(rec["tip_rotation"]).shape == (3, 3)
+    assert [round(lk["length_mm"], 1) for lk in rec["links"]] == [30.0, 10.0, 82.3, 2.7]
+    assert rec["stable"] and 0 < rec["psi_deg"][1] < 120
+
+
+def test_fk_model_override_rigid_has_psi_equal_alpha():
+    payload = json.loads(run("fk", WEBSTER, "--alpha", "0,120", "--model", "rigid", "--json").stdout)
+    assert payload["mechanics"] == "rigid"
+    assert payload["configurations"][0]["psi_deg"] == pytest.approx([0.0, 120.0])
+
+
+def test_fk_named_configuration_and_human_output():
+    result = run("fk", WEBSTER, "--config", "partial_overlap")
+    assert result.exit_code == 0
+    assert "44.30" in result.stdout and "tip position" in result.stdout
+
+
+def test_fk_reports_the_snap_on_the_way(tmp_path):
+    result = run("fk", WEBSTER, "--alpha", "0,300", "--json")
+    payload = json.loads(result.stdout)
+    assert len(payload["snaps"]) == 1
+    assert 250 < payload["snaps"][0]["alpha_deg"][1] < 290
+
+
+def test_fk_configs_csv_in_order(tmp_path):
+    csv = tmp_path / "c.csv"
+    csv.write_text("config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg\na,30,0,40,90\nb,30,0,78,90\n")
+    payload = json.loads(run("fk", WEBSTER, "--configs", str(csv), "--json").stdout)
+    assert [c["label"] for c in payload["configurations"]] == ["a", "b"]
+
+
+def test_fk_plot_and_report(tmp_path):
+    plot = tmp_path / "shape.png"
+    result = run("fk", WEBSTER, "--alpha", "0,90", "--plot", str(plot), "--report", "--reports-dir", str(tmp_path / "r"))
+    assert result.exit_code == 0, result.output
+    assert plot.stat().st_size > 10_000
+    report = (tmp_path / "r" / "webster2008" / "fk.md").read_text()
+    assert "![shape](fk_shape.png)" in report and "transmission" in report
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--rho", "30,abc"), "--rho: 'abc' is not a number"),
+    (("--alpha", "0,1,2"), "--alpha: '0,1,2' has 3 values; expected 2"),
+    (("--rho", "30,500"), "rho_mm[1]: tube 2 (wire): 500 is outside the joint limits"),
+    (("--model", "cosserat"), "--model: 'cosserat' is not a mechanics model"),
+    (("--config", "nowhere"), "--config: 'nowhere' is not a configuration"),
+])
+def test_fk_bad_options_exit_2_with_a_message(args, message):
+    result = run("fk", WEBSTER, *args)
+    assert result.exit_code == 2
+    assert message in result.stderr
+    assert "Traceback" not in result.output
+
+
+def test_fk_bad_configs_csv_names_the_line(tmp_path):
+    csv = tmp_path / "c.csv"
+    csv.write_text("rho1_mm,alpha1_deg,rho2_mm,alpha2_deg\n30,0,40,90\n30,0,x,90\n")
+    result = run("fk", WEBSTER, "--configs", str(csv))
+    assert result.exit_code == 2 and "c.csv:3: rho2_mm: 'x' is not a number" in result.stderr
+
+
+@pytest.mark.parametrize("text", ["this is [not valid toml\n", "[[tubes]]\nname = \"x\"\nod_mm = -1\n"])
+@pytest.mark.parametrize("command", ["fk", "check"])
+def test_broken_design_files_exit_2_without_traceback(tmp_path, text, command):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    result = run(command, str(path))
+    assert result.exit_code == 2
+    assert "bad.toml" in result.stderr and "Traceback" not in result.output
+
+
+def test_version():
+    result = run("--version")
+    assert result.exit_code == 0 and result.stdout.startswith("cannula ")

@@ -1,0 +1,103 @@
+"""Path dependence and solver properties of the transmission model."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cannula_cli.core.energy import energy, energy_gradient, energy_hessian
+from cannula_cli.core.equilibrium import coupling_at, descend_to_minimum, follow_paths, solve_equilibrium
+from cannula_cli.core.joints import joint_space_violations
+from cannula_cli.core.tubes import Tube, TubeSet
+
+from ..conftest import FULL_OVERLAP_RHO
+
+
+def global_minimum(tubes, rho, alpha, starts=24):
+    coupling = coupling_at(tubes, rho)
+    rng = np.random.default_rng(0)
+    best = None
+    for _ in range(starts):
+        psi = descend_to_minimum(rng.uniform(-np.pi, 2 * np.pi, tubes.n), alpha, coupling)
+        u = float(energy(psi, alpha, coupling))
+        if best is None or u < best[1] - 1e-9:
+            best = (psi, u)
+    return best
+
+
+def test_continuation_stays_wound_up_past_180_until_the_branch_ends(prototype):
+    alpha = np.zeros((361, 2))
+    alpha[:, 1] = np.radians(np.arange(361.0))
+    sol = follow_paths(prototype, np.tile(FULL_OVERLAP_RHO, (361, 1)), alpha)
+    snap_deg = np.degrees(sol.snaps[0].alpha[1])
+    assert 250 < snap_deg < 290
+    before = np.arange(361) < snap_deg
+    relative = sol.psi[before, 1] - sol.psi[before, 0]
+    steps = np.diff(relative)
+    assert np.all(steps > 0), "psi2 - psi1 keeps growing on the wound-up branch"
+    assert np.max(steps) < np.radians(5), "and without a jump"
+    assert np.all(sol.stable[before])
+
+    # just past 180 deg the robot sits in a local minimum that is not the global one
+    k = 190
+    psi_global, u_global = global_minimum(prototype, FULL_OVERLAP_RHO, alpha[k])
+    assert sol.energy[k] > u_global + 1.0
+    assert np.max(np.abs(np.angle(np.exp(1j * (sol.psi[k] - psi_global))))) > np.radians(30)
+
+
+def test_turning_back_before_the_snap_retraces_the_branch(prototype):
+    up = np.radians(np.arange(0, 241.0))
+    alpha = np.zeros((2 * len(up) - 1, 2))
+    alpha[:, 1] = np.concatenate([up, up[-2::-1]])
+    sol = follow_paths(prototype, np.tile(FULL_OVERLAP_RHO, (len(alpha), 1)), alpha)
+    assert not sol.snaps
+    np.testing.assert_allclose(sol.psi[-1], [0.0, 0.0], atol=1e-9)
+
+
+def random_tube_set(draw):
+    n = draw(st.integers(2, 3))
+    tubes, od = [], 2.4
+    for i in range(n):
+        id_ = od * draw(st.floats(0.5, 0.85)) if i < n - 1 else 0.0
+        tubes.append(Tube(od, id_, draw(st.floats(30e3, 80e3)), draw(st.floats(1e4, 3e4)),
+                          100.0 + 120.0 * i + draw(st.floats(0, 50)), (draw(st.floats(20, 90)),), (draw(st.floats(0.003, 0.03)),)))
+        od = id_ - 0.1 if i < n - 1 else od
+    return TubeSet(tuple(tubes))
+
+
+@st.composite
+def cases(draw):
+    tubes = random_tube_set(draw)
+    rho = [draw(st.floats(0, 30))]
+    for i in range(1, tubes.n):
+        low = max(rho[-1] + tubes.tubes[i - 1].preshaped_length - tubes.tubes[i].preshaped_length, 0.0)
+        rho.append(low + draw(st.floats(0, 20)))
+    alpha = np.radians([draw(st.floats(-360, 360)) for _ in range(tubes.n)])
+    return tubes, np.array(rho), alpha
+
+
+@settings(max_examples=40, deadline=None)
+@given(cases())
+def test_every_returned_stable_equilibrium_is_a_local_minimum(case):
+    tubes, rho, alpha = case
+    if joint_space_violations(tubes, rho):
+        return
+    sol = follow_paths(tubes, np.array([rho, rho]), np.array([np.zeros_like(alpha), alpha]))
+    coupling = coupling_at(tubes, rho)
+    psi = sol.psi[-1]
+    assert sol.stable[-1]
+    scale = np.max(tubes.c) + np.max(np.abs(coupling.A))
+    assert np.max(np.abs(energy_gradient(psi, alpha, coupling))) < 1e-8 * scale
+    assert np.linalg.eigvalsh(energy_hessian(psi, coupling))[0] > 0
+    for snap in sol.snaps:
+        assert snap.energy_released > 0  # the robot only ever falls
+
+
+@settings(max_examples=40, deadline=None)
+@given(cases(), st.lists(st.floats(-4, 4), min_size=3, max_size=3))
+def test_solve_from_any_guess_returns_a_local_minimum(case, guess):
+    tubes, rho, alpha = case
+    eq = solve_equilibrium(tubes, rho, alpha, np.array(guess[: tubes.n]))
+    coupling = coupling_at(tubes, rho)
+    assert eq.stable
+    scale = np.max(tubes.c) + np.max(np.abs(coupling.A))
+    assert np.max(np.abs(energy_gradient(eq.psi, alpha, coupling))) < 1e-8 * scale

@@ -1,0 +1,103 @@
+import pytest
+
+from cannula_cli.specs.errors import SpecError
+from cannula_cli.specs.loading import load_design
+
+from ..conftest import DESIGNS
+
+BASE = (DESIGNS / "webster2008.toml").read_text()
+
+
+def write(tmp_path, text, name="d.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def errors_of(tmp_path, text):
+    with pytest.raises(SpecError) as info:
+        load_design(write(tmp_path, text))
+    return "\n".join(info.value.lines())
+
+
+def test_bundled_designs_load(webster_design, three_tube_design):
+    assert [t.name for t in webster_design.tubes] == ["tube", "wire"]
+    assert webster_design.tubes[0].material.nu == 0.425
+    assert three_tube_design.tubes[2].sections[0].curvature_per_mm == 0.0
+
+
+def test_malformed_toml_names_the_line(tmp_path):
+    msg = errors_of(tmp_path, "name = 'x'\n[[tubes]\nod_mm = 1\n")
+    assert "d.toml:2:" in msg and "not valid TOML" in msg
+
+
+def test_unknown_field_is_named_with_its_line(tmp_path):
+    msg = errors_of(tmp_path, BASE.replace("od_mm = 2.39", "od_mm = 2.39\nouter_diameter = 3"))
+    assert "tubes[0] (tube).outer_diameter: unknown field" in msg
+    assert "d.toml:18:" in msg
+
+
+def test_missing_field(tmp_path):
+    msg = errors_of(tmp_path, BASE.replace("transmission_mm = 218.5\n", ""))
+    assert "tubes[1] (wire).transmission_mm: required field is missing" in msg
+
+
+@pytest.mark.parametrize("old, new, field", [
+    ("od_mm = 1.60", "od_mm = -1.6", "tubes[1] (wire).od_mm: -1.6"),
+    ("length_mm = 85.0", "length_mm = 0", "tubes[1] (wire).sections[0].length_mm: 0"),
+    ("transmission_mm = 93.5", "transmission_mm = 0.0", "tubes[0] (tube).transmission_mm: 0.0"),
+])
+def test_negative_or_zero_sizes(tmp_path, old, new, field):
+    msg = errors_of(tmp_path, BASE.replace(old, new, 1))
+    assert field in msg and "greater than 0" in msg
+
+
+def test_id_not_below_od(tmp_path):
+    msg = errors_of(tmp_path, BASE.replace("id_mm = 2.01", "id_mm = 2.50"))
+    assert "tubes[0] (tube).id_mm: 2.5 must be below od_mm 2.39" in msg
+
+
+@pytest.mark.parametrize("value", ["0.5", "0.0", "0.7"])
+def test_poisson_outside_open_interval(tmp_path, value):
+    text = BASE.replace("poisson = 0.425\nmax_strain = 0.08\ntolerance = { E_GPa = [41.0, 75.0], poisson = [0.30, 0.55] }",
+                        f"poisson = {value}", 1)
+    msg = errors_of(tmp_path, text)
+    assert f"tubes[0] (tube).material.poisson: {value}" in msg
+
+
+def test_tubes_that_do_not_nest(tmp_path):
+    msg = errors_of(tmp_path, BASE.replace("od_mm = 1.60", "od_mm = 2.10"))
+    assert "tubes[1] (wire).od_mm: tube 2 (wire): od_mm 2.1 must be below tube 1's (tube) id_mm 2.01" in msg
+
+
+def test_unreachable_joint_values_say_which_and_why(tmp_path):
+    text = BASE.replace("partial_overlap = { rho_mm = [30.0, 78.0]", "partial_overlap = { rho_mm = [30.0, 30.0]")
+    text = text.replace("rho_mm = [[30.0, 30.0], [40.0, 100.0]]", "rho_mm = [[30.0, 30.0], [30.0, 100.0]]")
+    msg = errors_of(tmp_path, text)
+    assert "joints.configurations.partial_overlap.rho_mm[1]" in msg
+    assert "distal end at 115 mm would be inside tube 1, which ends at 122.3 mm" in msg
+
+
+def test_joint_values_outside_the_limits(tmp_path):
+    msg = errors_of(tmp_path, BASE.replace("home = { rho_mm = [30.0, 40.0]", "home = { rho_mm = [30.0, 120.0]"))
+    assert "joints.home.rho_mm[1]: tube 2 (wire): 120 is outside the joint limits [40, 100]" in msg
+
+
+def test_wrong_number_of_joint_values(tmp_path):
+    msg = errors_of(tmp_path, BASE.replace("alpha_deg = [0.0, 0.0] }\n\n[joints.limits]", "alpha_deg = [0.0] }\n\n[joints.limits]"))
+    assert "joints.home.alpha_deg: has 1 values; expected 2" in msg
+
+
+def test_tolerance_range_must_centre_on_nominal(tmp_path):
+    msg = errors_of(tmp_path, BASE.replace("E_GPa = [41.0, 75.0]", "E_GPa = [41.0, 80.0]", 1))
+    assert "tubes[0] (tube).material.tolerance.E_GPa" in msg and "middle at 60.5" in msg
+
+
+def test_bad_tolerance_text(tmp_path):
+    msg = errors_of(tmp_path, BASE.replace('curvature_per_mm = "10%"', 'curvature_per_mm = "ten percent"', 1))
+    assert "tubes[0] (tube).sections[0].tolerance.curvature_per_mm" in msg and "'ten percent'" in msg
+
+
+def test_file_not_found(tmp_path):
+    with pytest.raises(SpecError, match="file not found"):
+        load_design(tmp_path / "nope.toml")
