@@ -28,6 +28,7 @@ its gradient, eq. (5), is consistent with eq. (3) and with this module.)
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,11 +39,33 @@ from .tubes import TubeSet
 
 @dataclass(frozen=True)
 class Coupling:
-    """The psi-independent data of eq. (3) at one or many translations."""
+    """The psi-independent data of eq. (3) at one or many translations.
+
+    ``A`` (..., n, n) has a zero diagonal; ``A_pairs`` (..., P) holds its upper
+    triangle in the order of ``pairs`` (the tube pairs a < b), which is what the
+    solver loops over.
+    """
 
     c: np.ndarray
     A: np.ndarray
     U0: np.ndarray
+    A_pairs: np.ndarray
+    pairs: tuple[np.ndarray, np.ndarray]
+
+    def subset(self, index) -> "Coupling":
+        """The couplings of some configurations of a batch."""
+        return Coupling(self.c, self.A[index], self.U0[index], self.A_pairs[index], self.pairs)
+
+
+@functools.lru_cache(maxsize=None)
+def _pair_structure(n: int):
+    a, b = np.triu_indices(n, 1)
+    incidence = np.zeros((len(a), n))
+    incidence[np.arange(len(a)), a] = 1.0
+    incidence[np.arange(len(a)), b] = -1.0
+    # Hessian contribution of pair p per unit A_p cos: (e_a - e_b)(e_a - e_b)^T
+    outer = np.einsum("pi,pj->pij", incidence, incidence).reshape(len(a), n * n)
+    return a, b, incidence, outer
 
 
 def coupling_from_links(tubes: TubeSet, links: Links) -> Coupling:
@@ -72,17 +95,19 @@ def coupling_from_links(tubes: TubeSet, links: Links) -> Coupling:
     total_precurvature_energy = 0.5 * np.einsum("...j,i,...ij->...", links.ell, K, links.k**2 * present)
     U0 = total_precurvature_energy - 0.5 * diagonal.sum(axis=-1)
     A = A - diagonal[..., :, None] * np.eye(tubes.n)
-    return Coupling(c=tubes.c, A=A, U0=U0)
+    a, b, _, _ = _pair_structure(tubes.n)
+    return Coupling(c=tubes.c, A=A, U0=U0, A_pairs=A[..., a, b], pairs=(a, b))
 
 
-def _differences(psi: np.ndarray) -> np.ndarray:
-    return psi[..., :, None] - psi[..., None, :]
+def _pair_differences(psi: np.ndarray, coupling: Coupling) -> np.ndarray:
+    a, b = coupling.pairs
+    return psi[..., a] - psi[..., b]
 
 
 def energy(psi: np.ndarray, alpha: np.ndarray, coupling: Coupling) -> np.ndarray:
     """Total elastic energy, eq. (3) [mJ]; shape (...)."""
     torsion = 0.5 * np.sum(coupling.c * (alpha - psi) ** 2, axis=-1)
-    bending = coupling.U0 - 0.5 * np.sum(coupling.A * np.cos(_differences(psi)), axis=(-2, -1))
+    bending = coupling.U0 - np.sum(coupling.A_pairs * np.cos(_pair_differences(psi, coupling)), axis=-1)
     return torsion + bending
 
 
@@ -93,26 +118,26 @@ def torsion_energy(psi: np.ndarray, alpha: np.ndarray, coupling: Coupling) -> np
 
 def energy_gradient(psi: np.ndarray, alpha: np.ndarray, coupling: Coupling) -> np.ndarray:
     """dU/dpsi of eq. (3), shape (..., n) [N mm]; for n = 2 this is eq. (5)."""
-    coupling_torque = np.sum(coupling.A * np.sin(_differences(psi)), axis=-1)
-    return -coupling.c * (alpha - psi) + coupling_torque
+    return energy_gradient_and_hessian(psi, alpha, coupling)[0]
 
 
 def energy_hessian(psi: np.ndarray, coupling: Coupling) -> np.ndarray:
     """d^2U/dpsi^2 of eq. (3), shape (..., n, n) [N mm]; its determinant for n = 2 is eq. (8)."""
-    off = coupling.A * np.cos(_differences(psi))
-    n = psi.shape[-1]
-    diagonal = coupling.c + off.sum(axis=-1)
-    return -off + diagonal[..., :, None] * np.eye(n)
+    return energy_gradient_and_hessian(psi, psi, coupling)[1]
 
 
 def energy_gradient_and_hessian(
     psi: np.ndarray, alpha: np.ndarray, coupling: Coupling
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Gradient (..., n) and Hessian (..., n, n) of eq. (3), sharing one sin/cos evaluation."""
-    d = _differences(psi)
-    A_sin = coupling.A * np.sin(d)
-    A_cos = coupling.A * np.cos(d)
-    gradient = -coupling.c * (alpha - psi) + A_sin.sum(axis=-1)
-    diagonal = coupling.c + A_cos.sum(axis=-1)
-    hessian = -A_cos + diagonal[..., :, None] * np.eye(psi.shape[-1])
+    """Gradient (..., n) and Hessian (..., n, n) of eq. (3), sharing one sin/cos evaluation.
+
+    Pair p = (a, b) adds A_p sin(psi_a - psi_b) to g_a and subtracts it from
+    g_b, and adds A_p cos(psi_a - psi_b) (e_a - e_b)(e_a - e_b)^T to H.
+    """
+    n = psi.shape[-1]
+    _, _, incidence, outer = _pair_structure(n)
+    d = _pair_differences(psi, coupling)
+    gradient = coupling.c * (psi - alpha) + (coupling.A_pairs * np.sin(d)) @ incidence
+    hessian = ((coupling.A_pairs * np.cos(d)) @ outer).reshape(psi.shape[:-1] + (n, n))
+    hessian += np.diag(coupling.c)
     return gradient, hessian

@@ -29,8 +29,9 @@ DEFAULT_MAX_STEP_RAD = np.deg2rad(2.0)
 DEFAULT_MAX_STEP_MM = 1.0
 # a branch step that moves any psi by more than this has left its basin
 BRANCH_JUMP_LIMIT_RAD = 0.25
-MIN_STEP_RAD = 1e-6
+MIN_STEP_RAD = 1e-4  # 0.006 deg: where a snap is located, far finer than any test needs
 NEWTON_TOL_RAD = 1e-10
+CONTINUATION_NEWTON_ITERATIONS = 8
 
 
 def coupling_at(tubes: TubeSet, rho: np.ndarray) -> Coupling:
@@ -51,6 +52,15 @@ def _solve_small(H: np.ndarray, b: np.ndarray) -> np.ndarray:
         x1 = (a * b[..., 1] - c * b[..., 0]) / safe
         x = np.stack([x0, x1], axis=-1)
         return np.where((det != 0)[..., None], x, 0.0)
+    if n == 3:
+        # adjugate (Cramer): far faster than LAPACK for stacks of 3x3 systems
+        c0 = np.cross(H[..., 1, :], H[..., 2, :])
+        c1 = np.cross(H[..., 2, :], H[..., 0, :])
+        c2 = np.cross(H[..., 0, :], H[..., 1, :])
+        det = np.sum(H[..., 0, :] * c0, axis=-1)
+        safe = np.where(det != 0, det, 1.0)
+        x = (c0 * b[..., 0:1] + c1 * b[..., 1:2] + c2 * b[..., 2:3]) / safe[..., None]
+        return np.where((det != 0)[..., None], x, 0.0)
     try:
         return np.linalg.solve(H, b[..., None])[..., 0]
     except np.linalg.LinAlgError:
@@ -70,7 +80,7 @@ def smallest_eigenvalue(H: np.ndarray) -> np.ndarray:
 
 
 def _stiffness_scale(coupling: Coupling) -> np.ndarray:
-    return np.max(coupling.c) + np.max(np.abs(coupling.A), axis=(-2, -1))
+    return np.max(coupling.c) + np.max(np.abs(coupling.A_pairs), axis=-1, initial=0.0)
 
 
 def newton_equilibria(
@@ -79,63 +89,117 @@ def newton_equilibria(
     """Newton's method on grad U = 0 (eq. (3)) from warm starts, vectorised.
 
     Returns ``(psi, converged)``. Converges to the critical point nearest the
-    start, which may be a saddle: callers check stability.
+    start, which may be a saddle: callers check stability. Configurations
+    leave the iteration as they converge, so a few slow ones cost little.
     """
     psi = np.array(psi0, dtype=float, copy=True)
-    step_size = np.full(psi.shape[:-1], np.inf)
+    if psi.ndim == 1:
+        out, ok = newton_equilibria(psi[None], np.asarray(alpha)[None], _batched(coupling), max_iter)
+        return out[0], ok[0]
+    if psi.ndim > 2:
+        lead, n = psi.shape[:-1], psi.shape[-1]
+        count, pairs = int(np.prod(lead)), coupling.A_pairs.shape[-1]
+        flat = Coupling(
+            coupling.c, np.broadcast_to(coupling.A, lead + (n, n)).reshape(count, n, n),
+            np.broadcast_to(coupling.U0, lead).reshape(count),
+            np.broadcast_to(coupling.A_pairs, lead + (pairs,)).reshape(count, pairs),
+            coupling.pairs,
+        )
+        out, ok = newton_equilibria(psi.reshape(count, n), np.broadcast_to(alpha, psi.shape).reshape(count, n), flat, max_iter)
+        return out.reshape(psi.shape), ok.reshape(lead)
+    alpha = np.broadcast_to(alpha, psi.shape)
+    coupling = _broadcast(coupling, psi.shape[0])
+    active = np.arange(psi.shape[0])
+    converged = np.zeros(psi.shape[0], dtype=bool)
+    sub_psi, sub_alpha, sub_coupling = psi, alpha, coupling
     for _ in range(max_iter):
-        g, H = energy_gradient_and_hessian(psi, alpha, coupling)
+        g, H = energy_gradient_and_hessian(sub_psi, sub_alpha, sub_coupling)
         delta = _solve_small(H, -g)
         size = np.max(np.abs(delta), axis=-1)
         # a bounded step keeps Newton from leaping across basins
-        scale = np.minimum(1.0, 0.5 / np.maximum(size, 1e-300))
-        psi += delta * scale[..., None]
-        step_size = size
-        if np.all(size < NEWTON_TOL_RAD):
+        sub_psi = sub_psi + delta * np.minimum(1.0, 0.5 / np.maximum(size, 1e-300))[:, None]
+        psi[active] = sub_psi
+        finished = size < NEWTON_TOL_RAD
+        converged[active[finished]] = True
+        if finished.all():
             break
-    converged = step_size < 1e3 * NEWTON_TOL_RAD
+        if finished.any():
+            keep = ~finished
+            active, sub_psi, sub_alpha = active[keep], sub_psi[keep], sub_alpha[keep]
+            sub_coupling = sub_coupling.subset(keep)
     return psi, converged & np.all(np.isfinite(psi), axis=-1)
+
+
+def _batched(coupling: Coupling) -> Coupling:
+    """A coupling of one configuration as a batch of one."""
+    if coupling.A_pairs.ndim > 1:
+        return coupling
+    return Coupling(coupling.c, coupling.A[None], np.atleast_1d(coupling.U0), coupling.A_pairs[None], coupling.pairs)
+
+
+def _broadcast(coupling: Coupling, N: int) -> Coupling:
+    """One coupling shared by N configurations, as a batch of N."""
+    if coupling.A_pairs.ndim > 1:
+        return coupling
+    b = _batched(coupling)
+    return Coupling(b.c, np.repeat(b.A, N, 0), np.repeat(b.U0, N, 0), np.repeat(b.A_pairs, N, 0), b.pairs)
 
 
 def descend_to_minimum(
     psi0: np.ndarray, alpha: np.ndarray, coupling: Coupling, max_iter: int = 500
 ) -> np.ndarray:
-    """Follow the energy downhill from ``psi0`` (n,) to a local minimum of eq. (3).
+    """Follow the energy downhill from ``psi0`` (..., n) to a local minimum of eq. (3).
 
     Saddle-free Newton with a backtracking line search: where the Hessian is
     indefinite its negative curvatures are flipped, so every step goes down.
-    This is what the robot does when its branch ends: it falls, it does not
-    jump to the global minimum.
+    This is what the robot does when its branch ends: it falls to the minimum
+    below it, not to the global one. Vectorised over a batch.
     """
+    alpha0, coupling0 = alpha, coupling
+    if np.ndim(psi0) == 1:
+        return descend_to_minimum(np.asarray(psi0)[None], np.asarray(alpha)[None], _batched(coupling), max_iter)[0]
     psi = np.array(psi0, dtype=float, copy=True)
-    scale = float(_stiffness_scale(coupling))
-    floor = 1e-3 * scale
-    u = float(energy(psi, alpha, coupling))
+    alpha = np.array(np.broadcast_to(alpha, psi.shape))
+    coupling = _broadcast(coupling, psi.shape[0])
+    result = psi.copy()
+    active = np.arange(psi.shape[0])
     for _ in range(max_iter):
+        if active.size == 0:
+            break
+        scale = _stiffness_scale(coupling)[:, None]
+        u = energy(psi, alpha, coupling)
         g, H = energy_gradient_and_hessian(psi, alpha, coupling)
         w, V = np.linalg.eigh(H)
-        if np.max(np.abs(g)) < 1e-9 * scale and w[0] > 1e-9 * scale:
-            break
-        if np.max(np.abs(g)) < 1e-9 * scale:
-            # resting on a saddle or a flat fold: push along the softest mode
-            direction = V[:, 0] * 0.05
-            candidates = [psi + direction, psi - direction]
-            energies = [float(energy(p, alpha, coupling)) for p in candidates]
-            psi = candidates[int(np.argmin(energies))]
-            u = min(energies)
-            continue
-        step = -V @ ((V.T @ g) / np.maximum(np.abs(w), floor))
-        step *= min(1.0, 0.5 / np.max(np.abs(step)))
-        t = 1.0
-        while t > 1e-8:
-            trial = psi + t * step
-            u_trial = float(energy(trial, alpha, coupling))
-            if u_trial <= u + 1e-4 * t * float(g @ step):
+        # close enough for Newton to finish the job
+        flat = np.max(np.abs(g), axis=-1) < 1e-7 * scale[:, 0]
+        done = flat & (w[:, 0] > 1e-7 * scale[:, 0])
+        result[active[done]] = psi[done]
+        if done.any():
+            keep = ~done
+            active, psi, alpha, coupling = active[keep], psi[keep], alpha[keep], coupling.subset(keep)
+            g, V, w, u, flat, scale = g[keep], V[keep], w[keep], u[keep], flat[keep], scale[keep]
+            if active.size == 0:
                 break
-            t *= 0.5
-        psi, u = psi + t * step, float(energy(psi + t * step, alpha, coupling))
-    psi, _ = newton_equilibria(psi, alpha, coupling)
-    return psi
+        step = -np.einsum("fij,fj->fi", V, np.einsum("fji,fj->fi", V, g) / np.maximum(np.abs(w), 1e-3 * scale))
+        # resting on a saddle or a flat fold: push along the softest mode, downhill side
+        push = V[:, :, 0] * 0.05
+        down = energy(psi + push, alpha, coupling) <= energy(psi - push, alpha, coupling)
+        step = np.where(flat[:, None], np.where(down[:, None], push, -push), step)
+        step *= np.minimum(1.0, 0.5 / np.maximum(np.max(np.abs(step), axis=-1), 1e-300))[:, None]
+        slope = np.minimum(np.sum(g * step, axis=-1), 0.0)
+        t = np.ones(len(psi))
+        accepted = np.zeros(len(psi), dtype=bool)
+        for _ in range(30):
+            trial = psi + t[:, None] * step
+            ok = ~accepted & (energy(trial, alpha, coupling) <= u + 1e-4 * t * slope)
+            psi = np.where(ok[:, None], trial, psi)
+            accepted |= ok
+            if accepted.all():
+                break
+            t = np.where(accepted, t, 0.5 * t)
+    result[active] = psi
+    result, _ = newton_equilibria(result, np.broadcast_to(alpha0, result.shape), _broadcast(coupling0, result.shape[0]))
+    return result
 
 
 @dataclass(frozen=True)
@@ -192,8 +256,10 @@ def solve_equilibrium(
     guess = alpha if psi_guess is None else np.asarray(psi_guess, dtype=float)
     psi, converged = newton_equilibria(guess, alpha, coupling)
     eq = assess(psi, alpha, coupling, converged)
-    if psi.ndim == 1 and not bool(eq.stable):
-        psi = descend_to_minimum(guess, alpha, coupling)
+    if not np.all(eq.stable):
+        unstable = ~np.asarray(eq.stable)
+        fallen = descend_to_minimum(np.broadcast_to(guess, psi.shape), alpha, coupling)
+        psi = np.where(unstable[..., None], fallen, psi)
         _, converged = newton_equilibria(psi, alpha, coupling)
         eq = assess(psi, alpha, coupling, converged)
     return eq
@@ -235,51 +301,74 @@ class PathSolution:
         return self.converged & (self.hessian_min_eig > 0)
 
 
-def _try_steps(psi, rho, alpha, tubes, coupling=None):
-    """Newton from the previous state; accept only a nearby stable minimum."""
-    if coupling is None:
-        coupling = coupling_at(tubes, rho)
-    new, converged = newton_equilibria(psi, alpha, coupling)
+def _try_steps(psi, alpha, coupling):
+    """Newton from the previous state; accept only a nearby stable minimum.
+
+    A warm-started step that stays on its branch converges quadratically in a
+    few iterations; one that needs more has left the basin, so the cap is low.
+    """
+    new, converged = newton_equilibria(psi, alpha, coupling, max_iter=CONTINUATION_NEWTON_ITERATIONS)
     _, H = energy_gradient_and_hessian(new, alpha, coupling)
     stable = smallest_eigenvalue(H) > 1e-12 * _stiffness_scale(coupling)
     near = np.max(np.abs(new - psi), axis=-1) <= BRANCH_JUMP_LIMIT_RAD
     return new, converged & stable & near
 
 
-def _advance_one(tubes, psi, rho0, alpha0, rho1, alpha1, path_index, segment, t_lo, t_hi, min_dt):
-    """Carry one path from t_lo to t_hi on the segment, bisecting to each snap."""
+class _Segment:
+    """Straight joint-space segments of some paths, with couplings on demand."""
+
+    def __init__(self, tubes, rho0, alpha0, rho1, alpha1, coupling=None):
+        self.tubes, self.rho0, self.alpha0 = tubes, rho0, alpha0
+        self.d_rho, self.d_alpha = rho1 - rho0, alpha1 - alpha0
+        self.coupling = coupling  # fixed when the translations do not move
+
+    def at(self, t, index=slice(None)):
+        t = np.asarray(t, dtype=float)[..., None]
+        rho = self.rho0[index] + t * self.d_rho[index]
+        alpha = self.alpha0[index] + t * self.d_alpha[index]
+        coupling = self.coupling.subset(index) if self.coupling is not None else coupling_at(self.tubes, rho)
+        return rho, alpha, coupling
+
+
+def _advance_failed(segment, index, psi, t0, t1, min_dt, k):
+    """Carry the paths ``index`` from t0 to t1, bisecting each to its snaps (vectorised)."""
+    psi = psi.copy()
+    t = np.full(len(index), float(t0))
+    done = np.zeros(len(index), dtype=bool)
     snaps = []
-
-    def at(t):
-        return rho0 + t * (rho1 - rho0), alpha0 + t * (alpha1 - alpha0)
-
-    t = t_lo
-    while True:
-        rho_t, alpha_t = at(t_hi)
-        trial, ok = _try_steps(psi, rho_t, alpha_t, tubes)
-        if ok:
-            return trial, snaps
-        lo, hi, psi_lo = t, t_hi, psi
-        while hi - lo > min_dt:
+    bisections = int(np.ceil(np.log2(max((t1 - t0) / min_dt, 2.0))))
+    for _ in range(64):
+        todo = np.flatnonzero(~done)
+        if todo.size == 0:
+            break
+        _, alpha_1, coupling_1 = segment.at(np.full(todo.size, t1), index[todo])
+        trial, ok = _try_steps(psi[todo], alpha_1, coupling_1)
+        psi[todo[ok]] = trial[ok]
+        done[todo[ok]] = True
+        bad = todo[~ok]
+        if bad.size == 0:
+            break
+        lo, hi, psi_lo = t[bad], np.full(bad.size, float(t1)), psi[bad]
+        for _ in range(bisections):
             mid = 0.5 * (lo + hi)
-            trial, ok = _try_steps(psi_lo, *at(mid), tubes)
-            if ok:
-                lo, psi_lo = mid, trial
-            else:
-                hi = mid
-        rho_h, alpha_h = at(hi)
-        coupling = coupling_at(tubes, rho_h)
-        psi_after = descend_to_minimum(psi_lo, alpha_h, coupling)
-        rho_l, alpha_l = at(lo)
-        energy_before = float(energy(psi_lo, alpha_l, coupling_at(tubes, rho_l)))
-        energy_after = float(energy(psi_after, alpha_h, coupling))
-        if np.max(np.abs(psi_after - psi_lo)) > BRANCH_JUMP_LIMIT_RAD:
-            snaps.append(
-                Snap(path_index, segment, lo, rho_l, alpha_l, psi_lo, psi_after, energy_before, energy_after)
-            )
-        t, psi = hi, psi_after
-        if t >= t_hi:
-            return psi, snaps
+            _, alpha_m, coupling_m = segment.at(mid, index[bad])
+            trial, ok = _try_steps(psi_lo, alpha_m, coupling_m)
+            lo = np.where(ok, mid, lo)
+            hi = np.where(ok, hi, mid)
+            psi_lo = np.where(ok[:, None], trial, psi_lo)
+        rho_l, alpha_l, coupling_l = segment.at(lo, index[bad])
+        _, alpha_h, coupling_h = segment.at(hi, index[bad])
+        psi_after = descend_to_minimum(psi_lo, alpha_h, coupling_h)
+        energy_before = energy(psi_lo, alpha_l, coupling_l)
+        energy_after = energy(psi_after, alpha_h, coupling_h)
+        jumped = np.max(np.abs(psi_after - psi_lo), axis=-1) > BRANCH_JUMP_LIMIT_RAD
+        for q in np.flatnonzero(jumped):
+            snaps.append(Snap(
+                int(index[bad[q]]), k, float(lo[q]), rho_l[q], alpha_l[q], psi_lo[q], psi_after[q],
+                float(energy_before[q]), float(energy_after[q]),
+            ))
+        t[bad], psi[bad] = hi, psi_after
+    return psi, snaps
 
 
 def follow_paths(
@@ -332,25 +421,22 @@ def follow_paths(
 
     psi_out = np.empty((K, N, n))
     psi_out[0] = psi
-    min_dt_scale = MIN_STEP_RAD
     for k in range(K - 1):
         d_alpha = np.abs(alpha_path[k + 1] - alpha_path[k]).max()
         d_rho = np.abs(rho_path[k + 1] - rho_path[k]).max()
         substeps = max(1, int(np.ceil(max(d_alpha / max_step_rad, d_rho / max_step_mm) - 1e-9)))
-        moves_rho = d_rho > 0
-        fixed_coupling = None if moves_rho else coupling_at(tubes, rho_path[k])
+        fixed = coupling_at(tubes, rho_path[k]) if d_rho == 0 else None
+        segment = _Segment(tubes, rho_path[k], alpha_path[k], rho_path[k + 1], alpha_path[k + 1], fixed)
         span = max(d_alpha, d_rho * max_step_rad / max_step_mm, 1e-300)
-        min_dt = min_dt_scale / span
+        min_dt = MIN_STEP_RAD / span
+        everyone = np.arange(N)
         for s in range(1, substeps + 1):
             t0, t1 = (s - 1) / substeps, s / substeps
-            rho_t = rho_path[k] + t1 * (rho_path[k + 1] - rho_path[k])
-            alpha_t = alpha_path[k] + t1 * (alpha_path[k + 1] - alpha_path[k])
-            trial, ok = _try_steps(psi, rho_t, alpha_t, tubes, fixed_coupling)
-            for p in np.flatnonzero(~ok):
-                trial[p], found = _advance_one(
-                    tubes, psi[p], rho_path[k, p], alpha_path[k, p], rho_path[k + 1, p],
-                    alpha_path[k + 1, p], p, k, t0, t1, min_dt,
-                )
+            _, alpha_t, coupling_t = segment.at(np.full(N, t1), everyone)
+            trial, ok = _try_steps(psi, alpha_t, coupling_t)
+            failed = np.flatnonzero(~ok)
+            if failed.size:
+                trial[failed], found = _advance_failed(segment, failed, psi[failed], t0, t1, min_dt, k)
                 snaps.extend(found)
             psi = trial
         psi_out[k + 1] = psi

@@ -165,12 +165,18 @@ def tube_end_arc_lengths(tubes: TubeSet, rho: np.ndarray) -> np.ndarray:
 def tip_and_ends(
     tubes: TubeSet, links: Links, theta: np.ndarray, rho: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Tip pose (..., 4, 4) and tube distal-end positions (..., n, 3) by eq. (4)."""
+    """Tip pose (..., 4, 4) and tube distal-end positions (..., n, 3) by eq. (4).
+
+    Every distal end is a transition point, so it is a link boundary: the
+    running product of eq. (4) already holds its frame.
+    """
     chi, gamma, _, _ = arc_parameters(tubes, links, theta)
+    frames = link_frames(chi, gamma, links.ell)
     end_s = tube_end_arc_lengths(tubes, rho)
-    tip_s = np.max(end_s, axis=-1, keepdims=True)
-    T = frames_at_arc_length(links, chi, gamma, np.concatenate([end_s, tip_s], axis=-1))
-    return T[..., -1, :, :], T[..., :-1, :3, 3]
+    boundaries = np.concatenate([links.start, links.end[..., -1:]], axis=-1)
+    j = np.argmin(np.abs(boundaries[..., None, :] - end_s[..., :, None]), axis=-1)
+    ends = np.take_along_axis(frames[..., :3, 3], j[..., None], axis=-2)
+    return frames[..., -1, :, :], ends
 
 
 def backbone_shape(
