@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ..specs.errors import SpecError
-from .design_rules import RuleResult, static_rules
+from .design_rules import RuleResult, all_rules
 
 
 @dataclass
@@ -47,7 +47,7 @@ def check_design_file(path) -> FileCheck:
         design = load_design(path)
     except SpecError as exc:
         return FileCheck(str(path), "invalid", errors=exc.lines())
-    rules = static_rules(design)
+    rules = all_rules(design)
     _, text = read_toml(path)
     index = index_lines(text)
     lines = {r.field: line_of(index, r.field) for r in rules}

@@ -6,12 +6,16 @@
   |k| od / 2 (Euler-Bernoulli, as the paper's beam model); this stays below
   the material's recoverable strain;
 - joint limits: each tube's translation limits stay inside 0 <= rho <= L
-  (``core.joints`` rules 1-2), so every limit can be commanded.
+  (``core.joints`` rules 1-2), so every limit can be commanded;
+- snap_free (only when ``[requirements] snap_free = true``): no snap within
+  the joint limits.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
 
 from ..specs.design import Design
 
@@ -82,6 +86,65 @@ def joint_limit_rule(design: Design) -> list[RuleResult]:
             ("joints", "limits", "rho_mm", i),
         ))
     return out
+
+
+def snap_rule(design: Design, overlaps_per_tube: int = 12, step_deg: float = 2.0) -> list[RuleResult]:
+    """``[requirements] snap_free``: no snap anywhere in the joint limits.
+
+    Each tube r >= 2 is rotated against tube 1 (held at home) over the largest
+    relative rotation the alpha limits allow, at overlaps spanning its
+    translation limits (other tubes at home), by continuation with the
+    transmission model. Without alpha limits the full turn, 360 deg, is used.
+    """
+    if not design.requirements.snap_free:
+        return []
+    from .bifurcation import overlaps_between, sweep_snaps
+
+    tubes = design.to_core()
+    home_rho = np.array(design.joints.home.rho_mm)
+    rho_limits = design.joints.limits.rho_mm
+    alpha_limits = design.joints.limits.alpha_deg
+    out = []
+    for r in range(1, len(design.tubes)):
+        low, high = rho_limits[r] if rho_limits else (0.0, design.tubes[r].transmission_mm)
+        overlaps = overlaps_between(tubes, home_rho, r, 0, low, high)
+        if len(overlaps) > overlaps_per_tube:
+            overlaps = list(np.linspace(overlaps[0], overlaps[-1], overlaps_per_tube))
+        if alpha_limits:
+            (lo_a, hi_a), (lo_r, hi_r) = alpha_limits[0], alpha_limits[r]
+            reach = max(abs(hi_r - lo_a), abs(lo_r - hi_a))
+        else:
+            reach = 360.0
+        reach = min(reach, 1080.0)
+        name = f"tube {r + 1} ({design.tubes[r].name}) against tube 1 ({design.tubes[0].name})"
+        if not overlaps or reach <= 0:
+            out.append(RuleResult("snap_free", True, f"{name}: no curved overlap or rotation to sweep", ("requirements", "snap_free")))
+            continue
+        snap_map = sweep_snaps(tubes, home_rho, np.radians(design.joints.home.alpha_deg), overlaps, r, 0,
+                               rho_max=high, max_deg=reach, step_deg=step_deg)
+        snapping = snap_map.snapping
+        if not snapping:
+            out.append(RuleResult("snap_free", True,
+                                  f"{name}: no snap for overlaps {overlaps[0]:.1f}-{overlaps[-1]:.1f} mm up to {reach:g} deg relative rotation",
+                                  ("requirements", "snap_free")))
+            continue
+        worst = max(snapping, key=lambda e: e.energy_released_mJ)
+        first = min(snapping, key=lambda e: e.snap_alpha_deg)
+        out.append(RuleResult(
+            "snap_free", False,
+            f"{name}: snaps in {len(snapping)} of {len(snap_map.entries)} swept overlaps; worst at l2 = {worst.l2_mm:.1f} mm "
+            f"(rho = {[round(x, 2) for x in worst.rho_mm]} mm) when the relative rotation reaches {worst.snap_alpha_deg:.1f} deg "
+            f"(limits allow {reach:g} deg), releasing {worst.energy_released_mJ:.1f} mJ with a {worst.tip_jump_mm:.1f} mm tip jump; "
+            f"earliest snap at {first.snap_alpha_deg:.1f} deg (l2 = {first.l2_mm:.1f} mm)",
+            ("requirements", "snap_free"),
+            worst={"l2_mm": worst.l2_mm, "rho_mm": worst.rho_mm, "snap_alpha_deg": worst.snap_alpha_deg,
+                   "energy_released_mJ": worst.energy_released_mJ, "tip_jump_mm": worst.tip_jump_mm},
+        ))
+    return out
+
+
+def all_rules(design: Design) -> list[RuleResult]:
+    return static_rules(design) + snap_rule(design)
 
 
 def static_rules(design: Design) -> list[RuleResult]:

@@ -7,6 +7,7 @@ from typing import Annotated, Optional
 import typer
 
 from .. import __version__
+from . import bifurcation as bifurcation_command
 from . import check as check_command
 from . import fk as fk_command
 
@@ -37,6 +38,7 @@ def root(
 
 app.command("fk")(fk_command.fk)
 app.command("check")(check_command.check)
+app.command("bifurcation")(bifurcation_command.bifurcation)
 
 
 def main() -> None:

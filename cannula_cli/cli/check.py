@@ -19,7 +19,8 @@ def check(
     Rules: tubes nest with at least [requirements] min_clearance_mm of diametral
     clearance; straightening each pre-curved section strains it by |k| od / 2,
     below the material's max_strain (nitinol default 8 %); translation limits
-    stay within 0 <= rho <= L. Exit 0 when all pass, 1 when a valid design
+    stay within 0 <= rho <= L; with [requirements] snap_free = true, no snap
+    within the joint limits (transmission model). Exit 0 when all pass, 1 when a valid design
     breaks a rule, 2 when a file is invalid. One line per problem,
     'file:line: message'.
     """

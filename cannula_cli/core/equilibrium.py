@@ -79,8 +79,18 @@ def smallest_eigenvalue(H: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(H)[..., 0]
 
 
+def _tube_scales(coupling: Coupling) -> np.ndarray:
+    """Each tube's own stiffness scale c_i + sum_b |A_ib| [N mm], shape (..., n).
+
+    Tolerances are relative to these, tube by tube: one very stiff tube must
+    not make the others' gradients look converged.
+    """
+    return coupling.c + np.sum(np.abs(coupling.A), axis=-1)
+
+
 def _stiffness_scale(coupling: Coupling) -> np.ndarray:
-    return np.max(coupling.c) + np.max(np.abs(coupling.A_pairs), axis=-1, initial=0.0)
+    """The softest tube's scale, shape (...): thresholds on Hessian eigenvalues use it."""
+    return np.min(_tube_scales(coupling), axis=-1)
 
 
 def newton_equilibria(
@@ -171,7 +181,7 @@ def descend_to_minimum(
         g, H = energy_gradient_and_hessian(psi, alpha, coupling)
         w, V = np.linalg.eigh(H)
         # close enough for Newton to finish the job
-        flat = np.max(np.abs(g), axis=-1) < 1e-7 * scale[:, 0]
+        flat = np.all(np.abs(g) < 1e-7 * _tube_scales(coupling), axis=-1)
         done = flat & (w[:, 0] > 1e-7 * scale[:, 0])
         result[active[done]] = psi[done]
         if done.any():
@@ -378,6 +388,7 @@ def follow_paths(
     psi_start: np.ndarray | None = None,
     max_step_rad: float = DEFAULT_MAX_STEP_RAD,
     max_step_mm: float = DEFAULT_MAX_STEP_MM,
+    progress=None,
 ) -> PathSolution:
     """Follow N paths through joint space by continuation (Sec. IV-B), vectorised.
 
@@ -391,6 +402,7 @@ def follow_paths(
         exact equilibrium) and is carried to the first waypoint.
     max_step_rad, max_step_mm : the largest continuation step; straight
         segments between waypoints are subdivided to respect both.
+    progress : optional callable taking the fraction of waypoints done.
 
     Returns
     -------
@@ -440,6 +452,8 @@ def follow_paths(
                 snaps.extend(found)
             psi = trial
         psi_out[k + 1] = psi
+        if progress is not None:
+            progress((k + 1) / (K - 1))
 
     coupling = coupling_at(tubes, rho_path)
     _, converged = newton_equilibria(psi_out, alpha_path, coupling, max_iter=3)

@@ -85,8 +85,8 @@ def test_every_returned_stable_equilibrium_is_a_local_minimum(case):
     coupling = coupling_at(tubes, rho)
     psi = sol.psi[-1]
     assert sol.stable[-1]
-    scale = np.max(tubes.c) + np.max(np.abs(coupling.A))
-    assert np.max(np.abs(energy_gradient(psi, alpha, coupling))) < 1e-8 * scale
+    scale = tubes.c + np.sum(np.abs(coupling.A), axis=-1)
+    assert np.all(np.abs(energy_gradient(psi, alpha, coupling)) < 1e-8 * scale)
     assert np.linalg.eigvalsh(energy_hessian(psi, coupling))[0] > 0
     for snap in sol.snaps:
         assert snap.energy_released > 0  # the robot only ever falls
@@ -99,5 +99,5 @@ def test_solve_from_any_guess_returns_a_local_minimum(case, guess):
     eq = solve_equilibrium(tubes, rho, alpha, np.array(guess[: tubes.n]))
     coupling = coupling_at(tubes, rho)
     assert eq.stable
-    scale = np.max(tubes.c) + np.max(np.abs(coupling.A))
-    assert np.max(np.abs(energy_gradient(eq.psi, alpha, coupling))) < 1e-8 * scale
+    scale = tubes.c + np.sum(np.abs(coupling.A), axis=-1)
+    assert np.all(np.abs(energy_gradient(eq.psi, alpha, coupling)) < 1e-8 * scale)

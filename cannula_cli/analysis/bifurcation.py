@@ -1,0 +1,295 @@
+"""Where a tube set snaps: continuation sweeps, the two-tube closed form, beta fits.
+
+A sweep holds every tube at its home translation except the rotated tube r,
+which is translated to give each requested curved overlap with tube a (the
+``against`` tube); then r is rotated relative to a from 0 up to ``max_deg``
+and back down, following the equilibrium the robot is in (``follow_paths``,
+never re-solving from scratch). A snap is the end of the branch the robot is
+on (eq. (8)); the map records, per overlap, the relative rotation at which it
+snaps going up and coming back down, the energy released and the tip jump.
+
+Overlap: the arc length over which tubes r and a are both pre-curved. The
+translation giving an overlap is found on the branch where tube r extends
+beyond tube a's curve (as in the paper, Sec. VI-C: shorter overlap = wire
+pushed out further).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq, least_squares
+from scipy.stats import t as student_t
+
+from ..core import two_tube
+from ..core.equilibrium import follow_paths
+from ..core.forward import tip_positions
+from ..core.joints import joint_space_violations
+from ..core.links import links_from_translations
+from ..core.tubes import TubeSet
+
+
+def curved_overlap(tubes: TubeSet, rho: np.ndarray, r: int, a: int) -> np.ndarray:
+    """Arc length over which tubes r and a (0-based) are both pre-curved [mm]; shape (...)."""
+    links = links_from_translations(tubes, rho)
+    both = (links.k[..., r, :] != 0) & (links.k[..., a, :] != 0) & links.present[..., r, :] & links.present[..., a, :]
+    return np.sum(np.where(both, links.ell, 0.0), axis=-1)
+
+
+def rho_for_overlaps(tubes: TubeSet, home_rho, r: int, a: int, overlaps_mm, rho_max: float) -> list[np.ndarray | None]:
+    """Translations (n,) giving each overlap by moving tube r only; None where out of reach.
+
+    The overlap is piecewise linear in rho_r; on the extending branch (past the
+    far end of its plateau) it falls as tube r is pushed out.
+    """
+    home_rho = np.asarray(home_rho, dtype=float)
+    grid = np.linspace(0.0, rho_max, 2001)
+    rho_grid = np.repeat(home_rho[None], grid.size, axis=0)
+    rho_grid[:, r] = grid
+    values = curved_overlap(tubes, rho_grid, r, a)
+    peak = int(np.flatnonzero(values >= values.max() - 1e-9)[-1])
+    x, v = grid[peak:], values[peak:]
+
+    def overlap_at(q):
+        rho = home_rho.copy()
+        rho[r] = q
+        return float(curved_overlap(tubes, rho, r, a))
+
+    out = []
+    for overlap in overlaps_mm:
+        if not v[-1] - 1e-9 <= overlap <= v[0] + 1e-9:
+            out.append(None)
+            continue
+        hi = int(np.flatnonzero(v <= overlap + 1e-12)[0]) if np.any(v <= overlap + 1e-12) else len(v) - 1
+        if hi == 0 and x.size > 1:
+            # the full overlap: the far end of the plateau, found by bisection
+            lo_q, hi_q = x[0], x[1]
+            for _ in range(60):
+                mid = 0.5 * (lo_q + hi_q)
+                lo_q, hi_q = (mid, hi_q) if overlap_at(mid) >= overlap - 1e-12 else (lo_q, mid)
+            solution = lo_q
+        elif abs(v[hi] - overlap) < 1e-12:
+            solution = x[hi]
+        else:
+            solution = brentq(lambda q: overlap_at(q) - overlap, x[hi - 1], x[hi], xtol=1e-10)
+        rho = home_rho.copy()
+        rho[r] = solution
+        out.append(rho)
+    return out
+
+
+def overlaps_between(tubes: TubeSet, home_rho, r: int, a: int, rho_low: float, rho_high: float, step_mm: float = 1.0) -> list[float]:
+    """Curved overlaps reachable by translating tube r over [rho_low, rho_high], every ``step_mm``."""
+    home = np.asarray(home_rho, dtype=float)
+    rho = np.repeat(home[None], 201, axis=0)
+    rho[:, r] = np.linspace(rho_low, rho_high, 201)
+    values = curved_overlap(tubes, rho, r, a)
+    start, stop = max(np.ceil(values.min()), 1.0), np.floor(values.max())
+    if stop < start:
+        return []
+    return list(np.linspace(start, stop, int(round((stop - start) / step_mm)) + 1))
+
+
+@dataclass(frozen=True)
+class ClosedForm:
+    """The two-tube closed form (Sec. V-A), in core units (1/mm)."""
+
+    b1: float
+    b2: float
+    beta: float
+    critical_overlap_mm: float
+
+    def snap_deg(self, l2_mm):
+        return np.degrees(two_tube.snap_relative_angle(l2_mm, self.beta))
+
+
+def closed_form_for(tubes: TubeSet) -> ClosedForm | None:
+    """b1, b2, beta from the design if it is the paper's case: 2 tubes, one curved section each."""
+    if tubes.n != 2:
+        return None
+    curvatures = [[k for k in t.section_curvatures if k != 0] for t in tubes.tubes]
+    if any(len(k) != 1 for k in curvatures):
+        return None
+    c1, c2 = tubes.c
+    K1, K2 = tubes.K
+    c3 = two_tube.c3_from_stiffness(K1, K2, curvatures[0][0], curvatures[1][0])
+    b1, b2 = two_tube.b_parameters(c1, c2, c3)
+    beta = two_tube.beta_from_b(b1, b2)
+    return ClosedForm(b1, b2, beta, float(two_tube.critical_overlap(beta)))
+
+
+@dataclass
+class SnapEntry:
+    l2_mm: float
+    rho_mm: list
+    snap_alpha_deg: float  # relative rotation at the snap going up (NaN: none)
+    return_alpha_deg: float  # relative rotation at the snap coming back down
+    energy_released_mJ: float
+    tip_jump_mm: float
+    return_energy_released_mJ: float
+    return_tip_jump_mm: float
+
+
+@dataclass
+class SnapMap:
+    rotate: int  # 0-based
+    against: int
+    max_deg: float
+    step_deg: float
+    entries: list[SnapEntry]
+    closed_form: ClosedForm | None
+    relative_deg: np.ndarray = field(repr=False)  # (K,) relative rotation at each waypoint
+    psi: np.ndarray = field(repr=False)  # (K, N, n) along the up-and-down sweep
+    tips: np.ndarray = field(repr=False)  # (K, N, 3)
+    skipped: list = field(default_factory=list)  # (l2, reason)
+    rho: np.ndarray = field(default=None, repr=False)  # (N, n) translation of each swept overlap
+
+    @property
+    def snapping(self) -> list[SnapEntry]:
+        return [e for e in self.entries if not np.isnan(e.snap_alpha_deg)]
+
+    @property
+    def numerical_critical_overlap_mm(self) -> float:
+        """The shortest swept overlap that snapped (NaN if none did)."""
+        snapped = [e.l2_mm for e in self.snapping]
+        return min(snapped) if snapped else float("nan")
+
+
+def sweep_snaps(
+    tubes: TubeSet,
+    home_rho,
+    home_alpha_rad,
+    overlaps_mm,
+    rotate: int,
+    against: int,
+    rho_max: float,
+    max_deg: float = 360.0,
+    step_deg: float = 1.0,
+    progress=None,
+) -> SnapMap:
+    """Snap map over curved overlaps by continuation up to ``max_deg`` and back (vectorised)."""
+    home_rho = np.asarray(home_rho, dtype=float)
+    rhos, kept, skipped = [], [], []
+    overlaps_mm = [float(x) for x in overlaps_mm]
+    for l2, rho in zip(overlaps_mm, rho_for_overlaps(tubes, home_rho, rotate, against, overlaps_mm, rho_max)):
+        if rho is None:
+            skipped.append((float(l2), "overlap not reachable by translating the rotated tube"))
+            continue
+        violations = joint_space_violations(tubes, rho)
+        if violations:
+            skipped.append((float(l2), f"tube {violations[0][0] + 1}: {violations[0][1]}"))
+            continue
+        rhos.append(rho)
+        kept.append(float(l2))
+    steps = int(round(max_deg / step_deg))
+    up = np.linspace(0.0, max_deg, steps + 1)
+    relative = np.concatenate([up, up[-2::-1]])
+    N, K = len(kept), len(relative)
+    alpha_start = np.asarray(home_alpha_rad, dtype=float).copy()
+    alpha_start[rotate] = alpha_start[against]
+    if N == 0:
+        return SnapMap(rotate, against, max_deg, step_deg, [], closed_form_for(tubes), relative,
+                       np.zeros((K, 0, tubes.n)), np.zeros((K, 0, 3)), skipped)
+    rho_path = np.broadcast_to(np.array(rhos), (K, N, tubes.n))
+    alpha_path = np.broadcast_to(alpha_start, (K, N, tubes.n)).copy()
+    alpha_path[:, :, rotate] += np.radians(relative)[:, None]
+    solution = follow_paths(tubes, rho_path, alpha_path, psi_start=np.broadcast_to(alpha_start, (N, tubes.n)), progress=progress)
+    tips = tip_positions(tubes, rho_path.reshape(-1, tubes.n), solution.psi.reshape(-1, tubes.n)).reshape(K, N, 3)
+    entries = []
+    for p, (l2, rho) in enumerate(zip(kept, rhos)):
+        mine = [s for s in solution.snaps if s.path_index == p]
+        ups = [s for s in mine if s.segment < steps]
+        downs = [s for s in mine if s.segment >= steps]
+        entries.append(SnapEntry(
+            l2_mm=l2, rho_mm=rho.tolist(),
+            snap_alpha_deg=_relative_deg(ups[0], rotate, against) if ups else float("nan"),
+            return_alpha_deg=_relative_deg(downs[0], rotate, against) if downs else float("nan"),
+            energy_released_mJ=ups[0].energy_released if ups else 0.0,
+            tip_jump_mm=_tip_jump(tubes, ups[0]) if ups else 0.0,
+            return_energy_released_mJ=downs[0].energy_released if downs else 0.0,
+            return_tip_jump_mm=_tip_jump(tubes, downs[0]) if downs else 0.0,
+        ))
+    return SnapMap(rotate, against, max_deg, step_deg, entries, closed_form_for(tubes), relative, solution.psi, tips,
+                   skipped, np.array(rhos))
+
+
+def _relative_deg(snap, rotate, against) -> float:
+    return float(np.degrees(snap.alpha[rotate] - snap.alpha[against]))
+
+
+def _tip_jump(tubes, snap) -> float:
+    before = tip_positions(tubes, snap.rho[None], snap.psi_before[None])[0]
+    after = tip_positions(tubes, snap.rho[None], snap.psi_after[None])[0]
+    return float(np.linalg.norm(after - before))
+
+
+@dataclass(frozen=True)
+class BetaFit:
+    """Least-squares fit of beta to observed snap angles (the paper's nlinfit, Sec. VI-C)."""
+
+    beta_per_m: float
+    ci95_per_m: float
+    residuals_deg: np.ndarray
+    l2_mm: np.ndarray
+    observed_deg: np.ndarray
+    critical_overlap_mm: float
+    rms_deg: float
+
+
+def fit_beta(l2_mm, alpha2_snap_deg, alpha1_deg=None, beta0_per_m: float = -40.0) -> BetaFit:
+    """Fit beta in the corrected eq. (11): alpha2 - alpha1 = sqrt((l2 beta)^2 - 1) + arccos(1/(l2 beta)).
+
+    The 95 % interval is Student's t times the standard error from the
+    Jacobian at the optimum, as nlinfit/nlparci compute it.
+    """
+    l2 = np.asarray(l2_mm, dtype=float)
+    observed = np.asarray(alpha2_snap_deg, dtype=float)
+    offset = np.zeros_like(l2) if alpha1_deg is None else np.asarray(alpha1_deg, dtype=float)
+    target = np.radians(observed - offset)
+
+    def residual(x):
+        beta = x[0] * 1e-3
+        # outside the closed form's domain the prediction is the 180 deg limit
+        predicted = np.where(np.abs(l2 * beta) >= 1, two_tube.snap_relative_angle(np.maximum(l2, 1e-9), beta), np.pi)
+        return predicted - target
+
+    # start where every point has a snap, so the residual is smooth
+    start = min(beta0_per_m, -1000.0 / l2.min() * 1.01)
+    fit = least_squares(residual, [start], bounds=([-1e4], [-1000.0 / l2.max()]))
+    dof = max(len(l2) - 1, 1)
+    sigma2 = float(np.sum(fit.fun**2)) / dof
+    se = np.sqrt(sigma2 / float(np.sum(fit.jac**2)))
+    beta = float(fit.x[0])
+    return BetaFit(
+        beta_per_m=beta,
+        ci95_per_m=float(student_t.ppf(0.975, dof) * se),
+        residuals_deg=np.degrees(fit.fun),
+        l2_mm=l2,
+        observed_deg=observed,
+        critical_overlap_mm=float(two_tube.critical_overlap(beta * 1e-3)),
+        rms_deg=float(np.degrees(np.sqrt(np.mean(fit.fun**2)))),
+    )
+
+
+def critical_points(tubes: TubeSet, rho, alpha, starts: int = 12) -> list[tuple[np.ndarray, int]]:
+    """Critical points of eq. (3) near the robot's angles: (psi, number of negative Hessian eigenvalues).
+
+    Newton from a grid of starts about psi = alpha; used to mark saddles on
+    energy landscapes (Fig. 5, Fig. 6).
+    """
+    from ..core.energy import energy_gradient_and_hessian
+    from ..core.equilibrium import coupling_at, newton_equilibria
+
+    coupling = coupling_at(tubes, np.asarray(rho, dtype=float))
+    offsets = np.linspace(-np.pi, np.pi, starts, endpoint=False)
+    grids = np.meshgrid(*([offsets] * tubes.n), indexing="ij")
+    guesses = np.asarray(alpha)[None, :] + np.stack([g.ravel() for g in grids], axis=-1)
+    psi, ok = newton_equilibria(guesses, np.broadcast_to(alpha, guesses.shape), coupling)
+    _, H = energy_gradient_and_hessian(psi, np.broadcast_to(alpha, psi.shape), coupling)
+    negatives = np.sum(np.linalg.eigvalsh(H) < 0, axis=-1)
+    found: list[tuple[np.ndarray, int]] = []
+    for p, good, neg in zip(psi, ok, negatives):
+        if good and not any(np.max(np.abs(p - q)) < 1e-6 for q, _ in found):
+            found.append((p, int(neg)))
+    return found

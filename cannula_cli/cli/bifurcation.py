@@ -1,0 +1,187 @@
+"""``cannula bifurcation``: where a tube set snaps, and beta fitted to observed snaps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
+
+
+def bifurcation(
+    design: DesignArg,
+    sweep: Annotated[bool, typer.Option("--sweep", help="Sweep rotations over a range of curved overlaps and map the snaps.")] = False,
+    fit: Annotated[Optional[Path], typer.Option("--fit", help="Fit beta to observed snaps (CSV: l2_mm, alpha2_snap_deg, optional rho1_mm, rho2_mm, alpha1_deg).")] = None,
+    overlap: Annotated[Optional[str], typer.Option("--overlap", help="Curved overlaps START:STOP:STEP [mm], inclusive. Default: what the rotated tube's translation limits give, in 1 mm steps.")] = None,
+    rotate: Annotated[Optional[int], typer.Option("--rotate", help="Tube rotated (1 = outermost). Default: the innermost.")] = None,
+    against: Annotated[int, typer.Option("--against", help="Tube it is rotated against (held at its home rotation).")] = 1,
+    step_deg: Annotated[float, typer.Option("--step", help="Rotation step of the sweep [deg].")] = 1.0,
+    max_deg: Annotated[float, typer.Option("--max-angle", help="Largest relative rotation of the sweep [deg]; it goes up to it and back to 0.")] = 360.0,
+    landscapes: Annotated[str, typer.Option("--landscapes", help="Relative rotations [deg] at which the report draws energy landscapes.")] = "120,160,180,240",
+    model: ModelOption = None,
+    json_out: JsonFlag = False,
+    report: ReportFlag = False,
+    reports_dir: ReportsDirOption = Path("reports"),
+) -> None:
+    """Snapping (Sec. V-A): the input rotation at which the wound-up equilibrium disappears.
+
+    --sweep rotates one tube relative to another from 0 up to --max-angle and
+    back down, for each curved overlap, following the equilibrium the robot
+    sits in by continuation (never re-solving from scratch), and records each
+    snap: its angle going up and coming back (hysteresis), the energy released
+    [mJ] and the tip jump [mm]. For two tubes the corrected closed form (eq.
+    11) and the critical overlap -1/beta are shown beside it. --fit fits beta
+    [1/m] to observed snap angles with a 95 % interval.
+    """
+    with user_errors():
+        _run(design, sweep, fit, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir)
+
+
+def parse_range(text: str, source: str) -> list[float]:
+    from ..specs.errors import Problem, SpecError
+
+    parts = text.split(":")
+    try:
+        start, stop, step = (float(p) for p in parts)
+    except ValueError:
+        raise SpecError(source, [Problem("--overlap", f"{text!r} is not START:STOP:STEP in mm, e.g. 20:90:1")]) from None
+    if step <= 0 or stop < start or start <= 0:
+        raise SpecError(source, [Problem("--overlap", f"{text!r}: expected 0 < START <= STOP and STEP > 0")])
+    count = int(round((stop - start) / step)) + 1
+    if count > 2000:
+        raise SpecError(source, [Problem("--overlap", f"{text!r} asks for {count} overlaps; at most 2000")])
+    return [start + i * step for i in range(count)]
+
+
+def default_overlaps(design, tubes, r, a) -> list[float]:
+    from ..analysis.bifurcation import overlaps_between
+
+    limits = design.joints.limits.rho_mm
+    low, high = limits[r] if limits else (0.0, design.tubes[r].transmission_mm)
+    return overlaps_between(tubes, design.joints.home.rho_mm, r, a, low, high)
+
+
+def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir):
+    import numpy as np
+
+    from ..analysis.bifurcation import fit_beta, sweep_snaps
+    from ..reports.bifurcation import fit_payload, snap_map_payload, write_bifurcation_report
+    from ..specs.errors import Problem, SpecError
+    from ..specs.loading import load_design
+    from ..specs.observations import read_snap_observations
+    from ..specs.paths import parse_number_list
+
+    source = str(design_path)
+    design = load_design(design_path)
+    n = len(design.tubes)
+    mechanics = resolve_model(model, design, source)
+    if mechanics == "rigid":
+        raise SpecError(source, [Problem("--model", "the rigid (torsionless) model never snaps: tube angles equal the inputs (Sec. VI-E); use --model transmission")])
+    if not sweep and fit_path is None:
+        raise SpecError(source, [Problem("options", "give --sweep, --fit observed.csv, or both")])
+    r = (rotate if rotate is not None else n) - 1
+    a = against - 1
+    for name, value in (("--rotate", r), ("--against", a)):
+        if not 0 <= value < n:
+            raise SpecError(source, [Problem(name, f"{value + 1} is not a tube of this design; expected 1..{n}")])
+    if r == a:
+        raise SpecError(source, [Problem("--rotate", f"tube {r + 1} cannot be rotated against itself")])
+    if not 0 < step_deg <= 10:
+        raise SpecError(source, [Problem("--step", f"{step_deg:g} deg: expected a step in (0, 10] deg")])
+    if not 0 < max_deg <= 1080:
+        raise SpecError(source, [Problem("--max-angle", f"{max_deg:g} deg: expected (0, 1080] deg")])
+    landscape_degs = parse_number_list(landscapes, "--landscapes", len(landscapes.split(",")), source)
+    tubes = design.to_core()
+
+    payload: dict = {"design": design.name, "mechanics": mechanics}
+    snap_map = None
+    if sweep:
+        overlaps = parse_range(overlap, source) if overlap else default_overlaps(design, tubes, r, a)
+        limits = design.joints.limits.rho_mm
+        rho_max = limits[r][1] if limits else design.tubes[r].transmission_mm
+        home_alpha = np.radians(design.joints.home.alpha_deg)
+        from rich.progress import Progress
+
+        with Progress(console=console_stderr(), transient=True, disable=json_out) as bar:
+            task = bar.add_task(f"sweeping {len(overlaps)} overlaps", total=1.0)
+            snap_map = sweep_snaps(tubes, design.joints.home.rho_mm, home_alpha, overlaps, r, a,
+                                   rho_max=design.tubes[r].transmission_mm if overlap else rho_max,
+                                   max_deg=max_deg, step_deg=step_deg,
+                                   progress=lambda f: bar.update(task, completed=f))
+        payload.update(snap_map_payload(design, snap_map))
+    fit = None
+    fit_info = None
+    if fit_path is not None:
+        if n != 2:
+            raise SpecError(source, [Problem("--fit", f"the closed form (eq. 11) is for 2 tubes; this design has {n}")])
+        observations = read_snap_observations(fit_path)
+        fit = fit_beta(observations.l2_mm, observations.alpha2_snap_deg, observations.alpha1_deg)
+        fit_info = fit_payload(fit, expected_beta_range(design))
+        payload["fit"] = fit_info
+    report_path = None
+    if report:
+        report_path = write_bifurcation_report(design, snap_map, payload, fit, fit_info, reports_dir, landscape_degs)
+    if json_out:
+        emit_json(payload)
+        return
+    _print_human(payload, report_path)
+
+
+def expected_beta_range(design):
+    """First-order beta range from the design's tolerances, if the tolerance analysis applies."""
+    try:
+        from ..analysis.tolerance import propagate_linear, quantities_from_design
+    except ImportError:  # pragma: no cover
+        return None
+    quantities = quantities_from_design(design)
+    if quantities is None:
+        return None
+    result = propagate_linear(quantities)
+    beta = result.parameter("beta_per_m")
+    return beta.low, beta.high
+
+
+def console_stderr():
+    from rich.console import Console
+
+    return Console(stderr=True)
+
+
+def _print_human(payload, report_path):
+    from rich.markup import escape
+    from rich.table import Table
+
+    out = console()
+    if "map" in payload:
+        out.print(f"[bold]{payload['design']}[/bold]: {payload['rotate']} rotated against {payload['against']}, 0 -> {payload['max_relative_deg']:g} -> 0 deg")
+        if payload["beta_per_m"] is not None:
+            out.print(f"closed form: b1 = {payload['b1_per_m']:.3f} 1/m, b2 = {payload['b2']:.3f}, beta = {payload['beta_per_m']:.3f} 1/m; "
+                      f"critical overlap {payload['critical_overlap_mm']:.2f} mm")
+        out.print(f"shortest swept overlap that snapped: {payload['shortest_snapping_overlap_mm']} mm")
+        t = Table(title="Snap map")
+        for col in ("l2 [mm]", "snap up [deg]", "closed form [deg]", "return [deg]", "released [mJ]", "tip jump [mm]"):
+            t.add_column(escape(col), justify="right")
+        fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+        for e in payload["map"]:
+            t.add_row(f"{e['l2_mm']:.1f}", fmt(e["snap_alpha_deg"]), fmt(e["closed_form_snap_alpha_deg"]), fmt(e["return_alpha_deg"]),
+                      f"{e['energy_released_mJ']:.2f}", f"{e['tip_jump_mm']:.2f}")
+        out.print(t)
+        for s in payload["skipped"]:
+            out.print(f"skipped l2 = {s['l2_mm']:g} mm: {s['reason']}")
+    if "fit" in payload:
+        f = payload["fit"]
+        out.print(f"fitted beta = {f['beta_per_m']:.2f} +- {f['ci95_per_m']:.2f} 1/m (95 %), critical overlap {f['critical_overlap_mm']:.2f} mm, "
+                  f"RMS residual {f['rms_residual_deg']:.2f} deg")
+        t = Table(title="Residuals")
+        for col in ("l2 [mm]", "observed [deg]", "residual [deg]"):
+            t.add_column(escape(col), justify="right")
+        for p in f["points"]:
+            t.add_row(f"{p['l2_mm']:.1f}", f"{p['observed_deg']:.1f}", f"{p['residual_deg']:+.2f}")
+        out.print(t)
+        if "expected_range_per_m" in f:
+            low, high = f["expected_range_per_m"]
+            out.print(f"tolerances predict beta in [{low:.2f}, {high:.2f}] 1/m: fit {'inside' if f['inside_expected_range'] else 'OUTSIDE'} it")
+    if report_path is not None:
+        out.print(f"report written to {report_path}")

@@ -1,0 +1,264 @@
+"""Snap maps, energy landscapes, hysteresis and beta fits: JSON, figures, markdown."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.bifurcation import BetaFit, SnapMap, critical_points
+from ..core.energy import energy
+from ..core.equilibrium import coupling_at
+from .figures import _save, plt
+from .markdown import report_dir, table, write_report
+
+
+def _num(x):
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
+
+
+def snap_map_payload(design, snap_map: SnapMap) -> dict:
+    cf = snap_map.closed_form
+    entries = []
+    for e in snap_map.entries:
+        entries.append({
+            "l2_mm": e.l2_mm,
+            "rho_mm": e.rho_mm,
+            "snap_alpha_deg": _num(e.snap_alpha_deg),
+            "return_alpha_deg": _num(e.return_alpha_deg),
+            "energy_released_mJ": e.energy_released_mJ,
+            "tip_jump_mm": e.tip_jump_mm,
+            "return_energy_released_mJ": e.return_energy_released_mJ,
+            "return_tip_jump_mm": e.return_tip_jump_mm,
+            "closed_form_snap_alpha_deg": _num(float(cf.snap_deg(e.l2_mm))) if cf else None,
+        })
+    names = [t.name for t in design.tubes]
+    return {
+        "design": design.name,
+        "rotate": f"tube {snap_map.rotate + 1} ({names[snap_map.rotate]})",
+        "against": f"tube {snap_map.against + 1} ({names[snap_map.against]})",
+        "max_relative_deg": snap_map.max_deg,
+        "step_deg": snap_map.step_deg,
+        "beta_per_m": 1000 * cf.beta if cf else None,
+        "b1_per_m": 1000 * cf.b1 if cf else None,
+        "b2": cf.b2 if cf else None,
+        "critical_overlap_mm": cf.critical_overlap_mm if cf else _num(snap_map.numerical_critical_overlap_mm),
+        "critical_overlap_source": "closed form, -1/beta" if cf else "shortest swept overlap that snapped",
+        "shortest_snapping_overlap_mm": _num(snap_map.numerical_critical_overlap_mm),
+        "map": entries,
+        "skipped": [{"l2_mm": l2, "reason": why} for l2, why in snap_map.skipped],
+    }
+
+
+def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    l2 = np.array([e.l2_mm for e in snap_map.entries])
+    up = np.array([e.snap_alpha_deg for e in snap_map.entries])
+    down = np.array([e.return_alpha_deg for e in snap_map.entries])
+    ax.plot(l2, up, "o", ms=4, color="#d62728", label="snap, rotating up (continuation)")
+    ax.plot(l2, down, "s", ms=4, color="#1f77b4", label="return snap, rotating back down")
+    cf = snap_map.closed_form
+    if cf is not None and l2.size:
+        fine = np.linspace(l2.min(), l2.max(), 400)
+        ax.plot(fine, cf.snap_deg(fine), "-", color="k", lw=1, label=f"closed form, corrected eq. (11), beta = {1000 * cf.beta:.2f} 1/m")
+        ax.plot(fine, 360 - cf.snap_deg(fine), "--", color="k", lw=1, label="closed form, 360 deg minus it")
+        ax.axvline(cf.critical_overlap_mm, color="grey", ls=":", label=f"critical overlap {cf.critical_overlap_mm:.1f} mm")
+    if fit is not None:
+        ax.plot(fit.l2_mm, fit.observed_deg, "k^", label="observed snaps")
+    ax.axhline(180, color="grey", lw=0.5)
+    names = [t.name for t in design.tubes]
+    ax.set_xlabel(f"curved overlap l2 of tube {snap_map.rotate + 1} and tube {snap_map.against + 1} [mm]")
+    ax.set_ylabel(f"relative rotation alpha{snap_map.rotate + 1} - alpha{snap_map.against + 1} at the snap [deg]")
+    ax.set_title(f"{design.name}: where {names[snap_map.rotate]} snaps against {names[snap_map.against]}")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    return _save(fig, path)
+
+
+def landscape_index(snap_map: SnapMap) -> int:
+    """The overlap shown in landscapes and loops: the longest that snaps (else the longest)."""
+    snapping = [i for i, e in enumerate(snap_map.entries) if not np.isnan(e.snap_alpha_deg)]
+    candidates = snapping or list(range(len(snap_map.entries)))
+    return max(candidates, key=lambda i: snap_map.entries[i].l2_mm)
+
+
+def plot_landscapes(design, snap_map: SnapMap, relative_degs, path) -> Path:
+    """Energy over (psi_against, psi_rotate) at chosen relative rotations (Fig. 5), rotating up."""
+    tubes = design.to_core()
+    p = landscape_index(snap_map)
+    entry = snap_map.entries[p]
+    rho = np.array(entry.rho_mm)
+    r, a = snap_map.rotate, snap_map.against
+    steps = int(round(snap_map.max_deg / snap_map.step_deg))
+    cols = len(relative_degs)
+    fig, axes = plt.subplots(1, cols, figsize=(4.2 * cols, 4.4), squeeze=False)
+    coupling = coupling_at(tubes, rho)
+    for ax, rel in zip(axes[0], relative_degs):
+        k = int(np.argmin(np.abs(snap_map.relative_deg[: steps + 1] - rel)))
+        psi_eq = snap_map.psi[k, p]
+        alpha = psi_eq.copy()
+        alpha_full = np.zeros(tubes.n)
+        alpha_full[a] = 0.0
+        alpha_full[r] = np.radians(snap_map.relative_deg[k])
+        # tubes other than the pair sit at their home rotation
+        alpha = alpha_full
+        ga = np.linspace(psi_eq[a] - np.pi, psi_eq[a] + np.pi, 121)
+        gr = np.linspace(psi_eq[r] - 1.5 * np.pi, psi_eq[r] + 1.5 * np.pi, 161)
+        A, R = np.meshgrid(ga, gr, indexing="xy")
+        grid = np.broadcast_to(psi_eq, A.shape + (tubes.n,)).copy()
+        grid[..., a], grid[..., r] = A, R
+        U = energy(grid, alpha, coupling)
+        cs = ax.contourf(np.degrees(A), np.degrees(R), U, levels=30, cmap="viridis")
+        ax.contour(np.degrees(A), np.degrees(R), U, levels=30, colors="k", linewidths=0.2)
+        ax.plot(np.degrees(psi_eq[a]), np.degrees(psi_eq[r]), "r*", ms=14, label="robot (continuation)")
+        for q, negatives in critical_points(tubes, rho, alpha):
+            inside = ga[0] <= q[a] <= ga[-1] and gr[0] <= q[r] <= gr[-1]
+            if not inside:
+                continue
+            if negatives == 1:
+                ax.plot(np.degrees(q[a]), np.degrees(q[r]), "wX", ms=9, mec="k", label="saddle")
+            elif negatives == 0 and np.max(np.abs(q - psi_eq)) > 1e-4:
+                ax.plot(np.degrees(q[a]), np.degrees(q[r]), "wo", ms=7, mec="k", label="other minimum")
+        handles, labels = ax.get_legend_handles_labels()
+        unique = dict(zip(labels, handles))
+        ax.legend(unique.values(), unique.keys(), fontsize=7, loc="lower right")
+        ax.set_xlabel(f"psi{a + 1} [deg]")
+        ax.set_ylabel(f"psi{r + 1} [deg]")
+        ax.set_title(f"alpha{r + 1} - alpha{a + 1} = {snap_map.relative_deg[k]:.0f} deg")
+        fig.colorbar(cs, ax=ax, label="energy, eq. (3) [mJ]", shrink=0.8)
+    fig.suptitle(f"{design.name}: energy landscape at l2 = {entry.l2_mm:.1f} mm while rotating up")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_hysteresis(design, snap_map: SnapMap, path) -> Path:
+    p = landscape_index(snap_map)
+    entry = snap_map.entries[p]
+    r, a = snap_map.rotate, snap_map.against
+    steps = int(round(snap_map.max_deg / snap_map.step_deg))
+    rel = snap_map.relative_deg
+    twist = np.degrees(snap_map.psi[:, p, r] - snap_map.psi[:, p, a])
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.plot(rel[: steps + 1], twist[: steps + 1], "-", color="#d62728", label="rotating up")
+    ax.plot(rel[steps:], twist[steps:], "-", color="#1f77b4", label="rotating back down")
+    ax.plot(rel, rel, ":", color="grey", label="no wind-up (rigid model)")
+    for angle, colour, name in ((entry.snap_alpha_deg, "#d62728", "snap up"), (entry.return_alpha_deg, "#1f77b4", "snap down")):
+        if not np.isnan(angle):
+            ax.axvline(angle, color=colour, ls="--", lw=0.8, label=f"{name} at {angle:.1f} deg")
+    ax.set_xlabel(f"input relative rotation alpha{r + 1} - alpha{a + 1} [deg]")
+    ax.set_ylabel(f"relative tube angle psi{r + 1} - psi{a + 1} at the curves [deg]")
+    ax.set_title(f"{design.name}: hysteresis at l2 = {entry.l2_mm:.1f} mm")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def plot_tip_path(design, snap_map: SnapMap, path) -> Path:
+    p = landscape_index(snap_map)
+    entry = snap_map.entries[p]
+    steps = int(round(snap_map.max_deg / snap_map.step_deg))
+    tips = snap_map.tips[:, p]
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    ax.plot(tips[: steps + 1, 0], tips[: steps + 1, 1], "-", color="#d62728", label="tip, rotating up")
+    ax.plot(tips[steps:, 0], tips[steps:, 1], "-", color="#1f77b4", lw=1, label="tip, rotating back down")
+    for angle, part, colour, name in ((entry.snap_alpha_deg, slice(0, steps + 1), "#d62728", "up"), (entry.return_alpha_deg, slice(steps, None), "#1f77b4", "down")):
+        if np.isnan(angle):
+            continue
+        seg = tips[part]
+        jumps = np.linalg.norm(np.diff(seg, axis=0), axis=1)
+        j = int(np.argmax(jumps))
+        ax.annotate("", xy=seg[j + 1, :2], xytext=seg[j, :2], arrowprops=dict(arrowstyle="->", color=colour, lw=2))
+        ax.plot(*seg[j, :2], "o", color=colour, label=f"snap {name}: tip jumps {jumps[j]:.1f} mm")
+    ax.set_xlabel("tip x [mm]")
+    ax.set_ylabel("tip y [mm]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.set_title(f"{design.name}: tip path seen from above, l2 = {entry.l2_mm:.1f} mm")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def plot_beta_fit(design, fit: BetaFit, path) -> Path:
+    from ..core.two_tube import snap_relative_angle
+
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    fine = np.linspace(min(fit.l2_mm.min(), fit.critical_overlap_mm), fit.l2_mm.max() * 1.05, 400)
+    ax.plot(fit.l2_mm, fit.observed_deg, "ko", label="observed snaps")
+    ax.plot(fine, np.degrees(snap_relative_angle(fine, fit.beta_per_m * 1e-3)), "-", color="#d62728",
+            label=f"fit: beta = {fit.beta_per_m:.2f} +- {fit.ci95_per_m:.2f} 1/m (95 %)")
+    for b, style in ((fit.beta_per_m - fit.ci95_per_m, ":"), (fit.beta_per_m + fit.ci95_per_m, ":")):
+        ax.plot(fine, np.degrees(snap_relative_angle(fine, b * 1e-3)), style, color="#d62728", lw=0.8)
+    ax.axvline(fit.critical_overlap_mm, color="grey", ls="--", label=f"predicted critical overlap {fit.critical_overlap_mm:.1f} mm")
+    ax.set_xlabel("curved overlap l2 [mm]")
+    ax.set_ylabel("relative rotation at the snap [deg]")
+    ax.set_title(f"{design.name}: bifurcation parameter fitted to observed snaps")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def fit_payload(fit: BetaFit, expected=None) -> dict:
+    out = {
+        "beta_per_m": fit.beta_per_m,
+        "ci95_per_m": fit.ci95_per_m,
+        "ci95_low_per_m": fit.beta_per_m - fit.ci95_per_m,
+        "ci95_high_per_m": fit.beta_per_m + fit.ci95_per_m,
+        "critical_overlap_mm": fit.critical_overlap_mm,
+        "rms_residual_deg": fit.rms_deg,
+        "points": [
+            {"l2_mm": float(l), "observed_deg": float(o), "residual_deg": float(r)}
+            for l, o, r in zip(fit.l2_mm, fit.observed_deg, fit.residuals_deg)
+        ],
+    }
+    if expected is not None:
+        low, high = expected
+        out["expected_range_per_m"] = [low, high]
+        out["inside_expected_range"] = bool(low <= fit.beta_per_m <= high)
+    return out
+
+
+def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, landscapes_deg) -> Path:
+    folder = report_dir(root, design.name)
+    sections = []
+    if snap_map is not None:
+        plot_snap_map(design, snap_map, folder / "snap_map.png", fit)
+        cf = snap_map.closed_form
+        summary = (
+            f"Tube {snap_map.rotate + 1} rotated against tube {snap_map.against + 1} from 0 to {snap_map.max_deg:g} deg "
+            f"and back in {snap_map.step_deg:g} deg steps, following the equilibrium by continuation (transmission model).\n\n"
+        )
+        if cf is not None:
+            summary += (
+                f"Closed form (2 tubes): b1 = {1000 * cf.b1:.3f} 1/m, b2 = {cf.b2:.3f}, beta = {1000 * cf.beta:.3f} 1/m; "
+                f"no snap below l2 = {cf.critical_overlap_mm:.2f} mm. "
+            )
+        summary += f"Shortest swept overlap that snapped: {payload['shortest_snapping_overlap_mm']} mm."
+        rows = []
+        for e in payload["map"]:
+            fmt = lambda v, d=2: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
+            rows.append([f"{e['l2_mm']:.1f}", fmt(e["snap_alpha_deg"]), fmt(e["closed_form_snap_alpha_deg"]),
+                         fmt(e["return_alpha_deg"]), f"{e['energy_released_mJ']:.2f}", f"{e['tip_jump_mm']:.2f}"])
+        sections.append(("Snap map", summary + "\n\n![snap map](snap_map.png)\n\n" + table(
+            ["l2 [mm]", "snap up [deg]", "closed form [deg]", "return [deg]", "energy released [mJ]", "tip jump [mm]"], rows)))
+        if snap_map.entries:
+            plot_landscapes(design, snap_map, landscapes_deg, folder / "landscapes.png")
+            plot_hysteresis(design, snap_map, folder / "hysteresis.png")
+            plot_tip_path(design, snap_map, folder / "tip_path.png")
+            sections.append(("Energy landscapes (Fig. 5)", "![landscapes](landscapes.png)"))
+            sections.append(("Hysteresis", "![hysteresis](hysteresis.png)"))
+            sections.append(("Tip path and jump", "![tip path](tip_path.png)"))
+    if fit is not None:
+        plot_beta_fit(design, fit, folder / "beta_fit.png")
+        text = (
+            f"beta = {fit.beta_per_m:.2f} 1/m, 95 % interval +-{fit.ci95_per_m:.2f} 1/m (least squares on the corrected eq. (11), "
+            f"Student's t on the Jacobian's standard error, as nlinfit); predicted critical overlap {fit.critical_overlap_mm:.2f} mm; "
+            f"RMS residual {fit.rms_deg:.2f} deg."
+        )
+        if "expected_range_per_m" in fit_info:
+            low, high = fit_info["expected_range_per_m"]
+            where = "inside" if fit_info["inside_expected_range"] else "outside"
+            text += f"\n\nThe design's tolerances predict beta in [{low:.2f}, {high:.2f}] 1/m (first order, +-1 sigma): the fit is **{where}**."
+        rows = [[f"{p['l2_mm']:.1f}", f"{p['observed_deg']:.1f}", f"{p['residual_deg']:+.2f}"] for p in fit_info["points"]]
+        sections.append(("Fit of beta to observed snaps", text + "\n\n![fit](beta_fit.png)\n\n" + table(["l2 [mm]", "observed [deg]", "residual [deg]"], rows)))
+    return write_report(folder / "bifurcation.md", f"Snapping: {design.name}", sections)
