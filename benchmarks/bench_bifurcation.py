@@ -26,7 +26,7 @@ def main():
     three = load_design(ROOT / "designs/three_tube.toml")
     tubes3 = three.to_core()
     t = time.perf_counter()
-    m3 = sweep_snaps(tubes3, three.joints.home.rho_mm, [0.0, 0.0, 0.0], np.linspace(5.0, 40.0, 71), 2, 0, rho_max=140.0)
+    m3 = sweep_snaps(tubes3, three.joints.home.rho_mm, [0.0, 0.0, 0.0], np.linspace(5.0, 40.0, 71), 2, 1, rho_max=140.0)  # inner against middle
     elapsed = time.perf_counter() - t
     print(f"3-tube snap map, {len(m3.entries)} overlaps x 721 steps ({len(m3.snapping)} snap): {elapsed:.2f} s   target <= 20 s   {'ok' if elapsed <= 20 else 'MISS'}")
 

@@ -10,6 +10,7 @@ from .. import __version__
 from . import bifurcation as bifurcation_command
 from . import check as check_command
 from . import fk as fk_command
+from . import tolerance as tolerance_command
 
 app = typer.Typer(
     name="cannula",
@@ -39,6 +40,7 @@ def root(
 app.command("fk")(fk_command.fk)
 app.command("check")(check_command.check)
 app.command("bifurcation")(bifurcation_command.bifurcation)
+app.command("tolerance")(tolerance_command.tolerance)
 
 
 def main() -> None:

@@ -1,0 +1,296 @@
+"""Tolerance propagation (Sec. VI-B): eqs. (12)-(13), Monte Carlo, sensitivities.
+
+Quantities: every design value that carries a tolerance (Young's modulus and
+Poisson's ratio of each tube, od, id, transmission length L, and each
+section's length and curvature). Each tube's material values are independent
+quantities, as in the paper's propagation (E1 and E2 vary separately).
+
+Convention (the paper's footnote 1): a stated range is +-1 sigma about its
+middle, the middle being the nominal value ("equally-scaled variances"). The
+alternative ``distribution="uniform"`` reads the range as a uniform
+distribution, sigma = half-range / sqrt(3).
+
+Parameters, for two tubes (eq. 12 and Sec. VI-E): b1 [1/m], b2, beta =
+-b1 (b2 + 1) [1/m] and B = E1 I1 / (E2 I2). For n tubes, the generalisation:
+each tube's transmission stiffness c_i = G_i J_i / L_i [N mm/rad], and for each
+adjacent pair (i, i+1) the two-tube parameters of that pair taken alone
+(b1, b2, beta from their first curved sections, B = E_i I_i / (E_{i+1} I_{i+1})).
+
+Predictions (two tubes, single-section tubes): the critical overlap -1/beta
+[mm] and the snap angle at full overlap (the corrected eq. (11) at the design's
+``full_overlap`` configuration, else its home) [deg]. The tip spread at the
+design's configurations is propagated by Monte Carlo through the forward
+kinematics (``tip_spread``).
+
+First-order ranges are nominal +- sigma; Monte Carlo ranges are the 15.9th and
+84.1st percentiles, the same +-1 sigma band for a normal distribution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..core import two_tube
+from ..specs.design import Design, tolerance_interval
+
+
+@dataclass(frozen=True)
+class Quantity:
+    name: str  # e.g. "tube 1 (tube) E_GPa"
+    key: tuple  # (tube index, field, section index or None)
+    nominal: float
+    low: float
+    high: float
+    unit: str
+
+    def sigma(self, distribution: str = "paper") -> float:
+        half = 0.5 * (self.high - self.low)
+        return half / np.sqrt(3.0) if distribution == "uniform" else half
+
+
+@dataclass
+class Quantities:
+    design: Design
+    items: list[Quantity]
+    full_overlap_rho: np.ndarray
+
+    @property
+    def nominal(self) -> np.ndarray:
+        return np.array([q.nominal for q in self.items])
+
+
+def quantities_from_design(design: Design) -> Quantities | None:
+    """Every toleranced quantity of the design (None if nothing carries a tolerance)."""
+    items = []
+    for i, tube in enumerate(design.tubes):
+        label = f"tube {i + 1} ({tube.name})"
+        mat = tube.material
+        for name, nominal, tol, unit in (
+            ("E_GPa", mat.E_GPa, mat.tolerance.E_GPa, "GPa"),
+            ("poisson", mat.nu, mat.tolerance.poisson, "-"),
+            ("od_mm", tube.od_mm, tube.tolerance.od_mm, "mm"),
+            ("id_mm", tube.id_mm, tube.tolerance.id_mm, "mm"),
+            ("transmission_mm", tube.transmission_mm, tube.tolerance.transmission_mm, "mm"),
+        ):
+            if tol is not None:
+                low, high = tolerance_interval(tol, nominal)
+                items.append(Quantity(f"{label} {name}", (i, name, None), nominal, low, high, unit))
+        for q, section in enumerate(tube.sections):
+            for name, nominal, tol, unit in (
+                ("length_mm", section.length_mm, section.tolerance.length_mm, "mm"),
+                ("curvature_per_mm", section.curvature_per_mm, section.tolerance.curvature_per_mm, "1/mm"),
+            ):
+                if tol is not None:
+                    low, high = tolerance_interval(tol, nominal)
+                    items.append(Quantity(f"{label} section {q + 1} {name}", (i, name, q), nominal, low, high, unit))
+    if not items:
+        return None
+    configs = design.joints.configurations
+    rho = (configs["full_overlap"] if "full_overlap" in configs else design.joints.home).rho_mm
+    return Quantities(design, items, np.array(rho, dtype=float))
+
+
+def _tube_values(quantities: Quantities, x: np.ndarray) -> list[dict]:
+    """Per tube, each physical value as an array over samples (x: (..., Q))."""
+    design = quantities.design
+    shape = x.shape[:-1]
+    values = []
+    for tube in design.tubes:
+        values.append({
+            "E_GPa": np.full(shape, tube.material.E_GPa, dtype=x.dtype),
+            "poisson": np.full(shape, tube.material.nu, dtype=x.dtype),
+            "od_mm": np.full(shape, tube.od_mm, dtype=x.dtype),
+            "id_mm": np.full(shape, tube.id_mm, dtype=x.dtype),
+            "transmission_mm": np.full(shape, tube.transmission_mm, dtype=x.dtype),
+            "length_mm": [np.full(shape, s.length_mm, dtype=x.dtype) for s in tube.sections],
+            "curvature_per_mm": [np.full(shape, s.curvature_per_mm, dtype=x.dtype) for s in tube.sections],
+        })
+    for k, q in enumerate(quantities.items):
+        i, name, section = q.key
+        if section is None:
+            values[i][name] = x[..., k]
+        else:
+            values[i][name][section] = x[..., k]
+    return values
+
+
+def _first_curved(tube_values: dict, tube_spec) -> tuple[int, np.ndarray]:
+    for q, s in enumerate(tube_spec.sections):
+        if s.curvature_per_mm != 0:
+            return q, tube_values["curvature_per_mm"][q]
+    return 0, tube_values["curvature_per_mm"][0] * 0
+
+
+def _pair_parameters(v1, v2, k1, k2):
+    I1 = np.pi / 64 * (v1["od_mm"] ** 4 - v1["id_mm"] ** 4)
+    I2 = np.pi / 64 * (v2["od_mm"] ** 4 - v2["id_mm"] ** 4)
+    b1, b2 = two_tube.b_from_physical(v1["E_GPa"], v2["E_GPa"], I1, I2, v1["transmission_mm"], v2["transmission_mm"],
+                                      k1, k2, v1["poisson"], v2["poisson"])
+    B = v1["E_GPa"] * I1 / (v2["E_GPa"] * I2)
+    return 1000 * b1, b2, 1000 * two_tube.beta_from_b(b1, b2), B
+
+
+def parameters_from_quantities(quantities: Quantities, x: np.ndarray) -> dict[str, np.ndarray]:
+    """Model parameters and predictions from quantity values x (..., Q); works for complex x."""
+    design = quantities.design
+    values = _tube_values(quantities, x)
+    out: dict[str, np.ndarray] = {}
+    n = len(design.tubes)
+    for i, v in enumerate(values):
+        I = np.pi / 64 * (v["od_mm"] ** 4 - v["id_mm"] ** 4)
+        G = v["E_GPa"] * 1e3 / (2 * (1 + v["poisson"]))
+        out[f"c{i + 1}_Nmm_per_rad"] = G * 2 * I / v["transmission_mm"]
+    for i in range(n - 1):
+        q1, k1 = _first_curved(values[i], design.tubes[i])
+        q2, k2 = _first_curved(values[i + 1], design.tubes[i + 1])
+        b1, b2, beta, B = _pair_parameters(values[i], values[i + 1], k1, k2)
+        suffix = "" if n == 2 else f"_{i + 1}{i + 2}"
+        out[f"b1{suffix}_per_m"] = b1
+        out[f"b2{suffix}"] = b2
+        out[f"beta{suffix}_per_m"] = beta
+        out[f"B{suffix}"] = B
+    single_section = n == 2 and all(len(t.sections) == 1 for t in design.tubes)
+    if single_section:
+        beta = out["beta_per_m"] * 1e-3
+        out["critical_overlap_mm"] = -1.0 / beta
+        rho1, rho2 = quantities.full_overlap_rho
+        end1 = rho1 + values[0]["length_mm"][0]
+        end2 = rho2 + values[1]["length_mm"][0]
+        # the overlap of the curves; min/max chosen on real parts so complex steps pass through
+        l2 = np.where(np.real(end1) < np.real(end2), end1, end2) - max(rho1, rho2)
+        x_l = l2 * beta
+        out["snap_full_overlap_deg"] = (180.0 / np.pi) * (np.sqrt(x_l**2 - 1) + np.arccos(1 / x_l))
+    return out
+
+
+UNITS = {"b1": "1/m", "b2": "-", "beta": "1/m", "B": "-", "c": "N mm/rad", "critical": "mm", "snap": "deg"}
+
+
+@dataclass(frozen=True)
+class ParameterRange:
+    name: str
+    nominal: float
+    sigma: float
+    low: float
+    high: float
+    mc_low: float = float("nan")
+    mc_high: float = float("nan")
+    mc_mean: float = float("nan")
+
+
+@dataclass
+class Propagation:
+    quantities: Quantities
+    distribution: str
+    ranges: list[ParameterRange]
+    jacobian: np.ndarray  # (P, Q)
+    contributions: dict[str, dict[str, float]]  # parameter -> quantity -> share of variance
+    samples: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def parameter(self, name: str) -> ParameterRange:
+        return next(r for r in self.ranges if r.name == name)
+
+
+def jacobian(quantities: Quantities, x0: np.ndarray | None = None, step: float = 1e-30) -> tuple[list[str], np.ndarray, dict]:
+    """d parameter / d quantity by complex-step differentiation: exact to rounding, no step to tune."""
+    x0 = quantities.nominal if x0 is None else x0
+    Q = x0.size
+    perturbed = np.tile(x0.astype(complex), (Q, 1)) + 1j * step * np.eye(Q)
+    values = parameters_from_quantities(quantities, perturbed)
+    names = list(values)
+    J = np.array([np.imag(values[name]) / step for name in names])
+    nominal = {name: float(np.real(parameters_from_quantities(quantities, x0.astype(complex))[name])) for name in names}
+    return names, J, nominal
+
+
+def propagate_linear(quantities: Quantities, distribution: str = "paper") -> Propagation:
+    """First-order propagation, eq. (13): Omega_b = J Omega J^T with Omega = diag(sigma^2)."""
+    names, J, nominal = jacobian(quantities)
+    sigma = np.array([q.sigma(distribution) for q in quantities.items])
+    omega = np.diag(sigma**2)
+    covariance = J @ omega @ J.T
+    ranges, contributions = [], {}
+    for p, name in enumerate(names):
+        s = float(np.sqrt(covariance[p, p]))
+        ranges.append(ParameterRange(name, nominal[name], s, nominal[name] - s, nominal[name] + s))
+        shares = (J[p] * sigma) ** 2
+        total = shares.sum()
+        contributions[name] = {q.name: float(v / total) if total > 0 else 0.0 for q, v in zip(quantities.items, shares)}
+    return Propagation(quantities, distribution, ranges, J, contributions)
+
+
+def draw_samples(quantities: Quantities, count: int, seed: int, distribution: str = "paper") -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    nominal = quantities.nominal
+    if distribution == "uniform":
+        low = np.array([q.low for q in quantities.items])
+        high = np.array([q.high for q in quantities.items])
+        return rng.uniform(low, high, (count, nominal.size))
+    sigma = np.array([q.sigma(distribution) for q in quantities.items])
+    return nominal + sigma * rng.standard_normal((count, nominal.size))
+
+
+def propagate_monte_carlo(linear: Propagation, count: int, seed: int = 0) -> Propagation:
+    """Monte Carlo beside the linear result: the same band (15.9th-84.1st percentiles)."""
+    x = draw_samples(linear.quantities, count, seed, linear.distribution)
+    with np.errstate(invalid="ignore"):  # samples with no snap give NaN predictions; counted below
+        values = parameters_from_quantities(linear.quantities, x)
+    ranges = []
+    for r in linear.ranges:
+        v = np.real(values[r.name])
+        v = v[np.isfinite(v)]
+        lo, hi = np.percentile(v, [15.865, 84.135]) if v.size else (np.nan, np.nan)
+        ranges.append(replace(r, mc_low=float(lo), mc_high=float(hi), mc_mean=float(np.mean(v)) if v.size else np.nan))
+    return Propagation(linear.quantities, linear.distribution, ranges, linear.jacobian, linear.contributions,
+                       {k: np.real(v) for k, v in values.items()})
+
+
+def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str = "paper", mechanics: str = "transmission"):
+    """Tip position spread [mm] at each named configuration by Monte Carlo through the forward kinematics.
+
+    Returns {configuration: (nominal tip (3,), samples (count, 3))}. Samples
+    whose geometry leaves the reachable joint space are dropped and counted.
+    """
+    from ..core.forward import forward_kinematics
+    from ..core.joints import joint_space_violations
+
+    design = quantities.design
+    configs = {"home": design.joints.home, **design.joints.configurations}
+    configs = {name: c for k, (name, c) in enumerate(configs.items()) if c not in list(configs.values())[:k]}
+    x = draw_samples(quantities, count, seed, distribution)
+    home = design.joints.home
+    rho_path = {name: np.array([home.rho_mm, c.rho_mm]) for name, c in configs.items()}
+    alpha_path = {name: np.radians([home.alpha_deg, c.alpha_deg]) for name, c in configs.items()}
+    nominal_tubes = design.to_core()
+    out = {}
+    for name in configs:
+        fk = forward_kinematics(nominal_tubes, rho_path[name], alpha_path[name], mechanics)
+        out[name] = [fk.configurations[-1].T_tip[:3, 3], [], 0]
+    for sample in x:
+        tubes = _tubes_with_values(quantities, sample)
+        for name in configs:
+            if any(joint_space_violations(tubes, rho) for rho in rho_path[name]):
+                out[name][2] += 1
+                continue
+            fk = forward_kinematics(tubes, rho_path[name], alpha_path[name], mechanics)
+            out[name][1].append(fk.configurations[-1].T_tip[:3, 3])
+    return {name: (nominal, np.array(tips).reshape(-1, 3), dropped) for name, (nominal, tips, dropped) in out.items()}
+
+
+def _tubes_with_values(quantities: Quantities, x: np.ndarray):
+    from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
+
+    values = _tube_values(quantities, x)
+    tubes = []
+    for spec, v in zip(quantities.design.tubes, values):
+        E = float(v["E_GPa"]) * 1e3
+        if spec.material.G_GPa is not None and spec.material.poisson is None:
+            G = spec.material.G_GPa * 1e3
+        else:
+            G = shear_modulus_from_poisson(E, float(v["poisson"]))
+        tubes.append(Tube(float(v["od_mm"]), float(v["id_mm"]), E, G, float(v["transmission_mm"]),
+                          tuple(float(s) for s in v["length_mm"]), tuple(float(k) for k in v["curvature_per_mm"]), spec.name))
+    return TubeSet(tuple(tubes))
+

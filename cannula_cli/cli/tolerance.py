@@ -1,0 +1,75 @@
+"""``cannula tolerance``: error propagation from tolerances to parameters and predictions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
+
+
+def tolerance(
+    design: DesignArg,
+    samples: Annotated[int, typer.Option("--samples", help="Monte Carlo samples of the parameters (0: first order only).")] = 100_000,
+    tip_samples: Annotated[int, typer.Option("--tip-samples", help="Monte Carlo samples through the forward kinematics for the tip spread [mm] (0: skip).")] = 200,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed (results are reproducible).")] = 0,
+    distribution: Annotated[str, typer.Option("--distribution", help="'paper': a range is +-1 sigma about its middle (Sec. VI-B); 'uniform': a range is a uniform distribution.")] = "paper",
+    model: ModelOption = None,
+    json_out: JsonFlag = False,
+    report: ReportFlag = False,
+    reports_dir: ReportsDirOption = Path("reports"),
+) -> None:
+    """Propagate tolerances (eqs. 12-13) to b1 [1/m], b2, beta [1/m], B, the critical overlap [mm], the snap angle [deg] and the tip position [mm]."""
+    with user_errors():
+        _run(design, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir)
+
+
+def _run(design_path, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir):
+    from ..analysis.tolerance import propagate_linear, propagate_monte_carlo, quantities_from_design, tip_spread
+    from ..reports.tolerance import tolerance_payload, write_tolerance_report
+    from ..specs.errors import Problem, SpecError
+    from ..specs.loading import load_design
+
+    source = str(design_path)
+    design = load_design(design_path)
+    mechanics = resolve_model(model, design, source)
+    if distribution not in ("paper", "uniform"):
+        raise SpecError(source, [Problem("--distribution", f"{distribution!r}: expected 'paper' or 'uniform'")])
+    for name, value in (("--samples", samples), ("--tip-samples", tip_samples)):
+        if value < 0 or value > 10_000_000:
+            raise SpecError(source, [Problem(name, f"{value}: expected 0 to 10,000,000")])
+    quantities = quantities_from_design(design)
+    if quantities is None:
+        raise SpecError(source, [Problem("tolerance", "no quantity in the design carries a tolerance; add tolerance = {...} to tubes, materials or sections")])
+    result = propagate_linear(quantities, distribution)
+    if samples:
+        result = propagate_monte_carlo(result, samples, seed)
+    spread = tip_spread(quantities, tip_samples, seed, distribution, mechanics) if tip_samples else None
+    payload = tolerance_payload(design, result, spread)
+    report_path = write_tolerance_report(design, result, payload, reports_dir) if report else None
+    if json_out:
+        emit_json(payload)
+        return
+    from rich.markup import escape
+    from rich.table import Table
+
+    out = console()
+    out.print(f"[bold]{design.name}[/bold]: {len(quantities.items)} toleranced quantities; {payload['convention']}")
+    t = Table(title="Parameters (first order, eq. 13, and Monte Carlo)")
+    for col in ("parameter", "nominal", "sigma", "range (first order)", "range (Monte Carlo)", "dominant tolerance"):
+        t.add_column(escape(col), justify="left" if col in ("parameter", "dominant tolerance") else "right")
+    for r in result.ranges:
+        shares = result.contributions[r.name]
+        top = max(shares, key=shares.get)
+        mc = "-" if r.mc_low != r.mc_low else f"{r.mc_low:.4g} to {r.mc_high:.4g}"
+        t.add_row(r.name, f"{r.nominal:.4g}", f"{r.sigma:.3g}", f"{r.low:.4g} to {r.high:.4g}", mc, f"{top} ({100 * shares[top]:.0f} %)")
+    out.print(t)
+    if spread is not None:
+        for name, v in payload["tip_spread_mm"].items():
+            if v["sigma_radial_mm"] is not None:
+                out.print(f"tip spread at {name}: RMS {v['sigma_radial_mm']:.2f} mm (1-sigma x, y, z = {', '.join(f'{x:.2f}' for x in v['sigma_xyz_mm'])} mm; "
+                          f"{v['samples']} samples, {v['unreachable_samples']} unreachable)")
+    if report_path is not None:
+        out.print(f"report written to {report_path}")

@@ -1,0 +1,124 @@
+"""Tolerance results: JSON, tornado and histogram plots, markdown."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.tolerance import Propagation
+from .figures import _save, plt
+from .markdown import report_dir, table, write_report
+
+PAPER_RANGES = {"b1_per_m": (3.36, 7.06), "b2": (3.14, 8.45), "beta_per_m": (-41.45, -29.41), "B": (0.630, 4.33)}
+
+
+def tolerance_payload(design, result: Propagation, spread=None) -> dict:
+    payload = {
+        "design": design.name,
+        "convention": "a stated range is +-1 sigma about its middle (the paper's)" if result.distribution == "paper"
+        else "a stated range is a uniform distribution (sigma = half-range / sqrt 3)",
+        "quantities": [{"name": q.name, "nominal": q.nominal, "low": q.low, "high": q.high, "unit": q.unit,
+                        "sigma": q.sigma(result.distribution)} for q in result.quantities.items],
+        "parameters": {r.name: {"nominal": r.nominal, "sigma": r.sigma, "low": r.low, "high": r.high,
+                                "mc_low": _f(r.mc_low), "mc_high": _f(r.mc_high)} for r in result.ranges},
+        "contributions": result.contributions,
+    }
+    if spread is not None:
+        payload["tip_spread_mm"] = {
+            name: {"nominal_tip_mm": nominal.tolist(), "sigma_xyz_mm": tips.std(axis=0).tolist() if len(tips) else None,
+                   "sigma_radial_mm": float(np.sqrt(np.mean(np.sum((tips - tips.mean(axis=0)) ** 2, axis=1)))) if len(tips) else None,
+                   "samples": int(len(tips)), "unreachable_samples": int(dropped)}
+            for name, (nominal, tips, dropped) in spread.items()
+        }
+    return payload
+
+
+def _f(x):
+    return None if x is None or np.isnan(x) else float(x)
+
+
+def plot_tornado(design, result: Propagation, names, path) -> Path:
+    fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 0.5 * len(result.quantities.items) + 1.8), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        shares = result.contributions[name]
+        order = sorted(shares, key=shares.get)
+        ax.barh(range(len(order)), [100 * shares[q] for q in order], color="#1f77b4")
+        ax.set_yticks(range(len(order)))
+        ax.set_yticklabels(order, fontsize=7)
+        ax.set_xlabel("share of variance [%]")
+        ax.set_title(name)
+        ax.grid(True, axis="x", alpha=0.3)
+    fig.suptitle(f"{design.name}: which tolerance dominates each parameter (first order, eq. 13)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_histograms(design, result: Propagation, names, path) -> Path:
+    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.8), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        r = result.parameter(name)
+        v = result.samples[name]
+        v = v[np.isfinite(v)]
+        ax.hist(v, bins=80, density=True, color="#9ecae1", label=f"Monte Carlo ({len(v):,} samples)")
+        ax.axvspan(r.low, r.high, color="#d62728", alpha=0.15, label="first order, +-1 sigma")
+        ax.axvline(r.mc_low, color="k", ls="--", lw=0.8, label="Monte Carlo 15.9-84.1 %")
+        ax.axvline(r.mc_high, color="k", ls="--", lw=0.8)
+        if name in PAPER_RANGES:
+            for x in PAPER_RANGES[name]:
+                ax.axvline(x, color="#2ca02c", lw=1.2, label="paper's range" if x == PAPER_RANGES[name][0] else None)
+        ax.set_xlabel(name)
+        ax.set_ylabel("probability density")
+        ax.legend(fontsize=6)
+    fig.suptitle(f"{design.name}: parameter distributions from the tolerances")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def write_tolerance_report(design, result: Propagation, payload, root) -> Path:
+    folder = report_dir(root, design.name)
+    main = [n for n in ("b1_per_m", "b2", "beta_per_m", "B") if n in result.contributions] or list(result.contributions)[:4]
+    plot_tornado(design, result, main, folder / "tolerance_tornado.png")
+    if result.samples:
+        plot_histograms(design, result, main, folder / "tolerance_histograms.png")
+    rows = []
+    for r in result.ranges:
+        paper = PAPER_RANGES.get(r.name) if design.name == "webster2008" else None
+        rows.append([r.name, f"{r.nominal:.4g}", f"{r.sigma:.3g}", f"{r.low:.4g} to {r.high:.4g}",
+                     "-" if np.isnan(r.mc_low) else f"{r.mc_low:.4g} to {r.mc_high:.4g}",
+                     f"{paper[0]} to {paper[1]}" if paper else "-"])
+    text = (
+        f"Convention: {payload['convention']}. First-order ranges are nominal +- sigma from eq. (13), "
+        "Omega_b = J Omega J^T, with the Jacobian by complex-step differentiation (exact to rounding). "
+        "Monte Carlo ranges are the 15.9th to 84.1st percentiles, the same band for a normal distribution.\n\n"
+        + table(["parameter", "nominal", "sigma", "first order", "Monte Carlo", "paper (Sec. VI-B)"], rows)
+    )
+    sections = [("Ranges", text)]
+    if "B" in result.contributions:
+        p = [r.name for r in result.ranges].index("B")
+        sigma = np.array([q.sigma(result.distribution) for q in result.quantities.items])
+        worst = float(np.sum(np.abs(result.jacobian[p]) * sigma))
+        B = result.parameter("B")
+        sections.append(("About B", (
+            f"The same assumptions give B = {B.low:.3f} to {B.high:.3f} (root-sum-square of the first-order terms). "
+            f"The paper's 0.630 to 4.33 is about twice as wide and does not follow from them; adding the first-order "
+            f"terms linearly (a worst case) gives {B.nominal - worst:.3f} to {B.nominal + worst:.3f}, much closer, "
+            "so the paper most likely combined the tolerances of B that way. B depends on E1/E2 and the four "
+            "diameters only; its width is dominated by the two moduli."
+        )))
+    dominant = []
+    for name in main:
+        top = max(result.contributions[name], key=result.contributions[name].get)
+        dominant.append([name, top, f"{100 * result.contributions[name][top]:.1f} %"])
+    sections.append(("Which tolerance to tighten", table(["parameter", "dominant tolerance", "share of variance"], dominant)
+                     + "\n\n![tornado](tolerance_tornado.png)"))
+    if result.samples:
+        sections.append(("Distributions", "![histograms](tolerance_histograms.png)"))
+    if "tip_spread_mm" in payload:
+        rows = [[name, ", ".join(f"{x:.1f}" for x in v["nominal_tip_mm"]),
+                 "-" if v["sigma_xyz_mm"] is None else ", ".join(f"{x:.2f}" for x in v["sigma_xyz_mm"]),
+                 "-" if v["sigma_radial_mm"] is None else f"{v['sigma_radial_mm']:.2f}", v["samples"], v["unreachable_samples"]]
+                for name, v in payload["tip_spread_mm"].items()]
+        sections.append(("Tip position spread (Monte Carlo through the forward kinematics)",
+                         table(["configuration", "nominal tip [mm]", "1-sigma x, y, z [mm]", "RMS distance [mm]", "samples", "unreachable"], rows)))
+    return write_report(folder / "tolerance.md", f"Tolerances: {design.name}", sections)

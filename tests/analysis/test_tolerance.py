@@ -1,0 +1,105 @@
+"""Tolerance propagation against Sec. VI-B of the paper and against itself in the small-tolerance limit."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cannula_cli.analysis.tolerance import (
+    parameters_from_quantities, propagate_linear, propagate_monte_carlo, quantities_from_design, jacobian,
+)
+from cannula_cli.cli.app import app
+
+from ..conftest import DESIGNS
+
+
+@pytest.fixture(scope="module")
+def webster_quantities():
+    from cannula_cli.specs.loading import load_design
+
+    return quantities_from_design(load_design(DESIGNS / "webster2008.toml"))
+
+
+@pytest.mark.parametrize("name, paper_low, paper_high", [
+    ("b1_per_m", 3.36, 7.06), ("b2", 3.14, 8.45), ("beta_per_m", -41.45, -29.41),
+])
+def test_first_order_ranges_match_sec_VI_B_within_3_percent(webster_quantities, name, paper_low, paper_high):
+    r = propagate_linear(webster_quantities).parameter(name)
+    assert r.low == pytest.approx(paper_low, rel=0.03)
+    assert r.high == pytest.approx(paper_high, rel=0.03)
+
+
+def test_B_nominal_matches_the_middle_of_the_paper_range(webster_quantities):
+    # the paper's B range 0.630-4.33 is centred on 2.48; its width does not follow (see the report)
+    assert propagate_linear(webster_quantities).parameter("B").nominal == pytest.approx((0.630 + 4.33) / 2, rel=0.01)
+
+
+def test_complex_step_jacobian_matches_richardson_differences(webster_quantities):
+    names, J, _ = jacobian(webster_quantities)
+    x0 = webster_quantities.nominal
+    for k in range(x0.size):
+        h = 1e-3 * max(abs(x0[k]), 1e-3)
+        def diff(step):
+            e = np.zeros_like(x0)
+            e[k] = step
+            up = parameters_from_quantities(webster_quantities, x0 + e)
+            down = parameters_from_quantities(webster_quantities, x0 - e)
+            return np.array([(np.real(up[n]) - np.real(down[n])) / (2 * step) for n in names])
+        richardson = (4 * diff(h / 2) - diff(h)) / 3
+        np.testing.assert_allclose(J[:, k], richardson, rtol=1e-6, atol=1e-9 * np.abs(J).max())
+
+
+def test_monte_carlo_converges_to_first_order_as_tolerances_shrink(webster_quantities):
+    gaps = []
+    for scale in (1.0, 0.1, 0.01):
+        items = [replace(q, low=q.nominal - scale * (q.nominal - q.low), high=q.nominal + scale * (q.high - q.nominal))
+                 for q in webster_quantities.items]
+        shrunk = replace(webster_quantities, items=items)
+        mc = propagate_monte_carlo(propagate_linear(shrunk), 200_000, seed=3)
+        r = mc.parameter("b2")
+        gaps.append(abs((r.mc_high - r.mc_low) / (r.high - r.low) - 1))
+    assert gaps[0] > 0.05  # first order misleads at the paper's tolerances (b2 is skewed)
+    # below 10 % of the tolerances the two agree to within the Monte Carlo noise (~0.3 % at 200,000 samples)
+    assert gaps[1] < 0.01 and gaps[2] < 0.01
+
+
+def test_uniform_reading_narrows_sigma_by_sqrt_3(webster_quantities):
+    paper = propagate_linear(webster_quantities, "paper").parameter("beta_per_m")
+    uniform = propagate_linear(webster_quantities, "uniform").parameter("beta_per_m")
+    assert uniform.sigma == pytest.approx(paper.sigma / np.sqrt(3), rel=1e-9)
+
+
+def test_monte_carlo_is_reproducible(webster_quantities):
+    a = propagate_monte_carlo(propagate_linear(webster_quantities), 5000, seed=7).parameter("b1_per_m")
+    b = propagate_monte_carlo(propagate_linear(webster_quantities), 5000, seed=7).parameter("b1_per_m")
+    assert a.mc_low == b.mc_low and a.mc_high == b.mc_high
+
+
+def test_cli_json_and_report(tmp_path):
+    runner = CliRunner()
+    result = runner.invoke(app, ["tolerance", str(DESIGNS / "webster2008.toml"), "--samples", "20000", "--tip-samples", "20",
+                                 "--json", "--report", "--reports-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.stdout)
+    beta = payload["parameters"]["beta_per_m"]
+    for key in ("nominal", "sigma", "low", "high", "mc_low", "mc_high"):
+        assert key in beta
+    assert "contributions" in payload and payload["tip_spread_mm"]["partial_overlap"]["sigma_radial_mm"] > 0
+    text = (tmp_path / "webster2008" / "tolerance.md").read_text()
+    assert "About B" in text and "tolerance_tornado.png" in text
+
+
+def test_three_tube_generalisation_has_pair_parameters():
+    runner = CliRunner()
+    result = runner.invoke(app, ["tolerance", str(DESIGNS / "three_tube.toml"), "--samples", "1000", "--tip-samples", "0", "--json"])
+    assert result.exit_code == 0, result.output
+    params = json.loads(result.stdout)["parameters"]
+    for name in ("c1_Nmm_per_rad", "c3_Nmm_per_rad", "b1_12_per_m", "beta_23_per_m", "B_12"):
+        assert name in params
+
+
+def test_bad_distribution_exits_2():
+    result = CliRunner().invoke(app, ["tolerance", str(DESIGNS / "webster2008.toml"), "--distribution", "gauss"])
+    assert result.exit_code == 2 and "--distribution: 'gauss'" in result.stderr
