@@ -8,7 +8,8 @@ from cannula_cli.specs.loading import load_design
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = ROOT / "designs"
-PAPER_DATA = ROOT.parent / "shared" / "data" / "paper"
+# Table I of the paper (Sec. VI-C), copied from shared/data/paper so the suite runs anywhere
+PAPER_DATA = ROOT / "tests" / "data"
 
 
 def prototype_tubes(E=58e3, nu=0.425) -> TubeSet:
