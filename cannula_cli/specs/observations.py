@@ -6,13 +6,13 @@ and ``alpha2_snap_deg`` are required, the others optional; one row per snap.
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .csv_files import read_csv_rows
 from .errors import Problem, SpecError
 
 REQUIRED = ("l2_mm", "alpha2_snap_deg")
@@ -27,34 +27,22 @@ class SnapObservations:
 
 
 def read_snap_observations(path: str | Path) -> SnapObservations:
-    path = Path(path)
-    try:
-        handle = path.open(newline="", encoding="utf-8")
-    except OSError as exc:
-        raise SpecError(str(path), [Problem("", f"cannot read the file: {exc.strerror or exc}")]) from None
-    with handle:
-        reader = csv.DictReader(handle)
-        header = reader.fieldnames or []
-        missing = [c for c in REQUIRED if c not in header]
-        extra = [c for c in header if c not in REQUIRED + OPTIONAL]
-        if missing or extra:
-            what = ([f"missing columns {missing}"] if missing else []) + ([f"unknown columns {extra}"] if extra else [])
-            raise SpecError(str(path), [Problem("header", "; ".join(what) + f"; expected {list(REQUIRED)} and optionally {list(OPTIONAL)}", 1)])
-        columns = {c: [] for c in header}
-        for line, row in enumerate(reader, start=2):
-            for c in header:
-                text = (row.get(c) or "").strip()
-                if text == "" and c in OPTIONAL:
-                    raise SpecError(str(path), [Problem(c, "is empty; fill it on every row or drop the column", line)])
-                try:
-                    value = float(text)
-                except ValueError:
-                    raise SpecError(str(path), [Problem(c, f"{text!r} is not a number", line)]) from None
-                if not math.isfinite(value):
-                    raise SpecError(str(path), [Problem(c, f"{text!r} is not a finite number", line)])
-                if c == "l2_mm" and value <= 0:
-                    raise SpecError(str(path), [Problem(c, f"{value:g} must be a positive overlap length [mm]", line)])
-                columns[c].append(value)
+    rows, header = read_csv_rows(path, list(REQUIRED), list(OPTIONAL))
+    columns = {c: [] for c in header}
+    for line, row in rows:
+        for c in header:
+            text = (row.get(c) or "").strip()
+            if text == "" and c in OPTIONAL:
+                raise SpecError(str(path), [Problem(c, "is empty; fill it on every row or drop the column", line)])
+            try:
+                value = float(text)
+            except ValueError:
+                raise SpecError(str(path), [Problem(c, f"{text!r} is not a number", line)]) from None
+            if not math.isfinite(value):
+                raise SpecError(str(path), [Problem(c, f"{text!r} is not a finite number", line)])
+            if c == "l2_mm" and value <= 0:
+                raise SpecError(str(path), [Problem(c, f"{value:g} must be a positive overlap length [mm]", line)])
+            columns[c].append(value)
     if not columns[REQUIRED[0]]:
         raise SpecError(str(path), [Problem("", "no observations in the file")])
     if len(columns["l2_mm"]) < 2:

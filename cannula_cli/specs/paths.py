@@ -7,7 +7,6 @@ straight line between reachable configurations stays reachable).
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 
 from .design import Design, JointValues
 from .errors import Problem, SpecError
+from .csv_files import read_csv_rows
 from .loading import joint_values_from_lists
 
 
@@ -78,42 +78,27 @@ def read_configurations_csv(design: Design, path: str | Path) -> list[tuple[str,
     path = Path(path)
     n = len(design.tubes)
     expected = joint_columns(n)
-    try:
-        handle = path.open(newline="", encoding="utf-8")
-    except OSError as exc:
-        raise SpecError(str(path), [Problem("", f"cannot read the file: {exc.strerror or exc}")]) from None
-    with handle:
-        reader = csv.DictReader(handle)
-        header = reader.fieldnames or []
-        missing = [c for c in expected if c not in header]
-        extra = [c for c in header if c not in expected and c != "config"]
-        if missing or extra:
-            parts = []
-            if missing:
-                parts.append(f"missing columns {missing}")
-            if extra:
-                parts.append(f"unknown columns {extra}")
-            raise SpecError(str(path), [Problem("header", "; ".join(parts) + f"; expected {['config'] + expected} for {n} tubes", 1)])
-        out = []
-        for line, row in enumerate(reader, start=2):
-            values = {}
-            for col in expected:
-                text = (row.get(col) or "").strip()
-                try:
-                    v = float(text)
-                except ValueError:
-                    raise SpecError(str(path), [Problem(col, f"{text!r} is not a number", line)]) from None
-                if not math.isfinite(v):
-                    raise SpecError(str(path), [Problem(col, f"{text!r} is not a finite number", line)])
-                values[col] = v
-            rho = [values[f"rho{i}_mm"] for i in range(1, n + 1)]
-            alpha = [values[f"alpha{i}_deg"] for i in range(1, n + 1)]
-            label = (row.get("config") or "").strip() or f"row {line}"
+    rows, _ = read_csv_rows(path, expected, ["config"])
+    out = []
+    for line, row in rows:
+        values = {}
+        for col in expected:
+            text = (row.get(col) or "").strip()
             try:
-                jv = joint_values_from_lists(design, rho, alpha, str(path), "row")
-            except SpecError as exc:
-                raise SpecError(str(path), [Problem(p.field, p.message, line) for p in exc.problems]) from None
-            out.append((label, jv))
+                v = float(text)
+            except ValueError:
+                raise SpecError(str(path), [Problem(col, f"{text!r} is not a number", line)]) from None
+            if not math.isfinite(v):
+                raise SpecError(str(path), [Problem(col, f"{text!r} is not a finite number", line)])
+            values[col] = v
+        rho = [values[f"rho{i}_mm"] for i in range(1, n + 1)]
+        alpha = [values[f"alpha{i}_deg"] for i in range(1, n + 1)]
+        label = (row.get("config") or "").strip() or f"row {line}"
+        try:
+            jv = joint_values_from_lists(design, rho, alpha, str(path), "row")
+        except SpecError as exc:
+            raise SpecError(str(path), [Problem(p.field, p.message, line) for p in exc.problems]) from None
+        out.append((label, jv))
     if not out:
         raise SpecError(str(path), [Problem("", "no configurations in the file")])
     return out

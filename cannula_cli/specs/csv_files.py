@@ -1,0 +1,26 @@
+"""Reading user CSV files: one place that opens them and checks their header."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from .errors import Problem, SpecError
+
+
+def read_csv_rows(path: str | Path, required: list[str], optional: list[str]) -> tuple[list[tuple[int, dict]], list[str]]:
+    """(rows as (line number, {column: text}), header); SpecError on an unreadable file or a wrong header."""
+    path = Path(path)
+    try:
+        handle = path.open(newline="", encoding="utf-8")
+    except OSError as exc:
+        raise SpecError(str(path), [Problem("", f"cannot read the file: {exc.strerror or exc}")]) from None
+    with handle:
+        reader = csv.DictReader(handle)
+        header = reader.fieldnames or []
+        missing = [c for c in required if c not in header]
+        extra = [c for c in header if c not in required and c not in optional]
+        if missing or extra:
+            what = ([f"missing columns {missing}"] if missing else []) + ([f"unknown columns {extra}"] if extra else [])
+            raise SpecError(str(path), [Problem("header", "; ".join(what) + f"; expected {required} and optionally {optional}", 1)])
+        return [(line, row) for line, row in enumerate(reader, start=2)], header
