@@ -91,14 +91,12 @@ def main():
     snaps = len(workspace().snaps)
     line(f"10,000 workspace configs from home by continuation ({snaps} snaps)", t_ws, "s", "<= 0.5 s", t_ws <= 0.5)
 
-    cmd = [sys.executable, "-m", "cannula_cli.cli.app", "--help"]
     times = []
     for _ in range(5):
         t = time.perf_counter()
         subprocess.run([str(Path(sys.executable).with_name("cannula")), "--help"], capture_output=True, check=True)
         times.append(time.perf_counter() - t)
     line("cannula --help start-up", min(times), "s", "<= 0.3 s", min(times) <= 0.3)
-    del cmd
 
 
 if __name__ == "__main__":

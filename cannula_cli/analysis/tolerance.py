@@ -165,9 +165,6 @@ def parameters_from_quantities(quantities: Quantities, x: np.ndarray) -> dict[st
     return out
 
 
-UNITS = {"b1": "1/m", "b2": "-", "beta": "1/m", "B": "-", "c": "N mm/rad", "critical": "mm", "snap": "deg"}
-
-
 @dataclass(frozen=True)
 class ParameterRange:
     name: str

@@ -97,12 +97,9 @@ def plot_landscapes(design, snap_map: SnapMap, relative_degs, path) -> Path:
     for ax, rel in zip(axes[0], relative_degs):
         k = int(np.argmin(np.abs(snap_map.relative_deg[: steps + 1] - rel)))
         psi_eq = snap_map.psi[k, p]
-        alpha = psi_eq.copy()
-        alpha_full = np.zeros(tubes.n)
-        alpha_full[a] = 0.0
-        alpha_full[r] = np.radians(snap_map.relative_deg[k])
-        # tubes other than the pair sit at their home rotation
-        alpha = alpha_full
+        # tube a at 0, tube r at the relative rotation, the others at 0 as in the sweep
+        alpha = np.zeros(tubes.n)
+        alpha[r] = np.radians(snap_map.relative_deg[k])
         ga = np.linspace(psi_eq[a] - np.pi, psi_eq[a] + np.pi, 121)
         gr = np.linspace(psi_eq[r] - 1.5 * np.pi, psi_eq[r] + 1.5 * np.pi, 161)
         A, R = np.meshgrid(ga, gr, indexing="xy")

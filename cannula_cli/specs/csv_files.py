@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 from .errors import Problem, SpecError
@@ -24,3 +25,14 @@ def read_csv_rows(path: str | Path, required: list[str], optional: list[str]) ->
             what = ([f"missing columns {missing}"] if missing else []) + ([f"unknown columns {extra}"] if extra else [])
             raise SpecError(str(path), [Problem("header", "; ".join(what) + f"; expected {required} and optionally {optional}", 1)])
         return [(line, row) for line, row in enumerate(reader, start=2)], header
+
+
+def finite_number(text: str, column: str, path, line: int) -> float:
+    """A CSV cell as a finite float; SpecError naming the file, line and column otherwise."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise SpecError(str(path), [Problem(column, f"{text!r} is not a number", line)]) from None
+    if not math.isfinite(value):
+        raise SpecError(str(path), [Problem(column, f"{text!r} is not a finite number", line)])
+    return value

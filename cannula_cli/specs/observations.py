@@ -6,13 +6,12 @@ and ``alpha2_snap_deg`` are required, the others optional; one row per snap.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .csv_files import read_csv_rows
+from .csv_files import finite_number, read_csv_rows
 from .errors import Problem, SpecError
 
 REQUIRED = ("l2_mm", "alpha2_snap_deg")
@@ -34,12 +33,7 @@ def read_snap_observations(path: str | Path) -> SnapObservations:
             text = (row.get(c) or "").strip()
             if text == "" and c in OPTIONAL:
                 raise SpecError(str(path), [Problem(c, "is empty; fill it on every row or drop the column", line)])
-            try:
-                value = float(text)
-            except ValueError:
-                raise SpecError(str(path), [Problem(c, f"{text!r} is not a number", line)]) from None
-            if not math.isfinite(value):
-                raise SpecError(str(path), [Problem(c, f"{text!r} is not a finite number", line)])
+            value = finite_number(text, c, path, line)
             if c == "l2_mm" and value <= 0:
                 raise SpecError(str(path), [Problem(c, f"{value:g} must be a positive overlap length [mm]", line)])
             columns[c].append(value)

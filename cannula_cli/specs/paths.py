@@ -15,7 +15,7 @@ import numpy as np
 
 from .design import Design, JointValues
 from .errors import Problem, SpecError
-from .csv_files import read_csv_rows
+from .csv_files import finite_number, read_csv_rows
 from .loading import joint_values_from_lists
 
 
@@ -84,13 +84,7 @@ def read_configurations_csv(design: Design, path: str | Path) -> list[tuple[str,
         values = {}
         for col in expected:
             text = (row.get(col) or "").strip()
-            try:
-                v = float(text)
-            except ValueError:
-                raise SpecError(str(path), [Problem(col, f"{text!r} is not a number", line)]) from None
-            if not math.isfinite(v):
-                raise SpecError(str(path), [Problem(col, f"{text!r} is not a finite number", line)])
-            values[col] = v
+            values[col] = finite_number(text, col, path, line)
         rho = [values[f"rho{i}_mm"] for i in range(1, n + 1)]
         alpha = [values[f"alpha{i}_deg"] for i in range(1, n + 1)]
         label = (row.get("config") or "").strip() or f"row {line}"
