@@ -43,7 +43,8 @@ class Coupling:
 
     ``A`` (..., n, n) has a zero diagonal; ``A_pairs`` (..., P) holds its upper
     triangle in the order of ``pairs`` (the tube pairs a < b), which is what the
-    solver loops over.
+    solver loops over. ``c`` is (n,) for one tube set, or (N, n) for a batch
+    of N configurations that each have their own tubes.
     """
 
     c: np.ndarray
@@ -54,7 +55,8 @@ class Coupling:
 
     def subset(self, index) -> "Coupling":
         """The couplings of some configurations of a batch."""
-        return Coupling(self.c, self.A[index], self.U0[index], self.A_pairs[index], self.pairs)
+        c = self.c[index] if self.c.ndim > 1 else self.c
+        return Coupling(c, self.A[index], self.U0[index], self.A_pairs[index], self.pairs)
 
 
 @functools.lru_cache(maxsize=None)
@@ -139,5 +141,18 @@ def energy_gradient_and_hessian(
     d = _pair_differences(psi, coupling)
     gradient = coupling.c * (psi - alpha) + (coupling.A_pairs * np.sin(d)) @ incidence
     hessian = ((coupling.A_pairs * np.cos(d)) @ outer).reshape(psi.shape[:-1] + (n, n))
-    hessian += np.diag(coupling.c)
+    diagonal = np.arange(n)
+    hessian[..., diagonal, diagonal] += coupling.c
     return gradient, hessian
+
+
+def stack_couplings(couplings: list[Coupling]) -> Coupling:
+    """Couplings of N tube sets, each (..., n) at its own translations, as one batch along axis -1 of the leading dims."""
+    first = couplings[0]
+    return Coupling(
+        c=np.stack([np.broadcast_to(cp.c, first.c.shape) for cp in couplings]),
+        A=np.stack([cp.A for cp in couplings], axis=-3),
+        U0=np.stack([cp.U0 for cp in couplings], axis=-1),
+        A_pairs=np.stack([cp.A_pairs for cp in couplings], axis=-2),
+        pairs=first.pairs,
+    )

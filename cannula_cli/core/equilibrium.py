@@ -17,11 +17,12 @@ a stable equilibrium, zero at a snap.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .energy import Coupling, coupling_from_links, energy, energy_gradient_and_hessian
+from .energy import Coupling, coupling_from_links, energy, energy_gradient_and_hessian, stack_couplings
 from .links import links_from_translations
 from .tubes import TubeSet
 
@@ -34,9 +35,25 @@ NEWTON_TOL_RAD = 1e-10
 CONTINUATION_NEWTON_ITERATIONS = 8
 
 
-def coupling_at(tubes: TubeSet, rho: np.ndarray) -> Coupling:
-    """The psi-independent data of eq. (3) at translations ``rho`` (..., n) [mm]."""
-    return coupling_from_links(tubes, links_from_translations(tubes, rho))
+def coupling_at(tubes: TubeSet | Sequence[TubeSet], rho: np.ndarray) -> Coupling:
+    """The psi-independent data of eq. (3) at translations ``rho`` (..., n) [mm].
+
+    ``tubes`` is one tube set, or N of them for translations (..., N, n): one
+    tube set per path (calibration evaluates many parameter sets at once).
+    """
+    if isinstance(tubes, TubeSet):
+        return coupling_from_links(tubes, links_from_translations(tubes, rho))
+    rho = np.asarray(rho, dtype=float)
+    return stack_couplings([
+        coupling_from_links(t, links_from_translations(t, rho[..., j, :])) for j, t in enumerate(tubes)
+    ])
+
+
+def _tubes_of(tubes: TubeSet | Sequence[TubeSet], index) -> TubeSet | list[TubeSet]:
+    """The tube sets of some paths of a batch."""
+    if isinstance(tubes, TubeSet):
+        return tubes
+    return [tubes[j] for j in np.arange(len(tubes))[index]]
 
 
 def _solve_small(H: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -109,8 +126,9 @@ def newton_equilibria(
     if psi.ndim > 2:
         lead, n = psi.shape[:-1], psi.shape[-1]
         count, pairs = int(np.prod(lead)), coupling.A_pairs.shape[-1]
+        c = np.broadcast_to(coupling.c, lead + (n,)).reshape(count, n) if coupling.c.ndim > 1 else coupling.c
         flat = Coupling(
-            coupling.c, np.broadcast_to(coupling.A, lead + (n, n)).reshape(count, n, n),
+            c, np.broadcast_to(coupling.A, lead + (n, n)).reshape(count, n, n),
             np.broadcast_to(coupling.U0, lead).reshape(count),
             np.broadcast_to(coupling.A_pairs, lead + (pairs,)).reshape(count, pairs),
             coupling.pairs,
@@ -336,7 +354,7 @@ class _Segment:
         t = np.asarray(t, dtype=float)[..., None]
         rho = self.rho0[index] + t * self.d_rho[index]
         alpha = self.alpha0[index] + t * self.d_alpha[index]
-        coupling = self.coupling.subset(index) if self.coupling is not None else coupling_at(self.tubes, rho)
+        coupling = self.coupling.subset(index) if self.coupling is not None else coupling_at(_tubes_of(self.tubes, index), rho)
         return rho, alpha, coupling
 
 
@@ -382,18 +400,20 @@ def _advance_failed(segment, index, psi, t0, t1, min_dt, k):
 
 
 def follow_paths(
-    tubes: TubeSet,
+    tubes: TubeSet | Sequence[TubeSet],
     rho_path: np.ndarray,
     alpha_path: np.ndarray,
     psi_start: np.ndarray | None = None,
     max_step_rad: float = DEFAULT_MAX_STEP_RAD,
     max_step_mm: float = DEFAULT_MAX_STEP_MM,
     progress=None,
+    snap_resolution_rad: float = MIN_STEP_RAD,
 ) -> PathSolution:
     """Follow N paths through joint space by continuation (Sec. IV-B), vectorised.
 
     Parameters
     ----------
+    tubes : one tube set for every path, or a sequence of N (one per path).
     rho_path : array (K, N, n) or (K, n) [mm], waypoints in order.
     alpha_path : array of the same shape [rad].
     psi_start : array (N, n) [rad], the equilibrium at the first waypoint. By
@@ -403,6 +423,8 @@ def follow_paths(
     max_step_rad, max_step_mm : the largest continuation step; straight
         segments between waypoints are subdivided to respect both.
     progress : optional callable taking the fraction of waypoints done.
+    snap_resolution_rad : how finely a snap is located (as an input angle);
+        the states at the waypoints do not depend on it, only ``snaps`` do.
 
     Returns
     -------
@@ -415,6 +437,8 @@ def follow_paths(
     if single:
         rho_path, alpha_path = rho_path[:, None, :], alpha_path[:, None, :]
     K, N, n = rho_path.shape
+    if not isinstance(tubes, TubeSet) and len(tubes) != N:
+        raise ValueError(f"{len(tubes)} tube sets for {N} paths; give one per path")
     snaps: list[Snap] = []
 
     if psi_start is None:
@@ -426,6 +450,7 @@ def follow_paths(
             psi_start=aligned,
             max_step_rad=max_step_rad,
             max_step_mm=max_step_mm,
+            snap_resolution_rad=snap_resolution_rad,
         )
         psi = lead_in.psi[-1]
     else:
@@ -440,7 +465,7 @@ def follow_paths(
         fixed = coupling_at(tubes, rho_path[k]) if d_rho == 0 else None
         segment = _Segment(tubes, rho_path[k], alpha_path[k], rho_path[k + 1], alpha_path[k + 1], fixed)
         span = max(d_alpha, d_rho * max_step_rad / max_step_mm, 1e-300)
-        min_dt = MIN_STEP_RAD / span
+        min_dt = snap_resolution_rad / span
         everyone = np.arange(N)
         for s in range(1, substeps + 1):
             t0, t1 = (s - 1) / substeps, s / substeps

@@ -27,12 +27,18 @@ def read_csv_rows(path: str | Path, required: list[str], optional: list[str]) ->
         return [(line, row) for line, row in enumerate(reader, start=2)], header
 
 
-def finite_number(text: str, column: str, path, line: int) -> float:
-    """A CSV cell as a finite float; SpecError naming the file, line and column otherwise."""
+def finite_or_none(text: str) -> float | None:
+    """A CSV cell as a finite float, or None if it is not one (empty, text, NaN, inf)."""
     try:
         value = float(text)
     except ValueError:
-        raise SpecError(str(path), [Problem(column, f"{text!r} is not a number", line)]) from None
-    if not math.isfinite(value):
+        return None
+    return value if math.isfinite(value) else None
+
+
+def finite_number(text: str, column: str, path, line: int) -> float:
+    """A CSV cell as a finite float; SpecError naming the file, line and column otherwise."""
+    value = finite_or_none(text)
+    if value is None:
         raise SpecError(str(path), [Problem(column, f"{text!r} is not a finite number", line)])
     return value

@@ -58,7 +58,7 @@ def test_bad_observation_file_names_the_line(tmp_path):
     path = tmp_path / "obs.csv"
     path.write_text("l2_mm,alpha2_snap_deg\n80,290\n70,abc\n")
     result = runner.invoke(app, ["bifurcation", WEBSTER, "--fit", str(path)])
-    assert result.exit_code == 2 and "obs.csv:3: alpha2_snap_deg: 'abc' is not a number" in result.stderr
+    assert result.exit_code == 2 and "obs.csv:3: alpha2_snap_deg: 'abc' is not a finite number" in result.stderr
 
 
 def test_check_fails_a_snap_free_requirement_with_the_worst_configuration(tmp_path):

@@ -82,7 +82,7 @@ def test_fk_bad_configs_csv_names_the_line(tmp_path):
     csv = tmp_path / "c.csv"
     csv.write_text("rho1_mm,alpha1_deg,rho2_mm,alpha2_deg\n30,0,40,90\n30,0,x,90\n")
     result = run("fk", WEBSTER, "--configs", str(csv))
-    assert result.exit_code == 2 and "c.csv:3: rho2_mm: 'x' is not a number" in result.stderr
+    assert result.exit_code == 2 and "c.csv:3: rho2_mm: 'x' is not a finite number" in result.stderr
 
 
 @pytest.mark.parametrize("text", ["this is [not valid toml\n", "[[tubes]]\nname = \"x\"\nod_mm = -1\n"])

@@ -1,0 +1,180 @@
+"""Model parameters a calibration can fit, and the tube set each value implies.
+
+One place turns named parameter values into a ``TubeSet``, so that
+calibration, saved designs and every later command agree on what a
+parameter means. Values are in the units their names state (the paper's:
+b1 per metre, b2 and B pure numbers).
+
+Glossary:
+
+``b1_per_m``            b1 = c3 / c1 of eq. (7) [1/m] (two tubes)
+``b2``                  b2 = c1 / c2 of eq. (7) [-] (two tubes)
+``B``                   bending-stiffness ratio E1 I1 / (E2 I2) [-] (two
+                        tubes), the torsionless model's parameter (Sec. VI-E)
+``bending<i>_scale``    factor on tube i's bending stiffness E_i I_i, i >= 2
+                        (only ratios shape the robot, so tube 1 is the reference)
+``torsion<i>_scale``    factor on tube i's transmission stiffness c_i
+``curvature<i>_scale``  factor on every precurvature of tube i
+
+How b1 and b2 map onto tubes (the paper fits them as the transmission model's
+parameters). Eq. (12) with E = 2 G (1 + nu) gives b2 = B r with
+r = (G1/E1) / (G2/E2) * L2 / L1, fixed by the nominal tubes. So b2 sets B and
+hence E1 (tube 2 is the reference); B sets c3 = K1 K2 / (K1 + K2) k1 k2; b1
+then sets c1 = c3 / b1 and b2 sets c2 = c1 / b2, through G1 and G2. At the
+nominal b1 and b2 this reproduces the nominal tubes exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+from .tubes import Tube, TubeSet
+from .two_tube import b_parameters, c3_from_stiffness
+
+TWO_TUBE_PARAMETERS = ("b1_per_m", "b2", "B")
+_SCALED = re.compile(r"^(bending|torsion|curvature)(\d+)_scale$")
+
+
+def available_parameters(n: int) -> list[str]:
+    """Every parameter name defined for a set of ``n`` tubes."""
+    names = list(TWO_TUBE_PARAMETERS) if n == 2 else []
+    names += [f"bending{i}_scale" for i in range(2, n + 1)]
+    names += [f"torsion{i}_scale" for i in range(1, n + 1)]
+    names += [f"curvature{i}_scale" for i in range(1, n + 1)]
+    return names
+
+
+def default_parameters(n: int, mechanics: str) -> list[str]:
+    """What a calibration fits unless told otherwise: the paper's choice for two tubes."""
+    if n == 2:
+        return ["B"] if mechanics == "rigid" else ["b1_per_m", "b2"]
+    bending = [f"bending{i}_scale" for i in range(2, n + 1)]
+    if mechanics == "rigid":
+        return bending
+    return bending + [f"torsion{i}_scale" for i in range(1, n + 1)]
+
+
+def parameter_conflicts(names: list[str]) -> str | None:
+    """Why a set of parameter names cannot be fitted together, or None."""
+    names = set(names)
+    stiffness_ratio = names & {"b2", "B", "bending2_scale"}
+    if len(stiffness_ratio) > 1:
+        return f"{sorted(stiffness_ratio)} all set the stiffness ratio of tubes 1 and 2; choose one"
+    if names & {"b1_per_m", "b2"} and names & {"torsion1_scale", "torsion2_scale"}:
+        return "b1_per_m and b2 set the transmission stiffnesses of tubes 1 and 2; do not combine them with torsion1/2_scale"
+    return None
+
+
+def first_curvature(tube: Tube) -> float:
+    """The curvature of the tube's first curved section [1/mm] (0 if it is straight)."""
+    return next((k for k in tube.section_curvatures if k != 0), 0.0)
+
+
+def nominal_values(tubes: TubeSet, names: list[str]) -> dict[str, float]:
+    """The values the named parameters take for ``tubes`` as they are.
+
+    >>> from cannula_cli.core.tubes import second_moment_of_area as I
+    >>> t1 = Tube(2.39, 2.01, 58e3, 58e3 / 2.85, 93.5, (92.3,), (0.0099,))
+    >>> t2 = Tube(1.60, 0.0, 58e3, 58e3 / 2.85, 218.5, (85.0,), (0.0138,))
+    >>> v = nominal_values(TubeSet((t1, t2)), ["b1_per_m", "b2", "B"])
+    >>> round(v["b1_per_m"], 2), round(v["b2"], 2), round(v["B"], 2)
+    (5.22, 5.81, 2.49)
+    """
+    out = {}
+    for name in names:
+        if name in TWO_TUBE_PARAMETERS:
+            b1, b2, B = _two_tube_values(tubes)
+            out[name] = {"b1_per_m": 1000.0 * b1, "b2": b2, "B": B}[name]
+        elif _SCALED.match(name):
+            out[name] = 1.0
+        else:
+            raise ValueError(f"unknown parameter {name!r}")
+    return out
+
+
+def _two_tube_values(tubes: TubeSet) -> tuple[float, float, float]:
+    t1, t2 = tubes.tubes
+    c3 = c3_from_stiffness(t1.K, t2.K, first_curvature(t1), first_curvature(t2))
+    b1, b2 = b_parameters(t1.c, t2.c, c3)
+    return b1, b2, t1.K / t2.K
+
+
+def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet:
+    """The tube set the parameter ``values`` imply, starting from the ``nominal`` tubes.
+
+    Scale factors apply first, then the two-tube parameters (see the module
+    docstring). Raises ValueError for an unknown name, a value <= 0, or names
+    that set the same thing twice.
+    """
+    conflict = parameter_conflicts(list(values))
+    if conflict:
+        raise ValueError(conflict)
+    tubes = list(nominal.tubes)
+    for name, value in values.items():
+        if not value > 0:
+            raise ValueError(f"{name} = {value} must be positive")
+        match = _SCALED.match(name)
+        if match is None:
+            if name not in TWO_TUBE_PARAMETERS:
+                raise ValueError(f"unknown parameter {name!r}")
+            if nominal.n != 2:
+                raise ValueError(f"{name} is defined for two tubes; this design has {nominal.n}")
+            continue
+        kind, i = match.group(1), int(match.group(2)) - 1
+        if not 0 <= i < nominal.n or (kind == "bending" and i == 0):
+            raise ValueError(f"{name}: no such tube parameter for {nominal.n} tubes")
+        t = tubes[i]
+        if kind == "bending":
+            tubes[i] = dataclasses.replace(t, E=t.E * value)
+        elif kind == "torsion":
+            tubes[i] = dataclasses.replace(t, G=t.G * value)
+        else:
+            tubes[i] = dataclasses.replace(t, section_curvatures=tuple(k * value for k in t.section_curvatures))
+    if any(name in values for name in TWO_TUBE_PARAMETERS):
+        tubes = _apply_two_tube(nominal, TubeSet(tuple(tubes)), values)
+    return TubeSet(tuple(tubes))
+
+
+def _apply_two_tube(nominal: TubeSet, scaled: TubeSet, values: dict[str, float]) -> list[Tube]:
+    n1, n2 = nominal.tubes
+    b1_nom, b2_nom, B_nom = _two_tube_values(nominal)
+    ratio = (n1.G / n1.E) / (n2.G / n2.E) * n2.L / n1.L
+    t1, t2 = scaled.tubes
+    if "B" in values:
+        B = values["B"]
+    elif "b2" in values:
+        B = values["b2"] / ratio
+    else:
+        B = t1.K / t2.K
+    t1 = dataclasses.replace(t1, E=B * t2.K / t1.I)
+    if not ({"b1_per_m", "b2"} & set(values)):
+        return [t1, t2]
+    k1, k2 = first_curvature(t1), first_curvature(t2)
+    if k1 == 0 or k2 == 0:
+        raise ValueError("b1_per_m and b2 need both tubes to have a curved section")
+    c3 = c3_from_stiffness(t1.K, t2.K, k1, k2)
+    b1 = values.get("b1_per_m", 1000.0 * b1_nom) / 1000.0
+    b2 = values.get("b2", b2_nom)
+    c1 = c3 / b1
+    c2 = c1 / b2
+    t1 = dataclasses.replace(t1, G=c1 * t1.L / t1.J)
+    t2 = dataclasses.replace(t2, G=c2 * t2.L / t2.J)
+    return [t1, t2]
+
+
+def parameter_label(name: str) -> str:
+    """How reports write a parameter: the paper's symbol where it has one."""
+    return {"b1_per_m": "b1 [1/m]", "b2": "b2", "B": "B"}.get(name, name)
+
+
+__all__ = [
+    "available_parameters",
+    "default_parameters",
+    "parameter_conflicts",
+    "nominal_values",
+    "tubes_with_parameters",
+    "parameter_label",
+    "first_curvature",
+]
+
