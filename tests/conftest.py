@@ -37,3 +37,25 @@ def three_tube_design():
 
 FULL_OVERLAP_RHO = np.array([30.0, 40.0])
 PARTIAL_OVERLAP_RHO = np.array([30.0, 78.0])
+
+
+def hidden_prototype(E1=50e3, E2=62e3, nu=0.33) -> TubeSet:
+    """The prototype with materials unlike the design's nominal ones (equal Poisson's ratios,
+    so the two-tube b1, b2 model represents it exactly): the truth behind simulated data."""
+    t1, t2 = prototype_tubes().tubes
+    return TubeSet((
+        Tube(t1.od, t1.id, E1, shear_modulus_from_poisson(E1, nu), t1.L, t1.section_lengths, t1.section_curvatures, "tube"),
+        Tube(t2.od, t2.id, E2, shear_modulus_from_poisson(E2, nu), t2.L, t2.section_lengths, t2.section_curvatures, "wire"),
+    ))
+
+
+SIMULATED_NOISE_MM = 0.5
+
+
+@pytest.fixture(scope="session")
+def paper_protocol_csv(tmp_path_factory):
+    """Sec. VI-D's shape protocol measured on the hidden prototype: 26 configurations, 3 markers."""
+    from tests.simulated import paper_protocol, simulate, write_measurements
+
+    rows = simulate(hidden_prototype(), paper_protocol(), noise_mm=SIMULATED_NOISE_MM, seed=1)
+    return write_measurements(tmp_path_factory.mktemp("measured") / "shape.csv", rows)

@@ -265,7 +265,7 @@ def calibrate(
     """
     if loss not in LOSSES:
         raise ValueError(f"unknown loss {loss!r}; expected one of {LOSSES}")
-    nominal_tubes = design.to_core()
+    nominal_tubes = design.to_core(calibrated=False)
     n = nominal_tubes.n
     names = list(parameter_names) if parameter_names is not None else default_parameters(n, mechanics)
     check_parameter_names(names, n)

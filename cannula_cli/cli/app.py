@@ -8,6 +8,7 @@ import typer
 
 from .. import __version__
 from . import bifurcation as bifurcation_command
+from . import calibrate as calibrate_command
 from . import check as check_command
 from . import fk as fk_command
 from . import tolerance as tolerance_command
@@ -41,6 +42,7 @@ app.command("fk")(fk_command.fk)
 app.command("check")(check_command.check)
 app.command("bifurcation")(bifurcation_command.bifurcation)
 app.command("tolerance")(tolerance_command.tolerance)
+app.command("calibrate")(calibrate_command.calibrate)
 
 
 def main() -> None:

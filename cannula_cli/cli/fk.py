@@ -78,6 +78,9 @@ def _print_human(payload, design, plot, report_path):
 
     out = console()
     out.print(f"[bold]{payload['design']}[/bold]: {payload['mechanics']} model, {len(design.tubes)} tubes")
+    if payload["calibrated_parameters"]:
+        values = ", ".join(f"{k} = {v:.4g}" for k, v in payload["calibrated_parameters"].items())
+        out.print(f"calibrated parameters from the design's [calibration] table: {escape(values)}")
     names = [t.name for t in design.tubes]
     for rec in payload["configurations"]:
         out.print(f"\n[bold]{rec['label']}[/bold]: rho = {_fmt(rec['rho_mm'])} mm, alpha = {_fmt(rec['alpha_deg'])} deg")

@@ -70,6 +70,7 @@ def fk_payload(design, path, result: ForwardKinematics, show) -> dict:
     return {
         "design": design.name,
         "mechanics": result.mechanics,
+        "calibrated_parameters": design.calibration.parameters if design.calibration is not None else None,
         "path": "straight lines in joint space from home through each configuration in order",
         "configurations": [
             configuration_record(path.labels[k], result.configurations[k], names, path.alpha_deg[k].tolist()) for k in show

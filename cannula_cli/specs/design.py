@@ -21,6 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..core.joints import joint_space_violations
+from ..core.parameters import available_parameters, parameter_conflicts, tubes_with_parameters
 from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
 from .errors import FieldError
 
@@ -225,6 +226,37 @@ class ModelSpec(Strict):
     mechanics: Literal["rigid", "transmission"] = "transmission"
 
 
+class FrameSpec(Strict):
+    """A measurement frame: p_meas = R(rotation_vector_rad) p_base + translation_mm."""
+
+    rotation_vector_rad: tuple[float, float, float]
+    translation_mm: tuple[float, float, float]
+
+
+class CalibrationSpec(Strict):
+    """Fitted model parameters (``cannula calibrate --save``); every command uses them.
+
+    ``parameters`` are named as in ``cannula_cli.core.parameters`` (b1_per_m,
+    b2, B, bending<i>_scale, ...). The tolerances stay about the nominal
+    values above, which the calibration does not change.
+    """
+
+    parameters: dict[str, float]
+    mechanics: Literal["rigid", "transmission"]
+    measurements: str = ""
+    loss: str = ""
+    frame: FrameSpec | None = None
+    mean_tip_error_mm: float | None = Field(None, ge=0)
+
+    @field_validator("parameters")
+    @classmethod
+    def _positive(cls, values: dict[str, float]) -> dict[str, float]:
+        for name, v in values.items():
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} = {v} must be a finite positive number")
+        return values
+
+
 class Requirements(Strict):
     snap_free: bool = False
     min_clearance_mm: float = Field(0.05, ge=0, description="least diametral clearance between nested tubes [mm]")
@@ -239,6 +271,7 @@ class Design(Strict):
     joints: Joints
     model: ModelSpec = ModelSpec()
     requirements: Requirements = Requirements()
+    calibration: CalibrationSpec | None = None
 
     @model_validator(mode="after")
     def _cross_checks(self) -> "Design":
@@ -260,6 +293,15 @@ class Design(Strict):
             for i, (low, high) in enumerate(bounds):
                 if low > high:
                     raise FieldError(("joints", "limits", key, i), f"[{low:g}, {high:g}] has min above max")
+        if self.calibration is not None:
+            valid = available_parameters(n)
+            for name in self.calibration.parameters:
+                if name not in valid:
+                    raise FieldError(("calibration", "parameters", name), (
+                        f"unknown parameter for {n} tubes; expected some of {', '.join(valid)}"))
+            conflict = parameter_conflicts(list(self.calibration.parameters))
+            if conflict:
+                raise FieldError(("calibration", "parameters"), conflict)
         self.check_joint_values(self.joints.home, ("joints", "home"))
         for name, values in self.joints.configurations.items():
             self.check_joint_values(values, ("joints", "configurations", name))
@@ -281,15 +323,19 @@ class Design(Strict):
                     raise FieldError(path + (key, i), (
                         f"tube {i + 1} ({self.tubes[i].name}): {v:g} is outside the joint limits [{low:g}, {high:g}]"
                     ))
-        violations = joint_space_violations(self.to_core(), np.array(values.rho_mm))
+        violations = joint_space_violations(self.to_core(calibrated=False), np.array(values.rho_mm))
         if violations:
             i, reason = violations[0]
             raise FieldError(path + ("rho_mm", i), (
                 f"tube {i + 1} ({self.tubes[i].name}): {values.rho_mm[i]:g} is not reachable: {reason}"
             ))
 
-    def to_core(self) -> TubeSet:
-        return TubeSet(tuple(t.to_core() for t in self.tubes))
+    def to_core(self, calibrated: bool = True) -> TubeSet:
+        """The tubes in core units; with ``calibrated``, the saved calibration applied."""
+        nominal = TubeSet(tuple(t.to_core() for t in self.tubes))
+        if calibrated and self.calibration is not None:
+            return tubes_with_parameters(nominal, self.calibration.parameters)
+        return nominal
 
     def named_configuration(self, name: str) -> JointValues:
         if name == "home":

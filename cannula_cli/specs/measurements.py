@@ -21,9 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from .csv_files import finite_or_none, read_csv_rows
-from .design import Design
-from .errors import Problem, SpecError
-from .loading import joint_values_from_lists
+from .design import Design, JointValues
+from .errors import FieldError, Problem, SpecError
 from .paths import joint_columns
 
 POSITION_COLUMNS = ["x_mm", "y_mm", "z_mm"]
@@ -172,10 +171,9 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
         rho = [joints[f"rho{i}_mm"] for i in range(1, n + 1)]
         alpha = [joints[f"alpha{i}_deg"] for i in range(1, n + 1)]
         try:
-            joint_values_from_lists(design, rho, alpha, str(path), "joint values")
-        except SpecError as exc:
-            for p in exc.problems:
-                _reject(fatal, skipped, skip_bad_rows, Problem(p.field, p.message, line))
+            design.check_joint_values(JointValues(rho_mm=rho, alpha_deg=alpha), ())
+        except FieldError as exc:
+            _reject(fatal, skipped, skip_bad_rows, Problem(_column_of(exc.path), exc.message, line))
             continue
         config = cells["config"]
         if marker is not None and marker.s_mm is not None and marker.s_mm > robot_end_mm(rho) + 1e-9:
@@ -236,6 +234,13 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
         point_line=np.array([p[3] for p in points], dtype=int),
         skipped=skipped,
     )
+
+
+def _column_of(field_path: tuple) -> str:
+    """The CSV column of a joint-value field path such as ("rho_mm", 1) -> "rho2_mm"."""
+    if len(field_path) >= 2 and field_path[0] in ("rho_mm", "alpha_deg"):
+        return f"rho{field_path[1] + 1}_mm" if field_path[0] == "rho_mm" else f"alpha{field_path[1] + 1}_deg"
+    return "joint values"
 
 
 def _reject(fatal: list, skipped: list, skip: bool, problem: Problem) -> None:

@@ -1,0 +1,143 @@
+"""``cannula calibrate``: fit a model to measured shapes and show where it fails (Sec. VI-D, VI-E)."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .common import DesignArg, JsonFlag, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
+
+MeasurementsArg = Annotated[Path, typer.Argument(help="Measurement file (CSV, long format: see CONVENTIONS.md).", show_default=False)]
+
+
+def calibrate(
+    design: DesignArg,
+    measurements: MeasurementsArg,
+    model: Annotated[Optional[str], typer.Option("--model", help="Mechanics model(s) to calibrate, comma-separated for a side-by-side comparison: rigid, transmission. Default: the design's.")] = None,
+    fit: Annotated[Optional[str], typer.Option("--fit", help="Parameters to fit, comma-separated (b1_per_m, b2, B, bending<i>_scale, torsion<i>_scale, curvature<i>_scale). Default: the model's own (b1_per_m,b2 for two tubes with transmission torsion; B for the rigid model).")] = None,
+    loss: Annotated[str, typer.Option("--loss", help="distance (the paper's sum of Euclidean distances), least_squares, or robust (soft-L1 at the --noise-mm scale).")] = "distance",
+    noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm]: the robust loss's scale (default 1 mm) and the level the summary compares the error with.")] = None,
+    rotation_bound: Annotated[float, typer.Option("--rotation-bound", help="Bound on each rotation-vector component of the frame about its registered start [rad] (the paper's 0.349).")] = 0.349,
+    hold_frame: Annotated[bool, typer.Option("--hold-frame", help="Keep the measurement frame at its registered start; fit the model parameters only (Sec. VI-E).")] = False,
+    skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out rows with bad values, markers or duplicates (each one is listed) instead of stopping.")] = False,
+    save: Annotated[Optional[Path], typer.Option("--save", help="Write the design with a [calibration] table holding the fitted parameters (comments kept); later commands use them.")] = None,
+    json_out: JsonFlag = False,
+    report: ReportFlag = False,
+    reports_dir: ReportsDirOption = Path("reports"),
+) -> None:
+    """Fit model parameters and the measurement frame to measured points; errors before and after, and where the model fails."""
+    with user_errors():
+        _run(design, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report, reports_dir)
+
+
+def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report, reports_dir):
+    from ..analysis.calibration import LOSSES, calibrate as fit_model, check_parameter_names
+    from ..reports.calibration import COMPARISON_HEADER, calibration_payload, comparison_rows, write_calibration_report
+    from ..specs.errors import Problem, SpecError
+    from ..specs.loading import load_design
+    from ..specs.measurements import read_measurements
+
+    source = str(design_path)
+    design = load_design(design_path)
+    models = [resolve_model(m.strip(), design, source) for m in model.split(",")] if model else [design.model.mechanics]
+    if len(set(models)) != len(models):
+        raise SpecError(source, [Problem("--model", f"{model!r} lists a model twice")])
+    if loss not in LOSSES:
+        raise SpecError(source, [Problem("--loss", f"{loss!r}: expected one of {', '.join(LOSSES)}")])
+    if noise_mm is not None and not noise_mm > 0:
+        raise SpecError(source, [Problem("--noise-mm", f"{noise_mm:g}: expected a noise level > 0 mm")])
+    if not 0 < rotation_bound <= 3.15:
+        raise SpecError(source, [Problem("--rotation-bound", f"{rotation_bound:g}: expected a bound in (0, pi] rad")])
+    names = [p.strip() for p in fit.split(",") if p.strip()] if fit else None
+    if names is not None:
+        try:
+            check_parameter_names(names, len(design.tubes))
+        except ValueError as exc:
+            raise SpecError(source, [Problem("--fit", str(exc))]) from None
+    data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows)
+    start = design.calibration.parameters if design.calibration is not None else None
+
+    out = console()
+    results = []
+    for mechanics in models:
+        with out.status(f"calibrating the {mechanics} model", spinner="dots") if not json_out else contextlib.nullcontext():
+            results.append(fit_model(design, data, mechanics, names, loss, noise_mm or 1.0, rotation_bound, hold_frame, start))
+    payload = calibration_payload(design, results, noise_mm)
+    payload["rotation_bound_rad"] = rotation_bound
+    report_path = write_calibration_report(design, results, payload, reports_dir) if report else None
+    saved = None
+    if save is not None:
+        best = min(results, key=lambda r: r.after.mean_mm)
+        saved = _save(design_path, save, best, measurements)
+        payload["saved"] = {"path": str(saved), "model": best.mechanics}
+    if json_out:
+        emit_json(payload)
+        return
+    _print(out, design, data, results, payload, COMPARISON_HEADER, comparison_rows)
+    if saved is not None:
+        note = " (the lowest error of the models compared)" if len(results) > 1 else ""
+        out.print(f"saved the {payload['saved']['model']} model's calibration{note} to {saved}")
+        if payload["saved"]["model"] != design.model.mechanics:
+            out.print(f"note: the design's [model] mechanics is {design.model.mechanics}; pass --model {payload['saved']['model']} to later commands, or change it in the file")
+    if report_path is not None:
+        out.print(f"report written to {report_path}")
+
+
+def _save(design_path, out_path, result, measurements):
+    from ..specs.saving import write_calibrated_design
+
+    calibration = {
+        "mechanics": result.mechanics,
+        "parameters": result.values,
+        "measurements": str(measurements),
+        "loss": result.loss,
+        "frame": {"rotation_vector_rad": result.frame.rotation_vector.tolist(), "translation_mm": result.frame.translation_mm.tolist()},
+        "mean_tip_error_mm": result.after.mean_tip_mm if "tip" in result.after.per_marker else None,
+    }
+    return write_calibrated_design(design_path, out_path, calibration)
+
+
+def _print(out, design, data, results, payload, comparison_header, comparison_rows):
+    from rich.markup import escape
+    from rich.table import Table
+
+    from ..core.parameters import parameter_label
+
+    out.print(f"[bold]{design.name}[/bold]: {data.configuration_count} configurations, {len(data.markers)} points "
+              f"({', '.join(data.marker_names)}) from {escape(data.source)}; loss: {payload['loss_description']}")
+    for p in data.skipped:
+        out.print(f"[yellow]skipped[/yellow] {escape(data.source)}:{p.line}: {escape(p.field)}: {escape(p.message)}")
+    for result, model in zip(results, payload["models"]):
+        t = Table(title=f"{result.mechanics} model: fitted parameters")
+        for col in ("parameter", "start", "fitted", "95 % interval", "range from tolerances", "inside?"):
+            t.add_column(escape(col), justify="left" if col == "parameter" else "right")
+        for p in result.parameters:
+            expected = "-" if p.expected_low is None else f"{p.expected_low:.3g} to {p.expected_high:.3g}"
+            t.add_row(escape(parameter_label(p.name)), f"{p.start:.4g}", f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}",
+                      expected, {None: "-", True: "yes", False: "[red]no[/red]"}[p.inside_expected])
+        out.print(t)
+        e = Table(title=f"{result.mechanics} model: error per marker [mm]")
+        for col in ("marker", "before: mean", "before: max", "after: mean", "after: max"):
+            e.add_column(col, justify="left" if col == "marker" else "right")
+        for m in data.marker_names:
+            b, a = result.before.per_marker[m], result.after.per_marker[m]
+            e.add_row(m, f"{b[0]:.2f}", f"{b[1]:.2f}", f"{a[0]:.2f}", f"{a[1]:.2f}")
+        out.print(e)
+        out.print(f"frame: rotated {result.rotation_moved_deg:.2f} deg, origin moved {result.origin_moved_mm:.2f} mm from the registration start"
+                  + (" (held)" if result.hold_frame else ""))
+        for line in model["summary"]:
+            out.print(f"  {escape(line)}")
+        for w in result.warnings:
+            out.print(f"[yellow]warning[/yellow]: {escape(w)}")
+        if not result.converged:
+            out.print(f"[yellow]the optimiser stopped without converging[/yellow]: {escape(result.message)}")
+    if len(results) > 1:
+        c = Table(title="models side by side")
+        for col in comparison_header:
+            c.add_column(escape(col))
+        for row in comparison_rows(results):
+            c.add_row(*[escape(str(x)) for x in row])
+        out.print(c)

@@ -1,0 +1,261 @@
+"""Calibration results: JSON, residual and shape plots, markdown."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.calibration import CalibrationResult, ErrorSummary
+from ..analysis.residuals import configuration_errors, failure_summary, point_variables
+from ..core.kinematics import backbone_shape
+from ..core.links import links_from_translations
+from ..core.parameters import parameter_label
+from .figures import TUBE_COLOURS, _save, plt
+from .markdown import report_dir, table, write_report
+
+LOSS_WORDS = {
+    "distance": "sum of Euclidean distances over all markers (the paper's objective, Sec. VI-D)",
+    "least_squares": "sum of squared distances over all markers (least squares)",
+    "robust": "soft-L1 robust loss on the distances, quadratic below the --noise-mm scale and linear above it",
+}
+MARKER_STYLES = "os^Dv<>P*X"
+
+
+def errors_payload(summary: ErrorSummary) -> dict:
+    return {
+        "mean_tip_error_mm": summary.mean_tip_mm if "tip" in summary.per_marker else None,
+        "max_tip_error_mm": summary.max_tip_mm if "tip" in summary.per_marker else None,
+        "mean_error_mm": summary.mean_mm,
+        "markers": {name: {"mean_mm": mean, "max_mm": worst} for name, (mean, worst) in summary.per_marker.items()},
+    }
+
+
+def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
+    names = [p.name for p in result.parameters]
+    data = result.data
+    return {
+        "model": result.mechanics,
+        "loss": result.loss,
+        "loss_description": LOSS_WORDS[result.loss],
+        "parameters": {
+            p.name: {"value": p.value, "start": p.start, "std": p.std, "ci95_low": p.ci95_low, "ci95_high": p.ci95_high,
+                     "expected_low": p.expected_low, "expected_high": p.expected_high, "inside_expected": p.inside_expected}
+            for p in result.parameters
+        },
+        "correlations": {a: {b: _finite(result.correlations[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)},
+        "nuisance": {
+            "start": {"rotation_vector_rad": result.frame_start.rotation_vector.tolist(), "translation_mm": result.frame_start.translation_mm.tolist()},
+            "fitted": {"rotation_vector_rad": result.frame.rotation_vector.tolist(), "translation_mm": result.frame.translation_mm.tolist()},
+            "rotation_moved_deg": result.rotation_moved_deg,
+            "origin_moved_mm": result.origin_moved_mm,
+            "held": result.hold_frame,
+        },
+        "before": errors_payload(result.before),
+        "after": errors_payload(result.after),
+        "residuals": [
+            {"config": data.labels[data.point_waypoint[j]], "line": int(data.point_line[j]), "marker": m.name,
+             "error_before_mm": float(result.before.distances_mm[j]), "error_after_mm": float(result.after.distances_mm[j]),
+             "residual_mm": result.after.residuals_mm[j].tolist()}
+            for j, m in enumerate(data.markers)
+        ],
+        "summary": failure_summary(data, result.after.distances_mm, noise_mm),
+        "snaps_along_path": len(result.prediction.snaps),
+        "singular_values": result.singular_values.tolist(),
+        "converged": result.converged,
+        "message": result.message,
+        "warnings": result.warnings,
+        "model_evaluations": result.evaluations,
+    }
+
+
+def calibration_payload(design, results: list[CalibrationResult], noise_mm: float | None) -> dict:
+    data = results[0].data
+    models = [model_payload(r, noise_mm) for r in results]
+    payload = {
+        "design": design.name,
+        "measurements": data.source,
+        "configurations": data.configuration_count,
+        "points": len(data.markers),
+        "markers": data.marker_names,
+        "skipped_rows": [{"line": p.line, "field": p.field, "message": p.message} for p in data.skipped],
+    }
+    payload.update(models[0])
+    payload["models"] = models
+    return payload
+
+
+def _finite(x) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def plot_residuals(design, results: list[CalibrationResult], path) -> Path:
+    """Error of every point after fitting against every joint and derived variable, per model."""
+    data = results[0].data
+    variables = point_variables(data)
+    names = np.array([m.name for m in data.markers])
+    fig, axes = plt.subplots(len(results), len(variables), figsize=(4.0 * len(variables), 3.4 * len(results)), squeeze=False)
+    for row, result in enumerate(results):
+        for col, v in enumerate(variables):
+            ax = axes[row, col]
+            for k, marker in enumerate(data.marker_names):
+                mask = names == marker
+                ax.plot(v.values[mask], result.after.distances_mm[mask], MARKER_STYLES[k % len(MARKER_STYLES)],
+                        color=TUBE_COLOURS[k % len(TUBE_COLOURS)], ms=4, label=marker)
+            ax.set_xlabel(v.label)
+            ax.set_ylabel("error after fit [mm]")
+            ax.set_title(f"{result.mechanics} model", fontsize=9)
+            ax.grid(True, alpha=0.3)
+            ax.set_ylim(bottom=0)
+        axes[row, 0].legend(fontsize=7, title="marker", title_fontsize=7)
+    fig.suptitle(f"{design.name}: calibrated model error at each measured point against the joint variables")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_errors(design, results: list[CalibrationResult], path) -> Path:
+    """Mean and max error per marker before and after fitting, per model."""
+    markers = results[0].data.marker_names
+    fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(markers) * len(results), 4.0))
+    width = 0.8 / (2 * len(results))
+    x = np.arange(len(markers))
+    for r, result in enumerate(results):
+        for s, (stage, summary) in enumerate((("before", result.before), ("after", result.after))):
+            offset = (2 * r + s - len(results) + 0.5) * width
+            means = [summary.per_marker[m][0] for m in markers]
+            maxes = [summary.per_marker[m][1] for m in markers]
+            colour = TUBE_COLOURS[r % len(TUBE_COLOURS)]
+            ax.bar(x + offset, means, width, color=colour, alpha=0.35 if stage == "before" else 0.9,
+                   label=f"{result.mechanics}, {stage} fit (mean)")
+            ax.plot(x + offset, maxes, "k_", ms=10, mew=1.5, label="max" if r == 0 and s == 0 else None)
+    ax.set_xticks(x)
+    ax.set_xticklabels(markers)
+    ax.set_xlabel("marker")
+    ax.set_ylabel("error [mm]")
+    ax.set_title(f"{design.name}: error per marker before and after calibration")
+    ax.legend(fontsize=7)
+    ax.grid(True, axis="y", alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int = 2) -> Path:
+    """Measured points against each model's calibrated shape at the worst configurations (as Fig. 9).
+
+    Everything is drawn in the base frame of the best model's fitted frame
+    (the lowest mean error); each model's shape is mapped through its own
+    fitted frame first. The worst configurations are those of the first model.
+    """
+    data = results[0].data
+    reference = min(results, key=lambda r: r.after.mean_mm).frame
+    ordered = [label for label, _ in configuration_errors(data, results[0].after.distances_mm)]
+    rho_of = {label: data.rho_mm[data.labels.index(label)] for label in ordered}
+    # the worst configuration, and the worst at another translation (Fig. 9 shows one of each)
+    other = [label for label in ordered[1:] if not np.allclose(rho_of[label], rho_of[ordered[0]])]
+    worst_labels = (ordered[:1] + (other[:1] if other else ordered[1:2]))[:count]
+    fig, axes = plt.subplots(len(worst_labels), 2, figsize=(11, 5.0 * len(worst_labels)), squeeze=False)
+    styles = ["-", "--", ":", "-."]
+    for row, label in enumerate(worst_labels):
+        k = data.labels.index(label)
+        mask = data.point_waypoint == k
+        measured = reference.to_base(data.position_mm[mask])
+        for r, result in enumerate(results):
+            links = links_from_translations(result.tubes, data.rho_mm[k])
+            shape = backbone_shape(result.tubes, links, result.prediction.theta[k], data.rho_mm[k])
+            p = reference.to_base(result.frame.apply(shape.p))
+            error = result.after.distances_mm[mask].mean()
+            for ax, (a, b) in zip(axes[row], ((0, 2), (1, 2))):
+                ax.plot(p[:, a], p[:, b], styles[r % len(styles)], color=TUBE_COLOURS[r % len(TUBE_COLOURS)], lw=2,
+                        label=f"{result.mechanics} model (mean error {error:.1f} mm)")
+        for ax, (a, b) in zip(axes[row], ((0, 2), (1, 2))):
+            ax.plot(measured[:, a], measured[:, b], "ko", ms=6, mfc="none", mew=1.5, label="measured")
+            for name, point in zip([m.name for m, keep in zip(data.markers, mask) if keep], measured):
+                ax.annotate(name, (point[a], point[b]), textcoords="offset points", xytext=(5, 3), fontsize=7)
+            ax.set_xlabel(f"{'xyz'[a]} [mm] (base frame)")
+            ax.set_ylabel(f"{'xyz'[b]} [mm] (base frame)")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.grid(True, alpha=0.3)
+            rho = ", ".join(f"{v:g}" for v in data.rho_mm[k])
+            alpha = ", ".join(f"{v:g}" for v in data.alpha_deg[k])
+            ax.set_title(f"{label}: rho = [{rho}] mm, alpha = [{alpha}] deg ({'xyz'[a]}-{'xyz'[b]} view)", fontsize=9)
+            ax.legend(fontsize=7)
+    fig.suptitle(f"{design.name}: measured against calibrated shapes at the worst configurations")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _parameter_rows(result: CalibrationResult) -> list[list]:
+    rows = []
+    for p in result.parameters:
+        expected = "-" if p.expected_low is None else f"{p.expected_low:.3g} to {p.expected_high:.3g}"
+        inside = {None: "-", True: "yes", False: "no"}[p.inside_expected]
+        rows.append([parameter_label(p.name), f"{p.start:.4g}", f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}", expected, inside])
+    return rows
+
+
+def comparison_rows(results: list[CalibrationResult]) -> list[list]:
+    rows = []
+    for r in results:
+        params = ", ".join(f"{parameter_label(p.name)} = {p.value:.3g}" for p in r.parameters)
+        rows.append([r.mechanics, f"{r.before.mean_tip_mm:.2f} ({r.before.max_tip_mm:.2f})", f"{r.after.mean_tip_mm:.2f} ({r.after.max_tip_mm:.2f})",
+                     f"{r.after.mean_mm:.2f}", params, f"{r.rotation_moved_deg:.1f}", f"{r.origin_moved_mm:.2f}"])
+    return rows
+
+
+COMPARISON_HEADER = ["model", "tip before: mean (max) [mm]", "tip after: mean (max) [mm]", "all markers after: mean [mm]",
+                     "fitted", "frame rotation moved [deg]", "frame origin moved [mm]"]
+
+
+def write_calibration_report(design, results: list[CalibrationResult], payload: dict, root) -> Path:
+    folder = report_dir(root, design.name)
+    figures = {
+        "errors": plot_errors(design, results, folder / "calibration_errors.png"),
+        "residuals": plot_residuals(design, results, folder / "calibration_residuals.png"),
+        "shapes": plot_worst_shapes(design, results, folder / "calibration_worst_shapes.png"),
+    }
+    data = results[0].data
+    sections = [("Data", (
+        f"`{data.source}`: {data.configuration_count} measured configurations, {len(data.markers)} points "
+        f"(markers {', '.join(data.marker_names)}), {len(data.labels) - data.configuration_count} unmeasured waypoints, "
+        f"visited in row order. " + (
+            f"{len(data.skipped)} bad rows were skipped at the user's request:\n\n" + table(
+                ["line", "field", "problem"], [[p.line, p.field, p.message] for p in data.skipped])
+            if data.skipped else "No rows were skipped.")
+    ))]
+    sections.append(("Objective and method", (
+        f"Loss: {LOSS_WORDS[results[0].loss]}. The measurement frame (six nuisance parameters: a rotation vector and a "
+        f"translation) starts from a point-set registration (Arun's method) of the model's points at the starting "
+        f"parameters onto the measured ones, and its rotation vector stays within +-{payload.get('rotation_bound_rad', 0.349):g} "
+        f"of that start" + (" (held fixed here)" if results[0].hold_frame else "") + ". "
+        "95 % intervals: Gauss-Newton covariance of the coordinate residuals with Student-t quantiles."
+    )))
+    if len(results) > 1:
+        sections.append(("Models side by side", table(COMPARISON_HEADER, comparison_rows(results))))
+    for result, model in zip(results, payload["models"]):
+        text = [table(["parameter", "start", "fitted", "95 % interval", "range from tolerances", "inside?"], _parameter_rows(result)), ""]
+        if len(result.parameters) > 1:
+            names = [parameter_label(p.name) for p in result.parameters]
+            text += ["Correlations of the fitted parameters:", "",
+                     table([""] + names, [[a] + [f"{result.correlations[i, j]:+.2f}" for j in range(len(names))] for i, a in enumerate(names)]), ""]
+        text += [
+            f"The measurement frame rotated {result.rotation_moved_deg:.2f} deg and its origin moved "
+            f"{result.origin_moved_mm:.2f} mm from the registration start.", "",
+            table(["marker", "before: mean [mm]", "before: max [mm]", "after: mean [mm]", "after: max [mm]"],
+                  [[m, f"{result.before.per_marker[m][0]:.2f}", f"{result.before.per_marker[m][1]:.2f}",
+                    f"{result.after.per_marker[m][0]:.2f}", f"{result.after.per_marker[m][1]:.2f}"] for m in data.marker_names]),
+            "", "**Where it fails.** " + " ".join(model["summary"]),
+        ]
+        if result.prediction.snaps:
+            text += ["", f"The calibrated model snaps {len(result.prediction.snaps)} time(s) along the measured path."]
+        if result.warnings:
+            text += ["", "Warnings: " + "; ".join(result.warnings) + "."]
+        if not result.converged:
+            text += ["", f"The optimiser stopped without converging: {result.message}"]
+        sections.append((f"{result.mechanics} model", "\n".join(text)))
+    sections.append(("Plots", "\n\n".join(f"![{name}]({p.name})" for name, p in figures.items())))
+    worst = []
+    for result in results:
+        for label, error in configuration_errors(data, result.after.distances_mm):
+            worst.append([result.mechanics, label, f"{error:.2f}"])
+    sections.append(("Error of every configuration after fitting", table(["model", "configuration", "mean error [mm]"], worst)))
+    return write_report(folder / "calibration.md", f"Calibration of {design.name}", sections)

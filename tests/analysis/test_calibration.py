@@ -1,0 +1,140 @@
+"""Calibration on simulated data (Sec. VI-D, VI-E): known truth, noise, an unknown camera frame."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy.spatial.transform import Rotation
+
+from cannula_cli.analysis.calibration import Frame, calibrate, register_points
+from cannula_cli.analysis.residuals import error_trends
+from cannula_cli.core.parameters import nominal_values, tubes_with_parameters
+from cannula_cli.core.tubes import Tube, TubeSet
+from cannula_cli.specs.design import Design
+from cannula_cli.specs.measurements import read_measurements
+from tests.conftest import SIMULATED_NOISE_MM, hidden_prototype, prototype_tubes
+from tests.simulated import CAMERA_ROTATION_VECTOR, CAMERA_TRANSLATION_MM, paper_protocol, simulate, write_measurements
+
+# mean length of a 3-D Gaussian error with sigma s per coordinate: 2 s sqrt(2 / pi)
+NOISE_MEAN_DISTANCE_MM = 2 * SIMULATED_NOISE_MM * np.sqrt(2 / np.pi)
+TRUTH = nominal_values(hidden_prototype(), ["b1_per_m", "b2", "B"])
+
+
+@pytest.fixture(scope="module")
+def fits(paper_protocol_csv):
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    design = load_design(DESIGNS / "webster2008.toml")
+    data = read_measurements(design, paper_protocol_csv)
+    return {m: calibrate(design, data, m) for m in ("transmission", "rigid")}
+
+
+def test_transmission_model_recovers_b1_b2_within_their_confidence_intervals(fits):
+    fit = fits["transmission"]
+    assert fit.converged
+    for p in fit.parameters:
+        assert p.ci95_low <= TRUTH[p.name] <= p.ci95_high, (p, TRUTH[p.name])
+        assert abs(p.value - p.start) > 3 * p.std  # it moved: the data, not the start, decided
+
+
+def test_transmission_model_brings_the_error_down_to_the_noise(fits):
+    fit = fits["transmission"]
+    assert fit.after.mean_tip_mm <= 1.3 * NOISE_MEAN_DISTANCE_MM
+    assert fit.after.mean_mm <= 1.3 * NOISE_MEAN_DISTANCE_MM
+    assert fit.before.mean_tip_mm > 3 * fit.after.mean_tip_mm
+
+
+def test_rigid_model_keeps_a_large_tip_error_that_grows_with_relative_rotation(fits):
+    """The paper's conclusion (Sec. VI-E): torsionless models stay wrong even when calibrated."""
+    rigid, transmission = fits["rigid"], fits["transmission"]
+    assert rigid.after.mean_tip_mm > 5 * transmission.after.mean_tip_mm
+    assert rigid.after.mean_tip_mm > 10 * NOISE_MEAN_DISTANCE_MM
+    trend = next(t for t in error_trends(rigid.data, rigid.after.distances_mm)
+                 if t.marker == "tip" and t.variable.name == "alpha2_deg - alpha1_deg")
+    assert trend.spearman > 0.6 and trend.high_mean_mm > 2 * trend.low_mean_mm
+
+
+def test_the_fitted_frame_is_the_camera_frame(fits):
+    frame = fits["transmission"].frame
+    moved = Rotation.from_rotvec(frame.rotation_vector) * Rotation.from_rotvec(CAMERA_ROTATION_VECTOR).inv()
+    assert np.degrees(moved.magnitude()) < 0.5
+    assert np.linalg.norm(frame.translation_mm - CAMERA_TRANSLATION_MM) < 1.0
+
+
+def test_least_squares_and_robust_losses_recover_the_truth_too(webster_design, paper_protocol_csv):
+    data = read_measurements(webster_design, paper_protocol_csv)
+    for loss in ("least_squares", "robust"):
+        fit = calibrate(webster_design, data, "transmission", loss=loss, noise_mm=SIMULATED_NOISE_MM)
+        for p in fit.parameters:
+            assert p.ci95_low <= TRUTH[p.name] <= p.ci95_high, (loss, p)
+
+
+def test_robust_loss_resists_an_outlier_that_biases_least_squares(webster_design, tmp_path):
+    rows = simulate(hidden_prototype(), paper_protocol(), noise_mm=SIMULATED_NOISE_MM, seed=3)
+    tip_rows = [r for r in rows if r[5] == "tip"]
+    for r in tip_rows[10:13]:  # three gross mislabelled points
+        r[6] += 25.0
+    data = read_measurements(webster_design, write_measurements(tmp_path / "outliers.csv", rows))
+    robust = calibrate(webster_design, data, "transmission", loss="robust", noise_mm=SIMULATED_NOISE_MM)
+    squares = calibrate(webster_design, data, "transmission", loss="least_squares")
+    robust_miss = max(abs(p.value - TRUTH[p.name]) / TRUTH[p.name] for p in robust.parameters)
+    squares_miss = max(abs(p.value - TRUTH[p.name]) / TRUTH[p.name] for p in squares.parameters)
+    assert robust_miss < 0.5 * squares_miss
+
+
+def test_hold_frame_fits_the_model_only(webster_design, paper_protocol_csv):
+    data = read_measurements(webster_design, paper_protocol_csv)
+    fit = calibrate(webster_design, data, "rigid", hold_frame=True)
+    assert np.allclose(fit.frame.rotation_vector, fit.frame_start.rotation_vector)
+    assert fit.rotation_moved_deg == 0.0 and fit.origin_moved_mm == 0.0
+
+
+def test_single_tube_curvature_scale_is_recovered_exactly_without_noise(tmp_path):
+    """One tube is an exact arc; its curvature is the only shape parameter."""
+    tube = Tube(1.0, 0.6, 58e3, 21e3, 100.0, (60.0,), (0.012,), "only")
+    truth = TubeSet((tube,))
+    design = Design.model_validate({
+        "name": "one", "tubes": [{"name": "only", "od_mm": 1.0, "id_mm": 0.6, "transmission_mm": 100.0,
+                                   "sections": [{"length_mm": 60.0, "curvature_per_mm": 0.010}]}],
+        "joints": {"home": {"rho_mm": [10.0], "alpha_deg": [0.0]}},
+    })
+    visits = [(f"r{rho:g}_a{a}", (rho,), (float(a),)) for rho in (10.0, 30.0) for a in (0, 90, 180)]
+    rows = simulate(truth, visits, markers=("tip", "s=5", "s=40"), noise_mm=0.0, rigid=True)
+    data = read_measurements(design, write_measurements(tmp_path / "one.csv", rows, n=1))
+    fit = calibrate(design, data, "rigid", ["curvature1_scale"], loss="least_squares")
+    assert fit.parameters[0].value == pytest.approx(1.2, rel=1e-6)
+    assert fit.after.mean_mm < 1e-4
+
+
+def test_parameters_round_trip_to_the_nominal_tubes():
+    tubes = prototype_tubes()
+    values = nominal_values(tubes, ["b1_per_m", "b2"])
+    again = tubes_with_parameters(tubes, values)
+    for a, b in zip(again.tubes, tubes.tubes):
+        assert a.E == pytest.approx(b.E) and a.G == pytest.approx(b.G)
+
+
+@given(b1=st.floats(2.0, 12.0), b2=st.floats(1.0, 10.0))
+@settings(max_examples=30, deadline=None)
+def test_b_parameters_give_tubes_with_those_b_values(b1, b2):
+    tubes = tubes_with_parameters(prototype_tubes(), {"b1_per_m": b1, "b2": b2})
+    got = nominal_values(tubes, ["b1_per_m", "b2"])
+    assert got["b1_per_m"] == pytest.approx(b1, rel=1e-9) and got["b2"] == pytest.approx(b2, rel=1e-9)
+
+
+def test_conflicting_parameters_are_refused():
+    with pytest.raises(ValueError, match="stiffness ratio"):
+        tubes_with_parameters(prototype_tubes(), {"b2": 4.0, "B": 2.0})
+
+
+@given(
+    rotation=st.tuples(*[st.floats(-1.0, 1.0)] * 3),
+    translation=st.tuples(*[st.floats(-100.0, 100.0)] * 3),
+    seed=st.integers(0, 1000),
+)
+@settings(max_examples=30, deadline=None)
+def test_registration_recovers_any_rigid_transform(rotation, translation, seed):
+    points = np.random.default_rng(seed).normal(scale=30.0, size=(8, 3))
+    true = Frame(np.array(rotation), np.array(translation))
+    found = register_points(points, true.apply(points))
+    assert np.allclose(found.apply(points), true.apply(points), atol=1e-8)

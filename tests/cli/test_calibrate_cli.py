@@ -1,0 +1,116 @@
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from cannula_cli.cli.app import app
+from cannula_cli.specs.loading import load_design
+
+from ..conftest import DESIGNS
+
+runner = CliRunner()
+WEBSTER = str(DESIGNS / "webster2008.toml")
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def compared(paper_protocol_csv, tmp_path_factory):
+    """One run comparing both models, with a report and a saved design."""
+    folder = tmp_path_factory.mktemp("calibrate")
+    result = run("calibrate", WEBSTER, paper_protocol_csv, "--model", "rigid,transmission", "--json",
+                 "--report", "--reports-dir", folder / "reports", "--save", folder / "fitted.toml")
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout), folder
+
+
+def test_json_has_before_after_parameters_and_nuisance(compared):
+    payload, _ = compared
+    assert payload["model"] == "rigid" and [m["model"] for m in payload["models"]] == ["rigid", "transmission"]
+    transmission = payload["models"][1]
+    for stage in ("before", "after"):
+        for key in ("mean_tip_error_mm", "max_tip_error_mm", "markers"):
+            assert key in transmission[stage]
+        assert set(transmission[stage]["markers"]) == {"tip", "end1", "s=15"}
+    for name in ("b1_per_m", "b2"):
+        p = transmission["parameters"][name]
+        assert p["ci95_low"] < p["value"] < p["ci95_high"] and p["inside_expected"] is True
+    assert set(transmission["nuisance"]) >= {"start", "fitted", "rotation_moved_deg", "origin_moved_mm"}
+    assert payload["models"][0]["after"]["mean_tip_error_mm"] > 5 * transmission["after"]["mean_tip_error_mm"]
+    assert len(transmission["residuals"]) == 78 and transmission["residuals"][0]["line"] == 2
+
+
+def test_report_has_the_comparison_and_every_plot(compared):
+    payload, folder = compared
+    report = (folder / "reports" / "webster2008" / "calibration.md").read_text()
+    for heading in ("## Models side by side", "## rigid model", "## transmission model", "**Where it fails.**",
+                    "sum of Euclidean distances", "## Error of every configuration after fitting"):
+        assert heading in report
+    for png in ("calibration_errors.png", "calibration_residuals.png", "calibration_worst_shapes.png"):
+        assert (folder / "reports" / "webster2008" / png).stat().st_size > 10_000
+        assert f"]({png})" in report
+
+
+def test_saved_design_keeps_the_file_and_later_commands_use_the_fit(compared):
+    payload, folder = compared
+    saved = folder / "fitted.toml"
+    text = saved.read_text()
+    assert "# The prototype of Webster, Romano and Cowan" in text  # the user's comments survive
+    assert payload["saved"]["model"] == "transmission"
+    design = load_design(saved)
+    fitted = payload["models"][1]["parameters"]
+    assert design.calibration.parameters == pytest.approx({k: v["value"] for k, v in fitted.items()})
+    nominal = json.loads(run("fk", WEBSTER, "--alpha", "0,180", "--json").stdout)
+    calibrated = json.loads(run("fk", saved, "--alpha", "0,180", "--json").stdout)
+    assert calibrated["calibrated_parameters"] == design.calibration.parameters
+    assert calibrated["configurations"][0]["psi_deg"] != nominal["configurations"][0]["psi_deg"]
+
+
+def test_recalibrating_the_saved_design_gives_the_same_numbers(compared, paper_protocol_csv):
+    payload, folder = compared
+    again = json.loads(run("calibrate", folder / "fitted.toml", paper_protocol_csv, "--json").stdout)
+    for name, p in payload["models"][1]["parameters"].items():
+        assert again["parameters"][name]["value"] == pytest.approx(p["value"], rel=1e-3)
+    assert again["before"]["mean_tip_error_mm"] == pytest.approx(payload["models"][1]["after"]["mean_tip_error_mm"], rel=0.05)
+
+
+def test_human_output_names_the_loss_and_the_failure(paper_protocol_csv):
+    result = run("calibrate", WEBSTER, paper_protocol_csv, "--model", "rigid", "--noise-mm", "0.5")
+    assert result.exit_code == 0, result.output
+    flat = " ".join(result.stdout.split())
+    assert "sum of Euclidean distances" in flat
+    assert "grows with relative rotation alpha2 - alpha1" in flat
+    assert "times what the noise alone gives" in flat
+
+
+@pytest.mark.parametrize("args, expected", [
+    (("--fit", "b3"), "--fit: unknown parameter 'b3' for 2 tubes"),
+    (("--fit", "b2,B"), "--fit: ['B', 'b2'] all set the stiffness ratio"),
+    (("--loss", "l1"), "--loss: 'l1': expected one of distance, least_squares, robust"),
+    (("--model", "elastic"), "--model: 'elastic' is not a mechanics model"),
+    (("--noise-mm", "-1"), "--noise-mm: -1: expected a noise level > 0 mm"),
+])
+def test_bad_options_exit_2_with_the_option_named(paper_protocol_csv, args, expected):
+    result = run("calibrate", WEBSTER, paper_protocol_csv, *args)
+    assert result.exit_code == 2 and expected in result.stderr, result.output
+
+
+def test_bad_measurements_exit_2_naming_file_and_line(tmp_path):
+    path = tmp_path / "m.csv"
+    path.write_text("config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg,marker,x_mm,y_mm,z_mm\n0,30,0,40,0,tip,1,2,oops\n")
+    result = run("calibrate", WEBSTER, path)
+    assert result.exit_code == 2 and f"{path}:2: z_mm: 'oops' is not a finite number" in result.stderr
+    assert "Traceback" not in result.output
+
+
+def test_skip_bad_rows_reports_each_skipped_row(paper_protocol_csv, tmp_path):
+    lines = paper_protocol_csv.read_text().splitlines()
+    lines.insert(3, lines[2].replace("end1", "knee"))
+    path = tmp_path / "with_bad_row.csv"
+    path.write_text("\n".join(lines) + "\n")
+    result = run("calibrate", WEBSTER, path, "--model", "rigid", "--skip-bad-rows", "--json")
+    assert result.exit_code == 0, result.output
+    skipped = json.loads(result.stdout)["skipped_rows"]
+    assert len(skipped) == 1 and skipped[0]["line"] == 4 and "unknown marker 'knee'" in skipped[0]["message"]

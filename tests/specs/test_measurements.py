@@ -1,0 +1,71 @@
+"""Measurement CSV validation (CONVENTIONS.md): every bad input named with file, line and field."""
+
+import pytest
+
+from cannula_cli.specs.errors import SpecError
+from cannula_cli.specs.measurements import read_measurements
+
+HEADER = "config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg,marker,x_mm,y_mm,z_mm"
+GOOD = [
+    "0,30,0,40,0,tip,1,2,3",
+    "0,30,0,40,0,end1,1,2,3",
+    "0,30,0,40,0,s=15,0,0,15",
+    ",30,0,40,0,,,,",
+    "1,30,0,78,20,tip,4,5,6",
+]
+
+
+def write(tmp_path, lines, header=HEADER):
+    path = tmp_path / "m.csv"
+    path.write_text("\n".join([header] + lines) + "\n")
+    return path
+
+
+def test_a_good_file_gives_configurations_waypoints_and_markers(webster_design, tmp_path):
+    data = read_measurements(webster_design, write(tmp_path, GOOD))
+    assert data.labels == ["0", "waypoint (line 5)", "1"]
+    assert data.measured.tolist() == [True, False, True]
+    assert [m.name for m in data.markers] == ["tip", "end1", "s=15", "tip"]
+    assert data.point_waypoint.tolist() == [0, 0, 0, 2]
+    assert data.point_line.tolist() == [2, 3, 4, 6]
+    assert data.markers[0].tube == 1 and data.markers[1].tube == 0 and data.markers[2].s_mm == 15.0
+
+
+@pytest.mark.parametrize("lines, header, expected", [
+    (GOOD, "config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg,marker,x_mm,y_mm", ":1: header: missing columns ['z_mm']"),
+    (GOOD, HEADER + ",note", ":1: header: unknown columns ['note']"),
+    (["0,30,0,40,0,30,0,tip,1,2,3"], "config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg,rho3_mm,alpha3_deg,marker,x_mm,y_mm,z_mm",
+     "joint columns for 3 tube(s) but the design has 2"),
+    (["0,30,0,forty,0,tip,1,2,3"], HEADER, ":2: rho2_mm: 'forty' is not a finite number"),
+    (["0,30,0,40,0,tip,nan,2,3"], HEADER, ":2: x_mm: 'nan' is not a finite number"),
+    (["0,30,0,40,0,tip,1,inf,3"], HEADER, ":2: y_mm: 'inf' is not a finite number"),
+    (["0,30,0,40,0,tip,1,2,"], HEADER, ":2: z_mm: is empty"),
+    (["0,30,0,40,0,elbow,1,2,3"], HEADER, ":2: marker: unknown marker 'elbow'; expected tip, end1..end2 or s=<arc length in mm>"),
+    (["0,30,0,40,0,end3,1,2,3"], HEADER, ":2: marker: marker 'end3' names tube 3, but the design has tubes 1..2"),
+    (["0,30,0,40,0,s=400,1,2,3"], HEADER, ":2: marker: 's=400' lies beyond the robot, whose distal end is at s = 125 mm"),
+    (["0,30,0,40,0,tip,1,2,3", "0,30,0,40,0,tip,1,2,3"], HEADER, ":3: marker: duplicate row: configuration '0' already has marker 'tip' (line 2)"),
+    (["0,30,0,40,0,tip,1,2,3", "1,30,0,40,20,tip,1,2,3", "0,30,0,40,0,end1,1,2,3"], HEADER, ":4: config: '0' was used earlier"),
+    (["0,30,0,40,0,,1,2,3"], HEADER, ":2: marker: is empty but the row has positions"),
+    (["0,30,0,200,0,tip,1,2,3"], HEADER, ":2: rho2_mm: tube 2 (wire): 200 is outside the joint limits [40, 100]"),
+    (["0,30,0,40,0,tip,1,2,3,4"], HEADER, ":2: row: has 10 cells; the header has 9"),
+    ([",30,0,40,0,,,,"], HEADER, "no measured points in the file"),
+])
+def test_bad_files_are_refused_with_file_line_and_field(webster_design, tmp_path, lines, header, expected):
+    path = write(tmp_path, lines, header)
+    with pytest.raises(SpecError) as info:
+        read_measurements(webster_design, path)
+    assert expected in str(info.value)
+    assert str(path) in str(info.value)
+
+
+def test_skipping_bad_rows_lists_each_one(webster_design, tmp_path):
+    lines = GOOD + ["1,30,0,78,20,end1,x,5,6", "1,30,0,78,20,elbow,4,5,6", "1,30,0,78,20,tip,4,5,6"]
+    data = read_measurements(webster_design, write(tmp_path, lines), skip_bad_rows=True)
+    assert len(data.markers) == 4
+    assert [(p.line, p.field) for p in data.skipped] == [(7, "x_mm"), (8, "marker"), (9, "marker")]
+    assert "duplicate row" in data.skipped[2].message
+
+
+def test_a_missing_file_is_named(webster_design, tmp_path):
+    with pytest.raises(SpecError, match="no such file"):
+        read_measurements(webster_design, tmp_path / "absent.csv")
