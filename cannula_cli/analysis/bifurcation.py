@@ -91,6 +91,33 @@ def overlaps_between(tubes: TubeSet, home_rho, r: int, a: int, rho_low: float, r
     return list(np.linspace(start, stop, int(round((stop - start) / step_mm)) + 1))
 
 
+def design_overlaps(design, tubes: TubeSet, r: int, a: int) -> list[float]:
+    """Curved overlaps of tubes r and a that tube r's translation limits reach, in 1 mm steps."""
+    limits = design.joints.limits.rho_mm
+    low, high = limits[r] if limits else (0.0, design.tubes[r].transmission_mm)
+    return overlaps_between(tubes, design.joints.home.rho_mm, r, a, low, high)
+
+
+def design_snap_map(design, r: int | None = None, a: int = 0, overlaps_mm=None, max_deg: float = 360.0,
+                    step_deg: float = 1.0, progress=None) -> "SnapMap":
+    """The snap map of a design as ``cannula bifurcation --sweep`` draws it.
+
+    Tube r (default: the innermost) against tube a (default: the outermost),
+    over the overlaps its translation limits reach unless ``overlaps_mm`` are
+    given (then tube r may translate over its whole transmission).
+    """
+    tubes = design.to_core()
+    r = len(design.tubes) - 1 if r is None else r
+    limits = design.joints.limits.rho_mm
+    if overlaps_mm is None:
+        overlaps_mm = design_overlaps(design, tubes, r, a)
+        rho_max = limits[r][1] if limits else design.tubes[r].transmission_mm
+    else:
+        rho_max = design.tubes[r].transmission_mm
+    return sweep_snaps(tubes, design.joints.home.rho_mm, np.radians(design.joints.home.alpha_deg), overlaps_mm, r, a,
+                       rho_max=rho_max, max_deg=max_deg, step_deg=step_deg, progress=progress)
+
+
 @dataclass(frozen=True)
 class ClosedForm:
     """The two-tube closed form (Sec. V-A), in core units (1/mm)."""

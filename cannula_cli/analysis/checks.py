@@ -47,9 +47,16 @@ def check_design_file(path) -> FileCheck:
         design = load_design(path)
     except SpecError as exc:
         return FileCheck(str(path), "invalid", errors=exc.lines())
-    rules = all_rules(design)
     _, text = read_toml(path)
     index = index_lines(text)
+    from .review import measurement_files
+
+    missing = [(i, f) for i, f in enumerate(measurement_files(design, path)) if not f.is_file()]
+    if missing:
+        return FileCheck(str(path), "invalid", errors=[
+            f"{path}:{line_of(index, ('measurements', i)) or line_of(index, ('measurements',))}: measurements[{i}]: "
+            f"{design.measurements[i]!r} names no file (looked for {f})" for i, f in missing])
+    rules = all_rules(design)
     lines = {r.field: line_of(index, r.field) for r in rules}
     status = "pass" if all(r.passed for r in rules) else "fail"
     return FileCheck(str(path), status, rules, lines=lines)

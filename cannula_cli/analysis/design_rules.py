@@ -89,15 +89,25 @@ def joint_limit_rule(design: Design) -> list[RuleResult]:
 
 
 def snap_rule(design: Design, overlaps_per_tube: int = 12, step_deg: float = 2.0) -> list[RuleResult]:
-    """``[requirements] snap_free``: no snap anywhere in the joint limits.
+    """``[requirements] snap_free``: no snap anywhere in the joint limits (see ``snaps_within_limits``)."""
+    if not design.requirements.snap_free:
+        return []
+    return snaps_within_limits(design, overlaps_per_tube, step_deg)
 
-    Each tube r >= 2 is rotated against tube 1 (held at home) over the largest
+
+def snap_pairs(n: int) -> list[tuple[int, int]]:
+    """Every pair (r, a), a < r (0-based): tube r rotated and translated against tube a, the rest at home."""
+    return [(r, a) for r in range(1, n) for a in range(r)]
+
+
+def snaps_within_limits(design: Design, overlaps_per_tube: int = 12, step_deg: float = 2.0) -> list[RuleResult]:
+    """Whether the tube set can snap inside its joint limits, one result per tube r >= 2.
+
+    Each tube r >= 2 is rotated against each tube a < r (held at home) over the largest
     relative rotation the alpha limits allow, at overlaps spanning its
     translation limits (other tubes at home), by continuation with the
     transmission model. Without alpha limits the full turn, 360 deg, is used.
     """
-    if not design.requirements.snap_free:
-        return []
     from .bifurcation import overlaps_between, sweep_snaps
 
     tubes = design.to_core()
@@ -105,22 +115,22 @@ def snap_rule(design: Design, overlaps_per_tube: int = 12, step_deg: float = 2.0
     rho_limits = design.joints.limits.rho_mm
     alpha_limits = design.joints.limits.alpha_deg
     out = []
-    for r in range(1, len(design.tubes)):
+    for r, a in snap_pairs(len(design.tubes)):
         low, high = rho_limits[r] if rho_limits else (0.0, design.tubes[r].transmission_mm)
-        overlaps = overlaps_between(tubes, home_rho, r, 0, low, high)
+        overlaps = overlaps_between(tubes, home_rho, r, a, low, high)
         if len(overlaps) > overlaps_per_tube:
             overlaps = list(np.linspace(overlaps[0], overlaps[-1], overlaps_per_tube))
         if alpha_limits:
-            (lo_a, hi_a), (lo_r, hi_r) = alpha_limits[0], alpha_limits[r]
+            (lo_a, hi_a), (lo_r, hi_r) = alpha_limits[a], alpha_limits[r]
             reach = max(abs(hi_r - lo_a), abs(lo_r - hi_a))
         else:
             reach = 360.0
         reach = min(reach, 1080.0)
-        name = f"tube {r + 1} ({design.tubes[r].name}) against tube 1 ({design.tubes[0].name})"
+        name = f"tube {r + 1} ({design.tubes[r].name}) against tube {a + 1} ({design.tubes[a].name})"
         if not overlaps or reach <= 0:
             out.append(RuleResult("snap_free", True, f"{name}: no curved overlap or rotation to sweep", ("requirements", "snap_free")))
             continue
-        snap_map = sweep_snaps(tubes, home_rho, np.radians(design.joints.home.alpha_deg), overlaps, r, 0,
+        snap_map = sweep_snaps(tubes, home_rho, np.radians(design.joints.home.alpha_deg), overlaps, r, a,
                                rho_max=high, max_deg=reach, step_deg=step_deg)
         snapping = snap_map.snapping
         if not snapping:

@@ -11,6 +11,7 @@ from . import bifurcation as bifurcation_command
 from . import calibrate as calibrate_command
 from . import check as check_command
 from . import fk as fk_command
+from . import review as review_command
 from . import tolerance as tolerance_command
 
 app = typer.Typer(
@@ -43,6 +44,7 @@ app.command("check")(check_command.check)
 app.command("bifurcation")(bifurcation_command.bifurcation)
 app.command("tolerance")(tolerance_command.tolerance)
 app.command("calibrate")(calibrate_command.calibrate)
+app.command("review")(review_command.review)
 
 
 def main() -> None:

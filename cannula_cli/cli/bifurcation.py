@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
+from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, console, console_stderr, emit_json, resolve_model, user_errors
 
 
 def bifurcation(
@@ -55,18 +55,8 @@ def parse_range(text: str, source: str) -> list[float]:
     return [start + i * step for i in range(count)]
 
 
-def default_overlaps(design, tubes, r, a) -> list[float]:
-    from ..analysis.bifurcation import overlaps_between
-
-    limits = design.joints.limits.rho_mm
-    low, high = limits[r] if limits else (0.0, design.tubes[r].transmission_mm)
-    return overlaps_between(tubes, design.joints.home.rho_mm, r, a, low, high)
-
-
 def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir):
-    import numpy as np
-
-    from ..analysis.bifurcation import fit_beta, sweep_snaps
+    from ..analysis.bifurcation import design_snap_map, fit_beta
     from ..reports.bifurcation import fit_payload, snap_map_payload, write_bifurcation_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -93,23 +83,17 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
     if not 0 < max_deg <= 1080:
         raise SpecError(source, [Problem("--max-angle", f"{max_deg:g} deg: expected (0, 1080] deg")])
     landscape_degs = parse_number_list(landscapes, "--landscapes", len(landscapes.split(",")), source)
-    tubes = design.to_core()
 
     payload: dict = {"design": design.name, "mechanics": mechanics}
     snap_map = None
     if sweep:
-        overlaps = parse_range(overlap, source) if overlap else default_overlaps(design, tubes, r, a)
-        limits = design.joints.limits.rho_mm
-        rho_max = limits[r][1] if limits else design.tubes[r].transmission_mm
-        home_alpha = np.radians(design.joints.home.alpha_deg)
+        overlaps = parse_range(overlap, source) if overlap else None
         from rich.progress import Progress
 
         with Progress(console=console_stderr(), transient=True, disable=json_out) as bar:
-            task = bar.add_task(f"sweeping {len(overlaps)} overlaps", total=1.0)
-            snap_map = sweep_snaps(tubes, design.joints.home.rho_mm, home_alpha, overlaps, r, a,
-                                   rho_max=design.tubes[r].transmission_mm if overlap else rho_max,
-                                   max_deg=max_deg, step_deg=step_deg,
-                                   progress=lambda f: bar.update(task, completed=f))
+            task = bar.add_task("sweeping the overlaps", total=1.0)
+            snap_map = design_snap_map(design, r, a, overlaps, max_deg, step_deg,
+                                       progress=lambda f: bar.update(task, completed=f))
         payload.update(snap_map_payload(design, snap_map))
     fit = None
     fit_info = None
@@ -141,12 +125,6 @@ def expected_beta_range(design):
     result = propagate_linear(quantities)
     beta = result.parameter("beta_per_m")
     return beta.low, beta.high
-
-
-def console_stderr():
-    from rich.console import Console
-
-    return Console(stderr=True)
 
 
 def _print_human(payload, report_path):

@@ -69,3 +69,10 @@ def console():
     from rich.console import Console
 
     return Console()
+
+
+def console_stderr():
+    """Where progress displays go, so that stdout stays clean for --json."""
+    from rich.console import Console
+
+    return Console(stderr=True)

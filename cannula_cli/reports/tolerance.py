@@ -38,10 +38,18 @@ def _f(x):
     return None if x is None or np.isnan(x) else float(x)
 
 
+def headline_parameters(result: Propagation) -> list[str]:
+    """The parameters a report leads with: the paper's four for two tubes, each pair's beta and B beyond."""
+    names = list(result.contributions)
+    two_tube = [n for n in ("b1_per_m", "b2", "beta_per_m", "B") if n in names]
+    return two_tube or [n for n in names if n.startswith(("beta_", "B_"))][:4] or names[:4]
+
+
 def plot_tornado(design, result: Propagation, names, path) -> Path:
-    fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 0.5 * len(result.quantities.items) + 1.8), squeeze=False)
+    shown = max(sum(1 for v in result.contributions[n].values() if v >= 0.001) for n in names)
+    fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 0.5 * shown + 1.8), squeeze=False)
     for ax, name in zip(axes[0], names):
-        shares = result.contributions[name]
+        shares = {q: v for q, v in result.contributions[name].items() if v >= 0.001}  # drop tolerances with no effect
         order = sorted(shares, key=shares.get)
         ax.barh(range(len(order)), [100 * shares[q] for q in order], color="#1f77b4")
         ax.set_yticks(range(len(order)))
@@ -49,7 +57,7 @@ def plot_tornado(design, result: Propagation, names, path) -> Path:
         ax.set_xlabel("share of variance [%]")
         ax.set_title(name)
         ax.grid(True, axis="x", alpha=0.3)
-    fig.suptitle(f"{design.name}: which tolerance dominates each parameter (first order, eq. 13)")
+    fig.suptitle(f"{design.name}: which tolerance dominates each parameter (first order, eq. 13; shares below 0.1 % left out)")
     fig.tight_layout()
     return _save(fig, path)
 
@@ -77,7 +85,7 @@ def plot_histograms(design, result: Propagation, names, path) -> Path:
 
 def write_tolerance_report(design, result: Propagation, payload, root) -> Path:
     folder = report_dir(root, design.name)
-    main = [n for n in ("b1_per_m", "b2", "beta_per_m", "B") if n in result.contributions] or list(result.contributions)[:4]
+    main = headline_parameters(result)
     plot_tornado(design, result, main, folder / "tolerance_tornado.png")
     if result.samples:
         plot_histograms(design, result, main, folder / "tolerance_histograms.png")

@@ -272,6 +272,7 @@ class Design(Strict):
     model: ModelSpec = ModelSpec()
     requirements: Requirements = Requirements()
     calibration: CalibrationSpec | None = None
+    measurements: list[str] = Field([], description="measurement CSV files (relative to this file) that `cannula review` calibrates against")
 
     @model_validator(mode="after")
     def _cross_checks(self) -> "Design":

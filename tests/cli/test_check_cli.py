@@ -33,3 +33,12 @@ def test_invalid_beats_failed_and_json_lists_every_file(tmp_path):
     payload = json.loads(result.stdout)
     assert [f["status"] for f in payload["files"]] == ["pass", "invalid"]
     assert payload["passed"] is False
+
+
+def test_a_design_naming_a_missing_measurement_file_is_invalid(tmp_path):
+    text = (DESIGNS / "webster2008.toml").read_text().replace('description = "', 'measurements = ["absent.csv"]\ndescription = "', 1)
+    design = tmp_path / "d.toml"
+    design.write_text(text)
+    result = runner.invoke(app, ["check", str(design)])
+    assert result.exit_code == 2
+    assert f"{design}:6: measurements[0]: 'absent.csv' names no file" in result.stderr

@@ -1,0 +1,58 @@
+"""The workspace: tip positions over the joint limits, each reached from home.
+
+Samples are drawn uniformly (seeded) inside the joint limits, unreachable
+translations are rejected (``core.joints``), and each sample is reached from
+the home configuration along a straight line in joint space, as ``cannula fk``
+reaches a target, so the transmission model's tube angles are those of the
+branch the robot is on, snaps included.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.forward import tip_positions, tube_angles_along_path
+from ..core.joints import joint_space_violations
+from ..specs.design import Design
+
+
+@dataclass(frozen=True)
+class Workspace:
+    rho_mm: np.ndarray  # (N, n)
+    alpha_deg: np.ndarray  # (N, n)
+    tip_mm: np.ndarray  # (N, 3), base frame
+    snapped: np.ndarray  # (N,) a snap happened on the way from home
+    rejected: int  # samples outside the reachable joint space
+
+    @property
+    def extent_mm(self) -> dict[str, tuple[float, float]]:
+        return {axis: (float(self.tip_mm[:, k].min()), float(self.tip_mm[:, k].max())) for k, axis in enumerate("xyz")}
+
+
+def joint_bounds(design: Design) -> tuple[np.ndarray, np.ndarray]:
+    """(rho bounds (n, 2) [mm], alpha bounds (n, 2) [deg]); without limits, 0..L and a full turn."""
+    limits = design.joints.limits
+    rho = np.array(limits.rho_mm if limits.rho_mm else [(0.0, t.transmission_mm) for t in design.tubes], dtype=float)
+    alpha = np.array(limits.alpha_deg if limits.alpha_deg else [(-180.0, 180.0)] * len(design.tubes), dtype=float)
+    return rho, alpha
+
+
+def sample_workspace(design: Design, count: int, mechanics: str, seed: int = 0) -> Workspace:
+    """Tip positions of ``count`` uniformly drawn joint values (reachable ones kept)."""
+    tubes = design.to_core()
+    rho_bounds, alpha_bounds = joint_bounds(design)
+    rng = np.random.default_rng(seed)
+    n = len(design.tubes)
+    rho = rng.uniform(rho_bounds[:, 0], rho_bounds[:, 1], (count, n))
+    alpha = rng.uniform(alpha_bounds[:, 0], alpha_bounds[:, 1], (count, n))
+    reachable = np.array([not joint_space_violations(tubes, r) for r in rho], dtype=bool)
+    rho, alpha = rho[reachable], alpha[reachable]
+    home_rho = np.broadcast_to(np.array(design.joints.home.rho_mm, dtype=float), rho.shape)
+    home_alpha = np.broadcast_to(np.radians(design.joints.home.alpha_deg), rho.shape)
+    theta, _, _, snaps = tube_angles_along_path(
+        tubes, np.stack([home_rho, rho]), np.stack([home_alpha, np.radians(alpha)]), mechanics)
+    snapped = np.zeros(len(rho), dtype=bool)
+    snapped[[s.path_index for s in snaps]] = True
+    return Workspace(rho, alpha, tip_positions(tubes, rho, theta[-1]), snapped, int(count - reachable.sum()))

@@ -1,0 +1,86 @@
+"""``cannula review``: the whole design review in one document."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .common import (EXIT_CHECK_FAILED, EXIT_INVALID, JsonFlag, ModelOption, ReportsDirOption, console, console_stderr,
+                     emit_json, error, resolve_model)
+
+
+def review(
+    designs: Annotated[list[Path], typer.Argument(help="Design files (TOML) to review.", show_default=False)],
+    model: ModelOption = None,
+    workspace_samples: Annotated[int, typer.Option("--workspace-samples", help="Joint values drawn for the workspace plot.")] = 2000,
+    monte_carlo: Annotated[int, typer.Option("--monte-carlo", help="Monte Carlo samples for the tolerance ranges (0: first order only).")] = 20_000,
+    snap_step: Annotated[float, typer.Option("--snap-step", help="Rotation step of the snap map [deg].")] = 1.0,
+    json_out: JsonFlag = False,
+    reports_dir: ReportsDirOption = Path("reports"),
+) -> None:
+    """Write the design review: tube set, workspace, shapes, snapping, tolerances, strain margins and calibration.
+
+    One markdown report with its plots under --reports-dir/<design name>/review.md,
+    a summary at the top of what passes and what fails. Exit 0 when every design
+    rule passes, 1 when one fails (as `cannula check`), 2 when a file is invalid.
+    """
+    from ..analysis.review import STAGES, ReviewCounts, review_design
+    from ..reports.review import write_review
+    from ..specs.errors import Problem, SpecError
+    from ..specs.loading import load_design
+
+    payloads, failed, invalid = [], False, False
+    for path in designs:
+        try:
+            design = load_design(path)
+            mechanics = resolve_model(model, design, str(path))
+            for name, value, low in (("--workspace-samples", workspace_samples, 1), ("--monte-carlo", monte_carlo, 0)):
+                if not low <= value <= 1_000_000:
+                    raise SpecError(str(path), [Problem(name, f"{value}: expected {low} to 1,000,000")])
+            if not 0 < snap_step <= 10:
+                raise SpecError(str(path), [Problem("--snap-step", f"{snap_step:g} deg: expected a step in (0, 10] deg")])
+            counts = ReviewCounts(workspace_samples, monte_carlo, snap_step)
+            from rich.progress import Progress
+
+            with Progress(console=console_stderr(), transient=True) as bar:
+                task = bar.add_task(f"reviewing {design.name}", total=len(STAGES))
+
+                def progress(stage):
+                    bar.update(task, description=f"{design.name}: {stage}", completed=STAGES.index(stage))
+
+                result = review_design(design, path, mechanics, counts, progress)
+            report_path, payload = write_review(result, reports_dir)
+        except SpecError as exc:
+            for line in exc.lines():
+                error(line)
+            invalid = True
+            continue
+        payloads.append(payload)
+        failed |= not result.passed
+        if not json_out:
+            _print(payload, report_path)
+    if json_out:
+        emit_json({"reviews": payloads, "passed": not failed and not invalid})
+    if invalid:
+        raise typer.Exit(EXIT_INVALID)
+    if failed:
+        raise typer.Exit(EXIT_CHECK_FAILED)
+
+
+def _print(payload, report_path):
+    from rich.markup import escape
+
+    out = console()
+    verdict = "[green]PASS[/green]" if payload["passed"] else "[red]FAIL[/red]"
+    out.print(f"[bold]{payload['design']}[/bold] ({escape(payload['file'])}): {verdict}, {payload['mechanics']} model, parameters {payload['parameters_source']}")
+    for check in payload["checks"]:
+        mark = "pass" if check["passed"] else "[red]FAIL[/red]"
+        out.print(f"  {mark} {check['rule']}: {escape(check['message'])}")
+    if payload["critical_overlap_mm"] is not None:
+        out.print(f"  critical overlap {payload['critical_overlap_mm']:.1f} mm; snap-free within the joint limits: "
+                  f"{ {True: 'yes', False: 'no', None: '-'}[payload['snap_free_within_limits']] }")
+    for c in payload["calibration"]:
+        out.print(f"  calibration on {escape(c['measurements'])}: mean tip error {c['before_mean_tip_error_mm']:.2f} -> {c['after_mean_tip_error_mm']:.2f} mm")
+    out.print(f"  review written to {report_path}")

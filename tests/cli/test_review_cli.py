@@ -1,0 +1,102 @@
+import json
+import shutil
+
+import pytest
+from typer.testing import CliRunner
+
+from cannula_cli.cli.app import app
+
+from ..conftest import DESIGNS
+
+runner = CliRunner()
+SMALL = ("--workspace-samples", "150", "--monte-carlo", "0", "--snap-step", "4")
+SECTIONS = ("## Summary", "## Model", "## Tube set", "## Workspace", "## Shapes at the named configurations",
+            "## Snapping", "## Tolerances", "## Strain margins", "## Calibration")
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module", params=["webster2008", "three_tube"])
+def reviewed(request, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("review")
+    design = DESIGNS / f"{request.param}.toml"
+    result = run("review", design, *SMALL, "--json", "--reports-dir", folder)
+    assert result.exit_code == 0, result.output
+    return design, json.loads(result.stdout)["reviews"][0], folder / request.param
+
+
+def test_the_review_has_every_section_and_its_plots(reviewed):
+    _, payload, folder = reviewed
+    text = (folder / "review.md").read_text()
+    for heading in SECTIONS:
+        assert heading in text
+    for png in folder.glob("*.png"):
+        assert f"]({png.name})" in text
+    assert {"review_tubes.png", "review_workspace.png", "review_shapes.png", "review_tornado.png"} <= {p.name for p in folder.glob("*.png")}
+    assert any(p.name.startswith("review_snap_map") for p in folder.glob("*.png"))
+    assert text.index("## Summary") < text.index("## Tube set")
+
+
+def test_review_numbers_are_those_of_the_single_commands(reviewed):
+    design, payload, _ = reviewed
+    check = json.loads(run("check", design, "--json").stdout)["files"][0]
+    assert [(c["rule"], c["passed"], c["message"]) for c in payload["checks"]] == [(r["rule"], r["passed"], r["message"]) for r in check["rules"]]
+    tolerance = json.loads(run("tolerance", design, "--samples", "0", "--tip-samples", "0", "--json").stdout)
+    for name, r in tolerance["parameters"].items():
+        assert payload["tolerance"][name]["low"] == r["low"] and payload["tolerance"][name]["high"] == r["high"]
+    for name, rec in payload["configurations"].items():
+        args = ("--config", name) if name != "home" else ()
+        fk = json.loads(run("fk", design, *args, "--json").stdout)["configurations"][0]
+        assert rec["tip_mm"] == fk["tip_mm"] and rec["psi_deg"] == fk["psi_deg"]
+    for m in payload["snap_maps"]:
+        rotate, against = m["rotate"].split()[1], m["against"].split()[1]
+        sweep = json.loads(run("bifurcation", design, "--sweep", "--step", "4", "--rotate", rotate, "--against", against, "--json").stdout)
+        assert m["critical_overlap_mm"] == sweep["critical_overlap_mm"]
+        assert m["shortest_snapping_overlap_mm"] == sweep["shortest_snapping_overlap_mm"]
+
+
+def test_the_prototype_review_states_its_snapping(reviewed):
+    design, payload, folder = reviewed
+    if design.stem != "webster2008":
+        pytest.skip("the paper's numbers belong to the prototype")
+    assert payload["critical_overlap_mm"] == pytest.approx(28.1, abs=0.05)
+    assert payload["snap_free_within_limits"] is False
+    assert payload["parameters"]["b1_per_m"] == pytest.approx(5.22, abs=0.005)
+    assert "critical overlap 28.1 mm" in (folder / "review.md").read_text()
+
+
+def test_a_design_that_breaks_a_rule_fails_review_and_check_with_the_same_numbers(tmp_path):
+    text = (DESIGNS / "webster2008.toml").read_text().replace("curvature_per_mm = 0.0138", "curvature_per_mm = 0.12")
+    bad = tmp_path / "bent.toml"
+    bad.write_text(text)
+    review = run("review", bad, *SMALL, "--reports-dir", tmp_path / "reports")
+    check = run("check", bad)
+    assert review.exit_code == 1 and check.exit_code == 1
+    line = next(x for x in check.stdout.splitlines() if "strain" in x)
+    assert line.startswith(f"{bad}:")
+    message = line.split(": strain: ")[1]
+    assert "exceeds the recoverable 8 %" in message
+    assert message in (tmp_path / "reports" / "webster2008" / "review.md").read_text()
+    assert "**FAIL**" in (tmp_path / "reports" / "webster2008" / "review.md").read_text()
+
+
+def test_a_design_with_measurements_gets_its_calibration_reviewed(tmp_path, paper_protocol_csv):
+    shutil.copy(paper_protocol_csv, tmp_path / "shape.csv")
+    text = (DESIGNS / "webster2008.toml").read_text().replace('description = "', 'measurements = ["shape.csv"]\ndescription = "', 1)
+    design = tmp_path / "measured.toml"
+    design.write_text(text)
+    review = json.loads(run("review", design, *SMALL, "--json", "--reports-dir", tmp_path / "reports").stdout)["reviews"][0]
+    calibrate = json.loads(run("calibrate", design, tmp_path / "shape.csv", "--json").stdout)
+    (entry,) = review["calibration"]
+    assert entry["after_mean_tip_error_mm"] == calibrate["after"]["mean_tip_error_mm"]
+    assert entry["parameters"] == {k: v["value"] for k, v in calibrate["parameters"].items()}
+    assert "## Calibration" in (tmp_path / "reports" / "webster2008" / "review.md").read_text()
+
+
+def test_an_invalid_design_exits_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text((DESIGNS / "webster2008.toml").read_text().replace("od_mm = 1.60", "od_mm = 2.30"))
+    result = run("review", bad, *SMALL, "--reports-dir", tmp_path)
+    assert result.exit_code == 2 and "od_mm" in result.stderr
