@@ -16,6 +16,7 @@ pushed out further).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +24,7 @@ from scipy.optimize import brentq, least_squares
 from scipy.stats import t as student_t
 
 from ..core import two_tube
+from ..core.cosserat import follow_rod_path, integrate
 from ..core.equilibrium import follow_paths
 from ..core.forward import tip_positions
 from ..core.joints import joint_space_violations
@@ -99,7 +101,7 @@ def design_overlaps(design, tubes: TubeSet, r: int, a: int) -> list[float]:
 
 
 def design_snap_map(design, r: int | None = None, a: int = 0, overlaps_mm=None, max_deg: float = 360.0,
-                    step_deg: float = 1.0, progress=None) -> "SnapMap":
+                    step_deg: float = 1.0, progress=None, mechanics: str = "transmission") -> "SnapMap":
     """The snap map of a design as ``cannula bifurcation --sweep`` draws it.
 
     Tube r (default: the innermost) against tube a (default: the outermost),
@@ -115,7 +117,7 @@ def design_snap_map(design, r: int | None = None, a: int = 0, overlaps_mm=None, 
     else:
         rho_max = design.tubes[r].transmission_mm
     return sweep_snaps(tubes, design.joints.home.rho_mm, np.radians(design.joints.home.alpha_deg), overlaps_mm, r, a,
-                       rho_max=rho_max, max_deg=max_deg, step_deg=step_deg, progress=progress)
+                       rho_max=rho_max, max_deg=max_deg, step_deg=step_deg, progress=progress, mechanics=mechanics)
 
 
 @dataclass(frozen=True)
@@ -171,6 +173,7 @@ class SnapMap:
     tips: np.ndarray = field(repr=False)  # (K, N, 3)
     skipped: list = field(default_factory=list)  # (l2, reason)
     rho: np.ndarray = field(default=None, repr=False)  # (N, n) translation of each swept overlap
+    mechanics: str = "transmission"
 
     @property
     def snapping(self) -> list[SnapEntry]:
@@ -194,8 +197,13 @@ def sweep_snaps(
     max_deg: float = 360.0,
     step_deg: float = 1.0,
     progress=None,
+    mechanics: str = "transmission",
 ) -> SnapMap:
-    """Snap map over curved overlaps by continuation up to ``max_deg`` and back (vectorised)."""
+    """Snap map over curved overlaps by continuation up to ``max_deg`` and back.
+
+    ``mechanics``: "transmission" (eq. 3, all overlaps as one vectorised
+    batch) or "distributed" (the rod model, one overlap at a time).
+    """
     home_rho = np.asarray(home_rho, dtype=float)
     rhos, kept, skipped = [], [], []
     overlaps_mm = [float(x) for x in overlaps_mm]
@@ -221,11 +229,15 @@ def sweep_snaps(
     rho_path = np.broadcast_to(np.array(rhos), (K, N, tubes.n))
     alpha_path = np.broadcast_to(alpha_start, (K, N, tubes.n)).copy()
     alpha_path[:, :, rotate] += np.radians(relative)[:, None]
-    solution = follow_paths(tubes, rho_path, alpha_path, psi_start=np.broadcast_to(alpha_start, (N, tubes.n)), progress=progress)
-    tips = tip_positions(tubes, rho_path.reshape(-1, tubes.n), solution.psi.reshape(-1, tubes.n)).reshape(K, N, 3)
+    if mechanics == "distributed":
+        psi, tips, snaps = _rod_sweep(tubes, rho_path, alpha_path, np.radians(step_deg), progress)
+    else:
+        solution = follow_paths(tubes, rho_path, alpha_path, psi_start=np.broadcast_to(alpha_start, (N, tubes.n)), progress=progress)
+        psi, snaps = solution.psi, solution.snaps
+        tips = tip_positions(tubes, rho_path.reshape(-1, tubes.n), psi.reshape(-1, tubes.n)).reshape(K, N, 3)
     entries = []
     for p, (l2, rho) in enumerate(zip(kept, rhos)):
-        mine = [s for s in solution.snaps if s.path_index == p]
+        mine = [s for s in snaps if s.path_index == p]
         ups = [s for s in mine if s.segment < steps]
         downs = [s for s in mine if s.segment >= steps]
         entries.append(SnapEntry(
@@ -237,8 +249,24 @@ def sweep_snaps(
             return_energy_released_mJ=downs[0].energy_released if downs else 0.0,
             return_tip_jump_mm=_tip_jump(tubes, downs[0]) if downs else 0.0,
         ))
-    return SnapMap(rotate, against, max_deg, step_deg, entries, closed_form_for(tubes), relative, solution.psi, tips,
-                   skipped, np.array(rhos))
+    return SnapMap(rotate, against, max_deg, step_deg, entries, closed_form_for(tubes), relative, psi, tips,
+                   skipped, np.array(rhos), mechanics)
+
+
+def _rod_sweep(tubes, rho_path, alpha_path, step_rad, progress):
+    """The distributed model's sweep: each overlap's path followed by the rod model."""
+    K, N, n = rho_path.shape
+    psi, tips, snaps = np.empty((K, N, n)), np.empty((K, N, 3)), []
+    for p in range(N):
+        path = follow_rod_path(tubes, rho_path[:, p], alpha_path[:, p], "distributed", max_step_rad=step_rad)
+        psi[:, p] = path.psi
+        problem = path.problems[0]
+        end, _ = integrate(problem.mesh, problem.start_state(alpha_path[:, p], path.x[:, None, :]))
+        tips[:, p] = end.p[:, 0]
+        snaps += [dataclasses.replace(s, path_index=p) for s in path.snaps]
+        if progress is not None:
+            progress((p + 1) / N)
+    return psi, tips, snaps
 
 
 def _relative_deg(snap, rotate, against) -> float:
@@ -246,6 +274,8 @@ def _relative_deg(snap, rotate, against) -> float:
 
 
 def _tip_jump(tubes, snap) -> float:
+    if snap.tip_before is not None:
+        return float(np.linalg.norm(snap.tip_after - snap.tip_before))
     before = tip_positions(tubes, snap.rho[None], snap.psi_before[None])[0]
     after = tip_positions(tubes, snap.rho[None], snap.psi_after[None])[0]
     return float(np.linalg.norm(after - before))

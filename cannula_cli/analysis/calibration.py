@@ -32,6 +32,7 @@ from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
 from ..core.equilibrium import Snap
+from ..core.cosserat import follow_rod_path, positions_at, rod_shape
 from ..core.equilibrium import follow_paths
 from ..core.forward import MECHANICS
 from ..core.kinematics import marker_positions
@@ -113,6 +114,8 @@ def predict_many(tube_sets: list[TubeSet], mechanics: str, data: MeasurementSet)
     N = len(tube_sets)
     rho_paths = np.repeat(data.rho_mm[:, None], N, axis=1)
     alpha_paths = np.repeat(alpha[:, None], N, axis=1)
+    if mechanics == "distributed":
+        return [_predict_rod(tubes, data, alpha) for tubes in tube_sets]
     if mechanics == "rigid":
         theta, stable, snaps = alpha_paths, np.ones(alpha_paths.shape[:2], dtype=bool), []
     elif mechanics == "transmission":
@@ -129,6 +132,19 @@ def predict_many(tube_sets: list[TubeSet], mechanics: str, data: MeasurementSet)
         p = marker_positions(tubes, data.rho_mm[w], theta[w, j], tube, s)
         out.append(Prediction(p, theta[:, j], stable[:, j], [sn for sn in snaps if sn.path_index == j]))
     return out
+
+
+def _predict_rod(tubes: TubeSet, data: MeasurementSet, alpha: np.ndarray) -> Prediction:
+    """The distributed model along the measured path: markers from each configuration's rod shape."""
+    path = follow_rod_path(tubes, data.rho_mm, alpha, "distributed", max_step_rad=CONTINUATION_STEP_RAD,
+                           max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD)
+    p = np.empty((len(data.markers), 3))
+    for k in np.unique(data.point_waypoint):
+        shape = rod_shape(path.problems[k], alpha[k], path.x[k])
+        mine = np.flatnonzero(data.point_waypoint == k)
+        s = [shape.end_s[data.markers[j].tube] if data.markers[j].tube is not None else data.markers[j].s_mm for j in mine]
+        p[mine] = positions_at(shape, s)
+    return Prediction(p, path.psi, path.stable, path.snaps)
 
 
 @dataclass(frozen=True)

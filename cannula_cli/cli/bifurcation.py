@@ -93,7 +93,7 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
         with Progress(console=console_stderr(), transient=True, disable=json_out) as bar:
             task = bar.add_task("sweeping the overlaps", total=1.0)
             snap_map = design_snap_map(design, r, a, overlaps, max_deg, step_deg,
-                                       progress=lambda f: bar.update(task, completed=f))
+                                       progress=lambda f: bar.update(task, completed=f), mechanics=mechanics)
         payload.update(snap_map_payload(design, snap_map))
     fit = None
     fit_info = None

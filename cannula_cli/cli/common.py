@@ -16,8 +16,11 @@ ReportFlag = Annotated[bool, typer.Option("--report", help="Write a markdown rep
 ReportsDirOption = Annotated[Path, typer.Option("--reports-dir", help="Root folder for reports.")]
 ModelOption = Annotated[
     Optional[str],
-    typer.Option("--model", help="Mechanics model: 'rigid' (torsionless, Sec. IV-B) or 'transmission' (transmission torsion, eq. 3). Default: the design's [model] mechanics."),
+    typer.Option("--model", help="Mechanics model: 'rigid' (torsionless, Sec. IV-B), 'transmission' (transmission torsion, eq. 3) or 'distributed' (torsion along every tube, Cosserat rods). Default: the design's [model] mechanics."),
 ]
+GravityOption = Annotated[Optional[str], typer.Option("--gravity", help="Gravity in the base frame [m/s^2], e.g. 0,-9.81,0 (the tubes' own weight). Default: the design's [model] gravity_m_per_s2.")]
+TipForceOption = Annotated[Optional[str], typer.Option("--tip-force", help="Force on the tip in the base frame [N], e.g. 0.05,0,0. Default: the design's.")]
+TipMomentOption = Annotated[Optional[str], typer.Option("--tip-moment", help="Moment on the tip in the base frame [N mm]. Default: the design's.")]
 
 EXIT_INVALID = 2
 EXIT_CHECK_FAILED = 1
@@ -76,3 +79,16 @@ def console_stderr():
     from rich.console import Console
 
     return Console(stderr=True)
+
+
+def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: str | None, source: str):
+    """The loads of a run: the design's [model] loads, each overridden by its flag."""
+    from ..core.cosserat import Loads
+    from ..specs.paths import parse_number_list
+
+    spec = design.model
+    return Loads(
+        tuple(parse_number_list(gravity, "--gravity", 3, source)) if gravity is not None else spec.gravity_m_per_s2,
+        tuple(parse_number_list(tip_force, "--tip-force", 3, source)) if tip_force is not None else spec.tip_force_N,
+        tuple(parse_number_list(tip_moment, "--tip-moment", 3, source)) if tip_moment is not None else spec.tip_moment_Nmm,
+    )

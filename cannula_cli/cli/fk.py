@@ -7,7 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
+from .common import (DesignArg, GravityOption, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, TipForceOption,
+                     TipMomentOption, console, emit_json, loads_from, resolve_model, user_errors)
 
 
 def fk(
@@ -17,6 +18,9 @@ def fk(
     config: Annotated[Optional[str], typer.Option("--config", help="A named configuration of the design ([joints.configurations]).")] = None,
     configs: Annotated[Optional[Path], typer.Option("--configs", help="CSV of configurations (columns config, rho1_mm, alpha1_deg, ...), followed in row order.")] = None,
     model: ModelOption = None,
+    gravity: GravityOption = None,
+    tip_force: TipForceOption = None,
+    tip_moment: TipMomentOption = None,
     json_out: JsonFlag = False,
     plot: Annotated[Optional[Path], typer.Option("--plot", help="Write the 3-D shape to this PNG.")] = None,
     report: ReportFlag = False,
@@ -28,13 +32,16 @@ def fk(
     (--rho/--alpha, --config) is reached from home along a straight line in
     joint space; --configs visits each row in order. The transmission model
     follows the path by continuation, so the robot stays in the local energy
-    minimum it came from (and the snaps on the way are reported).
+    minimum it came from (and the snaps on the way are reported). With
+    --model distributed every tube twists along its length (Cosserat rods);
+    loads (--gravity, --tip-force, --tip-moment) are solved with the rod model
+    under any mechanics model.
     """
     with user_errors():
-        _run(design, rho, alpha, config, configs, model, json_out, plot, report, reports_dir)
+        _run(design, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir)
 
 
-def _run(design_path, rho, alpha, config, configs, model, json_out, plot, report, reports_dir):
+def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir):
     from ..core.forward import forward_kinematics
     from ..reports.fk import fk_payload, write_fk_plot, write_fk_report
     from ..specs.errors import Problem, SpecError
@@ -44,6 +51,7 @@ def _run(design_path, rho, alpha, config, configs, model, json_out, plot, report
     source = str(design_path)
     design = load_design(design_path)
     mechanics = resolve_model(model, design, source)
+    loads = loads_from(design, gravity, tip_force, tip_moment, source)
     chosen = sum(x is not None for x in (config, configs)) + (rho is not None or alpha is not None)
     if chosen > 1:
         raise SpecError(source, [Problem("options", "give one of --rho/--alpha, --config or --configs")])
@@ -59,13 +67,13 @@ def _run(design_path, rho, alpha, config, configs, model, json_out, plot, report
     else:
         targets = []
     path = path_from_home(design, targets)
-    result = forward_kinematics(design.to_core(), path.rho_mm, path.alpha_rad, mechanics)
+    result = forward_kinematics(design.to_core(), path.rho_mm, path.alpha_rad, mechanics, loads)
     show = list(range(1, len(path.labels))) if targets else [0]
 
     if plot is not None:
         write_fk_plot(design, result, path.labels, show, plot)
     report_path = write_fk_report(design, path, result, show, reports_dir) if report else None
-    payload = fk_payload(design, path, result, show)
+    payload = fk_payload(design, path, result, show, loads)
     if json_out:
         emit_json(payload)
         return
@@ -89,7 +97,7 @@ def _print_human(payload, design, plot, report_path):
             links.add_column(escape(col), justify="right" if "[" in col else "left")
         for lk in rec["links"]:
             tubes = ", ".join(t + ("*" if t in lk["curved_tubes"] else "") for t in lk["tubes"])
-            links.add_row(f"{lk['start_mm']:.2f}", f"{lk['length_mm']:.2f}", f"{lk['curvature_per_mm']:.5f}", f"{lk['plane_deg']:.2f}", tubes)
+            links.add_row(f"{lk['start_mm']:.2f}", f"{lk['length_mm']:.2f}", _number(lk['curvature_per_mm'], ".5f"), _number(lk['plane_deg'], ".2f"), tubes)
         out.print(links)
         angles = Table(title="Tube angles")
         for col in ("tube", "alpha [deg]", "psi [deg]", "wind-up [deg]", "distal end [mm]"):
@@ -102,8 +110,14 @@ def _print_human(payload, design, plot, report_path):
         out.print(f"tip position {_fmt(rec['tip_mm'])} mm; tip direction (z axis) {_fmt([R[0][2], R[1][2], R[2][2]], 4)}")
         eig = rec["hessian_min_eig_Nmm"]
         stability = "stable" if rec["stable"] else "[red]NOT stable[/red]"
-        eig_text = f", smallest Hessian eigenvalue {eig:.4g} N mm" if eig is not None else " (rigid model: no torsional freedom)"
-        out.print(f"stored energy {rec['energy_mJ']:.3f} mJ (transmissions {rec['torsion_energy_mJ']:.3f} mJ); {stability}{eig_text}")
+        if eig is not None:
+            eig_text = f", smallest Hessian eigenvalue {eig:.4g} N mm"
+        elif payload["mechanics"] == "rigid" and payload["loads"] is None:
+            eig_text = " (rigid model: no torsional freedom)"
+        else:
+            eig_text = " (rod model: on the branch of the aligned state, by the sign of the shooting Jacobian)"
+        transmissions = f" (transmissions {rec['torsion_energy_mJ']:.3f} mJ)" if rec["torsion_energy_mJ"] is not None else ""
+        out.print(f"stored energy {rec['energy_mJ']:.3f} mJ{transmissions}; {stability}{eig_text}")
     for s in payload["snaps"]:
         out.print(f"[yellow]snap[/yellow] between {s['after_waypoint']} and {s['toward_waypoint']} at alpha = {_fmt(s['alpha_deg'])} deg, releasing {s['energy_released_mJ']:.2f} mJ")
     if plot is not None:
@@ -114,3 +128,8 @@ def _print_human(payload, design, plot, report_path):
 
 def _fmt(values, digits: int = 2) -> str:
     return "(" + ", ".join(f"{v:.{digits}f}" for v in values) + ")"
+
+
+def _number(value, spec: str) -> str:
+    """A table cell: '-' where the model defines no value (the rod model's link arcs)."""
+    return "-" if value is None else format(value, spec)

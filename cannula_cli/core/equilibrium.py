@@ -306,6 +306,8 @@ class Snap:
     psi_after: np.ndarray
     energy_before: float  # [mJ]
     energy_after: float  # [mJ]
+    tip_before: np.ndarray | None = None  # [mm], set by the rod model (its shape is not a function of psi alone)
+    tip_after: np.ndarray | None = None
 
     @property
     def energy_released(self) -> float:

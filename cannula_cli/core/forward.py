@@ -7,6 +7,14 @@ The mechanics models:
 ``transmission``  the paper's model: the straight transmissions twist, psi
                   minimises eq. (3) locally, found by continuation along the
                   path (``core.equilibrium``).
+``distributed``   every tube twists along its whole length (the Cosserat rod
+                  model, ``core.cosserat``); with external loads (gravity, a
+                  tip force or moment) any model is solved as a rod, the rigid
+                  and transmission models being its torsionally stiff limits.
+
+For the rod model a configuration's ``theta`` is each tube's angle where its
+pre-shaped part starts (psi of eq. (3) in the stiff limit), and the link arc
+parameters are not defined (the curvature varies along each link): they are NaN.
 """
 
 from __future__ import annotations
@@ -15,13 +23,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .cosserat import NO_LOADS, Loads, follow_rod_path, rod_shape
 from .energy import coupling_from_links, energy, torsion_energy
 from .equilibrium import Snap, follow_paths
-from .kinematics import arc_parameters, tip_and_ends
+from .kinematics import Shape, arc_parameters, tip_and_ends
 from .links import Links, links_from_translations
 from .tubes import TubeSet
 
-MECHANICS = ("rigid", "transmission")
+MECHANICS = ("rigid", "transmission", "distributed")
 
 
 @dataclass(frozen=True)
@@ -42,6 +51,7 @@ class Configuration:
     torsion_energy: float
     hessian_min_eig: float
     stable: bool
+    shape: Shape | None = None  # the rod model's backbone; arc models draw theirs from the links
 
 
 @dataclass(frozen=True)
@@ -58,22 +68,34 @@ def tube_angles_along_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str 
     if mechanics == "rigid":
         K = rho_path.shape[0]
         return alpha_path.copy(), np.full(K, np.nan), np.ones(K, dtype=bool), []
+    if mechanics == "distributed":
+        raise ValueError("the distributed model's tube angles vary along each tube; use forward_kinematics or core.cosserat")
     if mechanics != "transmission":
         raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
     solution = follow_paths(tubes, rho_path, alpha_path)
     return solution.psi, solution.hessian_min_eig, solution.stable, solution.snaps
 
 
-def forward_kinematics(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "transmission") -> ForwardKinematics:
+def uses_rod_model(mechanics: str, loads: Loads) -> bool:
+    return mechanics == "distributed" or loads.any
+
+
+def forward_kinematics(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "transmission",
+                       loads: Loads = NO_LOADS) -> ForwardKinematics:
     """Solve every waypoint of a path, in order (the mechanics is path dependent).
 
     Parameters
     ----------
     rho_path : array (K, n) [mm]; alpha_path : array (K, n) [rad].
-    mechanics : "rigid" or "transmission".
+    mechanics : "rigid", "transmission" or "distributed".
+    loads : external loads; any load makes this a rod-model solve.
     """
     rho_path = np.atleast_2d(np.asarray(rho_path, dtype=float))
     alpha_path = np.atleast_2d(np.asarray(alpha_path, dtype=float))
+    if mechanics not in MECHANICS:
+        raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
+    if uses_rod_model(mechanics, loads):
+        return _rod_forward_kinematics(tubes, rho_path, alpha_path, mechanics, loads)
     theta, min_eig, stable, snaps = tube_angles_along_path(tubes, rho_path, alpha_path, mechanics)
     configurations = []
     for k in range(rho_path.shape[0]):
@@ -89,6 +111,25 @@ def forward_kinematics(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "t
             hessian_min_eig=float(min_eig[k]), stable=bool(stable[k]),
         ))
     return ForwardKinematics(mechanics, configurations, snaps)
+
+
+def _rod_forward_kinematics(tubes, rho_path, alpha_path, mechanics, loads) -> ForwardKinematics:
+    path = follow_rod_path(tubes, rho_path, alpha_path, mechanics, loads)
+    configurations = []
+    nan = np.full(1, np.nan)
+    for k in range(rho_path.shape[0]):
+        problem = path.problems[k]
+        shape = rod_shape(problem, alpha_path[k], path.x[k])
+        links = problem.mesh.links
+        arcs = np.full(links.ell.shape, np.nan)
+        configurations.append(Configuration(
+            rho=rho_path[k], alpha=alpha_path[k], theta=path.psi[k], links=links,
+            chi=arcs, gamma=arcs, kappa=arcs, phi=arcs, T_tip=shape.T_tip, ends=shape.ends,
+            energy=shape.energy, torsion_energy=float(nan[0]), hessian_min_eig=float(nan[0]),
+            stable=bool(path.stable[k]),
+            shape=Shape(shape.s, shape.p, shape.R, shape.T_tip, shape.ends, shape.end_s),
+        ))
+    return ForwardKinematics(mechanics, configurations, path.snaps)
 
 
 def tip_positions(tubes: TubeSet, rho: np.ndarray, theta: np.ndarray) -> np.ndarray:

@@ -15,6 +15,8 @@ Glossary:
                         (only ratios shape the robot, so tube 1 is the reference)
 ``torsion<i>_scale``    factor on tube i's transmission stiffness c_i
 ``curvature<i>_scale``  factor on every precurvature of tube i
+``curved_torsion_scale`` the distributed model's torsional stiffness of every
+                        pre-shaped part relative to G J (``core.cosserat``)
 
 How b1 and b2 map onto tubes (the paper fits them as the transmission model's
 parameters). Eq. (12) with E = 2 G (1 + nu) gives b2 = B r with
@@ -42,7 +44,7 @@ def available_parameters(n: int) -> list[str]:
     names += [f"bending{i}_scale" for i in range(2, n + 1)]
     names += [f"torsion{i}_scale" for i in range(1, n + 1)]
     names += [f"curvature{i}_scale" for i in range(1, n + 1)]
-    return names
+    return names + ["curved_torsion_scale"]
 
 
 def default_parameters(n: int, mechanics: str) -> list[str]:
@@ -86,6 +88,8 @@ def nominal_values(tubes: TubeSet, names: list[str]) -> dict[str, float]:
         if name in TWO_TUBE_PARAMETERS:
             b1, b2, B = _two_tube_values(tubes)
             out[name] = {"b1_per_m": 1000.0 * b1, "b2": b2, "B": B}[name]
+        elif name == "curved_torsion_scale":
+            out[name] = tubes.tubes[0].curved_torsion_scale
         elif _SCALED.match(name):
             out[name] = 1.0
         else:
@@ -114,6 +118,9 @@ def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet
     for name, value in values.items():
         if not value > 0:
             raise ValueError(f"{name} = {value} must be positive")
+        if name == "curved_torsion_scale":
+            tubes = [dataclasses.replace(t, curved_torsion_scale=value) for t in tubes]
+            continue
         match = _SCALED.match(name)
         if match is None:
             if name not in TWO_TUBE_PARAMETERS:

@@ -11,6 +11,7 @@ Glossary (core units, see ``cannula_cli.core``):
                 transition point [mm]
 ``c``           transmission torsional stiffness c_i = G_i J_i / L_i [N mm/rad]
                 (Sec. V)
+``density``     [kg/m^3], for the tubes' weight (``core.cosserat``)
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ class Tube:
     section_lengths: tuple[float, ...]
     section_curvatures: tuple[float, ...]
     name: str = ""
+    density: float = 6450.0  # [kg/m^3], nitinol; only the gravity model uses it
+    curved_torsion_scale: float = 1.0  # rod model: G J of the pre-shaped part relative to the transmission's
 
     @property
     def I(self) -> float:  # noqa: E743 - the paper's symbol
@@ -75,6 +78,16 @@ class Tube:
     def c(self) -> float:
         """Transmission torsional stiffness G J / L [N mm/rad]."""
         return self.G * self.J / self.L
+
+    @property
+    def area(self) -> float:
+        """Cross-section area pi/4 (od^2 - id^2) [mm^2]."""
+        return float(np.pi / 4.0 * (self.od**2 - self.id**2))
+
+    @property
+    def mass_per_length(self) -> float:
+        """Mass per unit length [kg/mm] (density in kg/m^3, 1 m^3 = 1e9 mm^3)."""
+        return self.density * 1e-9 * self.area
 
     @property
     def preshaped_length(self) -> float:

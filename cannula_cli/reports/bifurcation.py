@@ -38,6 +38,7 @@ def snap_map_payload(design, snap_map: SnapMap) -> dict:
         "design": design.name,
         "rotate": f"tube {snap_map.rotate + 1} ({names[snap_map.rotate]})",
         "against": f"tube {snap_map.against + 1} ({names[snap_map.against]})",
+        "mechanics": snap_map.mechanics,
         "max_relative_deg": snap_map.max_deg,
         "step_deg": snap_map.step_deg,
         "beta_per_m": 1000 * cf.beta if cf else None,

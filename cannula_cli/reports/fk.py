@@ -24,8 +24,10 @@ def link_records(configuration, tube_names) -> list[dict]:
         out.append({
             "start_mm": float(links.start[j]),
             "length_mm": float(links.ell[j]),
-            "curvature_per_mm": float(configuration.kappa[j]),
-            "plane_deg": float(np.degrees(configuration.phi[j])) if configuration.kappa[j] > 0 else 0.0,
+            # the rod model's curvature varies along a link: no single arc to report
+            "curvature_per_mm": None if np.isnan(configuration.kappa[j]) else float(configuration.kappa[j]),
+            "plane_deg": None if np.isnan(configuration.kappa[j]) else
+            float(np.degrees(configuration.phi[j])) if configuration.kappa[j] > 0 else 0.0,
             "tubes": present,
             "curved_tubes": curved,
         })
@@ -44,7 +46,7 @@ def configuration_record(label, configuration, tube_names, alpha_deg) -> dict:
         "ends_mm": configuration.ends.tolist(),
         "links": link_records(configuration, tube_names),
         "energy_mJ": configuration.energy,
-        "torsion_energy_mJ": configuration.torsion_energy,
+        "torsion_energy_mJ": None if np.isnan(configuration.torsion_energy) else configuration.torsion_energy,
         "hessian_min_eig_Nmm": None if np.isnan(configuration.hessian_min_eig) else configuration.hessian_min_eig,
         "stable": configuration.stable,
     }
@@ -65,11 +67,13 @@ def snap_records(result: ForwardKinematics, labels) -> list[dict]:
     ]
 
 
-def fk_payload(design, path, result: ForwardKinematics, show) -> dict:
+def fk_payload(design, path, result: ForwardKinematics, show, loads=None) -> dict:
     names = [t.name for t in design.tubes]
     return {
         "design": design.name,
         "mechanics": result.mechanics,
+        "loads": None if loads is None or not loads.any else {
+            "gravity_m_per_s2": list(loads.gravity), "tip_force_N": list(loads.tip_force_N), "tip_moment_Nmm": list(loads.tip_moment_Nmm)},
         "calibrated_parameters": design.calibration.parameters if design.calibration is not None else None,
         "path": "straight lines in joint space from home through each configuration in order",
         "configurations": [
@@ -82,7 +86,7 @@ def fk_payload(design, path, result: ForwardKinematics, show) -> dict:
 def shapes_for(design, result: ForwardKinematics, labels, show):
     tubes = design.to_core()
     return [
-        (labels[k], backbone_shape(tubes, c.links, c.theta, c.rho))
+        (labels[k], c.shape if c.shape is not None else backbone_shape(tubes, c.links, c.theta, c.rho))
         for k, c in ((k, result.configurations[k]) for k in show)
     ]
 
@@ -102,8 +106,9 @@ def write_fk_report(design, path, result, show, root) -> Path:
         "line in joint space, by continuation (the robot stays in the local energy minimum it came from)."
     ))]
     for rec in payload["configurations"]:
-        rows = [[f"{lk['start_mm']:.1f}", f"{lk['length_mm']:.1f}", f"{lk['curvature_per_mm']:.5f}",
-                 f"{lk['plane_deg']:.1f}", ", ".join(lk["tubes"])] for lk in rec["links"]]
+        rows = [[f"{lk['start_mm']:.1f}", f"{lk['length_mm']:.1f}",
+                 "-" if lk["curvature_per_mm"] is None else f"{lk['curvature_per_mm']:.5f}",
+                 "-" if lk["plane_deg"] is None else f"{lk['plane_deg']:.1f}", ", ".join(lk["tubes"])] for lk in rec["links"]]
         text = (
             f"rho = {rec['rho_mm']} mm, alpha = {[round(a, 2) for a in rec['alpha_deg']]} deg, "
             f"psi = {[round(a, 2) for a in rec['psi_deg']]} deg\n\n"

@@ -13,6 +13,7 @@ as ``"10%"`` a relative +- tolerance.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from typing import Literal, Union
@@ -21,13 +22,13 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..core.joints import joint_space_violations
+from ..core.cosserat import Loads
 from ..core.parameters import available_parameters, parameter_conflicts, tubes_with_parameters
 from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
 from .errors import FieldError
 
 NITINOL_E_GPA = 58.0
 NITINOL_POISSON = 0.35
-MECHANICS_MODELS = ("rigid", "transmission")
 
 
 class Strict(BaseModel):
@@ -193,6 +194,7 @@ class TubeSpec(Strict):
             section_lengths=tuple(s.length_mm for s in self.sections),
             section_curvatures=tuple(s.curvature_per_mm for s in self.sections),
             name=self.name,
+            density=self.material.density_kg_per_m3,
         )
 
 
@@ -222,8 +224,28 @@ class Joints(Strict):
     configurations: dict[str, JointValues] = {}
 
 
+Vector3 = tuple[float, float, float]
+
+
 class ModelSpec(Strict):
-    mechanics: Literal["rigid", "transmission"] = "transmission"
+    """The mechanics model and the loads on the robot (base-frame vectors)."""
+
+    mechanics: Literal["rigid", "transmission", "distributed"] = "transmission"
+    curved_torsion_scale: float = Field(1.0, gt=0, allow_inf_nan=False, description=(
+        "distributed model: torsional stiffness of each tube's pre-shaped part relative to G J"))
+    gravity_m_per_s2: Vector3 = Field((0.0, 0.0, 0.0), description="gravity in the base frame, e.g. [0, -9.81, 0]; the tubes' own weight")
+    tip_force_N: Vector3 = (0.0, 0.0, 0.0)
+    tip_moment_Nmm: Vector3 = (0.0, 0.0, 0.0)
+
+    @field_validator("gravity_m_per_s2", "tip_force_N", "tip_moment_Nmm")
+    @classmethod
+    def _finite_vector(cls, v):
+        if not all(math.isfinite(x) for x in v):
+            raise ValueError(f"{list(v)} must be three finite numbers")
+        return v
+
+    def loads(self) -> Loads:
+        return Loads(self.gravity_m_per_s2, self.tip_force_N, self.tip_moment_Nmm)
 
 
 class FrameSpec(Strict):
@@ -242,7 +264,7 @@ class CalibrationSpec(Strict):
     """
 
     parameters: dict[str, float]
-    mechanics: Literal["rigid", "transmission"]
+    mechanics: Literal["rigid", "transmission", "distributed"]
     measurements: str = ""
     loss: str = ""
     frame: FrameSpec | None = None
@@ -333,7 +355,8 @@ class Design(Strict):
 
     def to_core(self, calibrated: bool = True) -> TubeSet:
         """The tubes in core units; with ``calibrated``, the saved calibration applied."""
-        nominal = TubeSet(tuple(t.to_core() for t in self.tubes))
+        scale = self.model.curved_torsion_scale
+        nominal = TubeSet(tuple(dataclasses.replace(t.to_core(), curved_torsion_scale=scale) for t in self.tubes))
         if calibrated and self.calibration is not None:
             return tubes_with_parameters(nominal, self.calibration.parameters)
         return nominal
