@@ -108,10 +108,12 @@ def review_design(design: Design, design_path: str | Path, mechanics: str, count
         shapes[name] = forward_kinematics(tubes, path.rho_mm, path.alpha_rad, mechanics)
 
     stage("workspace")
-    workspace = sample_workspace(design, counts.workspace_samples, mechanics)
+    notes = []
+    if mechanics == "distributed":
+        notes.append("The workspace is drawn with the transmission model: the rod model takes about a second per sample.")
+    workspace = sample_workspace(design, counts.workspace_samples, "transmission" if mechanics == "distributed" else mechanics)
 
     stage("snap map")
-    notes = []
     snap_maps = []
     tubes_core = design.to_core()
     for r, a in snap_pairs(len(design.tubes)):

@@ -57,7 +57,7 @@ def parse_range(text: str, source: str) -> list[float]:
 
 def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir):
     from ..analysis.bifurcation import design_snap_map, fit_beta
-    from ..reports.bifurcation import fit_payload, snap_map_payload, write_bifurcation_report
+    from ..reports.bifurcation import comparison_payload, fit_payload, snap_map_payload, write_bifurcation_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
     from ..specs.observations import read_snap_observations
@@ -95,6 +95,10 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
             snap_map = design_snap_map(design, r, a, overlaps, max_deg, step_deg,
                                        progress=lambda f: bar.update(task, completed=f), mechanics=mechanics)
         payload.update(snap_map_payload(design, snap_map))
+        if mechanics == "distributed":
+            # the same sweep under eq. (3), side by side: what the curved sections' twist changes
+            lumped = design_snap_map(design, r, a, overlaps, max_deg, step_deg, mechanics="transmission")
+            payload["comparison"] = comparison_payload(snap_map, lumped)
     fit = None
     fit_info = None
     if fit_path is not None:

@@ -457,7 +457,7 @@ def rod_shape(problem: RodProblem, alpha, x) -> RodShape:
     alpha = np.asarray(alpha, dtype=float)
     start = problem.start_state(alpha, np.asarray(x, dtype=float)[None])
     _, nodes = integrate(problem.mesh, start, problem.loads, record=True)
-    s = np.array([sv for sv, _ in nodes])
+    s = np.array([float(np.ravel(sv)[0]) for sv, _ in nodes])
     p = np.array([st.p[0] for _, st in nodes])
     R = np.array([st.R[0] for _, st in nodes])
     theta = np.array([st.theta[0] for _, st in nodes])

@@ -52,6 +52,25 @@ def snap_map_payload(design, snap_map: SnapMap) -> dict:
     }
 
 
+def comparison_payload(distributed: SnapMap, transmission: SnapMap) -> dict:
+    """The distributed model's snaps beside the transmission model's, overlap by overlap."""
+    lumped = {e.l2_mm: e for e in transmission.entries}
+    rows = []
+    for e in distributed.entries:
+        t = lumped.get(e.l2_mm)
+        rows.append({
+            "l2_mm": e.l2_mm,
+            "snap_distributed_deg": _num(e.snap_alpha_deg), "snap_transmission_deg": _num(t.snap_alpha_deg) if t else None,
+            "return_distributed_deg": _num(e.return_alpha_deg), "return_transmission_deg": _num(t.return_alpha_deg) if t else None,
+        })
+    return {
+        "shortest_snapping_overlap_mm": {"distributed": _num(distributed.numerical_critical_overlap_mm),
+                                         "transmission": _num(transmission.numerical_critical_overlap_mm)},
+        "closed_form_critical_overlap_mm": transmission.closed_form.critical_overlap_mm if transmission.closed_form else None,
+        "rows": rows,
+    }
+
+
 def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None) -> Path:
     fig, ax = plt.subplots(figsize=(8, 5.5))
     l2 = np.array([e.l2_mm for e in snap_map.entries])
@@ -224,7 +243,7 @@ def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, lan
         cf = snap_map.closed_form
         summary = (
             f"Tube {snap_map.rotate + 1} rotated against tube {snap_map.against + 1} from 0 to {snap_map.max_deg:g} deg "
-            f"and back in {snap_map.step_deg:g} deg steps, following the equilibrium by continuation (transmission model).\n\n"
+            f"and back in {snap_map.step_deg:g} deg steps, following the equilibrium by continuation ({snap_map.mechanics} model).\n\n"
         )
         if cf is not None:
             summary += (
@@ -239,7 +258,27 @@ def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, lan
                          fmt(e["return_alpha_deg"]), f"{e['energy_released_mJ']:.2f}", f"{e['tip_jump_mm']:.2f}"])
         sections.append(("Snap map", summary + "\n\n![snap map](snap_map.png)\n\n" + table(
             ["l2 [mm]", "snap up [deg]", "closed form [deg]", "return [deg]", "energy released [mJ]", "tip jump [mm]"], rows)))
-        if snap_map.entries:
+        if "comparison" in payload:
+            c = payload["comparison"]
+            fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+            rows = [[f"{r['l2_mm']:.1f}", fmt(r["snap_transmission_deg"]), fmt(r["snap_distributed_deg"]),
+                     fmt(None if r["snap_transmission_deg"] is None or r["snap_distributed_deg"] is None
+                         else r["snap_distributed_deg"] - r["snap_transmission_deg"]),
+                     fmt(r["return_transmission_deg"]), fmt(r["return_distributed_deg"])] for r in c["rows"]]
+            short = c["shortest_snapping_overlap_mm"]
+            text = (f"The same sweep under the transmission model (eq. 3: tubes rigid in torsion beyond their transmissions) and "
+                    f"the distributed model (every tube twists along its length). Shortest swept overlap that snaps: "
+                    f"{fmt(short['transmission'])} mm (transmission), {fmt(short['distributed'])} mm (distributed)"
+                    + (f"; closed-form critical overlap -1/beta = {c['closed_form_critical_overlap_mm']:.2f} mm." if c["closed_form_critical_overlap_mm"] else ".")
+                    + "\n\n" + table(["l2 [mm]", "snap, transmission [deg]", "snap, distributed [deg]", "difference [deg]",
+                                        "return, transmission [deg]", "return, distributed [deg]"], rows))
+            sections.append(("Distributed against transmission torsion", text))
+        if snap_map.entries and snap_map.mechanics == "distributed":
+            plot_hysteresis(design, snap_map, folder / "hysteresis.png")
+            plot_tip_path(design, snap_map, folder / "tip_path.png")
+            sections.append(("Hysteresis", "![hysteresis](hysteresis.png)"))
+            sections.append(("Tip path and jump", "![tip path](tip_path.png)"))
+        elif snap_map.entries:
             plot_landscapes(design, snap_map, landscapes_deg, folder / "landscapes.png")
             plot_hysteresis(design, snap_map, folder / "hysteresis.png")
             plot_tip_path(design, snap_map, folder / "tip_path.png")

@@ -79,3 +79,14 @@ def test_check_passes_a_snap_free_design(tmp_path):
     path.write_text(text)
     result = runner.invoke(app, ["check", str(path)])
     assert result.exit_code == 0, result.output
+
+
+def test_distributed_sweep_sits_beside_the_transmission_one(tmp_path):
+    result = runner.invoke(app, ["bifurcation", WEBSTER, "--sweep", "--model", "distributed", "--overlap", "40:80:20",
+                                 "--step", "2", "--json", "--report", "--reports-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    rows = json.loads(result.stdout)["comparison"]["rows"]
+    assert [r["l2_mm"] for r in rows] == [40.0, 60.0, 80.0]
+    for r in rows:  # the curved sections' twist delays each snap
+        assert r["snap_distributed_deg"] > r["snap_transmission_deg"] + 5
+    assert "## Distributed against transmission torsion" in (tmp_path / "webster2008" / "bifurcation.md").read_text()

@@ -98,3 +98,21 @@ def test_broken_design_files_exit_2_without_traceback(tmp_path, text, command):
 def test_version():
     result = run("--version")
     assert result.exit_code == 0 and result.stdout.startswith("cannula ")
+
+
+def test_fk_distributed_model_with_gravity_reports_loads_and_a_rod_shape(tmp_path):
+    plain = json.loads(run("fk", WEBSTER, "--alpha", "0,150", "--model", "distributed", "--json").stdout)
+    loaded = json.loads(run("fk", WEBSTER, "--alpha", "0,150", "--model", "distributed", "--gravity", "0,-9.81,0",
+                            "--json", "--plot", str(tmp_path / "s.png")).stdout)
+    assert plain["loads"] is None and loaded["loads"]["gravity_m_per_s2"] == [0.0, -9.81, 0.0]
+    a, b = plain["configurations"][0], loaded["configurations"][0]
+    assert all(lk["curvature_per_mm"] is None for lk in a["links"])  # no single arc per link
+    assert 0 < a["tip_mm"][1] - b["tip_mm"][1] < 2.0  # the robot sags toward -y under its weight
+    transmission = json.loads(run("fk", WEBSTER, "--alpha", "0,150", "--json").stdout)["configurations"][0]
+    assert a["psi_deg"][1] > transmission["psi_deg"][1]  # the curved sections' twist lets the wire turn further
+    assert (tmp_path / "s.png").stat().st_size > 10_000
+
+
+def test_fk_rejects_a_malformed_load(tmp_path):
+    result = run("fk", WEBSTER, "--gravity", "0,-9.81")
+    assert result.exit_code == 2 and "--gravity: '0,-9.81' has 2 values; expected 3" in result.stderr

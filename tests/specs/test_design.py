@@ -101,3 +101,20 @@ def test_bad_tolerance_text(tmp_path):
 def test_file_not_found(tmp_path):
     with pytest.raises(SpecError, match="file not found"):
         load_design(tmp_path / "nope.toml")
+
+
+def test_model_loads_are_validated_and_reach_the_core(tmp_path):
+    from cannula_cli.specs.loading import load_design
+    from cannula_cli.specs.errors import SpecError
+    from tests.conftest import DESIGNS
+
+    base = (DESIGNS / "webster2008.toml").read_text()
+    good = tmp_path / "g.toml"
+    good.write_text(base.replace('mechanics = "transmission"', 'mechanics = "distributed"\ngravity_m_per_s2 = [0.0, -9.81, 0.0]\ncurved_torsion_scale = 2.0'))
+    design = load_design(good)
+    assert design.model.loads().gravity == (0.0, -9.81, 0.0)
+    assert all(t.curved_torsion_scale == 2.0 for t in design.to_core().tubes)
+    bad = tmp_path / "b.toml"
+    bad.write_text(base.replace('mechanics = "transmission"', 'mechanics = "transmission"\ngravity_m_per_s2 = [0.0, -9.81]'))
+    with pytest.raises(SpecError, match="b.toml:10: model.gravity_m_per_s2"):
+        load_design(bad)

@@ -1,0 +1,138 @@
+"""The rod model (distributed torsion, loads) against its limits and closed forms (issue: Cosserat)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from cannula_cli.core.cosserat import Loads, RodProblem, follow_rod_path, positions_at, rod_shape, solve_rod
+from cannula_cli.core.equilibrium import follow_paths, solve_equilibrium
+from cannula_cli.core.forward import forward_kinematics
+from cannula_cli.core.tubes import Tube, TubeSet
+from tests.conftest import prototype_tubes
+
+FULL_OVERLAP = np.array([30.0, 40.0])
+
+
+def with_curved_torsion(tubes: TubeSet, scale: float) -> TubeSet:
+    return TubeSet(tuple(dataclasses.replace(t, curved_torsion_scale=scale) for t in tubes.tubes))
+
+
+def straight_wire(length=100.0) -> TubeSet:
+    return TubeSet((Tube(1.6, 0.0, 58e3, 58e3 / 2.85, 200.0, (length,), (0.0,), "wire"),))
+
+
+@pytest.mark.parametrize("alpha2_deg", [60.0, 120.0, 170.0])
+def test_stiff_curved_sections_give_the_transmission_model(alpha2_deg):
+    tubes = prototype_tubes()
+    alpha = np.radians([0.0, alpha2_deg])
+    lumped = solve_equilibrium(tubes, FULL_OVERLAP, alpha)
+    rod = solve_rod(RodProblem(with_curved_torsion(tubes, 1e6), FULL_OVERLAP), alpha)
+    assert rod.converged
+    assert np.degrees(np.abs(rod.theta_preshaped - lumped.psi)).max() < 1e-3
+    # and the shapes agree: the tip of eq. (4) with those angles
+    fk = forward_kinematics(tubes, FULL_OVERLAP[None], alpha[None], "transmission").configurations[0]
+    shape = rod_shape(RodProblem(with_curved_torsion(tubes, 1e6), FULL_OVERLAP), alpha, rod.x)
+    assert np.abs(shape.p[-1] - fk.T_tip[:3, 3]).max() < 1e-4
+
+
+def test_every_stiff_torsion_gives_the_rigid_model():
+    tubes = TubeSet(tuple(dataclasses.replace(t, G=t.G * 1e6) for t in prototype_tubes().tubes))
+    alpha = np.radians([10.0, 150.0])
+    rod = solve_rod(RodProblem(tubes, FULL_OVERLAP), alpha)
+    assert np.degrees(np.abs(rod.theta_preshaped - alpha)).max() < 1e-3
+    rigid = forward_kinematics(prototype_tubes(), FULL_OVERLAP[None], alpha[None], "rigid").configurations[0]
+    shape = rod_shape(RodProblem(tubes, FULL_OVERLAP), alpha, rod.x)
+    assert np.abs(shape.p[-1] - rigid.T_tip[:3, 3]).max() < 1e-3
+
+
+def test_a_single_tube_is_its_exact_arc_whatever_its_torsion():
+    tube = Tube(1.0, 0.6, 58e3, 21e3, 100.0, (60.0,), (0.012,), curved_torsion_scale=0.3)
+    problem = RodProblem(TubeSet((tube,)), [10.0])
+    alpha = np.radians([30.0])
+    shape = rod_shape(problem, alpha, solve_rod(problem, alpha).x)
+    r, angle = 1 / 0.012, 60 * 0.012
+    radial = r * (1 - np.cos(angle))
+    exact = [radial * np.cos(np.radians(30)), radial * np.sin(np.radians(30)), 10 + r * np.sin(angle)]
+    assert np.abs(shape.p[-1] - exact).max() < 1e-6
+    # a free tube carries no torque anywhere
+    assert np.abs(shape.tau).max() < 1e-9
+
+
+def test_horizontal_cantilever_under_its_own_weight_matches_q_L4_over_8EI():
+    tubes = straight_wire()
+    wire = tubes.tubes[0]
+    problem = RodProblem(tubes, [0.0], Loads(gravity=(-9.81, 0.0, 0.0)))
+    shape = rod_shape(problem, [0.0], solve_rod(problem, np.zeros(1)).x)
+    q = wire.mass_per_length * 9.81
+    exact = q * 100.0**4 / (8 * wire.K)
+    assert -shape.p[-1, 0] == pytest.approx(exact, rel=0.01)
+    assert abs(shape.p[-1, 1]) < 1e-12
+
+
+def test_horizontal_cantilever_under_a_tip_force_matches_F_L3_over_3EI():
+    tubes = straight_wire()
+    F = 0.01
+    problem = RodProblem(tubes, [0.0], Loads(tip_force_N=(0.0, F, 0.0)))
+    shape = rod_shape(problem, [0.0], solve_rod(problem, np.zeros(1)).x)
+    assert shape.p[-1, 1] == pytest.approx(F * 100.0**3 / (3 * tubes.tubes[0].K), rel=0.01)
+
+
+def test_zero_load_reproduces_the_unloaded_model():
+    tubes = prototype_tubes()
+    alpha = np.radians([0.0, 140.0])
+    free = RodProblem(tubes, FULL_OVERLAP)
+    zero = RodProblem(tubes, FULL_OVERLAP, Loads(gravity=(0.0, 0.0, 0.0), tip_force_N=(0.0, 0.0, 0.0)))
+    a = rod_shape(free, alpha, solve_rod(free, alpha).x)
+    b = rod_shape(zero, alpha, solve_rod(zero, alpha).x)
+    assert np.abs(a.p - b.p).max() == 0.0
+
+
+def test_a_small_load_moves_the_prototype_a_little_and_linearly():
+    tubes = prototype_tubes()
+    alpha = np.radians([0.0, 90.0])
+    tips = []
+    for g in (0.0, 4.9, 9.81):
+        problem = RodProblem(tubes, FULL_OVERLAP, Loads(gravity=(0.0, -g, 0.0)))
+        tips.append(rod_shape(problem, alpha, solve_rod(problem, alpha).x).p[-1])
+    first, second = tips[1] - tips[0], tips[2] - tips[0]
+    assert 0 < -second[1] < 2.0  # it sags toward -y by under 2 mm
+    assert second == pytest.approx(first * 9.81 / 4.9, rel=0.02)
+
+
+@given(offset=st.floats(-np.pi, np.pi), alpha2=st.floats(0.0, 2.5))
+@settings(max_examples=15, deadline=None)
+def test_rotating_every_tube_rotates_the_shape_about_z(offset, alpha2):
+    tubes = prototype_tubes()
+    problem = RodProblem(tubes, FULL_OVERLAP)
+    alpha = np.array([0.0, alpha2])
+    a = rod_shape(problem, alpha, solve_rod(problem, alpha).x).p[-1]
+    b = rod_shape(problem, alpha + offset, solve_rod(problem, alpha + offset).x).p[-1]
+    c, s = np.cos(offset), np.sin(offset)
+    assert np.allclose(b, [c * a[0] - s * a[1], s * a[0] + c * a[1], a[2]], atol=1e-6)
+
+
+def test_distributed_torsion_snaps_later_and_its_stiff_limit_snaps_where_eq_3_does():
+    """Snap angle at full overlap as the curved sections stiffen: it converges to the transmission model's."""
+    tubes = prototype_tubes()
+    relative = np.radians(np.arange(0.0, 361.0, 2.0))
+    alpha = np.column_stack([np.zeros_like(relative), relative])
+    rho = np.tile(FULL_OVERLAP, (len(relative), 1))
+    lumped = np.degrees(follow_paths(tubes, rho, alpha).snaps[0].alpha[1])
+    snaps = {}
+    for scale in (1.0, 10.0, 1e4):
+        path = follow_rod_path(with_curved_torsion(tubes, scale), rho, alpha, "distributed")
+        snaps[scale] = np.degrees(path.snaps[0].alpha[1])
+    assert snaps[1.0] > snaps[10.0] > snaps[1e4]
+    assert abs(snaps[1e4] - lumped) < 0.1
+
+
+def test_hermite_positions_match_the_nodes_and_the_arc_between():
+    tube = Tube(1.0, 0.6, 58e3, 21e3, 100.0, (60.0,), (0.012,))
+    problem = RodProblem(TubeSet((tube,)), [0.0])
+    shape = rod_shape(problem, [0.0], solve_rod(problem, np.zeros(1)).x)
+    s = np.array([0.0, 10.3, 33.3, 59.9])
+    r = 1 / 0.012
+    exact = np.column_stack([r * (1 - np.cos(s / r)), np.zeros_like(s), r * np.sin(s / r)])
+    assert np.abs(positions_at(shape, s) - exact).max() < 1e-6
