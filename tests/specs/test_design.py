@@ -104,10 +104,6 @@ def test_file_not_found(tmp_path):
 
 
 def test_model_loads_are_validated_and_reach_the_core(tmp_path):
-    from cannula_cli.specs.loading import load_design
-    from cannula_cli.specs.errors import SpecError
-    from tests.conftest import DESIGNS
-
     base = (DESIGNS / "webster2008.toml").read_text()
     good = tmp_path / "g.toml"
     good.write_text(base.replace('mechanics = "transmission"', 'mechanics = "distributed"\ngravity_m_per_s2 = [0.0, -9.81, 0.0]\ncurved_torsion_scale = 2.0'))
