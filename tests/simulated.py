@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from cannula_cli.core.equilibrium import follow_paths
-from cannula_cli.core.kinematics import frames_at_arc_length, arc_parameters, tube_end_arc_lengths
-from cannula_cli.core.links import links_from_translations
+from cannula_cli.core.cosserat import Loads, positions_at
+from cannula_cli.core.forward import forward_kinematics
+from cannula_cli.core.kinematics import arc_parameters, frames_at_arc_length, tube_end_arc_lengths
 from cannula_cli.core.tubes import TubeSet
 
 CAMERA_ROTATION_VECTOR = np.array([0.03, -0.05, 0.04])  # about 3.9 deg
@@ -41,26 +41,38 @@ def simulate(
     rotation_vector=CAMERA_ROTATION_VECTOR,
     translation_mm=CAMERA_TRANSLATION_MM,
     rigid: bool = False,
+    mechanics: str | None = None,
+    loads: Loads = Loads(),
+    alpha_offset_deg=None,
 ):
-    """Rows of a measurement CSV: the hidden model's points seen by a camera, plus Gaussian noise."""
+    """Rows of a measurement CSV: the hidden model's points seen by a camera, plus Gaussian noise.
+
+    The robot follows the visits in order under ``mechanics`` (default: the
+    transmission model; ``rigid=True`` for the rigid one) and ``loads``; its
+    rotation actuators sit ``alpha_offset_deg`` (n,) away from what the file records.
+    """
+    mechanics = mechanics or ("rigid" if rigid else "transmission")
     rho = np.array([v[1] for v in visits], dtype=float)
-    alpha = np.radians(np.array([v[2] for v in visits], dtype=float))
-    theta = alpha if rigid else follow_paths(tubes, rho, alpha).psi
+    alpha_recorded = np.array([v[2] for v in visits], dtype=float)
+    alpha_true = alpha_recorded + (0.0 if alpha_offset_deg is None else np.asarray(alpha_offset_deg, dtype=float))
+    fk = forward_kinematics(tubes, rho, np.radians(alpha_true), mechanics, loads)
     R = Rotation.from_rotvec(rotation_vector).as_matrix()
     rng = np.random.default_rng(seed)
     n = tubes.n
     rows = []
-    for (label, r, a), th in zip(visits, theta):
+    for (label, r, a), configuration in zip(visits, fk.configurations):
         joints = [x for pair in zip(r, a) for x in pair]
         if label is None:
             rows.append(["", *joints, "", "", "", ""])
             continue
-        links = links_from_translations(tubes, np.asarray(r))
-        chi, gamma, _, _ = arc_parameters(tubes, links, th)
         ends = tube_end_arc_lengths(tubes, np.asarray(r))
         for m in markers:
             s = ends[n - 1] if m == "tip" else ends[int(m[3:]) - 1] if m.startswith("end") else float(m[2:])
-            p = frames_at_arc_length(links, chi, gamma, np.array([s]))[0, :3, 3]
+            if configuration.shape is not None:  # the rod model's backbone
+                p = positions_at(configuration.shape, [s])[0]
+            else:
+                chi, gamma, _, _ = arc_parameters(tubes, configuration.links, configuration.theta)
+                p = frames_at_arc_length(configuration.links, chi, gamma, np.array([s]))[0, :3, 3]
             p = R @ p + translation_mm + noise_mm * rng.standard_normal(3)
             rows.append([label, *joints, m, *p])
     return rows
@@ -74,3 +86,16 @@ def write_measurements(path: Path, rows, n: int = 2) -> Path:
         for row in rows:
             writer.writerow([f"{v:.4f}" if isinstance(v, float) else v for v in row])
     return Path(path)
+
+
+def rich_protocol(rho_full=(30.0, 40.0), translations=(40.0, 60.0, 78.0), angles=range(0, 281, 40)):
+    """A protocol that separates effects: the wire at three translations and eight rotations, then the
+    tube rotated too (rows in visiting order; waypoints back to zero rotation between translations)."""
+    visits = []
+    for rho2 in translations:
+        rho = (rho_full[0], rho2)
+        visits += [(f"r{rho2:g}_a{a}", rho, (0.0, float(a))) for a in angles]
+        visits.append((None, rho, (0.0, 0.0)))
+    rho = (rho_full[0], translations[0])
+    visits += [("both_60_150", rho, (60.0, 150.0)), ("both_-90_60", rho, (-90.0, 60.0)), ("both_120_300", rho, (120.0, 300.0))]
+    return visits

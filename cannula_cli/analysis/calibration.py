@@ -31,14 +31,17 @@ import numpy as np
 from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
-from ..core.equilibrium import Snap
-from ..core.cosserat import follow_rod_path, positions_at, rod_shape
-from ..core.equilibrium import follow_paths
-from ..core.forward import MECHANICS
+from ..core.cosserat import NO_LOADS, Loads, follow_rod_path, positions_at, rod_shape
+from ..core.equilibrium import Snap, follow_paths
+from ..core.forward import MECHANICS, uses_rod_model
 from ..core.kinematics import marker_positions
 from ..core.parameters import (
+    additive_scale,
     available_parameters,
     default_parameters,
+    is_additive,
+    joints_with_parameters,
+    loads_with_parameters,
     nominal_values,
     parameter_conflicts,
     tubes_with_parameters,
@@ -57,6 +60,9 @@ _SCALE_BOUNDS = (0.02, 50.0)  # a fitted value stays within these factors of its
 # default 2 deg on the paper's protocol, snaps included (each snap is bisected anyway)
 CONTINUATION_STEP_RAD = np.radians(5.0)
 CONTINUATION_STEP_MM = 5.0
+# the rod model's continuation: each step is a Newton solve with a fold test, so larger steps stay on
+# the branch; 15 deg gave the same tube angles as 2 deg to 1e-9 rad on the paper's protocol
+ROD_CONTINUATION_STEP_RAD = np.radians(15.0)
 SNAP_RESOLUTION_RAD = 1e-2  # where a snap happens does not change the states measured after it
 
 
@@ -103,44 +109,55 @@ class Prediction:
     snaps: list[Snap]
 
 
-def predict(tubes: TubeSet, mechanics: str, data: MeasurementSet) -> Prediction:
+@dataclass(frozen=True)
+class ModelInstance:
+    """One candidate robot: its tubes, its loads, and the joint values it really had along the path."""
+
+    tubes: TubeSet
+    loads: Loads = NO_LOADS
+    rho_mm: np.ndarray | None = None  # (K, n); None: as measured
+    alpha_rad: np.ndarray | None = None
+
+
+def predict(tubes: TubeSet, mechanics: str, data: MeasurementSet, loads: Loads = NO_LOADS) -> Prediction:
     """Forward kinematics along the measured path, in row order, at every measured point."""
-    return predict_many([tubes], mechanics, data)[0]
+    return predict_many([ModelInstance(tubes, loads)], mechanics, data)[0]
 
 
-def predict_many(tube_sets: list[TubeSet], mechanics: str, data: MeasurementSet) -> list[Prediction]:
-    """``predict`` for many tube sets at once: the continuation runs them as one batch."""
-    alpha = np.radians(data.alpha_deg)
-    N = len(tube_sets)
-    rho_paths = np.repeat(data.rho_mm[:, None], N, axis=1)
-    alpha_paths = np.repeat(alpha[:, None], N, axis=1)
-    if mechanics == "distributed":
-        return [_predict_rod(tubes, data, alpha) for tubes in tube_sets]
+def predict_many(instances: list[ModelInstance], mechanics: str, data: MeasurementSet) -> list[Prediction]:
+    """``predict`` for many candidate robots: the eq. (3) continuation runs them as one batch, the rod model one by one."""
+    rho_paths = np.stack([data.rho_mm if m.rho_mm is None else m.rho_mm for m in instances], axis=1)
+    alpha_paths = np.stack([np.radians(data.alpha_deg) if m.alpha_rad is None else m.alpha_rad for m in instances], axis=1)
+    if mechanics not in MECHANICS:
+        raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
+    if uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in instances):
+        return [_predict_rod(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads)
+                for j, m in enumerate(instances)]
+    tube_sets = [m.tubes for m in instances]
     if mechanics == "rigid":
         theta, stable, snaps = alpha_paths, np.ones(alpha_paths.shape[:2], dtype=bool), []
-    elif mechanics == "transmission":
+    else:
         solution = follow_paths(tube_sets, rho_paths, alpha_paths, max_step_rad=CONTINUATION_STEP_RAD,
                                 max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD)
         theta, stable, snaps = solution.psi, solution.stable, solution.snaps
-    else:
-        raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
     w = data.point_waypoint
     tube = np.array([-1 if m.tube is None else m.tube for m in data.markers])
     s = np.array([np.nan if m.s_mm is None else m.s_mm for m in data.markers])
     out = []
     for j, tubes in enumerate(tube_sets):
-        p = marker_positions(tubes, data.rho_mm[w], theta[w, j], tube, s)
+        p = marker_positions(tubes, rho_paths[w, j], theta[w, j], tube, s)
         out.append(Prediction(p, theta[:, j], stable[:, j], [sn for sn in snaps if sn.path_index == j]))
     return out
 
 
-def _predict_rod(tubes: TubeSet, data: MeasurementSet, alpha: np.ndarray) -> Prediction:
-    """The distributed model along the measured path: markers from each configuration's rod shape."""
-    path = follow_rod_path(tubes, data.rho_mm, alpha, "distributed", max_step_rad=CONTINUATION_STEP_RAD,
+def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
+                 loads: Loads) -> Prediction:
+    """The rod model along the measured path: markers from each configuration's backbone."""
+    path = follow_rod_path(tubes, rho, alpha, mechanics, loads, max_step_rad=ROD_CONTINUATION_STEP_RAD,
                            max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD)
     p = np.empty((len(data.markers), 3))
     for k in np.unique(data.point_waypoint):
-        shape = rod_shape(path.problems[k], alpha[k], path.x[k])
+        shape = rod_shape(path.problems[k], alpha[k], path.x[k], with_energy=False)
         mine = np.flatnonzero(data.point_waypoint == k)
         s = [shape.end_s[data.markers[j].tube] if data.markers[j].tube is not None else data.markers[j].s_mm for j in mine]
         p[mine] = positions_at(shape, s)
@@ -215,6 +232,8 @@ class CalibrationResult:
     converged: bool
     message: str
     warnings: list[str] = field(default_factory=list)
+    fit_mask: np.ndarray | None = None  # (M,) the points the fit saw
+    point_jacobian: np.ndarray | None = None  # (M, 3, X): d predicted point / d fit coordinates, at the solution
 
     @property
     def values(self) -> dict[str, float]:
@@ -270,6 +289,11 @@ def calibrate(
     hold_frame: bool = False,
     start_values: dict[str, float] | None = None,
     local_fits: int = 2,
+    loads: Loads = NO_LOADS,
+    grid: bool = True,
+    fit_mask: np.ndarray | None = None,
+    max_nfev: int = 60,
+    fixed_values: dict[str, float] | None = None,
 ) -> CalibrationResult:
     """Fit the model parameters and the measurement frame to measured points (Sec. VI-D).
 
@@ -277,7 +301,12 @@ def calibrate(
     transmission model; B for the rigid one). ``noise_mm`` is the robust
     loss's scale. ``start_values`` override the nominal starting values. The
     best ``local_fits`` points of a start grid (``start_grid``) are refined by
-    bounded least squares (scipy's trust-region reflective), keeping the best.
+    bounded least squares (scipy's trust-region reflective), keeping the best;
+    without ``grid`` the fit starts from ``start_values`` alone. ``loads`` are
+    the robot's known loads (gravity parameters replace their gravity).
+    ``fit_mask`` (M,) selects the points the fit sees (cross-validation); the
+    errors are reported on every point. ``fixed_values`` are parameters of
+    the model held at those values (not fitted).
     """
     if loss not in LOSSES:
         raise ValueError(f"unknown loss {loss!r}; expected one of {LOSSES}")
@@ -287,6 +316,9 @@ def calibrate(
     check_parameter_names(names, n)
     start = nominal_values(nominal_tubes, names)
     start.update({k: v for k, v in (start_values or {}).items() if k in start})
+    if "curved_torsion_scale" in names and mechanics != "distributed":
+        raise ValueError("curved_torsion_scale is a parameter of the distributed model; use --model distributed")
+    fit = np.ones(len(data.markers), dtype=bool) if fit_mask is None else np.asarray(fit_mask, dtype=bool)
     start_array = np.array([start[k] for k in names])
     values_from = _fit_coordinates(names, start_array)
     P = len(names)
@@ -294,6 +326,14 @@ def calibrate(
     column_names = names + ([] if hold_frame else ["w_x", "w_y", "w_z", "t_x", "t_y", "t_z"])
 
     cache: dict[bytes, Prediction] = {}
+    measured_alpha = np.radians(data.alpha_deg)
+
+    fixed = dict(fixed_values or {})
+
+    def instance(values: dict[str, float]) -> ModelInstance:
+        values = {**fixed, **values}
+        rho, alpha = joints_with_parameters(data.rho_mm, measured_alpha, values)
+        return ModelInstance(tubes_with_parameters(nominal_tubes, values), loads_with_parameters(loads, values), rho, alpha)
 
     def evaluate(us: list[np.ndarray]) -> list[Prediction]:
         """Predictions at relative parameter values u (value = u * start), new ones in one batch."""
@@ -303,14 +343,14 @@ def calibrate(
             if key not in cache:
                 missing[key] = u
         if missing:
-            tube_sets = [tubes_with_parameters(nominal_tubes, dict(zip(names, values_from(u)))) for u in missing.values()]
-            for key, prediction in zip(missing, predict_many(tube_sets, mechanics, data)):
+            instances = [instance(dict(zip(names, values_from(u)))) for u in missing.values()]
+            for key, prediction in zip(missing, predict_many(instances, mechanics, data)):
                 cache[key] = prediction
         return [cache[np.asarray(u, dtype=float).tobytes()] for u in us]
 
     u_start = np.ones(P)
     prediction_before = evaluate([u_start])[0]
-    frame_start = register_points(prediction_before.p_base, data.position_mm)
+    frame_start = register_points(prediction_before.p_base[fit], data.position_mm[fit])
     before = error_summary(data, frame_start.apply(prediction_before.p_base))
 
     def split(x: np.ndarray) -> tuple[np.ndarray, Frame]:
@@ -341,11 +381,11 @@ def calibrate(
 
     def local_fit(x0: np.ndarray, stage_loss: str, **tolerances):
         def residuals(x):
-            return _loss_residuals(data.position_mm - points_and_jacobian(x, False)[0], stage_loss)
+            return _loss_residuals(data.position_mm[fit] - points_and_jacobian(x, False)[0][fit], stage_loss)
 
         def jacobian(x):
             p, J = points_and_jacobian(x, True)
-            return _loss_jacobian(data.position_mm - p, -J, stage_loss)
+            return _loss_jacobian(data.position_mm[fit] - p[fit], -J[fit], stage_loss)
 
         return optimize.least_squares(
             residuals, np.clip(x0, lower, upper), jac=jacobian, bounds=(lower, upper), method="trf",
@@ -356,34 +396,35 @@ def calibrate(
     def x_from(u: np.ndarray, frame: Frame) -> np.ndarray:
         return np.concatenate([u] + ([] if hold_frame else [frame.rotation_vector, frame.translation_mm]))
 
-    lower = x_from(np.full(P, _SCALE_BOUNDS[0]), Frame(frame_start.rotation_vector - rotation_bound_rad, np.full(3, -np.inf)))
+    relative_lower = np.array([-_SCALE_BOUNDS[1] if is_additive(k) else _SCALE_BOUNDS[0] for k in names])
+    lower = x_from(relative_lower, Frame(frame_start.rotation_vector - rotation_bound_rad, np.full(3, -np.inf)))
     upper = x_from(np.full(P, _SCALE_BOUNDS[1]), Frame(frame_start.rotation_vector + rotation_bound_rad, np.full(3, np.inf)))
 
     # starts: each grid point with the frame registered to its own prediction
-    factors = start_grid(P)
+    factors = start_grid(P) if grid else np.ones((1, P))
     candidates = []
     for u, prediction in zip(factors, evaluate(list(factors))):
-        frame = frame_start if hold_frame else _bounded_frame(register_points(prediction.p_base, data.position_mm), frame_start, rotation_bound_rad)
+        frame = frame_start if hold_frame else _bounded_frame(register_points(prediction.p_base[fit], data.position_mm[fit]), frame_start, rotation_bound_rad)
         x = x_from(u, frame)
-        candidates.append((_loss_value(data.position_mm - frame.apply(prediction.p_base), loss, noise_mm), x))
+        candidates.append((_loss_value(data.position_mm[fit] - frame.apply(prediction.p_base[fit]), loss, noise_mm), x))
     candidates.sort(key=lambda item: item[0])
 
     # least squares first: Gauss-Newton converges fast on it; the other losses,
     # nearly L1, converge slowly from far away and are refined from the best
-    fits = [local_fit(x0, "least_squares", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=60)
+    fits = [local_fit(x0, "least_squares", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
             for _, x0 in candidates[:max(1, local_fits)]]
-    solution = min(fits, key=lambda fit: fit.cost)
+    solution = min(fits, key=lambda result: result.cost)
     if loss != "least_squares":
-        solution = local_fit(solution.x, loss, xtol=1e-10, ftol=1e-4, gtol=1e-10, max_nfev=60)
+        solution = local_fit(solution.x, loss, xtol=1e-10, ftol=1e-4, gtol=1e-10, max_nfev=max_nfev)
     u, frame = split(solution.x)
     prediction = evaluate([u])[0]
     p_after, J_points = points_and_jacobian(solution.x, True)
     after = error_summary(data, p_after)
 
-    # uncertainty from the coordinate residuals (Gauss-Newton)
-    J_coord = J_points.reshape(-1, P + frame_columns)
+    # uncertainty from the coordinate residuals (Gauss-Newton), over the points fitted
+    J_coord = J_points[fit].reshape(-1, P + frame_columns)
     dof = max(J_coord.shape[0] - J_coord.shape[1], 1)
-    sigma2 = float(np.sum(after.residuals_mm**2) / dof)
+    sigma2 = float(np.sum(after.residuals_mm[fit] ** 2) / dof)
     # d value / d u, to carry the covariance from the fit's coordinates to the parameters
     D = np.eye(P + frame_columns)
     for k in range(P):
@@ -391,7 +432,8 @@ def calibrate(
         D[:P, k] = (values_from(u + h * np.eye(P)[k]) - values_from(u)) / h
     J_value = J_coord @ np.linalg.inv(D)
     # model columns per relative change of each parameter, frame columns per rad and mm
-    singular_values = np.linalg.svd(J_value * np.concatenate([np.abs(values_from(u)), np.ones(frame_columns)]), compute_uv=False)
+    typical = np.array([additive_scale(k) if is_additive(k) else abs(v) for k, v in zip(names, values_from(u))])
+    singular_values = np.linalg.svd(J_value * np.concatenate([typical, np.ones(frame_columns)]), compute_uv=False)
     covariance = sigma2 * np.linalg.pinv(J_value.T @ J_value)
     std = np.sqrt(np.clip(np.diag(covariance), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -411,7 +453,8 @@ def calibrate(
         mechanics=mechanics, loss=loss, parameters=fitted,
         correlations=correlations[:P, :P], frame_start=frame_start, frame=frame, hold_frame=hold_frame,
         before=before, after=after, prediction_before=prediction_before, prediction=prediction,
-        tubes=tubes_with_parameters(nominal_tubes, dict(zip(names, values))), data=data,
+        tubes=tubes_with_parameters(nominal_tubes, {**fixed, **dict(zip(names, values))}), data=data, fit_mask=fit,
+        point_jacobian=J_points,
         singular_values=singular_values, column_names=column_names,
         evaluations=len(cache), converged=bool(solution.success), message=str(solution.message),
         warnings=warnings,
@@ -421,18 +464,26 @@ def calibrate(
 def _fit_coordinates(names: list[str], start: np.ndarray):
     """values(u): the parameters at the fit's relative coordinates u (u = 1 at the start).
 
-    Mostly value = u * start. When b1 and b2 are fitted together the fit moves
+    Mostly value = u * start; an additive parameter (offsets, gravity) moves
+    by one typical size per unit of u instead. When b1 and b2 are fitted together the fit moves
     beta = -b1 (1 + b2) and b2 instead: where the robot snaps depends on beta
     alone (eq. 11), so the jumps of the objective lie along constant beta and
     the fit can slide along b2 without meeting them.
     """
+    additive = np.array([is_additive(k) for k in names], dtype=bool)
+    steps = np.array([additive_scale(k) if is_additive(k) else 0.0 for k in names])
+
+    def plain(u):
+        u = np.asarray(u, dtype=float)
+        return np.where(additive, start + (u - 1.0) * steps, u * start)
+
     if not {"b1_per_m", "b2"} <= set(names):
-        return lambda u: np.asarray(u) * start
+        return plain
     i1, i2 = names.index("b1_per_m"), names.index("b2")
     beta0 = -start[i1] * (1.0 + start[i2])
 
     def values(u):
-        v = np.asarray(u, dtype=float) * start
+        v = plain(u)
         v[i1] = -(u[i1] * beta0) / (1.0 + v[i2])
         return v
 

@@ -50,6 +50,7 @@ those limits when loads call for the rod model (``rod_problem_for``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -100,6 +101,19 @@ class Mesh:
     @property
     def end_s(self) -> np.ndarray:
         return self.links.end[..., -1]
+
+    @functools.cached_property
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """(ell, K, GJ, k, mass, substeps) flattened over the configurations, contiguous, for the kernel."""
+        configs = self.end_s.shape
+        C = max(int(np.prod(configs)), 1)
+        m = self.links.ell.shape[-1]
+        n = self.K.shape[-2]
+
+        def flat(a, tail):
+            return np.ascontiguousarray(np.broadcast_to(a, configs + tail).reshape((C,) + tail))
+        return (flat(self.links.ell, (m,)), flat(self.K, (n, m)), flat(self.GJ, (n, m)), flat(self.k, (n, m)),
+                flat(self.mass, (m,)), flat(self.substeps, (m,)))
 
 
 def build_mesh(tubes: TubeSet, rho, curved_torsion_scale: float = 1.0, step_mm: float = DEFAULT_STEP_MM) -> Mesh:
@@ -255,14 +269,7 @@ def integrate(mesh: Mesh, start: State, loads: Loads = NO_LOADS, record: bool = 
         y0[..., 2 * n + 15:] = start.m
     y0 = y0.reshape(T, -1)
     config = np.repeat(np.arange(max(int(np.prod(configs)), 1)), S)
-    m_links = mesh.links.ell.shape[-1]
-    C = config.max() + 1
-    ell = np.ascontiguousarray(np.broadcast_to(mesh.links.ell, configs + (m_links,)).reshape(C, m_links))
-    K = np.ascontiguousarray(np.broadcast_to(mesh.K, configs + mesh.K.shape[-2:]).reshape(C, n, m_links))
-    GJ = np.ascontiguousarray(np.broadcast_to(mesh.GJ, configs + mesh.GJ.shape[-2:]).reshape(C, n, m_links))
-    k = np.ascontiguousarray(np.broadcast_to(mesh.k, configs + mesh.k.shape[-2:]).reshape(C, n, m_links))
-    mass = np.ascontiguousarray(np.broadcast_to(mesh.mass, configs + (m_links,)).reshape(C, m_links))
-    substeps = np.ascontiguousarray(np.broadcast_to(mesh.substeps, configs + (m_links,)).reshape(C, m_links))
+    ell, K, GJ, k, mass, substeps = mesh.kernel_arrays
     out = np.empty_like(y0)
     P = 1 + int(np.max(np.sum(substeps, axis=-1)))
     nodes = np.empty((T, P, y0.shape[1]) if record else (1, 1, 1))
@@ -452,8 +459,11 @@ class RodShape:
         return T
 
 
-def rod_shape(problem: RodProblem, alpha, x) -> RodShape:
-    """Integrate one solved configuration (rho (n,), alpha (n,), x (U,)) recording the backbone."""
+def rod_shape(problem: RodProblem, alpha, x, with_energy: bool = True) -> RodShape:
+    """Integrate one solved configuration (rho (n,), alpha (n,), x (U,)) recording the backbone.
+
+    Without ``with_energy`` the energy is NaN (it costs more than the shape).
+    """
     alpha = np.asarray(alpha, dtype=float)
     start = problem.start_state(alpha, np.asarray(x, dtype=float)[None])
     _, nodes = integrate(problem.mesh, start, problem.loads, record=True)
@@ -464,7 +474,7 @@ def rod_shape(problem: RodProblem, alpha, x) -> RodShape:
     tau = np.array([st.tau[0] for _, st in nodes])
     end_s = problem.rho + problem.tubes.preshaped_lengths
     ends = np.array([p[np.argmin(np.abs(s - e))] for e in end_s])
-    energy = _elastic_energy(problem, nodes, alpha, x)
+    energy = _elastic_energy(problem, nodes, alpha, x) if with_energy else float("nan")
     return RodShape(s, p, R, theta, tau, end_s, ends, energy)
 
 
@@ -556,6 +566,12 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
         problem = problem_at(rho)
         return problem, solve_rod(problem, alpha, guess=x, max_iter=iterations, max_step=0.5)
 
+    if mechanics == "rigid":
+        # theta = alpha: no branch to follow, every waypoint is solved on its own
+        out = [attempt(rho_path[k], alpha_path[k], None, MAX_NEWTON_ITERATIONS) for k in range(K)]
+        return RodPath(np.array([s.x for _, s in out]), np.array([s.theta_preshaped for _, s in out]),
+                       np.array([bool(s.converged) for _, s in out]), np.array([bool(s.converged) for _, s in out]),
+                       [], [p for p, _ in out])
     aligned = np.full(n, alpha_path[0, 0])
     problem0, start = attempt(rho_path[0], aligned, None, MAX_NEWTON_ITERATIONS)
     stable_sign = np.sign(start.jacobian_det)
@@ -590,8 +606,7 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
                 rho_l, alpha_l = rho0 + lo * (rho1 - rho0), alpha0 + lo * (alpha1 - alpha0)
                 psi_fallen = descend_to_minimum(psi_prev, alpha_h, coupling_at(tubes, rho_h))
                 problem_h = problem_at(rho_h)
-                guess = lumped_guess(problem_h, alpha_h, psi_fallen)
-                new = solve_rod(problem_h, alpha_h, guess=guess, max_step=0.5)
+                new = _fall(problem_h, alpha_h, psi_fallen, stable_sign)
                 if new.converged and np.max(np.abs(new.theta_preshaped - psi_prev)) > BRANCH_JUMP_LIMIT_RAD:
                     before = rod_shape(problem_at(rho_l), alpha_l, x)
                     after = rod_shape(problem_h, alpha_h, new.x)
@@ -610,6 +625,23 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
             out_stable.append(bool(final.converged and np.sign(final.jacobian_det) == stable_sign))
             out_problems.append(problem)
     return RodPath(np.array(out_x), np.array(out_psi), np.array(out_conv), np.array(out_stable), snaps, out_problems)
+
+
+def _fall(problem: RodProblem, alpha, psi_fallen, stable_sign) -> DistributedSolution:
+    """Where the robot lands after its branch ends: a stable solution near eq. (3)'s downhill minimum.
+
+    Newton from eq. (3)'s minimum below the fold, bounded then full; failing
+    that, from eq. (3)'s minimum found afresh. A converged solution on the
+    unstable side (its Jacobian sign differs) is not where a robot rests.
+    """
+    last = None
+    for psi in (psi_fallen, None):
+        guess = lumped_guess(problem, alpha, psi)
+        for options in ({"max_step": 0.5}, {"max_iter": 2 * MAX_NEWTON_ITERATIONS}):
+            last = solve_rod(problem, alpha, guess=guess, **options)
+            if last.converged and np.sign(last.jacobian_det) == stable_sign:
+                return last
+    return last
 
 
 def _accepted(sol: DistributedSolution, sign, psi_prev) -> bool:

@@ -18,6 +18,14 @@ Glossary:
 ``curved_torsion_scale`` the distributed model's torsional stiffness of every
                         pre-shaped part relative to G J (``core.cosserat``)
 
+Additive parameters (their nominal is 0; they act on the loads and joints,
+not on the tubes, through ``loads_with_parameters`` and ``joints_with_parameters``):
+
+``gravity_<x|y|z>_m_per_s2``  gravity in the base frame [m/s^2]
+``rho<i>_offset_mm``          zero offset of tube i's translation [mm]
+``alpha<i>_offset_deg``       zero offset of tube i's rotation actuator [deg], i >= 2
+                              (a common offset of every tube is a frame rotation)
+
 How b1 and b2 map onto tubes (the paper fits them as the transmission model's
 parameters). Eq. (12) with E = 2 G (1 + nu) gives b2 = B r with
 r = (G1/E1) / (G2/E2) * L2 / L1, fixed by the nominal tubes. So b2 sets B and
@@ -31,11 +39,18 @@ from __future__ import annotations
 import dataclasses
 import re
 
+import numpy as np
+
+from .cosserat import Loads
 from .tubes import Tube, TubeSet
 from .two_tube import b_parameters, c3_from_stiffness
 
 TWO_TUBE_PARAMETERS = ("b1_per_m", "b2", "B")
 _SCALED = re.compile(r"^(bending|torsion|curvature)(\d+)_scale$")
+GRAVITY_PARAMETERS = ("gravity_x_m_per_s2", "gravity_y_m_per_s2", "gravity_z_m_per_s2")
+_OFFSET = re.compile(r"^(rho|alpha)(\d+)_offset_(mm|deg)$")
+# a typical size of each additive parameter: its step in a fit's coordinates
+ADDITIVE_SCALE = {"gravity": 1.0, "rho": 1.0, "alpha": 1.0}
 
 
 def available_parameters(n: int) -> list[str]:
@@ -44,7 +59,40 @@ def available_parameters(n: int) -> list[str]:
     names += [f"bending{i}_scale" for i in range(2, n + 1)]
     names += [f"torsion{i}_scale" for i in range(1, n + 1)]
     names += [f"curvature{i}_scale" for i in range(1, n + 1)]
-    return names + ["curved_torsion_scale"]
+    names += ["curved_torsion_scale", *GRAVITY_PARAMETERS]
+    names += [f"rho{i}_offset_mm" for i in range(1, n + 1)]
+    return names + [f"alpha{i}_offset_deg" for i in range(2, n + 1)]
+
+
+def is_additive(name: str) -> bool:
+    """Whether a parameter adds to a nominal 0 (else it is a positive factor or ratio)."""
+    return name in GRAVITY_PARAMETERS or _OFFSET.match(name) is not None
+
+
+def additive_scale(name: str) -> float:
+    return ADDITIVE_SCALE["gravity" if name in GRAVITY_PARAMETERS else _OFFSET.match(name).group(1)]
+
+
+def loads_with_parameters(loads: Loads, values: dict[str, float]) -> Loads:
+    """The loads with gravity replaced by the gravity parameters given (the rest of the loads kept)."""
+    if not any(k in values for k in GRAVITY_PARAMETERS):
+        return loads
+    gravity = tuple(values.get(k, g) for k, g in zip(GRAVITY_PARAMETERS, loads.gravity))
+    return dataclasses.replace(loads, gravity=gravity)
+
+
+def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Joint values (..., n) [mm, rad] as the robot really had them: measured plus the zero offsets."""
+    rho, alpha = np.array(rho, dtype=float), np.array(alpha_rad, dtype=float)
+    for name, v in values.items():
+        match = _OFFSET.match(name)
+        if match:
+            i = int(match.group(2)) - 1
+            if match.group(1) == "rho":
+                rho[..., i] += v
+            else:
+                alpha[..., i] += np.radians(v)
+    return rho, alpha
 
 
 def default_parameters(n: int, mechanics: str) -> list[str]:
@@ -90,6 +138,8 @@ def nominal_values(tubes: TubeSet, names: list[str]) -> dict[str, float]:
             out[name] = {"b1_per_m": 1000.0 * b1, "b2": b2, "B": B}[name]
         elif name == "curved_torsion_scale":
             out[name] = tubes.tubes[0].curved_torsion_scale
+        elif is_additive(name):
+            out[name] = 0.0
         elif _SCALED.match(name):
             out[name] = 1.0
         else:
@@ -116,6 +166,10 @@ def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet
         raise ValueError(conflict)
     tubes = list(nominal.tubes)
     for name, value in values.items():
+        if is_additive(name):
+            if not np.isfinite(value):
+                raise ValueError(f"{name} = {value} must be finite")
+            continue
         if not value > 0:
             raise ValueError(f"{name} = {value} must be positive")
         if name == "curved_torsion_scale":
@@ -183,5 +237,8 @@ __all__ = [
     "tubes_with_parameters",
     "parameter_label",
     "first_curvature",
+    "is_additive",
+    "loads_with_parameters",
+    "joints_with_parameters",
 ]
 

@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from ..core.joints import joint_space_violations
 from ..core.cosserat import Loads
-from ..core.parameters import available_parameters, parameter_conflicts, tubes_with_parameters
+from ..core.parameters import available_parameters, is_additive, parameter_conflicts, tubes_with_parameters
 from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
 from .errors import FieldError
 
@@ -274,8 +274,8 @@ class CalibrationSpec(Strict):
     @classmethod
     def _positive(cls, values: dict[str, float]) -> dict[str, float]:
         for name, v in values.items():
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} = {v} must be a finite positive number")
+            if not math.isfinite(v) or (v <= 0 and not is_additive(name)):
+                raise ValueError(f"{name} = {v} must be a finite positive number (offsets and gravity may be any finite number)")
         return values
 
 

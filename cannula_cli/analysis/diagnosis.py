@@ -1,0 +1,313 @@
+"""Diagnosis: which physical effect the model is missing, found from measurements.
+
+Effects are switchable extensions of the model, each with its own parameters
+(``EFFECTS``). A model is a set of effects; its mechanics follows from them
+(transmission torsion needs the transmission model, torsion in the curved
+sections the distributed one). The diagnosis calibrates the design's model,
+then tries every effect not yet in it: each candidate is fitted, and scored
+by its held-out error (K-fold cross-validation that leaves whole
+configurations out, folds seeded) and the Bayesian information criterion, so
+that parameters that only fit noise do not win. The best candidate is added
+when it lowers the held-out error significantly (a one-sided Wilcoxon test on
+the configurations' held-out errors, p < 0.05, and at least 5 %), and the
+ladder repeats until nothing improves or the error reaches the noise.
+
+Cross-validation is linearised: each fold's refit is one Gauss-Newton step
+from the full fit on the training points, with the fit's own Jacobian, and
+the held-out points are predicted to first order. Exact for a model linear in
+its parameters near the fit; it needs no model solve, which is what makes
+the rod-model candidates affordable.
+
+Errors are RMS point distances [mm]; the noise of sigma mm per coordinate
+gives an RMS distance of sqrt(3) sigma.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from ..core.parameters import GRAVITY_PARAMETERS
+from ..specs.design import Design
+from ..specs.measurements import MeasurementSet
+from .calibration import CalibrationResult, calibrate
+from .residuals import error_trends
+
+MIN_RELATIVE_IMPROVEMENT = 0.05
+SIGNIFICANCE = 0.05
+CANDIDATE_EVALUATIONS = 10  # a candidate starts from the current fit: its effect shows within a few steps
+NOISE_FACTOR_STOP = 1.05  # held-out error within 5 % of the noise: nothing left to find
+
+
+@dataclass(frozen=True)
+class Effect:
+    name: str
+    summary: str  # what it is, for explanations
+    mechanics: str | None = None  # the mechanics it needs, if any
+
+    def parameters(self, n: int) -> list[str]:
+        if self.name == "transmission_torsion":
+            return [f"torsion{i}_scale" for i in range(1, n + 1)]
+        if self.name == "curved_torsion":
+            return ["curved_torsion_scale"]
+        if self.name == "gravity":
+            return list(GRAVITY_PARAMETERS)
+        if self.name == "precurvature":
+            return [f"curvature{i}_scale" for i in range(1, n + 1)]
+        if self.name == "lengths":
+            return [f"rho{i}_offset_mm" for i in range(1, n + 1)]
+        if self.name == "angle_offset":
+            return [f"alpha{i}_offset_deg" for i in range(2, n + 1)]
+        if self.name == "stiffness":
+            return [f"bending{i}_scale" for i in range(2, n + 1)]
+        raise ValueError(self.name)
+
+
+EFFECTS = {e.name: e for e in (
+    Effect("transmission_torsion", "torsional wind-up of the straight transmissions (eq. 3)", "transmission"),
+    Effect("curved_torsion", "torsion inside the pre-curved sections (the distributed model)", "distributed"),
+    Effect("gravity", "the tubes' own weight"),
+    Effect("precurvature", "a scale error on the tubes' precurvatures"),
+    Effect("lengths", "zero offsets of the tubes' translations"),
+    Effect("angle_offset", "zero offsets of the rotation actuators"),
+    Effect("stiffness", "the bending-stiffness ratio of the tubes"),
+)}
+MECHANICS_ORDER = ("rigid", "transmission", "distributed")
+
+
+def mechanics_for(effects: list[str]) -> str:
+    """The simplest mechanics model that has every effect."""
+    need = [EFFECTS[e].mechanics for e in effects if EFFECTS[e].mechanics]
+    return max(need, key=MECHANICS_ORDER.index) if need else "rigid"
+
+
+def effects_of_mechanics(mechanics: str) -> list[str]:
+    """The effects a mechanics model has by construction."""
+    return {"rigid": [], "transmission": ["transmission_torsion"],
+            "distributed": ["transmission_torsion", "curved_torsion"]}[mechanics]
+
+
+def parameters_for(effects: list[str], n: int) -> list[str]:
+    return [p for e in effects for p in EFFECTS[e].parameters(n)]
+
+
+@dataclass
+class Score:
+    effects: list[str]
+    mechanics: str
+    fit: CalibrationResult
+    train_error_mm: float
+    heldout_error_mm: float
+    criterion: float  # BIC
+    heldout_by_configuration: np.ndarray  # mean squared held-out distance of each configuration [mm^2]
+    fixed_values: dict[str, float] = field(default_factory=dict)  # parameters held, not fitted, in this score
+
+    @property
+    def values(self) -> dict[str, float]:
+        """Every parameter of the model: fitted and held."""
+        return {**self.fixed_values, **self.fit.values}
+
+
+@dataclass
+class Diagnosis:
+    steps: list[Score]  # the ladder: step 0 is the design's model
+    ranking: list[Score]  # the first step's candidates, best first
+    rankings: list[list[Score]]  # every step's candidates
+    recommended: list[str]
+    stop_reason: str
+    noise_rms_mm: float | None
+    noise_source: str
+    explanations: list[str] = field(default_factory=list)
+    residual_directions: dict[str, float] = field(default_factory=dict)  # share of squared residual, first step
+
+    @property
+    def final(self) -> Score:
+        return self.steps[-1]
+
+
+def fold_assignment(data: MeasurementSet, folds: int, seed: int) -> np.ndarray:
+    """Fold of each point (M,): whole configurations together, configurations shuffled by ``seed``."""
+    configs = np.unique(data.point_waypoint)
+    order = np.random.default_rng(seed).permutation(configs)
+    fold_of_config = {c: k % folds for k, c in enumerate(order)}
+    return np.array([fold_of_config[w] for w in data.point_waypoint])
+
+
+def score_model(design: Design, data: MeasurementSet, effects: list[str], start: dict[str, float], folds: np.ndarray,
+                grid: bool = False, screen: list[str] | None = None) -> Score:
+    """Fit a model (all points) and cross-validate it (linearised refits per fold, module docstring).
+
+    With ``screen`` (the new effect's parameters) only those and the frame are
+    fitted, the others held at ``start``: a candidate's screening. The winner
+    is refitted whole before the ladder moves on.
+    """
+    n = len(design.tubes)
+    mechanics = mechanics_for(effects)
+    names = parameters_for(effects, n)
+    loads = design.model.loads()
+    fitted = names if screen is None else screen
+    fixed = {k: v for k, v in start.items() if k in names and k not in fitted}
+    full = calibrate(design, data, mechanics, fitted, loss="least_squares", start_values=start, grid=grid and bool(fitted),
+                     local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS, fixed_values=fixed)
+    M = len(data.markers)
+    heldout = np.empty(M)
+    J, e = full.point_jacobian, full.after.residuals_mm
+    for k in np.unique(folds):
+        train = folds != k
+        step = np.linalg.lstsq(J[train].reshape(-1, J.shape[-1]), e[train].ravel(), rcond=None)[0]
+        heldout[~train] = np.linalg.norm(e[~train] - J[~train] @ step, axis=1)
+    d2 = full.after.distances_mm**2
+    N = 3 * M
+    k_params = len(fitted) + 6
+    rss = float(np.sum(full.after.residuals_mm**2))
+    bic = N * np.log(max(rss, 1e-300) / N) + k_params * np.log(N)
+    configs = np.unique(data.point_waypoint)
+    by_config = np.array([np.mean(heldout[data.point_waypoint == c] ** 2) for c in configs])
+    return Score(list(effects), mechanics, full, float(np.sqrt(d2.mean())), float(np.sqrt(np.mean(heldout**2))), float(bic),
+                 by_config, fixed)
+
+
+def significantly_better(candidate: Score, current: Score) -> bool:
+    if candidate.heldout_error_mm > (1.0 - MIN_RELATIVE_IMPROVEMENT) * current.heldout_error_mm:
+        return False
+    diff = current.heldout_by_configuration - candidate.heldout_by_configuration
+    if np.all(diff == 0):
+        return False
+    return bool(stats.wilcoxon(diff, alternative="greater").pvalue < SIGNIFICANCE)
+
+
+def noise_from_repeats(data: MeasurementSet) -> float | None:
+    """RMS distance noise from configurations measured more than once (same joints, same marker), or None."""
+    groups: dict[tuple, list[np.ndarray]] = {}
+    for j, m in enumerate(data.markers):
+        w = data.point_waypoint[j]
+        key = (tuple(np.round(data.rho_mm[w], 9)), tuple(np.round(data.alpha_deg[w], 9)), m.name)
+        groups.setdefault(key, []).append(data.position_mm[j])
+    deviations, dof = 0.0, 0
+    for points in groups.values():
+        if len(points) > 1:
+            p = np.array(points)
+            deviations += float(np.sum((p - p.mean(axis=0)) ** 2))
+            dof += len(points) - 1
+    # each repeat's deviation from the group mean carries (k-1)/k of the noise; pooled over groups
+    return float(np.sqrt(deviations / dof)) if dof else None
+
+
+def _score_job(job) -> Score:
+    return score_model(*job)
+
+
+def _score_all(jobs: list[tuple], workers: int) -> list[Score]:
+    """Score candidates, in parallel processes when ``workers`` > 1 (each candidate is independent)."""
+    if workers <= 1 or len(jobs) <= 1:
+        return [_score_job(job) for job in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        return list(pool.map(_score_job, jobs))
+
+
+def default_workers() -> int:
+    import os
+
+    return max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
+
+
+def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None, folds: int = 5, seed: int = 0,
+             max_steps: int = 4, candidates: list[str] | None = None, progress=None, workers: int | None = None) -> Diagnosis:
+    """The greedy ladder of the module docstring; ``progress(text)`` is told what is being fitted.
+
+    ``workers``: processes that fit candidates side by side (default: the cores, up to 4).
+    """
+    workers = default_workers() if workers is None else workers
+    n = len(design.tubes)
+    pool = [e for e in (candidates or list(EFFECTS)) if EFFECTS[e].parameters(n)]
+    fold_of = fold_assignment(data, min(folds, len(np.unique(data.point_waypoint))), seed)
+    if noise_mm is not None:
+        noise_rms, noise_source = float(np.sqrt(3.0) * noise_mm), f"stated: {noise_mm:g} mm per coordinate"
+    else:
+        noise_rms = noise_from_repeats(data)
+        noise_source = "estimated from repeated configurations" if noise_rms is not None else "unknown (no --noise-mm, no repeated configurations)"
+
+    def tell(text):
+        if progress is not None:
+            progress(text)
+
+    effects = effects_of_mechanics(design.model.mechanics)
+    tell("calibrating the design's model")
+    start = dict(design.calibration.parameters) if design.calibration is not None else {}
+    current = score_model(design, data, effects, start, fold_of, grid=True)
+    steps, rankings = [current], []
+    stop = ""
+    directions = residual_directions(current.fit)
+    while True:
+        if noise_rms is not None and current.heldout_error_mm <= NOISE_FACTOR_STOP * noise_rms:
+            stop = (f"the held-out error {current.heldout_error_mm:.2f} mm is at the noise level "
+                    f"({noise_rms:.2f} mm RMS): nothing is left for another effect to explain")
+            break
+        if len(steps) > max_steps:
+            stop = f"stopped after {max_steps} effects (--max-steps)"
+            break
+        remaining = [e for e in pool if e not in current.effects]
+        if not remaining:
+            stop = "every candidate effect is in the model"
+            break
+        scores = []
+        tell(f"step {len(steps)}: fitting {', '.join(remaining)}")
+        jobs = [(design, data, current.effects + [e], current.values, fold_of) for e in remaining]
+        scores = _score_all(jobs, workers)
+        scores.sort(key=lambda s: s.heldout_error_mm)
+        rankings.append(scores)
+        best = scores[0]
+        if not significantly_better(best, current):
+            stop = (f"no candidate lowers the held-out error significantly (best: {best.effects[-1]}, "
+                    f"{best.heldout_error_mm:.2f} mm against {current.heldout_error_mm:.2f} mm)")
+            break
+        current = best
+        steps.append(current)
+    recommended = [e for e in steps[-1].effects if e not in steps[0].effects]
+    diagnosis = Diagnosis(steps, rankings[0] if rankings else [], rankings, recommended, stop, noise_rms, noise_source,
+                          residual_directions=directions)
+    diagnosis.explanations = explain(diagnosis, data)
+    return diagnosis
+
+
+def residual_directions(fit: CalibrationResult) -> dict[str, float]:
+    """Shares of the squared residual along the base axis, radially in each configuration's bending plane, and out of it."""
+    R = fit.frame.R
+    residual = fit.after.residuals_mm @ R  # to the base frame
+    p = fit.prediction.p_base
+    radial = p[:, :2] / np.maximum(np.linalg.norm(p[:, :2], axis=1, keepdims=True), 1e-9)
+    axial = residual[:, 2]
+    in_plane = np.sum(residual[:, :2] * radial, axis=1)
+    out_of_plane = radial[:, 0] * residual[:, 1] - radial[:, 1] * residual[:, 0]
+    total = max(float(np.sum(residual**2)), 1e-300)
+    return {"along the base axis": float(np.sum(axial**2) / total),
+            "in the bending plane, across the axis": float(np.sum(in_plane**2) / total),
+            "out of the bending plane": float(np.sum(out_of_plane**2) / total)}
+
+
+def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
+    """Plain words: the residual signature before each added effect, and why it fits."""
+    lines = []
+    for before, after in zip(diagnosis.steps, diagnosis.steps[1:]):
+        added = after.effects[-1]
+        trends = [t for t in error_trends(data, before.fit.after.distances_mm) if abs(t.spearman) >= 0.5]
+        signature = ""
+        if trends:
+            t = trends[0]
+            signature = (f"the {t.marker} error {'grows' if t.spearman > 0 else 'falls'} with {t.variable.label} "
+                         f"(Spearman {t.spearman:+.2f}; {t.low_mean_mm:.2f} mm in the lower half of its range, "
+                         f"{t.high_mean_mm:.2f} mm in the upper half)")
+        else:
+            signature = "the error follows no single joint variable"
+        lines.append(
+            f"Step {len(lines) + 1}: {signature}. Adding {added} ({EFFECTS[added].summary}, which the "
+            f"{'design' if len(lines) == 0 else 'previous'} model leaves out) lowers the held-out error from "
+            f"{before.heldout_error_mm:.2f} to {after.heldout_error_mm:.2f} mm."
+        )
+    if not lines:
+        lines.append(f"No effect is added: {diagnosis.stop_reason}.")
+    return lines
