@@ -29,7 +29,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
-from ..core.parameters import GRAVITY_PARAMETERS
+from ..core.parameters import EFFECTS as EFFECT_TABLE
+from ..core.parameters import effect_parameters, effects_of_mechanics, mechanics_for
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationResult, calibrate
@@ -48,49 +49,14 @@ class Effect:
     mechanics: str | None = None  # the mechanics it needs, if any
 
     def parameters(self, n: int) -> list[str]:
-        if self.name == "transmission_torsion":
-            return [f"torsion{i}_scale" for i in range(1, n + 1)]
-        if self.name == "curved_torsion":
-            return ["curved_torsion_scale"]
-        if self.name == "gravity":
-            return list(GRAVITY_PARAMETERS)
-        if self.name == "precurvature":
-            return [f"curvature{i}_scale" for i in range(1, n + 1)]
-        if self.name == "lengths":
-            return [f"rho{i}_offset_mm" for i in range(1, n + 1)]
-        if self.name == "angle_offset":
-            return [f"alpha{i}_offset_deg" for i in range(2, n + 1)]
-        if self.name == "stiffness":
-            return [f"bending{i}_scale" for i in range(2, n + 1)]
-        raise ValueError(self.name)
+        return effect_parameters([self.name], n)
 
 
-EFFECTS = {e.name: e for e in (
-    Effect("transmission_torsion", "torsional wind-up of the straight transmissions (eq. 3)", "transmission"),
-    Effect("curved_torsion", "torsion inside the pre-curved sections (the distributed model)", "distributed"),
-    Effect("gravity", "the tubes' own weight"),
-    Effect("precurvature", "a scale error on the tubes' precurvatures"),
-    Effect("lengths", "zero offsets of the tubes' translations"),
-    Effect("angle_offset", "zero offsets of the rotation actuators"),
-    Effect("stiffness", "the bending-stiffness ratio of the tubes"),
-)}
-MECHANICS_ORDER = ("rigid", "transmission", "distributed")
-
-
-def mechanics_for(effects: list[str]) -> str:
-    """The simplest mechanics model that has every effect."""
-    need = [EFFECTS[e].mechanics for e in effects if EFFECTS[e].mechanics]
-    return max(need, key=MECHANICS_ORDER.index) if need else "rigid"
-
-
-def effects_of_mechanics(mechanics: str) -> list[str]:
-    """The effects a mechanics model has by construction."""
-    return {"rigid": [], "transmission": ["transmission_torsion"],
-            "distributed": ["transmission_torsion", "curved_torsion"]}[mechanics]
+EFFECTS = {name: Effect(name, summary, mechanics) for name, (summary, _, mechanics) in EFFECT_TABLE.items()}
 
 
 def parameters_for(effects: list[str], n: int) -> list[str]:
-    return [p for e in effects for p in EFFECTS[e].parameters(n)]
+    return effect_parameters(effects, n)
 
 
 @dataclass
@@ -146,7 +112,7 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
     n = len(design.tubes)
     mechanics = mechanics_for(effects)
     names = parameters_for(effects, n)
-    loads = design.model.loads()
+    loads = design.model.loads()  # known loads; a gravity effect fits its own
     fitted = names if screen is None else screen
     fixed = {k: v for k, v in start.items() if k in names and k not in fitted}
     full = calibrate(design, data, mechanics, fitted, loss="least_squares", start_values=start, grid=grid and bool(fitted),
@@ -235,7 +201,7 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         if progress is not None:
             progress(text)
 
-    effects = effects_of_mechanics(design.model.mechanics)
+    effects = list(dict.fromkeys(effects_of_mechanics(design.model.mechanics) + design.model.effects))
     tell("calibrating the design's model")
     start = dict(design.calibration.parameters) if design.calibration is not None else {}
     current = score_model(design, data, effects, start, fold_of, grid=True)
@@ -250,7 +216,9 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         if len(steps) > max_steps:
             stop = f"stopped after {max_steps} effects (--max-steps)"
             break
-        remaining = [e for e in pool if e not in current.effects]
+        # torsion inside the curved sections refines transmission torsion; without it, it would bring both
+        remaining = [e for e in pool if e not in current.effects
+                     and (e != "curved_torsion" or "transmission_torsion" in current.effects)]
         if not remaining:
             stop = "every candidate effect is in the model"
             break
@@ -294,15 +262,21 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
     lines = []
     for before, after in zip(diagnosis.steps, diagnosis.steps[1:]):
         added = after.effects[-1]
-        trends = [t for t in error_trends(data, before.fit.after.distances_mm) if abs(t.spearman) >= 0.5]
-        signature = ""
-        if trends:
+        trends = error_trends(data, before.fit.after.distances_mm)
+        if trends and abs(trends[0].spearman) >= 0.5:
             t = trends[0]
             signature = (f"the {t.marker} error {'grows' if t.spearman > 0 else 'falls'} with {t.variable.label} "
                          f"(Spearman {t.spearman:+.2f}; {t.low_mean_mm:.2f} mm in the lower half of its range, "
                          f"{t.high_mean_mm:.2f} mm in the upper half)")
+        elif trends:
+            t = trends[0]
+            signature = (f"the error follows no single joint variable closely (most: the {t.marker} error with "
+                         f"{t.variable.label}, Spearman {t.spearman:+.2f})")
         else:
-            signature = "the error follows no single joint variable"
+            signature = "the error follows no joint variable"
+        shares = residual_directions(before.fit)
+        main = max(shares, key=shares.get)
+        signature += f"; {100 * shares[main]:.0f} % of it lies {main}"
         lines.append(
             f"Step {len(lines) + 1}: {signature}. Adding {added} ({EFFECTS[added].summary}, which the "
             f"{'design' if len(lines) == 0 else 'previous'} model leaves out) lowers the held-out error from "

@@ -10,6 +10,7 @@ from .. import __version__
 from . import bifurcation as bifurcation_command
 from . import calibrate as calibrate_command
 from . import check as check_command
+from . import diagnose as diagnose_command
 from . import fk as fk_command
 from . import review as review_command
 from . import tolerance as tolerance_command
@@ -44,6 +45,7 @@ app.command("check")(check_command.check)
 app.command("bifurcation")(bifurcation_command.bifurcation)
 app.command("tolerance")(tolerance_command.tolerance)
 app.command("calibrate")(calibrate_command.calibrate)
+app.command("diagnose")(diagnose_command.diagnose)
 app.command("review")(review_command.review)
 
 

@@ -18,7 +18,7 @@ def calibrate(
     measurements: MeasurementsArg,
     model: Annotated[Optional[str], typer.Option("--model", help="Mechanics model(s) to calibrate, comma-separated for a side-by-side comparison: rigid, transmission. Default: the design's.")] = None,
     fit: Annotated[Optional[str], typer.Option("--fit", help="Parameters to fit, comma-separated (b1_per_m, b2, B, bending<i>_scale, torsion<i>_scale, curvature<i>_scale). Default: the model's own (b1_per_m,b2 for two tubes with transmission torsion; B for the rigid model).")] = None,
-    loss: Annotated[str, typer.Option("--loss", help="distance (the paper's sum of Euclidean distances), least_squares, or robust (soft-L1 at the --noise-mm scale).")] = "distance",
+    loss: Annotated[Optional[str], typer.Option("--loss", help="distance (the paper's sum of Euclidean distances), least_squares, or robust (soft-L1 at the --noise-mm scale). Default: the loss of the design's [calibration], else distance.")] = None,
     noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm]: the robust loss's scale (default 1 mm) and the level the summary compares the error with.")] = None,
     rotation_bound: Annotated[float, typer.Option("--rotation-bound", help="Bound on each rotation-vector component of the frame about its registered start [rad] (the paper's 0.349).")] = 0.349,
     hold_frame: Annotated[bool, typer.Option("--hold-frame", help="Keep the measurement frame at its registered start; fit the model parameters only (Sec. VI-E).")] = False,
@@ -42,9 +42,12 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
 
     source = str(design_path)
     design = load_design(design_path)
-    models = [resolve_model(m.strip(), design, source) for m in model.split(",")] if model else [design.model.mechanics]
+    models = [resolve_model(m.strip(), design, source) for m in model.split(",")] if model else [design.model.effective_mechanics]
     if len(set(models)) != len(models):
         raise SpecError(source, [Problem("--model", f"{model!r} lists a model twice")])
+    if loss is None:
+        saved = design.calibration.loss if design.calibration is not None else ""
+        loss = saved if saved in LOSSES else "distance"
     if loss not in LOSSES:
         raise SpecError(source, [Problem("--loss", f"{loss!r}: expected one of {', '.join(LOSSES)}")])
     if noise_mm is not None and not noise_mm > 0:
@@ -52,6 +55,12 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
     if not 0 < rotation_bound <= 3.15:
         raise SpecError(source, [Problem("--rotation-bound", f"{rotation_bound:g}: expected a bound in (0, pi] rad")])
     names = [p.strip() for p in fit.split(",") if p.strip()] if fit else None
+    if names is None and design.model.effects:
+        # a design with effects fits their parameters (what cannula diagnose recommended)
+        from ..core.parameters import effect_parameters, effects_of_mechanics
+
+        effects = list(dict.fromkeys(effects_of_mechanics(design.model.mechanics) + design.model.effects))
+        names = effect_parameters(effects, len(design.tubes))
     if names is not None:
         try:
             check_parameter_names(names, len(design.tubes))
@@ -64,14 +73,15 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
     results = []
     for mechanics in models:
         with out.status(f"calibrating the {mechanics} model", spinner="dots") if not json_out else contextlib.nullcontext():
-            results.append(fit_model(design, data, mechanics, names, loss, noise_mm or 1.0, rotation_bound, hold_frame, start))
+            results.append(fit_model(design, data, mechanics, names, loss, noise_mm or 1.0, rotation_bound, hold_frame, start,
+                                     loads=design.model.loads(), fixed_values=_held(design, names)))
     payload = calibration_payload(design, results, noise_mm)
     payload["rotation_bound_rad"] = rotation_bound
     report_path = write_calibration_report(design, results, payload, reports_dir) if report else None
     saved = None
     if save is not None:
         best = min(results, key=lambda r: r.after.mean_mm)
-        saved = _save(design_path, save, best, measurements)
+        saved = _save(design_path, save, best, measurements, _held(design, [p.name for p in best.parameters]))
         payload["saved"] = {"path": str(saved), "model": best.mechanics}
     if json_out:
         emit_json(payload)
@@ -80,18 +90,26 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
     if saved is not None:
         note = " (the lowest error of the models compared)" if len(results) > 1 else ""
         out.print(f"saved the {payload['saved']['model']} model's calibration{note} to {saved}")
-        if payload["saved"]["model"] != design.model.mechanics:
-            out.print(f"note: the design's [model] mechanics is {design.model.mechanics}; pass --model {payload['saved']['model']} to later commands, or change it in the file")
+        if payload["saved"]["model"] != design.model.effective_mechanics:
+            out.print(f"note: the design's [model] mechanics is {design.model.effective_mechanics}; pass --model {payload['saved']['model']} to later commands, or change it in the file")
     if report_path is not None:
         out.print(f"report written to {report_path}")
 
 
-def _save(design_path, out_path, result, measurements):
+def _held(design, names) -> dict:
+    """Saved offsets and gravity that this fit does not refit: the robot keeps them."""
+    from ..core.parameters import is_additive
+
+    saved = design.calibration.parameters if design.calibration is not None else {}
+    return {k: v for k, v in saved.items() if is_additive(k) and k not in (names or [])}
+
+
+def _save(design_path, out_path, result, measurements, held=None):
     from ..specs.saving import write_calibrated_design
 
     calibration = {
         "mechanics": result.mechanics,
-        "parameters": result.values,
+        "parameters": {**(held or {}), **result.values},
         "measurements": str(measurements),
         "loss": result.loss,
         "frame": {"rotation_vector_rad": result.frame.rotation_vector.tolist(), "translation_mm": result.frame.translation_mm.tolist()},

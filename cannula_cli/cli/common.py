@@ -62,7 +62,7 @@ def resolve_model(option: str | None, design, source: str) -> str:
     from ..specs.errors import Problem, SpecError
 
     if option is None:
-        return design.model.mechanics
+        return design.model.effective_mechanics
     if option not in MECHANICS:
         raise SpecError(source, [Problem("--model", f"{option!r} is not a mechanics model; expected one of {', '.join(MECHANICS)}")])
     return option
@@ -86,9 +86,9 @@ def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: s
     from ..core.cosserat import Loads
     from ..specs.paths import parse_number_list
 
-    spec = design.model
+    spec = design.loads()
     return Loads(
-        tuple(parse_number_list(gravity, "--gravity", 3, source)) if gravity is not None else spec.gravity_m_per_s2,
+        tuple(parse_number_list(gravity, "--gravity", 3, source)) if gravity is not None else spec.gravity,
         tuple(parse_number_list(tip_force, "--tip-force", 3, source)) if tip_force is not None else spec.tip_force_N,
         tuple(parse_number_list(tip_moment, "--tip-moment", 3, source)) if tip_moment is not None else spec.tip_moment_Nmm,
     )

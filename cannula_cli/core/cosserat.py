@@ -415,7 +415,8 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
         r0 = r[..., 0, :]
         J = np.swapaxes((r[..., 1:, :] - r0[..., None, :]) / steps[:, None], -1, -2)
         norm = np.max(np.abs(r0) / scale, axis=-1)
-        det = np.linalg.det(J)
+        with np.errstate(invalid="ignore", over="ignore"):  # a diverged trajectory gives NaN: not converged
+            det = np.linalg.det(np.where(np.isfinite(J), J, 0.0))
         converged = norm < NEWTON_TOLERANCE
         if np.all(converged):
             break

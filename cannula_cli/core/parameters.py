@@ -64,6 +64,38 @@ def available_parameters(n: int) -> list[str]:
     return names + [f"alpha{i}_offset_deg" for i in range(2, n + 1)]
 
 
+# physical effects a model can switch on: (what it is, its parameters for n tubes, the mechanics it needs)
+EFFECTS = {
+    "transmission_torsion": ("torsional wind-up of the straight transmissions (eq. 3)",
+                             lambda n: [f"torsion{i}_scale" for i in range(1, n + 1)], "transmission"),
+    "curved_torsion": ("torsion inside the pre-curved sections (the distributed model)",
+                       lambda n: ["curved_torsion_scale"], "distributed"),
+    "gravity": ("the tubes' own weight", lambda n: list(GRAVITY_PARAMETERS), None),
+    "precurvature": ("a scale error on the tubes' precurvatures", lambda n: [f"curvature{i}_scale" for i in range(1, n + 1)], None),
+    "lengths": ("zero offsets of the tubes' translations", lambda n: [f"rho{i}_offset_mm" for i in range(1, n + 1)], None),
+    "angle_offset": ("zero offsets of the rotation actuators", lambda n: [f"alpha{i}_offset_deg" for i in range(2, n + 1)], None),
+    "stiffness": ("the bending-stiffness ratio of the tubes", lambda n: [f"bending{i}_scale" for i in range(2, n + 1)], None),
+}
+MECHANICS_ORDER = ("rigid", "transmission", "distributed")
+
+
+def effect_parameters(effects: list[str], n: int) -> list[str]:
+    """The parameters of a set of effects, in order."""
+    return [p for e in effects for p in EFFECTS[e][1](n)]
+
+
+def mechanics_for(effects: list[str], floor: str = "rigid") -> str:
+    """The simplest mechanics model (at least ``floor``) that has every effect."""
+    need = [floor] + [EFFECTS[e][2] for e in effects if EFFECTS[e][2]]
+    return max(need, key=MECHANICS_ORDER.index)
+
+
+def effects_of_mechanics(mechanics: str) -> list[str]:
+    """The effects a mechanics model has by construction."""
+    return {"rigid": [], "transmission": ["transmission_torsion"],
+            "distributed": ["transmission_torsion", "curved_torsion"]}[mechanics]
+
+
 def is_additive(name: str) -> bool:
     """Whether a parameter adds to a nominal 0 (else it is a positive factor or ratio)."""
     return name in GRAVITY_PARAMETERS or _OFFSET.match(name) is not None

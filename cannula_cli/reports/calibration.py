@@ -89,8 +89,8 @@ def _finite(x) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
-def plot_residuals(design, results: list[CalibrationResult], path) -> Path:
-    """Error of every point after fitting against every joint and derived variable, per model."""
+def plot_residuals(design, results: list[CalibrationResult], path, labels: list[str] | None = None) -> Path:
+    """Error of every point after fitting against every joint and derived variable, per model (or ``labels``)."""
     data = results[0].data
     variables = point_variables(data)
     names = np.array([m.name for m in data.markers])
@@ -104,7 +104,7 @@ def plot_residuals(design, results: list[CalibrationResult], path) -> Path:
                         color=TUBE_COLOURS[k % len(TUBE_COLOURS)], ms=4, label=marker)
             ax.set_xlabel(v.label)
             ax.set_ylabel("error after fit [mm]")
-            ax.set_title(f"{result.mechanics} model", fontsize=9)
+            ax.set_title(labels[row] if labels else f"{result.mechanics} model", fontsize=9)
             ax.grid(True, alpha=0.3)
             ax.set_ylim(bottom=0)
         axes[row, 0].legend(fontsize=7, title="marker", title_fontsize=7)

@@ -23,7 +23,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from ..core.joints import joint_space_violations
 from ..core.cosserat import Loads
-from ..core.parameters import available_parameters, is_additive, parameter_conflicts, tubes_with_parameters
+from ..core.parameters import (EFFECTS, available_parameters, is_additive, joints_with_parameters, loads_with_parameters,
+                               mechanics_for, parameter_conflicts, tubes_with_parameters)
 from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
 from .errors import FieldError
 
@@ -236,6 +237,22 @@ class ModelSpec(Strict):
     gravity_m_per_s2: Vector3 = Field((0.0, 0.0, 0.0), description="gravity in the base frame, e.g. [0, -9.81, 0]; the tubes' own weight")
     tip_force_N: Vector3 = (0.0, 0.0, 0.0)
     tip_moment_Nmm: Vector3 = (0.0, 0.0, 0.0)
+    effects: list[str] = Field([], description="physical effects switched on (cannula diagnose recommends them): " + ", ".join(EFFECTS))
+
+    @field_validator("effects")
+    @classmethod
+    def _known_effects(cls, effects: list[str]) -> list[str]:
+        for e in effects:
+            if e not in EFFECTS:
+                raise ValueError(f"unknown effect {e!r}; expected some of {', '.join(EFFECTS)}")
+        if len(set(effects)) != len(effects):
+            raise ValueError(f"{effects} lists an effect twice")
+        return effects
+
+    @property
+    def effective_mechanics(self) -> str:
+        """The mechanics model with every listed effect: at least ``mechanics``."""
+        return mechanics_for(self.effects, self.mechanics)
 
     @field_validator("gravity_m_per_s2", "tip_force_N", "tip_moment_Nmm")
     @classmethod
@@ -360,6 +377,16 @@ class Design(Strict):
         if calibrated and self.calibration is not None:
             return tubes_with_parameters(nominal, self.calibration.parameters)
         return nominal
+
+    def loads(self) -> Loads:
+        """The loads on the robot: [model]'s, with a calibrated gravity if the design has one."""
+        values = self.calibration.parameters if self.calibration is not None else {}
+        return loads_with_parameters(self.model.loads(), values)
+
+    def true_joints(self, rho_mm, alpha_rad):
+        """Joint values as the robot has them: commanded plus any calibrated zero offsets."""
+        values = self.calibration.parameters if self.calibration is not None else {}
+        return joints_with_parameters(rho_mm, alpha_rad, values)
 
     def named_configuration(self, name: str) -> JointValues:
         if name == "home":

@@ -10,8 +10,11 @@ from .errors import Problem, SpecError
 from .loading import load_design
 
 
-def write_calibrated_design(design_path: str | Path, out_path: str | Path, calibration: dict) -> Path:
+def write_calibrated_design(design_path: str | Path, out_path: str | Path, calibration: dict,
+                            model_updates: dict | None = None) -> Path:
     """Copy ``design_path`` to ``out_path`` with ``[calibration]`` set to ``calibration``.
+
+    ``model_updates`` set keys of ``[model]`` (the effects a diagnosis recommends).
 
     Everything else in the file (values, comments, layout) is kept as the user
     wrote it; an earlier [calibration] table is replaced. The result is read
@@ -30,6 +33,11 @@ def write_calibrated_design(design_path: str | Path, out_path: str | Path, calib
             table[key] = inline
         else:
             table[key] = value
+    if model_updates:
+        if "model" not in document:
+            document["model"] = tomlkit.table()
+        for key, value in model_updates.items():
+            document["model"][key] = value
     if "calibration" in document:
         del document["calibration"]
     document["calibration"] = table

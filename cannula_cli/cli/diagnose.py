@@ -1,0 +1,119 @@
+"""``cannula diagnose``: which physical effect the model is missing; add it and watch the error fall."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .calibrate import MeasurementsArg
+from .common import DesignArg, JsonFlag, ReportFlag, ReportsDirOption, console, console_stderr, emit_json, user_errors
+
+
+def diagnose(
+    design: DesignArg,
+    measurements: MeasurementsArg,
+    noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm]. Default: estimated from repeated configurations, if any.")] = None,
+    folds: Annotated[int, typer.Option("--folds", help="Cross-validation folds (whole configurations are left out).")] = 5,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the fold assignment.")] = 0,
+    max_steps: Annotated[int, typer.Option("--max-steps", help="Most effects the ladder adds.")] = 4,
+    effects: Annotated[Optional[str], typer.Option("--effects", help="Candidate effects, comma-separated. Default: all (transmission_torsion, curved_torsion, gravity, precurvature, lengths, angle_offset, stiffness).")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", help="Processes fitting candidates side by side (default: the cores, up to 4).")] = None,
+    skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out bad rows (each one is listed) instead of stopping.")] = False,
+    save: Annotated[Optional[Path], typer.Option("--save", help="Write the design with the recommended effects and their calibrated values.")] = None,
+    json_out: JsonFlag = False,
+    report: ReportFlag = False,
+    reports_dir: ReportsDirOption = Path("reports"),
+) -> None:
+    """Calibrate the design's model, try every missing effect (cross-validated), and add the ones the data support."""
+    with user_errors():
+        _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, json_out, report, reports_dir)
+
+
+def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, json_out, report, reports_dir):
+    from ..analysis.diagnosis import EFFECTS, diagnose as run_diagnosis
+    from ..reports.diagnosis import diagnosis_payload, write_diagnosis_report
+    from ..specs.errors import Problem, SpecError
+    from ..specs.loading import load_design
+    from ..specs.measurements import read_measurements
+
+    source = str(design_path)
+    design = load_design(design_path)
+    if noise_mm is not None and not noise_mm > 0:
+        raise SpecError(source, [Problem("--noise-mm", f"{noise_mm:g}: expected a noise level > 0 mm")])
+    if not 2 <= folds <= 50:
+        raise SpecError(source, [Problem("--folds", f"{folds}: expected 2 to 50")])
+    if not 1 <= max_steps <= 10:
+        raise SpecError(source, [Problem("--max-steps", f"{max_steps}: expected 1 to 10")])
+    if workers is not None and not 1 <= workers <= 64:
+        raise SpecError(source, [Problem("--workers", f"{workers}: expected 1 to 64")])
+    pool = None
+    if effects:
+        pool = [e.strip() for e in effects.split(",") if e.strip()]
+        unknown = [e for e in pool if e not in EFFECTS]
+        if unknown:
+            raise SpecError(source, [Problem("--effects", f"unknown effect(s) {unknown}; expected some of {', '.join(EFFECTS)}")])
+    data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows)
+    if data.configuration_count < folds:
+        raise SpecError(str(measurements), [Problem("", f"{data.configuration_count} configurations cannot fill {folds} folds; measure more or lower --folds")])
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=console_stderr(),
+                  transient=True, disable=json_out) as bar:
+        task = bar.add_task("diagnosing", total=None)
+        result = run_diagnosis(design, data, noise_mm, folds, seed, max_steps, pool,
+                               progress=lambda text: bar.update(task, description=text), workers=workers)
+    payload = diagnosis_payload(design, data, result)
+    report_path = write_diagnosis_report(design, data, result, payload, reports_dir) if report else None
+    if save is not None:
+        from ..specs.saving import write_calibrated_design
+
+        final = result.final
+        saved = write_calibrated_design(design_path, save, {
+            "mechanics": final.mechanics, "parameters": final.values, "measurements": str(measurements),
+            "loss": "least_squares", "frame": {"rotation_vector_rad": final.fit.frame.rotation_vector.tolist(),
+                                               "translation_mm": final.fit.frame.translation_mm.tolist()},
+            "mean_tip_error_mm": final.fit.after.mean_tip_mm if "tip" in final.fit.after.per_marker else None,
+        }, {"mechanics": final.mechanics, "effects": [e for e in final.effects]})
+        payload["saved"] = str(saved)
+    if json_out:
+        emit_json(payload)
+        return
+    _print(payload, data, report_path)
+
+
+def _print(payload, data, report_path):
+    from rich.markup import escape
+    from rich.table import Table
+
+    out = console()
+    out.print(f"[bold]{payload['design']}[/bold]: {payload['configurations']} configurations, {payload['points']} points from "
+              f"{escape(payload['measurements'])}; noise {payload['noise_rms_mm'] and round(payload['noise_rms_mm'], 3)} mm RMS ({payload['noise_source']})")
+    for p in data.skipped:
+        out.print(f"[yellow]skipped[/yellow] {escape(data.source)}:{p.line}: {escape(p.field)}: {escape(p.message)}")
+    t = Table(title="ladder (RMS point errors)")
+    for col in ("step", "effects", "parameters", "train [mm]", "held-out [mm]", "BIC"):
+        t.add_column(col)
+    for k, s in enumerate(payload["steps"]):
+        t.add_row(str(k), escape(", ".join(s["effects"]) or "(none)"),
+                  escape(", ".join(f"{p}={v:.4g}" for p, v in s["parameters"].items()) or "-"),
+                  f"{s['train_error_mm']:.3f}", f"{s['heldout_error_mm']:.3f}", f"{s['criterion']:.1f}")
+    out.print(t)
+    if payload["ranking"]:
+        r = Table(title="first step's candidates, best first")
+        for col in ("rank", "effect", "train [mm]", "held-out [mm]", "BIC"):
+            r.add_column(col)
+        for k, c in enumerate(payload["ranking"]):
+            r.add_row(str(k + 1), c["effect"], f"{c['train_error_mm']:.3f}", f"{c['heldout_error_mm']:.3f}", f"{c['criterion']:.1f}")
+        out.print(r)
+    out.print("[bold]recommended:[/bold] " + (", ".join(payload["recommended"]) or "nothing"))
+    for line in payload["explanations"]:
+        out.print(f"  {escape(line)}")
+    out.print(f"  stopped: {escape(payload['stop_reason'])}")
+    out.print("design-file snippet:")
+    out.print(escape(payload["snippet"]), highlight=False)
+    if "saved" in payload:
+        out.print(f"saved the design with these effects to {payload['saved']}")
+    if report_path is not None:
+        out.print(f"report written to {report_path}")

@@ -1,0 +1,125 @@
+"""Diagnosis results: JSON, the ladder plot, residual plots before and after, markdown."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.diagnosis import Diagnosis, Score
+from .calibration import plot_residuals
+from .figures import _save, plt
+from .markdown import report_dir, table, write_report
+
+
+def _step(score: Score) -> dict:
+    return {"effects": score.effects, "mechanics": score.mechanics, "parameters": score.values,
+            "train_error_mm": score.train_error_mm, "heldout_error_mm": score.heldout_error_mm, "criterion": score.criterion}
+
+
+def design_snippet(diagnosis: Diagnosis) -> str:
+    """The design-file lines that switch on the recommended effects with their calibrated values."""
+    final = diagnosis.final
+    effects = ", ".join(f'"{e}"' for e in final.effects)
+    parameters = ", ".join(f"{k} = {v:.6g}" for k, v in final.values.items())
+    return "\n".join([
+        "[model]",
+        f'mechanics = "{final.mechanics}"',
+        f"effects = [{effects}]",
+        "",
+        "[calibration]",
+        f'mechanics = "{final.mechanics}"',
+        f"parameters = {{ {parameters} }}",
+        'loss = "least_squares"',
+    ])
+
+
+def diagnosis_payload(design, data, diagnosis: Diagnosis) -> dict:
+    return {
+        "design": design.name,
+        "measurements": data.source,
+        "configurations": data.configuration_count,
+        "points": len(data.markers),
+        "noise_rms_mm": diagnosis.noise_rms_mm,
+        "noise_source": diagnosis.noise_source,
+        "steps": [_step(s) for s in diagnosis.steps],
+        "ranking": [{"effect": s.effects[-1], **_step(s)} for s in diagnosis.ranking],
+        "recommended": diagnosis.recommended,
+        "stop_reason": diagnosis.stop_reason,
+        "explanations": diagnosis.explanations,
+        "residual_directions": diagnosis.residual_directions,
+        "snippet": design_snippet(diagnosis),
+        "criterion": "BIC on the coordinate residuals: N ln(RSS/N) + k ln N, N = 3 x points, k = parameters + 6 frame",
+        "crossvalidation": "K folds of whole configurations (seeded), refits linearised at the full fit",
+    }
+
+
+def plot_ladder(design, diagnosis: Diagnosis, path) -> Path:
+    steps = diagnosis.steps
+    labels = ["design model"] + [f"+ {s.effects[-1]}" for s in steps[1:]]
+    x = np.arange(len(steps))
+    fig, ax = plt.subplots(figsize=(2.2 + 1.8 * len(steps), 4.2))
+    ax.bar(x - 0.18, [s.train_error_mm for s in steps], 0.36, color="#9ecae1", label="training error (all points)")
+    ax.bar(x + 0.18, [s.heldout_error_mm for s in steps], 0.36, color="#1f77b4", label="held-out error (cross-validation)")
+    if diagnosis.noise_rms_mm is not None:
+        ax.axhline(diagnosis.noise_rms_mm, color="#d62728", ls="--", label=f"noise level ({diagnosis.noise_source})")
+    ax.set_xticks(x)
+    ax.set_xticklabels(labels, fontsize=8)
+    ax.set_xlabel("ladder step (effect added)")
+    ax.set_ylabel("RMS point error [mm]")
+    ax.set_title(f"{design.name}: the error falling as effects are added")
+    ax.legend(fontsize=7)
+    ax.grid(True, axis="y", alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
+    ranking = diagnosis.ranking
+    fig, ax = plt.subplots(figsize=(7.5, 0.45 * max(len(ranking), 1) + 1.6))
+    names = [s.effects[-1] for s in ranking][::-1]
+    values = [s.heldout_error_mm for s in ranking][::-1]
+    ax.barh(range(len(names)), values, color="#1f77b4", label="held-out error with the effect added")
+    ax.axvline(diagnosis.steps[0].heldout_error_mm, color="k", ls=":", label="design model's held-out error")
+    ax.set_yticks(range(len(names)))
+    ax.set_yticklabels(names)
+    ax.set_xscale("log")
+    ax.set_xlabel("held-out RMS error [mm] (log scale)")
+    ax.set_title(f"{design.name}: first step's candidates")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, root) -> Path:
+    folder = report_dir(root, design.name)
+    ladder = plot_ladder(design, diagnosis, folder / "diagnosis_ladder.png")
+    figures = [("ladder", ladder)]
+    if diagnosis.ranking:
+        figures.append(("ranking", plot_ranking(design, diagnosis, folder / "diagnosis_ranking.png")))
+    first, last = diagnosis.steps[0], diagnosis.final
+    residual_fits = [first.fit] + ([last.fit] if len(diagnosis.steps) > 1 else [])
+    residual_labels = ["before: design model"] + ([f"after: + {', '.join(diagnosis.recommended)}"] if len(diagnosis.steps) > 1 else [])
+    figures.append(("residuals", plot_residuals(design, residual_fits, folder / "diagnosis_residuals.png", residual_labels)))
+    rows = [[k, ", ".join(s["effects"]) or "(none)", ", ".join(f"{p}={v:.4g}" for p, v in s["parameters"].items()) or "-",
+             f"{s['train_error_mm']:.3f}", f"{s['heldout_error_mm']:.3f}", f"{s['criterion']:.1f}"] for k, s in enumerate(payload["steps"])]
+    ranking = [[k + 1, r["effect"], f"{r['train_error_mm']:.3f}", f"{r['heldout_error_mm']:.3f}", f"{r['criterion']:.1f}"]
+               for k, r in enumerate(payload["ranking"])]
+    directions = ", ".join(f"{name} {100 * share:.0f} %" for name, share in diagnosis.residual_directions.items())
+    noise = (f"{diagnosis.noise_rms_mm:.3f} mm RMS ({diagnosis.noise_source})" if diagnosis.noise_rms_mm is not None
+             else diagnosis.noise_source)
+    sections = [
+        ("Data and method", (
+            f"`{data.source}`: {data.configuration_count} configurations, {len(data.markers)} points. Errors are RMS point "
+            f"distances. Noise: {noise}. Held-out error: {payload['crossvalidation']}. Criterion: {payload['criterion']}. "
+            "An effect is added when it lowers the held-out error by at least 5 % and a one-sided Wilcoxon test on the "
+            "configurations' held-out errors gives p < 0.05.")),
+        ("Verdict", ("**Recommended: " + (", ".join(diagnosis.recommended) if diagnosis.recommended else "nothing") + ".** "
+                     + " ".join(diagnosis.explanations) + f" Stopped: {diagnosis.stop_reason}.")),
+        ("Ladder", table(["step", "effects", "parameters", "train [mm]", "held-out [mm]", "BIC"], rows)),
+        ("First step's candidates", table(["rank", "effect", "train [mm]", "held-out [mm]", "BIC"], ranking) if ranking else "None was tried."),
+        ("Where the design model's residual points", f"Share of the squared residual: {directions}."),
+        ("Design-file snippet", "```toml\n" + payload["snippet"] + "\n```"),
+        ("Plots", "\n\n".join(f"![{name}]({p.name})" for name, p in figures)),
+    ]
+    return write_report(folder / "diagnosis.md", f"Diagnosis of {design.name}", sections)

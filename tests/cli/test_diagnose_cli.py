@@ -1,0 +1,80 @@
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from cannula_cli.cli.app import app
+from cannula_cli.specs.loading import load_design
+from tests.conftest import DESIGNS
+from tests.simulated import rich_protocol, simulate, write_measurements
+
+runner = CliRunner()
+WEBSTER = DESIGNS / "webster2008.toml"
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def offset_csv(tmp_path_factory):
+    rows = simulate(load_design(WEBSTER).to_core(), rich_protocol(), markers=("tip", "end1", "s=15", "s=60"), noise_mm=0.1, seed=5,
+                    alpha_offset_deg=[0.0, 8.0])
+    return write_measurements(tmp_path_factory.mktemp("d") / "offset.csv", rows)
+
+
+@pytest.fixture(scope="module")
+def diagnosed(offset_csv, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("out")
+    result = run("diagnose", WEBSTER, offset_csv, "--noise-mm", "0.1", "--effects", "angle_offset,lengths,stiffness",
+                 "--json", "--report", "--reports-dir", folder / "reports", "--save", folder / "diagnosed.toml")
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout), folder
+
+
+def test_json_has_steps_ranking_and_recommendation(diagnosed):
+    payload, _ = diagnosed
+    for step in payload["steps"]:
+        assert set(step) >= {"effects", "parameters", "train_error_mm", "heldout_error_mm", "criterion"}
+    assert [r["effect"] for r in payload["ranking"]][0] == "angle_offset"
+    assert payload["recommended"] == ["angle_offset"]
+    assert payload["steps"][-1]["parameters"]["alpha2_offset_deg"] == pytest.approx(8.0, abs=1.0)
+    assert 'effects = ["transmission_torsion", "angle_offset"]' in payload["snippet"]
+
+
+def test_report_has_the_ladder_and_every_plot(diagnosed):
+    _, folder = diagnosed
+    text = (folder / "reports" / "webster2008" / "diagnosis.md").read_text()
+    for part in ("## Verdict", "## Ladder", "## First step's candidates", "## Design-file snippet"):
+        assert part in text
+    for png in ("diagnosis_ladder.png", "diagnosis_ranking.png", "diagnosis_residuals.png"):
+        assert (folder / "reports" / "webster2008" / png).stat().st_size > 10_000 and f"]({png})" in text
+
+
+def test_the_saved_design_recalibrates_to_the_same_number(diagnosed, offset_csv):
+    payload, folder = diagnosed
+    saved = folder / "diagnosed.toml"
+    again = json.loads(run("calibrate", saved, offset_csv, "--json").stdout)
+    assert set(again["parameters"]) == set(payload["steps"][-1]["parameters"])
+    for name, value in payload["steps"][-1]["parameters"].items():
+        assert again["parameters"][name]["value"] == pytest.approx(value, rel=1e-3, abs=1e-3)
+    fk = json.loads(run("fk", saved, "--json").stdout)
+    assert fk["calibrated_parameters"]["alpha2_offset_deg"] == pytest.approx(payload["steps"][-1]["parameters"]["alpha2_offset_deg"])
+
+
+def test_data_the_model_explains_gets_nothing(tmp_path):
+    rows = simulate(load_design(WEBSTER).to_core(), rich_protocol(), noise_mm=0.1, seed=7)
+    csv = write_measurements(tmp_path / "plain.csv", rows)
+    result = run("diagnose", WEBSTER, csv, "--noise-mm", "0.1")
+    assert result.exit_code == 0, result.output
+    assert "recommended: nothing" in result.stdout and "No effect is added" in " ".join(result.stdout.split())
+
+
+@pytest.mark.parametrize("args, expected", [
+    (("--effects", "magnetism"), "--effects: unknown effect(s) ['magnetism']"),
+    (("--folds", "1"), "--folds: 1: expected 2 to 50"),
+    (("--noise-mm", "0"), "--noise-mm: 0: expected a noise level > 0 mm"),
+])
+def test_bad_options_exit_2(offset_csv, args, expected):
+    result = run("diagnose", WEBSTER, offset_csv, *args)
+    assert result.exit_code == 2 and expected in result.stderr
