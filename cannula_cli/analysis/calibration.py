@@ -36,6 +36,7 @@ from ..core.equilibrium import Snap, follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
 from ..core.kinematics import marker_positions
 from ..core.parameters import (
+    parameter_label,
     additive_scale,
     available_parameters,
     default_parameters,
@@ -248,6 +249,31 @@ class CalibrationResult:
     def origin_moved_mm(self) -> float:
         """How far the base-frame origin moved in the measurement frame."""
         return float(np.linalg.norm(self.frame.translation_mm - self.frame_start.translation_mm))
+
+
+STRONG_CORRELATION = 0.95
+
+
+def identifiability(result: "CalibrationResult") -> list[str]:
+    """Plain words on which fitted parameters the data cannot tell apart (from their correlations)."""
+    names = [p.name for p in result.parameters]
+    lines = []
+    if result.point_jacobian is not None and names:
+        J = result.point_jacobian[result.fit_mask].reshape(-1, result.point_jacobian.shape[-1])[:, :len(names)]
+        column = np.linalg.norm(J, axis=0)
+        for name, size in zip(names, column):
+            if size < 1e-9 * max(float(column.max()), 1e-300) or size == 0:
+                lines.append(f"{parameter_label(name)} has no effect on the measured points under this model: it cannot be fitted")
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            r = result.correlations[i, j]
+            if np.isfinite(r) and abs(r) >= STRONG_CORRELATION:
+                lines.append(f"{parameter_label(names[i])} and {parameter_label(names[j])} are {r:+.2f} correlated on this data: "
+                             "the data cannot separate them, only a combination of the two is measured")
+    for p in result.parameters:
+        if p.std > 0.5 * abs(p.value) and p.value != 0:
+            lines.append(f"{parameter_label(p.name)} is barely constrained (standard error {p.std:.3g} against a value of {p.value:.3g})")
+    return lines
 
 
 def check_parameter_names(names: list[str], n: int) -> None:

@@ -148,6 +148,8 @@ def _print(out, design, data, results, payload, comparison_header, comparison_ro
                   + (" (held)" if result.hold_frame else ""))
         for line in model["summary"]:
             out.print(f"  {escape(line)}")
+        for line in model["identifiability"]:
+            out.print(f"  [yellow]identifiability[/yellow]: {escape(line)}")
         for w in result.warnings:
             out.print(f"[yellow]warning[/yellow]: {escape(w)}")
         if not result.converged:

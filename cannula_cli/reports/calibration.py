@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.calibration import CalibrationResult, ErrorSummary
+from ..analysis.calibration import CalibrationResult, ErrorSummary, identifiability
 from ..analysis.residuals import configuration_errors, failure_summary, point_variables
 from ..core.kinematics import backbone_shape
 from ..core.links import links_from_translations
@@ -60,6 +60,7 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
             for j, m in enumerate(data.markers)
         ],
         "summary": failure_summary(data, result.after.distances_mm, noise_mm),
+        "identifiability": identifiability(result),
         "snaps_along_path": len(result.prediction.snaps),
         "singular_values": result.singular_values.tolist(),
         "converged": result.converged,
@@ -244,6 +245,8 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
                   [[m, f"{result.before.per_marker[m][0]:.2f}", f"{result.before.per_marker[m][1]:.2f}",
                     f"{result.after.per_marker[m][0]:.2f}", f"{result.after.per_marker[m][1]:.2f}"] for m in data.marker_names]),
             "", "**Where it fails.** " + " ".join(model["summary"]),
+            "", "**Identifiability.** " + (" ".join(s + "." for s in model["identifiability"]) if model["identifiability"]
+                                           else "Every fitted parameter is constrained by the data (no correlation above 0.95)."),
         ]
         if result.prediction.snaps:
             text += ["", f"The calibrated model snaps {len(result.prediction.snaps)} time(s) along the measured path."]

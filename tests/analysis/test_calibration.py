@@ -138,3 +138,12 @@ def test_registration_recovers_any_rigid_transform(rotation, translation, seed):
     true = Frame(np.array(rotation), np.array(translation))
     found = register_points(points, true.apply(points))
     assert np.allclose(found.apply(points), true.apply(points), atol=1e-8)
+
+
+def test_a_parameter_the_model_ignores_is_reported_unidentifiable(webster_design, paper_protocol_csv):
+    from cannula_cli.analysis.calibration import identifiability
+
+    data = read_measurements(webster_design, paper_protocol_csv)
+    fit = calibrate(webster_design, data, "rigid", ["B", "torsion1_scale"], loss="least_squares")
+    words = " ".join(identifiability(fit))
+    assert "torsion1_scale has no effect on the measured points" in words
