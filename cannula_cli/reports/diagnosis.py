@@ -83,8 +83,10 @@ def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
     ax.axvline(diagnosis.steps[0].heldout_error_mm, color="k", ls=":", label="design model's held-out error")
     ax.set_yticks(range(len(names)))
     ax.set_yticklabels(names)
-    ax.set_xscale("log")
-    ax.set_xlabel("held-out RMS error [mm] (log scale)")
+    wide = len(values) > 0 and max(values) > 20 * max(min(values), 1e-12)
+    if wide:  # a diverged candidate would flatten the others
+        ax.set_xscale("log")
+    ax.set_xlabel("held-out RMS error [mm]" + (" (log scale)" if wide else ""))
     ax.set_title(f"{design.name}: first step's candidates")
     ax.legend(fontsize=7)
     fig.tight_layout()
