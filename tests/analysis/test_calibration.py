@@ -147,3 +147,15 @@ def test_a_parameter_the_model_ignores_is_reported_unidentifiable(webster_design
     fit = calibrate(webster_design, data, "rigid", ["B", "torsion1_scale"], loss="least_squares")
     words = " ".join(identifiability(fit))
     assert "torsion1_scale has no effect on the measured points" in words
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "known limitation: on the paper's protocol the start grid misses the distributed model's basin; the fit stops in a "
+    "local minimum (b1 4.84, b2 5.90, 2.4 mm) although from the truth it converges to it (0.78 mm, the noise)"))
+def test_the_distributed_model_calibrates_on_data_with_curved_torsion(webster_design, tmp_path):
+    rows = simulate(hidden_prototype(), paper_protocol(), noise_mm=SIMULATED_NOISE_MM, seed=4, mechanics="distributed")
+    data = read_measurements(webster_design, write_measurements(tmp_path / "distributed.csv", rows))
+    fit = calibrate(webster_design, data, "distributed", loss="least_squares")
+    for p in fit.parameters:
+        assert p.ci95_low <= TRUTH[p.name] <= p.ci95_high, p
+    assert fit.after.mean_mm <= 1.3 * NOISE_MEAN_DISTANCE_MM
