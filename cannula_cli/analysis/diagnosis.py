@@ -284,4 +284,23 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
         )
     if not lines:
         lines.append(f"No effect is added: {diagnosis.stop_reason}.")
+    for ranking in diagnosis.rankings:
+        rivals = indistinguishable(ranking)
+        if rivals:
+            lines.append(f"The data cannot tell {ranking[0].effects[-1]} from {', '.join(rivals)}: their held-out errors "
+                         f"do not differ significantly, so the ranking between them is not evidence; measure configurations "
+                         f"where their predictions differ to separate them.")
     return lines
+
+
+def indistinguishable(ranking: list[Score]) -> list[str]:
+    """The candidates whose held-out errors the leader's does not beat significantly (Wilcoxon, p >= 0.05)."""
+    if len(ranking) < 2:
+        return []
+    best = ranking[0]
+    out = []
+    for other in ranking[1:]:
+        diff = other.heldout_by_configuration - best.heldout_by_configuration
+        if np.all(diff == 0) or stats.wilcoxon(diff, alternative="greater").pvalue >= SIGNIFICANCE:
+            out.append(other.effects[-1])
+    return out

@@ -96,3 +96,16 @@ def test_data_the_model_explains_gets_nothing_added(tmp_path, design_name):
     result, _ = run_case(tmp_path, design_name, "none")
     assert result.recommended == []
     assert "No effect is added" in result.explanations[0]
+
+
+def test_candidates_whose_held_out_errors_do_not_differ_are_called_indistinguishable():
+    from types import SimpleNamespace
+
+    from cannula_cli.analysis.diagnosis import indistinguishable
+
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0.01, 0.02, 30)
+    leader = SimpleNamespace(effects=["a"], heldout_by_configuration=base)
+    twin = SimpleNamespace(effects=["b"], heldout_by_configuration=base + rng.normal(0, 1e-4, 30))
+    worse = SimpleNamespace(effects=["c"], heldout_by_configuration=base * 3)
+    assert indistinguishable([leader, twin, worse]) == ["b"]
