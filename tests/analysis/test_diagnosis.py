@@ -106,6 +106,6 @@ def test_candidates_whose_held_out_errors_do_not_differ_are_called_indistinguish
     rng = np.random.default_rng(0)
     base = rng.uniform(0.01, 0.02, 30)
     leader = SimpleNamespace(effects=["a"], heldout_by_configuration=base)
-    twin = SimpleNamespace(effects=["b"], heldout_by_configuration=base + rng.normal(0, 1e-4, 30))
+    twin = SimpleNamespace(effects=["b"], heldout_by_configuration=base + 1e-4 * (-1.0) ** np.arange(30))  # as often better as worse
     worse = SimpleNamespace(effects=["c"], heldout_by_configuration=base * 3)
     assert indistinguishable([leader, twin, worse]) == ["b"]
