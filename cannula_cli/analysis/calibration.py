@@ -120,6 +120,12 @@ class ModelInstance:
     alpha_rad: np.ndarray | None = None
 
 
+def model_instance(nominal: TubeSet, data: MeasurementSet, values: dict[str, float], loads: Loads = NO_LOADS) -> ModelInstance:
+    """The robot that parameter ``values`` describe, on the path of ``data``."""
+    rho, alpha = joints_with_parameters(data.rho_mm, np.radians(data.alpha_deg), values)
+    return ModelInstance(tubes_with_parameters(nominal, values), loads_with_parameters(loads, values), rho, alpha)
+
+
 def predict(tubes: TubeSet, mechanics: str, data: MeasurementSet, loads: Loads = NO_LOADS) -> Prediction:
     """Forward kinematics along the measured path, in row order, at every measured point."""
     return predict_many([ModelInstance(tubes, loads)], mechanics, data)[0]
@@ -352,14 +358,11 @@ def calibrate(
     column_names = names + ([] if hold_frame else ["w_x", "w_y", "w_z", "t_x", "t_y", "t_z"])
 
     cache: dict[bytes, Prediction] = {}
-    measured_alpha = np.radians(data.alpha_deg)
 
     fixed = dict(fixed_values or {})
 
     def instance(values: dict[str, float]) -> ModelInstance:
-        values = {**fixed, **values}
-        rho, alpha = joints_with_parameters(data.rho_mm, measured_alpha, values)
-        return ModelInstance(tubes_with_parameters(nominal_tubes, values), loads_with_parameters(loads, values), rho, alpha)
+        return model_instance(nominal_tubes, data, {**fixed, **values}, loads)
 
     def evaluate(us: list[np.ndarray]) -> list[Prediction]:
         """Predictions at relative parameter values u (value = u * start), new ones in one batch."""

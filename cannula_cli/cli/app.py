@@ -12,6 +12,7 @@ from . import calibrate as calibrate_command
 from . import check as check_command
 from . import diagnose as diagnose_command
 from . import fk as fk_command
+from . import plan as plan_command
 from . import review as review_command
 from . import tolerance as tolerance_command
 
@@ -47,6 +48,7 @@ app.command("tolerance")(tolerance_command.tolerance)
 app.command("calibrate")(calibrate_command.calibrate)
 app.command("diagnose")(diagnose_command.diagnose)
 app.command("review")(review_command.review)
+app.command("plan")(plan_command.plan)
 
 
 def main() -> None:

@@ -22,16 +22,20 @@ def diagnose(
     workers: Annotated[Optional[int], typer.Option("--workers", help="Processes fitting candidates side by side (default: the cores, up to 4).")] = None,
     skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out bad rows (each one is listed) instead of stopping.")] = False,
     save: Annotated[Optional[Path], typer.Option("--save", help="Write the design with the recommended effects and their calibrated values.")] = None,
+    suggest: Annotated[int, typer.Option("--suggest", help="Propose this many configurations that would best separate the two leading candidates (0: none).")] = 0,
+    plan_out: Annotated[Path, typer.Option("--plan-out", help="Where --suggest writes its measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
 ) -> None:
     """Calibrate the design's model, try every missing effect (cross-validated), and add the ones the data support."""
     with user_errors():
-        _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, json_out, report, reports_dir)
+        _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
+             json_out, report, reports_dir)
 
 
-def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, json_out, report, reports_dir):
+def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
+         json_out, report, reports_dir):
     from ..analysis.diagnosis import EFFECTS, diagnose as run_diagnosis
     from ..reports.diagnosis import diagnosis_payload, write_diagnosis_report
     from ..specs.errors import Problem, SpecError
@@ -65,6 +69,10 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
         result = run_diagnosis(design, data, noise_mm, folds, seed, max_steps, pool,
                                progress=lambda text: bar.update(task, description=text), workers=workers)
     payload = diagnosis_payload(design, data, result)
+    if not 0 <= suggest <= 100:
+        raise SpecError(source, [Problem("--suggest", f"{suggest}: expected 0 to 100")])
+    if suggest:
+        payload["suggestion"] = _suggest(design, result, suggest, noise_mm, plan_out, source)
     report_path = write_diagnosis_report(design, data, result, payload, reports_dir) if report else None
     if save is not None:
         from ..specs.saving import write_calibrated_design
@@ -81,6 +89,24 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
         emit_json(payload)
         return
     _print(payload, data, report_path)
+
+
+def _suggest(design, result, count, noise_mm, plan_out, source):
+    """Configurations separating the two leading candidates of the last ranking, written as a plan."""
+    from ..analysis.planning import separating_configurations, write_plan_csv
+    from ..specs.errors import Problem, SpecError
+
+    ranking = next((r for r in reversed(result.rankings) if len(r) >= 2), None)
+    if ranking is None:
+        raise SpecError(source, [Problem("--suggest", "the diagnosis compared fewer than two candidates: nothing to separate")])
+    sigma = noise_mm if noise_mm is not None else (result.noise_rms_mm / 3**0.5 if result.noise_rms_mm else 1.0)
+    found = separating_configurations(design, ranking[0], ranking[1], count, sigma)
+    write_plan_csv(plan_out, design, found.rho_mm, found.alpha_deg, found.markers, prefix="suggested")
+    return {"between": list(found.models), "plan": str(plan_out), "markers": [m.name for m in found.markers],
+            "configurations": [{"rho_mm": r.tolist(), "alpha_deg": a.tolist(), "separation": float(s)}
+                               for r, a, s in zip(found.rho_mm, found.alpha_deg, found.separation)],
+            "random_separation": found.random_separation,
+            "separation_units": "sum over the markers of |difference of the two models' predictions|^2 / sigma^2"}
 
 
 def _print(payload, data, report_path):
@@ -115,5 +141,12 @@ def _print(payload, data, report_path):
     out.print(escape(payload["snippet"]), highlight=False)
     if "saved" in payload:
         out.print(f"saved the design with these effects to {payload['saved']}")
+    if "suggestion" in payload:
+        s = payload["suggestion"]
+        out.print(f"to separate {s['between'][0]} from {s['between'][1]}, measure ({', '.join(s['markers'])}) at:")
+        for c in s["configurations"]:
+            out.print(f"  rho = {c['rho_mm']} mm, alpha = {c['alpha_deg']} deg: separation {c['separation']:.1f} "
+                      f"(a random configuration: {s['random_separation']:.1f})")
+        out.print(f"plan written to {s['plan']} (return home between configurations)")
     if report_path is not None:
         out.print(f"report written to {report_path}")

@@ -78,3 +78,27 @@ def test_data_the_model_explains_gets_nothing(tmp_path):
 def test_bad_options_exit_2(offset_csv, args, expected):
     result = run("diagnose", WEBSTER, offset_csv, *args)
     assert result.exit_code == 2 and expected in result.stderr
+
+
+def test_suggest_writes_a_measurement_plan(offset_csv, tmp_path):
+    plan = tmp_path / "plan.csv"
+    result = run("diagnose", WEBSTER, offset_csv, "--noise-mm", "0.1", "--effects", "lengths,stiffness", "--suggest", "3",
+                 "--plan-out", plan, "--json")
+    assert result.exit_code == 0, result.output
+    suggestion = json.loads(result.stdout)["suggestion"]
+    assert len(suggestion["configurations"]) == 3 and set(suggestion["between"]) == {"lengths", "stiffness"}
+    lines = plan.read_text().splitlines()
+    assert lines[0] == "config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg,marker,x_mm,y_mm,z_mm"
+    assert sum(line.startswith("suggested_") for line in lines) == 3 * 2  # tip and end1 at each
+
+
+def test_plan_command_beats_random_and_writes_its_plan(tmp_path):
+    out = tmp_path / "plan.csv"
+    result = run("plan", WEBSTER, "--effects", "transmission_torsion,precurvature", "--budget", "4", "--candidates", "40",
+                 "--out", out, "--json")
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.stdout)
+    assert payload["criterion"] > payload["random_criterion"]
+    assert len(payload["configurations"]) == 4 and out.exists()
+    bad = run("plan", WEBSTER, "--effects", "telepathy")
+    assert bad.exit_code == 2 and "--effects: 'telepathy'" in bad.stderr

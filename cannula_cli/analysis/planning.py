@@ -1,0 +1,190 @@
+"""Which configurations to measure: D-optimal plans and candidate-separating suggestions.
+
+Candidate configurations are drawn uniformly (seeded) inside the joint
+limits; the plan has the robot return home between them (waypoint rows), so
+each is reached from home along a straight line and its prediction does not
+depend on the plan's order.
+
+``plan_for_effects`` (before any measurement): greedy D-optimal selection on
+the effects' parameters with the measurement frame marginalised out: the
+Fisher information of the selected points, F = J^T J / sigma^2 over the
+effects' parameters and the six frame parameters; the criterion is
+log det of its Schur complement on the effects' parameters, whose inverse is
+their expected covariance.
+
+``separating_configurations`` (after a diagnosis the data cannot settle): the
+configurations where two fitted candidate models' predictions differ most,
+in units of the noise: sum over markers of |p_A - p_B|^2 / sigma^2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.joints import joint_space_violations
+from ..core.parameters import additive_scale, is_additive, nominal_values
+from ..specs.design import Design
+from ..specs.measurements import Marker, MeasurementSet
+from .calibration import ModelInstance, model_instance, predict_many
+from .workspace import joint_bounds
+
+
+def candidate_configurations(design: Design, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Reachable joint values inside the limits: rho (N, n) [mm], alpha (N, n) [deg]."""
+    tubes = design.to_core(calibrated=False)
+    rho_bounds, alpha_bounds = joint_bounds(design)
+    rng = np.random.default_rng(seed)
+    n = len(design.tubes)
+    rho = rng.uniform(rho_bounds[:, 0], rho_bounds[:, 1], (count, n))
+    alpha = np.round(rng.uniform(alpha_bounds[:, 0], alpha_bounds[:, 1], (count, n)), 1)
+    keep = np.array([not joint_space_violations(tubes, r) for r in rho], dtype=bool)
+    return np.round(rho[keep], 2), alpha[keep]
+
+
+def default_markers(n: int) -> list[Marker]:
+    return [Marker("tip", tube=n - 1)] + [Marker(f"end{i + 1}", tube=i) for i in range(n - 1)]
+
+
+def plan_data(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: list[Marker], labels=None) -> MeasurementSet:
+    """A measurement set with no positions: home, config 1, home, config 2, ... each with ``markers``."""
+    home_rho, home_alpha = np.array(design.joints.home.rho_mm), np.array(design.joints.home.alpha_deg)
+    K = len(rho)
+    labels = labels or [f"plan_{k + 1}" for k in range(K)]
+    rows_rho, rows_alpha, names, measured = [], [], [], []
+    for k in range(K):
+        rows_rho += [home_rho, rho[k]]
+        rows_alpha += [home_alpha, alpha_deg[k]]
+        names += [f"home before {labels[k]}", labels[k]]
+        measured += [False, True]
+    waypoint = np.repeat(np.arange(1, 2 * K, 2), len(markers))
+    return MeasurementSet("plan", names, np.array(rows_rho, dtype=float), np.array(rows_alpha, dtype=float),
+                          np.array(measured), waypoint, [m for _ in range(K) for m in markers],
+                          np.zeros((len(waypoint), 3)), np.zeros(len(waypoint), dtype=int))
+
+
+def point_jacobian(design: Design, data: MeasurementSet, mechanics: str, names: list[str], values: dict[str, float]) -> np.ndarray:
+    """d p / d (parameters, frame) at ``values`` and the identity frame, (M, 3, P + 6), by forward differences."""
+    nominal = design.to_core(calibrated=False)
+    loads = design.model.loads()
+    steps = [additive_scale(k) * 1e-4 if is_additive(k) else 1e-4 * abs(values[k]) for k in names]
+    sets = [dict(values)] + [{**values, k: values[k] + h} for k, h in zip(names, steps)]
+    predictions = predict_many([model_instance(nominal, data, v, loads) for v in sets], mechanics, data)
+    base = predictions[0].p_base
+    J = np.empty(base.shape + (len(names) + 6,))
+    for k, h in enumerate(steps):
+        J[:, :, k] = (predictions[k + 1].p_base - base) / h
+    # frame at the identity: d(R(w) p)/dw = -[p]x, d t = I
+    px, py, pz = base[:, 0], base[:, 1], base[:, 2]
+    zero = np.zeros_like(px)
+    J[:, :, -6:-3] = -np.stack([np.stack([zero, -pz, py], -1), np.stack([pz, zero, -px], -1), np.stack([-py, px, zero], -1)], 1)
+    J[:, :, -3:] = np.eye(3)
+    return J
+
+
+def marginal_information(F: np.ndarray, P: int) -> np.ndarray:
+    """Schur complement of the frame block: the information on the first P parameters (frame unknown)."""
+    A, B, C = F[:P, :P], F[:P, P:], F[P:, P:]
+    return A - B @ np.linalg.solve(C + 1e-12 * np.eye(C.shape[0]) * max(np.trace(C), 1.0), B.T)
+
+
+def log_det(S: np.ndarray) -> float:
+    sign, value = np.linalg.slogdet(S + 1e-12 * np.eye(len(S)) * max(np.trace(S), 1e-300))
+    return float(value) if sign > 0 else -np.inf
+
+
+@dataclass
+class Plan:
+    rho_mm: np.ndarray
+    alpha_deg: np.ndarray
+    markers: list[Marker]
+    names: list[str]
+    criterion: float  # log det of the effects' marginal information
+    expected_std: dict[str, float]  # each parameter's expected standard error
+    random_criterion: float  # the same criterion for random configurations (median of draws)
+    gains: list[float]  # criterion after each added configuration
+
+
+def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: float = 0.5, candidates: int = 200,
+                     seed: int = 0, random_draws: int = 20) -> Plan:
+    """The best ``budget`` configurations to identify ``effects``' parameters (module docstring)."""
+    from .diagnosis import mechanics_for, parameters_for
+
+    n = len(design.tubes)
+    mechanics = mechanics_for(effects)
+    names = parameters_for(effects, n)
+    if not names:
+        raise ValueError(f"the effects {effects} have no parameters for {n} tubes")
+    values = nominal_values(design.to_core(calibrated=False), names)
+    rho, alpha = candidate_configurations(design, candidates, seed)
+    markers = default_markers(n)
+    data = plan_data(design, rho, alpha, markers)
+    J = point_jacobian(design, data, mechanics, names, values) / noise_mm
+    per_config = J.reshape(len(rho), len(markers) * 3, -1)
+    infos = np.einsum("kmi,kmj->kij", per_config, per_config)
+    P = len(names)
+    chosen, F, gains = [], np.zeros(infos.shape[1:]), []
+    for _ in range(min(budget, len(rho))):
+        scores = [log_det(marginal_information(F + infos[k], P)) if k not in chosen else -np.inf for k in range(len(rho))]
+        best = int(np.argmax(scores))
+        chosen.append(best)
+        F = F + infos[best]
+        gains.append(scores[best])
+    S = marginal_information(F, P)
+    covariance = np.linalg.pinv(S)
+    rng = np.random.default_rng(seed + 1)
+    random_scores = []
+    for _ in range(random_draws):
+        pick = rng.choice(len(rho), size=len(chosen), replace=False)
+        random_scores.append(log_det(marginal_information(infos[pick].sum(axis=0), P)))
+    return Plan(rho[chosen], alpha[chosen], markers, names, gains[-1],
+                {k: float(np.sqrt(max(covariance[i, i], 0.0))) for i, k in enumerate(names)},
+                float(np.median(random_scores)), gains)
+
+
+@dataclass
+class Suggestion:
+    rho_mm: np.ndarray
+    alpha_deg: np.ndarray
+    markers: list[Marker]
+    separation: np.ndarray  # (N,) sum over markers of |p_A - p_B|^2 / sigma^2 at each suggested configuration
+    random_separation: float  # the same for random configurations (mean per configuration)
+    models: tuple[str, str]
+
+
+def separating_configurations(design: Design, first, second, count: int, noise_mm: float, candidates: int = 150,
+                              seed: int = 0) -> Suggestion:
+    """The ``count`` configurations where two fitted candidates (diagnosis Scores) disagree most."""
+    n = len(design.tubes)
+    rho, alpha = candidate_configurations(design, candidates, seed)
+    markers = default_markers(n)
+    data = plan_data(design, rho, alpha, markers)
+    nominal = design.to_core(calibrated=False)
+    loads = design.model.loads()
+    points = []
+    for score in (first, second):
+        instance: ModelInstance = model_instance(nominal, data, score.values, loads)
+        points.append(predict_many([instance], score.mechanics, data)[0].p_base)
+    difference = np.sum((points[0] - points[1]) ** 2, axis=1) / noise_mm**2
+    per_config = difference.reshape(len(rho), len(markers)).sum(axis=1)
+    order = np.argsort(-per_config)[:count]
+    return Suggestion(rho[order], alpha[order], markers, per_config[order], float(per_config.mean()),
+                      (first.effects[-1], second.effects[-1]))
+
+
+def write_plan_csv(path, design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: list[Marker], prefix: str = "plan") -> None:
+    """The plan in the measurement format, positions left empty for the lab; home waypoints between configurations."""
+    import csv
+
+    n = len(design.tubes)
+    header = ["config"] + [c for i in range(1, n + 1) for c in (f"rho{i}_mm", f"alpha{i}_deg")] + ["marker", "x_mm", "y_mm", "z_mm"]
+    home = [x for pair in zip(design.joints.home.rho_mm, design.joints.home.alpha_deg) for x in pair]
+    with open(path, "w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        for k in range(len(rho)):
+            writer.writerow(["", *home, "", "", "", ""])
+            joints = [x for pair in zip(rho[k], alpha_deg[k]) for x in pair]
+            for m in markers:
+                writer.writerow([f"{prefix}_{k + 1}", *[f"{v:g}" for v in joints], m.name, "", "", ""])

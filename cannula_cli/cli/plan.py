@@ -1,0 +1,70 @@
+"""``cannula plan``: the configurations to measure before any measurement exists."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .common import DesignArg, JsonFlag, console, emit_json, user_errors
+
+
+def plan(
+    design: DesignArg,
+    effects: Annotated[str, typer.Option("--effects", help="Effects whose parameters the measurements must identify, comma-separated.")],
+    budget: Annotated[int, typer.Option("--budget", help="Number of configurations to measure.")] = 10,
+    noise_mm: Annotated[float, typer.Option("--noise-mm", help="Expected measurement noise per coordinate [mm].")] = 0.5,
+    candidates: Annotated[int, typer.Option("--candidates", help="Configurations drawn inside the joint limits to choose from.")] = 200,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the candidate draw.")] = 0,
+    out: Annotated[Path, typer.Option("--out", help="The measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
+    json_out: JsonFlag = False,
+) -> None:
+    """Choose the configurations that best identify the listed effects' parameters (D-optimal, frame marginalised)."""
+    with user_errors():
+        _run(design, effects, budget, noise_mm, candidates, seed, out, json_out)
+
+
+def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out):
+    from ..analysis.diagnosis import EFFECTS
+    from ..analysis.planning import plan_for_effects, write_plan_csv
+    from ..specs.errors import Problem, SpecError
+    from ..specs.loading import load_design
+
+    source = str(design_path)
+    design = load_design(design_path)
+    names = [e.strip() for e in effects.split(",") if e.strip()]
+    unknown = [e for e in names if e not in EFFECTS]
+    if unknown or not names:
+        raise SpecError(source, [Problem("--effects", f"{effects!r}: expected some of {', '.join(EFFECTS)}")])
+    for option, value, low, high in (("--budget", budget, 1, 200), ("--candidates", candidates, 10, 5000)):
+        if not low <= value <= high:
+            raise SpecError(source, [Problem(option, f"{value}: expected {low} to {high}")])
+    if not noise_mm > 0:
+        raise SpecError(source, [Problem("--noise-mm", f"{noise_mm:g}: expected > 0 mm")])
+    try:
+        result = plan_for_effects(design, names, budget, noise_mm, candidates, seed)
+    except ValueError as exc:
+        raise SpecError(source, [Problem("--effects", str(exc))]) from None
+    write_plan_csv(out, design, result.rho_mm, result.alpha_deg, result.markers)
+    payload = {
+        "design": design.name, "effects": names, "parameters": result.names, "budget": budget,
+        "configurations": [{"rho_mm": r.tolist(), "alpha_deg": a.tolist()} for r, a in zip(result.rho_mm, result.alpha_deg)],
+        "markers": [m.name for m in result.markers],
+        "criterion": result.criterion, "random_criterion": result.random_criterion,
+        "criterion_description": "log det of the effects' Fisher information with the measurement frame marginalised",
+        "expected_std": result.expected_std, "plan": str(out),
+    }
+    if json_out:
+        emit_json(payload)
+        return
+    from rich.markup import escape
+
+    c = console()
+    c.print(f"[bold]{design.name}[/bold]: {budget} configurations for {', '.join(names)} (markers {', '.join(payload['markers'])}, noise {noise_mm:g} mm)")
+    for k, conf in enumerate(payload["configurations"]):
+        c.print(f"  {k + 1}: rho = {conf['rho_mm']} mm, alpha = {conf['alpha_deg']} deg")
+    c.print(f"criterion (log det, frame marginalised): {result.criterion:.2f}; the same number of random configurations: {result.random_criterion:.2f}")
+    for name, std in result.expected_std.items():
+        c.print(f"  expected standard error of {escape(name)}: {std:.3g}")
+    c.print(f"plan written to {out} (return home between configurations)")

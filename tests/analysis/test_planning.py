@@ -1,0 +1,41 @@
+"""Identifiability and measurement plans (issue: identifiability)."""
+
+import numpy as np
+
+from cannula_cli.analysis.diagnosis import diagnose, indistinguishable
+from cannula_cli.analysis.planning import plan_for_effects, separating_configurations
+from cannula_cli.specs.measurements import read_measurements
+from tests.simulated import paper_protocol, simulate, write_measurements
+
+PAPER_NOISE_MM = 0.5
+
+
+def test_a_d_optimal_plan_beats_random_configurations(webster_design):
+    plan = plan_for_effects(webster_design, ["transmission_torsion", "precurvature"], budget=6, candidates=60)
+    assert plan.criterion > plan.random_criterion + 1.0  # e^1: the plan's confidence region is under 40 % of random's volume
+    assert np.all(np.diff(plan.gains) > 0)
+    assert set(plan.expected_std) == {"torsion1_scale", "torsion2_scale", "curvature1_scale", "curvature2_scale"}
+
+
+def test_suggested_configurations_separate_what_the_paper_protocol_cannot(webster_design, tmp_path):
+    """Hidden curved torsion, the paper's protocol: not separable; with the suggested points, found."""
+    tubes = webster_design.to_core()
+    visits = paper_protocol()
+    rows = simulate(tubes, visits, noise_mm=PAPER_NOISE_MM, seed=3, mechanics="distributed")
+    first = diagnose(webster_design, read_measurements(webster_design, write_measurements(tmp_path / "a.csv", rows)),
+                     noise_mm=PAPER_NOISE_MM)
+    assert indistinguishable(first.ranking), [(s.effects[-1], s.heldout_error_mm) for s in first.ranking]
+    assert any("cannot tell" in line for line in first.explanations)
+
+    found = separating_configurations(webster_design, first.ranking[0], first.ranking[1], 6, PAPER_NOISE_MM)
+    assert found.separation.mean() > 2 * found.random_separation
+    home = (tuple(webster_design.joints.home.rho_mm), tuple(webster_design.joints.home.alpha_deg))
+    extra = [(None, *home)]
+    for k in range(len(found.rho_mm)):
+        extra += [(f"suggested_{k + 1}", tuple(found.rho_mm[k]), tuple(found.alpha_deg[k])), (None, *home)]
+    rows = simulate(tubes, visits + extra, noise_mm=PAPER_NOISE_MM, seed=3, mechanics="distributed")
+    second = diagnose(webster_design, read_measurements(webster_design, write_measurements(tmp_path / "b.csv", rows)),
+                      noise_mm=PAPER_NOISE_MM)
+    assert second.ranking[0].effects[-1] == "curved_torsion"
+    assert second.final.heldout_error_mm <= 1.3 * np.sqrt(3) * PAPER_NOISE_MM
+    assert not indistinguishable(second.ranking)
