@@ -149,6 +149,7 @@ def test_a_parameter_the_model_ignores_is_reported_unidentifiable(webster_design
     assert "torsion1_scale has no effect on the measured points" in words
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     "known limitation: on the paper's protocol the start grid misses the distributed model's basin; the fit stops in a "
     "local minimum (b1 4.84, b2 5.90, 2.4 mm) although from the truth it converges to it (0.78 mm, the noise)"))

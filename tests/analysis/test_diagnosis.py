@@ -68,9 +68,11 @@ def run_case(tmp_path, design_name: str, effect: str, base_mechanics: str = "tra
     return diagnose(design, data, noise_mm=noise), noise
 
 
-# the 3-tube cases take 30-120 s each: they run with `python -m pytest -m slow` (README), not in the default suite
+# cases of 30-120 s run with `python -m pytest -m slow` (README), not in the default suite, which keeps it
+# under five minutes: the 3-tube cases, and the 2-tube angle offset (the CLI tests find it too, from fewer candidates)
 SLOW = pytest.mark.slow
-CASES = [("webster2008", e) for e in ("curved_torsion", "gravity", "precurvature", "angle_offset")] + \
+CASES = [("webster2008", e) for e in ("curved_torsion", "gravity", "precurvature")] + \
+        [pytest.param("webster2008", "angle_offset", marks=SLOW)] + \
         [pytest.param("three_tube", e, marks=SLOW) for e in ("curved_torsion", "gravity", "precurvature", "angle_offset")]
 
 
