@@ -68,12 +68,11 @@ class Score:
     heldout_error_mm: float
     criterion: float  # BIC
     heldout_by_configuration: np.ndarray  # mean squared held-out distance of each configuration [mm^2]
-    fixed_values: dict[str, float] = field(default_factory=dict)  # parameters held, not fitted, in this score
 
     @property
     def values(self) -> dict[str, float]:
-        """Every parameter of the model: fitted and held."""
-        return {**self.fixed_values, **self.fit.values}
+        """Every fitted parameter of the model."""
+        return self.fit.values
 
 
 @dataclass
@@ -102,21 +101,18 @@ def fold_assignment(data: MeasurementSet, folds: int, seed: int) -> np.ndarray:
 
 
 def score_model(design: Design, data: MeasurementSet, effects: list[str], start: dict[str, float], folds: np.ndarray,
-                grid: bool = False, screen: list[str] | None = None) -> Score:
-    """Fit a model (all points) and cross-validate it (linearised refits per fold, module docstring).
+                grid: bool = False) -> Score:
+    """Fit a model (all points, every parameter of its effects) and cross-validate it (module docstring).
 
-    With ``screen`` (the new effect's parameters) only those and the frame are
-    fitted, the others held at ``start``: a candidate's screening. The winner
-    is refitted whole before the ladder moves on.
+    Fitting only a candidate's new parameters was tried and dropped: torsion
+    in the curved sections needs the transmission stiffnesses to move with it.
     """
     n = len(design.tubes)
     mechanics = mechanics_for(effects)
     names = parameters_for(effects, n)
     loads = design.model.loads()  # known loads; a gravity effect fits its own
-    fitted = names if screen is None else screen
-    fixed = {k: v for k, v in start.items() if k in names and k not in fitted}
-    full = calibrate(design, data, mechanics, fitted, loss="least_squares", start_values=start, grid=grid and bool(fitted),
-                     local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS, fixed_values=fixed)
+    full = calibrate(design, data, mechanics, names, loss="least_squares", start_values=start, grid=grid and bool(names),
+                     local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS)
     M = len(data.markers)
     heldout = np.empty(M)
     J, e = full.point_jacobian, full.after.residuals_mm
@@ -126,13 +122,13 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
         heldout[~train] = np.linalg.norm(e[~train] - J[~train] @ step, axis=1)
     d2 = full.after.distances_mm**2
     N = 3 * M
-    k_params = len(fitted) + 6
+    k_params = len(names) + 6
     rss = float(np.sum(full.after.residuals_mm**2))
     bic = N * np.log(max(rss, 1e-300) / N) + k_params * np.log(N)
     configs = np.unique(data.point_waypoint)
     by_config = np.array([np.mean(heldout[data.point_waypoint == c] ** 2) for c in configs])
     return Score(list(effects), mechanics, full, float(np.sqrt(d2.mean())), float(np.sqrt(np.mean(heldout**2))), float(bic),
-                 by_config, fixed)
+                 by_config)
 
 
 def significantly_better(candidate: Score, current: Score) -> bool:
