@@ -276,6 +276,21 @@ def identifiability(result: "CalibrationResult") -> list[str]:
             if np.isfinite(r) and abs(r) >= STRONG_CORRELATION:
                 lines.append(f"{parameter_label(names[i])} and {parameter_label(names[j])} are {r:+.2f} correlated on this data: "
                              "the data cannot separate them, only a combination of the two is measured")
+    if result.point_jacobian is not None and len(names) > 1:
+        # the least-constrained combination of the parameters (each column per typical size), frame marginalised
+        J = result.point_jacobian[result.fit_mask].reshape(-1, result.point_jacobian.shape[-1])
+        model, frame = J[:, :len(names)], J[:, len(names):]
+        if frame.shape[1]:
+            model = model - frame @ np.linalg.lstsq(frame, model, rcond=None)[0]
+        scale = np.linalg.norm(model, axis=0)
+        if np.all(scale > 0):
+            _, sv, vt = np.linalg.svd(model / scale, full_matrices=False)
+            if sv[-1] < 0.05 * sv[0]:
+                v = vt[-1] / scale
+                v = v / np.max(np.abs(v))
+                terms = " + ".join(f"{c:+.2f} {parameter_label(k)}" for k, c in zip(names, v) if abs(c) > 0.05)
+                lines.append(f"the data barely constrain the combination {terms} (its singular value is "
+                             f"{sv[-1] / sv[0]:.3f} of the largest): moving along it changes the fit little")
     for p in result.parameters:
         if p.std > 0.5 * abs(p.value) and p.value != 0:
             lines.append(f"{parameter_label(p.name)} is barely constrained (standard error {p.std:.3g} against a value of {p.value:.3g})")

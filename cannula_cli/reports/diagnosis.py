@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.calibration import identifiability
 from ..analysis.diagnosis import Diagnosis, Score
 from .calibration import plot_residuals
 from .figures import _save, plt
@@ -14,7 +15,10 @@ from .markdown import report_dir, table, write_report
 
 def _step(score: Score) -> dict:
     return {"effects": score.effects, "mechanics": score.mechanics, "parameters": score.values,
-            "train_error_mm": score.train_error_mm, "heldout_error_mm": score.heldout_error_mm, "criterion": score.criterion}
+            "train_error_mm": score.train_error_mm, "heldout_error_mm": score.heldout_error_mm, "criterion": score.criterion,
+            "correlations": {a: {b: float(score.fit.correlations[i, j]) for j, b in enumerate(score.values)}
+                             for i, a in enumerate(score.values)},
+            "identifiability": identifiability(score.fit)}
 
 
 def design_snippet(diagnosis: Diagnosis) -> str:
@@ -121,6 +125,8 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
         ("Ladder", table(["step", "effects", "parameters", "train [mm]", "held-out [mm]", "BIC"], rows)),
         ("First step's candidates", table(["rank", "effect", "train [mm]", "held-out [mm]", "BIC"], ranking) if ranking else "None was tried."),
         ("Where the design model's residual points", f"Share of the squared residual: {directions}."),
+        ("Identifiability of the final model", " ".join(s + "." for s in payload["steps"][-1]["identifiability"])
+         or "Every fitted parameter is constrained by the data (no correlation above 0.95, no loose combination)."),
         ("Design-file snippet", "```toml\n" + payload["snippet"] + "\n```"),
         ("Plots", "\n\n".join(f"![{name}]({p.name})" for name, p in figures)),
     ]

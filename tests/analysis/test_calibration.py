@@ -160,3 +160,20 @@ def test_the_distributed_model_calibrates_on_data_with_curved_torsion(webster_de
     for p in fit.parameters:
         assert p.ci95_low <= TRUTH[p.name] <= p.ci95_high, p
     assert fit.after.mean_mm <= 1.3 * NOISE_MEAN_DISTANCE_MM
+
+
+
+def test_a_loose_combination_of_parameters_is_named():
+    """Two parameters that move the points almost the same way: only their difference is loose."""
+    from types import SimpleNamespace
+
+    from cannula_cli.analysis.calibration import FittedParameter, identifiability
+
+    rng = np.random.default_rng(0)
+    column = rng.normal(size=(20, 3))
+    J = np.stack([column, column * 1.001 + 1e-4 * rng.normal(size=(20, 3))], axis=-1)
+    fit = SimpleNamespace(
+        parameters=[FittedParameter("torsion1_scale", 1, 1, 0.01, 0.98, 1.02), FittedParameter("torsion2_scale", 1, 1, 0.01, 0.98, 1.02)],
+        correlations=np.array([[1.0, 0.5], [0.5, 1.0]]), point_jacobian=J, fit_mask=np.ones(20, dtype=bool))
+    words = " ".join(identifiability(fit))
+    assert "barely constrain the combination" in words and "torsion1_scale" in words and "torsion2_scale" in words
