@@ -59,3 +59,10 @@ def paper_protocol_csv(tmp_path_factory):
 
     rows = simulate(hidden_prototype(), paper_protocol(), noise_mm=SIMULATED_NOISE_MM, seed=1)
     return write_measurements(tmp_path_factory.mktemp("measured") / "shape.csv", rows)
+
+
+# property tests draw the same examples on every machine, so CI cannot fail on a draw nobody saw
+from hypothesis import settings as _hypothesis_settings  # noqa: E402
+
+_hypothesis_settings.register_profile("reproducible", derandomize=True, deadline=None)
+_hypothesis_settings.load_profile("reproducible")

@@ -386,10 +386,11 @@ def _advance_failed(segment, index, psi, t0, t1, min_dt, k):
             lo = np.where(ok, mid, lo)
             hi = np.where(ok, hi, mid)
             psi_lo = np.where(ok[:, None], trial, psi_lo)
-        rho_l, alpha_l, coupling_l = segment.at(lo, index[bad])
+        rho_l, alpha_l, _ = segment.at(lo, index[bad])
         _, alpha_h, coupling_h = segment.at(hi, index[bad])
         psi_after = descend_to_minimum(psi_lo, alpha_h, coupling_h)
-        energy_before = energy(psi_lo, alpha_l, coupling_l)
+        # both energies at the input just past the fold: the fall is a descent there, so it releases energy
+        energy_before = energy(psi_lo, alpha_h, coupling_h)
         energy_after = energy(psi_after, alpha_h, coupling_h)
         jumped = np.max(np.abs(psi_after - psi_lo), axis=-1) > BRANCH_JUMP_LIMIT_RAD
         for q in np.flatnonzero(jumped):
