@@ -36,7 +36,6 @@ from ..core.equilibrium import Snap, follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
 from ..core.kinematics import marker_positions
 from ..core.parameters import (
-    parameter_label,
     additive_scale,
     available_parameters,
     default_parameters,
@@ -45,6 +44,7 @@ from ..core.parameters import (
     loads_with_parameters,
     nominal_values,
     parameter_conflicts,
+    parameter_label,
     tubes_with_parameters,
 )
 from ..core.tubes import TubeSet
@@ -124,11 +124,6 @@ def model_instance(nominal: TubeSet, data: MeasurementSet, values: dict[str, flo
     """The robot that parameter ``values`` describe, on the path of ``data``."""
     rho, alpha = joints_with_parameters(data.rho_mm, np.radians(data.alpha_deg), values)
     return ModelInstance(tubes_with_parameters(nominal, values), loads_with_parameters(loads, values), rho, alpha)
-
-
-def predict(tubes: TubeSet, mechanics: str, data: MeasurementSet, loads: Loads = NO_LOADS) -> Prediction:
-    """Forward kinematics along the measured path, in row order, at every measured point."""
-    return predict_many([ModelInstance(tubes, loads)], mechanics, data)[0]
 
 
 def predict_many(instances: list[ModelInstance], mechanics: str, data: MeasurementSet) -> list[Prediction]:
@@ -611,6 +606,6 @@ def expected_ranges(design: Design, names: list[str]) -> dict[str, tuple[float, 
 
 
 __all__ = [
-    "LOSSES", "Frame", "register_points", "Prediction", "predict", "ErrorSummary", "error_summary",
+    "LOSSES", "Frame", "register_points", "Prediction", "predict_many", "ErrorSummary", "error_summary",
     "FittedParameter", "CalibrationResult", "calibrate", "check_parameter_names", "expected_ranges",
 ]

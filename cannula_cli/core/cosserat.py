@@ -59,7 +59,6 @@ from numba import njit
 from .links import Links, links_from_translations
 from .tubes import TubeSet
 
-STANDARD_GRAVITY = 9.80665  # m/s^2
 DEFAULT_STEP_MM = 2.0
 NEWTON_TOLERANCE = 1e-10  # relative to the torque and force scales
 MAX_NEWTON_ITERATIONS = 30
