@@ -66,6 +66,8 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
             check_parameter_names(names, len(design.tubes))
         except ValueError as exc:
             raise SpecError(source, [Problem("--fit", str(exc))]) from None
+    if names is not None and "curved_torsion_scale" in names and any(m != "distributed" for m in models):
+        raise SpecError(source, [Problem("--fit", "curved_torsion_scale is a parameter of the distributed model; add --model distributed")])
     data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows)
     start = design.calibration.parameters if design.calibration is not None else None
 

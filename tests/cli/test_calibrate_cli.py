@@ -91,6 +91,7 @@ def test_human_output_names_the_loss_and_the_failure(paper_protocol_csv):
     (("--loss", "l1"), "--loss: 'l1': expected one of distance, least_squares, robust"),
     (("--model", "elastic"), "--model: 'elastic' is not a mechanics model"),
     (("--noise-mm", "-1"), "--noise-mm: -1: expected a noise level > 0 mm"),
+    (("--fit", "curved_torsion_scale"), "--fit: curved_torsion_scale is a parameter of the distributed model"),
 ])
 def test_bad_options_exit_2_with_the_option_named(paper_protocol_csv, args, expected):
     result = run("calibrate", WEBSTER, paper_protocol_csv, *args)
