@@ -17,10 +17,19 @@ Losses, over the measured points j with error e_j = p_meas_j - p_j:
 ``robust``         sum_j 2 s^2 (sqrt(1 + (|e_j|/s)^2) - 1): quadratic below the
                    scale s (the noise), linear above it, so outliers weigh less
 
-Uncertainty: the Gauss-Newton covariance sigma^2 (J^T J)^-1 of the
-coordinate residuals at the solution, sigma^2 from the residuals with
-3M - P degrees of freedom, and Student-t 95 % intervals. It is exact for
-least squares with Gaussian noise and a linearisation for the other losses.
+Each session of the data has its own frame, a ``tool`` marker adds its
+offset from the tip (and its rotation, with orientations), and measured
+orientations join the positions; residuals are normalised by their noise
+(``analysis.observation``), so the losses above run over normalised blocks
+of three: e_j / sigma_j for positions, rotation errors over the orientation
+noise. ``frame_mode``: ``fit`` (frames and parameters), ``registered``
+(frames only, the model as it is), ``as-measured`` (no frame: the data are
+in the base frame already).
+
+Uncertainty: the Gauss-Newton covariance s^2 (J^T J)^-1 of the normalised
+residuals at the solution, s^2 from the residuals with 3B - X degrees of
+freedom, and Student-t 95 % intervals. It is exact for least squares with
+Gaussian noise and a linearisation for the other losses.
 """
 
 from __future__ import annotations
@@ -31,10 +40,10 @@ import numpy as np
 from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
-from ..core.cosserat import NO_LOADS, Loads, follow_rod_path, positions_at, rod_shape
+from ..core.cosserat import NO_LOADS, Loads, follow_rod_path, positions_at, rod_shape, rotations_at
 from ..core.equilibrium import Snap, follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
-from ..core.kinematics import marker_positions
+from ..core.kinematics import marker_frames
 from ..core.parameters import (
     additive_scale,
     available_parameters,
@@ -50,12 +59,15 @@ from ..core.parameters import (
 from ..core.tubes import TubeSet
 from ..specs.design import Design, tolerance_interval
 from ..specs.measurements import MeasurementSet
+from .observation import (FRAME_MODES, IDENTITY_FRAME, NO_TOOL, Frame, Nuisance, NuisanceLayout, Observation, Tool,
+                          observation_of, orientation_errors_deg, register_points)
 
 LOSSES = ("distance", "least_squares", "robust")
 PAPER_ROTATION_BOUND_RAD = 0.349  # +-20 deg as a rotation vector, Sec. VI-D footnote 2
-_DISTANCE_SMOOTHING_MM = 1e-3  # keeps |e| differentiable at e = 0
+_DISTANCE_SMOOTHING = 1e-3  # keeps |e| differentiable at e = 0 (normalised units: noise levels)
 _RELATIVE_STEP = 1e-6
-DISTANCE_LOSS_SCALE_MM = 0.01
+DISTANCE_LOSS_SCALE = 0.01  # soft_l1 scale of the distance loss, in noise levels
+_NUISANCE_STEP = 1e-7  # forward-difference step on the frame and tool coordinates [rad, mm]
 _SCALE_BOUNDS = (0.02, 50.0)  # a fitted value stays within these factors of its start
 # continuation step along measured paths: 5 deg gave tube angles equal to 1e-15 rad to the
 # default 2 deg on the paper's protocol, snaps included (each snap is bisected anyway)
@@ -68,43 +80,12 @@ SNAP_RESOLUTION_RAD = 1e-2  # where a snap happens does not change the states me
 
 
 @dataclass(frozen=True)
-class Frame:
-    """Measurement frame: p_meas = R p_base + t; ``rotation_vector`` [rad], ``translation_mm``."""
-
-    rotation_vector: np.ndarray
-    translation_mm: np.ndarray
-
-    @property
-    def R(self) -> np.ndarray:
-        return Rotation.from_rotvec(self.rotation_vector).as_matrix()
-
-    def apply(self, p_base: np.ndarray) -> np.ndarray:
-        return p_base @ self.R.T + self.translation_mm
-
-    def to_base(self, p_meas: np.ndarray) -> np.ndarray:
-        return (p_meas - self.translation_mm) @ self.R
-
-
-def register_points(p_base: np.ndarray, p_meas: np.ndarray) -> Frame:
-    """The rigid transform that best maps ``p_base`` onto ``p_meas`` (Arun's method), (M, 3) each.
-
-    >>> rng = np.random.default_rng(0)
-    >>> p = rng.normal(size=(10, 3))
-    >>> true = Frame(np.array([0.1, -0.2, 0.3]), np.array([1.0, 2.0, 3.0]))
-    >>> f = register_points(p, true.apply(p))
-    >>> bool(np.allclose(f.rotation_vector, true.rotation_vector) and np.allclose(f.translation_mm, true.translation_mm))
-    True
-    """
-    c_base, c_meas = p_base.mean(axis=0), p_meas.mean(axis=0)
-    rotation, _ = Rotation.align_vectors(p_meas - c_meas, p_base - c_base)
-    return Frame(rotation.as_rotvec(), c_meas - rotation.apply(c_base))
-
-
-@dataclass(frozen=True)
 class Prediction:
-    """The model along a measured path: points (M, 3) [mm, base frame], tube angles (K, n) [rad]."""
+    """The model along a measured path: points (M, 3) [mm, base frame] with their backbone
+    rotations (M, 3, 3), tube angles (K, n) [rad]."""
 
     p_base: np.ndarray
+    R_base: np.ndarray
     theta: np.ndarray
     stable: np.ndarray
     snaps: list[Snap]
@@ -147,8 +128,8 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
     s = np.array([np.nan if m.s_mm is None else m.s_mm for m in data.markers])
     out = []
     for j, tubes in enumerate(tube_sets):
-        p = marker_positions(tubes, rho_paths[w, j], theta[w, j], tube, s)
-        out.append(Prediction(p, theta[:, j], stable[:, j], [sn for sn in snaps if sn.path_index == j]))
+        T = marker_frames(tubes, rho_paths[w, j], theta[w, j], tube, s)
+        out.append(Prediction(T[:, :3, 3], T[:, :3, :3], theta[:, j], stable[:, j], [sn for sn in snaps if sn.path_index == j]))
     return out
 
 
@@ -158,21 +139,26 @@ def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: n
     path = follow_rod_path(tubes, rho, alpha, mechanics, loads, max_step_rad=ROD_CONTINUATION_STEP_RAD,
                            max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD)
     p = np.empty((len(data.markers), 3))
+    R = np.empty((len(data.markers), 3, 3))
     for k in np.unique(data.point_waypoint):
         shape = rod_shape(path.problems[k], alpha[k], path.x[k], with_energy=False)
         mine = np.flatnonzero(data.point_waypoint == k)
         s = [shape.end_s[data.markers[j].tube] if data.markers[j].tube is not None else data.markers[j].s_mm for j in mine]
         p[mine] = positions_at(shape, s)
-    return Prediction(p, path.psi, path.stable, path.snaps)
+        R[mine] = rotations_at(shape, s)
+    return Prediction(p, R, path.psi, path.stable, path.snaps)
 
 
 @dataclass(frozen=True)
 class ErrorSummary:
-    """Distances |p_meas - p| [mm] of every point, and their mean and max per marker."""
+    """Distances |p_meas - p| [mm] of every point, and their mean and max per marker; the same for
+    orientation errors [deg] where orientations were measured (NaN elsewhere)."""
 
     distances_mm: np.ndarray
     residuals_mm: np.ndarray  # (M, 3) measured minus predicted, measurement frame
     per_marker: dict[str, tuple[float, float]]  # name -> (mean, max)
+    orientation_deg: np.ndarray | None = None  # (M,)
+    per_marker_deg: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     @property
     def mean_tip_mm(self) -> float:
@@ -186,13 +172,30 @@ class ErrorSummary:
     def mean_mm(self) -> float:
         return float(np.mean(self.distances_mm))
 
+    @property
+    def mean_deg(self) -> float | None:
+        """Mean orientation error over the oriented points, or None without orientations."""
+        if self.orientation_deg is None or not np.isfinite(self.orientation_deg).any():
+            return None
+        return float(np.nanmean(self.orientation_deg))
 
-def error_summary(data: MeasurementSet, predicted_meas: np.ndarray) -> ErrorSummary:
+
+def error_summary(data: MeasurementSet, predicted_meas: np.ndarray, R_meas: np.ndarray | None = None,
+                  R_obs: np.ndarray | None = None) -> ErrorSummary:
     residuals = data.position_mm - predicted_meas
     d = np.linalg.norm(residuals, axis=1)
     names = np.array([m.name for m in data.markers])
     per_marker = {name: (float(d[names == name].mean()), float(d[names == name].max())) for name in data.marker_names}
-    return ErrorSummary(d, residuals, per_marker)
+    angle = np.full(len(d), np.nan)
+    per_marker_deg = {}
+    oriented = data.has_orientation
+    if R_meas is not None and R_obs is not None and oriented.any():
+        angle[oriented] = np.linalg.norm(orientation_errors_deg(R_obs[oriented], R_meas[oriented]), axis=1)
+        for name in data.marker_names:
+            mine = (names == name) & oriented
+            if mine.any():
+                per_marker_deg[name] = (float(angle[mine].mean()), float(angle[mine].max()))
+    return ErrorSummary(d, residuals, per_marker, angle, per_marker_deg)
 
 
 @dataclass(frozen=True)
@@ -219,8 +222,9 @@ class CalibrationResult:
     loss: str
     parameters: list[FittedParameter]
     correlations: np.ndarray
-    frame_start: Frame
-    frame: Frame
+    frames_start: tuple[Frame, ...]  # one per session
+    frames: tuple[Frame, ...]
+    frame_mode: str  # fit, registered, as-measured
     hold_frame: bool
     before: ErrorSummary
     after: ErrorSummary
@@ -228,28 +232,64 @@ class CalibrationResult:
     prediction: Prediction
     tubes: TubeSet
     data: MeasurementSet
-    singular_values: np.ndarray  # of d p / d (relative parameter change, rad, mm) [mm]
+    observation: Observation
+    singular_values: np.ndarray  # of d residual / d (relative parameter change, rad, mm)
     column_names: list[str]
     evaluations: int
     converged: bool
     message: str
     warnings: list[str] = field(default_factory=list)
     fit_mask: np.ndarray | None = None  # (M,) the points the fit saw
-    point_jacobian: np.ndarray | None = None  # (M, 3, X): d predicted point / d fit coordinates, at the solution
+    tool: list[FittedParameter] = field(default_factory=list)  # the tool's offset [mm] and rotation [deg], if fitted
+    block_residuals: np.ndarray | None = None  # (B, 3) normalised residuals at the solution
+    block_jacobian: np.ndarray | None = None  # (B, 3, X) d block / d fit coordinates at the solution
 
     @property
     def values(self) -> dict[str, float]:
         return {p.name: p.value for p in self.parameters}
 
     @property
+    def sessions(self) -> list[str]:
+        return self.data.sessions
+
+    @property
+    def frame(self) -> Frame:
+        """The first session's frame (the only one for a single-session file)."""
+        return self.frames[0]
+
+    @property
+    def frame_start(self) -> Frame:
+        return self.frames_start[0]
+
+    @property
+    def block_fit_mask(self) -> np.ndarray:
+        return self.fit_mask[self.observation.block_point]
+
+    @property
+    def point_jacobian(self) -> np.ndarray:
+        """(M, 3, X) d predicted point [mm, measurement frame] / d fit coordinates, at the solution."""
+        M = len(self.data.markers)
+        return -self.block_jacobian[:M] * self.observation.sigma_mm[:, None, None]
+
+    def frame_moved(self, session: int = 0) -> tuple[float, float]:
+        """(rotation [deg], origin shift [mm]) of a session's frame from its registered start."""
+        f, f0 = self.frames[session], self.frames_start[session]
+        delta = Rotation.from_rotvec(f.rotation_vector) * Rotation.from_rotvec(f0.rotation_vector).inv()
+        return float(np.degrees(delta.magnitude())), float(np.linalg.norm(f.translation_mm - f0.translation_mm))
+
+    @property
     def rotation_moved_deg(self) -> float:
-        delta = Rotation.from_rotvec(self.frame.rotation_vector) * Rotation.from_rotvec(self.frame_start.rotation_vector).inv()
-        return float(np.degrees(delta.magnitude()))
+        return self.frame_moved(0)[0]
 
     @property
     def origin_moved_mm(self) -> float:
         """How far the base-frame origin moved in the measurement frame."""
-        return float(np.linalg.norm(self.frame.translation_mm - self.frame_start.translation_mm))
+        return self.frame_moved(0)[1]
+
+    def residuals_in_base(self) -> np.ndarray:
+        """Position residuals (M, 3) [mm] turned into the base frame by each point's session frame."""
+        R = np.stack([f.R for f in self.frames])[self.data.point_session]
+        return np.einsum("mji,mj->mi", R, self.after.residuals_mm)
 
 
 STRONG_CORRELATION = 0.95
@@ -259,8 +299,9 @@ def identifiability(result: "CalibrationResult") -> list[str]:
     """Plain words on which fitted parameters the data cannot tell apart (from their correlations)."""
     names = [p.name for p in result.parameters]
     lines = []
-    if result.point_jacobian is not None and names:
-        J = result.point_jacobian[result.fit_mask].reshape(-1, result.point_jacobian.shape[-1])[:, :len(names)]
+    jacobian = result.block_jacobian[result.block_fit_mask] if result.block_jacobian is not None else None
+    if jacobian is not None and names:
+        J = jacobian.reshape(-1, jacobian.shape[-1])[:, :len(names)]
         column = np.linalg.norm(J, axis=0)
         for name, size in zip(names, column):
             if size < 1e-9 * max(float(column.max()), 1e-300) or size == 0:
@@ -271,9 +312,9 @@ def identifiability(result: "CalibrationResult") -> list[str]:
             if np.isfinite(r) and abs(r) >= STRONG_CORRELATION:
                 lines.append(f"{parameter_label(names[i])} and {parameter_label(names[j])} are {r:+.2f} correlated on this data: "
                              "the data cannot separate them, only a combination of the two is measured")
-    if result.point_jacobian is not None and len(names) > 1:
+    if jacobian is not None and len(names) > 1:
         # the least-constrained combination of the parameters (each column per typical size), frame marginalised
-        J = result.point_jacobian[result.fit_mask].reshape(-1, result.point_jacobian.shape[-1])
+        J = jacobian.reshape(-1, jacobian.shape[-1])
         model, frame = J[:, :len(names)], J[:, len(names):]
         if frame.shape[1]:
             model = model - frame @ np.linalg.lstsq(frame, model, rcond=None)[0]
@@ -320,13 +361,97 @@ def start_grid(parameter_count: int, seed: int = 0) -> np.ndarray:
     return np.vstack([np.ones(parameter_count), 2.0 ** (2.0 * sobol - 1.0)])
 
 
+class CalibrationProblem:
+    """One fit's residuals and Jacobian (module docstring).
+
+    Coordinates x = (u, v): u (P,) the model parameters relative to their
+    start (``_fit_coordinates``), v the nuisance (``NuisanceLayout``). Model
+    solves are cached by u and run as one batch where the mechanics allows;
+    the nuisance changes no solve.
+    """
+
+    def __init__(self, nominal_tubes: TubeSet, data: MeasurementSet, mechanics: str, names: list[str],
+                 start: np.ndarray, loads: Loads, fixed: dict[str, float], observation: Observation,
+                 layout: NuisanceLayout, fit: np.ndarray):
+        self.nominal_tubes, self.data, self.mechanics, self.names = nominal_tubes, data, mechanics, names
+        self.loads, self.fixed, self.observation, self.layout = loads, fixed, observation, layout
+        self.values_from = _fit_coordinates(names, start)
+        self.P = len(names)
+        self.block_fit = fit[observation.block_point]
+        self.held = Nuisance(tuple(IDENTITY_FRAME for _ in data.sessions), NO_TOOL)
+        self.cache: dict[bytes, Prediction] = {}
+
+    @property
+    def size(self) -> int:
+        return self.P + self.layout.size
+
+    def instance(self, u: np.ndarray) -> ModelInstance:
+        return model_instance(self.nominal_tubes, self.data, {**self.fixed, **dict(zip(self.names, self.values_from(u)))}, self.loads)
+
+    def predictions(self, us: list[np.ndarray]) -> list[Prediction]:
+        """Predictions at relative parameter values u, the missing ones in one batch."""
+        missing = {}
+        for u in us:
+            key = np.asarray(u, dtype=float).tobytes()
+            if key not in self.cache:
+                missing[key] = u
+        if missing:
+            instances = [self.instance(u) for u in missing.values()]
+            for key, prediction in zip(missing, predict_many(instances, self.mechanics, self.data)):
+                self.cache[key] = prediction
+        return [self.cache[np.asarray(u, dtype=float).tobytes()] for u in us]
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, Nuisance]:
+        return x[:self.P], self.layout.unpack(x[self.P:], self.held)
+
+    def x_from(self, u: np.ndarray, nuisance: Nuisance) -> np.ndarray:
+        return np.concatenate([u, self.layout.pack(nuisance)])
+
+    def blocks(self, x: np.ndarray) -> np.ndarray:
+        u, nuisance = self.split(x)
+        prediction = self.predictions([u])[0]
+        return self.observation.blocks(prediction.p_base, prediction.R_base, nuisance)
+
+    def blocks_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised residual blocks (B, 3) and their derivative (B, 3, X), by forward differences."""
+        u, nuisance = self.split(x)
+        steps = _RELATIVE_STEP * np.maximum(1.0, np.abs(u))
+        predictions = self.predictions([u] + [u + steps[k] * np.eye(self.P)[k] for k in range(self.P)])
+        base = predictions[0]
+        r = self.observation.blocks(base.p_base, base.R_base, nuisance)
+        J = np.empty(r.shape + (self.size,))
+        for k in range(self.P):
+            J[:, :, k] = (self.observation.blocks(predictions[k + 1].p_base, predictions[k + 1].R_base, nuisance) - r) / steps[k]
+        v = x[self.P:]
+        for k in range(self.layout.size):
+            h = _NUISANCE_STEP
+            nudged = self.layout.unpack(v + h * np.eye(len(v))[k], self.held)
+            J[:, :, self.P + k] = (self.observation.blocks(base.p_base, base.R_base, nudged) - r) / h
+        return r, J
+
+    def registered(self, prediction: Prediction, frame_mode: str, bound_about: tuple[Frame, ...] | None = None,
+                   rotation_bound_rad: float = PAPER_ROTATION_BOUND_RAD) -> Nuisance:
+        """Each session's frame registered to a prediction (identity ``as-measured``), the tool at zero."""
+        if frame_mode == "as-measured":
+            return Nuisance(self.held.frames, NO_TOOL)
+        fit = self.block_fit[:len(self.data.markers)]
+        frames = []
+        for s, name in enumerate(self.data.sessions):
+            mine = fit & (self.data.point_session == s)
+            frame = register_points(prediction.p_base[mine], self.data.position_mm[mine])
+            if bound_about is not None:
+                frame = _bounded_frame(frame, bound_about[s], rotation_bound_rad)
+            frames.append(frame)
+        return Nuisance(tuple(frames), NO_TOOL)
+
+
 def calibrate(
     design: Design,
     data: MeasurementSet,
     mechanics: str,
     parameter_names: list[str] | None = None,
     loss: str = "distance",
-    noise_mm: float = 1.0,
+    noise_mm: float | None = None,
     rotation_bound_rad: float = PAPER_ROTATION_BOUND_RAD,
     hold_frame: bool = False,
     start_values: dict[str, float] | None = None,
@@ -336,116 +461,88 @@ def calibrate(
     fit_mask: np.ndarray | None = None,
     max_nfev: int = 60,
     fixed_values: dict[str, float] | None = None,
+    noise_deg: float | None = None,
+    frame_mode: str = "fit",
 ) -> CalibrationResult:
-    """Fit the model parameters and the measurement frame to measured points (Sec. VI-D).
+    """Fit the model parameters and the measurement frames to measured points and poses (Sec. VI-D).
 
     ``parameter_names`` default to the model's own (b1, b2 for the two-tube
-    transmission model; B for the rigid one). ``noise_mm`` is the robust
-    loss's scale. ``start_values`` override the nominal starting values. The
-    best ``local_fits`` points of a start grid (``start_grid``) are refined by
-    bounded least squares (scipy's trust-region reflective), keeping the best;
-    without ``grid`` the fit starts from ``start_values`` alone. ``loads`` are
-    the robot's known loads (gravity parameters replace their gravity).
-    ``fit_mask`` (M,) selects the points the fit sees (cross-validation); the
-    errors are reported on every point. ``fixed_values`` are parameters of
-    the model held at those values (not fitted).
+    transmission model; B for the rigid one). ``noise_mm`` is the position
+    noise of rows without ``sigma_mm`` (module ``observation``) and the robust
+    loss's scale; ``noise_deg`` the orientation noise. ``start_values``
+    override the nominal starting values. The best ``local_fits`` points of a
+    start grid (``start_grid``) are refined by bounded least squares (scipy's
+    trust-region reflective), keeping the best; without ``grid`` the fit
+    starts from ``start_values`` alone. ``loads`` are the robot's known loads
+    (gravity parameters replace their gravity). ``fit_mask`` (M,) selects the
+    points the fit sees (cross-validation); the errors are reported on every
+    point. ``fixed_values`` are parameters of the model held at those values
+    (not fitted). ``frame_mode``: see the module docstring; ``hold_frame``
+    keeps the registered frames.
     """
     if loss not in LOSSES:
         raise ValueError(f"unknown loss {loss!r}; expected one of {LOSSES}")
+    if frame_mode not in FRAME_MODES:
+        raise ValueError(f"unknown frame mode {frame_mode!r}; expected one of {FRAME_MODES}")
     nominal_tubes = design.to_core(calibrated=False)
     n = nominal_tubes.n
     names = list(parameter_names) if parameter_names is not None else default_parameters(n, mechanics)
+    if frame_mode == "registered":
+        names = []
     check_parameter_names(names, n)
     start = nominal_values(nominal_tubes, names)
     start.update({k: v for k, v in (start_values or {}).items() if k in start})
     if "curved_torsion_scale" in names and mechanics != "distributed":
         raise ValueError("curved_torsion_scale is a parameter of the distributed model; use --model distributed")
     fit = np.ones(len(data.markers), dtype=bool) if fit_mask is None else np.asarray(fit_mask, dtype=bool)
+    observation = observation_of(data, noise_mm, noise_deg)
+    oriented_tool = bool(np.any(observation.oriented & observation.tool))
+    layout = NuisanceLayout(data.sessions, fit_frames=frame_mode != "as-measured" and not hold_frame,
+                            tool_offset=data.has_tool, tool_rotation=oriented_tool)
+    if frame_mode != "as-measured":
+        for s, session in enumerate(data.sessions):
+            count = int(np.sum(fit & (data.point_session == s)))
+            if count < 3:
+                where = f"session {session!r}" if session else "the data"
+                raise ValueError(f"{where} has {count} measured point(s); registering a measurement frame needs at least 3 "
+                                 f"(or use --frame as-measured for data already in the base frame)")
     start_array = np.array([start[k] for k in names])
-    values_from = _fit_coordinates(names, start_array)
-    P = len(names)
-    frame_columns = 0 if hold_frame else 6
-    column_names = names + ([] if hold_frame else ["w_x", "w_y", "w_z", "t_x", "t_y", "t_z"])
-
-    cache: dict[bytes, Prediction] = {}
-
-    fixed = dict(fixed_values or {})
-
-    def instance(values: dict[str, float]) -> ModelInstance:
-        return model_instance(nominal_tubes, data, {**fixed, **values}, loads)
-
-    def evaluate(us: list[np.ndarray]) -> list[Prediction]:
-        """Predictions at relative parameter values u (value = u * start), new ones in one batch."""
-        missing = {}
-        for u in us:
-            key = np.asarray(u, dtype=float).tobytes()
-            if key not in cache:
-                missing[key] = u
-        if missing:
-            instances = [instance(dict(zip(names, values_from(u)))) for u in missing.values()]
-            for key, prediction in zip(missing, predict_many(instances, mechanics, data)):
-                cache[key] = prediction
-        return [cache[np.asarray(u, dtype=float).tobytes()] for u in us]
-
+    problem = CalibrationProblem(nominal_tubes, data, mechanics, names, start_array, loads, dict(fixed_values or {}),
+                                 observation, layout, fit)
+    P = problem.P
     u_start = np.ones(P)
-    prediction_before = evaluate([u_start])[0]
-    frame_start = register_points(prediction_before.p_base[fit], data.position_mm[fit])
-    before = error_summary(data, frame_start.apply(prediction_before.p_base))
-
-    def split(x: np.ndarray) -> tuple[np.ndarray, Frame]:
-        if hold_frame:
-            return x[:P], frame_start
-        return x[:P], Frame(x[P:P + 3], x[P + 3:P + 6])
-
-    def points_and_jacobian(x: np.ndarray, with_jacobian: bool):
-        """Predicted points in the measurement frame (M, 3) and d p / d x (M, 3, X)."""
-        u, frame = split(x)
-        steps = _RELATIVE_STEP * np.maximum(1.0, np.abs(u))
-        us = [u] + ([u + steps[k] * np.eye(P)[k] for k in range(P)] if with_jacobian else [])
-        predictions = evaluate(us)
-        base = predictions[0].p_base
-        p = frame.apply(base)
-        if not with_jacobian:
-            return p, None
-        J = np.empty(p.shape + (P + frame_columns,))
-        for k in range(P):
-            J[:, :, k] = (frame.apply(predictions[k + 1].p_base) - p) / steps[k]
-        if frame_columns:
-            for k in range(3):
-                w = frame.rotation_vector.copy()
-                w[k] += 1e-7
-                J[:, :, P + k] = (Frame(w, frame.translation_mm).apply(base) - p) / 1e-7
-            J[:, :, P + 3:] = np.eye(3)[None]
-        return p, J
-
-    def local_fit(x0: np.ndarray, stage_loss: str, **tolerances):
-        def residuals(x):
-            return _loss_residuals(data.position_mm[fit] - points_and_jacobian(x, False)[0][fit], stage_loss)
-
-        def jacobian(x):
-            p, J = points_and_jacobian(x, True)
-            return _loss_jacobian(data.position_mm[fit] - p[fit], -J[fit], stage_loss)
-
-        return optimize.least_squares(
-            residuals, np.clip(x0, lower, upper), jac=jacobian, bounds=(lower, upper), method="trf",
-            x_scale=np.concatenate([np.ones(P)] + ([] if hold_frame else [np.full(3, 0.01), np.ones(3)])),
-            **_scipy_loss(stage_loss, noise_mm), **tolerances,
-        )
-
-    def x_from(u: np.ndarray, frame: Frame) -> np.ndarray:
-        return np.concatenate([u] + ([] if hold_frame else [frame.rotation_vector, frame.translation_mm]))
+    prediction_before = problem.predictions([u_start])[0]
+    start_nuisance = problem.registered(prediction_before, frame_mode)
+    problem.held = start_nuisance
+    before = error_summary(data, *_seen(observation, prediction_before, start_nuisance))
 
     relative_lower = np.array([-_SCALE_BOUNDS[1] if is_additive(k) else _SCALE_BOUNDS[0] for k in names])
-    lower = x_from(relative_lower, Frame(frame_start.rotation_vector - rotation_bound_rad, np.full(3, -np.inf)))
-    upper = x_from(np.full(P, _SCALE_BOUNDS[1]), Frame(frame_start.rotation_vector + rotation_bound_rad, np.full(3, np.inf)))
+    nuisance_lower, nuisance_upper = layout.bounds(start_nuisance, rotation_bound_rad)
+    lower = np.concatenate([relative_lower, nuisance_lower])
+    upper = np.concatenate([np.full(P, _SCALE_BOUNDS[1]), nuisance_upper])
+    scale = np.concatenate([np.ones(P), layout.x_scale()])
+    f_scale = {"distance": DISTANCE_LOSS_SCALE, "robust": 1.0}
 
-    # starts: each grid point with the frame registered to its own prediction
+    def local_fit(x0: np.ndarray, stage_loss: str, **tolerances):
+        if problem.size == 0:
+            return optimize.OptimizeResult(x=x0, cost=0.0, success=True, message="nothing to fit", active_mask=np.zeros(0))
+        return optimize.least_squares(
+            lambda x: _loss_residuals(problem.blocks(x)[problem.block_fit], stage_loss),
+            np.clip(x0, lower, upper),
+            jac=lambda x: _loss_jacobian(*(a[problem.block_fit] for a in problem.blocks_and_jacobian(x)), stage_loss),
+            bounds=(lower, upper), method="trf", x_scale=scale,
+            loss="linear" if stage_loss == "least_squares" else "soft_l1",
+            **({} if stage_loss == "least_squares" else {"f_scale": f_scale[stage_loss]}), **tolerances,
+        )
+
+    # starts: each grid point with the frames registered to its own prediction
     factors = start_grid(P) if grid else np.ones((1, P))
     candidates = []
-    for u, prediction in zip(factors, evaluate(list(factors))):
-        frame = frame_start if hold_frame else _bounded_frame(register_points(prediction.p_base[fit], data.position_mm[fit]), frame_start, rotation_bound_rad)
-        x = x_from(u, frame)
-        candidates.append((_loss_value(data.position_mm[fit] - frame.apply(prediction.p_base[fit]), loss, noise_mm), x))
+    for u, prediction in zip(factors, problem.predictions(list(factors))):
+        nuisance = start_nuisance if not layout.fit_frames else problem.registered(
+            prediction, frame_mode, start_nuisance.frames, rotation_bound_rad)
+        blocks = observation.blocks(prediction.p_base, prediction.R_base, nuisance)[problem.block_fit]
+        candidates.append((_loss_value(blocks, loss), problem.x_from(u, nuisance)))
     candidates.sort(key=lambda item: item[0])
 
     # least squares first: Gauss-Newton converges fast on it; the other losses,
@@ -455,30 +552,17 @@ def calibrate(
     solution = min(fits, key=lambda result: result.cost)
     if loss != "least_squares":
         solution = local_fit(solution.x, loss, xtol=1e-10, ftol=1e-4, gtol=1e-10, max_nfev=max_nfev)
-    u, frame = split(solution.x)
-    prediction = evaluate([u])[0]
-    p_after, J_points = points_and_jacobian(solution.x, True)
-    after = error_summary(data, p_after)
+    u, nuisance = problem.split(solution.x)
+    prediction = problem.predictions([u])[0]
+    blocks, J_blocks = problem.blocks_and_jacobian(solution.x)
+    after = error_summary(data, *_seen(observation, prediction, nuisance))
 
-    # uncertainty from the coordinate residuals (Gauss-Newton), over the points fitted
-    J_coord = J_points[fit].reshape(-1, P + frame_columns)
-    dof = max(J_coord.shape[0] - J_coord.shape[1], 1)
-    sigma2 = float(np.sum(after.residuals_mm[fit] ** 2) / dof)
-    # d value / d u, to carry the covariance from the fit's coordinates to the parameters
-    D = np.eye(P + frame_columns)
-    for k in range(P):
-        h = 1e-7
-        D[:P, k] = (values_from(u + h * np.eye(P)[k]) - values_from(u)) / h
-    J_value = J_coord @ np.linalg.inv(D)
-    # model columns per relative change of each parameter, frame columns per rad and mm
-    typical = np.array([additive_scale(k) if is_additive(k) else abs(v) for k, v in zip(names, values_from(u))])
-    singular_values = np.linalg.svd(J_value * np.concatenate([typical, np.ones(frame_columns)]), compute_uv=False)
-    covariance = sigma2 * np.linalg.pinv(J_value.T @ J_value)
+    covariance, singular_values, dof = _uncertainty(problem, u, blocks, J_blocks)
     std = np.sqrt(np.clip(np.diag(covariance), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         correlations = covariance / np.outer(std, std)
     t95 = float(stats.t.ppf(0.975, dof))
-    values = values_from(u)
+    values = problem.values_from(u)
     expected = expected_ranges(design, names)
     fitted = [
         FittedParameter(name, float(start_array[k]), float(values[k]), float(std[k]),
@@ -486,18 +570,53 @@ def calibrate(
                         *expected.get(name, (None, None)))
         for k, name in enumerate(names)
     ]
+    tool = []
+    for k, name in enumerate(layout.names[:layout.tool_size]):
+        factor = 1.0 if name.endswith("_mm") else np.degrees(1.0)
+        label = name if name.endswith("_mm") else name.replace("_rad", "_deg")
+        value, sd = solution.x[P + k] * factor, std[P + k] * factor
+        tool.append(FittedParameter(label, 0.0, float(value), float(sd), float(value - t95 * sd), float(value + t95 * sd)))
+    column_names = names + layout.names
     warnings = [f"{column_names[k]} ended at its bound; the fit may want to go further"
-                for k in np.flatnonzero(solution.active_mask != 0)]
+                for k in np.flatnonzero(np.asarray(solution.active_mask) != 0)]
+    if observation.oriented.any() and noise_deg is None:
+        warnings.append(f"orientations weighted with {observation.noise_deg:g} deg per axis (no --noise-deg given)")
     return CalibrationResult(
         mechanics=mechanics, loss=loss, parameters=fitted,
-        correlations=correlations[:P, :P], frame_start=frame_start, frame=frame, hold_frame=hold_frame,
+        correlations=correlations[:P, :P], frames_start=start_nuisance.frames, frames=nuisance.frames,
+        frame_mode=frame_mode, hold_frame=hold_frame,
         before=before, after=after, prediction_before=prediction_before, prediction=prediction,
-        tubes=tubes_with_parameters(nominal_tubes, {**fixed, **dict(zip(names, values))}), data=data, fit_mask=fit,
-        point_jacobian=J_points,
+        tubes=tubes_with_parameters(nominal_tubes, {**problem.fixed, **dict(zip(names, values))}), data=data,
+        observation=observation, fit_mask=fit, tool=tool, block_residuals=blocks, block_jacobian=J_blocks,
         singular_values=singular_values, column_names=column_names,
-        evaluations=len(cache), converged=bool(solution.success), message=str(solution.message),
+        evaluations=len(problem.cache), converged=bool(solution.success), message=str(solution.message),
         warnings=warnings,
     )
+
+
+def _seen(observation: Observation, prediction: Prediction, nuisance: Nuisance):
+    """(positions, rotations, measured rotations) for ``error_summary``."""
+    p, R = observation.seen(prediction.p_base, prediction.R_base, nuisance)
+    return p, R, observation.R_obs
+
+
+def _uncertainty(problem: CalibrationProblem, u: np.ndarray, blocks: np.ndarray, J_blocks: np.ndarray):
+    """Gauss-Newton covariance of (parameter values, nuisance), singular values, degrees of freedom."""
+    P, X = problem.P, problem.size
+    J = J_blocks[problem.block_fit].reshape(-1, X)
+    dof = max(J.shape[0] - X, 1)
+    s2 = float(np.sum(blocks[problem.block_fit] ** 2) / dof)
+    # d value / d u, to carry the covariance from the fit's coordinates to the parameters
+    D = np.eye(X)
+    for k in range(P):
+        h = 1e-7
+        D[:P, k] = (problem.values_from(u + h * np.eye(P)[k]) - problem.values_from(u)) / h
+    J_value = J @ np.linalg.inv(D)
+    # model columns per relative change of each parameter, nuisance columns per rad and mm
+    typical = np.array([additive_scale(k) if is_additive(k) else abs(v) for k, v in zip(problem.names, problem.values_from(u))])
+    singular_values = np.linalg.svd(J_value * np.concatenate([typical, np.ones(X - P)]), compute_uv=False) if X else np.zeros(0)
+    covariance = s2 * np.linalg.pinv(J_value.T @ J_value) if X else np.zeros((0, 0))
+    return covariance, singular_values, dof
 
 
 def _fit_coordinates(names: list[str], start: np.ndarray):
@@ -535,45 +654,39 @@ def _bounded_frame(frame: Frame, start: Frame, bound_rad: float) -> Frame:
     return Frame(w, frame.translation_mm)
 
 
-def _loss_value(e: np.ndarray, loss: str, noise_mm: float) -> float:
-    d = np.linalg.norm(e, axis=1)
+def _loss_value(blocks: np.ndarray, loss: str) -> float:
+    """The loss of normalised residual blocks (B, 3) (module docstring; the robust scale is one noise level)."""
+    d = np.linalg.norm(blocks, axis=1)
     if loss == "distance":
         return float(d.sum())
     if loss == "least_squares":
         return float(np.sum(d**2))
-    return float(np.sum(2 * noise_mm**2 * (np.sqrt(1 + (d / noise_mm) ** 2) - 1)))
+    return float(np.sum(2 * (np.sqrt(1 + d**2) - 1)))
 
 
 def _distances(e: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.sum(e**2, axis=1) + _DISTANCE_SMOOTHING_MM**2)
+    return np.sqrt(np.sum(e**2, axis=1) + _DISTANCE_SMOOTHING**2)
 
 
-def _scipy_loss(loss: str, noise_mm: float) -> dict:
-    """least_squares settings: the distance sum is soft_l1 on |e| at a scale far below any error.
+def _loss_residuals(e: np.ndarray, loss: str) -> np.ndarray:
+    """The residuals scipy's least_squares robustifies into the loss.
 
+    The distance sum is soft_l1 on |e| at a scale far below any error:
     soft_l1 is 2 s^2 (sqrt(1 + (d/s)^2) - 1), which is 2 s d for d >> s; scipy
     reweights its Gauss-Newton steps for it, which converges where a plain
     square-root residual does not.
     """
-    if loss == "least_squares":
-        return {"loss": "linear"}
-    return {"loss": "soft_l1", "f_scale": DISTANCE_LOSS_SCALE_MM if loss == "distance" else noise_mm}
-
-
-def _loss_residuals(e: np.ndarray, loss: str) -> np.ndarray:
-    """The residuals scipy's least_squares robustifies into the loss (see ``_scipy_loss``)."""
     if loss == "least_squares":
         return e.ravel()
     return _distances(e)
 
 
 def _loss_jacobian(e: np.ndarray, de: np.ndarray, loss: str) -> np.ndarray:
-    """Chain rule from the coordinate residuals' Jacobian ``de`` (M, 3, X)."""
+    """Chain rule from the blocks' Jacobian ``de`` (B, 3, X)."""
     if loss == "least_squares":
         return de.reshape(-1, de.shape[-1])
     d = _distances(e)
-    dd = np.einsum("mi,mix->mx", e, de) / d[:, None]
-    return dd
+    return np.einsum("mi,mix->mx", e, de) / d[:, None]
 
 
 def expected_ranges(design: Design, names: list[str]) -> dict[str, tuple[float, float]]:
@@ -606,6 +719,6 @@ def expected_ranges(design: Design, names: list[str]) -> dict[str, tuple[float, 
 
 
 __all__ = [
-    "LOSSES", "Frame", "register_points", "Prediction", "predict_many", "ErrorSummary", "error_summary",
+    "LOSSES", "Frame", "register_points", "CalibrationProblem", "Tool", "Prediction", "predict_many", "ErrorSummary", "error_summary",
     "FittedParameter", "CalibrationResult", "calibrate", "check_parameter_names", "expected_ranges",
 ]

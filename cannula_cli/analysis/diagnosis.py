@@ -34,6 +34,7 @@ from ..core.parameters import effect_parameters, effects_of_mechanics, mechanics
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationResult, calibrate
+from .observation import noise_from_repeats
 from .residuals import error_trends
 
 MIN_RELATIVE_IMPROVEMENT = 0.05
@@ -67,7 +68,8 @@ class Score:
     train_error_mm: float
     heldout_error_mm: float
     criterion: float  # BIC
-    heldout_by_configuration: np.ndarray  # mean squared held-out distance of each configuration [mm^2]
+    heldout_by_configuration: np.ndarray  # mean squared normalised held-out residual of each configuration
+    heldout_score: float = float("nan")  # RMS normalised held-out residual, positions and orientations [noise levels]
 
     @property
     def values(self) -> dict[str, float]:
@@ -101,60 +103,51 @@ def fold_assignment(data: MeasurementSet, folds: int, seed: int) -> np.ndarray:
 
 
 def score_model(design: Design, data: MeasurementSet, effects: list[str], start: dict[str, float], folds: np.ndarray,
-                grid: bool = False) -> Score:
+                grid: bool = False, noise: tuple[float | None, float | None] = (None, None)) -> Score:
     """Fit a model (all points, every parameter of its effects) and cross-validate it (module docstring).
 
     Fitting only a candidate's new parameters was tried and dropped: torsion
     in the curved sections needs the transmission stiffnesses to move with it.
+    ``noise`` (mm per coordinate, deg per axis) weighs positions against
+    orientations; the refits run on the normalised residual blocks, so
+    measured orientations count in the held-out score.
     """
     n = len(design.tubes)
     mechanics = mechanics_for(effects)
     names = parameters_for(effects, n)
     loads = design.model.loads()  # known loads; a gravity effect fits its own
     full = calibrate(design, data, mechanics, names, loss="least_squares", start_values=start, grid=grid and bool(names),
-                     local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS)
-    M = len(data.markers)
-    heldout = np.empty(M)
-    J, e = full.point_jacobian, full.after.residuals_mm
+                     local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS,
+                     noise_mm=noise[0], noise_deg=noise[1])
+    J, r = full.block_jacobian, full.block_residuals
+    point_of = full.observation.block_point
+    block_fold = folds[point_of]
+    heldout = np.empty_like(r)
     for k in np.unique(folds):
-        train = folds != k
-        step = np.linalg.lstsq(J[train].reshape(-1, J.shape[-1]), e[train].ravel(), rcond=None)[0]
-        heldout[~train] = np.linalg.norm(e[~train] - J[~train] @ step, axis=1)
+        train = block_fold != k
+        step = np.linalg.lstsq(J[train].reshape(-1, J.shape[-1]), -r[train].ravel(), rcond=None)[0]
+        heldout[~train] = r[~train] + J[~train] @ step
+    M = len(data.markers)
+    heldout_mm = np.linalg.norm(heldout[:M] * full.observation.sigma_mm[:, None], axis=1)
     d2 = full.after.distances_mm**2
-    N = 3 * M
-    k_params = len(names) + 6
-    rss = float(np.sum(full.after.residuals_mm**2))
+    N = r.size
+    k_params = len(names) + full.block_jacobian.shape[-1] - len(names)
+    rss = float(np.sum(r**2))
     bic = N * np.log(max(rss, 1e-300) / N) + k_params * np.log(N)
     configs = np.unique(data.point_waypoint)
-    by_config = np.array([np.mean(heldout[data.point_waypoint == c] ** 2) for c in configs])
-    return Score(list(effects), mechanics, full, float(np.sqrt(d2.mean())), float(np.sqrt(np.mean(heldout**2))), float(bic),
-                 by_config)
+    squared = np.sum(heldout**2, axis=1)
+    by_config = np.array([np.mean(squared[data.point_waypoint[point_of] == c]) for c in configs])
+    return Score(list(effects), mechanics, full, float(np.sqrt(d2.mean())), float(np.sqrt(np.mean(heldout_mm**2))), float(bic),
+                 by_config, float(np.sqrt(np.mean(squared))))
 
 
 def significantly_better(candidate: Score, current: Score) -> bool:
-    if candidate.heldout_error_mm > (1.0 - MIN_RELATIVE_IMPROVEMENT) * current.heldout_error_mm:
+    if candidate.heldout_score > (1.0 - MIN_RELATIVE_IMPROVEMENT) * current.heldout_score:
         return False
     diff = current.heldout_by_configuration - candidate.heldout_by_configuration
     if np.all(diff == 0):
         return False
     return bool(stats.wilcoxon(diff, alternative="greater").pvalue < SIGNIFICANCE)
-
-
-def noise_from_repeats(data: MeasurementSet) -> float | None:
-    """RMS distance noise from configurations measured more than once (same joints, same marker), or None."""
-    groups: dict[tuple, list[np.ndarray]] = {}
-    for j, m in enumerate(data.markers):
-        w = data.point_waypoint[j]
-        key = (tuple(np.round(data.rho_mm[w], 9)), tuple(np.round(data.alpha_deg[w], 9)), m.name)
-        groups.setdefault(key, []).append(data.position_mm[j])
-    deviations, dof = 0.0, 0
-    for points in groups.values():
-        if len(points) > 1:
-            p = np.array(points)
-            deviations += float(np.sum((p - p.mean(axis=0)) ** 2))
-            dof += len(points) - 1
-    # each repeat's deviation from the group mean carries (k-1)/k of the noise; pooled over groups
-    return float(np.sqrt(deviations / dof)) if dof else None
 
 
 def _score_job(job) -> Score:
@@ -178,20 +171,31 @@ def default_workers() -> int:
 
 
 def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None, folds: int = 5, seed: int = 0,
-             max_steps: int = 4, candidates: list[str] | None = None, progress=None, workers: int | None = None) -> Diagnosis:
+             max_steps: int = 4, candidates: list[str] | None = None, progress=None, workers: int | None = None,
+             noise_deg: float | None = None) -> Diagnosis:
     """The greedy ladder of the module docstring; ``progress(text)`` is told what is being fitted.
 
     ``workers``: processes that fit candidates side by side (default: the cores, up to 4).
+    ``noise_mm`` (per coordinate) and ``noise_deg`` (per axis), when not given,
+    are estimated from repeated measurements where the data have them.
     """
     workers = default_workers() if workers is None else workers
     n = len(design.tubes)
     pool = [e for e in (candidates or list(EFFECTS)) if EFFECTS[e].parameters(n)]
     fold_of = fold_assignment(data, min(folds, len(np.unique(data.point_waypoint))), seed)
+    repeats = noise_from_repeats(data)
     if noise_mm is not None:
         noise_rms, noise_source = float(np.sqrt(3.0) * noise_mm), f"stated: {noise_mm:g} mm per coordinate"
+    elif repeats.sigma_mm is not None:
+        noise_mm = repeats.sigma_mm
+        noise_rms = float(np.sqrt(3.0) * noise_mm)
+        noise_source = f"estimated from {repeats.source} ({repeats.groups} groups): {noise_mm:.3g} mm per coordinate"
     else:
-        noise_rms = noise_from_repeats(data)
-        noise_source = "estimated from repeated configurations" if noise_rms is not None else "unknown (no --noise-mm, no repeated configurations)"
+        noise_rms, noise_source = None, "unknown (no --noise-mm and no repeated measurements)"
+    if noise_deg is None and data.has_orientation.any() and repeats.sigma_deg is not None:
+        noise_deg = repeats.sigma_deg
+        noise_source += f"; orientation {noise_deg:.3g} deg per axis from the same repeats"
+    noise = (noise_mm, noise_deg)
 
     def tell(text):
         if progress is not None:
@@ -200,7 +204,7 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
     effects = list(dict.fromkeys(effects_of_mechanics(design.model.mechanics) + design.model.effects))
     tell("calibrating the design's model")
     start = dict(design.calibration.parameters) if design.calibration is not None else {}
-    current = score_model(design, data, effects, start, fold_of, grid=True)
+    current = score_model(design, data, effects, start, fold_of, grid=True, noise=noise)
     steps, rankings = [current], []
     stop = ""
     directions = residual_directions(current.fit)
@@ -220,9 +224,9 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
             break
         scores = []
         tell(f"step {len(steps)}: fitting {', '.join(remaining)}")
-        jobs = [(design, data, current.effects + [e], current.values, fold_of) for e in remaining]
+        jobs = [(design, data, current.effects + [e], current.values, fold_of, False, noise) for e in remaining]
         scores = _score_all(jobs, workers)
-        scores.sort(key=lambda s: s.heldout_error_mm)
+        scores.sort(key=lambda s: s.heldout_score)
         rankings.append(scores)
         best = scores[0]
         if not significantly_better(best, current):
@@ -240,8 +244,7 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
 
 def residual_directions(fit: CalibrationResult) -> dict[str, float]:
     """Shares of the squared residual along the base axis, radially in each configuration's bending plane, and out of it."""
-    R = fit.frame.R
-    residual = fit.after.residuals_mm @ R  # to the base frame
+    residual = fit.residuals_in_base()
     p = fit.prediction.p_base
     radial = p[:, :2] / np.maximum(np.linalg.norm(p[:, :2], axis=1, keepdims=True), 1e-9)
     axial = residual[:, 2]

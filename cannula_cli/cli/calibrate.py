@@ -10,7 +10,9 @@ import typer
 
 from .common import DesignArg, JsonFlag, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
 
-MeasurementsArg = Annotated[Path, typer.Argument(help="Measurement file (CSV, long format: see CONVENTIONS.md).", show_default=False)]
+MeasurementsArg = Annotated[Path, typer.Argument(help="Measurement file (CSV, long format; columns and units in docs/formats.md).", show_default=False)]
+FRAME_MODES_HELP = ("fit (default: the measurement frames and the model parameters), registered (frames only, the "
+                    "model as it is), as-measured (no registration: the data are in the base frame already).")
 
 
 def calibrate(
@@ -19,10 +21,13 @@ def calibrate(
     model: Annotated[Optional[str], typer.Option("--model", help="Mechanics model(s) to calibrate, comma-separated for a side-by-side comparison: rigid, transmission. Default: the design's.")] = None,
     fit: Annotated[Optional[str], typer.Option("--fit", help="Parameters to fit, comma-separated (b1_per_m, b2, B, bending<i>_scale, torsion<i>_scale, curvature<i>_scale). Default: the model's own (b1_per_m,b2 for two tubes with transmission torsion; B for the rigid model).")] = None,
     loss: Annotated[Optional[str], typer.Option("--loss", help="distance (the paper's sum of Euclidean distances), least_squares, or robust (soft-L1 at the --noise-mm scale). Default: the loss of the design's [calibration], else distance.")] = None,
-    noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm]: the robust loss's scale (default 1 mm) and the level the summary compares the error with.")] = None,
+    noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm] of rows without sigma_mm: their weight, the robust loss's scale (default 1 mm) and the level the summary compares the error with.")] = None,
+    noise_deg: Annotated[Optional[float], typer.Option("--noise-deg", help="Orientation noise per axis [deg]: the weight of measured quaternions against positions. Default: estimated from repeated frames, else 1 deg.")] = None,
+    frame: Annotated[str, typer.Option("--frame", help="Measurement frame: " + FRAME_MODES_HELP)] = "fit",
     rotation_bound: Annotated[float, typer.Option("--rotation-bound", help="Bound on each rotation-vector component of the frame about its registered start [rad] (the paper's 0.349).")] = 0.349,
     hold_frame: Annotated[bool, typer.Option("--hold-frame", help="Keep the measurement frame at its registered start; fit the model parameters only (Sec. VI-E).")] = False,
-    skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out rows with bad values, markers or duplicates (each one is listed) instead of stopping.")] = False,
+    skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out rows with bad values or markers (each one is listed) instead of stopping.")] = False,
+    allow_outside_limits: Annotated[bool, typer.Option("--allow-outside-limits", help="Keep configurations outside the design's joint limits (a warning for each) instead of refusing the file.")] = False,
     save: Annotated[Optional[Path], typer.Option("--save", help="Write the design with a [calibration] table holding the fitted parameters (comments kept); later commands use them.")] = None,
     json_out: JsonFlag = False,
     report: ReportFlag = False,
@@ -30,12 +35,35 @@ def calibrate(
 ) -> None:
     """Fit model parameters and the measurement frame to measured points; errors before and after, and where the model fails."""
     with user_errors():
-        _run(design, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report, reports_dir)
+        _run(design, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
+             reports_dir, noise_deg, frame, allow_outside_limits)
 
 
-def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report, reports_dir):
+def check_noise_options(noise_mm, noise_deg, source: str) -> None:
+    """--noise-mm and --noise-deg: finite and positive, else exit 2 naming the option."""
+    import math
+
+    from ..specs.errors import Problem, SpecError
+
+    for option, value, unit in (("--noise-mm", noise_mm, "mm"), ("--noise-deg", noise_deg, "deg")):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise SpecError(source, [Problem(option, f"{value:g}: expected a finite noise level > 0 {unit}")])
+
+
+def report_rows(data, json_out: bool) -> None:
+    """Rows left out and rows kept with a warning, once each, on stderr (grouped by the reader)."""
+    from .common import error
+
+    for kind, problems in (("left out", data.skipped), ("warning", data.warnings)):
+        for p in problems:
+            error(f"{kind}: {data.source}:{p.line}: {p.field}: {p.message}")
+
+
+def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
+         reports_dir, noise_deg=None, frame="fit", allow_outside_limits=False):
     from ..analysis.calibration import LOSSES, calibrate as fit_model, check_parameter_names
-    from ..reports.calibration import COMPARISON_HEADER, calibration_payload, comparison_rows, write_calibration_report
+    from ..reports.calibration import (COMPARISON_HEADER, calibration_payload, comparison_rows, error_rows, frame_words,
+                                       write_calibration_report)
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
     from ..specs.measurements import read_measurements
@@ -50,8 +78,13 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
         loss = saved if saved in LOSSES else "distance"
     if loss not in LOSSES:
         raise SpecError(source, [Problem("--loss", f"{loss!r}: expected one of {', '.join(LOSSES)}")])
-    if noise_mm is not None and not noise_mm > 0:
-        raise SpecError(source, [Problem("--noise-mm", f"{noise_mm:g}: expected a noise level > 0 mm")])
+    check_noise_options(noise_mm, noise_deg, source)
+    from ..analysis.observation import FRAME_MODES
+
+    if frame not in FRAME_MODES:
+        raise SpecError(source, [Problem("--frame", f"{frame!r}: expected one of {', '.join(FRAME_MODES)}: {FRAME_MODES_HELP}")])
+    if frame == "registered" and fit:
+        raise SpecError(source, [Problem("--frame", "registered fits the measurement frames only; drop --fit, or use --frame fit")])
     if not 0 < rotation_bound <= 3.15:
         raise SpecError(source, [Problem("--rotation-bound", f"{rotation_bound:g}: expected a bound in (0, pi] rad")])
     names = [p.strip() for p in fit.split(",") if p.strip()] if fit else None
@@ -68,15 +101,24 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
             raise SpecError(source, [Problem("--fit", str(exc))]) from None
     if names is not None and "curved_torsion_scale" in names and any(m != "distributed" for m in models):
         raise SpecError(source, [Problem("--fit", "curved_torsion_scale is a parameter of the distributed model; add --model distributed")])
-    data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows)
+    data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits)
+    report_rows(data, json_out)
+    if noise_deg is None and data.has_orientation.any():
+        from ..analysis.observation import noise_from_repeats
+
+        noise_deg = noise_from_repeats(data).sigma_deg
     start = design.calibration.parameters if design.calibration is not None else None
 
     out = console()
     results = []
     for mechanics in models:
         with out.status(f"calibrating the {mechanics} model", spinner="dots") if not json_out else contextlib.nullcontext():
-            results.append(fit_model(design, data, mechanics, names, loss, noise_mm or 1.0, rotation_bound, hold_frame, start,
-                                     loads=design.model.loads(), fixed_values=_held(design, names)))
+            try:
+                results.append(fit_model(design, data, mechanics, names, loss, noise_mm, rotation_bound, hold_frame, start,
+                                         loads=design.model.loads(), fixed_values=_held(design, names), noise_deg=noise_deg,
+                                         frame_mode=frame))
+            except ValueError as exc:
+                raise SpecError(str(measurements), [Problem("", str(exc))]) from None
     payload = calibration_payload(design, results, noise_mm)
     payload["rotation_bound_rad"] = rotation_bound
     report_path = write_calibration_report(design, results, payload, reports_dir) if report else None
@@ -88,7 +130,7 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
     if json_out:
         emit_json(payload)
         return
-    _print(out, design, data, results, payload, COMPARISON_HEADER, comparison_rows)
+    _print(out, design, data, results, payload, COMPARISON_HEADER, comparison_rows, error_rows, frame_words)
     if saved is not None:
         note = " (the lowest error of the models compared)" if len(results) > 1 else ""
         out.print(f"saved the {payload['saved']['model']} model's calibration{note} to {saved}")
@@ -120,7 +162,7 @@ def _save(design_path, out_path, result, measurements, held=None):
     return write_calibrated_design(design_path, out_path, calibration)
 
 
-def _print(out, design, data, results, payload, comparison_header, comparison_rows):
+def _print(out, design, data, results, payload, comparison_header, comparison_rows, error_rows, frame_words):
     from rich.markup import escape
     from rich.table import Table
 
@@ -128,8 +170,10 @@ def _print(out, design, data, results, payload, comparison_header, comparison_ro
 
     out.print(f"[bold]{design.name}[/bold]: {data.configuration_count} configurations, {len(data.markers)} points "
               f"({', '.join(data.marker_names)}) from {escape(data.source)}; loss: {payload['loss_description']}")
-    for p in data.skipped:
-        out.print(f"[yellow]skipped[/yellow] {escape(data.source)}:{p.line}: {escape(p.field)}: {escape(p.message)}")
+    if len(data.sessions) > 1:
+        out.print(f"sessions (one measurement frame each): {escape(', '.join(data.sessions))}")
+    if data.has_orientation.any():
+        out.print(f"{int(data.has_orientation.sum())} points carry a measured orientation")
     for result, model in zip(results, payload["models"]):
         t = Table(title=f"{result.mechanics} model: fitted parameters")
         for col in ("parameter", "start", "fitted", "95 % interval", "range from tolerances", "inside?"):
@@ -139,15 +183,21 @@ def _print(out, design, data, results, payload, comparison_header, comparison_ro
             t.add_row(escape(parameter_label(p.name)), f"{p.start:.4g}", f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}",
                       expected, {None: "-", True: "yes", False: "[red]no[/red]"}[p.inside_expected])
         out.print(t)
-        e = Table(title=f"{result.mechanics} model: error per marker [mm]")
-        for col in ("marker", "before: mean", "before: max", "after: mean", "after: max"):
-            e.add_column(col, justify="left" if col == "marker" else "right")
-        for m in data.marker_names:
-            b, a = result.before.per_marker[m], result.after.per_marker[m]
-            e.add_row(m, f"{b[0]:.2f}", f"{b[1]:.2f}", f"{a[0]:.2f}", f"{a[1]:.2f}")
+        if result.tool:
+            tt = Table(title=f"{result.mechanics} model: the tool's offset from the tip (tip frame)")
+            for col in ("tool", "fitted", "95 % interval"):
+                tt.add_column(col, justify="left" if col == "tool" else "right")
+            for p in result.tool:
+                tt.add_row(p.name, f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}")
+            out.print(tt)
+        header, rows = error_rows(result)
+        e = Table(title=f"{result.mechanics} model: error per marker")
+        for col in header:
+            e.add_column(escape(col), justify="left" if col == "marker" else "right")
+        for row in rows:
+            e.add_row(*[escape(x) for x in row])
         out.print(e)
-        out.print(f"frame: rotated {result.rotation_moved_deg:.2f} deg, origin moved {result.origin_moved_mm:.2f} mm from the registration start"
-                  + (" (held)" if result.hold_frame else ""))
+        out.print(escape(frame_words(result)))
         for line in model["summary"]:
             out.print(f"  {escape(line)}")
         for line in model["identifiability"]:

@@ -2,25 +2,28 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
-from .calibrate import MeasurementsArg
+from .calibrate import MeasurementsArg, check_noise_options, report_rows
 from .common import DesignArg, JsonFlag, ReportFlag, ReportsDirOption, console, console_stderr, emit_json, user_errors
 
 
 def diagnose(
     design: DesignArg,
     measurements: MeasurementsArg,
-    noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm]. Default: estimated from repeated configurations, if any.")] = None,
+    noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm]. Default: estimated from repeated frames (or repeated configurations), if any.")] = None,
+    noise_deg: Annotated[Optional[float], typer.Option("--noise-deg", help="Orientation noise per axis [deg], for measured quaternions. Default: estimated from repeated frames, else 1 deg.")] = None,
     folds: Annotated[int, typer.Option("--folds", help="Cross-validation folds (whole configurations are left out).")] = 5,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the fold assignment.")] = 0,
     max_steps: Annotated[int, typer.Option("--max-steps", help="Most effects the ladder adds.")] = 4,
     effects: Annotated[Optional[str], typer.Option("--effects", help="Candidate effects, comma-separated. Default: all (transmission_torsion, curved_torsion, gravity, precurvature, lengths, angle_offset, stiffness).")] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Processes fitting candidates side by side (default: the cores, up to 4).")] = None,
     skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out bad rows (each one is listed) instead of stopping.")] = False,
+    allow_outside_limits: Annotated[bool, typer.Option("--allow-outside-limits", help="Keep configurations outside the design's joint limits (a warning for each) instead of refusing the file.")] = False,
     save: Annotated[Optional[Path], typer.Option("--save", help="Write the design with the recommended effects and their calibrated values.")] = None,
     suggest: Annotated[int, typer.Option("--suggest", help="Propose this many configurations that would best separate the two leading candidates (0: none).")] = 0,
     plan_out: Annotated[Path, typer.Option("--plan-out", help="Where --suggest writes its measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
@@ -31,11 +34,11 @@ def diagnose(
     """Calibrate the design's model, try every missing effect (cross-validated), and add the ones the data support."""
     with user_errors():
         _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
-             json_out, report, reports_dir)
+             json_out, report, reports_dir, noise_deg, allow_outside_limits)
 
 
 def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
-         json_out, report, reports_dir):
+         json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False):
     from ..analysis.diagnosis import EFFECTS, diagnose as run_diagnosis
     from ..reports.diagnosis import diagnosis_payload, write_diagnosis_report
     from ..specs.errors import Problem, SpecError
@@ -44,8 +47,9 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
 
     source = str(design_path)
     design = load_design(design_path)
-    if noise_mm is not None and not noise_mm > 0:
-        raise SpecError(source, [Problem("--noise-mm", f"{noise_mm:g}: expected a noise level > 0 mm")])
+    check_noise_options(noise_mm, noise_deg, source)
+    if not 0 <= suggest <= 100:
+        raise SpecError(source, [Problem("--suggest", f"{suggest}: expected 0 to 100")])
     if not 2 <= folds <= 50:
         raise SpecError(source, [Problem("--folds", f"{folds}: expected 2 to 50")])
     if not 1 <= max_steps <= 10:
@@ -58,19 +62,26 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
         unknown = [e for e in pool if e not in EFFECTS]
         if unknown:
             raise SpecError(source, [Problem("--effects", f"unknown effect(s) {unknown}; expected some of {', '.join(EFFECTS)}")])
-    data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows)
+    data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits)
+    report_rows(data, json_out)
     if data.configuration_count < folds:
         raise SpecError(str(measurements), [Problem("", f"{data.configuration_count} configurations cannot fill {folds} folds; measure more or lower --folds")])
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=console_stderr(),
-                  transient=True, disable=json_out) as bar:
+    err = console_stderr()
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=err,
+                  transient=True, disable=not err.is_terminal) as bar:
         task = bar.add_task("diagnosing", total=None)
-        result = run_diagnosis(design, data, noise_mm, folds, seed, max_steps, pool,
-                               progress=lambda text: bar.update(task, description=text), workers=workers)
+
+        def tell(text):
+            if err.is_terminal:
+                bar.update(task, description=text)
+            else:
+                print(f"cannula diagnose: {text}", file=sys.stderr, flush=True)
+
+        result = run_diagnosis(design, data, noise_mm, folds, seed, max_steps, pool, progress=tell, workers=workers,
+                               noise_deg=noise_deg)
     payload = diagnosis_payload(design, data, result)
-    if not 0 <= suggest <= 100:
-        raise SpecError(source, [Problem("--suggest", f"{suggest}: expected 0 to 100")])
     if suggest:
         payload["suggestion"] = _suggest(design, result, suggest, noise_mm, plan_out, source)
     report_path = write_diagnosis_report(design, data, result, payload, reports_dir) if report else None

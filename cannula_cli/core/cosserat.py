@@ -665,3 +665,17 @@ def positions_at(shape: RodShape, s_query) -> np.ndarray:
     t0, t1 = shape.R[j, :, 2] * h[:, None], shape.R[j + 1, :, 2] * h[:, None]
     return ((2 * u**3 - 3 * u**2 + 1) * p0 + (u**3 - 2 * u**2 + u) * t0
             + (-2 * u**3 + 3 * u**2) * p1 + (u**3 - u**2) * t1)
+
+
+def rotations_at(shape: RodShape, s_query) -> np.ndarray:
+    """Backbone rotations (M, 3, 3) at arc lengths ``s_query`` (M,): the nodes' frames, interpolated
+    at constant angular rate between nodes (exact at the nodes, where distal ends lie)."""
+    from scipy.spatial.transform import Rotation
+
+    s_query = np.clip(np.asarray(s_query, dtype=float), shape.s[0], shape.s[-1])
+    j = np.clip(np.searchsorted(shape.s, s_query, side="right") - 1, 0, len(shape.s) - 2)
+    h = shape.s[j + 1] - shape.s[j]
+    u = np.where(h > 0, (s_query - shape.s[j]) / np.where(h > 0, h, 1.0), 0.0)
+    R0, R1 = shape.R[j], shape.R[j + 1]
+    step = Rotation.from_matrix(np.einsum("mji,mjk->mik", R0, R1)).as_rotvec()
+    return R0 @ Rotation.from_rotvec(step * u[:, None]).as_matrix()

@@ -179,21 +179,16 @@ def tip_and_ends(
     return frames[..., -1, :, :], ends
 
 
-def marker_positions(
+def marker_frames(
     tubes: TubeSet, rho: np.ndarray, theta: np.ndarray, tube: np.ndarray, s: np.ndarray
 ) -> np.ndarray:
-    """Positions (M, 3) [mm] of measured markers in the base frame, by eq. (4).
+    """Frames ``T_0j`` (M, 4, 4) of measured markers in the base frame, by eq. (4).
 
     Point j sits in configuration ``rho[j]``, ``theta[j]`` (M, n) [mm, rad] at
     tube ``tube[j]``'s distal end, or at arc length ``s[j]`` [mm] where
     ``tube[j]`` is -1. A distal end is a link boundary, so both kinds are
-    frames of the same running product.
-
-    >>> from cannula_cli.core.tubes import Tube, TubeSet
-    >>> one = TubeSet((Tube(1.0, 0.0, 5e4, 2e4, 100.0, (50.0,), (0.02,)),))
-    >>> p = marker_positions(one, [[10.0]], [[0.0]], [0], [0.0])
-    >>> np.round(p, 3).tolist()   # 10 mm straight, then 1 rad of a 50 mm radius arc
-    [[22.985, 0.0, 52.074]]
+    frames of the same running product. The rotation is the backbone's
+    torsion-free frame (z along the tangent), the tip frame of eq. (4).
     """
     rho = np.asarray(rho, dtype=float)
     theta = np.asarray(theta, dtype=float)
@@ -202,7 +197,21 @@ def marker_positions(
     arc = np.where(tube >= 0, np.take_along_axis(end_s, np.maximum(tube, 0)[:, None], axis=-1)[:, 0], s)
     links = links_from_translations(tubes, rho)
     chi, gamma, _, _ = arc_parameters(tubes, links, theta)
-    return frames_at_arc_length(links, chi, gamma, arc[:, None])[:, 0, :3, 3]
+    return frames_at_arc_length(links, chi, gamma, arc[:, None])[:, 0]
+
+
+def marker_positions(
+    tubes: TubeSet, rho: np.ndarray, theta: np.ndarray, tube: np.ndarray, s: np.ndarray
+) -> np.ndarray:
+    """Positions (M, 3) [mm] of measured markers in the base frame, by eq. (4) (see ``marker_frames``).
+
+    >>> from cannula_cli.core.tubes import Tube, TubeSet
+    >>> one = TubeSet((Tube(1.0, 0.0, 5e4, 2e4, 100.0, (50.0,), (0.02,)),))
+    >>> p = marker_positions(one, [[10.0]], [[0.0]], [0], [0.0])
+    >>> np.round(p, 3).tolist()   # 10 mm straight, then 1 rad of a 50 mm radius arc
+    [[22.985, 0.0, 52.074]]
+    """
+    return marker_frames(tubes, rho, theta, tube, s)[:, :3, 3]
 
 
 def backbone_shape(
@@ -225,6 +234,7 @@ __all__ = [
     "link_frames",
     "frames_at_arc_length",
     "marker_positions",
+    "marker_frames",
     "tip_and_ends",
     "backbone_shape",
     "tube_end_arc_lengths",

@@ -23,12 +23,25 @@ MARKER_STYLES = "os^Dv<>P*X"
 
 
 def errors_payload(summary: ErrorSummary) -> dict:
+    markers = {name: {"mean_mm": mean, "max_mm": worst} for name, (mean, worst) in summary.per_marker.items()}
+    for name, (mean, worst) in summary.per_marker_deg.items():
+        markers[name].update({"mean_deg": mean, "max_deg": worst})
     return {
         "mean_tip_error_mm": summary.mean_tip_mm if "tip" in summary.per_marker else None,
         "max_tip_error_mm": summary.max_tip_mm if "tip" in summary.per_marker else None,
         "mean_error_mm": summary.mean_mm,
-        "markers": {name: {"mean_mm": mean, "max_mm": worst} for name, (mean, worst) in summary.per_marker.items()},
+        "mean_orientation_error_deg": summary.mean_deg,
+        "markers": markers,
     }
+
+
+def _frame_payload(frame) -> dict:
+    return {"rotation_vector_rad": frame.rotation_vector.tolist(), "translation_mm": frame.translation_mm.tolist()}
+
+
+def _fitted_payload(p) -> dict:
+    return {"value": p.value, "start": p.start, "std": p.std, "ci95_low": p.ci95_low, "ci95_high": p.ci95_high,
+            "expected_low": p.expected_low, "expected_high": p.expected_high, "inside_expected": p.inside_expected}
 
 
 def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
@@ -38,25 +51,31 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
         "model": result.mechanics,
         "loss": result.loss,
         "loss_description": LOSS_WORDS[result.loss],
-        "parameters": {
-            p.name: {"value": p.value, "start": p.start, "std": p.std, "ci95_low": p.ci95_low, "ci95_high": p.ci95_high,
-                     "expected_low": p.expected_low, "expected_high": p.expected_high, "inside_expected": p.inside_expected}
-            for p in result.parameters
-        },
+        "parameters": {p.name: _fitted_payload(p) for p in result.parameters},
         "correlations": {a: {b: _finite(result.correlations[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)},
+        "frame_mode": result.frame_mode,
         "nuisance": {
-            "start": {"rotation_vector_rad": result.frame_start.rotation_vector.tolist(), "translation_mm": result.frame_start.translation_mm.tolist()},
-            "fitted": {"rotation_vector_rad": result.frame.rotation_vector.tolist(), "translation_mm": result.frame.translation_mm.tolist()},
+            "start": _frame_payload(result.frame_start),
+            "fitted": _frame_payload(result.frame),
             "rotation_moved_deg": result.rotation_moved_deg,
             "origin_moved_mm": result.origin_moved_mm,
-            "held": result.hold_frame,
+            "held": result.hold_frame or result.frame_mode == "as-measured",
+            "sessions": [
+                {"session": name, "start": _frame_payload(result.frames_start[k]), "fitted": _frame_payload(result.frames[k]),
+                 "rotation_moved_deg": result.frame_moved(k)[0], "origin_moved_mm": result.frame_moved(k)[1]}
+                for k, name in enumerate(result.sessions)
+            ],
         },
+        "tool": {p.name: _fitted_payload(p) for p in result.tool} or None,
+        "noise": {"position_mm": _noise_level(result), "orientation_deg": result.observation.noise_deg
+                  if result.observation.oriented.any() else None},
         "before": errors_payload(result.before),
         "after": errors_payload(result.after),
         "residuals": [
             {"config": data.labels[data.point_waypoint[j]], "line": int(data.point_line[j]), "marker": m.name,
              "error_before_mm": float(result.before.distances_mm[j]), "error_after_mm": float(result.after.distances_mm[j]),
-             "residual_mm": result.after.residuals_mm[j].tolist()}
+             "residual_mm": result.after.residuals_mm[j].tolist(), "session": data.sessions[data.point_session[j]],
+             "orientation_error_after_deg": _finite(result.after.orientation_deg[j])}
             for j, m in enumerate(data.markers)
         ],
         "summary": failure_summary(data, result.after.distances_mm, noise_mm),
@@ -79,11 +98,20 @@ def calibration_payload(design, results: list[CalibrationResult], noise_mm: floa
         "configurations": data.configuration_count,
         "points": len(data.markers),
         "markers": data.marker_names,
+        "sessions": data.sessions,
+        "oriented_points": int(data.has_orientation.sum()),
         "skipped_rows": [{"line": p.line, "field": p.field, "message": p.message} for p in data.skipped],
+        "warnings_rows": [{"line": p.line, "field": p.field, "message": p.message} for p in data.warnings],
     }
     payload.update(models[0])
     payload["models"] = models
     return payload
+
+
+def _noise_level(result: CalibrationResult) -> float | None:
+    """The position noise the residuals were normalised with, if one level serves every point."""
+    sigma = np.unique(result.observation.sigma_mm)
+    return float(sigma[0]) if sigma.size == 1 else None
 
 
 def _finite(x) -> float | None:
@@ -148,7 +176,7 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
     fitted frame first. The worst configurations are those of the first model.
     """
     data = results[0].data
-    reference = min(results, key=lambda r: r.after.mean_mm).frame
+    best = min(results, key=lambda r: r.after.mean_mm)
     ordered = [label for label, _ in configuration_errors(data, results[0].after.distances_mm)]
     rho_of = {label: data.rho_mm[data.labels.index(label)] for label in ordered}
     # the worst configuration, and the worst at another translation (Fig. 9 shows one of each)
@@ -159,11 +187,13 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
     for row, label in enumerate(worst_labels):
         k = data.labels.index(label)
         mask = data.point_waypoint == k
+        session = int(data.point_session[mask][0])
+        reference = best.frames[session]
         measured = reference.to_base(data.position_mm[mask])
         for r, result in enumerate(results):
             links = links_from_translations(result.tubes, data.rho_mm[k])
             shape = backbone_shape(result.tubes, links, result.prediction.theta[k], data.rho_mm[k])
-            p = reference.to_base(result.frame.apply(shape.p))
+            p = reference.to_base(result.frames[session].apply(shape.p))
             error = result.after.distances_mm[mask].mean()
             for ax, (a, b) in zip(axes[row], ((0, 2), (1, 2))):
                 ax.plot(p[:, a], p[:, b], styles[r % len(styles)], color=TUBE_COLOURS[r % len(TUBE_COLOURS)], lw=2,
@@ -207,6 +237,44 @@ COMPARISON_HEADER = ["model", "tip before: mean (max) [mm]", "tip after: mean (m
                      "fitted", "frame rotation moved [deg]", "frame origin moved [mm]"]
 
 
+FRAME_MODE_WORDS = {
+    "fit": "frames and model parameters fitted",
+    "registered": "frames registered and fitted, the model's parameters as they are (--frame registered)",
+    "as-measured": "no registration: the data are compared in the base frame as measured (--frame as-measured)",
+}
+
+
+def frame_words(result: CalibrationResult) -> str:
+    """How each session's measurement frame moved, in one sentence."""
+    if result.frame_mode == "as-measured":
+        return "No measurement frame: the data were compared in the base frame as measured."
+    held = " (held at the registration)" if result.hold_frame else ""
+    parts = []
+    for k, name in enumerate(result.sessions):
+        rotated, moved = result.frame_moved(k)
+        who = f"session {name!r}" if len(result.sessions) > 1 else "the measurement frame"
+        parts.append(f"{who} rotated {rotated:.2f} deg and its origin moved {moved:.2f} mm from the registration start")
+    return "; ".join(parts).capitalize() + held + "."
+
+
+def error_rows(result: CalibrationResult) -> tuple[list[str], list[list[str]]]:
+    """The before/after error table per marker, with orientation columns where orientations were measured."""
+    mode = FRAME_MODE_WORDS[result.frame_mode].split(" (")[0]
+    header = ["marker", "before: mean [mm]", "before: max [mm]", f"after ({mode}): mean [mm]", "after: max [mm]"]
+    oriented = bool(result.after.per_marker_deg)
+    if oriented:
+        header += ["before: mean [deg]", "after: mean [deg]", "after: max [deg]"]
+    rows = []
+    for m in result.data.marker_names:
+        b, a = result.before.per_marker[m], result.after.per_marker[m]
+        row = [m, f"{b[0]:.2f}", f"{b[1]:.2f}", f"{a[0]:.2f}", f"{a[1]:.2f}"]
+        if oriented:
+            bd, ad = result.before.per_marker_deg.get(m), result.after.per_marker_deg.get(m)
+            row += [f"{bd[0]:.2f}" if bd else "-", f"{ad[0]:.2f}" if ad else "-", f"{ad[1]:.2f}" if ad else "-"]
+        rows.append(row)
+    return header, rows
+
+
 def write_calibration_report(design, results: list[CalibrationResult], payload: dict, root) -> Path:
     folder = report_dir(root, design.name)
     figures = {
@@ -219,9 +287,13 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
         f"`{data.source}`: {data.configuration_count} measured configurations, {len(data.markers)} points "
         f"(markers {', '.join(data.marker_names)}), {len(data.labels) - data.configuration_count} unmeasured waypoints, "
         f"visited in row order. " + (
-            f"{len(data.skipped)} bad rows were skipped at the user's request:\n\n" + table(
+            f"{len(data.skipped)} groups of rows were left out (bad rows skipped at the user's request, or flagged invalid by the tracker):\n\n" + table(
                 ["line", "field", "problem"], [[p.line, p.field, p.message] for p in data.skipped])
-            if data.skipped else "No rows were skipped.")
+            if data.skipped else "No rows were left out.")
+        + (f" Sessions (one measurement frame each): {', '.join(repr(x) for x in data.sessions)}." if len(data.sessions) > 1 else "")
+        + (f" {int(data.has_orientation.sum())} points carry a measured orientation." if data.has_orientation.any() else "")
+        + ("\n\nWarnings on the data:\n\n" + table(["line", "field", "warning"], [[p.line, p.field, p.message] for p in data.warnings])
+           if data.warnings else "")
     ))]
     sections.append(("Objective and method", (
         f"Loss: {LOSS_WORDS[results[0].loss]}. The measurement frame (six nuisance parameters: a rotation vector and a "
@@ -238,12 +310,14 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
             names = [parameter_label(p.name) for p in result.parameters]
             text += ["Correlations of the fitted parameters:", "",
                      table([""] + names, [[a] + [f"{result.correlations[i, j]:+.2f}" for j in range(len(names))] for i, a in enumerate(names)]), ""]
+        text += [frame_words(result), ""]
+        if result.tool:
+            text += ["The tool's offset from the tip (tip frame) and its rotation:", "",
+                     table(["tool", "fitted", "95 % interval"],
+                           [[p.name, f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}"] for p in result.tool]), ""]
+        header, rows = error_rows(result)
         text += [
-            f"The measurement frame rotated {result.rotation_moved_deg:.2f} deg and its origin moved "
-            f"{result.origin_moved_mm:.2f} mm from the registration start.", "",
-            table(["marker", "before: mean [mm]", "before: max [mm]", "after: mean [mm]", "after: max [mm]"],
-                  [[m, f"{result.before.per_marker[m][0]:.2f}", f"{result.before.per_marker[m][1]:.2f}",
-                    f"{result.after.per_marker[m][0]:.2f}", f"{result.after.per_marker[m][1]:.2f}"] for m in data.marker_names]),
+            table(header, rows),
             "", "**Where it fails.** " + " ".join(model["summary"]),
             "", "**Identifiability.** " + (" ".join(s + "." for s in model["identifiability"]) if model["identifiability"]
                                            else "Every fitted parameter is constrained by the data (no correlation above 0.95)."),

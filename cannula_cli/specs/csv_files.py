@@ -1,4 +1,9 @@
-"""Reading user CSV files: one place that opens them and checks their header."""
+"""Reading user CSV files: one place that opens them, decodes them and checks their header.
+
+Files are read as UTF-8; a byte-order mark (Excel writes one) is accepted.
+Undecodable bytes, a column named twice and oversized cells are errors that
+name the file and line, never a traceback.
+"""
 
 from __future__ import annotations
 
@@ -9,29 +14,63 @@ from pathlib import Path
 from .errors import Problem, SpecError
 
 
-def read_csv_rows(path: str | Path, required: list[str], optional: list[str]) -> tuple[list[tuple[int, dict]], list[str]]:
-    """(rows as (line number, {column: text}), header); SpecError on an unreadable file or a wrong header."""
+def read_csv_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """(header, rows as (line number, cells)); SpecError on an unreadable or undecodable file."""
     path = Path(path)
     try:
-        handle = path.open(newline="", encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
         raise SpecError(str(path), [Problem("", f"cannot read the file: {exc.strerror or exc}")]) from None
-    with handle:
-        reader = csv.DictReader(handle)
-        header = reader.fieldnames or []
-        missing = [c for c in required if c not in header]
-        extra = [c for c in header if c not in required and c not in optional]
-        if missing or extra:
-            what = ([f"missing columns {missing}"] if missing else []) + ([f"unknown columns {extra}"] if extra else [])
-            raise SpecError(str(path), [Problem("header", "; ".join(what) + f"; expected {required} and optionally {optional}", 1)])
-        return [(line, row) for line, row in enumerate(reader, start=2)], header
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise SpecError(str(path), [Problem("", (
+            f"byte {exc.start} is not UTF-8 ({raw[exc.start:exc.start + 1]!r}); save the file as UTF-8 "
+            f"(plain text or CSV UTF-8)"), line)]) from None
+    if "\x00" in text:
+        line = text[: text.index("\x00")].count("\n") + 1
+        raise SpecError(str(path), [Problem("", "holds a NUL byte: this is not a text CSV file", line)])
+    try:
+        table = list(csv.reader(text.splitlines()))
+    except csv.Error as exc:
+        raise SpecError(str(path), [Problem("", f"is not readable as CSV: {exc}")]) from None
+    if not table:
+        raise SpecError(str(path), [Problem("header", "the file is empty; expected a header row", 1)])
+    header = [c.strip() for c in table[0]]
+    twice = sorted({c for c in header if header.count(c) > 1})
+    if twice:
+        raise SpecError(str(path), [Problem("header", (
+            f"column {twice[0]!r} appears {header.count(twice[0])} times; each column may appear once"), 1)])
+    rows = [(line, cells) for line, cells in enumerate(table[1:], start=2) if any(c.strip() for c in cells)]
+    return header, rows
+
+
+def read_csv_rows(path: str | Path, required: list[str], optional: list[str]) -> tuple[list[tuple[int, dict]], list[str]]:
+    """(rows as (line number, {column: text}), header); SpecError on an unreadable file or a wrong header.
+
+    A row with more cells than the header keeps the surplus under the key None.
+    """
+    header, table = read_csv_table(path)
+    missing = [c for c in required if c not in header]
+    extra = [c for c in header if c not in required and c not in optional]
+    if missing or extra:
+        what = ([f"missing columns {missing}"] if missing else []) + ([f"unknown columns {extra}"] if extra else [])
+        raise SpecError(str(path), [Problem("header", "; ".join(what) + f"; expected {required} and optionally {optional}", 1)])
+    rows = []
+    for line, cells in table:
+        row = dict(zip(header, cells))
+        if len(cells) > len(header):
+            row[None] = cells[len(header):]
+        rows.append((line, row))
+    return rows, header
 
 
 def finite_or_none(text: str) -> float | None:
     """A CSV cell as a finite float, or None if it is not one (empty, text, NaN, inf)."""
     try:
         value = float(text)
-    except ValueError:
+    except (ValueError, OverflowError):
         return None
     return value if math.isfinite(value) else None
 

@@ -347,14 +347,18 @@ class Design(Strict):
             self.check_joint_values(values, ("joints", "configurations", name))
         return self
 
-    def check_joint_values(self, values: JointValues, path: tuple) -> None:
-        """Raise FieldError unless ``values`` fit this design's tubes and joint space."""
+    def check_joint_values(self, values: JointValues, path: tuple, limits: bool = True) -> None:
+        """Raise FieldError unless ``values`` fit this design's tubes and joint space.
+
+        Without ``limits`` the joint limits are not checked (the reachable joint
+        space always is: a configuration outside it cannot exist).
+        """
         n = len(self.tubes)
         for key in ("rho_mm", "alpha_deg"):
             got = len(getattr(values, key))
             if got != n:
                 raise FieldError(path + (key,), f"has {got} values; expected {n}, one per tube (outermost first)")
-        for key in ("rho_mm", "alpha_deg"):
+        for key in ("rho_mm", "alpha_deg") if limits else ():
             bounds = getattr(self.joints.limits, key)
             if bounds is None:
                 continue

@@ -1,14 +1,27 @@
-"""Measured shapes (CONVENTIONS.md, "Measurement files"): long-format CSV, validated.
+"""Measured shapes and poses: the long-format measurement CSV, validated (docs/formats.md).
 
 One row per measured point, in the order the robot visited the
-configurations. Consecutive rows with the same ``config`` and joint values
-are one configuration; a row with an empty ``marker`` and empty positions is
-a waypoint the robot passed unmeasured. The robot starts at the first row,
-reached from the aligned state (every tube at alpha_1).
+configurations. Consecutive rows with the same ``session``, ``config`` and
+joint values are one visit of a configuration; several rows of one marker in
+a visit are repeated frames (all of them are fitted, and their spread is a
+noise estimate). A row with an empty ``marker`` and empty positions is a
+waypoint the robot passed unmeasured. The robot starts at the first row,
+reached from the aligned state (every tube at alpha_1), and follows the rows
+in order across sessions.
 
-Every problem is reported with its line. With ``skip_bad_rows`` a row whose
-own content is bad (a value, a marker, a duplicate) is left out and listed in
-``skipped``; problems with the header or the design never are.
+Optional columns: ``qw,qx,qy,qz`` (a unit quaternion, scalar first: the
+marker frame in the measurement frame), ``sigma_mm`` (the row's position
+uncertainty, 1 sigma per coordinate), ``session`` (a label; each session has
+its own measurement frame) and ``valid`` (the tracker's flag; invalid rows
+are left out and listed, their configuration stays on the path).
+
+Every problem is reported with its line, grouped: one line per
+configuration, column and cause, with the count of rows. With
+``skip_bad_rows`` a row whose own content is bad is left out and listed in
+``skipped``; problems with the header or the design never are. With
+``allow_outside_limits`` a configuration outside the design's joint limits is
+kept with a warning (one per configuration); outside the reachable joint
+space it is always an error.
 """
 
 from __future__ import annotations
@@ -20,35 +33,45 @@ from pathlib import Path
 
 import numpy as np
 
-from .csv_files import finite_or_none, read_csv_rows
+from .csv_files import finite_or_none, read_csv_table
 from .design import Design, JointValues
 from .errors import FieldError, Problem, SpecError
 from .paths import joint_columns
 
 POSITION_COLUMNS = ["x_mm", "y_mm", "z_mm"]
+QUATERNION_COLUMNS = ["qw", "qx", "qy", "qz"]
+OPTIONAL_COLUMNS = QUATERNION_COLUMNS + ["sigma_mm", "session", "valid"]
+QUATERNION_NORM_TOLERANCE = 1e-2  # trackers write unit quaternions to a few digits
 _JOINT_COLUMN = re.compile(r"^(rho|alpha)(\d+)_(mm|deg)$")
 _END = re.compile(r"^end(\d+)$")
 _ARC = re.compile(r"^s=(.*)$")
+_TRUE, _FALSE = ("true", "1"), ("false", "0")
 MAX_LISTED_PROBLEMS = 20
 
 
 @dataclass(frozen=True)
 class Marker:
-    """A measured point's identity: tube ``tube`` (0-based) distal end, or arc length ``s_mm``."""
+    """A measured point's identity: tube ``tube`` (0-based) distal end, arc length ``s_mm``, or the tool.
+
+    The ``tool`` marker sits at an unknown fixed offset from the tip, in the tip frame.
+    """
 
     name: str
     tube: int | None = None
     s_mm: float | None = None
+    tool: bool = False
 
 
 @dataclass(frozen=True)
 class MeasurementSet:
     """A validated measurement file.
 
-    ``rho_mm``, ``alpha_deg`` (K, n): the waypoints in visiting order, with
-    ``labels`` (K,) and ``measured`` (K,). Points: ``point_waypoint`` (M,)
-    indexes the waypoints, ``markers`` (M,), ``position_mm`` (M, 3) in the
-    measurement frame, ``point_line`` (M,) the CSV line of each.
+    Waypoints (K): ``labels``, ``rho_mm``, ``alpha_deg`` (K, n) in visiting
+    order, ``measured`` (K,). Points (M): ``point_waypoint`` indexes the
+    waypoints, ``markers``, ``position_mm`` (M, 3) in the measurement frame,
+    ``quaternion`` (M, 4) scalar first (NaN rows: no orientation measured),
+    ``sigma_mm`` (M,) (NaN: not given), ``point_session`` indexes
+    ``sessions``, ``point_line`` the CSV line of each point.
     """
 
     source: str
@@ -60,7 +83,21 @@ class MeasurementSet:
     markers: list[Marker]
     position_mm: np.ndarray
     point_line: np.ndarray
-    skipped: list[Problem] = field(default_factory=list)
+    quaternion: np.ndarray | None = None
+    sigma_mm: np.ndarray | None = None
+    point_session: np.ndarray | None = None
+    sessions: list[str] = field(default_factory=lambda: [""])
+    skipped: list[Problem] = field(default_factory=list)  # rows left out: bad (with skip_bad_rows) or flagged invalid
+    warnings: list[Problem] = field(default_factory=list)  # kept, but worth a look
+
+    def __post_init__(self):
+        M = len(self.markers)
+        if self.quaternion is None:
+            object.__setattr__(self, "quaternion", np.full((M, 4), np.nan))
+        if self.sigma_mm is None:
+            object.__setattr__(self, "sigma_mm", np.full(M, np.nan))
+        if self.point_session is None:
+            object.__setattr__(self, "point_session", np.zeros(M, dtype=int))
 
     @property
     def marker_names(self) -> list[str]:
@@ -70,19 +107,42 @@ class MeasurementSet:
     def configuration_count(self) -> int:
         return int(np.sum(self.measured))
 
+    @property
+    def has_orientation(self) -> np.ndarray:
+        """(M,) whether each point carries a measured orientation."""
+        return np.all(np.isfinite(self.quaternion), axis=1)
+
+    @property
+    def has_tool(self) -> bool:
+        return any(m.tool for m in self.markers)
+
+    def subset(self, keep: np.ndarray) -> "MeasurementSet":
+        """The same path with only the points ``keep`` (M,) bool."""
+        keep = np.asarray(keep, dtype=bool)
+        return MeasurementSet(
+            self.source, self.labels, self.rho_mm, self.alpha_deg,
+            np.isin(np.arange(len(self.labels)), self.point_waypoint[keep]),
+            self.point_waypoint[keep], [m for m, k in zip(self.markers, keep) if k], self.position_mm[keep],
+            self.point_line[keep], self.quaternion[keep], self.sigma_mm[keep], self.point_session[keep],
+            self.sessions, self.skipped, self.warnings)
+
 
 def _marker_order(name: str):
     if name == "tip":
         return (0, 0.0)
+    if name == "tool":
+        return (1, 0.0)
     if name.startswith("end"):
-        return (1, float(name[3:]))
-    return (2, float(name[2:]))
+        return (2, float(name[3:]))
+    return (3, float(name[2:]))
 
 
 def parse_marker(text: str, n: int) -> Marker:
-    """``tip``, ``end<i>`` (1..n) or ``s=<mm>``; ValueError with what was expected."""
+    """``tip``, ``tool``, ``end<i>`` (1..n) or ``s=<mm>``; ValueError with what was expected."""
     if text == "tip":
         return Marker("tip", tube=n - 1)
+    if text == "tool":
+        return Marker("tool", tube=n - 1, tool=True)
     end = _END.match(text)
     if end:
         i = int(end.group(1))
@@ -91,66 +151,91 @@ def parse_marker(text: str, n: int) -> Marker:
         return Marker(text, tube=i - 1)
     arc = _ARC.match(text)
     if arc:
-        try:
-            s = float(arc.group(1))
-        except ValueError:
-            raise ValueError(f"marker {text!r}: {arc.group(1)!r} is not an arc length in mm") from None
-        if not math.isfinite(s) or s < 0:
-            raise ValueError(f"marker {text!r}: the arc length must be a finite number >= 0 mm")
+        s = finite_or_none(arc.group(1))
+        if s is None:
+            raise ValueError(f"marker {text!r}: {arc.group(1)!r} is not a finite arc length in mm")
+        if s < 0:
+            raise ValueError(f"marker {text!r}: the arc length must be >= 0 mm")
         return Marker(f"s={s:g}", s_mm=s)
-    raise ValueError(f"unknown marker {text!r}; expected tip, end1..end{n} or s=<arc length in mm>")
+    raise ValueError(f"unknown marker {text!r}; expected tip, tool, end1..end{n} or s=<arc length in mm>")
 
 
-def _check_header(path: Path, n: int) -> list[str]:
-    """The expected columns; a tube-count mismatch gets its own message."""
-    with path.open(newline="", encoding="utf-8") as handle:
-        first = handle.readline()
-    header = [c.strip() for c in first.strip().split(",")]
+def _check_header(path: Path, header: list[str], n: int) -> list[str]:
+    """The columns of the file; a tube-count mismatch, a missing or an unknown column is refused."""
     tubes_in_file = {int(m.group(2)) for c in header if (m := _JOINT_COLUMN.match(c))}
     if tubes_in_file and max(tubes_in_file) != n:
         raise SpecError(str(path), [Problem("header", (
             f"the file has joint columns for {max(tubes_in_file)} tube(s) but the design has {n}; "
             f"expected {', '.join(joint_columns(n))}"
         ), 1)])
-    return ["config"] + joint_columns(n) + ["marker"] + POSITION_COLUMNS
+    required = ["config"] + joint_columns(n) + ["marker"] + POSITION_COLUMNS
+    missing = [c for c in required if c not in header]
+    extra = [c for c in header if c not in required and c not in OPTIONAL_COLUMNS]
+    if missing or extra:
+        what = ([f"missing columns {missing}"] if missing else []) + ([f"unknown columns {extra}"] if extra else [])
+        raise SpecError(str(path), [Problem("header", "; ".join(what) + (
+            f"; expected {required} and optionally {OPTIONAL_COLUMNS}"), 1)])
+    quaternion = [c for c in QUATERNION_COLUMNS if c in header]
+    if quaternion and len(quaternion) != 4:
+        raise SpecError(str(path), [Problem("header", (
+            f"has {quaternion} but not {[c for c in QUATERNION_COLUMNS if c not in header]}; an orientation "
+            f"needs all four quaternion columns qw, qx, qy, qz (scalar first)"), 1)])
+    return required
 
 
-def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = False) -> MeasurementSet:
-    """Read and validate a measurement CSV against ``design``; SpecError lists every problem."""
+def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = False,
+                      allow_outside_limits: bool = False) -> MeasurementSet:
+    """Read and validate a measurement CSV against ``design``; SpecError lists every problem (grouped)."""
     path = Path(path)
     n = len(design.tubes)
     if not path.is_file():
-        raise SpecError(str(path), [Problem("", "no such file")])
-    expected = _check_header(path, n)
-    rows, _ = read_csv_rows(path, expected, [])
-    tubes = design.to_core()
-    robot_end_mm = lambda rho: float(np.max(np.asarray(rho) + tubes.preshaped_lengths))  # noqa: E731
+        raise SpecError(str(path), [Problem("", "no such file" if not path.exists() else "is not a file")])
+    header, table = read_csv_table(path)
+    _check_header(path, header, n)
+    tubes = design.to_core(calibrated=False)
+    has = set(header)
 
-    fatal: list[Problem] = []
-    skipped: list[Problem] = []
-    labels, rho_rows, alpha_rows, measured = [], [], [], []
-    points: list[tuple[int, Marker, list[float], int]] = []
-    seen: dict[tuple[str, str], int] = {}
-    finished_configs: set[str] = set()
-    current: tuple | None = None  # (config, joints) of the open waypoint
+    fatal: list[tuple[str, Problem]] = []  # (configuration, problem), grouped at the end
+    skipped: list[tuple[str, Problem]] = []
+    warnings: list[tuple[str, Problem]] = []
+    labels, rho_rows, alpha_rows = [], [], []
+    points: list[dict] = []
+    session_names: list[str] = []
+    visit_of: dict[tuple[str, str], tuple] = {}  # (session, config) -> joint values of its visits
+    first_row: dict[tuple, tuple[int, tuple]] = {}  # (waypoint, marker) -> (line, values) of its first row
+    outside_reported: set[tuple] = set()
+    current: tuple | None = None  # (session, config, joints) of the open waypoint
 
-    for line, row in rows:
-        if None in row:  # csv puts surplus cells under the key None
-            _reject(fatal, skipped, skip_bad_rows, Problem("row", f"has {len(expected) + len(row[None])} cells; the header has {len(expected)}", line))
+    def reject(config, problem):
+        (skipped if skip_bad_rows else fatal).append((config, problem))
+
+    for line, cells in table:
+        if len(cells) > len(header):
+            reject(f"line {line}", Problem("row", f"has {len(cells)} cells; the header has {len(header)}", line))
             continue
-        cells = {c: (row.get(c) or "").strip() for c in expected}
+        row = {c: (v or "").strip() for c, v in zip(header, cells)}
+        config = row.get("config", "")
+        group = config or f"line {line}"
         problems = []
         joints = {}
         for c in joint_columns(n):
-            value = finite_or_none(cells[c])
+            value = finite_or_none(row.get(c, ""))
             if value is None:
-                problems.append(Problem(c, f"{cells[c]!r} is not a finite number", line))
+                problems.append(Problem(c, f"{row.get(c, '')!r} is not a finite number", line))
             joints[c] = value
-        marker_text = cells["marker"]
-        position_texts = [cells[c] for c in POSITION_COLUMNS]
+        marker_text = row.get("marker", "")
+        position_texts = [row.get(c, "") for c in POSITION_COLUMNS]
+        quaternion_texts = [row.get(c, "") for c in QUATERNION_COLUMNS] if "qw" in has else ["", "", "", ""]
         waypoint_only = marker_text == "" and all(t == "" for t in position_texts)
-        marker = position = None
-        if not waypoint_only:
+        marker = position = quaternion = None
+        sigma = float("nan")
+        session = row.get("session", "")
+        valid = True
+        if waypoint_only:
+            if any(quaternion_texts) or row.get("sigma_mm", ""):
+                problems.append(Problem("marker", "is empty (a waypoint) but the row has an orientation or sigma_mm; "
+                                        "name the marker or clear them", line))
+        else:
             if marker_text == "":
                 problems.append(Problem("marker", "is empty but the row has positions; name the marker, or leave the positions empty for a waypoint", line))
             else:
@@ -164,76 +249,147 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
                 if value is None:
                     problems.append(Problem(c, f"{text!r} is not a finite number" if text else "is empty; a measured point needs x_mm, y_mm and z_mm", line))
                 position.append(value)
+            quaternion, problem = _parse_quaternion(quaternion_texts, line)
+            if problem is not None:
+                problems.append(problem)
+            if "sigma_mm" in has and row["sigma_mm"] != "":
+                sigma = finite_or_none(row["sigma_mm"])
+                if sigma is None or sigma <= 0:
+                    problems.append(Problem("sigma_mm", f"{row['sigma_mm']!r}: expected a position uncertainty > 0 mm (or leave it empty)", line))
+                    sigma = float("nan")
+            if "session" in has and session == "":
+                problems.append(Problem("session", "is empty; the file has a session column, so give every measured row its session", line))
+            if "valid" in has:
+                flag = row["valid"].lower()
+                if flag not in _TRUE + _FALSE:
+                    problems.append(Problem("valid", f"{row['valid']!r}: expected true or false (1 or 0)", line))
+                valid = flag in _TRUE
         if problems:
             for p in problems:
-                _reject(fatal, skipped, skip_bad_rows, p)
+                reject(group, p)
             continue
         rho = [joints[f"rho{i}_mm"] for i in range(1, n + 1)]
         alpha = [joints[f"alpha{i}_deg"] for i in range(1, n + 1)]
+        values = JointValues(rho_mm=rho, alpha_deg=alpha)
         try:
-            design.check_joint_values(JointValues(rho_mm=rho, alpha_deg=alpha), ())
+            design.check_joint_values(values, (), limits=not allow_outside_limits)
         except FieldError as exc:
-            _reject(fatal, skipped, skip_bad_rows, Problem(_column_of(exc.path), exc.message, line))
+            reject(group, Problem(_column_of(exc.path), exc.message, line))
             continue
-        config = cells["config"]
-        if marker is not None and marker.s_mm is not None and marker.s_mm > robot_end_mm(rho) + 1e-9:
-            _reject(fatal, skipped, skip_bad_rows, Problem("marker", (
-                f"{marker_text!r} lies beyond the robot, whose distal end is at s = {robot_end_mm(rho):g} mm "
+        if allow_outside_limits:
+            try:
+                design.check_joint_values(values, ())
+            except FieldError as exc:
+                key = (session, config, tuple(rho + alpha))
+                if key not in outside_reported:
+                    outside_reported.add(key)
+                    warnings.append((group, Problem(_column_of(exc.path), exc.message + "; kept (--allow-outside-limits)", line)))
+        end_mm = float(np.max(np.asarray(rho) + tubes.preshaped_lengths))
+        if marker is not None and marker.s_mm is not None and marker.s_mm > end_mm + 1e-9:
+            reject(group, Problem("marker", (
+                f"{marker_text!r} lies beyond the robot, whose distal end is at s = {end_mm:g} mm "
                 f"in this configuration"), line))
             continue
-        key = (config, tuple(rho + alpha))
+        key = (session, config, tuple(rho + alpha))
         if waypoint_only:
-            if current is not None:
-                finished_configs.add(current[0])
             current = None
             labels.append(config or f"waypoint (line {line})")
             rho_rows.append(rho)
             alpha_rows.append(alpha)
-            measured.append(False)
             continue
-        if current is None or current != key:
+        if current != key:
             if config == "":
-                _reject(fatal, skipped, skip_bad_rows, Problem("config", "is empty; a measured row needs a configuration label", line))
+                reject(group, Problem("config", "is empty; a measured row needs a configuration label", line))
                 continue
-            if config in finished_configs or (current is not None and current[0] == config):
-                _reject(fatal, skipped, skip_bad_rows, Problem("config", (
-                    f"{config!r} was used earlier with other joint values or before other rows; "
-                    f"give each visit of a configuration its own label"), line))
+            earlier = visit_of.get((session, config))
+            if earlier is not None and earlier != key[2]:
+                where = f" in session {session!r}" if session else ""
+                reject(group, Problem("config", (
+                    f"{config!r} was used earlier{where} with other joint values; give each configuration its own label "
+                    f"(a label may be visited again only with the same joint values)"), line))
                 continue
-            if current is not None:
-                finished_configs.add(current[0])
+            visit_of[(session, config)] = key[2]
             current = key
             labels.append(config)
             rho_rows.append(rho)
             alpha_rows.append(alpha)
-            measured.append(True)
-        duplicate_of = seen.get((config, marker.name))
-        if duplicate_of is not None:
-            _reject(fatal, skipped, skip_bad_rows, Problem("marker", (
-                f"duplicate row: configuration {config!r} already has marker {marker.name!r} (line {duplicate_of})"), line))
+        if not valid:
+            skipped.append((group, Problem("valid", f"the tracker flagged this {marker.name} row invalid; left out", line)))
             continue
-        seen[(config, marker.name)] = line
-        points.append((len(labels) - 1, marker, position, line))
+        if session not in session_names:
+            session_names.append(session)
+        waypoint = len(labels) - 1
+        numbers = tuple(position) + tuple(np.nan_to_num(quaternion, nan=np.inf))
+        first = first_row.get((waypoint, marker.name))
+        if first is None:
+            first_row[(waypoint, marker.name)] = (line, numbers)
+        elif first[1] == numbers:
+            warnings.append((group, Problem("marker", (
+                f"repeats line {first[0]} exactly (every value identical): a copy of a row rather than a new "
+                f"frame? kept as a repeated measurement"), line)))
+        points.append(dict(waypoint=waypoint, marker=marker, position=position, quaternion=quaternion,
+                           sigma=sigma, session=session_names.index(session), line=line))
 
     if fatal:
-        shown = fatal[:MAX_LISTED_PROBLEMS]
-        if len(fatal) > len(shown):
-            shown.append(Problem("", f"... and {len(fatal) - len(shown)} more problems; rerun with --skip-bad-rows to leave such rows out (each is listed)"))
+        shown = _grouped(fatal)
+        if len(shown) > MAX_LISTED_PROBLEMS:
+            rest = len(shown) - MAX_LISTED_PROBLEMS
+            shown = shown[:MAX_LISTED_PROBLEMS] + [Problem("", (
+                f"... and {rest} more problems; rerun with --skip-bad-rows to leave such rows out (each is listed)"))]
         raise SpecError(str(path), shown)
     if not points:
-        raise SpecError(str(path), [Problem("", "no measured points in the file" + (" after skipping bad rows" if skipped else ""))])
+        raise SpecError(str(path), [Problem("", "no measured points in the file" + (" after leaving rows out" if skipped else ""))])
+    measured = np.zeros(len(labels), dtype=bool)
+    measured[[p["waypoint"] for p in points]] = True
     return MeasurementSet(
         source=str(path),
         labels=labels,
         rho_mm=np.array(rho_rows, dtype=float),
         alpha_deg=np.array(alpha_rows, dtype=float),
-        measured=np.array(measured, dtype=bool),
-        point_waypoint=np.array([p[0] for p in points], dtype=int),
-        markers=[p[1] for p in points],
-        position_mm=np.array([p[2] for p in points], dtype=float),
-        point_line=np.array([p[3] for p in points], dtype=int),
-        skipped=skipped,
+        measured=measured,
+        point_waypoint=np.array([p["waypoint"] for p in points], dtype=int),
+        markers=[p["marker"] for p in points],
+        position_mm=np.array([p["position"] for p in points], dtype=float),
+        point_line=np.array([p["line"] for p in points], dtype=int),
+        quaternion=np.array([p["quaternion"] for p in points], dtype=float),
+        sigma_mm=np.array([p["sigma"] for p in points], dtype=float),
+        point_session=np.array([p["session"] for p in points], dtype=int),
+        sessions=session_names or [""],
+        skipped=_grouped(skipped),
+        warnings=_grouped(warnings),
     )
+
+
+def _parse_quaternion(texts: list[str], line: int) -> tuple[np.ndarray, Problem | None]:
+    """(qw, qx, qy, qz) normalised, NaN if the row has none; a Problem for a partial or non-unit one."""
+    nothing = np.full(4, np.nan)
+    if all(t == "" for t in texts):
+        return nothing, None
+    values = [finite_or_none(t) for t in texts]
+    if any(v is None for v in values):
+        bad = [f"{c}={t!r}" for c, t, v in zip(QUATERNION_COLUMNS, texts, values) if v is None]
+        return nothing, Problem("qw,qx,qy,qz", (
+            f"{', '.join(bad)}: an orientation needs four finite numbers (or leave all four empty)"), line)
+    q = np.array(values)
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        return nothing, Problem("qw,qx,qy,qz", (
+            f"has norm {norm:.4g}; expected a unit quaternion (within {QUATERNION_NORM_TOLERANCE:g}), scalar first"), line)
+    return q / norm, None
+
+
+def _grouped(items: list[tuple[str, Problem]]) -> list[Problem]:
+    """One problem per configuration, column and cause, with its rows counted (first line shown)."""
+    groups: dict[tuple[str, str, str], list[int]] = {}
+    for config, p in items:
+        groups.setdefault((config, p.field, p.message), []).append(p.line)
+    out = []
+    for (config, column, message), lines in groups.items():
+        if len(lines) > 1:
+            listed = ", ".join(str(x) for x in lines[:6]) + (", ..." if len(lines) > 6 else "")
+            message = f"{message} ({len(lines)} rows of configuration {config!r}: lines {listed})"
+        out.append(Problem(column, message, lines[0]))
+    return out
 
 
 def _column_of(field_path: tuple) -> str:
@@ -241,8 +397,3 @@ def _column_of(field_path: tuple) -> str:
     if len(field_path) >= 2 and field_path[0] in ("rho_mm", "alpha_deg"):
         return f"rho{field_path[1] + 1}_mm" if field_path[0] == "rho_mm" else f"alpha{field_path[1] + 1}_deg"
     return "joint values"
-
-
-def _reject(fatal: list, skipped: list, skip: bool, problem: Problem) -> None:
-    (skipped if skip else fatal).append(problem)
-

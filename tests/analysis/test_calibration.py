@@ -174,6 +174,6 @@ def test_a_loose_combination_of_parameters_is_named():
     J = np.stack([column, column * 1.001 + 1e-4 * rng.normal(size=(20, 3))], axis=-1)
     fit = SimpleNamespace(
         parameters=[FittedParameter("torsion1_scale", 1, 1, 0.01, 0.98, 1.02), FittedParameter("torsion2_scale", 1, 1, 0.01, 0.98, 1.02)],
-        correlations=np.array([[1.0, 0.5], [0.5, 1.0]]), point_jacobian=J, fit_mask=np.ones(20, dtype=bool))
+        correlations=np.array([[1.0, 0.5], [0.5, 1.0]]), block_jacobian=J, block_fit_mask=np.ones(20, dtype=bool))
     words = " ".join(identifiability(fit))
     assert "barely constrain the combination" in words and "torsion1_scale" in words and "torsion2_scale" in words

@@ -90,7 +90,10 @@ def test_human_output_names_the_loss_and_the_failure(paper_protocol_csv):
     (("--fit", "b2,B"), "--fit: ['B', 'b2'] all set the stiffness ratio"),
     (("--loss", "l1"), "--loss: 'l1': expected one of distance, least_squares, robust"),
     (("--model", "elastic"), "--model: 'elastic' is not a mechanics model"),
-    (("--noise-mm", "-1"), "--noise-mm: -1: expected a noise level > 0 mm"),
+    (("--noise-mm", "-1"), "--noise-mm: -1: expected a finite noise level > 0 mm"),
+    (("--noise-mm", "inf"), "--noise-mm: inf: expected a finite noise level > 0 mm"),
+    (("--noise-deg", "0"), "--noise-deg: 0: expected a finite noise level > 0 deg"),
+    (("--frame", "camera"), "--frame: 'camera': expected one of fit, registered, as-measured"),
     (("--fit", "curved_torsion_scale"), "--fit: curved_torsion_scale is a parameter of the distributed model"),
 ])
 def test_bad_options_exit_2_with_the_option_named(paper_protocol_csv, args, expected):

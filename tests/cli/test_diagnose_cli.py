@@ -73,7 +73,8 @@ def test_data_the_model_explains_gets_nothing(tmp_path):
 @pytest.mark.parametrize("args, expected", [
     (("--effects", "magnetism"), "--effects: unknown effect(s) ['magnetism']"),
     (("--folds", "1"), "--folds: 1: expected 2 to 50"),
-    (("--noise-mm", "0"), "--noise-mm: 0: expected a noise level > 0 mm"),
+    (("--noise-mm", "0"), "--noise-mm: 0: expected a finite noise level > 0 mm"),
+    (("--suggest", "-1"), "--suggest: -1: expected 0 to 100"),
 ])
 def test_bad_options_exit_2(offset_csv, args, expected):
     result = run("diagnose", WEBSTER, offset_csv, *args)

@@ -40,11 +40,11 @@ def test_a_good_file_gives_configurations_waypoints_and_markers(webster_design, 
     (["0,30,0,40,0,tip,nan,2,3"], HEADER, ":2: x_mm: 'nan' is not a finite number"),
     (["0,30,0,40,0,tip,1,inf,3"], HEADER, ":2: y_mm: 'inf' is not a finite number"),
     (["0,30,0,40,0,tip,1,2,"], HEADER, ":2: z_mm: is empty"),
-    (["0,30,0,40,0,elbow,1,2,3"], HEADER, ":2: marker: unknown marker 'elbow'; expected tip, end1..end2 or s=<arc length in mm>"),
+    (["0,30,0,40,0,elbow,1,2,3"], HEADER, ":2: marker: unknown marker 'elbow'; expected tip, tool, end1..end2 or s=<arc length in mm>"),
     (["0,30,0,40,0,end3,1,2,3"], HEADER, ":2: marker: marker 'end3' names tube 3, but the design has tubes 1..2"),
     (["0,30,0,40,0,s=400,1,2,3"], HEADER, ":2: marker: 's=400' lies beyond the robot, whose distal end is at s = 125 mm"),
-    (["0,30,0,40,0,tip,1,2,3", "0,30,0,40,0,tip,1,2,3"], HEADER, ":3: marker: duplicate row: configuration '0' already has marker 'tip' (line 2)"),
-    (["0,30,0,40,0,tip,1,2,3", "1,30,0,40,20,tip,1,2,3", "0,30,0,40,0,end1,1,2,3"], HEADER, ":4: config: '0' was used earlier"),
+    (["0,30,0,40,0,tip,1,2,3", "1,30,0,40,20,tip,1,2,3", "0,30,0,40,10,end1,1,2,3"], HEADER,
+     ":4: config: '0' was used earlier with other joint values"),
     (["0,30,0,40,0,,1,2,3"], HEADER, ":2: marker: is empty but the row has positions"),
     (["0,30,0,200,0,tip,1,2,3"], HEADER, ":2: rho2_mm: tube 2 (wire): 200 is outside the joint limits [40, 100]"),
     (["0,30,0,40,0,tip,1,2,3,4"], HEADER, ":2: row: has 10 cells; the header has 9"),
@@ -59,11 +59,17 @@ def test_bad_files_are_refused_with_file_line_and_field(webster_design, tmp_path
 
 
 def test_skipping_bad_rows_lists_each_one(webster_design, tmp_path):
-    lines = GOOD + ["1,30,0,78,20,end1,x,5,6", "1,30,0,78,20,elbow,4,5,6", "1,30,0,78,20,tip,4,5,6"]
+    lines = GOOD + ["1,30,0,78,20,end1,x,5,6", "1,30,0,78,20,elbow,4,5,6", "1,30,0,78,21,tip,4,5,6"]
     data = read_measurements(webster_design, write(tmp_path, lines), skip_bad_rows=True)
     assert len(data.markers) == 4
-    assert [(p.line, p.field) for p in data.skipped] == [(7, "x_mm"), (8, "marker"), (9, "marker")]
-    assert "duplicate row" in data.skipped[2].message
+    assert [(p.line, p.field) for p in data.skipped] == [(7, "x_mm"), (8, "marker"), (9, "config")]
+
+
+def test_an_exact_copy_of_a_row_is_kept_as_a_repeat_with_a_warning(webster_design, tmp_path):
+    data = read_measurements(webster_design, write(tmp_path, ["0,30,0,40,0,tip,1,2,3", "0,30,0,40,0,tip,1,2,3"]))
+    assert len(data.markers) == 2
+    assert [(w.line, w.field) for w in data.warnings] == [(3, "marker")]
+    assert "repeats line 2 exactly" in data.warnings[0].message
 
 
 def test_a_missing_file_is_named(webster_design, tmp_path):
