@@ -14,6 +14,7 @@ from . import diagnose as diagnose_command
 from . import fk as fk_command
 from . import plan as plan_command
 from . import review as review_command
+from . import simulate as simulate_command
 from . import tolerance as tolerance_command
 
 app = typer.Typer(
@@ -50,6 +51,7 @@ app.command("calibrate")(calibrate_command.calibrate)
 app.command("diagnose")(diagnose_command.diagnose)
 app.command("review")(review_command.review)
 app.command("plan")(plan_command.plan)
+app.command("simulate")(simulate_command.simulate)
 
 
 def main() -> None:

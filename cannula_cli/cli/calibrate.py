@@ -177,7 +177,7 @@ def _print(out, design, data, results, payload, comparison_header, comparison_ro
     for result, model in zip(results, payload["models"]):
         t = Table(title=f"{result.mechanics} model: fitted parameters")
         for col in ("parameter", "start", "fitted", "95 % interval", "range from tolerances", "inside?"):
-            t.add_column(escape(col), justify="left" if col == "parameter" else "right")
+            t.add_column(escape(col), justify="left" if col == "parameter" else "right", overflow="fold")
         for p in result.parameters:
             expected = "-" if p.expected_low is None else f"{p.expected_low:.3g} to {p.expected_high:.3g}"
             t.add_row(escape(parameter_label(p.name)), f"{p.start:.4g}", f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}",
@@ -191,7 +191,9 @@ def _print(out, design, data, results, payload, comparison_header, comparison_ro
                 tt.add_row(p.name, f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}")
             out.print(tt)
         header, rows = error_rows(result)
-        e = Table(title=f"{result.mechanics} model: error per marker")
+        from ..reports.calibration import FRAME_MODE_WORDS
+
+        e = Table(title=f"{result.mechanics} model: error per marker ({FRAME_MODE_WORDS[result.frame_mode]})")
         for col in header:
             e.add_column(escape(col), justify="left" if col == "marker" else "right")
         for row in rows:

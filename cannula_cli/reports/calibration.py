@@ -259,8 +259,7 @@ def frame_words(result: CalibrationResult) -> str:
 
 def error_rows(result: CalibrationResult) -> tuple[list[str], list[list[str]]]:
     """The before/after error table per marker, with orientation columns where orientations were measured."""
-    mode = FRAME_MODE_WORDS[result.frame_mode].split(" (")[0]
-    header = ["marker", "before: mean [mm]", "before: max [mm]", f"after ({mode}): mean [mm]", "after: max [mm]"]
+    header = ["marker", "before: mean [mm]", "before: max [mm]", "after: mean [mm]", "after: max [mm]"]
     oriented = bool(result.after.per_marker_deg)
     if oriented:
         header += ["before: mean [deg]", "after: mean [deg]", "after: max [deg]"]

@@ -15,7 +15,7 @@ import numpy as np
 
 from .design import Design, JointValues
 from .errors import Problem, SpecError
-from .csv_files import finite_number, read_csv_rows
+from .csv_files import finite_number, read_csv_rows, read_csv_table
 from .loading import joint_values_from_lists
 
 
@@ -73,14 +73,37 @@ def joint_columns(n: int) -> list[str]:
     return cols
 
 
-def read_configurations_csv(design: Design, path: str | Path) -> list[tuple[str, JointValues]]:
-    """Configurations, one a row (``config`` optional, then rho<i>_mm, alpha<i>_deg)."""
+@dataclass(frozen=True)
+class PathRow:
+    """One row of a path: its label and joint values, and the markers measured there.
+
+    ``markers`` is None for a waypoint passed unmeasured (a measurement or plan
+    file's row with an empty marker), an empty list where the file does not
+    say (a configuration file), else the marker names in file order.
+    """
+
+    label: str
+    values: JointValues
+    markers: list[str] | None
+
+
+def read_path_csv(design: Design, path: str | Path) -> list[PathRow]:
+    """A configuration file (``config`` optional, then rho<i>_mm, alpha<i>_deg, one row each), or a
+    measurement or plan file, whose consecutive rows of one configuration are one visit with their
+    markers (its positions and other columns are not read)."""
+    from .measurements import OPTIONAL_COLUMNS, POSITION_COLUMNS
+
     path = Path(path)
     n = len(design.tubes)
     expected = joint_columns(n)
-    rows, _ = read_csv_rows(path, expected, ["config"])
-    out = []
+    header, _ = read_csv_table(path)
+    measurement_like = "marker" in header
+    optional = ["config"] + (["marker"] + POSITION_COLUMNS + OPTIONAL_COLUMNS if measurement_like else [])
+    rows, _ = read_csv_rows(path, expected, optional)
+    out: list[PathRow] = []
     for line, row in rows:
+        if None in row:
+            raise SpecError(str(path), [Problem("row", f"has {len(expected) + len(row[None])} or more cells; the header has fewer", line)])
         values = {}
         for col in expected:
             text = (row.get(col) or "").strip()
@@ -92,7 +115,21 @@ def read_configurations_csv(design: Design, path: str | Path) -> list[tuple[str,
             jv = joint_values_from_lists(design, rho, alpha, str(path), "row")
         except SpecError as exc:
             raise SpecError(str(path), [Problem(p.field, p.message, line) for p in exc.problems]) from None
-        out.append((label, jv))
+        marker = (row.get("marker") or "").strip()
+        if not measurement_like:
+            out.append(PathRow(label, jv, []))
+        elif marker == "":
+            out.append(PathRow(label if row.get("config", "").strip() else f"waypoint (line {line})", jv, None))
+        elif out and out[-1].markers is not None and out[-1].label == label and out[-1].values == jv:
+            if marker not in out[-1].markers:
+                out[-1].markers.append(marker)
+        else:
+            out.append(PathRow(label, jv, [marker]))
     if not out:
         raise SpecError(str(path), [Problem("", "no configurations in the file")])
     return out
+
+
+def read_configurations_csv(design: Design, path: str | Path) -> list[tuple[str, JointValues]]:
+    """Configurations in file order (``read_path_csv``), each visit once, waypoints included."""
+    return [(row.label, row.values) for row in read_path_csv(design, path)]

@@ -1,0 +1,132 @@
+"""``cannula simulate``: a measurement file from any model and effect, to rehearse a protocol."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .common import DesignArg, error, resolve_model, user_errors
+
+PathArg = Annotated[Path, typer.Argument(help=(
+    "Path to follow, in row order: a configuration file (config, rho1_mm, alpha1_deg, ...), or a plan or "
+    "measurement file, whose markers are used unless --markers is given (docs/formats.md).", ), show_default=False)]
+
+
+def simulate(
+    design: DesignArg,
+    path: PathArg,
+    out: Annotated[Path, typer.Option("-o", "--out", help="Measurement file to write (CSV).", show_default=False)],
+    markers: Annotated[Optional[str], typer.Option("--markers", help="Markers measured at every configuration, comma-separated: tip, tool, end<i>, s=<mm>. Default: the path file's, else tip.")] = None,
+    noise_mm: Annotated[float, typer.Option("--noise-mm", help="Position noise per coordinate [mm] (Gaussian, 1 sigma).")] = 0.0,
+    noise_deg: Annotated[Optional[float], typer.Option("--noise-deg", help="Orientation noise per axis [deg]; given, the file carries the markers' quaternions (qw,qx,qy,qz).")] = None,
+    model: Annotated[Optional[str], typer.Option("--model", help="Mechanics model of the simulated robot: rigid, transmission or distributed. Default: the simplest that has the design's model and --effects.")] = None,
+    effects: Annotated[Optional[str], typer.Option("--effects", help="Effects the simulated robot has, comma-separated (their parameters set by --set); see cannula diagnose --help.")] = None,
+    set_values: Annotated[Optional[list[str]], typer.Option("--set", help="A hidden parameter value, name=value (e.g. alpha2_offset_deg=6, curvature1_scale=1.09); repeatable.")] = None,
+    frame: Annotated[str, typer.Option("--frame", help="The tracker's frame: random (a secret rigid transform per session, from --seed) or identity (the base frame).")] = "random",
+    sessions: Annotated[int, typer.Option("--sessions", help="Times the whole path is measured, each session with its own frame.")] = 1,
+    repeats: Annotated[int, typer.Option("--repeats", help="Frames recorded per marker and configuration.")] = 1,
+    tool_offset: Annotated[Optional[str], typer.Option("--tool-offset", help="The tool marker's offset from the tip in the tip frame [mm], x,y,z.")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the noise and the random frames.")] = 0,
+    truth: Annotated[Optional[Path], typer.Option("--truth", help="Also write what made the data (parameters, frames, tool) as JSON.")] = None,
+) -> None:
+    """Write a measurement file that a robot with the given model, effects and parameter values would give."""
+    with user_errors():
+        _run(design, path, out, markers, noise_mm, noise_deg, model, effects, set_values or [], frame, sessions, repeats,
+             tool_offset, seed, truth)
+
+
+def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effects, set_values, frame, sessions, repeats,
+         tool_offset, seed, truth):
+    import json
+    import math
+
+    import numpy as np
+
+    from ..analysis.observation import IDENTITY_FRAME, NO_TOOL, Tool
+    from ..analysis.simulation import measurement_table, random_frame, simulate as run_simulation
+    from ..core.parameters import EFFECTS, available_parameters, mechanics_for, parameter_conflicts
+    from ..specs.errors import Problem, SpecError
+    from ..specs.loading import load_design
+    from ..specs.measurements import parse_marker
+    from ..specs.output import check_output_path, write_text_atomic
+    from ..specs.paths import parse_number_list, read_path_csv
+
+    source = str(design_path)
+    design = load_design(design_path)
+    n = len(design.tubes)
+    check_output_path(out, "--out", [design_path, path_file], (".csv",), source)
+    if truth is not None:
+        check_output_path(truth, "--truth", [design_path, path_file, out], (".json",), source)
+    for option, value in (("--noise-mm", noise_mm), ("--noise-deg", noise_deg)):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise SpecError(source, [Problem(option, f"{value:g}: expected a finite noise level >= 0")])
+    if frame not in ("random", "identity"):
+        raise SpecError(source, [Problem("--frame", f"{frame!r}: expected random or identity")])
+    if not 1 <= sessions <= 20:
+        raise SpecError(source, [Problem("--sessions", f"{sessions}: expected 1 to 20")])
+    if not 1 <= repeats <= 1000:
+        raise SpecError(source, [Problem("--repeats", f"{repeats}: expected 1 to 1000")])
+    effect_list = [e.strip() for e in (effects or "").split(",") if e.strip()]
+    unknown = [e for e in effect_list if e not in EFFECTS]
+    if unknown:
+        raise SpecError(source, [Problem("--effects", f"unknown effect(s) {unknown}; expected some of {', '.join(EFFECTS)}")])
+    values = dict(design.calibration.parameters) if design.calibration is not None else {}
+    valid = available_parameters(n)
+    for item in set_values:
+        name, _, text = item.partition("=")
+        name = name.strip()
+        if name not in valid:
+            raise SpecError(source, [Problem("--set", f"{item!r}: unknown parameter {name!r}; expected name=value with a name among {', '.join(valid)}")])
+        value = parse_number_list(text, "--set", 1, source)[0]
+        values[name] = value
+    conflict = parameter_conflicts(list(values))
+    if conflict:
+        raise SpecError(source, [Problem("--set", conflict)])
+    floor = mechanics_for(effect_list, design.model.effective_mechanics)
+    mechanics = resolve_model(model, design, source) if model is not None else floor
+    tool = NO_TOOL if tool_offset is None else Tool(np.array(parse_number_list(tool_offset, "--tool-offset", 3, source)), np.zeros(3))
+    marker_names = None
+    if markers is not None:
+        marker_names = [m.strip() for m in markers.split(",") if m.strip()]
+        for m in marker_names:
+            try:
+                parse_marker(m, n)
+            except ValueError as exc:
+                raise SpecError(source, [Problem("--markers", str(exc))]) from None
+        if len(set(marker_names)) != len(marker_names):
+            raise SpecError(source, [Problem("--markers", f"{markers!r} names a marker twice")])
+    rows = read_path_csv(design, path_file)
+    path = []
+    for row in rows:
+        names = None if row.markers is None else (marker_names or row.markers or ["tip"])
+        for m in names or []:
+            try:
+                parse_marker(m, n)
+            except ValueError as exc:
+                raise SpecError(str(path_file), [Problem("marker", f"{row.label}: {exc}")]) from None
+        path.append((row.label, np.array(row.values.rho_mm), np.array(row.values.alpha_deg), names))
+    rng = np.random.default_rng(seed)
+    frames = [random_frame(rng) if frame == "random" else IDENTITY_FRAME for _ in range(sessions)]
+    try:
+        simulated = run_simulation(design, path, mechanics, values, design.model.loads(), noise_mm, noise_deg, frames, tool,
+                                   repeats, seed + 1)
+    except ValueError as exc:
+        raise SpecError(source, [Problem("--set", str(exc))]) from None
+    header, cells = measurement_table(simulated, n)
+    import csv
+    import io
+
+    text = io.StringIO()
+    csv.writer(text, lineterminator="\n").writerows([header] + cells)
+    write_text_atomic(out, text.getvalue())
+    if truth is not None:
+        write_text_atomic(truth, json.dumps({
+            "mechanics": mechanics, "parameters": values, "effects": effect_list, "noise_mm": noise_mm, "noise_deg": noise_deg,
+            "frames": [{"rotation_vector_rad": f.rotation_vector.tolist(), "translation_mm": f.translation_mm.tolist()} for f in frames],
+            "tool_offset_mm": tool.offset_mm.tolist(), "seed": seed}, indent=2, allow_nan=False) + "\n")
+    measured = sum(1 for r in simulated if r.marker is not None)
+    error(f"wrote {out}: {measured} measured rows, {len(simulated) - measured} waypoints, {sessions} session(s), "
+          f"{mechanics} model" + (f", hidden {', '.join(f'{k}={v:g}' for k, v in values.items())}" if values else ""))

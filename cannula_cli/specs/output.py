@@ -1,0 +1,42 @@
+"""Writing user files safely: checked before the work starts, never over an input, atomically."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from .errors import Problem, SpecError
+
+
+def check_output_path(path: Path, option: str, inputs: list[Path], suffixes: tuple[str, ...], source: str) -> Path:
+    """SpecError (exit 2) unless ``path`` can be written: a file name with one of ``suffixes``, in an
+    existing writable folder, not a folder itself and not one of the files this run reads."""
+    path = Path(path)
+    if path.suffix.lower() not in suffixes:
+        raise SpecError(source, [Problem(option, f"{str(path)!r}: expected a file name ending in {' or '.join(suffixes)}")])
+    if path.is_dir():
+        raise SpecError(source, [Problem(option, f"{str(path)!r} is a folder; expected a file name")])
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise SpecError(source, [Problem(option, f"{str(path)!r}: the folder {str(folder)!r} does not exist")])
+    if not os.access(folder, os.W_OK):
+        raise SpecError(source, [Problem(option, f"{str(path)!r}: the folder {str(folder)!r} is not writable")])
+    for given in inputs:
+        if Path(given).exists() and path.exists() and path.resolve() == Path(given).resolve():
+            raise SpecError(source, [Problem(option, f"{str(path)!r} is a file this command reads; choose another output file")])
+    return path
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    """Write ``text`` to a temporary file beside ``path``, then rename it over ``path``."""
+    path = Path(path)
+    handle, temporary = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8", newline="") as out:
+            out.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    return path
