@@ -210,6 +210,13 @@ class FittedParameter:
     expected_high: float | None = None
 
     @property
+    def interval_text(self) -> str:
+        """The 95 % interval as reports write it; "not identifiable" where the data give none."""
+        if not (np.isfinite(self.ci95_low) and np.isfinite(self.ci95_high)):
+            return "not identifiable"
+        return f"{self.ci95_low:.4g} to {self.ci95_high:.4g}"
+
+    @property
     def inside_expected(self) -> bool | None:
         if self.expected_low is None or self.expected_high is None:
             return None
@@ -303,9 +310,13 @@ def identifiability(result: "CalibrationResult") -> list[str]:
     if jacobian is not None and names:
         J = jacobian.reshape(-1, jacobian.shape[-1])[:, :len(names)]
         column = np.linalg.norm(J, axis=0)
-        for name, size in zip(names, column):
+        confounded = _confounded_with_nuisance(jacobian, len(names))
+        for name, size, mimicked in zip(names, column, confounded):
             if size < 1e-9 * max(float(column.max()), 1e-300) or size == 0:
                 lines.append(f"{parameter_label(name)} has no effect on the measured points under this model: it cannot be fitted")
+            elif mimicked:
+                lines.append(f"{parameter_label(name)} changes the measured points only as a move of the measurement frame "
+                             "(or the tool) would: the data cannot identify it (measure orientations, or other markers)")
     for i in range(len(names)):
         for j in range(i + 1, len(names)):
             r = result.correlations[i, j]
@@ -561,6 +572,9 @@ def calibrate(
     std = np.sqrt(np.clip(np.diag(covariance), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         correlations = covariance / np.outer(std, std)
+    # a parameter whose effect the nuisance (frames, tool) can mimic exactly has no interval, not a zero-width one
+    unidentified = _confounded_with_nuisance(J_blocks[problem.block_fit], P)
+    std[:P][unidentified] = np.inf
     t95 = float(stats.t.ppf(0.975, dof))
     values = problem.values_from(u)
     expected = expected_ranges(design, names)
@@ -592,6 +606,19 @@ def calibrate(
         evaluations=len(problem.cache), converged=bool(solution.success), message=str(solution.message),
         warnings=warnings,
     )
+
+
+CONFOUNDED_RATIO = 1e-6  # what is left of a parameter's effect once the nuisance has absorbed all it can
+
+
+def _confounded_with_nuisance(J_blocks: np.ndarray, P: int) -> np.ndarray:
+    """(P,) whether each model column lies in the span of the nuisance columns (or is zero)."""
+    J = J_blocks.reshape(-1, J_blocks.shape[-1])
+    model, nuisance = J[:, :P], J[:, P:]
+    size = np.linalg.norm(model, axis=0)
+    if nuisance.shape[1]:
+        model = model - nuisance @ np.linalg.lstsq(nuisance, model, rcond=None)[0]
+    return np.linalg.norm(model, axis=0) <= CONFOUNDED_RATIO * np.maximum(size, 1e-300)
 
 
 def _seen(observation: Observation, prediction: Prediction, nuisance: Nuisance):

@@ -180,7 +180,7 @@ def _print(out, design, data, results, payload, comparison_header, comparison_ro
             t.add_column(escape(col), justify="left" if col == "parameter" else "right", overflow="fold")
         for p in result.parameters:
             expected = "-" if p.expected_low is None else f"{p.expected_low:.3g} to {p.expected_high:.3g}"
-            t.add_row(escape(parameter_label(p.name)), f"{p.start:.4g}", f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}",
+            t.add_row(escape(parameter_label(p.name)), f"{p.start:.4g}", f"{p.value:.4g}", p.interval_text,
                       expected, {None: "-", True: "yes", False: "[red]no[/red]"}[p.inside_expected])
         out.print(t)
         if result.tool:
@@ -188,7 +188,7 @@ def _print(out, design, data, results, payload, comparison_header, comparison_ro
             for col in ("tool", "fitted", "95 % interval"):
                 tt.add_column(col, justify="left" if col == "tool" else "right")
             for p in result.tool:
-                tt.add_row(p.name, f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}")
+                tt.add_row(p.name, f"{p.value:.4g}", p.interval_text)
             out.print(tt)
         header, rows = error_rows(result)
         from ..reports.calibration import FRAME_MODE_WORDS

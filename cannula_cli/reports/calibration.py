@@ -40,7 +40,8 @@ def _frame_payload(frame) -> dict:
 
 
 def _fitted_payload(p) -> dict:
-    return {"value": p.value, "start": p.start, "std": p.std, "ci95_low": p.ci95_low, "ci95_high": p.ci95_high,
+    return {"value": p.value, "start": p.start, "std": _finite(p.std), "ci95_low": _finite(p.ci95_low), "ci95_high": _finite(p.ci95_high),
+            "identifiable": bool(np.isfinite(p.std)),
             "expected_low": p.expected_low, "expected_high": p.expected_high, "inside_expected": p.inside_expected}
 
 
@@ -220,7 +221,7 @@ def _parameter_rows(result: CalibrationResult) -> list[list]:
     for p in result.parameters:
         expected = "-" if p.expected_low is None else f"{p.expected_low:.3g} to {p.expected_high:.3g}"
         inside = {None: "-", True: "yes", False: "no"}[p.inside_expected]
-        rows.append([parameter_label(p.name), f"{p.start:.4g}", f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}", expected, inside])
+        rows.append([parameter_label(p.name), f"{p.start:.4g}", f"{p.value:.4g}", p.interval_text, expected, inside])
     return rows
 
 
@@ -313,7 +314,7 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
         if result.tool:
             text += ["The tool's offset from the tip (tip frame) and its rotation:", "",
                      table(["tool", "fitted", "95 % interval"],
-                           [[p.name, f"{p.value:.4g}", f"{p.ci95_low:.4g} to {p.ci95_high:.4g}"] for p in result.tool]), ""]
+                           [[p.name, f"{p.value:.4g}", p.interval_text] for p in result.tool]), ""]
         header, rows = error_rows(result)
         text += [
             table(header, rows),

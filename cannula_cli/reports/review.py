@@ -238,7 +238,7 @@ def write_review(review: Review, root) -> Path:
     if review.calibrations:
         text = []
         for k, (path, c) in enumerate(review.calibrations):
-            params_text = ", ".join(f"{p.name} = {p.value:.4g} ({p.ci95_low:.4g} to {p.ci95_high:.4g})" for p in c.parameters)
+            params_text = ", ".join(f"{p.name} = {p.value:.4g} ({p.interval_text})" for p in c.parameters)
             text += [f"`{path}` ({c.data.configuration_count} configurations, {len(c.data.markers)} points), {c.mechanics} model, "
                      f"{c.loss} loss: {params_text}; mean tip error {c.before.mean_tip_mm:.2f} mm before, {c.after.mean_tip_mm:.2f} mm "
                      f"(max {c.after.max_tip_mm:.2f}) after.", "",

@@ -1,0 +1,126 @@
+"""Lab data round trips: simulate a rig (orientations, repeats, sessions, a tool), write the measurement
+file, read it back, calibrate, and recover what made the data within the fit's own intervals."""
+
+import csv
+import io
+
+import numpy as np
+
+from cannula_cli.analysis.calibration import calibrate
+from cannula_cli.analysis.observation import Frame, Tool, noise_from_repeats
+from cannula_cli.analysis.simulation import measurement_table, simulate
+from cannula_cli.specs.loading import load_design
+from cannula_cli.specs.measurements import read_measurements
+from tests.conftest import DESIGNS
+
+WEBSTER = DESIGNS / "webster2008.toml"
+FRAME_A = Frame(np.array([0.10, -0.05, 0.30]), np.array([40.0, -20.0, 210.0]))
+FRAME_B = Frame(np.array([-0.20, 0.15, 0.05]), np.array([-35.0, 60.0, 180.0]))
+
+
+def grid_path(markers, rho2_values=(40.0, 78.0), angles=range(0, 241, 40), rho1=30.0):
+    path = []
+    for rho2 in rho2_values:
+        path += [(f"r{rho2:g}_a{a}", np.array([rho1, rho2]), np.array([0.0, float(a)]), list(markers)) for a in angles]
+    path += [("both_a", np.array([rho1, 60.0]), np.array([60.0, 150.0]), list(markers)),
+             ("both_b", np.array([rho1, 60.0]), np.array([-90.0, 60.0]), list(markers))]
+    return path
+
+
+def write_file(tmp_path, design, rows, name="measured.csv"):
+    header, cells = measurement_table(rows, len(design.tubes))
+    path = tmp_path / name
+    text = io.StringIO()
+    csv.writer(text, lineterminator="\n").writerows([header] + cells)
+    path.write_text(text.getvalue())
+    return path
+
+
+def straight_outer_design(tmp_path):
+    """The prototype with a straight outer tube: turning the wire then turns the whole shape about z."""
+    text = WEBSTER.read_text().replace("curvature_per_mm = 0.0099", "curvature_per_mm = 0.0", 1)
+    path = tmp_path / "straight_outer.toml"
+    path.write_text(text)
+    return load_design(path)
+
+
+def test_two_sessions_get_two_frames_and_the_same_physics(tmp_path):
+    design = load_design(WEBSTER)
+    truth = {"b1_per_m": 5.65, "b2": 4.69}
+    rows = simulate(design, grid_path(["tip", "end1", "s=15"]), "transmission", truth, design.model.loads(),
+                    noise_mm=0.1, frames=[FRAME_A, FRAME_B], seed=3)
+    data = read_measurements(design, write_file(tmp_path, design, rows))
+    assert data.sessions == ["session1", "session2"]
+    fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.1)
+    for p in fit.parameters:
+        assert p.ci95_low <= truth[p.name] <= p.ci95_high, p
+    for fitted, true in zip(fit.frames, (FRAME_A, FRAME_B)):
+        assert np.allclose(fitted.rotation_vector, true.rotation_vector, atol=2e-3)
+        assert np.allclose(fitted.translation_mm, true.translation_mm, atol=0.3)
+    # one frame for both sessions cannot explain the data
+    merged = read_measurements(design, write_file(tmp_path, design, [r.__class__(**{**r.__dict__, "session": ""}) for r in rows], "merged.csv"))
+    single = calibrate(design, merged, "transmission", loss="least_squares", noise_mm=0.1)
+    assert single.after.mean_mm > 20 * fit.after.mean_mm
+
+
+def test_repeated_frames_estimate_the_noise_within_20_percent(tmp_path):
+    design = load_design(WEBSTER)
+    rows = simulate(design, grid_path(["tip", "end1"]), "transmission", {}, design.model.loads(), noise_mm=0.25,
+                    noise_deg=0.4, frames=[FRAME_A], repeats=5, seed=4)
+    data = read_measurements(design, write_file(tmp_path, design, rows))
+    noise = noise_from_repeats(data)
+    assert noise.source == "repeated frames within a visit"
+    assert abs(noise.sigma_mm / 0.25 - 1) < 0.2
+    assert abs(noise.sigma_deg / 0.4 - 1) < 0.2
+
+
+def test_a_tool_offset_is_recovered_within_its_interval(tmp_path):
+    design = load_design(WEBSTER)
+    offset = np.array([1.5, -2.0, 12.0])
+    rows = simulate(design, grid_path(["tool", "end1"]), "transmission", {}, design.model.loads(), noise_mm=0.1,
+                    frames=[FRAME_A], tool=Tool(offset, np.zeros(3)), seed=5)
+    data = read_measurements(design, write_file(tmp_path, design, rows))
+    fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.1)
+    assert [p.name for p in fit.tool] == ["tool_x_mm", "tool_y_mm", "tool_z_mm"]
+    for p, true in zip(fit.tool, offset):
+        assert p.ci95_low <= true <= p.ci95_high, p
+        assert p.ci95_high - p.ci95_low < 1.0
+    assert fit.after.mean_mm < 0.3
+
+
+def test_orientation_makes_an_angle_offset_identifiable_that_positions_leave_open(tmp_path):
+    """With a straight outer tube, turning the wire by an offset turns the whole shape about the base z
+    axis, exactly as a turned tracker frame would: positions cannot tell them apart. The tip frame
+    (carried from the base x axis without twist) turns as Rz R Rz^T under the first and as Rz R under
+    the second, so a tracked orientation separates them."""
+    design = straight_outer_design(tmp_path)
+    truth = 8.0
+    path = grid_path(["tip"], rho2_values=(40.0, 60.0, 78.0), angles=range(0, 301, 60))
+    args = (design, path, "transmission", {"alpha2_offset_deg": truth}, design.model.loads())
+    positions = read_measurements(design, write_file(tmp_path, design, simulate(*args, noise_mm=0.1, frames=[FRAME_A], seed=6), "p.csv"))
+    poses = read_measurements(design, write_file(tmp_path, design, simulate(*args, noise_mm=0.1, noise_deg=0.2, frames=[FRAME_A], seed=6), "q.csv"))
+    blind = calibrate(design, positions, "transmission", ["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1, grid=False)
+    assert not np.isfinite(blind.parameters[0].std)
+    assert blind.parameters[0].interval_text == "not identifiable"
+    from cannula_cli.analysis.calibration import identifiability
+
+    assert any("measurement frame" in line for line in identifiability(blind))
+    seen = calibrate(design, poses, "transmission", ["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1, noise_deg=0.2, grid=False)
+    p = seen.parameters[0]
+    assert p.ci95_low <= truth <= p.ci95_high and p.ci95_high - p.ci95_low < 1.0, p
+    assert seen.after.mean_deg < 0.5
+
+
+def test_simulate_then_calibrate_covers_the_truth(tmp_path):
+    """Coverage over seeds: of 12 intervals at 95 % (b1, b2 over six data sets) about 0.6 miss if the
+    intervals are honest; three or more misses would happen by chance with probability about 2 %."""
+    design = load_design(WEBSTER)
+    truth = {"b1_per_m": 5.65, "b2": 4.69}
+    misses = 0
+    for seed in range(6):
+        rows = simulate(design, grid_path(["tip", "end1"]), "transmission", truth, design.model.loads(), noise_mm=0.2,
+                        frames=[FRAME_B], seed=10 + seed)
+        data = read_measurements(design, write_file(tmp_path, design, rows))
+        fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.2)
+        misses += sum(not (p.ci95_low <= truth[p.name] <= p.ci95_high) for p in fit.parameters)
+    assert misses <= 2
