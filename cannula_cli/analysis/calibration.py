@@ -613,6 +613,8 @@ CONFOUNDED_RATIO = 1e-6  # what is left of a parameter's effect once the nuisanc
 
 def _confounded_with_nuisance(J_blocks: np.ndarray, P: int) -> np.ndarray:
     """(P,) whether each model column lies in the span of the nuisance columns (or is zero)."""
+    if P == 0:
+        return np.zeros(0, dtype=bool)
     J = J_blocks.reshape(-1, J_blocks.shape[-1])
     model, nuisance = J[:, :P], J[:, P:]
     size = np.linalg.norm(model, axis=0)
@@ -630,6 +632,8 @@ def _seen(observation: Observation, prediction: Prediction, nuisance: Nuisance):
 def _uncertainty(problem: CalibrationProblem, u: np.ndarray, blocks: np.ndarray, J_blocks: np.ndarray):
     """Gauss-Newton covariance of (parameter values, nuisance), singular values, degrees of freedom."""
     P, X = problem.P, problem.size
+    if X == 0:
+        return np.zeros((0, 0)), np.zeros(0), max(int(problem.block_fit.sum()) * 3, 1)
     J = J_blocks[problem.block_fit].reshape(-1, X)
     dof = max(J.shape[0] - X, 1)
     s2 = float(np.sum(blocks[problem.block_fit] ** 2) / dof)

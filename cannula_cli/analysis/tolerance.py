@@ -67,9 +67,11 @@ def quantities_from_design(design: Design) -> Quantities | None:
     for i, tube in enumerate(design.tubes):
         label = f"tube {i + 1} ({tube.name})"
         mat = tube.material
+        shear = ("G_GPa", mat.G_GPa, mat.tolerance.G_GPa, "GPa") if mat.G_GPa is not None else (
+            "poisson", mat.nu, mat.tolerance.poisson, "-")
         for name, nominal, tol, unit in (
             ("E_GPa", mat.E_GPa, mat.tolerance.E_GPa, "GPa"),
-            ("poisson", mat.nu, mat.tolerance.poisson, "-"),
+            shear,
             ("od_mm", tube.od_mm, tube.tolerance.od_mm, "mm"),
             ("id_mm", tube.id_mm, tube.tolerance.id_mm, "mm"),
             ("transmission_mm", tube.transmission_mm, tube.tolerance.transmission_mm, "mm"),
@@ -101,6 +103,7 @@ def _tube_values(quantities: Quantities, x: np.ndarray) -> list[dict]:
         values.append({
             "E_GPa": np.full(shape, tube.material.E_GPa, dtype=x.dtype),
             "poisson": np.full(shape, tube.material.nu, dtype=x.dtype),
+            "G_GPa": np.full(shape, tube.material.shear_GPa, dtype=x.dtype),
             "od_mm": np.full(shape, tube.od_mm, dtype=x.dtype),
             "id_mm": np.full(shape, tube.id_mm, dtype=x.dtype),
             "transmission_mm": np.full(shape, tube.transmission_mm, dtype=x.dtype),
@@ -113,6 +116,11 @@ def _tube_values(quantities: Quantities, x: np.ndarray) -> list[dict]:
             values[i][name] = x[..., k]
         else:
             values[i][name][section] = x[..., k]
+    for tube, v in zip(design.tubes, values):
+        # eq. (12) is written with Poisson's ratio; a material given by its shear modulus enters through
+        # the ratio that E = 2 G (1 + nu) assigns it (any value: the tube need not be isotropic)
+        if tube.material.G_GPa is not None:
+            v["poisson"] = v["E_GPa"] / (2 * v["G_GPa"]) - 1
     return values
 
 
@@ -283,8 +291,8 @@ def _tubes_with_values(quantities: Quantities, x: np.ndarray):
     tubes = []
     for spec, v in zip(quantities.design.tubes, values):
         E = float(v["E_GPa"]) * 1e3
-        if spec.material.G_GPa is not None and spec.material.poisson is None:
-            G = spec.material.G_GPa * 1e3
+        if spec.material.G_GPa is not None:
+            G = float(v["G_GPa"]) * 1e3
         else:
             G = shear_modulus_from_poisson(E, float(v["poisson"]))
         tubes.append(Tube(float(v["od_mm"]), float(v["id_mm"]), E, G, float(v["transmission_mm"]),

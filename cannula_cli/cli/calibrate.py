@@ -19,7 +19,7 @@ def calibrate(
     design: DesignArg,
     measurements: MeasurementsArg,
     model: Annotated[Optional[str], typer.Option("--model", help="Mechanics model(s) to calibrate, comma-separated for a side-by-side comparison: rigid, transmission. Default: the design's.")] = None,
-    fit: Annotated[Optional[str], typer.Option("--fit", help="Parameters to fit, comma-separated (b1_per_m, b2, B, bending<i>_scale, torsion<i>_scale, curvature<i>_scale). Default: the model's own (b1_per_m,b2 for two tubes with transmission torsion; B for the rigid model).")] = None,
+    fit: Annotated[Optional[str], typer.Option("--fit", help="Parameters to fit, comma-separated (b1_per_m, b2, B, bending<i>_scale, torsion<i>_scale, curvature<i>_scale, rho<i>_offset_mm, alpha<i>_offset_deg, gravity_<x|y|z>_m_per_s2), or none. Default: the model's own (b1_per_m,b2 for two tubes with transmission torsion; B for the rigid model).")] = None,
     loss: Annotated[Optional[str], typer.Option("--loss", help="distance (the paper's sum of Euclidean distances), least_squares, or robust (soft-L1 at the --noise-mm scale). Default: the loss of the design's [calibration], else distance.")] = None,
     noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm] of rows without sigma_mm: their weight, the robust loss's scale (default 1 mm) and the level the summary compares the error with.")] = None,
     noise_deg: Annotated[Optional[float], typer.Option("--noise-deg", help="Orientation noise per axis [deg]: the weight of measured quaternions against positions. Default: estimated from repeated frames, else 1 deg.")] = None,
@@ -83,11 +83,11 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
 
     if frame not in FRAME_MODES:
         raise SpecError(source, [Problem("--frame", f"{frame!r}: expected one of {', '.join(FRAME_MODES)}: {FRAME_MODES_HELP}")])
-    if frame == "registered" and fit:
+    if frame == "registered" and fit and fit.strip() != "none":
         raise SpecError(source, [Problem("--frame", "registered fits the measurement frames only; drop --fit, or use --frame fit")])
     if not 0 < rotation_bound <= 3.15:
         raise SpecError(source, [Problem("--rotation-bound", f"{rotation_bound:g}: expected a bound in (0, pi] rad")])
-    names = [p.strip() for p in fit.split(",") if p.strip()] if fit else None
+    names = [] if fit is not None and fit.strip() == "none" else [p.strip() for p in fit.split(",") if p.strip()] if fit else None
     if names is None and design.model.effects:
         # a design with effects fits their parameters (what cannula diagnose recommended)
         from ..core.parameters import effect_parameters, effects_of_mechanics

@@ -16,13 +16,15 @@ def fk(
     rho: Annotated[Optional[str], typer.Option("--rho", help="Target translations, one per tube, outermost first [mm], e.g. 30,40.")] = None,
     alpha: Annotated[Optional[str], typer.Option("--alpha", help="Target rotations, one per tube [deg], e.g. 0,120.")] = None,
     config: Annotated[Optional[str], typer.Option("--config", help="A named configuration of the design ([joints.configurations]).")] = None,
-    configs: Annotated[Optional[Path], typer.Option("--configs", help="CSV of configurations (columns config, rho1_mm, alpha1_deg, ...), followed in row order.")] = None,
+    configs: Annotated[Optional[Path], typer.Option("--configs", help="CSV of configurations (columns config, rho1_mm, alpha1_deg, ...), followed in row order; a measurement or plan file works too (its joint columns are read, one visit per configuration). Formats: docs/formats.md.")] = None,
     model: ModelOption = None,
     gravity: GravityOption = None,
     tip_force: TipForceOption = None,
     tip_moment: TipMomentOption = None,
     json_out: JsonFlag = False,
     plot: Annotated[Optional[Path], typer.Option("--plot", help="Write the 3-D shape to this PNG.")] = None,
+    csv_out: Annotated[Optional[Path], typer.Option("--csv", help="Write the predictions at every configuration of the path in the measurement format (base frame, with orientations), to set beside measured data.")] = None,
+    markers: Annotated[str, typer.Option("--markers", help="Markers --csv writes, comma-separated: tip, end<i>, s=<mm>.")] = "tip",
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
 ) -> None:
@@ -38,10 +40,12 @@ def fk(
     under any mechanics model.
     """
     with user_errors():
-        _run(design, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir)
+        _run(design, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
+             csv_out, markers)
 
 
-def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir):
+def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
+         csv_out=None, markers="tip"):
     from ..core.forward import forward_kinematics
     from ..reports.fk import fk_payload, write_fk_plot, write_fk_report
     from ..specs.errors import Problem, SpecError
@@ -52,6 +56,7 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
     design = load_design(design_path)
     mechanics = resolve_model(model, design, source)
     loads = loads_from(design, gravity, tip_force, tip_moment, source)
+    marker_names = _check_csv_output(design, design_path, configs, csv_out, markers, source)
     chosen = sum(x is not None for x in (config, configs)) + (rho is not None or alpha is not None)
     if chosen > 1:
         raise SpecError(source, [Problem("options", "give one of --rho/--alpha, --config or --configs")])
@@ -72,10 +77,13 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
     result = forward_kinematics(design.to_core(), rho_true, alpha_true, mechanics, loads)
     show = list(range(1, len(path.labels))) if targets else [0]
 
+    if csv_out is not None:
+        _write_predictions(design, path, mechanics, loads, marker_names, csv_out)
     if plot is not None:
         write_fk_plot(design, result, path.labels, show, plot)
     report_path = write_fk_report(design, path, result, show, reports_dir) if report else None
     payload = fk_payload(design, path, result, show, loads)
+    payload["csv"] = str(csv_out) if csv_out is not None else None
     if json_out:
         emit_json(payload)
         return
@@ -124,8 +132,44 @@ def _print_human(payload, design, plot, report_path):
         out.print(f"[yellow]snap[/yellow] between {s['after_waypoint']} and {s['toward_waypoint']} at alpha = {_fmt(s['alpha_deg'])} deg, releasing {s['energy_released_mJ']:.2f} mJ")
     if plot is not None:
         out.print(f"plot written to {plot}")
+    if payload.get("csv") is not None:
+        out.print(f"predictions written to {payload['csv']}")
     if report_path is not None:
         out.print(f"report written to {report_path}")
+
+
+def _check_csv_output(design, design_path, configs, csv_out, markers: str, source: str) -> list[str]:
+    """The --markers of --csv, checked (and the output path) before any work."""
+    from ..specs.errors import Problem, SpecError
+    from ..specs.measurements import parse_marker
+    from ..specs.output import check_output_path
+
+    names = [m.strip() for m in markers.split(",") if m.strip()]
+    for m in names:
+        try:
+            if parse_marker(m, len(design.tubes)).tool:
+                raise ValueError("the tool marker's offset is not known to the design; predict tip instead")
+        except ValueError as exc:
+            raise SpecError(source, [Problem("--markers", str(exc))]) from None
+    if csv_out is not None:
+        check_output_path(csv_out, "--csv", [design_path] + ([configs] if configs else []), (".csv",), source)
+    return names
+
+
+def _write_predictions(design, path, mechanics, loads, marker_names, csv_out) -> None:
+    """The path's predictions in the measurement format, in the base frame and without noise."""
+    import csv
+    import io
+
+    from ..analysis.simulation import measurement_table, simulate
+    from ..specs.output import write_text_atomic
+
+    values = design.calibration.parameters if design.calibration is not None else {}
+    rows = [(label, r, a, marker_names) for label, r, a in zip(path.labels, path.rho_mm, path.alpha_deg)]
+    header, cells = measurement_table(simulate(design, rows, mechanics, values, loads, 0.0, 0.0), len(design.tubes))
+    text = io.StringIO()
+    csv.writer(text, lineterminator="\n").writerows([header] + cells)
+    write_text_atomic(csv_out, text.getvalue())
 
 
 def _fmt(values, digits: int = 2) -> str:

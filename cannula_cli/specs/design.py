@@ -30,10 +30,13 @@ from .errors import FieldError
 
 NITINOL_E_GPA = 58.0
 NITINOL_POISSON = 0.35
+# a shear modulus this far from E is a units mistake, not a tube (isotropic: E/3 to E/2; wound polymers: about E/4)
+MAX_E_OVER_G = 100.0
+MAX_G_OVER_E = 2.0
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # inf and nan are never a dimension
 
 
 ToleranceValue = Union[float, tuple[float, float], str]
@@ -87,12 +90,16 @@ class MaterialTolerance(Strict):
 
 
 class Material(Strict):
-    """Elastic properties; give Poisson's ratio or the shear modulus, not both."""
+    """Elastic properties; give Poisson's ratio (isotropic) or the shear modulus, not both.
+
+    With ``G_GPa`` the material need not be isotropic (polymer tubes often
+    have G near E/4): E and G are checked each, not a Poisson's ratio range.
+    """
 
     name: str = "nitinol"
     E_GPa: float = Field(NITINOL_E_GPA, gt=0, description="Young's modulus [GPa]")
     poisson: float | None = Field(None, gt=0, lt=0.5, description="Poisson's ratio, in (0, 0.5)")
-    G_GPa: float | None = Field(None, gt=0, description="shear modulus [GPa]")
+    G_GPa: float | None = Field(None, gt=0, allow_inf_nan=False, description="shear modulus [GPa]; for anisotropic tubes, instead of poisson")
     max_strain: float = Field(0.08, gt=0, lt=1, description="recoverable strain [-]")
     density_kg_per_m3: float = Field(6450.0, gt=0)
     tolerance: MaterialTolerance = MaterialTolerance()
@@ -104,13 +111,11 @@ class Material(Strict):
                 f"give either poisson ({self.poisson}) or G_GPa ({self.G_GPa}), not both: "
                 f"they are tied by E = 2 G (1 + poisson)"
             ))
-        if self.G_GPa is not None:
-            nu = self.E_GPa / (2 * self.G_GPa) - 1
-            if not 0 < nu < 0.5:
-                raise FieldError(("G_GPa",), (
-                    f"{self.G_GPa:g} GPa with E_GPa {self.E_GPa:g} implies Poisson's ratio {nu:.3f}, "
-                    f"outside (0, 0.5); expected G_GPa between {self.E_GPa / 3:.4g} and {self.E_GPa / 2:.4g}"
-                ))
+        if self.G_GPa is not None and not self.E_GPa / MAX_E_OVER_G <= self.G_GPa <= MAX_G_OVER_E * self.E_GPa:
+            raise FieldError(("G_GPa",), (
+                f"{self.G_GPa:g} GPa with E_GPa {self.E_GPa:g}: expected a shear modulus between E/{MAX_E_OVER_G:g} "
+                f"({self.E_GPa / MAX_E_OVER_G:.4g} GPa) and {MAX_G_OVER_E:g} E ({MAX_G_OVER_E * self.E_GPa:.4g} GPa)"
+            ))
         _check_range_middle(self.tolerance.E_GPa, self.E_GPa, ("tolerance", "E_GPa"), "E_GPa")
         if self.poisson is not None:
             _check_range_middle(self.tolerance.poisson, self.poisson, ("tolerance", "poisson"), "poisson")

@@ -114,3 +114,36 @@ def test_model_loads_are_validated_and_reach_the_core(tmp_path):
     bad.write_text(base.replace('mechanics = "transmission"', 'mechanics = "transmission"\ngravity_m_per_s2 = [0.0, -9.81]'))
     with pytest.raises(SpecError, match="b.toml:10: model.gravity_m_per_s2"):
         load_design(bad)
+
+
+POLYMER = BASE.replace("poisson = 0.425", "G_GPa = 14.5", 1).replace("poisson = [0.30, 0.55]", "G_GPa = 2.0", 1)
+
+
+def test_a_shear_modulus_need_not_be_isotropic(tmp_path):
+    """A polymer tube with G = E/4 (an isotropic Poisson's ratio of 1) is a valid tube."""
+    design = load_design(write(tmp_path, POLYMER))
+    tube = design.to_core().tubes[0]
+    assert tube.G == pytest.approx(14.5e3) and tube.E == pytest.approx(58e3)
+
+
+def test_tolerance_propagates_the_shear_modulus_tolerance(tmp_path):
+    from cannula_cli.analysis.tolerance import propagate_linear, quantities_from_design
+
+    quantities = quantities_from_design(load_design(write(tmp_path, POLYMER)))
+    assert "tube 1 (tube) G_GPa" in [q.name for q in quantities.items]
+    c1 = propagate_linear(quantities).parameter("c1_Nmm_per_rad")
+    # c1 = G J / L: a relative change of G moves c1 by the same relative amount
+    J = 3.141592653589793 / 32 * (2.39**4 - 2.01**4)
+    assert c1.nominal == pytest.approx(14.5e3 * J / 93.5)
+
+
+@pytest.mark.parametrize("value, expected", [
+    ("0.0145", "G_GPa: 0.0145 GPa with E_GPa 58: expected a shear modulus between E/100"),
+    ("inf", "G_GPa"),
+])
+def test_an_absurd_shear_modulus_is_refused(tmp_path, value, expected):
+    assert expected in errors_of(tmp_path, BASE.replace("poisson = 0.425", f"G_GPa = {value}", 1))
+
+
+def test_infinite_dimensions_are_refused(tmp_path):
+    assert "od_mm" in errors_of(tmp_path, BASE.replace("od_mm = 2.39", "od_mm = inf", 1))

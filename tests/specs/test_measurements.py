@@ -1,5 +1,6 @@
 """Measurement CSV validation (CONVENTIONS.md): every bad input named with file, line and field."""
 
+import numpy as np
 import pytest
 
 from cannula_cli.specs.errors import SpecError
@@ -75,3 +76,79 @@ def test_an_exact_copy_of_a_row_is_kept_as_a_repeat_with_a_warning(webster_desig
 def test_a_missing_file_is_named(webster_design, tmp_path):
     with pytest.raises(SpecError, match="no such file"):
         read_measurements(webster_design, tmp_path / "absent.csv")
+
+
+LAB_HEADER = HEADER + ",qw,qx,qy,qz,sigma_mm,session,valid"
+
+
+def test_lab_columns_are_read(webster_design, tmp_path):
+    lines = [
+        "0,30,0,40,0,tip,1,2,3,1,0,0,0,0.2,day1,true",
+        "0,30,0,40,0,tip,1.1,2,3,,,,,,day1,1",
+        "0,30,0,40,0,tool,5,2,3,0.7071068,0,0.7071068,0,,day1,false",
+        "0,30,0,40,0,end1,1,2,3,,,,,,day2,0",
+        "0,30,0,40,0,end1,1,2,4,,,,,,day2,true",
+    ]
+    data = read_measurements(webster_design, write(tmp_path, lines, LAB_HEADER))
+    assert data.sessions == ["day1", "day2"]
+    assert data.point_session.tolist() == [0, 0, 1]
+    assert [m.name for m in data.markers] == ["tip", "tip", "end1"]
+    assert data.has_orientation.tolist() == [True, False, False]
+    assert data.sigma_mm[0] == 0.2 and np.isnan(data.sigma_mm[1])
+    # invalid rows are left out and listed; their configuration stays on the path
+    assert [(p.line, p.field) for p in data.skipped] == [(4, "valid"), (5, "valid")]
+    assert data.labels == ["0", "0"]  # the same label in two sessions is two visits
+
+
+@pytest.mark.parametrize("line, expected", [
+    ("0,30,0,40,0,tip,1,2,3,1,0,0,,,,", ":2: qw,qx,qy,qz: qz='': an orientation needs four finite numbers"),
+    ("0,30,0,40,0,tip,1,2,3,2,0,0,0,,,", ":2: qw,qx,qy,qz: has norm 2; expected a unit quaternion"),
+    ("0,30,0,40,0,tip,1,2,3,,,,,-0.1,,", ":2: sigma_mm: '-0.1': expected a position uncertainty > 0 mm"),
+    ("0,30,0,40,0,tip,1,2,3,,,,,nan,a,1", ":2: sigma_mm: 'nan': expected a position uncertainty > 0 mm"),
+    ("0,30,0,40,0,tip,1,2,3,,,,,,a,maybe", ":2: valid: 'maybe': expected true or false (1 or 0)"),
+    ("0,30,0,40,0,tip,1,2,3,,,,,,,1", ":2: session: is empty; the file has a session column"),
+    (",30,0,40,0,,,,,1,0,0,0,,,", ":2: marker: is empty (a waypoint) but the row has an orientation"),
+])
+def test_bad_lab_columns_are_refused_with_line_and_column(webster_design, tmp_path, line, expected):
+    path = write(tmp_path, [line], LAB_HEADER)
+    with pytest.raises(SpecError) as info:
+        read_measurements(webster_design, path)
+    assert expected in str(info.value)
+
+
+@pytest.mark.parametrize("header, expected", [
+    (HEADER + ",qw,qx", ":1: header: has ['qw', 'qx'] but not ['qy', 'qz']"),
+    (HEADER + ",x_mm", ":1: header: column 'x_mm' appears 2 times"),
+])
+def test_bad_lab_headers_are_refused(webster_design, tmp_path, header, expected):
+    with pytest.raises(SpecError) as info:
+        read_measurements(webster_design, write(tmp_path, ["0,30,0,40,0,tip,1,2,3,1,0"], header))
+    assert expected in str(info.value)
+
+
+def test_bad_rows_of_one_configuration_are_reported_once_with_a_count(webster_design, tmp_path):
+    lines = [f"far,30,0,200,0,{m},1,2,3" for m in ("tip", "end1", "s=15")] + ["0,30,0,40,0,tip,1,2,3"]
+    with pytest.raises(SpecError) as info:
+        read_measurements(webster_design, write(tmp_path, lines))
+    text = str(info.value)
+    assert text.count("outside the joint limits") == 1
+    assert "(3 rows of configuration 'far': lines 2, 3, 4)" in text
+
+
+def test_rows_outside_the_joint_limits_can_be_kept_with_one_warning_each(webster_design, tmp_path):
+    lines = [f"far,30,0,120,0,{m},1,2,3" for m in ("tip", "end1")] + ["0,30,0,40,0,tip,1,2,3"]
+    data = read_measurements(webster_design, write(tmp_path, lines), allow_outside_limits=True)
+    assert len(data.markers) == 3
+    assert len(data.warnings) == 1 and "outside the joint limits" in data.warnings[0].message
+    # outside the reachable joint space stays an error
+    with pytest.raises(SpecError, match="not reachable"):
+        read_measurements(webster_design, write(tmp_path, ["x,30,0,20,0,tip,1,2,3"]), allow_outside_limits=True)
+
+
+def test_excel_byte_order_mark_and_bad_encodings(webster_design, tmp_path):
+    path = tmp_path / "bom.csv"
+    path.write_bytes(("\ufeff" + HEADER + "\n0,30,0,40,0,tip,1,2,3\n").encode("utf-8"))
+    assert len(read_measurements(webster_design, path).markers) == 1
+    path.write_bytes((HEADER + "\n0,30,0,40,0,tip,1,2,3\n").encode("utf-16"))
+    with pytest.raises(SpecError, match="is not UTF-8"):
+        read_measurements(webster_design, path)
