@@ -1,7 +1,7 @@
 """Simulated measurements for calibration tests: a hidden tube set, a camera frame, noise.
 
 The generator knows the truth; the code under test gets only a CSV file in
-the CONVENTIONS.md format, as a lab would hand it over.
+the measurement format (docs/formats.md), as a lab would hand it over.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ Glossary (core units, mm, N, rad; arc length s from the base-frame origin):
 ``tau_i(s)``    torque carried by tube i about the backbone, GJ_i theta_i' [N mm]
 ``w``           backbone bending curvature (angular velocity about x, y) [1/mm]
 ``w_i*``        tube i's precurvature in the backbone frame,
-                k_i (-sin theta_i, cos theta_i) (CONVENTIONS: (0, k, 0) at 0)
+                k_i (-sin theta_i, cos theta_i) (docs/conventions.md: (0, k, 0) at 0)
 ``K_i``         bending stiffness E_i I_i; ``W`` = sum of K_i over the tubes present
 ``n, m``        internal force [N] and moment [N mm] of the whole cross-section,
                 in the base frame

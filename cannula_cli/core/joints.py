@@ -1,6 +1,6 @@
 """The reachable joint space of a tube set (translations only; rotations are free).
 
-Rules, for tubes numbered from the outermost (CONVENTIONS.md):
+Rules, for tubes numbered from the outermost (docs/conventions.md):
 
 1. ``rho_i >= 0``: a pre-shaped section cannot start inside the actuation
    unit (behind the base-frame origin, where the tube is held straight);

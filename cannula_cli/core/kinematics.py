@@ -13,7 +13,7 @@ Glossary:
 ``T``            homogeneous transforms, shape (..., 4, 4); ``T_0x`` maps
                  coordinates in frame x to the base frame 0.
 
-Frames (CONVENTIONS.md): the base frame has +z along the straight entry; a
+Frames (docs/conventions.md): the base frame has +z along the straight entry; a
 link frame is the base frame slid along the backbone without rotation about
 its own z axis, so a single tube at angle 0 bends toward +x. In twist terms
 each link is exp(l_j xi_j) with linear part (0, 0, 1) and angular part

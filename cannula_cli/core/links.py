@@ -4,7 +4,7 @@ Glossary:
 
 ``rho``        translation of each tube, shape (..., n) [mm]: the arc length at
                which tube i's transmission ends and its first pre-shaped
-               section begins (CONVENTIONS.md)
+               section begins (docs/conventions.md)
 ``start``      arc length at which each link begins, shape (..., m) [mm]
 ``ell``        link lengths l_j, shape (..., m) [mm]
 ``present``    whether tube i overlaps link j, shape (..., n, m)

@@ -1,4 +1,4 @@
-"""Bifurcation (snap) observation files (CONVENTIONS.md).
+"""Bifurcation (snap) observation files (docs/formats.md).
 
 Columns ``rho1_mm, rho2_mm, l2_mm, alpha1_deg, alpha2_snap_deg``; ``l2_mm``
 and ``alpha2_snap_deg`` are required, the others optional; one row per snap.

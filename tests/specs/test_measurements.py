@@ -1,4 +1,4 @@
-"""Measurement CSV validation (CONVENTIONS.md): every bad input named with file, line and field."""
+"""Measurement CSV validation (docs/formats.md): every bad input named with file, line and field."""
 
 import numpy as np
 import pytest
