@@ -45,6 +45,8 @@ from ..core.equilibrium import Snap, follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
 from ..core.kinematics import marker_frames
 from ..core.parameters import (
+    LOG_PARAMETERS,
+    null_value,
     additive_scale,
     available_parameters,
     default_parameters,
@@ -250,6 +252,8 @@ class CalibrationResult:
     tool: list[FittedParameter] = field(default_factory=list)  # the tool's offset [mm] and rotation [deg], if fitted
     block_residuals: np.ndarray | None = None  # (B, 3) normalised residuals at the solution
     block_jacobian: np.ndarray | None = None  # (B, 3, X) d block / d fit coordinates at the solution
+    at_bounds: list[str] = field(default_factory=list)  # model parameters that ended on a bound
+    nuisance: Nuisance | None = None  # the fitted frames and tool, as a start for a refit
 
     @property
     def values(self) -> dict[str, float]:
@@ -474,6 +478,8 @@ def calibrate(
     fixed_values: dict[str, float] | None = None,
     noise_deg: float | None = None,
     frame_mode: str = "fit",
+    start_nuisance: Nuisance | None = None,
+    extra_starts: list[dict[str, float]] | None = None,
 ) -> CalibrationResult:
     """Fit the model parameters and the measurement frames to measured points and poses (Sec. VI-D).
 
@@ -489,7 +495,11 @@ def calibrate(
     points the fit sees (cross-validation); the errors are reported on every
     point. ``fixed_values`` are parameters of the model held at those values
     (not fitted). ``frame_mode``: see the module docstring; ``hold_frame``
-    keeps the registered frames.
+    keeps the registered frames. ``start_nuisance`` (frames per session and
+    tool) replaces the registration as the start, e.g. a previous fit's;
+    ``extra_starts`` are further parameter values to start from (the best
+    start is refined), e.g. the nominal value of a parameter whose null
+    value sits on a plateau of the objective.
     """
     if loss not in LOSSES:
         raise ValueError(f"unknown loss {loss!r}; expected one of {LOSSES}")
@@ -523,14 +533,17 @@ def calibrate(
     P = problem.P
     u_start = np.ones(P)
     prediction_before = problem.predictions([u_start])[0]
-    start_nuisance = problem.registered(prediction_before, frame_mode)
+    if start_nuisance is None or frame_mode == "as-measured":
+        start_nuisance = problem.registered(prediction_before, frame_mode)
+    elif len(start_nuisance.frames) != len(data.sessions):
+        raise ValueError(f"{len(start_nuisance.frames)} start frames for {len(data.sessions)} sessions")
     problem.held = start_nuisance
     before = error_summary(data, *_seen(observation, prediction_before, start_nuisance))
 
-    relative_lower = np.array([-_SCALE_BOUNDS[1] if is_additive(k) else _SCALE_BOUNDS[0] for k in names])
+    relative_lower, relative_upper = _parameter_bounds(names, start_array)
     nuisance_lower, nuisance_upper = layout.bounds(start_nuisance, rotation_bound_rad)
     lower = np.concatenate([relative_lower, nuisance_lower])
-    upper = np.concatenate([np.full(P, _SCALE_BOUNDS[1]), nuisance_upper])
+    upper = np.concatenate([relative_upper, nuisance_upper])
     scale = np.concatenate([np.ones(P), layout.x_scale()])
     f_scale = {"distance": DISTANCE_LOSS_SCALE, "robust": 1.0}
 
@@ -554,6 +567,12 @@ def calibrate(
             prediction, frame_mode, start_nuisance.frames, rotation_bound_rad)
         blocks = observation.blocks(prediction.p_base, prediction.R_base, nuisance)[problem.block_fit]
         candidates.append((_loss_value(blocks, loss), problem.x_from(u, nuisance)))
+    if extra_starts:
+        # the start's own frames: a start that only moves a few parameters is judged on its own merit
+        us = [u_start] + [_u_from_values(names, start_array, extra) for extra in extra_starts]
+        for u, prediction in zip(us, problem.predictions(us)):
+            blocks = observation.blocks(prediction.p_base, prediction.R_base, start_nuisance)[problem.block_fit]
+            candidates.append((_loss_value(blocks, loss), problem.x_from(np.clip(u, lower[:P], upper[:P]), start_nuisance)))
     candidates.sort(key=lambda item: item[0])
 
     # least squares first: Gauss-Newton converges fast on it; the other losses,
@@ -564,6 +583,7 @@ def calibrate(
     if loss != "least_squares":
         solution = local_fit(solution.x, loss, xtol=1e-10, ftol=1e-4, gtol=1e-10, max_nfev=max_nfev)
     u, nuisance = problem.split(solution.x)
+    values_at_solution = lambda k: float(problem.values_from(u)[k])  # noqa: E731
     prediction = problem.predictions([u])[0]
     blocks, J_blocks = problem.blocks_and_jacobian(solution.x)
     after = error_summary(data, *_seen(observation, prediction, nuisance))
@@ -591,8 +611,9 @@ def calibrate(
         value, sd = solution.x[P + k] * factor, std[P + k] * factor
         tool.append(FittedParameter(label, 0.0, float(value), float(sd), float(value - t95 * sd), float(value + t95 * sd)))
     column_names = names + layout.names
-    warnings = [f"{column_names[k]} ended at its bound; the fit may want to go further"
-                for k in np.flatnonzero(np.asarray(solution.active_mask) != 0)]
+    at_bounds = [column_names[k] for k in np.flatnonzero(np.asarray(solution.active_mask) != 0)
+                 if not (column_names[k] in LOG_PARAMETERS and np.isclose(values_at_solution(k), null_value(column_names[k], 1.0)))]
+    warnings = [f"{name} ended at its bound; the fit may want to go further" for name in at_bounds]
     if observation.oriented.any() and noise_deg is None:
         warnings.append(f"orientations weighted with {observation.noise_deg:g} deg per axis (no --noise-deg given)")
     return CalibrationResult(
@@ -604,7 +625,7 @@ def calibrate(
         observation=observation, fit_mask=fit, tool=tool, block_residuals=blocks, block_jacobian=J_blocks,
         singular_values=singular_values, column_names=column_names,
         evaluations=len(problem.cache), converged=bool(solution.success), message=str(solution.message),
-        warnings=warnings,
+        warnings=warnings, at_bounds=[name for name in at_bounds if name in names], nuisance=nuisance,
     )
 
 
@@ -654,17 +675,20 @@ def _fit_coordinates(names: list[str], start: np.ndarray):
     """values(u): the parameters at the fit's relative coordinates u (u = 1 at the start).
 
     Mostly value = u * start; an additive parameter (offsets, gravity) moves
-    by one typical size per unit of u instead. When b1 and b2 are fitted together the fit moves
+    by one typical size per unit of u instead, and a parameter of
+    ``LOG_PARAMETERS`` by a decade per unit (value = start 10^(u - 1)). When b1 and b2 are fitted together the fit moves
     beta = -b1 (1 + b2) and b2 instead: where the robot snaps depends on beta
     alone (eq. 11), so the jumps of the objective lie along constant beta and
     the fit can slide along b2 without meeting them.
     """
     additive = np.array([is_additive(k) for k in names], dtype=bool)
+    logarithmic = np.array([k in LOG_PARAMETERS for k in names], dtype=bool)
     steps = np.array([additive_scale(k) if is_additive(k) else 0.0 for k in names])
 
     def plain(u):
         u = np.asarray(u, dtype=float)
-        return np.where(additive, start + (u - 1.0) * steps, u * start)
+        return np.where(additive, start + (u - 1.0) * steps,
+                        np.where(logarithmic, start * 10.0 ** (np.where(logarithmic, u, 1.0) - 1.0), u * start))
 
     if not {"b1_per_m", "b2"} <= set(names):
         return plain
@@ -677,6 +701,37 @@ def _fit_coordinates(names: list[str], start: np.ndarray):
         return v
 
     return values
+
+
+def _parameter_bounds(names: list[str], start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on the fit's relative coordinates u: scales within factors ``_SCALE_BOUNDS`` of their start,
+    additive parameters within 50 typical sizes, logarithmic ones within their stated values."""
+    lower, upper = [], []
+    for name, value in zip(names, start):
+        if name in LOG_PARAMETERS:
+            low, high = LOG_PARAMETERS[name]
+            lower.append(1.0 + np.log10(low / value))
+            upper.append(1.0 + np.log10(high / value))
+        else:
+            lower.append(-_SCALE_BOUNDS[1] if is_additive(name) else _SCALE_BOUNDS[0])
+            upper.append(_SCALE_BOUNDS[1])
+    return np.array(lower), np.array(upper)
+
+
+def _u_from_values(names: list[str], start: np.ndarray, values: dict[str, float]) -> np.ndarray:
+    """The relative coordinates of parameter values (the inverse of ``_fit_coordinates``, names not coupled)."""
+    u = np.ones(len(names))
+    for k, name in enumerate(names):
+        if name not in values:
+            continue
+        v = values[name]
+        if is_additive(name):
+            u[k] = 1.0 + (v - start[k]) / additive_scale(name)
+        elif name in LOG_PARAMETERS:
+            u[k] = 1.0 + np.log10(v / start[k])
+        else:
+            u[k] = v / start[k]
+    return u
 
 
 def _bounded_frame(frame: Frame, start: Frame, bound_rad: float) -> Frame:

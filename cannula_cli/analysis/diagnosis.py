@@ -30,7 +30,8 @@ import numpy as np
 from scipy import stats
 
 from ..core.parameters import EFFECTS as EFFECT_TABLE
-from ..core.parameters import effect_parameters, effects_of_mechanics, mechanics_for
+from ..core.parameters import (effect_parameters, effects_of_mechanics, is_additive, mechanics_for, nominal_values,
+                               null_value)
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationResult, calibrate
@@ -41,6 +42,16 @@ MIN_RELATIVE_IMPROVEMENT = 0.05
 SIGNIFICANCE = 0.05
 CANDIDATE_EVALUATIONS = 10  # a candidate starts from the current fit: its effect shows within a few steps
 NOISE_FACTOR_STOP = 1.05  # held-out error within 5 % of the noise: nothing left to find
+UNEXPLAINED_FACTOR = 1.3  # a final held-out error above this many noise levels: something is not modelled
+CURVED_TORSION_STARTS = (30.0, 10.0, 3.0, 1.0, 0.3)  # decades where torsion in the curved sections acts
+LSTSQ_RCOND = 1e-8  # directions the data barely see do not move a fold's linearised refit
+LINEAR_STEP_LIMIT = 0.5  # a fold's step beyond this relative change of a scale or ratio is not a small step
+ADDITIVE_STEP_LIMIT = 10.0  # nor beyond this many typical sizes of an offset, a load or gravity
+LINEAR_RESIDUAL_LIMIT = 10.0  # held-out residuals this many times the training ones: the linearisation failed
+DIVERGED_FACTOR = 1e3  # held-out residuals this many times the training ones even after an exact refit
+NOT_MODELLED = ("clearance and friction between the tubes", "hysteresis of the superelastic material",
+                "precurvature that varies along a section", "tube ovality and wall-thickness variation",
+                "errors of the tracker's own calibration", "external contact with tissue or fixtures")
 
 
 @dataclass(frozen=True)
@@ -70,11 +81,19 @@ class Score:
     criterion: float  # BIC
     heldout_by_configuration: np.ndarray  # mean squared normalised held-out residual of each configuration
     heldout_score: float = float("nan")  # RMS normalised held-out residual, positions and orientations [noise levels]
+    train_score: float = float("nan")  # RMS normalised training residual [noise levels]
+    cv_method: str = "linearised"  # how the held-out errors were computed
+    diverged: bool = False  # the held-out prediction failed: ranked last, never a rival
 
     @property
     def values(self) -> dict[str, float]:
         """Every fitted parameter of the model."""
         return self.fit.values
+
+    @property
+    def at_bounds(self) -> list[str]:
+        """Its parameters that ended on a bound of their range."""
+        return self.fit.at_bounds
 
 
 @dataclass
@@ -88,6 +107,9 @@ class Diagnosis:
     noise_source: str
     explanations: list[str] = field(default_factory=list)
     residual_directions: dict[str, float] = field(default_factory=dict)  # share of squared residual, first step
+    unexplained: bool | None = None  # the final held-out error stays above UNEXPLAINED_FACTOR x noise (None: noise unknown)
+    unexplained_ratio: float | None = None  # final held-out error over the noise
+    tried: list[str] = field(default_factory=list)  # every candidate effect tried
 
     @property
     def final(self) -> Score:
@@ -102,46 +124,122 @@ def fold_assignment(data: MeasurementSet, folds: int, seed: int) -> np.ndarray:
     return np.array([fold_of_config[w] for w in data.point_waypoint])
 
 
+def candidate_starts(effect: str, n: int) -> list[dict[str, float]]:
+    """Starts beyond the null value for an effect whose objective is flat at its null value.
+
+    Torsion in the curved sections has its null at the stiff limit, where the
+    shape hardly depends on it: its starts span the decades where it acts.
+    """
+    if effect == "curved_torsion":
+        return [{"curved_torsion_scale": v} for v in CURVED_TORSION_STARTS]
+    return []
+
+
 def score_model(design: Design, data: MeasurementSet, effects: list[str], start: dict[str, float], folds: np.ndarray,
-                grid: bool = False, noise: tuple[float | None, float | None] = (None, None)) -> Score:
+                grid: bool = False, noise: tuple[float | None, float | None] = (None, None),
+                base: CalibrationResult | None = None) -> Score:
     """Fit a model (all points, every parameter of its effects) and cross-validate it (module docstring).
 
     Fitting only a candidate's new parameters was tried and dropped: torsion
     in the curved sections needs the transmission stiffnesses to move with it.
     ``noise`` (mm per coordinate, deg per axis) weighs positions against
     orientations; the refits run on the normalised residual blocks, so
-    measured orientations count in the held-out score.
+    measured orientations count in the held-out score. With ``base`` (the
+    model this one extends) the fit starts at the base's optimum, the new
+    parameters at their null values and the base's frames: its training error
+    cannot end above the base's.
     """
     n = len(design.tubes)
     mechanics = mechanics_for(effects)
     names = parameters_for(effects, n)
     loads = design.model.loads()  # known loads; a gravity effect fits its own
+    extra: list[dict[str, float]] = []
+    start = dict(start)
+    if base is not None:
+        nominal = nominal_values(design.to_core(calibrated=False), names)
+        for name in names:
+            if name not in start:
+                start[name] = null_value(name, nominal[name])
+        for effect in effects:
+            if effect not in base_effects(base, n):
+                extra += candidate_starts(effect, n)
     full = calibrate(design, data, mechanics, names, loss="least_squares", start_values=start, grid=grid and bool(names),
                      local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS,
-                     noise_mm=noise[0], noise_deg=noise[1])
-    J, r = full.block_jacobian, full.block_residuals
-    point_of = full.observation.block_point
-    block_fold = folds[point_of]
-    heldout = np.empty_like(r)
-    for k in np.unique(folds):
-        train = block_fold != k
-        step = np.linalg.lstsq(J[train].reshape(-1, J.shape[-1]), -r[train].ravel(), rcond=None)[0]
-        heldout[~train] = r[~train] + J[~train] @ step
+                     noise_mm=noise[0], noise_deg=noise[1], start_nuisance=base.nuisance if base is not None else None,
+                     extra_starts=extra)
+    heldout, method, diverged = _heldout_blocks(design, data, full, folds, mechanics, names, loads, noise)
     M = len(data.markers)
+    r = full.block_residuals
+    point_of = full.observation.block_point
     heldout_mm = np.linalg.norm(heldout[:M] * full.observation.sigma_mm[:, None], axis=1)
     d2 = full.after.distances_mm**2
     N = r.size
-    k_params = len(names) + full.block_jacobian.shape[-1] - len(names)
+    k_params = full.block_jacobian.shape[-1]
     rss = float(np.sum(r**2))
     bic = N * np.log(max(rss, 1e-300) / N) + k_params * np.log(N)
     configs = np.unique(data.point_waypoint)
     squared = np.sum(heldout**2, axis=1)
     by_config = np.array([np.mean(squared[data.point_waypoint[point_of] == c]) for c in configs])
+    heldout_rms = float(np.sqrt(np.mean(squared)))
+    train_rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
+    diverged = diverged or not np.isfinite(heldout_rms) or heldout_rms > DIVERGED_FACTOR * max(train_rms, 1.0)
     return Score(list(effects), mechanics, full, float(np.sqrt(d2.mean())), float(np.sqrt(np.mean(heldout_mm**2))), float(bic),
-                 by_config, float(np.sqrt(np.mean(squared))))
+                 by_config, heldout_rms, train_rms, method, bool(diverged))
+
+
+def base_effects(base: CalibrationResult, n: int) -> list[str]:
+    """The effects whose parameters a fit already has."""
+    fitted = set(base.values)
+    return [e for e in EFFECTS if EFFECTS[e].parameters(n) and set(EFFECTS[e].parameters(n)) <= fitted]
+
+
+def _heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, mechanics, names, loads, noise):
+    """Held-out normalised residual blocks (B, 3) of every fold, how they were computed, and whether it failed.
+
+    The fast path refits each fold by one Gauss-Newton step at the full fit
+    (needs no model solve). Where that step leaves the region in which a
+    linearisation can be trusted (a parameter moved by more than
+    ``LINEAR_STEP_LIMIT`` of its coordinate, a bound crossed, or held-out
+    residuals ``LINEAR_RESIDUAL_LIMIT`` times the training ones) the fold is
+    refitted exactly from the full fit.
+    """
+    J, r = full.block_jacobian, full.block_residuals
+    point_of = full.observation.block_point
+    block_fold = folds[point_of]
+    X = J.shape[-1]
+    P = len(names)
+    train_rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
+    # a scale or ratio is nonlinear beyond a fraction of itself; an offset, a load or gravity acts nearly linearly
+    step_limit = np.array([ADDITIVE_STEP_LIMIT if is_additive(name) else LINEAR_STEP_LIMIT for name in names])
+    heldout = np.empty_like(r)
+    exact_folds = 0
+    for k in np.unique(folds):
+        train = block_fold != k
+        A = J[train].reshape(-1, X)
+        step = np.linalg.lstsq(A, -r[train].ravel(), rcond=LSTSQ_RCOND)[0]
+        predicted = r[~train] + J[~train] @ step
+        trusted = (np.all(np.abs(step[:P]) <= step_limit)
+                   and np.sqrt(np.mean(np.sum(predicted**2, axis=1))) <= LINEAR_RESIDUAL_LIMIT * max(train_rms, 1.0))
+        if trusted:
+            heldout[~train] = predicted
+            continue
+        exact_folds += 1
+        refit = calibrate(design, data, mechanics, names, loss="least_squares", start_values=full.values, grid=False,
+                          local_fits=1, loads=loads, max_nfev=CANDIDATE_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
+                          start_nuisance=full.nuisance, fit_mask=folds != k)
+        heldout[~train] = refit.block_residuals[~train]
+    method = "linearised" if exact_folds == 0 else f"exact refit in {exact_folds} of {len(np.unique(folds))} folds"
+    return heldout, method, not np.all(np.isfinite(heldout))
+
+
+def ranked(scores: list[Score]) -> list[Score]:
+    """Best held-out score first; diverged candidates last."""
+    return sorted(scores, key=lambda s: (s.diverged, s.heldout_score))
 
 
 def significantly_better(candidate: Score, current: Score) -> bool:
+    if candidate.diverged:
+        return False
     if candidate.heldout_score > (1.0 - MIN_RELATIVE_IMPROVEMENT) * current.heldout_score:
         return False
     diff = current.heldout_by_configuration - candidate.heldout_by_configuration
@@ -154,14 +252,23 @@ def _score_job(job) -> Score:
     return score_model(*job)
 
 
-def _score_all(jobs: list[tuple], workers: int) -> list[Score]:
-    """Score candidates, in parallel processes when ``workers`` > 1 (each candidate is independent)."""
+def _score_all(jobs: list[tuple], workers: int, done=None) -> list[Score]:
+    """Score candidates, in parallel processes when ``workers`` > 1 (each candidate is independent);
+    ``done(score)`` hears of each as it finishes."""
+    done = done or (lambda score: None)
     if workers <= 1 or len(jobs) <= 1:
-        return [_score_job(job) for job in jobs]
-    from concurrent.futures import ProcessPoolExecutor
+        scores = []
+        for job in jobs:
+            scores.append(_score_job(job))
+            done(scores[-1])
+        return scores
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-        return list(pool.map(_score_job, jobs))
+        futures = [pool.submit(_score_job, job) for job in jobs]
+        for future in as_completed(futures):
+            done(future.result())
+        return [f.result() for f in futures]
 
 
 def default_workers() -> int:
@@ -206,6 +313,7 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
     start = dict(design.calibration.parameters) if design.calibration is not None else {}
     current = score_model(design, data, effects, start, fold_of, grid=True, noise=noise)
     steps, rankings = [current], []
+    tried: list[str] = []
     stop = ""
     directions = residual_directions(current.fit)
     while True:
@@ -222,11 +330,11 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         if not remaining:
             stop = "every candidate effect is in the model"
             break
-        scores = []
         tell(f"step {len(steps)}: fitting {', '.join(remaining)}")
-        jobs = [(design, data, current.effects + [e], current.values, fold_of, False, noise) for e in remaining]
-        scores = _score_all(jobs, workers)
-        scores.sort(key=lambda s: s.heldout_score)
+        jobs = [(design, data, current.effects + [e], current.values, fold_of, False, noise, current.fit) for e in remaining]
+        scores = ranked(_score_all(jobs, workers, lambda sc: tell(
+            f"step {len(steps)}: {sc.effects[-1]} fitted, held-out {sc.heldout_error_mm:.3g} mm" + (" (diverged)" if sc.diverged else ""))))
+        tried += [e for e in remaining if e not in tried]
         rankings.append(scores)
         best = scores[0]
         if not significantly_better(best, current):
@@ -237,7 +345,10 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         steps.append(current)
     recommended = [e for e in steps[-1].effects if e not in steps[0].effects]
     diagnosis = Diagnosis(steps, rankings[0] if rankings else [], rankings, recommended, stop, noise_rms, noise_source,
-                          residual_directions=directions)
+                          residual_directions=directions, tried=tried)
+    if noise_rms is not None:
+        diagnosis.unexplained_ratio = float(steps[-1].heldout_error_mm / noise_rms)
+        diagnosis.unexplained = bool(diagnosis.unexplained_ratio > UNEXPLAINED_FACTOR)
     diagnosis.explanations = explain(diagnosis, data)
     return diagnosis
 
@@ -283,12 +394,32 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
         )
     if not lines:
         lines.append(f"No effect is added: {diagnosis.stop_reason}.")
+    for k, step in enumerate(diagnosis.steps):
+        if step.at_bounds:
+            where = "the design's model" if k == 0 else f"the model after step {k}"
+            lines.append(f"In {where}, {', '.join(step.at_bounds)} ended on the bound of its range: the fit wanted to go "
+                         f"further than a physical value allows, so it is likely standing in for an effect that is not "
+                         f"in the model.")
     for ranking in diagnosis.rankings:
+        flagged = [s.effects[-1] for s in ranking if s.diverged]
+        if flagged:
+            lines.append(f"The held-out prediction of {', '.join(flagged)} diverged (a numerical failure, not a score): "
+                         f"ranked last.")
         rivals = indistinguishable(ranking)
         if rivals:
             lines.append(f"The data cannot tell {ranking[0].effects[-1]} from {', '.join(rivals)}: their held-out errors "
                          f"do not differ significantly, so the ranking between them is not evidence; measure configurations "
                          f"where their predictions differ to separate them.")
+    if diagnosis.unexplained:
+        lines.append(
+            f"Not explained: the final held-out error {diagnosis.final.heldout_error_mm:.3g} mm is "
+            f"{diagnosis.unexplained_ratio:.2f} times the noise ({diagnosis.noise_rms_mm:.3g} mm RMS), above "
+            f"{UNEXPLAINED_FACTOR:g} times: an effect outside the candidates is likely. Tried: "
+            f"{', '.join(diagnosis.tried) or 'none'}. Not modelled by cannula: {', '.join(NOT_MODELLED)}. "
+            f"Check the noise level, and measure where the leading candidates differ (--suggest N).")
+    elif diagnosis.unexplained is None:
+        lines.append("The noise level is unknown (no --noise-mm and no repeated frames), so whether anything is left "
+                     "unexplained cannot be judged.")
     return lines
 
 
@@ -299,6 +430,8 @@ def indistinguishable(ranking: list[Score]) -> list[str]:
     best = ranking[0]
     out = []
     for other in ranking[1:]:
+        if other.diverged:
+            continue
         diff = other.heldout_by_configuration - best.heldout_by_configuration
         if np.all(diff == 0) or stats.wilcoxon(diff, alternative="greater").pvalue >= SIGNIFICANCE:
             out.append(other.effects[-1])

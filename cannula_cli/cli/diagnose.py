@@ -125,10 +125,9 @@ def _print(payload, data, report_path):
     from rich.table import Table
 
     out = console()
-    out.print(f"[bold]{payload['design']}[/bold]: {payload['configurations']} configurations, {payload['points']} points from "
-              f"{escape(payload['measurements'])}; noise {payload['noise_rms_mm'] and round(payload['noise_rms_mm'], 3)} mm RMS ({payload['noise_source']})")
-    for p in data.skipped:
-        out.print(f"[yellow]skipped[/yellow] {escape(data.source)}:{p.line}: {escape(p.field)}: {escape(p.message)}")
+    noise = f"{payload['noise_rms_mm']:.3g} mm RMS" if payload["noise_rms_mm"] is not None else "unknown"
+    out.print(f"[bold]{escape(payload['design'])}[/bold]: {payload['configurations']} configurations, {payload['points']} points from "
+              f"{escape(payload['measurements'])}; noise {noise} ({escape(payload['noise_source'])})")
     t = Table(title="ladder (RMS point errors)")
     for col in ("step", "effects", "parameters", "train [mm]", "held-out [mm]", "BIC"):
         t.add_column(col)
@@ -139,15 +138,20 @@ def _print(payload, data, report_path):
     out.print(t)
     if payload["ranking"]:
         r = Table(title="first step's candidates, best first")
-        for col in ("rank", "effect", "train [mm]", "held-out [mm]", "BIC"):
-            r.add_column(col)
+        for col in ("rank", "effect", "train [mm]", "held-out [mm]", "BIC", "notes"):
+            r.add_column(col, overflow="fold")
         for k, c in enumerate(payload["ranking"]):
-            r.add_row(str(k + 1), c["effect"], f"{c['train_error_mm']:.3f}", f"{c['heldout_error_mm']:.3f}", f"{c['criterion']:.1f}")
+            notes = (["diverged"] if c["diverged"] else []) + ([f"on a bound: {', '.join(c['at_bounds'])}"] if c["at_bounds"] else []) + (
+                [c["crossvalidation"]] if c["crossvalidation"] != "linearised" else [])
+            held = f"{c['heldout_error_mm']:.3f}" if c["heldout_error_mm"] is not None and not c["diverged"] else "diverged"
+            r.add_row(str(k + 1), c["effect"], f"{c['train_error_mm']:.3f}", held, f"{c['criterion']:.1f}", escape("; ".join(notes)))
         out.print(r)
     out.print("[bold]recommended:[/bold] " + (", ".join(payload["recommended"]) or "nothing"))
     for line in payload["explanations"]:
         out.print(f"  {escape(line)}")
     out.print(f"  stopped: {escape(payload['stop_reason'])}")
+    if payload["unexplained"]:
+        out.print(f"[red]unexplained[/red]: the final held-out error is {payload['unexplained_ratio']:.2f} times the noise")
     out.print("design-file snippet:")
     out.print(escape(payload["snippet"]), highlight=False)
     if "saved" in payload:

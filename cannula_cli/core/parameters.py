@@ -22,9 +22,21 @@ Additive parameters (their nominal is 0; they act on the loads and joints,
 not on the tubes, through ``loads_with_parameters`` and ``joints_with_parameters``):
 
 ``gravity_<x|y|z>_m_per_s2``  gravity in the base frame [m/s^2]
+``tip_force_<x|y|z>_N``       a constant force on the tip in the base frame [N] (a tool's weight, a cable)
 ``rho<i>_offset_mm``          zero offset of tube i's translation [mm]
 ``alpha<i>_offset_deg``       zero offset of tube i's rotation actuator [deg], i >= 2
                               (a common offset of every tube is a frame rotation)
+``rho<i>_backlash_mm``        lost motion of tube i's translation stage [mm]
+``alpha<i>_backlash_deg``     lost motion of tube i's rotation actuator [deg]
+
+Backlash: the tube lags its command by half the lost motion, against the
+direction of its last move along the path (``joints_with_parameters``, rows
+in visiting order); before its first move it sits where it was commanded.
+
+Null values (``null_value``): the value at which a parameter leaves the model
+as it was, so that a model with an effect added contains the model without
+it. For ``curved_torsion_scale`` that is the stiff limit ``STIFF_SCALE`` (the
+transmission model), fitted in decades (``LOG_PARAMETERS``).
 
 How b1 and b2 map onto tubes (the paper fits them as the transmission model's
 parameters). Eq. (12) with E = 2 G (1 + nu) gives b2 = B r with
@@ -41,16 +53,19 @@ import re
 
 import numpy as np
 
-from .cosserat import Loads
+from .cosserat import STIFF_SCALE, Loads
 from .tubes import Tube, TubeSet
 from .two_tube import b_parameters, c3_from_stiffness
 
 TWO_TUBE_PARAMETERS = ("b1_per_m", "b2", "B")
 _SCALED = re.compile(r"^(bending|torsion|curvature)(\d+)_scale$")
 GRAVITY_PARAMETERS = ("gravity_x_m_per_s2", "gravity_y_m_per_s2", "gravity_z_m_per_s2")
+TIP_FORCE_PARAMETERS = ("tip_force_x_N", "tip_force_y_N", "tip_force_z_N")
 _OFFSET = re.compile(r"^(rho|alpha)(\d+)_offset_(mm|deg)$")
+_BACKLASH = re.compile(r"^(rho|alpha)(\d+)_backlash_(mm|deg)$")
 # a typical size of each additive parameter: its step in a fit's coordinates
-ADDITIVE_SCALE = {"gravity": 1.0, "rho": 1.0, "alpha": 1.0}
+ADDITIVE_SCALE = {"gravity": 1.0, "rho": 1.0, "alpha": 1.0, "tip_force": 0.01}
+LOG_PARAMETERS = {"curved_torsion_scale": (0.02, STIFF_SCALE)}  # fitted in decades, within these values
 
 
 def available_parameters(n: int) -> list[str]:
@@ -59,9 +74,10 @@ def available_parameters(n: int) -> list[str]:
     names += [f"bending{i}_scale" for i in range(2, n + 1)]
     names += [f"torsion{i}_scale" for i in range(1, n + 1)]
     names += [f"curvature{i}_scale" for i in range(1, n + 1)]
-    names += ["curved_torsion_scale", *GRAVITY_PARAMETERS]
+    names += ["curved_torsion_scale", *GRAVITY_PARAMETERS, *TIP_FORCE_PARAMETERS]
     names += [f"rho{i}_offset_mm" for i in range(1, n + 1)]
-    return names + [f"alpha{i}_offset_deg" for i in range(2, n + 1)]
+    names += [f"alpha{i}_offset_deg" for i in range(2, n + 1)]
+    return names + [f"rho{i}_backlash_mm" for i in range(1, n + 1)] + [f"alpha{i}_backlash_deg" for i in range(1, n + 1)]
 
 
 # physical effects a model can switch on: (what it is, its parameters for n tubes, the mechanics it needs)
@@ -75,6 +91,9 @@ EFFECTS = {
     "lengths": ("zero offsets of the tubes' translations", lambda n: [f"rho{i}_offset_mm" for i in range(1, n + 1)], None),
     "angle_offset": ("zero offsets of the rotation actuators", lambda n: [f"alpha{i}_offset_deg" for i in range(2, n + 1)], None),
     "stiffness": ("the bending-stiffness ratio of the tubes", lambda n: [f"bending{i}_scale" for i in range(2, n + 1)], None),
+    "tip_load": ("a constant force on the tip (a tool's weight, a cable)", lambda n: list(TIP_FORCE_PARAMETERS), None),
+    "backlash": ("lost motion of the rotation actuators, depending on the direction of the last move",
+                 lambda n: [f"alpha{i}_backlash_deg" for i in range(1, n + 1)], None),
 }
 MECHANICS_ORDER = ("rigid", "transmission", "distributed")
 
@@ -98,24 +117,45 @@ def effects_of_mechanics(mechanics: str) -> list[str]:
 
 def is_additive(name: str) -> bool:
     """Whether a parameter adds to a nominal 0 (else it is a positive factor or ratio)."""
-    return name in GRAVITY_PARAMETERS or _OFFSET.match(name) is not None
+    return (name in GRAVITY_PARAMETERS or name in TIP_FORCE_PARAMETERS or _OFFSET.match(name) is not None
+            or _BACKLASH.match(name) is not None)
 
 
 def additive_scale(name: str) -> float:
-    return ADDITIVE_SCALE["gravity" if name in GRAVITY_PARAMETERS else _OFFSET.match(name).group(1)]
+    if name in GRAVITY_PARAMETERS:
+        return ADDITIVE_SCALE["gravity"]
+    if name in TIP_FORCE_PARAMETERS:
+        return ADDITIVE_SCALE["tip_force"]
+    return ADDITIVE_SCALE[(_OFFSET.match(name) or _BACKLASH.match(name)).group(1)]
+
+
+def null_value(name: str, nominal: float) -> float:
+    """The value at which a parameter leaves the model unchanged (module docstring)."""
+    if name == "curved_torsion_scale":
+        return STIFF_SCALE
+    return 0.0 if is_additive(name) else nominal
 
 
 def loads_with_parameters(loads: Loads, values: dict[str, float]) -> Loads:
-    """The loads with gravity replaced by the gravity parameters given (the rest of the loads kept)."""
-    if not any(k in values for k in GRAVITY_PARAMETERS):
-        return loads
-    gravity = tuple(values.get(k, g) for k, g in zip(GRAVITY_PARAMETERS, loads.gravity))
-    return dataclasses.replace(loads, gravity=gravity)
+    """The loads with gravity and the tip force replaced by the parameters given (the rest kept)."""
+    if any(k in values for k in GRAVITY_PARAMETERS):
+        loads = dataclasses.replace(loads, gravity=tuple(values.get(k, g) for k, g in zip(GRAVITY_PARAMETERS, loads.gravity)))
+    if any(k in values for k in TIP_FORCE_PARAMETERS):
+        loads = dataclasses.replace(loads, tip_force_N=tuple(values.get(k, f) for k, f in zip(TIP_FORCE_PARAMETERS, loads.tip_force_N)))
+    return loads
 
 
 def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Joint values (..., n) [mm, rad] as the robot really had them: measured plus the zero offsets."""
+    """Joint values (K, n) [mm, rad] as the robot really had them: measured plus the zero offsets, minus
+    the backlash (rows in visiting order; see the module docstring).
+
+    >>> rho, alpha = joints_with_parameters([[30, 40], [30, 40], [30, 40]], np.radians([[0, 0], [0, 20], [0, 10]]),
+    ...                                     {"alpha2_backlash_deg": 4.0})
+    >>> np.round(np.degrees(alpha[:, 1]), 6).tolist()   # lags 2 deg behind each move
+    [0.0, 18.0, 12.0]
+    """
     rho, alpha = np.array(rho, dtype=float), np.array(alpha_rad, dtype=float)
+    commanded = {"rho": rho.copy(), "alpha": alpha.copy()}
     for name, v in values.items():
         match = _OFFSET.match(name)
         if match:
@@ -124,7 +164,29 @@ def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[
                 rho[..., i] += v
             else:
                 alpha[..., i] += np.radians(v)
+            continue
+        match = _BACKLASH.match(name)
+        if match and v != 0:
+            i = int(match.group(2)) - 1
+            kind = match.group(1)
+            half = 0.5 * (v if kind == "rho" else np.radians(v))
+            direction = _move_directions(commanded[kind][..., i])
+            (rho if kind == "rho" else alpha)[..., i] -= half * direction
     return rho, alpha
+
+
+def _move_directions(q: np.ndarray) -> np.ndarray:
+    """(K,) sign of each joint's last move along the path (0 before its first move), axis 0 in visiting order."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 0 or q.shape[0] < 2:
+        return np.zeros_like(q)
+    step = np.sign(np.diff(q, axis=0))
+    direction = np.zeros_like(q)
+    last = np.zeros_like(q[0])
+    for k in range(1, q.shape[0]):
+        last = np.where(step[k - 1] != 0, step[k - 1], last)
+        direction[k] = last
+    return direction
 
 
 def default_parameters(n: int, mechanics: str) -> list[str]:
@@ -269,6 +331,7 @@ __all__ = [
     "tubes_with_parameters",
     "parameter_label",
     "first_curvature",
+    "null_value",
     "is_additive",
     "loads_with_parameters",
     "joints_with_parameters",

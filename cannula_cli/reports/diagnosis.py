@@ -15,10 +15,16 @@ from .markdown import report_dir, table, write_report
 
 def _step(score: Score) -> dict:
     return {"effects": score.effects, "mechanics": score.mechanics, "parameters": score.values,
-            "train_error_mm": score.train_error_mm, "heldout_error_mm": score.heldout_error_mm, "criterion": score.criterion,
-            "correlations": {a: {b: float(score.fit.correlations[i, j]) for j, b in enumerate(score.values)}
+            "train_error_mm": score.train_error_mm, "heldout_error_mm": _finite(score.heldout_error_mm),
+            "train_score": score.train_score, "heldout_score": _finite(score.heldout_score), "criterion": score.criterion,
+            "crossvalidation": score.cv_method, "diverged": score.diverged, "at_bounds": score.at_bounds,
+            "correlations": {a: {b: _finite(score.fit.correlations[i, j]) for j, b in enumerate(score.values)}
                              for i, a in enumerate(score.values)},
             "identifiability": identifiability(score.fit)}
+
+
+def _finite(x) -> float | None:
+    return float(x) if np.isfinite(x) else None
 
 
 def design_snippet(diagnosis: Diagnosis) -> str:
@@ -50,11 +56,16 @@ def diagnosis_payload(design, data, diagnosis: Diagnosis) -> dict:
         "ranking": [{"effect": s.effects[-1], **_step(s)} for s in diagnosis.ranking],
         "recommended": diagnosis.recommended,
         "stop_reason": diagnosis.stop_reason,
+        "unexplained": diagnosis.unexplained,
+        "unexplained_ratio": diagnosis.unexplained_ratio,
+        "tried": diagnosis.tried,
         "explanations": diagnosis.explanations,
         "residual_directions": diagnosis.residual_directions,
         "snippet": design_snippet(diagnosis),
         "criterion": "BIC on the coordinate residuals: N ln(RSS/N) + k ln N, N = 3 x points, k = parameters + 6 frame",
-        "crossvalidation": "K folds of whole configurations (seeded), refits linearised at the full fit",
+        "crossvalidation": ("K folds of whole configurations (seeded), refits linearised at the full fit where the step is "
+                            "small, exact refits where it is not (each candidate says which)"),
+        "scores": "train_score and heldout_score: RMS residual in noise levels, positions and orientations together",
     }
 
 
@@ -81,8 +92,9 @@ def plot_ladder(design, diagnosis: Diagnosis, path) -> Path:
 def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
     ranking = diagnosis.ranking
     fig, ax = plt.subplots(figsize=(7.5, 0.45 * max(len(ranking), 1) + 1.6))
-    names = [s.effects[-1] for s in ranking][::-1]
-    values = [s.heldout_error_mm for s in ranking][::-1]
+    shown = [s for s in ranking if not s.diverged and np.isfinite(s.heldout_error_mm)]
+    names = [s.effects[-1] + (" (on a bound)" if s.at_bounds else "") for s in shown][::-1]
+    values = [s.heldout_error_mm for s in shown][::-1]
     ax.barh(range(len(names)), values, color="#1f77b4", label="held-out error with the effect added")
     ax.axvline(diagnosis.steps[0].heldout_error_mm, color="k", ls=":", label="design model's held-out error")
     ax.set_yticks(range(len(names)))
@@ -91,7 +103,8 @@ def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
     if wide:  # a diverged candidate would flatten the others
         ax.set_xscale("log")
     ax.set_xlabel("held-out RMS error [mm]" + (" (log scale)" if wide else ""))
-    ax.set_title(f"{design.name}: first step's candidates")
+    gone = [s.effects[-1] for s in ranking if s not in shown]
+    ax.set_title(f"{design.name}: first step's candidates" + (f" ({', '.join(gone)} diverged: not shown)" if gone else ""), fontsize=10)
     ax.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
@@ -109,7 +122,10 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
     figures.append(("residuals", plot_residuals(design, residual_fits, folder / "diagnosis_residuals.png", residual_labels)))
     rows = [[k, ", ".join(s["effects"]) or "(none)", ", ".join(f"{p}={v:.4g}" for p, v in s["parameters"].items()) or "-",
              f"{s['train_error_mm']:.3f}", f"{s['heldout_error_mm']:.3f}", f"{s['criterion']:.1f}"] for k, s in enumerate(payload["steps"])]
-    ranking = [[k + 1, r["effect"], f"{r['train_error_mm']:.3f}", f"{r['heldout_error_mm']:.3f}", f"{r['criterion']:.1f}"]
+    ranking = [[k + 1, r["effect"], f"{r['train_error_mm']:.3f}",
+                "diverged" if r["diverged"] or r["heldout_error_mm"] is None else f"{r['heldout_error_mm']:.3f}",
+                f"{r['criterion']:.1f}", "; ".join(([f"on a bound: {', '.join(r['at_bounds'])}"] if r["at_bounds"] else [])
+                                                   + ([r["crossvalidation"]] if r["crossvalidation"] != "linearised" else []))]
                for k, r in enumerate(payload["ranking"])]
     directions = ", ".join(f"{name} {100 * share:.0f} %" for name, share in diagnosis.residual_directions.items())
     noise = (f"{diagnosis.noise_rms_mm:.3f} mm RMS ({diagnosis.noise_source})" if diagnosis.noise_rms_mm is not None
@@ -121,9 +137,11 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
             "An effect is added when it lowers the held-out error by at least 5 % and a one-sided Wilcoxon test on the "
             "configurations' held-out errors gives p < 0.05.")),
         ("Verdict", ("**Recommended: " + (", ".join(diagnosis.recommended) if diagnosis.recommended else "nothing") + ".** "
-                     + " ".join(diagnosis.explanations) + f" Stopped: {diagnosis.stop_reason}.")),
+                     + " ".join(diagnosis.explanations) + f" Stopped: {diagnosis.stop_reason}."
+                     + (f" **Unexplained: the final held-out error is {diagnosis.unexplained_ratio:.2f} times the noise.**"
+                        if diagnosis.unexplained else ""))),
         ("Ladder", table(["step", "effects", "parameters", "train [mm]", "held-out [mm]", "BIC"], rows)),
-        ("First step's candidates", table(["rank", "effect", "train [mm]", "held-out [mm]", "BIC"], ranking) if ranking else "None was tried."),
+        ("First step's candidates", table(["rank", "effect", "train [mm]", "held-out [mm]", "BIC", "notes"], ranking) if ranking else "None was tried."),
         ("Where the design model's residual points", f"Share of the squared residual: {directions}."),
         ("Identifiability of the final model", " ".join(s + "." for s in payload["steps"][-1]["identifiability"])
          or "Every fitted parameter is constrained by the data (no correlation above 0.95, no loose combination)."),
