@@ -45,6 +45,7 @@ from ..core.equilibrium import Snap, follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
 from ..core.kinematics import marker_frames
 from ..core.parameters import (
+    LOAD_PARAMETERS,
     LOG_PARAMETERS,
     null_value,
     additive_scale,
@@ -109,13 +110,17 @@ def model_instance(nominal: TubeSet, data: MeasurementSet, values: dict[str, flo
     return ModelInstance(tubes_with_parameters(nominal, values), loads_with_parameters(loads, values), rho, alpha)
 
 
-def predict_many(instances: list[ModelInstance], mechanics: str, data: MeasurementSet) -> list[Prediction]:
-    """``predict`` for many candidate robots: the eq. (3) continuation runs them as one batch, the rod model one by one."""
+def predict_many(instances: list[ModelInstance], mechanics: str, data: MeasurementSet, rod: bool = False) -> list[Prediction]:
+    """``predict`` for many candidate robots: the eq. (3) continuation runs them as one batch, the rod model one by one.
+
+    With ``rod`` every robot is solved with the rod model, loaded or not: a fit whose parameters are loads
+    must not compare eq. (3) at zero load with the rod model at a small one.
+    """
     rho_paths = np.stack([data.rho_mm if m.rho_mm is None else m.rho_mm for m in instances], axis=1)
     alpha_paths = np.stack([np.radians(data.alpha_deg) if m.alpha_rad is None else m.alpha_rad for m in instances], axis=1)
     if mechanics not in MECHANICS:
         raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
-    if uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in instances):
+    if rod or uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in instances):
         return [_predict_rod(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads)
                 for j, m in enumerate(instances)]
     tube_sets = [m.tubes for m in instances]
@@ -395,6 +400,7 @@ class CalibrationProblem:
         self.block_fit = fit[observation.block_point]
         self.held = Nuisance(tuple(IDENTITY_FRAME for _ in data.sessions), NO_TOOL)
         self.cache: dict[bytes, Prediction] = {}
+        self.rod = loads.any or any(name in LOAD_PARAMETERS for name in names)
 
     @property
     def size(self) -> int:
@@ -412,7 +418,7 @@ class CalibrationProblem:
                 missing[key] = u
         if missing:
             instances = [self.instance(u) for u in missing.values()]
-            for key, prediction in zip(missing, predict_many(instances, self.mechanics, self.data)):
+            for key, prediction in zip(missing, predict_many(instances, self.mechanics, self.data, rod=self.rod)):
                 self.cache[key] = prediction
         return [self.cache[np.asarray(u, dtype=float).tobytes()] for u in us]
 

@@ -61,6 +61,7 @@ TWO_TUBE_PARAMETERS = ("b1_per_m", "b2", "B")
 _SCALED = re.compile(r"^(bending|torsion|curvature)(\d+)_scale$")
 GRAVITY_PARAMETERS = ("gravity_x_m_per_s2", "gravity_y_m_per_s2", "gravity_z_m_per_s2")
 TIP_FORCE_PARAMETERS = ("tip_force_x_N", "tip_force_y_N", "tip_force_z_N")
+LOAD_PARAMETERS = GRAVITY_PARAMETERS + TIP_FORCE_PARAMETERS  # parameters that need the rod model at any value
 _OFFSET = re.compile(r"^(rho|alpha)(\d+)_offset_(mm|deg)$")
 _BACKLASH = re.compile(r"^(rho|alpha)(\d+)_backlash_(mm|deg)$")
 # a typical size of each additive parameter: its step in a fit's coordinates

@@ -144,27 +144,33 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
 
 
 def plot_errors(design, results: list[CalibrationResult], path) -> Path:
-    """Mean and max error per marker before and after fitting, per model."""
+    """Mean and max error per marker before and after fitting, per model: positions, and orientations
+    where they were measured (a second panel)."""
     markers = results[0].data.marker_names
-    fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(markers) * len(results), 4.0))
+    oriented = [m for m in markers if m in results[0].after.per_marker_deg]
+    panels = [("per_marker", markers, "position error [mm]")] + ([("per_marker_deg", oriented, "orientation error [deg]")] if oriented else [])
+    fig, axes = plt.subplots(1, len(panels), figsize=(len(panels) * (2.4 + 1.6 * len(markers) * len(results)), 4.2), squeeze=False)
     width = 0.8 / (2 * len(results))
-    x = np.arange(len(markers))
-    for r, result in enumerate(results):
-        for s, (stage, summary) in enumerate((("before", result.before), ("after", result.after))):
-            offset = (2 * r + s - len(results) + 0.5) * width
-            means = [summary.per_marker[m][0] for m in markers]
-            maxes = [summary.per_marker[m][1] for m in markers]
-            colour = TUBE_COLOURS[r % len(TUBE_COLOURS)]
-            ax.bar(x + offset, means, width, color=colour, alpha=0.35 if stage == "before" else 0.9,
-                   label=f"{result.mechanics}, {stage} fit (mean)")
-            ax.plot(x + offset, maxes, "k_", ms=10, mew=1.5, label="max" if r == 0 and s == 0 else None)
-    ax.set_xticks(x)
-    ax.set_xticklabels(markers)
-    ax.set_xlabel("marker")
-    ax.set_ylabel("error [mm]")
-    ax.set_title(f"{design.name}: error per marker before and after calibration")
-    ax.legend(fontsize=7)
-    ax.grid(True, axis="y", alpha=0.3)
+    for ax, (field_name, names, label) in zip(axes[0], panels):
+        x = np.arange(len(names))
+        for r, result in enumerate(results):
+            for s, (stage, summary) in enumerate((("before", result.before), ("after", result.after))):
+                offset = (2 * r + s - len(results) + 0.5) * width
+                table_of = getattr(summary, field_name)
+                means = [table_of[m][0] for m in names]
+                maxes = [table_of[m][1] for m in names]
+                colour = TUBE_COLOURS[r % len(TUBE_COLOURS)]
+                ax.bar(x + offset, means, width, color=colour, alpha=0.35 if stage == "before" else 0.9,
+                       label=f"{result.mechanics}, {stage} fit (mean)")
+                ax.plot(x + offset, maxes, "k_", ms=10, mew=1.5, label="max" if r == 0 and s == 0 else None)
+        ax.set_xticks(x)
+        ax.set_xticklabels(names)
+        ax.set_xlabel("marker")
+        ax.set_ylabel(label)
+        ax.set_ylim(bottom=0)
+        ax.legend(fontsize=7)
+        ax.grid(True, axis="y", alpha=0.3)
+    fig.suptitle(f"{design.name}: error per marker before and after calibration")
     fig.tight_layout()
     return _save(fig, path)
 
@@ -211,7 +217,8 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
             alpha = ", ".join(f"{v:g}" for v in data.alpha_deg[k])
             ax.set_title(f"{label}: rho = [{rho}] mm, alpha = [{alpha}] deg ({'xyz'[a]}-{'xyz'[b]} view)", fontsize=9)
             ax.legend(fontsize=7)
-    fig.suptitle(f"{design.name}: measured against calibrated shapes at the worst configurations")
+    fig.suptitle(f"{design.name}: measured against calibrated shapes at the worst configuration"
+                 + (" (top) and the worst at another translation (bottom)" if len(worst_labels) > 1 else ""))
     fig.tight_layout()
     return _save(fig, path)
 
@@ -296,11 +303,12 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
            if data.warnings else "")
     ))]
     sections.append(("Objective and method", (
-        f"Loss: {LOSS_WORDS[results[0].loss]}. The measurement frame (six nuisance parameters: a rotation vector and a "
-        f"translation) starts from a point-set registration (Arun's method) of the model's points at the starting "
-        f"parameters onto the measured ones, and its rotation vector stays within +-{payload.get('rotation_bound_rad', 0.349):g} "
-        f"of that start" + (" (held fixed here)" if results[0].hold_frame else "") + ". "
-        "95 % intervals: Gauss-Newton covariance of the coordinate residuals with Student-t quantiles."
+        f"Loss: {LOSS_WORDS[results[0].loss]}; {FRAME_MODE_WORDS[results[0].frame_mode]}. Each session's measurement frame "
+        f"(six nuisance parameters: a rotation vector and a translation) starts from a point-set registration (Arun's "
+        f"method) of the model's points at the starting parameters onto the measured ones, and its rotation vector stays "
+        f"within +-{payload.get('rotation_bound_rad', 0.349):g} of that start" + (" (held fixed here)" if results[0].hold_frame else "") + ". "
+        "Residuals are weighed by their noise (a row's sigma_mm, else --noise-mm; orientations by --noise-deg) before "
+        "the loss adds them up. 95 % intervals: Gauss-Newton covariance of the weighed residuals with Student-t quantiles."
     )))
     if len(results) > 1:
         sections.append(("Models side by side", table(COMPARISON_HEADER, comparison_rows(results))))

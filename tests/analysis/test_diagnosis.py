@@ -10,7 +10,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cannula_cli.analysis.diagnosis import diagnose
+from cannula_cli.analysis.diagnosis import diagnose, indistinguishable
 from cannula_cli.core.cosserat import Loads
 from cannula_cli.core.tubes import TubeSet
 from cannula_cli.specs.loading import load_design
@@ -48,7 +48,7 @@ def hidden(tubes: TubeSet, effect: str) -> dict:
     return {}
 
 
-def run_case(tmp_path, design_name: str, effect: str, base_mechanics: str = "transmission"):
+def run_case(tmp_path, design_name: str, effect: str, base_mechanics: str = "transmission", candidates=None):
     text = (DESIGNS / f"{design_name}.toml").read_text()
     if base_mechanics != "transmission":
         text = text.replace('mechanics = "transmission"', f'mechanics = "{base_mechanics}"')
@@ -65,29 +65,57 @@ def run_case(tmp_path, design_name: str, effect: str, base_mechanics: str = "tra
     noise = GRAVITY_NOISE_MM if effect == "gravity" else NOISE_MM
     rows = simulate(truth, visits, markers=markers, noise_mm=noise, seed=5, **options)
     data = read_measurements(design, write_measurements(tmp_path / "measured.csv", rows, n=tubes.n))
-    return diagnose(design, data, noise_mm=noise), noise
+    return diagnose(design, data, noise_mm=noise, candidates=candidates), noise
 
 
-# cases of 30-120 s run with `python -m pytest -m slow` (README), not in the default suite, which keeps it
-# under five minutes: the 3-tube cases, and the 2-tube angle offset (the CLI tests find it too, from fewer candidates)
+# candidates that need no rod-model solve: the default suite's diagnoses use them to stay fast
+FAST_CANDIDATES = ["precurvature", "lengths", "angle_offset", "stiffness", "backlash"]
+
+
+def assert_nested(result):
+    """Every candidate contains the model it extends: its training fit is never worse."""
+    for step, ranking in zip(result.steps, result.rankings):
+        for candidate in ranking:
+            assert candidate.train_score <= step.train_score * (1 + 1e-6) + 1e-9, (candidate.effects, candidate.train_score, step.train_score)
+
+
+# cases of 30-200 s, every candidate tried (the rod-model ones too), run with `python -m pytest -m slow`; the
+# default suite keeps under two minutes with the fast candidates
 SLOW = pytest.mark.slow
-CASES = [("webster2008", e) for e in ("curved_torsion", "gravity", "precurvature")] + \
-        [pytest.param("webster2008", "angle_offset", marks=SLOW)] + \
+CASES = [pytest.param("webster2008", e, marks=SLOW) for e in ("curved_torsion", "gravity", "precurvature", "angle_offset")] + \
         [pytest.param("three_tube", e, marks=SLOW) for e in ("curved_torsion", "gravity", "precurvature", "angle_offset")]
+
+
+def assert_found(result, effect, noise):
+    """The hidden effect leads, or ties with a leader the data cannot tell from it (gravity and a tip load both
+    bend the tip down), which the explanation then says; either way the error falls to the noise."""
+    leader = result.ranking[0].effects[-1]
+    rivals = indistinguishable(result.ranking)
+    assert leader == effect or effect in rivals, [(s.effects[-1], s.heldout_error_mm) for s in result.ranking]
+    assert effect in result.recommended or (effect in rivals and leader in result.recommended)
+    assert result.final.heldout_error_mm <= 1.3 * np.sqrt(3) * noise
+    assert effect in " ".join(result.explanations)
+    assert result.unexplained is False
+    assert_nested(result)
 
 
 @pytest.mark.parametrize("design_name, effect", CASES)
 def test_the_hidden_effect_ranks_first_and_the_error_falls_to_the_noise(tmp_path, design_name, effect):
     result, noise = run_case(tmp_path, design_name, effect)
-    assert result.ranking[0].effects[-1] == effect, [(s.effects[-1], s.heldout_error_mm) for s in result.ranking]
-    assert effect in result.recommended
-    assert result.final.heldout_error_mm <= 1.3 * np.sqrt(3) * noise
-    assert effect in result.explanations[0]
+    assert_found(result, effect, noise)
+
+
+@pytest.mark.parametrize("effect", ["precurvature", "angle_offset"])
+def test_the_hidden_effect_is_found_among_the_candidates_without_rod_solves(tmp_path, effect):
+    result, noise = run_case(tmp_path, "webster2008", effect, candidates=FAST_CANDIDATES)
+    assert result.ranking[0].effects[-1] == effect
+    assert_found(result, effect, noise)
 
 
 @pytest.mark.parametrize("design_name", ["webster2008", pytest.param("three_tube", marks=SLOW)])
 def test_transmission_torsion_is_found_when_the_design_model_is_rigid(tmp_path, design_name):
-    result, noise = run_case(tmp_path, design_name, "transmission_torsion", base_mechanics="rigid")
+    result, noise = run_case(tmp_path, design_name, "transmission_torsion", base_mechanics="rigid",
+                             candidates=["transmission_torsion"] + FAST_CANDIDATES)
     assert result.ranking[0].effects[-1] == "transmission_torsion"
     assert result.final.heldout_error_mm <= 1.3 * np.sqrt(3) * noise
     assert result.final.mechanics in ("transmission", "distributed")
@@ -95,9 +123,17 @@ def test_transmission_torsion_is_found_when_the_design_model_is_rigid(tmp_path, 
 
 @pytest.mark.parametrize("design_name", ["webster2008", "three_tube"])
 def test_data_the_model_explains_gets_nothing_added(tmp_path, design_name):
-    result, _ = run_case(tmp_path, design_name, "none")
+    result, _ = run_case(tmp_path, design_name, "none", candidates=FAST_CANDIDATES)
     assert result.recommended == []
     assert "No effect is added" in result.explanations[0]
+    assert_nested(result)
+
+
+@pytest.mark.slow
+def test_data_the_model_explains_gets_nothing_added_from_every_candidate(tmp_path):
+    result, _ = run_case(tmp_path, "webster2008", "none")
+    assert result.recommended == []
+    assert_nested(result)
 
 
 def test_candidates_whose_held_out_errors_do_not_differ_are_called_indistinguishable():
@@ -107,7 +143,7 @@ def test_candidates_whose_held_out_errors_do_not_differ_are_called_indistinguish
 
     rng = np.random.default_rng(0)
     base = rng.uniform(0.01, 0.02, 30)
-    leader = SimpleNamespace(effects=["a"], heldout_by_configuration=base)
-    twin = SimpleNamespace(effects=["b"], heldout_by_configuration=base + 1e-4 * (-1.0) ** np.arange(30))  # as often better as worse
-    worse = SimpleNamespace(effects=["c"], heldout_by_configuration=base * 3)
+    leader = SimpleNamespace(effects=["a"], heldout_by_configuration=base, diverged=False)
+    twin = SimpleNamespace(effects=["b"], heldout_by_configuration=base + 1e-4 * (-1.0) ** np.arange(30), diverged=False)  # as often better as worse
+    worse = SimpleNamespace(effects=["c"], heldout_by_configuration=base * 3, diverged=False)
     assert indistinguishable([leader, twin, worse]) == ["b"]
