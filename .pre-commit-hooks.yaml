@@ -6,7 +6,7 @@
 #       - id: cannula-check
 -   id: cannula-check
     name: cannula check (concentric-tube robot design files)
-    description: Validates design files and applies the design rules; prints file:line: message per problem.
+    description: "Validates design files and applies the design rules; prints one line per problem (file, line, rule, message)."
     entry: cannula check
     language: python
     files: (^|/)designs/.*\.toml$

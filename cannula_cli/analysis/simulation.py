@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..core.cosserat import Loads
+from ..core.loads import Loads
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet, parse_marker
 from .calibration import model_instance, predict_many

@@ -43,15 +43,15 @@ def root(
     """Concentric-tube robot design tool."""
 
 
-app.command("fk")(fk_command.fk)
-app.command("check")(check_command.check)
-app.command("bifurcation")(bifurcation_command.bifurcation)
-app.command("tolerance")(tolerance_command.tolerance)
-app.command("calibrate")(calibrate_command.calibrate)
-app.command("diagnose")(diagnose_command.diagnose)
-app.command("review")(review_command.review)
-app.command("plan")(plan_command.plan)
-app.command("simulate")(simulate_command.simulate)
+app.command("fk", short_help="Links, arcs, tube angles, shape and tip pose along a joint path (eqs. 1-4).")(fk_command.fk)
+app.command("check", short_help="Validate design files and apply the design rules (a CI gate).")(check_command.check)
+app.command("bifurcation", short_help="Where the tube set snaps: rotation sweeps by continuation, the closed form, fits to observed snaps.")(bifurcation_command.bifurcation)
+app.command("tolerance", short_help="Propagate manufacturing tolerances to b1, b2, beta, B and the predictions (eqs. 12-13).")(tolerance_command.tolerance)
+app.command("calibrate", short_help="Fit model parameters and measurement frames to measured points and poses.")(calibrate_command.calibrate)
+app.command("diagnose", short_help="Find the physical effect the model misses, cross-validated, and add it.")(diagnose_command.diagnose)
+app.command("review", short_help="The whole design review as one markdown document with its plots.")(review_command.review)
+app.command("plan", short_help="The configurations to measure so that listed effects can be identified.")(plan_command.plan)
+app.command("simulate", short_help="Write a measurement file from any model and hidden effect (rehearse a protocol).")(simulate_command.simulate)
 
 
 def main() -> None:

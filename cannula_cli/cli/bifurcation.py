@@ -65,6 +65,10 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
 
     source = str(design_path)
     design = load_design(design_path)
+    if report:
+        from ..specs.output import check_reports_dir
+
+        check_reports_dir(reports_dir, str(design_path))
     n = len(design.tubes)
     mechanics = resolve_model(model, design, source)
     if mechanics == "rigid":
@@ -137,7 +141,7 @@ def _print_human(payload, report_path):
 
     out = console()
     if "map" in payload:
-        out.print(f"[bold]{payload['design']}[/bold]: {payload['rotate']} rotated against {payload['against']}, 0 -> {payload['max_relative_deg']:g} -> 0 deg")
+        out.print(f"[bold]{escape(payload['design'])}[/bold]: {payload['rotate']} rotated against {payload['against']}, 0 -> {payload['max_relative_deg']:g} -> 0 deg")
         if payload["beta_per_m"] is not None:
             out.print(f"closed form: b1 = {payload['b1_per_m']:.3f} 1/m, b2 = {payload['b2']:.3f}, beta = {payload['beta_per_m']:.3f} 1/m; "
                       f"critical overlap {payload['critical_overlap_mm']:.2f} mm")

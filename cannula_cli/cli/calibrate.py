@@ -70,6 +70,12 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
 
     source = str(design_path)
     design = load_design(design_path)
+    from ..specs.output import check_output_path, check_reports_dir
+
+    if save is not None:
+        check_output_path(save, "--save", [measurements], (".toml",), source)
+    if report:
+        check_reports_dir(reports_dir, source)
     models = [resolve_model(m.strip(), design, source) for m in model.split(",")] if model else [design.model.effective_mechanics]
     if len(set(models)) != len(models):
         raise SpecError(source, [Problem("--model", f"{model!r} lists a model twice")])
@@ -168,7 +174,7 @@ def _print(out, design, data, results, payload, comparison_header, comparison_ro
 
     from ..core.parameters import parameter_label
 
-    out.print(f"[bold]{design.name}[/bold]: {data.configuration_count} configurations, {len(data.markers)} points "
+    out.print(f"[bold]{escape(design.name)}[/bold]: {data.configuration_count} configurations, {len(data.markers)} points "
               f"({', '.join(data.marker_names)}) from {escape(data.source)}; loss: {payload['loss_description']}")
     if len(data.sessions) > 1:
         out.print(f"sessions (one measurement frame each): {escape(', '.join(data.sessions))}")

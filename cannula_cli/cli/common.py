@@ -41,10 +41,37 @@ def user_errors():
         for line in exc.lines():
             error(line)
         raise typer.Exit(EXIT_INVALID) from None
+    except OSError as exc:
+        # a file or folder that cannot be read or written (missing, a folder, read-only, a name too long)
+        where = exc.filename if exc.filename is not None else "a file"
+        error(f"{where}: cannot be read or written: {exc.strerror or exc}")
+        raise typer.Exit(EXIT_INVALID) from None
 
 
 def emit_json(payload) -> None:
-    print(json.dumps(payload, indent=2, default=_json_default))
+    """Strict JSON on stdout: a value that is not a finite number is written as null."""
+    print(json.dumps(strict_json(payload), indent=2, allow_nan=False))
+
+
+def strict_json(value):
+    """``value`` with numpy types made plain and NaN or infinite numbers made None."""
+    import math
+
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return strict_json(value.tolist())
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if value is None or isinstance(value, (str, int, float, bool)):
+        return value
+    return _json_default(value)
 
 
 def _json_default(value):
@@ -83,7 +110,7 @@ def console_stderr():
 
 def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: str | None, source: str):
     """The loads of a run: the design's [model] loads, each overridden by its flag."""
-    from ..core.cosserat import Loads
+    from ..core.loads import Loads
     from ..specs.paths import parse_number_list
 
     spec = design.loads()

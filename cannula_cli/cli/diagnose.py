@@ -47,6 +47,14 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
 
     source = str(design_path)
     design = load_design(design_path)
+    from ..specs.output import check_output_path, check_reports_dir
+
+    if save is not None:
+        check_output_path(save, "--save", [measurements], (".toml",), source)
+    if suggest:
+        check_output_path(plan_out, "--plan-out", [design_path, measurements] + ([save] if save else []), (".csv",), source)
+    if report:
+        check_reports_dir(reports_dir, source)
     check_noise_options(noise_mm, noise_deg, source)
     if not 0 <= suggest <= 100:
         raise SpecError(source, [Problem("--suggest", f"{suggest}: expected 0 to 100")])
@@ -94,7 +102,7 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
             "loss": "least_squares", "frame": {"rotation_vector_rad": final.fit.frame.rotation_vector.tolist(),
                                                "translation_mm": final.fit.frame.translation_mm.tolist()},
             "mean_tip_error_mm": final.fit.after.mean_tip_mm if "tip" in final.fit.after.per_marker else None,
-        }, {"mechanics": final.mechanics, "effects": [e for e in final.effects]})
+        }, {"mechanics": final.mechanics, "effects": [e for e in final.effects]}, command="cannula diagnose --save")
         payload["saved"] = str(saved)
     if json_out:
         emit_json(payload)

@@ -57,6 +57,12 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
     mechanics = resolve_model(model, design, source)
     loads = loads_from(design, gravity, tip_force, tip_moment, source)
     marker_names = _check_csv_output(design, design_path, configs, csv_out, markers, source)
+    from ..specs.output import check_output_path, check_reports_dir
+
+    if plot is not None:
+        check_output_path(plot, "--plot", [design_path] + ([configs] if configs else []), (".png",), source)
+    if report:
+        check_reports_dir(reports_dir, source)
     chosen = sum(x is not None for x in (config, configs)) + (rho is not None or alpha is not None)
     if chosen > 1:
         raise SpecError(source, [Problem("options", "give one of --rho/--alpha, --config or --configs")])
@@ -95,13 +101,13 @@ def _print_human(payload, design, plot, report_path):
     from rich.table import Table
 
     out = console()
-    out.print(f"[bold]{payload['design']}[/bold]: {payload['mechanics']} model, {len(design.tubes)} tubes")
+    out.print(f"[bold]{escape(payload['design'])}[/bold]: {payload['mechanics']} model, {len(design.tubes)} tubes")
     if payload["calibrated_parameters"]:
         values = ", ".join(f"{k} = {v:.4g}" for k, v in payload["calibrated_parameters"].items())
         out.print(f"calibrated parameters from the design's [calibration] table: {escape(values)}")
     names = [t.name for t in design.tubes]
     for rec in payload["configurations"]:
-        out.print(f"\n[bold]{rec['label']}[/bold]: rho = {_fmt(rec['rho_mm'])} mm, alpha = {_fmt(rec['alpha_deg'])} deg")
+        out.print(f"\n[bold]{escape(rec['label'])}[/bold]: rho = {_fmt(rec['rho_mm'])} mm, alpha = {_fmt(rec['alpha_deg'])} deg")
         links = Table(title="Links (eq. 1) and arc parameters (eq. 2)")
         for col in ("start [mm]", "length [mm]", "curvature [1/mm]", "plane [deg]", "tubes (curved*)"):
             links.add_column(escape(col), justify="right" if "[" in col else "left")

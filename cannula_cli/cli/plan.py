@@ -26,6 +26,8 @@ def plan(
 
 
 def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out):
+    import math
+
     from ..analysis.diagnosis import EFFECTS
     from ..analysis.planning import plan_for_effects, write_plan_csv
     from ..specs.errors import Problem, SpecError
@@ -40,8 +42,11 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
     for option, value, low, high in (("--budget", budget, 1, 200), ("--candidates", candidates, 10, 5000)):
         if not low <= value <= high:
             raise SpecError(source, [Problem(option, f"{value}: expected {low} to {high}")])
-    if not noise_mm > 0:
-        raise SpecError(source, [Problem("--noise-mm", f"{noise_mm:g}: expected > 0 mm")])
+    if not (math.isfinite(noise_mm) and noise_mm > 0):
+        raise SpecError(source, [Problem("--noise-mm", f"{noise_mm:g}: expected a finite noise level > 0 mm")])
+    from ..specs.output import check_output_path
+
+    check_output_path(out, "--out", [design_path], (".csv",), source)
     try:
         result = plan_for_effects(design, names, budget, noise_mm, candidates, seed)
     except ValueError as exc:
@@ -61,7 +66,7 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
     from rich.markup import escape
 
     c = console()
-    c.print(f"[bold]{design.name}[/bold]: {budget} configurations for {', '.join(names)} (markers {', '.join(payload['markers'])}, noise {noise_mm:g} mm)")
+    c.print(f"[bold]{escape(design.name)}[/bold]: {budget} configurations for {', '.join(names)} (markers {', '.join(payload['markers'])}, noise {noise_mm:g} mm)")
     for k, conf in enumerate(payload["configurations"]):
         c.print(f"  {k + 1}: rho = {conf['rho_mm']} mm, alpha = {conf['alpha_deg']} deg")
     c.print(f"criterion (log det, frame marginalised): {result.criterion:.2f}; the same number of random configurations: {result.random_criterion:.2f}")

@@ -39,6 +39,9 @@ def review(
             for name, value, low in (("--workspace-samples", workspace_samples, 1), ("--monte-carlo", monte_carlo, 0)):
                 if not low <= value <= 1_000_000:
                     raise SpecError(str(path), [Problem(name, f"{value}: expected {low} to 1,000,000")])
+            from ..specs.output import check_reports_dir
+
+            check_reports_dir(reports_dir, str(path))
             if not 0 < snap_step <= 10:
                 raise SpecError(str(path), [Problem("--snap-step", f"{snap_step:g} deg: expected a step in (0, 10] deg")])
             counts = ReviewCounts(workspace_samples, monte_carlo, snap_step)
@@ -74,7 +77,7 @@ def _print(payload, report_path):
 
     out = console()
     verdict = "[green]PASS[/green]" if payload["passed"] else "[red]FAIL[/red]"
-    out.print(f"[bold]{payload['design']}[/bold] ({escape(payload['file'])}): {verdict}, {payload['mechanics']} model, parameters {payload['parameters_source']}")
+    out.print(f"[bold]{escape(payload['design'])}[/bold] ({escape(payload['file'])}): {verdict}, {payload['mechanics']} model, parameters {payload['parameters_source']}")
     for check in payload["checks"]:
         mark = "pass" if check["passed"] else "[red]FAIL[/red]"
         out.print(f"  {mark} {check['rule']}: {escape(check['message'])}")

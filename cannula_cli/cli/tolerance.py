@@ -34,6 +34,10 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
 
     source = str(design_path)
     design = load_design(design_path)
+    if report:
+        from ..specs.output import check_reports_dir
+
+        check_reports_dir(reports_dir, str(design_path))
     mechanics = resolve_model(model, design, source)
     if distribution not in ("paper", "uniform"):
         raise SpecError(source, [Problem("--distribution", f"{distribution!r}: expected 'paper' or 'uniform'")])
@@ -56,7 +60,7 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     from rich.table import Table
 
     out = console()
-    out.print(f"[bold]{design.name}[/bold]: {len(quantities.items)} toleranced quantities; {payload['convention']}")
+    out.print(f"[bold]{escape(design.name)}[/bold]: {len(quantities.items)} toleranced quantities; {payload['convention']}")
     t = Table(title="Parameters (first order, eq. 13, and Monte Carlo)")
     for col in ("parameter", "nominal", "sigma", "range (first order)", "range (Monte Carlo)", "dominant tolerance"):
         t.add_column(escape(col), justify="left" if col in ("parameter", "dominant tolerance") else "right")

@@ -54,30 +54,17 @@ import functools
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from .compiled import CACHE_COMPILED, njit
 from .links import Links, links_from_translations
-from .tubes import TubeSet
+from .loads import NO_LOADS, Loads
+from .tubes import STIFF_SCALE, TubeSet
 
 DEFAULT_STEP_MM = 2.0
 NEWTON_TOLERANCE = 1e-10  # relative to the torque and force scales
 MAX_NEWTON_ITERATIONS = 30
 
 
-@dataclass(frozen=True)
-class Loads:
-    """External loads in the base frame: gravity [m/s^2], tip force [N] and tip moment [N mm]."""
-
-    gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    tip_force_N: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    tip_moment_Nmm: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-    @property
-    def any(self) -> bool:
-        return any(v != 0 for v in (*self.gravity, *self.tip_force_N, *self.tip_moment_Nmm))
-
-
-NO_LOADS = Loads()
 
 
 @dataclass(frozen=True)
@@ -143,7 +130,7 @@ class State:
     m: np.ndarray | None = None  # (..., S, 3)
 
 
-@njit(cache=True)
+@njit(cache=CACHE_COMPILED)
 def _rates(y, dy, n, K, GJ, k, mass, gravity, loaded):
     """Right-hand side of the rod equations (module docstring) for one link's coefficients.
 
@@ -190,7 +177,7 @@ def _rates(y, dy, n, K, GJ, k, mass, gravity, loaded):
             dy[f + a] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=CACHE_COMPILED)
 def _integrate_kernel(config, y0, ell, K, GJ, k, mass, gravity, substeps, loaded, record, out, nodes, node_s):
     """Fixed-step RK4 of every trajectory t (its configuration ``config[t]``) from s = 0 to the end.
 
@@ -508,7 +495,6 @@ def _elastic_energy(problem: RodProblem, nodes, alpha, x) -> float:
     return total
 
 
-STIFF_SCALE = 1e6  # a torsional stiffness this many times the tube's own acts as rigid (tests: 1e-5 deg from the limit)
 BRANCH_JUMP_LIMIT_RAD = 0.25
 CONTINUATION_ITERATIONS = 8
 

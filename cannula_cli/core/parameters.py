@@ -53,8 +53,8 @@ import re
 
 import numpy as np
 
-from .cosserat import STIFF_SCALE, Loads
-from .tubes import Tube, TubeSet
+from .loads import Loads
+from .tubes import STIFF_SCALE, Tube, TubeSet
 from .two_tube import b_parameters, c3_from_stiffness
 
 TWO_TUBE_PARAMETERS = ("b1_per_m", "b2", "B")

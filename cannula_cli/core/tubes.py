@@ -31,6 +31,10 @@ def second_moment_of_area(od: float, id: float) -> float:
     return float(np.pi / 64.0 * (od**4 - id**4))
 
 
+# a torsional stiffness this many times the tube's own acts as rigid (tests: 1e-5 deg from the limit)
+STIFF_SCALE = 1e6
+
+
 def shear_modulus_from_poisson(E: float, poisson: float) -> float:
     """Shear modulus of an isotropic material, G = E / (2 (1 + nu)) (Sec. VI-B).
 

@@ -13,14 +13,27 @@ def table(header: list[str], rows: list[list]) -> str:
 
 
 def report_dir(root: str | Path, design_name: str) -> Path:
-    path = Path(root) / design_name
+    """``root/<design name>``: the name made a safe folder name (``folder_name``), always inside ``root``."""
+    path = Path(root) / folder_name(design_name)
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def folder_name(design_name: str) -> str:
+    """A design name as one path component: letters, digits, '-', '_' and '.' kept, anything else '_',
+    no leading dot, at most 80 characters ("../x" becomes "_.._x"... never a way out of the folder)."""
+    import re
+
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", design_name)[:80]
+    if safe.startswith("."):
+        safe = "_" + safe[1:]
+    return safe or "design"
 
 
 def write_report(path: Path, title: str, sections: list[tuple[str, str]]) -> Path:
     body = [f"# {title}", ""]
     for heading, text in sections:
         body += [f"## {heading}", "", text.rstrip(), ""]
-    path.write_text("\n".join(body), encoding="utf-8")
-    return path
+    from ..specs.output import write_text_atomic
+
+    return write_text_atomic(path, "\n".join(body))

@@ -22,7 +22,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..core.joints import joint_space_violations
-from ..core.cosserat import Loads
+from ..core.loads import Loads
 from ..core.parameters import (EFFECTS, available_parameters, is_additive, joints_with_parameters, loads_with_parameters,
                                mechanics_for, parameter_conflicts, tubes_with_parameters)
 from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
@@ -31,6 +31,7 @@ from .errors import FieldError
 NITINOL_E_GPA = 58.0
 NITINOL_POISSON = 0.35
 # a shear modulus this far from E is a units mistake, not a tube (isotropic: E/3 to E/2; wound polymers: about E/4)
+JOINT_BOUND = {"rho_mm": 10_000.0, "alpha_deg": 36_000.0}  # 10 m of travel, 100 turns: beyond, a units mistake
 MAX_E_OVER_G = 100.0
 MAX_G_OVER_E = 2.0
 
@@ -70,6 +71,14 @@ def tolerance_interval(value: ToleranceValue, nominal: float) -> tuple[float, fl
     return nominal - value, nominal + value
 
 
+def _tolerance_low(value, nominal: float) -> float:
+    return nominal if value is None else tolerance_interval(value, nominal)[0]
+
+
+def _tolerance_high(value, nominal: float) -> float:
+    return nominal if value is None else tolerance_interval(value, nominal)[1]
+
+
 def _check_range_middle(value, nominal: float, path: tuple, name: str) -> None:
     if isinstance(value, tuple):
         middle = 0.5 * (value[0] + value[1])
@@ -97,11 +106,11 @@ class Material(Strict):
     """
 
     name: str = "nitinol"
-    E_GPa: float = Field(NITINOL_E_GPA, gt=0, description="Young's modulus [GPa]")
+    E_GPa: float = Field(NITINOL_E_GPA, ge=1e-4, le=1000.0, description="Young's modulus [GPa], 1e-4 to 1000")
     poisson: float | None = Field(None, gt=0, lt=0.5, description="Poisson's ratio, in (0, 0.5)")
     G_GPa: float | None = Field(None, gt=0, allow_inf_nan=False, description="shear modulus [GPa]; for anisotropic tubes, instead of poisson")
     max_strain: float = Field(0.08, gt=0, lt=1, description="recoverable strain [-]")
-    density_kg_per_m3: float = Field(6450.0, gt=0)
+    density_kg_per_m3: float = Field(6450.0, gt=0, le=100_000.0)
     tolerance: MaterialTolerance = MaterialTolerance()
 
     @model_validator(mode="after")
@@ -117,6 +126,16 @@ class Material(Strict):
                 f"({self.E_GPa / MAX_E_OVER_G:.4g} GPa) and {MAX_G_OVER_E:g} E ({MAX_G_OVER_E * self.E_GPa:.4g} GPa)"
             ))
         _check_range_middle(self.tolerance.E_GPa, self.E_GPa, ("tolerance", "E_GPa"), "E_GPa")
+        if _tolerance_low(self.tolerance.E_GPa, self.E_GPa) <= 0:
+            raise FieldError(("tolerance", "E_GPa"), "allows a Young's modulus <= 0 GPa")
+        if self.G_GPa is not None and _tolerance_low(self.tolerance.G_GPa, self.G_GPa) <= 0:
+            raise FieldError(("tolerance", "G_GPa"), "allows a shear modulus <= 0 GPa")
+        if self.poisson is not None and self.tolerance.poisson is not None:
+            low, high = tolerance_interval(self.tolerance.poisson, self.poisson)
+            # the paper's own range reaches 0.55 (its E and G from separate sources): only a shear modulus
+            # that turns negative or infinite, nu <= -1, is refused; below 0 would be an auxetic tube
+            if not (0 < low and high < 1):
+                raise FieldError(("tolerance", "poisson"), f"allows Poisson's ratios {low:g} to {high:g}: expected within (0, 1)")
         if self.poisson is not None:
             _check_range_middle(self.tolerance.poisson, self.poisson, ("tolerance", "poisson"), "poisson")
         if self.G_GPa is not None:
@@ -146,12 +165,14 @@ class SectionTolerance(Strict):
 class Section(Strict):
     """A pre-shaped section of constant curvature (0 for straight)."""
 
-    length_mm: float = Field(gt=0, description="arc length [mm]")
-    curvature_per_mm: float = Field(allow_inf_nan=False, description="curvature [1/mm], 0 for straight")
+    length_mm: float = Field(ge=0.01, le=10_000.0, description="arc length [mm], 0.01 to 10,000")
+    curvature_per_mm: float = Field(ge=-10.0, le=10.0, allow_inf_nan=False, description="curvature [1/mm], 0 for straight; |k| <= 10 (a 0.1 mm radius)")
     tolerance: SectionTolerance = SectionTolerance()
 
     @model_validator(mode="after")
     def _ranges(self) -> "Section":
+        if _tolerance_low(self.tolerance.length_mm, self.length_mm) <= 0:
+            raise FieldError(("tolerance", "length_mm"), "allows a section length <= 0 mm")
         _check_range_middle(self.tolerance.length_mm, self.length_mm, ("tolerance", "length_mm"), "length_mm")
         _check_range_middle(
             self.tolerance.curvature_per_mm, self.curvature_per_mm, ("tolerance", "curvature_per_mm"), "curvature_per_mm"
@@ -171,9 +192,9 @@ class TubeSpec(Strict):
     """One tube: a straight transmission then one or more pre-shaped sections."""
 
     name: str = Field(min_length=1)
-    od_mm: float = Field(gt=0, description="outer diameter [mm]")
-    id_mm: float = Field(ge=0, description="inner diameter [mm], 0 for a solid wire")
-    transmission_mm: float = Field(gt=0, description="straight transmission length L, actuator to first section [mm]")
+    od_mm: float = Field(ge=0.01, le=100.0, description="outer diameter [mm], 0.01 to 100")
+    id_mm: float = Field(ge=0, le=100.0, description="inner diameter [mm], 0 for a solid wire")
+    transmission_mm: float = Field(ge=0.1, le=10_000.0, description="straight transmission length L, actuator to first section [mm], 0.1 to 10,000")
     sections: list[Section] = Field(min_length=1)
     material: Material = Material()
     tolerance: TubeTolerance = TubeTolerance()
@@ -184,6 +205,18 @@ class TubeSpec(Strict):
             raise FieldError(("id_mm",), f"{self.id_mm:g} must be below od_mm {self.od_mm:g}")
         for name in ("od_mm", "id_mm", "transmission_mm"):
             _check_range_middle(getattr(self.tolerance, name), getattr(self, name), ("tolerance", name), name)
+        od_low = _tolerance_low(self.tolerance.od_mm, self.od_mm)
+        id_high = _tolerance_high(self.tolerance.id_mm, self.id_mm)
+        if od_low <= 0:
+            raise FieldError(("tolerance", "od_mm"), f"allows an outer diameter of {od_low:g} mm: a tolerance must keep it above 0")
+        if self.id_mm > 0 and _tolerance_low(self.tolerance.id_mm, self.id_mm) < 0:
+            raise FieldError(("tolerance", "id_mm"), f"allows a negative inner diameter: expected a tolerance below {self.id_mm:g} mm")
+        if id_high >= od_low:
+            raise FieldError(("tolerance",), (
+                f"allows an inner diameter of {id_high:g} mm with an outer one of {od_low:g} mm: the wall would vanish; "
+                f"tighten the od_mm or id_mm tolerance"))
+        if _tolerance_low(self.tolerance.transmission_mm, self.transmission_mm) <= 0:
+            raise FieldError(("tolerance", "transmission_mm"), "allows a transmission length <= 0 mm")
         return self
 
     @property
@@ -212,16 +245,26 @@ class JointValues(Strict):
 
     @field_validator("rho_mm", "alpha_deg")
     @classmethod
-    def _finite(cls, values: list[float]) -> list[float]:
+    def _finite(cls, values: list[float], info) -> list[float]:
+        bound = JOINT_BOUND[info.field_name]
         for v in values:
-            if not math.isfinite(v):
-                raise ValueError(f"{v} is not a finite number")
+            if not math.isfinite(v) or abs(v) > bound:
+                raise ValueError(f"{v} is not a joint value: expected a finite number within +-{bound:g}")
         return values
 
 
 class JointLimits(Strict):
     rho_mm: list[tuple[float, float]] | None = None
     alpha_deg: list[tuple[float, float]] | None = None
+
+    @field_validator("rho_mm", "alpha_deg")
+    @classmethod
+    def _sizes(cls, limits, info):
+        bound = JOINT_BOUND[info.field_name]
+        for low, high in limits or []:
+            if abs(low) > bound or abs(high) > bound:
+                raise ValueError(f"[{low:g}, {high:g}]: expected limits within +-{bound:g}")
+        return limits
 
 
 class Joints(Strict):
@@ -317,6 +360,16 @@ class Design(Strict):
     requirements: Requirements = Requirements()
     calibration: CalibrationSpec | None = None
     measurements: list[str] = Field([], description="measurement CSV files (relative to this file) that `cannula review` calibrates against")
+
+    @field_validator("measurements")
+    @classmethod
+    def _inside_the_design_folder(cls, paths: list[str]) -> list[str]:
+        for p in paths:
+            parts = p.replace("\\", "/").split("/")
+            if p.startswith(("/", "\\")) or (len(p) > 1 and p[1] == ":") or ".." in parts or "\x00" in p:
+                raise ValueError(f"{p!r}: expected a path relative to the design file's folder, inside it "
+                                 f"(no absolute path, no '..'), so that a design names only its own data")
+        return paths
 
     @model_validator(mode="after")
     def _cross_checks(self) -> "Design":

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
 from .csv_files import finite_or_none, read_csv_table
 from .design import Design, JointValues
@@ -270,9 +271,13 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
             continue
         rho = [joints[f"rho{i}_mm"] for i in range(1, n + 1)]
         alpha = [joints[f"alpha{i}_deg"] for i in range(1, n + 1)]
-        values = JointValues(rho_mm=rho, alpha_deg=alpha)
         try:
+            values = JointValues(rho_mm=rho, alpha_deg=alpha)
             design.check_joint_values(values, (), limits=not allow_outside_limits)
+        except ValidationError as exc:
+            for e in exc.errors():
+                reject(group, Problem(_column_of(tuple(e["loc"])), e["msg"].removeprefix("Value error, "), line))
+            continue
         except FieldError as exc:
             reject(group, Problem(_column_of(exc.path), exc.message, line))
             continue
@@ -394,6 +399,8 @@ def _grouped(items: list[tuple[str, Problem]]) -> list[Problem]:
 
 def _column_of(field_path: tuple) -> str:
     """The CSV column of a joint-value field path such as ("rho_mm", 1) -> "rho2_mm"."""
-    if len(field_path) >= 2 and field_path[0] in ("rho_mm", "alpha_deg"):
+    if len(field_path) >= 2 and field_path[0] in ("rho_mm", "alpha_deg") and isinstance(field_path[1], int):
         return f"rho{field_path[1] + 1}_mm" if field_path[0] == "rho_mm" else f"alpha{field_path[1] + 1}_deg"
+    if field_path and field_path[0] in ("rho_mm", "alpha_deg"):
+        return "rho<i>_mm" if field_path[0] == "rho_mm" else "alpha<i>_deg"
     return "joint values"

@@ -13,10 +13,10 @@ def check_output_path(path: Path, option: str, inputs: list[Path], suffixes: tup
     """SpecError (exit 2) unless ``path`` can be written: a file name with one of ``suffixes``, in an
     existing writable folder, not a folder itself and not one of the files this run reads."""
     path = Path(path)
-    if path.suffix.lower() not in suffixes:
-        raise SpecError(source, [Problem(option, f"{str(path)!r}: expected a file name ending in {' or '.join(suffixes)}")])
     if path.is_dir():
         raise SpecError(source, [Problem(option, f"{str(path)!r} is a folder; expected a file name")])
+    if path.suffix.lower() not in suffixes:
+        raise SpecError(source, [Problem(option, f"{str(path)!r}: expected a file name ending in {' or '.join(suffixes)}")])
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise SpecError(source, [Problem(option, f"{str(path)!r}: the folder {str(folder)!r} does not exist")])
@@ -39,4 +39,17 @@ def write_text_atomic(path: Path, text: str) -> Path:
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
+    return path
+
+
+def check_reports_dir(path: Path, source: str) -> Path:
+    """SpecError unless ``path`` is a folder, or a place where one can be made."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise SpecError(source, [Problem("--reports-dir", f"{str(path)!r} is a file; expected a folder for the reports")])
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise SpecError(source, [Problem("--reports-dir", f"{str(path)!r}: {str(parent)!r} is not a writable folder")])
     return path

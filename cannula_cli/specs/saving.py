@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import tomlkit
@@ -11,19 +14,21 @@ from .loading import load_design
 
 
 def write_calibrated_design(design_path: str | Path, out_path: str | Path, calibration: dict,
-                            model_updates: dict | None = None) -> Path:
+                            model_updates: dict | None = None, command: str = "cannula calibrate --save") -> Path:
     """Copy ``design_path`` to ``out_path`` with ``[calibration]`` set to ``calibration``.
 
     ``model_updates`` set keys of ``[model]`` (the effects a diagnosis recommends).
 
     Everything else in the file (values, comments, layout) is kept as the user
-    wrote it; an earlier [calibration] table is replaced. The result is read
-    back and validated before this returns.
+    wrote it; an earlier [calibration] table is replaced. The result is
+    written to a temporary file beside ``out_path``, read back and validated,
+    and only then renamed over ``out_path``; writing over the design itself
+    first keeps its old text as ``<name>.bak``.
     """
     design_path, out_path = Path(design_path), Path(out_path)
     document = tomlkit.parse(design_path.read_text(encoding="utf-8"))
     table = tomlkit.table()
-    table.comment("written by `cannula calibrate --save`; every command applies these parameters")
+    table.comment(f"written by `{command}`; every command applies these parameters")
     for key, value in calibration.items():
         if value is None:
             continue
@@ -41,10 +46,17 @@ def write_calibrated_design(design_path: str | Path, out_path: str | Path, calib
     if "calibration" in document:
         del document["calibration"]
     document["calibration"] = table
+    text = tomlkit.dumps(document)
+    handle, temporary = tempfile.mkstemp(dir=out_path.parent, prefix=f".{out_path.name}.", suffix=".toml")
     try:
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        out_path.write_text(tomlkit.dumps(document), encoding="utf-8")
+        with os.fdopen(handle, "w", encoding="utf-8") as out:
+            out.write(text)
+        load_design(temporary)
+        if out_path.exists() and out_path.resolve() == design_path.resolve():
+            shutil.copy2(design_path, design_path.with_name(design_path.name + ".bak"))
+        os.replace(temporary, out_path)
     except OSError as exc:
         raise SpecError(str(out_path), [Problem("--save", f"cannot write the file: {exc.strerror or exc}")]) from None
-    load_design(out_path)
+    finally:
+        Path(temporary).unlink(missing_ok=True)
     return out_path

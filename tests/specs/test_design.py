@@ -49,7 +49,7 @@ def test_missing_field(tmp_path):
 ])
 def test_negative_or_zero_sizes(tmp_path, old, new, field):
     msg = errors_of(tmp_path, BASE.replace(old, new, 1))
-    assert field in msg and "greater than 0" in msg
+    assert field in msg and "greater than" in msg
 
 
 def test_id_not_below_od(tmp_path):
