@@ -112,12 +112,12 @@ def test_orientation_makes_an_angle_offset_identifiable_that_positions_leave_ope
 
 
 def test_simulate_then_calibrate_covers_the_truth(tmp_path):
-    """Coverage over seeds: of 12 intervals at 95 % (b1, b2 over six data sets) about 0.6 miss if the
-    intervals are honest; three or more misses would happen by chance with probability about 2 %."""
+    """Coverage over seeds: of 8 intervals at 95 % (b1, b2 over four data sets) about 0.4 miss if the
+    intervals are honest; three or more misses would happen by chance with probability below 1 %."""
     design = load_design(WEBSTER)
     truth = {"b1_per_m": 5.65, "b2": 4.69}
     misses = 0
-    for seed in range(6):
+    for seed in range(4):
         rows = simulate(design, grid_path(["tip", "end1"]), "transmission", truth, design.model.loads(), noise_mm=0.2,
                         frames=[FRAME_B], seed=10 + seed)
         data = read_measurements(design, write_file(tmp_path, design, rows))

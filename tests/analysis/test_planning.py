@@ -1,3 +1,4 @@
+import pytest
 """Identifiability and measurement plans (issue: identifiability)."""
 
 import numpy as np
@@ -17,6 +18,7 @@ def test_a_d_optimal_plan_beats_random_configurations(webster_design):
     assert set(plan.expected_std) == {"torsion1_scale", "torsion2_scale", "curvature1_scale", "curvature2_scale"}
 
 
+@pytest.mark.slow  # five minutes: two full diagnoses with every candidate, rod-model ones included
 def test_suggested_configurations_separate_what_the_paper_protocol_cannot(webster_design, tmp_path):
     """Hidden curved torsion, the paper's protocol: not separable; with the suggested points, found."""
     tubes = webster_design.to_core()

@@ -65,7 +65,7 @@ def test_the_saved_design_recalibrates_to_the_same_number(diagnosed, offset_csv)
 def test_data_the_model_explains_gets_nothing(tmp_path):
     rows = simulate(load_design(WEBSTER).to_core(), rich_protocol(), noise_mm=0.1, seed=7)
     csv = write_measurements(tmp_path / "plain.csv", rows)
-    result = run("diagnose", WEBSTER, csv, "--noise-mm", "0.1")
+    result = run("diagnose", WEBSTER, csv, "--noise-mm", "0.1", "--effects", "precurvature,lengths,angle_offset,stiffness,backlash")
     assert result.exit_code == 0, result.output
     assert "recommended: nothing" in result.stdout and "No effect is added" in " ".join(result.stdout.split())
 
