@@ -1,15 +1,20 @@
-"""Diagnosis speed (issue: diagnose). Run: python benchmarks/bench_diagnose.py
+"""Diagnosis speed (issues: diagnose, diagnosis you can trust). Run: python benchmarks/bench_diagnose.py
 
-A paper-sized data set (Sec. VI-D protocol: 26 configurations, tip, end1 and a
-base fiducial) simulated with torsion in the curved sections, diagnosed with
-every candidate and 5-fold cross-validation; then the candidates that need no
-rod-model solve alone.
+Data sets simulated with torsion in the curved sections (the distributed model), 0.1 mm noise:
+the paper's protocol (26 configurations, tip, end1 and a base fiducial), and 60 and 100
+configurations with 5 markers drawn across the joint limits. Each is diagnosed with every
+candidate and 5-fold cross-validation, then with the candidates that need no rod-model solve.
+Times are CPU seconds of this process and the candidate workers (the machine is shared), with
+wall-clock beside them; targets from the issues.
 """
 
+import resource
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -19,18 +24,36 @@ from cannula_cli.specs.loading import load_design  # noqa: E402
 from cannula_cli.specs.measurements import read_measurements  # noqa: E402
 from tests.simulated import paper_protocol, simulate, write_measurements  # noqa: E402
 
-design = load_design(ROOT / "designs/webster2008.toml")
-with tempfile.TemporaryDirectory() as folder:
-    rows = simulate(design.to_core(), paper_protocol(), noise_mm=0.1, seed=3, mechanics="distributed")
-    data = read_measurements(design, write_measurements(Path(folder) / "shape.csv", rows))
 
-cheap = ["precurvature", "lengths", "angle_offset", "stiffness"]
-for label, pool, target in (("all candidates", None, 120.0), ("candidates with no rod-model solve", cheap, 10.0)):
-    stages = []
-    t = time.perf_counter()
-    result = diagnose(design, data, noise_mm=0.1, candidates=pool, progress=lambda text: stages.append((text, time.perf_counter())))
-    total = time.perf_counter() - t
-    print(f"diagnosis, 26 configurations x 3 markers, {label}: {total:.1f} s   target: {target:g} s   {'ok' if total <= target else 'MISS'}"
-          f"   (recommended: {', '.join(result.recommended) or 'nothing'})")
-    for (text, start), (_, end) in zip(stages, stages[1:] + [("end", t + total)]):
-        print(f"    {end - start:6.1f} s  {text}")
+def cpu_seconds() -> float:
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def spread_protocol(count: int, seed: int):
+    rng = np.random.default_rng(seed)
+    visits = []
+    for k in range(count):
+        rho = (30.0, float(rng.uniform(40.0, 100.0)))
+        visits.append((f"c{k}", rho, (float(rng.uniform(-90, 90)), float(rng.uniform(-180, 180)))))
+    return visits
+
+
+design = load_design(ROOT / "designs/webster2008.toml")
+cheap = ["precurvature", "lengths", "angle_offset", "stiffness", "backlash"]
+cases = [("paper protocol, 26 configurations x 3 markers", paper_protocol(), ("tip", "end1", "s=15"), 5.0)]
+if "--quick" not in sys.argv:
+    five = ("tip", "end1", "s=15", "s=60", "s=100")
+    cases += [("60 configurations x 5 markers", spread_protocol(60, 1), five, 20.0),
+              ("100 configurations x 5 markers", spread_protocol(100, 2), five, 40.0)]
+for name, visits, markers, target in cases:
+    with tempfile.TemporaryDirectory() as folder:
+        rows = simulate(design.to_core(), visits, markers=markers, noise_mm=0.1, seed=3, mechanics="distributed")
+        data = read_measurements(design, write_measurements(Path(folder) / "shape.csv", rows))
+    for label, pool, goal in (("all candidates", None, target), ("no rod-model candidates", cheap, None)):
+        wall, cpu = time.perf_counter(), cpu_seconds()
+        result = diagnose(design, data, noise_mm=0.1, candidates=pool)
+        wall, cpu = time.perf_counter() - wall, cpu_seconds() - cpu
+        verdict = "" if goal is None else f"   target: {goal:g} s   {'ok' if wall <= goal else 'MISS'}"
+        print(f"diagnosis, {name}, {label}: {wall:.1f} s wall, {cpu:.1f} s CPU{verdict}   "
+              f"(recommended: {', '.join(result.recommended) or 'nothing'}; unexplained: {result.unexplained})", flush=True)

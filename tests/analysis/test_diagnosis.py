@@ -105,7 +105,7 @@ def test_the_hidden_effect_ranks_first_and_the_error_falls_to_the_noise(tmp_path
     assert_found(result, effect, noise)
 
 
-@pytest.mark.parametrize("effect", ["precurvature", "angle_offset"])
+@pytest.mark.parametrize("effect", ["precurvature", pytest.param("angle_offset", marks=SLOW)])
 def test_the_hidden_effect_is_found_among_the_candidates_without_rod_solves(tmp_path, effect):
     result, noise = run_case(tmp_path, "webster2008", effect, candidates=FAST_CANDIDATES)
     assert result.ranking[0].effects[-1] == effect

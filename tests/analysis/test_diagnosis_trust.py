@@ -76,7 +76,7 @@ def test_a_linearised_refit_that_leaves_its_region_is_redone_exactly(tmp_path):
     beyond any trust, and the held-out errors must come from exact refits instead."""
     design, data = dataset(tmp_path, {"alpha2_offset_deg": 5.0})
     folds = fold_assignment(data, 4, 0)
-    base = score_model(design, data, ["transmission_torsion"], {}, folds, grid=True, noise=(NOISE_MM, None))
+    base = score_model(design, data, ["transmission_torsion"], {}, folds, noise=(NOISE_MM, None))
     score = score_model(design, data, ["transmission_torsion", "angle_offset"], base.values, folds, noise=(NOISE_MM, None), base=base.fit)
     assert score.cv_method == "linearised"
     broken = dataclasses.replace(score.fit, block_jacobian=score.fit.block_jacobian.copy())

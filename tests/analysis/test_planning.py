@@ -1,5 +1,6 @@
-import pytest
 """Identifiability and measurement plans (issue: identifiability)."""
+
+import pytest
 
 import numpy as np
 

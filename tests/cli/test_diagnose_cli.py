@@ -81,6 +81,7 @@ def test_bad_options_exit_2(offset_csv, args, expected):
     assert result.exit_code == 2 and expected in result.stderr
 
 
+@pytest.mark.slow  # a diagnosis and a search for separating configurations: 11 s
 def test_suggest_writes_a_measurement_plan(offset_csv, tmp_path):
     plan = tmp_path / "plan.csv"
     result = run("diagnose", WEBSTER, offset_csv, "--noise-mm", "0.1", "--effects", "lengths,stiffness", "--suggest", "3",
