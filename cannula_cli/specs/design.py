@@ -16,10 +16,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from typing import Literal, Union
+from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
 
 from ..core.joints import joint_space_violations
 from ..core.loads import Loads
@@ -36,11 +36,28 @@ MAX_E_OVER_G = 100.0
 MAX_G_OVER_E = 2.0
 
 
+def _not_text(value):
+    """A number must be written as a number: "2.39" (in quotes) or true is refused, not converted."""
+    if isinstance(value, (str, bool)):
+        raise ValueError(f"{value!r} is {'text' if isinstance(value, str) else 'a true/false value'}; expected a number (without quotes)")
+    return value
+
+
+def _a_flag(value):
+    if not isinstance(value, bool):
+        raise ValueError(f"{value!r}: expected true or false (without quotes)")
+    return value
+
+
+Number = Annotated[float, BeforeValidator(_not_text)]
+Flag = Annotated[bool, BeforeValidator(_a_flag)]
+
+
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # inf and nan are never a dimension
 
 
-ToleranceValue = Union[float, tuple[float, float], str]
+ToleranceValue = Union[Number, tuple[Number, Number], str]
 _PERCENT = re.compile(r"^\s*(\d+(\.\d*)?|\.\d+)\s*%\s*$")
 
 
@@ -106,11 +123,11 @@ class Material(Strict):
     """
 
     name: str = "nitinol"
-    E_GPa: float = Field(NITINOL_E_GPA, ge=1e-4, le=1000.0, description="Young's modulus [GPa], 1e-4 to 1000")
-    poisson: float | None = Field(None, gt=0, lt=0.5, description="Poisson's ratio, in (0, 0.5)")
-    G_GPa: float | None = Field(None, gt=0, allow_inf_nan=False, description="shear modulus [GPa]; for anisotropic tubes, instead of poisson")
-    max_strain: float = Field(0.08, gt=0, lt=1, description="recoverable strain [-]")
-    density_kg_per_m3: float = Field(6450.0, gt=0, le=100_000.0)
+    E_GPa: Number = Field(NITINOL_E_GPA, ge=1e-4, le=1000.0, description="Young's modulus [GPa], 1e-4 to 1000")
+    poisson: Number | None = Field(None, gt=0, lt=0.5, description="Poisson's ratio, in (0, 0.5)")
+    G_GPa: Number | None = Field(None, gt=0, allow_inf_nan=False, description="shear modulus [GPa]; for anisotropic tubes, instead of poisson")
+    max_strain: Number = Field(0.08, gt=0, lt=1, description="recoverable strain [-]")
+    density_kg_per_m3: Number = Field(6450.0, gt=0, le=100_000.0)
     tolerance: MaterialTolerance = MaterialTolerance()
 
     @model_validator(mode="after")
@@ -165,8 +182,8 @@ class SectionTolerance(Strict):
 class Section(Strict):
     """A pre-shaped section of constant curvature (0 for straight)."""
 
-    length_mm: float = Field(ge=0.01, le=10_000.0, description="arc length [mm], 0.01 to 10,000")
-    curvature_per_mm: float = Field(ge=-10.0, le=10.0, allow_inf_nan=False, description="curvature [1/mm], 0 for straight; |k| <= 10 (a 0.1 mm radius)")
+    length_mm: Number = Field(ge=0.01, le=10_000.0, description="arc length [mm], 0.01 to 10,000")
+    curvature_per_mm: Number = Field(ge=-10.0, le=10.0, allow_inf_nan=False, description="curvature [1/mm], 0 for straight; |k| <= 10 (a 0.1 mm radius)")
     tolerance: SectionTolerance = SectionTolerance()
 
     @model_validator(mode="after")
@@ -192,9 +209,9 @@ class TubeSpec(Strict):
     """One tube: a straight transmission then one or more pre-shaped sections."""
 
     name: str = Field(min_length=1)
-    od_mm: float = Field(ge=0.01, le=100.0, description="outer diameter [mm], 0.01 to 100")
-    id_mm: float = Field(ge=0, le=100.0, description="inner diameter [mm], 0 for a solid wire")
-    transmission_mm: float = Field(ge=0.1, le=10_000.0, description="straight transmission length L, actuator to first section [mm], 0.1 to 10,000")
+    od_mm: Number = Field(ge=0.01, le=100.0, description="outer diameter [mm], 0.01 to 100")
+    id_mm: Number = Field(ge=0, le=100.0, description="inner diameter [mm], 0 for a solid wire")
+    transmission_mm: Number = Field(ge=0.1, le=10_000.0, description="straight transmission length L, actuator to first section [mm], 0.1 to 10,000")
     sections: list[Section] = Field(min_length=1)
     material: Material = Material()
     tolerance: TubeTolerance = TubeTolerance()
@@ -240,8 +257,8 @@ class TubeSpec(Strict):
 class JointValues(Strict):
     """One configuration: a translation and a rotation per tube, outermost first."""
 
-    rho_mm: list[float] = Field(description="translation of each tube [mm]")
-    alpha_deg: list[float] = Field(description="rotation of each tube [deg]")
+    rho_mm: list[Number] = Field(description="translation of each tube [mm]")
+    alpha_deg: list[Number] = Field(description="rotation of each tube [deg]")
 
     @field_validator("rho_mm", "alpha_deg")
     @classmethod
@@ -254,8 +271,8 @@ class JointValues(Strict):
 
 
 class JointLimits(Strict):
-    rho_mm: list[tuple[float, float]] | None = None
-    alpha_deg: list[tuple[float, float]] | None = None
+    rho_mm: list[tuple[Number, Number]] | None = None
+    alpha_deg: list[tuple[Number, Number]] | None = None
 
     @field_validator("rho_mm", "alpha_deg")
     @classmethod
@@ -273,14 +290,14 @@ class Joints(Strict):
     configurations: dict[str, JointValues] = {}
 
 
-Vector3 = tuple[float, float, float]
+Vector3 = tuple[Number, Number, Number]
 
 
 class ModelSpec(Strict):
     """The mechanics model and the loads on the robot (base-frame vectors)."""
 
     mechanics: Literal["rigid", "transmission", "distributed"] = "transmission"
-    curved_torsion_scale: float = Field(1.0, gt=0, allow_inf_nan=False, description=(
+    curved_torsion_scale: Number = Field(1.0, gt=0, allow_inf_nan=False, description=(
         "distributed model: torsional stiffness of each tube's pre-shaped part relative to G J"))
     gravity_m_per_s2: Vector3 = Field((0.0, 0.0, 0.0), description="gravity in the base frame, e.g. [0, -9.81, 0]; the tubes' own weight")
     tip_force_N: Vector3 = (0.0, 0.0, 0.0)
@@ -316,8 +333,8 @@ class ModelSpec(Strict):
 class FrameSpec(Strict):
     """A measurement frame: p_meas = R(rotation_vector_rad) p_base + translation_mm."""
 
-    rotation_vector_rad: tuple[float, float, float]
-    translation_mm: tuple[float, float, float]
+    rotation_vector_rad: tuple[Number, Number, Number]
+    translation_mm: tuple[Number, Number, Number]
 
 
 class CalibrationSpec(Strict):
@@ -328,12 +345,12 @@ class CalibrationSpec(Strict):
     values above, which the calibration does not change.
     """
 
-    parameters: dict[str, float]
+    parameters: dict[str, Number]
     mechanics: Literal["rigid", "transmission", "distributed"]
     measurements: str = ""
     loss: str = ""
     frame: FrameSpec | None = None
-    mean_tip_error_mm: float | None = Field(None, ge=0)
+    mean_tip_error_mm: Number | None = Field(None, ge=0)
 
     @field_validator("parameters")
     @classmethod
@@ -345,8 +362,8 @@ class CalibrationSpec(Strict):
 
 
 class Requirements(Strict):
-    snap_free: bool = False
-    min_clearance_mm: float = Field(0.05, ge=0, description="least diametral clearance between nested tubes [mm]")
+    snap_free: Flag = False
+    min_clearance_mm: Number = Field(0.05, ge=0, description="least diametral clearance between nested tubes [mm]")
 
 
 class Design(Strict):

@@ -53,7 +53,7 @@ def problems_from_validation(error: ValidationError, data: dict, text: str) -> l
             loc = loc + cause.path
             message = cause.message
         else:
-            message = item["msg"]
+            message = item["msg"].removeprefix("Value error, ")
             if item["type"] == "extra_forbidden":
                 message = "unknown field (check the spelling; see the README for the design-file fields)"
             elif item["type"] == "missing":
