@@ -39,13 +39,13 @@ MAX_G_OVER_E = 2.0
 def _not_text(value):
     """A number must be written as a number: "2.39" (in quotes) or true is refused, not converted."""
     if isinstance(value, (str, bool)):
-        raise ValueError(f"{value!r} is {'text' if isinstance(value, str) else 'a true/false value'}; expected a number (without quotes)")
+        raise ValueError(f"is {'text' if isinstance(value, str) else 'a true/false value'}; expected a number (written without quotes)")
     return value
 
 
 def _a_flag(value):
     if not isinstance(value, bool):
-        raise ValueError(f"{value!r}: expected true or false (without quotes)")
+        raise ValueError("expected true or false (written without quotes)")
     return value
 
 

@@ -150,9 +150,9 @@ def test_infinite_dimensions_are_refused(tmp_path):
 
 
 @pytest.mark.parametrize("old, new, expected", [
-    ("od_mm = 2.39", 'od_mm = "2.39"', "tubes[0] (tube).od_mm: '2.39' is text; expected a number (without quotes)"),
-    ("snap_free = false", 'snap_free = "yes"', "requirements.snap_free: 'yes': expected true or false"),
-    ("od_mm = 2.39", "od_mm = true", "od_mm: True is a true/false value; expected a number"),
+    ("od_mm = 2.39", 'od_mm = "2.39"', "tubes[0] (tube).od_mm: '2.39': is text; expected a number (written without quotes)"),
+    ("snap_free = false", 'snap_free = "yes"', "requirements.snap_free: 'yes': expected true or false (written without quotes)"),
+    ("od_mm = 2.39", "od_mm = true", "od_mm: True: is a true/false value; expected a number"),
 ])
 def test_values_of_the_wrong_type_are_refused_not_converted(tmp_path, old, new, expected):
     assert expected in errors_of(tmp_path, BASE.replace(old, new, 1))
