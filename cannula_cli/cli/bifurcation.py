@@ -13,7 +13,7 @@ from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOpti
 def bifurcation(
     design: DesignArg,
     sweep: Annotated[bool, typer.Option("--sweep", help="Sweep rotations over a range of curved overlaps and map the snaps.")] = False,
-    fit: Annotated[Optional[Path], typer.Option("--fit", help="Fit beta to observed snaps (CSV: l2_mm, alpha2_snap_deg, optional rho1_mm, rho2_mm, alpha1_deg).")] = None,
+    fit: Annotated[Optional[Path], typer.Option("--fit", help="Fit beta to observed snaps (CSV: l2_mm, alpha2_snap_deg, optional rho1_mm, rho2_mm, alpha1_deg; docs/formats.md).")] = None,
     overlap: Annotated[Optional[str], typer.Option("--overlap", help="Curved overlaps START:STOP:STEP [mm], inclusive. Default: what the rotated tube's translation limits give, in 1 mm steps.")] = None,
     rotate: Annotated[Optional[int], typer.Option("--rotate", help="Tube rotated (1 = outermost). Default: the innermost.")] = None,
     against: Annotated[int, typer.Option("--against", help="Tube it is rotated against (held at its home rotation).")] = 1,

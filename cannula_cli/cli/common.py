@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
-DesignArg = Annotated[Path, typer.Argument(help="Design file (TOML).", show_default=False)]
+DesignArg = Annotated[Path, typer.Argument(help="Design file (TOML; every field in docs/formats.md).", show_default=False)]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print only JSON on stdout.")]
 ReportFlag = Annotated[bool, typer.Option("--report", help="Write a markdown report (with its plots) under --reports-dir/<design name>/.")]
 ReportsDirOption = Annotated[Path, typer.Option("--reports-dir", help="Root folder for reports.")]

@@ -104,7 +104,7 @@ def _print_human(payload, design, plot, report_path):
     out.print(f"[bold]{escape(payload['design'])}[/bold]: {payload['mechanics']} model, {len(design.tubes)} tubes")
     if payload["calibrated_parameters"]:
         values = ", ".join(f"{k} = {v:.4g}" for k, v in payload["calibrated_parameters"].items())
-        out.print(f"calibrated parameters from the design's [calibration] table: {escape(values)}")
+        out.print(escape(f"calibrated parameters from the design's [calibration] table: {values}"))
     names = [t.name for t in design.tubes]
     for rec in payload["configurations"]:
         out.print(f"\n[bold]{escape(rec['label'])}[/bold]: rho = {_fmt(rec['rho_mm'])} mm, alpha = {_fmt(rec['alpha_deg'])} deg")

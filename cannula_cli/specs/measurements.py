@@ -340,7 +340,7 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
         if len(shown) > MAX_LISTED_PROBLEMS:
             rest = len(shown) - MAX_LISTED_PROBLEMS
             shown = shown[:MAX_LISTED_PROBLEMS] + [Problem("", (
-                f"... and {rest} more problems; rerun with --skip-bad-rows to leave such rows out (each is listed)"))]
+                f"... and {rest} more problems (calibrate and diagnose --skip-bad-rows leave such rows out, each listed)"))]
         raise SpecError(str(path), shown)
     if not points:
         raise SpecError(str(path), [Problem("", "no measured points in the file" + (" after leaving rows out" if skipped else ""))])

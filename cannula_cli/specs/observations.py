@@ -41,6 +41,11 @@ def read_snap_observations(path: str | Path) -> SnapObservations:
         raise SpecError(str(path), [Problem("", "no observations in the file")])
     if len(columns["l2_mm"]) < 2:
         raise SpecError(str(path), [Problem("", "one observation cannot give a confidence interval; at least 2 are needed")])
+    distinct = {tuple(columns[c][k] for c in header) for k in range(len(columns["l2_mm"]))}
+    if len(distinct) < 2:
+        raise SpecError(str(path), [Problem("", (
+            f"the {len(columns['l2_mm'])} rows are identical: one observation repeated cannot give a confidence "
+            f"interval (its scatter is unknown); at least 2 different observations are needed"))])
     return SnapObservations(
         np.array(columns["l2_mm"]), np.array(columns["alpha2_snap_deg"]),
         np.array(columns["alpha1_deg"]) if "alpha1_deg" in columns else None,

@@ -173,3 +173,15 @@ def test_fuzzed_measurement_files_are_read_or_refused(tmp_path, row, column, jun
         assert str(path) in str(exc)
     else:
         assert len(data.markers) >= 1
+
+
+def test_identical_snap_rows_give_no_interval(tmp_path):
+    path = tmp_path / "snaps.csv"
+    path.write_text("l2_mm,alpha2_snap_deg\n60,250\n60,250\n")
+    assert_refused(run("bifurcation", DESIGNS / "webster2008.toml", "--fit", path), str(path), "rows are identical")
+
+
+def test_duplicated_csv_columns_are_refused(tmp_path):
+    path = tmp_path / "m.csv"
+    path.write_text("config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg,marker,x_mm,y_mm,z_mm,x_mm\n0,30,0,40,0,tip,1,2,3,9\n")
+    assert_refused(run("calibrate", DESIGNS / "webster2008.toml", path), "column 'x_mm' appears 2 times")
