@@ -56,7 +56,8 @@ def report_rows(data, json_out: bool) -> None:
 
     for kind, problems in (("left out", data.skipped), ("warning", data.warnings)):
         for p in problems:
-            error(f"{kind}: {data.source}:{p.line}: {p.field}: {p.message}")
+            where = f"{data.source}:{p.line}" if p.line else data.source
+            error(f"{kind}: {where}: {p.field}: {p.message}")
 
 
 def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,

@@ -346,6 +346,8 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
         raise SpecError(str(path), [Problem("", "no measured points in the file" + (" after leaving rows out" if skipped else ""))])
     measured = np.zeros(len(labels), dtype=bool)
     measured[[p["waypoint"] for p in points]] = True
+    warnings += [("", w) for w in _unit_warnings(np.array(alpha_rows, dtype=float), np.array([p["position"] for p in points]),
+                                                  float(np.max(np.array(rho_rows)[:, :] + tubes.preshaped_lengths)))]
     return MeasurementSet(
         source=str(path),
         labels=labels,
@@ -363,6 +365,22 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
         skipped=_grouped(skipped),
         warnings=_grouped(warnings),
     )
+
+
+def _unit_warnings(alpha_deg: np.ndarray, position_mm: np.ndarray, robot_length_mm: float) -> list[Problem]:
+    """Numbers that look like radians or metres: the file says degrees and millimetres."""
+    out = []
+    span = float(np.ptp(alpha_deg)) if alpha_deg.size else 0.0
+    if span > 0.5 and float(np.max(np.abs(alpha_deg))) <= 2 * np.pi + 1e-9:
+        out.append(Problem("alpha<i>_deg", (
+            f"every rotation lies within +-2 pi although the path turns (they span {span:.3g}): they look like radians; "
+            f"the file is read in degrees (multiply by 180/pi = 57.296 if they are radians)")))
+    extent = float(np.max(np.ptp(position_mm, axis=0))) if len(position_mm) > 1 else 0.0
+    if 0 < extent < 0.01 * robot_length_mm:
+        out.append(Problem("x_mm,y_mm,z_mm", (
+            f"the measured points spread over {extent:.3g} only, on a robot {robot_length_mm:.0f} mm long: they look "
+            f"like metres; the file is read in millimetres (multiply by 1000 if they are metres)")))
+    return out
 
 
 def _parse_quaternion(texts: list[str], line: int) -> tuple[np.ndarray, Problem | None]:

@@ -152,3 +152,12 @@ def test_excel_byte_order_mark_and_bad_encodings(webster_design, tmp_path):
     path.write_bytes((HEADER + "\n0,30,0,40,0,tip,1,2,3\n").encode("utf-16"))
     with pytest.raises(SpecError, match="is not UTF-8"):
         read_measurements(webster_design, path)
+
+
+def test_radians_and_metres_are_suspected_and_said(webster_design, tmp_path):
+    lines = [f"a{k},30,0,40,{a},tip,{0.1 + 0.01 * k},0.02,0.11" for k, a in enumerate((0.0, 0.5, 1.0, 2.0, 3.0))]
+    data = read_measurements(webster_design, write(tmp_path, lines))
+    words = " ".join(w.message for w in data.warnings)
+    assert "look like radians" in words and "look like metres" in words
+    ok = read_measurements(webster_design, write(tmp_path, ["0,30,0,40,0,tip,1,2,3", "1,30,0,40,90,tip,30,2,60"]))
+    assert ok.warnings == []
