@@ -61,6 +61,9 @@ class ForwardKinematics:
     snaps: list[Snap] = field(default_factory=list)
 
 
+FK_SNAP_RESOLUTION_RAD = 1e-7  # 6e-6 deg
+
+
 def tube_angles_along_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "transmission"):
     """theta at each waypoint (K, n) [rad], min Hessian eigenvalue (K,), stability (K,), snaps."""
     rho_path = np.asarray(rho_path, dtype=float)
@@ -72,7 +75,9 @@ def tube_angles_along_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str 
         raise ValueError("the distributed model's tube angles vary along each tube; use forward_kinematics or core.cosserat")
     if mechanics != "transmission":
         raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
-    solution = follow_paths(tubes, rho_path, alpha_path)
+    # a single path can afford to place its snaps finely: where it says the robot snaps and where a
+    # path that stops just short says it is stable must agree to this resolution
+    solution = follow_paths(tubes, rho_path, alpha_path, snap_resolution_rad=FK_SNAP_RESOLUTION_RAD)
     return solution.psi, solution.hessian_min_eig, solution.stable, solution.snaps
 
 

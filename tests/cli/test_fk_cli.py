@@ -116,3 +116,17 @@ def test_fk_distributed_model_with_gravity_reports_loads_and_a_rod_shape(tmp_pat
 def test_fk_rejects_a_malformed_load(tmp_path):
     result = run("fk", WEBSTER, "--gravity", "0,-9.81")
     assert result.exit_code == 2 and "--gravity: '0,-9.81' has 2 values; expected 3" in result.stderr
+
+
+def test_the_snap_angle_and_the_stability_verdict_agree():
+    """A path that stops just short of the fold is stable; one just past it snaps, and at an angle no
+    lower than the last one called stable (to the snap resolution of fk, 1e-7 rad)."""
+    def snaps_and_stable(alpha2):
+        payload = json.loads(run("fk", WEBSTER, "--alpha", f"0,{alpha2!r}", "--json").stdout)
+        return [s["alpha_deg"][1] for s in payload["snaps"]], payload["configurations"][-1]["stable"]
+
+    (fold,), _ = snaps_and_stable(268.0)
+    short, stable = snaps_and_stable(fold - 1e-4)
+    assert short == [] and stable
+    (past,), _ = snaps_and_stable(fold + 1e-4)
+    assert fold - 1e-5 <= past <= fold + 1e-4
