@@ -348,7 +348,7 @@ def identifiability(result: "CalibrationResult") -> list[str]:
                 lines.append(f"the data barely constrain the combination {terms} (its singular value is "
                              f"{sv[-1] / sv[0]:.3f} of the largest): moving along it changes the fit little")
     for p in result.parameters:
-        if p.std > 0.5 * abs(p.value) and p.value != 0:
+        if np.isfinite(p.std) and p.std > 0.5 * abs(p.value) and p.value != 0:
             lines.append(f"{parameter_label(p.name)} is barely constrained (standard error {p.std:.3g} against a value of {p.value:.3g})")
     return lines
 

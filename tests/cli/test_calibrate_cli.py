@@ -118,3 +118,16 @@ def test_skip_bad_rows_reports_each_skipped_row(paper_protocol_csv, tmp_path):
     assert result.exit_code == 0, result.output
     skipped = json.loads(result.stdout)["skipped_rows"]
     assert len(skipped) == 1 and skipped[0]["line"] == 4 and "unknown marker 'knee'" in skipped[0]["message"]
+
+
+def test_one_configuration_gives_no_interval_rather_than_a_zero_width_one(tmp_path):
+    from tests.conftest import ROOT
+
+    path = tmp_path / "one.csv"
+    path.write_text("\n".join((ROOT / "examples" / "webster2008_measured.csv").read_text().splitlines()[:4]) + "\n")
+    result = run("calibrate", WEBSTER, path, "--json")
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.stdout)
+    for name in ("b1_per_m", "b2"):
+        assert payload["parameters"][name]["identifiable"] is False
+        assert payload["parameters"][name]["ci95_low"] is None and payload["parameters"][name]["ci95_high"] is None
