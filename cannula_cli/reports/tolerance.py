@@ -46,39 +46,70 @@ def headline_parameters(result: Propagation) -> list[str]:
 
 
 def plot_tornado(design, result: Propagation, names, path) -> Path:
+    """Each tolerance moved to its low and its high end alone: the signed change of each parameter
+    (first order, eq. 13), largest at the top; tolerances below 0.1 % of the variance left out."""
+    quantities = result.quantities.items
+    index = {q.name: k for k, q in enumerate(quantities)}
+    parameter_names = list(result.contributions)
     shown = max(sum(1 for v in result.contributions[n].values() if v >= 0.001) for n in names)
-    fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 0.5 * shown + 1.8), squeeze=False)
+    fig, axes = plt.subplots(1, len(names), figsize=(6.2 * len(names), 0.42 * shown + 2.2), squeeze=False)
     for ax, name in zip(axes[0], names):
-        shares = {q: v for q, v in result.contributions[name].items() if v >= 0.001}  # drop tolerances with no effect
+        row = result.jacobian[parameter_names.index(name)]
+        shares = {q: v for q, v in result.contributions[name].items() if v >= 0.001}
         order = sorted(shares, key=shares.get)
-        ax.barh(range(len(order)), [100 * shares[q] for q in order], color="#1f77b4")
-        ax.set_yticks(range(len(order)))
-        ax.set_yticklabels(order, fontsize=7)
-        ax.set_xlabel("share of variance [%]")
-        ax.set_title(name)
+        low = [row[index[q]] * (quantities[index[q]].low - quantities[index[q]].nominal) for q in order]
+        high = [row[index[q]] * (quantities[index[q]].high - quantities[index[q]].nominal) for q in order]
+        y = np.arange(len(order))
+        ax.barh(y, low, color="#1f77b4", label="quantity at the low end of its tolerance")
+        ax.barh(y, high, color="#ff7f0e", label="quantity at the high end")
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_yticks(y)
+        ax.set_yticklabels([f"{q} ({100 * shares[q]:.0f} %)" for q in order], fontsize=8)
+        unit = UNITS.get(name, "")
+        ax.set_xlabel(f"change of {name}" + (f" [{unit}]" if unit and unit != "-" else " [-]"))
+        ax.set_title(name, fontsize=10)
         ax.grid(True, axis="x", alpha=0.3)
-    fig.suptitle(f"{design.name}: which tolerance dominates each parameter (first order, eq. 13; shares below 0.1 % left out)")
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
+    fig.suptitle(f"{design.name}: what each tolerance does to each parameter (first order, eq. 13; "
+                 f"share of variance in brackets, below 0.1 % left out)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return _save(fig, path)
 
 
+UNITS = {"b1_per_m": "1/m", "beta_per_m": "1/m", "b2": "-", "B": "-", "critical_overlap_mm": "mm", "snap_full_overlap_deg": "deg"}
+HISTOGRAM_QUANTILES = (0.005, 0.995)  # a ratio of random stiffnesses has heavy tails: the axes show the middle 99 %
+
+
 def plot_histograms(design, result: Propagation, names, path) -> Path:
-    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.8), squeeze=False)
+    fig, axes = plt.subplots(1, len(names), figsize=(4.6 * len(names), 4.4), squeeze=False)
+    low_q, high_q = HISTOGRAM_QUANTILES
     for ax, name in zip(axes[0], names):
         r = result.parameter(name)
         v = result.samples[name]
         v = v[np.isfinite(v)]
-        ax.hist(v, bins=80, density=True, color="#9ecae1", label=f"Monte Carlo ({len(v):,} samples)")
+        lo, hi = np.quantile(v, [low_q, high_q])
+        lo, hi = min(lo, r.low), max(hi, r.high)
+        if name in PAPER_RANGES:
+            lo, hi = min(lo, PAPER_RANGES[name][0]), max(hi, PAPER_RANGES[name][1])
+        outside = float(np.mean((v < lo) | (v > hi)))
+        ax.hist(v[(v >= lo) & (v <= hi)], bins=80, range=(lo, hi), density=True, color="#9ecae1",
+                label=f"Monte Carlo ({len(v):,} samples; {100 * outside:.1f} % beyond the axis)")
         ax.axvspan(r.low, r.high, color="#d62728", alpha=0.15, label="first order, +-1 sigma")
         ax.axvline(r.mc_low, color="k", ls="--", lw=0.8, label="Monte Carlo 15.9-84.1 %")
         ax.axvline(r.mc_high, color="k", ls="--", lw=0.8)
         if name in PAPER_RANGES:
             for x in PAPER_RANGES[name]:
                 ax.axvline(x, color="#2ca02c", lw=1.2, label="paper's range" if x == PAPER_RANGES[name][0] else None)
-        ax.set_xlabel(name)
-        ax.set_ylabel("probability density")
-        ax.legend(fontsize=6)
-    fig.suptitle(f"{design.name}: parameter distributions from the tolerances")
+        unit = UNITS.get(name.split("_")[0] if name.startswith(("b2_", "B_")) else name, UNITS.get(name, ""))
+        ax.set_xlim(lo, hi)
+        ax.set_xlabel(f"{name} [{unit or '-'}]")
+        ax.set_ylabel(f"probability density [1/({unit})]" if unit and unit != "-" else "probability density")
+        ax.set_title(name, fontsize=10)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.suptitle(f"{design.name}: parameter distributions from the tolerances (axes: the middle 99 % of the samples)")
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     fig.tight_layout()
     return _save(fig, path)
 
