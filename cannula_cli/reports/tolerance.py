@@ -65,8 +65,7 @@ def plot_tornado(design, result: Propagation, names, path) -> Path:
         ax.axvline(0, color="k", lw=0.8)
         ax.set_yticks(y)
         ax.set_yticklabels([f"{q} ({100 * shares[q]:.0f} %)" for q in order], fontsize=8)
-        unit = UNITS.get(name, "")
-        ax.set_xlabel(f"change of {name}" + (f" [{unit}]" if unit and unit != "-" else " [-]"))
+        ax.set_xlabel(f"change of {name} [{unit_of(name)}]")
         ax.set_title(name, fontsize=10)
         ax.grid(True, axis="x", alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
@@ -77,7 +76,12 @@ def plot_tornado(design, result: Propagation, names, path) -> Path:
     return _save(fig, path)
 
 
-UNITS = {"b1_per_m": "1/m", "beta_per_m": "1/m", "b2": "-", "B": "-", "critical_overlap_mm": "mm", "snap_full_overlap_deg": "deg"}
+def unit_of(name: str) -> str:
+    """The unit a parameter's name states (b2 and B are pure numbers)."""
+    for suffix, unit in (("_Nmm_per_rad", "N mm/rad"), ("_per_m", "1/m"), ("_mm", "mm"), ("_deg", "deg")):
+        if name.endswith(suffix):
+            return unit
+    return "-"
 HISTOGRAM_QUANTILES = (0.005, 0.995)  # a ratio of random stiffnesses has heavy tails: the axes show the middle 99 %
 
 
@@ -101,7 +105,7 @@ def plot_histograms(design, result: Propagation, names, path) -> Path:
         if name in PAPER_RANGES:
             for x in PAPER_RANGES[name]:
                 ax.axvline(x, color="#2ca02c", lw=1.2, label="paper's range" if x == PAPER_RANGES[name][0] else None)
-        unit = UNITS.get(name.split("_")[0] if name.startswith(("b2_", "B_")) else name, UNITS.get(name, ""))
+        unit = unit_of(name)
         ax.set_xlim(lo, hi)
         ax.set_xlabel(f"{name} [{unit or '-'}]")
         ax.set_ylabel(f"probability density [1/({unit})]" if unit and unit != "-" else "probability density")
