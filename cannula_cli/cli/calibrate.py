@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import contextlib
+import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
-from .common import DesignArg, JsonFlag, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
+from .common import (DesignArg, JsonFlag, ReportFlag, ReportsDirOption, console, console_stderr, emit_json, resolve_model,
+                     user_errors)
 
 MeasurementsArg = Annotated[Path, typer.Argument(help="Measurement file (CSV, long format; columns and units in docs/formats.md).", show_default=False)]
 FRAME_MODES_HELP = ("fit (default: the measurement frames and the model parameters), registered (frames only, the "
@@ -119,7 +121,10 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
     out = console()
     results = []
     for mechanics in models:
-        with out.status(f"calibrating the {mechanics} model", spinner="dots") if not json_out else contextlib.nullcontext():
+        err = console_stderr()
+        if not err.is_terminal:
+            print(f"cannula calibrate: calibrating the {mechanics} model", file=sys.stderr, flush=True)
+        with err.status(f"calibrating the {mechanics} model", spinner="dots") if err.is_terminal else contextlib.nullcontext():
             try:
                 results.append(fit_model(design, data, mechanics, names, loss, noise_mm, rotation_bound, hold_frame, start,
                                          loads=design.model.loads(), fixed_values=_held(design, names), noise_deg=noise_deg,
