@@ -46,6 +46,7 @@ from ..core.forward import MECHANICS, uses_rod_model
 from ..core.kinematics import marker_frames
 from ..core.parameters import (
     LOAD_PARAMETERS,
+    additive_bound,
     LOG_PARAMETERS,
     null_value,
     additive_scale,
@@ -718,8 +719,11 @@ def _parameter_bounds(names: list[str], start: np.ndarray) -> tuple[np.ndarray, 
             low, high = LOG_PARAMETERS[name]
             lower.append(1.0 + np.log10(low / value))
             upper.append(1.0 + np.log10(high / value))
+        elif is_additive(name):
+            lower.append(1.0 - additive_bound(name))
+            upper.append(1.0 + additive_bound(name))
         else:
-            lower.append(-_SCALE_BOUNDS[1] if is_additive(name) else _SCALE_BOUNDS[0])
+            lower.append(_SCALE_BOUNDS[0])
             upper.append(_SCALE_BOUNDS[1])
     return np.array(lower), np.array(upper)
 

@@ -30,8 +30,8 @@ import numpy as np
 from scipy import stats
 
 from ..core.parameters import EFFECTS as EFFECT_TABLE
-from ..core.parameters import (effect_parameters, effects_of_mechanics, is_additive, mechanics_for, nominal_values,
-                               null_value)
+from ..core.parameters import (LOAD_PARAMETERS, effect_parameters, effects_of_mechanics, is_additive, mechanics_for,
+                               nominal_values, null_value)
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationResult, calibrate
@@ -46,8 +46,10 @@ UNEXPLAINED_FACTOR = 1.3  # a final held-out error above this many noise levels:
 CURVED_TORSION_STARTS = (30.0, 10.0, 3.0, 1.0, 0.3)  # decades where torsion in the curved sections acts
 LSTSQ_RCOND = 1e-8  # directions the data barely see do not move a fold's linearised refit
 LINEAR_STEP_LIMIT = 0.5  # a fold's step beyond this relative change of a scale or ratio is not a small step
-ADDITIVE_STEP_LIMIT = 10.0  # nor beyond this many typical sizes of an offset, a load or gravity
+ADDITIVE_STEP_LIMIT = 10.0  # nor beyond this many typical sizes of an offset (10 mm, 10 deg)
+LOAD_STEP_LIMIT = 100.0  # a small load bends the robot in proportion: 100 m/s^2 or 1 N before a fold's step is doubted
 LINEAR_RESIDUAL_LIMIT = 10.0  # held-out residuals this many times the training ones: the linearisation failed
+EXACT_REFIT_EVALUATIONS = 5  # a fold refit starts at the full fit: a few steps bring it to the fold's optimum
 DIVERGED_FACTOR = 1e3  # held-out residuals this many times the training ones even after an exact refit
 NOT_MODELLED = ("clearance and friction between the tubes", "hysteresis of the superelastic material",
                 "precurvature that varies along a section", "tube ovality and wall-thickness variation",
@@ -210,7 +212,8 @@ def _heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, me
     P = len(names)
     train_rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
     # a scale or ratio is nonlinear beyond a fraction of itself; an offset, a load or gravity acts nearly linearly
-    step_limit = np.array([ADDITIVE_STEP_LIMIT if is_additive(name) else LINEAR_STEP_LIMIT for name in names])
+    step_limit = np.array([LOAD_STEP_LIMIT if name in LOAD_PARAMETERS else ADDITIVE_STEP_LIMIT if is_additive(name)
+                           else LINEAR_STEP_LIMIT for name in names])
     heldout = np.empty_like(r)
     exact_folds = 0
     for k in np.unique(folds):
@@ -225,7 +228,7 @@ def _heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, me
             continue
         exact_folds += 1
         refit = calibrate(design, data, mechanics, names, loss="least_squares", start_values=full.values, grid=False,
-                          local_fits=1, loads=loads, max_nfev=CANDIDATE_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
+                          local_fits=1, loads=loads, max_nfev=EXACT_REFIT_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
                           start_nuisance=full.nuisance, fit_mask=folds != k)
         heldout[~train] = refit.block_residuals[~train]
     method = "linearised" if exact_folds == 0 else f"exact refit in {exact_folds} of {len(np.unique(folds))} folds"

@@ -130,6 +130,12 @@ def additive_scale(name: str) -> float:
     return ADDITIVE_SCALE[(_OFFSET.match(name) or _BACKLASH.match(name)).group(1)]
 
 
+def additive_bound(name: str) -> float:
+    """How far an additive parameter may move from its start, in its typical sizes: gravity up to 1.5 g
+    (a fit that wants more is standing in for something else), the rest 50 sizes."""
+    return 15.0 if name in GRAVITY_PARAMETERS else 50.0
+
+
 def null_value(name: str, nominal: float) -> float:
     """The value at which a parameter leaves the model unchanged (module docstring)."""
     if name == "curved_torsion_scale":
