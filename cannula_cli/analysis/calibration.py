@@ -432,7 +432,7 @@ class CalibrationProblem:
     def blocks(self, x: np.ndarray) -> np.ndarray:
         u, nuisance = self.split(x)
         prediction = self.predictions([u])[0]
-        return self.observation.blocks(prediction.p_base, prediction.R_base, nuisance)
+        return _finite_blocks(self.observation.blocks(prediction.p_base, prediction.R_base, nuisance))
 
     def blocks_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Normalised residual blocks (B, 3) and their derivative (B, 3, X), by forward differences."""
@@ -449,7 +449,8 @@ class CalibrationProblem:
             h = _NUISANCE_STEP
             nudged = self.layout.unpack(v + h * np.eye(len(v))[k], self.held)
             J[:, :, self.P + k] = (self.observation.blocks(base.p_base, base.R_base, nudged) - r) / h
-        return r, J
+        # a model solve that failed (NaN) is a very bad fit, not a crash: the optimiser steps back from it
+        return _finite_blocks(r), np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0)
 
     def registered(self, prediction: Prediction, frame_mode: str, bound_about: tuple[Frame, ...] | None = None,
                    rotation_bound_rad: float = PAPER_ROTATION_BOUND_RAD) -> Nuisance:
@@ -459,7 +460,10 @@ class CalibrationProblem:
         fit = self.block_fit[:len(self.data.markers)]
         frames = []
         for s, name in enumerate(self.data.sessions):
-            mine = fit & (self.data.point_session == s)
+            mine = fit & (self.data.point_session == s) & np.all(np.isfinite(prediction.p_base), axis=1)
+            if mine.sum() < 3:  # the model failed at this start: nothing to register to
+                frames.append(self.held.frames[s] if bound_about is None else bound_about[s])
+                continue
             frame = register_points(prediction.p_base[mine], self.data.position_mm[mine])
             if bound_about is not None:
                 frame = _bounded_frame(frame, bound_about[s], rotation_bound_rad)
@@ -572,13 +576,13 @@ def calibrate(
     for u, prediction in zip(factors, problem.predictions(list(factors))):
         nuisance = start_nuisance if not layout.fit_frames else problem.registered(
             prediction, frame_mode, start_nuisance.frames, rotation_bound_rad)
-        blocks = observation.blocks(prediction.p_base, prediction.R_base, nuisance)[problem.block_fit]
+        blocks = _finite_blocks(observation.blocks(prediction.p_base, prediction.R_base, nuisance))[problem.block_fit]
         candidates.append((_loss_value(blocks, loss), problem.x_from(u, nuisance)))
     if extra_starts:
         # the start's own frames: a start that only moves a few parameters is judged on its own merit
         us = [u_start] + [_u_from_values(names, start_array, extra) for extra in extra_starts]
         for u, prediction in zip(us, problem.predictions(us)):
-            blocks = observation.blocks(prediction.p_base, prediction.R_base, start_nuisance)[problem.block_fit]
+            blocks = _finite_blocks(observation.blocks(prediction.p_base, prediction.R_base, start_nuisance))[problem.block_fit]
             candidates.append((_loss_value(blocks, loss), problem.x_from(np.clip(u, lower[:P], upper[:P]), start_nuisance)))
     candidates.sort(key=lambda item: item[0])
 
@@ -649,6 +653,13 @@ def _confounded_with_nuisance(J_blocks: np.ndarray, P: int) -> np.ndarray:
     if nuisance.shape[1]:
         model = model - nuisance @ np.linalg.lstsq(nuisance, model, rcond=None)[0]
     return np.linalg.norm(model, axis=0) <= CONFOUNDED_RATIO * np.maximum(size, 1e-300)
+
+
+FAILED_SOLVE_RESIDUAL = 1e3  # noise levels: the residual of a point whose model solve failed
+
+
+def _finite_blocks(blocks: np.ndarray) -> np.ndarray:
+    return np.nan_to_num(blocks, nan=FAILED_SOLVE_RESIDUAL, posinf=FAILED_SOLVE_RESIDUAL, neginf=-FAILED_SOLVE_RESIDUAL)
 
 
 def _seen(observation: Observation, prediction: Prediction, nuisance: Nuisance):

@@ -653,6 +653,14 @@ def positions_at(shape: RodShape, s_query) -> np.ndarray:
             + (-2 * u**3 + 3 * u**2) * p1 + (u**3 - u**2) * t1)
 
 
+def _proper_rotations(R: np.ndarray) -> np.ndarray:
+    """(M,) which of the frames (M, 3, 3) are rotations (finite, orthonormal, right-handed)."""
+    finite = np.all(np.isfinite(R), axis=(1, 2))
+    safe = np.where(finite[:, None, None], R, np.eye(3))
+    orthonormal = np.max(np.abs(np.swapaxes(safe, 1, 2) @ safe - np.eye(3)), axis=(1, 2)) < 1e-6
+    return finite & orthonormal & (np.linalg.det(safe) > 0)
+
+
 def rotations_at(shape: RodShape, s_query) -> np.ndarray:
     """Backbone rotations (M, 3, 3) at arc lengths ``s_query`` (M,): the nodes' frames, interpolated
     at constant angular rate between nodes (exact at the nodes, where distal ends lie)."""
@@ -663,5 +671,10 @@ def rotations_at(shape: RodShape, s_query) -> np.ndarray:
     h = shape.s[j + 1] - shape.s[j]
     u = np.where(h > 0, (s_query - shape.s[j]) / np.where(h > 0, h, 1.0), 0.0)
     R0, R1 = shape.R[j], shape.R[j + 1]
-    step = Rotation.from_matrix(np.einsum("mji,mjk->mik", R0, R1)).as_rotvec()
-    return R0 @ Rotation.from_rotvec(step * u[:, None]).as_matrix()
+    out = np.full(R0.shape, np.nan)
+    # a failed solve leaves NaN frames: they stay NaN, as its positions do
+    ok = _proper_rotations(R0) & _proper_rotations(R1)
+    if ok.any():
+        step = Rotation.from_matrix(np.einsum("mji,mjk->mik", R0[ok], R1[ok])).as_rotvec()
+        out[ok] = R0[ok] @ Rotation.from_rotvec(step * u[ok, None]).as_matrix()
+    return out

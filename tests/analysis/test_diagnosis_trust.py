@@ -38,11 +38,20 @@ def dataset(tmp_path, values, name="d.csv", path=None):
     return design, read_measurements(design, write_file(tmp_path, design, rows, name))
 
 
+ROD_MODEL_EFFECTS = {"curved_torsion", "gravity", "tip_load"}
+# the rod model at its stiff limit and at zero load is eq. (3) to its integration error (tests/core/test_cosserat.py)
+STIFF_LIMIT_RELATIVE = 1e-5
+
+
 def assert_nested(result):
-    """Every candidate contains the model it extends: its training fit is never worse."""
+    """Every candidate contains the model it extends: its training fit is never worse (to the rod model's
+    agreement with eq. (3) where the candidate is solved by the rod model and the base is not)."""
     for step, ranking in zip(result.steps, result.rankings):
+        base_rod = bool(ROD_MODEL_EFFECTS & set(step.effects))
         for candidate in ranking:
-            assert candidate.train_score <= step.train_score * (1 + 1e-6) + 1e-9, (candidate.effects, candidate.train_score, step.train_score)
+            rod = bool(ROD_MODEL_EFFECTS & set(candidate.effects)) and not base_rod
+            tolerance = STIFF_LIMIT_RELATIVE if rod else 1e-9
+            assert candidate.train_score <= step.train_score * (1 + tolerance) + 1e-12, (candidate.effects, candidate.train_score, step.train_score)
 
 
 def test_backlash_is_found_from_a_path_that_turns_both_ways(tmp_path):
