@@ -161,15 +161,16 @@ def parameters_from_quantities(quantities: Quantities, x: np.ndarray) -> dict[st
         out[f"B{suffix}"] = B
     single_section = n == 2 and all(len(t.sections) == 1 for t in design.tubes)
     if single_section:
-        beta = out["beta_per_m"] * 1e-3
-        out["critical_overlap_mm"] = -1.0 / beta
-        rho1, rho2 = quantities.full_overlap_rho
-        end1 = rho1 + values[0]["length_mm"][0]
-        end2 = rho2 + values[1]["length_mm"][0]
-        # the overlap of the curves; min/max chosen on real parts so complex steps pass through
-        l2 = np.where(np.real(end1) < np.real(end2), end1, end2) - max(rho1, rho2)
-        x_l = l2 * beta
-        out["snap_full_overlap_deg"] = (180.0 / np.pi) * (np.sqrt(x_l**2 - 1) + np.arccos(1 / x_l))
+        with np.errstate(divide="ignore", invalid="ignore"):  # beta = 0 (a straight tube): no snap, inf or NaN
+            beta = out["beta_per_m"] * 1e-3
+            out["critical_overlap_mm"] = -1.0 / beta
+            rho1, rho2 = quantities.full_overlap_rho
+            end1 = rho1 + values[0]["length_mm"][0]
+            end2 = rho2 + values[1]["length_mm"][0]
+            # the overlap of the curves; min/max chosen on real parts so complex steps pass through
+            l2 = np.where(np.real(end1) < np.real(end2), end1, end2) - max(rho1, rho2)
+            x_l = l2 * beta
+            out["snap_full_overlap_deg"] = (180.0 / np.pi) * (np.sqrt(x_l**2 - 1) + np.arccos(1 / x_l))
     return out
 
 

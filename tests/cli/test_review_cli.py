@@ -82,6 +82,7 @@ def test_a_design_that_breaks_a_rule_fails_review_and_check_with_the_same_number
     assert "**FAIL**" in (tmp_path / "reports" / "webster2008" / "review.md").read_text()
 
 
+@pytest.mark.slow  # a review with a calibration: 10 s
 def test_a_design_with_measurements_gets_its_calibration_reviewed(tmp_path, paper_protocol_csv):
     shutil.copy(paper_protocol_csv, tmp_path / "shape.csv")
     text = (DESIGNS / "webster2008.toml").read_text().replace('description = "', 'measurements = ["shape.csv"]\ndescription = "', 1)
