@@ -54,6 +54,6 @@ for name, visits, markers, target in cases:
         wall, cpu = time.perf_counter(), cpu_seconds()
         result = diagnose(design, data, noise_mm=0.1, candidates=pool)
         wall, cpu = time.perf_counter() - wall, cpu_seconds() - cpu
-        verdict = "" if goal is None else f"   target: {goal:g} s   {'ok' if wall <= goal else 'MISS'}"
+        verdict = "" if goal is None else f"   target: {goal:g} s   {'ok' if cpu <= goal else 'MISS'} (CPU)"
         print(f"diagnosis, {name}, {label}: {wall:.1f} s wall, {cpu:.1f} s CPU{verdict}   "
               f"(recommended: {', '.join(result.recommended) or 'nothing'}; unexplained: {result.unexplained})", flush=True)
