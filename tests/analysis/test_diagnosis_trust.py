@@ -12,6 +12,7 @@ from cannula_cli.analysis.observation import Frame
 from cannula_cli.analysis.simulation import simulate
 from cannula_cli.specs.loading import load_design
 from cannula_cli.specs.measurements import read_measurements
+from tests.analysis.test_diagnosis import assert_nested
 from tests.analysis.test_lab_data import grid_path, write_file
 from tests.conftest import DESIGNS
 
@@ -36,22 +37,6 @@ def dataset(tmp_path, values, name="d.csv", path=None):
     rows = simulate(design, path or there_and_back(), "transmission", values, design.model.loads(), noise_mm=NOISE_MM,
                     frames=[FRAME], seed=21)
     return design, read_measurements(design, write_file(tmp_path, design, rows, name))
-
-
-ROD_MODEL_EFFECTS = {"curved_torsion", "gravity", "tip_load"}
-# the rod model at its stiff limit and at zero load is eq. (3) to its integration error (tests/core/test_cosserat.py)
-STIFF_LIMIT_RELATIVE = 1e-5
-
-
-def assert_nested(result):
-    """Every candidate contains the model it extends: its training fit is never worse (to the rod model's
-    agreement with eq. (3) where the candidate is solved by the rod model and the base is not)."""
-    for step, ranking in zip(result.steps, result.rankings):
-        base_rod = bool(ROD_MODEL_EFFECTS & set(step.effects))
-        for candidate in ranking:
-            rod = bool(ROD_MODEL_EFFECTS & set(candidate.effects)) and not base_rod
-            tolerance = STIFF_LIMIT_RELATIVE if rod else 1e-9
-            assert candidate.train_score <= step.train_score * (1 + tolerance) + 1e-12, (candidate.effects, candidate.train_score, step.train_score)
 
 
 def test_backlash_is_found_from_a_path_that_turns_both_ways(tmp_path):
