@@ -65,8 +65,14 @@ def register_points(p_base: np.ndarray, p_meas: np.ndarray) -> Frame:
     >>> bool(np.allclose(f.rotation_vector, true.rotation_vector) and np.allclose(f.translation_mm, true.translation_mm))
     True
     """
+    import warnings
+
     c_base, c_meas = p_base.mean(axis=0), p_meas.mean(axis=0)
-    rotation, _ = Rotation.align_vectors(p_meas - c_meas, p_base - c_base)
+    with warnings.catch_warnings():
+        # points on a line leave the rotation about it open: the fit that follows decides it, and the
+        # calibration's identifiability report says what the data cannot fix
+        warnings.simplefilter("ignore", UserWarning)
+        rotation, _ = Rotation.align_vectors(p_meas - c_meas, p_base - c_base)
     return Frame(rotation.as_rotvec(), c_meas - rotation.apply(c_base))
 
 

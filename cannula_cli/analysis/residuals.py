@@ -16,7 +16,7 @@ from scipy import stats
 
 from ..specs.measurements import MeasurementSet
 
-STRONG_CORRELATION = 0.5
+STRONG_TREND = 0.5  # |Spearman| of an error against a joint variable that reads as a trend
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,7 @@ def failure_summary(data: MeasurementSet, distances_mm: np.ndarray, noise_mm: fl
              + ", ".join(f"{m} {e:.2f} mm" for m, e in by_marker.items() if m != worst_marker) + "."
              if len(by_marker) > 1 else f"Mean error at the {worst_marker} marker: {by_marker[worst_marker]:.2f} mm."]
     trends = [t for t in error_trends(data, distances_mm) if t.marker == worst_marker]
-    strong = [t for t in trends if abs(t.spearman) >= STRONG_CORRELATION]
+    strong = [t for t in trends if abs(t.spearman) >= STRONG_TREND]
     if strong:
         t = strong[0]
         direction = "grows" if t.spearman > 0 else "falls"
