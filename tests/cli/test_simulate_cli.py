@@ -1,0 +1,70 @@
+"""cannula simulate and fk --csv: measurement files a lab could have written, and every bad option refused."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cannula_cli.analysis.observation import quaternion_from_matrix
+from cannula_cli.cli.app import app
+from cannula_cli.specs.loading import load_design
+from cannula_cli.specs.measurements import read_measurements
+from tests.conftest import DESIGNS, ROOT
+
+runner = CliRunner()
+WEBSTER = DESIGNS / "webster2008.toml"
+PATH = ROOT / "examples" / "webster2008_path.csv"
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def test_simulate_writes_what_it_was_asked_for(tmp_path):
+    out, truth = tmp_path / "m.csv", tmp_path / "truth.json"
+    result = run("simulate", WEBSTER, PATH, "-o", out, "--markers", "tip,end1", "--noise-mm", "0.2", "--noise-deg", "0.5",
+                 "--sessions", "2", "--repeats", "3", "--set", "alpha2_offset_deg=4", "--truth", truth, "--seed", "3")
+    assert result.exit_code == 0, result.output
+    data = read_measurements(load_design(WEBSTER), out)
+    assert data.sessions == ["session1", "session2"]
+    assert len(data.markers) == 31 * 2 * 3 * 2 and data.has_orientation.all()
+    written = json.loads(truth.read_text())
+    assert written["parameters"] == {"alpha2_offset_deg": 4.0} and len(written["frames"]) == 2
+
+
+def test_fk_csv_predictions_are_the_tip_pose_of_fk(tmp_path):
+    out = tmp_path / "p.csv"
+    result = run("fk", WEBSTER, "--alpha", "0,150", "--csv", out, "--markers", "tip", "--json")
+    assert result.exit_code == 0, result.output
+    record = json.loads(result.stdout)["configurations"][-1]
+    last = out.read_text().splitlines()[-1].split(",")
+    assert np.allclose([float(x) for x in last[6:9]], record["tip_mm"], atol=1e-4)
+    q = [float(x) for x in last[9:13]]
+    assert np.allclose(q, quaternion_from_matrix(np.array(record["tip_rotation"])), atol=1e-6)
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--set", "warp_factor=2"], "--set: 'warp_factor=2': unknown parameter 'warp_factor'"),
+    (["--set", "alpha2_offset_deg=x"], "--set: 'x' is not a number"),
+    (["--markers", "elbow"], "--markers: unknown marker 'elbow'"),
+    (["--markers", "tip,tip"], "--markers: 'tip,tip' names a marker twice"),
+    (["--sessions", "0"], "--sessions: 0: expected 1 to 20"),
+    (["--repeats", "0"], "--repeats: 0: expected 1 to 1000"),
+    (["--frame", "camera"], "--frame: 'camera': expected random or identity"),
+    (["--noise-mm", "-1"], "--noise-mm: -1: expected a finite noise level >= 0"),
+    (["--noise-deg", "nan"], "--noise-deg: nan: expected a finite noise level >= 0"),
+    (["--tool-offset", "1,2"], "--tool-offset: '1,2' has 2 values; expected 3"),
+    (["--effects", "magnetism"], "--effects: unknown effect(s) ['magnetism']"),
+    (["--model", "elastic"], "--model: 'elastic' is not a mechanics model"),
+])
+def test_bad_simulate_options_exit_2_naming_the_option(tmp_path, args, expected):
+    result = run("simulate", WEBSTER, PATH, "-o", tmp_path / "m.csv", *args)
+    assert result.exit_code == 2, result.output
+    assert expected in result.stderr, result.stderr
+    assert not (tmp_path / "m.csv").exists()
+
+
+def test_fk_refuses_a_tool_marker_it_cannot_place(tmp_path):
+    result = run("fk", WEBSTER, "--csv", tmp_path / "p.csv", "--markers", "tool")
+    assert result.exit_code == 2 and "--markers: the tool marker's offset is not known" in result.stderr
