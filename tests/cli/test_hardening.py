@@ -84,6 +84,9 @@ def test_markup_in_a_name_is_printed_as_written(tmp_path):
     (["plan", "{design}", "--effects", "lengths", "--budget", "2", "--out", "{design}"], ["--out", "ending in .csv"]),
     (["simulate", "{design}", "{measured}", "-o", "{measured}"], ["--out", "a file this command reads"]),
     (["fk", "{design}", "--csv", "{design}"], ["--csv", "ending in .csv"]),
+    (["diagnose", "{design}", "{measured}", "--suggest", "1", "--plan-out", "{design}"], ["--plan-out", "ending in .csv"]),
+    (["diagnose", "{design}", "{measured}", "--suggest", "1", "--plan-out", "{measured}"], ["--plan-out", "a file this command reads"]),
+    (["diagnose", "{design}", "{measured}", "--save", "{tmp}/missing/d.toml"], ["--save", "does not exist"]),
 ])
 def test_output_paths_are_checked_before_the_work(tmp_path, args, words):
     design = design_file(tmp_path)
