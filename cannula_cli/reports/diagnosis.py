@@ -77,7 +77,8 @@ def plot_ladder(design, diagnosis: Diagnosis, path) -> Path:
     ax.bar(x - 0.18, [s.train_error_mm for s in steps], 0.36, color="#9ecae1", label="training error (all points)")
     ax.bar(x + 0.18, [s.heldout_error_mm for s in steps], 0.36, color="#1f77b4", label="held-out error (cross-validation)")
     if diagnosis.noise_rms_mm is not None:
-        ax.axhline(diagnosis.noise_rms_mm, color="#d62728", ls="--", label=f"noise level ({diagnosis.noise_source})")
+        ax.axhline(diagnosis.noise_rms_mm, color="#d62728", ls="--",
+                   label=f"noise: {diagnosis.noise_rms_mm:.2f} mm RMS point distance ({diagnosis.noise_source.split(';')[0]})")
     ax.set_xticks(x)
     ax.set_xticklabels(labels, fontsize=8)
     ax.set_xlabel("ladder step (effect added)")

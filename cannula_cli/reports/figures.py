@@ -26,7 +26,7 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
 
     ``shapes`` is a list of (label, Shape).
     """
-    fig = plt.figure(figsize=(15, 5.4))
+    fig = plt.figure(figsize=(15, 6.6))
     ax3 = fig.add_subplot(1, 3, 1, projection="3d")
     ax_xz = fig.add_subplot(1, 3, 2)
     ax_yz = fig.add_subplot(1, 3, 3)
@@ -53,6 +53,9 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
         ax3.scatter(*tip, color="k", marker=marker, s=30, label=f"tip: {label}")
         ax_xz.plot(tip[0], tip[2], "k" + marker, ms=5, label=f"tip: {label}")
         ax_yz.plot(tip[1], tip[2], "k" + marker, ms=5)
+    if len(shapes) > 1:  # which line style is which configuration
+        for c, (label, _) in enumerate(shapes):
+            ax_xz.plot([], [], color="0.3", lw=2, ls=styles[c % len(styles)], label=f"configuration: {label}")
     all_p = np.concatenate([s.p for _, s in shapes])
     span = max(np.ptp(all_p, axis=0).max(), 1.0)
     centre = 0.5 * (all_p.max(axis=0) + all_p.min(axis=0))
@@ -69,7 +72,8 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, alpha=0.3)
         ax.set_title(name)
-    ax_xz.legend(loc="best", fontsize=7)
-    fig.subplots_adjust(wspace=0.35)
+    # below the side views, so that it covers no tube
+    ax_xz.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), fontsize=7, ncol=4, frameon=False)
+    fig.subplots_adjust(wspace=0.35, bottom=0.33)
     fig.suptitle(title)
     return _save(fig, path)
