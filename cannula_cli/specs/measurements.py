@@ -26,7 +26,6 @@ space it is always an error.
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
