@@ -320,11 +320,11 @@ def identifiability(result: "CalibrationResult") -> list[str]:
     if jacobian is not None and names:
         J = jacobian.reshape(-1, jacobian.shape[-1])[:, :len(names)]
         column = np.linalg.norm(J, axis=0)
-        confounded = _confounded_with_nuisance(jacobian, len(names))
-        for name, size, mimicked in zip(names, column, confounded):
+        for p, size in zip(result.parameters, column):
+            name = p.name
             if size < 1e-9 * max(float(column.max()), 1e-300) or size == 0:
                 lines.append(f"{parameter_label(name)} has no effect on the measured points under this model: it cannot be fitted")
-            elif mimicked:
+            elif not np.isfinite(p.std):  # calibrate found its effect inside what the frames and the tool can do
                 lines.append(f"{parameter_label(name)} changes the measured points only as a move of the measurement frame "
                              "(or the tool) would: the data cannot identify it (measure orientations, or other markers)")
     for i in range(len(names)):
@@ -594,7 +594,7 @@ def calibrate(
     if loss != "least_squares":
         solution = local_fit(solution.x, loss, xtol=1e-10, ftol=1e-4, gtol=1e-10, max_nfev=max_nfev)
     u, nuisance = problem.split(solution.x)
-    values_at_solution = lambda k: float(problem.values_from(u)[k])  # noqa: E731
+    values = problem.values_from(u)
     prediction = problem.predictions([u])[0]
     blocks, J_blocks = problem.blocks_and_jacobian(solution.x)
     after = error_summary(data, *_seen(observation, prediction, nuisance))
@@ -607,7 +607,6 @@ def calibrate(
     unidentified = _confounded_with_nuisance(J_blocks[problem.block_fit], P)
     std[:P][unidentified] = np.inf
     t95 = float(stats.t.ppf(0.975, dof))
-    values = problem.values_from(u)
     expected = expected_ranges(design, names)
     fitted = [
         FittedParameter(name, float(start_array[k]), float(values[k]), float(std[k]),
@@ -623,7 +622,7 @@ def calibrate(
         tool.append(FittedParameter(label, 0.0, float(value), float(sd), float(value - t95 * sd), float(value + t95 * sd)))
     column_names = names + layout.names
     at_bounds = [column_names[k] for k in np.flatnonzero(np.asarray(solution.active_mask) != 0)
-                 if not (column_names[k] in LOG_PARAMETERS and np.isclose(values_at_solution(k), null_value(column_names[k], 1.0)))]
+                 if not (column_names[k] in LOG_PARAMETERS and np.isclose(values[k], null_value(column_names[k], 1.0)))]
     warnings = [f"{name} ended at its bound; the fit may want to go further" for name in at_bounds]
     if observation.oriented.any() and noise_deg is None:
         warnings.append(f"orientations weighted with {observation.noise_deg:g} deg per axis (no --noise-deg given)")

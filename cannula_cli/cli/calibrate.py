@@ -52,7 +52,7 @@ def check_noise_options(noise_mm, noise_deg, source: str) -> None:
             raise SpecError(source, [Problem(option, f"{value:g}: expected a finite noise level > 0 {unit}")])
 
 
-def report_rows(data, json_out: bool) -> None:
+def report_rows(data) -> None:
     """Rows left out and rows kept with a warning, once each, on stderr (grouped by the reader)."""
     from .common import error
 
@@ -65,8 +65,7 @@ def report_rows(data, json_out: bool) -> None:
 def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
          reports_dir, noise_deg=None, frame="fit", allow_outside_limits=False):
     from ..analysis.calibration import LOSSES, calibrate as fit_model, check_parameter_names
-    from ..reports.calibration import (COMPARISON_HEADER, calibration_payload, comparison_rows, error_rows, frame_words,
-                                       write_calibration_report)
+    from ..reports.calibration import calibration_payload, write_calibration_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
     from ..specs.measurements import read_measurements
@@ -111,7 +110,7 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
     if names is not None and "curved_torsion_scale" in names and any(m != "distributed" for m in models):
         raise SpecError(source, [Problem("--fit", "curved_torsion_scale is a parameter of the distributed model; add --model distributed")])
     data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits)
-    report_rows(data, json_out)
+    report_rows(data)
     if noise_deg is None and data.has_orientation.any():
         from ..analysis.observation import noise_from_repeats
 
@@ -142,7 +141,7 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
     if json_out:
         emit_json(payload)
         return
-    _print(out, design, data, results, payload, COMPARISON_HEADER, comparison_rows, error_rows, frame_words)
+    _print(out, design, data, results, payload)
     if saved is not None:
         note = " (the lowest error of the models compared)" if len(results) > 1 else ""
         out.print(f"saved the {payload['saved']['model']} model's calibration{note} to {saved}")
@@ -174,9 +173,11 @@ def _save(design_path, out_path, result, measurements, held=None):
     return write_calibrated_design(design_path, out_path, calibration)
 
 
-def _print(out, design, data, results, payload, comparison_header, comparison_rows, error_rows, frame_words):
+def _print(out, design, data, results, payload):
     from rich.markup import escape
     from rich.table import Table
+
+    from ..reports.calibration import COMPARISON_HEADER, FRAME_MODE_WORDS, comparison_rows, error_rows, frame_words
 
     from ..core.parameters import parameter_label
 
@@ -203,8 +204,6 @@ def _print(out, design, data, results, payload, comparison_header, comparison_ro
                 tt.add_row(p.name, f"{p.value:.4g}", p.interval_text)
             out.print(tt)
         header, rows = error_rows(result)
-        from ..reports.calibration import FRAME_MODE_WORDS
-
         e = Table(title=f"{result.mechanics} model: error per marker ({FRAME_MODE_WORDS[result.frame_mode]})")
         for col in header:
             e.add_column(escape(col), justify="left" if col == "marker" else "right")
@@ -222,7 +221,7 @@ def _print(out, design, data, results, payload, comparison_header, comparison_ro
             out.print(f"[yellow]the optimiser stopped without converging[/yellow]: {escape(result.message)}")
     if len(results) > 1:
         c = Table(title="models side by side")
-        for col in comparison_header:
+        for col in COMPARISON_HEADER:
             c.add_column(escape(col))
         for row in comparison_rows(results):
             c.add_row(*[escape(str(x)) for x in row])

@@ -71,7 +71,7 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
         if unknown:
             raise SpecError(source, [Problem("--effects", f"unknown effect(s) {unknown}; expected some of {', '.join(EFFECTS)}")])
     data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits)
-    report_rows(data, json_out)
+    report_rows(data)
     if data.configuration_count < folds:
         raise SpecError(str(measurements), [Problem("", f"{data.configuration_count} configurations cannot fill {folds} folds; measure more or lower --folds")])
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn

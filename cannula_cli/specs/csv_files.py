@@ -46,12 +46,15 @@ def read_csv_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[st
     return header, rows
 
 
-def read_csv_rows(path: str | Path, required: list[str], optional: list[str]) -> tuple[list[tuple[int, dict]], list[str]]:
+def read_csv_rows(path: str | Path, required: list[str], optional) -> tuple[list[tuple[int, dict]], list[str]]:
     """(rows as (line number, {column: text}), header); SpecError on an unreadable file or a wrong header.
 
-    A row with more cells than the header keeps the surplus under the key None.
+    ``optional`` is a list of columns, or a function of the header giving it (a file's kind may show in
+    its header). A row with more cells than the header keeps the surplus under the key None.
     """
     header, table = read_csv_table(path)
+    if callable(optional):
+        optional = optional(header)
     missing = [c for c in required if c not in header]
     extra = [c for c in header if c not in required and c not in optional]
     if missing or extra:

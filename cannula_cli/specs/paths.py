@@ -15,7 +15,7 @@ import numpy as np
 
 from .design import Design, JointValues
 from .errors import Problem, SpecError
-from .csv_files import finite_number, read_csv_rows, read_csv_table
+from .csv_files import finite_number, read_csv_rows
 from .loading import joint_values_from_lists
 
 
@@ -96,10 +96,9 @@ def read_path_csv(design: Design, path: str | Path) -> list[PathRow]:
     path = Path(path)
     n = len(design.tubes)
     expected = joint_columns(n)
-    header, _ = read_csv_table(path)
+    rows, header = read_csv_rows(path, expected, lambda header: ["config"] + (
+        ["marker"] + POSITION_COLUMNS + OPTIONAL_COLUMNS if "marker" in header else []))
     measurement_like = "marker" in header
-    optional = ["config"] + (["marker"] + POSITION_COLUMNS + OPTIONAL_COLUMNS if measurement_like else [])
-    rows, _ = read_csv_rows(path, expected, optional)
     out: list[PathRow] = []
     for line, row in rows:
         if None in row:
