@@ -41,7 +41,8 @@ from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
 from ..core.cosserat import NO_LOADS, Loads, follow_rod_path, positions_at, rod_shape, rotations_at
-from ..core.equilibrium import Snap, follow_paths
+from ..core.continuation import Snap
+from ..core.equilibrium import follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
 from ..core.kinematics import marker_frames
 from ..core.parameters import (

@@ -56,6 +56,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .compiled import CACHE_COMPILED, njit
+from .continuation import (
+    BRANCH_JUMP_LIMIT_RAD,
+    DEFAULT_MAX_STEP_MM,
+    DEFAULT_MAX_STEP_RAD,
+    DEFAULT_SNAP_RESOLUTION_RAD,
+    LEAD_IN_SEGMENT,
+    Snap,
+    follow_branches,
+)
 from .links import Links, links_from_translations
 from .loads import NO_LOADS, Loads
 from .tubes import STIFF_SCALE, TubeSet
@@ -495,7 +504,6 @@ def _elastic_energy(problem: RodProblem, nodes, alpha, x) -> float:
     return total
 
 
-BRANCH_JUMP_LIMIT_RAD = 0.25
 CONTINUATION_ITERATIONS = 8
 
 
@@ -522,95 +530,126 @@ def rod_problem_for(tubes: TubeSet, rho, mechanics: str, loads: Loads = NO_LOADS
     return problem
 
 
-def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "distributed", loads: Loads = NO_LOADS,
-                    max_step_rad: float = np.radians(2.0), max_step_mm: float = 1.0,
-                    snap_resolution_rad: float = 1e-3, step_mm: float = DEFAULT_STEP_MM) -> RodPath:
-    """Continuation of the rod model along one path (K, n) [mm, rad], as ``follow_paths`` does for eq. (3).
+class RodBranches:
+    """The rod model as a ``continuation.BranchModel``, one tube set for every path.
 
-    Each step warm-starts Newton from the last solution and is accepted only
-    if it converges nearby without the shooting Jacobian's determinant
-    changing sign (a fold). Where the branch ends, the step is bisected to the
-    fold and the robot falls to the minimum below: the transmission model's
-    downhill minimum from the last tube angles is the guess for Newton. The
-    first waypoint is reached from the aligned state (every alpha = alpha_1),
-    whose determinant sign marks the stable branch.
+    State layout (``pack``/``unpack``): the shooting unknowns x (U), the tube
+    angles psi at the pre-shaped starts (n), the sign of the shooting
+    Jacobian's determinant, and whether the last solve converged. A step is
+    accepted only if Newton converges nearby with the determinant's sign
+    unchanged (its sign flips at a fold, where the branch ends).
     """
-    from .equilibrium import Snap, coupling_at, descend_to_minimum
 
+    def __init__(self, tubes: TubeSet, mechanics: str, loads: Loads, step_mm: float):
+        self.tubes, self.mechanics, self.loads, self.step_mm = tubes, mechanics, loads, step_mm
+        self._problems: dict[bytes, RodProblem] = {}
+
+    def problem_at(self, rho) -> RodProblem:
+        key = np.round(rho, 12).tobytes()
+        if key not in self._problems:
+            self._problems[key] = rod_problem_for(self.tubes, rho, self.mechanics, self.loads, self.step_mm)
+        return self._problems[key]
+
+    def solve(self, rho, alpha, x=None, iterations: int = MAX_NEWTON_ITERATIONS) -> DistributedSolution:
+        return solve_rod(self.problem_at(rho), alpha, guess=x, max_iter=iterations, max_step=0.5)
+
+    def pack(self, sol: DistributedSolution) -> np.ndarray:
+        return np.concatenate([sol.x, sol.theta_preshaped, [np.sign(sol.jacobian_det), float(bool(sol.converged))]])
+
+    def unpack(self, state: np.ndarray):
+        """x, psi, determinant sign, converged of one state."""
+        U = self.tubes.n + (2 if self.loads.any else 0)
+        return state[:U], state[U:-2], state[-2], bool(state[-1])
+
+    def prepare(self, segment) -> None:
+        pass
+
+    def step(self, segment, t, index, state):
+        new, ok = state.copy(), np.zeros(len(index), dtype=bool)
+        for q, i in enumerate(index):
+            rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
+            x, psi, sign, _ = self.unpack(state[q])
+            sol = self.solve(rho[0], alpha[0], x, CONTINUATION_ITERATIONS)
+            ok[q] = bool(sol.converged and np.sign(sol.jacobian_det) == sign
+                         and np.max(np.abs(sol.theta_preshaped - psi)) <= BRANCH_JUMP_LIMIT_RAD)
+            if ok[q]:
+                new[q] = self.pack(sol)
+        return new, ok
+
+    def fall(self, segment, t, index, state):
+        from .equilibrium import coupling_at, descend_to_minimum
+
+        new, landed = state.copy(), np.zeros(len(index), dtype=bool)
+        for q in range(len(index)):
+            rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
+            _, psi, sign, _ = self.unpack(state[q])
+            psi_fallen = descend_to_minimum(psi, alpha[0], coupling_at(self.tubes, rho[0]))
+            sol = _fall(self.problem_at(rho[0]), alpha[0], psi_fallen, self.stable_sign)
+            new[q], landed[q] = self.pack(sol), bool(sol.converged)
+        return new, landed
+
+    def psi(self, state):
+        U = self.tubes.n + (2 if self.loads.any else 0)
+        return state[..., U:-2]
+
+    def snaps(self, segment, index, t_before, t_after, before, after):
+        out = []
+        for q in range(len(index)):
+            rho_l, alpha_l = segment.joints(t_before[q:q + 1], index[q:q + 1])
+            rho_h, alpha_h = segment.joints(t_after[q:q + 1], index[q:q + 1])
+            x_l, psi_l, _, _ = self.unpack(before[q])
+            x_h, psi_h, _, _ = self.unpack(after[q])
+            shape_l = rod_shape(self.problem_at(rho_l[0]), alpha_l[0], x_l)
+            shape_h = rod_shape(self.problem_at(rho_h[0]), alpha_h[0], x_h)
+            out.append(Snap(int(index[q]), segment.number, float(t_before[q]), rho_l[0], alpha_l[0], psi_l, psi_h,
+                            shape_l.energy, shape_h.energy, shape_l.p[-1], shape_h.p[-1]))
+        return out
+
+    def settle(self, segment, state):
+        # a full solve at each waypoint; the branch's sign is kept (only a fall changes it)
+        out = state.copy()
+        rho1, alpha1 = segment.rho0 + segment.d_rho, segment.alpha0 + segment.d_alpha
+        for q in range(len(state)):
+            x, _, sign, _ = self.unpack(state[q])
+            sol = self.solve(rho1[q], alpha1[q], x)
+            out[q] = self.pack(sol)
+            out[q, -2] = sign
+        return out
+
+
+def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "distributed", loads: Loads = NO_LOADS,
+                    max_step_rad: float = DEFAULT_MAX_STEP_RAD, max_step_mm: float = DEFAULT_MAX_STEP_MM,
+                    snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD, step_mm: float = DEFAULT_STEP_MM) -> RodPath:
+    """Continuation of the rod model along one path (K, n) [mm, rad], by the engine of ``core.continuation``.
+
+    Where the branch ends the robot falls to the minimum below: the
+    transmission model's downhill minimum from the last tube angles is the
+    guess for Newton. The first waypoint is reached from the aligned state
+    (every alpha = alpha_1), whose determinant sign marks the stable branch.
+    """
     rho_path = np.asarray(rho_path, dtype=float)
     alpha_path = np.asarray(alpha_path, dtype=float)
     K, n = rho_path.shape
-    problems: dict[bytes, RodProblem] = {}
-
-    def problem_at(rho):
-        key = np.round(rho, 12).tobytes()
-        if key not in problems:
-            problems[key] = rod_problem_for(tubes, rho, mechanics, loads, step_mm)
-        return problems[key]
-
-    def attempt(rho, alpha, x, iterations=CONTINUATION_ITERATIONS):
-        problem = problem_at(rho)
-        return problem, solve_rod(problem, alpha, guess=x, max_iter=iterations, max_step=0.5)
-
+    model = RodBranches(tubes, mechanics, loads, step_mm)
     if mechanics == "rigid":
         # theta = alpha: no branch to follow, every waypoint is solved on its own
-        out = [attempt(rho_path[k], alpha_path[k], None, MAX_NEWTON_ITERATIONS) for k in range(K)]
-        return RodPath(np.array([s.x for _, s in out]), np.array([s.theta_preshaped for _, s in out]),
-                       np.array([bool(s.converged) for _, s in out]), np.array([bool(s.converged) for _, s in out]),
-                       [], [p for p, _ in out])
+        out = [model.solve(rho_path[k], alpha_path[k]) for k in range(K)]
+        converged = np.array([bool(s.converged) for s in out])
+        return RodPath(np.array([s.x for s in out]), np.array([s.theta_preshaped for s in out]), converged, converged,
+                       [], [model.problem_at(rho_path[k]) for k in range(K)])
     aligned = np.full(n, alpha_path[0, 0])
-    problem0, start = attempt(rho_path[0], aligned, None, MAX_NEWTON_ITERATIONS)
-    stable_sign = np.sign(start.jacobian_det)
-    x, sign = start.x, stable_sign
-    psi_prev = start.theta_preshaped
-    snaps = []
-    waypoints = [(rho_path[0], aligned)] + [(rho_path[k], alpha_path[k]) for k in range(K)]
-    out_x, out_psi, out_conv, out_stable, out_problems = [], [], [], [], []
-    for w in range(1, len(waypoints)):
-        (rho0, alpha0), (rho1, alpha1) = waypoints[w - 1], waypoints[w]
-        span_rad, span_mm = np.max(np.abs(alpha1 - alpha0)), np.max(np.abs(rho1 - rho0))
-        substeps = max(1, int(np.ceil(max(span_rad / max_step_rad, span_mm / max_step_mm) - 1e-9)))
-        span = max(span_rad, span_mm * max_step_rad / max_step_mm, 1e-300)
-        t = 0.0
-        for q in range(1, substeps + 1):
-            target = q / substeps
-            while t < target - 1e-15:
-                rho_t, alpha_t = rho0 + target * (rho1 - rho0), alpha0 + target * (alpha1 - alpha0)
-                _, sol = attempt(rho_t, alpha_t, x)
-                if _accepted(sol, sign, psi_prev):
-                    x, psi_prev, t = sol.x, sol.theta_preshaped, target
-                    continue
-                lo, hi = t, target
-                while (hi - lo) * span > snap_resolution_rad:
-                    mid = 0.5 * (lo + hi)
-                    _, sol_mid = attempt(rho0 + mid * (rho1 - rho0), alpha0 + mid * (alpha1 - alpha0), x)
-                    if _accepted(sol_mid, sign, psi_prev):
-                        lo, x, psi_prev = mid, sol_mid.x, sol_mid.theta_preshaped
-                    else:
-                        hi = mid
-                rho_h, alpha_h = rho0 + hi * (rho1 - rho0), alpha0 + hi * (alpha1 - alpha0)
-                rho_l, alpha_l = rho0 + lo * (rho1 - rho0), alpha0 + lo * (alpha1 - alpha0)
-                psi_fallen = descend_to_minimum(psi_prev, alpha_h, coupling_at(tubes, rho_h))
-                problem_h = problem_at(rho_h)
-                new = _fall(problem_h, alpha_h, psi_fallen, stable_sign)
-                if new.converged and np.max(np.abs(new.theta_preshaped - psi_prev)) > BRANCH_JUMP_LIMIT_RAD:
-                    before = rod_shape(problem_at(rho_l), alpha_l, x)
-                    after = rod_shape(problem_h, alpha_h, new.x)
-                    snaps.append(Snap(0, max(w - 2, 0), float(lo), rho_l, alpha_l, psi_prev, new.theta_preshaped,
-                                      before.energy, after.energy, before.p[-1], after.p[-1]))
-                x, psi_prev, t = new.x, new.theta_preshaped, hi
-                sign = np.sign(new.jacobian_det)
-                if not new.converged:
-                    break
-        if w >= 1 and w - 1 < K:
-            problem, final = attempt(rho1, alpha1, x, MAX_NEWTON_ITERATIONS)
-            x, psi_prev = final.x, final.theta_preshaped
-            out_x.append(final.x)
-            out_psi.append(final.theta_preshaped)
-            out_conv.append(bool(final.converged))
-            out_stable.append(bool(final.converged and np.sign(final.jacobian_det) == stable_sign))
-            out_problems.append(problem)
-    return RodPath(np.array(out_x), np.array(out_psi), np.array(out_conv), np.array(out_stable), snaps, out_problems)
+    start = model.solve(rho_path[0], aligned)
+    model.stable_sign = np.sign(start.jacobian_det)
+    states, snaps = follow_branches(
+        model, np.concatenate([rho_path[:1], rho_path])[:, None, :], np.concatenate([aligned[None], alpha_path])[:, None, :],
+        model.pack(start)[None], max_step_rad=max_step_rad, max_step_mm=max_step_mm,
+        snap_resolution_rad=snap_resolution_rad, first_segment=LEAD_IN_SEGMENT)
+    parts = [model.unpack(states[k + 1, 0]) for k in range(K)]
+    x = np.array([p[0] for p in parts])
+    psi = np.array([p[1] for p in parts])
+    converged = np.array([p[3] for p in parts])
+    stable = converged & np.array([p[2] == model.stable_sign for p in parts])
+    return RodPath(x, psi, converged, stable, snaps, [model.problem_at(rho_path[k]) for k in range(K)])
 
 
 def _fall(problem: RodProblem, alpha, psi_fallen, stable_sign) -> DistributedSolution:
@@ -628,11 +667,6 @@ def _fall(problem: RodProblem, alpha, psi_fallen, stable_sign) -> DistributedSol
             if last.converged and np.sign(last.jacobian_det) == stable_sign:
                 return last
     return last
-
-
-def _accepted(sol: DistributedSolution, sign, psi_prev) -> bool:
-    return bool(sol.converged and np.sign(sol.jacobian_det) == sign
-                and np.max(np.abs(sol.theta_preshaped - psi_prev)) <= BRANCH_JUMP_LIMIT_RAD)
 
 
 def positions_at(shape: RodShape, s_query) -> np.ndarray:

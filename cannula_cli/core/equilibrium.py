@@ -2,12 +2,10 @@
 
 Sec. IV-B: the robot stays in a local minimum of the energy as the actuators
 move ("adiabatically"), so which minimum it is in depends on the path through
-joint space. Everything here is therefore continuation: each equilibrium is
-warm-started from the previous one, in steps small enough never to jump to
-another branch by accident. A step that cannot be completed on the current
-branch is bisected down to ``min_step_rad``; if it still fails, the branch has
-ended (a local minimum merged with a saddle, eq. (8)) and the robot snaps: it
-falls to the minimum that a descent from the last state reaches.
+joint space. Newton's method finds the equilibrium near a warm start, a
+saddle-free descent finds where the robot falls when its branch ends, and
+``EnergyBranches`` hands both to the one continuation engine
+(``core.continuation``), which ``follow_paths`` drives.
 
 Glossary: ``psi`` tube angles at the first transition point [rad], shape
 (..., n); ``alpha`` actuator rotations [rad]; ``rho`` translations [mm];
@@ -22,15 +20,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .continuation import (
+    BRANCH_JUMP_LIMIT_RAD,
+    DEFAULT_MAX_STEP_MM,
+    DEFAULT_MAX_STEP_RAD,
+    DEFAULT_SNAP_RESOLUTION_RAD,
+    LEAD_IN_SEGMENT,
+    Segment,
+    Snap,
+    follow_branches,
+)
 from .energy import Coupling, coupling_from_links, energy, energy_gradient_and_hessian, stack_couplings
 from .links import links_from_translations
 from .tubes import TubeSet
 
-DEFAULT_MAX_STEP_RAD = np.deg2rad(2.0)
-DEFAULT_MAX_STEP_MM = 1.0
-# a branch step that moves any psi by more than this has left its basin
-BRANCH_JUMP_LIMIT_RAD = 0.25
-MIN_STEP_RAD = 1e-4  # 0.006 deg: where a snap is located, far finer than any test needs
 NEWTON_TOL_RAD = 1e-10
 CONTINUATION_NEWTON_ITERATIONS = 8
 
@@ -293,27 +296,6 @@ def solve_equilibrium(
     return eq
 
 
-@dataclass(frozen=True)
-class Snap:
-    """The robot's branch ended and it fell to another local minimum."""
-
-    path_index: int
-    segment: int  # index of the waypoint the snap happened after
-    fraction: float  # position within that segment, 0..1
-    rho: np.ndarray  # joint values at the snap [mm]
-    alpha: np.ndarray  # [rad]
-    psi_before: np.ndarray
-    psi_after: np.ndarray
-    energy_before: float  # [mJ]
-    energy_after: float  # [mJ]
-    tip_before: np.ndarray | None = None  # [mm], set by the rod model (its shape is not a function of psi alone)
-    tip_after: np.ndarray | None = None
-
-    @property
-    def energy_released(self) -> float:
-        return self.energy_before - self.energy_after
-
-
 @dataclass
 class PathSolution:
     """Equilibria at every waypoint of N paths, shape (K, N, ...), and the snaps seen."""
@@ -344,62 +326,44 @@ def _try_steps(psi, alpha, coupling):
     return new, converged & stable & near
 
 
-class _Segment:
-    """Straight joint-space segments of some paths, with couplings on demand."""
+class EnergyBranches:
+    """Eq. (3) as a ``continuation.BranchModel``: the state is psi (n,), a stable minimum of the energy."""
 
-    def __init__(self, tubes, rho0, alpha0, rho1, alpha1, coupling=None):
-        self.tubes, self.rho0, self.alpha0 = tubes, rho0, alpha0
-        self.d_rho, self.d_alpha = rho1 - rho0, alpha1 - alpha0
-        self.coupling = coupling  # fixed when the translations do not move
+    def __init__(self, tubes: TubeSet | Sequence[TubeSet]):
+        self.tubes = tubes
+        self._fixed: Coupling | None = None
 
-    def at(self, t, index=slice(None)):
-        t = np.asarray(t, dtype=float)[..., None]
-        rho = self.rho0[index] + t * self.d_rho[index]
-        alpha = self.alpha0[index] + t * self.d_alpha[index]
-        coupling = self.coupling.subset(index) if self.coupling is not None else coupling_at(_tubes_of(self.tubes, index), rho)
+    def prepare(self, segment: Segment) -> None:
+        # translations fixed over the segment: one coupling serves every step
+        self._fixed = None if segment.translating else coupling_at(self.tubes, segment.rho0)
+
+    def _at(self, segment: Segment, t, index):
+        rho, alpha = segment.joints(t, index)
+        coupling = self._fixed.subset(index) if self._fixed is not None else coupling_at(_tubes_of(self.tubes, index), rho)
         return rho, alpha, coupling
 
+    def step(self, segment, t, index, state):
+        _, alpha, coupling = self._at(segment, t, index)
+        return _try_steps(state, alpha, coupling)
 
-def _advance_failed(segment, index, psi, t0, t1, min_dt, k):
-    """Carry the paths ``index`` from t0 to t1, bisecting each to its snaps (vectorised)."""
-    psi = psi.copy()
-    t = np.full(len(index), float(t0))
-    done = np.zeros(len(index), dtype=bool)
-    snaps = []
-    bisections = int(np.ceil(np.log2(max((t1 - t0) / min_dt, 2.0))))
-    for _ in range(64):
-        todo = np.flatnonzero(~done)
-        if todo.size == 0:
-            break
-        _, alpha_1, coupling_1 = segment.at(np.full(todo.size, t1), index[todo])
-        trial, ok = _try_steps(psi[todo], alpha_1, coupling_1)
-        psi[todo[ok]] = trial[ok]
-        done[todo[ok]] = True
-        bad = todo[~ok]
-        if bad.size == 0:
-            break
-        lo, hi, psi_lo = t[bad], np.full(bad.size, float(t1)), psi[bad]
-        for _ in range(bisections):
-            mid = 0.5 * (lo + hi)
-            _, alpha_m, coupling_m = segment.at(mid, index[bad])
-            trial, ok = _try_steps(psi_lo, alpha_m, coupling_m)
-            lo = np.where(ok, mid, lo)
-            hi = np.where(ok, hi, mid)
-            psi_lo = np.where(ok[:, None], trial, psi_lo)
-        rho_l, alpha_l, _ = segment.at(lo, index[bad])
-        _, alpha_h, coupling_h = segment.at(hi, index[bad])
-        psi_after = descend_to_minimum(psi_lo, alpha_h, coupling_h)
+    def fall(self, segment, t, index, state):
+        _, alpha, coupling = self._at(segment, t, index)
+        return descend_to_minimum(state, alpha, coupling), np.ones(len(index), dtype=bool)
+
+    def psi(self, state):
+        return state
+
+    def snaps(self, segment, index, t_before, t_after, before, after):
+        rho_l, alpha_l = segment.joints(t_before, index)
+        _, alpha_h, coupling_h = self._at(segment, t_after, index)
         # both energies at the input just past the fold: the fall is a descent there, so it releases energy
-        energy_before = energy(psi_lo, alpha_h, coupling_h)
-        energy_after = energy(psi_after, alpha_h, coupling_h)
-        jumped = np.max(np.abs(psi_after - psi_lo), axis=-1) > BRANCH_JUMP_LIMIT_RAD
-        for q in np.flatnonzero(jumped):
-            snaps.append(Snap(
-                int(index[bad[q]]), k, float(lo[q]), rho_l[q], alpha_l[q], psi_lo[q], psi_after[q],
-                float(energy_before[q]), float(energy_after[q]),
-            ))
-        t[bad], psi[bad] = hi, psi_after
-    return psi, snaps
+        energy_before = energy(before, alpha_h, coupling_h)
+        energy_after = energy(after, alpha_h, coupling_h)
+        return [Snap(int(index[q]), segment.number, float(t_before[q]), rho_l[q], alpha_l[q], before[q], after[q],
+                     float(energy_before[q]), float(energy_after[q])) for q in range(len(index))]
+
+    def settle(self, segment, state):
+        return state
 
 
 def follow_paths(
@@ -410,7 +374,7 @@ def follow_paths(
     max_step_rad: float = DEFAULT_MAX_STEP_RAD,
     max_step_mm: float = DEFAULT_MAX_STEP_MM,
     progress=None,
-    snap_resolution_rad: float = MIN_STEP_RAD,
+    snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD,
 ) -> PathSolution:
     """Follow N paths through joint space by continuation (Sec. IV-B), vectorised.
 
@@ -442,51 +406,21 @@ def follow_paths(
     K, N, n = rho_path.shape
     if not isinstance(tubes, TubeSet) and len(tubes) != N:
         raise ValueError(f"{len(tubes)} tube sets for {N} paths; give one per path")
-    snaps: list[Snap] = []
-
+    model = EnergyBranches(tubes)
+    options = dict(max_step_rad=max_step_rad, max_step_mm=max_step_mm, snap_resolution_rad=snap_resolution_rad)
     if psi_start is None:
         aligned = np.repeat(alpha_path[0, :, :1], n, axis=1)
-        lead_in = follow_paths(
-            tubes,
-            np.stack([rho_path[0], rho_path[0]]),
-            np.stack([aligned, alpha_path[0]]),
-            psi_start=aligned,
-            max_step_rad=max_step_rad,
-            max_step_mm=max_step_mm,
-            snap_resolution_rad=snap_resolution_rad,
-        )
-        psi = lead_in.psi[-1]
+        psi_out, snaps = follow_branches(model, np.concatenate([rho_path[:1], rho_path]),
+                                         np.concatenate([aligned[None], alpha_path]), aligned,
+                                         first_segment=LEAD_IN_SEGMENT, progress=progress, **options)
+        psi_out = psi_out[1:]
     else:
-        psi = np.array(np.broadcast_to(psi_start, (N, n)), dtype=float)
-
-    psi_out = np.empty((K, N, n))
-    psi_out[0] = psi
-    for k in range(K - 1):
-        d_alpha = np.abs(alpha_path[k + 1] - alpha_path[k]).max()
-        d_rho = np.abs(rho_path[k + 1] - rho_path[k]).max()
-        substeps = max(1, int(np.ceil(max(d_alpha / max_step_rad, d_rho / max_step_mm) - 1e-9)))
-        fixed = coupling_at(tubes, rho_path[k]) if d_rho == 0 else None
-        segment = _Segment(tubes, rho_path[k], alpha_path[k], rho_path[k + 1], alpha_path[k + 1], fixed)
-        span = max(d_alpha, d_rho * max_step_rad / max_step_mm, 1e-300)
-        min_dt = snap_resolution_rad / span
-        everyone = np.arange(N)
-        for s in range(1, substeps + 1):
-            t0, t1 = (s - 1) / substeps, s / substeps
-            _, alpha_t, coupling_t = segment.at(np.full(N, t1), everyone)
-            trial, ok = _try_steps(psi, alpha_t, coupling_t)
-            failed = np.flatnonzero(~ok)
-            if failed.size:
-                trial[failed], found = _advance_failed(segment, failed, psi[failed], t0, t1, min_dt, k)
-                snaps.extend(found)
-            psi = trial
-        psi_out[k + 1] = psi
-        if progress is not None:
-            progress((k + 1) / (K - 1))
+        start = np.array(np.broadcast_to(psi_start, (N, n)), dtype=float)
+        psi_out, snaps = follow_branches(model, rho_path, alpha_path, start, progress=progress, **options)
 
     coupling = coupling_at(tubes, rho_path)
     _, converged = newton_equilibria(psi_out, alpha_path, coupling, max_iter=3)
     eq = assess(psi_out, alpha_path, coupling, converged)
-    snaps.sort(key=lambda sn: (sn.path_index, sn.segment, sn.fraction))
     result = PathSolution(rho_path, alpha_path, psi_out, eq.energy, eq.hessian_min_eig, eq.converged, snaps)
     if single:
         result = PathSolution(

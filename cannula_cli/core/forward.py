@@ -25,7 +25,8 @@ import numpy as np
 
 from .cosserat import NO_LOADS, Loads, follow_rod_path, rod_shape
 from .energy import coupling_from_links, energy, torsion_energy
-from .equilibrium import Snap, follow_paths
+from .continuation import Snap
+from .equilibrium import follow_paths
 from .kinematics import Shape, arc_parameters, tip_and_ends
 from .links import Links, links_from_translations
 from .tubes import TubeSet
@@ -119,7 +120,7 @@ def forward_kinematics(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "t
 
 
 def _rod_forward_kinematics(tubes, rho_path, alpha_path, mechanics, loads) -> ForwardKinematics:
-    path = follow_rod_path(tubes, rho_path, alpha_path, mechanics, loads)
+    path = follow_rod_path(tubes, rho_path, alpha_path, mechanics, loads, snap_resolution_rad=FK_SNAP_RESOLUTION_RAD)
     configurations = []
     nan = np.full(1, np.nan)
     for k in range(rho_path.shape[0]):

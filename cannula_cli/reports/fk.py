@@ -55,7 +55,7 @@ def configuration_record(label, configuration, tube_names, alpha_deg) -> dict:
 def snap_records(result: ForwardKinematics, labels) -> list[dict]:
     return [
         {
-            "after_waypoint": labels[s.segment],
+            "after_waypoint": "aligned start" if s.on_lead_in else labels[s.segment],
             "toward_waypoint": labels[s.segment + 1],
             "rho_mm": s.rho.tolist(),
             "alpha_deg": np.degrees(s.alpha).tolist(),

@@ -1,0 +1,174 @@
+"""Path following for any equilibrium model: the robot stays on its branch until the branch ends (Sec. IV-B).
+
+The robot moves "adiabatically": each equilibrium is warm-started from the
+previous one, in steps small enough never to jump to another branch by
+accident. A step that cannot be completed on the current branch is bisected
+down to ``snap_resolution_rad`` (as an input angle); if it still fails, the
+branch has ended (a local minimum merged with a saddle, eq. (8)) and the robot
+snaps: it falls to the minimum below. Every snap is reported with the segment
+it happened on.
+
+This module is the one continuation engine. A mechanics model takes part by
+implementing ``BranchModel`` (``core.equilibrium`` for eq. (3),
+``core.cosserat`` for the rod model); the engine owns the stepping, the
+bisection, the fall and the snap bookkeeping.
+
+Glossary: a *state* is one path's solution as a float vector (its layout is
+the model's business); *segment* k is the straight joint-space move from
+waypoint k to k + 1, and segment -1 is the lead-in from the aligned start
+(every tube at alpha_1, psi = alpha exactly) to the first waypoint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+DEFAULT_MAX_STEP_RAD = np.deg2rad(2.0)
+DEFAULT_MAX_STEP_MM = 1.0
+# a branch step that moves any psi by more than this has left its basin
+BRANCH_JUMP_LIMIT_RAD = 0.25
+DEFAULT_SNAP_RESOLUTION_RAD = 1e-4  # 0.006 deg: where a snap is located, far finer than any test needs
+LEAD_IN_SEGMENT = -1
+# folds crossed within one continuation step before the engine stops looking (a step of 2 deg holds one or two)
+MAX_FALLS_PER_STEP = 64
+
+
+@dataclass(frozen=True)
+class Snap:
+    """The robot's branch ended and it fell to another local minimum."""
+
+    path_index: int
+    segment: int  # the waypoint the snap happened after (LEAD_IN_SEGMENT: on the way to the first one)
+    fraction: float  # position within that segment, 0..1
+    rho: np.ndarray  # joint values at the snap [mm]
+    alpha: np.ndarray  # [rad]
+    psi_before: np.ndarray
+    psi_after: np.ndarray
+    energy_before: float  # [mJ]
+    energy_after: float  # [mJ]
+    tip_before: np.ndarray | None = None  # [mm], set by the rod model (its shape is not a function of psi alone)
+    tip_after: np.ndarray | None = None
+
+    @property
+    def energy_released(self) -> float:
+        return self.energy_before - self.energy_after
+
+    @property
+    def on_lead_in(self) -> bool:
+        return self.segment == LEAD_IN_SEGMENT
+
+
+class Segment:
+    """Straight joint-space moves of N paths from waypoint ``number`` to the next: rho, alpha (N, n)."""
+
+    def __init__(self, number: int, rho0, alpha0, rho1, alpha1):
+        self.number = number
+        self.rho0, self.alpha0 = rho0, alpha0
+        self.d_rho, self.d_alpha = rho1 - rho0, alpha1 - alpha0
+        self.translating = bool(np.any(self.d_rho != 0))
+
+    def joints(self, t, index) -> tuple[np.ndarray, np.ndarray]:
+        """rho, alpha (len(index), n) at fractions ``t`` (len(index),) of the segment."""
+        t = np.asarray(t, dtype=float)[..., None]
+        return self.rho0[index] + t * self.d_rho[index], self.alpha0[index] + t * self.d_alpha[index]
+
+
+class BranchModel(Protocol):
+    """What a mechanics model gives the engine. Every method works on the paths ``index`` of a segment."""
+
+    def prepare(self, segment: Segment) -> None:
+        """Called once before the engine works on ``segment`` (for caches)."""
+
+    def step(self, segment: Segment, t: np.ndarray, index: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Warm-started solves at ``t``: the new states and whether each stayed on its branch."""
+
+    def fall(self, segment: Segment, t: np.ndarray, index: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where each robot lands at ``t`` when its branch has ended just before: states and whether it landed."""
+
+    def psi(self, state: np.ndarray) -> np.ndarray:
+        """The tube angles (..., n) [rad] of states: a fall that moves them by more than a limit is a snap."""
+
+    def snaps(self, segment: Segment, index, t_before, t_after, before, after) -> list[Snap]:
+        """The snaps of paths ``index`` falling from ``before`` (at t_before) to ``after`` (at t_after)."""
+
+    def settle(self, segment: Segment, state: np.ndarray) -> np.ndarray:
+        """The states at the segment's end waypoint, polished if the model wants to."""
+
+
+def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.ndarray, start: np.ndarray,
+                    max_step_rad: float = DEFAULT_MAX_STEP_RAD, max_step_mm: float = DEFAULT_MAX_STEP_MM,
+                    snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD, first_segment: int = 0,
+                    progress=None) -> tuple[np.ndarray, list[Snap]]:
+    """Carry N robots along their paths (K, N, n) [mm, rad] from ``start`` (N, S), their states at waypoint 0.
+
+    Segments are subdivided so that no step moves an actuator by more than
+    ``max_step_rad`` or ``max_step_mm``. Returns the states (K, N, S) at the
+    waypoints and every snap, sorted by path, segment and fraction. Segments
+    are numbered from ``first_segment`` (LEAD_IN_SEGMENT when waypoint 0 is
+    the aligned start). ``progress`` takes the fraction of segments done.
+    """
+    K, N, _ = rho_path.shape
+    state = np.array(start, dtype=float)
+    states = np.empty((K,) + state.shape)
+    states[0] = state
+    snaps: list[Snap] = []
+    everyone = np.arange(N)
+    for k in range(K - 1):
+        segment = Segment(first_segment + k, rho_path[k], alpha_path[k], rho_path[k + 1], alpha_path[k + 1])
+        model.prepare(segment)
+        d_alpha = np.abs(segment.d_alpha).max() if segment.d_alpha.size else 0.0
+        d_rho = np.abs(segment.d_rho).max() if segment.d_rho.size else 0.0
+        substeps = max(1, int(np.ceil(max(d_alpha / max_step_rad, d_rho / max_step_mm) - 1e-9)))
+        span = max(d_alpha, d_rho * max_step_rad / max_step_mm, 1e-300)
+        min_dt = snap_resolution_rad / span
+        for s in range(1, substeps + 1):
+            t0, t1 = (s - 1) / substeps, s / substeps
+            trial, ok = model.step(segment, np.full(N, t1), everyone, state)
+            failed = np.flatnonzero(~ok)
+            if failed.size:
+                trial[failed], found = _through_folds(model, segment, failed, state[failed], t0, t1, min_dt)
+                snaps.extend(found)
+            state = trial
+        state = model.settle(segment, state)
+        states[k + 1] = state
+        if progress is not None:
+            progress((k + 1) / (K - 1))
+    snaps.sort(key=lambda sn: (sn.path_index, sn.segment, sn.fraction))
+    return states, snaps
+
+
+def _through_folds(model: BranchModel, segment: Segment, index: np.ndarray, state: np.ndarray,
+                   t0: float, t1: float, min_dt: float) -> tuple[np.ndarray, list[Snap]]:
+    """Carry the paths ``index``, whose step from t0 to t1 failed, to t1: bisect each to its fold, fall, go on.
+
+    Vectorised over the paths: every path bisects at once.
+    """
+    state = state.copy()
+    t = np.full(len(index), float(t0))
+    pending = np.arange(len(index))
+    snaps: list[Snap] = []
+    bisections = int(np.ceil(np.log2(max((t1 - t0) / min_dt, 2.0))))
+    for attempt in range(MAX_FALLS_PER_STEP):
+        if attempt:
+            trial, ok = model.step(segment, np.full(pending.size, t1), index[pending], state[pending])
+            state[pending[ok]] = trial[ok]
+            pending = pending[~ok]
+        if pending.size == 0:
+            break
+        lo, hi, before = t[pending], np.full(pending.size, float(t1)), state[pending]
+        for _ in range(bisections):
+            mid = 0.5 * (lo + hi)
+            trial, ok = model.step(segment, mid, index[pending], before)
+            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+            before = np.where(ok[:, None], trial, before)
+        after, landed = model.fall(segment, hi, index[pending], before)
+        jumped = landed & (np.max(np.abs(model.psi(after) - model.psi(before)), axis=-1) > BRANCH_JUMP_LIMIT_RAD)
+        if jumped.any():
+            snaps += model.snaps(segment, index[pending[jumped]], lo[jumped], hi[jumped], before[jumped], after[jumped])
+        t[pending], state[pending] = hi, after
+        # a robot that found nowhere to land is carried on as it is; the model reports it unconverged
+        pending = pending[landed]
+    return state, snaps
