@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main():
     webster = load_design(ROOT / "designs/webster2008.toml")
-    tubes = webster.to_core()
+    tubes = webster.robot.tubes
     overlaps = np.arange(15.0, 86.0, 1.0)  # 71 overlaps
     t = time.perf_counter()
     m = sweep_snaps(tubes, [30.0, 40.0], [0.0, 0.0], overlaps, 1, 0, rho_max=218.5)
@@ -24,7 +24,7 @@ def main():
     print(f"2-tube snap map, {len(m.entries)} overlaps x 721 steps: {elapsed:.2f} s   target <= 1 s   {'ok' if elapsed <= 1 else 'MISS'}")
 
     three = load_design(ROOT / "designs/three_tube.toml")
-    tubes3 = three.to_core()
+    tubes3 = three.robot.tubes
     t = time.perf_counter()
     m3 = sweep_snaps(tubes3, three.joints.home.rho_mm, [0.0, 0.0, 0.0], np.linspace(5.0, 40.0, 71), 2, 1, rho_max=140.0)  # inner against middle
     elapsed = time.perf_counter() - t

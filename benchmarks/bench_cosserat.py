@@ -25,7 +25,7 @@ def best_of(fn, repeat=200):
 
 
 for design, rho, alpha in (("webster2008", [30.0, 40.0], [0.0, 120.0]), ("three_tube", [20.0, 40.0, 70.0], [0.0, 90.0, -90.0])):
-    tubes = load_design(ROOT / f"designs/{design}.toml").to_core()
+    tubes = load_design(ROOT / f"designs/{design}.toml").robot.tubes
     for loads, label, target in ((Loads(), "unloaded", 2e-3), (Loads(gravity=(0.0, -9.81, 0.0)), "with gravity", 10e-3)):
         problem = RodProblem(tubes, rho, loads)
         a = np.radians(alpha)

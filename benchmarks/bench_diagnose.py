@@ -48,7 +48,7 @@ if "--quick" not in sys.argv:
               ("100 configurations x 5 markers", spread_protocol(100, 2), five, 40.0)]
 for name, visits, markers, target in cases:
     with tempfile.TemporaryDirectory() as folder:
-        rows = simulate(design.to_core(), visits, markers=markers, noise_mm=0.1, seed=3, mechanics="distributed")
+        rows = simulate(design.robot.tubes, visits, markers=markers, noise_mm=0.1, seed=3, mechanics="distributed")
         data = read_measurements(design, write_measurements(Path(folder) / "shape.csv", rows))
     for label, pool, goal in (("all candidates", None, target), ("no rod-model candidates", cheap, None)):
         wall, cpu = time.perf_counter(), cpu_seconds()

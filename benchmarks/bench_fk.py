@@ -35,8 +35,8 @@ def line(name, value, unit, target, ok):
 
 
 def main():
-    webster = load_design(ROOT / "designs/webster2008.toml").to_core()
-    three = load_design(ROOT / "designs/three_tube.toml").to_core()
+    webster = load_design(ROOT / "designs/webster2008.toml").robot.tubes
+    three = load_design(ROOT / "designs/three_tube.toml").robot.tubes
 
     rho = np.array([30.0, 40.0])
     alpha = np.radians([0.0, 120.0])

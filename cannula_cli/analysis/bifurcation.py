@@ -25,10 +25,12 @@ from scipy.stats import t as student_t
 
 from ..core import two_tube
 from ..core.cosserat import follow_rod_path, integrate
-from ..core.equilibrium import follow_paths
+from ..core.energy import energy
+from ..core.equilibrium import coupling_at, follow_paths
 from ..core.forward import tip_positions
 from ..core.joints import joint_space_violations
 from ..core.links import links_from_translations
+from ..core.parameters import two_tube_values
 from ..core.tubes import TubeSet
 
 
@@ -108,7 +110,7 @@ def design_snap_map(design, r: int | None = None, a: int = 0, overlaps_mm=None, 
     over the overlaps its translation limits reach unless ``overlaps_mm`` are
     given (then tube r may translate over its whole transmission).
     """
-    tubes = design.to_core()
+    tubes = design.robot.tubes
     r = len(design.tubes) - 1 if r is None else r
     limits = design.joints.limits.rho_mm
     if overlaps_mm is None:
@@ -140,10 +142,7 @@ def closed_form_for(tubes: TubeSet) -> ClosedForm | None:
     curvatures = [[k for k in t.section_curvatures if k != 0] for t in tubes.tubes]
     if any(len(k) != 1 for k in curvatures):
         return None
-    c1, c2 = tubes.c
-    K1, K2 = tubes.K
-    c3 = two_tube.c3_from_stiffness(K1, K2, curvatures[0][0], curvatures[1][0])
-    b1, b2 = two_tube.b_parameters(c1, c2, c3)
+    b1, b2, _ = two_tube_values(tubes)
     beta = two_tube.beta_from_b(b1, b2)
     return ClosedForm(b1, b2, beta, float(two_tube.critical_overlap(beta)))
 
@@ -174,6 +173,7 @@ class SnapMap:
     skipped: list = field(default_factory=list)  # (l2, reason)
     rho: np.ndarray = field(default=None, repr=False)  # (N, n) translation of each swept overlap
     mechanics: str = "transmission"
+    tubes: TubeSet | None = field(default=None, repr=False)  # the tubes swept
 
     @property
     def snapping(self) -> list[SnapEntry]:
@@ -225,7 +225,7 @@ def sweep_snaps(
     alpha_start[rotate] = alpha_start[against]
     if N == 0:
         return SnapMap(rotate, against, max_deg, step_deg, [], closed_form_for(tubes), relative,
-                       np.zeros((K, 0, tubes.n)), np.zeros((K, 0, 3)), skipped)
+                       np.zeros((K, 0, tubes.n)), np.zeros((K, 0, 3)), skipped, tubes=tubes)
     rho_path = np.broadcast_to(np.array(rhos), (K, N, tubes.n))
     alpha_path = np.broadcast_to(alpha_start, (K, N, tubes.n)).copy()
     alpha_path[:, :, rotate] += np.radians(relative)[:, None]
@@ -250,7 +250,7 @@ def sweep_snaps(
             return_tip_jump_mm=_tip_jump(tubes, downs[0]) if downs else 0.0,
         ))
     return SnapMap(rotate, against, max_deg, step_deg, entries, closed_form_for(tubes), relative, psi, tips,
-                   skipped, np.array(rhos), mechanics)
+                   skipped, np.array(rhos), mechanics, tubes)
 
 
 def _rod_sweep(tubes, rho_path, alpha_path, step_rad, progress):
@@ -350,3 +350,55 @@ def critical_points(tubes: TubeSet, rho, alpha, starts: int = 12) -> list[tuple[
         if good and not any(np.max(np.abs(p - q)) < 1e-6 for q, _ in found):
             found.append((p, int(neg)))
     return found
+
+
+@dataclass(frozen=True)
+class Landscape:
+    """Eq. (3)'s energy U [mJ] over a grid of two tube angles (Fig. 5), with the robot and the critical points."""
+
+    relative_deg: float  # the input relative rotation drawn
+    psi_against: np.ndarray  # (A,) [rad]
+    psi_rotate: np.ndarray  # (R,) [rad]
+    energy_mJ: np.ndarray  # (R, A)
+    robot_psi: np.ndarray  # (n,) where the continuation put the robot
+    saddles: list[np.ndarray]
+    other_minima: list[np.ndarray]
+
+
+def landscape_index(snap_map: SnapMap) -> int:
+    """The overlap shown in landscapes and loops: the longest that snaps (else the longest)."""
+    snapping = [i for i, e in enumerate(snap_map.entries) if not np.isnan(e.snap_alpha_deg)]
+    candidates = snapping or list(range(len(snap_map.entries)))
+    return max(candidates, key=lambda i: snap_map.entries[i].l2_mm)
+
+
+def energy_landscape(snap_map: SnapMap, relative_deg: float) -> Landscape:
+    """The landscape at the swept waypoint nearest ``relative_deg`` on the way up, at ``landscape_index``'s overlap.
+
+    The other tubes stay at the robot's angles; tube ``against`` at alpha 0 and
+    tube ``rotate`` at the relative rotation, as in the sweep.
+    """
+    tubes = snap_map.tubes
+    p = landscape_index(snap_map)
+    rho = np.array(snap_map.entries[p].rho_mm)
+    r, a = snap_map.rotate, snap_map.against
+    steps = int(round(snap_map.max_deg / snap_map.step_deg))
+    k = int(np.argmin(np.abs(snap_map.relative_deg[: steps + 1] - relative_deg)))
+    psi_eq = snap_map.psi[k, p]
+    alpha = np.zeros(tubes.n)
+    alpha[r] = np.radians(snap_map.relative_deg[k])
+    ga = np.linspace(psi_eq[a] - np.pi, psi_eq[a] + np.pi, 121)
+    gr = np.linspace(psi_eq[r] - 1.5 * np.pi, psi_eq[r] + 1.5 * np.pi, 161)
+    A, R = np.meshgrid(ga, gr, indexing="xy")
+    grid = np.broadcast_to(psi_eq, A.shape + (tubes.n,)).copy()
+    grid[..., a], grid[..., r] = A, R
+    U = energy(grid, alpha, coupling_at(tubes, rho))
+    saddles, minima = [], []
+    for q, negatives in critical_points(tubes, rho, alpha):
+        if not (ga[0] <= q[a] <= ga[-1] and gr[0] <= q[r] <= gr[-1]):
+            continue
+        if negatives == 1:
+            saddles.append(q)
+        elif negatives == 0 and np.max(np.abs(q - psi_eq)) > 1e-4:
+            minima.append(q)
+    return Landscape(float(snap_map.relative_deg[k]), ga, gr, U, psi_eq, saddles, minima)

@@ -44,7 +44,8 @@ from ..core.cosserat import NO_LOADS, Loads, follow_rod_path, positions_at, rod_
 from ..core.continuation import Snap
 from ..core.equilibrium import follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
-from ..core.kinematics import marker_frames
+from ..core.kinematics import backbone_shape, marker_frames
+from ..core.links import links_from_translations
 from ..core.parameters import (
     LOAD_PARAMETERS,
     additive_bound,
@@ -94,6 +95,8 @@ class Prediction:
     theta: np.ndarray
     stable: np.ndarray
     snaps: list[Snap]
+    rho_mm: np.ndarray | None = None  # (K, n) the translations the robot had (offsets applied)
+    backbones: list[np.ndarray] | None = None  # the rod model's backbone (P, 3) at each measured waypoint
 
 
 @dataclass(frozen=True)
@@ -138,7 +141,8 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
     out = []
     for j, tubes in enumerate(tube_sets):
         T = marker_frames(tubes, rho_paths[w, j], theta[w, j], tube, s)
-        out.append(Prediction(T[:, :3, 3], T[:, :3, :3], theta[:, j], stable[:, j], [sn for sn in snaps if sn.path_index == j]))
+        out.append(Prediction(T[:, :3, 3], T[:, :3, :3], theta[:, j], stable[:, j], [sn for sn in snaps if sn.path_index == j],
+                              rho_paths[:, j]))
     return out
 
 
@@ -149,13 +153,25 @@ def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: n
                            max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD)
     p = np.empty((len(data.markers), 3))
     R = np.empty((len(data.markers), 3, 3))
+    backbones = [None] * len(rho)
     for k in np.unique(data.point_waypoint):
         shape = rod_shape(path.problems[k], alpha[k], path.x[k], with_energy=False)
+        backbones[k] = shape.p
         mine = np.flatnonzero(data.point_waypoint == k)
         s = [shape.end_s[data.markers[j].tube] if data.markers[j].tube is not None else data.markers[j].s_mm for j in mine]
         p[mine] = positions_at(shape, s)
         R[mine] = rotations_at(shape, s)
-    return Prediction(p, R, path.psi, path.stable, path.snaps)
+    return Prediction(p, R, path.psi, path.stable, path.snaps, rho, backbones)
+
+
+def fitted_backbone(result: "CalibrationResult", k: int) -> np.ndarray:
+    """The calibrated model's backbone (P, 3) [mm, base frame] at measured waypoint k, as the fit predicted it:
+    the rod model's own, or the arcs of eq. (4) at the translations the robot had."""
+    prediction = result.prediction
+    if prediction.backbones is not None and prediction.backbones[k] is not None:
+        return prediction.backbones[k]
+    rho = prediction.rho_mm[k]
+    return backbone_shape(result.tubes, links_from_translations(result.tubes, rho), prediction.theta[k], rho).p
 
 
 @dataclass(frozen=True)
@@ -517,7 +533,7 @@ def calibrate(
         raise ValueError(f"unknown loss {loss!r}; expected one of {LOSSES}")
     if frame_mode not in FRAME_MODES:
         raise ValueError(f"unknown frame mode {frame_mode!r}; expected one of {FRAME_MODES}")
-    nominal_tubes = design.to_core(calibrated=False)
+    nominal_tubes = design.robot.nominal
     n = nominal_tubes.n
     names = list(parameter_names) if parameter_names is not None else default_parameters(n, mechanics)
     if frame_mode == "registered":

@@ -110,7 +110,7 @@ def snaps_within_limits(design: Design, overlaps_per_tube: int = 12, step_deg: f
     """
     from .bifurcation import overlaps_between, sweep_snaps
 
-    tubes = design.to_core()
+    tubes = design.robot.tubes
     home_rho = np.array(design.joints.home.rho_mm)
     rho_limits = design.joints.limits.rho_mm
     alpha_limits = design.joints.limits.alpha_deg

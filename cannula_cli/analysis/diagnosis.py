@@ -154,11 +154,11 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
     n = len(design.tubes)
     mechanics = mechanics_for(effects)
     names = parameters_for(effects, n)
-    loads = design.model.loads()  # known loads; a gravity effect fits its own
+    loads = design.robot.known_loads  # known loads; a gravity effect fits its own
     extra: list[dict[str, float]] = []
     start = dict(start)
     if base is not None:
-        nominal = nominal_values(design.to_core(calibrated=False), names)
+        nominal = nominal_values(design.robot.nominal, names)
         for name in names:
             if name not in start:
                 start[name] = null_value(name, nominal[name])

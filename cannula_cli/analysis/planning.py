@@ -33,7 +33,7 @@ from .workspace import joint_bounds
 
 def candidate_configurations(design: Design, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Reachable joint values inside the limits: rho (N, n) [mm], alpha (N, n) [deg]."""
-    tubes = design.to_core(calibrated=False)
+    tubes = design.robot.nominal
     rho_bounds, alpha_bounds = joint_bounds(design)
     rng = np.random.default_rng(seed)
     n = len(design.tubes)
@@ -66,8 +66,8 @@ def plan_data(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: l
 
 def point_jacobian(design: Design, data: MeasurementSet, mechanics: str, names: list[str], values: dict[str, float]) -> np.ndarray:
     """d p / d (parameters, frame) at ``values`` and the identity frame, (M, 3, P + 6), by forward differences."""
-    nominal = design.to_core(calibrated=False)
-    loads = design.model.loads()
+    nominal = design.robot.nominal
+    loads = design.robot.known_loads
     steps = [additive_scale(k) * 1e-4 if is_additive(k) else 1e-4 * abs(values[k]) for k in names]
     sets = [dict(values)] + [{**values, k: values[k] + h} for k, h in zip(names, steps)]
     predictions = predict_many([model_instance(nominal, data, v, loads) for v in sets], mechanics, data)
@@ -116,7 +116,7 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
     names = parameters_for(effects, n)
     if not names:
         raise ValueError(f"the effects {effects} have no parameters for {n} tubes")
-    values = nominal_values(design.to_core(calibrated=False), names)
+    values = nominal_values(design.robot.nominal, names)
     rho, alpha = candidate_configurations(design, candidates, seed)
     markers = default_markers(n)
     data = plan_data(design, rho, alpha, markers)
@@ -160,8 +160,8 @@ def separating_configurations(design: Design, first, second, count: int, noise_m
     rho, alpha = candidate_configurations(design, candidates, seed)
     markers = default_markers(n)
     data = plan_data(design, rho, alpha, markers)
-    nominal = design.to_core(calibrated=False)
-    loads = design.model.loads()
+    nominal = design.robot.nominal
+    loads = design.robot.known_loads
     points = []
     for score in (first, second):
         instance: ModelInstance = model_instance(nominal, data, score.values, loads)

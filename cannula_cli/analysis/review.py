@@ -99,13 +99,12 @@ def review_design(design: Design, design_path: str | Path, mechanics: str, count
         snap_limits = snaps_within_limits(design, counts.snap_rule_overlaps)
 
     stage("shapes")
-    tubes = design.to_core()
     names = ["home"] + list(design.joints.configurations)
     paths, shapes = {}, {}
     for name in names:
         path = path_from_home(design, [] if name == "home" else [(name, design.named_configuration(name))])
         paths[name] = path
-        shapes[name] = forward_kinematics(tubes, path.rho_mm, path.alpha_rad, mechanics)
+        shapes[name] = design.robot.forward_kinematics(path.rho_mm, path.alpha_rad, mechanics)
 
     stage("workspace")
     notes = []
@@ -115,9 +114,8 @@ def review_design(design: Design, design_path: str | Path, mechanics: str, count
 
     stage("snap map")
     snap_maps = []
-    tubes_core = design.to_core()
     for r, a in snap_pairs(len(design.tubes)):
-        if design_overlaps(design, tubes_core, r, a):
+        if design_overlaps(design, design.robot.tubes, r, a):
             snap_maps.append(design_snap_map(design, r, a, step_deg=counts.snap_step_deg))
     if snap_maps and mechanics == "rigid":
         notes.append("The snap maps use the transmission model: the rigid model never snaps (Sec. VI-E).")

@@ -72,7 +72,7 @@ def simulate(design: Design, path: list[tuple[str, np.ndarray, np.ndarray, list[
     data = MeasurementSet("simulated", labels, np.array(rho, float), np.array(alpha, float),
                           np.isin(np.arange(len(labels)), waypoint), np.array(waypoint, int), markers, np.zeros((M, 3)),
                           np.zeros(M, int), point_session=np.array(session_of, int), sessions=sessions)
-    nominal = design.to_core(calibrated=False)
+    nominal = design.robot.nominal
     prediction = predict_many([model_instance(nominal, data, values, loads)], mechanics, data)[0]
     p, R = observation_of(data).seen(prediction.p_base, prediction.R_base, Nuisance(tuple(frames), tool))
     rng = np.random.default_rng(seed)

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..core import two_tube
+from ..core.tubes import second_moment_of_area, shear_modulus_from_poisson, transmission_torsional_stiffness
 from ..specs.design import Design, tolerance_interval
 
 
@@ -132,11 +133,11 @@ def _first_curved(tube_values: dict, tube_spec) -> tuple[int, np.ndarray]:
 
 
 def _pair_parameters(v1, v2, k1, k2):
-    I1 = np.pi / 64 * (v1["od_mm"] ** 4 - v1["id_mm"] ** 4)
-    I2 = np.pi / 64 * (v2["od_mm"] ** 4 - v2["id_mm"] ** 4)
+    I1 = second_moment_of_area(v1["od_mm"], v1["id_mm"])
+    I2 = second_moment_of_area(v2["od_mm"], v2["id_mm"])
     b1, b2 = two_tube.b_from_physical(v1["E_GPa"], v2["E_GPa"], I1, I2, v1["transmission_mm"], v2["transmission_mm"],
                                       k1, k2, v1["poisson"], v2["poisson"])
-    B = v1["E_GPa"] * I1 / (v2["E_GPa"] * I2)
+    B = two_tube.bending_stiffness_ratio(v1["E_GPa"] * I1, v2["E_GPa"] * I2)
     return 1000 * b1, b2, 1000 * two_tube.beta_from_b(b1, b2), B
 
 
@@ -147,9 +148,9 @@ def parameters_from_quantities(quantities: Quantities, x: np.ndarray) -> dict[st
     out: dict[str, np.ndarray] = {}
     n = len(design.tubes)
     for i, v in enumerate(values):
-        I = np.pi / 64 * (v["od_mm"] ** 4 - v["id_mm"] ** 4)
-        G = v["E_GPa"] * 1e3 / (2 * (1 + v["poisson"]))
-        out[f"c{i + 1}_Nmm_per_rad"] = G * 2 * I / v["transmission_mm"]
+        G = shear_modulus_from_poisson(v["E_GPa"] * 1e3, v["poisson"])
+        I = second_moment_of_area(v["od_mm"], v["id_mm"])
+        out[f"c{i + 1}_Nmm_per_rad"] = transmission_torsional_stiffness(G, I, v["transmission_mm"])
     for i in range(n - 1):
         q1, k1 = _first_curved(values[i], design.tubes[i])
         q2, k2 = _first_curved(values[i + 1], design.tubes[i + 1])
@@ -163,14 +164,13 @@ def parameters_from_quantities(quantities: Quantities, x: np.ndarray) -> dict[st
     if single_section:
         with np.errstate(divide="ignore", invalid="ignore"):  # beta = 0 (a straight tube): no snap, inf or NaN
             beta = out["beta_per_m"] * 1e-3
-            out["critical_overlap_mm"] = -1.0 / beta
+            out["critical_overlap_mm"] = two_tube.critical_overlap(beta)
             rho1, rho2 = quantities.full_overlap_rho
             end1 = rho1 + values[0]["length_mm"][0]
             end2 = rho2 + values[1]["length_mm"][0]
             # the overlap of the curves; min/max chosen on real parts so complex steps pass through
             l2 = np.where(np.real(end1) < np.real(end2), end1, end2) - max(rho1, rho2)
-            x_l = l2 * beta
-            out["snap_full_overlap_deg"] = (180.0 / np.pi) * (np.sqrt(x_l**2 - 1) + np.arccos(1 / x_l))
+            out["snap_full_overlap_deg"] = (180.0 / np.pi) * two_tube.snap_relative_angle(l2, beta)
     return out
 
 
@@ -256,10 +256,12 @@ def propagate_monte_carlo(linear: Propagation, count: int, seed: int = 0) -> Pro
 def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str = "paper", mechanics: str = "transmission"):
     """Tip position spread [mm] at each named configuration by Monte Carlo through the forward kinematics.
 
-    Returns {configuration: (nominal tip (3,), samples (count, 3))}. Samples
-    whose geometry leaves the reachable joint space are dropped and counted.
+    Each sample is the design's robot with sampled nominal tubes: its
+    calibration, loads, joint offsets, densities and curved-section torsion
+    stay as the design has them. Returns {configuration: (nominal tip (3,),
+    samples (count, 3), dropped)}. Samples whose geometry leaves the
+    reachable joint space are dropped and counted.
     """
-    from ..core.forward import forward_kinematics
     from ..core.joints import joint_space_violations
 
     design = quantities.design
@@ -269,34 +271,36 @@ def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str 
     home = design.joints.home
     rho_path = {name: np.array([home.rho_mm, c.rho_mm]) for name, c in configs.items()}
     alpha_path = {name: np.radians([home.alpha_deg, c.alpha_deg]) for name, c in configs.items()}
-    nominal_tubes = design.to_core()
+    robot = design.robot
     out = {}
     for name in configs:
-        fk = forward_kinematics(nominal_tubes, rho_path[name], alpha_path[name], mechanics)
+        fk = robot.forward_kinematics(rho_path[name], alpha_path[name], mechanics)
         out[name] = [fk.configurations[-1].T_tip[:3, 3], [], 0]
     for sample in x:
-        tubes = _tubes_with_values(quantities, sample)
+        made = robot.with_nominal(_tubes_with_values(quantities, sample))
         for name in configs:
-            if any(joint_space_violations(tubes, rho) for rho in rho_path[name]):
+            if any(joint_space_violations(made.tubes, rho) for rho in made.joints(rho_path[name], alpha_path[name])[0]):
                 out[name][2] += 1
                 continue
-            fk = forward_kinematics(tubes, rho_path[name], alpha_path[name], mechanics)
+            fk = made.forward_kinematics(rho_path[name], alpha_path[name], mechanics)
             out[name][1].append(fk.configurations[-1].T_tip[:3, 3])
     return {name: (nominal, np.array(tips).reshape(-1, 3), dropped) for name, (nominal, tips, dropped) in out.items()}
 
 
 def _tubes_with_values(quantities: Quantities, x: np.ndarray):
-    from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
+    """The design's nominal tubes with the sampled values x (Q,); everything not toleranced kept."""
+    import dataclasses
 
-    values = _tube_values(quantities, x)
+    from ..core.tubes import TubeSet
+
+    design = quantities.design
     tubes = []
-    for spec, v in zip(quantities.design.tubes, values):
+    for spec, nominal, v in zip(design.tubes, design.robot.nominal.tubes, _tube_values(quantities, x)):
         E = float(v["E_GPa"]) * 1e3
-        if spec.material.G_GPa is not None:
-            G = float(v["G_GPa"]) * 1e3
-        else:
-            G = shear_modulus_from_poisson(E, float(v["poisson"]))
-        tubes.append(Tube(float(v["od_mm"]), float(v["id_mm"]), E, G, float(v["transmission_mm"]),
-                          tuple(float(s) for s in v["length_mm"]), tuple(float(k) for k in v["curvature_per_mm"]), spec.name))
+        G = float(v["G_GPa"]) * 1e3 if spec.material.G_GPa is not None else shear_modulus_from_poisson(E, float(v["poisson"]))
+        tubes.append(dataclasses.replace(
+            nominal, od=float(v["od_mm"]), id=float(v["id_mm"]), E=E, G=G, L=float(v["transmission_mm"]),
+            section_lengths=tuple(float(s) for s in v["length_mm"]),
+            section_curvatures=tuple(float(k) for k in v["curvature_per_mm"])))
     return TubeSet(tuple(tubes))
 

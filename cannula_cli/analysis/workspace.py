@@ -41,7 +41,8 @@ def joint_bounds(design: Design) -> tuple[np.ndarray, np.ndarray]:
 
 def sample_workspace(design: Design, count: int, mechanics: str, seed: int = 0) -> Workspace:
     """Tip positions of ``count`` uniformly drawn joint values (reachable ones kept)."""
-    tubes = design.to_core()
+    robot = design.robot
+    tubes = robot.tubes
     rho_bounds, alpha_bounds = joint_bounds(design)
     rng = np.random.default_rng(seed)
     n = len(design.tubes)
@@ -51,8 +52,9 @@ def sample_workspace(design: Design, count: int, mechanics: str, seed: int = 0) 
     rho, alpha = rho[reachable], alpha[reachable]
     home_rho = np.broadcast_to(np.array(design.joints.home.rho_mm, dtype=float), rho.shape)
     home_alpha = np.broadcast_to(np.radians(design.joints.home.alpha_deg), rho.shape)
-    theta, _, _, snaps = tube_angles_along_path(
-        tubes, np.stack([home_rho, rho]), np.stack([home_alpha, np.radians(alpha)]), mechanics)
+    # commanded joints; the robot has them with its calibrated offsets
+    rho_path, alpha_path = robot.joints(np.stack([home_rho, rho]), np.stack([home_alpha, np.radians(alpha)]))
+    theta, _, _, snaps = tube_angles_along_path(tubes, rho_path, alpha_path, mechanics)
     snapped = np.zeros(len(rho), dtype=bool)
     snapped[[s.path_index for s in snaps]] = True
-    return Workspace(rho, alpha, tip_positions(tubes, rho, theta[-1]), snapped, int(count - reachable.sum()))
+    return Workspace(rho, alpha, tip_positions(tubes, rho_path[-1], theta[-1]), snapped, int(count - reachable.sum()))

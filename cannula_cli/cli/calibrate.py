@@ -126,7 +126,7 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
         with err.status(f"calibrating the {mechanics} model", spinner="dots") if err.is_terminal else contextlib.nullcontext():
             try:
                 results.append(fit_model(design, data, mechanics, names, loss, noise_mm, rotation_bound, hold_frame, start,
-                                         loads=design.model.loads(), fixed_values=_held(design, names), noise_deg=noise_deg,
+                                         loads=design.robot.known_loads, fixed_values=_held(design, names), noise_deg=noise_deg,
                                          frame_mode=frame))
             except ValueError as exc:
                 raise SpecError(str(measurements), [Problem("", str(exc))]) from None

@@ -113,7 +113,7 @@ def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: s
     from ..core.loads import Loads
     from ..specs.paths import parse_number_list
 
-    spec = design.loads()
+    spec = design.robot.loads
     return Loads(
         tuple(parse_number_list(gravity, "--gravity", 3, source)) if gravity is not None else spec.gravity,
         tuple(parse_number_list(tip_force, "--tip-force", 3, source)) if tip_force is not None else spec.tip_force_N,

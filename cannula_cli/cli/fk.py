@@ -79,8 +79,8 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
         targets = []
     path = path_from_home(design, targets)
     # the robot's own joint values: commanded plus any calibrated zero offsets
-    rho_true, alpha_true = design.true_joints(path.rho_mm, path.alpha_rad)
-    result = forward_kinematics(design.to_core(), rho_true, alpha_true, mechanics, loads)
+    rho_true, alpha_true = design.robot.joints(path.rho_mm, path.alpha_rad)
+    result = forward_kinematics(design.robot.tubes, rho_true, alpha_true, mechanics, loads)
     show = list(range(1, len(path.labels))) if targets else [0]
 
     if csv_out is not None:

@@ -110,7 +110,7 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
     rng = np.random.default_rng(seed)
     frames = [random_frame(rng) if frame == "random" else IDENTITY_FRAME for _ in range(sessions)]
     try:
-        simulated = run_simulation(design, path, mechanics, values, design.model.loads(), noise_mm, noise_deg, frames, tool,
+        simulated = run_simulation(design, path, mechanics, values, design.robot.known_loads, noise_mm, noise_deg, frames, tool,
                                    repeats, seed + 1)
     except ValueError as exc:
         raise SpecError(source, [Problem("--set", str(exc))]) from None

@@ -27,11 +27,11 @@ from .cosserat import NO_LOADS, Loads, follow_rod_path, rod_shape
 from .energy import coupling_from_links, energy, torsion_energy
 from .continuation import Snap
 from .equilibrium import follow_paths
-from .kinematics import Shape, arc_parameters, tip_and_ends
+from .kinematics import Shape, arc_parameters, backbone_shape, tip_and_ends
 from .links import Links, links_from_translations
+from .parameters import MECHANICS
 from .tubes import TubeSet
 
-MECHANICS = ("rigid", "transmission", "distributed")
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,12 @@ class ForwardKinematics:
     mechanics: str
     configurations: list[Configuration]
     snaps: list[Snap] = field(default_factory=list)
+    tubes: TubeSet | None = None  # the tubes solved, for the arc models' shapes
+
+    def shape(self, k: int) -> Shape:
+        """The backbone of configuration k: the rod model's own, or the arcs of eq. (4) sampled along s."""
+        c = self.configurations[k]
+        return c.shape if c.shape is not None else backbone_shape(self.tubes, c.links, c.theta, c.rho)
 
 
 FK_SNAP_RESOLUTION_RAD = 1e-7  # 6e-6 deg
@@ -116,7 +122,7 @@ def forward_kinematics(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "t
             torsion_energy=float(torsion_energy(theta[k], alpha_path[k], coupling)),
             hessian_min_eig=float(min_eig[k]), stable=bool(stable[k]),
         ))
-    return ForwardKinematics(mechanics, configurations, snaps)
+    return ForwardKinematics(mechanics, configurations, snaps, tubes)
 
 
 def _rod_forward_kinematics(tubes, rho_path, alpha_path, mechanics, loads) -> ForwardKinematics:
@@ -135,7 +141,7 @@ def _rod_forward_kinematics(tubes, rho_path, alpha_path, mechanics, loads) -> Fo
             stable=bool(path.stable[k]),
             shape=Shape(shape.s, shape.p, shape.R, shape.T_tip, shape.ends, shape.end_s),
         ))
-    return ForwardKinematics(mechanics, configurations, path.snaps)
+    return ForwardKinematics(mechanics, configurations, path.snaps, tubes)
 
 
 def tip_positions(tubes: TubeSet, rho: np.ndarray, theta: np.ndarray) -> np.ndarray:

@@ -55,7 +55,7 @@ import numpy as np
 
 from .loads import Loads
 from .tubes import STIFF_SCALE, Tube, TubeSet
-from .two_tube import b_parameters, c3_from_stiffness
+from .two_tube import b_parameters, bending_stiffness_ratio, c3_from_stiffness
 
 TWO_TUBE_PARAMETERS = ("b1_per_m", "b2", "B")
 _SCALED = re.compile(r"^(bending|torsion|curvature)(\d+)_scale$")
@@ -96,7 +96,8 @@ EFFECTS = {
     "backlash": ("lost motion of the rotation actuators, depending on the direction of the last move",
                  lambda n: [f"alpha{i}_backlash_deg" for i in range(1, n + 1)], None),
 }
-MECHANICS_ORDER = ("rigid", "transmission", "distributed")
+MECHANICS = ("rigid", "transmission", "distributed")  # in order of fidelity
+MECHANICS_ORDER = MECHANICS
 
 
 def effect_parameters(effects: list[str], n: int) -> list[str]:
@@ -235,7 +236,7 @@ def nominal_values(tubes: TubeSet, names: list[str]) -> dict[str, float]:
     out = {}
     for name in names:
         if name in TWO_TUBE_PARAMETERS:
-            b1, b2, B = _two_tube_values(tubes)
+            b1, b2, B = two_tube_values(tubes)
             out[name] = {"b1_per_m": 1000.0 * b1, "b2": b2, "B": B}[name]
         elif name == "curved_torsion_scale":
             out[name] = tubes.tubes[0].curved_torsion_scale
@@ -248,11 +249,12 @@ def nominal_values(tubes: TubeSet, names: list[str]) -> dict[str, float]:
     return out
 
 
-def _two_tube_values(tubes: TubeSet) -> tuple[float, float, float]:
+def two_tube_values(tubes: TubeSet) -> tuple[float, float, float]:
+    """b1 [1/mm], b2 and B of two tubes (eq. 7 with c3 from their first curved sections; Sec. VI-E)."""
     t1, t2 = tubes.tubes
     c3 = c3_from_stiffness(t1.K, t2.K, first_curvature(t1), first_curvature(t2))
     b1, b2 = b_parameters(t1.c, t2.c, c3)
-    return b1, b2, t1.K / t2.K
+    return b1, b2, bending_stiffness_ratio(t1.K, t2.K)
 
 
 def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet:
@@ -300,7 +302,7 @@ def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet
 
 def _apply_two_tube(nominal: TubeSet, scaled: TubeSet, values: dict[str, float]) -> list[Tube]:
     n1, n2 = nominal.tubes
-    b1_nom, b2_nom, B_nom = _two_tube_values(nominal)
+    b1_nom, b2_nom, B_nom = two_tube_values(nominal)
     ratio = (n1.G / n1.E) / (n2.G / n2.E) * n2.L / n1.L
     t1, t2 = scaled.tubes
     if "B" in values:

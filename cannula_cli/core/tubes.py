@@ -22,13 +22,18 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def second_moment_of_area(od: float, id: float) -> float:
-    """Second moment of area of an annulus, I = pi/64 (od^4 - id^4) (Sec. VI-B).
+def second_moment_of_area(od, id):
+    """Second moment of area of an annulus, I = pi/64 (od^4 - id^4) (Sec. VI-B); arrays and complex values too.
 
-    >>> round(second_moment_of_area(1.60, 0.0), 4)   # the paper's wire [mm^4]
+    >>> round(float(second_moment_of_area(1.60, 0.0)), 4)   # the paper's wire [mm^4]
     0.3217
     """
-    return float(np.pi / 64.0 * (od**4 - id**4))
+    return np.pi / 64.0 * (od**4 - id**4)
+
+
+def transmission_torsional_stiffness(G, I, L):
+    """c = G J / L with J = 2 I, the straight transmission's torsional stiffness (Sec. V) [N mm/rad]."""
+    return G * 2.0 * I / L
 
 
 # a torsional stiffness this many times the tube's own acts as rigid (tests: 1e-5 deg from the limit)
@@ -67,7 +72,7 @@ class Tube:
 
     @property
     def I(self) -> float:  # noqa: E743 - the paper's symbol
-        return second_moment_of_area(self.od, self.id)
+        return float(second_moment_of_area(self.od, self.id))
 
     @property
     def J(self) -> float:
@@ -81,7 +86,7 @@ class Tube:
     @property
     def c(self) -> float:
         """Transmission torsional stiffness G J / L [N mm/rad]."""
-        return self.G * self.J / self.L
+        return transmission_torsional_stiffness(self.G, self.I, self.L)
 
     @property
     def area(self) -> float:

@@ -36,6 +36,11 @@ def c3_from_stiffness(K1: float, K2: float, k1: float, k2: float) -> float:
     return K1 * K2 / (K1 + K2) * k1 * k2
 
 
+def bending_stiffness_ratio(K1, K2):
+    """B = E1 I1 / (E2 I2), the torsionless model's one parameter (Sec. VI-E)."""
+    return K1 / K2
+
+
 def b_parameters(c1: float, c2: float, c3: float) -> tuple[float, float]:
     """Model parameters b1 = c3/c1 [1/mm] and b2 = c1/c2, eq. (7)."""
     return c3 / c1, c1 / c2
@@ -83,7 +88,7 @@ def critical_overlap(beta):
     >>> round(float(critical_overlap(-44.91e-3)), 1)   # the paper: 22.3 mm
     22.3
     """
-    return -1.0 / np.asarray(beta, dtype=float)
+    return -1.0 / np.asarray(beta)
 
 
 def snap_relative_angle(l2, beta):
@@ -96,10 +101,10 @@ def snap_relative_angle(l2, beta):
     >>> round(float(np.degrees(snap_relative_angle(82.3, -44.91e-3))), 1)
     309.6
     """
-    x = np.asarray(l2, dtype=float) * np.asarray(beta, dtype=float)
-    with np.errstate(invalid="ignore"):
+    x = np.asarray(l2) * np.asarray(beta)  # complex values pass through (complex-step derivatives)
+    with np.errstate(invalid="ignore", divide="ignore"):
         out = np.sqrt(x**2 - 1.0) + np.arccos(1.0 / x)
-    return np.where(np.abs(x) >= 1.0, out, np.nan)
+    return np.where(np.abs(np.real(x)) >= 1.0, out, np.nan)
 
 
 def snap_tube_angles(l2, beta, b1, alpha1=0.0):

@@ -7,9 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.bifurcation import BetaFit, SnapMap, critical_points
-from ..core.energy import energy
-from ..core.equilibrium import coupling_at
+from ..analysis.bifurcation import BetaFit, SnapMap, energy_landscape, landscape_index
 from .figures import _save, plt
 from .markdown import report_dir, table, write_report
 
@@ -96,53 +94,28 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None) -
     return _save(fig, path)
 
 
-def landscape_index(snap_map: SnapMap) -> int:
-    """The overlap shown in landscapes and loops: the longest that snaps (else the longest)."""
-    snapping = [i for i, e in enumerate(snap_map.entries) if not np.isnan(e.snap_alpha_deg)]
-    candidates = snapping or list(range(len(snap_map.entries)))
-    return max(candidates, key=lambda i: snap_map.entries[i].l2_mm)
-
-
 def plot_landscapes(design, snap_map: SnapMap, relative_degs, path) -> Path:
     """Energy over (psi_against, psi_rotate) at chosen relative rotations (Fig. 5), rotating up."""
-    tubes = design.to_core()
-    p = landscape_index(snap_map)
-    entry = snap_map.entries[p]
-    rho = np.array(entry.rho_mm)
+    entry = snap_map.entries[landscape_index(snap_map)]
     r, a = snap_map.rotate, snap_map.against
-    steps = int(round(snap_map.max_deg / snap_map.step_deg))
     cols = len(relative_degs)
     fig, axes = plt.subplots(1, cols, figsize=(4.2 * cols, 4.4), squeeze=False)
-    coupling = coupling_at(tubes, rho)
     for ax, rel in zip(axes[0], relative_degs):
-        k = int(np.argmin(np.abs(snap_map.relative_deg[: steps + 1] - rel)))
-        psi_eq = snap_map.psi[k, p]
-        # tube a at 0, tube r at the relative rotation, the others at 0 as in the sweep
-        alpha = np.zeros(tubes.n)
-        alpha[r] = np.radians(snap_map.relative_deg[k])
-        ga = np.linspace(psi_eq[a] - np.pi, psi_eq[a] + np.pi, 121)
-        gr = np.linspace(psi_eq[r] - 1.5 * np.pi, psi_eq[r] + 1.5 * np.pi, 161)
-        A, R = np.meshgrid(ga, gr, indexing="xy")
-        grid = np.broadcast_to(psi_eq, A.shape + (tubes.n,)).copy()
-        grid[..., a], grid[..., r] = A, R
-        U = energy(grid, alpha, coupling)
-        cs = ax.contourf(np.degrees(A), np.degrees(R), U, levels=30, cmap="viridis")
-        ax.contour(np.degrees(A), np.degrees(R), U, levels=30, colors="k", linewidths=0.2)
-        ax.plot(np.degrees(psi_eq[a]), np.degrees(psi_eq[r]), "r*", ms=14, label="robot (continuation)")
-        for q, negatives in critical_points(tubes, rho, alpha):
-            inside = ga[0] <= q[a] <= ga[-1] and gr[0] <= q[r] <= gr[-1]
-            if not inside:
-                continue
-            if negatives == 1:
-                ax.plot(np.degrees(q[a]), np.degrees(q[r]), "wX", ms=9, mec="k", label="saddle")
-            elif negatives == 0 and np.max(np.abs(q - psi_eq)) > 1e-4:
-                ax.plot(np.degrees(q[a]), np.degrees(q[r]), "wo", ms=7, mec="k", label="other minimum")
+        land = energy_landscape(snap_map, rel)
+        A, R = np.meshgrid(np.degrees(land.psi_against), np.degrees(land.psi_rotate), indexing="xy")
+        cs = ax.contourf(A, R, land.energy_mJ, levels=30, cmap="viridis")
+        ax.contour(A, R, land.energy_mJ, levels=30, colors="k", linewidths=0.2)
+        ax.plot(np.degrees(land.robot_psi[a]), np.degrees(land.robot_psi[r]), "r*", ms=14, label="robot (continuation)")
+        for q in land.saddles:
+            ax.plot(np.degrees(q[a]), np.degrees(q[r]), "wX", ms=9, mec="k", label="saddle")
+        for q in land.other_minima:
+            ax.plot(np.degrees(q[a]), np.degrees(q[r]), "wo", ms=7, mec="k", label="other minimum")
         handles, labels = ax.get_legend_handles_labels()
         unique = dict(zip(labels, handles))
         ax.legend(unique.values(), unique.keys(), fontsize=7, loc="lower right")
         ax.set_xlabel(f"psi{a + 1} [deg]")
         ax.set_ylabel(f"psi{r + 1} [deg]")
-        ax.set_title(f"alpha{r + 1} - alpha{a + 1} = {snap_map.relative_deg[k]:.0f} deg")
+        ax.set_title(f"alpha{r + 1} - alpha{a + 1} = {land.relative_deg:.0f} deg")
         fig.colorbar(cs, ax=ax, label="energy, eq. (3) [mJ]", shrink=0.8)
     fig.suptitle(f"{design.name}: energy landscape at l2 = {entry.l2_mm:.1f} mm while rotating up")
     fig.tight_layout()

@@ -6,10 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.calibration import CalibrationResult, ErrorSummary, identifiability
+from ..analysis.calibration import CalibrationResult, ErrorSummary, fitted_backbone, identifiability
 from ..analysis.residuals import configuration_errors, failure_summary, point_variables
-from ..core.kinematics import backbone_shape
-from ..core.links import links_from_translations
 from ..core.parameters import parameter_label
 from .figures import TUBE_COLOURS, _save, plt
 from .markdown import report_dir, table, write_report
@@ -198,9 +196,7 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
         reference = best.frames[session]
         measured = reference.to_base(data.position_mm[mask])
         for r, result in enumerate(results):
-            links = links_from_translations(result.tubes, data.rho_mm[k])
-            shape = backbone_shape(result.tubes, links, result.prediction.theta[k], data.rho_mm[k])
-            p = reference.to_base(result.frames[session].apply(shape.p))
+            p = reference.to_base(result.frames[session].apply(fitted_backbone(result, k)))
             error = result.after.distances_mm[mask].mean()
             for ax, (a, b) in zip(axes[row], ((0, 2), (1, 2))):
                 ax.plot(p[:, a], p[:, b], styles[r % len(styles)], color=TUBE_COLOURS[r % len(TUBE_COLOURS)], lw=2,

@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 
 from ..core.forward import ForwardKinematics
-from ..core.kinematics import backbone_shape
 from .figures import plot_shapes
 from .markdown import report_dir, table, write_report
 
@@ -83,18 +82,14 @@ def fk_payload(design, path, result: ForwardKinematics, show, loads=None) -> dic
     }
 
 
-def shapes_for(design, result: ForwardKinematics, labels, show):
-    tubes = design.to_core()
-    return [
-        (labels[k], c.shape if c.shape is not None else backbone_shape(tubes, c.links, c.theta, c.rho))
-        for k, c in ((k, result.configurations[k]) for k in show)
-    ]
+def shapes_for(result: ForwardKinematics, labels, show):
+    return [(labels[k], result.shape(k)) for k in show]
 
 
 def write_fk_plot(design, result, labels, show, path) -> Path:
     names = [t.name for t in design.tubes]
     title = f"{design.name}: shape under the {result.mechanics} model"
-    return plot_shapes(shapes_for(design, result, labels, show), names, title, path)
+    return plot_shapes(shapes_for(result, labels, show), names, title, path)
 
 
 def write_fk_report(design, path, result, show, root) -> Path:

@@ -29,7 +29,7 @@ def model_parameters(review: Review) -> dict[str, float]:
     if design.calibration is not None:
         return dict(design.calibration.parameters)
     if len(design.tubes) == 2:
-        return nominal_values(design.to_core(), ["b1_per_m", "b2", "B"])
+        return nominal_values(design.robot.tubes, ["b1_per_m", "b2", "B"])
     return {}
 
 
@@ -148,7 +148,7 @@ def write_review(review: Review, root) -> Path:
     folder = report_dir(root, design.name)
     figures = {"tube set": plot_tube_set(review, folder / "review_tubes.png"),
                "workspace": plot_workspace(review, folder / "review_workspace.png")}
-    shapes = [(name, shapes_for(design, fk, review.paths[name].labels, [len(fk.configurations) - 1])[0][1])
+    shapes = [(name, fk.shape(len(fk.configurations) - 1))
               for name, fk in review.shapes.items()]
     figures["shapes"] = plot_shapes(shapes, [t.name for t in design.tubes],
                                     f"{design.name}: shape at each named configuration ({review.mechanics} model)",

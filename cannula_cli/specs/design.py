@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from functools import cached_property
 from typing import Annotated, Literal, Union
 
 import numpy as np
@@ -23,8 +24,8 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_valida
 
 from ..core.joints import joint_space_violations
 from ..core.loads import Loads
-from ..core.parameters import (EFFECTS, available_parameters, is_additive, joints_with_parameters, loads_with_parameters,
-                               mechanics_for, parameter_conflicts, tubes_with_parameters)
+from ..core.model import Cannula
+from ..core.parameters import EFFECTS, available_parameters, is_additive, mechanics_for, parameter_conflicts
 from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
 from .errors import FieldError
 
@@ -442,30 +443,21 @@ class Design(Strict):
                     raise FieldError(path + (key, i), (
                         f"tube {i + 1} ({self.tubes[i].name}): {v:g} is outside the joint limits [{low:g}, {high:g}]"
                     ))
-        violations = joint_space_violations(self.to_core(calibrated=False), np.array(values.rho_mm))
+        violations = joint_space_violations(self.robot.nominal, np.array(values.rho_mm))
         if violations:
             i, reason = violations[0]
             raise FieldError(path + ("rho_mm", i), (
                 f"tube {i + 1} ({self.tubes[i].name}): {values.rho_mm[i]:g} is not reachable: {reason}"
             ))
 
-    def to_core(self, calibrated: bool = True) -> TubeSet:
-        """The tubes in core units; with ``calibrated``, the saved calibration applied."""
+    @cached_property
+    def robot(self) -> Cannula:
+        """The design as the core's robot model, built once: the nominal tubes in core units, the mechanics
+        with every listed effect, the saved calibration's parameter values and the stated loads."""
         scale = self.model.curved_torsion_scale
         nominal = TubeSet(tuple(dataclasses.replace(t.to_core(), curved_torsion_scale=scale) for t in self.tubes))
-        if calibrated and self.calibration is not None:
-            return tubes_with_parameters(nominal, self.calibration.parameters)
-        return nominal
-
-    def loads(self) -> Loads:
-        """The loads on the robot: [model]'s, with a calibrated gravity if the design has one."""
-        values = self.calibration.parameters if self.calibration is not None else {}
-        return loads_with_parameters(self.model.loads(), values)
-
-    def true_joints(self, rho_mm, alpha_rad):
-        """Joint values as the robot has them: commanded plus any calibrated zero offsets."""
-        values = self.calibration.parameters if self.calibration is not None else {}
-        return joints_with_parameters(rho_mm, alpha_rad, values)
+        values = dict(self.calibration.parameters) if self.calibration is not None else {}
+        return Cannula(nominal, self.model.effective_mechanics, values, self.model.loads(), tuple(self.model.effects))
 
     def named_configuration(self, name: str) -> JointValues:
         if name == "home":

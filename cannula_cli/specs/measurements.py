@@ -192,7 +192,7 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
         raise SpecError(str(path), [Problem("", "no such file" if not path.exists() else "is not a file")])
     header, table = read_csv_table(path)
     _check_header(path, header, n)
-    tubes = design.to_core(calibrated=False)
+    tubes = design.robot.nominal
     has = set(header)
 
     fatal: list[tuple[str, Problem]] = []  # (configuration, problem), grouped at the end

@@ -55,7 +55,7 @@ def run_case(tmp_path, design_name: str, effect: str, base_mechanics: str = "tra
     path = tmp_path / "design.toml"
     path.write_text(text)
     design = load_design(path)
-    tubes = design.to_core()
+    tubes = design.robot.tubes
     options = hidden(tubes, effect)
     truth = options.pop("tubes", tubes)
     if design_name == "webster2008":

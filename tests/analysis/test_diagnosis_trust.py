@@ -34,7 +34,7 @@ def there_and_back(rho2_values=(40.0, 78.0), angles=range(0, 241, 40)):
 
 def dataset(tmp_path, values, name="d.csv", path=None):
     design = load_design(WEBSTER)
-    rows = simulate(design, path or there_and_back(), "transmission", values, design.model.loads(), noise_mm=NOISE_MM,
+    rows = simulate(design, path or there_and_back(), "transmission", values, design.robot.known_loads, noise_mm=NOISE_MM,
                     frames=[FRAME], seed=21)
     return design, read_measurements(design, write_file(tmp_path, design, rows, name))
 
@@ -75,7 +75,7 @@ def test_a_linearised_refit_that_leaves_its_region_is_redone_exactly(tmp_path):
     assert score.cv_method == "linearised"
     broken = dataclasses.replace(score.fit, block_jacobian=score.fit.block_jacobian.copy())
     broken.block_jacobian[:, :, 2] *= 1e-4  # alpha2_offset_deg: the data seem to barely see it
-    heldout, method, diverged = _heldout_blocks(design, data, broken, folds, "transmission", list(score.values), design.model.loads(),
+    heldout, method, diverged = _heldout_blocks(design, data, broken, folds, "transmission", list(score.values), design.robot.known_loads,
                                                 (NOISE_MM, None))
     assert method == "exact refit in 4 of 4 folds" and not diverged
     assert np.sqrt(np.mean(np.sum(heldout**2, axis=1))) < 2.0  # in noise levels: the exact refits are sound

@@ -47,7 +47,7 @@ def straight_outer_design(tmp_path):
 def test_two_sessions_get_two_frames_and_the_same_physics(tmp_path):
     design = load_design(WEBSTER)
     truth = {"b1_per_m": 5.65, "b2": 4.69}
-    rows = simulate(design, grid_path(["tip", "end1", "s=15"]), "transmission", truth, design.model.loads(),
+    rows = simulate(design, grid_path(["tip", "end1", "s=15"]), "transmission", truth, design.robot.known_loads,
                     noise_mm=0.1, frames=[FRAME_A, FRAME_B], seed=3)
     data = read_measurements(design, write_file(tmp_path, design, rows))
     assert data.sessions == ["session1", "session2"]
@@ -65,7 +65,7 @@ def test_two_sessions_get_two_frames_and_the_same_physics(tmp_path):
 
 def test_repeated_frames_estimate_the_noise_within_20_percent(tmp_path):
     design = load_design(WEBSTER)
-    rows = simulate(design, grid_path(["tip", "end1"]), "transmission", {}, design.model.loads(), noise_mm=0.25,
+    rows = simulate(design, grid_path(["tip", "end1"]), "transmission", {}, design.robot.known_loads, noise_mm=0.25,
                     noise_deg=0.4, frames=[FRAME_A], repeats=5, seed=4)
     data = read_measurements(design, write_file(tmp_path, design, rows))
     noise = noise_from_repeats(data)
@@ -77,7 +77,7 @@ def test_repeated_frames_estimate_the_noise_within_20_percent(tmp_path):
 def test_a_tool_offset_is_recovered_within_its_interval(tmp_path):
     design = load_design(WEBSTER)
     offset = np.array([1.5, -2.0, 12.0])
-    rows = simulate(design, grid_path(["tool", "end1"]), "transmission", {}, design.model.loads(), noise_mm=0.1,
+    rows = simulate(design, grid_path(["tool", "end1"]), "transmission", {}, design.robot.known_loads, noise_mm=0.1,
                     frames=[FRAME_A], tool=Tool(offset, np.zeros(3)), seed=5)
     data = read_measurements(design, write_file(tmp_path, design, rows))
     fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.1)
@@ -118,7 +118,7 @@ def test_simulate_then_calibrate_covers_the_truth(tmp_path):
     truth = {"b1_per_m": 5.65, "b2": 4.69}
     misses = 0
     for seed in range(4):
-        rows = simulate(design, grid_path(["tip", "end1"]), "transmission", truth, design.model.loads(), noise_mm=0.2,
+        rows = simulate(design, grid_path(["tip", "end1"]), "transmission", truth, design.robot.known_loads, noise_mm=0.2,
                         frames=[FRAME_B], seed=10 + seed)
         data = read_measurements(design, write_file(tmp_path, design, rows))
         fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.2)

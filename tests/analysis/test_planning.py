@@ -22,7 +22,7 @@ def test_a_d_optimal_plan_beats_random_configurations(webster_design):
 @pytest.mark.slow  # five minutes: two full diagnoses with every candidate, rod-model ones included
 def test_suggested_configurations_separate_what_the_paper_protocol_cannot(webster_design, tmp_path):
     """Hidden curved torsion, the paper's protocol: not separable; with the suggested points, found."""
-    tubes = webster_design.to_core()
+    tubes = webster_design.robot.tubes
     visits = paper_protocol()
     rows = simulate(tubes, visits, noise_mm=PAPER_NOISE_MM, seed=3, mechanics="distributed")
     first = diagnose(webster_design, read_measurements(webster_design, write_measurements(tmp_path / "a.csv", rows)),

@@ -18,7 +18,7 @@ def run(*args):
 
 @pytest.fixture(scope="module")
 def offset_csv(tmp_path_factory):
-    rows = simulate(load_design(WEBSTER).to_core(), rich_protocol(), markers=("tip", "end1", "s=15", "s=60"), noise_mm=0.1, seed=5,
+    rows = simulate(load_design(WEBSTER).robot.tubes, rich_protocol(), markers=("tip", "end1", "s=15", "s=60"), noise_mm=0.1, seed=5,
                     alpha_offset_deg=[0.0, 8.0])
     return write_measurements(tmp_path_factory.mktemp("d") / "offset.csv", rows)
 
@@ -63,7 +63,7 @@ def test_the_saved_design_recalibrates_to_the_same_number(diagnosed, offset_csv)
 
 
 def test_data_the_model_explains_gets_nothing(tmp_path):
-    rows = simulate(load_design(WEBSTER).to_core(), rich_protocol(), noise_mm=0.1, seed=7)
+    rows = simulate(load_design(WEBSTER).robot.tubes, rich_protocol(), noise_mm=0.1, seed=7)
     csv = write_measurements(tmp_path / "plain.csv", rows)
     result = run("diagnose", WEBSTER, csv, "--noise-mm", "0.1", "--effects", "precurvature,lengths,angle_offset,stiffness,backlash")
     assert result.exit_code == 0, result.output

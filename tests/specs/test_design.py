@@ -109,7 +109,7 @@ def test_model_loads_are_validated_and_reach_the_core(tmp_path):
     good.write_text(base.replace('mechanics = "transmission"', 'mechanics = "distributed"\ngravity_m_per_s2 = [0.0, -9.81, 0.0]\ncurved_torsion_scale = 2.0'))
     design = load_design(good)
     assert design.model.loads().gravity == (0.0, -9.81, 0.0)
-    assert all(t.curved_torsion_scale == 2.0 for t in design.to_core().tubes)
+    assert all(t.curved_torsion_scale == 2.0 for t in design.robot.tubes.tubes)
     bad = tmp_path / "b.toml"
     bad.write_text(base.replace('mechanics = "transmission"', 'mechanics = "transmission"\ngravity_m_per_s2 = [0.0, -9.81]'))
     with pytest.raises(SpecError, match="b.toml:10: model.gravity_m_per_s2"):
@@ -122,7 +122,7 @@ POLYMER = BASE.replace("poisson = 0.425", "G_GPa = 14.5", 1).replace("poisson = 
 def test_a_shear_modulus_need_not_be_isotropic(tmp_path):
     """A polymer tube with G = E/4 (an isotropic Poisson's ratio of 1) is a valid tube."""
     design = load_design(write(tmp_path, POLYMER))
-    tube = design.to_core().tubes[0]
+    tube = design.robot.tubes.tubes[0]
     assert tube.G == pytest.approx(14.5e3) and tube.E == pytest.approx(58e3)
 
 

@@ -1,0 +1,93 @@
+"""The robot as every analysis sees it: one object for tubes, mechanics, effects, loads and joint offsets.
+
+``Cannula`` is built once from a design (``specs`` owns that conversion:
+``Design.robot``) and handed to every analysis and report, so that no layer
+above the core rebuilds tubes, and calibrated and uncalibrated tubes cannot
+be mixed up: ``nominal`` is the tube set as designed, ``tubes`` is the same
+set with the calibrated ``parameters`` applied, and ``joints`` turns
+commanded joint values into the ones the robot has (zero offsets, backlash).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from .loads import NO_LOADS, Loads
+from .parameters import MECHANICS, joints_with_parameters, loads_with_parameters, tubes_with_parameters
+from .tubes import TubeSet
+
+
+@dataclass(frozen=True)
+class Cannula:
+    """One robot: its nominal tubes, mechanics model, effects and calibrated parameter values.
+
+    ``known_loads`` are the loads the design states; ``parameters`` (named as
+    in ``core.parameters``) may replace gravity or the tip force, shift the
+    joint zeros, or change the tubes. ``effects`` are the physical effects the
+    design switches on (``core.parameters.EFFECTS``).
+
+    >>> from cannula_cli.core.tubes import Tube, TubeSet
+    >>> wire = Tube(1.6, 0.0, 58e3, 20e3, 100.0, (50.0,), (0.01,), "wire")
+    >>> robot = Cannula(TubeSet((wire,)), "rigid", {"curvature1_scale": 2.0})
+    >>> robot.nominal.tubes[0].section_curvatures, robot.tubes.tubes[0].section_curvatures
+    ((0.01,), (0.02,))
+    """
+
+    nominal: TubeSet
+    mechanics: str = "transmission"
+    parameters: dict[str, float] = field(default_factory=dict)
+    known_loads: Loads = NO_LOADS
+    effects: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        if self.mechanics not in MECHANICS:
+            raise ValueError(f"unknown mechanics model {self.mechanics!r}; expected one of {MECHANICS}")
+        object.__setattr__(self, "parameters", dict(self.parameters))  # a copy: the caller's dict may change
+        object.__setattr__(self, "effects", tuple(self.effects))
+
+    @property
+    def n(self) -> int:
+        return self.nominal.n
+
+    @property
+    def names(self) -> list[str]:
+        return [t.name for t in self.nominal.tubes]
+
+    @cached_property
+    def tubes(self) -> TubeSet:
+        """The tubes with the calibrated parameters applied."""
+        return tubes_with_parameters(self.nominal, dict(self.parameters))
+
+    @cached_property
+    def loads(self) -> Loads:
+        """The stated loads, with any calibrated gravity or tip force in their place."""
+        return loads_with_parameters(self.known_loads, dict(self.parameters))
+
+    def joints(self, rho_mm, alpha_rad) -> tuple[np.ndarray, np.ndarray]:
+        """Commanded joint values (K, n) [mm, rad], rows in visiting order, as the robot really has them."""
+        return joints_with_parameters(rho_mm, alpha_rad, dict(self.parameters))
+
+    def with_parameters(self, values: dict[str, float]) -> "Cannula":
+        """The same robot with ``values`` added to (or replacing) its parameter values."""
+        return dataclasses.replace(self, parameters={**self.parameters, **values})
+
+    def uncalibrated(self) -> "Cannula":
+        return dataclasses.replace(self, parameters={})
+
+    def with_mechanics(self, mechanics: str) -> "Cannula":
+        return dataclasses.replace(self, mechanics=mechanics)
+
+    def with_nominal(self, nominal: TubeSet) -> "Cannula":
+        """Other nominal tubes (a manufactured sample), with the same calibration, loads and offsets."""
+        return dataclasses.replace(self, nominal=nominal)
+
+    def forward_kinematics(self, rho_mm, alpha_rad, mechanics: str | None = None):
+        """``core.forward.forward_kinematics`` along a commanded path (K, n) [mm, rad], every correction applied."""
+        from .forward import forward_kinematics
+
+        rho, alpha = self.joints(np.atleast_2d(rho_mm), np.atleast_2d(alpha_rad))
+        return forward_kinematics(self.tubes, rho, alpha, mechanics or self.mechanics, self.loads)
