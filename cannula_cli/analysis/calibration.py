@@ -51,6 +51,7 @@ from ..core.parameters import (
     additive_bound,
     LOG_PARAMETERS,
     null_value,
+    parameter_info,
     additive_scale,
     available_parameters,
     default_parameters,
@@ -824,16 +825,14 @@ def expected_ranges(design: Design, names: list[str]) -> dict[str, tuple[float, 
         if propagation is not None and name in ("b1_per_m", "b2", "B"):
             r = propagation.parameter(name)
             out[name] = (r.low, r.high)
-        elif propagation is not None and name.startswith("torsion"):
-            i = int(name[len("torsion"):-len("_scale")])
-            r = propagation.parameter(f"c{i}_Nmm_per_rad")
+        elif propagation is not None and parameter_info(name).kind == "torsion":
+            r = propagation.parameter(f"c{parameter_info(name).tube + 1}_Nmm_per_rad")
             out[name] = (r.low / r.nominal, r.high / r.nominal)
         elif propagation is not None and name == "bending2_scale" and n > 2:
             r = propagation.parameter("B_12")
             out[name] = (r.nominal / r.high, r.nominal / r.low)
-        elif name.startswith("curvature"):
-            i = int(name[len("curvature"):-len("_scale")]) - 1
-            tube = design.tubes[i]
+        elif parameter_info(name).kind == "curvature":
+            tube = design.tubes[parameter_info(name).tube]
             section = next((s for s in tube.sections if s.curvature_per_mm != 0), None)
             if section is not None and section.tolerance.curvature_per_mm is not None:
                 low, high = tolerance_interval(section.tolerance.curvature_per_mm, section.curvature_per_mm)

@@ -30,7 +30,7 @@ DEFAULT_MAX_STEP_RAD = np.deg2rad(2.0)
 DEFAULT_MAX_STEP_MM = 1.0
 # a branch step that moves any psi by more than this has left its basin
 BRANCH_JUMP_LIMIT_RAD = 0.25
-DEFAULT_SNAP_RESOLUTION_RAD = 1e-4  # 0.006 deg: where a snap is located, far finer than any test needs
+DEFAULT_SNAP_RESOLUTION_RAD = 5e-5  # 0.003 deg: a snap map agrees with eq. (11) to 0.005 deg (tests)
 LEAD_IN_SEGMENT = -1
 # folds crossed within one continuation step before the engine stops looking (a step of 2 deg holds one or two)
 MAX_FALLS_PER_STEP = 64

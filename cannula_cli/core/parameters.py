@@ -49,7 +49,9 @@ nominal b1 and b2 this reproduces the nominal tubes exactly.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,15 +60,80 @@ from .tubes import STIFF_SCALE, Tube, TubeSet
 from .two_tube import b_parameters, bending_stiffness_ratio, c3_from_stiffness
 
 TWO_TUBE_PARAMETERS = ("b1_per_m", "b2", "B")
-_SCALED = re.compile(r"^(bending|torsion|curvature)(\d+)_scale$")
 GRAVITY_PARAMETERS = ("gravity_x_m_per_s2", "gravity_y_m_per_s2", "gravity_z_m_per_s2")
 TIP_FORCE_PARAMETERS = ("tip_force_x_N", "tip_force_y_N", "tip_force_z_N")
 LOAD_PARAMETERS = GRAVITY_PARAMETERS + TIP_FORCE_PARAMETERS  # parameters that need the rod model at any value
-_OFFSET = re.compile(r"^(rho|alpha)(\d+)_offset_(mm|deg)$")
-_BACKLASH = re.compile(r"^(rho|alpha)(\d+)_backlash_(mm|deg)$")
-# a typical size of each additive parameter: its step in a fit's coordinates
-ADDITIVE_SCALE = {"gravity": 1.0, "rho": 1.0, "alpha": 1.0, "tip_force": 0.01}
 LOG_PARAMETERS = {"curved_torsion_scale": (0.02, STIFF_SCALE)}  # fitted in decades, within these values
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """What the registry knows of one parameter (``parameter_info``): every layer reads it from here.
+
+    ``kind``: b1, b2, B, bending, torsion, curvature, curved_torsion, gravity,
+    tip_force, rho_offset, alpha_offset, rho_backlash or alpha_backlash;
+    ``tube``: 0-based tube index (None for the whole robot); ``component``:
+    0, 1, 2 for x, y, z of a vector; ``typical_size``: an additive
+    parameter's step in a fit's coordinates; ``bound``: how far an additive
+    parameter may move from its start, in typical sizes (gravity up to 1.5 g:
+    a fit that wants more is standing in for something else).
+    """
+
+    name: str
+    kind: str
+    unit: str
+    additive: bool
+    tube: int | None = None
+    component: int | None = None
+    typical_size: float = 1.0
+    bound: float = 50.0
+
+    @property
+    def logarithmic(self) -> bool:
+        return self.name in LOG_PARAMETERS
+
+    def null_value(self, nominal: float) -> float:
+        """The value at which this parameter leaves the model unchanged (module docstring)."""
+        if self.kind == "curved_torsion":
+            return STIFF_SCALE
+        return 0.0 if self.additive else nominal
+
+
+# one pattern per family of names; the groups are (kind, tube or component)
+_FAMILIES = (
+    (re.compile(r"^(bending|torsion|curvature)(\d+)_scale$"), "-", False),
+    (re.compile(r"^(rho|alpha)(\d+)_offset_(?:mm|deg)$"), None, True),
+    (re.compile(r"^(rho|alpha)(\d+)_backlash_(?:mm|deg)$"), None, True),
+)
+_UNITS = {"b1_per_m": "1/m", "b2": "-", "B": "-", "curved_torsion_scale": "-"}
+
+
+@functools.lru_cache(maxsize=None)
+def parameter_info(name: str) -> Parameter:
+    """The registry entry of a parameter name; ValueError for a name that is not one.
+
+    >>> parameter_info("alpha2_offset_deg")
+    Parameter(name='alpha2_offset_deg', kind='alpha_offset', unit='deg', additive=True, tube=1, component=None, typical_size=1.0, bound=50.0)
+    """
+    if name in TWO_TUBE_PARAMETERS:
+        return Parameter(name, name.replace("_per_m", ""), _UNITS[name], False)
+    if name == "curved_torsion_scale":
+        return Parameter(name, "curved_torsion", "-", False)
+    if name in GRAVITY_PARAMETERS:
+        return Parameter(name, "gravity", "m/s^2", True, component=GRAVITY_PARAMETERS.index(name), bound=15.0)
+    if name in TIP_FORCE_PARAMETERS:
+        return Parameter(name, "tip_force", "N", True, component=TIP_FORCE_PARAMETERS.index(name), typical_size=0.01)
+    for pattern, unit, additive in _FAMILIES:
+        match = pattern.match(name)
+        if match:
+            kind, tube = match.group(1), int(match.group(2)) - 1
+            if additive:
+                kind += "_offset" if "_offset_" in name else "_backlash"
+                unit = "mm" if name.endswith("_mm") else "deg"
+            if tube < 0:
+                break
+            return Parameter(name, kind, unit, additive, tube=tube)
+    raise ValueError(f"unknown parameter {name!r}")
 
 
 def available_parameters(n: int) -> list[str]:
@@ -119,29 +186,22 @@ def effects_of_mechanics(mechanics: str) -> list[str]:
 
 def is_additive(name: str) -> bool:
     """Whether a parameter adds to a nominal 0 (else it is a positive factor or ratio)."""
-    return (name in GRAVITY_PARAMETERS or name in TIP_FORCE_PARAMETERS or _OFFSET.match(name) is not None
-            or _BACKLASH.match(name) is not None)
+    try:
+        return parameter_info(name).additive
+    except ValueError:
+        return False
 
 
 def additive_scale(name: str) -> float:
-    if name in GRAVITY_PARAMETERS:
-        return ADDITIVE_SCALE["gravity"]
-    if name in TIP_FORCE_PARAMETERS:
-        return ADDITIVE_SCALE["tip_force"]
-    return ADDITIVE_SCALE[(_OFFSET.match(name) or _BACKLASH.match(name)).group(1)]
+    return parameter_info(name).typical_size
 
 
 def additive_bound(name: str) -> float:
-    """How far an additive parameter may move from its start, in its typical sizes: gravity up to 1.5 g
-    (a fit that wants more is standing in for something else), the rest 50 sizes."""
-    return 15.0 if name in GRAVITY_PARAMETERS else 50.0
+    return parameter_info(name).bound
 
 
 def null_value(name: str, nominal: float) -> float:
-    """The value at which a parameter leaves the model unchanged (module docstring)."""
-    if name == "curved_torsion_scale":
-        return STIFF_SCALE
-    return 0.0 if is_additive(name) else nominal
+    return parameter_info(name).null_value(nominal)
 
 
 def loads_with_parameters(loads: Loads, values: dict[str, float]) -> Loads:
@@ -165,21 +225,17 @@ def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[
     rho, alpha = np.array(rho, dtype=float), np.array(alpha_rad, dtype=float)
     commanded = {"rho": rho.copy(), "alpha": alpha.copy()}
     for name, v in values.items():
-        match = _OFFSET.match(name)
-        if match:
-            i = int(match.group(2)) - 1
-            if match.group(1) == "rho":
-                rho[..., i] += v
-            else:
-                alpha[..., i] += np.radians(v)
-            continue
-        match = _BACKLASH.match(name)
-        if match and v != 0:
-            i = int(match.group(2)) - 1
-            kind = match.group(1)
-            half = 0.5 * (v if kind == "rho" else np.radians(v))
-            direction = _move_directions(commanded[kind][..., i])
-            (rho if kind == "rho" else alpha)[..., i] -= half * direction
+        info = parameter_info(name)
+        i = info.tube
+        if info.kind == "rho_offset":
+            rho[..., i] += v
+        elif info.kind == "alpha_offset":
+            alpha[..., i] += np.radians(v)
+        elif info.kind.endswith("_backlash") and v != 0:
+            joint = info.kind.split("_")[0]
+            half = 0.5 * (v if joint == "rho" else np.radians(v))
+            direction = _move_directions(commanded[joint][..., i])
+            (rho if joint == "rho" else alpha)[..., i] -= half * direction
     return rho, alpha
 
 
@@ -240,12 +296,10 @@ def nominal_values(tubes: TubeSet, names: list[str]) -> dict[str, float]:
             out[name] = {"b1_per_m": 1000.0 * b1, "b2": b2, "B": B}[name]
         elif name == "curved_torsion_scale":
             out[name] = tubes.tubes[0].curved_torsion_scale
-        elif is_additive(name):
+        elif parameter_info(name).additive:
             out[name] = 0.0
-        elif _SCALED.match(name):
-            out[name] = 1.0
         else:
-            raise ValueError(f"unknown parameter {name!r}")
+            out[name] = 1.0
     return out
 
 
@@ -269,23 +323,21 @@ def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet
         raise ValueError(conflict)
     tubes = list(nominal.tubes)
     for name, value in values.items():
-        if is_additive(name):
+        info = parameter_info(name)
+        if info.additive:
             if not np.isfinite(value):
                 raise ValueError(f"{name} = {value} must be finite")
             continue
         if not value > 0:
             raise ValueError(f"{name} = {value} must be positive")
-        if name == "curved_torsion_scale":
+        if info.kind == "curved_torsion":
             tubes = [dataclasses.replace(t, curved_torsion_scale=value) for t in tubes]
             continue
-        match = _SCALED.match(name)
-        if match is None:
-            if name not in TWO_TUBE_PARAMETERS:
-                raise ValueError(f"unknown parameter {name!r}")
+        if name in TWO_TUBE_PARAMETERS:
             if nominal.n != 2:
                 raise ValueError(f"{name} is defined for two tubes; this design has {nominal.n}")
             continue
-        kind, i = match.group(1), int(match.group(2)) - 1
+        kind, i = info.kind, info.tube
         if not 0 <= i < nominal.n or (kind == "bending" and i == 0):
             raise ValueError(f"{name}: no such tube parameter for {nominal.n} tubes")
         t = tubes[i]
@@ -333,6 +385,8 @@ def parameter_label(name: str) -> str:
 
 
 __all__ = [
+    "Parameter",
+    "parameter_info",
     "available_parameters",
     "default_parameters",
     "parameter_conflicts",

@@ -17,12 +17,12 @@ def prototype_map():
     return sweep_snaps(tubes, [30.0, 40.0], [0.0, 0.0], np.arange(20.0, 86.0, 2.5), 1, 0, rho_max=218.5)
 
 
-def test_numerical_snaps_match_the_corrected_eq_11_within_half_a_degree(prototype_map):
+def test_numerical_snaps_match_the_corrected_eq_11_within_0_005_deg(prototype_map):
     cf = prototype_map.closed_form
     snapping = prototype_map.snapping
     assert len(snapping) > 20
     for e in snapping:
-        assert e.snap_alpha_deg == pytest.approx(float(cf.snap_deg(e.l2_mm)), abs=0.5)
+        assert e.snap_alpha_deg == pytest.approx(float(cf.snap_deg(e.l2_mm)), abs=0.005)
 
 
 def test_no_snap_below_the_critical_overlap_and_a_snap_above(prototype_map):
@@ -119,4 +119,4 @@ def test_straight_rigid_third_tube_only_stiffens_the_pair():
     m3 = sweep_snaps(triple, [30.0, 40.0, 40.0], [0.0, 0.0, 0.0], overlaps, 1, 0, rho_max=218.5)
     assert len(m3.entries) == 2
     for e in m3.entries:
-        assert e.snap_alpha_deg == pytest.approx(np.degrees(two_tube.snap_relative_angle(e.l2_mm, beta)), abs=0.5)
+        assert e.snap_alpha_deg == pytest.approx(np.degrees(two_tube.snap_relative_angle(e.l2_mm, beta)), abs=0.005)

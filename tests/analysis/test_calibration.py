@@ -86,8 +86,13 @@ def test_robust_loss_resists_an_outlier_that_biases_least_squares(webster_design
 def test_hold_frame_fits_the_model_only(webster_design, paper_protocol_csv):
     data = read_measurements(webster_design, paper_protocol_csv)
     fit = calibrate(webster_design, data, "rigid", hold_frame=True)
+    free = calibrate(webster_design, data, "rigid")
     assert np.allclose(fit.frame.rotation_vector, fit.frame_start.rotation_vector)
     assert fit.rotation_moved_deg == 0.0 and fit.origin_moved_mm == 0.0
+    # the model still fits (its error falls), but a frame free to move fits at least as well
+    assert fit.after.mean_mm < fit.before.mean_mm
+    assert free.after.mean_mm <= fit.after.mean_mm + 1e-9
+    assert fit.values["B"] != pytest.approx(free.values["B"], rel=1e-6)
 
 
 def test_single_tube_curvature_scale_is_recovered_exactly_without_noise(tmp_path):

@@ -21,7 +21,7 @@ def test_sweep_json_fields_and_closed_form():
     assert [e["l2_mm"] for e in payload["map"]] == [20.0, 40.0, 60.0, 80.0]
     first, last = payload["map"][0], payload["map"][-1]
     assert first["snap_alpha_deg"] is None
-    assert last["snap_alpha_deg"] == pytest.approx(last["closed_form_snap_alpha_deg"], abs=0.5)
+    assert last["snap_alpha_deg"] == pytest.approx(last["closed_form_snap_alpha_deg"], abs=0.005)
     for key in ("l2_mm", "snap_alpha_deg", "return_alpha_deg", "energy_released_mJ", "tip_jump_mm"):
         assert key in last
 

@@ -79,14 +79,17 @@ def test_horizontal_cantilever_under_a_tip_force_matches_F_L3_over_3EI():
     assert shape.p[-1, 1] == pytest.approx(F * 100.0**3 / (3 * tubes.tubes[0].K), rel=0.01)
 
 
-def test_zero_load_reproduces_the_unloaded_model():
+def test_a_vanishing_load_reproduces_the_unloaded_model():
+    """The loaded state layout (position, frame, force and moment integrated, two more unknowns) at a load
+    too small to matter gives the unloaded solve's shape: the two code paths agree."""
     tubes = prototype_tubes()
     alpha = np.radians([0.0, 140.0])
     free = RodProblem(tubes, FULL_OVERLAP)
-    zero = RodProblem(tubes, FULL_OVERLAP, Loads(gravity=(0.0, 0.0, 0.0), tip_force_N=(0.0, 0.0, 0.0)))
+    tiny = RodProblem(tubes, FULL_OVERLAP, Loads(tip_force_N=(1e-12, 0.0, 0.0)))
+    assert tiny.loaded and not free.loaded
     a = rod_shape(free, alpha, solve_rod(free, alpha).x)
-    b = rod_shape(zero, alpha, solve_rod(zero, alpha).x)
-    assert np.abs(a.p - b.p).max() == 0.0
+    b = rod_shape(tiny, alpha, solve_rod(tiny, alpha).x)
+    assert np.abs(a.p - b.p).max() < 1e-6
 
 
 def test_a_small_load_moves_the_prototype_a_little_and_linearly():

@@ -1,0 +1,99 @@
+"""cannula from Python: the commands' work, for notebooks and scripts (docs/api.md shows it in use).
+
+Every function takes a loaded design (``load``) and returns the same result
+objects the commands print and report from; nothing here prints or writes
+files. Units: mm and degrees at this surface, as in the design files
+(the core works in mm and radians). Errors in a file raise ``SpecError``,
+whose ``str`` names the file, field or line, the value and what was expected.
+
+The robot a design describes is ``design.robot`` (``core.model.Cannula``):
+its nominal and calibrated tubes, mechanics, parameter values and loads.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .core.forward import ForwardKinematics
+from .specs.design import Design
+from .specs.errors import SpecError
+from .specs.loading import load_design
+
+
+def load(path: str | Path) -> Design:
+    """A design file, validated (``SpecError`` if it is not a valid design)."""
+    return load_design(path)
+
+
+def fk(design: Design, rho_mm=None, alpha_deg=None, mechanics: str | None = None) -> ForwardKinematics:
+    """Forward kinematics along a path of commanded joint values from home, in order (the mechanics is path dependent).
+
+    ``rho_mm`` and ``alpha_deg``: one configuration (n,) or a path (K, n);
+    the robot starts at the design's home and moves along straight joint-space
+    segments through them. The result's configuration 0 is home. A value left
+    out stays at home for every waypoint; without joint values, just home. ``mechanics``: rigid, transmission or distributed
+    (default: the design's, with its effects).
+    """
+    home = design.joints.home
+    n = len(design.tubes)
+    rho = np.atleast_2d(np.asarray(home.rho_mm if rho_mm is None else rho_mm, dtype=float))
+    alpha = np.atleast_2d(np.asarray(home.alpha_deg if alpha_deg is None else alpha_deg, dtype=float))
+    if rho_mm is None:
+        rho = np.repeat(rho, len(alpha), axis=0)
+    if alpha_deg is None:
+        alpha = np.repeat(alpha, len(rho), axis=0)
+    if rho.shape[-1] != n or alpha.shape != rho.shape:
+        raise ValueError(f"rho_mm {rho.shape} and alpha_deg {alpha.shape}: expected the same shape, (n,) or (K, n), n = {n}")
+    rho = np.vstack([home.rho_mm, rho])
+    alpha = np.vstack([home.alpha_deg, alpha])
+    return design.robot.forward_kinematics(rho, np.radians(alpha), mechanics)
+
+
+def snap_map(design: Design, rotate: int | None = None, against: int = 0, step_deg: float = 1.0,
+             max_deg: float = 360.0, mechanics: str = "transmission"):
+    """Where the robot snaps: tube ``rotate`` (0-based, default the innermost) turned against tube ``against``
+    up to ``max_deg`` and back, at every overlap its translation limits reach (``analysis.bifurcation.SnapMap``)."""
+    from .analysis.bifurcation import design_snap_map
+
+    return design_snap_map(design, rotate, against, step_deg=step_deg, max_deg=max_deg, mechanics=mechanics)
+
+
+def tolerance(design: Design, samples: int = 0, seed: int = 0, distribution: str = "paper"):
+    """Eqs. (12)-(13): the ranges of b1, b2, beta, B (and the pair parameters of more tubes) that the design's
+    tolerances imply, first order, and by Monte Carlo with ``samples`` > 0 (``analysis.tolerance.Propagation``).
+    None when nothing in the design carries a tolerance."""
+    from .analysis.tolerance import propagate_linear, propagate_monte_carlo, quantities_from_design
+
+    quantities = quantities_from_design(design)
+    if quantities is None:
+        return None
+    result = propagate_linear(quantities, distribution)
+    return propagate_monte_carlo(result, samples, seed) if samples else result
+
+
+def measurements(design: Design, path: str | Path, allow_outside_limits: bool = False):
+    """A measurement file (docs/formats.md), checked against the design (``specs.measurements.MeasurementSet``)."""
+    from .specs.measurements import read_measurements
+
+    return read_measurements(design, path, allow_outside_limits=allow_outside_limits)
+
+
+def calibrate(design: Design, data, mechanics: str | None = None, parameters: list[str] | None = None, **options):
+    """Fit the model to measurements (``analysis.calibration.CalibrationResult``): ``parameters`` named as in
+    ``core.parameters`` (default: the paper's choice), other options as ``analysis.calibration.calibrate``."""
+    from .analysis.calibration import calibrate as run
+
+    return run(design, data, mechanics or design.robot.mechanics, parameters, **options)
+
+
+def diagnose(design: Design, data, candidates: list[str] | None = None, **options):
+    """Which physical effect the model misses (``analysis.diagnosis.Diagnosis``): ``candidates`` from
+    ``core.parameters.EFFECTS`` (default: all), other options as ``analysis.diagnosis.diagnose``."""
+    from .analysis.diagnosis import diagnose as run
+
+    return run(design, data, candidates=candidates, **options)
+
+
+__all__ = ["SpecError", "load", "fk", "snap_map", "tolerance", "measurements", "calibrate", "diagnose"]

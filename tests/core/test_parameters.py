@@ -1,0 +1,34 @@
+"""The parameter registry: every name a design may use is known once, with its tube, unit and null value."""
+
+import numpy as np
+import pytest
+
+from cannula_cli.core.parameters import (EFFECTS, available_parameters, effect_parameters, nominal_values, parameter_info,
+                                         tubes_with_parameters)
+from tests.conftest import prototype_tubes
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_every_available_name_is_in_the_registry_with_a_tube_inside_the_set(n):
+    for name in available_parameters(n):
+        info = parameter_info(name)
+        assert info.name == name
+        assert info.tube is None or 0 <= info.tube < n
+        assert info.unit
+
+
+@pytest.mark.parametrize("name", ["torsion0_scale", "curvature_scale", "rho1_offset_in", "gravity_w_m_per_s2", "b3"])
+def test_a_name_outside_the_registry_is_refused(name):
+    with pytest.raises(ValueError, match="unknown parameter"):
+        parameter_info(name)
+
+
+def test_every_effect_at_its_null_values_leaves_the_tubes_as_they_were():
+    tubes = prototype_tubes()
+    for effect in EFFECTS:
+        names = effect_parameters([effect], 2)
+        nominal = nominal_values(tubes, names)
+        values = {k: parameter_info(k).null_value(nominal[k]) for k in names}
+        changed = tubes_with_parameters(tubes, {k: v for k, v in values.items() if k != "curved_torsion_scale"})
+        assert np.allclose([t.K for t in changed.tubes], [t.K for t in tubes.tubes])
+        assert np.allclose(changed.c, tubes.c)
