@@ -7,12 +7,18 @@ N mm/rad, a curvature in 1/mm and an energy in N mm = mJ.
 
 Where each equation of the paper lives:
 
-==========  ===============================================  =====================
-eq. (1)     link lengths from sorted transition points       ``core.links``
-eq. (2)     link curvature components and arc parameters     ``core.kinematics``
-eq. (3)     elastic energy, its gradient and Hessian         ``core.energy``
-eq. (4)     product of exponentials, shape and tip pose      ``core.kinematics``
-eqs. (5)-(11), (7), (12)  the two-tube closed forms          ``core.two_tube``
-Sec. IV-B   local minimum by continuation along a path       ``core.equilibrium``
-==========  ===============================================  =====================
+==============  ===============================================  ============================
+eq. (1)         link lengths from sorted transition points       ``core.links``
+eq. (2)         link curvature components and arc parameters     ``core.kinematics``
+eq. (3)         elastic energy, its gradient and Hessian         ``core.energy``
+eq. (4)         product of exponentials, shape and tip pose      ``core.kinematics``
+eqs. (5)-(11)   the two-tube closed forms (corrected eq. 11)     ``core.two_tube``
+eq. (12)        b1, b2 from material and geometry; I, J, G, c    ``core.two_tube``, ``core.tubes``
+eq. (13)        tolerance propagation                            ``analysis.tolerance``
+Sec. IV-B       local minimum by continuation, snaps             ``core.continuation`` (engine),
+                                                                 ``core.equilibrium`` (eq. 3)
+rod model       distributed torsion, loads (Cosserat rods)       ``core.cosserat``
+robot object    tubes, mechanics, calibration, loads, offsets    ``core.model``
+parameters      the registry of fitted parameters and effects    ``core.parameters``
+==============  ===============================================  ============================
 """
