@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..core.forward import ForwardKinematics, forward_kinematics
+from ..core.forward import ForwardKinematics
 from ..specs.design import Design
 from ..specs.paths import JointPath, path_from_home
 from .bifurcation import SnapMap, design_overlaps, design_snap_map

@@ -12,7 +12,7 @@ from ..core.parameters import nominal_values
 from .bifurcation import plot_snap_map, snap_map_payload
 from .calibration import plot_residuals, plot_worst_shapes
 from .figures import TUBE_COLOURS, _save, plot_shapes, plt
-from .fk import configuration_record, shapes_for
+from .fk import configuration_record
 from .markdown import report_dir, table, write_report
 from .tolerance import headline_parameters, plot_tornado
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from cannula_cli.core.cosserat import Loads, RodProblem, follow_rod_path, positions_at, rod_shape, solve_rod
+from cannula_cli.core.cosserat import DEFAULT_STEP_MM, Loads, RodProblem, follow_rod_path, positions_at, rod_shape, solve_rod
 from cannula_cli.core.equilibrium import follow_paths, solve_equilibrium
 from cannula_cli.core.forward import forward_kinematics
 from cannula_cli.core.tubes import Tube, TubeSet
@@ -139,3 +139,21 @@ def test_hermite_positions_match_the_nodes_and_the_arc_between():
     r = 1 / 0.012
     exact = np.column_stack([r * (1 - np.cos(s / r)), np.zeros_like(s), r * np.sin(s / r)])
     assert np.abs(positions_at(shape, s) - exact).max() < 1e-6
+
+
+@pytest.mark.parametrize("loads", [Loads(), Loads(gravity=(0.0, -9.81, 0.0))], ids=["free", "gravity"])
+def test_the_integrator_converges_at_fourth_order_and_the_default_step_is_accurate(loads):
+    """RK4 on a mesh aligned with the links: halving the step divides the tip error by about 16."""
+    tubes = prototype_tubes()
+    alpha = np.radians([0.0, 140.0])
+
+    def tip(step_mm):
+        problem = RodProblem(tubes, FULL_OVERLAP, loads, 1.0, step_mm)
+        return rod_shape(problem, alpha, solve_rod(problem, alpha).x, with_energy=False).p[-1]
+
+    reference = tip(0.125)
+    steps = np.array([8.0, 4.0, 2.0, 1.0])
+    errors = np.array([np.linalg.norm(tip(h) - reference) for h in steps])
+    order = np.polyfit(np.log(steps), np.log(errors), 1)[0]
+    assert 3.5 < order < 4.5
+    assert errors[steps == DEFAULT_STEP_MM][0] < 1e-6  # mm, at the default step

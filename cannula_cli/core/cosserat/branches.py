@@ -1,0 +1,187 @@
+"""The rod model on a path: continuation by the engine of ``core.continuation``, folds found by the sign of
+the shooting Jacobian's determinant, and where the robot lands when its branch ends."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..continuation import (
+    BRANCH_JUMP_LIMIT_RAD,
+    DEFAULT_MAX_STEP_MM,
+    DEFAULT_MAX_STEP_RAD,
+    DEFAULT_SNAP_RESOLUTION_RAD,
+    LEAD_IN_SEGMENT,
+    Snap,
+    follow_branches,
+)
+from ..loads import NO_LOADS, Loads
+from ..tubes import STIFF_SCALE, TubeSet
+from .equations import DEFAULT_STEP_MM
+from .shooting import MAX_NEWTON_ITERATIONS, DistributedSolution, RodProblem, lumped_guess, rod_shape, solve_rod
+
+CONTINUATION_ITERATIONS = 8
+
+
+@dataclass
+class RodPath:
+    """The rod model along a path of K waypoints: unknowns x (K, U), psi (K, n) at each pre-shaped start."""
+
+    x: np.ndarray
+    psi: np.ndarray
+    converged: np.ndarray
+    stable: np.ndarray
+    snaps: list = field(default_factory=list)
+    problems: list = field(default_factory=list)  # RodProblem per waypoint
+
+
+def rod_problem_for(tubes: TubeSet, rho, mechanics: str, loads: Loads = NO_LOADS, step_mm: float = DEFAULT_STEP_MM) -> RodProblem:
+    """The rod model standing in for a mechanics model: rigid and transmission are its stiff limits."""
+    scale = STIFF_SCALE if mechanics in ("rigid", "transmission") else 1.0
+    problem = RodProblem(tubes, rho, loads, scale, step_mm)
+    if mechanics == "rigid":
+        stiff = dataclasses.replace(problem.mesh, GJ=problem.mesh.GJ * STIFF_SCALE,
+                                    GJ_transmission=problem.mesh.GJ_transmission * STIFF_SCALE)
+        problem.mesh = stiff
+    return problem
+
+
+class RodBranches:
+    """The rod model as a ``continuation.BranchModel``, one tube set for every path.
+
+    State layout (``pack``/``unpack``): the shooting unknowns x (U), the tube
+    angles psi at the pre-shaped starts (n), the sign of the shooting
+    Jacobian's determinant, and whether the last solve converged. A step is
+    accepted only if Newton converges nearby with the determinant's sign
+    unchanged (its sign flips at a fold, where the branch ends).
+    """
+
+    def __init__(self, tubes: TubeSet, mechanics: str, loads: Loads, step_mm: float):
+        self.tubes, self.mechanics, self.loads, self.step_mm = tubes, mechanics, loads, step_mm
+        self._problems: dict[bytes, RodProblem] = {}
+
+    def problem_at(self, rho) -> RodProblem:
+        key = np.round(rho, 12).tobytes()
+        if key not in self._problems:
+            self._problems[key] = rod_problem_for(self.tubes, rho, self.mechanics, self.loads, self.step_mm)
+        return self._problems[key]
+
+    def solve(self, rho, alpha, x=None, iterations: int = MAX_NEWTON_ITERATIONS) -> DistributedSolution:
+        return solve_rod(self.problem_at(rho), alpha, guess=x, max_iter=iterations, max_step=0.5)
+
+    def pack(self, sol: DistributedSolution) -> np.ndarray:
+        return np.concatenate([sol.x, sol.theta_preshaped, [np.sign(sol.jacobian_det), float(bool(sol.converged))]])
+
+    def unpack(self, state: np.ndarray):
+        """x, psi, determinant sign, converged of one state."""
+        U = self.tubes.n + (2 if self.loads.any else 0)
+        return state[:U], state[U:-2], state[-2], bool(state[-1])
+
+    def prepare(self, segment) -> None:
+        pass
+
+    def step(self, segment, t, index, state):
+        new, ok = state.copy(), np.zeros(len(index), dtype=bool)
+        for q, i in enumerate(index):
+            rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
+            x, psi, sign, _ = self.unpack(state[q])
+            sol = self.solve(rho[0], alpha[0], x, CONTINUATION_ITERATIONS)
+            ok[q] = bool(sol.converged and np.sign(sol.jacobian_det) == sign
+                         and np.max(np.abs(sol.theta_preshaped - psi)) <= BRANCH_JUMP_LIMIT_RAD)
+            if ok[q]:
+                new[q] = self.pack(sol)
+        return new, ok
+
+    def fall(self, segment, t, index, state):
+        from ..equilibrium import coupling_at, descend_to_minimum
+
+        new, landed = state.copy(), np.zeros(len(index), dtype=bool)
+        for q in range(len(index)):
+            rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
+            _, psi, sign, _ = self.unpack(state[q])
+            psi_fallen = descend_to_minimum(psi, alpha[0], coupling_at(self.tubes, rho[0]))
+            sol = _fall(self.problem_at(rho[0]), alpha[0], psi_fallen, self.stable_sign)
+            new[q], landed[q] = self.pack(sol), bool(sol.converged)
+        return new, landed
+
+    def psi(self, state):
+        U = self.tubes.n + (2 if self.loads.any else 0)
+        return state[..., U:-2]
+
+    def snaps(self, segment, index, t_before, t_after, before, after):
+        out = []
+        for q in range(len(index)):
+            rho_l, alpha_l = segment.joints(t_before[q:q + 1], index[q:q + 1])
+            rho_h, alpha_h = segment.joints(t_after[q:q + 1], index[q:q + 1])
+            x_l, psi_l, _, _ = self.unpack(before[q])
+            x_h, psi_h, _, _ = self.unpack(after[q])
+            shape_l = rod_shape(self.problem_at(rho_l[0]), alpha_l[0], x_l)
+            shape_h = rod_shape(self.problem_at(rho_h[0]), alpha_h[0], x_h)
+            out.append(Snap(int(index[q]), segment.number, float(t_before[q]), rho_l[0], alpha_l[0], psi_l, psi_h,
+                            shape_l.energy, shape_h.energy, shape_l.p[-1], shape_h.p[-1]))
+        return out
+
+    def settle(self, segment, state):
+        # a full solve at each waypoint; the branch's sign is kept (only a fall changes it)
+        out = state.copy()
+        rho1, alpha1 = segment.rho0 + segment.d_rho, segment.alpha0 + segment.d_alpha
+        for q in range(len(state)):
+            x, _, sign, _ = self.unpack(state[q])
+            sol = self.solve(rho1[q], alpha1[q], x)
+            out[q] = self.pack(sol)
+            out[q, -2] = sign
+        return out
+
+
+def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "distributed", loads: Loads = NO_LOADS,
+                    max_step_rad: float = DEFAULT_MAX_STEP_RAD, max_step_mm: float = DEFAULT_MAX_STEP_MM,
+                    snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD, step_mm: float = DEFAULT_STEP_MM) -> RodPath:
+    """Continuation of the rod model along one path (K, n) [mm, rad], by the engine of ``core.continuation``.
+
+    Where the branch ends the robot falls to the minimum below: the
+    transmission model's downhill minimum from the last tube angles is the
+    guess for Newton. The first waypoint is reached from the aligned state
+    (every alpha = alpha_1), whose determinant sign marks the stable branch.
+    """
+    rho_path = np.asarray(rho_path, dtype=float)
+    alpha_path = np.asarray(alpha_path, dtype=float)
+    K, n = rho_path.shape
+    model = RodBranches(tubes, mechanics, loads, step_mm)
+    if mechanics == "rigid":
+        # theta = alpha: no branch to follow, every waypoint is solved on its own
+        out = [model.solve(rho_path[k], alpha_path[k]) for k in range(K)]
+        converged = np.array([bool(s.converged) for s in out])
+        return RodPath(np.array([s.x for s in out]), np.array([s.theta_preshaped for s in out]), converged, converged,
+                       [], [model.problem_at(rho_path[k]) for k in range(K)])
+    aligned = np.full(n, alpha_path[0, 0])
+    start = model.solve(rho_path[0], aligned)
+    model.stable_sign = np.sign(start.jacobian_det)
+    states, snaps = follow_branches(
+        model, np.concatenate([rho_path[:1], rho_path])[:, None, :], np.concatenate([aligned[None], alpha_path])[:, None, :],
+        model.pack(start)[None], max_step_rad=max_step_rad, max_step_mm=max_step_mm,
+        snap_resolution_rad=snap_resolution_rad, first_segment=LEAD_IN_SEGMENT)
+    parts = [model.unpack(states[k + 1, 0]) for k in range(K)]
+    x = np.array([p[0] for p in parts])
+    psi = np.array([p[1] for p in parts])
+    converged = np.array([p[3] for p in parts])
+    stable = converged & np.array([p[2] == model.stable_sign for p in parts])
+    return RodPath(x, psi, converged, stable, snaps, [model.problem_at(rho_path[k]) for k in range(K)])
+
+
+def _fall(problem: RodProblem, alpha, psi_fallen, stable_sign) -> DistributedSolution:
+    """Where the robot lands after its branch ends: a stable solution near eq. (3)'s downhill minimum.
+
+    Newton from eq. (3)'s minimum below the fold, bounded then full; failing
+    that, from eq. (3)'s minimum found afresh. A converged solution on the
+    unstable side (its Jacobian sign differs) is not where a robot rests.
+    """
+    last = None
+    for psi in (psi_fallen, None):
+        guess = lumped_guess(problem, alpha, psi)
+        for options in ({"max_step": 0.5}, {"max_iter": 2 * MAX_NEWTON_ITERATIONS}):
+            last = solve_rod(problem, alpha, guess=guess, **options)
+            if last.converged and np.sign(last.jacobian_det) == stable_sign:
+                return last
+    return last

@@ -1,0 +1,278 @@
+"""Shooting for the rod model: the boundary-value problem of one configuration, Newton on the base unknowns,
+and the solved backbone (shape, energy, positions and rotations along s)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..loads import NO_LOADS, Loads
+from ..tubes import TubeSet
+from .equations import DEFAULT_STEP_MM, Mesh, State, build_mesh, integrate
+
+NEWTON_TOLERANCE = 1e-10  # relative to the torque and force scales
+MAX_NEWTON_ITERATIONS = 30
+
+
+@dataclass
+class DistributedSolution:
+    """A solved configuration (or a batch, leading dims ...) of the rod model.
+
+    ``x``: the shooting unknowns (tau_i(0) [N mm], then m_x(0), m_y(0) [N mm]
+    under load); ``residual_norm`` of the distal conditions; ``jacobian_det``
+    of the shooting Jacobian (its sign changes at a fold, where the branch ends).
+    """
+
+    x: np.ndarray
+    converged: np.ndarray
+    residual_norm: np.ndarray
+    jacobian_det: np.ndarray
+    theta0: np.ndarray  # (..., n) tube angles at s = 0 [rad]
+    theta_preshaped: np.ndarray  # (..., n) at the start of each tube's pre-shaped part (psi of eq. 3) [rad]
+    iterations: int = 0
+
+
+@dataclass
+class RodProblem:
+    """One tube set at translations rho (..., n), with loads and the curved-torsion scale."""
+
+    tubes: TubeSet
+    rho: np.ndarray
+    loads: Loads = NO_LOADS
+    curved_torsion_scale: float = 1.0
+    step_mm: float = DEFAULT_STEP_MM
+    mesh: Mesh = field(init=False)
+
+    def __post_init__(self):
+        self.rho = np.asarray(self.rho, dtype=float)
+        self.mesh = build_mesh(self.tubes, self.rho, self.curved_torsion_scale, self.step_mm)
+
+    @property
+    def loaded(self) -> bool:
+        return self.loads.any
+
+    @property
+    def unknowns(self) -> int:
+        return self.tubes.n + (2 if self.loaded else 0)
+
+    def base_force(self) -> np.ndarray:
+        """n(0) = F_tip + the weight of everything beyond the base [N], (..., 3): n' = -f is explicit."""
+        total_mass = np.sum(self.mesh.mass * self.mesh.links.ell, axis=-1)
+        return np.asarray(self.loads.tip_force_N) + total_mass[..., None] * np.asarray(self.loads.gravity)
+
+    def start_state(self, alpha: np.ndarray, x: np.ndarray) -> State:
+        """The state at s = 0 of trajectories x (..., S, U) for inputs alpha (..., n)."""
+        n = self.tubes.n
+        tau0 = x[..., :n]
+        theta0 = alpha[..., None, :] + tau0 * self.mesh.transmission[..., None, :] / self.mesh.GJ_transmission
+        state = State(theta0, tau0)
+        if self.loaded:
+            shape = x.shape[:-1]
+            state.p = np.zeros(shape + (3,))
+            state.R = np.broadcast_to(np.eye(3), shape + (3, 3)).copy()
+            state.n = np.broadcast_to(self.base_force()[..., None, :], shape + (3,)).copy()
+            state.m = np.stack([x[..., n], x[..., n + 1], np.sum(tau0, axis=-1)], axis=-1)
+        return state
+
+    def residual(self, end: State) -> np.ndarray:
+        """Distal conditions, zero at a solution: torque-free ends (tip moment on the innermost), tip moment."""
+        r = end.tau.copy()
+        if not self.loaded:
+            return r
+        M = np.asarray(self.loads.tip_moment_Nmm, dtype=float)
+        r[..., -1] -= np.einsum("...i,i->...", end.R[..., :, 2], M)
+        m_body = np.einsum("...ji,...j->...i", end.R, end.m - M)
+        return np.concatenate([r, m_body[..., :2]], axis=-1)
+
+    def scales(self) -> np.ndarray:
+        """Typical sizes of the unknowns (for steps and tolerances), (U,)."""
+        torque = np.max(self.mesh.GJ_transmission / np.maximum(np.max(self.mesh.transmission), 1.0))
+        out = [torque] * self.tubes.n
+        if self.loaded:
+            out += [float(np.max(np.sum(self.mesh.K, axis=-2) * np.max(np.abs(self.mesh.k))) + 1.0)] * 2
+        return np.array(out)
+
+
+def lumped_guess(problem: RodProblem, alpha: np.ndarray, psi: np.ndarray | None = None) -> np.ndarray:
+    """Shooting unknowns from the transmission model: tau_i(0) = c_i (psi_i - alpha_i), m(0) from a straight rod."""
+    from ..equilibrium import solve_equilibrium
+
+    alpha = np.asarray(alpha, dtype=float)
+    if psi is None:
+        psi = solve_equilibrium(problem.tubes, problem.rho, alpha).psi
+    x = problem.tubes.c * (psi - alpha)
+    if problem.loaded:
+        # moment at the base of a straight cantilever along z: M + e3 L x F + the weight's arm
+        L = problem.mesh.end_s
+        arm = np.sum(problem.mesh.mass * problem.mesh.links.ell * (problem.mesh.links.start + 0.5 * problem.mesh.links.ell), axis=-1)
+        g = np.asarray(problem.loads.gravity)
+        F = np.asarray(problem.loads.tip_force_N)
+        e3 = np.array([0.0, 0.0, 1.0])
+        m0 = (np.asarray(problem.loads.tip_moment_Nmm) + np.cross(L[..., None] * e3, F) + np.cross(e3, g) * arm[..., None])
+        x = np.concatenate([x, m0[..., :2]], axis=-1)
+    return x
+
+
+def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_iter: int = MAX_NEWTON_ITERATIONS,
+              max_step: float | None = None) -> DistributedSolution:
+    """Newton shooting for the configurations of ``problem`` at inputs alpha (..., n) [rad].
+
+    ``guess``: shooting unknowns (..., U) to start from (a warm start along a
+    path); by default the transmission model's equilibrium. ``max_step``
+    bounds each Newton step relative to the unknowns' scales.
+    """
+    alpha = np.asarray(alpha, dtype=float)
+    x = lumped_guess(problem, alpha) if guess is None else np.array(guess, dtype=float)
+    U = problem.unknowns
+    scale = problem.scales()
+    steps = 1e-7 * scale
+    columns = np.concatenate([np.zeros((1, U)), np.diag(steps)])
+    converged = np.zeros(x.shape[:-1], dtype=bool)
+    det = np.full(x.shape[:-1], np.nan)
+    norm = np.full(x.shape[:-1], np.inf)
+    iterations = 0
+    for iterations in range(1, max_iter + 1):
+        trial = x[..., None, :] + columns
+        end, _ = integrate(problem.mesh, problem.start_state(alpha, trial), problem.loads)
+        r = problem.residual(end)
+        r0 = r[..., 0, :]
+        J = np.swapaxes((r[..., 1:, :] - r0[..., None, :]) / steps[:, None], -1, -2)
+        norm = np.max(np.abs(r0) / scale, axis=-1)
+        with np.errstate(invalid="ignore", over="ignore"):  # a diverged trajectory gives NaN: not converged
+            det = np.linalg.det(np.where(np.isfinite(J), J, 0.0))
+        converged = norm < NEWTON_TOLERANCE
+        if np.all(converged):
+            break
+        with np.errstate(invalid="ignore", divide="ignore"):
+            delta = -np.linalg.solve(J, r0[..., None])[..., 0]
+        delta = np.where(np.isfinite(delta), delta, 0.0)
+        if max_step is not None:
+            size = np.max(np.abs(delta) / scale, axis=-1)
+            delta = delta * np.minimum(1.0, max_step / np.maximum(size, 1e-300))[..., None]
+        x = np.where(converged[..., None], x, x + delta)
+    n = problem.tubes.n
+    theta0 = alpha + x[..., :n] * problem.mesh.transmission / problem.mesh.GJ_transmission
+    theta_pre = _theta_at_preshaped(problem, alpha, x)
+    return DistributedSolution(x, converged & np.all(np.isfinite(x), axis=-1), norm, det, theta0, theta_pre, iterations)
+
+
+def _theta_at_preshaped(problem: RodProblem, alpha, x) -> np.ndarray:
+    """theta_i at s = rho_i: the transmission is straight up to there, so theta is linear in s."""
+    n = problem.tubes.n
+    GJ = problem.mesh.GJ_transmission
+    return alpha + x[..., :n] * (problem.mesh.transmission + problem.rho) / GJ
+
+
+@dataclass(frozen=True)
+class RodShape:
+    """Backbone of one solved configuration: s (P,), p (P, 3), R (P, 3, 3), theta (P, n), tau (P, n)."""
+
+    s: np.ndarray
+    p: np.ndarray
+    R: np.ndarray
+    theta: np.ndarray
+    tau: np.ndarray
+    end_s: np.ndarray  # (n,) each tube's distal end
+    ends: np.ndarray  # (n, 3)
+    energy: float  # [mJ]
+
+    @property
+    def T_tip(self) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = self.R[-1], self.p[-1]
+        return T
+
+
+def rod_shape(problem: RodProblem, alpha, x, with_energy: bool = True) -> RodShape:
+    """Integrate one solved configuration (rho (n,), alpha (n,), x (U,)) recording the backbone.
+
+    Without ``with_energy`` the energy is NaN (it costs more than the shape).
+    """
+    alpha = np.asarray(alpha, dtype=float)
+    start = problem.start_state(alpha, np.asarray(x, dtype=float)[None])
+    _, nodes = integrate(problem.mesh, start, problem.loads, record=True)
+    s = np.array([float(np.ravel(sv)[0]) for sv, _ in nodes])
+    p = np.array([st.p[0] for _, st in nodes])
+    R = np.array([st.R[0] for _, st in nodes])
+    theta = np.array([st.theta[0] for _, st in nodes])
+    tau = np.array([st.tau[0] for _, st in nodes])
+    end_s = problem.rho + problem.tubes.preshaped_lengths
+    ends = np.array([p[np.argmin(np.abs(s - e))] for e in end_s])
+    energy = _elastic_energy(problem, nodes, alpha, x) if with_energy else float("nan")
+    return RodShape(s, p, R, theta, tau, end_s, ends, energy)
+
+
+def _elastic_energy(problem: RodProblem, nodes, alpha, x) -> float:
+    """Bending plus torsion energy [mJ]: transmissions in closed form, the rest by the trapezoid rule."""
+    mesh = problem.mesh
+    n = problem.tubes.n
+    tau0 = np.asarray(x)[:n]
+    total = float(np.sum(0.5 * tau0**2 * mesh.transmission / mesh.GJ_transmission))
+    offset = 0
+    for j in range(mesh.links.ell.shape[-1]):
+        count = int(mesh.substeps[j])
+        h = mesh.links.ell[j] / count
+        segment = nodes[offset: offset + count + 1]
+        offset += count
+        if h == 0:
+            continue
+        K, GJ, k = mesh.K[:, j], mesh.GJ[:, j], mesh.k[:, j]
+        W = max(np.sum(K), 1e-300)
+        values = []
+        for _, st in segment:
+            theta, tau = st.theta[0], st.tau[0]
+            w_star = np.stack([-k * np.sin(theta), k * np.cos(theta)], axis=-1)
+            w = np.sum(K[:, None] * w_star, axis=0)
+            if st.m is not None:
+                w = w + (st.R[0].T @ st.m[0])[:2]
+            w = w / W
+            bending = 0.5 * np.sum(K * np.sum((w - w_star) ** 2, axis=-1))
+            values.append(bending + 0.5 * np.sum(tau**2 / GJ))
+        total += float(np.trapz(values, dx=h)) if hasattr(np, "trapz") else float(np.trapezoid(values, dx=h))
+    return total
+
+
+def positions_at(shape: RodShape, s_query) -> np.ndarray:
+    """Backbone positions (M, 3) [mm] at arc lengths ``s_query`` (M,), by cubic Hermite between nodes.
+
+    The nodes carry positions and tangents (R e3), so the interpolation error
+    is fourth order in the node spacing (about 1e-7 mm at 2 mm steps).
+    """
+    s_query = np.clip(np.asarray(s_query, dtype=float), shape.s[0], shape.s[-1])
+    j = np.clip(np.searchsorted(shape.s, s_query, side="right") - 1, 0, len(shape.s) - 2)
+    # zero-length links repeat a node: step past them
+    h = shape.s[j + 1] - shape.s[j]
+    safe_h = np.where(h > 0, h, 1.0)
+    u = np.where(h > 0, (s_query - shape.s[j]) / safe_h, 0.0)[:, None]
+    p0, p1 = shape.p[j], shape.p[j + 1]
+    t0, t1 = shape.R[j, :, 2] * h[:, None], shape.R[j + 1, :, 2] * h[:, None]
+    return ((2 * u**3 - 3 * u**2 + 1) * p0 + (u**3 - 2 * u**2 + u) * t0
+            + (-2 * u**3 + 3 * u**2) * p1 + (u**3 - u**2) * t1)
+
+
+def _proper_rotations(R: np.ndarray) -> np.ndarray:
+    """(M,) which of the frames (M, 3, 3) are rotations (finite, orthonormal, right-handed)."""
+    finite = np.all(np.isfinite(R), axis=(1, 2))
+    safe = np.where(finite[:, None, None], R, np.eye(3))
+    orthonormal = np.max(np.abs(np.swapaxes(safe, 1, 2) @ safe - np.eye(3)), axis=(1, 2)) < 1e-6
+    return finite & orthonormal & (np.linalg.det(safe) > 0)
+
+
+def rotations_at(shape: RodShape, s_query) -> np.ndarray:
+    """Backbone rotations (M, 3, 3) at arc lengths ``s_query`` (M,): the nodes' frames, interpolated
+    at constant angular rate between nodes (exact at the nodes, where distal ends lie)."""
+    from scipy.spatial.transform import Rotation
+
+    s_query = np.clip(np.asarray(s_query, dtype=float), shape.s[0], shape.s[-1])
+    j = np.clip(np.searchsorted(shape.s, s_query, side="right") - 1, 0, len(shape.s) - 2)
+    h = shape.s[j + 1] - shape.s[j]
+    u = np.where(h > 0, (s_query - shape.s[j]) / np.where(h > 0, h, 1.0), 0.0)
+    R0, R1 = shape.R[j], shape.R[j + 1]
+    out = np.full(R0.shape, np.nan)
+    # a failed solve leaves NaN frames: they stay NaN, as its positions do
+    ok = _proper_rotations(R0) & _proper_rotations(R1)
+    if ok.any():
+        step = Rotation.from_matrix(np.einsum("mji,mjk->mik", R0[ok], R1[ok])).as_rotvec()
+        out[ok] = R0[ok] @ Rotation.from_rotvec(step * u[ok, None]).as_matrix()
+    return out
