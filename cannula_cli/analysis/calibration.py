@@ -284,6 +284,18 @@ class CalibrationResult:
         return {p.name: p.value for p in self.parameters}
 
     @property
+    def status(self) -> str:
+        """What the fit's numbers are worth: ``converged``, ``at bounds`` (a parameter ended on its bound),
+        ``not identifiable`` (the data cannot fix a parameter) or ``not converged`` (the optimiser stopped early)."""
+        if not self.converged:
+            return "not converged"
+        if self.at_bounds:
+            return "at bounds"
+        if any(not np.isfinite(p.std) for p in self.parameters):
+            return "not identifiable"
+        return "converged"
+
+    @property
     def sessions(self) -> list[str]:
         return self.data.sessions
 
@@ -415,6 +427,7 @@ class CalibrationProblem:
         self.nominal_tubes, self.data, self.mechanics, self.names = nominal_tubes, data, mechanics, names
         self.loads, self.fixed, self.observation, self.layout = loads, fixed, observation, layout
         self.values_from = _fit_coordinates(names, start)
+        self.start, self.fit = start, fit
         self.P = len(names)
         self.block_fit = fit[observation.block_point]
         self.held = Nuisance(tuple(IDENTITY_FRAME for _ in data.sessions), NO_TOOL)
@@ -534,6 +547,25 @@ def calibrate(
         raise ValueError(f"unknown loss {loss!r}; expected one of {LOSSES}")
     if frame_mode not in FRAME_MODES:
         raise ValueError(f"unknown frame mode {frame_mode!r}; expected one of {FRAME_MODES}")
+    problem = calibration_problem(design, data, mechanics, parameter_names, noise_mm, noise_deg, frame_mode, hold_frame,
+                                  start_values, loads, fit_mask, fixed_values)
+    prediction_before = problem.predictions([np.ones(problem.P)])[0]
+    if start_nuisance is None or frame_mode == "as-measured":
+        start_nuisance = problem.registered(prediction_before, frame_mode)
+    elif len(start_nuisance.frames) != len(data.sessions):
+        raise ValueError(f"{len(start_nuisance.frames)} start frames for {len(data.sessions)} sessions")
+    problem.held = start_nuisance
+    bounds = _bounds(problem, start_nuisance, rotation_bound_rad)
+    starts = _starts(problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid, extra_starts)
+    solution = _solve(problem, bounds, starts, loss, local_fits, max_nfev)
+    return _result(design, problem, solution, prediction_before, start_nuisance, loss, frame_mode, hold_frame, noise_deg)
+
+
+def calibration_problem(design: Design, data: MeasurementSet, mechanics: str, parameter_names: list[str] | None = None,
+                        noise_mm: float | None = None, noise_deg: float | None = None, frame_mode: str = "fit",
+                        hold_frame: bool = False, start_values: dict[str, float] | None = None, loads: Loads = NO_LOADS,
+                        fit_mask: np.ndarray | None = None, fixed_values: dict[str, float] | None = None) -> CalibrationProblem:
+    """The residuals and Jacobian of a fit (``calibrate``'s arguments), its start at the nominal parameter values."""
     nominal_tubes = design.robot.nominal
     n = nominal_tubes.n
     names = list(parameter_names) if parameter_names is not None else default_parameters(n, mechanics)
@@ -557,64 +589,80 @@ def calibrate(
                 raise ValueError(f"{where} has {count} measured point(s); registering a measurement frame needs at least 3 "
                                  f"(or use --frame as-measured for data already in the base frame)")
     start_array = np.array([start[k] for k in names])
-    problem = CalibrationProblem(nominal_tubes, data, mechanics, names, start_array, loads, dict(fixed_values or {}),
-                                 observation, layout, fit)
+    return CalibrationProblem(nominal_tubes, data, mechanics, names, start_array, loads, dict(fixed_values or {}),
+                              observation, layout, fit)
+
+
+@dataclass(frozen=True)
+class _Bounds:
+    lower: np.ndarray
+    upper: np.ndarray
+    scale: np.ndarray  # typical step of each coordinate
+
+
+def _bounds(problem: CalibrationProblem, start_nuisance: Nuisance, rotation_bound_rad: float) -> _Bounds:
+    relative_lower, relative_upper = _parameter_bounds(problem.names, problem.start)
+    nuisance_lower, nuisance_upper = problem.layout.bounds(start_nuisance, rotation_bound_rad)
+    return _Bounds(np.concatenate([relative_lower, nuisance_lower]), np.concatenate([relative_upper, nuisance_upper]),
+                   np.concatenate([np.ones(problem.P), problem.layout.x_scale()]))
+
+
+def _starts(problem: CalibrationProblem, bounds: _Bounds, start_nuisance: Nuisance, frame_mode: str,
+            rotation_bound_rad: float, loss: str, grid: bool, extra_starts) -> list[tuple[float, np.ndarray]]:
+    """Starting points (loss, x), best first: each grid point with the frames registered to its own prediction,
+    and any extra starts with the start's own frames (a start that moves a few parameters is judged on its merit)."""
     P = problem.P
-    u_start = np.ones(P)
-    prediction_before = problem.predictions([u_start])[0]
-    if start_nuisance is None or frame_mode == "as-measured":
-        start_nuisance = problem.registered(prediction_before, frame_mode)
-    elif len(start_nuisance.frames) != len(data.sessions):
-        raise ValueError(f"{len(start_nuisance.frames)} start frames for {len(data.sessions)} sessions")
-    problem.held = start_nuisance
-    before = error_summary(data, *_seen(observation, prediction_before, start_nuisance))
-
-    relative_lower, relative_upper = _parameter_bounds(names, start_array)
-    nuisance_lower, nuisance_upper = layout.bounds(start_nuisance, rotation_bound_rad)
-    lower = np.concatenate([relative_lower, nuisance_lower])
-    upper = np.concatenate([relative_upper, nuisance_upper])
-    scale = np.concatenate([np.ones(P), layout.x_scale()])
-    f_scale = {"distance": DISTANCE_LOSS_SCALE, "robust": 1.0}
-
-    def local_fit(x0: np.ndarray, stage_loss: str, **tolerances):
-        if problem.size == 0:
-            return optimize.OptimizeResult(x=x0, cost=0.0, success=True, message="nothing to fit", active_mask=np.zeros(0))
-        return optimize.least_squares(
-            lambda x: _loss_residuals(problem.blocks(x)[problem.block_fit], stage_loss),
-            np.clip(x0, lower, upper),
-            jac=lambda x: _loss_jacobian(*(a[problem.block_fit] for a in problem.blocks_and_jacobian(x)), stage_loss),
-            bounds=(lower, upper), method="trf", x_scale=scale,
-            loss="linear" if stage_loss == "least_squares" else "soft_l1",
-            **({} if stage_loss == "least_squares" else {"f_scale": f_scale[stage_loss]}), **tolerances,
-        )
-
-    # starts: each grid point with the frames registered to its own prediction
     factors = start_grid(P) if grid else np.ones((1, P))
     candidates = []
     for u, prediction in zip(factors, problem.predictions(list(factors))):
-        nuisance = start_nuisance if not layout.fit_frames else problem.registered(
+        nuisance = start_nuisance if not problem.layout.fit_frames else problem.registered(
             prediction, frame_mode, start_nuisance.frames, rotation_bound_rad)
-        blocks = _finite_blocks(observation.blocks(prediction.p_base, prediction.R_base, nuisance))[problem.block_fit]
+        blocks = _finite_blocks(problem.observation.blocks(prediction.p_base, prediction.R_base, nuisance))[problem.block_fit]
         candidates.append((_loss_value(blocks, loss), problem.x_from(u, nuisance)))
     if extra_starts:
-        # the start's own frames: a start that only moves a few parameters is judged on its own merit
-        us = [u_start] + [_u_from_values(names, start_array, extra) for extra in extra_starts]
+        us = [np.ones(P)] + [_u_from_values(problem.names, problem.start, extra) for extra in extra_starts]
         for u, prediction in zip(us, problem.predictions(us)):
-            blocks = _finite_blocks(observation.blocks(prediction.p_base, prediction.R_base, start_nuisance))[problem.block_fit]
-            candidates.append((_loss_value(blocks, loss), problem.x_from(np.clip(u, lower[:P], upper[:P]), start_nuisance)))
+            blocks = _finite_blocks(problem.observation.blocks(prediction.p_base, prediction.R_base, start_nuisance))[problem.block_fit]
+            candidates.append((_loss_value(blocks, loss), problem.x_from(np.clip(u, bounds.lower[:P], bounds.upper[:P]), start_nuisance)))
     candidates.sort(key=lambda item: item[0])
+    return candidates
 
-    # least squares first: Gauss-Newton converges fast on it; the other losses,
-    # nearly L1, converge slowly from far away and are refined from the best
-    fits = [local_fit(x0, "least_squares", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
-            for _, x0 in candidates[:max(1, local_fits)]]
+
+def _local_fit(problem: CalibrationProblem, bounds: _Bounds, x0: np.ndarray, loss: str, **tolerances):
+    """Bounded least squares (scipy's trust-region reflective) from x0 on the points the fit sees."""
+    if problem.size == 0:
+        return optimize.OptimizeResult(x=x0, cost=0.0, success=True, message="nothing to fit", active_mask=np.zeros(0))
+    f_scale = {"distance": DISTANCE_LOSS_SCALE, "robust": 1.0}
+    return optimize.least_squares(
+        lambda x: _loss_residuals(problem.blocks(x)[problem.block_fit], loss),
+        np.clip(x0, bounds.lower, bounds.upper),
+        jac=lambda x: _loss_jacobian(*(a[problem.block_fit] for a in problem.blocks_and_jacobian(x)), loss),
+        bounds=(bounds.lower, bounds.upper), method="trf", x_scale=bounds.scale,
+        loss="linear" if loss == "least_squares" else "soft_l1",
+        **({} if loss == "least_squares" else {"f_scale": f_scale[loss]}), **tolerances,
+    )
+
+
+def _solve(problem: CalibrationProblem, bounds: _Bounds, starts, loss: str, local_fits: int, max_nfev: int):
+    """The best of the refined starts. Least squares first: Gauss-Newton converges fast on it; the other losses,
+    nearly L1, converge slowly from far away and are refined from the best."""
+    fits = [_local_fit(problem, bounds, x0, "least_squares", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+            for _, x0 in starts[:max(1, local_fits)]]
     solution = min(fits, key=lambda result: result.cost)
     if loss != "least_squares":
-        solution = local_fit(solution.x, loss, xtol=1e-10, ftol=1e-4, gtol=1e-10, max_nfev=max_nfev)
+        solution = _local_fit(problem, bounds, solution.x, loss, xtol=1e-10, ftol=1e-4, gtol=1e-10, max_nfev=max_nfev)
+    return solution
+
+
+def _result(design: Design, problem: CalibrationProblem, solution, prediction_before: Prediction, start_nuisance: Nuisance,
+            loss: str, frame_mode: str, hold_frame: bool, noise_deg: float | None) -> CalibrationResult:
+    """The fit's values, intervals, errors and warnings at the solution."""
+    data, observation, layout, names, P = problem.data, problem.observation, problem.layout, problem.names, problem.P
     u, nuisance = problem.split(solution.x)
     values = problem.values_from(u)
     prediction = problem.predictions([u])[0]
     blocks, J_blocks = problem.blocks_and_jacobian(solution.x)
+    before = error_summary(data, *_seen(observation, prediction_before, start_nuisance))
     after = error_summary(data, *_seen(observation, prediction, nuisance))
 
     covariance, singular_values, dof = _uncertainty(problem, u, blocks, J_blocks)
@@ -627,7 +675,7 @@ def calibrate(
     t95 = float(stats.t.ppf(0.975, dof))
     expected = expected_ranges(design, names)
     fitted = [
-        FittedParameter(name, float(start_array[k]), float(values[k]), float(std[k]),
+        FittedParameter(name, float(problem.start[k]), float(values[k]), float(std[k]),
                         float(values[k] - t95 * std[k]), float(values[k] + t95 * std[k]),
                         *expected.get(name, (None, None)))
         for k, name in enumerate(names)
@@ -645,12 +693,12 @@ def calibrate(
     if observation.oriented.any() and noise_deg is None:
         warnings.append(f"orientations weighted with {observation.noise_deg:g} deg per axis (no --noise-deg given)")
     return CalibrationResult(
-        mechanics=mechanics, loss=loss, parameters=fitted,
+        mechanics=problem.mechanics, loss=loss, parameters=fitted,
         correlations=correlations[:P, :P], frames_start=start_nuisance.frames, frames=nuisance.frames,
         frame_mode=frame_mode, hold_frame=hold_frame,
         before=before, after=after, prediction_before=prediction_before, prediction=prediction,
-        tubes=tubes_with_parameters(nominal_tubes, {**problem.fixed, **dict(zip(names, values))}), data=data,
-        observation=observation, fit_mask=fit, tool=tool, block_residuals=blocks, block_jacobian=J_blocks,
+        tubes=tubes_with_parameters(problem.nominal_tubes, {**problem.fixed, **dict(zip(names, values))}), data=data,
+        observation=observation, fit_mask=problem.fit, tool=tool, block_residuals=blocks, block_jacobian=J_blocks,
         singular_values=singular_values, column_names=column_names,
         evaluations=len(problem.cache), converged=bool(solution.success), message=str(solution.message),
         warnings=warnings, at_bounds=[name for name in at_bounds if name in names], nuisance=nuisance,

@@ -24,10 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.joints import joint_space_violations
-from ..core.parameters import additive_scale, is_additive, nominal_values
+from ..core.parameters import nominal_values
 from ..specs.design import Design
 from ..specs.measurements import Marker, MeasurementSet
-from .calibration import ModelInstance, model_instance, predict_many
+from .calibration import ModelInstance, calibration_problem, model_instance, predict_many
 from .workspace import joint_bounds
 
 
@@ -65,21 +65,16 @@ def plan_data(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: l
 
 
 def point_jacobian(design: Design, data: MeasurementSet, mechanics: str, names: list[str], values: dict[str, float]) -> np.ndarray:
-    """d p / d (parameters, frame) at ``values`` and the identity frame, (M, 3, P + 6), by forward differences."""
-    nominal = design.robot.nominal
-    loads = design.robot.known_loads
-    steps = [additive_scale(k) * 1e-4 if is_additive(k) else 1e-4 * abs(values[k]) for k in names]
-    sets = [dict(values)] + [{**values, k: values[k] + h} for k, h in zip(names, steps)]
-    predictions = predict_many([model_instance(nominal, data, v, loads) for v in sets], mechanics, data)
-    base = predictions[0].p_base
-    J = np.empty(base.shape + (len(names) + 6,))
-    for k, h in enumerate(steps):
-        J[:, :, k] = (predictions[k + 1].p_base - base) / h
-    # frame at the identity: d(R(w) p)/dw = -[p]x, d t = I
-    px, py, pz = base[:, 0], base[:, 1], base[:, 2]
-    zero = np.zeros_like(px)
-    J[:, :, -6:-3] = -np.stack([np.stack([zero, -pz, py], -1), np.stack([pz, zero, -px], -1), np.stack([-py, px, zero], -1)], 1)
-    J[:, :, -3:] = np.eye(3)
+    """d residual / d (parameters in their own units, frame) at ``values`` and the identity frame, (M, 3, P + 6) [per mm
+    of noise]: the calibration problem's own Jacobian, its fit coordinates mapped back to the parameters' units."""
+    problem = calibration_problem(design, data, mechanics, names, noise_mm=1.0, start_values=values,
+                                  loads=design.robot.known_loads)
+    P = problem.P
+    _, J = problem.blocks_and_jacobian(problem.x_from(np.ones(P), problem.held))
+    h = 1e-6
+    dv_du = np.column_stack([(problem.values_from(1.0 + h * e) - problem.values_from(1.0 - h * e)) / (2 * h)
+                             for e in np.eye(P)])
+    J[..., :P] = J[..., :P] @ np.linalg.inv(dv_du)
     return J
 
 

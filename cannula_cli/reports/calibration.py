@@ -81,6 +81,7 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
         "identifiability": identifiability(result),
         "snaps_along_path": len(result.prediction.snaps),
         "singular_values": result.singular_values.tolist(),
+        "status": result.status,
         "converged": result.converged,
         "message": result.message,
         "warnings": result.warnings,
