@@ -30,7 +30,7 @@ def load(path: str | Path) -> Design:
 def fk(design: Design, rho_mm=None, alpha_deg=None, mechanics: str | None = None) -> ForwardKinematics:
     """Forward kinematics along a path of commanded joint values from home, in order (the mechanics is path dependent).
 
-    ``rho_mm`` and ``alpha_deg``: one configuration (n,) or a path (K, n);
+    ``rho_mm`` and ``alpha_deg``: one configuration (n,) or a path (W, n);
     the robot starts at the design's home and moves along straight joint-space
     segments through them. The result's configuration 0 is home. A value left
     out stays at home for every waypoint; without joint values, just home. ``mechanics``: rigid, transmission or distributed
@@ -45,7 +45,7 @@ def fk(design: Design, rho_mm=None, alpha_deg=None, mechanics: str | None = None
     if alpha_deg is None:
         alpha = np.repeat(alpha, len(rho), axis=0)
     if rho.shape[-1] != n or alpha.shape != rho.shape:
-        raise ValueError(f"rho_mm {rho.shape} and alpha_deg {alpha.shape}: expected the same shape, (n,) or (K, n), n = {n}")
+        raise ValueError(f"rho_mm {rho.shape} and alpha_deg {alpha.shape}: expected the same shape, (n,) or (W, n), n = {n}")
     rho = np.vstack([home.rho_mm, rho])
     alpha = np.vstack([home.alpha_deg, alpha])
     return design.robot.forward_kinematics(rho, np.radians(alpha), mechanics)

@@ -167,9 +167,9 @@ class SnapMap:
     step_deg: float
     entries: list[SnapEntry]
     closed_form: ClosedForm | None
-    relative_deg: np.ndarray = field(repr=False)  # (K,) relative rotation at each waypoint
-    psi: np.ndarray = field(repr=False)  # (K, N, n) along the up-and-down sweep
-    tips: np.ndarray = field(repr=False)  # (K, N, 3)
+    relative_deg: np.ndarray = field(repr=False)  # (W,) relative rotation at each waypoint
+    psi: np.ndarray = field(repr=False)  # (W, N, n) along the up-and-down sweep
+    tips: np.ndarray = field(repr=False)  # (W, N, 3)
     skipped: list = field(default_factory=list)  # (l2, reason)
     rho: np.ndarray = field(default=None, repr=False)  # (N, n) translation of each swept overlap
     mechanics: str = "transmission"
@@ -220,21 +220,21 @@ def sweep_snaps(
     steps = int(round(max_deg / step_deg))
     up = np.linspace(0.0, max_deg, steps + 1)
     relative = np.concatenate([up, up[-2::-1]])
-    N, K = len(kept), len(relative)
+    N, W = len(kept), len(relative)
     alpha_start = np.asarray(home_alpha_rad, dtype=float).copy()
     alpha_start[rotate] = alpha_start[against]
     if N == 0:
         return SnapMap(rotate, against, max_deg, step_deg, [], closed_form_for(tubes), relative,
-                       np.zeros((K, 0, tubes.n)), np.zeros((K, 0, 3)), skipped, tubes=tubes)
-    rho_path = np.broadcast_to(np.array(rhos), (K, N, tubes.n))
-    alpha_path = np.broadcast_to(alpha_start, (K, N, tubes.n)).copy()
+                       np.zeros((W, 0, tubes.n)), np.zeros((W, 0, 3)), skipped, tubes=tubes)
+    rho_path = np.broadcast_to(np.array(rhos), (W, N, tubes.n))
+    alpha_path = np.broadcast_to(alpha_start, (W, N, tubes.n)).copy()
     alpha_path[:, :, rotate] += np.radians(relative)[:, None]
     if mechanics == "distributed":
         psi, tips, snaps = _rod_sweep(tubes, rho_path, alpha_path, np.radians(step_deg), progress)
     else:
         solution = follow_paths(tubes, rho_path, alpha_path, psi_start=np.broadcast_to(alpha_start, (N, tubes.n)), progress=progress)
         psi, snaps = solution.psi, solution.snaps
-        tips = tip_positions(tubes, rho_path.reshape(-1, tubes.n), psi.reshape(-1, tubes.n)).reshape(K, N, 3)
+        tips = tip_positions(tubes, rho_path.reshape(-1, tubes.n), psi.reshape(-1, tubes.n)).reshape(W, N, 3)
     entries = []
     for p, (l2, rho) in enumerate(zip(kept, rhos)):
         mine = [s for s in snaps if s.path_index == p]
@@ -255,8 +255,8 @@ def sweep_snaps(
 
 def _rod_sweep(tubes, rho_path, alpha_path, step_rad, progress):
     """The distributed model's sweep: each overlap's path followed by the rod model."""
-    K, N, n = rho_path.shape
-    psi, tips, snaps = np.empty((K, N, n)), np.empty((K, N, 3)), []
+    W, N, n = rho_path.shape
+    psi, tips, snaps = np.empty((W, N, n)), np.empty((W, N, 3)), []
     for p in range(N):
         path = follow_rod_path(tubes, rho_path[:, p], alpha_path[:, p], "distributed", max_step_rad=step_rad)
         psi[:, p] = path.psi

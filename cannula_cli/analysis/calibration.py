@@ -89,14 +89,14 @@ SNAP_RESOLUTION_RAD = 1e-2  # where a snap happens does not change the states me
 @dataclass(frozen=True)
 class Prediction:
     """The model along a measured path: points (M, 3) [mm, base frame] with their backbone
-    rotations (M, 3, 3), tube angles (K, n) [rad]."""
+    rotations (M, 3, 3), tube angles (W, n) [rad]."""
 
     p_base: np.ndarray
     R_base: np.ndarray
     theta: np.ndarray
     stable: np.ndarray
     snaps: list[Snap]
-    rho_mm: np.ndarray | None = None  # (K, n) the translations the robot had (offsets applied)
+    rho_mm: np.ndarray | None = None  # (W, n) the translations the robot had (offsets applied)
     backbones: list[np.ndarray] | None = None  # the rod model's backbone (P, 3) at each measured waypoint
 
 
@@ -106,7 +106,7 @@ class ModelInstance:
 
     tubes: TubeSet
     loads: Loads = NO_LOADS
-    rho_mm: np.ndarray | None = None  # (K, n); None: as measured
+    rho_mm: np.ndarray | None = None  # (W, n); None: as measured
     alpha_rad: np.ndarray | None = None
 
 

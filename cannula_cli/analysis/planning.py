@@ -50,17 +50,17 @@ def default_markers(n: int) -> list[Marker]:
 def plan_data(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: list[Marker], labels=None) -> MeasurementSet:
     """A measurement set with no positions: home, config 1, home, config 2, ... each with ``markers``."""
     home_rho, home_alpha = np.array(design.joints.home.rho_mm), np.array(design.joints.home.alpha_deg)
-    K = len(rho)
-    labels = labels or [f"plan_{k + 1}" for k in range(K)]
+    W = len(rho)
+    labels = labels or [f"plan_{k + 1}" for k in range(W)]
     rows_rho, rows_alpha, names, measured = [], [], [], []
-    for k in range(K):
+    for k in range(W):
         rows_rho += [home_rho, rho[k]]
         rows_alpha += [home_alpha, alpha_deg[k]]
         names += [f"home before {labels[k]}", labels[k]]
         measured += [False, True]
-    waypoint = np.repeat(np.arange(1, 2 * K, 2), len(markers))
+    waypoint = np.repeat(np.arange(1, 2 * W, 2), len(markers))
     return MeasurementSet("plan", names, np.array(rows_rho, dtype=float), np.array(rows_alpha, dtype=float),
-                          np.array(measured), waypoint, [m for _ in range(K) for m in markers],
+                          np.array(measured), waypoint, [m for _ in range(W) for m in markers],
                           np.zeros((len(waypoint), 3)), np.zeros(len(waypoint), dtype=int))
 
 

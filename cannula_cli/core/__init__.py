@@ -5,6 +5,11 @@ lengths in mm, angles in rad, forces in N, moduli in MPa (N/mm^2). So a
 bending stiffness E I is in N mm^2, a transmission stiffness c = G J / L in
 N mm/rad, a curvature in 1/mm and an energy in N mm = mJ.
 
+Array shapes are written with these letters: W waypoints of a path (in
+visiting order), N paths or configurations solved side by side, n tubes
+(outermost first), M measured points, m links. ``K`` is always a bending
+stiffness E I.
+
 Where each equation of the paper lives:
 
 ==============  ===============================================  ============================

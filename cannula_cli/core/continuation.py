@@ -102,21 +102,21 @@ def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.nda
                     max_step_rad: float = DEFAULT_MAX_STEP_RAD, max_step_mm: float = DEFAULT_MAX_STEP_MM,
                     snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD, first_segment: int = 0,
                     progress=None) -> tuple[np.ndarray, list[Snap]]:
-    """Carry N robots along their paths (K, N, n) [mm, rad] from ``start`` (N, S), their states at waypoint 0.
+    """Carry N robots along their paths (W, N, n) [mm, rad] from ``start`` (N, S), their states at waypoint 0.
 
     Segments are subdivided so that no step moves an actuator by more than
-    ``max_step_rad`` or ``max_step_mm``. Returns the states (K, N, S) at the
+    ``max_step_rad`` or ``max_step_mm``. Returns the states (W, N, S) at the
     waypoints and every snap, sorted by path, segment and fraction. Segments
     are numbered from ``first_segment`` (LEAD_IN_SEGMENT when waypoint 0 is
     the aligned start). ``progress`` takes the fraction of segments done.
     """
-    K, N, _ = rho_path.shape
+    W, N, _ = rho_path.shape
     state = np.array(start, dtype=float)
-    states = np.empty((K,) + state.shape)
+    states = np.empty((W,) + state.shape)
     states[0] = state
     snaps: list[Snap] = []
     everyone = np.arange(N)
-    for k in range(K - 1):
+    for k in range(W - 1):
         segment = Segment(first_segment + k, rho_path[k], alpha_path[k], rho_path[k + 1], alpha_path[k + 1])
         model.prepare(segment)
         d_alpha = np.abs(segment.d_alpha).max() if segment.d_alpha.size else 0.0
@@ -135,7 +135,7 @@ def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.nda
         state = model.settle(segment, state)
         states[k + 1] = state
         if progress is not None:
-            progress((k + 1) / (K - 1))
+            progress((k + 1) / (W - 1))
     snaps.sort(key=lambda sn: (sn.path_index, sn.segment, sn.fraction))
     return states, snaps
 

@@ -90,8 +90,8 @@ def coupling_from_links(tubes: TubeSet, links: Links) -> Coupling:
     K = tubes.K
     present = links.present
     Kk = K[:, None] * links.k * present
-    W = np.einsum("i,...ij->...j", K, present.astype(float))
-    weight = np.divide(links.ell, W, out=np.zeros_like(links.ell), where=W > 0)
+    K_total = np.einsum("i,...ij->...j", K, present.astype(float))
+    weight = np.divide(links.ell, K_total, out=np.zeros_like(links.ell), where=K_total > 0)
     A = np.einsum("...aj,...bj,...j->...ab", Kk, Kk, weight)
     diagonal = np.einsum("...aa->...a", A).copy()
     total_precurvature_energy = 0.5 * np.einsum("...j,i,...ij->...", links.ell, K, links.k**2 * present)

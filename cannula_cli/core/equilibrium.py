@@ -298,7 +298,7 @@ def solve_equilibrium(
 
 @dataclass
 class PathSolution:
-    """Equilibria at every waypoint of N paths, shape (K, N, ...), and the snaps seen."""
+    """Equilibria at every waypoint of N paths, shape (W, N, ...), and the snaps seen."""
 
     rho: np.ndarray
     alpha: np.ndarray
@@ -381,7 +381,7 @@ def follow_paths(
     Parameters
     ----------
     tubes : one tube set for every path, or a sequence of N (one per path).
-    rho_path : array (K, N, n) or (K, n) [mm], waypoints in order.
+    rho_path : array (W, N, n) or (W, n) [mm], waypoints in order.
     alpha_path : array of the same shape [rad].
     psi_start : array (N, n) [rad], the equilibrium at the first waypoint. By
         default the robot starts from the aligned state (every alpha equal to
@@ -395,7 +395,7 @@ def follow_paths(
 
     Returns
     -------
-    PathSolution with psi (K, N, n), energy, hessian_min_eig, converged at
+    PathSolution with psi (W, N, n), energy, hessian_min_eig, converged at
     each waypoint, and every snap (branch end) passed on the way.
     """
     rho_path = np.asarray(rho_path, dtype=float)
@@ -403,7 +403,7 @@ def follow_paths(
     single = rho_path.ndim == 2
     if single:
         rho_path, alpha_path = rho_path[:, None, :], alpha_path[:, None, :]
-    K, N, n = rho_path.shape
+    W, N, n = rho_path.shape
     if not isinstance(tubes, TubeSet) and len(tubes) != N:
         raise ValueError(f"{len(tubes)} tube sets for {N} paths; give one per path")
     model = EnergyBranches(tubes)

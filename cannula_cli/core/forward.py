@@ -72,12 +72,12 @@ FK_SNAP_RESOLUTION_RAD = 1e-7  # 6e-6 deg
 
 
 def tube_angles_along_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "transmission"):
-    """theta at each waypoint (K, n) [rad], min Hessian eigenvalue (K,), stability (K,), snaps."""
+    """theta at each waypoint (W, n) [rad], min Hessian eigenvalue (W,), stability (W,), snaps."""
     rho_path = np.asarray(rho_path, dtype=float)
     alpha_path = np.asarray(alpha_path, dtype=float)
     if mechanics == "rigid":
-        K = rho_path.shape[0]
-        return alpha_path.copy(), np.full(K, np.nan), np.ones(K, dtype=bool), []
+        W = rho_path.shape[0]
+        return alpha_path.copy(), np.full(W, np.nan), np.ones(W, dtype=bool), []
     if mechanics == "distributed":
         raise ValueError("the distributed model's tube angles vary along each tube; use forward_kinematics or core.cosserat")
     if mechanics != "transmission":
@@ -98,7 +98,7 @@ def forward_kinematics(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "t
 
     Parameters
     ----------
-    rho_path : array (K, n) [mm]; alpha_path : array (K, n) [rad].
+    rho_path : array (W, n) [mm]; alpha_path : array (W, n) [rad].
     mechanics : "rigid", "transmission" or "distributed".
     loads : external loads; any load makes this a rod-model solve.
     """

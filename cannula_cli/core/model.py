@@ -68,7 +68,7 @@ class Cannula:
         return loads_with_parameters(self.known_loads, dict(self.parameters))
 
     def joints(self, rho_mm, alpha_rad) -> tuple[np.ndarray, np.ndarray]:
-        """Commanded joint values (K, n) [mm, rad], rows in visiting order, as the robot really has them."""
+        """Commanded joint values (W, n) [mm, rad], rows in visiting order, as the robot really has them."""
         return joints_with_parameters(rho_mm, alpha_rad, dict(self.parameters))
 
     def with_parameters(self, values: dict[str, float]) -> "Cannula":
@@ -86,7 +86,7 @@ class Cannula:
         return dataclasses.replace(self, nominal=nominal)
 
     def forward_kinematics(self, rho_mm, alpha_rad, mechanics: str | None = None):
-        """``core.forward.forward_kinematics`` along a commanded path (K, n) [mm, rad], every correction applied."""
+        """``core.forward.forward_kinematics`` along a commanded path (W, n) [mm, rad], every correction applied."""
         from .forward import forward_kinematics
 
         rho, alpha = self.joints(np.atleast_2d(rho_mm), np.atleast_2d(alpha_rad))

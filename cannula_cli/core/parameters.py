@@ -214,7 +214,7 @@ def loads_with_parameters(loads: Loads, values: dict[str, float]) -> Loads:
 
 
 def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Joint values (K, n) [mm, rad] as the robot really had them: measured plus the zero offsets, minus
+    """Joint values (W, n) [mm, rad] as the robot really had them: measured plus the zero offsets, minus
     the backlash (rows in visiting order; see the module docstring).
 
     >>> rho, alpha = joints_with_parameters([[30, 40], [30, 40], [30, 40]], np.radians([[0, 0], [0, 20], [0, 10]]),
@@ -240,7 +240,7 @@ def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[
 
 
 def _move_directions(q: np.ndarray) -> np.ndarray:
-    """(K,) sign of each joint's last move along the path (0 before its first move), axis 0 in visiting order."""
+    """(W,) sign of each joint's last move along the path (0 before its first move), axis 0 in visiting order."""
     q = np.asarray(q, dtype=float)
     if q.ndim == 0 or q.shape[0] < 2:
         return np.zeros_like(q)

@@ -66,8 +66,8 @@ class Marker:
 class MeasurementSet:
     """A validated measurement file.
 
-    Waypoints (K): ``labels``, ``rho_mm``, ``alpha_deg`` (K, n) in visiting
-    order, ``measured`` (K,). Points (M): ``point_waypoint`` indexes the
+    Waypoints (W): ``labels``, ``rho_mm``, ``alpha_deg`` (W, n) in visiting
+    order, ``measured`` (W,). Points (M): ``point_waypoint`` indexes the
     waypoints, ``markers``, ``position_mm`` (M, 3) in the measurement frame,
     ``quaternion`` (M, 4) scalar first (NaN rows: no orientation measured),
     ``sigma_mm`` (M,) (NaN: not given), ``point_session`` indexes

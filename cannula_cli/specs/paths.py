@@ -21,7 +21,7 @@ from .loading import joint_values_from_lists
 
 @dataclass(frozen=True)
 class JointPath:
-    """Waypoints in file units, the first being home: labels, rho (K, n) [mm], alpha (K, n) [deg]."""
+    """Waypoints in file units, the first being home: labels, rho (W, n) [mm], alpha (W, n) [deg]."""
 
     labels: list[str]
     rho_mm: np.ndarray

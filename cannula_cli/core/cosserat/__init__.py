@@ -14,19 +14,19 @@ Glossary (core units, mm, N, rad; arc length s from the base-frame origin):
 ``w``           backbone bending curvature (angular velocity about x, y) [1/mm]
 ``w_i*``        tube i's precurvature in the backbone frame,
                 k_i (-sin theta_i, cos theta_i) (docs/conventions.md: (0, k, 0) at 0)
-``K_i``         bending stiffness E_i I_i; ``W`` = sum of K_i over the tubes present
+``K_i``         bending stiffness E_i I_i; ``K_total`` = sum of K_i over the tubes present
 ``n, m``        internal force [N] and moment [N mm] of the whole cross-section,
                 in the base frame
 
 Equations (per unit arc length):
 
-    w       = (m_body + sum_i K_i w_i*) / W           bending, moments balanced
+    w       = (m_body + sum_i K_i w_i*) / K_total     bending, moments balanced
     tau_i'  = K_i (w x w_i*)_z                         each tube's torsional balance
     theta_i' = tau_i / GJ_i(s)
     p' = R e3,   R' = R [w]x,   n' = -f,   m' = -p' x n
 
-Unloaded, w = sum_j K_j w_j* / W and the torque law becomes
-tau_i' = sum_j a_ij sin(theta_i - theta_j) with a_ij = K_i K_j k_i k_j / W: the
+Unloaded, w = sum_j K_j w_j* / K_total and the torque law becomes
+tau_i' = sum_j a_ij sin(theta_i - theta_j) with a_ij = K_i K_j k_i k_j / K_total: the
 gradient of eq. (3)'s bending energy per unit length, so the model is eq. (3)
 with the twist spread along every tube instead of lumped in its transmission.
 

@@ -27,7 +27,7 @@ CONTINUATION_ITERATIONS = 8
 
 @dataclass
 class RodPath:
-    """The rod model along a path of K waypoints: unknowns x (K, U), psi (K, n) at each pre-shaped start."""
+    """The rod model along a path of W waypoints: unknowns x (W, U), psi (W, n) at each pre-shaped start."""
 
     x: np.ndarray
     psi: np.ndarray
@@ -138,7 +138,7 @@ class RodBranches:
 def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "distributed", loads: Loads = NO_LOADS,
                     max_step_rad: float = DEFAULT_MAX_STEP_RAD, max_step_mm: float = DEFAULT_MAX_STEP_MM,
                     snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD, step_mm: float = DEFAULT_STEP_MM) -> RodPath:
-    """Continuation of the rod model along one path (K, n) [mm, rad], by the engine of ``core.continuation``.
+    """Continuation of the rod model along one path (W, n) [mm, rad], by the engine of ``core.continuation``.
 
     Where the branch ends the robot falls to the minimum below: the
     transmission model's downhill minimum from the last tube angles is the
@@ -147,14 +147,14 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
     """
     rho_path = np.asarray(rho_path, dtype=float)
     alpha_path = np.asarray(alpha_path, dtype=float)
-    K, n = rho_path.shape
+    W, n = rho_path.shape
     model = RodBranches(tubes, mechanics, loads, step_mm)
     if mechanics == "rigid":
         # theta = alpha: no branch to follow, every waypoint is solved on its own
-        out = [model.solve(rho_path[k], alpha_path[k]) for k in range(K)]
+        out = [model.solve(rho_path[k], alpha_path[k]) for k in range(W)]
         converged = np.array([bool(s.converged) for s in out])
         return RodPath(np.array([s.x for s in out]), np.array([s.theta_preshaped for s in out]), converged, converged,
-                       [], [model.problem_at(rho_path[k]) for k in range(K)])
+                       [], [model.problem_at(rho_path[k]) for k in range(W)])
     aligned = np.full(n, alpha_path[0, 0])
     start = model.solve(rho_path[0], aligned)
     model.stable_sign = np.sign(start.jacobian_det)
@@ -162,12 +162,12 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
         model, np.concatenate([rho_path[:1], rho_path])[:, None, :], np.concatenate([aligned[None], alpha_path])[:, None, :],
         model.pack(start)[None], max_step_rad=max_step_rad, max_step_mm=max_step_mm,
         snap_resolution_rad=snap_resolution_rad, first_segment=LEAD_IN_SEGMENT)
-    parts = [model.unpack(states[k + 1, 0]) for k in range(K)]
+    parts = [model.unpack(states[k + 1, 0]) for k in range(W)]
     x = np.array([p[0] for p in parts])
     psi = np.array([p[1] for p in parts])
     converged = np.array([p[3] for p in parts])
     stable = converged & np.array([p[2] == model.stable_sign for p in parts])
-    return RodPath(x, psi, converged, stable, snaps, [model.problem_at(rho_path[k]) for k in range(K)])
+    return RodPath(x, psi, converged, stable, snaps, [model.problem_at(rho_path[k]) for k in range(W)])
 
 
 def _fall(problem: RodProblem, alpha, psi_fallen, stable_sign) -> DistributedSolution:

@@ -145,19 +145,19 @@ def _rates(y, dy, n, P, r, f, mm, K, GJ, k, mass, gravity, loaded):
 
     ``y`` as ``StateLayout``: theta at 0, tau at n, p at P, R at r, force at f, moment at mm.
     """
-    W = 0.0
+    K_total = 0.0
     wx = 0.0
     wy = 0.0
     for i in range(n):
-        W += K[i]
+        K_total += K[i]
         wx -= K[i] * k[i] * np.sin(y[i])
         wy += K[i] * k[i] * np.cos(y[i])
     if loaded:
         wx += y[r + 0] * y[mm] + y[r + 3] * y[mm + 1] + y[r + 6] * y[mm + 2]
         wy += y[r + 1] * y[mm] + y[r + 4] * y[mm + 1] + y[r + 7] * y[mm + 2]
-    if W > 0.0:
-        wx /= W
-        wy /= W
+    if K_total > 0.0:
+        wx /= K_total
+        wy /= K_total
     for i in range(n):
         dy[i] = y[n + i] / GJ[i]
         # tau_i' = K_i (w x w_i*)_z with w_i* = k_i (-sin, cos)

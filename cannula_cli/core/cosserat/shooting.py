@@ -218,7 +218,7 @@ def _elastic_energy(problem: RodProblem, nodes, alpha, x) -> float:
         if h == 0:
             continue
         K, GJ, k = mesh.K[:, j], mesh.GJ[:, j], mesh.k[:, j]
-        W = max(np.sum(K), 1e-300)
+        K_total = max(np.sum(K), 1e-300)
         values = []
         for _, st in segment:
             theta, tau = st.theta[0], st.tau[0]
@@ -226,7 +226,7 @@ def _elastic_energy(problem: RodProblem, nodes, alpha, x) -> float:
             w = np.sum(K[:, None] * w_star, axis=0)
             if st.m is not None:
                 w = w + (st.R[0].T @ st.m[0])[:2]
-            w = w / W
+            w = w / K_total
             bending = 0.5 * np.sum(K * np.sum((w - w_star) ** 2, axis=-1))
             values.append(bending + 0.5 * np.sum(tau**2 / GJ))
         total += float(np.trapz(values, dx=h)) if hasattr(np, "trapz") else float(np.trapezoid(values, dx=h))
