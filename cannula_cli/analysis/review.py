@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.forward import ForwardKinematics
+from ..core.parameters import nominal_values
 from ..specs.design import Design
 from ..specs.paths import JointPath, path_from_home
 from .bifurcation import SnapMap, design_overlaps, design_snap_map
@@ -68,6 +69,15 @@ class Review:
     @property
     def snap_free_within_limits(self) -> bool | None:
         return all(r.passed for r in self.snap_limits) if self.snap_limits else None
+
+
+def model_parameters(design: Design) -> dict[str, float]:
+    """What produced the review's numbers: the calibrated parameters, else the nominal two-tube ones."""
+    if design.calibration is not None:
+        return dict(design.calibration.parameters)
+    if len(design.tubes) == 2:
+        return nominal_values(design.robot.tubes, ["b1_per_m", "b2", "B"])
+    return {}
 
 
 def strain_margins(design: Design) -> list[StrainMargin]:

@@ -7,8 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.patches import Circle, Rectangle
 
-from ..analysis.review import Review
-from ..core.parameters import nominal_values
+from ..analysis.review import Review, model_parameters
 from .bifurcation import plot_snap_map, snap_map_payload
 from .calibration import plot_residuals, plot_worst_shapes
 from .figures import TUBE_COLOURS, _save, plot_shapes, plt
@@ -23,16 +22,6 @@ def _dominant(review: Review, name: str) -> tuple[str, float]:
     return top, shares[top]
 
 
-def model_parameters(review: Review) -> dict[str, float]:
-    """What produced the numbers: the calibrated parameters, else the nominal two-tube ones."""
-    design = review.design
-    if design.calibration is not None:
-        return dict(design.calibration.parameters)
-    if len(design.tubes) == 2:
-        return nominal_values(design.robot.tubes, ["b1_per_m", "b2", "B"])
-    return {}
-
-
 def review_payload(review: Review, report_path: Path | None) -> dict:
     design = review.design
     names = [t.name for t in design.tubes]
@@ -42,7 +31,7 @@ def review_payload(review: Review, report_path: Path | None) -> dict:
         "design": design.name,
         "file": review.design_path,
         "mechanics": review.mechanics,
-        "parameters": model_parameters(review),
+        "parameters": model_parameters(review.design),
         "parameters_source": "calibrated ([calibration] table)" if design.calibration is not None else "nominal (tube dimensions and materials)",
         "passed": review.passed,
         "checks": [{"rule": r.rule, "passed": r.passed, "message": r.message} for r in review.rules],
