@@ -8,7 +8,11 @@
 - joint limits: each tube's translation limits stay inside 0 <= rho <= L
   (``core.joints`` rules 1-2), so every limit can be commanded;
 - snap_free (only when ``[requirements] snap_free = true``): no snap within
-  the joint limits.
+  the joint limits;
+- stability_margin (only with ``[requirements] min_stability_margin_deg``):
+  at home and at every named configuration, reached from home, each tube can
+  turn at least that far either way, the others held, before its branch ends
+  (``core.differential.fold_distances``, transmission model).
 """
 
 from __future__ import annotations
@@ -153,8 +157,35 @@ def snaps_within_limits(design: Design, overlaps_per_tube: int = 12, step_deg: f
     return out
 
 
+def stability_margin_rule(design: Design) -> list[RuleResult]:
+    """The ``min_stability_margin_deg`` requirement (module docstring); nothing when the design sets none."""
+    from ..core.differential import configuration_stability
+    from ..specs.paths import path_from_home
+
+    required = design.requirements.min_stability_margin_deg
+    if required is None:
+        return []
+    names = ["home"] + list(design.joints.configurations)
+    path = path_from_home(design, [(name, design.named_configuration(name)) for name in names[1:]])
+    out = []
+    for k, name in enumerate(names):
+        # each configuration from home on its own: the margin of the configuration, not of a tour
+        rho, alpha = path.rho_mm[[0, k]], path.alpha_rad[[0, k]]
+        fk = design.robot.forward_kinematics(rho, alpha, "transmission" if design.robot.mechanics == "rigid" else None)
+        margin = float(np.degrees(configuration_stability(fk, 1).margin_rad))
+        passed = margin >= required
+        shown = "no fold within a turn" if not np.isfinite(margin) else f"{margin:.1f} deg"
+        out.append(RuleResult(
+            "stability_margin", passed,
+            f"{name}: snap margin {shown} {'>=' if passed else '<'} required {required:g} deg",
+            ("requirements", "min_stability_margin_deg"),
+            None if passed else {"configuration": name, "margin_deg": margin},
+        ))
+    return out
+
+
 def all_rules(design: Design) -> list[RuleResult]:
-    return static_rules(design) + snap_rule(design)
+    return static_rules(design) + snap_rule(design) + stability_margin_rule(design)
 
 
 def static_rules(design: Design) -> list[RuleResult]:

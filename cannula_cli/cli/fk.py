@@ -25,6 +25,8 @@ def fk(
     plot: Annotated[Optional[Path], typer.Option("--plot", help="Write the 3-D shape to this PNG.")] = None,
     csv_out: Annotated[Optional[Path], typer.Option("--csv", help="Write the predictions at every configuration of the path in the measurement format (base frame, with orientations), to set beside measured data.")] = None,
     markers: Annotated[str, typer.Option("--markers", help="Markers --csv writes, comma-separated: tip, end<i>, s=<mm>.")] = "tip",
+    jacobian: Annotated[bool, typer.Option("--jacobian", help="Also the tip's Jacobian (mm and deg per mm and deg of each joint), its manipulability and condition number.")] = False,
+    stability: Annotated[bool, typer.Option("--stability/--no-stability", help="How far each shown configuration is from a snap: each tube's rotation to the next fold.")] = True,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
 ) -> None:
@@ -37,15 +39,17 @@ def fk(
     minimum it came from (and the snaps on the way are reported). With
     --model distributed every tube twists along its length (Cosserat rods);
     loads (--gravity, --tip-force, --tip-moment) are solved with the rod model
-    under any mechanics model.
+    under any mechanics model. Each shown configuration says how far it is
+    from a snap (the rotation each tube can make, the others held, before its
+    branch ends); --jacobian adds the differential kinematics.
     """
     with user_errors():
         _run(design, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
-             csv_out, markers)
+             csv_out, markers, jacobian, stability)
 
 
 def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
-         csv_out=None, markers="tip"):
+         csv_out=None, markers="tip", jacobian=False, stability=True):
     from ..core.forward import forward_kinematics
     from ..reports.fk import fk_payload, write_fk_plot, write_fk_report
     from ..specs.errors import Problem, SpecError
@@ -88,7 +92,11 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
     if plot is not None:
         write_fk_plot(design, result, path.labels, show, plot)
     report_path = write_fk_report(design, path, result, show, reports_dir) if report else None
-    payload = fk_payload(design, path, result, show, loads)
+    from ..core.differential import configuration_jacobian, configuration_stability
+
+    margins = [configuration_stability(result, k) for k in show] if stability else None
+    jacobians = [configuration_jacobian(result, k) for k in show] if jacobian else None
+    payload = fk_payload(design, path, result, show, loads, margins, jacobians)
     payload["csv"] = str(csv_out) if csv_out is not None else None
     if json_out:
         emit_json(payload)
@@ -134,6 +142,12 @@ def _print_human(payload, design, plot, report_path):
             eig_text = " (rod model: on the branch of the aligned state, by the sign of the shooting Jacobian)"
         transmissions = f" (transmissions {rec['torsion_energy_mJ']:.3f} mJ)" if rec["torsion_energy_mJ"] is not None else ""
         out.print(f"stored energy {rec['energy_mJ']:.3f} mJ{transmissions}; {stability}{eig_text}")
+        if "stability" in rec:
+            margin = rec["stability"]["margin_deg"]
+            folds = "; ".join(f"tube {i + 1} {_fold(f['up'])} up, {_fold(f['down'])} down" for i, f in enumerate(rec["stability"]["fold_deg"]))
+            out.print(f"snap margin: {_fold(margin)} (rotation to the next fold, the other tubes held: {folds})")
+        if "jacobian" in rec:
+            _print_jacobian(out, rec["jacobian"])
     for s in payload["snaps"]:
         out.print(f"[yellow]snap[/yellow] between {s['after_waypoint']} and {s['toward_waypoint']} at alpha = {_fmt(s['alpha_deg'])} deg, releasing {s['energy_released_mJ']:.2f} mJ")
     if plot is not None:
@@ -142,6 +156,25 @@ def _print_human(payload, design, plot, report_path):
         out.print(f"predictions written to {payload['csv']}")
     if report_path is not None:
         out.print(f"report written to {report_path}")
+
+
+def _fold(deg) -> str:
+    return "none within a turn" if deg is None else f"{deg:.1f} deg"
+
+
+def _print_jacobian(out, jac) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
+    table = Table(title="Tip Jacobian: d tip / d joint (mm per mm or per deg; deg per mm or per deg)")
+    table.add_column("row")
+    for name in jac["columns"]:
+        table.add_column(escape(name.replace("_mm", " [mm]").replace("_deg", " [deg]")), justify="right")
+    for label, row in zip(jac["position_rows"] + jac["rotation_rows"], jac["position"] + jac["rotation"]):
+        table.add_row(escape(label.replace("_mm", " [mm]").replace("_deg", " [deg]")), *[f"{v:.4g}" for v in row])
+    out.print(table)
+    condition = "inf" if jac["condition_number"] is None else f"{jac['condition_number']:.3g}"
+    out.print(f"position manipulability {jac['manipulability']:.4g}, condition number {condition} (joints in mm and deg)")
 
 
 def _check_csv_output(design, design_path, configs, csv_out, markers: str, source: str) -> list[str]:

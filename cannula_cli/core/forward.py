@@ -53,6 +53,7 @@ class Configuration:
     hessian_min_eig: float
     stable: bool
     shape: Shape | None = None  # the rod model's backbone; arc models draw theirs from the links
+    shooting: np.ndarray | None = None  # the rod model's shooting unknowns at this configuration
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,7 @@ class ForwardKinematics:
     configurations: list[Configuration]
     snaps: list[Snap] = field(default_factory=list)
     tubes: TubeSet | None = None  # the tubes solved, for the arc models' shapes
+    loads: Loads = NO_LOADS
 
     def shape(self, k: int) -> Shape:
         """The backbone of configuration k: the rod model's own, or the arcs of eq. (4) sampled along s."""
@@ -139,9 +141,9 @@ def _rod_forward_kinematics(tubes, rho_path, alpha_path, mechanics, loads) -> Fo
             chi=arcs, gamma=arcs, kappa=arcs, phi=arcs, T_tip=shape.T_tip, ends=shape.ends,
             energy=shape.energy, torsion_energy=float(nan[0]), hessian_min_eig=float(nan[0]),
             stable=bool(path.stable[k]),
-            shape=Shape(shape.s, shape.p, shape.R, shape.T_tip, shape.ends, shape.end_s),
+            shape=Shape(shape.s, shape.p, shape.R, shape.T_tip, shape.ends, shape.end_s), shooting=path.x[k],
         ))
-    return ForwardKinematics(mechanics, configurations, path.snaps, tubes)
+    return ForwardKinematics(mechanics, configurations, path.snaps, tubes, loads)
 
 
 def tip_positions(tubes: TubeSet, rho: np.ndarray, theta: np.ndarray) -> np.ndarray:

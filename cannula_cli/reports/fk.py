@@ -66,8 +66,50 @@ def snap_records(result: ForwardKinematics, labels) -> list[dict]:
     ]
 
 
-def fk_payload(design, path, result: ForwardKinematics, show, loads=None) -> dict:
+def _finite(x):
+    return float(x) if np.isfinite(x) else None
+
+
+def stability_record(stability, names) -> dict:
+    """How far from a snap: the Hessian's smallest eigenvalue and each tube's rotation to the next fold [deg]."""
+    fold = np.degrees(stability.fold_rad)
+    return {
+        "hessian_min_eig_Nmm": stability.hessian_min_eig_Nmm,
+        "margin_deg": _finite(np.degrees(stability.margin_rad)),
+        "fold_deg": [{"tube": name, "up": _finite(fold[i, 0]), "down": _finite(fold[i, 1])} for i, name in enumerate(names)],
+        "note": "rotation of one tube, the others held, before the branch ends (null: no fold within a turn)",
+    }
+
+
+def jacobian_record(J: np.ndarray, names) -> dict:
+    """The tip Jacobian in file units: columns rho_i [mm] then alpha_i [deg]; rows position [mm] and rotation [deg]."""
+    from ..core.differential import position_manipulability
+
+    n = len(names)
+    scaled = J.copy()
+    scaled[:, n:] *= np.pi / 180.0  # per degree of rotation
+    scaled[3:] *= 180.0 / np.pi  # rotation rows in degrees
+    quality = position_manipulability(J)
+    return {
+        "columns": [f"rho{i + 1}_mm" for i in range(n)] + [f"alpha{i + 1}_deg" for i in range(n)],
+        "position_rows": ["x_mm", "y_mm", "z_mm"],
+        "position": scaled[:3].tolist(),
+        "rotation_rows": ["rx_deg", "ry_deg", "rz_deg"],
+        "rotation": scaled[3:].tolist(),
+        "manipulability": quality.manipulability,
+        "condition_number": _finite(quality.condition_number),
+        "note": "d tip / d joint: position in mm per mm and mm per deg; rotation (spatial angular velocity) in deg per mm and deg per deg; manipulability and condition number of the position rows in those units",
+    }
+
+
+def fk_payload(design, path, result: ForwardKinematics, show, loads=None, stability=None, jacobians=None) -> dict:
     names = [t.name for t in design.tubes]
+    records = [configuration_record(path.labels[k], result.configurations[k], names, path.alpha_deg[k].tolist()) for k in show]
+    for q, record in enumerate(records):
+        if stability is not None:
+            record["stability"] = stability_record(stability[q], names)
+        if jacobians is not None:
+            record["jacobian"] = jacobian_record(jacobians[q], names)
     return {
         "design": design.name,
         "mechanics": result.mechanics,
@@ -75,9 +117,7 @@ def fk_payload(design, path, result: ForwardKinematics, show, loads=None) -> dic
             "gravity_m_per_s2": list(loads.gravity), "tip_force_N": list(loads.tip_force_N), "tip_moment_Nmm": list(loads.tip_moment_Nmm)},
         "calibrated_parameters": design.calibration.parameters if design.calibration is not None else None,
         "path": "straight lines in joint space from home through each configuration in order",
-        "configurations": [
-            configuration_record(path.labels[k], result.configurations[k], names, path.alpha_deg[k].tolist()) for k in show
-        ],
+        "configurations": records,
         "snaps": snap_records(result, path.labels),
     }
 

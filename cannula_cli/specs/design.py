@@ -365,6 +365,9 @@ class CalibrationSpec(Strict):
 class Requirements(Strict):
     snap_free: Flag = False
     min_clearance_mm: Number = Field(0.05, ge=0, description="least diametral clearance between nested tubes [mm]")
+    min_stability_margin_deg: Number | None = Field(None, gt=0, le=360, description=(
+        "least rotation any one tube may make, the others held, before the robot snaps, at home and every named "
+        "configuration [deg] (transmission model)"))
 
 
 class Design(Strict):

@@ -42,3 +42,17 @@ def test_a_design_naming_a_missing_measurement_file_is_invalid(tmp_path):
     result = runner.invoke(app, ["check", str(design)])
     assert result.exit_code == 2
     assert f"{design}:6: measurements[0]: 'absent.csv' names no file" in result.stderr
+
+
+def test_the_stability_margin_rule_names_each_configuration_short_of_it(tmp_path):
+    """The prototype snaps at 267.6 deg at full overlap (eq. 11): a 250 deg margin passes there, 300 deg does not."""
+    path = tmp_path / "margin.toml"
+    for required, code in ((250, 1), (300, 1), (150, 0)):
+        path.write_text(BASE.replace("min_clearance_mm = 0.05", f"min_clearance_mm = 0.05\nmin_stability_margin_deg = {required}"))
+        result = runner.invoke(app, ["check", str(path), "--json"])
+        assert result.exit_code == code, result.output
+        rules = [r for r in json.loads(result.stdout)["files"][0]["rules"] if r["rule"] == "stability_margin"]
+        assert {r["message"].split(":")[0] for r in rules} == {"home", "full_overlap", "partial_overlap"}
+        home = next(r for r in rules if r["message"].startswith("home"))
+        assert home["passed"] == (required < 267.6)
+        assert "267.6 deg" in home["message"]

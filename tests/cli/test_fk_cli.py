@@ -130,3 +130,18 @@ def test_the_snap_angle_and_the_stability_verdict_agree():
     assert short == [] and stable
     (past,), _ = snaps_and_stable(fold + 1e-4)
     assert fold - 1e-5 <= past <= fold + 1e-4
+
+
+def test_fk_jacobian_and_margin_in_json_match_finite_differences_of_fk_itself():
+    payload = json.loads(run("fk", WEBSTER, "--rho", "30,60", "--alpha", "0,120", "--jacobian", "--json").stdout)
+    record = payload["configurations"][0]
+    jac = record["jacobian"]
+    assert jac["columns"] == ["rho1_mm", "rho2_mm", "alpha1_deg", "alpha2_deg"]
+    h = 1e-3  # deg: small against the 110 deg to the next fold
+    plus = json.loads(run("fk", WEBSTER, "--rho", "30,60", "--alpha", f"0,{120 + h}", "--json", "--no-stability").stdout)
+    minus = json.loads(run("fk", WEBSTER, "--rho", "30,60", "--alpha", f"0,{120 - h}", "--json", "--no-stability").stdout)
+    column = (np.array(plus["configurations"][0]["tip_mm"]) - np.array(minus["configurations"][0]["tip_mm"])) / (2 * h)
+    np.testing.assert_allclose(np.array(jac["position"])[:, 3], column, rtol=1e-4, atol=1e-7)
+    assert jac["manipulability"] > 0 and jac["condition_number"] >= 1
+    assert record["stability"]["margin_deg"] == pytest.approx(110.1, abs=0.1)
+    assert "stability" not in plus["configurations"][0]

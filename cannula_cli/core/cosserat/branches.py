@@ -137,13 +137,16 @@ class RodBranches:
 
 def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "distributed", loads: Loads = NO_LOADS,
                     max_step_rad: float = DEFAULT_MAX_STEP_RAD, max_step_mm: float = DEFAULT_MAX_STEP_MM,
-                    snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD, step_mm: float = DEFAULT_STEP_MM) -> RodPath:
+                    snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD, step_mm: float = DEFAULT_STEP_MM,
+                    start_x: np.ndarray | None = None) -> RodPath:
     """Continuation of the rod model along one path (W, n) [mm, rad], by the engine of ``core.continuation``.
 
     Where the branch ends the robot falls to the minimum below: the
     transmission model's downhill minimum from the last tube angles is the
     guess for Newton. The first waypoint is reached from the aligned state
-    (every alpha = alpha_1), whose determinant sign marks the stable branch.
+    (every alpha = alpha_1), whose determinant sign marks the stable branch;
+    with ``start_x`` (shooting unknowns of a solution at the first waypoint,
+    e.g. the end of an earlier path) the robot starts there, on that branch.
     """
     rho_path = np.asarray(rho_path, dtype=float)
     alpha_path = np.asarray(alpha_path, dtype=float)
@@ -155,6 +158,14 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
         converged = np.array([bool(s.converged) for s in out])
         return RodPath(np.array([s.x for s in out]), np.array([s.theta_preshaped for s in out]), converged, converged,
                        [], [model.problem_at(rho_path[k]) for k in range(W)])
+    if start_x is not None:
+        start = model.solve(rho_path[0], alpha_path[0], start_x)
+        model.stable_sign = np.sign(start.jacobian_det)
+        states, snaps = follow_branches(model, rho_path[:, None, :], alpha_path[:, None, :], model.pack(start)[None],
+                                        max_step_rad=max_step_rad, max_step_mm=max_step_mm,
+                                        snap_resolution_rad=snap_resolution_rad)
+        states = np.concatenate([states[:1], states])  # the engine's waypoint 0 is the first waypoint itself
+        return _rod_path(model, rho_path, states, snaps)
     aligned = np.full(n, alpha_path[0, 0])
     start = model.solve(rho_path[0], aligned)
     model.stable_sign = np.sign(start.jacobian_det)
@@ -162,6 +173,12 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
         model, np.concatenate([rho_path[:1], rho_path])[:, None, :], np.concatenate([aligned[None], alpha_path])[:, None, :],
         model.pack(start)[None], max_step_rad=max_step_rad, max_step_mm=max_step_mm,
         snap_resolution_rad=snap_resolution_rad, first_segment=LEAD_IN_SEGMENT)
+    return _rod_path(model, rho_path, states, snaps)
+
+
+def _rod_path(model: RodBranches, rho_path, states, snaps) -> RodPath:
+    """The path's solutions from the engine's states (waypoint 0 of ``states`` is the start before the path)."""
+    W = len(rho_path)
     parts = [model.unpack(states[k + 1, 0]) for k in range(W)]
     x = np.array([p[0] for p in parts])
     psi = np.array([p[1] for p in parts])

@@ -1,0 +1,219 @@
+"""Differential kinematics: the tip pose's Jacobian with respect to the joints, and how far a configuration is from a snap.
+
+Joint order everywhere: rho_1..rho_n [mm] then alpha_1..alpha_n [rad]. A
+Jacobian (6, 2n) has the tip position's derivatives in rows 0-2 [mm per mm,
+mm per rad] and the spatial angular velocity of the tip frame in rows 3-5
+(dR R^T = [omega]x) [rad per mm, rad per rad].
+
+Transmission model (eq. 3), by implicit differentiation of the equilibrium:
+the gradient g(psi; rho, alpha) of eq. (3) stays zero, so
+
+    H dpsi = -(dg/dalpha) dalpha - (dg/drho) drho,    dg/dalpha = -diag(c),
+
+with H the Hessian of eq. (3); dg/drho (the couplings move with the link
+lengths) and the partial derivatives of eq. (4)'s tip pose in rho and psi
+are central differences of closed forms, no equilibrium solved. Rigid model:
+psi = alpha. Rod model: central differences of the shooting solution,
+each warm-started from the solved one (Newton converges in two or three
+iterations).
+
+Stability margin: the smallest eigenvalue of H [N mm] (zero at a fold,
+eq. 8), and the rotation [rad] each tube can turn, either way, with the
+others held, before its branch ends (``fold_distances``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .continuation import DEFAULT_MAX_STEP_RAD
+from .energy import energy_gradient_and_hessian
+from .equilibrium import _solve_small, coupling_at, follow_paths, smallest_eigenvalue
+from .kinematics import tip_and_ends
+from .links import links_from_translations
+from .loads import NO_LOADS, Loads
+from .tubes import TubeSet
+
+KINEMATIC_STEP = 1e-6  # mm and rad: central differences of closed forms, error ~1e-12 relative
+ROD_STEP = 1e-5  # the rod model's shooting tolerance is 1e-10: a step this size keeps its noise below 1e-5 relative
+FOLD_SEARCH_RAD = 2.0 * np.pi  # a branch that survives a whole turn either way has no fold near
+
+
+def tip_poses(tubes: TubeSet, rho: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """Tip poses (..., 4, 4) of eq. (4) at translations and tube angles (..., n)."""
+    rho = np.asarray(rho, dtype=float)
+    T, _ = tip_and_ends(tubes, links_from_translations(tubes, rho), np.asarray(psi, dtype=float), rho)
+    return T
+
+
+def _pose_derivative(T_plus: np.ndarray, T_minus: np.ndarray, T: np.ndarray, h: float) -> np.ndarray:
+    """(6, ...) position and spatial angular velocity rows from poses at +-h (..., 4, 4)."""
+    dp = (T_plus[..., :3, 3] - T_minus[..., :3, 3]) / (2 * h)
+    dR = (T_plus[..., :3, :3] - T_minus[..., :3, :3]) / (2 * h)
+    W = dR @ np.swapaxes(T[..., :3, :3], -1, -2)
+    omega = 0.5 * np.stack([W[..., 2, 1] - W[..., 1, 2], W[..., 0, 2] - W[..., 2, 0], W[..., 1, 0] - W[..., 0, 1]], -1)
+    return np.moveaxis(np.concatenate([dp, omega], axis=-1), -1, 0)
+
+
+def equilibrium_sensitivity(tubes: TubeSet, rho, alpha, psi) -> tuple[np.ndarray, float]:
+    """d psi / d (rho, alpha), shape (n, 2n), at a solved equilibrium of eq. (3), and H's smallest eigenvalue [N mm]."""
+    rho, alpha, psi = (np.asarray(v, dtype=float) for v in (rho, alpha, psi))
+    n = tubes.n
+    h = KINEMATIC_STEP
+    _, H = energy_gradient_and_hessian(psi, alpha, coupling_at(tubes, rho))
+    steps = np.concatenate([np.eye(n), -np.eye(n)]) * h
+    g, _ = energy_gradient_and_hessian(np.broadcast_to(psi, (2 * n, n)), np.broadcast_to(alpha, (2 * n, n)),
+                                       coupling_at(tubes, rho + steps))
+    dg_drho = (g[:n] - g[n:]).T / (2 * h)  # (n, n): column j is d g / d rho_j
+    dg_dalpha = -np.diag(np.broadcast_to(tubes.c, (n,)))
+    rhs = -np.concatenate([dg_drho, dg_dalpha], axis=1)  # (n, 2n)
+    dpsi = _solve_small(np.broadcast_to(H, (2 * n, n, n)), rhs.T).T
+    return dpsi, float(smallest_eigenvalue(H))
+
+
+def transmission_jacobian(tubes: TubeSet, rho, alpha, psi) -> np.ndarray:
+    """The tip pose's Jacobian (6, 2n) under eq. (3) at a solved equilibrium (module docstring)."""
+    dpsi, _ = equilibrium_sensitivity(tubes, rho, alpha, psi)
+    return _kinematic_jacobian(tubes, rho, psi, dpsi)
+
+
+def rigid_jacobian(tubes: TubeSet, rho, alpha) -> np.ndarray:
+    """The tip pose's Jacobian (6, 2n) of the torsionless model, psi = alpha."""
+    n = tubes.n
+    return _kinematic_jacobian(tubes, rho, alpha, np.concatenate([np.zeros((n, n)), np.eye(n)], axis=1))
+
+
+def _kinematic_jacobian(tubes: TubeSet, rho, psi, dpsi) -> np.ndarray:
+    """Chain rule: d T = dT/drho|psi drho + dT/dpsi dpsi, each partial by central differences in one batch."""
+    rho, psi = np.asarray(rho, dtype=float), np.asarray(psi, dtype=float)
+    n = tubes.n
+    h = KINEMATIC_STEP
+    eye = np.eye(n) * h
+    rhos = np.concatenate([rho + eye, rho - eye, np.broadcast_to(rho, (2 * n, n)), rho[None]])
+    psis = np.concatenate([np.broadcast_to(psi, (2 * n, n)), psi + eye, psi - eye, psi[None]])
+    T = tip_poses(tubes, rhos, psis)
+    here = T[-1]
+    d_rho = _pose_derivative(T[:n], T[n:2 * n], here, h)  # (6, n)
+    d_psi = _pose_derivative(T[2 * n:3 * n], T[3 * n:4 * n], here, h)
+    J = d_psi @ dpsi
+    J[:, :n] += d_rho
+    return J
+
+
+def rod_jacobian(tubes: TubeSet, rho, alpha, x, mechanics: str = "distributed", loads: Loads = NO_LOADS) -> np.ndarray:
+    """The tip pose's Jacobian (6, 2n) of the rod model at a solved configuration (shooting unknowns x)."""
+    from .cosserat import rod_problem_for, rod_shape, solve_rod
+
+    rho, alpha = np.asarray(rho, dtype=float), np.asarray(alpha, dtype=float)
+    n = tubes.n
+    h = ROD_STEP
+    poses = []
+    for j in range(2 * n):
+        for sign in (1.0, -1.0):
+            r, a = rho.copy(), alpha.copy()
+            (r if j < n else a)[j % n] += sign * h
+            problem = rod_problem_for(tubes, r, mechanics, loads)
+            solution = solve_rod(problem, a, guess=x)
+            poses.append(rod_shape(problem, a, solution.x, with_energy=False).T_tip)
+    poses = np.array(poses).reshape(2 * n, 2, 4, 4)
+    problem = rod_problem_for(tubes, rho, mechanics, loads)
+    here = rod_shape(problem, alpha, x, with_energy=False).T_tip
+    return _pose_derivative(poses[:, 0], poses[:, 1], here, h).reshape(6, 2 * n)
+
+
+@dataclass(frozen=True)
+class Manipulability:
+    """Yoshikawa's measure sqrt(det(J J^T)) and the condition number of the position rows, joints in mm and deg."""
+
+    manipulability: float
+    condition_number: float
+
+
+def position_manipulability(J: np.ndarray) -> Manipulability:
+    """Of the position rows of a Jacobian (6, 2n) in internal units, with the rotation columns taken per degree."""
+    n = J.shape[1] // 2
+    Jp = J[:3].copy()
+    Jp[:, n:] *= np.pi / 180.0
+    s = np.linalg.svd(Jp, compute_uv=False)
+    return Manipulability(float(np.prod(s)), float(s[0] / s[-1]) if s[-1] > 0 else float("inf"))
+
+
+def fold_distances(tubes: TubeSet, rho, alpha, psi, step_rad: float = DEFAULT_MAX_STEP_RAD,
+                   search_rad: float = FOLD_SEARCH_RAD) -> np.ndarray:
+    """How far each tube can turn, the others held, before the branch the robot is on ends, (N, n, 2) [rad].
+
+    For configurations (N, n) [mm, rad] at equilibria psi (N, n): [..., i, 0] turning tube i up, [..., i, 1]
+    down; ``inf`` where no fold comes within ``search_rad``. Continuation from the robot's own equilibrium
+    (eq. 3), all directions of all configurations in one batch.
+    """
+    rho, alpha, psi = (np.atleast_2d(np.asarray(v, dtype=float)) for v in (rho, alpha, psi))
+    N, n = rho.shape
+    directions = np.concatenate([np.eye(n), -np.eye(n)])  # (2n, n): up then down for each tube
+    start_alpha = np.repeat(alpha, 2 * n, axis=0)
+    end_alpha = start_alpha + np.tile(directions, (N, 1)) * search_rad
+    rho_paths = np.repeat(rho, 2 * n, axis=0)
+    solution = follow_paths(tubes, np.stack([rho_paths, rho_paths]), np.stack([start_alpha, end_alpha]),
+                            psi_start=np.repeat(psi, 2 * n, axis=0), max_step_rad=step_rad)
+    distance = np.full(N * 2 * n, np.inf)
+    for snap in solution.snaps:
+        distance[snap.path_index] = min(distance[snap.path_index], snap.fraction * search_rad)
+    # path p = configuration * 2n + direction index (up for tube i at i, down at n + i)
+    return distance.reshape(N, 2, n).transpose(0, 2, 1)
+
+
+def rod_fold_distances(tubes: TubeSet, rho, alpha, x, mechanics: str = "distributed", loads: Loads = NO_LOADS,
+                       step_rad: float = DEFAULT_MAX_STEP_RAD, search_rad: float = FOLD_SEARCH_RAD) -> np.ndarray:
+    """``fold_distances`` for one configuration of the rod model (solved, shooting unknowns x): (n, 2) [rad]."""
+    from .cosserat import follow_rod_path
+
+    rho, alpha = np.asarray(rho, dtype=float), np.asarray(alpha, dtype=float)
+    n = tubes.n
+    out = np.full((n, 2), np.inf)
+    for i in range(n):
+        for d, sign in enumerate((1.0, -1.0)):
+            end = alpha.copy()
+            end[i] += sign * search_rad
+            path = follow_rod_path(tubes, np.stack([rho, rho]), np.stack([alpha, end]), mechanics, loads,
+                                   max_step_rad=step_rad, start_x=x)
+            if path.snaps:
+                out[i, d] = path.snaps[0].fraction * search_rad
+    return out
+
+
+@dataclass(frozen=True)
+class Stability:
+    """How far a configuration is from a snap: H's smallest eigenvalue [N mm] (eq. 3 only, else None) and the
+    fold distances (n, 2) [rad] of each tube turning up and down (``fold_distances``)."""
+
+    hessian_min_eig_Nmm: float | None
+    fold_rad: np.ndarray
+
+    @property
+    def margin_rad(self) -> float:
+        """The smallest rotation of any one tube that ends the branch (inf: none within a turn)."""
+        return float(np.min(self.fold_rad)) if self.fold_rad.size else float("inf")
+
+
+def configuration_jacobian(fk, k: int) -> np.ndarray:
+    """The tip pose's Jacobian (6, 2n) at configuration k of a forward-kinematics result, under its own model."""
+    c = fk.configurations[k]
+    if c.shooting is not None:
+        return rod_jacobian(fk.tubes, c.rho, c.alpha, c.shooting, fk.mechanics, fk.loads)
+    if fk.mechanics == "rigid":
+        return rigid_jacobian(fk.tubes, c.rho, c.alpha)
+    return transmission_jacobian(fk.tubes, c.rho, c.alpha, c.theta)
+
+
+def configuration_stability(fk, k: int) -> Stability:
+    """The stability margin at configuration k of a forward-kinematics result, under its own model."""
+    c = fk.configurations[k]
+    n = len(c.rho)
+    if c.shooting is not None:
+        if fk.mechanics == "rigid":
+            return Stability(None, np.full((n, 2), np.inf))
+        return Stability(None, rod_fold_distances(fk.tubes, c.rho, c.alpha, c.shooting, fk.mechanics, fk.loads))
+    if fk.mechanics == "rigid":  # no torsion: no branch ends (Sec. VI-E)
+        return Stability(None, np.full((n, 2), np.inf))
+    return Stability(float(c.hessian_min_eig), fold_distances(fk.tubes, c.rho, c.alpha, c.theta)[0])

@@ -1,0 +1,113 @@
+"""Differential kinematics and the snap margin (issue 16) against finite differences, limits and eq. (11)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from cannula_cli.core.differential import (_pose_derivative, configuration_stability, fold_distances, rigid_jacobian,
+                                           rod_jacobian, tip_poses, transmission_jacobian)
+from cannula_cli.core.cosserat import RodProblem, rod_shape, solve_rod
+from cannula_cli.core.equilibrium import coupling_at, newton_equilibria, solve_equilibrium
+from cannula_cli.core.forward import forward_kinematics
+from cannula_cli.core.parameters import nominal_values
+from cannula_cli.core.two_tube import beta_from_b, snap_relative_angle
+from cannula_cli.core.tubes import TubeSet
+from cannula_cli.specs.loading import load_design
+from tests.conftest import DESIGNS, prototype_tubes
+
+THREE = load_design(DESIGNS / "three_tube.toml").robot.tubes
+
+
+def resolved_jacobian(tubes, rho, alpha, psi, h=1e-5):
+    """Central differences of the whole model: every perturbed configuration re-solved from the equilibrium."""
+    n = tubes.n
+    here = tip_poses(tubes, rho, psi)
+    J = np.empty((6, 2 * n))
+    for j in range(2 * n):
+        poses = []
+        for sign in (1.0, -1.0):
+            r, a = rho.copy(), alpha.copy()
+            (r if j < n else a)[j % n] += sign * h
+            moved, ok = newton_equilibria(psi, a, coupling_at(tubes, r))
+            assert ok
+            poses.append(tip_poses(tubes, r, moved))
+        J[:, j] = _pose_derivative(poses[0], poses[1], here, h)
+    return J
+
+
+@given(seed=st.integers(0, 10_000), three=st.booleans())
+@settings(max_examples=25, deadline=None)
+def test_the_transmission_jacobian_matches_finite_differences_of_the_equilibrium(seed, three):
+    tubes = THREE if three else prototype_tubes()
+    rng = np.random.default_rng(seed)
+    n = tubes.n
+    base = np.array([30.0, 40.0, 55.0][:n])
+    rho = base + rng.uniform(0.0, 20.0, n) * (np.arange(n) > 0)
+    alpha = rng.uniform(-1.5, 1.5, n)
+    eq = solve_equilibrium(tubes, rho, alpha)
+    if not eq.stable or eq.hessian_min_eig < 1.0:
+        return  # near a fold the map is not smooth
+    J = transmission_jacobian(tubes, rho, alpha, eq.psi)
+    reference = resolved_jacobian(tubes, rho, alpha, eq.psi)
+    assert np.abs(J - reference).max() <= 1e-6 * np.abs(reference).max()
+
+
+def test_the_rigid_jacobian_is_the_transmission_one_with_stiff_transmissions():
+    tubes = prototype_tubes()
+    stiff = tubes.with_shear_moduli_scaled(1e9)
+    rho, alpha = np.array([30.0, 55.0]), np.radians([10.0, 100.0])
+    eq = solve_equilibrium(stiff, rho, alpha)
+    np.testing.assert_allclose(transmission_jacobian(stiff, rho, alpha, eq.psi), rigid_jacobian(tubes, rho, alpha),
+                               atol=1e-5 * np.abs(rigid_jacobian(tubes, rho, alpha)).max())
+
+
+def test_the_rod_jacobian_matches_its_finite_differences_and_its_stiff_limit_is_eq_3():
+    tubes = TubeSet(tuple(dataclasses.replace(t, curved_torsion_scale=1e4) for t in prototype_tubes().tubes))
+    rho, alpha = np.array([30.0, 55.0]), np.radians([10.0, 100.0])
+    problem = RodProblem(tubes, rho)
+    x = solve_rod(problem, alpha).x
+    J = rod_jacobian(tubes, rho, alpha, x)
+    # the whole rod model re-solved at a larger step
+    h = 1e-4
+    here = rod_shape(problem, alpha, x, with_energy=False).T_tip
+    for j in range(4):
+        poses = []
+        for sign in (1.0, -1.0):
+            r, a = rho.copy(), alpha.copy()
+            (r if j < 2 else a)[j % 2] += sign * h
+            p = RodProblem(tubes, r)
+            poses.append(rod_shape(p, a, solve_rod(p, a, guess=x).x, with_energy=False).T_tip)
+        column = _pose_derivative(poses[0], poses[1], here, h)
+        assert np.abs(J[:, j] - column).max() <= 1e-5 * np.abs(J).max()
+    lumped = transmission_jacobian(tubes, rho, alpha, solve_equilibrium(tubes, rho, alpha).psi)
+    assert np.abs(J - lumped).max() <= 1e-2 * np.abs(lumped).max()
+
+
+def test_the_margin_falls_to_zero_at_the_closed_form_snap_angle():
+    """Full overlap of the prototype: turning the wire toward eq. (11)'s angle, the room left is the angle left."""
+    tubes = prototype_tubes()
+    values = nominal_values(tubes, ["b1_per_m", "b2"])
+    beta = beta_from_b(values["b1_per_m"] / 1000.0, values["b2"])
+    l2 = 92.3 - 10.0  # the prototype's curved overlap at full overlap (links 10, 82.3, 2.7 mm)
+    snap = float(np.degrees(snap_relative_angle(l2, beta)))
+    rho = np.array([30.0, 40.0])
+    margins, eigenvalues = [], []
+    for left in (40.0, 10.0, 2.0, 0.5):
+        path_alpha = np.radians([[0.0, 0.0], [0.0, snap - left]])
+        fk = forward_kinematics(tubes, np.stack([rho, rho]), path_alpha, "transmission")
+        stability = configuration_stability(fk, 1)
+        margins.append(np.degrees(stability.fold_rad[1, 0]))  # the wire, turning on
+        eigenvalues.append(stability.hessian_min_eig_Nmm)
+        assert np.degrees(stability.fold_rad[1, 0]) == pytest.approx(left, abs=0.01)
+    assert all(a > b > 0 for a, b in zip(eigenvalues, eigenvalues[1:]))
+
+
+def test_fold_distances_are_infinite_without_torsion_coupling():
+    """Tubes whose precurvatures never interact (one straight) have no branch to end."""
+    tubes = prototype_tubes()
+    straight = TubeSet((tubes.tubes[0], dataclasses.replace(tubes.tubes[1], section_curvatures=(0.0,))))
+    rho, alpha = np.array([30.0, 40.0]), np.radians([0.0, 90.0])
+    psi = solve_equilibrium(straight, rho, alpha).psi
+    assert np.all(np.isinf(fold_distances(straight, rho, alpha, psi)))
