@@ -57,49 +57,59 @@ def _pose_derivative(T_plus: np.ndarray, T_minus: np.ndarray, T: np.ndarray, h: 
     return np.moveaxis(np.concatenate([dp, omega], axis=-1), -1, 0)
 
 
-def equilibrium_sensitivity(tubes: TubeSet, rho, alpha, psi) -> tuple[np.ndarray, float]:
-    """d psi / d (rho, alpha), shape (n, 2n), at a solved equilibrium of eq. (3), and H's smallest eigenvalue [N mm]."""
+def equilibrium_sensitivity(tubes: TubeSet, rho, alpha, psi) -> tuple[np.ndarray, np.ndarray]:
+    """d psi / d (rho, alpha), shape (..., n, 2n), at solved equilibria of eq. (3) (..., n), and H's smallest
+    eigenvalue (...) [N mm]."""
     rho, alpha, psi = (np.asarray(v, dtype=float) for v in (rho, alpha, psi))
-    n = tubes.n
-    h = KINEMATIC_STEP
+    lead, n = rho.shape[:-1], tubes.n
+    rho, alpha, psi = (v.reshape(-1, n) for v in (rho, alpha, psi))
+    S, h = len(rho), KINEMATIC_STEP
     _, H = energy_gradient_and_hessian(psi, alpha, coupling_at(tubes, rho))
     steps = np.concatenate([np.eye(n), -np.eye(n)]) * h
-    g, _ = energy_gradient_and_hessian(np.broadcast_to(psi, (2 * n, n)), np.broadcast_to(alpha, (2 * n, n)),
-                                       coupling_at(tubes, rho + steps))
-    dg_drho = (g[:n] - g[n:]).T / (2 * h)  # (n, n): column j is d g / d rho_j
-    dg_dalpha = -np.diag(np.broadcast_to(tubes.c, (n,)))
-    rhs = -np.concatenate([dg_drho, dg_dalpha], axis=1)  # (n, 2n)
-    dpsi = _solve_small(np.broadcast_to(H, (2 * n, n, n)), rhs.T).T
-    return dpsi, float(smallest_eigenvalue(H))
+    g, _ = energy_gradient_and_hessian(np.repeat(psi, 2 * n, axis=0), np.repeat(alpha, 2 * n, axis=0),
+                                       coupling_at(tubes, (rho[:, None, :] + steps).reshape(-1, n)))
+    g = g.reshape(S, 2 * n, n)
+    dg_drho = np.swapaxes(g[:, :n] - g[:, n:], -1, -2) / (2 * h)  # (S, n, n): column j is d g / d rho_j
+    dg_dalpha = -np.broadcast_to(np.diag(np.broadcast_to(tubes.c, (n,))), (S, n, n))
+    rhs = -np.concatenate([dg_drho, dg_dalpha], axis=-1)  # (S, n, 2n)
+    dpsi = _solve_small(np.repeat(H, 2 * n, axis=0), np.swapaxes(rhs, -1, -2).reshape(-1, n))
+    dpsi = np.swapaxes(dpsi.reshape(S, 2 * n, n), -1, -2)
+    return dpsi.reshape(lead + (n, 2 * n)), smallest_eigenvalue(H).reshape(lead)
 
 
 def transmission_jacobian(tubes: TubeSet, rho, alpha, psi) -> np.ndarray:
-    """The tip pose's Jacobian (6, 2n) under eq. (3) at a solved equilibrium (module docstring)."""
+    """The tip pose's Jacobian (..., 6, 2n) under eq. (3) at solved equilibria (..., n) (module docstring)."""
     dpsi, _ = equilibrium_sensitivity(tubes, rho, alpha, psi)
     return _kinematic_jacobian(tubes, rho, psi, dpsi)
 
 
 def rigid_jacobian(tubes: TubeSet, rho, alpha) -> np.ndarray:
-    """The tip pose's Jacobian (6, 2n) of the torsionless model, psi = alpha."""
+    """The tip pose's Jacobian (..., 6, 2n) of the torsionless model, psi = alpha."""
     n = tubes.n
-    return _kinematic_jacobian(tubes, rho, alpha, np.concatenate([np.zeros((n, n)), np.eye(n)], axis=1))
+    alpha = np.asarray(alpha, dtype=float)
+    dpsi = np.broadcast_to(np.concatenate([np.zeros((n, n)), np.eye(n)], axis=1), alpha.shape[:-1] + (n, 2 * n))
+    return _kinematic_jacobian(tubes, rho, alpha, dpsi)
 
 
 def _kinematic_jacobian(tubes: TubeSet, rho, psi, dpsi) -> np.ndarray:
     """Chain rule: d T = dT/drho|psi drho + dT/dpsi dpsi, each partial by central differences in one batch."""
     rho, psi = np.asarray(rho, dtype=float), np.asarray(psi, dtype=float)
-    n = tubes.n
+    lead, n = rho.shape[:-1], tubes.n
+    rho, psi, dpsi = rho.reshape(-1, n), psi.reshape(-1, n), np.asarray(dpsi).reshape(-1, n, 2 * n)
     h = KINEMATIC_STEP
     eye = np.eye(n) * h
-    rhos = np.concatenate([rho + eye, rho - eye, np.broadcast_to(rho, (2 * n, n)), rho[None]])
-    psis = np.concatenate([np.broadcast_to(psi, (2 * n, n)), psi + eye, psi - eye, psi[None]])
-    T = tip_poses(tubes, rhos, psis)
-    here = T[-1]
-    d_rho = _pose_derivative(T[:n], T[n:2 * n], here, h)  # (6, n)
-    d_psi = _pose_derivative(T[2 * n:3 * n], T[3 * n:4 * n], here, h)
-    J = d_psi @ dpsi
-    J[:, :n] += d_rho
-    return J
+    still = np.zeros((2 * n, n))
+    rho_steps = np.concatenate([eye, -eye, still, np.zeros((1, n))])  # (4n + 1, n)
+    psi_steps = np.concatenate([still, eye, -eye, np.zeros((1, n))])
+    S = len(rho)
+    T = tip_poses(tubes, (rho[:, None, :] + rho_steps).reshape(-1, n),
+                  (psi[:, None, :] + psi_steps).reshape(-1, n)).reshape(S, 4 * n + 1, 4, 4)
+    here = T[:, -1:]
+    d_rho = _pose_derivative(T[:, :n], T[:, n:2 * n], here, h)  # (6, S, n)
+    d_psi = _pose_derivative(T[:, 2 * n:3 * n], T[:, 3 * n:4 * n], here, h)
+    J = np.einsum("asi,sij->saj", d_psi, dpsi)
+    J[:, :, :n] += np.moveaxis(d_rho, 0, 1)
+    return J.reshape(lead + (6, 2 * n))
 
 
 def rod_jacobian(tubes: TubeSet, rho, alpha, x, mechanics: str = "distributed", loads: Loads = NO_LOADS) -> np.ndarray:

@@ -132,3 +132,53 @@ def read_path_csv(design: Design, path: str | Path) -> list[PathRow]:
 def read_configurations_csv(design: Design, path: str | Path) -> list[tuple[str, JointValues]]:
     """Configurations in file order (``read_path_csv``), each visit once, waypoints included."""
     return [(row.label, row.values) for row in read_path_csv(design, path)]
+
+
+def configurations_csv_text(n: int, labels: list[str], rho_mm: np.ndarray, alpha_deg: np.ndarray) -> str:
+    """A configuration file (``read_configurations_csv`` reads it back): config, rho<i>_mm, alpha<i>_deg."""
+    import csv
+    import io
+
+    text = io.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(["config"] + joint_columns(n))
+    for label, rho, alpha in zip(labels, rho_mm, alpha_deg):
+        writer.writerow([label] + [f"{v:.6g}" for pair in zip(rho, alpha) for v in pair])
+    return text.getvalue()
+
+
+@dataclass(frozen=True)
+class Target:
+    """A point the tip should reach [mm, base frame], optionally with the direction the tip should point."""
+
+    label: str
+    point_mm: np.ndarray
+    direction: np.ndarray | None
+
+
+TARGET_COLUMNS = ["x_mm", "y_mm", "z_mm"]
+TARGET_OPTIONAL = ["target", "dx", "dy", "dz"]
+
+
+def read_targets_csv(path: str | Path) -> list[Target]:
+    """A target file: x_mm, y_mm, z_mm, optionally a ``target`` label and an approach direction dx, dy, dz."""
+    path = Path(path)
+    rows, header = read_csv_rows(path, TARGET_COLUMNS, TARGET_OPTIONAL)
+    direction_columns = [c for c in ("dx", "dy", "dz") if c in header]
+    if direction_columns and len(direction_columns) != 3:
+        raise SpecError(str(path), [Problem("header", f"has {direction_columns}: an approach direction needs all of dx, dy, dz", 1)])
+    targets = []
+    for line, row in rows:
+        if None in row:
+            raise SpecError(str(path), [Problem("row", "has more cells than the header", line)])
+        point = np.array([finite_number((row.get(c) or "").strip(), c, path, line) for c in TARGET_COLUMNS])
+        direction = None
+        if direction_columns and any((row.get(c) or "").strip() for c in ("dx", "dy", "dz")):
+            direction = np.array([finite_number((row.get(c) or "").strip(), c, path, line) for c in ("dx", "dy", "dz")])
+            if np.linalg.norm(direction) == 0:
+                raise SpecError(str(path), [Problem("dx,dy,dz", "(0, 0, 0) is not a direction", line)])
+        label = (row.get("target") or "").strip() or f"target_{len(targets) + 1}"
+        targets.append(Target(label, point, direction))
+    if not targets:
+        raise SpecError(str(path), [Problem("rows", "no target; expected one row per target", 2)])
+    return targets

@@ -1,0 +1,285 @@
+"""Inverse kinematics: joint values that put the tip at a target, and whether the robot gets there without snapping.
+
+Damped least squares on the tip Jacobian (``core.differential``) from several
+starts inside the joint limits: the configuration the robot is in (``start``)
+and seeded random ones. Each iterate's equilibrium is warm-started from the
+previous one, so a start follows one branch of eq. (3). The step is bounded
+(``MAX_STEP_MM``, ``MAX_STEP_DEG``) and shortened until the new equilibrium is
+a nearby stable one inside the reachable joint space.
+
+Path dependence is the point: a solution is a joint vector and the branch
+the iteration found it on, but the robot moved from ``start`` along a straight
+joint path sits on the branch that path leads to. Each distinct solution is
+therefore checked by following that path (``core.model.Cannula.forward_kinematics``):
+``reachable`` (no snap, the tip at the target), ``through a snap`` (the path
+snaps) or ``another branch`` (no snap, but the path ends on another
+equilibrium, away from the target).
+
+Joint units at this surface: mm and deg (commanded values; the robot's
+calibrated offsets are applied inside).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.differential import fold_distances, rigid_jacobian, rod_jacobian, tip_poses, transmission_jacobian
+from ..core.equilibrium import assess, coupling_at, follow_paths, newton_equilibria
+from ..core.joints import joint_space_violations
+from ..specs.design import Design
+from .workspace import joint_bounds
+
+TOLERANCE_MM = 0.01
+DIRECTION_WEIGHT_MM = 20.0  # mm of position error that count as much as one radian of approach direction
+MAX_STEP_MM = 5.0
+MAX_STEP_DEG = 15.0
+MAX_ITERATIONS = 60
+DISTINCT_MM = 0.05  # joint values closer than this (and DISTINCT_DEG) are one solution
+DISTINCT_DEG = 0.5
+
+
+@dataclass(frozen=True)
+class IkSolution:
+    rho_mm: np.ndarray  # (n,) commanded
+    alpha_deg: np.ndarray
+    tip_mm: np.ndarray  # where the tip is on the branch the solver found
+    error_mm: float
+    direction_error_deg: float | None
+    margin_deg: float  # the smallest rotation of one tube to the next fold (inf: none within a turn)
+    path: str  # reachable, through a snap, another branch (module docstring)
+    path_tip_mm: np.ndarray  # where the straight path from the start leaves the tip
+    path_snaps: int
+
+
+@dataclass
+class IkResult:
+    target_mm: np.ndarray
+    direction: np.ndarray | None
+    start_rho_mm: np.ndarray
+    start_alpha_deg: np.ndarray
+    mechanics: str
+    tolerance_mm: float
+    solutions: list[IkSolution] = field(default_factory=list)  # distinct, reachable first, then by error
+    nearest: IkSolution | None = None  # the best found when none reaches the target
+
+    @property
+    def reached(self) -> bool:
+        return bool(self.solutions)
+
+    @property
+    def best(self) -> IkSolution | None:
+        return self.solutions[0] if self.solutions else self.nearest
+
+
+class _Branch:
+    """One mechanics model seen by the solver: tip pose, Jacobian and the warm-started equilibrium at true joints."""
+
+    def __init__(self, design: Design, mechanics: str):
+        self.robot = design.robot
+        self.tubes = self.robot.tubes
+        self.mechanics = mechanics
+        self.rod = mechanics == "distributed" or self.robot.loads.any
+
+    def true_joints(self, rho_mm, alpha_rad):
+        rho, alpha = self.robot.joints(np.atleast_2d(rho_mm), np.atleast_2d(alpha_rad))
+        return rho[0], alpha[0]
+
+    def settle(self, rho, alpha, state):
+        """The equilibrium at true joints (rho, alpha) warm-started from ``state``; None if it is not a nearby stable one."""
+        if self.rod:
+            from ..core.cosserat import rod_problem_for, solve_rod
+
+            problem = rod_problem_for(self.tubes, rho, self.mechanics, self.robot.loads)
+            solution = solve_rod(problem, alpha, guess=state, max_step=0.5)
+            return solution.x if solution.converged else None
+        if self.mechanics == "rigid":
+            return alpha
+        coupling = coupling_at(self.tubes, rho)
+        psi, ok = newton_equilibria(state, alpha, coupling, max_iter=12)
+        eq = assess(psi, alpha, coupling, ok)
+        return psi if bool(eq.stable) and np.max(np.abs(psi - state)) < 0.5 else None
+
+    def pose_and_jacobian(self, rho, alpha, state):
+        if self.rod:
+            from ..core.cosserat import rod_problem_for, rod_shape
+
+            problem = rod_problem_for(self.tubes, rho, self.mechanics, self.robot.loads)
+            T = rod_shape(problem, alpha, state, with_energy=False).T_tip
+            return T, rod_jacobian(self.tubes, rho, alpha, state, self.mechanics, self.robot.loads)
+        if self.mechanics == "rigid":
+            return tip_poses(self.tubes, rho, alpha), rigid_jacobian(self.tubes, rho, alpha)
+        return tip_poses(self.tubes, rho, state), transmission_jacobian(self.tubes, rho, alpha, state)
+
+    def start_states(self, q: np.ndarray) -> list:
+        """The robot's equilibria at configurations q (S, 2n) [mm, rad] (commanded), each reached from home."""
+        n = self.tubes.n
+        home = np.concatenate([self.home_rho, np.radians(self.home_alpha)])
+        if self.rod:
+            out = []
+            for row in q:
+                fk = self.robot.forward_kinematics(np.array([home[:n], row[:n]]), np.array([home[n:], row[n:]]), self.mechanics)
+                out.append(fk.configurations[-1].shooting)
+            return out
+        rho, alpha = self.robot.joints(np.stack([np.broadcast_to(home[:n], q[:, :n].shape), q[:, :n]]),
+                                       np.stack([np.broadcast_to(home[n:], q[:, n:].shape), q[:, n:]]))
+        if self.mechanics == "rigid":
+            return list(alpha[-1])
+        return list(follow_paths(self.tubes, rho, alpha).psi[-1])
+
+
+def _residual(T, target, direction):
+    e = target - T[:3, 3]
+    if direction is None:
+        return e
+    return np.concatenate([e, DIRECTION_WEIGHT_MM * (direction - T[:3, 2])])
+
+
+def _residual_jacobian(T, J, direction):
+    if direction is None:
+        return J[:3]
+    z = T[:3, 2]
+    skew = np.array([[0.0, -z[2], z[1]], [z[2], 0.0, -z[0]], [-z[1], z[0], 0.0]])
+    return np.vstack([J[:3], DIRECTION_WEIGHT_MM * (-skew @ J[3:])])  # dz/dq = omega x z
+
+
+def _descend(branch: _Branch, q0, state, target, direction, bounds_low, bounds_high, tolerance_mm):
+    """Levenberg-Marquardt from commanded joints q0 = (rho [mm], alpha [rad]) with equilibrium ``state``.
+
+    Joints at a bound that the step pushes outward, and joints whose limits are equal (fixed), are held.
+    """
+    n = branch.tubes.n
+    q = np.clip(q0.copy(), bounds_low, bounds_high)
+    limit = np.concatenate([np.full(n, MAX_STEP_MM), np.full(n, np.radians(MAX_STEP_DEG))])
+    scale = np.concatenate([np.ones(n), np.full(n, 10.0)])  # a radian of rotation weighs as 10 mm of travel
+    free = bounds_high > bounds_low + 1e-12
+    damping = 1e-3
+    rho, alpha = branch.true_joints(q[:n], q[n:])
+    T, J = branch.pose_and_jacobian(rho, alpha, state)
+    e = _residual(T, target, direction)
+    for _ in range(MAX_ITERATIONS):
+        position_done = np.linalg.norm(e[:3]) < 0.1 * tolerance_mm
+        if position_done and (direction is None or np.linalg.norm(e[3:]) < 1e-4 * DIRECTION_WEIGHT_MM):
+            break
+        A = _residual_jacobian(T, J, direction) / scale
+        gradient = A.T @ e
+        active = free & ~((q <= bounds_low + 1e-12) & (gradient < 0)) & ~((q >= bounds_high - 1e-12) & (gradient > 0))
+        if not active.any():
+            break
+        Aa = A[:, active]
+        N = Aa.T @ Aa
+        step = np.zeros_like(q)
+        step[active] = np.linalg.solve(N + damping * (np.diag(np.diag(N)) + 1e-9 * np.trace(N) * np.eye(len(N))),
+                                       gradient[active]) / scale[active]
+        step *= min(1.0, np.min(limit / np.maximum(np.abs(step), 1e-300)))
+        trial = np.clip(q + step, bounds_low, bounds_high)
+        rho_t, alpha_t = branch.true_joints(trial[:n], trial[n:])
+        accepted = False
+        if not joint_space_violations(branch.tubes, rho_t):
+            settled = branch.settle(rho_t, alpha_t, state)
+            if settled is not None:
+                T_t, J_t = branch.pose_and_jacobian(rho_t, alpha_t, settled)
+                e_t = _residual(T_t, target, direction)
+                if e_t @ e_t < e @ e:
+                    q, state, T, J, e, accepted = trial, settled, T_t, J_t, e_t, True
+        damping = damping * 0.2 if accepted else damping * 10.0
+        if damping > 1e8:
+            break
+    return q, state, T
+
+
+def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = None, mechanics: str | None = None,
+             starts: int = 8, seed: int = 0, tolerance_mm: float = TOLERANCE_MM) -> IkResult:
+    """Joint values that put the tip at ``target_mm`` (base frame), optionally pointing along ``direction``.
+
+    ``start`` = (rho_mm, alpha_deg) of the configuration the robot is in
+    (default: home); ``starts`` further random starts inside the joint limits.
+    """
+    mechanics = mechanics or design.robot.mechanics
+    branch = _Branch(design, mechanics)
+    branch.home_rho, branch.home_alpha = design.joints.home.rho_mm, design.joints.home.alpha_deg
+    n = branch.tubes.n
+    target = np.asarray(target_mm, dtype=float)
+    unit = None if direction is None else np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    start_rho, start_alpha = (np.array(v, dtype=float) for v in (start or (design.joints.home.rho_mm, design.joints.home.alpha_deg)))
+    rho_bounds, alpha_bounds = joint_bounds(design)
+    low = np.concatenate([rho_bounds[:, 0], np.radians(alpha_bounds[:, 0])])
+    high = np.concatenate([rho_bounds[:, 1], np.radians(alpha_bounds[:, 1])])
+    rng = np.random.default_rng(seed)
+    candidates = [np.concatenate([start_rho, np.radians(start_alpha)])]
+    for _ in range(starts):
+        for _ in range(20):
+            q = rng.uniform(low, high)
+            if not joint_space_violations(branch.tubes, branch.true_joints(q[:n], q[n:])[0]):
+                candidates.append(q)
+                break
+    found = []
+    for q0, state in zip(candidates, branch.start_states(np.array(candidates))):
+        q, state, T = _descend(branch, q0, state, target, unit, low, high, tolerance_mm)
+        error = float(np.linalg.norm(T[:3, 3] - target))
+        found.append((error, q, state, T))
+    found.sort(key=lambda item: item[0])
+    distinct = []
+    for error, q, state, T in found:
+        if any(np.all(np.abs(q[:n] - d[1][:n]) < DISTINCT_MM) and np.all(np.abs(np.degrees(q[n:] - d[1][n:])) < DISTINCT_DEG)
+               for d in distinct):
+            continue
+        distinct.append((error, q, state, T))
+    result = IkResult(target, unit, start_rho, start_alpha, mechanics, tolerance_mm)
+    reached = [item for item in distinct if item[0] <= tolerance_mm]
+    checked = _checked(design, branch, start_rho, start_alpha, reached or distinct[:1], target, unit, tolerance_mm)
+    order = {"reachable": 0, "through a snap": 1, "another branch": 2}
+    if reached:
+        result.solutions = sorted(checked, key=lambda s: (order[s.path], s.error_mm))
+    else:
+        result.nearest = checked[0]
+    return result
+
+
+def _checked(design, branch, start_rho, start_alpha, found, target, unit, tolerance_mm) -> list[IkSolution]:
+    """Solutions (error, q, state, T) with their margins and what the straight joint path from the start does,
+    all followed as one batch (eq. 3) or one by one (the rod model)."""
+    n = branch.tubes.n
+    S = len(found)
+    q = np.array([item[1] for item in found])
+    home = design.joints.home
+    rho_cmd = np.stack([np.broadcast_to(home.rho_mm, (S, n)), np.broadcast_to(start_rho, (S, n)), q[:, :n]])
+    alpha_cmd = np.stack([np.broadcast_to(np.radians(home.alpha_deg), (S, n)), np.broadcast_to(np.radians(start_alpha), (S, n)), q[:, n:]])
+    rho_true, alpha_true = design.robot.joints(rho_cmd, alpha_cmd)
+    if branch.rod:
+        path_tips, path_snaps, margins = [], [], []
+        from ..core.differential import rod_fold_distances
+
+        for k, (_, _, state, _) in enumerate(found):
+            fk = design.robot.forward_kinematics(rho_cmd[:, k], alpha_cmd[:, k], branch.mechanics)
+            path_tips.append(fk.configurations[-1].T_tip[:3, 3])
+            path_snaps.append(sum(s.segment == 1 for s in fk.snaps))
+            margins.append(float(np.degrees(np.min(rod_fold_distances(branch.tubes, rho_true[-1, k], alpha_true[-1, k], state,
+                                                                       branch.mechanics, branch.robot.loads)))))
+    else:
+        if branch.mechanics == "rigid":
+            psi_path, snaps = alpha_true, []
+            margins = [float("inf")] * S
+        else:
+            solution = follow_paths(branch.tubes, rho_true, alpha_true)
+            psi_path, snaps = solution.psi, solution.snaps
+            states = np.array([item[2] for item in found])
+            margins = list(np.degrees(np.min(fold_distances(branch.tubes, rho_true[-1], alpha_true[-1], states), axis=(1, 2))))
+        path_tips = list(tip_poses(branch.tubes, rho_true[-1], psi_path[-1])[:, :3, 3])
+        path_snaps = [sum(s.segment == 1 and s.path_index == k for s in snaps) for k in range(S)]
+    out = []
+    for k, (error, qk, state, T) in enumerate(found):
+        if path_snaps[k]:
+            path = "through a snap"
+        elif np.linalg.norm(path_tips[k] - target) <= max(10 * tolerance_mm, 1e-3):
+            path = "reachable"
+        else:
+            path = "another branch"
+        direction_error = None if unit is None else float(np.degrees(np.arccos(np.clip(T[:3, 2] @ unit, -1.0, 1.0))))
+        out.append(IkSolution(qk[:n], np.degrees(qk[n:]), T[:3, 3], float(error), direction_error, float(margins[k]),
+                              path, np.asarray(path_tips[k]), int(path_snaps[k])))
+    return out
+
+
+__all__ = ["IkSolution", "IkResult", "solve_ik"]

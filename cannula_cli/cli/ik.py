@@ -1,0 +1,136 @@
+"""``cannula ik``: joint values that put the tip at a target, and whether the robot gets there without snapping."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
+
+
+def ik(
+    design: DesignArg,
+    target: Annotated[Optional[str], typer.Option("--target", help="The tip's target in the base frame [mm], e.g. 40,20,130.")] = None,
+    targets: Annotated[Optional[Path], typer.Option("--targets", help="CSV of targets: x_mm, y_mm, z_mm, optionally target (a label) and dx, dy, dz (an approach direction). Formats: docs/formats.md.")] = None,
+    direction: Annotated[Optional[str], typer.Option("--direction", help="The direction the tip should point (its z axis), e.g. 0,0,1; with --target.")] = None,
+    start: Annotated[str, typer.Option("--from", help="The configuration the robot is in: home or a named configuration of the design.")] = "home",
+    model: ModelOption = None,
+    starts: Annotated[int, typer.Option("--starts", help="Random starts inside the joint limits, besides --from.")] = 8,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the random starts.")] = 0,
+    tolerance_mm: Annotated[float, typer.Option("--tolerance-mm", help="How close the tip must come to count as reached [mm].")] = 0.01,
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write the best solution of each reached target as a configuration file (fk --configs reads it).")] = None,
+    json_out: JsonFlag = False,
+    report: ReportFlag = False,
+    reports_dir: ReportsDirOption = Path("reports"),
+) -> None:
+    """Inverse kinematics: joint values inside the limits that put the tip at a target (damped least squares
+    from several starts).
+
+    Lists the distinct solutions with their snap margins, and says for each
+    whether the robot, moved from --from along a straight joint path, gets
+    there without snapping (reachable), only through a snap, or ends on
+    another equilibrium. A target no solution reaches gets the nearest point
+    found and its distance, and the exit code is 1.
+    """
+    with user_errors():
+        raise typer.Exit(_run(design, target, targets, direction, start, model, starts, seed, tolerance_mm, out, json_out,
+                              report, reports_dir))
+
+
+def _run(design_path, target, targets_path, direction, start, model, starts, seed, tolerance_mm, out, json_out,
+         report, reports_dir) -> int:
+    import math
+    import sys
+
+    import numpy as np
+
+    from ..analysis.inverse import solve_ik
+    from ..reports.ik import ik_payload, write_ik_report
+    from ..specs.errors import Problem, SpecError
+    from ..specs.loading import load_design
+    from ..specs.output import check_output_path, check_reports_dir, write_text_atomic
+    from ..specs.paths import Target, configurations_csv_text, parse_number_list, read_targets_csv
+
+    source = str(design_path)
+    design = load_design(design_path)
+    mechanics = resolve_model(model, design, source)
+    if (target is None) == (targets_path is None):
+        raise SpecError(source, [Problem("options", "give one of --target or --targets")])
+    if direction is not None and target is None:
+        raise SpecError(source, [Problem("--direction", "goes with --target; a --targets file gives directions in dx, dy, dz")])
+    if not 0 <= starts <= 100:
+        raise SpecError(source, [Problem("--starts", f"{starts}: expected 0 to 100")])
+    if not (math.isfinite(tolerance_mm) and tolerance_mm > 0):
+        raise SpecError(source, [Problem("--tolerance-mm", f"{tolerance_mm:g}: expected a finite tolerance > 0 mm")])
+    names = ["home"] + list(design.joints.configurations)
+    if start not in names:
+        raise SpecError(source, [Problem("--from", f"{start!r} is not a configuration of the design; expected one of {names}")])
+    if out is not None:
+        check_output_path(out, "--out", [design_path] + ([targets_path] if targets_path else []), (".csv",), source)
+    if report:
+        check_reports_dir(reports_dir, source)
+    if targets_path is not None:
+        goals = read_targets_csv(targets_path)
+    else:
+        point = np.array(parse_number_list(target, "--target", 3, source))
+        unit = None
+        if direction is not None:
+            unit = np.array(parse_number_list(direction, "--direction", 3, source))
+            if np.linalg.norm(unit) == 0:
+                raise SpecError(source, [Problem("--direction", "(0, 0, 0) is not a direction")])
+        goals = [Target("target", point, unit)]
+    from_values = design.named_configuration(start)
+    results = []
+    for k, goal in enumerate(goals):
+        if len(goals) > 1:
+            print(f"ik: target {k + 1}/{len(goals)} ({goal.label})", file=sys.stderr)
+        results.append((goal, solve_ik(design, goal.point_mm, goal.direction, (from_values.rho_mm, from_values.alpha_deg),
+                                       mechanics, starts, seed, tolerance_mm)))
+    payload = ik_payload(design, start, results)
+    if out is not None:
+        reached = [(goal, r.solutions[0]) for goal, r in results if r.reached]
+        write_text_atomic(out, configurations_csv_text(len(design.tubes), [g.label for g, _ in reached],
+                                                       [s.rho_mm for _, s in reached], [s.alpha_deg for _, s in reached]))
+        payload["configurations_file"] = str(out)
+    report_path = write_ik_report(design, payload, reports_dir) if report else None
+    if json_out:
+        emit_json(payload)
+    else:
+        _print_human(payload, report_path)
+    return 0 if all(r.reached for _, r in results) else 1
+
+
+def _print_human(payload, report_path) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
+    out = console()
+    out.print(f"[bold]{escape(payload['design'])}[/bold]: inverse kinematics, {payload['mechanics']} model, "
+              f"from {escape(payload['from'])}")
+    for t in payload["targets"]:
+        where = ", ".join(f"{v:.3f}" for v in t["target_mm"])
+        out.print(f"\n[bold]{escape(t['label'])}[/bold]: tip to ({where}) mm"
+                  + ("" if t["direction"] is None else f", pointing ({', '.join(f'{v:.3f}' for v in t['direction'])})"))
+        if not t["reached"]:
+            near = t["nearest"]
+            out.print(f"[red]not reached[/red]: the nearest tip found is ({', '.join(f'{v:.2f}' for v in near['tip_mm'])}) mm, "
+                      f"{near['error_mm']:.3f} mm away, at rho = {_fmt(near['rho_mm'])} mm, alpha = {_fmt(near['alpha_deg'])} deg")
+            continue
+        table = Table(title=f"{len(t['solutions'])} distinct solution(s), best first")
+        for col in ("rho [mm]", "alpha [deg]", "error [mm]", "snap margin [deg]", "from the start"):
+            table.add_column(escape(col), justify="left" if col == "from the start" else "right")
+        for s in t["solutions"]:
+            margin = "none within a turn" if s["margin_deg"] is None else f"{s['margin_deg']:.1f}"
+            path = s["path"] + (f" ({s['path_snaps']} snap(s))" if s["path_snaps"] else "")
+            table.add_row(_fmt(s["rho_mm"]), _fmt(s["alpha_deg"]), f"{s['error_mm']:.2g}", margin, path)
+        out.print(table)
+    if payload.get("configurations_file"):
+        out.print(f"configurations written to {payload['configurations_file']}")
+    if report_path is not None:
+        out.print(f"report written to {report_path}")
+
+
+def _fmt(values) -> str:
+    return "(" + ", ".join(f"{v:.2f}" for v in values) + ")"
