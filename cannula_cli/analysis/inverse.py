@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.differential import fold_distances, rigid_jacobian, rod_jacobian, tip_poses, transmission_jacobian
-from ..core.equilibrium import assess, coupling_at, follow_paths, newton_equilibria
+from ..core.equilibrium import assess, coupling_at, follow_paths, newton_equilibria, solve_equilibrium
 from ..core.joints import joint_space_violations
 from ..specs.design import Design
 from .workspace import joint_bounds
@@ -86,6 +86,12 @@ class _Branch:
         rho, alpha = self.robot.joints(np.atleast_2d(rho_mm), np.atleast_2d(alpha_rad))
         return rho[0], alpha[0]
 
+    def true_joints_many(self, q: np.ndarray):
+        """True joints of many commanded configurations q (S, 2n), each on its own (no path: no backlash)."""
+        n = self.tubes.n
+        rho, alpha = self.robot.joints(q[None, :, :n], q[None, :, n:])
+        return rho[0], alpha[0]
+
     def settle(self, rho, alpha, state):
         """The equilibrium at true joints (rho, alpha) warm-started from ``state``; None if it is not a nearby stable one."""
         if self.rod:
@@ -113,20 +119,26 @@ class _Branch:
         return tip_poses(self.tubes, rho, state), transmission_jacobian(self.tubes, rho, alpha, state)
 
     def start_states(self, q: np.ndarray) -> list:
-        """The robot's equilibria at configurations q (S, 2n) [mm, rad] (commanded), each reached from home."""
+        """Equilibria to start from at configurations q (S, 2n) [mm, rad] (commanded): the first, where the robot
+        is, reached from home along its path; the others, random starts, the local minimum nearest psi = alpha
+        (any stable branch will do to start on: the path check decides what the robot does)."""
         n = self.tubes.n
         home = np.concatenate([self.home_rho, np.radians(self.home_alpha)])
-        if self.rod:
-            out = []
-            for row in q:
-                fk = self.robot.forward_kinematics(np.array([home[:n], row[:n]]), np.array([home[n:], row[n:]]), self.mechanics)
-                out.append(fk.configurations[-1].shooting)
+        first = self.robot.forward_kinematics(np.array([home[:n], q[0, :n]]), np.array([home[n:], q[0, n:]]), self.mechanics)
+        c = first.configurations[-1]
+        out = [c.shooting if c.shooting is not None else c.theta]
+        if len(q) == 1:
             return out
-        rho, alpha = self.robot.joints(np.stack([np.broadcast_to(home[:n], q[:, :n].shape), q[:, :n]]),
-                                       np.stack([np.broadcast_to(home[n:], q[:, n:].shape), q[:, n:]]))
+        rho, alpha = self.robot.joints(q[1:, :n], q[1:, n:])
+        if self.rod:
+            from ..core.cosserat import rod_problem_for, solve_rod
+
+            for r, a in zip(rho, alpha):
+                out.append(solve_rod(rod_problem_for(self.tubes, r, self.mechanics, self.robot.loads), a).x)
+            return out
         if self.mechanics == "rigid":
-            return list(alpha[-1])
-        return list(follow_paths(self.tubes, rho, alpha).psi[-1])
+            return out + list(alpha)
+        return out + list(solve_equilibrium(self.tubes, rho, alpha).psi)
 
 
 def _residual(T, target, direction):
@@ -189,6 +201,70 @@ def _descend(branch: _Branch, q0, state, target, direction, bounds_low, bounds_h
     return q, state, T
 
 
+def _descend_together(branch: _Branch, q0, states, target, direction, bounds_low, bounds_high, tolerance_mm):
+    """``_descend`` for every start at once (eq. 3 and the rigid model): one batched solve per iteration.
+
+    q0 (S, 2n) commanded joints [mm, rad], states (S, n) their equilibria. Returns q, states, tip poses (S, 4, 4).
+    """
+    n = branch.tubes.n
+    q = np.clip(np.array(q0, dtype=float), bounds_low, bounds_high)
+    psi = np.array(states, dtype=float)
+    S = len(q)
+    limit = np.concatenate([np.full(n, MAX_STEP_MM), np.full(n, np.radians(MAX_STEP_DEG))])
+    scale = np.concatenate([np.ones(n), np.full(n, 10.0)])
+    free = bounds_high > bounds_low + 1e-12
+    damping = np.full(S, 1e-3)
+    running = np.ones(S, dtype=bool)
+
+    def evaluate(qs, psis):
+        rho, alpha = branch.true_joints_many(qs)
+        if branch.mechanics == "rigid":
+            return tip_poses(branch.tubes, rho, alpha), rigid_jacobian(branch.tubes, rho, alpha)
+        return tip_poses(branch.tubes, rho, psis), transmission_jacobian(branch.tubes, rho, alpha, psis)
+
+    def residuals(T):
+        return np.array([_residual(T[k], target, direction) for k in range(len(T))])
+
+    T, J = evaluate(q, psi)
+    e = residuals(T)
+    for _ in range(MAX_ITERATIONS):
+        position_done = np.linalg.norm(e[:, :3], axis=1) < 0.1 * tolerance_mm
+        direction_done = np.ones(S, dtype=bool) if direction is None else np.linalg.norm(e[:, 3:], axis=1) < 1e-4 * DIRECTION_WEIGHT_MM
+        running &= ~(position_done & direction_done) & (damping <= 1e8)
+        if not running.any():
+            break
+        idx = np.flatnonzero(running)
+        A = np.array([_residual_jacobian(T[k], J[k], direction) for k in idx]) / scale
+        gradient = np.einsum("kmi,km->ki", A, e[idx])
+        qk = q[idx]
+        active = free & ~((qk <= bounds_low + 1e-12) & (gradient < 0)) & ~((qk >= bounds_high - 1e-12) & (gradient > 0))
+        N = np.einsum("kmi,kmj->kij", A, A)
+        diag = np.einsum("kii->ki", N)
+        M = N + (damping[idx, None, None] * (np.einsum("ki,ij->kij", diag, np.eye(2 * n))
+                                            + 1e-9 * np.trace(N, axis1=1, axis2=2)[:, None, None] * np.eye(2 * n)))
+        mask = active[:, :, None] & active[:, None, :]
+        M = np.where(mask, M, 0.0) + np.einsum("ki,ij->kij", (~active).astype(float), np.eye(2 * n))
+        step = np.linalg.solve(M, np.where(active, gradient, 0.0)[..., None])[..., 0] / scale
+        step *= np.minimum(1.0, np.min(limit / np.maximum(np.abs(step), 1e-300), axis=1))[:, None]
+        trial = np.clip(qk + step, bounds_low, bounds_high)
+        rho_t, alpha_t = branch.true_joints_many(trial)
+        valid = np.array([not joint_space_violations(branch.tubes, r) for r in rho_t])
+        if branch.mechanics == "rigid":
+            settled = alpha_t
+        else:
+            coupling = coupling_at(branch.tubes, rho_t)
+            settled, converged = newton_equilibria(psi[idx], alpha_t, coupling, max_iter=12)
+            eq = assess(settled, alpha_t, coupling, converged)
+            valid &= np.asarray(eq.stable) & (np.max(np.abs(settled - psi[idx]), axis=1) < 0.5)
+        T_t, J_t = evaluate(trial, settled)
+        e_t = residuals(T_t)
+        better = valid & (np.sum(e_t**2, axis=1) < np.sum(e[idx] ** 2, axis=1))
+        chosen = idx[better]
+        q[chosen], psi[chosen], T[chosen], J[chosen], e[chosen] = trial[better], settled[better], T_t[better], J_t[better], e_t[better]
+        damping[idx] = np.where(better, damping[idx] * 0.2, damping[idx] * 10.0)
+    return q, psi, T
+
+
 def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = None, mechanics: str | None = None,
              starts: int = 8, seed: int = 0, tolerance_mm: float = TOLERANCE_MM) -> IkResult:
     """Joint values that put the tip at ``target_mm`` (base frame), optionally pointing along ``direction``.
@@ -215,10 +291,14 @@ def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = No
                 candidates.append(q)
                 break
     found = []
-    for q0, state in zip(candidates, branch.start_states(np.array(candidates))):
-        q, state, T = _descend(branch, q0, state, target, unit, low, high, tolerance_mm)
-        error = float(np.linalg.norm(T[:3, 3] - target))
-        found.append((error, q, state, T))
+    states = branch.start_states(np.array(candidates))
+    if branch.rod:
+        for q0, state in zip(candidates, states):
+            q, state, T = _descend(branch, q0, state, target, unit, low, high, tolerance_mm)
+            found.append((float(np.linalg.norm(T[:3, 3] - target)), q, state, T))
+    else:
+        qs, psis, Ts = _descend_together(branch, np.array(candidates), np.array(states), target, unit, low, high, tolerance_mm)
+        found = [(float(np.linalg.norm(T[:3, 3] - target)), q, state, T) for q, state, T in zip(qs, psis, Ts)]
     found.sort(key=lambda item: item[0])
     distinct = []
     for error, q, state, T in found:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.differential import fold_distances
 from ..core.forward import tip_positions, tube_angles_along_path
 from ..core.joints import joint_space_violations
 from ..specs.design import Design
@@ -25,6 +26,7 @@ class Workspace:
     tip_mm: np.ndarray  # (N, 3), base frame
     snapped: np.ndarray  # (N,) a snap happened on the way from home
     rejected: int  # samples outside the reachable joint space
+    margin_deg: np.ndarray | None = None  # (N,) snap margin of each sample (inf: no fold within a turn)
 
     @property
     def extent_mm(self) -> dict[str, tuple[float, float]]:
@@ -57,4 +59,8 @@ def sample_workspace(design: Design, count: int, mechanics: str, seed: int = 0) 
     theta, _, _, snaps = tube_angles_along_path(tubes, rho_path, alpha_path, mechanics)
     snapped = np.zeros(len(rho), dtype=bool)
     snapped[[s.path_index for s in snaps]] = True
-    return Workspace(rho, alpha, tip_positions(tubes, rho_path[-1], theta[-1]), snapped, int(count - reachable.sum()))
+    if mechanics == "rigid" or len(rho) == 0:
+        margin = np.full(len(rho), np.inf)
+    else:
+        margin = np.degrees(np.min(fold_distances(tubes, rho_path[-1], alpha_path[-1], theta[-1]), axis=(1, 2)))
+    return Workspace(rho, alpha, tip_positions(tubes, rho_path[-1], theta[-1]), snapped, int(count - reachable.sum()), margin)

@@ -39,6 +39,7 @@ from .tubes import TubeSet
 KINEMATIC_STEP = 1e-6  # mm and rad: central differences of closed forms, error ~1e-12 relative
 ROD_STEP = 1e-5  # the rod model's shooting tolerance is 1e-10: a step this size keeps its noise below 1e-5 relative
 FOLD_SEARCH_RAD = 2.0 * np.pi  # a branch that survives a whole turn either way has no fold near
+FOLD_SEARCH_STEP_RAD = np.radians(5.0)  # continuation step of the search; bisection locates the fold to 0.003 deg
 
 
 def tip_poses(tubes: TubeSet, rho: np.ndarray, psi: np.ndarray) -> np.ndarray:
@@ -150,7 +151,7 @@ def position_manipulability(J: np.ndarray) -> Manipulability:
     return Manipulability(float(np.prod(s)), float(s[0] / s[-1]) if s[-1] > 0 else float("inf"))
 
 
-def fold_distances(tubes: TubeSet, rho, alpha, psi, step_rad: float = DEFAULT_MAX_STEP_RAD,
+def fold_distances(tubes: TubeSet, rho, alpha, psi, step_rad: float = FOLD_SEARCH_STEP_RAD,
                    search_rad: float = FOLD_SEARCH_RAD) -> np.ndarray:
     """How far each tube can turn, the others held, before the branch the robot is on ends, (N, n, 2) [rad].
 

@@ -114,21 +114,26 @@ def plot_tube_set(review: Review, path) -> Path:
 
 
 def plot_workspace(review: Review, path) -> Path:
+    """Tip positions of the sampled joint values, coloured by their snap margin; those reached through a snap marked."""
     w = review.workspace
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
-    calm = ~w.snapped
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.6), layout="constrained")
+    margin = np.minimum(w.margin_deg, 360.0) if w.margin_deg is not None else np.full(len(w.tip_mm), 360.0)
+    points = None
     for ax, (a, b) in zip(axes, ((0, 1), (0, 2), (1, 2))):
-        ax.plot(w.tip_mm[calm, a], w.tip_mm[calm, b], ".", ms=2, color="#1f77b4", label="reached without a snap")
-        ax.plot(w.tip_mm[w.snapped, a], w.tip_mm[w.snapped, b], ".", ms=2, color="#d62728", label="a snap on the way from home")
+        points = ax.scatter(w.tip_mm[:, a], w.tip_mm[:, b], c=margin, s=3, cmap="viridis", vmin=0.0, vmax=360.0,
+                            label="reached from home (colour: snap margin)")
+        ax.plot(w.tip_mm[w.snapped, a], w.tip_mm[w.snapped, b], "x", ms=2.5, mew=0.6, color="#d62728", alpha=0.6,
+                label="a snap on the way from home")
         ax.set_xlabel(f"tip {'xyz'[a]} [mm]")
         ax.set_ylabel(f"tip {'xyz'[b]} [mm]")
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, alpha=0.3)
         ax.set_title(f"{'xyz'[a]}-{'xyz'[b]} projection (base frame)")
-    axes[0].legend(fontsize=7, markerscale=4)
+    axes[0].legend(fontsize=7, markerscale=3, loc="best")
+    fig.colorbar(points, ax=list(axes), label="snap margin [deg] (360: none within a turn)", shrink=0.85)
     fig.suptitle(f"{review.design.name}: tip positions of {len(w.tip_mm)} joint values drawn inside the joint limits, "
-                 f"each reached from home ({review.mechanics} model)")
-    fig.tight_layout()
+                 f"each reached from home ({review.mechanics} model);\ncolour: the smallest rotation of one tube, the "
+                 f"others held, before the robot snaps")
     return _save(fig, path)
 
 

@@ -1,0 +1,61 @@
+"""Differential and inverse kinematics speed (issue 16). Run: python benchmarks/bench_ik.py
+
+CPU time (time.process_time), so other load on the machine does not count.
+- The tip Jacobian (transmission model, 2 tubes) against the fk it differentiates: a warm-started equilibrium
+  of eq. (3) and the tip pose at one configuration. Target: at most 2 times that fk.
+- IK per target (2 tubes, reachable targets made by fk from random joint values, 0.01 mm): transmission
+  model target 20 ms, rod model 200 ms; with the default 8 random starts and with the start alone.
+"""
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cannula_cli import api
+from cannula_cli.analysis.inverse import solve_ik
+from cannula_cli.core.differential import tip_poses, transmission_jacobian
+from cannula_cli.core.equilibrium import coupling_at, newton_equilibria
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cpu_per_call(fn, repeat):
+    fn()
+    t = time.process_time()
+    for _ in range(repeat):
+        fn()
+    return (time.process_time() - t) / repeat
+
+
+design = api.load(ROOT / "designs/webster2008.toml")
+tubes = design.robot.tubes
+rho, alpha = np.array([30.0, 60.0]), np.radians([0.0, 120.0])
+psi = api.fk(design, rho_mm=rho, alpha_deg=np.degrees(alpha)).configurations[-1].theta
+nudged = alpha + np.radians([0.0, 1.0])
+
+
+def warm_fk():
+    moved, _ = newton_equilibria(psi, nudged, coupling_at(tubes, rho))
+    return tip_poses(tubes, rho, moved)
+
+
+fk_time = cpu_per_call(warm_fk, 2000)
+jacobian_time = cpu_per_call(lambda: transmission_jacobian(tubes, rho, alpha, psi), 2000)
+print(f"warm fk (equilibrium + tip pose), 2 tubes: {1e6 * fk_time:.0f} us")
+print(f"tip Jacobian, 2 tubes: {1e6 * jacobian_time:.0f} us = {jacobian_time / fk_time:.1f} x the fk   "
+      f"target <= 2 x   {'ok' if jacobian_time <= 2 * fk_time else 'MISS'}")
+
+rng = np.random.default_rng(1)
+targets = []
+for _ in range(10):
+    r = np.array([30.0, rng.uniform(42.0, 98.0)])
+    a = np.array([rng.uniform(-60.0, 60.0), rng.uniform(-120.0, 120.0)])
+    targets.append(api.fk(design, rho_mm=r, alpha_deg=a).configurations[-1].T_tip[:3, 3])
+for mechanics, target_s, count in (("transmission", 0.020, 10), ("distributed", 0.200, 2)):
+    for starts in (8, 0):
+        t = time.process_time()
+        reached = sum(solve_ik(design, x, starts=starts, mechanics=mechanics).reached for x in targets[:count])
+        per = (time.process_time() - t) / count
+        print(f"IK, {mechanics} model, {starts} random starts: {1e3 * per:.0f} ms per target ({reached}/{count} reached)   "
+              f"target <= {1e3 * target_s:g} ms   {'ok' if per <= target_s else 'MISS'}")
