@@ -51,6 +51,33 @@ def fk(design: Design, rho_mm=None, alpha_deg=None, mechanics: str | None = None
     return design.robot.forward_kinematics(rho, np.radians(alpha), mechanics)
 
 
+def jacobian(result: ForwardKinematics, k: int = -1) -> np.ndarray:
+    """The tip pose's Jacobian (6, 2n) at configuration k of an ``fk`` result, under its own model: rows the tip
+    position [mm] and rotation [rad], columns rho_1..rho_n [mm] then alpha_1..alpha_n [rad] (``core.differential``)."""
+    from .core.differential import configuration_jacobian
+
+    return configuration_jacobian(result, k % len(result.configurations))
+
+
+def stability(result: ForwardKinematics, k: int = -1):
+    """How far configuration k of an ``fk`` result is from a snap (``core.differential.Stability``): the smallest
+    Hessian eigenvalue of eq. (3) and each tube's rotation, either way, to the next fold [rad]."""
+    from .core.differential import configuration_stability
+
+    return configuration_stability(result, k % len(result.configurations))
+
+
+def ik(design: Design, target_mm, direction=None, start: str = "home", mechanics: str | None = None, starts: int = 8,
+       seed: int = 0, tolerance_mm: float = 0.01):
+    """Joint values that put the tip at ``target_mm`` [mm, base frame] (``analysis.inverse.IkResult``), with the
+    robot starting from the named configuration ``start``; each solution says whether the straight joint path from
+    there reaches it without snapping."""
+    from .analysis.inverse import solve_ik
+
+    values = design.named_configuration(start)
+    return solve_ik(design, target_mm, direction, (values.rho_mm, values.alpha_deg), mechanics, starts, seed, tolerance_mm)
+
+
 def snap_map(design: Design, rotate: int | None = None, against: int = 0, step_deg: float = 1.0,
              max_deg: float = 360.0, mechanics: str = "transmission"):
     """Where the robot snaps: tube ``rotate`` (0-based, default the innermost) turned against tube ``against``
@@ -96,4 +123,4 @@ def diagnose(design: Design, data, candidates: list[str] | None = None, **option
     return run(design, data, candidates=candidates, **options)
 
 
-__all__ = ["SpecError", "load", "fk", "snap_map", "tolerance", "measurements", "calibrate", "diagnose"]
+__all__ = ["SpecError", "load", "fk", "jacobian", "stability", "ik", "snap_map", "tolerance", "measurements", "calibrate", "diagnose"]

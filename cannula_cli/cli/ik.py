@@ -118,12 +118,13 @@ def _print_human(payload, report_path) -> None:
             out.print(f"[red]not reached[/red]: the nearest tip found is ({', '.join(f'{v:.2f}' for v in near['tip_mm'])}) mm, "
                       f"{near['error_mm']:.3f} mm away, at rho = {_fmt(near['rho_mm'])} mm, alpha = {_fmt(near['alpha_deg'])} deg")
             continue
-        table = Table(title=f"{len(t['solutions'])} distinct solution(s), best first")
-        for col in ("rho [mm]", "alpha [deg]", "error [mm]", "snap margin [deg]", "from the start"):
-            table.add_column(escape(col), justify="left" if col == "from the start" else "right")
+        table = Table(title=f"{len(t['solutions'])} distinct solution(s), best first; margin: one tube's rotation to the next "
+                            "fold (none: not within a turn)")
+        for col in ("rho [mm]", "alpha [deg]", "error [mm]", "margin [deg]", "path from the start"):
+            table.add_column(escape(col), justify="left" if col.startswith("path") else "right", no_wrap=col != "path from the start")
         for s in t["solutions"]:
-            margin = "none within a turn" if s["margin_deg"] is None else f"{s['margin_deg']:.1f}"
-            path = s["path"] + (f" ({s['path_snaps']} snap(s))" if s["path_snaps"] else "")
+            margin = "none" if s["margin_deg"] is None else f"{s['margin_deg']:.1f}"
+            path = s["path"] + (f" ({s['path_snaps']})" if s["path_snaps"] > 1 else "")
             table.add_row(_fmt(s["rho_mm"]), _fmt(s["alpha_deg"]), f"{s['error_mm']:.2g}", margin, path)
         out.print(table)
     if payload.get("configurations_file"):
