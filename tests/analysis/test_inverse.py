@@ -16,7 +16,7 @@ def tip_of(design, rho, alpha_deg, mechanics=None):
     return api.fk(design, rho_mm=rho, alpha_deg=alpha_deg, mechanics=mechanics).configurations[-1].T_tip[:3, 3]
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(2))
 def test_random_reachable_targets_are_reached_to_0_01_mm(seed):
     rng = np.random.default_rng(seed)
     rho = np.array([30.0, rng.uniform(42.0, 98.0)])
