@@ -51,12 +51,15 @@ def fk(design: Design, rho_mm=None, alpha_deg=None, mechanics: str | None = None
     return design.robot.forward_kinematics(rho, np.radians(alpha), mechanics)
 
 
-def jacobian(result: ForwardKinematics, k: int = -1) -> np.ndarray:
+def jacobian(result: ForwardKinematics, k: int = -1, marker: str = "tip") -> np.ndarray:
     """The tip pose's Jacobian (6, 2n) at configuration k of an ``fk`` result, under its own model: rows the tip
-    position [mm] and rotation [rad], columns rho_1..rho_n [mm] then alpha_1..alpha_n [rad] (``core.differential``)."""
+    position [mm] and rotation [rad], columns rho_1..rho_n [mm] then alpha_1..alpha_n [rad] (``core.differential``).
+    ``marker``: tip, end<i> or s=<mm> (a point along the backbone)."""
     from .core.differential import configuration_jacobian
+    from .specs.measurements import parse_marker
 
-    return configuration_jacobian(result, k % len(result.configurations))
+    point = parse_marker(marker, len(result.configurations[0].rho))
+    return configuration_jacobian(result, k % len(result.configurations), None if point.name == "tip" else (point.tube, point.s_mm))
 
 
 def stability(result: ForwardKinematics, k: int = -1):

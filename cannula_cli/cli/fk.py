@@ -26,6 +26,7 @@ def fk(
     csv_out: Annotated[Optional[Path], typer.Option("--csv", help="Write the predictions at every configuration of the path in the measurement format (base frame, with orientations), to set beside measured data.")] = None,
     markers: Annotated[str, typer.Option("--markers", help="Markers --csv writes, comma-separated: tip, end<i>, s=<mm>.")] = "tip",
     jacobian: Annotated[bool, typer.Option("--jacobian", help="Also the tip's Jacobian (mm and deg per mm and deg of each joint), its manipulability and condition number.")] = False,
+    jacobian_marker: Annotated[str, typer.Option("--jacobian-marker", help="The point --jacobian differentiates: tip, end<i> or s=<mm>.")] = "tip",
     stability: Annotated[bool, typer.Option("--stability/--no-stability", help="How far each shown configuration is from a snap: each tube's rotation to the next fold.")] = True,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
@@ -45,11 +46,11 @@ def fk(
     """
     with user_errors():
         _run(design, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
-             csv_out, markers, jacobian, stability)
+             csv_out, markers, jacobian, stability, jacobian_marker)
 
 
 def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
-         csv_out=None, markers="tip", jacobian=False, stability=True):
+         csv_out=None, markers="tip", jacobian=False, stability=True, jacobian_marker="tip"):
     from ..core.forward import forward_kinematics
     from ..reports.fk import fk_payload, write_fk_plot, write_fk_report
     from ..specs.errors import Problem, SpecError
@@ -61,6 +62,7 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
     mechanics = resolve_model(model, design, source)
     loads = loads_from(design, gravity, tip_force, tip_moment, source)
     marker_names = _check_csv_output(design, design_path, configs, csv_out, markers, source)
+    point = _jacobian_point(design, jacobian_marker, source)
     from ..specs.output import check_output_path, check_reports_dir
 
     if plot is not None:
@@ -95,8 +97,11 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
     from ..core.differential import configuration_jacobian, configuration_stability
 
     margins = [configuration_stability(result, k) for k in show] if stability else None
-    jacobians = [configuration_jacobian(result, k) for k in show] if jacobian else None
+    jacobians = [configuration_jacobian(result, k, point) for k in show] if jacobian else None
     payload = fk_payload(design, path, result, show, loads, margins, jacobians)
+    if jacobian:
+        for record in payload["configurations"]:
+            record["jacobian"]["marker"] = jacobian_marker
     payload["csv"] = str(csv_out) if csv_out is not None else None
     if json_out:
         emit_json(payload)
@@ -156,6 +161,20 @@ def _print_human(payload, design, plot, report_path):
         out.print(f"predictions written to {payload['csv']}")
     if report_path is not None:
         out.print(f"report written to {report_path}")
+
+
+def _jacobian_point(design, text: str, source: str):
+    """(tube, s_mm) of the point --jacobian differentiates; None for the tip."""
+    from ..specs.errors import Problem, SpecError
+    from ..specs.measurements import parse_marker
+
+    try:
+        marker = parse_marker(text.strip(), len(design.tubes))
+        if marker.tool:
+            raise ValueError("the tool marker's offset is not known to the design; use tip")
+    except ValueError as exc:
+        raise SpecError(source, [Problem("--jacobian-marker", str(exc))]) from None
+    return None if marker.name == "tip" else (marker.tube, marker.s_mm)
 
 
 def _fold(deg) -> str:

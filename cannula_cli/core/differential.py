@@ -31,7 +31,7 @@ import numpy as np
 from .continuation import DEFAULT_MAX_STEP_RAD
 from .energy import energy_gradient_and_hessian
 from .equilibrium import _solve_small, coupling_at, follow_paths, smallest_eigenvalue
-from .kinematics import tip_and_ends
+from .kinematics import marker_frames, tip_and_ends
 from .links import links_from_translations
 from .loads import NO_LOADS, Loads
 from .tubes import TubeSet
@@ -42,10 +42,19 @@ FOLD_SEARCH_RAD = 2.0 * np.pi  # a branch that survives a whole turn either way 
 FOLD_SEARCH_STEP_RAD = np.radians(5.0)  # continuation step of the search; bisection locates the fold to 0.003 deg
 
 
-def tip_poses(tubes: TubeSet, rho: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """Tip poses (..., 4, 4) of eq. (4) at translations and tube angles (..., n)."""
+def tip_poses(tubes: TubeSet, rho: np.ndarray, psi: np.ndarray, marker: tuple | None = None) -> np.ndarray:
+    """Tip poses (..., 4, 4) of eq. (4) at translations and tube angles (..., n); with ``marker`` = (tube, s_mm),
+    the frame of that marker instead (a tube's distal end, tube 0-based, or arc length s_mm with tube None)."""
     rho = np.asarray(rho, dtype=float)
-    T, _ = tip_and_ends(tubes, links_from_translations(tubes, rho), np.asarray(psi, dtype=float), rho)
+    psi = np.asarray(psi, dtype=float)
+    if marker is not None:
+        lead, n = rho.shape[:-1], tubes.n
+        flat_rho, flat_psi = rho.reshape(-1, n), psi.reshape(-1, n)
+        count = len(flat_rho)
+        tube = np.full(count, -1 if marker[0] is None else marker[0])
+        arc = np.full(count, np.nan if marker[1] is None else marker[1])
+        return marker_frames(tubes, flat_rho, flat_psi, tube, arc).reshape(lead + (4, 4))
+    T, _ = tip_and_ends(tubes, links_from_translations(tubes, rho), psi, rho)
     return T
 
 
@@ -78,21 +87,21 @@ def equilibrium_sensitivity(tubes: TubeSet, rho, alpha, psi) -> tuple[np.ndarray
     return dpsi.reshape(lead + (n, 2 * n)), smallest_eigenvalue(H).reshape(lead)
 
 
-def transmission_jacobian(tubes: TubeSet, rho, alpha, psi) -> np.ndarray:
-    """The tip pose's Jacobian (..., 6, 2n) under eq. (3) at solved equilibria (..., n) (module docstring)."""
+def transmission_jacobian(tubes: TubeSet, rho, alpha, psi, marker: tuple | None = None) -> np.ndarray:
+    """The tip pose's (or a marker's, ``tip_poses``) Jacobian (..., 6, 2n) under eq. (3) at solved equilibria (..., n)."""
     dpsi, _ = equilibrium_sensitivity(tubes, rho, alpha, psi)
-    return _kinematic_jacobian(tubes, rho, psi, dpsi)
+    return _kinematic_jacobian(tubes, rho, psi, dpsi, marker)
 
 
-def rigid_jacobian(tubes: TubeSet, rho, alpha) -> np.ndarray:
-    """The tip pose's Jacobian (..., 6, 2n) of the torsionless model, psi = alpha."""
+def rigid_jacobian(tubes: TubeSet, rho, alpha, marker: tuple | None = None) -> np.ndarray:
+    """The tip pose's (or a marker's) Jacobian (..., 6, 2n) of the torsionless model, psi = alpha."""
     n = tubes.n
     alpha = np.asarray(alpha, dtype=float)
     dpsi = np.broadcast_to(np.concatenate([np.zeros((n, n)), np.eye(n)], axis=1), alpha.shape[:-1] + (n, 2 * n))
-    return _kinematic_jacobian(tubes, rho, alpha, dpsi)
+    return _kinematic_jacobian(tubes, rho, alpha, dpsi, marker)
 
 
-def _kinematic_jacobian(tubes: TubeSet, rho, psi, dpsi) -> np.ndarray:
+def _kinematic_jacobian(tubes: TubeSet, rho, psi, dpsi, marker: tuple | None = None) -> np.ndarray:
     """Chain rule: d T = dT/drho|psi drho + dT/dpsi dpsi, each partial by central differences in one batch."""
     rho, psi = np.asarray(rho, dtype=float), np.asarray(psi, dtype=float)
     lead, n = rho.shape[:-1], tubes.n
@@ -104,7 +113,7 @@ def _kinematic_jacobian(tubes: TubeSet, rho, psi, dpsi) -> np.ndarray:
     psi_steps = np.concatenate([still, eye, -eye, np.zeros((1, n))])
     S = len(rho)
     T = tip_poses(tubes, (rho[:, None, :] + rho_steps).reshape(-1, n),
-                  (psi[:, None, :] + psi_steps).reshape(-1, n)).reshape(S, 4 * n + 1, 4, 4)
+                  (psi[:, None, :] + psi_steps).reshape(-1, n), marker).reshape(S, 4 * n + 1, 4, 4)
     here = T[:, -1:]
     d_rho = _pose_derivative(T[:, :n], T[:, n:2 * n], here, h)  # (6, S, n)
     d_psi = _pose_derivative(T[:, 2 * n:3 * n], T[:, 3 * n:4 * n], here, h)
@@ -113,9 +122,22 @@ def _kinematic_jacobian(tubes: TubeSet, rho, psi, dpsi) -> np.ndarray:
     return J.reshape(lead + (6, 2 * n))
 
 
-def rod_jacobian(tubes: TubeSet, rho, alpha, x, mechanics: str = "distributed", loads: Loads = NO_LOADS) -> np.ndarray:
-    """The tip pose's Jacobian (6, 2n) of the rod model at a solved configuration (shooting unknowns x)."""
-    from .cosserat import rod_problem_for, rod_shape, solve_rod
+def _rod_pose(problem, alpha, x, marker: tuple | None) -> np.ndarray:
+    from .cosserat import positions_at, rod_shape, rotations_at
+
+    shape = rod_shape(problem, alpha, x, with_energy=False)
+    if marker is None:
+        return shape.T_tip
+    s = shape.end_s[marker[0]] if marker[0] is not None else marker[1]
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rotations_at(shape, [s])[0], positions_at(shape, [s])[0]
+    return T
+
+
+def rod_jacobian(tubes: TubeSet, rho, alpha, x, mechanics: str = "distributed", loads: Loads = NO_LOADS,
+                 marker: tuple | None = None) -> np.ndarray:
+    """The tip pose's (or a marker's) Jacobian (6, 2n) of the rod model at a solved configuration (shooting unknowns x)."""
+    from .cosserat import rod_problem_for, solve_rod
 
     rho, alpha = np.asarray(rho, dtype=float), np.asarray(alpha, dtype=float)
     n = tubes.n
@@ -127,10 +149,9 @@ def rod_jacobian(tubes: TubeSet, rho, alpha, x, mechanics: str = "distributed", 
             (r if j < n else a)[j % n] += sign * h
             problem = rod_problem_for(tubes, r, mechanics, loads)
             solution = solve_rod(problem, a, guess=x)
-            poses.append(rod_shape(problem, a, solution.x, with_energy=False).T_tip)
+            poses.append(_rod_pose(problem, a, solution.x, marker))
     poses = np.array(poses).reshape(2 * n, 2, 4, 4)
-    problem = rod_problem_for(tubes, rho, mechanics, loads)
-    here = rod_shape(problem, alpha, x, with_energy=False).T_tip
+    here = _rod_pose(rod_problem_for(tubes, rho, mechanics, loads), alpha, x, marker)
     return _pose_derivative(poses[:, 0], poses[:, 1], here, h).reshape(6, 2 * n)
 
 
@@ -207,14 +228,15 @@ class Stability:
         return float(np.min(self.fold_rad)) if self.fold_rad.size else float("inf")
 
 
-def configuration_jacobian(fk, k: int) -> np.ndarray:
-    """The tip pose's Jacobian (6, 2n) at configuration k of a forward-kinematics result, under its own model."""
+def configuration_jacobian(fk, k: int, marker: tuple | None = None) -> np.ndarray:
+    """The tip pose's (or a marker's, ``tip_poses``) Jacobian (6, 2n) at configuration k of a forward-kinematics
+    result, under its own model."""
     c = fk.configurations[k]
     if c.shooting is not None:
-        return rod_jacobian(fk.tubes, c.rho, c.alpha, c.shooting, fk.mechanics, fk.loads)
+        return rod_jacobian(fk.tubes, c.rho, c.alpha, c.shooting, fk.mechanics, fk.loads, marker)
     if fk.mechanics == "rigid":
-        return rigid_jacobian(fk.tubes, c.rho, c.alpha)
-    return transmission_jacobian(fk.tubes, c.rho, c.alpha, c.theta)
+        return rigid_jacobian(fk.tubes, c.rho, c.alpha, marker)
+    return transmission_jacobian(fk.tubes, c.rho, c.alpha, c.theta, marker)
 
 
 def configuration_stability(fk, k: int) -> Stability:

@@ -111,3 +111,21 @@ def test_fold_distances_are_infinite_without_torsion_coupling():
     rho, alpha = np.array([30.0, 40.0]), np.radians([0.0, 90.0])
     psi = solve_equilibrium(straight, rho, alpha).psi
     assert np.all(np.isinf(fold_distances(straight, rho, alpha, psi)))
+
+
+@pytest.mark.parametrize("marker", [(0, None), (None, 50.0), (None, 5.0)], ids=["end1", "s=50", "s=5"])
+def test_a_marker_jacobian_matches_finite_differences(marker):
+    tubes = prototype_tubes()
+    rho, alpha = np.array([30.0, 60.0]), np.radians([10.0, 100.0])
+    psi = solve_equilibrium(tubes, rho, alpha).psi
+    J = transmission_jacobian(tubes, rho, alpha, psi, marker)
+    here = tip_poses(tubes, rho, psi, marker)
+    h = 1e-5
+    for j in range(4):
+        poses = []
+        for sign in (1.0, -1.0):
+            r, a = rho.copy(), alpha.copy()
+            (r if j < 2 else a)[j % 2] += sign * h
+            moved, _ = newton_equilibria(psi, a, coupling_at(tubes, r))
+            poses.append(tip_poses(tubes, r, moved, marker))
+        assert np.abs(J[:, j] - _pose_derivative(poses[0], poses[1], here, h)).max() <= 1e-6 * np.abs(J).max()
