@@ -121,7 +121,10 @@ def _print_human(payload, report_path) -> None:
         table = Table(title=f"{len(t['solutions'])} distinct solution(s), best first; margin: one tube's rotation to the next "
                             "fold (none: not within a turn)")
         for col in ("rho [mm]", "alpha [deg]", "error [mm]", "margin [deg]", "path from the start"):
-            table.add_column(escape(col), justify="left" if col.startswith("path") else "right", no_wrap=col != "path from the start")
+            if col.startswith("path"):
+                table.add_column(escape(col), min_width=14)
+            else:
+                table.add_column(escape(col), justify="right")
         for s in t["solutions"]:
             margin = "none" if s["margin_deg"] is None else f"{s['margin_deg']:.1f}"
             path = s["path"] + (f" ({s['path_snaps']})" if s["path_snaps"] > 1 else "")
