@@ -1,3 +1,3 @@
 """cannula: design and analysis of concentric-tube robots (active cannulas)."""
 
-__version__ = "0.1.0"
+__version__ = "0.4.0"
