@@ -253,14 +253,16 @@ def propagate_monte_carlo(linear: Propagation, count: int, seed: int = 0) -> Pro
                        {k: np.real(v) for k, v in values.items()})
 
 
-def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str = "paper", mechanics: str = "transmission"):
+def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str = "paper", mechanics: str = "transmission",
+               progress=None):
     """Tip position spread [mm] at each named configuration by Monte Carlo through the forward kinematics.
 
     Each sample is the design's robot with sampled nominal tubes: its
     calibration, loads, joint offsets, densities and curved-section torsion
     stay as the design has them. Returns {configuration: (nominal tip (3,),
     samples (count, 3), dropped)}. Samples whose geometry leaves the
-    reachable joint space are dropped and counted.
+    reachable joint space are dropped and counted. ``progress`` takes the
+    fraction of samples done.
     """
     from ..core.joints import joint_space_violations
 
@@ -276,7 +278,9 @@ def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str 
     for name in configs:
         fk = robot.forward_kinematics(rho_path[name], alpha_path[name], mechanics)
         out[name] = [fk.configurations[-1].T_tip[:3, 3], [], 0]
-    for sample in x:
+    for done, sample in enumerate(x):
+        if progress is not None:
+            progress(done / len(x))
         made = robot.with_nominal(_tubes_with_values(quantities, sample))
         for name in configs:
             if any(joint_space_violations(made.tubes, rho) for rho in made.joints(rho_path[name], alpha_path[name])[0]):

@@ -7,7 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, console, console_stderr, emit_json, resolve_model, user_errors
+from .common import (DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
+                     resolve_model, set_quiet, user_errors)
 
 
 def bifurcation(
@@ -24,6 +25,7 @@ def bifurcation(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    quiet: QuietFlag = False,
 ) -> None:
     """Snapping (Sec. V-A): the input rotation at which the wound-up equilibrium disappears.
 
@@ -35,6 +37,7 @@ def bifurcation(
     11) and the critical overlap -1/beta are shown beside it. --fit fits beta
     [1/m] to observed snap angles with a 95 % interval.
     """
+    set_quiet(quiet)
     with user_errors():
         _run(design, sweep, fit, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir)
 
@@ -92,12 +95,9 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
     snap_map = None
     if sweep:
         overlaps = parse_range(overlap, source) if overlap else None
-        from rich.progress import Progress
-
-        with Progress(console=console_stderr(), transient=True, disable=json_out) as bar:
-            task = bar.add_task("sweeping the overlaps", total=1.0)
+        with progress_reporter("bifurcation") as tell:
             snap_map = design_snap_map(design, r, a, overlaps, max_deg, step_deg,
-                                       progress=lambda f: bar.update(task, completed=f), mechanics=mechanics)
+                                       progress=lambda f: tell("sweeping the overlaps", f), mechanics=mechanics)
         payload.update(snap_map_payload(design, snap_map))
         if mechanics == "distributed":
             # the same sweep under eq. (3), side by side: what the curved sections' twist changes

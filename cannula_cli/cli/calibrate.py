@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
-import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
-from .common import (DesignArg, JsonFlag, ReportFlag, ReportsDirOption, console, console_stderr, emit_json, resolve_model,
-                     user_errors)
+from .common import (DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
+                     resolve_model, set_quiet, user_errors)
 
 MeasurementsArg = Annotated[Path, typer.Argument(help="Measurement file (CSV, long format; columns and units in docs/formats.md).", show_default=False)]
 FRAME_MODES_HELP = ("fit (default: the measurement frames and the model parameters), registered (frames only, the "
@@ -34,8 +32,10 @@ def calibrate(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    quiet: QuietFlag = False,
 ) -> None:
     """Fit model parameters and the measurement frame to measured points; errors before and after, and where the model fails."""
+    set_quiet(quiet)
     with user_errors():
         _run(design, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
              reports_dir, noise_deg, frame, allow_outside_limits)
@@ -119,11 +119,9 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
 
     out = console()
     results = []
-    for mechanics in models:
-        err = console_stderr()
-        if not err.is_terminal:
-            print(f"cannula calibrate: calibrating the {mechanics} model", file=sys.stderr, flush=True)
-        with err.status(f"calibrating the {mechanics} model", spinner="dots") if err.is_terminal else contextlib.nullcontext():
+    for k, mechanics in enumerate(models):
+        with progress_reporter("calibrate") as tell:
+            tell(f"calibrating the {mechanics} model", k / len(models))
             try:
                 results.append(fit_model(design, data, mechanics, names, loss, noise_mm, rotation_bound, hold_frame, start,
                                          loads=design.robot.known_loads, fixed_values=_held(design, names), noise_deg=noise_deg,

@@ -119,3 +119,44 @@ def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: s
         tuple(parse_number_list(tip_force, "--tip-force", 3, source)) if tip_force is not None else spec.tip_force_N,
         tuple(parse_number_list(tip_moment, "--tip-moment", 3, source)) if tip_moment is not None else spec.tip_moment_Nmm,
     )
+
+
+QuietFlag = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr (errors and warnings still go there).")]
+_QUIET = {"on": False}
+
+
+def set_quiet(quiet: bool) -> None:
+    """What --quiet said, for every progress display of this command."""
+    _QUIET["on"] = bool(quiet)
+
+
+@contextlib.contextmanager
+def progress_reporter(command: str, quiet: bool | None = None):
+    """Progress of long work: a bar on a terminal, one line per stage on stderr otherwise (also with --json),
+    nothing with --quiet. Yields ``tell(text, fraction=None)``; off a terminal a stage's fraction is printed
+    at most every 10 %."""
+    if _QUIET["on"] if quiet is None else quiet:
+        yield lambda text, fraction=None: None
+        return
+    err = console_stderr()
+    if err.is_terminal:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err, transient=True) as bar:
+            task = bar.add_task(command, total=1.0)
+
+            def tell(text, fraction=None):
+                bar.update(task, description=f"{command}: {text}", **({} if fraction is None else {"completed": fraction}))
+
+            yield tell
+        return
+    last = {"text": None, "decile": -1}
+
+    def tell(text, fraction=None):
+        decile = -1 if fraction is None else int(10 * fraction)
+        if text != last["text"] or decile > last["decile"]:
+            done = "" if fraction is None else f" ({100 * fraction:.0f} %)"
+            print(f"cannula {command}: {text}{done}", file=sys.stderr, flush=True)
+            last.update(text=text, decile=decile)
+
+    yield tell

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from .calibrate import MeasurementsArg, check_noise_options, report_rows
-from .common import DesignArg, JsonFlag, ReportFlag, ReportsDirOption, console, console_stderr, emit_json, user_errors
+from .common import (DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter, set_quiet,
+                     user_errors)
 
 
 def diagnose(
@@ -30,8 +30,10 @@ def diagnose(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    quiet: QuietFlag = False,
 ) -> None:
     """Calibrate the design's model, try every missing effect (cross-validated), and add the ones the data support."""
+    set_quiet(quiet)
     with user_errors():
         _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
              json_out, report, reports_dir, noise_deg, allow_outside_limits)
@@ -74,19 +76,7 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
     report_rows(data)
     if data.configuration_count < folds:
         raise SpecError(str(measurements), [Problem("", f"{data.configuration_count} configurations cannot fill {folds} folds; measure more or lower --folds")])
-    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
-    err = console_stderr()
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=err,
-                  transient=True, disable=not err.is_terminal) as bar:
-        task = bar.add_task("diagnosing", total=None)
-
-        def tell(text):
-            if err.is_terminal:
-                bar.update(task, description=text)
-            else:
-                print(f"cannula diagnose: {text}", file=sys.stderr, flush=True)
-
+    with progress_reporter("diagnose") as tell:
         result = run_diagnosis(design, data, noise_mm, folds, seed, max_steps, pool, progress=tell, workers=workers,
                                noise_deg=noise_deg)
     payload = diagnosis_payload(design, data, result)

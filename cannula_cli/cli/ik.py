@@ -7,7 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
+from .common import (DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
+                     resolve_model, set_quiet, user_errors)
 
 
 def ik(
@@ -24,6 +25,7 @@ def ik(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    quiet: QuietFlag = False,
 ) -> None:
     """Inverse kinematics: joint values inside the limits that put the tip at a target (damped least squares
     from several starts).
@@ -34,6 +36,7 @@ def ik(
     another equilibrium. A target no solution reaches gets the nearest point
     found and its distance, and the exit code is 1.
     """
+    set_quiet(quiet)
     with user_errors():
         raise typer.Exit(_run(design, target, targets, direction, start, model, starts, seed, tolerance_mm, out, json_out,
                               report, reports_dir))
@@ -42,7 +45,6 @@ def ik(
 def _run(design_path, target, targets_path, direction, start, model, starts, seed, tolerance_mm, out, json_out,
          report, reports_dir) -> int:
     import math
-    import sys
 
     import numpy as np
 
@@ -83,11 +85,11 @@ def _run(design_path, target, targets_path, direction, start, model, starts, see
         goals = [Target("target", point, unit)]
     from_values = design.named_configuration(start)
     results = []
-    for k, goal in enumerate(goals):
-        if len(goals) > 1:
-            print(f"ik: target {k + 1}/{len(goals)} ({goal.label})", file=sys.stderr)
-        results.append((goal, solve_ik(design, goal.point_mm, goal.direction, (from_values.rho_mm, from_values.alpha_deg),
-                                       mechanics, starts, seed, tolerance_mm)))
+    with progress_reporter("ik") as tell:
+        for k, goal in enumerate(goals):
+            tell(f"target {k + 1} of {len(goals)} ({goal.label})", k / len(goals))
+            results.append((goal, solve_ik(design, goal.point_mm, goal.direction, (from_values.rho_mm, from_values.alpha_deg),
+                                           mechanics, starts, seed, tolerance_mm)))
     payload = ik_payload(design, start, results)
     if out is not None:
         reached = [(goal, r.solutions[0]) for goal, r in results if r.reached]

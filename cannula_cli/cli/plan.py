@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import DesignArg, JsonFlag, console, emit_json, user_errors
+from .common import DesignArg, JsonFlag, QuietFlag, console, emit_json, progress_reporter, set_quiet, user_errors
 
 
 def plan(
@@ -19,8 +19,10 @@ def plan(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the candidate draw.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="The measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
     json_out: JsonFlag = False,
+    quiet: QuietFlag = False,
 ) -> None:
     """Choose the configurations that best identify the listed effects' parameters (D-optimal, frame marginalised)."""
+    set_quiet(quiet)
     with user_errors():
         _run(design, effects, budget, noise_mm, candidates, seed, out, json_out)
 
@@ -48,7 +50,9 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
 
     check_output_path(out, "--out", [design_path], (".csv",), source)
     try:
-        result = plan_for_effects(design, names, budget, noise_mm, candidates, seed)
+        with progress_reporter("plan") as tell:
+            tell(f"linearising the model at {candidates} candidate configurations, choosing {budget}")
+            result = plan_for_effects(design, names, budget, noise_mm, candidates, seed)
     except ValueError as exc:
         raise SpecError(source, [Problem("--effects", str(exc))]) from None
     write_plan_csv(out, design, result.rho_mm, result.alpha_deg, result.markers)

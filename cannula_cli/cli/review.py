@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from .common import (EXIT_CHECK_FAILED, EXIT_INVALID, JsonFlag, ModelOption, ReportsDirOption, console, console_stderr,
-                     emit_json, error, resolve_model)
+from .common import (EXIT_CHECK_FAILED, EXIT_INVALID, JsonFlag, ModelOption, QuietFlag, ReportsDirOption, console, emit_json,
+                     error, progress_reporter, resolve_model, set_quiet)
 
 
 def review(
@@ -19,6 +19,7 @@ def review(
     snap_step: Annotated[float, typer.Option("--snap-step", help="Rotation step of the snap map [deg].")] = 1.0,
     json_out: JsonFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    quiet: QuietFlag = False,
 ) -> None:
     """Write the design review: tube set, workspace, shapes, snapping, tolerances, strain margins and calibration.
 
@@ -31,6 +32,7 @@ def review(
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
 
+    set_quiet(quiet)
     payloads, failed, invalid = [], False, False
     for path in designs:
         try:
@@ -45,15 +47,9 @@ def review(
             if not 0 < snap_step <= 10:
                 raise SpecError(str(path), [Problem("--snap-step", f"{snap_step:g} deg: expected a step in (0, 10] deg")])
             counts = ReviewCounts(workspace_samples, monte_carlo, snap_step)
-            from rich.progress import Progress
-
-            with Progress(console=console_stderr(), transient=True) as bar:
-                task = bar.add_task(f"reviewing {design.name}", total=len(STAGES))
-
-                def progress(stage):
-                    bar.update(task, description=f"{design.name}: {stage}", completed=STAGES.index(stage))
-
-                result = review_design(design, path, mechanics, counts, progress)
+            with progress_reporter("review") as tell:
+                result = review_design(design, path, mechanics, counts,
+                                       lambda stage: tell(f"{design.name}: {stage}", STAGES.index(stage) / len(STAGES)))
             report_path, payload = write_review(result, reports_dir)
         except SpecError as exc:
             for line in exc.lines():

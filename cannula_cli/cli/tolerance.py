@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from .common import DesignArg, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, console, emit_json, resolve_model, user_errors
+from .common import (DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
+                     resolve_model, set_quiet, user_errors)
 
 
 def tolerance(
@@ -20,8 +21,10 @@ def tolerance(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    quiet: QuietFlag = False,
 ) -> None:
     """Propagate tolerances (eqs. 12-13) to b1 [1/m], b2, beta [1/m], B, the critical overlap [mm], the snap angle [deg] and the tip position [mm]."""
+    set_quiet(quiet)
     with user_errors():
         _run(design, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir)
 
@@ -47,10 +50,16 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     quantities = quantities_from_design(design)
     if quantities is None:
         raise SpecError(source, [Problem("tolerance", "no quantity in the design carries a tolerance; add tolerance = {...} to tubes, materials or sections")])
-    result = propagate_linear(quantities, distribution)
-    if samples:
-        result = propagate_monte_carlo(result, samples, seed)
-    spread = tip_spread(quantities, tip_samples, seed, distribution, mechanics) if tip_samples else None
+    with progress_reporter("tolerance") as tell:
+        tell("first order (eq. 13)")
+        result = propagate_linear(quantities, distribution)
+        if samples:
+            tell(f"Monte Carlo, {samples} samples")
+            result = propagate_monte_carlo(result, samples, seed)
+        spread = None
+        if tip_samples:
+            spread = tip_spread(quantities, tip_samples, seed, distribution, mechanics,
+                                progress=lambda f: tell(f"tip spread, {tip_samples} samples through the forward kinematics", f))
     payload = tolerance_payload(design, result, spread)
     report_path = write_tolerance_report(design, result, payload, reports_dir) if report else None
     if json_out:

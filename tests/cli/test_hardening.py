@@ -187,3 +187,18 @@ def test_duplicated_csv_columns_are_refused(tmp_path):
     path = tmp_path / "m.csv"
     path.write_text("config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg,marker,x_mm,y_mm,z_mm,x_mm\n0,30,0,40,0,tip,1,2,3,9\n")
     assert_refused(run("calibrate", DESIGNS / "webster2008.toml", path), "column 'x_mm' appears 2 times")
+
+
+def test_long_work_says_what_it_does_on_stderr_even_with_json_and_quiet_silences_it():
+    import subprocess
+    import sys
+
+    args = [sys.executable, "-m", "cannula_cli", "tolerance", str(DESIGNS / "webster2008.toml"), "--samples", "1000",
+            "--tip-samples", "5", "--json"]
+    loud = subprocess.run(args, capture_output=True, text=True)
+    assert loud.returncode == 0, loud.stderr
+    json.loads(loud.stdout)  # stdout stays one JSON document
+    lines = loud.stderr.splitlines()
+    assert lines[0] == "cannula tolerance: first order (eq. 13)" and any("tip spread" in line for line in lines)
+    quiet = subprocess.run(args + ["--quiet"], capture_output=True, text=True)
+    assert quiet.returncode == 0 and quiet.stderr == ""
