@@ -148,7 +148,7 @@ def _print_human(payload, report_path):
         out.print(f"shortest swept overlap that snapped: {payload['shortest_snapping_overlap_mm']} mm")
         t = Table(title="Snap map")
         for col in ("l2 [mm]", "snap up [deg]", "closed form [deg]", "return [deg]", "released [mJ]", "tip jump [mm]"):
-            t.add_column(escape(col), justify="right")
+            t.add_column(escape(col), justify="right", overflow="fold")
         fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
         for e in payload["map"]:
             t.add_row(f"{e['l2_mm']:.1f}", fmt(e["snap_alpha_deg"]), fmt(e["closed_form_snap_alpha_deg"]), fmt(e["return_alpha_deg"]),
@@ -162,7 +162,7 @@ def _print_human(payload, report_path):
                   f"RMS residual {f['rms_residual_deg']:.2f} deg")
         t = Table(title="Residuals")
         for col in ("l2 [mm]", "observed [deg]", "residual [deg]"):
-            t.add_column(escape(col), justify="right")
+            t.add_column(escape(col), justify="right", overflow="fold")
         for p in f["points"]:
             t.add_row(f"{p['l2_mm']:.1f}", f"{p['observed_deg']:.1f}", f"{p['residual_deg']:+.2f}")
         out.print(t)

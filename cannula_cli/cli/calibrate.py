@@ -197,14 +197,14 @@ def _print(out, design, data, results, payload):
         if result.tool:
             tt = Table(title=f"{result.mechanics} model: the tool's offset from the tip (tip frame)")
             for col in ("tool", "fitted", "95 % interval"):
-                tt.add_column(col, justify="left" if col == "tool" else "right")
+                tt.add_column(col, justify="left" if col == "tool" else "right", overflow="fold")
             for p in result.tool:
                 tt.add_row(p.name, f"{p.value:.4g}", p.interval_text)
             out.print(tt)
         header, rows = error_rows(result)
         e = Table(title=f"{result.mechanics} model: error per marker ({FRAME_MODE_WORDS[result.frame_mode]})")
         for col in header:
-            e.add_column(escape(col), justify="left" if col == "marker" else "right")
+            e.add_column(escape(col), justify="left" if col == "marker" else "right", overflow="fold")
         for row in rows:
             e.add_row(*[escape(x) for x in row])
         out.print(e)
@@ -220,7 +220,7 @@ def _print(out, design, data, results, payload):
     if len(results) > 1:
         c = Table(title="models side by side")
         for col in COMPARISON_HEADER:
-            c.add_column(escape(col))
+            c.add_column(escape(col), overflow="fold")
         for row in comparison_rows(results):
             c.add_row(*[escape(str(x)) for x in row])
         out.print(c)

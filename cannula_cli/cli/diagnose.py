@@ -128,7 +128,7 @@ def _print(payload, data, report_path):
               f"{escape(payload['measurements'])}; noise {noise} ({escape(payload['noise_source'])})")
     t = Table(title="ladder (RMS point errors)")
     for col in ("step", "effects", "parameters", "train [mm]", "held-out [mm]", "BIC"):
-        t.add_column(col)
+        t.add_column(col, overflow="fold")
     for k, s in enumerate(payload["steps"]):
         t.add_row(str(k), escape(", ".join(s["effects"]) or "(none)"),
                   escape(", ".join(f"{p}={v:.4g}" for p, v in s["parameters"].items()) or "-"),

@@ -123,14 +123,14 @@ def _print_human(payload, design, plot, report_path):
         out.print(f"\n[bold]{escape(rec['label'])}[/bold]: rho = {_fmt(rec['rho_mm'])} mm, alpha = {_fmt(rec['alpha_deg'])} deg")
         links = Table(title="Links (eq. 1) and arc parameters (eq. 2)")
         for col in ("start [mm]", "length [mm]", "curvature [1/mm]", "plane [deg]", "tubes (curved*)"):
-            links.add_column(escape(col), justify="right" if "[" in col else "left")
+            links.add_column(escape(col), justify="right" if "[" in col else "left", overflow="fold")
         for lk in rec["links"]:
             tubes = ", ".join(t + ("*" if t in lk["curved_tubes"] else "") for t in lk["tubes"])
             links.add_row(f"{lk['start_mm']:.2f}", f"{lk['length_mm']:.2f}", _number(lk['curvature_per_mm'], ".5f"), _number(lk['plane_deg'], ".2f"), tubes)
         out.print(links)
         angles = Table(title="Tube angles")
         for col in ("tube", "alpha [deg]", "psi [deg]", "wind-up [deg]", "distal end [mm]"):
-            angles.add_column(escape(col), justify="left" if col == "tube" else "right")
+            angles.add_column(escape(col), justify="left" if col == "tube" else "right", overflow="fold")
         for i, name in enumerate(names):
             a, p = rec["alpha_deg"][i], rec["psi_deg"][i]
             angles.add_row(f"{i + 1} ({name})", f"{a:.2f}", f"{p:.2f}", f"{a - p:.2f}", _fmt(rec["ends_mm"][i]))
@@ -186,9 +186,9 @@ def _print_jacobian(out, jac) -> None:
     from rich.table import Table
 
     table = Table(title="Tip Jacobian: d tip / d joint (mm per mm or per deg; deg per mm or per deg)")
-    table.add_column("row")
+    table.add_column("row", overflow="fold")
     for name in jac["columns"]:
-        table.add_column(escape(name.replace("_mm", " [mm]").replace("_deg", " [deg]")), justify="right")
+        table.add_column(escape(name.replace("_mm", " [mm]").replace("_deg", " [deg]")), justify="right", overflow="fold")
     for label, row in zip(jac["position_rows"] + jac["rotation_rows"], jac["position"] + jac["rotation"]):
         table.add_row(escape(label.replace("_mm", " [mm]").replace("_deg", " [deg]")), *[f"{v:.4g}" for v in row])
     out.print(table)

@@ -124,9 +124,9 @@ def _print_human(payload, report_path) -> None:
                             "fold (none: not within a turn)")
         for col in ("rho [mm]", "alpha [deg]", "error [mm]", "margin [deg]", "path from the start"):
             if col.startswith("path"):
-                table.add_column(escape(col), min_width=14)
+                table.add_column(escape(col), min_width=14, overflow="fold")
             else:
-                table.add_column(escape(col), justify="right")
+                table.add_column(escape(col), justify="right", overflow="fold")
         for s in t["solutions"]:
             margin = "none" if s["margin_deg"] is None else f"{s['margin_deg']:.1f}"
             path = s["path"] + (f" ({s['path_snaps']})" if s["path_snaps"] > 1 else "")

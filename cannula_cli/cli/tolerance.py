@@ -72,7 +72,7 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     out.print(f"[bold]{escape(design.name)}[/bold]: {len(quantities.items)} toleranced quantities; {payload['convention']}")
     t = Table(title="Parameters (first order, eq. 13, and Monte Carlo)")
     for col in ("parameter", "nominal", "sigma", "range (first order)", "range (Monte Carlo)", "dominant tolerance"):
-        t.add_column(escape(col), justify="left" if col in ("parameter", "dominant tolerance") else "right")
+        t.add_column(escape(col), justify="left" if col in ("parameter", "dominant tolerance") else "right", overflow="fold")
     for r in result.ranges:
         shares = result.contributions[r.name]
         top = max(shares, key=shares.get)

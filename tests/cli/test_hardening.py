@@ -202,3 +202,15 @@ def test_long_work_says_what_it_does_on_stderr_even_with_json_and_quiet_silences
     assert lines[0] == "cannula tolerance: first order (eq. 13)" and any("tip spread" in line for line in lines)
     quiet = subprocess.run(args + ["--quiet"], capture_output=True, text=True)
     assert quiet.returncode == 0 and quiet.stderr == ""
+
+
+@pytest.mark.parametrize("args", [
+    ["tolerance", str(DESIGNS / "three_tube.toml"), "--samples", "500", "--tip-samples", "0", "--quiet"],
+    ["fk", str(DESIGNS / "three_tube.toml"), "--jacobian"],
+    ["ik", str(DESIGNS / "webster2008.toml"), "--target", "48.93,20.51,124.81", "--starts", "1", "--quiet"],
+], ids=["tolerance", "fk", "ik"])
+def test_tables_fold_at_80_columns_instead_of_cutting_names(args):
+    result = CliRunner().invoke(app, args, env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.output
+    assert "\u2026" not in result.stdout  # rich's ellipsis: a cut value
+    assert max(len(line) for line in result.stdout.splitlines()) <= 80
