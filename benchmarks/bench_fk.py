@@ -98,6 +98,17 @@ def main():
         times.append(time.perf_counter() - t)
     line("cannula --help start-up", min(times), "s", "<= 0.3 s", min(times) <= 0.3)
 
+    import resource
+
+    cpu = []
+    for _ in range(3):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        subprocess.run([str(Path(sys.executable).with_name("cannula")), "fk", str(ROOT / "designs/webster2008.toml")],
+                       capture_output=True, check=True)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+    line("cold `cannula fk designs/webster2008.toml` process, CPU", min(cpu), "s", "<= 1 s", min(cpu) <= 1.0)
+
 
 if __name__ == "__main__":
     main()

@@ -23,12 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .cosserat import NO_LOADS, Loads, follow_rod_path, rod_shape
 from .energy import coupling_from_links, energy, torsion_energy
 from .continuation import Snap
 from .equilibrium import follow_paths
 from .kinematics import Shape, arc_parameters, backbone_shape, tip_and_ends
 from .links import Links, links_from_translations
+from .loads import NO_LOADS, Loads
 from .parameters import MECHANICS
 from .tubes import TubeSet
 
@@ -128,6 +128,8 @@ def forward_kinematics(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "t
 
 
 def _rod_forward_kinematics(tubes, rho_path, alpha_path, mechanics, loads) -> ForwardKinematics:
+    from .cosserat import follow_rod_path, rod_shape  # the compiled rod model loads only when it is used
+
     path = follow_rod_path(tubes, rho_path, alpha_path, mechanics, loads, snap_resolution_rad=FK_SNAP_RESOLUTION_RAD)
     configurations = []
     nan = np.full(1, np.nan)

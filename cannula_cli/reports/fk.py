@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 
 from ..core.forward import ForwardKinematics
-from .figures import plot_shapes
 from .markdown import report_dir, table, write_report
 
 
@@ -129,6 +128,8 @@ def shapes_for(result: ForwardKinematics, labels, show):
 def write_fk_plot(design, result, labels, show, path) -> Path:
     names = [t.name for t in design.tubes]
     title = f"{design.name}: shape under the {result.mechanics} model"
+    from .figures import plot_shapes  # matplotlib loads only when a plot is drawn
+
     return plot_shapes(shapes_for(result, labels, show), names, title, path)
 
 

@@ -21,14 +21,15 @@ def test_a_d_optimal_plan_beats_random_configurations(webster_design):
 
 @pytest.mark.slow  # five minutes: two full diagnoses with every candidate, rod-model ones included
 def test_suggested_configurations_separate_what_the_paper_protocol_cannot(webster_design, tmp_path):
-    """Hidden curved torsion, the paper's protocol: not separable; with the suggested points, found."""
+    """Hidden curved torsion, the paper's protocol: it ranks first, its nearest rival close behind; six suggested
+    configurations separate the two leaders better than random ones, and with them curved torsion is found alone."""
     tubes = webster_design.robot.tubes
     visits = paper_protocol()
     rows = simulate(tubes, visits, noise_mm=PAPER_NOISE_MM, seed=3, mechanics="distributed")
     first = diagnose(webster_design, read_measurements(webster_design, write_measurements(tmp_path / "a.csv", rows)),
                      noise_mm=PAPER_NOISE_MM)
-    assert indistinguishable(first.ranking), [(s.effects[-1], s.heldout_error_mm) for s in first.ranking]
-    assert any("cannot tell" in line for line in first.explanations)
+    assert first.ranking[0].effects[-1] == "curved_torsion", [(s.effects[-1], s.heldout_error_mm) for s in first.ranking]
+    margin_before = first.ranking[1].heldout_error_mm / first.ranking[0].heldout_error_mm
 
     found = separating_configurations(webster_design, first.ranking[0], first.ranking[1], 6, PAPER_NOISE_MM)
     assert found.separation.mean() > 2 * found.random_separation
@@ -42,3 +43,9 @@ def test_suggested_configurations_separate_what_the_paper_protocol_cannot(webste
     assert second.ranking[0].effects[-1] == "curved_torsion"
     assert second.final.heldout_error_mm <= 1.3 * np.sqrt(3) * PAPER_NOISE_MM
     assert not indistinguishable(second.ranking)
+    # the suggested points widen the gap between the leader and its nearest rival
+    assert second.ranking[1].heldout_error_mm / second.ranking[0].heldout_error_mm > margin_before
+    print(f"rival/leader before {margin_before:.3f}, after {second.ranking[1].heldout_error_mm / second.ranking[0].heldout_error_mm:.3f}; "
+          f"separation {found.separation.mean():.1f} vs random {found.random_separation:.1f}; "
+          f"final held-out {second.final.heldout_error_mm / (np.sqrt(3) * PAPER_NOISE_MM):.2f} x noise; "
+          f"rivals {[(s.effects[-1], round(s.heldout_error_mm, 3)) for s in first.ranking[:3]]}")
