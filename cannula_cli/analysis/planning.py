@@ -146,6 +146,7 @@ class Suggestion:
     separation: np.ndarray  # (N,) sum over markers of |p_A - p_B|^2 / sigma^2 at each suggested configuration
     random_separation: float  # the same for random configurations (mean per configuration)
     models: tuple[str, str]
+    unsolved: int = 0  # candidates where a model had no solution (left out)
 
 
 def separating_configurations(design: Design, first, second, count: int, noise_mm: float, candidates: int = 150,
@@ -163,9 +164,11 @@ def separating_configurations(design: Design, first, second, count: int, noise_m
         points.append(predict_many([instance], score.mechanics, data)[0].p_base)
     difference = np.sum((points[0] - points[1]) ** 2, axis=1) / noise_mm**2
     per_config = difference.reshape(len(rho), len(markers)).sum(axis=1)
-    order = np.argsort(-per_config)[:count]
-    return Suggestion(rho[order], alpha[order], markers, per_config[order], float(per_config.mean()),
-                      (first.effects[-1], second.effects[-1]))
+    # a candidate where either model has no solution (a failed rod solve) is neither suggested nor averaged
+    solved = np.flatnonzero(np.isfinite(per_config))
+    order = solved[np.argsort(-per_config[solved])][:count]
+    return Suggestion(rho[order], alpha[order], markers, per_config[order], float(per_config[solved].mean()),
+                      (first.effects[-1], second.effects[-1]), len(rho) - len(solved))
 
 
 def write_plan_csv(path, design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: list[Marker], prefix: str = "plan") -> None:

@@ -115,6 +115,7 @@ def _suggest(design, result, count, noise_mm, plan_out, source):
             "configurations": [{"rho_mm": r.tolist(), "alpha_deg": a.tolist(), "separation": float(s)}
                                for r, a, s in zip(found.rho_mm, found.alpha_deg, found.separation)],
             "random_separation": found.random_separation,
+            "candidates_without_a_solution": found.unsolved,
             "separation_units": "sum over the markers of |difference of the two models' predictions|^2 / sigma^2"}
 
 
