@@ -1,5 +1,7 @@
 """Identifiability and measurement plans (issue: identifiability)."""
 
+import dataclasses
+
 import pytest
 
 import numpy as np
@@ -49,3 +51,25 @@ def test_suggested_configurations_separate_what_the_paper_protocol_cannot(webste
           f"separation {found.separation.mean():.1f} vs random {found.random_separation:.1f}; "
           f"final held-out {second.final.heldout_error_mm / (np.sqrt(3) * PAPER_NOISE_MM):.2f} x noise; "
           f"rivals {[(s.effects[-1], round(s.heldout_error_mm, 3)) for s in first.ranking[:3]]}")
+
+
+def test_a_candidate_a_model_cannot_solve_is_left_out_of_the_suggestion_and_its_baseline(webster_design, monkeypatch):
+    """A failed solve (NaN) at one candidate must not make the random baseline NaN (a reviewed slow-suite failure)."""
+    from types import SimpleNamespace
+
+    from cannula_cli.analysis import planning
+
+    real = planning.predict_many
+
+    def failing_first_candidate(instances, mechanics, data, **options):
+        out = real(instances, mechanics, data, **options)
+        p = out[0].p_base.copy()
+        p[data.point_waypoint == data.point_waypoint[0]] = np.nan
+        return [dataclasses.replace(out[0], p_base=p)] + out[1:]
+
+    monkeypatch.setattr(planning, "predict_many", failing_first_candidate)
+    first = SimpleNamespace(values={"b1_per_m": 5.2, "b2": 5.8}, mechanics="transmission", effects=["transmission_torsion"])
+    second = SimpleNamespace(values={"b1_per_m": 4.0, "b2": 5.0}, mechanics="transmission", effects=["precurvature"])
+    found = separating_configurations(webster_design, first, second, 4, 0.5, candidates=20)
+    assert found.unsolved == 1
+    assert np.isfinite(found.random_separation) and np.all(np.isfinite(found.separation))
