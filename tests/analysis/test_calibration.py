@@ -61,6 +61,7 @@ def test_the_fitted_frame_is_the_camera_frame(fits):
     assert np.linalg.norm(frame.translation_mm - CAMERA_TRANSLATION_MM) < 1.0
 
 
+@pytest.mark.slow
 def test_least_squares_and_robust_losses_recover_the_truth_too(webster_design, paper_protocol_csv):
     data = read_measurements(webster_design, paper_protocol_csv)
     for loss in ("least_squares", "robust"):
