@@ -131,7 +131,7 @@ def test_transmission_torsion_is_found_when_the_design_model_is_rigid(tmp_path, 
     assert result.final.mechanics in ("transmission", "distributed")
 
 
-@pytest.mark.parametrize("design_name", ["webster2008", "three_tube"])
+@pytest.mark.parametrize("design_name", ["webster2008", pytest.param("three_tube", marks=SLOW)])
 def test_data_the_model_explains_gets_nothing_added(tmp_path, design_name):
     result, _ = run_case(tmp_path, design_name, "none", candidates=FAST_CANDIDATES)
     assert result.recommended == []
