@@ -15,6 +15,7 @@ a stable equilibrium, zero at a snap.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -36,6 +37,7 @@ from .tubes import TubeSet
 
 NEWTON_TOL_RAD = 1e-10
 CONTINUATION_NEWTON_ITERATIONS = 8
+COMPILED_BATCH = 16
 
 
 def coupling_at(tubes: TubeSet | Sequence[TubeSet], rho: np.ndarray) -> Coupling:
@@ -329,13 +331,20 @@ def _try_steps(psi, alpha, coupling):
 class EnergyBranches:
     """Eq. (3) as a ``continuation.BranchModel``: the state is psi (n,), a stable minimum of the energy."""
 
-    def __init__(self, tubes: TubeSet | Sequence[TubeSet]):
+    def __init__(self, tubes: TubeSet | Sequence[TubeSet], compiled: bool = True):
         self.tubes = tubes
         self._fixed: Coupling | None = None
+        # the compiled loop (core.compiled_transmission) does the steps; the numpy path is its reference
+        self.packed = None
+        if compiled:
+            from .compiled_transmission import pack_tubes
+
+            self.packed = pack_tubes(tubes)
+        self.per_path = not isinstance(tubes, TubeSet)
 
     def prepare(self, segment: Segment) -> None:
         # translations fixed over the segment: one coupling serves every step
-        self._fixed = None if segment.translating else coupling_at(self.tubes, segment.rho0)
+        self._fixed = None if segment.translating or self.packed is not None else coupling_at(self.tubes, segment.rho0)
 
     def _at(self, segment: Segment, t, index):
         rho, alpha = segment.joints(t, index)
@@ -343,10 +352,24 @@ class EnergyBranches:
         return rho, alpha, coupling
 
     def step(self, segment, t, index, state):
+        if self.packed is not None:
+            from .compiled_transmission import warm_steps
+
+            rho, alpha = segment.joints(t, index)
+            return warm_steps(self.packed, rho, alpha, state, CONTINUATION_NEWTON_ITERATIONS,
+                              tube_set=index if self.per_path else None)
         _, alpha, coupling = self._at(segment, t, index)
         return _try_steps(state, alpha, coupling)
 
     def fall(self, segment, t, index, state):
+        if self.packed is not None:
+            from .compiled_transmission import falls, warm_steps
+
+            rho, alpha = segment.joints(t, index)
+            rows = index if self.per_path else None
+            fallen = falls(self.packed, rho, alpha, state, tube_set=rows)
+            polished, _ = warm_steps(self.packed, rho, alpha, fallen, 30, tube_set=rows)  # descend_to_minimum's polish
+            return polished, np.ones(len(index), dtype=bool)
         _, alpha, coupling = self._at(segment, t, index)
         return descend_to_minimum(state, alpha, coupling), np.ones(len(index), dtype=bool)
 
@@ -375,6 +398,7 @@ def follow_paths(
     max_step_mm: float = DEFAULT_MAX_STEP_MM,
     progress=None,
     snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD,
+    compiled: bool | None = None,
 ) -> PathSolution:
     """Follow N paths through joint space by continuation (Sec. IV-B), vectorised.
 
@@ -392,6 +416,11 @@ def follow_paths(
     progress : optional callable taking the fraction of waypoints done.
     snap_resolution_rad : how finely a snap is located (as an input angle);
         the states at the waypoints do not depend on it, only ``snaps`` do.
+    compiled : continuation steps by the compiled loop (``core.compiled_transmission``);
+        False runs the numpy reference, which it matches to rounding. By default
+        the compiled loop runs batches of ``COMPILED_BATCH`` paths or more, or
+        once it is loaded: loading it costs about half a second, more than a
+        few paths take in numpy (a cold ``cannula fk`` stays fast).
 
     Returns
     -------
@@ -406,7 +435,9 @@ def follow_paths(
     W, N, n = rho_path.shape
     if not isinstance(tubes, TubeSet) and len(tubes) != N:
         raise ValueError(f"{len(tubes)} tube sets for {N} paths; give one per path")
-    model = EnergyBranches(tubes)
+    if compiled is None:
+        compiled = N >= COMPILED_BATCH or "cannula_cli.core.compiled_transmission" in sys.modules
+    model = EnergyBranches(tubes, compiled)
     options = dict(max_step_rad=max_step_rad, max_step_mm=max_step_mm, snap_resolution_rad=snap_resolution_rad)
     if psi_start is None:
         aligned = np.repeat(alpha_path[0, :, :1], n, axis=1)

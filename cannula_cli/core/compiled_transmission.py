@@ -1,0 +1,460 @@
+"""The transmission model's pipeline as one compiled loop: links (eq. 1), couplings (eq. 3), Newton, tip pose (eq. 4).
+
+The numpy modules (``core.links``, ``core.energy``, ``core.equilibrium``,
+``core.kinematics``) are the readable reference, and each equation lives
+there; this module does the same arithmetic configuration by configuration
+in compiled code, where numpy's per-call overhead dominated (a 2-tube solve
+is a few hundred floating-point operations). ``tests/core/test_compiled_transmission.py``
+holds it to the reference to 1e-9 on random configurations, snaps included.
+
+Tube sets are packed (``pack_tubes``) into arrays: bending stiffness K and
+transmission stiffness c per tube, and each tube's section offsets and
+curvatures, one row per tube set; configuration k uses row ``tube_set[k]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .compiled import CACHE_COMPILED, njit
+from .tubes import TubeSet
+
+NEWTON_TOL_RAD = 1e-10  # as core.equilibrium
+NEWTON_STEP_BOUND_RAD = 0.5
+BRANCH_JUMP_LIMIT_RAD = 0.25  # as core.continuation
+STABILITY_FACTOR = 1e-12  # a Hessian eigenvalue above this times the softest tube's scale is stable (as _try_steps)
+
+
+@dataclass(frozen=True)
+class PackedTubes:
+    """Tube sets as arrays: K, c (S, n); offsets (S, P) and curvatures (S, Q), tube i's sections at
+    ``section_start[i]:section_start[i + 1]`` of the curvatures and ``section_start[i] + i`` of the offsets."""
+
+    K: np.ndarray
+    c: np.ndarray
+    offsets: np.ndarray
+    curvatures: np.ndarray
+    section_start: np.ndarray
+
+
+def pack_tubes(tubes: TubeSet | Sequence[TubeSet]) -> PackedTubes:
+    """One row per tube set; the sets must have the same tubes and section counts (they differ in values)."""
+    sets = [tubes] if isinstance(tubes, TubeSet) else list(tubes)
+    counts = [len(t.section_lengths) for t in sets[0].tubes]
+    for other in sets[1:]:
+        if [len(t.section_lengths) for t in other.tubes] != counts:
+            raise ValueError("tube sets of one batch must have the same sections")
+    section_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    offsets = np.array([np.concatenate([np.concatenate([[0.0], np.cumsum(t.section_lengths)]) for t in s.tubes]) for s in sets])
+    curvatures = np.array([np.concatenate([np.asarray(t.section_curvatures, dtype=float) for t in s.tubes]) for s in sets])
+    return PackedTubes(np.array([s.K for s in sets]), np.array([s.c for s in sets]), offsets,
+                       curvatures.reshape(len(sets), -1), section_start)
+
+
+@njit(cache=CACHE_COMPILED)
+def _links(rho, offsets, curvatures, section_start, n, start, ell, present, k):
+    """Eq. (1) for one configuration: sorted transition points -> links; returns the link count m."""
+    total = 1
+    for i in range(n):
+        total += section_start[i + 1] - section_start[i] + 1
+    points = np.empty(total)
+    points[0] = 0.0
+    q = 1
+    for i in range(n):
+        base = section_start[i] + i
+        for r in range(section_start[i + 1] - section_start[i] + 1):
+            points[q] = rho[i] + offsets[base + r]
+            q += 1
+    points.sort()
+    m = total - 1
+    for j in range(m):
+        start[j] = points[j]
+        ell[j] = points[j + 1] - points[j]
+        mid = points[j] + 0.5 * ell[j]
+        for i in range(n):
+            base = section_start[i] + i
+            sections = section_start[i + 1] - section_start[i]
+            end = rho[i] + offsets[base + sections]
+            present[i, j] = mid < end
+            kij = 0.0
+            for r in range(sections):
+                if mid >= rho[i] + offsets[base + r] and mid < rho[i] + offsets[base + r + 1]:
+                    kij = curvatures[section_start[i] + r]
+            k[i, j] = kij
+    return m
+
+
+@njit(cache=CACHE_COMPILED)
+def _couplings(K, n, m, ell, present, k, A):
+    """A_ab of eq. (3): sum over links of ell K_a k_a K_b k_b / W (a != b)."""
+    for a in range(n):
+        for b in range(n):
+            A[a, b] = 0.0
+    for j in range(m):
+        W = 0.0
+        for i in range(n):
+            if present[i, j]:
+                W += K[i]
+        if W <= 0.0:
+            continue
+        for a in range(n):
+            if not present[a, j]:
+                continue
+            for b in range(a + 1, n):
+                if present[b, j]:
+                    v = ell[j] * K[a] * k[a, j] * K[b] * k[b, j] / W
+                    A[a, b] += v
+                    A[b, a] += v
+
+
+@njit(cache=CACHE_COMPILED)
+def _gradient_hessian(psi, alpha, c, A, n, g, H):
+    for i in range(n):
+        g[i] = c[i] * (psi[i] - alpha[i])
+        for b in range(n):
+            H[i, b] = 0.0
+        H[i, i] = c[i]
+    for a in range(n):
+        for b in range(a + 1, n):
+            d = psi[a] - psi[b]
+            s = A[a, b] * np.sin(d)
+            co = A[a, b] * np.cos(d)
+            g[a] += s
+            g[b] -= s
+            H[a, a] += co
+            H[b, b] += co
+            H[a, b] -= co
+            H[b, a] -= co
+
+
+@njit(cache=CACHE_COMPILED)
+def _solve(H, rhs, n, out, work):
+    """H out = rhs by Gaussian elimination with partial pivoting; a singular system gives out = 0."""
+    for i in range(n):
+        for j in range(n):
+            work[i, j] = H[i, j]
+        work[i, n] = rhs[i]
+    for col in range(n):
+        pivot = col
+        for r in range(col + 1, n):
+            if abs(work[r, col]) > abs(work[pivot, col]):
+                pivot = r
+        if work[pivot, col] == 0.0:
+            for i in range(n):
+                out[i] = 0.0
+            return
+        if pivot != col:
+            for j in range(n + 1):
+                t = work[col, j]
+                work[col, j] = work[pivot, j]
+                work[pivot, j] = t
+        for r in range(col + 1, n):
+            f = work[r, col] / work[col, col]
+            for j in range(col, n + 1):
+                work[r, j] -= f * work[col, j]
+    for i in range(n - 1, -1, -1):
+        v = work[i, n]
+        for j in range(i + 1, n):
+            v -= work[i, j] * out[j]
+        out[i] = v / work[i, i]
+
+
+@njit(cache=CACHE_COMPILED)
+def _smallest_eigenvalue(H, n):
+    if n == 1:
+        return H[0, 0]
+    if n == 2:
+        mean = 0.5 * (H[0, 0] + H[1, 1])
+        half = 0.5 * (H[0, 0] - H[1, 1])
+        return mean - np.sqrt(half * half + H[0, 1] * H[0, 1])
+    return np.linalg.eigvalsh(H)[0]
+
+
+@njit(cache=CACHE_COMPILED)
+def _arc_pose(chi, gamma, length, T):
+    """exp(l xi) of a constant-curvature arc (core.kinematics.transform_from_arc) into T (4, 4)."""
+    kappa = np.sqrt(chi * chi + gamma * gamma)
+    angle = kappa * length
+    if kappa > 0.0:
+        dx, dy = chi / kappa, gamma / kappa
+    else:
+        dx, dy = 1.0, 0.0
+    s, c = np.sin(angle), np.cos(angle)
+    if angle != 0.0:
+        sinc = s / angle
+        half = 0.5 * angle
+        sinc_half = np.sin(half) / half
+    else:
+        sinc = 1.0
+        sinc_half = 1.0
+    one_minus_cos_over_kappa = length * angle * 0.5 * sinc_half * sinc_half
+    v = 1.0 - c
+    T[0, 0] = c + dy * dy * v
+    T[0, 1] = -dx * dy * v
+    T[0, 2] = dx * s
+    T[1, 0] = -dx * dy * v
+    T[1, 1] = c + dx * dx * v
+    T[1, 2] = dy * s
+    T[2, 0] = -dx * s
+    T[2, 1] = -dy * s
+    T[2, 2] = c
+    T[0, 3] = dx * one_minus_cos_over_kappa
+    T[1, 3] = dy * one_minus_cos_over_kappa
+    T[2, 3] = length * sinc
+    T[3, 0] = 0.0
+    T[3, 1] = 0.0
+    T[3, 2] = 0.0
+    T[3, 3] = 1.0
+
+
+@njit(cache=CACHE_COMPILED)
+def _tip_pose(theta, K, n, m, ell, present, k, out):
+    """Eq. (2) per link and the product of eq. (4) to the tip, into out (4, 4)."""
+    for a in range(4):
+        for b in range(4):
+            out[a, b] = 1.0 if a == b else 0.0
+    arc = np.empty((4, 4))
+    product = np.empty((4, 4))
+    for j in range(m):
+        W = 0.0
+        chi = 0.0
+        gamma = 0.0
+        for i in range(n):
+            if present[i, j]:
+                W += K[i]
+                chi += K[i] * k[i, j] * np.cos(theta[i])
+                gamma += K[i] * k[i, j] * np.sin(theta[i])
+        if W > 0.0:
+            chi /= W
+            gamma /= W
+        else:
+            chi = 0.0
+            gamma = 0.0
+        _arc_pose(chi, gamma, ell[j], arc)
+        for a in range(4):
+            for b in range(4):
+                v = 0.0
+                for q in range(4):
+                    v += out[a, q] * arc[q, b]
+                product[a, b] = v
+        for a in range(4):
+            for b in range(4):
+                out[a, b] = product[a, b]
+
+
+@njit(cache=CACHE_COMPILED)
+def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_start, max_iter, psi_out, ok_out):
+    """For each configuration: Newton from psi0 (bounded steps), then accept only a nearby stable minimum."""
+    N, n = rho.shape
+    m_max = 1
+    for i in range(n):
+        m_max += section_start[i + 1] - section_start[i] + 1
+    start = np.empty(m_max)
+    ell = np.empty(m_max)
+    present = np.zeros((n, m_max), dtype=np.bool_)
+    k = np.zeros((n, m_max))
+    A = np.empty((n, n))
+    g = np.empty(n)
+    H = np.empty((n, n))
+    delta = np.empty(n)
+    work = np.empty((n, n + 1))
+    psi = np.empty(n)
+    for t in range(N):
+        s = tube_set[t]
+        m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k)
+        _couplings(K[s], n, m, ell, present, k, A)
+        for i in range(n):
+            psi[i] = psi0[t, i]
+        converged = False
+        for _ in range(max_iter):
+            _gradient_hessian(psi, alpha[t], c[s], A, n, g, H)
+            for i in range(n):
+                g[i] = -g[i]
+            _solve(H, g, n, delta, work)
+            size = 0.0
+            for i in range(n):
+                if abs(delta[i]) > size:
+                    size = abs(delta[i])
+            scale = 1.0 if size <= NEWTON_STEP_BOUND_RAD else NEWTON_STEP_BOUND_RAD / size
+            for i in range(n):
+                psi[i] += delta[i] * scale
+            if size < NEWTON_TOL_RAD:
+                converged = True
+                break
+        finite = True
+        jump = 0.0
+        for i in range(n):
+            psi_out[t, i] = psi[i]
+            if not np.isfinite(psi[i]):
+                finite = False
+            d = abs(psi[i] - psi0[t, i])
+            if d > jump:
+                jump = d
+        _gradient_hessian(psi, alpha[t], c[s], A, n, g, H)
+        softest = np.inf
+        for i in range(n):
+            tube_scale = c[s, i]
+            for b in range(n):
+                tube_scale += abs(A[i, b])
+            if tube_scale < softest:
+                softest = tube_scale
+        stable = _smallest_eigenvalue(H, n) > STABILITY_FACTOR * softest
+        ok_out[t] = converged and finite and stable and jump <= BRANCH_JUMP_LIMIT_RAD
+
+
+@njit(cache=CACHE_COMPILED)
+def _tip_poses(rho, theta, tube_set, K, offsets, curvatures, section_start, out):
+    N, n = rho.shape
+    m_max = 1
+    for i in range(n):
+        m_max += section_start[i + 1] - section_start[i] + 1
+    start = np.empty(m_max)
+    ell = np.empty(m_max)
+    present = np.zeros((n, m_max), dtype=np.bool_)
+    k = np.zeros((n, m_max))
+    for t in range(N):
+        s = tube_set[t]
+        m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k)
+        _tip_pose(theta[t], K[s], n, m, ell, present, k, out[t])
+
+
+def _tube_rows(packed: PackedTubes, N: int, tube_set) -> np.ndarray:
+    if tube_set is None:
+        if len(packed.K) not in (1, N):
+            raise ValueError(f"{len(packed.K)} tube sets for {N} configurations")
+        return np.zeros(N, dtype=np.int64) if len(packed.K) == 1 else np.arange(N, dtype=np.int64)
+    return np.ascontiguousarray(tube_set, dtype=np.int64)
+
+
+def warm_steps(packed: PackedTubes, rho, alpha, psi0, max_iter: int, tube_set=None) -> tuple[np.ndarray, np.ndarray]:
+    """``core.equilibrium._try_steps`` for N configurations (N, n): new psi and whether each is a nearby stable minimum."""
+    rho, alpha, psi0 = (np.ascontiguousarray(np.atleast_2d(v), dtype=float) for v in (rho, alpha, psi0))
+    N = len(rho)
+    psi = np.empty_like(psi0)
+    ok = np.empty(N, dtype=np.bool_)
+    _warm_steps(rho, alpha, psi0, _tube_rows(packed, N, tube_set), packed.K, packed.c, packed.offsets, packed.curvatures,
+                packed.section_start, max_iter, psi, ok)
+    return psi, ok
+
+
+def tip_poses(packed: PackedTubes, rho, theta, tube_set=None) -> np.ndarray:
+    """Tip poses (N, 4, 4) of eq. (4) at translations and tube angles (N, n), as ``core.kinematics.tip_and_ends``."""
+    rho, theta = (np.ascontiguousarray(np.atleast_2d(v), dtype=float) for v in (rho, theta))
+    out = np.empty((len(rho), 4, 4))
+    _tip_poses(rho, theta, _tube_rows(packed, len(rho), tube_set), packed.K, packed.offsets, packed.curvatures,
+               packed.section_start, out)
+    return out
+
+
+@njit(cache=CACHE_COMPILED)
+def _energy(psi, alpha, c, A, n):
+    """Eq. (3) less its constant U0 (falls compare energies of one configuration)."""
+    u = 0.0
+    for i in range(n):
+        u += 0.5 * c[i] * (alpha[i] - psi[i]) ** 2
+    for a in range(n):
+        for b in range(a + 1, n):
+            u -= A[a, b] * np.cos(psi[a] - psi[b])
+    return u
+
+
+@njit(cache=CACHE_COMPILED)
+def _descend_one(psi, alpha, c, A, n, max_iter):
+    """``core.equilibrium.descend_to_minimum`` for one configuration, in place: saddle-free Newton with backtracking."""
+    g = np.empty(n)
+    H = np.empty((n, n))
+    trial = np.empty(n)
+    push = np.empty(n)
+    step = np.empty(n)
+    tube_scale = np.empty(n)
+    for i in range(n):
+        tube_scale[i] = c[i]
+        for b in range(n):
+            tube_scale[i] += abs(A[i, b])
+    scale = tube_scale.min()
+    for _ in range(max_iter):
+        u = _energy(psi, alpha, c, A, n)
+        _gradient_hessian(psi, alpha, c, A, n, g, H)
+        w, V = np.linalg.eigh(H)
+        flat = True
+        for i in range(n):
+            if not abs(g[i]) < 1e-7 * tube_scale[i]:
+                flat = False
+        if flat and w[0] > 1e-7 * scale:
+            return
+        if flat:
+            # resting on a saddle or a flat fold: push along the softest mode, downhill side
+            for i in range(n):
+                push[i] = V[i, 0] * 0.05
+                trial[i] = psi[i] + push[i]
+            up = _energy(trial, alpha, c, A, n)
+            for i in range(n):
+                trial[i] = psi[i] - push[i]
+            down_energy = _energy(trial, alpha, c, A, n)
+            sign = 1.0 if up <= down_energy else -1.0
+            for i in range(n):
+                step[i] = sign * push[i]
+        else:
+            for i in range(n):
+                step[i] = 0.0
+            for q in range(n):
+                proj = 0.0
+                for i in range(n):
+                    proj += V[i, q] * g[i]
+                proj /= max(abs(w[q]), 1e-3 * scale)
+                for i in range(n):
+                    step[i] -= V[i, q] * proj
+        largest = 0.0
+        for i in range(n):
+            largest = max(largest, abs(step[i]))
+        factor = min(1.0, 0.5 / max(largest, 1e-300))
+        slope = 0.0
+        for i in range(n):
+            step[i] *= factor
+            slope += g[i] * step[i]
+        slope = min(slope, 0.0)
+        t = 1.0
+        for _ in range(30):
+            for i in range(n):
+                trial[i] = psi[i] + t * step[i]
+            if _energy(trial, alpha, c, A, n) <= u + 1e-4 * t * slope:
+                for i in range(n):
+                    psi[i] = trial[i]
+                break
+            t *= 0.5
+
+
+@njit(cache=CACHE_COMPILED)
+def _falls(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_start, max_iter, psi_out):
+    N, n = rho.shape
+    m_max = 1
+    for i in range(n):
+        m_max += section_start[i + 1] - section_start[i] + 1
+    start = np.empty(m_max)
+    ell = np.empty(m_max)
+    present = np.zeros((n, m_max), dtype=np.bool_)
+    k = np.zeros((n, m_max))
+    A = np.empty((n, n))
+    psi = np.empty(n)
+    for t in range(N):
+        s = tube_set[t]
+        m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k)
+        _couplings(K[s], n, m, ell, present, k, A)
+        for i in range(n):
+            psi[i] = psi0[t, i]
+        _descend_one(psi, alpha[t], c[s], A, n, max_iter)
+        for i in range(n):
+            psi_out[t, i] = psi[i]
+
+
+def falls(packed: PackedTubes, rho, alpha, psi0, max_iter: int = 500, tube_set=None) -> np.ndarray:
+    """Where each robot falls from psi0 at (rho, alpha) (N, n): the descent of ``core.equilibrium.descend_to_minimum``
+    (before its final Newton polish, which the caller applies)."""
+    rho, alpha, psi0 = (np.ascontiguousarray(np.atleast_2d(v), dtype=float) for v in (rho, alpha, psi0))
+    out = np.empty_like(psi0)
+    _falls(rho, alpha, psi0, _tube_rows(packed, len(rho), tube_set), packed.K, packed.c, packed.offsets, packed.curvatures,
+           packed.section_start, max_iter, out)
+    return out
