@@ -25,6 +25,7 @@ from .tubes import TubeSet
 NEWTON_TOL_RAD = 1e-10  # as core.equilibrium
 NEWTON_STEP_BOUND_RAD = 0.5
 BRANCH_JUMP_LIMIT_RAD = 0.25  # as core.continuation
+CHUNK = 65_536  # configurations per compiled call of a large batch
 STABILITY_FACTOR = 1e-12  # a Hessian eigenvalue above this times the softest tube's scale is stable (as _try_steps)
 
 
@@ -55,12 +56,11 @@ def pack_tubes(tubes: TubeSet | Sequence[TubeSet]) -> PackedTubes:
 
 
 @njit(cache=CACHE_COMPILED)
-def _links(rho, offsets, curvatures, section_start, n, start, ell, present, k):
-    """Eq. (1) for one configuration: sorted transition points -> links; returns the link count m."""
-    total = 1
-    for i in range(n):
-        total += section_start[i + 1] - section_start[i] + 1
-    points = np.empty(total)
+def _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, points):
+    """Eq. (1) for one configuration: sorted transition points -> links; returns the link count m.
+
+    ``points`` is scratch space of the total number of transition points (plus the base)."""
+    total = len(points)
     points[0] = 0.0
     q = 1
     for i in range(n):
@@ -68,7 +68,13 @@ def _links(rho, offsets, curvatures, section_start, n, start, ell, present, k):
         for r in range(section_start[i + 1] - section_start[i] + 1):
             points[q] = rho[i] + offsets[base + r]
             q += 1
-    points.sort()
+    for a in range(1, total):  # insertion sort: a handful of points
+        v = points[a]
+        b = a - 1
+        while b >= 0 and points[b] > v:
+            points[b + 1] = points[b]
+            b -= 1
+        points[b + 1] = v
     m = total - 1
     for j in range(m):
         start[j] = points[j]
@@ -132,7 +138,16 @@ def _gradient_hessian(psi, alpha, c, A, n, g, H):
 
 @njit(cache=CACHE_COMPILED)
 def _solve(H, rhs, n, out, work):
-    """H out = rhs by Gaussian elimination with partial pivoting; a singular system gives out = 0."""
+    """H out = rhs by Gaussian elimination with partial pivoting (Cramer for 2 x 2); a singular system gives out = 0."""
+    if n == 2:
+        det = H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0]
+        if det == 0.0:
+            out[0] = 0.0
+            out[1] = 0.0
+        else:
+            out[0] = (H[1, 1] * rhs[0] - H[0, 1] * rhs[1]) / det
+            out[1] = (H[0, 0] * rhs[1] - H[1, 0] * rhs[0]) / det
+        return
     for i in range(n):
         for j in range(n):
             work[i, j] = H[i, j]
@@ -170,6 +185,18 @@ def _smallest_eigenvalue(H, n):
         mean = 0.5 * (H[0, 0] + H[1, 1])
         half = 0.5 * (H[0, 0] - H[1, 1])
         return mean - np.sqrt(half * half + H[0, 1] * H[0, 1])
+    if n == 3:
+        # symmetric 3 x 3: the trigonometric closed form (Smith 1961), far cheaper than a LAPACK call
+        off = H[0, 1] ** 2 + H[0, 2] ** 2 + H[1, 2] ** 2
+        q = (H[0, 0] + H[1, 1] + H[2, 2]) / 3.0
+        if off == 0.0:
+            return min(H[0, 0], min(H[1, 1], H[2, 2]))
+        a, b, c = H[0, 0] - q, H[1, 1] - q, H[2, 2] - q
+        p = np.sqrt((a * a + b * b + c * c + 2.0 * off) / 6.0)
+        det = (a * (b * c - H[1, 2] ** 2) - H[0, 1] * (H[0, 1] * c - H[1, 2] * H[0, 2])
+               + H[0, 2] * (H[0, 1] * H[1, 2] - b * H[0, 2])) / p**3
+        r = min(1.0, max(-1.0, 0.5 * det))
+        return q + 2.0 * p * np.cos(np.arccos(r) / 3.0 + 2.0 * np.pi / 3.0)
     return np.linalg.eigvalsh(H)[0]
 
 
@@ -211,13 +238,18 @@ def _arc_pose(chi, gamma, length, T):
 
 
 @njit(cache=CACHE_COMPILED)
-def _tip_pose(theta, K, n, m, ell, present, k, out):
-    """Eq. (2) per link and the product of eq. (4) to the tip, into out (4, 4)."""
-    for a in range(4):
-        for b in range(4):
-            out[a, b] = 1.0 if a == b else 0.0
-    arc = np.empty((4, 4))
-    product = np.empty((4, 4))
+def _tip_pose(theta, K, n, m, ell, present, k, out, R, p, arc, R_new, trig):
+    """Eq. (2) per link and the product of eq. (4) to the tip, into out (4, 4) (rotation and position composed
+    as 3 x 3 and 3-vectors: the 4 x 4 product's bottom row is constant). R, p, arc, R_new: scratch space."""
+    for a in range(3):
+        p[a] = 0.0
+        for b in range(3):
+            R[a, b] = 1.0 if a == b else 0.0
+    cos_theta = trig[0]
+    sin_theta = trig[1]
+    for i in range(n):
+        cos_theta[i] = np.cos(theta[i])
+        sin_theta[i] = np.sin(theta[i])
     for j in range(m):
         W = 0.0
         chi = 0.0
@@ -225,8 +257,8 @@ def _tip_pose(theta, K, n, m, ell, present, k, out):
         for i in range(n):
             if present[i, j]:
                 W += K[i]
-                chi += K[i] * k[i, j] * np.cos(theta[i])
-                gamma += K[i] * k[i, j] * np.sin(theta[i])
+                chi += K[i] * k[i, j] * cos_theta[i]
+                gamma += K[i] * k[i, j] * sin_theta[i]
         if W > 0.0:
             chi /= W
             gamma /= W
@@ -234,20 +266,70 @@ def _tip_pose(theta, K, n, m, ell, present, k, out):
             chi = 0.0
             gamma = 0.0
         _arc_pose(chi, gamma, ell[j], arc)
-        for a in range(4):
-            for b in range(4):
-                v = 0.0
-                for q in range(4):
-                    v += out[a, q] * arc[q, b]
-                product[a, b] = v
-        for a in range(4):
-            for b in range(4):
-                out[a, b] = product[a, b]
+        for a in range(3):
+            p[a] += R[a, 0] * arc[0, 3] + R[a, 1] * arc[1, 3] + R[a, 2] * arc[2, 3]
+            for b in range(3):
+                R_new[a, b] = R[a, 0] * arc[0, b] + R[a, 1] * arc[1, b] + R[a, 2] * arc[2, b]
+        for a in range(3):
+            for b in range(3):
+                R[a, b] = R_new[a, b]
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = R[a, b]
+        out[a, 3] = p[a]
+        out[3, a] = 0.0
+    out[3, 3] = 1.0
 
 
 @njit(cache=CACHE_COMPILED)
-def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_start, max_iter, psi_out, ok_out):
-    """For each configuration: Newton from psi0 (bounded steps), then accept only a nearby stable minimum."""
+def _warm_step(rho, alpha, psi0, K, c, offsets, curvatures, section_start, n, max_iter, psi, start, ell, present, k, A, g, H,
+               delta, work, points):
+    """One configuration: links, couplings, Newton from psi0 (bounded steps) into psi; whether it is a nearby stable
+    minimum (``core.equilibrium._try_steps``). Returns (ok, m)."""
+    m = _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, points)
+    _couplings(K, n, m, ell, present, k, A)
+    for i in range(n):
+        psi[i] = psi0[i]
+    converged = False
+    for _ in range(max_iter):
+        _gradient_hessian(psi, alpha, c, A, n, g, H)
+        for i in range(n):
+            g[i] = -g[i]
+        _solve(H, g, n, delta, work)
+        size = 0.0
+        for i in range(n):
+            if abs(delta[i]) > size:
+                size = abs(delta[i])
+        scale = 1.0 if size <= NEWTON_STEP_BOUND_RAD else NEWTON_STEP_BOUND_RAD / size
+        for i in range(n):
+            psi[i] += delta[i] * scale
+        if size < NEWTON_TOL_RAD:
+            converged = True
+            break
+    finite = True
+    jump = 0.0
+    for i in range(n):
+        if not np.isfinite(psi[i]):
+            finite = False
+        d = abs(psi[i] - psi0[i])
+        if d > jump:
+            jump = d
+    _gradient_hessian(psi, alpha, c, A, n, g, H)
+    softest = np.inf
+    for i in range(n):
+        tube_scale = c[i]
+        for b in range(n):
+            tube_scale += abs(A[i, b])
+        if tube_scale < softest:
+            softest = tube_scale
+    stable = _smallest_eigenvalue(H, n) > STABILITY_FACTOR * softest
+    return converged and finite and stable and jump <= BRANCH_JUMP_LIMIT_RAD, m
+
+
+@njit(cache=CACHE_COMPILED)
+def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_start, max_iter, psi_out, ok_out,
+                with_pose, pose_out):
+    """Every configuration's ``_warm_step``; with ``with_pose`` its tip pose at the new psi too (links built once)."""
     N, n = rho.shape
     m_max = 1
     for i in range(n):
@@ -261,48 +343,15 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
     H = np.empty((n, n))
     delta = np.empty(n)
     work = np.empty((n, n + 1))
-    psi = np.empty(n)
+    points = np.empty(m_max)  # the base and every transition point
+    R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
     for t in range(N):
         s = tube_set[t]
-        m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k)
-        _couplings(K[s], n, m, ell, present, k, A)
-        for i in range(n):
-            psi[i] = psi0[t, i]
-        converged = False
-        for _ in range(max_iter):
-            _gradient_hessian(psi, alpha[t], c[s], A, n, g, H)
-            for i in range(n):
-                g[i] = -g[i]
-            _solve(H, g, n, delta, work)
-            size = 0.0
-            for i in range(n):
-                if abs(delta[i]) > size:
-                    size = abs(delta[i])
-            scale = 1.0 if size <= NEWTON_STEP_BOUND_RAD else NEWTON_STEP_BOUND_RAD / size
-            for i in range(n):
-                psi[i] += delta[i] * scale
-            if size < NEWTON_TOL_RAD:
-                converged = True
-                break
-        finite = True
-        jump = 0.0
-        for i in range(n):
-            psi_out[t, i] = psi[i]
-            if not np.isfinite(psi[i]):
-                finite = False
-            d = abs(psi[i] - psi0[t, i])
-            if d > jump:
-                jump = d
-        _gradient_hessian(psi, alpha[t], c[s], A, n, g, H)
-        softest = np.inf
-        for i in range(n):
-            tube_scale = c[s, i]
-            for b in range(n):
-                tube_scale += abs(A[i, b])
-            if tube_scale < softest:
-                softest = tube_scale
-        stable = _smallest_eigenvalue(H, n) > STABILITY_FACTOR * softest
-        ok_out[t] = converged and finite and stable and jump <= BRANCH_JUMP_LIMIT_RAD
+        ok, m = _warm_step(rho[t], alpha[t], psi0[t], K[s], c[s], offsets[s], curvatures[s], section_start, n, max_iter,
+                           psi_out[t], start, ell, present, k, A, g, H, delta, work, points)
+        ok_out[t] = ok
+        if with_pose:
+            _tip_pose(psi_out[t], K[s], n, m, ell, present, k, pose_out[t], R, p, arc, R_new, trig)
 
 
 @njit(cache=CACHE_COMPILED)
@@ -315,10 +364,12 @@ def _tip_poses(rho, theta, tube_set, K, offsets, curvatures, section_start, out)
     ell = np.empty(m_max)
     present = np.zeros((n, m_max), dtype=np.bool_)
     k = np.zeros((n, m_max))
+    points = np.empty(m_max)  # the base and every transition point
+    R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
     for t in range(N):
         s = tube_set[t]
-        m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k)
-        _tip_pose(theta[t], K[s], n, m, ell, present, k, out[t])
+        m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
+        _tip_pose(theta[t], K[s], n, m, ell, present, k, out[t], R, p, arc, R_new, trig)
 
 
 def _tube_rows(packed: PackedTubes, N: int, tube_set) -> np.ndarray:
@@ -336,8 +387,24 @@ def warm_steps(packed: PackedTubes, rho, alpha, psi0, max_iter: int, tube_set=No
     psi = np.empty_like(psi0)
     ok = np.empty(N, dtype=np.bool_)
     _warm_steps(rho, alpha, psi0, _tube_rows(packed, N, tube_set), packed.K, packed.c, packed.offsets, packed.curvatures,
-                packed.section_start, max_iter, psi, ok)
+                packed.section_start, max_iter, psi, ok, False, np.empty((1, 4, 4)))
     return psi, ok
+
+
+def warm_poses(packed: PackedTubes, rho, alpha, psi0, max_iter: int = 8, tube_set=None):
+    """Batch forward kinematics from warm starts (N, n): psi, whether each is a nearby stable minimum, tip poses
+    (N, 4, 4); links and couplings built once per configuration. Large batches run in chunks of ``CHUNK``."""
+    rho, alpha, psi0 = (np.ascontiguousarray(np.atleast_2d(v), dtype=float) for v in (rho, alpha, psi0))
+    N = len(rho)
+    rows = _tube_rows(packed, N, tube_set)
+    psi = np.empty_like(psi0)
+    ok = np.empty(N, dtype=np.bool_)
+    poses = np.empty((N, 4, 4))
+    for a in range(0, N, CHUNK):
+        b = min(N, a + CHUNK)
+        _warm_steps(rho[a:b], alpha[a:b], psi0[a:b], rows[a:b], packed.K, packed.c, packed.offsets, packed.curvatures,
+                    packed.section_start, max_iter, psi[a:b], ok[a:b], True, poses[a:b])
+    return psi, ok, poses
 
 
 def tip_poses(packed: PackedTubes, rho, theta, tube_set=None) -> np.ndarray:
@@ -439,9 +506,10 @@ def _falls(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_start,
     k = np.zeros((n, m_max))
     A = np.empty((n, n))
     psi = np.empty(n)
+    points = np.empty(m_max)  # the base and every transition point
     for t in range(N):
         s = tube_set[t]
-        m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k)
+        m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
         _couplings(K[s], n, m, ell, present, k, A)
         for i in range(n):
             psi[i] = psi0[t, i]
