@@ -170,7 +170,7 @@ def main():
             floor = floor_two_tubes(tubes)
             floor(rho_b[:10], alpha_b2[:10], psi0[:10])
             t_floor = cpu_of(lambda: floor(rho_b, alpha_b2, psi0), 3)
-            line(f"  floor: a plain compiled loop for 2 one-section tubes", N / t_floor, "configs/s", "-", True)
+            line("  floor: a plain compiled loop for 2 one-section tubes", N / t_floor, "configs/s", "-", True)
             ok = N / t_fast >= target and t_fast <= 1.5 * t_floor
             line(row + f" ({t_fast / t_floor:.2f} x the floor)", N / t_fast, "configs/s", f">= {target:,}, <= 1.5 x floor", ok)
         else:
