@@ -22,7 +22,9 @@ eq. (12)        b1, b2 from material and geometry; I, J, G, c    ``core.two_tube
 eq. (13)        tolerance propagation                            ``analysis.tolerance``
 Sec. IV-B       local minimum by continuation, snaps             ``core.continuation`` (engine),
                                                                  ``core.equilibrium`` (eq. 3)
+compiled loop   eqs. (1)-(4), Newton and falls per configuration ``core.compiled_transmission``
 rod model       distributed torsion, loads (Cosserat rods)       ``core.cosserat``
+Jacobians       d tip / d joints, snap margins                   ``core.differential``
 robot object    tubes, mechanics, calibration, loads, offsets    ``core.model``
 parameters      the registry of fitted parameters and effects    ``core.parameters``
 ==============  ===============================================  ============================
