@@ -123,7 +123,8 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
     data = results[0].data
     variables = point_variables(data)
     names = np.array([m.name for m in data.markers])
-    fig, axes = plt.subplots(len(results), len(variables), figsize=(4.0 * len(variables), 3.4 * len(results)), squeeze=False)
+    fig, axes = plt.subplots(len(results), len(variables), figsize=(4.0 * len(variables), 3.4 * len(results) + 0.6),
+                             squeeze=False, layout="constrained")
     for row, result in enumerate(results):
         for col, v in enumerate(variables):
             ax = axes[row, col]
@@ -136,9 +137,11 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
             ax.set_title(labels[row] if labels else f"{result.mechanics} model", fontsize=9)
             ax.grid(True, alpha=0.3)
             ax.set_ylim(bottom=0)
-        axes[row, 0].legend(fontsize=7, title="marker", title_fontsize=7)
+    # one legend for the figure, below the panels: inside one it would cover points
+    handles, names_shown = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names_shown, loc="outside lower center", ncol=len(names_shown), fontsize=8, title="marker",
+               title_fontsize=8)
     fig.suptitle(f"{design.name}: calibrated model error at each measured point against the joint variables")
-    fig.tight_layout()
     return _save(fig, path)
 
 
