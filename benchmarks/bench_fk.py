@@ -176,6 +176,23 @@ def main():
         else:
             line(row, N / t_fast, "configs/s", f">= {target:,}", N / t_fast >= target)
 
+    # peak memory of a batch of 1e6 configurations (inputs, outputs and the compiled loop's chunks), in a fresh process
+    probe = (
+        "import numpy as np\n"
+        "from cannula_cli.core.compiled_transmission import pack_tubes, warm_poses\n"
+        "from cannula_cli.specs.loading import load_design\n"
+        f"tubes = load_design({str(ROOT / 'designs/three_tube.toml')!r}).robot.tubes\n"
+        "N = 1_000_000\nrng = np.random.default_rng(0)\n"
+        "rho = np.column_stack([np.full(N, 20.0), np.full(N, 40.0), rng.uniform(70, 110, N)])\n"
+        "alpha = rng.uniform(-1, 1, (N, 3))\n"
+        "warm_poses(pack_tubes(tubes), rho[:2], alpha[:2], alpha[:2])\n"  # load the compiled code first
+        "warm_poses(pack_tubes(tubes), rho, alpha, alpha)\n"
+        # VmHWM: this process's own peak (ru_maxrss would carry the forking parent's across exec)
+        "print(next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')) / 1024)\n"
+    )
+    peak_mb = float(subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout)
+    line("batch of 1e6 configurations (3 tubes) incl. tip poses, peak memory", peak_mb, "MB", "<= 500 MB", peak_mb <= 500)
+
     rho1, alpha1 = np.array([[30.0, 40.0]]), np.radians([[0.0, 121.0]])
     psi1 = solve_equilibrium(webster, rho1[0], np.radians([0.0, 120.0])).psi[None]
     packed = pack_tubes(webster)
