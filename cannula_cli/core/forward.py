@@ -148,8 +148,17 @@ def _rod_forward_kinematics(tubes, rho_path, alpha_path, mechanics, loads) -> Fo
     return ForwardKinematics(mechanics, configurations, path.snaps, tubes, loads)
 
 
+COMPILED_TIPS = 256  # from this many configurations on, the compiled loop pays for loading itself
+
+
 def tip_positions(tubes: TubeSet, rho: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """Tip positions (N, 3) [mm] of many configurations with known tube angles, vectorised."""
+    """Tip positions (N, 3) [mm] of many configurations with known tube angles: eq. (4) by the compiled loop for
+    large batches (``core.compiled_transmission``, held to this numpy path to 1e-9), numpy otherwise."""
+    rho, theta = np.asarray(rho, dtype=float), np.asarray(theta, dtype=float)
+    if rho.ndim == 2 and len(rho) >= COMPILED_TIPS:
+        from .compiled_transmission import pack_tubes, tip_poses
+
+        return tip_poses(pack_tubes(tubes), rho, theta)[:, :3, 3]
     links = links_from_translations(tubes, rho)
     T_tip, _ = tip_and_ends(tubes, links, theta, rho)
     return T_tip[..., :3, 3]
