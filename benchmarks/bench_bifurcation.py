@@ -21,7 +21,7 @@ def main():
     t = time.perf_counter()
     m = sweep_snaps(tubes, [30.0, 40.0], [0.0, 0.0], overlaps, 1, 0, rho_max=218.5)
     elapsed = time.perf_counter() - t
-    print(f"2-tube snap map, {len(m.entries)} overlaps x 721 steps: {elapsed:.2f} s   target <= 0.5 s   {"ok" if elapsed <= 0.5 else "MISS"}")
+    print(f"2-tube snap map, {len(m.entries)} overlaps x 721 steps: {elapsed:.2f} s   target <= 0.5 s   {'ok' if elapsed <= 0.5 else 'MISS'}")
 
     three = load_design(ROOT / "designs/three_tube.toml")
     tubes3 = three.robot.tubes
