@@ -278,16 +278,37 @@ def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str 
     for name in configs:
         fk = robot.forward_kinematics(rho_path[name], alpha_path[name], mechanics)
         out[name] = [fk.configurations[-1].T_tip[:3, 3], [], 0]
-    for done, sample in enumerate(x):
-        if progress is not None:
-            progress(done / len(x))
-        made = robot.with_nominal(_tubes_with_values(quantities, sample))
-        for name in configs:
-            if any(joint_space_violations(made.tubes, rho) for rho in made.joints(rho_path[name], alpha_path[name])[0]):
-                out[name][2] += 1
+    made = [robot.with_nominal(_tubes_with_values(quantities, sample)) for sample in x]
+    from ..core.forward import uses_rod_model
+
+    if x.shape[0] and not uses_rod_model(mechanics, robot.loads):
+        # eq. (3) or the rigid model: every sample's path in one batch, each with its own tubes
+        from ..core.equilibrium import follow_paths
+        from ..core.forward import tip_positions_of_sets
+
+        for q, name in enumerate(configs):
+            if progress is not None:
+                progress(q / len(configs))
+            rho, alpha = robot.joints(rho_path[name], alpha_path[name])  # offsets do not depend on the tubes
+            keep = [j for j, m in enumerate(made) if not any(joint_space_violations(m.tubes, r) for r in rho)]
+            out[name][2] = len(made) - len(keep)
+            if not keep:
                 continue
-            fk = made.forward_kinematics(rho_path[name], alpha_path[name], mechanics)
-            out[name][1].append(fk.configurations[-1].T_tip[:3, 3])
+            sets = [made[j].tubes for j in keep]
+            rho_paths = np.repeat(rho[:, None, :], len(keep), axis=1)
+            alpha_paths = np.repeat(alpha[:, None, :], len(keep), axis=1)
+            theta = alpha_paths[-1] if mechanics == "rigid" else follow_paths(sets, rho_paths, alpha_paths).psi[-1]
+            out[name][1] = list(tip_positions_of_sets(sets, rho_paths[-1], theta))
+    else:
+        for done, sample_robot in enumerate(made):
+            if progress is not None:
+                progress(done / len(made))
+            for name in configs:
+                if any(joint_space_violations(sample_robot.tubes, rho) for rho in sample_robot.joints(rho_path[name], alpha_path[name])[0]):
+                    out[name][2] += 1
+                    continue
+                fk = sample_robot.forward_kinematics(rho_path[name], alpha_path[name], mechanics)
+                out[name][1].append(fk.configurations[-1].T_tip[:3, 3])
     return {name: (nominal, np.array(tips).reshape(-1, 3), dropped) for name, (nominal, tips, dropped) in out.items()}
 
 

@@ -162,3 +162,10 @@ def tip_positions(tubes: TubeSet, rho: np.ndarray, theta: np.ndarray) -> np.ndar
     links = links_from_translations(tubes, rho)
     T_tip, _ = tip_and_ends(tubes, links, theta, rho)
     return T_tip[..., :3, 3]
+
+
+def tip_positions_of_sets(tube_sets, rho: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Tip positions (N, 3) [mm] of N configurations, each with its own tube set (Monte Carlo over tolerances)."""
+    from .compiled_transmission import pack_tubes, tip_poses
+
+    return tip_poses(pack_tubes(tube_sets), rho, theta)[:, :3, 3]
