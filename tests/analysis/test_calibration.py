@@ -61,7 +61,6 @@ def test_the_fitted_frame_is_the_camera_frame(fits):
     assert np.linalg.norm(frame.translation_mm - CAMERA_TRANSLATION_MM) < 1.0
 
 
-@pytest.mark.slow
 def test_least_squares_and_robust_losses_recover_the_truth_too(webster_design, paper_protocol_csv):
     data = read_measurements(webster_design, paper_protocol_csv)
     for loss in ("least_squares", "robust"):
@@ -70,7 +69,7 @@ def test_least_squares_and_robust_losses_recover_the_truth_too(webster_design, p
             assert p.ci95_low <= TRUTH[p.name] <= p.ci95_high, (loss, p)
 
 
-@pytest.mark.slow  # a robust fit from the start grid: 11 s
+# a robust fit from the start grid (11 s before the compiled loop, about 2 s now)
 def test_robust_loss_resists_an_outlier_that_biases_least_squares(webster_design, tmp_path):
     rows = simulate(hidden_prototype(), paper_protocol(), noise_mm=SIMULATED_NOISE_MM, seed=3)
     tip_rows = [r for r in rows if r[5] == "tip"]

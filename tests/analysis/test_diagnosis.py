@@ -114,8 +114,7 @@ def test_the_hidden_effect_ranks_first_and_the_error_falls_to_the_noise(tmp_path
     assert_found(result, effect, noise)
 
 
-# by default the API page's diagnosis (docs/api.md: a hidden actuator offset, found) stands in for these
-@pytest.mark.parametrize("effect", [pytest.param("precurvature", marks=SLOW), pytest.param("angle_offset", marks=SLOW)])
+@pytest.mark.parametrize("effect", ["precurvature", "angle_offset"])
 def test_the_hidden_effect_is_found_among_the_candidates_without_rod_solves(tmp_path, effect):
     result, noise = run_case(tmp_path, "webster2008", effect, candidates=FAST_CANDIDATES)
     assert result.ranking[0].effects[-1] == effect
@@ -131,7 +130,7 @@ def test_transmission_torsion_is_found_when_the_design_model_is_rigid(tmp_path, 
     assert result.final.mechanics in ("transmission", "distributed")
 
 
-@pytest.mark.parametrize("design_name", ["webster2008", pytest.param("three_tube", marks=SLOW)])
+@pytest.mark.parametrize("design_name", ["webster2008", "three_tube"])
 def test_data_the_model_explains_gets_nothing_added(tmp_path, design_name):
     result, _ = run_case(tmp_path, design_name, "none", candidates=FAST_CANDIDATES)
     assert result.recommended == []

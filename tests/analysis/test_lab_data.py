@@ -45,7 +45,6 @@ def straight_outer_design(tmp_path):
     return load_design(path)
 
 
-@pytest.mark.slow
 def test_two_sessions_get_two_frames_and_the_same_physics(tmp_path):
     design = load_design(WEBSTER)
     truth = {"b1_per_m": 5.65, "b2": 4.69}
@@ -113,7 +112,6 @@ def test_orientation_makes_an_angle_offset_identifiable_that_positions_leave_ope
     assert seen.after.mean_deg < 0.5
 
 
-@pytest.mark.slow
 def test_simulate_then_calibrate_covers_the_truth(tmp_path):
     """Coverage over seeds: of 8 intervals at 95 % (b1, b2 over four data sets) about 0.4 miss if the
     intervals are honest; three or more misses would happen by chance with probability below 1 %."""
