@@ -94,6 +94,16 @@ def _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, p
 
 
 @njit(cache=CACHE_COMPILED)
+def _link_buffers(n, section_start):
+    """Scratch space of ``_links`` for one configuration of n tubes: start, ell, present, k and the points."""
+    count = 1  # the base and every transition point
+    for i in range(n):
+        count += section_start[i + 1] - section_start[i] + 1
+    return (np.empty(count), np.empty(count), np.zeros((n, count), dtype=np.bool_), np.zeros((n, count)),
+            np.empty(count))
+
+
+@njit(cache=CACHE_COMPILED)
 def _couplings(K, n, m, ell, present, k, A):
     """A_ab of eq. (3): sum over links of ell K_a k_a K_b k_b / W (a != b)."""
     for a in range(n):
@@ -331,19 +341,12 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
                 with_pose, pose_out):
     """Every configuration's ``_warm_step``; with ``with_pose`` its tip pose at the new psi too (links built once)."""
     N, n = rho.shape
-    m_max = 1
-    for i in range(n):
-        m_max += section_start[i + 1] - section_start[i] + 1
-    start = np.empty(m_max)
-    ell = np.empty(m_max)
-    present = np.zeros((n, m_max), dtype=np.bool_)
-    k = np.zeros((n, m_max))
+    start, ell, present, k, points = _link_buffers(n, section_start)
     A = np.empty((n, n))
     g = np.empty(n)
     H = np.empty((n, n))
     delta = np.empty(n)
     work = np.empty((n, n + 1))
-    points = np.empty(m_max)  # the base and every transition point
     R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
     for t in range(N):
         s = tube_set[t]
@@ -357,14 +360,7 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
 @njit(cache=CACHE_COMPILED)
 def _tip_poses(rho, theta, tube_set, K, offsets, curvatures, section_start, out):
     N, n = rho.shape
-    m_max = 1
-    for i in range(n):
-        m_max += section_start[i + 1] - section_start[i] + 1
-    start = np.empty(m_max)
-    ell = np.empty(m_max)
-    present = np.zeros((n, m_max), dtype=np.bool_)
-    k = np.zeros((n, m_max))
-    points = np.empty(m_max)  # the base and every transition point
+    start, ell, present, k, points = _link_buffers(n, section_start)
     R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
     for t in range(N):
         s = tube_set[t]
@@ -497,16 +493,9 @@ def _descend_one(psi, alpha, c, A, n, max_iter):
 @njit(cache=CACHE_COMPILED)
 def _falls(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_start, max_iter, psi_out):
     N, n = rho.shape
-    m_max = 1
-    for i in range(n):
-        m_max += section_start[i + 1] - section_start[i] + 1
-    start = np.empty(m_max)
-    ell = np.empty(m_max)
-    present = np.zeros((n, m_max), dtype=np.bool_)
-    k = np.zeros((n, m_max))
+    start, ell, present, k, points = _link_buffers(n, section_start)
     A = np.empty((n, n))
     psi = np.empty(n)
-    points = np.empty(m_max)  # the base and every transition point
     for t in range(N):
         s = tube_set[t]
         m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)

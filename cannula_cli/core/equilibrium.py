@@ -337,9 +337,10 @@ class EnergyBranches:
         # the compiled loop (core.compiled_transmission) does the steps; the numpy path is its reference
         self.packed = None
         if compiled:
-            from .compiled_transmission import pack_tubes
+            from . import compiled_transmission
 
-            self.packed = pack_tubes(tubes)
+            self.packed = compiled_transmission.pack_tubes(tubes)
+            self._compiled = compiled_transmission
         self.per_path = not isinstance(tubes, TubeSet)
 
     def prepare(self, segment: Segment) -> None:
@@ -353,22 +354,19 @@ class EnergyBranches:
 
     def step(self, segment, t, index, state):
         if self.packed is not None:
-            from .compiled_transmission import warm_steps
-
             rho, alpha = segment.joints(t, index)
-            return warm_steps(self.packed, rho, alpha, state, CONTINUATION_NEWTON_ITERATIONS,
-                              tube_set=index if self.per_path else None)
+            return self._compiled.warm_steps(self.packed, rho, alpha, state, CONTINUATION_NEWTON_ITERATIONS,
+                                             tube_set=index if self.per_path else None)
         _, alpha, coupling = self._at(segment, t, index)
         return _try_steps(state, alpha, coupling)
 
     def fall(self, segment, t, index, state):
         if self.packed is not None:
-            from .compiled_transmission import falls, warm_steps
-
             rho, alpha = segment.joints(t, index)
             rows = index if self.per_path else None
-            fallen = falls(self.packed, rho, alpha, state, tube_set=rows)
-            polished, _ = warm_steps(self.packed, rho, alpha, fallen, 30, tube_set=rows)  # descend_to_minimum's polish
+            fallen = self._compiled.falls(self.packed, rho, alpha, state, tube_set=rows)
+            # descend_to_minimum's final Newton polish
+            polished, _ = self._compiled.warm_steps(self.packed, rho, alpha, fallen, 30, tube_set=rows)
             return polished, np.ones(len(index), dtype=bool)
         _, alpha, coupling = self._at(segment, t, index)
         return descend_to_minimum(state, alpha, coupling), np.ones(len(index), dtype=bool)
