@@ -7,8 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (DesignArg, GravityOption, JsonFlag, ModelOption, ReportFlag, ReportsDirOption, TipForceOption,
-                     TipMomentOption, console, emit_json, loads_from, resolve_model, user_errors)
+from .common import (DesignArg, GravityOption, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, TipForceOption,
+                     TipMomentOption, console, emit_json, loads_from, resolve_model, set_quiet, user_errors)
 
 
 def fk(
@@ -30,6 +30,7 @@ def fk(
     stability: Annotated[bool, typer.Option("--stability/--no-stability", help="How far each shown configuration is from a snap: each tube's rotation to the next fold.")] = True,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    quiet: QuietFlag = False,
 ) -> None:
     """Forward kinematics of a tube set: links (eq. 1), arcs (eq. 2), tube angles (eq. 3), pose (eq. 4).
 
@@ -44,6 +45,7 @@ def fk(
     from a snap (the rotation each tube can make, the others held, before its
     branch ends); --jacobian adds the differential kinematics.
     """
+    set_quiet(quiet)
     with user_errors():
         _run(design, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
              csv_out, markers, jacobian, stability, jacobian_marker)

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import DesignArg, error, resolve_model, user_errors
+from .common import DesignArg, QuietFlag, error, resolve_model, set_quiet, user_errors
 
 PathArg = Annotated[Path, typer.Argument(help=(
     "Path to follow, in row order: a configuration file (config, rho1_mm, alpha1_deg, ...), or a plan or "
@@ -30,8 +30,10 @@ def simulate(
     tool_offset: Annotated[Optional[str], typer.Option("--tool-offset", help="The tool marker's offset from the tip in the tip frame [mm], x,y,z.")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the noise and the random frames.")] = 0,
     truth: Annotated[Optional[Path], typer.Option("--truth", help="Also write what made the data (parameters, frames, tool) as JSON.")] = None,
+    quiet: QuietFlag = False,
 ) -> None:
     """Write a measurement file that a robot with the given model, effects and parameter values would give."""
+    set_quiet(quiet)
     with user_errors():
         _run(design, path, out, markers, noise_mm, noise_deg, model, effects, set_values or [], frame, sessions, repeats,
              tool_offset, seed, truth)
