@@ -151,8 +151,12 @@ def _print_human(payload, design, plot, report_path):
         out.print(f"stored energy {rec['energy_mJ']:.3f} mJ{transmissions}; {stability}{eig_text}")
         if "stability" in rec:
             margin = rec["stability"]["margin_deg"]
-            folds = "; ".join(f"tube {i + 1} {_fold(f['up'])} up, {_fold(f['down'])} down" for i, f in enumerate(rec["stability"]["fold_deg"]))
-            out.print(f"snap margin: {_fold(margin)} (rotation to the next fold, the other tubes held: {folds})")
+            if margin is None:
+                out.print("snap margin: no fold within a turn of any tube, either way")
+            else:
+                folds = "; ".join(f"tube {i + 1}: {_fold(f['up'])} up, {_fold(f['down'])} down"
+                                  for i, f in enumerate(rec["stability"]["fold_deg"]))
+                out.print(f"snap margin: {margin:.1f} deg (each tube's rotation to the next fold, the others held: {folds})")
         if "jacobian" in rec:
             _print_jacobian(out, rec["jacobian"])
     for s in payload["snaps"]:
