@@ -36,6 +36,7 @@ DIRECTION_WEIGHT_MM = 20.0  # mm of position error that count as much as one rad
 MAX_STEP_MM = 5.0
 MAX_STEP_DEG = 15.0
 MAX_ITERATIONS = 60
+STALL_ITERATIONS = 8
 DISTINCT_MM = 0.05  # joint values closer than this (and DISTINCT_DEG) are one solution
 DISTINCT_DEG = 0.5
 
@@ -227,10 +228,15 @@ def _descend_together(branch: _Branch, q0, states, target, direction, bounds_low
 
     T, J = evaluate(q, psi)
     e = residuals(T)
-    for _ in range(MAX_ITERATIONS):
+    history = [np.linalg.norm(e, axis=1)]
+    for iteration in range(MAX_ITERATIONS):
         position_done = np.linalg.norm(e[:, :3], axis=1) < 0.1 * tolerance_mm
         direction_done = np.ones(S, dtype=bool) if direction is None else np.linalg.norm(e[:, 3:], axis=1) < 1e-4 * DIRECTION_WEIGHT_MM
         running &= ~(position_done & direction_done) & (damping <= 1e8)
+        if iteration >= STALL_ITERATIONS:
+            # a start whose error fell by under 1 % over the last iterations has stalled (at a limit, far away)
+            stalled = history[-1] > 0.99 * history[-1 - STALL_ITERATIONS]
+            running &= ~stalled
         if not running.any():
             break
         idx = np.flatnonzero(running)
@@ -262,6 +268,7 @@ def _descend_together(branch: _Branch, q0, states, target, direction, bounds_low
         chosen = idx[better]
         q[chosen], psi[chosen], T[chosen], J[chosen], e[chosen] = trial[better], settled[better], T_t[better], J_t[better], e_t[better]
         damping[idx] = np.where(better, damping[idx] * 0.2, damping[idx] * 10.0)
+        history.append(np.linalg.norm(e, axis=1))
     return q, psi, T
 
 
