@@ -95,10 +95,10 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
         _write_predictions(design, path, mechanics, loads, marker_names, csv_out)
     if plot is not None:
         write_fk_plot(design, result, path.labels, show, plot)
-    report_path = write_fk_report(design, path, result, show, reports_dir) if report else None
     from ..core.differential import configuration_jacobian, configuration_stability
 
     margins = [configuration_stability(result, k) for k in show] if stability else None
+    report_path = write_fk_report(design, path, result, show, reports_dir, margins) if report else None
     jacobians = [configuration_jacobian(result, k, point) for k in show] if jacobian else None
     payload = fk_payload(design, path, result, show, loads, margins, jacobians)
     if jacobian:

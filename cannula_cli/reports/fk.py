@@ -133,10 +133,25 @@ def write_fk_plot(design, result, labels, show, path) -> Path:
     return plot_shapes(shapes_for(result, labels, show), names, title, path)
 
 
-def write_fk_report(design, path, result, show, root) -> Path:
+def _margin_text(rec) -> str:
+    """The snap margin of a configuration record, as a sentence (empty without one)."""
+    if "stability" not in rec:
+        return ""
+    margin = rec["stability"]["margin_deg"]
+    if margin is None:
+        return " No tube meets a fold within a turn either way."
+    def shown(deg):
+        return "-" if deg is None else f"{deg:.1f}"
+
+    folds = "; ".join(f"tube {i + 1}: {shown(f['up'])} up, {shown(f['down'])} down"
+                      for i, f in enumerate(rec["stability"]["fold_deg"]))
+    return f" Snap margin {margin:.1f} deg: each tube's rotation to the next fold, the others held [deg] ({folds}; - none within a turn)."
+
+
+def write_fk_report(design, path, result, show, root, stability=None) -> Path:
     folder = report_dir(root, design.name)
     plot = write_fk_plot(design, result, path.labels, show, folder / "fk_shape.png")
-    payload = fk_payload(design, path, result, show)
+    payload = fk_payload(design, path, result, show, stability=stability)
     sections = [("Model", (
         f"Mechanics model: **{result.mechanics}**. Each configuration is reached from home along a straight "
         "line in joint space, by continuation (the robot stays in the local energy minimum it came from)."
@@ -151,6 +166,7 @@ def write_fk_report(design, path, result, show, root) -> Path:
             + table(["start [mm]", "length [mm]", "curvature [1/mm]", "plane [deg]", "tubes"], rows)
             + f"\n\nTip at ({', '.join(f'{x:.2f}' for x in rec['tip_mm'])}) mm; stored energy "
             f"{rec['energy_mJ']:.3f} mJ; {'stable' if rec['stable'] else 'NOT stable'}."
+            + _margin_text(rec)
         )
         sections.append((f"Configuration: {rec['label']}", text))
     if payload["snaps"]:
