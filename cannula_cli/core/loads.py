@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass(frozen=True)
@@ -12,10 +12,10 @@ class Loads:
     gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     tip_force_N: tuple[float, float, float] = (0.0, 0.0, 0.0)
     tip_moment_Nmm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    any: bool = field(init=False, repr=False, compare=False)  # whether any load is nonzero (asked in hot loops)
 
-    @property
-    def any(self) -> bool:
-        return any(v != 0 for v in (*self.gravity, *self.tip_force_N, *self.tip_moment_Nmm))
+    def __post_init__(self):
+        object.__setattr__(self, "any", any(v != 0 for v in (*self.gravity, *self.tip_force_N, *self.tip_moment_Nmm)))
 
 
 NO_LOADS = Loads()

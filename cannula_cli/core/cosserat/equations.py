@@ -140,10 +140,11 @@ class State:
 
 
 @njit(cache=CACHE_COMPILED)
-def _rates(y, dy, n, P, r, f, mm, K, GJ, k, mass, gravity, loaded):
+def _rates(y, dy, n, P, r, f, mm, K, GJ, k, mass, gravity, loaded, with_pose):
     """Right-hand side of the rod equations (``cannula_cli.core.cosserat``) for one link's coefficients.
 
-    ``y`` as ``StateLayout``: theta at 0, tau at n, p at P, R at r, force at f, moment at mm.
+    ``y`` as ``StateLayout``: theta at 0, tau at n, p at P, R at r, force at f, moment at mm. Without
+    ``with_pose`` (unloaded shooting needs only the torques) the pose rows are left alone.
     """
     K_total = 0.0
     wx = 0.0
@@ -162,6 +163,8 @@ def _rates(y, dy, n, P, r, f, mm, K, GJ, k, mass, gravity, loaded):
         dy[i] = y[n + i] / GJ[i]
         # tau_i' = K_i (w x w_i*)_z with w_i* = k_i (-sin, cos)
         dy[n + i] = K[i] * k[i] * (wx * np.cos(y[i]) + wy * np.sin(y[i]))
+    if not with_pose:
+        return
     for row in range(3):
         col0, col1, col2 = y[r + 3 * row], y[r + 3 * row + 1], y[r + 3 * row + 2]
         dy[P + row] = col2  # p' = R e3
@@ -182,7 +185,8 @@ def _rates(y, dy, n, P, r, f, mm, K, GJ, k, mass, gravity, loaded):
 
 
 @njit(cache=CACHE_COMPILED)
-def _integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, record, out, nodes, node_s):
+def _integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, record, out, nodes, node_s,
+                      with_pose):
     """Fixed-step RK4 of every trajectory t (its configuration ``config[t]``) from s = 0 to the end.
 
     Link j of configuration c takes ``substeps[c, j]`` equal steps.
@@ -191,6 +195,7 @@ def _integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, gravity, substep
     n = K.shape[1]
     P, r, f, mm = offsets[0], offsets[1], offsets[2], offsets[3]
     links = ell.shape[1]
+    active = size if with_pose else 2 * n  # the entries integrated: without the pose, theta and tau only
     k1 = np.empty(size)
     k2 = np.empty(size)
     k3 = np.empty(size)
@@ -214,17 +219,17 @@ def _integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, gravity, substep
             kj = k[c, :, j]
             mj = mass[c, j]
             for _ in range(q):
-                _rates(y, k1, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded)
-                for a in range(size):
+                _rates(y, k1, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose)
+                for a in range(active):
                     tmp[a] = y[a] + 0.5 * h * k1[a]
-                _rates(tmp, k2, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded)
-                for a in range(size):
+                _rates(tmp, k2, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose)
+                for a in range(active):
                     tmp[a] = y[a] + 0.5 * h * k2[a]
-                _rates(tmp, k3, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded)
-                for a in range(size):
+                _rates(tmp, k3, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose)
+                for a in range(active):
                     tmp[a] = y[a] + h * k3[a]
-                _rates(tmp, k4, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded)
-                for a in range(size):
+                _rates(tmp, k4, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose)
+                for a in range(active):
                     y[a] += h * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a]) / 6.0
                 node += 1
                 s_now += h
@@ -238,12 +243,14 @@ def _integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, gravity, substep
         out[t] = y
 
 
-def integrate(mesh: Mesh, start: State, loads: Loads = NO_LOADS, record: bool = False) -> tuple[State, list[tuple[np.ndarray, State]]]:
+def integrate(mesh: Mesh, start: State, loads: Loads = NO_LOADS, record: bool = False,
+              pose: bool = True) -> tuple[State, list[tuple[np.ndarray, State]]]:
     """RK4 from s = 0 to the distal end; the end state, and (s, state) at every node if ``record``.
 
     ``start`` has a trajectory axis after the configurations' dims: theta
-    (..., S, n). Missing p, R, n, m start at 0, I, 0, 0. The pose is always
-    integrated; force and moment only under load.
+    (..., S, n). Missing p, R, n, m start at 0, I, 0, 0. The pose is
+    integrated unless ``pose`` is False (then the end pose is not computed;
+    loads and ``record`` always need it); force and moment only under load.
     """
     lead = start.theta.shape[:-1]
     layout = StateLayout(start.theta.shape[-1])
@@ -260,7 +267,7 @@ def integrate(mesh: Mesh, start: State, loads: Loads = NO_LOADS, record: bool = 
     node_s = np.empty((T, P) if record else (1, 1))
     offsets = np.array([layout.p, layout.R, layout.force, layout.moment], dtype=np.int64)
     _integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, np.asarray(loads.gravity, dtype=float), substeps,
-                      loads.any, record, out, nodes, node_s)
+                      loads.any, record, out, nodes, node_s, bool(pose or record or loads.any))
     end = layout.unpack(out.reshape(lead + (-1,)), loads.any)
     if not record:
         return end, []

@@ -134,7 +134,8 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
     iterations = 0
     for iterations in range(1, max_iter + 1):
         trial = x[..., None, :] + columns
-        end, _ = integrate(problem.mesh, problem.start_state(alpha, trial), problem.loads)
+        # unloaded, the distal conditions are torques alone: the pose need not be integrated
+        end, _ = integrate(problem.mesh, problem.start_state(alpha, trial), problem.loads, pose=problem.loaded)
         r = problem.residual(end)
         r0 = r[..., 0, :]
         J = np.swapaxes((r[..., 1:, :] - r0[..., None, :]) / steps[:, None], -1, -2)
