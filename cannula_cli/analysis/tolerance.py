@@ -260,8 +260,8 @@ def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str 
     Each sample is the design's robot with sampled nominal tubes: its
     calibration, loads, joint offsets, densities and curved-section torsion
     stay as the design has them. Returns {configuration: (nominal tip (3,),
-    samples (count, 3), dropped)}. Samples whose geometry leaves the
-    reachable joint space are dropped and counted. ``progress`` takes the
+    samples (count, 3), dropped)}. Samples that cannot exist (``physical``) or
+    whose geometry leaves the reachable joint space are dropped and counted. ``progress`` takes the
     fraction of samples done.
     """
     from ..core.joints import joint_space_violations
@@ -290,7 +290,8 @@ def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str 
             if progress is not None:
                 progress(q / len(configs))
             rho, alpha = robot.joints(rho_path[name], alpha_path[name])  # offsets do not depend on the tubes
-            keep = [j for j, m in enumerate(made) if not any(joint_space_violations(m.tubes, r) for r in rho)]
+            keep = [j for j, m in enumerate(made)
+                    if physical(m.tubes) and not any(joint_space_violations(m.tubes, r) for r in rho)]
             out[name][2] = len(made) - len(keep)
             if not keep:
                 continue
@@ -304,12 +305,20 @@ def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str 
             if progress is not None:
                 progress(done / len(made))
             for name in configs:
-                if any(joint_space_violations(sample_robot.tubes, rho) for rho in sample_robot.joints(rho_path[name], alpha_path[name])[0]):
+                if not physical(sample_robot.tubes) or any(
+                        joint_space_violations(sample_robot.tubes, rho) for rho in sample_robot.joints(rho_path[name], alpha_path[name])[0]):
                     out[name][2] += 1
                     continue
                 fk = sample_robot.forward_kinematics(rho_path[name], alpha_path[name], mechanics)
                 out[name][1].append(fk.configurations[-1].T_tip[:3, 3])
     return {name: (nominal, np.array(tips).reshape(-1, 3), dropped) for name, (nominal, tips, dropped) in out.items()}
+
+
+def physical(tubes) -> bool:
+    """Whether a sampled tube set can exist: positive moduli, lengths and wall (a normal reading of a wide range,
+    such as E 41-75 GPa, reaches zero in its tails; such a sample is dropped, not solved)."""
+    return all(t.E > 0 and t.G > 0 and t.L > 0 and t.od > t.id >= 0 and all(length > 0 for length in t.section_lengths)
+               for t in tubes.tubes)
 
 
 def _tubes_with_values(quantities: Quantities, x: np.ndarray):
@@ -329,3 +338,90 @@ def _tubes_with_values(quantities: Quantities, x: np.ndarray):
             section_curvatures=tuple(float(k) for k in v["curvature_per_mm"])))
     return TubeSet(tuple(tubes))
 
+
+
+@dataclass(frozen=True)
+class SnapYield:
+    """The share of manufactured tube sets (tolerance samples) that do not snap within the joint limits."""
+
+    samples: int
+    snap_free: int
+    dropped: int  # samples that cannot exist (``physical``) or cannot reach a screened configuration
+    low: float  # 95 % Wilson interval of the share
+    high: float
+    nominal_snap_free: bool
+    screened: list[dict]  # per tube pair: rotated, against, rho_mm, reach_deg
+
+    @property
+    def share(self) -> float:
+        kept = self.samples - self.dropped
+        return self.snap_free / kept if kept else float("nan")
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a binomial share (95 % by default)."""
+    if trials == 0:
+        return float("nan"), float("nan")
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * np.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return float(centre - half), float(centre + half)
+
+
+def snap_yield(quantities: Quantities, count: int, seed: int, distribution: str = "paper",
+               step_deg: float = 2.0) -> SnapYield:
+    """Monte Carlo over the tolerances: does each manufactured tube set snap within the joint limits?
+
+    For each tube pair (r against a, as ``check``'s snap rule), tube r is rotated from the aligned state as far
+    as the alpha limits allow (a full turn without limits) at the translations that give the largest curved
+    overlap the rho limits reach (the worst case for one-section tubes, where the snap angle falls as the
+    overlap grows, eq. 11). Transmission model, every sample's path in one batch with its own tubes.
+    """
+    from ..core.equilibrium import follow_paths
+    from ..core.joints import joint_space_violations
+    from .bifurcation import overlaps_between, rho_for_overlaps
+    from .design_rules import snap_pairs
+
+    design = quantities.design
+    robot = design.robot
+    home_rho = np.array(design.joints.home.rho_mm, dtype=float)
+    limits = design.joints.limits
+    screened = []
+    for r, a in snap_pairs(len(design.tubes)):
+        low, high = limits.rho_mm[r] if limits.rho_mm else (0.0, design.tubes[r].transmission_mm)
+        overlaps = overlaps_between(robot.tubes, home_rho, r, a, low, high)
+        if not overlaps:
+            continue
+        rho = rho_for_overlaps(robot.tubes, home_rho, r, a, [max(overlaps)], high)[0]
+        if limits.alpha_deg:
+            (lo_a, hi_a), (lo_r, hi_r) = limits.alpha_deg[a], limits.alpha_deg[r]
+            reach = min(max(abs(hi_r - lo_a), abs(lo_r - hi_a)), 1080.0)
+        else:
+            reach = 360.0
+        if rho is not None and reach > 0:
+            screened.append({"rotated": r, "against": a, "rho_mm": rho, "reach_deg": reach})
+    x = draw_samples(quantities, count, seed, distribution)
+    sets = [robot.with_nominal(_tubes_with_values(quantities, sample)).tubes for sample in x]
+    snapped = np.zeros(len(sets), dtype=bool)
+    dropped = np.zeros(len(sets), dtype=bool)
+    nominal_snaps = False
+    for pair in screened:
+        rho = pair["rho_mm"]
+        n = len(rho)
+        steps = max(2, int(np.ceil(pair["reach_deg"] / step_deg)) + 1)
+        alpha = np.zeros((steps, n))
+        alpha[:, pair["rotated"]] = np.radians(np.linspace(0.0, pair["reach_deg"], steps))
+        keep = np.array([physical(t) and not joint_space_violations(t, rho) for t in sets], dtype=bool)
+        dropped |= ~keep
+        index = np.flatnonzero(keep)
+        if index.size:
+            paths = follow_paths([sets[j] for j in index], np.broadcast_to(rho, (steps, index.size, n)),
+                                 np.repeat(alpha[:, None, :], index.size, axis=1), psi_start=np.zeros((index.size, n)))
+            snapped[index[sorted({s.path_index for s in paths.snaps})]] = True
+        nominal = follow_paths(robot.tubes, np.broadcast_to(rho, (steps, n)), alpha, psi_start=np.zeros(n))
+        nominal_snaps |= bool(nominal.snaps)
+    free = int(np.sum(~snapped & ~dropped))
+    kept = int(np.sum(~dropped))
+    low, high = (min(1.0, max(0.0, v)) for v in wilson_interval(free, kept))
+    return SnapYield(len(sets), free, int(dropped.sum()), low, high, not nominal_snaps,
+                     [{**p, "rho_mm": [float(v) for v in p["rho_mm"]]} for p in screened])

@@ -15,6 +15,7 @@ def tolerance(
     design: DesignArg,
     samples: Annotated[int, typer.Option("--samples", help="Monte Carlo samples of the parameters (0: first order only).")] = 100_000,
     tip_samples: Annotated[int, typer.Option("--tip-samples", help="Monte Carlo samples through the forward kinematics for the tip spread [mm] (0: skip).")] = 200,
+    snap_yield_samples: Annotated[int, typer.Option("--snap-yield", help="Monte Carlo samples for the share of manufactured tube sets that do not snap within the joint limits (0: skip).")] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Random seed (results are reproducible).")] = 0,
     distribution: Annotated[str, typer.Option("--distribution", help="'paper': a range is +-1 sigma about its middle (Sec. VI-B); 'uniform': a range is a uniform distribution.")] = "paper",
     model: ModelOption = None,
@@ -26,11 +27,11 @@ def tolerance(
     """Propagate tolerances (eqs. 12-13) to b1 [1/m], b2, beta [1/m], B, the critical overlap [mm], the snap angle [deg] and the tip position [mm]."""
     set_quiet(quiet)
     with user_errors():
-        _run(design, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir)
+        _run(design, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir, snap_yield_samples)
 
 
-def _run(design_path, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir):
-    from ..analysis.tolerance import propagate_linear, propagate_monte_carlo, quantities_from_design, tip_spread
+def _run(design_path, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir, snap_yield_samples=0):
+    from ..analysis.tolerance import propagate_linear, propagate_monte_carlo, quantities_from_design, snap_yield, tip_spread
     from ..reports.tolerance import tolerance_payload, write_tolerance_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -44,7 +45,7 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     mechanics = resolve_model(model, design, source)
     if distribution not in ("paper", "uniform"):
         raise SpecError(source, [Problem("--distribution", f"{distribution!r}: expected 'paper' or 'uniform'")])
-    for name, value in (("--samples", samples), ("--tip-samples", tip_samples)):
+    for name, value in (("--samples", samples), ("--tip-samples", tip_samples), ("--snap-yield", snap_yield_samples)):
         if value < 0 or value > 10_000_000:
             raise SpecError(source, [Problem(name, f"{value}: expected 0 to 10,000,000")])
     quantities = quantities_from_design(design)
@@ -60,7 +61,20 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
         if tip_samples:
             spread = tip_spread(quantities, tip_samples, seed, distribution, mechanics,
                                 progress=lambda f: tell(f"tip spread, {tip_samples} samples through the forward kinematics", f))
+        yield_result = None
+        if snap_yield_samples and len(design.tubes) > 1:
+            tell(f"snap yield, {snap_yield_samples} manufactured tube sets")
+            yield_result = snap_yield(quantities, snap_yield_samples, seed, distribution)
     payload = tolerance_payload(design, result, spread)
+    if yield_result is not None:
+        payload["snap_yield"] = {
+            "samples": yield_result.samples, "snap_free": yield_result.snap_free, "dropped": yield_result.dropped,
+            "share": yield_result.share, "ci95": [yield_result.low, yield_result.high],
+            "nominal_snap_free": yield_result.nominal_snap_free, "screened": yield_result.screened,
+            "meaning": ("share of sampled tube sets that do not snap when each tube pair is rotated from the aligned state "
+                        "as far as the alpha limits allow, at the largest curved overlap the rho limits reach (transmission "
+                        "model); dropped: samples that cannot exist or cannot reach that configuration"),
+        }
     report_path = write_tolerance_report(design, result, payload, reports_dir) if report else None
     if json_out:
         emit_json(payload)
@@ -84,5 +98,11 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
             if v["sigma_radial_mm"] is not None:
                 out.print(f"tip spread at {name}: RMS {v['sigma_radial_mm']:.2f} mm (1-sigma x, y, z = {', '.join(f'{x:.2f}' for x in v['sigma_xyz_mm'])} mm; "
                           f"{v['samples']} samples, {v['unreachable_samples']} unreachable)")
+    if "snap_yield" in payload:
+        y = payload["snap_yield"]
+        share = "-" if y["share"] != y["share"] else f"{100 * y['share']:.1f} %"
+        out.print(f"snap-free within the joint limits: {share} of {y['samples'] - y['dropped']} manufactured tube sets "
+                  f"(95 % interval {100 * y['ci95'][0]:.1f}-{100 * y['ci95'][1]:.1f} %; {y['dropped']} samples dropped); "
+                  f"nominal design: {'snap-free' if y['nominal_snap_free'] else 'snaps'}")
     if report_path is not None:
         out.print(f"report written to {report_path}")

@@ -103,3 +103,35 @@ def test_three_tube_generalisation_has_pair_parameters():
 def test_bad_distribution_exits_2():
     result = CliRunner().invoke(app, ["tolerance", str(DESIGNS / "webster2008.toml"), "--distribution", "gauss"])
     assert result.exit_code == 2 and "--distribution: 'gauss'" in result.stderr
+
+
+def test_the_snap_yield_is_what_an_independent_loop_over_the_same_samples_counts(tmp_path):
+    """A prototype whose wire may turn 255 deg: the nominal set stops short of its 267 deg snap; sets that snap
+    earlier fail. The batch screen (compiled, one path per sample) counts what a sample-by-sample numpy loop counts."""
+    from cannula_cli.analysis.tolerance import _tubes_with_values, draw_samples, physical, snap_yield
+    from cannula_cli.core.equilibrium import follow_paths
+    from cannula_cli.core.joints import joint_space_violations
+    from cannula_cli.specs.loading import load_design
+
+    text = (DESIGNS / "webster2008.toml").read_text().replace(
+        "alpha_deg = [[-180.0, 180.0], [-360.0, 360.0]]", "alpha_deg = [[0.0, 0.0], [0.0, 255.0]]")
+    path = tmp_path / "limited.toml"
+    path.write_text(text)
+    quantities = quantities_from_design(load_design(path))
+    result = snap_yield(quantities, 60, seed=2)
+    assert result.nominal_snap_free and 0.05 < result.share < 0.95
+    assert result.low <= result.share <= result.high
+    (pair,) = result.screened
+    rho = np.array(pair["rho_mm"])
+    steps = int(np.ceil(pair["reach_deg"] / 2.0)) + 1
+    alpha = np.zeros((steps, 2))
+    alpha[:, 1] = np.radians(np.linspace(0.0, pair["reach_deg"], steps))
+    free = dropped = 0
+    for sample in draw_samples(quantities, 60, 2):
+        tubes = quantities.design.robot.with_nominal(_tubes_with_values(quantities, sample)).tubes
+        if not physical(tubes) or joint_space_violations(tubes, rho):
+            dropped += 1
+            continue
+        path_result = follow_paths(tubes, np.broadcast_to(rho, (steps, 2)), alpha, psi_start=np.zeros(2), compiled=False)
+        free += not path_result.snaps
+    assert (result.snap_free, result.dropped) == (free, dropped)
