@@ -24,6 +24,9 @@ not on the tubes, through ``loads_with_parameters`` and ``joints_with_parameters
 ``gravity_<x|y|z>_m_per_s2``  gravity in the base frame [m/s^2]
 ``tip_force_<x|y|z>_N``       a constant force on the tip in the base frame [N] (a tool's weight, a cable)
 ``rho<i>_offset_mm``          zero offset of tube i's translation [mm]
+``base_offset_mm``            where the cannula leaves the actuation unit (the base-frame origin) relative
+                              to the point the joint zeros are measured from, along the insertion axis [mm]:
+                              every rho moves by it
 ``alpha<i>_offset_deg``       zero offset of tube i's rotation actuator [deg], i >= 2
                               (a common offset of every tube is a frame rotation)
 ``rho<i>_backlash_mm``        lost motion of tube i's translation stage [mm]
@@ -119,6 +122,8 @@ def parameter_info(name: str) -> Parameter:
         return Parameter(name, name.replace("_per_m", ""), _UNITS[name], False)
     if name == "curved_torsion_scale":
         return Parameter(name, "curved_torsion", "-", False)
+    if name == "base_offset_mm":
+        return Parameter(name, "base_offset", "mm", True)
     if name in GRAVITY_PARAMETERS:
         return Parameter(name, "gravity", "m/s^2", True, component=GRAVITY_PARAMETERS.index(name), bound=15.0)
     if name in TIP_FORCE_PARAMETERS:
@@ -143,7 +148,7 @@ def available_parameters(n: int) -> list[str]:
     names += [f"torsion{i}_scale" for i in range(1, n + 1)]
     names += [f"curvature{i}_scale" for i in range(1, n + 1)]
     names += ["curved_torsion_scale", *GRAVITY_PARAMETERS, *TIP_FORCE_PARAMETERS]
-    names += [f"rho{i}_offset_mm" for i in range(1, n + 1)]
+    names += [f"rho{i}_offset_mm" for i in range(1, n + 1)] + ["base_offset_mm"]
     names += [f"alpha{i}_offset_deg" for i in range(2, n + 1)]
     return names + [f"rho{i}_backlash_mm" for i in range(1, n + 1)] + [f"alpha{i}_backlash_deg" for i in range(1, n + 1)]
 
@@ -157,6 +162,8 @@ EFFECTS = {
     "gravity": ("the tubes' own weight", lambda n: list(GRAVITY_PARAMETERS), None),
     "precurvature": ("a scale error on the tubes' precurvatures", lambda n: [f"curvature{i}_scale" for i in range(1, n + 1)], None),
     "lengths": ("zero offsets of the tubes' translations", lambda n: [f"rho{i}_offset_mm" for i in range(1, n + 1)], None),
+    "base_offset": ("where the cannula leaves the actuation unit relative to the joint zeros, along the insertion axis",
+                    lambda n: ["base_offset_mm"], None),
     "angle_offset": ("zero offsets of the rotation actuators", lambda n: [f"alpha{i}_offset_deg" for i in range(2, n + 1)], None),
     "stiffness": ("the bending-stiffness ratio of the tubes", lambda n: [f"bending{i}_scale" for i in range(2, n + 1)], None),
     "tip_load": ("a constant force on the tip (a tool's weight, a cable)", lambda n: list(TIP_FORCE_PARAMETERS), None),
@@ -229,6 +236,8 @@ def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[
         i = info.tube
         if info.kind == "rho_offset":
             rho[..., i] += v
+        elif info.kind == "base_offset":
+            rho += v
         elif info.kind == "alpha_offset":
             alpha[..., i] += np.radians(v)
         elif info.kind.endswith("_backlash") and v != 0:

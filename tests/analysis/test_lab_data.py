@@ -125,3 +125,17 @@ def test_simulate_then_calibrate_covers_the_truth(tmp_path):
         fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.2)
         misses += sum(not (p.ci95_low <= truth[p.name] <= p.ci95_high) for p in fit.parameters)
     assert misses <= 2
+
+
+def test_a_base_offset_is_recovered_and_its_effect_is_a_candidate(tmp_path):
+    """The cannula leaves the actuation unit 3 mm beyond the point its joint zeros were measured from."""
+    from cannula_cli.core.parameters import EFFECTS, effect_parameters
+
+    assert effect_parameters(["base_offset"], 2) == ["base_offset_mm"] and "base_offset" in EFFECTS
+    design = load_design(DESIGNS / "webster2008.toml")
+    rows = simulate(design, grid_path(["tip", "end1", "s=15"]), "transmission", {"base_offset_mm": 3.0},
+                    design.robot.known_loads, noise_mm=0.1, seed=4)
+    data = read_measurements(design, write_file(tmp_path, design, rows, "base.csv"))
+    fit = calibrate(design, data, "transmission", ["b1_per_m", "b2", "base_offset_mm"])
+    offset = next(p for p in fit.parameters if p.name == "base_offset_mm")
+    assert offset.ci95_low <= 3.0 <= offset.ci95_high and abs(offset.value - 3.0) < 0.3
