@@ -46,7 +46,8 @@ def review_payload(review: Review, report_path: Path | None) -> dict:
             for name, fk in review.shapes.items()
         },
         "workspace": {"samples": int(len(review.workspace.tip_mm)), "rejected_unreachable": review.workspace.rejected,
-                      "snapped_on_the_way": int(review.workspace.snapped.sum()), "extent_mm": review.workspace.extent_mm},
+                      "snapped_on_the_way": int(review.workspace.snapped.sum()), "extent_mm": review.workspace.extent_mm,
+                      "median_snap_margin_deg": _median_margin(review.workspace)},
         "tolerance": None if review.tolerance is None else {
             r.name: {"nominal": r.nominal, "low": r.low, "high": r.high, "dominant": _dominant(review, r.name)[0],
                      "dominant_share": _dominant(review, r.name)[1]} for r in review.tolerance.ranges
@@ -111,6 +112,13 @@ def plot_tube_set(review: Review, path) -> Path:
     fig.suptitle(f"{design.name}: the tube set")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def _median_margin(workspace) -> float | None:
+    """The median snap margin of the samples, a sample with no fold within a turn counted as 360 deg."""
+    if workspace.margin_deg is None or not len(workspace.margin_deg):
+        return None
+    return float(np.median(np.minimum(workspace.margin_deg, 360.0)))
 
 
 def plot_workspace(review: Review, path) -> Path:
@@ -195,7 +203,10 @@ def write_review(review: Review, root) -> Path:
     w = payload["workspace"]
     sections.append(("Workspace", (
         f"{w['samples']} joint values drawn uniformly inside the joint limits ({w['rejected_unreachable']} unreachable ones rejected), "
-        f"each reached from home; {w['snapped_on_the_way']} of them snap on the way.\n\n![workspace]({figures['workspace'].name})"
+        f"each reached from home; {w['snapped_on_the_way']} of them snap on the way. Colour: each sample's snap margin, the "
+        f"smallest rotation of one tube (the others held) before the robot snaps"
+        + ("" if w["median_snap_margin_deg"] is None else f" (median {w['median_snap_margin_deg']:.0f} deg, a full turn counted for none)")
+        + f".\n\n![workspace]({figures['workspace'].name})"
     )))
     rows = [[name, ", ".join(f"{x:g}" for x in rec["rho_mm"]), ", ".join(f"{x:g}" for x in rec["alpha_deg"]),
              ", ".join(f"{x:.1f}" for x in rec["psi_deg"]), ", ".join(f"{x:.2f}" for x in rec["tip_mm"]),
