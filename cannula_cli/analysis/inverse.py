@@ -79,6 +79,7 @@ class _Branch:
 
     def __init__(self, design: Design, mechanics: str):
         self.robot = design.robot
+        self.home = design.joints.home  # where every start's path begins
         self.tubes = self.robot.tubes
         self.mechanics = mechanics
         self.rod = mechanics == "distributed" or self.robot.loads.any
@@ -124,7 +125,7 @@ class _Branch:
         is, reached from home along its path; the others, random starts, the local minimum nearest psi = alpha
         (any stable branch will do to start on: the path check decides what the robot does)."""
         n = self.tubes.n
-        home = np.concatenate([self.home_rho, np.radians(self.home_alpha)])
+        home = np.concatenate([self.home.rho_mm, np.radians(self.home.alpha_deg)])
         first = self.robot.forward_kinematics(np.array([home[:n], q[0, :n]]), np.array([home[n:], q[0, n:]]), self.mechanics)
         c = first.configurations[-1]
         out = [c.shooting if c.shooting is not None else c.theta]
@@ -281,7 +282,6 @@ def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = No
     """
     mechanics = mechanics or design.robot.mechanics
     branch = _Branch(design, mechanics)
-    branch.home_rho, branch.home_alpha = design.joints.home.rho_mm, design.joints.home.alpha_deg
     n = branch.tubes.n
     target = np.asarray(target_mm, dtype=float)
     unit = None if direction is None else np.asarray(direction, dtype=float) / np.linalg.norm(direction)
