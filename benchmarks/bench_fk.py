@@ -22,15 +22,6 @@ from cannula_cli.specs.loading import load_design
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def best_of(fn, repeat=5):
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
-
-
 def cpu_of(fn, repeat=3):
     """Best CPU time of ``repeat`` runs (the machine is shared: wall time would count other load)."""
     times = []
@@ -139,8 +130,8 @@ def main():
         tip_and_ends(webster, links, e.psi, rho)
 
     n_calls = 2000
-    t = best_of(lambda: [one_solve() for _ in range(n_calls)], 3) / n_calls
-    line("one warm-started solve + tip pose, 2 tubes", t * 1e6, "us", "<= 100 us", t <= 100e-6)
+    t = cpu_of(lambda: [one_solve() for _ in range(n_calls)], 3) / n_calls
+    line("one warm-started solve + tip pose, 2 tubes, numpy reference", t * 1e6, "us", "<= 100 us", t <= 100e-6)
 
     rng = np.random.default_rng(0)
     for tubes, name, target in ((webster, "2 tubes", 1_000_000), (three, "3 tubes", 500_000)):
