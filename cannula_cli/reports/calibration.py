@@ -10,7 +10,7 @@ from ..analysis.calibration import CalibrationResult, ErrorSummary, fitted_backb
 from ..analysis.residuals import configuration_errors, failure_summary, point_variables
 from ..core.parameters import parameter_label
 from .figures import TUBE_COLOURS, _save, plt
-from .markdown import report_dir, table, write_report
+from .markdown import finite_or_null, report_dir, table, write_report
 
 LOSS_WORDS = {
     "distance": "sum of Euclidean distances over all markers (the paper's objective, Sec. VI-D)",
@@ -38,7 +38,7 @@ def _frame_payload(frame) -> dict:
 
 
 def _fitted_payload(p) -> dict:
-    return {"value": p.value, "start": p.start, "std": _finite(p.std), "ci95_low": _finite(p.ci95_low), "ci95_high": _finite(p.ci95_high),
+    return {"value": p.value, "start": p.start, "std": finite_or_null(p.std), "ci95_low": finite_or_null(p.ci95_low), "ci95_high": finite_or_null(p.ci95_high),
             "identifiable": bool(np.isfinite(p.std)),
             "expected_low": p.expected_low, "expected_high": p.expected_high, "inside_expected": p.inside_expected}
 
@@ -51,7 +51,7 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
         "loss": result.loss,
         "loss_description": LOSS_WORDS[result.loss],
         "parameters": {p.name: _fitted_payload(p) for p in result.parameters},
-        "correlations": {a: {b: _finite(result.correlations[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)},
+        "correlations": {a: {b: finite_or_null(result.correlations[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)},
         "frame_mode": result.frame_mode,
         "nuisance": {
             "start": _frame_payload(result.frame_start),
@@ -74,7 +74,7 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
             {"config": data.labels[data.point_waypoint[j]], "line": int(data.point_line[j]), "marker": m.name,
              "error_before_mm": float(result.before.distances_mm[j]), "error_after_mm": float(result.after.distances_mm[j]),
              "residual_mm": result.after.residuals_mm[j].tolist(), "session": data.sessions[data.point_session[j]],
-             "orientation_error_after_deg": _finite(result.after.orientation_deg[j])}
+             "orientation_error_after_deg": finite_or_null(result.after.orientation_deg[j])}
             for j, m in enumerate(data.markers)
         ],
         "summary": failure_summary(data, result.after.distances_mm, noise_mm),
@@ -112,10 +112,6 @@ def _noise_level(result: CalibrationResult) -> float | None:
     """The position noise the residuals were normalised with, if one level serves every point."""
     sigma = np.unique(result.observation.sigma_mm)
     return float(sigma[0]) if sigma.size == 1 else None
-
-
-def _finite(x) -> float | None:
-    return float(x) if np.isfinite(x) else None
 
 
 def plot_residuals(design, results: list[CalibrationResult], path, labels: list[str] | None = None) -> Path:

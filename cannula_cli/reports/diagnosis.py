@@ -10,21 +10,17 @@ from ..analysis.calibration import identifiability
 from ..analysis.diagnosis import Diagnosis, Score
 from .calibration import plot_residuals
 from .figures import _save, plt
-from .markdown import report_dir, table, write_report
+from .markdown import finite_or_null, report_dir, table, write_report
 
 
 def _step(score: Score) -> dict:
     return {"effects": score.effects, "mechanics": score.mechanics, "parameters": score.values,
-            "train_error_mm": score.train_error_mm, "heldout_error_mm": _finite(score.heldout_error_mm),
-            "train_score": score.train_score, "heldout_score": _finite(score.heldout_score), "criterion": score.criterion,
+            "train_error_mm": score.train_error_mm, "heldout_error_mm": finite_or_null(score.heldout_error_mm),
+            "train_score": score.train_score, "heldout_score": finite_or_null(score.heldout_score), "criterion": score.criterion,
             "crossvalidation": score.cv_method, "diverged": score.diverged, "at_bounds": score.at_bounds,
-            "correlations": {a: {b: _finite(score.fit.correlations[i, j]) for j, b in enumerate(score.values)}
+            "correlations": {a: {b: finite_or_null(score.fit.correlations[i, j]) for j, b in enumerate(score.values)}
                              for i, a in enumerate(score.values)},
             "identifiability": identifiability(score.fit)}
-
-
-def _finite(x) -> float | None:
-    return float(x) if np.isfinite(x) else None
 
 
 def design_snippet(diagnosis: Diagnosis) -> str:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.forward import ForwardKinematics
-from .markdown import report_dir, table, write_report
+from .markdown import finite_or_null, report_dir, table, write_report
 
 
 def link_records(configuration, tube_names) -> list[dict]:
@@ -65,17 +65,13 @@ def snap_records(result: ForwardKinematics, labels) -> list[dict]:
     ]
 
 
-def _finite(x):
-    return float(x) if np.isfinite(x) else None
-
-
 def stability_record(stability, names) -> dict:
     """How far from a snap: the Hessian's smallest eigenvalue and each tube's rotation to the next fold [deg]."""
     fold = np.degrees(stability.fold_rad)
     return {
         "hessian_min_eig_Nmm": stability.hessian_min_eig_Nmm,
-        "margin_deg": _finite(np.degrees(stability.margin_rad)),
-        "fold_deg": [{"tube": name, "up": _finite(fold[i, 0]), "down": _finite(fold[i, 1])} for i, name in enumerate(names)],
+        "margin_deg": finite_or_null(np.degrees(stability.margin_rad)),
+        "fold_deg": [{"tube": name, "up": finite_or_null(fold[i, 0]), "down": finite_or_null(fold[i, 1])} for i, name in enumerate(names)],
         "note": "rotation of one tube, the others held, before the branch ends (null: no fold within a turn)",
     }
 
@@ -96,7 +92,7 @@ def jacobian_record(J: np.ndarray, names) -> dict:
         "rotation_rows": ["rx_deg", "ry_deg", "rz_deg"],
         "rotation": scaled[3:].tolist(),
         "manipulability": quality.manipulability,
-        "condition_number": _finite(quality.condition_number),
+        "condition_number": finite_or_null(quality.condition_number),
         "note": "d tip / d joint: position in mm per mm and mm per deg; rotation (spatial angular velocity) in deg per mm and deg per deg; manipulability and condition number of the position rows in those units",
     }
 

@@ -4,19 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
-from .markdown import report_dir, table, write_report
-
-
-def _finite(x):
-    return float(x) if np.isfinite(x) else None
+from .markdown import finite_or_null, report_dir, table, write_report
 
 
 def solution_record(s) -> dict:
     return {
         "rho_mm": s.rho_mm.tolist(), "alpha_deg": s.alpha_deg.tolist(), "tip_mm": s.tip_mm.tolist(),
-        "error_mm": s.error_mm, "direction_error_deg": s.direction_error_deg, "margin_deg": _finite(s.margin_deg),
+        "error_mm": s.error_mm, "direction_error_deg": s.direction_error_deg, "margin_deg": finite_or_null(s.margin_deg),
         "path": s.path, "path_snaps": s.path_snaps, "path_tip_mm": s.path_tip_mm.tolist(),
     }
 

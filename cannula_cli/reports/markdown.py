@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+
+
+def finite_or_null(x) -> float | None:
+    """A number for JSON: the value, or None (null) where it is not finite."""
+    return float(x) if math.isfinite(float(x)) else None
 
 
 def table(header: list[str], rows: list[list]) -> str:
