@@ -39,13 +39,17 @@ FULL_OVERLAP_RHO = np.array([30.0, 40.0])
 PARTIAL_OVERLAP_RHO = np.array([30.0, 78.0])
 
 
-def hidden_prototype(E1=50e3, E2=62e3, nu=0.33) -> TubeSet:
-    """The prototype with materials unlike the design's nominal ones (equal Poisson's ratios,
-    so the two-tube b1, b2 model represents it exactly): the truth behind simulated data."""
+def hidden_prototype(E_MPa=50e3, nu1=0.55, nu2=0.25) -> TubeSet:
+    """The prototype with materials unlike the design's nominal ones: the truth behind simulated data.
+
+    Both tubes share one modulus, as the design's nominal materials do, so the
+    bending-stiffness ratio B is the nominal one and only the torsion differs
+    (Poisson's ratios away from the nominal 0.425): the two-tube b1, b2 model,
+    which fits torsion only, represents it exactly (b1 5.68 /m, b2 4.69)."""
     t1, t2 = prototype_tubes().tubes
     return TubeSet((
-        Tube(t1.od, t1.id, E1, shear_modulus_from_poisson(E1, nu), t1.L, t1.section_lengths, t1.section_curvatures, "tube"),
-        Tube(t2.od, t2.id, E2, shear_modulus_from_poisson(E2, nu), t2.L, t2.section_lengths, t2.section_curvatures, "wire"),
+        Tube(t1.od, t1.id, E_MPa, shear_modulus_from_poisson(E_MPa, nu1), t1.L, t1.section_lengths, t1.section_curvatures, "tube"),
+        Tube(t2.od, t2.id, E_MPa, shear_modulus_from_poisson(E_MPa, nu2), t2.L, t2.section_lengths, t2.section_curvatures, "wire"),
     ))
 
 

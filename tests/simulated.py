@@ -44,12 +44,15 @@ def simulate(
     mechanics: str | None = None,
     loads: Loads = Loads(),
     alpha_offset_deg=None,
+    tool_offset_mm=None,
 ):
     """Rows of a measurement CSV: the hidden model's points seen by a camera, plus Gaussian noise.
 
     The robot follows the visits in order under ``mechanics`` (default: the
     transmission model; ``rigid=True`` for the rigid one) and ``loads``; its
     rotation actuators sit ``alpha_offset_deg`` (n,) away from what the file records.
+    With ``tool_offset_mm`` (3,) the point recorded as ``tip`` is a tool's, fixed
+    to the tip at that offset in the tip frame T_tip of eq. (4).
     """
     mechanics = mechanics or ("rigid" if rigid else "transmission")
     rho = np.array([v[1] for v in visits], dtype=float)
@@ -73,6 +76,8 @@ def simulate(
             else:
                 chi, gamma, _, _ = arc_parameters(tubes, configuration.links, configuration.theta)
                 p = frames_at_arc_length(configuration.links, chi, gamma, np.array([s]))[0, :3, 3]
+            if m == "tip" and tool_offset_mm is not None:
+                p = p + configuration.T_tip[:3, :3] @ np.asarray(tool_offset_mm, dtype=float)
             p = R @ p + translation_mm + noise_mm * rng.standard_normal(3)
             rows.append([label, *joints, m, *p])
     return rows

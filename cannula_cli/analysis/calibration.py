@@ -34,6 +34,7 @@ Gaussian noise and a linearisation for the other losses.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,6 +62,7 @@ from ..core.parameters import (
     nominal_values,
     parameter_conflicts,
     parameter_label,
+    tool_offset_with_parameters,
     tubes_with_parameters,
 )
 from ..core.tubes import TubeSet
@@ -108,12 +110,25 @@ class ModelInstance:
     loads: Loads = NO_LOADS
     rho_mm: np.ndarray | None = None  # (W, n); None: as measured
     alpha_rad: np.ndarray | None = None
+    tool_offset_mm: np.ndarray | None = None  # (3,) the tracked tip's offset in the tip frame; None: the tip itself
 
 
 def model_instance(nominal: TubeSet, data: MeasurementSet, values: dict[str, float], loads: Loads = NO_LOADS) -> ModelInstance:
     """The robot that parameter ``values`` describe, on the path of ``data``."""
     rho, alpha = joints_with_parameters(data.rho_mm, np.radians(data.alpha_deg), values)
-    return ModelInstance(tubes_with_parameters(nominal, values), loads_with_parameters(loads, values), rho, alpha)
+    offset = tool_offset_with_parameters(values)
+    return ModelInstance(tubes_with_parameters(nominal, values), loads_with_parameters(loads, values), rho, alpha,
+                         offset if offset.any() else None)
+
+
+def _tracked_tip(prediction: Prediction, data: MeasurementSet, offset_mm: np.ndarray | None) -> Prediction:
+    """The ``tip`` rows where a tool on the tip puts them (``tool_offset`` effect): p + R o."""
+    if offset_mm is None:
+        return prediction
+    tip = np.array([m.name == "tip" for m in data.markers], dtype=bool)
+    p = prediction.p_base.copy()
+    p[tip] += prediction.R_base[tip] @ offset_mm
+    return dataclasses.replace(prediction, p_base=p)
 
 
 def predict_many(instances: list[ModelInstance], mechanics: str, data: MeasurementSet, rod: bool = False) -> list[Prediction]:
@@ -127,8 +142,8 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
     if mechanics not in MECHANICS:
         raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
     if rod or uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in instances):
-        return [_predict_rod(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads)
-                for j, m in enumerate(instances)]
+        return [_tracked_tip(_predict_rod(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads), data,
+                             m.tool_offset_mm) for j, m in enumerate(instances)]
     tube_sets = [m.tubes for m in instances]
     if mechanics == "rigid":
         theta, stable, snaps = alpha_paths, np.ones(alpha_paths.shape[:2], dtype=bool), []
@@ -142,8 +157,9 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
     out = []
     for j, tubes in enumerate(tube_sets):
         T = marker_frames(tubes, rho_paths[w, j], theta[w, j], tube, s)
-        out.append(Prediction(T[:, :3, 3], T[:, :3, :3], theta[:, j], stable[:, j], [sn for sn in snaps if sn.path_index == j],
-                              rho_paths[:, j]))
+        out.append(_tracked_tip(Prediction(T[:, :3, 3], T[:, :3, :3], theta[:, j], stable[:, j],
+                                           [sn for sn in snaps if sn.path_index == j], rho_paths[:, j]),
+                                data, instances[j].tool_offset_mm))
     return out
 
 
@@ -466,15 +482,35 @@ class CalibrationProblem:
         return _finite_blocks(self.observation.blocks(prediction.p_base, prediction.R_base, nuisance))
 
     def blocks_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Normalised residual blocks (B, 3) and their derivative (B, 3, X), by forward differences."""
+        """Normalised residual blocks (B, 3) and their derivative (B, 3, X), by finite differences.
+
+        Where the robot snaps, the objective jumps: a one-sided difference
+        whose step crosses a snap gives a derivative of the jump over the step
+        (1e6 times too large), which stalls the fit at the snap. With the eq. (3)
+        batch both sides are computed; where they agree (within half their
+        size) a block gets the central difference, where they do not it gets
+        the smaller one, the side without the jump. The rod model, solved one
+        robot at a time, uses forward differences.
+        """
         u, nuisance = self.split(x)
         steps = _RELATIVE_STEP * np.maximum(1.0, np.abs(u))
-        predictions = self.predictions([u] + [u + steps[k] * np.eye(self.P)[k] for k in range(self.P)])
+        both_sides = not (self.rod or uses_rod_model(self.mechanics, NO_LOADS))
+        shifted = [u + steps[k] * np.eye(self.P)[k] for k in range(self.P)]
+        if both_sides:
+            shifted += [u - steps[k] * np.eye(self.P)[k] for k in range(self.P)]
+        predictions = self.predictions([u] + shifted)
         base = predictions[0]
         r = self.observation.blocks(base.p_base, base.R_base, nuisance)
         J = np.empty(r.shape + (self.size,))
         for k in range(self.P):
-            J[:, :, k] = (self.observation.blocks(predictions[k + 1].p_base, predictions[k + 1].R_base, nuisance) - r) / steps[k]
+            ahead = predictions[k + 1]
+            forward = (self.observation.blocks(ahead.p_base, ahead.R_base, nuisance) - r) / steps[k]
+            if both_sides:
+                behind = predictions[self.P + k + 1]
+                backward = (r - self.observation.blocks(behind.p_base, behind.R_base, nuisance)) / steps[k]
+                J[:, :, k] = _jump_free_difference(forward, backward)
+            else:
+                J[:, :, k] = forward
         v = x[self.P:]
         for k in range(self.layout.size):
             h = _NUISANCE_STEP
@@ -721,6 +757,19 @@ def _confounded_with_nuisance(J_blocks: np.ndarray, P: int) -> np.ndarray:
 
 
 FAILED_SOLVE_RESIDUAL = 1e3  # noise levels: the residual of a point whose model solve failed
+
+
+def _jump_free_difference(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
+    """Per block (B, 3): the central difference where the one-sided ones agree, else the smaller of them.
+
+    >>> forward, backward = np.array([[1.0, 0, 0], [5e5, 0, 0]]), np.array([[1.2, 0, 0], [0.8, 0, 0]])
+    >>> _jump_free_difference(forward, backward)[:, 0].tolist()   # the second block's forward step crossed a jump
+    [1.1, 0.8]
+    """
+    size_f, size_b = np.linalg.norm(forward, axis=-1), np.linalg.norm(backward, axis=-1)
+    agree = np.linalg.norm(forward - backward, axis=-1) <= 0.5 * np.maximum(size_f, size_b)
+    smaller = np.where((size_f <= size_b)[..., None], forward, backward)
+    return np.where(agree[..., None], 0.5 * (forward + backward), smaller)
 
 
 def _finite_blocks(blocks: np.ndarray) -> np.ndarray:

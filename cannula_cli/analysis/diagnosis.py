@@ -165,10 +165,20 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
         for effect in effects:
             if effect not in base_effects(base, n):
                 extra += candidate_starts(effect, n)
+    start_nuisance = base.nuisance if base is not None else None
+    new = [name for name in names if base is not None and name not in base.values]
+    if new:
+        # first the new parameters alone, the base's held: a base optimum often sits against a snap (the objective
+        # jumps where a configuration snaps one step further), and a first step that moves every parameter meets
+        # that wall and stalls; the full fit then starts from there, so its training error stays below the base's
+        held = {name: start[name] for name in names if name not in new}
+        first = calibrate(design, data, mechanics, new, loss="least_squares", start_values=start, grid=False,
+                          local_fits=1, loads=loads, max_nfev=CANDIDATE_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
+                          start_nuisance=start_nuisance, extra_starts=extra, fixed_values=held)
+        start, start_nuisance, extra = {**start, **first.values}, first.nuisance, []
     full = calibrate(design, data, mechanics, names, loss="least_squares", start_values=start, grid=grid and bool(names),
                      local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS,
-                     noise_mm=noise[0], noise_deg=noise[1], start_nuisance=base.nuisance if base is not None else None,
-                     extra_starts=extra)
+                     noise_mm=noise[0], noise_deg=noise[1], start_nuisance=start_nuisance, extra_starts=extra)
     heldout, method, diverged = _heldout_blocks(design, data, full, folds, mechanics, names, loads, noise)
     M = len(data.markers)
     r = full.block_residuals

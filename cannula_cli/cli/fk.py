@@ -139,6 +139,8 @@ def _print_human(payload, design, plot, report_path):
         out.print(angles)
         R = rec["tip_rotation"]
         out.print(f"tip position {_fmt(rec['tip_mm'])} mm; tip direction (z axis) {_fmt([R[0][2], R[1][2], R[2][2]], 4)}")
+        if "tool_point_mm" in rec:
+            out.print(f"tool point (the calibrated tool offset from the tip) {_fmt(rec['tool_point_mm'])} mm")
         eig = rec["hessian_min_eig_Nmm"]
         stability = "stable" if rec["stable"] else "[red]NOT stable[/red]"
         if eig is not None:

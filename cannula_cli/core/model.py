@@ -17,7 +17,8 @@ from functools import cached_property
 import numpy as np
 
 from .loads import NO_LOADS, Loads
-from .parameters import MECHANICS, joints_with_parameters, loads_with_parameters, tubes_with_parameters
+from .parameters import (MECHANICS, joints_with_parameters, loads_with_parameters, tool_offset_with_parameters,
+                         tubes_with_parameters)
 from .tubes import TubeSet
 
 
@@ -66,6 +67,11 @@ class Cannula:
     def loads(self) -> Loads:
         """The stated loads, with any calibrated gravity or tip force in their place."""
         return loads_with_parameters(self.known_loads, dict(self.parameters))
+
+    @property
+    def tool_offset_mm(self) -> np.ndarray:
+        """Where the tracked tip sits relative to the tip, in the tip frame (3,) [mm] (``tool_offset`` effect)."""
+        return tool_offset_with_parameters(self.parameters)
 
     def joints(self, rho_mm, alpha_rad) -> tuple[np.ndarray, np.ndarray]:
         """Commanded joint values (W, n) [mm, rad], rows in visiting order, as the robot really has them."""

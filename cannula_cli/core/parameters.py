@@ -29,6 +29,8 @@ not on the tubes, through ``loads_with_parameters`` and ``joints_with_parameters
                               every rho moves by it
 ``alpha<i>_offset_deg``       zero offset of tube i's rotation actuator [deg], i >= 2
                               (a common offset of every tube is a frame rotation)
+``tool_offset_<x|y|z>_mm``    the point tracked as the tip is a tool's, at this fixed offset from the
+                              tip in the tip frame of eq. (4) [mm] (a tool screwed on, a marker's stalk)
 ``rho<i>_backlash_mm``        lost motion of tube i's translation stage [mm]
 ``alpha<i>_backlash_deg``     lost motion of tube i's rotation actuator [deg]
 
@@ -42,11 +44,15 @@ it. For ``curved_torsion_scale`` that is the stiff limit ``STIFF_SCALE`` (the
 transmission model), fitted in decades (``LOG_PARAMETERS``).
 
 How b1 and b2 map onto tubes (the paper fits them as the transmission model's
-parameters). Eq. (12) with E = 2 G (1 + nu) gives b2 = B r with
-r = (G1/E1) / (G2/E2) * L2 / L1, fixed by the nominal tubes. So b2 sets B and
-hence E1 (tube 2 is the reference); B sets c3 = K1 K2 / (K1 + K2) k1 k2; b1
-then sets c1 = c3 / b1 and b2 sets c2 = c1 / b2, through G1 and G2. At the
-nominal b1 and b2 this reproduces the nominal tubes exactly.
+parameters). They are torsion parameters and change only the torsional
+stiffnesses: the bending stiffnesses, hence B and c3 = K1 K2 / (K1 + K2) k1 k2,
+stay as they are, b1 sets c1 = c3 / b1 and b2 sets c2 = c1 / b2, through G1
+and G2. Eq. (12) relates b2 to B through the materials (b2 = B r with
+r = (G1/E1) / (G2/E2) * L2 / L1), but a fit of the torsion must not move the
+shapes, so that relation is not imposed: B changes only when ``B`` (or
+``bending2_scale``) is fitted, and then it sets E1 (tube 2 is the reference)
+before b1 and b2 are applied. At the nominal b1 and b2 this reproduces the
+nominal tubes exactly.
 """
 
 from __future__ import annotations
@@ -65,6 +71,7 @@ from .two_tube import b_parameters, bending_stiffness_ratio, c3_from_stiffness
 TWO_TUBE_PARAMETERS = ("b1_per_m", "b2", "B")
 GRAVITY_PARAMETERS = ("gravity_x_m_per_s2", "gravity_y_m_per_s2", "gravity_z_m_per_s2")
 TIP_FORCE_PARAMETERS = ("tip_force_x_N", "tip_force_y_N", "tip_force_z_N")
+TOOL_OFFSET_PARAMETERS = ("tool_offset_x_mm", "tool_offset_y_mm", "tool_offset_z_mm")
 LOAD_PARAMETERS = GRAVITY_PARAMETERS + TIP_FORCE_PARAMETERS  # parameters that need the rod model at any value
 LOG_PARAMETERS = {"curved_torsion_scale": (0.02, STIFF_SCALE)}  # fitted in decades, within these values
 
@@ -74,7 +81,8 @@ class Parameter:
     """What the registry knows of one parameter (``parameter_info``): every layer reads it from here.
 
     ``kind``: b1, b2, B, bending, torsion, curvature, curved_torsion, gravity,
-    tip_force, rho_offset, alpha_offset, rho_backlash or alpha_backlash;
+    tip_force, tool_offset, rho_offset, alpha_offset, base_offset,
+    rho_backlash or alpha_backlash;
     ``tube``: 0-based tube index (None for the whole robot); ``component``:
     0, 1, 2 for x, y, z of a vector; ``typical_size``: an additive
     parameter's step in a fit's coordinates; ``bound``: how far an additive
@@ -128,6 +136,8 @@ def parameter_info(name: str) -> Parameter:
         return Parameter(name, "gravity", "m/s^2", True, component=GRAVITY_PARAMETERS.index(name), bound=15.0)
     if name in TIP_FORCE_PARAMETERS:
         return Parameter(name, "tip_force", "N", True, component=TIP_FORCE_PARAMETERS.index(name), typical_size=0.01)
+    if name in TOOL_OFFSET_PARAMETERS:
+        return Parameter(name, "tool_offset", "mm", True, component=TOOL_OFFSET_PARAMETERS.index(name))
     for pattern, unit, additive in _FAMILIES:
         match = pattern.match(name)
         if match:
@@ -147,7 +157,7 @@ def available_parameters(n: int) -> list[str]:
     names += [f"bending{i}_scale" for i in range(2, n + 1)]
     names += [f"torsion{i}_scale" for i in range(1, n + 1)]
     names += [f"curvature{i}_scale" for i in range(1, n + 1)]
-    names += ["curved_torsion_scale", *GRAVITY_PARAMETERS, *TIP_FORCE_PARAMETERS]
+    names += ["curved_torsion_scale", *GRAVITY_PARAMETERS, *TIP_FORCE_PARAMETERS, *TOOL_OFFSET_PARAMETERS]
     names += [f"rho{i}_offset_mm" for i in range(1, n + 1)] + ["base_offset_mm"]
     names += [f"alpha{i}_offset_deg" for i in range(2, n + 1)]
     return names + [f"rho{i}_backlash_mm" for i in range(1, n + 1)] + [f"alpha{i}_backlash_deg" for i in range(1, n + 1)]
@@ -167,6 +177,8 @@ EFFECTS = {
     "angle_offset": ("zero offsets of the rotation actuators", lambda n: [f"alpha{i}_offset_deg" for i in range(2, n + 1)], None),
     "stiffness": ("the bending-stiffness ratio of the tubes", lambda n: [f"bending{i}_scale" for i in range(2, n + 1)], None),
     "tip_load": ("a constant force on the tip (a tool's weight, a cable)", lambda n: list(TIP_FORCE_PARAMETERS), None),
+    "tool_offset": ("the tracked tip is a tool's point at a fixed offset from the tip (tip frame)",
+                    lambda n: list(TOOL_OFFSET_PARAMETERS), None),
     "backlash": ("lost motion of the rotation actuators, depending on the direction of the last move",
                  lambda n: [f"alpha{i}_backlash_deg" for i in range(1, n + 1)], None),
 }
@@ -218,6 +230,11 @@ def loads_with_parameters(loads: Loads, values: dict[str, float]) -> Loads:
     if any(k in values for k in TIP_FORCE_PARAMETERS):
         loads = dataclasses.replace(loads, tip_force_N=tuple(values.get(k, f) for k, f in zip(TIP_FORCE_PARAMETERS, loads.tip_force_N)))
     return loads
+
+
+def tool_offset_with_parameters(values: dict[str, float]) -> np.ndarray:
+    """The tracked tip's offset from the tip (3,) [mm, tip frame]: zero unless ``tool_offset_*_mm`` say."""
+    return np.array([values.get(k, 0.0) for k in TOOL_OFFSET_PARAMETERS], dtype=float)
 
 
 def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -275,7 +292,7 @@ def default_parameters(n: int, mechanics: str) -> list[str]:
 def parameter_conflicts(names: list[str]) -> str | None:
     """Why a set of parameter names cannot be fitted together, or None."""
     names = set(names)
-    stiffness_ratio = names & {"b2", "B", "bending2_scale"}
+    stiffness_ratio = names & {"B", "bending2_scale"}
     if len(stiffness_ratio) > 1:
         return f"{sorted(stiffness_ratio)} all set the stiffness ratio of tubes 1 and 2; choose one"
     if names & {"b1_per_m", "b2"} and names & {"torsion1_scale", "torsion2_scale"}:
@@ -362,17 +379,10 @@ def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet
 
 
 def _apply_two_tube(nominal: TubeSet, scaled: TubeSet, values: dict[str, float]) -> list[Tube]:
-    n1, n2 = nominal.tubes
-    b1_nom, b2_nom, B_nom = two_tube_values(nominal)
-    ratio = (n1.G / n1.E) / (n2.G / n2.E) * n2.L / n1.L
+    b1_nom, b2_nom, _ = two_tube_values(nominal)
     t1, t2 = scaled.tubes
     if "B" in values:
-        B = values["B"]
-    elif "b2" in values:
-        B = values["b2"] / ratio
-    else:
-        B = t1.K / t2.K
-    t1 = dataclasses.replace(t1, E=B * t2.K / t1.I)
+        t1 = dataclasses.replace(t1, E=values["B"] * t2.K / t1.I)
     if not ({"b1_per_m", "b2"} & set(values)):
         return [t1, t2]
     k1, k2 = first_curvature(t1), first_curvature(t2)
@@ -407,5 +417,6 @@ __all__ = [
     "is_additive",
     "loads_with_parameters",
     "joints_with_parameters",
+    "tool_offset_with_parameters",
 ]
 

@@ -105,6 +105,10 @@ def fk_payload(design, path, result: ForwardKinematics, show, loads=None, stabil
             record["stability"] = stability_record(stability[q], names)
         if jacobians is not None:
             record["jacobian"] = jacobian_record(jacobians[q], names)
+        offset = design.robot.tool_offset_mm
+        if offset.any():  # a calibrated tool on the tip: where the tracker sees the tip
+            T = result.configurations[show[q]].T_tip
+            record["tool_point_mm"] = (T[:3, 3] + T[:3, :3] @ offset).tolist()
     return {
         "design": design.name,
         "mechanics": result.mechanics,
@@ -162,6 +166,8 @@ def write_fk_report(design, path, result, show, root, stability=None) -> Path:
             + table(["start [mm]", "length [mm]", "curvature [1/mm]", "plane [deg]", "tubes"], rows)
             + f"\n\nTip at ({', '.join(f'{x:.2f}' for x in rec['tip_mm'])}) mm; stored energy "
             f"{rec['energy_mJ']:.3f} mJ; {'stable' if rec['stable'] else 'NOT stable'}."
+            + (f" The tool's point (calibrated tool offset) at ({', '.join(f'{x:.2f}' for x in rec['tool_point_mm'])}) mm."
+               if "tool_point_mm" in rec else "")
             + _margin_text(rec)
         )
         sections.append((f"Configuration: {rec['label']}", text))

@@ -130,7 +130,9 @@ def test_b_parameters_give_tubes_with_those_b_values(b1, b2):
 
 def test_conflicting_parameters_are_refused():
     with pytest.raises(ValueError, match="stiffness ratio"):
-        tubes_with_parameters(prototype_tubes(), {"b2": 4.0, "B": 2.0})
+        tubes_with_parameters(prototype_tubes(), {"bending2_scale": 1.2, "B": 2.0})
+    with pytest.raises(ValueError, match="transmission stiffnesses"):
+        tubes_with_parameters(prototype_tubes(), {"b2": 4.0, "torsion1_scale": 1.1})
 
 
 @given(

@@ -45,6 +45,8 @@ def hidden(tubes: TubeSet, effect: str) -> dict:
         return {"alpha_offset_deg": [0.0] + [8.0] * (n - 1)}
     if effect == "transmission_torsion":
         return {"mechanics": "transmission"}
+    if effect == "tool_offset":
+        return {"tool_offset_mm": (1.0, -0.5, 7.0)}
     return {}
 
 
@@ -119,6 +121,16 @@ def test_the_hidden_effect_is_found_among_the_candidates_without_rod_solves(tmp_
     result, noise = run_case(tmp_path, "webster2008", effect, candidates=FAST_CANDIDATES)
     assert result.ranking[0].effects[-1] == effect
     assert_found(result, effect, noise)
+
+
+@pytest.mark.parametrize("design_name", ["webster2008", "three_tube"])
+def test_a_tool_screwed_on_the_tip_is_found_as_the_tool_offset(tmp_path, design_name):
+    """The points recorded as tip are a tool's, 7 mm beyond the tip: the diagnosis adds tool_offset and
+    recovers the offset."""
+    result, noise = run_case(tmp_path, design_name, "tool_offset", candidates=FAST_CANDIDATES + ["tool_offset"])
+    assert_found(result, "tool_offset", noise)
+    fitted = result.final.fit.values
+    assert np.allclose([fitted[f"tool_offset_{c}_mm"] for c in "xyz"], (1.0, -0.5, 7.0), atol=0.3), fitted
 
 
 @pytest.mark.parametrize("design_name", ["webster2008", pytest.param("three_tube", marks=SLOW)])

@@ -139,3 +139,38 @@ def test_a_base_offset_is_recovered_and_its_effect_is_a_candidate(tmp_path):
     fit = calibrate(design, data, "transmission", ["b1_per_m", "b2", "base_offset_mm"])
     offset = next(p for p in fit.parameters if p.name == "base_offset_mm")
     assert offset.ci95_low <= 3.0 <= offset.ci95_high and abs(offset.value - 3.0) < 0.3
+
+
+@pytest.mark.parametrize("design_file, offset", [
+    ("webster2008.toml", (1.5, -1.0, 9.0)),
+    ("three_tube.toml", (0.0, 2.0, 6.0)),
+])
+def test_a_tool_screwed_on_the_tip_is_recovered_as_the_tool_offset_effect(tmp_path, design_file, offset):
+    """The tracker follows a point on a tool fixed to the tip, but the rows say ``tip``: the tool_offset
+    effect puts that point at p_tip + R_tip o (tip frame of eq. 4) and a fit recovers o."""
+    from cannula_cli.core.parameters import EFFECTS, TOOL_OFFSET_PARAMETERS, effect_parameters
+
+    assert effect_parameters(["tool_offset"], 3) == list(TOOL_OFFSET_PARAMETERS) and "tool_offset" in EFFECTS
+    design = load_design(DESIGNS / design_file)
+    hidden = dict(zip(TOOL_OFFSET_PARAMETERS, offset))
+    rows = simulate(design, _rotation_grid(design), design.model.mechanics, hidden, design.robot.known_loads,
+                    noise_mm=0.1, seed=7)
+    data = read_measurements(design, write_file(tmp_path, design, rows, "tool.csv"))
+    plain = calibrate(design, data, design.model.mechanics, [], noise_mm=0.1)
+    fit = calibrate(design, data, design.model.mechanics, list(TOOL_OFFSET_PARAMETERS), noise_mm=0.1)
+    for p in fit.parameters:
+        assert p.ci95_low <= hidden[p.name] <= p.ci95_high and abs(p.value - hidden[p.name]) < 0.5, p
+    assert fit.after.mean_tip_mm < 0.25 < plain.after.mean_tip_mm
+
+
+def _rotation_grid(design):
+    """Tip and end1 at each tube's rotation in 60 deg steps, the others held, at home translations."""
+    home = design.named_configuration("home")
+    rho, alpha = np.array(home.rho_mm, float), np.array(home.alpha_deg, float)
+    path = []
+    for i in range(len(design.tubes)):
+        for a in range(-120, 121, 60):
+            turned = alpha.copy()
+            turned[i] = a
+            path.append((f"t{i + 1}_{a}", rho, turned, ["tip", "end1"]))
+    return path

@@ -87,7 +87,7 @@ def test_human_output_names_the_loss_and_the_failure(paper_protocol_csv):
 
 @pytest.mark.parametrize("args, expected", [
     (("--fit", "b3"), "--fit: unknown parameter 'b3' for 2 tubes"),
-    (("--fit", "b2,B"), "--fit: ['B', 'b2'] all set the stiffness ratio"),
+    (("--fit", "B,bending2_scale"), "--fit: ['B', 'bending2_scale'] all set the stiffness ratio"),
     (("--loss", "l1"), "--loss: 'l1': expected one of distance, least_squares, robust"),
     (("--model", "elastic"), "--model: 'elastic' is not a mechanics model"),
     (("--noise-mm", "-1"), "--noise-mm: -1: expected a finite noise level > 0 mm"),

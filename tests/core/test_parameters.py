@@ -32,3 +32,22 @@ def test_every_effect_at_its_null_values_leaves_the_tubes_as_they_were():
         changed = tubes_with_parameters(tubes, {k: v for k, v in values.items() if k != "curved_torsion_scale"})
         assert np.allclose([t.K for t in changed.tubes], [t.K for t in tubes.tubes])
         assert np.allclose(changed.c, tubes.c)
+
+
+@pytest.mark.parametrize("values", [{"b1_per_m": 3.0}, {"b2": 9.0}, {"b1_per_m": 7.0, "b2": 3.5}])
+def test_b1_and_b2_change_only_the_torsional_stiffnesses(values):
+    """b1 = c3 / c1 and b2 = c1 / c2 (eq. 7) are torsion parameters: fitting them must not bend the tubes."""
+    tubes = prototype_tubes()
+    changed = tubes_with_parameters(tubes, values)
+    assert [t.K for t in changed.tubes] == [t.K for t in tubes.tubes]
+    got = nominal_values(changed, ["b1_per_m", "b2", "B"])
+    expected = {**nominal_values(tubes, ["b1_per_m", "b2", "B"]), **values}
+    assert got == pytest.approx(expected, rel=1e-12)
+
+
+def test_B_with_b1_and_b2_sets_all_three():
+    tubes = prototype_tubes()
+    values = {"B": 3.1, "b1_per_m": 6.0, "b2": 4.0}
+    assert nominal_values(tubes_with_parameters(tubes, values), list(values)) == pytest.approx(values, rel=1e-12)
+    with pytest.raises(ValueError, match="stiffness ratio"):
+        tubes_with_parameters(tubes, {"B": 3.0, "bending2_scale": 1.1})
