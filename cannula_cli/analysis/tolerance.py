@@ -377,12 +377,24 @@ def snap_yield(quantities: Quantities, count: int, seed: int, distribution: str 
     overlap the rho limits reach (the worst case for one-section tubes, where the snap angle falls as the
     overlap grows, eq. 11). Transmission model, every sample's path in one batch with its own tubes.
     """
-    from ..core.equilibrium import follow_paths
-    from ..core.joints import joint_space_violations
+    design = quantities.design
+    screened = snap_screen(design)
+    x = draw_samples(quantities, count, seed, distribution)
+    sets = [design.robot.with_nominal(_tubes_with_values(quantities, sample)).tubes for sample in x]
+    snapped, dropped, nominal_snaps = samples_that_snap(design, sets, screened, step_deg)
+    free = int(np.sum(~snapped & ~dropped))
+    kept = int(np.sum(~dropped))
+    low, high = (min(1.0, max(0.0, v)) for v in wilson_interval(free, kept))
+    return SnapYield(len(sets), free, int(dropped.sum()), low, high, not nominal_snaps,
+                     [{**p, "rho_mm": [float(v) for v in p["rho_mm"]]} for p in screened])
+
+
+def snap_screen(design: Design, margin_deg: float = 0.0) -> list[dict]:
+    """The worst case of each tube pair (``snap_yield``): rotated, against, rho_mm, reach_deg (the alpha limits'
+    relative rotation plus ``margin_deg``, so that a set passes only with that margin left before it snaps)."""
     from .bifurcation import overlaps_between, rho_for_overlaps
     from .design_rules import snap_pairs
 
-    design = quantities.design
     robot = design.robot
     home_rho = np.array(design.joints.home.rho_mm, dtype=float)
     limits = design.joints.limits
@@ -395,13 +407,21 @@ def snap_yield(quantities: Quantities, count: int, seed: int, distribution: str 
         rho = rho_for_overlaps(robot.tubes, home_rho, r, a, [max(overlaps)], high)[0]
         if limits.alpha_deg:
             (lo_a, hi_a), (lo_r, hi_r) = limits.alpha_deg[a], limits.alpha_deg[r]
-            reach = min(max(abs(hi_r - lo_a), abs(lo_r - hi_a)), 1080.0)
+            reach = min(max(abs(hi_r - lo_a), abs(lo_r - hi_a)) + margin_deg, 1080.0)
         else:
             reach = 360.0
         if rho is not None and reach > 0:
             screened.append({"rotated": r, "against": a, "rho_mm": rho, "reach_deg": reach})
-    x = draw_samples(quantities, count, seed, distribution)
-    sets = [robot.with_nominal(_tubes_with_values(quantities, sample)).tubes for sample in x]
+    return screened
+
+
+def samples_that_snap(design: Design, sets: list, screened: list[dict], step_deg: float = 2.0):
+    """Per tube set (S,): whether it snaps in the screened sweeps, whether it was dropped (it cannot exist or
+    cannot reach a screened configuration), and whether the design's own tubes snap."""
+    from ..core.equilibrium import follow_paths
+    from ..core.joints import joint_space_violations
+
+    robot = design.robot
     snapped = np.zeros(len(sets), dtype=bool)
     dropped = np.zeros(len(sets), dtype=bool)
     nominal_snaps = False
@@ -420,8 +440,4 @@ def snap_yield(quantities: Quantities, count: int, seed: int, distribution: str 
             snapped[index[sorted({s.path_index for s in paths.snaps})]] = True
         nominal = follow_paths(robot.tubes, np.broadcast_to(rho, (steps, n)), alpha, psi_start=np.zeros(n))
         nominal_snaps |= bool(nominal.snaps)
-    free = int(np.sum(~snapped & ~dropped))
-    kept = int(np.sum(~dropped))
-    low, high = (min(1.0, max(0.0, v)) for v in wilson_interval(free, kept))
-    return SnapYield(len(sets), free, int(dropped.sum()), low, high, not nominal_snaps,
-                     [{**p, "rho_mm": [float(v) for v in p["rho_mm"]]} for p in screened])
+    return snapped, dropped, nominal_snaps

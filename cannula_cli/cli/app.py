@@ -13,6 +13,7 @@ from . import check as check_command
 from . import diagnose as diagnose_command
 from . import fk as fk_command
 from . import ik as ik_command
+from . import optimize as optimize_command
 from . import plan as plan_command
 from . import review as review_command
 from . import simulate as simulate_command
@@ -46,6 +47,7 @@ def root(
 
 app.command("fk", short_help="Links, arcs, tube angles, shape and tip pose along a joint path (eqs. 1-4).")(fk_command.fk)
 app.command("ik", short_help="Inverse kinematics: joint values that put the tip at a target, and whether the robot gets there without snapping.")(ik_command.ik)
+app.command("optimize", short_help="Robust design optimisation: a tube set that reaches its targets without snapping for the tubes you will get.")(optimize_command.optimize)
 app.command("check", short_help="Validate design files and apply the design rules (a CI gate).")(check_command.check)
 app.command("bifurcation", short_help="Where the tube set snaps: rotation sweeps by continuation, the closed form, fits to observed snaps.")(bifurcation_command.bifurcation)
 app.command("tolerance", short_help="Propagate manufacturing tolerances to b1, b2, beta, B and the predictions (eqs. 12-13).")(tolerance_command.tolerance)

@@ -370,6 +370,43 @@ class Requirements(Strict):
         "configuration [deg] (transmission model)"))
 
 
+# what ``cannula optimize`` may vary: a tube's diameters and transmission, a section's length and curvature
+OPTIMIZE_PATH = re.compile(r"^tubes\[(\d+)\]\.(?:(od_mm|id_mm|transmission_mm)|sections\[(\d+)\]\.(length_mm|curvature_per_mm))$")
+OPTIMIZE_OBJECTIVES = ("yield", "strain", "length")
+
+
+class OptimizeSpec(Strict):
+    """``[optimize]``: the decision variables of ``cannula optimize``, their bounds, and what it aims for."""
+
+    vary: list[str] = Field([], description=(
+        "design values to vary, as paths into this file with 0-based indices: tubes[i].od_mm, tubes[i].id_mm, "
+        "tubes[i].transmission_mm, tubes[i].sections[j].length_mm, tubes[i].sections[j].curvature_per_mm"))
+    bounds: dict[str, tuple[Number, Number]] = Field({}, description="[low, high] of each varied value (default: +-20 % of its value)")
+    objective: Literal["yield", "strain", "length"] = Field("yield", description=(
+        "yield: maximise the share of manufactured sets that meet every requirement; strain (the largest share of "
+        "a tube's recoverable strain used) or length (the sum of the tube lengths [mm]): minimise it with the "
+        "yield at least min_yield"))
+    min_yield: Number = Field(0.9, gt=0, le=1, description="the least yield a cost objective accepts")
+    samples: int = Field(1000, ge=20, le=1_000_000, strict=True, description="tolerance samples of the final yields")
+    targets: str = Field("", description="a target file (relative to this file) every set must reach")
+    target_tolerance_mm: Number = Field(0.5, gt=0, le=100, description="how close the tip must come to a target [mm]")
+    direction_tolerance_deg: Number = Field(5.0, gt=0, le=180, description="how close to a target's approach direction [deg]")
+
+    @field_validator("targets")
+    @classmethod
+    def _target_file_inside_the_folder(cls, path: str) -> str:
+        if path:
+            _check_relative_path(path)
+        return path
+
+
+def _check_relative_path(p: str) -> None:
+    parts = p.replace("\\", "/").split("/")
+    if p.startswith(("/", "\\")) or (len(p) > 1 and p[1] == ":") or ".." in parts or "\x00" in p:
+        raise ValueError(f"{p!r}: expected a path relative to the design file's folder, inside it "
+                         f"(no absolute path, no '..'), so that a design names only its own data")
+
+
 class Design(Strict):
     """A whole design file."""
 
@@ -381,15 +418,13 @@ class Design(Strict):
     requirements: Requirements = Requirements()
     calibration: CalibrationSpec | None = None
     measurements: list[str] = Field([], description="measurement CSV files (relative to this file) that `cannula review` calibrates against")
+    optimize: OptimizeSpec | None = None
 
     @field_validator("measurements")
     @classmethod
     def _inside_the_design_folder(cls, paths: list[str]) -> list[str]:
         for p in paths:
-            parts = p.replace("\\", "/").split("/")
-            if p.startswith(("/", "\\")) or (len(p) > 1 and p[1] == ":") or ".." in parts or "\x00" in p:
-                raise ValueError(f"{p!r}: expected a path relative to the design file's folder, inside it "
-                                 f"(no absolute path, no '..'), so that a design names only its own data")
+            _check_relative_path(p)
         return paths
 
     @model_validator(mode="after")
@@ -421,10 +456,35 @@ class Design(Strict):
             conflict = parameter_conflicts(list(self.calibration.parameters))
             if conflict:
                 raise FieldError(("calibration", "parameters"), conflict)
+        if self.optimize is not None:
+            for k, path in enumerate(self.optimize.vary):
+                problem = self.optimize_path_problem(path)
+                if problem:
+                    raise FieldError(("optimize", "vary", k), problem)
+            for path, (low, high) in self.optimize.bounds.items():
+                if path not in self.optimize.vary:
+                    raise FieldError(("optimize", "bounds", path), f"bounds a value that is not in vary {self.optimize.vary}")
+                if not low < high:
+                    raise FieldError(("optimize", "bounds", path), f"[{low:g}, {high:g}]: expected low < high")
         self.check_joint_values(self.joints.home, ("joints", "home"))
         for name, values in self.joints.configurations.items():
             self.check_joint_values(values, ("joints", "configurations", name))
         return self
+
+    def optimize_path_problem(self, path: str) -> str | None:
+        """Why ``path`` cannot be a decision variable of this design, or None."""
+        match = OPTIMIZE_PATH.match(path)
+        if not match:
+            return (f"{path!r} is not a value cannula optimize can vary; expected tubes[i].od_mm, tubes[i].id_mm, "
+                    "tubes[i].transmission_mm, tubes[i].sections[j].length_mm or tubes[i].sections[j].curvature_per_mm "
+                    "(0-based indices)")
+        i = int(match.group(1))
+        if i >= len(self.tubes):
+            return f"{path!r}: tube index {i} is outside this design's tubes 0..{len(self.tubes) - 1} (0-based)"
+        if match.group(3) is not None and int(match.group(3)) >= len(self.tubes[i].sections):
+            return (f"{path!r}: section index {match.group(3)} is outside tube {i} ({self.tubes[i].name})'s sections "
+                    f"0..{len(self.tubes[i].sections) - 1} (0-based)")
+        return None
 
     def check_joint_values(self, values: JointValues, path: tuple, limits: bool = True) -> None:
         """Raise FieldError unless ``values`` fit this design's tubes and joint space.

@@ -46,7 +46,36 @@ def write_calibrated_design(design_path: str | Path, out_path: str | Path, calib
     if "calibration" in document:
         del document["calibration"]
     document["calibration"] = table
-    text = tomlkit.dumps(document)
+    return _write_validated(tomlkit.dumps(document), design_path, out_path, "--save")
+
+
+def write_design_with_values(design_path: str | Path, out_path: str | Path, edits: list[tuple[tuple, float]],
+                             command: str = "cannula optimize") -> Path:
+    """Copy ``design_path`` to ``out_path`` with the values at ``edits`` ((location, value): location
+    ("tubes", i, name) or ("tubes", i, "sections", j, name)) replaced, the rest of the file as written.
+    A [low, high] tolerance of an edited value moves with it (a range is read about its middle). Each
+    edited value gets a comment naming ``command`` and the value it replaced."""
+    design_path, out_path = Path(design_path), Path(out_path)
+    document = tomlkit.parse(design_path.read_text(encoding="utf-8"))
+    for location, value in edits:
+        owner = document
+        for key in location[:-1]:
+            owner = owner[key]
+        name = location[-1]
+        old = float(owner[name])
+        item = tomlkit.item(float(value))
+        item.comment(f"{command}: was {old:g}")
+        owner[name] = item
+        tolerance = owner.get("tolerance")
+        if tolerance is not None and name in tolerance and isinstance(tolerance[name], list):
+            shift = float(value) - old
+            tolerance[name] = [float(tolerance[name][0]) + shift, float(tolerance[name][1]) + shift]
+    return _write_validated(tomlkit.dumps(document), design_path, out_path, "--out")
+
+
+def _write_validated(text: str, design_path: Path, out_path: Path, option: str) -> Path:
+    """Write ``text`` beside ``out_path``, read it back as a design, then rename it over ``out_path`` (over the
+    design itself, its old text is kept as ``<name>.bak``)."""
     handle, temporary = tempfile.mkstemp(dir=out_path.parent, prefix=f".{out_path.name}.", suffix=".toml")
     try:
         with os.fdopen(handle, "w", encoding="utf-8") as out:
@@ -56,7 +85,7 @@ def write_calibrated_design(design_path: str | Path, out_path: str | Path, calib
             shutil.copy2(design_path, design_path.with_name(design_path.name + ".bak"))
         os.replace(temporary, out_path)
     except OSError as exc:
-        raise SpecError(str(out_path), [Problem("--save", f"cannot write the file: {exc.strerror or exc}")]) from None
+        raise SpecError(str(out_path), [Problem(option, f"cannot write the file: {exc.strerror or exc}")]) from None
     finally:
         Path(temporary).unlink(missing_ok=True)
     return out_path
