@@ -1,0 +1,89 @@
+"""Robust design optimisation: a design that snaps is made snap-free for the tubes a vendor ships."""
+
+import numpy as np
+import pytest
+
+from cannula_cli.analysis.design_rules import snap_rule
+from cannula_cli.analysis.optimize import (DaskExecutor, Settings, design_variables, design_with_values, evaluate,
+                                           optimize_design)
+from cannula_cli.analysis.tolerance import quantities_from_design, snap_yield, wilson_interval
+from cannula_cli.specs.loading import load_design
+from tests.conftest import ROOT
+
+EXAMPLE = ROOT / "examples" / "snapping_prototype.toml"
+SNAP_ONLY = Settings(samples=300, seed=0, snap_free=True)
+
+
+@pytest.fixture(scope="module")
+def snapping():
+    return load_design(EXAMPLE)
+
+
+@pytest.fixture(scope="module")
+def optimised(snapping):
+    variables = design_variables(snapping)
+    return optimize_design(snapping, variables, SNAP_ONLY, screen_samples=60, initial=6, max_rounds=4)
+
+
+def test_the_example_snaps_within_its_limits_as_built(snapping):
+    assert not all(r.passed for r in snap_rule(snapping))
+
+
+def test_optimize_finds_a_snap_free_design_and_the_snap_rule_then_passes(snapping, optimised):
+    assert not optimised.start.feasible and optimised.best.feasible and optimised.improved
+    result = design_with_values(snapping, optimised.variables, optimised.best.values)
+    assert all(r.passed for r in snap_rule(result))
+    for v, value in zip(optimised.variables, optimised.best.values):
+        assert v.low <= value <= v.high
+
+
+def test_the_reported_yield_agrees_with_an_independent_monte_carlo(snapping, optimised):
+    """Here every sample passes clearance and strain, so the yield is the share of snap-free sets: the
+    tolerance command's own screen, with other samples (another seed), must agree within the intervals."""
+    result = design_with_values(snapping, optimised.variables, optimised.best.values)
+    assert optimised.best.requirement_pass["clearance"] == 1.0 and optimised.best.requirement_pass["strain"] == 1.0
+    check = snap_yield(quantities_from_design(result), 400, seed=99)
+    low, high = optimised.best.interval
+    assert check.low <= high and low <= check.high, (optimised.best.yield_share, check.share)
+
+
+def test_bounds_default_to_a_fifth_either_way_and_a_range_tolerance_moves_with_its_value(tmp_path):
+    text = EXAMPLE.read_text().replace("tolerance = { od_mm = 0.0254, transmission_mm = 1.0 }",
+                                       "tolerance = { od_mm = [1.5746, 1.6254], transmission_mm = 1.0 }")
+    path = tmp_path / "ranged.toml"
+    path.write_text(text)
+    design = load_design(path)
+    variables = design_variables(design, ["tubes[1].od_mm"], {})
+    assert (variables[0].low, variables[0].high) == (pytest.approx(1.28), pytest.approx(1.92))
+    moved = design_with_values(design, variables, [1.5])
+    assert moved.tubes[1].od_mm == 1.5
+    assert moved.tubes[1].tolerance.od_mm == (pytest.approx(1.4746), pytest.approx(1.5254))
+
+
+def test_an_unknown_path_is_refused_with_what_is_expected(snapping):
+    with pytest.raises(ValueError, match="tube index 5 is outside"):
+        design_variables(snapping, ["tubes[5].od_mm"], {})
+    with pytest.raises(ValueError, match="not a value cannula optimize can vary"):
+        design_variables(snapping, ["tubes[0].material.E_GPa"], {})
+
+
+def test_evaluations_repeat_exactly_with_the_same_seed(snapping):
+    variables = design_variables(snapping)
+    a = evaluate(snapping, variables, [0.006, 0.008, 200.0], SNAP_ONLY)
+    b = evaluate(snapping, variables, [0.006, 0.008, 200.0], SNAP_ONLY)
+    assert (a.passed, a.kept, a.requirement_pass) == (b.passed, b.kept, b.requirement_pass)
+
+
+def test_a_dask_cluster_gives_the_local_result(snapping):
+    distributed = pytest.importorskip("distributed")
+    variables = design_variables(snapping)
+    settings = Settings(samples=80, seed=1, snap_free=True)
+    local = optimize_design(snapping, variables, settings, screen_samples=40, initial=3, max_rounds=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        remote = optimize_design(snapping, variables, settings, screen_samples=40, initial=3, max_rounds=2,
+                                 executor=DaskExecutor(client))
+    assert [e.values for _, e in remote.history] == [e.values for _, e in local.history]
+    assert [(e.passed, e.kept) for _, e in remote.history] == [(e.passed, e.kept) for _, e in local.history]
+    assert remote.best.values == local.best.values and remote.best.passed == local.best.passed
+    assert remote.sensitivity == local.sensitivity
