@@ -21,7 +21,7 @@ def optimize(
     screen_samples: Annotated[int, typer.Option("--screen-samples", help="Tolerance samples per candidate during the search.")] = 200,
     snap_free: Annotated[Optional[bool], typer.Option("--snap-free/--allow-snaps", help="Require no snap within the joint limits. Default: [requirements] snap_free.")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the tolerance samples and the search.")] = 0,
-    workers: Annotated[int, typer.Option("--workers", help="Local processes that evaluate candidates side by side (1: in this process).")] = 1,
+    workers: Annotated[Optional[int], typer.Option("--workers", help="Local processes that evaluate candidates side by side (1: in this process). Default: the cores, up to 4.")] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run the evaluations on a Dask distributed cluster at this address, e.g. tcp://host:8786 (pip install 'cannula[distributed]').")] = None,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write the optimised design here (your file with the varied values replaced, comments kept).")] = None,
     json_out: JsonFlag = False,
@@ -74,6 +74,10 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
         raise SpecError(source, [Problem("--samples", f"{samples}: expected 20 to 1,000,000")])
     if not 20 <= screen_samples <= 1_000_000:
         raise SpecError(source, [Problem("--screen-samples", f"{screen_samples}: expected 20 to 1,000,000")])
+    if workers is None:
+        import os
+
+        workers = max(1, min(4, os.cpu_count() or 1))
     if not 1 <= workers <= 64:
         raise SpecError(source, [Problem("--workers", f"{workers}: expected 1 to 64")])
     names, bounds = None, {}

@@ -75,3 +75,16 @@ def test_the_example_targets_are_what_their_script_makes(tmp_path):
         os.chdir(previous)
     assert (tmp_path / "examples" / "snapping_prototype_targets.csv").read_text() == \
         (ROOT / "examples" / "snapping_prototype_targets.csv").read_text()
+
+
+@pytest.mark.slow
+def test_a_process_pool_gives_the_in_process_result(tmp_path):
+    design = without_targets(tmp_path)
+    runs = []
+    for workers in ("1", "2"):
+        result = runner.invoke(app, ["optimize", str(design), "--samples", "60", "--screen-samples", "30", "--workers", workers,
+                                     "--json", "-q"])
+        assert result.exit_code in (0, 1), result.output
+        payload = json.loads(result.stdout)
+        runs.append((payload["history"], payload["optimised"], payload["tolerance_sensitivity"]))
+    assert runs[0] == runs[1]
