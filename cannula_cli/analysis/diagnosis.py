@@ -30,7 +30,7 @@ import numpy as np
 from scipy import stats
 
 from ..core.parameters import EFFECTS as EFFECT_TABLE
-from ..core.parameters import (LOAD_PARAMETERS, effect_parameters, effects_of_mechanics, is_additive, mechanics_for,
+from ..core.parameters import (LOAD_PARAMETERS, effect_parameters, effects_of_mechanics, is_additive, mechanics_for, moves_both_ways,
                                nominal_values, null_value)
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
@@ -69,8 +69,13 @@ class Effect:
 EFFECTS = {name: Effect(name, summary, mechanics) for name, (summary, _, mechanics) in EFFECT_TABLE.items()}
 
 
-def parameters_for(effects: list[str], n: int) -> list[str]:
-    return effect_parameters(effects, n)
+def parameters_for(effects: list[str], n: int, data: MeasurementSet | None = None) -> list[str]:
+    """The parameters of a set of effects; with ``data``, without the backlash of an actuator that never
+    reverses along the measured path (its backlash is then a zero offset the data cannot tell)."""
+    names = effect_parameters(effects, n)
+    if data is None:
+        return names
+    return [name for name in names if moves_both_ways(name, data.rho_mm, data.alpha_deg)]
 
 
 @dataclass
@@ -153,7 +158,7 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
     """
     n = len(design.tubes)
     mechanics = mechanics_for(effects)
-    names = parameters_for(effects, n)
+    names = parameters_for(effects, n, data)
     loads = design.robot.known_loads  # known loads; a gravity effect fits its own
     extra: list[dict[str, float]] = []
     start = dict(start)
@@ -202,7 +207,7 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
 def base_effects(base: CalibrationResult, n: int) -> list[str]:
     """The effects whose parameters a fit already has."""
     fitted = set(base.values)
-    return [e for e in EFFECTS if EFFECTS[e].parameters(n) and set(EFFECTS[e].parameters(n)) <= fitted]
+    return [e for e in EFFECTS if parameters_for([e], n, base.data) and set(parameters_for([e], n, base.data)) <= fitted]
 
 
 def _heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, mechanics, names, loads, noise):
@@ -301,7 +306,7 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
     """
     workers = default_workers() if workers is None else workers
     n = len(design.tubes)
-    pool = [e for e in (candidates or list(EFFECTS)) if EFFECTS[e].parameters(n)]
+    pool = [e for e in (candidates or list(EFFECTS)) if parameters_for([e], n, data)]
     fold_of = fold_assignment(data, min(folds, len(np.unique(data.point_waypoint))), seed)
     repeats = noise_from_repeats(data)
     if noise_mm is not None:

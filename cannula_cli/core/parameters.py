@@ -179,8 +179,9 @@ EFFECTS = {
     "tip_load": ("a constant force on the tip (a tool's weight, a cable)", lambda n: list(TIP_FORCE_PARAMETERS), None),
     "tool_offset": ("the tracked tip is a tool's point at a fixed offset from the tip (tip frame)",
                     lambda n: list(TOOL_OFFSET_PARAMETERS), None),
-    "backlash": ("lost motion of the rotation actuators, depending on the direction of the last move",
-                 lambda n: [f"alpha{i}_backlash_deg" for i in range(1, n + 1)], None),
+    "backlash": ("lost motion of the rotation and translation actuators, depending on the direction of the last move",
+                 lambda n: [f"alpha{i}_backlash_deg" for i in range(1, n + 1)] + [f"rho{i}_backlash_mm" for i in range(1, n + 1)],
+                 None),
 }
 MECHANICS = ("rigid", "transmission", "distributed")  # in order of fidelity
 MECHANICS_ORDER = MECHANICS
@@ -263,6 +264,17 @@ def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[
             direction = _move_directions(commanded[joint][..., i])
             (rho if joint == "rho" else alpha)[..., i] -= half * direction
     return rho, alpha
+
+
+def moves_both_ways(name: str, rho_mm: np.ndarray, alpha_deg: np.ndarray) -> bool:
+    """Whether a backlash parameter's actuator reverses along a path (W, n) in visiting order: only then does
+    its backlash differ from a zero offset, so only then can data tell it. Other parameters: True."""
+    info = parameter_info(name)
+    if not info.kind.endswith("_backlash"):
+        return True
+    q = np.asarray(rho_mm if info.kind == "rho_backlash" else alpha_deg, dtype=float)[:, info.tube]
+    steps = np.sign(np.diff(q))
+    return bool(np.any(steps > 0) and np.any(steps < 0))
 
 
 def _move_directions(q: np.ndarray) -> np.ndarray:

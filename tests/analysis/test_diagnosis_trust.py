@@ -92,3 +92,25 @@ def test_a_diverged_candidate_is_ranked_last_and_is_nobody_s_rival():
     assert [s.effects[-1] for s in order] == ["a", "c", "b"]
     assert not significantly_better(lucky, current)
     assert indistinguishable([good, lucky, broken]) == []
+
+
+def in_and_out(rho2_values=(45.0, 60.0, 75.0, 90.0), angles=(0.0, 90.0, 180.0)):
+    """The wire pushed out and pulled back at each rotation: each translation approached from both sides."""
+    path = []
+    for a in angles:
+        for rho2 in list(rho2_values) + list(rho2_values)[-2::-1]:
+            path.append((f"a{a:g}_{len(path)}", np.array([30.0, rho2]), np.array([0.0, a]), ["tip", "end1", "s=15"]))
+    return path
+
+
+def test_translation_backlash_is_found_and_a_stage_that_never_reverses_is_left_out(tmp_path):
+    """The wire's translation stage loses 2 mm when it reverses; the tube's stage never moves, so its
+    backlash is not a candidate parameter."""
+    design, data = dataset(tmp_path, {"rho2_backlash_mm": 2.0}, path=in_and_out())
+    result = diagnose(design, data, noise_mm=NOISE_MM, candidates=["backlash", "lengths", "base_offset", "precurvature"],
+                      workers=1)
+    assert result.ranking[0].effects[-1] == "backlash", [(s.effects[-1], s.heldout_error_mm) for s in result.ranking]
+    assert result.final.values["rho2_backlash_mm"] == pytest.approx(2.0, abs=0.2)
+    assert "rho1_backlash_mm" not in result.final.values
+    assert result.unexplained is False
+    assert_nested(result)
