@@ -41,7 +41,8 @@ import numpy as np
 from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
-from ..core.cosserat import NO_LOADS, Loads, follow_rod_path, positions_at, rod_shape, rotations_at
+from ..core.cosserat import (NO_LOADS, Loads, follow_rod_path, positions_at, rod_problem_for, rod_shape, rotations_at,
+                             solve_rod)
 from ..core.continuation import Snap
 from ..core.equilibrium import follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
@@ -100,6 +101,7 @@ class Prediction:
     snaps: list[Snap]
     rho_mm: np.ndarray | None = None  # (W, n) the translations the robot had (offsets applied)
     backbones: list[np.ndarray] | None = None  # the rod model's backbone (P, 3) at each measured waypoint
+    rod_x: np.ndarray | None = None  # (W, U) the rod model's shooting unknowns at each waypoint, on the branch followed
 
 
 @dataclass(frozen=True)
@@ -168,17 +170,51 @@ def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: n
     """The rod model along the measured path: markers from each configuration's backbone."""
     path = follow_rod_path(tubes, rho, alpha, mechanics, loads, max_step_rad=ROD_CONTINUATION_STEP_RAD,
                            max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD)
+    p, R, backbones = _rod_markers(data, path.problems, alpha, path.x)
+    return Prediction(p, R, path.psi, path.stable, path.snaps, rho, backbones, path.x)
+
+
+def _rod_markers(data: MeasurementSet, problems, alpha: np.ndarray, x: np.ndarray):
+    """Marker positions (M, 3), rotations (M, 3, 3) and backbones of the measured waypoints of a rod solution."""
     p = np.empty((len(data.markers), 3))
     R = np.empty((len(data.markers), 3, 3))
-    backbones = [None] * len(rho)
+    backbones = [None] * len(alpha)
     for k in np.unique(data.point_waypoint):
-        shape = rod_shape(path.problems[k], alpha[k], path.x[k], with_energy=False)
+        shape = rod_shape(problems[k], alpha[k], x[k], with_energy=False)
         backbones[k] = shape.p
         mine = np.flatnonzero(data.point_waypoint == k)
         s = [shape.end_s[data.markers[j].tube] if data.markers[j].tube is not None else data.markers[j].s_mm for j in mine]
         p[mine] = positions_at(shape, s)
         R[mine] = rotations_at(shape, s)
-    return Prediction(p, R, path.psi, path.stable, path.snaps, rho, backbones)
+    return p, R, backbones
+
+
+def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
+                      near: Prediction) -> Prediction | None:
+    """The rod model at each measured waypoint by Newton from ``near``'s solution there (no continuation): the
+    same branch for a robot a finite-difference step away. None if a solve does not converge."""
+    measured = np.unique(data.point_waypoint)
+    problems = [None] * len(rho)
+    x = np.zeros((len(rho), 0))
+    groups: dict[bytes, list[int]] = {}
+    for k in measured:
+        groups.setdefault(np.round(rho[k], 12).tobytes(), []).append(int(k))
+    for ks in groups.values():
+        problem = rod_problem_for(instance.tubes, rho[ks[0]], mechanics, instance.loads)
+        U = problem.unknowns
+        if x.shape[1] != U:
+            x = np.pad(x, ((0, 0), (0, U - x.shape[1]))) if x.shape[1] < U else x[:, :U]
+        guess = near.rod_x[ks]
+        guess = np.pad(guess, ((0, 0), (0, U - guess.shape[1]))) if guess.shape[1] < U else guess[:, :U]  # a load's base force starts at 0
+        solution = solve_rod(problem, alpha[ks], guess=guess, min_steps=2)
+        if not np.all(solution.converged):
+            return None
+        x[ks] = solution.x
+        for k in ks:
+            problems[k] = problem
+    p, R, backbones = _rod_markers(data, problems, alpha, x)
+    return _tracked_tip(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x), data,
+                        instance.tool_offset_mm)
 
 
 def fitted_backbone(result: "CalibrationResult", k: int) -> np.ndarray:
@@ -470,6 +506,16 @@ class CalibrationProblem:
                 self.cache[key] = prediction
         return [self.cache[np.asarray(u, dtype=float).tobytes()] for u in us]
 
+    def near_prediction(self, near: Prediction, u: np.ndarray) -> Prediction:
+        """The rod model at relative values u a finite-difference step from ``near``'s: each measured waypoint
+        by Newton from ``near``'s solution (the branch ``near`` is on, no continuation: a quarter of the solves),
+        or along the whole path where that does not converge."""
+        instance = self.instance(u)
+        rho = self.data.rho_mm if instance.rho_mm is None else instance.rho_mm
+        alpha = np.radians(self.data.alpha_deg) if instance.alpha_rad is None else instance.alpha_rad
+        prediction = None if near.rod_x is None else _predict_rod_near(instance, self.data, rho, alpha, self.mechanics, near)
+        return prediction if prediction is not None else self.predictions([u])[0]
+
     def split(self, x: np.ndarray) -> tuple[np.ndarray, Nuisance]:
         return x[:self.P], self.layout.unpack(x[self.P:], self.held)
 
@@ -490,7 +536,10 @@ class CalibrationProblem:
         batch both sides are computed; where they agree (within half their
         size) a block gets the central difference, where they do not it gets
         the smaller one, the side without the jump. The rod model, solved one
-        robot at a time, uses forward differences.
+        robot at a time, uses forward differences between Newton solves at
+        each measured waypoint from the path's own solution (``near_prediction``):
+        on the branch the robot is on, so a step cannot cross a snap, and at a
+        quarter of the solves a whole path would take.
         """
         u, nuisance = self.split(x)
         steps = _RELATIVE_STEP * np.maximum(1.0, np.abs(u))
@@ -498,13 +547,20 @@ class CalibrationProblem:
         shifted = [u + steps[k] * np.eye(self.P)[k] for k in range(self.P)]
         if both_sides:
             shifted += [u - steps[k] * np.eye(self.P)[k] for k in range(self.P)]
-        predictions = self.predictions([u] + shifted)
+            predictions = self.predictions([u] + shifted)
+        else:
+            base = self.predictions([u])[0]
+            # both sides of each difference polished by the same Newton steps: the path's own solution is
+            # converged only to the shooting tolerance, which a step of 1e-6 would see
+            polished = self.near_prediction(base, u)
+            predictions = [base] + [self.near_prediction(base, v) for v in shifted]
         base = predictions[0]
         r = self.observation.blocks(base.p_base, base.R_base, nuisance)
         J = np.empty(r.shape + (self.size,))
+        reference = r if both_sides else self.observation.blocks(polished.p_base, polished.R_base, nuisance)
         for k in range(self.P):
             ahead = predictions[k + 1]
-            forward = (self.observation.blocks(ahead.p_base, ahead.R_base, nuisance) - r) / steps[k]
+            forward = (self.observation.blocks(ahead.p_base, ahead.R_base, nuisance) - reference) / steps[k]
             if both_sides:
                 behind = predictions[self.P + k + 1]
                 backward = (r - self.observation.blocks(behind.p_base, behind.R_base, nuisance)) / steps[k]

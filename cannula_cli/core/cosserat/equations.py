@@ -252,6 +252,21 @@ def integrate(mesh: Mesh, start: State, loads: Loads = NO_LOADS, record: bool = 
     integrated unless ``pose`` is False (then the end pose is not computed;
     loads and ``record`` always need it); force and moment only under load.
     """
+    layout = StateLayout(start.theta.shape[-1])
+    end, s_nodes, stacked = _integrate(mesh, start, loads, record, pose)
+    if not record:
+        return end, []
+    return end, [(s_nodes[..., q], layout.unpack(stacked[..., q, :], loads.any)) for q in range(stacked.shape[-2])]
+
+
+def integrate_nodes(mesh: Mesh, start: State, loads: Loads = NO_LOADS) -> tuple[np.ndarray, np.ndarray, StateLayout]:
+    """``integrate`` recording every node as arrays: arc lengths (..., P) and state vectors (..., P, size) in the
+    ``StateLayout`` returned (a backbone without a State per node)."""
+    _, s_nodes, stacked = _integrate(mesh, start, loads, True, True)
+    return s_nodes, stacked, StateLayout(start.theta.shape[-1])
+
+
+def _integrate(mesh: Mesh, start: State, loads: Loads, record: bool, pose: bool):
     lead = start.theta.shape[:-1]
     layout = StateLayout(start.theta.shape[-1])
     configs = mesh.end_s.shape
@@ -270,7 +285,5 @@ def integrate(mesh: Mesh, start: State, loads: Loads = NO_LOADS, record: bool = 
                       loads.any, record, out, nodes, node_s, bool(pose or record or loads.any))
     end = layout.unpack(out.reshape(lead + (-1,)), loads.any)
     if not record:
-        return end, []
-    stacked = nodes.reshape(lead + (P, -1))
-    s_nodes = node_s.reshape(lead + (P,))
-    return end, [(s_nodes[..., q], layout.unpack(stacked[..., q, :], loads.any)) for q in range(P)]
+        return end, None, None
+    return end, node_s.reshape(lead + (P,)), nodes.reshape(lead + (P, -1))

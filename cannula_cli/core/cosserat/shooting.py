@@ -9,7 +9,7 @@ import numpy as np
 
 from ..loads import NO_LOADS, Loads
 from ..tubes import TubeSet
-from .equations import DEFAULT_STEP_MM, Mesh, State, build_mesh, integrate
+from .equations import DEFAULT_STEP_MM, Mesh, State, build_mesh, integrate, integrate_nodes
 
 NEWTON_TOLERANCE = 1e-10  # relative to the torque and force scales
 MAX_NEWTON_ITERATIONS = 30
@@ -115,12 +115,15 @@ def lumped_guess(problem: RodProblem, alpha: np.ndarray, psi: np.ndarray | None 
 
 
 def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_iter: int = MAX_NEWTON_ITERATIONS,
-              max_step: float | None = None) -> DistributedSolution:
+              max_step: float | None = None, min_steps: int = 0) -> DistributedSolution:
     """Newton shooting for the configurations of ``problem`` at inputs alpha (..., n) [rad].
 
     ``guess``: shooting unknowns (..., U) to start from (a warm start along a
     path); by default the transmission model's equilibrium. ``max_step``
-    bounds each Newton step relative to the unknowns' scales.
+    bounds each Newton step relative to the unknowns' scales. ``min_steps``
+    Newton steps are taken even from a guess already within the tolerance
+    (a finite-difference neighbour of a solution moves less than the
+    tolerance, but its derivative needs the move).
     """
     alpha = np.asarray(alpha, dtype=float)
     x = lumped_guess(problem, alpha) if guess is None else np.array(guess, dtype=float)
@@ -143,7 +146,7 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
         with np.errstate(invalid="ignore", over="ignore"):  # a diverged trajectory gives NaN: not converged
             det = np.linalg.det(np.where(np.isfinite(J), J, 0.0))
         converged = norm < NEWTON_TOLERANCE
-        if np.all(converged):
+        if np.all(converged) and iterations > min_steps:
             break
         with np.errstate(invalid="ignore", divide="ignore"):
             delta = -np.linalg.solve(J, r0[..., None])[..., 0]
@@ -151,7 +154,7 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
         if max_step is not None:
             size = np.max(np.abs(delta) / scale, axis=-1)
             delta = delta * np.minimum(1.0, max_step / np.maximum(size, 1e-300))[..., None]
-        x = np.where(converged[..., None], x, x + delta)
+        x = np.where(converged[..., None] & (iterations > min_steps), x, x + delta)
     n = problem.tubes.n
     theta0 = alpha + x[..., :n] * problem.mesh.transmission / problem.mesh.GJ_transmission
     theta_pre = _theta_at_preshaped(problem, alpha, x)
@@ -192,15 +195,20 @@ def rod_shape(problem: RodProblem, alpha, x, with_energy: bool = True) -> RodSha
     """
     alpha = np.asarray(alpha, dtype=float)
     start = problem.start_state(alpha, np.asarray(x, dtype=float)[None])
-    _, nodes = integrate(problem.mesh, start, problem.loads, record=True)
-    s = np.array([float(np.ravel(sv)[0]) for sv, _ in nodes])
-    p = np.array([st.p[0] for _, st in nodes])
-    R = np.array([st.R[0] for _, st in nodes])
-    theta = np.array([st.theta[0] for _, st in nodes])
-    tau = np.array([st.tau[0] for _, st in nodes])
+    s_nodes, stacked, layout = integrate_nodes(problem.mesh, start, problem.loads)
+    y = stacked.reshape(-1, stacked.shape[-1])
+    n = layout.n
+    s = np.ravel(s_nodes)
+    p = y[:, layout.p:layout.p + 3].copy()
+    R = y[:, layout.R:layout.R + 9].reshape(-1, 3, 3).copy()
+    theta = y[:, layout.theta:layout.theta + n].copy()
+    tau = y[:, layout.tau:layout.tau + n].copy()
     end_s = problem.rho + problem.tubes.preshaped_lengths
     ends = np.array([p[np.argmin(np.abs(s - e))] for e in end_s])
-    energy = _elastic_energy(problem, nodes, alpha, x) if with_energy else float("nan")
+    energy = float("nan")
+    if with_energy:
+        nodes = [(s_nodes[..., q], layout.unpack(stacked[..., q, :], problem.loads.any)) for q in range(stacked.shape[-2])]
+        energy = _elastic_energy(problem, nodes, alpha, x)
     return RodShape(s, p, R, theta, tau, end_s, ends, energy)
 
 
