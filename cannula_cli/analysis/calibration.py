@@ -206,7 +206,7 @@ def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.nda
             x = np.pad(x, ((0, 0), (0, U - x.shape[1]))) if x.shape[1] < U else x[:, :U]
         guess = near.rod_x[ks]
         guess = np.pad(guess, ((0, 0), (0, U - guess.shape[1]))) if guess.shape[1] < U else guess[:, :U]  # a load's base force starts at 0
-        solution = solve_rod(problem, alpha[ks], guess=guess, min_steps=2)
+        solution = solve_rod(problem, alpha[ks], guess=guess, min_steps=1, determinant=False)
         if not np.all(solution.converged):
             return None
         x[ks] = solution.x

@@ -115,7 +115,7 @@ def lumped_guess(problem: RodProblem, alpha: np.ndarray, psi: np.ndarray | None 
 
 
 def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_iter: int = MAX_NEWTON_ITERATIONS,
-              max_step: float | None = None, min_steps: int = 0) -> DistributedSolution:
+              max_step: float | None = None, min_steps: int = 0, determinant: bool = True) -> DistributedSolution:
     """Newton shooting for the configurations of ``problem`` at inputs alpha (..., n) [rad].
 
     ``guess``: shooting unknowns (..., U) to start from (a warm start along a
@@ -123,7 +123,11 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
     bounds each Newton step relative to the unknowns' scales. ``min_steps``
     Newton steps are taken even from a guess already within the tolerance
     (a finite-difference neighbour of a solution moves less than the
-    tolerance, but its derivative needs the move).
+    tolerance, but its derivative needs the move). Without ``determinant``
+    the residual is checked before the Jacobian is built, so a converged
+    iterate costs one integration instead of U + 1, and the solution's
+    ``jacobian_det`` is NaN (continuation needs it to see folds; a polish
+    does not).
     """
     alpha = np.asarray(alpha, dtype=float)
     x = lumped_guess(problem, alpha) if guess is None else np.array(guess, dtype=float)
@@ -135,17 +139,29 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
     det = np.full(x.shape[:-1], np.nan)
     norm = np.full(x.shape[:-1], np.inf)
     iterations = 0
-    for iterations in range(1, max_iter + 1):
-        trial = x[..., None, :] + columns
+
+    def residuals(trial_columns):
+        trial = x[..., None, :] + trial_columns
         # unloaded, the distal conditions are torques alone: the pose need not be integrated
         end, _ = integrate(problem.mesh, problem.start_state(alpha, trial), problem.loads, pose=problem.loaded)
-        r = problem.residual(end)
-        r0 = r[..., 0, :]
-        J = np.swapaxes((r[..., 1:, :] - r0[..., None, :]) / steps[:, None], -1, -2)
+        return problem.residual(end)
+
+    for iterations in range(1, max_iter + 1):
+        if determinant:
+            r = residuals(columns)
+            r0 = r[..., 0, :]
+        else:
+            r0 = residuals(columns[:1])[..., 0, :]
         norm = np.max(np.abs(r0) / scale, axis=-1)
-        with np.errstate(invalid="ignore", over="ignore"):  # a diverged trajectory gives NaN: not converged
-            det = np.linalg.det(np.where(np.isfinite(J), J, 0.0))
         converged = norm < NEWTON_TOLERANCE
+        if not determinant and np.all(converged) and iterations > min_steps:
+            break
+        if not determinant:
+            r = np.concatenate([r0[..., None, :], residuals(columns[1:])], axis=-2)
+        J = np.swapaxes((r[..., 1:, :] - r0[..., None, :]) / steps[:, None], -1, -2)
+        if determinant:
+            with np.errstate(invalid="ignore", over="ignore"):  # a diverged trajectory gives NaN: not converged
+                det = np.linalg.det(np.where(np.isfinite(J), J, 0.0))
         if np.all(converged) and iterations > min_steps:
             break
         with np.errstate(invalid="ignore", divide="ignore"):
