@@ -150,7 +150,7 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
         if determinant:
             r = residuals(columns)
             r0 = r[..., 0, :]
-        else:
+        else:  # check the residual before building the Jacobian
             r0 = residuals(columns[:1])[..., 0, :]
         norm = np.max(np.abs(r0) / scale, axis=-1)
         converged = norm < NEWTON_TOLERANCE
