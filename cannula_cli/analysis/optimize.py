@@ -177,7 +177,7 @@ def design_cost(design: Design) -> dict[str, float]:
 
 def evaluate(design: Design, variables: list[DesignVariable], values, settings: Settings) -> Evaluation:
     """The candidate ``values``: its check rules, then every requirement for every tolerance sample."""
-    from .design_rules import all_rules
+    from .design_rules import snap_rule, stability_margin_rule, static_rules
 
     values = [float(v) for v in values]
     try:
@@ -185,7 +185,11 @@ def evaluate(design: Design, variables: list[DesignVariable], values, settings: 
     except Exception as exc:  # noqa: BLE001  a candidate that cannot exist is infeasible, not a crash
         return Evaluation(values, False, f"not a valid design: {str(exc).splitlines()[-1].strip()}")
     cost = design_cost(candidate)
-    failed = [r for r in all_rules(candidate) if not r.passed]
+    # the rules of ``cannula check``, the snap rule as the settings ask (--allow-snaps overrides the design's)
+    rules = static_rules(candidate) + stability_margin_rule(candidate)
+    if settings.snap_free:
+        rules += snap_rule(candidate.model_copy(update={"requirements": candidate.requirements.model_copy(update={"snap_free": True})}))
+    failed = [r for r in rules if not r.passed]
     reason = f"{failed[0].rule}: {failed[0].message}" if failed else ""
     quantities = quantities_from_design(candidate)
     if quantities is None:

@@ -16,13 +16,13 @@ def optimize(
     targets: Annotated[Optional[Path], typer.Option("--targets", help="CSV of targets every tube set must reach: x_mm, y_mm, z_mm, optionally target (a label) and dx, dy, dz. Default: [optimize] targets. Formats: docs/formats.md.")] = None,
     vary: Annotated[Optional[list[str]], typer.Option("--vary", help="A decision variable, path=low:high, e.g. 'tubes[1].sections[0].curvature_per_mm=0.008:0.02' (0-based indices); repeatable. Replaces [optimize] vary.")] = None,
     objective: Annotated[Optional[str], typer.Option("--objective", help="yield (maximise it), strain or length (minimise it with the yield at least --min-yield). Default: [optimize] objective, else yield.")] = None,
-    min_yield: Annotated[Optional[float], typer.Option("--min-yield", help="The least yield a strain or length objective accepts, 0-1. Default: [optimize] min_yield, else 0.9.")] = None,
+    min_yield: Annotated[Optional[float], typer.Option("--min-yield", help="The least yield accepted, 0-1: a strain or length objective keeps the yield above it, and a result below it exits 1. Default: [optimize] min_yield, else 0.9.")] = None,
     samples: Annotated[Optional[int], typer.Option("--samples", help="Tolerance samples of the final yields. Default: [optimize] samples, else 1000.")] = None,
     screen_samples: Annotated[int, typer.Option("--screen-samples", help="Tolerance samples per candidate during the search.")] = 200,
-    snap_free: Annotated[Optional[bool], typer.Option("--snap-free/--allow-snaps", help="Require no snap within the joint limits. Default: [requirements] snap_free.")] = None,
+    snap_free: Annotated[Optional[bool], typer.Option("--snap-free/--allow-snaps", help="Require no snap within the joint limits, of the design's own tubes and of every sample. Default: [requirements] snap_free.")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the tolerance samples and the search.")] = 0,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Local processes that evaluate candidates side by side (1: in this process). Default: the cores, up to 4.")] = None,
-    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run the evaluations on a Dask distributed cluster at this address, e.g. tcp://host:8786 (pip install 'cannula[distributed]').")] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run the evaluations on a Dask distributed cluster at this address, e.g. tcp://host:8786 (needs the distributed extra: pip install '.[distributed]' in the repository).")] = None,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write the optimised design here (your file with the varied values replaced, comments kept).")] = None,
     json_out: JsonFlag = False,
     report: ReportFlag = False,
@@ -153,7 +153,7 @@ def _executor(workers: int, scheduler: str | None, source: str):
         try:
             from distributed import Client
         except ImportError:
-            raise SpecError(source, [Problem("--scheduler", "needs dask.distributed: pip install 'cannula[distributed]'")]) from None
+            raise SpecError(source, [Problem("--scheduler", "needs dask.distributed: pip install '.[distributed]' in the cannula repository (or pip install 'dask[distributed]')")]) from None
         from ..analysis.optimize import DaskExecutor
 
         @contextlib.contextmanager
