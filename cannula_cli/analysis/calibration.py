@@ -705,12 +705,19 @@ def _starts(problem: CalibrationProblem, bounds: _Bounds, start_nuisance: Nuisan
     and any extra starts with the start's own frames (a start that moves a few parameters is judged on its merit)."""
     P = problem.P
     factors = start_grid(P) if grid else np.ones((1, P))
-    candidates = []
-    for u, prediction in zip(factors, problem.predictions(list(factors))):
-        nuisance = start_nuisance if not problem.layout.fit_frames else problem.registered(
-            prediction, frame_mode, start_nuisance.frames, rotation_bound_rad)
-        blocks = _finite_blocks(problem.observation.blocks(prediction.p_base, prediction.R_base, nuisance))[problem.block_fit]
-        candidates.append((_loss_value(blocks, loss), problem.x_from(u, nuisance)))
+
+    def judged(us):
+        out = []
+        for u, prediction in zip(us, problem.predictions(list(us))):
+            nuisance = start_nuisance if not problem.layout.fit_frames else problem.registered(
+                prediction, frame_mode, start_nuisance.frames, rotation_bound_rad)
+            blocks = _finite_blocks(problem.observation.blocks(prediction.p_base, prediction.R_base, nuisance))[problem.block_fit]
+            out.append((_loss_value(blocks, loss), problem.x_from(u, nuisance)))
+        return out
+
+    candidates = judged(factors)
+    if grid and {"b1_per_m", "b2"} <= set(problem.names):
+        candidates += judged(_beta_windows(problem, judged))
     if extra_starts:
         us = [np.ones(P)] + [_u_from_values(problem.names, problem.start, extra) for extra in extra_starts]
         for u, prediction in zip(us, problem.predictions(us)):
@@ -718,6 +725,41 @@ def _starts(problem: CalibrationProblem, bounds: _Bounds, start_nuisance: Nuisan
             candidates.append((_loss_value(blocks, loss), problem.x_from(np.clip(u, bounds.lower[:P], bounds.upper[:P]), start_nuisance)))
     candidates.sort(key=lambda item: item[0])
     return candidates
+
+
+BETA_SCAN = np.geomspace(0.5, 2.0, 49)  # factors on beta = -b1 (1 + b2): 3 % apart
+BETA_WINDOWS = 3
+
+
+def _beta_windows(problem: CalibrationProblem, judged) -> np.ndarray:
+    """Starts inside the windows of beta where the model snaps where the data do.
+
+    Where the robot snaps depends on beta (eq. 11; nearly so with torsion in
+    the curved sections), and the objective jumps each time a snap crosses a
+    measured configuration: the basin of the truth can be a window of a few
+    per cent of beta, narrower than the start grid's steps. A fine scan of
+    beta (the fit's first coordinate of the pair, b2 at its start) finds the
+    best windows; b2 is then spread at each (beta fixed, so the snaps stay).
+    """
+    P = problem.P
+    k = problem.names.index("b1_per_m")
+    line = np.ones((len(BETA_SCAN), P))
+    line[:, k] = BETA_SCAN
+    losses = np.array([item[0] for item in judged(line)])
+    best = []
+    for i in np.argsort(losses):
+        if all(abs(i - j) > 1 for j in best):  # one start per window
+            best.append(int(i))
+        if len(best) == BETA_WINDOWS:
+            break
+    b2 = problem.names.index("b2")
+    out = []
+    for i in best:
+        for factor in np.geomspace(0.5, 2.0, 9):
+            u = np.ones(P)
+            u[k], u[b2] = BETA_SCAN[i], factor
+            out.append(u)
+    return np.array(out)
 
 
 def _local_fit(problem: CalibrationProblem, bounds: _Bounds, x0: np.ndarray, loss: str, **tolerances):

@@ -158,10 +158,9 @@ def test_a_parameter_the_model_ignores_is_reported_unidentifiable(webster_design
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "known limitation: on the paper's protocol the start grid misses the distributed model's basin; the fit stops in a "
-    "local minimum (b1 4.84, b2 5.90, 2.4 mm) although from the truth it converges to it (0.78 mm, the noise)"))
 def test_the_distributed_model_calibrates_on_data_with_curved_torsion(webster_design, tmp_path):
+    """The basin of the truth is a window of about 5 % of beta between two snap cliffs (the start grid's steps
+    are 19 %): the fine scan of beta finds it (before it, the fit stopped at b1 5.23, b2 5.37, 2.3 mm)."""
     rows = simulate(hidden_prototype(), paper_protocol(), noise_mm=SIMULATED_NOISE_MM, seed=4, mechanics="distributed")
     data = read_measurements(webster_design, write_measurements(tmp_path / "distributed.csv", rows))
     fit = calibrate(webster_design, data, "distributed", loss="least_squares")
