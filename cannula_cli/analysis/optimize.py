@@ -43,6 +43,7 @@ from ..specs.design import OPTIMIZE_PATH, Design, tolerance_interval
 from ..specs.paths import Target
 from .tolerance import (_tubes_with_values, draw_samples, physical, quantities_from_design, samples_that_snap,
                         snap_screen, wilson_interval)
+from .distribute import run_map
 from .workspace import joint_bounds
 
 DEFAULT_RELATIVE_BOUND = 0.2  # a varied value without bounds may move +-20 %
@@ -363,24 +364,11 @@ def drawing_value(value: float) -> float:
 
 
 def run_evaluations(design, variables, points, settings, executor=None) -> list[Evaluation]:
-    """``evaluate`` for many candidates: one after another, or mapped over ``executor`` (anything with
-    ``map(function, *iterables)``: a process pool, or ``DaskExecutor``)."""
+    """``evaluate`` for many candidates: one after another, or mapped over ``executor``
+    (``analysis.distribute``)."""
     points = [list(map(float, p)) for p in points]
-    if executor is None:
-        return [evaluate(design, variables, p, settings) for p in points]
     n = len(points)
-    return list(executor.map(evaluate, [design] * n, [variables] * n, points, [settings] * n))
-
-
-class DaskExecutor:
-    """Runs ``map`` on a Dask distributed cluster (``dask.distributed.Client``)."""
-
-    def __init__(self, client):
-        self.client = client
-
-    def map(self, function, *iterables):
-        futures = self.client.map(function, *iterables, pure=False)
-        return self.client.gather(futures)
+    return run_map(evaluate, [[design] * n, [variables] * n, points, [settings] * n], executor)
 
 
 def optimize_design(design: Design, variables: list[DesignVariable], settings: Settings, objective: str = "yield",
@@ -468,9 +456,7 @@ def tolerance_sensitivity(design: Design, settings: Settings, executor=None, top
 
 def run_evaluations_of_designs(designs: list[Design], settings: Settings, executor=None) -> list[Evaluation]:
     n = len(designs)
-    if executor is None:
-        return [evaluate(d, [], [], settings) for d in designs]
-    return list(executor.map(evaluate, designs, [[]] * n, [[]] * n, [settings] * n))
+    return run_map(evaluate, [designs, [[]] * n, [[]] * n, [settings] * n], executor)
 
 
 def _halved(design: Design, key: tuple) -> Design:

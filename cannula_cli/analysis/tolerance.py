@@ -254,7 +254,7 @@ def propagate_monte_carlo(linear: Propagation, count: int, seed: int = 0) -> Pro
 
 
 def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str = "paper", mechanics: str = "transmission",
-               progress=None):
+               progress=None, executor=None):
     """Tip position spread [mm] at each named configuration by Monte Carlo through the forward kinematics.
 
     Each sample is the design's robot with sampled nominal tubes: its
@@ -262,14 +262,28 @@ def tip_spread(quantities: Quantities, count: int, seed: int, distribution: str 
     stay as the design has them. Returns {configuration: (nominal tip (3,),
     samples (count, 3), dropped)}. Samples that cannot exist (``physical``) or
     whose geometry leaves the reachable joint space are dropped and counted. ``progress`` takes the
-    fraction of samples done.
+    fraction of samples done. With an ``executor`` (``analysis.distribute``) the samples are split into chunks
+    mapped over it (the same numbers).
     """
+    from .distribute import chunks_of, run_map
+
+    x = draw_samples(quantities, count, seed, distribution)
+    parts = chunks_of(len(x), executor)
+    k = len(parts)
+    results = run_map(_spread_of_samples, [[quantities] * k, [x[part] for part in parts], [mechanics] * k,
+                                           [progress if k == 1 else None] * k], executor if k > 1 else None)
+    first = results[0]
+    return {name: (first[name][0], np.concatenate([r[name][1] for r in results]).reshape(-1, 3),
+                   sum(r[name][2] for r in results)) for name in first}
+
+
+def _spread_of_samples(quantities: Quantities, x: np.ndarray, mechanics: str, progress=None) -> dict:
+    """``tip_spread`` of the samples x (S, Q)."""
     from ..core.joints import joint_space_violations
 
     design = quantities.design
     configs = {"home": design.joints.home, **design.joints.configurations}
     configs = {name: c for k, (name, c) in enumerate(configs.items()) if c not in list(configs.values())[:k]}
-    x = draw_samples(quantities, count, seed, distribution)
     home = design.joints.home
     rho_path = {name: np.array([home.rho_mm, c.rho_mm]) for name, c in configs.items()}
     alpha_path = {name: np.radians([home.alpha_deg, c.alpha_deg]) for name, c in configs.items()}
@@ -369,19 +383,28 @@ def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float
 
 
 def snap_yield(quantities: Quantities, count: int, seed: int, distribution: str = "paper",
-               step_deg: float = 2.0) -> SnapYield:
+               step_deg: float = 2.0, executor=None) -> SnapYield:
     """Monte Carlo over the tolerances: does each manufactured tube set snap within the joint limits?
 
     For each tube pair (r against a, as ``check``'s snap rule), tube r is rotated from the aligned state as far
     as the alpha limits allow (a full turn without limits) at the translations that give the largest curved
     overlap the rho limits reach (the worst case for one-section tubes, where the snap angle falls as the
-    overlap grows, eq. 11). Transmission model, every sample's path in one batch with its own tubes.
+    overlap grows, eq. 11). Transmission model, every sample's path in one batch with its own tubes; with an
+    ``executor`` (``analysis.distribute``) the samples are split into chunks mapped over it (the same numbers).
     """
+    from .distribute import chunks_of, run_map
+
     design = quantities.design
     screened = snap_screen(design)
     x = draw_samples(quantities, count, seed, distribution)
     sets = [design.robot.with_nominal(_tubes_with_values(quantities, sample)).tubes for sample in x]
-    snapped, dropped, nominal_snaps = samples_that_snap(design, sets, screened, step_deg)
+    parts = chunks_of(len(sets), executor)
+    k = len(parts)
+    results = run_map(samples_that_snap, [[design] * k, [sets[part] for part in parts], [screened] * k, [step_deg] * k],
+                      executor if k > 1 else None)
+    snapped = np.concatenate([r[0] for r in results]) if results else np.zeros(0, dtype=bool)
+    dropped = np.concatenate([r[1] for r in results]) if results else np.zeros(0, dtype=bool)
+    nominal_snaps = any(r[2] for r in results)
     free = int(np.sum(~snapped & ~dropped))
     kept = int(np.sum(~dropped))
     low, high = (min(1.0, max(0.0, v)) for v in wilson_interval(free, kept))

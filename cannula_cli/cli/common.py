@@ -160,3 +160,44 @@ def progress_reporter(command: str, quiet: bool | None = None):
             last.update(text=text, decile=decile)
 
     yield tell
+
+
+WorkersOption = Annotated[Optional[int], typer.Option("--workers", help="Local processes that share the work (1: in this process). Default: the cores, up to 4.")]
+SchedulerOption = Annotated[Optional[str], typer.Option("--scheduler", help="Run the work on a Dask distributed cluster at this address, e.g. tcp://host:8786 (needs the distributed extra: pip install '.[distributed]' in the repository).")]
+
+
+def executor_from_options(workers: int | None, scheduler: str | None, source: str):
+    """A context manager yielding where independent work runs (``analysis.distribute``): this process (None),
+    a local process pool of ``workers`` (default: the cores, up to 4), or a Dask cluster at ``scheduler``."""
+    import os
+
+    from ..specs.errors import Problem, SpecError
+
+    if scheduler is not None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise SpecError(source, [Problem("--scheduler", "needs dask.distributed: pip install '.[distributed]' in the cannula "
+                                                            "repository (or pip install 'dask[distributed]')")]) from None
+        from ..analysis.distribute import DaskExecutor
+
+        @contextlib.contextmanager
+        def dask():
+            try:
+                client = Client(scheduler, timeout=10)
+            except (OSError, TimeoutError) as exc:
+                raise SpecError(source, [Problem("--scheduler", f"cannot reach {scheduler!r}: {exc}")]) from None
+            try:
+                yield DaskExecutor(client)
+            finally:
+                client.close()
+
+        return dask()
+    workers = max(1, min(4, os.cpu_count() or 1)) if workers is None else workers
+    if not 1 <= workers <= 64:
+        raise SpecError(source, [Problem("--workers", f"{workers}: expected 1 to 64")])
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        return ProcessPoolExecutor(max_workers=workers)
+    return contextlib.nullcontext(None)

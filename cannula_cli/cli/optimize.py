@@ -7,8 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
-                     set_quiet, user_errors)
+from .common import (DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption, console,
+                     emit_json, executor_from_options, progress_reporter, set_quiet, user_errors)
 
 
 def optimize(
@@ -21,8 +21,8 @@ def optimize(
     screen_samples: Annotated[int, typer.Option("--screen-samples", help="Tolerance samples per candidate during the search.")] = 200,
     snap_free: Annotated[Optional[bool], typer.Option("--snap-free/--allow-snaps", help="Require no snap within the joint limits, of the design's own tubes and of every sample. Default: [requirements] snap_free.")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the tolerance samples and the search.")] = 0,
-    workers: Annotated[Optional[int], typer.Option("--workers", help="Local processes that evaluate candidates side by side (1: in this process). Default: the cores, up to 4.")] = None,
-    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run the evaluations on a Dask distributed cluster at this address, e.g. tcp://host:8786 (needs the distributed extra: pip install '.[distributed]' in the repository).")] = None,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write the optimised design here (your file with the varied values replaced, comments kept).")] = None,
     json_out: JsonFlag = False,
     report: ReportFlag = False,
@@ -74,12 +74,6 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
         raise SpecError(source, [Problem("--samples", f"{samples}: expected 20 to 1,000,000")])
     if not 20 <= screen_samples <= 1_000_000:
         raise SpecError(source, [Problem("--screen-samples", f"{screen_samples}: expected 20 to 1,000,000")])
-    if workers is None:
-        import os
-
-        workers = max(1, min(4, os.cpu_count() or 1))
-    if not 1 <= workers <= 64:
-        raise SpecError(source, [Problem("--workers", f"{workers}: expected 1 to 64")])
     names, bounds = None, {}
     if vary:
         names = []
@@ -111,7 +105,7 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
         snap_free=design.requirements.snap_free if snap_free is None else snap_free,
         margin_deg=design.requirements.min_stability_margin_deg or 0.0,
     )
-    with _executor(workers, scheduler, source) as executor, progress_reporter("optimize") as tell:
+    with executor_from_options(workers, scheduler, source) as executor, progress_reporter("optimize") as tell:
         tell(f"{len(variables)} variables, {len(goals)} targets, {samples} samples")
         result = optimize_design(design, variables, settings, objective, min_yield, screen_samples=screen_samples,
                                  executor=executor, progress=tell)
@@ -133,46 +127,6 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
     if not best.feasible:
         return 1
     return 0 if best.yield_share >= min_yield else 1
-
-
-class _Sequential:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
-
-
-def _executor(workers: int, scheduler: str | None, source: str):
-    """Where candidates are evaluated: this process, a local process pool, or a Dask cluster."""
-    import contextlib
-
-    from ..specs.errors import Problem, SpecError
-
-    if scheduler is not None:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise SpecError(source, [Problem("--scheduler", "needs dask.distributed: pip install '.[distributed]' in the cannula repository (or pip install 'dask[distributed]')")]) from None
-        from ..analysis.optimize import DaskExecutor
-
-        @contextlib.contextmanager
-        def dask():
-            try:
-                client = Client(scheduler, timeout=10)
-            except (OSError, TimeoutError) as exc:
-                raise SpecError(source, [Problem("--scheduler", f"cannot reach {scheduler!r}: {exc}")]) from None
-            try:
-                yield DaskExecutor(client)
-            finally:
-                client.close()
-
-        return dask()
-    if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        return ProcessPoolExecutor(max_workers=workers)
-    return _Sequential()
 
 
 def _print_human(payload, report_path) -> None:

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from .common import (DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
-                     resolve_model, set_quiet, user_errors)
+from .common import (DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption,
+                     console, emit_json, executor_from_options, progress_reporter, resolve_model, set_quiet, user_errors)
 
 
 def tolerance(
@@ -19,6 +19,8 @@ def tolerance(
     seed: Annotated[int, typer.Option("--seed", help="Random seed (results are reproducible).")] = 0,
     distribution: Annotated[str, typer.Option("--distribution", help="'paper': a range is +-1 sigma about its middle (Sec. VI-B); 'uniform': a range is a uniform distribution.")] = "paper",
     model: ModelOption = None,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
@@ -27,10 +29,12 @@ def tolerance(
     """Propagate tolerances (eqs. 12-13) to b1 [1/m], b2, beta [1/m], B, the critical overlap [mm], the snap angle [deg] and the tip position [mm]."""
     set_quiet(quiet)
     with user_errors():
-        _run(design, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir, snap_yield_samples)
+        _run(design, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir, snap_yield_samples,
+             workers, scheduler)
 
 
-def _run(design_path, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir, snap_yield_samples=0):
+def _run(design_path, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir, snap_yield_samples=0,
+         workers=None, scheduler=None):
     from ..analysis.tolerance import propagate_linear, propagate_monte_carlo, quantities_from_design, snap_yield, tip_spread
     from ..reports.tolerance import tolerance_payload, write_tolerance_report
     from ..specs.errors import Problem, SpecError
@@ -51,7 +55,7 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     quantities = quantities_from_design(design)
     if quantities is None:
         raise SpecError(source, [Problem("tolerance", "no quantity in the design carries a tolerance; add tolerance = {...} to tubes, materials or sections")])
-    with progress_reporter("tolerance") as tell:
+    with executor_from_options(workers, scheduler, source) as executor, progress_reporter("tolerance") as tell:
         tell("first order (eq. 13)")
         result = propagate_linear(quantities, distribution)
         if samples:
@@ -60,11 +64,12 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
         spread = None
         if tip_samples:
             spread = tip_spread(quantities, tip_samples, seed, distribution, mechanics,
-                                progress=lambda f: tell(f"tip spread, {tip_samples} samples through the forward kinematics", f))
+                                progress=lambda f: tell(f"tip spread, {tip_samples} samples through the forward kinematics", f),
+                                executor=executor)
         yield_result = None
         if snap_yield_samples and len(design.tubes) > 1:
             tell(f"snap yield, {snap_yield_samples} manufactured tube sets")
-            yield_result = snap_yield(quantities, snap_yield_samples, seed, distribution)
+            yield_result = snap_yield(quantities, snap_yield_samples, seed, distribution, executor=executor)
     payload = tolerance_payload(design, result, spread)
     if yield_result is not None:
         payload["snap_yield"] = {

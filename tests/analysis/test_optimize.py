@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from cannula_cli.analysis.design_rules import snap_rule
-from cannula_cli.analysis.optimize import (DaskExecutor, Settings, design_variables, design_with_values, evaluate,
-                                           optimize_design)
+from cannula_cli.analysis.distribute import DaskExecutor
+from cannula_cli.analysis.optimize import Settings, design_variables, design_with_values, evaluate, optimize_design
 from cannula_cli.analysis.tolerance import quantities_from_design, snap_yield, wilson_interval
 from cannula_cli.specs.loading import load_design
 from tests.conftest import ROOT
@@ -87,3 +87,29 @@ def test_a_dask_cluster_gives_the_local_result(snapping):
     assert [(e.passed, e.kept) for _, e in remote.history] == [(e.passed, e.kept) for _, e in local.history]
     assert remote.best.values == local.best.values and remote.best.passed == local.best.passed
     assert remote.sensitivity == local.sensitivity
+
+
+def test_the_tolerance_monte_carlo_gives_the_same_numbers_on_a_cluster_and_a_pool():
+    """Tip spread and snap yield split into chunks over a Dask LocalCluster and a process pool: the same
+    numbers as in this process."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from cannula_cli.analysis.tolerance import tip_spread
+    from tests.conftest import DESIGNS
+
+    distributed = pytest.importorskip("distributed")
+    design = load_design(DESIGNS / "webster2008.toml")
+    quantities = quantities_from_design(design)
+    example = load_design(EXAMPLE)
+    gentle = quantities_from_design(design_with_values(example, design_variables(example), [0.0065, 0.0085, 150.0]))
+    local_yield = snap_yield(gentle, 600, seed=3)
+    assert 0.2 < local_yield.share < 0.98  # some sets snap, some do not
+    local_spread = tip_spread(quantities, 600, seed=3)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        remote_yield = snap_yield(gentle, 600, seed=3, executor=DaskExecutor(client))
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        pooled_spread = tip_spread(quantities, 600, seed=3, executor=pool)
+    assert (remote_yield.snap_free, remote_yield.dropped) == (local_yield.snap_free, local_yield.dropped)
+    for name, (nominal, tips, dropped) in local_spread.items():
+        assert np.array_equal(pooled_spread[name][1], tips) and pooled_spread[name][2] == dropped

@@ -1,0 +1,38 @@
+"""Work that can outgrow one process: split it into independent chunks and map them over an executor.
+
+An executor is anything with ``map(function, *iterables)`` returning the
+results in order: ``None`` (this process), a ``concurrent.futures`` process
+pool, or ``DaskExecutor`` around a ``dask.distributed`` client. Every chunk is
+computed the same way wherever it runs, so results do not depend on where
+(tests compare a Dask ``LocalCluster`` and a process pool with this process).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class DaskExecutor:
+    """Runs ``map`` on a Dask distributed cluster (``dask.distributed.Client``)."""
+
+    def __init__(self, client):
+        self.client = client
+
+    def map(self, function, *iterables):
+        futures = self.client.map(function, *iterables, pure=False)
+        return self.client.gather(futures)
+
+
+def run_map(function, argument_lists: list[list], executor=None) -> list:
+    """``function(*arguments)`` for each row of ``argument_lists`` (one list per argument), in order."""
+    if executor is None:
+        return [function(*arguments) for arguments in zip(*argument_lists)]
+    return list(executor.map(function, *argument_lists))
+
+
+def chunks_of(count: int, executor=None, per_chunk: int = 256) -> list[slice]:
+    """Slices that split ``count`` items into chunks: one in this process, else about ``per_chunk`` each."""
+    if executor is None or count <= per_chunk:
+        return [slice(0, count)]
+    edges = np.linspace(0, count, int(np.ceil(count / per_chunk)) + 1).astype(int)
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
