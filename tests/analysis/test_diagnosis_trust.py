@@ -114,3 +114,37 @@ def test_translation_backlash_is_found_and_a_stage_that_never_reverses_is_left_o
     assert "rho1_backlash_mm" not in result.final.values
     assert result.unexplained is False
     assert_nested(result)
+
+
+def three_tube_there_and_back():
+    """The 3-tube design's inner tubes pushed out and pulled back, and turned up and down, in one path; a band at
+    s = 10 mm on the outer tube (a base offset moves every tube at once: with the tips alone a frame would mimic it)."""
+    path = []
+    for rho3 in (75.0, 90.0, 105.0, 90.0, 75.0):
+        for a3 in (0.0, 90.0, 0.0):
+            path.append((f"r{rho3:g}_a{a3:g}_{len(path)}", np.array([20.0, 45.0, rho3]), np.array([0.0, 40.0, a3]),
+                         ["tip", "end1", "end2", "s=10"]))
+    return path
+
+
+@pytest.mark.parametrize("hidden, effect, expected", [
+    ({"base_offset_mm": 3.0}, "base_offset", {"base_offset_mm": 3.0}),
+    ({"rho3_backlash_mm": 2.0}, "backlash", {"rho3_backlash_mm": 2.0}),
+])
+def test_three_tube_effects_of_real_rigs_are_found(tmp_path, hidden, effect, expected):
+    design = load_design(DESIGNS / "three_tube.toml")
+    rows = simulate(design, three_tube_there_and_back(), "transmission", hidden, design.robot.known_loads, noise_mm=NOISE_MM,
+                    frames=[FRAME], seed=23)
+    data = read_measurements(design, write_file(tmp_path, design, rows, "three.csv"))
+    result = diagnose(design, data, noise_mm=NOISE_MM, candidates=["backlash", "base_offset", "lengths", "precurvature"], workers=1)
+    assert result.ranking[0].effects[-1] == effect or effect in indistinguishable(result.ranking), \
+        [(s.effects[-1], s.heldout_error_mm) for s in result.ranking]
+    values = result.final.values
+    if effect == "base_offset" and "base_offset_mm" not in values:
+        # lengths contains base_offset (every tube's zero offset equal): the data may rank either first
+        assert np.ptp([values[f"rho{i}_offset_mm"] for i in (1, 2, 3)]) < 0.5, values
+        values = {"base_offset_mm": float(np.mean([values[f"rho{i}_offset_mm"] for i in (1, 2, 3)]))}
+    for name, value in expected.items():
+        assert values[name] == pytest.approx(value, abs=0.3), result.final.values
+    assert result.unexplained is False
+    assert_nested(result)
