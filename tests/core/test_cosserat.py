@@ -157,3 +157,29 @@ def test_the_integrator_converges_at_fourth_order_and_the_default_step_is_accura
     order = np.polyfit(np.log(steps), np.log(errors), 1)[0]
     assert 3.5 < order < 4.5
     assert errors[steps == DEFAULT_STEP_MM][0] < 1e-6  # mm, at the default step
+
+
+@pytest.mark.parametrize("design_name", ["webster2008", "three_tube"])
+def test_the_compiled_newton_is_the_numpy_reference(design_name):
+    """``solve_rod`` runs its Newton compiled; the numpy loop it replaces is the reference: the same iterates
+    (1e-12 of the unknowns' scales), iteration counts, convergence and Jacobian determinants, loaded or not,
+    bounded steps, batches, and a polish without the determinant."""
+    from cannula_cli.core.cosserat import Loads, rod_problem_for, solve_rod
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    design = load_design(DESIGNS / f"{design_name}.toml")
+    tubes = design.robot.tubes
+    rho = np.array(design.joints.home.rho_mm, dtype=float)
+    rng = np.random.default_rng(5)
+    for loads in (Loads(), Loads(gravity=(0.0, -9.81, 0.0)), Loads(tip_force_N=(0.05, 0.0, 0.02), tip_moment_Nmm=(1.0, 0.5, 2.0))):
+        for mechanics in ("distributed", "transmission"):
+            problem = rod_problem_for(tubes, rho, mechanics, loads)
+            alpha = rng.uniform(-2.0, 2.0, (3, tubes.n))
+            guess = np.tile(solve_rod(problem, alpha[0]).x, (3, 1))
+            for options in ({}, {"max_step": 0.5}, {"min_steps": 1, "determinant": False}):
+                a = solve_rod(problem, alpha, guess=guess, reference=True, **options)
+                b = solve_rod(problem, alpha, guess=guess, **options)
+                assert np.allclose(a.x, b.x, rtol=0, atol=1e-12 * np.max(problem.scales()))
+                assert np.array_equal(a.converged, b.converged) and a.iterations == b.iterations
+                assert np.allclose(a.jacobian_det, b.jacobian_det, rtol=1e-12, equal_nan=True)

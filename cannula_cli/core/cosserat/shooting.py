@@ -115,7 +115,8 @@ def lumped_guess(problem: RodProblem, alpha: np.ndarray, psi: np.ndarray | None 
 
 
 def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_iter: int = MAX_NEWTON_ITERATIONS,
-              max_step: float | None = None, min_steps: int = 0, determinant: bool = True) -> DistributedSolution:
+              max_step: float | None = None, min_steps: int = 0, determinant: bool = True,
+              reference: bool = False) -> DistributedSolution:
     """Newton shooting for the configurations of ``problem`` at inputs alpha (..., n) [rad].
 
     ``guess``: shooting unknowns (..., U) to start from (a warm start along a
@@ -127,10 +128,19 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
     the residual is checked before the Jacobian is built, so a converged
     iterate costs one integration instead of U + 1, and the solution's
     ``jacobian_det`` is NaN (continuation needs it to see folds; a polish
-    does not).
+    does not). The iteration runs compiled (``compiled_shooting``) unless
+    ``reference``: this function's own numpy loop, the readable version the
+    tests hold the compiled one to.
     """
     alpha = np.asarray(alpha, dtype=float)
     x = lumped_guess(problem, alpha) if guess is None else np.array(guess, dtype=float)
+    if not reference:
+        from .compiled_shooting import newton
+
+        fast = newton(problem, alpha, x, max_iter, max_step, min_steps, determinant, NEWTON_TOLERANCE)
+        if fast is not None:
+            x, converged, norm, det, iterations = fast
+            return _solution(problem, alpha, x, converged, norm, det, iterations)
     U = problem.unknowns
     scale = problem.scales()
     steps = 1e-7 * scale
@@ -171,10 +181,14 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
             size = np.max(np.abs(delta) / scale, axis=-1)
             delta = delta * np.minimum(1.0, max_step / np.maximum(size, 1e-300))[..., None]
         x = np.where(converged[..., None] & (iterations > min_steps), x, x + delta)
+    return _solution(problem, alpha, x, converged & np.all(np.isfinite(x), axis=-1), norm, det, iterations)
+
+
+def _solution(problem: RodProblem, alpha, x, converged, norm, det, iterations) -> DistributedSolution:
     n = problem.tubes.n
     theta0 = alpha + x[..., :n] * problem.mesh.transmission / problem.mesh.GJ_transmission
     theta_pre = _theta_at_preshaped(problem, alpha, x)
-    return DistributedSolution(x, converged & np.all(np.isfinite(x), axis=-1), norm, det, theta0, theta_pre, iterations)
+    return DistributedSolution(x, converged, norm, det, theta0, theta_pre, iterations)
 
 
 def _theta_at_preshaped(problem: RodProblem, alpha, x) -> np.ndarray:

@@ -1,0 +1,182 @@
+"""The rod model's Newton shooting in one compiled loop (numba): ``shooting.solve_rod``'s fast path.
+
+``shooting.solve_rod`` with ``reference=True`` is the readable numpy version
+of the same iteration; tests hold the two to 1e-12. Per configuration:
+build the U + 1 start states (the unknowns and each one nudged), integrate
+them with ``equations._integrate_kernel``, form the distal residuals and their
+finite-difference Jacobian, stop when the residual is within the tolerance
+(after ``min_steps`` steps), else take the (bounded) Newton step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..compiled import CACHE_COMPILED, njit
+from .equations import StateLayout, _integrate_kernel
+
+
+@njit(cache=CACHE_COMPILED)
+def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force, tip_moment, scale, steps, ell, K, GJ, k,
+                   mass, gravity, substeps, loaded, max_iter, max_step, min_steps, determinant, tolerance,
+                   x_out, converged_out, norm_out, det_out, iterations_out):
+    B, n = alpha.shape
+    U = x0.shape[1]
+    size = 2 * n + 18
+    P, R0, F0, M0 = 2 * n, 2 * n + 3, 2 * n + 12, 2 * n + 15
+    offsets = np.array([P, R0, F0, M0], dtype=np.int64)
+    y0 = np.zeros((U + 1, size))
+    out = np.empty((U + 1, size))
+    nodes = np.empty((1, 1, 1))
+    node_s = np.empty((1, 1))
+    configs = np.empty(U + 1, dtype=np.int64)
+    r = np.empty((U + 1, U))
+    J = np.empty((U, U))
+    for b in range(B):
+        c = config[b]
+        configs[:] = c
+        x = x0[b].copy()
+        converged = False
+        norm = np.inf
+        det = np.nan
+        iterations = 0
+        for iterations in range(1, max_iter + 1):
+            for t in range(U + 1):
+                y0[t, :] = 0.0
+                for i in range(U):
+                    value = x[i] + (steps[i] if t == i + 1 else 0.0)
+                    if i < n:
+                        y0[t, n + i] = value  # tau_i(0)
+                    else:
+                        y0[t, M0 + i - n] = value  # m_x(0), m_y(0)
+                total = 0.0
+                for i in range(n):
+                    y0[t, i] = alpha[b, i] + y0[t, n + i] * transmission[c, i] / GJ_transmission[i]
+                    total += y0[t, n + i]
+                y0[t, R0] = 1.0
+                y0[t, R0 + 4] = 1.0
+                y0[t, R0 + 8] = 1.0
+                if loaded:
+                    for a in range(3):
+                        y0[t, F0 + a] = base_force[c, a]
+                    y0[t, M0 + 2] = total
+            columns = U + 1 if determinant else 1
+            _integrate_kernel(configs[:columns], y0[:columns], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, False,
+                              out[:columns], nodes, node_s, loaded)
+            for t in range(columns):
+                _distal_residual(out[t], n, U, R0, M0, tip_moment, loaded, r[t])
+            norm = 0.0
+            for i in range(U):
+                if not np.isfinite(r[0, i]):
+                    norm = np.nan  # a diverged trajectory: not converged
+                    break
+                norm = max(norm, abs(r[0, i]) / scale[i])
+            converged = norm < tolerance
+            if not determinant and converged and iterations > min_steps:
+                break
+            if not determinant:
+                _integrate_kernel(configs[1:], y0[1:], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, False,
+                                  out[1:], nodes, node_s, loaded)
+                for t in range(1, U + 1):
+                    _distal_residual(out[t], n, U, R0, M0, tip_moment, loaded, r[t])
+            finite = True
+            for i in range(U):
+                for j in range(U):
+                    J[i, j] = (r[j + 1, i] - r[0, i]) / steps[j]
+                    if not np.isfinite(J[i, j]):
+                        finite = False
+            if determinant:
+                if finite:
+                    det = np.linalg.det(J)
+                else:
+                    cleaned = np.where(np.isfinite(J), J, 0.0)
+                    det = np.linalg.det(cleaned)
+            if converged and iterations > min_steps:
+                break
+            delta = np.zeros(U)
+            if finite and np.all(np.isfinite(r[0])):
+                try:
+                    delta = -np.linalg.solve(J, r[0])
+                except Exception:  # noqa: BLE001  a singular Jacobian: no step (numpy gives inf or nan, zeroed)
+                    delta = np.zeros(U)
+                for i in range(U):
+                    if not np.isfinite(delta[i]):
+                        delta[i] = 0.0
+            if max_step > 0.0:
+                largest = 0.0
+                for i in range(U):
+                    largest = max(largest, abs(delta[i]) / scale[i])
+                if largest > max_step:
+                    for i in range(U):
+                        delta[i] *= max_step / largest
+            for i in range(U):
+                x[i] += delta[i]
+        ok = converged
+        for i in range(U):
+            if not np.isfinite(x[i]):
+                ok = False
+        x_out[b] = x
+        converged_out[b] = ok
+        norm_out[b] = norm
+        det_out[b] = det
+        iterations_out[b] = iterations
+
+
+@njit(cache=CACHE_COMPILED)
+def _distal_residual(y, n, U, R0, M0, tip_moment, loaded, r):
+    """``RodProblem.residual`` of one end state (``StateLayout`` vector)."""
+    for i in range(n):
+        r[i] = y[n + i]
+    if not loaded:
+        return
+    # R row-major at R0: column 2 is (R[0,2], R[1,2], R[2,2])
+    r[n - 1] -= y[R0 + 2] * tip_moment[0] + y[R0 + 5] * tip_moment[1] + y[R0 + 8] * tip_moment[2]
+    for i in range(2):
+        total = 0.0
+        for j in range(3):
+            total += y[R0 + 3 * j + i] * (y[M0 + j] - tip_moment[j])
+        r[n + i] = total
+
+
+def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: float | None, min_steps: int,
+           determinant: bool, tolerance: float):
+    """The compiled Newton for ``problem`` at alpha (..., n) from unknowns x (..., U): x, converged, norm, det
+    (each with the batch's shape) and the largest iteration count; None if the batch does not map onto the
+    mesh's configurations (one, or one per item)."""
+    mesh = problem.mesh
+    n = problem.tubes.n
+    configs = mesh.end_s.shape
+    lead = np.broadcast_shapes(alpha.shape[:-1], x.shape[:-1])
+    C = max(int(np.prod(configs)), 1)
+    Bn = max(int(np.prod(lead)), 1)
+    if C == 1:
+        config = np.zeros(Bn, dtype=np.int64)
+    elif tuple(configs) == tuple(lead):
+        config = np.arange(Bn, dtype=np.int64)
+    else:
+        return None
+    alpha_b = np.ascontiguousarray(np.broadcast_to(alpha, lead + (n,)).reshape(Bn, n), dtype=float)
+    U = x.shape[-1]
+    x_b = np.ascontiguousarray(np.broadcast_to(x, lead + (U,)).reshape(Bn, U), dtype=float)
+    transmission = np.ascontiguousarray(np.broadcast_to(mesh.transmission, configs + (n,)).reshape(C, n), dtype=float)
+    force = np.ascontiguousarray(np.broadcast_to(problem.base_force(), configs + (3,)).reshape(C, 3), dtype=float) \
+        if problem.loaded else np.zeros((C, 3))
+    ell, K, GJ, k, mass, substeps = mesh.kernel_arrays
+    scale = np.asarray(problem.scales(), dtype=float)
+    x_out = np.empty((Bn, U))
+    converged = np.empty(Bn, dtype=np.bool_)
+    norm = np.empty(Bn)
+    det = np.empty(Bn)
+    iterations = np.empty(Bn, dtype=np.int64)
+    _newton_kernel(alpha_b, x_b, config, transmission, np.asarray(mesh.GJ_transmission, dtype=float), force,
+                   np.asarray(problem.loads.tip_moment_Nmm, dtype=float), scale, 1e-7 * scale, ell, K, GJ, k, mass,
+                   np.asarray(problem.loads.gravity, dtype=float), substeps, problem.loaded, max_iter,
+                   -1.0 if max_step is None else float(max_step), min_steps, determinant, tolerance,
+                   x_out, converged, norm, det, iterations)
+    if not determinant:
+        det[:] = np.nan
+    return (x_out.reshape(lead + (U,)), converged.reshape(lead), norm.reshape(lead), det.reshape(lead),
+            int(iterations.max()) if Bn else 0)
+
+
+__all__ = ["newton", "StateLayout"]
