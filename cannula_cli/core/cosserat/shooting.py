@@ -301,8 +301,6 @@ def _proper_rotations(R: np.ndarray) -> np.ndarray:
 def rotations_at(shape: RodShape, s_query) -> np.ndarray:
     """Backbone rotations (M, 3, 3) at arc lengths ``s_query`` (M,): the nodes' frames, interpolated
     at constant angular rate between nodes (exact at the nodes, where distal ends lie)."""
-    from scipy.spatial.transform import Rotation
-
     s_query = np.clip(np.asarray(s_query, dtype=float), shape.s[0], shape.s[-1])
     j = np.clip(np.searchsorted(shape.s, s_query, side="right") - 1, 0, len(shape.s) - 2)
     h = shape.s[j + 1] - shape.s[j]
@@ -311,7 +309,39 @@ def rotations_at(shape: RodShape, s_query) -> np.ndarray:
     out = np.full(R0.shape, np.nan)
     # a failed solve leaves NaN frames: they stay NaN, as its positions do
     ok = _proper_rotations(R0) & _proper_rotations(R1)
-    if ok.any():
-        step = Rotation.from_matrix(np.einsum("mji,mjk->mik", R0[ok], R1[ok])).as_rotvec()
-        out[ok] = R0[ok] @ Rotation.from_rotvec(step * u[ok, None]).as_matrix()
+    # a query on a node (every distal end; the arc lengths summed along the mesh may miss it by rounding)
+    # is that node's frame
+    first, last = ok & (u < 1e-9), ok & (u > 1.0 - 1e-9)
+    out[first] = R0[first]
+    out[last] = R1[last]
+    between = ok & ~first & ~last
+    if between.any():
+        step = _rotation_vector(np.einsum("mji,mjk->mik", R0[between], R1[between]))
+        out[between] = R0[between] @ _rotation_matrix(step * u[between, None])
     return out
+
+
+def _rotation_vector(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (M, 3) of rotations (M, 3, 3) by less than pi (the log map; adjacent nodes turn little).
+
+    >>> v = np.array([[0.1, -0.2, 0.05]])
+    >>> bool(np.allclose(_rotation_vector(_rotation_matrix(v)), v))
+    True
+    """
+    angle = np.arccos(np.clip(0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
+    axis_sin = 0.5 * np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    small = angle < 1e-6
+    factor = np.where(small, 1.0 + angle**2 / 6.0, angle / np.where(small, 1.0, np.sin(angle)))
+    return axis_sin * factor[:, None]
+
+
+def _rotation_matrix(v: np.ndarray) -> np.ndarray:
+    """Rotations (M, 3, 3) of rotation vectors (M, 3) (Rodrigues' formula)."""
+    angle = np.linalg.norm(v, axis=1)
+    small = angle < 1e-6
+    a = np.where(small, 1.0 - angle**2 / 6.0, np.sin(angle) / np.where(small, 1.0, angle))
+    b = np.where(small, 0.5 - angle**2 / 24.0, (1.0 - np.cos(angle)) / np.where(small, 1.0, angle**2))
+    K = np.zeros((len(v), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
