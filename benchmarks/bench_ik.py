@@ -53,6 +53,9 @@ for _ in range(10):
     a = np.array([rng.uniform(-60.0, 60.0), rng.uniform(-120.0, 120.0)])
     targets.append(api.fk(design, rho_mm=r, alpha_deg=a).configurations[-1].T_tip[:3, 3])
 for mechanics, target_s, count in (("transmission", 0.020, 10), ("distributed", 0.200, 2)):
+    t = time.process_time()
+    solve_ik(design, targets[-1], starts=1, mechanics=mechanics)  # loads the compiled kernels once per process
+    print(f"first IK of the process ({mechanics} model, compiled kernels loaded): {time.process_time() - t:.2f} s")
     for starts in (8, 0):
         t = time.process_time()
         reached = sum(solve_ik(design, x, starts=starts, mechanics=mechanics).reached for x in targets[:count])

@@ -203,6 +203,105 @@ def _descend(branch: _Branch, q0, state, target, direction, bounds_low, bounds_h
     return q, state, T
 
 
+def descend_compiled(tube_sets, rows, q0, psi0, targets, directions, bounds_low, bounds_high, tolerance_mm: float,
+                     true_joints=None, max_iterations: int = MAX_ITERATIONS):
+    """``_descend_together``'s Levenberg-Marquardt for eq. (3), every problem in one compiled batch
+    (``core.compiled_transmission``): problem k has tube set ``tube_sets[rows[k]]``, commanded joints q0[k]
+    (rho [mm], alpha [rad]) on the branch of equilibrium psi0[k], target point targets[k] [mm] and approach
+    direction directions[k] (NaN: none). ``true_joints(rho, alpha)`` maps commanded joints (S, n) to the
+    robot's (default: the same). The residual's Jacobian is taken by forward differences of warm solves;
+    a step is accepted when it lands on a nearby stable minimum inside the reachable joint space and lowers
+    the error. Returns joints, tube angles and tip poses (S, 4, 4).
+    """
+    from ..core.compiled_transmission import pack_tubes, tip_poses as compiled_tip_poses, warm_steps
+    from ..core.joints import in_joint_space
+
+    packed = pack_tubes(list(tube_sets))
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    n = tube_sets[0].n
+    L = np.array([[t.L for t in ts.tubes] for ts in tube_sets])[rows]
+    d = np.array([ts.preshaped_lengths for ts in tube_sets])[rows]
+    q = np.clip(np.array(q0, dtype=float), bounds_low, bounds_high)
+    psi = np.array(psi0, dtype=float)
+    S = len(q)
+    targets = np.asarray(targets, dtype=float)
+    directions = np.asarray(directions, dtype=float)
+    pointed = np.all(np.isfinite(directions), axis=1)
+    unit = np.where(pointed[:, None], directions / np.linalg.norm(np.where(pointed[:, None], directions, 1.0), axis=1)[:, None], 0.0)
+    true_joints = true_joints or (lambda rho, alpha: (rho, alpha))
+    limit = np.concatenate([np.full(n, MAX_STEP_MM), np.full(n, np.radians(MAX_STEP_DEG))])
+    scale = np.concatenate([np.ones(n), np.full(n, 10.0)])
+    free = bounds_high > bounds_low + 1e-12
+    step_size = 1e-6
+
+    def residuals_of(T, which):
+        e = targets[which] - T[:, :3, 3]
+        d_part = DIRECTION_WEIGHT_MM * (unit[which] - T[:, :3, 2]) * pointed[which, None]
+        return np.concatenate([e, d_part], axis=1)
+
+    def residuals(T):
+        return residuals_of(T, index)
+
+    def solve(qs, psis, copies=1):
+        """Warm solves at commanded joints qs (``copies`` stacked batches of the running problems)."""
+        which = np.tile(index, copies)
+        rho, alpha = true_joints(qs[:, :n], qs[:, n:])
+        new_psi, ok = warm_steps(packed, rho, alpha, psis, 12, tube_set=rows[which])
+        ok &= np.max(np.abs(new_psi - psis), axis=1) < 0.5
+        ok &= in_joint_space(L[which], d[which], rho)
+        return new_psi, ok, compiled_tip_poses(packed, rho, new_psi, tube_set=rows[which])
+
+    index = np.arange(S)
+    settled, ok, T = solve(q, psi)  # each start's equilibrium on the branch of psi0 (psi0 itself if it is one)
+    psi = np.where(ok[:, None], settled, psi)
+    if not ok.all():
+        rho, alpha = true_joints(q[~ok, :n], q[~ok, n:])
+        T[~ok] = compiled_tip_poses(packed, rho, psi[~ok], tube_set=rows[~ok])
+    e = residuals(T)
+    damping = np.full(S, 1e-3)
+    running = np.ones(S, dtype=bool)
+    history = [np.linalg.norm(e, axis=1)]
+    for iteration in range(max_iterations):
+        position_done = np.linalg.norm(e[:, :3], axis=1) < 0.1 * tolerance_mm
+        direction_done = ~pointed | (np.linalg.norm(e[:, 3:], axis=1) < 1e-4 * DIRECTION_WEIGHT_MM)
+        running &= ~(position_done & direction_done) & (damping <= 1e8)
+        if iteration >= STALL_ITERATIONS:
+            running &= ~(history[-1] > 0.99 * history[-1 - STALL_ITERATIONS])
+        if not running.any():
+            break
+        index = np.flatnonzero(running)
+        qk, ek = q[index], e[index]
+        K = len(index)
+        nudged = np.tile(qk, (2 * n, 1))
+        h = np.empty((2 * n, K))
+        for j in range(2 * n):  # every joint's nudge of every running problem in one batch
+            h[j] = np.where(qk[:, j] + step_size <= bounds_high[j], step_size, -step_size)
+            nudged[j * K:(j + 1) * K, j] += h[j]
+        _, _, T_nudged = solve(nudged, np.tile(psi[index], (2 * n, 1)), copies=2 * n)
+        e_nudged = residuals_of(T_nudged, np.tile(index, 2 * n)).reshape(2 * n, K, 6)
+        # d(tip)/dq, the sign of _residual_jacobian: the residual is target - tip
+        A = -np.transpose((e_nudged - ek[None]) / h[:, :, None], (1, 2, 0)) / scale
+        gradient = np.einsum("kmi,km->ki", A, ek)
+        active = free & ~((qk <= bounds_low + 1e-12) & (gradient < 0)) & ~((qk >= bounds_high - 1e-12) & (gradient > 0))
+        N = np.einsum("kmi,kmj->kij", A, A)
+        diag = np.einsum("kii->ki", N)
+        M = N + (damping[index, None, None] * (np.einsum("ki,ij->kij", diag, np.eye(2 * n))
+                                              + 1e-9 * np.trace(N, axis1=1, axis2=2)[:, None, None] * np.eye(2 * n)))
+        mask = active[:, :, None] & active[:, None, :]
+        M = np.where(mask, M, 0.0) + np.einsum("ki,ij->kij", (~active).astype(float), np.eye(2 * n))
+        step = np.linalg.solve(M, np.where(active, gradient, 0.0)[..., None])[..., 0] / scale
+        step *= np.minimum(1.0, np.min(limit / np.maximum(np.abs(step), 1e-300), axis=1))[:, None]
+        trial = np.clip(qk + step, bounds_low, bounds_high)
+        settled, valid, T_t = solve(trial, psi[index])
+        e_t = residuals(T_t)
+        better = valid & (np.sum(e_t**2, axis=1) < np.sum(ek**2, axis=1))
+        chosen = index[better]
+        q[chosen], psi[chosen], T[chosen], e[chosen] = trial[better], settled[better], T_t[better], e_t[better]
+        damping[index] = np.where(better, damping[index] * 0.2, damping[index] * 10.0)
+        history.append(np.linalg.norm(e, axis=1))
+    return q, psi, T
+
+
 def _descend_together(branch: _Branch, q0, states, target, direction, bounds_low, bounds_high, tolerance_mm):
     """``_descend`` for every start at once (eq. 3 and the rigid model): one batched solve per iteration.
 
@@ -304,7 +403,15 @@ def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = No
             q, state, T = _descend(branch, q0, state, target, unit, low, high, tolerance_mm)
             found.append((float(np.linalg.norm(T[:3, 3] - target)), q, state, T))
     else:
-        qs, psis, Ts = _descend_together(branch, np.array(candidates), np.array(states), target, unit, low, high, tolerance_mm)
+        if branch.mechanics == "rigid":
+            qs, psis, Ts = _descend_together(branch, np.array(candidates), np.array(states), target, unit, low, high,
+                                             tolerance_mm)
+        else:
+            S = len(candidates)
+            qs, psis, Ts = descend_compiled(
+                [branch.tubes], np.zeros(S, dtype=np.int64), np.array(candidates), np.array(states), np.tile(target, (S, 1)),
+                np.tile(np.full(3, np.nan) if unit is None else unit, (S, 1)), low, high, tolerance_mm,
+                lambda rho, alpha: branch.true_joints_many(np.concatenate([rho, alpha], axis=1)))
         found = [(float(np.linalg.norm(T[:3, 3] - target)), q, state, T) for q, state, T in zip(qs, psis, Ts)]
     found.sort(key=lambda item: item[0])
     distinct = []

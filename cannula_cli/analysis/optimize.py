@@ -47,13 +47,8 @@ from .distribute import run_map
 from .workspace import joint_bounds
 
 DEFAULT_RELATIVE_BOUND = 0.2  # a varied value without bounds may move +-20 %
-REACH_ITERATIONS = 40
 REACH_RANDOM_STARTS = 12
-FINITE_STEP = 1e-6  # joint step of the reach solver's differences [mm, rad]
-DAMPING = 1e-6
-DIRECTION_WEIGHT_MM = 20.0  # mm of position error that count as one radian of approach direction
-MAX_STEP_MM = 5.0
-MAX_STEP_RAD = np.radians(15.0)
+REACH_TOLERANCE_MM = 0.05  # the reach solver stops at a tenth of this (far inside any target tolerance)
 
 
 @dataclass(frozen=True)
@@ -275,58 +270,25 @@ def _reach(design: Design, sets, kept: np.ndarray, settings: Settings):
 
 
 def _reach_batch(tube_sets, rows, q0, which, targets, low, high, psi0=None):
-    """Damped least squares for N problems at once (transmission model, compiled): tube set ``rows[k]``,
-    joints q0[k] = (rho [mm], alpha [rad]) with the equilibrium warm-started at psi0[k] (default: alpha),
-    target ``targets[which[k]]``. Joints whose limits coincide are held. Returns the joints, the tube angles,
-    the position errors [mm] and the direction errors [deg] (0 without a direction)."""
-    from ..core.compiled_transmission import pack_tubes, warm_poses
+    """``inverse.descend_compiled`` for N problems: tube set ``rows[k]``, joints q0[k] = (rho [mm], alpha [rad])
+    on the branch of psi0[k] (default: the minimum nearest psi = alpha), target ``targets[which[k]]``. Returns
+    the joints, the tube angles, the position errors [mm] and the direction errors [deg] (0 without a
+    direction)."""
+    from .inverse import descend_compiled
 
-    packed = pack_tubes(list(tube_sets))
+    q0 = np.asarray(q0, dtype=float)
     n = tube_sets[0].n
-    N = len(q0)
     point = np.array([targets[w].point_mm for w in which], dtype=float)
-    has_direction = np.array([targets[w].direction is not None for w in which], dtype=bool)
-    direction = np.array([np.zeros(3) if targets[w].direction is None else targets[w].direction / np.linalg.norm(targets[w].direction)
-                          for w in which], dtype=float)
-    free = np.flatnonzero(high - low > 1e-12)
-    q = np.clip(np.array(q0, dtype=float), low, high)
-    psi = q[:, n:].copy() if psi0 is None else np.array(psi0, dtype=float)
-    rows = np.asarray(rows, dtype=np.int64)
-    lam = np.full(N, 1e-2)
-
-    def residual(poses):
-        e = poses[:, :3, 3] - point
-        d = np.where(has_direction[:, None], DIRECTION_WEIGHT_MM * (poses[:, :3, 2] - direction), 0.0)
-        return np.concatenate([e, d], axis=1)
-
-    psi, ok, poses = warm_poses(packed, q[:, :n], q[:, n:], psi, tube_set=rows)
-    r = residual(poses)
-    for _ in range(REACH_ITERATIONS):
-        J = np.empty((N, 6, free.size))
-        for c, j in enumerate(free):
-            shifted = q.copy()
-            h = FINITE_STEP * np.where(q[:, j] + FINITE_STEP <= high[j], 1.0, -1.0)
-            shifted[:, j] += h
-            _, _, moved = warm_poses(packed, shifted[:, :n], shifted[:, n:], psi, tube_set=rows)
-            J[:, :, c] = (residual(moved) - r) / h[:, None]
-        JT = np.transpose(J, (0, 2, 1))
-        A = JT @ J
-        g = np.einsum("nij,nj->ni", JT, r)
-        step = -np.linalg.solve(A + (lam[:, None, None] + DAMPING) * np.eye(free.size) * np.maximum(
-            np.einsum("nii->ni", A)[:, :, None], 1e-12), g[:, :, None])[:, :, 0]
-        limit = np.where(free < n, MAX_STEP_MM, MAX_STEP_RAD)
-        step *= np.minimum(1.0, np.min(limit / np.maximum(np.abs(step), 1e-300), axis=1))[:, None]
-        trial = q.copy()
-        trial[:, free] = np.clip(q[:, free] + step, low[free], high[free])
-        trial_psi, trial_ok, trial_poses = warm_poses(packed, trial[:, :n], trial[:, n:], psi, tube_set=rows)
-        trial_r = residual(trial_poses)
-        better = trial_ok & (np.sum(trial_r**2, axis=1) < np.sum(r**2, axis=1))
-        q[better], psi[better], r[better] = trial[better], trial_psi[better], trial_r[better]
-        poses[better] = trial_poses[better]
-        lam = np.where(better, lam / 3.0, lam * 4.0)
-    position_error = np.linalg.norm(poses[:, :3, 3] - point, axis=1)
-    cosine = np.clip(np.einsum("ni,ni->n", poses[:, :3, 2], direction), -1.0, 1.0)
-    angle_error = np.where(has_direction, np.degrees(np.arccos(cosine)), 0.0)
+    direction = np.array([np.full(3, np.nan) if targets[w].direction is None else targets[w].direction for w in which],
+                         dtype=float)
+    psi0 = q0[:, n:].copy() if psi0 is None else np.asarray(psi0, dtype=float)
+    q, psi, T = descend_compiled(tube_sets, rows, q0, psi0, point, direction, low, high, REACH_TOLERANCE_MM)
+    position_error = np.linalg.norm(T[:, :3, 3] - point, axis=1)
+    pointed = np.all(np.isfinite(direction), axis=1)
+    unit = np.where(pointed[:, None], direction, 1.0)
+    unit /= np.linalg.norm(unit, axis=1)[:, None]
+    cosine = np.clip(np.einsum("ni,ni->n", T[:, :3, 2], unit), -1.0, 1.0)
+    angle_error = np.where(pointed, np.degrees(np.arccos(cosine)), 0.0)
     return q, psi, position_error, angle_error
 
 

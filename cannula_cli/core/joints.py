@@ -22,6 +22,22 @@ import numpy as np
 from .tubes import TubeSet
 
 
+def in_joint_space(L: np.ndarray, d: np.ndarray, rho: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """Whether each of many configurations rho (S, n) [mm] keeps every rule, for transmission lengths L and
+    pre-shaped lengths d (n,) or (S, n) [mm]: ``joint_space_violations`` (which says why) for a batch.
+
+    >>> bool(in_joint_space(np.array([100.0]), np.array([50.0]), np.array([[-1.0]]))[0])
+    False
+    """
+    rho = np.atleast_2d(np.asarray(rho, dtype=float))
+    ok = np.all((rho >= -tol) & (rho <= L + tol), axis=-1)
+    back = rho - L
+    end = rho + d
+    ok &= np.all(back[..., 1:] <= back[..., :-1] + tol, axis=-1)
+    ok &= np.all(end[..., 1:] >= end[..., :-1] - tol, axis=-1)
+    return ok
+
+
 def joint_space_violations(tubes: TubeSet, rho: np.ndarray, tol: float = 1e-9) -> list[tuple[int, str]]:
     """Rules of the module docstring broken at ``rho`` (n,) [mm]: (0-based tube index, reason).
 
