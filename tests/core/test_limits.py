@@ -76,3 +76,16 @@ def test_rotating_every_tube_rotates_the_shape_about_z(mechanics, delta_deg):
     np.testing.assert_allclose(turned.ends, base.ends @ R.T, atol=1e-8)
     np.testing.assert_allclose(turned.T_tip[:3, :3], R @ base.T_tip[:3, :3] @ R.T, atol=1e-9)
     np.testing.assert_allclose(np.unwrap(turned.theta - base.theta), np.radians(delta_deg), atol=1e-8)
+
+
+@settings(max_examples=60)
+@given(st.lists(st.floats(-20.0, 260.0), min_size=3, max_size=3))
+def test_the_batch_joint_space_rule_agrees_with_the_one_that_says_why(rho):
+    """``in_joint_space`` (batches, for the solvers) and ``joint_space_violations`` (messages) are one rule set."""
+    from cannula_cli.core.joints import in_joint_space, joint_space_violations
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    tubes = load_design(DESIGNS / "three_tube.toml").robot.tubes
+    L = np.array([t.L for t in tubes.tubes])
+    assert bool(in_joint_space(L, tubes.preshaped_lengths, np.array([rho]))[0]) == (not joint_space_violations(tubes, rho))
