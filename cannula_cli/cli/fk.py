@@ -97,7 +97,11 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
         write_fk_plot(design, result, path.labels, show, plot)
     from ..core.differential import configuration_jacobian, configuration_stability
 
-    margins = [configuration_stability(result, k) for k in show] if stability else None
+    from ..analysis.workspace import joint_bounds
+
+    rho_bounds = joint_bounds(design)[0] + (rho_true[show] - path.rho_mm[show])[:, None, :].transpose(0, 2, 1) \
+        if stability else None  # the limits as the robot has them (calibrated offsets applied)
+    margins = [configuration_stability(result, k, rho_bounds[q]) for q, k in enumerate(show)] if stability else None
     report_path = write_fk_report(design, path, result, show, reports_dir, margins) if report else None
     jacobians = [configuration_jacobian(result, k, point) for k in show] if jacobian else None
     payload = fk_payload(design, path, result, show, loads, margins, jacobians)
@@ -159,6 +163,14 @@ def _print_human(payload, design, plot, report_path):
                 folds = "; ".join(f"tube {i + 1}: {_fold(f['up'])} up, {_fold(f['down'])} down"
                                   for i, f in enumerate(rec["stability"]["fold_deg"]))
                 out.print(f"snap margin: {margin:.1f} deg (each tube's rotation to the next fold, the others held: {folds})")
+            moves = rec["stability"].get("translation_fold_mm")
+            if moves:
+                def mm(value):
+                    return "none" if value is None else f"{value:.1f} mm"
+
+                text = "; ".join(f"tube {i + 1}: {mm(f['out'])} out, {mm(f['in'])} in" for i, f in enumerate(moves))
+                out.print(escape(f"translation to the next fold, the others held: {text} "
+                                 "(none: not within the joint limits)"))
         if "jacobian" in rec:
             _print_jacobian(out, rec["jacobian"])
     for s in payload["snaps"]:

@@ -195,6 +195,46 @@ def fold_distances(tubes: TubeSet, rho, alpha, psi, step_rad: float = FOLD_SEARC
     return distance.reshape(N, 2, n).transpose(0, 2, 1)
 
 
+def translation_fold_distances(tubes: TubeSet, rho, alpha, psi, rho_bounds: np.ndarray) -> np.ndarray:
+    """How far each tube can translate, the others held, before the branch the robot is on ends, (n, 2) [mm].
+
+    For one configuration rho, alpha (n,) [mm, rad] at equilibrium psi (n,): [i, 0] moving tube i out (rho
+    up), [i, 1] in; ``inf`` where no fold comes before the translation limit ``rho_bounds`` (n, 2) [mm] or
+    the edge of the reachable joint space (``core.joints``). Continuation from the robot's own equilibrium
+    (eq. 3), every direction in one batch. A snap on translation: a wound-up pair loses overlap until its
+    snap angle (eq. 11) falls to the relative rotation it has.
+    """
+    from .joints import in_joint_space
+
+    rho, alpha, psi = (np.asarray(v, dtype=float) for v in (rho, alpha, psi))
+    n = tubes.n
+    L = np.array([t.L for t in tubes.tubes])
+    d = tubes.preshaped_lengths
+    ends, lengths = [], []
+    for i in range(n):
+        for bound in (rho_bounds[i, 1], rho_bounds[i, 0]):
+            end = rho.copy()
+            end[i] = bound
+            if not in_joint_space(L, d, end[None])[0]:
+                # the joint space is convex: the farthest reachable point on the way, by bisection
+                low, high = 0.0, 1.0
+                for _ in range(40):
+                    mid = 0.5 * (low + high)
+                    low, high = (mid, high) if in_joint_space(L, d, (rho + mid * (end - rho))[None])[0] else (low, mid)
+                end = rho + low * (end - rho)
+            ends.append(end)
+            lengths.append(abs(end[i] - rho[i]))
+    ends = np.array(ends)
+    starts = np.broadcast_to(rho, ends.shape)
+    solution = follow_paths(tubes, np.stack([starts, ends]), np.broadcast_to(alpha, (2, 2 * n, n)),
+                            psi_start=np.broadcast_to(psi, (2 * n, n)))
+    distance = np.full(2 * n, np.inf)
+    for snap in solution.snaps:
+        if lengths[snap.path_index] > 0:
+            distance[snap.path_index] = min(distance[snap.path_index], snap.fraction * lengths[snap.path_index])
+    return distance.reshape(n, 2)
+
+
 def rod_fold_distances(tubes: TubeSet, rho, alpha, x, mechanics: str = "distributed", loads: Loads = NO_LOADS,
                        step_rad: float = DEFAULT_MAX_STEP_RAD, search_rad: float = FOLD_SEARCH_RAD) -> np.ndarray:
     """``fold_distances`` for one configuration of the rod model (solved, shooting unknowns x): (n, 2) [rad]."""
@@ -221,6 +261,7 @@ class Stability:
 
     hessian_min_eig_Nmm: float | None
     fold_rad: np.ndarray
+    fold_mm: np.ndarray | None = None  # (n, 2) each tube's translation out and in to the next fold (eq. 3 only)
 
     @property
     def margin_rad(self) -> float:
@@ -239,8 +280,9 @@ def configuration_jacobian(fk, k: int, marker: tuple | None = None) -> np.ndarra
     return transmission_jacobian(fk.tubes, c.rho, c.alpha, c.theta, marker)
 
 
-def configuration_stability(fk, k: int) -> Stability:
-    """The stability margin at configuration k of a forward-kinematics result, under its own model."""
+def configuration_stability(fk, k: int, rho_bounds: np.ndarray | None = None) -> Stability:
+    """The stability margin at configuration k of a forward-kinematics result, under its own model; with
+    ``rho_bounds`` (n, 2) [mm] also each tube's translation to the next fold (eq. 3)."""
     c = fk.configurations[k]
     n = len(c.rho)
     if c.shooting is not None:
@@ -249,4 +291,5 @@ def configuration_stability(fk, k: int) -> Stability:
         return Stability(None, rod_fold_distances(fk.tubes, c.rho, c.alpha, c.shooting, fk.mechanics, fk.loads))
     if fk.mechanics == "rigid":  # no torsion: no branch ends (Sec. VI-E)
         return Stability(None, np.full((n, 2), np.inf))
-    return Stability(float(c.hessian_min_eig), fold_distances(fk.tubes, c.rho, c.alpha, c.theta)[0])
+    fold_mm = None if rho_bounds is None else translation_fold_distances(fk.tubes, c.rho, c.alpha, c.theta, rho_bounds)
+    return Stability(float(c.hessian_min_eig), fold_distances(fk.tubes, c.rho, c.alpha, c.theta)[0], fold_mm)

@@ -73,6 +73,11 @@ def stability_record(stability, names) -> dict:
         "margin_deg": finite_or_null(np.degrees(stability.margin_rad)),
         "fold_deg": [{"tube": name, "up": finite_or_null(fold[i, 0]), "down": finite_or_null(fold[i, 1])} for i, name in enumerate(names)],
         "note": "rotation of one tube, the others held, before the branch ends (null: no fold within a turn)",
+        "translation_fold_mm": None if stability.fold_mm is None else [
+            {"tube": name, "out": finite_or_null(stability.fold_mm[i, 0]), "in": finite_or_null(stability.fold_mm[i, 1])}
+            for i, name in enumerate(names)],
+        "translation_note": "translation of one tube, the others held, before the branch ends (null: none within the "
+                            "joint limits and the reachable joint space)",
     }
 
 
@@ -138,14 +143,21 @@ def _margin_text(rec) -> str:
     if "stability" not in rec:
         return ""
     margin = rec["stability"]["margin_deg"]
-    if margin is None:
-        return " No tube meets a fold within a turn either way."
-    def shown(deg):
-        return "-" if deg is None else f"{deg:.1f}"
 
+    def shown(value):
+        return "-" if value is None else f"{value:.1f}"
+
+    moves = rec["stability"].get("translation_fold_mm")
+    translation = "" if not moves else (
+        " Each tube's translation to the next fold, the others held [mm]: "
+        + "; ".join(f"tube {i + 1}: {shown(f['out'])} out, {shown(f['in'])} in" for i, f in enumerate(moves))
+        + " (- none within the joint limits).")
+    if margin is None:
+        return " No tube meets a fold within a turn either way." + translation
     folds = "; ".join(f"tube {i + 1}: {shown(f['up'])} up, {shown(f['down'])} down"
                       for i, f in enumerate(rec["stability"]["fold_deg"]))
-    return f" Snap margin {margin:.1f} deg: each tube's rotation to the next fold, the others held [deg] ({folds}; - none within a turn)."
+    return (f" Snap margin {margin:.1f} deg: each tube's rotation to the next fold, the others held [deg] ({folds}; "
+            "- none within a turn)." + translation)
 
 
 def write_fk_report(design, path, result, show, root, stability=None) -> Path:

@@ -129,3 +129,28 @@ def test_a_marker_jacobian_matches_finite_differences(marker):
             moved, _ = newton_equilibria(psi, a, coupling_at(tubes, r))
             poses.append(tip_poses(tubes, r, moved, marker))
         assert np.abs(J[:, j] - _pose_derivative(poses[0], poses[1], here, h)).max() <= 1e-6 * np.abs(J).max()
+
+
+@pytest.mark.parametrize("relative_deg", [200.0, 240.0])
+def test_translation_to_a_snap_is_where_eq_11_puts_it(relative_deg):
+    """Wound up at full overlap and pulled out, the wire's branch ends where the overlap's snap angle (the
+    corrected eq. 11) falls to the relative rotation it has: l* with snap_relative_angle(l*) = alpha2 - alpha1."""
+    from scipy.optimize import brentq
+
+    from cannula_cli import api
+    from cannula_cli.analysis.workspace import joint_bounds
+    from cannula_cli.core.differential import configuration_stability
+    from cannula_cli.core.parameters import two_tube_values
+    from cannula_cli.core.two_tube import snap_relative_angle
+    from tests.conftest import DESIGNS
+
+    design = api.load(DESIGNS / "webster2008.toml")
+    b1, b2, _ = two_tube_values(design.robot.tubes)
+    beta = -b1 * (b2 + 1.0)
+    l_star = brentq(lambda length: snap_relative_angle(length, beta) - np.radians(relative_deg), -1.0001 / beta, 300.0)
+    tube_end = 30.0 + 92.3  # the outer tube's curve ends here; the wire's curve runs past it
+    fk = api.fk(design, rho_mm=[30.0, 40.0], alpha_deg=[0.0, relative_deg])
+    stability = configuration_stability(fk, len(fk.configurations) - 1, joint_bounds(design)[0])
+    assert stability.fold_mm[1, 0] == pytest.approx((tube_end - l_star) - 40.0, abs=0.02)
+    assert stability.fold_mm[0].tolist() == [np.inf, np.inf]  # the tube is fixed by its limits
+    assert stability.fold_mm[1, 1] == np.inf  # pushing the wire in adds overlap: the branch only winds further
