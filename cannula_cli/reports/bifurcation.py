@@ -85,6 +85,12 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None) -
     if fit is not None:
         ax.plot(fit.l2_mm, fit.observed_deg, "k^", label="observed snaps")
     ax.axhline(180, color="grey", lw=0.5)
+    if l2.size and not np.any(np.isfinite(up)):
+        # nothing snaps: say so over the overlaps swept (and keep the axes on them, not on the critical overlap)
+        ax.set_xlim(l2.min() - 1.0, max(l2.max(), l2.min() + 1.0) + 1.0)
+        ax.set_ylim(0.0, 360.0)
+        ax.text(0.5, 0.5, f"no snap at overlaps {l2.min():.1f}-{l2.max():.1f} mm within a full turn",
+                transform=ax.transAxes, ha="center", va="center", fontsize=11)
     names = [t.name for t in design.tubes]
     ax.set_xlabel(f"curved overlap l2 of tube {snap_map.rotate + 1} and tube {snap_map.against + 1} [mm]")
     ax.set_ylabel(f"relative rotation alpha{snap_map.rotate + 1} - alpha{snap_map.against + 1} at the snap [deg]")
