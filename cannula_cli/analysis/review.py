@@ -94,8 +94,9 @@ def measurement_files(design: Design, design_path: str | Path) -> list[Path]:
 
 
 def review_design(design: Design, design_path: str | Path, mechanics: str, counts: ReviewCounts = ReviewCounts(),
-                  progress=None) -> Review:
-    """Run every analysis of the review; ``progress(stage)`` is called before each stage."""
+                  progress=None, executor=None) -> Review:
+    """Run every analysis of the review; ``progress(stage)`` is called before each stage; the workspace's samples
+    are split over ``executor`` (``analysis.distribute``) when one is given."""
     from ..specs.measurements import read_measurements
 
     def stage(name):
@@ -120,7 +121,8 @@ def review_design(design: Design, design_path: str | Path, mechanics: str, count
     notes = []
     if mechanics == "distributed":
         notes.append("The workspace is drawn with the transmission model: the rod model takes about a second per sample.")
-    workspace = sample_workspace(design, counts.workspace_samples, "transmission" if mechanics == "distributed" else mechanics)
+    workspace = sample_workspace(design, counts.workspace_samples, "transmission" if mechanics == "distributed" else mechanics,
+                                 executor=executor)
 
     stage("snap map")
     snap_maps = []

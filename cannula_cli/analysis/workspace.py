@@ -41,10 +41,13 @@ def joint_bounds(design: Design) -> tuple[np.ndarray, np.ndarray]:
     return rho, alpha
 
 
-def sample_workspace(design: Design, count: int, mechanics: str, seed: int = 0) -> Workspace:
-    """Tip positions of ``count`` uniformly drawn joint values (reachable ones kept)."""
-    robot = design.robot
-    tubes = robot.tubes
+def sample_workspace(design: Design, count: int, mechanics: str, seed: int = 0, executor=None) -> Workspace:
+    """Tip positions of ``count`` uniformly drawn joint values (reachable ones kept), each reached from home,
+    with its snap and its margin. With an ``executor`` (``analysis.distribute``) the samples are split into
+    chunks mapped over it (the same numbers)."""
+    from .distribute import chunks_of, run_map
+
+    tubes = design.robot.tubes
     rho_bounds, alpha_bounds = joint_bounds(design)
     rng = np.random.default_rng(seed)
     n = len(design.tubes)
@@ -52,10 +55,24 @@ def sample_workspace(design: Design, count: int, mechanics: str, seed: int = 0) 
     alpha = rng.uniform(alpha_bounds[:, 0], alpha_bounds[:, 1], (count, n))
     reachable = np.array([not joint_space_violations(tubes, r) for r in rho], dtype=bool)
     rho, alpha = rho[reachable], alpha[reachable]
+    parts = chunks_of(len(rho), executor, per_chunk=1024)
+    k = len(parts)
+    results = run_map(_workspace_chunk, [[design] * k, [rho[part] for part in parts], [alpha[part] for part in parts],
+                                         [mechanics] * k], executor if k > 1 else None)
+    tips = np.concatenate([r[0] for r in results]) if results else np.zeros((0, 3))
+    snapped = np.concatenate([r[1] for r in results]) if results else np.zeros(0, dtype=bool)
+    margin = np.concatenate([r[2] for r in results]) if results else np.zeros(0)
+    return Workspace(rho, alpha, tips, snapped, int(count - reachable.sum()), margin)
+
+
+def _workspace_chunk(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, mechanics: str):
+    """Tips (S, 3), whether each snapped on its way from home, and its snap margin [deg], of joint values (S, n)."""
+    robot = design.robot
+    tubes = robot.tubes
     home_rho = np.broadcast_to(np.array(design.joints.home.rho_mm, dtype=float), rho.shape)
     home_alpha = np.broadcast_to(np.radians(design.joints.home.alpha_deg), rho.shape)
     # commanded joints; the robot has them with its calibrated offsets
-    rho_path, alpha_path = robot.joints(np.stack([home_rho, rho]), np.stack([home_alpha, np.radians(alpha)]))
+    rho_path, alpha_path = robot.joints(np.stack([home_rho, rho]), np.stack([home_alpha, np.radians(alpha_deg)]))
     theta, _, _, snaps = tube_angles_along_path(tubes, rho_path, alpha_path, mechanics)
     snapped = np.zeros(len(rho), dtype=bool)
     snapped[[s.path_index for s in snaps]] = True
@@ -63,4 +80,4 @@ def sample_workspace(design: Design, count: int, mechanics: str, seed: int = 0) 
         margin = np.full(len(rho), np.inf)
     else:
         margin = np.degrees(np.min(fold_distances(tubes, rho_path[-1], alpha_path[-1], theta[-1]), axis=(1, 2)))
-    return Workspace(rho, alpha, tip_positions(tubes, rho_path[-1], theta[-1]), snapped, int(count - reachable.sum()), margin)
+    return tip_positions(tubes, rho_path[-1], theta[-1]), snapped, margin

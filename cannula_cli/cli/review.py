@@ -7,8 +7,9 @@ from typing import Annotated
 
 import typer
 
-from .common import (EXIT_CHECK_FAILED, EXIT_INVALID, JsonFlag, ModelOption, QuietFlag, ReportsDirOption, console, emit_json,
-                     error, progress_reporter, resolve_model, set_quiet)
+from .common import (EXIT_CHECK_FAILED, EXIT_INVALID, JsonFlag, ModelOption, QuietFlag, ReportsDirOption, SchedulerOption,
+                     WorkersOption, console, emit_json, error, executor_from_options, progress_reporter, resolve_model,
+                     set_quiet)
 
 
 def review(
@@ -17,6 +18,8 @@ def review(
     workspace_samples: Annotated[int, typer.Option("--workspace-samples", help="Joint values drawn for the workspace plot.")] = 2000,
     monte_carlo: Annotated[int, typer.Option("--monte-carlo", help="Monte Carlo samples for the tolerance ranges (0: first order only).")] = 20_000,
     snap_step: Annotated[float, typer.Option("--snap-step", help="Rotation step of the snap map [deg].")] = 1.0,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
     json_out: JsonFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
     quiet: QuietFlag = False,
@@ -47,9 +50,10 @@ def review(
             if not 0 < snap_step <= 10:
                 raise SpecError(str(path), [Problem("--snap-step", f"{snap_step:g} deg: expected a step in (0, 10] deg")])
             counts = ReviewCounts(workspace_samples, monte_carlo, snap_step)
-            with progress_reporter("review") as tell:
+            with executor_from_options(workers, scheduler, str(path)) as executor, progress_reporter("review") as tell:
                 result = review_design(design, path, mechanics, counts,
-                                       lambda stage: tell(f"{design.name}: {stage}", STAGES.index(stage) / len(STAGES)))
+                                       lambda stage: tell(f"{design.name}: {stage}", STAGES.index(stage) / len(STAGES)),
+                                       executor)
             report_path, payload = write_review(result, reports_dir)
         except SpecError as exc:
             for line in exc.lines():

@@ -113,3 +113,18 @@ def test_the_tolerance_monte_carlo_gives_the_same_numbers_on_a_cluster_and_a_poo
     assert (remote_yield.snap_free, remote_yield.dropped) == (local_yield.snap_free, local_yield.dropped)
     for name, (nominal, tips, dropped) in local_spread.items():
         assert np.array_equal(pooled_spread[name][1], tips) and pooled_spread[name][2] == dropped
+
+
+def test_the_workspace_map_gives_the_same_numbers_on_a_pool():
+    from concurrent.futures import ProcessPoolExecutor
+
+    from cannula_cli.analysis.workspace import sample_workspace
+    from tests.conftest import DESIGNS
+
+    design = load_design(DESIGNS / "webster2008.toml")
+    local = sample_workspace(design, 2500, "transmission", seed=2)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        pooled = sample_workspace(design, 2500, "transmission", seed=2, executor=pool)
+    assert local.snapped.any() and not local.snapped.all()
+    assert np.array_equal(local.tip_mm, pooled.tip_mm) and np.array_equal(local.snapped, pooled.snapped)
+    assert np.array_equal(local.margin_deg, pooled.margin_deg)
