@@ -41,7 +41,7 @@ import numpy as np
 
 from ..specs.design import OPTIMIZE_PATH, Design, tolerance_interval
 from ..specs.paths import Target
-from .tolerance import (_tubes_with_values, draw_samples, physical, quantities_from_design, samples_that_snap,
+from .tolerance import (_tubes_with_values, draw_samples, physical, quantities_from_design, samples_that_snap_screened,
                         snap_screen, wilson_interval)
 from .distribute import run_map
 from .workspace import joint_bounds
@@ -196,7 +196,7 @@ def evaluate(design: Design, variables: list[DesignVariable], values, settings: 
     kept = np.array([physical(t) for t in sets], dtype=bool)
     passes = {"clearance": _clearance_ok(candidate, sets), "strain": _strain_ok(candidate, sets)}
     if settings.snap_free:
-        snapped, dropped, nominal_snaps = samples_that_snap(candidate, sets, snap_screen(candidate, settings.margin_deg))
+        snapped, dropped, nominal_snaps = samples_that_snap_screened(candidate, sets, snap_screen(candidate, settings.margin_deg))
         if nominal_snaps and not reason:
             reason = "the design's own tubes snap within the joint limits" + (
                 f" (with a {settings.margin_deg:g} deg margin)" if settings.margin_deg else "")

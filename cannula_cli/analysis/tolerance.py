@@ -400,7 +400,7 @@ def snap_yield(quantities: Quantities, count: int, seed: int, distribution: str 
     sets = [design.robot.with_nominal(_tubes_with_values(quantities, sample)).tubes for sample in x]
     parts = chunks_of(len(sets), executor)
     k = len(parts)
-    results = run_map(samples_that_snap, [[design] * k, [sets[part] for part in parts], [screened] * k, [step_deg] * k],
+    results = run_map(samples_that_snap_screened, [[design] * k, [sets[part] for part in parts], [screened] * k, [step_deg] * k],
                       executor if k > 1 else None)
     snapped = np.concatenate([r[0] for r in results]) if results else np.zeros(0, dtype=bool)
     dropped = np.concatenate([r[1] for r in results]) if results else np.zeros(0, dtype=bool)
@@ -436,6 +436,52 @@ def snap_screen(design: Design, margin_deg: float = 0.0) -> list[dict]:
         if rho is not None and reach > 0:
             screened.append({"rotated": r, "against": a, "rho_mm": rho, "reach_deg": reach})
     return screened
+
+
+CLOSED_FORM_BAND_DEG = 5.0  # samples whose closed-form snap angle lies this near the reach are swept by continuation
+
+
+def samples_that_snap_screened(design: Design, sets: list, screened: list[dict], step_deg: float = 2.0):
+    """``samples_that_snap``, with the closed form deciding where it is exact.
+
+    For two tubes with one curved section each (the paper's case) the snap
+    angle at an overlap is eq. (11)'s, which the continuation of eq. (3)
+    reproduces to 0.005 deg: a sample whose closed-form snap angle at the
+    screened overlap lies more than ``CLOSED_FORM_BAND_DEG`` from the reach
+    (or that cannot snap at all, l |beta| < 0.98) is decided by it; the rest
+    (also those near the critical overlap, l |beta| < 1.05, where the fold is
+    too shallow for a sweep to see), and every other tube set, are swept by
+    continuation.
+    """
+    from ..core.joints import joint_space_violations
+    from ..core.parameters import two_tube_values
+    from .bifurcation import closed_form_for, curved_overlap
+
+    if len(screened) != 1 or closed_form_for(design.robot.tubes) is None:
+        return samples_that_snap(design, sets, screened, step_deg)
+    pair = screened[0]
+    rho, r, a = pair["rho_mm"], pair["rotated"], pair["against"]
+    reach = pair["reach_deg"]
+    snapped = np.zeros(len(sets), dtype=bool)
+    dropped = np.array([not (physical(t) and not joint_space_violations(t, rho)) for t in sets], dtype=bool)
+    unsure = []
+    for j, t in enumerate(sets):
+        if dropped[j]:
+            continue
+        b1, b2, _ = two_tube_values(t)
+        beta = two_tube.beta_from_b(b1, b2)
+        overlap = float(curved_overlap(t, rho, r, a))
+        if overlap * abs(beta) < 0.98:
+            continue  # below the critical overlap: no snap at any rotation
+        angle = float(np.degrees(two_tube.snap_relative_angle(overlap, beta)))
+        # near the critical overlap the fold is too shallow for a sweep to register a snap: leave it to the sweep
+        if not np.isfinite(angle) or abs(angle - reach) <= CLOSED_FORM_BAND_DEG or overlap * abs(beta) < 1.05:
+            unsure.append(j)
+        else:
+            snapped[j] = angle < reach
+    swept, _, nominal_snaps = samples_that_snap(design, [sets[j] for j in unsure], screened, step_deg)
+    snapped[unsure] = swept
+    return snapped, dropped, nominal_snaps
 
 
 def samples_that_snap(design: Design, sets: list, screened: list[dict], step_deg: float = 2.0):

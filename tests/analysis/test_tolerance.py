@@ -135,3 +135,24 @@ def test_the_snap_yield_is_what_an_independent_loop_over_the_same_samples_counts
         path_result = follow_paths(tubes, np.broadcast_to(rho, (steps, 2)), alpha, psi_start=np.zeros(2), compiled=False)
         free += not path_result.snaps
     assert (result.snap_free, result.dropped) == (free, dropped)
+
+
+def test_the_closed_form_screen_decides_the_samples_as_the_continuation_does():
+    """Two one-section tubes: eq. (11) decides the samples far from the reach, continuation the rest; every
+    sample gets the verdict the continuation alone gives it."""
+    from cannula_cli.analysis.optimize import design_variables, design_with_values
+    from cannula_cli.analysis.tolerance import (_tubes_with_values, draw_samples, quantities_from_design, samples_that_snap,
+                                                samples_that_snap_screened, snap_screen)
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import ROOT
+
+    example = load_design(ROOT / "examples" / "snapping_prototype.toml")
+    for values in ([0.0065, 0.0085, 150.0], [0.0099, 0.0138, 218.5]):
+        design = design_with_values(example, design_variables(example), values)
+        quantities = quantities_from_design(design)
+        sets = [design.robot.with_nominal(_tubes_with_values(quantities, x)).tubes for x in draw_samples(quantities, 400, 7)]
+        screened = snap_screen(design)
+        full = samples_that_snap(design, sets, screened)
+        fast = samples_that_snap_screened(design, sets, screened)
+        assert np.array_equal(full[0], fast[0]) and np.array_equal(full[1], fast[1]) and full[2] == fast[2]
+    assert 0 < full[0].sum() or 0 < (~full[0]).sum()
