@@ -17,7 +17,9 @@ candidate so that candidates are compared on the same shop floor):
 - **snap_free** (when ``[requirements] snap_free`` is set): no snap within
   the joint limits (``tolerance.snap_screen``: each pair rotated as far as
   the alpha limits allow at the largest curved overlap, plus
-  ``min_stability_margin_deg`` when the design states one).
+  ``min_stability_margin_deg`` when the design states one), decided by the
+  closed form of eq. (11) where it is exact and far from the limit, by
+  continuation otherwise (``tolerance.samples_that_snap_screened``).
 - **clearance** and **strain**: the sampled diameters keep
   ``min_clearance_mm`` between nested tubes; the sampled curvatures and
   diameters keep |k| od / 2 below each material's recoverable strain.
