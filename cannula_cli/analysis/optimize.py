@@ -50,6 +50,7 @@ from .workspace import joint_bounds
 
 DEFAULT_RELATIVE_BOUND = 0.2  # a varied value without bounds may move +-20 %
 REACH_RANDOM_STARTS = 12
+INVALID_RULES = 1000  # a candidate that is no valid design counts as failing this many rules
 REACH_TOLERANCE_MM = 0.05  # the reach solver stops at a tenth of this (far inside any target tolerance)
 
 
@@ -88,9 +89,15 @@ def design_variables(design: Design, vary: list[str] | None = None,
         name = match.group(2) or match.group(4)
         variable = DesignVariable(path, tube, section, name, 0.0, 0.0)
         value = variable.value(design)
+        if path not in given and value == 0:
+            raise ValueError(f"{path}: the design's value is 0, so +-{100 * DEFAULT_RELATIVE_BOUND:g} % of it is no range; "
+                             "give its bounds")
         low, high = given.get(path, (value - DEFAULT_RELATIVE_BOUND * abs(value), value + DEFAULT_RELATIVE_BOUND * abs(value)))
         if not low < high:
             raise ValueError(f"{path}: bounds [{low:g}, {high:g}]: expected low < high")
+        if not low <= value <= high:
+            raise ValueError(f"{path}: bounds [{low:g}, {high:g}] do not contain the design's value {value:g}; the search "
+                             "starts from the design as it is")
         out.append(DesignVariable(path, tube, section, name, float(low), float(high)))
     if len({v.path for v in out}) != len(out):
         raise ValueError(f"vary names a value twice: {vary}")
@@ -165,6 +172,16 @@ class Evaluation:
         return max(0.0, low), min(1.0, high)
 
 
+def _validation_reason(exc: Exception) -> str:
+    """The first problem of a design that failed validation, with where it is."""
+    errors = getattr(exc, "errors", None)
+    if callable(errors):
+        first = errors()[0]
+        where = ".".join(str(part) for part in first.get("loc", ()))
+        return f"{where}: {first.get('msg', '')}" if where else str(first.get("msg", ""))
+    return str(exc)
+
+
 def design_cost(design: Design) -> dict[str, float]:
     """The cost objectives of a design: the largest share of a tube's recoverable strain its straightening
     uses (|k| od / 2 over ``max_strain``), and the sum of the tube lengths [mm]."""
@@ -181,7 +198,8 @@ def evaluate(design: Design, variables: list[DesignVariable], values, settings: 
     try:
         candidate = design_with_values(design, variables, values)
     except Exception as exc:  # noqa: BLE001  a candidate that cannot exist is infeasible, not a crash
-        return Evaluation(values, False, f"not a valid design: {str(exc).splitlines()[-1].strip()}")
+        # ranked below every design that exists (``progress``)
+        return Evaluation(values, False, f"not a valid design: {_validation_reason(exc)}", rules_failed=INVALID_RULES)
     cost = design_cost(candidate)
     # the rules of ``cannula check``, the snap rule as the settings ask (--allow-snaps overrides the design's)
     rules = static_rules(candidate) + stability_margin_rule(candidate)

@@ -39,6 +39,8 @@ def test_the_optimised_design_keeps_the_comments_and_passes_check(tmp_path):
     (["--vary", "tubes[9].od_mm=1:2"], "--vary: 'tubes[9].od_mm': tube index 9 is outside"),
     (["--vary", "tubes[1].od_mm"], "--vary: 'tubes[1].od_mm': expected path=low:high"),
     (["--vary", "tubes[1].od_mm=2:1"], "bounds [2, 1]: expected low < high"),
+    (["--vary", "tubes[1].transmission_mm=150:200"], "bounds [150, 200] do not contain the design's value 218.5"),
+    (["--vary", "tubes[1].id_mm"], "expected path=low:high"),
     (["--objective", "cheapest"], "--objective: 'cheapest': expected one of yield, strain, length"),
     (["--samples", "5"], "--samples: 5: expected 20 to 1,000,000"),
 ])
