@@ -85,7 +85,7 @@ CONTINUATION_STEP_RAD = np.radians(5.0)
 CONTINUATION_STEP_MM = 5.0
 # the rod model's continuation: each step is a Newton solve with a fold test, so larger steps stay on
 # the branch; 15 deg gave the same tube angles as 2 deg to 1e-9 rad on the paper's protocol
-ROD_CONTINUATION_STEP_RAD = np.radians(15.0)
+ROD_CONTINUATION_STEP_RAD = np.radians(5.0)  # 15 deg left the branch fk follows (2 deg) on random paths; 5 deg did not
 SNAP_RESOLUTION_RAD = 1e-2  # where a snap happens does not change the states measured after it
 
 

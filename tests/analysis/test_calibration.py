@@ -184,3 +184,25 @@ def test_a_loose_combination_of_parameters_is_named():
         correlations=np.array([[1.0, 0.5], [0.5, 1.0]]), block_jacobian=J, block_fit_mask=np.ones(20, dtype=bool))
     words = " ".join(identifiability(fit))
     assert "barely constrain the combination" in words and "torsion1_scale" in words and "torsion2_scale" in words
+
+
+def test_a_rod_model_fit_predicts_the_branch_fk_follows(webster_design):
+    """The calibration's rod-model continuation (coarser steps, for speed) lands on the branch the forward
+    kinematics follows on a random path through snaps; with 15 deg steps it did not (12 snaps against 10 on
+    100 random configurations), and a fit from the truth then stopped at 0.59 mm with 0.1 mm noise."""
+    from cannula_cli.analysis.calibration import model_instance, predict_many
+    from cannula_cli.core.forward import forward_kinematics
+    from cannula_cli.specs.measurements import MeasurementSet, parse_marker
+
+    rng = np.random.default_rng(2)
+    W = 40
+    rho = np.column_stack([np.full(W, 30.0), rng.uniform(40.0, 100.0, W)])
+    alpha = np.column_stack([rng.uniform(-90, 90, W), rng.uniform(-180, 180, W)])
+    data = MeasurementSet("random", [f"c{k}" for k in range(W)], rho, alpha, np.ones(W, bool), np.arange(W),
+                          [parse_marker("tip", 2)] * W, np.zeros((W, 3)), np.zeros(W, int))
+    prediction = predict_many([model_instance(webster_design.robot.nominal, data, {"curved_torsion_scale": 1.0})],
+                              "distributed", data)[0]
+    fk = forward_kinematics(webster_design.robot.tubes, rho, np.radians(alpha), "distributed")
+    assert len(fk.snaps) >= 3  # the path does snap
+    assert np.allclose(prediction.theta, [c.theta for c in fk.configurations], atol=1e-6)
+    assert len(prediction.snaps) == len(fk.snaps)
