@@ -126,4 +126,19 @@ def diagnose(design: Design, data, candidates: list[str] | None = None, **option
     return run(design, data, candidates=candidates, **options)
 
 
-__all__ = ["SpecError", "load", "fk", "jacobian", "stability", "ik", "snap_map", "tolerance", "measurements", "calibrate", "diagnose"]
+def optimize(design: Design, vary: dict[str, tuple[float, float]] | None = None, targets: str | Path | None = None,
+             objective: str = "yield", min_yield: float = 0.9, samples: int = 1000, seed: int = 0, snap_free: bool | None = None,
+             **options):
+    """Robust design optimisation (``analysis.optimize.OptimizeResult``): ``vary`` maps design-file paths to
+    (low, high) (default: the design's ``[optimize]`` table), ``targets`` a target file; other options as
+    ``analysis.optimize.optimize_design`` (``screen_samples``, ``executor``, ...)."""
+    from .analysis.optimize import design_variables, optimize_design, settings_for
+    from .specs.paths import read_targets_csv
+
+    variables = design_variables(design, list(vary) if vary is not None else None, dict(vary or {}))
+    settings = settings_for(design, read_targets_csv(targets) if targets is not None else (), samples, seed, snap_free)
+    return optimize_design(design, variables, settings, objective, min_yield, **options)
+
+
+__all__ = ["SpecError", "load", "fk", "jacobian", "stability", "ik", "snap_map", "tolerance", "measurements", "calibrate",
+           "diagnose", "optimize"]

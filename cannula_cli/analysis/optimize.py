@@ -134,6 +134,18 @@ class Settings:
     margin_deg: float = 0.0
 
 
+def settings_for(design: Design, targets=(), samples: int = 1000, seed: int = 0, snap_free: bool | None = None,
+                 distribution: str = "paper") -> Settings:
+    """The settings a design states (``[optimize]`` tolerances, ``[requirements]`` snap rule and margin),
+    with the given targets and sampling; ``snap_free`` None: as the design's requirements say."""
+    spec = design.optimize
+    return Settings(targets=tuple(targets), target_tolerance_mm=spec.target_tolerance_mm if spec else 0.5,
+                    direction_tolerance_deg=spec.direction_tolerance_deg if spec else 5.0, samples=samples, seed=seed,
+                    distribution=distribution,
+                    snap_free=design.requirements.snap_free if snap_free is None else snap_free,
+                    margin_deg=design.requirements.min_stability_margin_deg or 0.0)
+
+
 @dataclass
 class Evaluation:
     """One candidate's requirements over its tolerance samples."""

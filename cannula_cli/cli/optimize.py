@@ -51,7 +51,7 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
          out, json_out, report, reports_dir) -> int:
     import math
 
-    from ..analysis.optimize import Settings, design_variables, design_with_values, optimize_design
+    from ..analysis.optimize import design_variables, design_with_values, optimize_design, settings_for
     from ..reports.optimize import optimize_payload, write_optimize_report
     from ..specs.design import OPTIMIZE_OBJECTIVES
     from ..specs.errors import Problem, SpecError
@@ -97,14 +97,7 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
         check_output_path(out, "--out", [design_path] + ([targets_path] if targets_path else []), (".toml",), source)
     if report:
         check_reports_dir(reports_dir, source)
-    settings = Settings(
-        targets=goals,
-        target_tolerance_mm=spec.target_tolerance_mm if spec else 0.5,
-        direction_tolerance_deg=spec.direction_tolerance_deg if spec else 5.0,
-        samples=samples, seed=seed,
-        snap_free=design.requirements.snap_free if snap_free is None else snap_free,
-        margin_deg=design.requirements.min_stability_margin_deg or 0.0,
-    )
+    settings = settings_for(design, goals, samples, seed, snap_free)
     with executor_from_options(workers, scheduler, source) as executor, progress_reporter("optimize") as tell:
         tell(f"{len(variables)} variables, {len(goals)} targets, {samples} samples")
         result = optimize_design(design, variables, settings, objective, min_yield, screen_samples=screen_samples,
