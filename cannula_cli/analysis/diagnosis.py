@@ -180,7 +180,13 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
         first = calibrate(design, data, mechanics, new, loss="least_squares", start_values=start, grid=False,
                           local_fits=1, loads=loads, max_nfev=CANDIDATE_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
                           start_nuisance=start_nuisance, extra_starts=extra, fixed_values=held)
-        start, start_nuisance, extra = {**start, **first.values}, first.nuisance, []
+        # an effect the base compensated for (curved torsion lowers the transmission stiffnesses the base fitted)
+        # also starts from the design's nominal values of the base's parameters, with the effect's own starts:
+        # on 100 random configurations with curved torsion hidden only these reach it (scale 1.007 against a
+        # stiff-limit 1,880 from the base's stiffnesses)
+        nominal_base = {name: nominal[name] for name in names if name not in new}
+        extra = [{**nominal_base, **values} for values in extra]
+        start, start_nuisance = {**start, **first.values}, first.nuisance
     full = calibrate(design, data, mechanics, names, loss="least_squares", start_values=start, grid=grid and bool(names),
                      local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS,
                      noise_mm=noise[0], noise_deg=noise[1], start_nuisance=start_nuisance, extra_starts=extra)
