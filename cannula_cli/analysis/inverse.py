@@ -203,6 +203,24 @@ def _descend(branch: _Branch, q0, state, target, direction, bounds_low, bounds_h
     return q, state, T
 
 
+def _damped_step(A, e, q, damping, bounds_low, bounds_high, free, scale, limit) -> np.ndarray:
+    """One Levenberg-Marquardt trial for K problems at once: the residuals' Jacobian A (K, m, 2n) in scaled joint
+    units, residuals e (K, m), joints q (K, 2n), damping (K,). Joints at a bound the step pushes outward, and fixed
+    joints, are held; the step is bounded by ``limit`` per joint and clipped to the bounds."""
+    size = q.shape[1]
+    gradient = np.einsum("kmi,km->ki", A, e)
+    active = free & ~((q <= bounds_low + 1e-12) & (gradient < 0)) & ~((q >= bounds_high - 1e-12) & (gradient > 0))
+    N = np.einsum("kmi,kmj->kij", A, A)
+    diag = np.einsum("kii->ki", N)
+    M = N + (damping[:, None, None] * (np.einsum("ki,ij->kij", diag, np.eye(size))
+                                       + 1e-9 * np.trace(N, axis1=1, axis2=2)[:, None, None] * np.eye(size)))
+    mask = active[:, :, None] & active[:, None, :]
+    M = np.where(mask, M, 0.0) + np.einsum("ki,ij->kij", (~active).astype(float), np.eye(size))
+    step = np.linalg.solve(M, np.where(active, gradient, 0.0)[..., None])[..., 0] / scale
+    step *= np.minimum(1.0, np.min(limit / np.maximum(np.abs(step), 1e-300), axis=1))[:, None]
+    return np.clip(q + step, bounds_low, bounds_high)
+
+
 def descend_compiled(tube_sets, rows, q0, psi0, targets, directions, bounds_low, bounds_high, tolerance_mm: float,
                      true_joints=None, max_iterations: int = MAX_ITERATIONS):
     """``_descend_together``'s Levenberg-Marquardt for eq. (3), every problem in one compiled batch
@@ -281,17 +299,7 @@ def descend_compiled(tube_sets, rows, q0, psi0, targets, directions, bounds_low,
         e_nudged = residuals_of(T_nudged, np.tile(index, 2 * n)).reshape(2 * n, K, 6)
         # d(tip)/dq, the sign of _residual_jacobian: the residual is target - tip
         A = -np.transpose((e_nudged - ek[None]) / h[:, :, None], (1, 2, 0)) / scale
-        gradient = np.einsum("kmi,km->ki", A, ek)
-        active = free & ~((qk <= bounds_low + 1e-12) & (gradient < 0)) & ~((qk >= bounds_high - 1e-12) & (gradient > 0))
-        N = np.einsum("kmi,kmj->kij", A, A)
-        diag = np.einsum("kii->ki", N)
-        M = N + (damping[index, None, None] * (np.einsum("ki,ij->kij", diag, np.eye(2 * n))
-                                              + 1e-9 * np.trace(N, axis1=1, axis2=2)[:, None, None] * np.eye(2 * n)))
-        mask = active[:, :, None] & active[:, None, :]
-        M = np.where(mask, M, 0.0) + np.einsum("ki,ij->kij", (~active).astype(float), np.eye(2 * n))
-        step = np.linalg.solve(M, np.where(active, gradient, 0.0)[..., None])[..., 0] / scale
-        step *= np.minimum(1.0, np.min(limit / np.maximum(np.abs(step), 1e-300), axis=1))[:, None]
-        trial = np.clip(qk + step, bounds_low, bounds_high)
+        trial = _damped_step(A, ek, qk, damping[index], bounds_low, bounds_high, free, scale, limit)
         settled, valid, T_t = solve(trial, psi[index])
         e_t = residuals(T_t)
         better = valid & (np.sum(e_t**2, axis=1) < np.sum(ek**2, axis=1))
@@ -341,18 +349,8 @@ def _descend_together(branch: _Branch, q0, states, target, direction, bounds_low
             break
         idx = np.flatnonzero(running)
         A = np.array([_residual_jacobian(T[k], J[k], direction) for k in idx]) / scale
-        gradient = np.einsum("kmi,km->ki", A, e[idx])
         qk = q[idx]
-        active = free & ~((qk <= bounds_low + 1e-12) & (gradient < 0)) & ~((qk >= bounds_high - 1e-12) & (gradient > 0))
-        N = np.einsum("kmi,kmj->kij", A, A)
-        diag = np.einsum("kii->ki", N)
-        M = N + (damping[idx, None, None] * (np.einsum("ki,ij->kij", diag, np.eye(2 * n))
-                                            + 1e-9 * np.trace(N, axis1=1, axis2=2)[:, None, None] * np.eye(2 * n)))
-        mask = active[:, :, None] & active[:, None, :]
-        M = np.where(mask, M, 0.0) + np.einsum("ki,ij->kij", (~active).astype(float), np.eye(2 * n))
-        step = np.linalg.solve(M, np.where(active, gradient, 0.0)[..., None])[..., 0] / scale
-        step *= np.minimum(1.0, np.min(limit / np.maximum(np.abs(step), 1e-300), axis=1))[:, None]
-        trial = np.clip(qk + step, bounds_low, bounds_high)
+        trial = _damped_step(A, e[idx], qk, damping[idx], bounds_low, bounds_high, free, scale, limit)
         rho_t, alpha_t = branch.true_joints_many(trial)
         valid = np.array([not joint_space_violations(branch.tubes, r) for r in rho_t])
         if branch.mechanics == "rigid":
