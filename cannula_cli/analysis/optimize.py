@@ -37,7 +37,7 @@ halves when no move improves), candidates of a round evaluated side by side
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -369,8 +369,6 @@ def optimize_design(design: Design, variables: list[DesignVariable], settings: S
                     min_yield: float = 0.9, screen_samples: int = 200, initial: int | None = None, max_rounds: int = 10,
                     executor=None, progress=None) -> OptimizeResult:
     """Search the bounds for the best candidate (module docstring)."""
-    from dataclasses import replace
-
     if not variables:
         raise ValueError("nothing to vary: give [optimize] vary in the design or --vary")
     d = len(variables)

@@ -18,12 +18,12 @@ from .equations import StateLayout, _integrate_kernel
 
 @njit(cache=CACHE_COMPILED)
 def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force, tip_moment, scale, steps, ell, K, GJ, k,
-                   mass, gravity, substeps, loaded, max_iter, max_step, min_steps, determinant, tolerance,
+                   mass, gravity, substeps, loaded, max_iter, max_step, min_steps, determinant, tolerance, layout,
                    x_out, converged_out, norm_out, det_out, iterations_out):
+    """``layout``: the ``StateLayout`` offsets (tau, p, R, force, moment) and the state size."""
     B, n = alpha.shape
     U = x0.shape[1]
-    size = 2 * n + 18
-    P, R0, F0, M0 = 2 * n, 2 * n + 3, 2 * n + 12, 2 * n + 15
+    T0, P, R0, F0, M0, size = layout[0], layout[1], layout[2], layout[3], layout[4], layout[5]
     offsets = np.array([P, R0, F0, M0], dtype=np.int64)
     y0 = np.zeros((U + 1, size))
     out = np.empty((U + 1, size))
@@ -46,13 +46,13 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                 for i in range(U):
                     value = x[i] + (steps[i] if t == i + 1 else 0.0)
                     if i < n:
-                        y0[t, n + i] = value  # tau_i(0)
+                        y0[t, T0 + i] = value  # tau_i(0)
                     else:
                         y0[t, M0 + i - n] = value  # m_x(0), m_y(0)
                 total = 0.0
                 for i in range(n):
-                    y0[t, i] = alpha[b, i] + y0[t, n + i] * transmission[c, i] / GJ_transmission[i]
-                    total += y0[t, n + i]
+                    y0[t, i] = alpha[b, i] + y0[t, T0 + i] * transmission[c, i] / GJ_transmission[i]  # theta at 0
+                    total += y0[t, T0 + i]
                 y0[t, R0] = 1.0
                 y0[t, R0 + 4] = 1.0
                 y0[t, R0 + 8] = 1.0
@@ -64,7 +64,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
             _integrate_kernel(configs[:columns], y0[:columns], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, False,
                               out[:columns], nodes, node_s, loaded)
             for t in range(columns):
-                _distal_residual(out[t], n, U, R0, M0, tip_moment, loaded, r[t])
+                _distal_residual(out[t], n, T0, R0, M0, tip_moment, loaded, r[t])
             norm = 0.0
             for i in range(U):
                 if not np.isfinite(r[0, i]):
@@ -78,7 +78,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                 _integrate_kernel(configs[1:], y0[1:], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, False,
                                   out[1:], nodes, node_s, loaded)
                 for t in range(1, U + 1):
-                    _distal_residual(out[t], n, U, R0, M0, tip_moment, loaded, r[t])
+                    _distal_residual(out[t], n, T0, R0, M0, tip_moment, loaded, r[t])
             finite = True
             for i in range(U):
                 for j in range(U):
@@ -123,10 +123,10 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
 
 
 @njit(cache=CACHE_COMPILED)
-def _distal_residual(y, n, U, R0, M0, tip_moment, loaded, r):
+def _distal_residual(y, n, T0, R0, M0, tip_moment, loaded, r):
     """``RodProblem.residual`` of one end state (``StateLayout`` vector)."""
     for i in range(n):
-        r[i] = y[n + i]
+        r[i] = y[T0 + i]
     if not loaded:
         return
     # R row-major at R0: column 2 is (R[0,2], R[1,2], R[2,2])
@@ -163,6 +163,8 @@ def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: f
         if problem.loaded else np.zeros((C, 3))
     ell, K, GJ, k, mass, substeps = mesh.kernel_arrays
     scale = np.asarray(problem.scales(), dtype=float)
+    layout = StateLayout(n)
+    offsets = np.array([layout.tau, layout.p, layout.R, layout.force, layout.moment, layout.size], dtype=np.int64)
     x_out = np.empty((Bn, U))
     converged = np.empty(Bn, dtype=np.bool_)
     norm = np.empty(Bn)
@@ -171,7 +173,7 @@ def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: f
     _newton_kernel(alpha_b, x_b, config, transmission, np.asarray(mesh.GJ_transmission, dtype=float), force,
                    np.asarray(problem.loads.tip_moment_Nmm, dtype=float), scale, 1e-7 * scale, ell, K, GJ, k, mass,
                    np.asarray(problem.loads.gravity, dtype=float), substeps, problem.loaded, max_iter,
-                   -1.0 if max_step is None else float(max_step), min_steps, determinant, tolerance,
+                   -1.0 if max_step is None else float(max_step), min_steps, determinant, tolerance, offsets,
                    x_out, converged, norm, det, iterations)
     if not determinant:
         det[:] = np.nan
@@ -179,4 +181,4 @@ def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: f
             int(iterations.max()) if Bn else 0)
 
 
-__all__ = ["newton", "StateLayout"]
+__all__ = ["newton"]
