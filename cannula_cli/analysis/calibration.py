@@ -41,7 +41,7 @@ import numpy as np
 from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
-from ..core.cosserat import (NO_LOADS, Loads, follow_rod_path, positions_at, rod_problem_for, rod_shape, rotations_at,
+from ..core.cosserat import (NO_LOADS, Loads, backbone_frames, follow_rod_path, rod_problem_for,
                              solve_rod)
 from ..core.continuation import Snap
 from ..core.equilibrium import follow_paths
@@ -175,17 +175,23 @@ def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: n
 
 
 def _rod_markers(data: MeasurementSet, problems, alpha: np.ndarray, x: np.ndarray):
-    """Marker positions (M, 3), rotations (M, 3, 3) and backbones of the measured waypoints of a rod solution."""
+    """Marker positions (M, 3), rotations (M, 3, 3) and backbones of the measured waypoints of a rod solution,
+    the waypoints solved at one translation integrated as one batch."""
     p = np.empty((len(data.markers), 3))
     R = np.empty((len(data.markers), 3, 3))
     backbones = [None] * len(alpha)
+    groups: dict[int, list[int]] = {}
     for k in np.unique(data.point_waypoint):
-        shape = rod_shape(problems[k], alpha[k], x[k], with_energy=False)
-        backbones[k] = shape.p
-        mine = np.flatnonzero(data.point_waypoint == k)
-        s = [shape.end_s[data.markers[j].tube] if data.markers[j].tube is not None else data.markers[j].s_mm for j in mine]
-        p[mine] = positions_at(shape, s)
-        R[mine] = rotations_at(shape, s)
+        groups.setdefault(id(problems[k]), []).append(int(k))
+    for ks in groups.values():
+        problem = problems[ks[0]]
+        end_s = problem.rho + problem.tubes.preshaped_lengths
+        mine = np.flatnonzero(np.isin(data.point_waypoint, ks))
+        config = np.searchsorted(ks, data.point_waypoint[mine])
+        s = np.array([end_s[data.markers[j].tube] if data.markers[j].tube is not None else data.markers[j].s_mm for j in mine])
+        p[mine], R[mine], nodes = backbone_frames(problem, alpha[ks], x[ks], config, s)
+        for i, k in enumerate(ks):
+            backbones[k] = nodes[i]
     return p, R, backbones
 
 
@@ -330,6 +336,7 @@ class CalibrationResult:
     block_jacobian: np.ndarray | None = None  # (B, 3, X) d block / d fit coordinates at the solution
     at_bounds: list[str] = field(default_factory=list)  # model parameters that ended on a bound
     nuisance: Nuisance | None = None  # the fitted frames and tool, as a start for a refit
+    step_room: tuple[np.ndarray, np.ndarray] | None = None  # (X,) lowest and highest step of each fit coordinate inside its bounds
 
     @property
     def values(self) -> dict[str, float]:
@@ -485,6 +492,12 @@ class CalibrationProblem:
         self.held = Nuisance(tuple(IDENTITY_FRAME for _ in data.sessions), NO_TOOL)
         self.cache: dict[bytes, Prediction] = {}
         self.rod = loads.any or any(name in LOAD_PARAMETERS for name in names)
+        self.solved_one_by_one = self.rod or uses_rod_model(mechanics, NO_LOADS)
+        # rod model: while ``trials_near`` the fit's trial points are solved at the measured waypoints from the
+        # nearest solved point (``trial_prediction``), and the fit's end is checked against the whole path
+        self.trials_near = False
+        self.near_cache: dict[bytes, tuple[np.ndarray, Prediction]] = {}  # u and its trial prediction
+        self.shared: dict | None = None  # predictions kept across fits of the same data and loads (``calibrate``)
 
     @property
     def size(self) -> int:
@@ -498,13 +511,25 @@ class CalibrationProblem:
         missing = {}
         for u in us:
             key = np.asarray(u, dtype=float).tobytes()
-            if key not in self.cache:
+            if key in self.cache:
+                continue
+            known = self.shared.get(self._shared_key(u)) if self.shared is not None else None
+            if known is not None:
+                self.cache[key] = known
+            else:
                 missing[key] = u
         if missing:
             instances = [self.instance(u) for u in missing.values()]
-            for key, prediction in zip(missing, predict_many(instances, self.mechanics, self.data, rod=self.rod)):
+            for (key, u), prediction in zip(missing.items(), predict_many(instances, self.mechanics, self.data, rod=self.rod)):
                 self.cache[key] = prediction
+                if self.shared is not None:
+                    self.shared[self._shared_key(u)] = prediction
         return [self.cache[np.asarray(u, dtype=float).tobytes()] for u in us]
+
+    def _shared_key(self, u: np.ndarray) -> tuple:
+        """What a prediction depends on besides the data: the mechanics and every parameter's value."""
+        values = {**self.fixed, **dict(zip(self.names, self.values_from(u)))}
+        return (self.mechanics, self.rod, tuple(sorted((name, float(v)) for name, v in values.items())))
 
     def near_prediction(self, near: Prediction, u: np.ndarray) -> Prediction:
         """The rod model at relative values u a finite-difference step from ``near``'s: each measured waypoint
@@ -516,6 +541,34 @@ class CalibrationProblem:
         prediction = None if near.rod_x is None else _predict_rod_near(instance, self.data, rho, alpha, self.mechanics, near)
         return prediction if prediction is not None else self.predictions([u])[0]
 
+    def trial_prediction(self, u: np.ndarray) -> Prediction:
+        """The prediction at u the fit steps with: the whole path (``predictions``), or while ``trials_near``
+        and a solved point lies within ``NEAR_TRIAL_STEP`` of u, Newton at each measured waypoint from the
+        nearest (a continuation in the parameters at a tenth of a path's solves; the fit's end is then checked
+        against the path, ``on_path``). A longer step can land on another branch (40 mm off, seen): the path."""
+        if not (self.trials_near and self.solved_one_by_one):
+            return self.predictions([u])[0]
+        u = np.asarray(u, dtype=float)
+        key = u.tobytes()
+        if key in self.cache:
+            return self.cache[key]
+        if key not in self.near_cache:
+            solved = [(np.frombuffer(k), prediction) for k, prediction in self.cache.items()]
+            solved += list(self.near_cache.values())
+            distance, nearest = min(((float(np.max(np.abs(v - u))), prediction) for v, prediction in solved),
+                                    key=lambda item: item[0])
+            if distance > NEAR_TRIAL_STEP:
+                return self.predictions([u])[0]
+            self.near_cache[key] = (u, self.near_prediction(nearest, u))
+        return self.near_cache[key][1]
+
+    def on_path(self, u: np.ndarray) -> bool:
+        """Whether the trial prediction at u is the whole path's (same branch at every measured waypoint)."""
+        trial, path = self.trial_prediction(u), self.predictions([u])[0]
+        with np.errstate(invalid="ignore"):
+            return bool(np.all(np.abs(trial.p_base - path.p_base) <= BRANCH_AGREEMENT_MM)
+                        and np.all(np.abs(trial.R_base - path.R_base) <= BRANCH_AGREEMENT_RAD))
+
     def split(self, x: np.ndarray) -> tuple[np.ndarray, Nuisance]:
         return x[:self.P], self.layout.unpack(x[self.P:], self.held)
 
@@ -524,7 +577,7 @@ class CalibrationProblem:
 
     def blocks(self, x: np.ndarray) -> np.ndarray:
         u, nuisance = self.split(x)
-        prediction = self.predictions([u])[0]
+        prediction = self.trial_prediction(u)
         return _finite_blocks(self.observation.blocks(prediction.p_base, prediction.R_base, nuisance))
 
     def blocks_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -543,13 +596,13 @@ class CalibrationProblem:
         """
         u, nuisance = self.split(x)
         steps = _RELATIVE_STEP * np.maximum(1.0, np.abs(u))
-        both_sides = not (self.rod or uses_rod_model(self.mechanics, NO_LOADS))
+        both_sides = not self.solved_one_by_one
         shifted = [u + steps[k] * np.eye(self.P)[k] for k in range(self.P)]
         if both_sides:
             shifted += [u - steps[k] * np.eye(self.P)[k] for k in range(self.P)]
             predictions = self.predictions([u] + shifted)
         else:
-            base = self.predictions([u])[0]
+            base = self.trial_prediction(u)
             # both sides of each difference polished by the same Newton steps: the path's own solution is
             # converged only to the shooting tolerance, which a step of 1e-6 would see
             polished = self.near_prediction(base, u)
@@ -614,6 +667,7 @@ def calibrate(
     frame_mode: str = "fit",
     start_nuisance: Nuisance | None = None,
     extra_starts: list[dict[str, float]] | None = None,
+    prediction_cache: dict | None = None,
 ) -> CalibrationResult:
     """Fit the model parameters and the measurement frames to measured points and poses (Sec. VI-D).
 
@@ -633,7 +687,9 @@ def calibrate(
     tool) replaces the registration as the start, e.g. a previous fit's;
     ``extra_starts`` are further parameter values to start from (the best
     start is refined), e.g. the nominal value of a parameter whose null
-    value sits on a plateau of the objective.
+    value sits on a plateau of the objective. ``prediction_cache`` (a dict
+    the caller keeps) shares model solves between fits of the same data and
+    loads, such as a candidate's fit and its cross-validation refits.
     """
     if loss not in LOSSES:
         raise ValueError(f"unknown loss {loss!r}; expected one of {LOSSES}")
@@ -641,6 +697,7 @@ def calibrate(
         raise ValueError(f"unknown frame mode {frame_mode!r}; expected one of {FRAME_MODES}")
     problem = calibration_problem(design, data, mechanics, parameter_names, noise_mm, noise_deg, frame_mode, hold_frame,
                                   start_values, loads, fit_mask, fixed_values)
+    problem.shared = prediction_cache
     prediction_before = problem.predictions([np.ones(problem.P)])[0]
     if start_nuisance is None or frame_mode == "as-measured":
         start_nuisance = problem.registered(prediction_before, frame_mode)
@@ -650,7 +707,7 @@ def calibrate(
     bounds = _bounds(problem, start_nuisance, rotation_bound_rad)
     starts = _starts(problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid, extra_starts)
     solution = _solve(problem, bounds, starts, loss, local_fits, max_nfev)
-    return _result(design, problem, solution, prediction_before, start_nuisance, loss, frame_mode, hold_frame, noise_deg)
+    return _result(design, problem, solution, bounds, prediction_before, start_nuisance, loss, frame_mode, hold_frame, noise_deg)
 
 
 def calibration_problem(design: Design, data: MeasurementSet, mechanics: str, parameter_names: list[str] | None = None,
@@ -762,7 +819,33 @@ def _beta_windows(problem: CalibrationProblem, judged) -> np.ndarray:
     return np.array(out)
 
 
+NEAR_TRIAL_STEP = 0.1  # fit coordinates (relative change, typical sizes, decades) a trial solves near a solved point
+NEAR_ROUNDS = 3  # fits with trial points solved near the last ones before every trial runs the whole path
+BRANCH_AGREEMENT_MM = 1e-4  # a trial prediction on the path's branch agrees with it to the Newton tolerance
+BRANCH_AGREEMENT_RAD = 1e-6
+
+
 def _local_fit(problem: CalibrationProblem, bounds: _Bounds, x0: np.ndarray, loss: str, **tolerances):
+    """Bounded least squares from x0 (``_least_squares``). The rod model steps between Newton solves at the
+    measured waypoints (``CalibrationProblem.trial_prediction``), and the end must be the whole path's
+    prediction: where it is not (the parameters moved a snap past a waypoint), the fit goes on from there, at
+    last with every trial on the whole path, so the result is always the path model's."""
+    if not problem.solved_one_by_one or problem.size == 0:
+        return _least_squares(problem, bounds, x0, loss, **tolerances)
+    x = x0
+    for _ in range(NEAR_ROUNDS):
+        problem.trials_near = True
+        try:
+            fit = _least_squares(problem, bounds, x, loss, **tolerances)
+            if problem.on_path(fit.x[:problem.P]):
+                return fit
+        finally:
+            problem.trials_near = False
+        x = fit.x
+    return _least_squares(problem, bounds, x, loss, **tolerances)
+
+
+def _least_squares(problem: CalibrationProblem, bounds: _Bounds, x0: np.ndarray, loss: str, **tolerances):
     """Bounded least squares (scipy's trust-region reflective) from x0 on the points the fit sees."""
     if problem.size == 0:
         return optimize.OptimizeResult(x=x0, cost=0.0, success=True, message="nothing to fit", active_mask=np.zeros(0))
@@ -788,7 +871,7 @@ def _solve(problem: CalibrationProblem, bounds: _Bounds, starts, loss: str, loca
     return solution
 
 
-def _result(design: Design, problem: CalibrationProblem, solution, prediction_before: Prediction, start_nuisance: Nuisance,
+def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Bounds, prediction_before: Prediction, start_nuisance: Nuisance,
             loss: str, frame_mode: str, hold_frame: bool, noise_deg: float | None) -> CalibrationResult:
     """The fit's values, intervals, errors and warnings at the solution."""
     data, observation, layout, names, P = problem.data, problem.observation, problem.layout, problem.names, problem.P
@@ -836,6 +919,7 @@ def _result(design: Design, problem: CalibrationProblem, solution, prediction_be
         singular_values=singular_values, column_names=column_names,
         evaluations=len(problem.cache), converged=bool(solution.success), message=str(solution.message),
         warnings=warnings, at_bounds=[name for name in at_bounds if name in names], nuisance=nuisance,
+        step_room=(bounds.lower - solution.x, bounds.upper - solution.x),
     )
 
 

@@ -13,8 +13,8 @@ the configurations' held-out errors, p < 0.05, and at least 5 %), and the
 ladder repeats until nothing improves or the error reaches the noise.
 
 Cross-validation is linearised: each fold's refit is one Gauss-Newton step
-from the full fit on the training points, with the fit's own Jacobian, and
-the held-out points are predicted to first order. Exact for a model linear in
+from the full fit on the training points, with the fit's own Jacobian (kept
+inside the fit's bounds), and the held-out points are predicted to first order. Exact for a model linear in
 its parameters near the fit; it needs no model solve, which is what makes
 the rod-model candidates affordable.
 
@@ -27,7 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
+from scipy import optimize, stats
 
 from ..core.parameters import EFFECTS as EFFECT_TABLE
 from ..core.parameters import (LOAD_PARAMETERS, effect_parameters, effects_of_mechanics, is_additive, mechanics_for, moves_both_ways,
@@ -171,6 +171,7 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
             if effect not in base_effects(base, n):
                 extra += candidate_starts(effect, n)
     start_nuisance = base.nuisance if base is not None else None
+    solved: dict = {}  # model solves shared by the fits below (same data, same loads)
     new = [name for name in names if base is not None and name not in base.values]
     if new:
         # first the new parameters alone, the base's held: a base optimum often sits against a snap (the objective
@@ -179,7 +180,7 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
         held = {name: start[name] for name in names if name not in new}
         first = calibrate(design, data, mechanics, new, loss="least_squares", start_values=start, grid=False,
                           local_fits=1, loads=loads, max_nfev=CANDIDATE_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
-                          start_nuisance=start_nuisance, extra_starts=extra, fixed_values=held)
+                          start_nuisance=start_nuisance, extra_starts=extra, fixed_values=held, prediction_cache=solved)
         # an effect the base compensated for (curved torsion lowers the transmission stiffnesses the base fitted)
         # also starts from the design's nominal values of the base's parameters, with the effect's own starts:
         # on 100 random configurations with curved torsion hidden only these reach it (scale 1.007 against a
@@ -189,8 +190,9 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
         start, start_nuisance = {**start, **first.values}, first.nuisance
     full = calibrate(design, data, mechanics, names, loss="least_squares", start_values=start, grid=grid and bool(names),
                      local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS,
-                     noise_mm=noise[0], noise_deg=noise[1], start_nuisance=start_nuisance, extra_starts=extra)
-    heldout, method, diverged = _heldout_blocks(design, data, full, folds, mechanics, names, loads, noise)
+                     noise_mm=noise[0], noise_deg=noise[1], start_nuisance=start_nuisance, extra_starts=extra,
+                     prediction_cache=solved)
+    heldout, method, diverged = _heldout_blocks(design, data, full, folds, mechanics, names, loads, noise, solved)
     M = len(data.markers)
     r = full.block_residuals
     point_of = full.observation.block_point
@@ -216,11 +218,13 @@ def base_effects(base: CalibrationResult, n: int) -> list[str]:
     return [e for e in EFFECTS if parameters_for([e], n, base.data) and set(parameters_for([e], n, base.data)) <= fitted]
 
 
-def _heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, mechanics, names, loads, noise):
+def _heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, mechanics, names, loads, noise, solved=None):
     """Held-out normalised residual blocks (B, 3) of every fold, how they were computed, and whether it failed.
 
     The fast path refits each fold by one Gauss-Newton step at the full fit
-    (needs no model solve). Where that step leaves the region in which a
+    (needs no model solve); a step that would leave the fit's bounds is the
+    bounded linear least-squares step instead (a fit against a bound, such as
+    gravity at its limit, stays there as the exact refit would). Where that step leaves the region in which a
     linearisation can be trusted (a parameter moved by more than
     ``LINEAR_STEP_LIMIT`` of its coordinate, a bound crossed, or held-out
     residuals ``LINEAR_RESIDUAL_LIMIT`` times the training ones) the fold is
@@ -241,6 +245,9 @@ def _heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, me
         train = block_fold != k
         A = J[train].reshape(-1, X)
         step = np.linalg.lstsq(A, -r[train].ravel(), rcond=LSTSQ_RCOND)[0]
+        if full.step_room is not None and not np.all((full.step_room[0] <= step) & (step <= full.step_room[1])):
+            room = (np.minimum(full.step_room[0], 0.0), np.maximum(full.step_room[1], 0.0))
+            step = optimize.lsq_linear(A, -r[train].ravel(), bounds=room, method="bvls").x
         predicted = r[~train] + J[~train] @ step
         trusted = (np.all(np.abs(step[:P]) <= step_limit)
                    and np.sqrt(np.mean(np.sum(predicted**2, axis=1))) <= LINEAR_RESIDUAL_LIMIT * max(train_rms, 1.0))
@@ -250,7 +257,7 @@ def _heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, me
         exact_folds += 1
         refit = calibrate(design, data, mechanics, names, loss="least_squares", start_values=full.values, grid=False,
                           local_fits=1, loads=loads, max_nfev=EXACT_REFIT_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
-                          start_nuisance=full.nuisance, fit_mask=folds != k)
+                          start_nuisance=full.nuisance, fit_mask=folds != k, prediction_cache=solved)
         heldout[~train] = refit.block_residuals[~train]
     method = "linearised" if exact_folds == 0 else f"exact refit in {exact_folds} of {len(np.unique(folds))} folds"
     return heldout, method, not np.all(np.isfinite(heldout))

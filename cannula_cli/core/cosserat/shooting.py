@@ -278,14 +278,48 @@ def positions_at(shape: RodShape, s_query) -> np.ndarray:
     The nodes carry positions and tangents (R e3), so the interpolation error
     is fourth order in the node spacing (about 1e-7 mm at 2 mm steps).
     """
-    s_query = np.clip(np.asarray(s_query, dtype=float), shape.s[0], shape.s[-1])
-    j = np.clip(np.searchsorted(shape.s, s_query, side="right") - 1, 0, len(shape.s) - 2)
+    s_query = np.asarray(s_query, dtype=float)
+    return _positions_between_nodes(shape.s, shape.p[None], shape.R[None], np.zeros(len(s_query), dtype=int), s_query)
+
+
+def rotations_at(shape: RodShape, s_query) -> np.ndarray:
+    """Backbone rotations (M, 3, 3) at arc lengths ``s_query`` (M,): the nodes' frames, interpolated
+    at constant angular rate between nodes (exact at the nodes, where distal ends lie)."""
+    s_query = np.asarray(s_query, dtype=float)
+    return _rotations_between_nodes(shape.s, shape.R[None], np.zeros(len(s_query), dtype=int), s_query)
+
+
+def backbone_frames(problem: RodProblem, alpha: np.ndarray, x: np.ndarray, config: np.ndarray, s_query: np.ndarray):
+    """Positions (Q, 3) and rotations (Q, 3, 3) at arc lengths ``s_query`` (Q,) on the backbones of
+    configurations ``config`` (Q,) of a batch solved at one translation (alpha (K, n), x (K, U)), and
+    the backbones' node positions (K, P, 3): ``positions_at`` and ``rotations_at`` for many at once."""
+    start = problem.start_state(np.asarray(alpha, dtype=float), np.asarray(x, dtype=float)[:, None, :])
+    s_nodes, stacked, layout = integrate_nodes(problem.mesh, start, problem.loads)
+    s = s_nodes.reshape(-1, s_nodes.shape[-1])[0]  # one translation: every configuration has the same nodes
+    nodes = stacked.reshape(len(alpha), len(s), -1)
+    p = nodes[:, :, layout.p:layout.p + 3]
+    R = nodes[:, :, layout.R:layout.R + 9].reshape(len(alpha), len(s), 3, 3)
+    config, s_query = np.asarray(config, dtype=int), np.asarray(s_query, dtype=float)
+    return (_positions_between_nodes(s, p, R, config, s_query), _rotations_between_nodes(s, R, config, s_query),
+            p.copy())
+
+
+def _node_interval(s: np.ndarray, s_query: np.ndarray):
+    """For queries on nodes s (P,): the node before each (Q,), the interval's length and the fraction into it."""
+    s_query = np.clip(s_query, s[0], s[-1])
+    j = np.clip(np.searchsorted(s, s_query, side="right") - 1, 0, len(s) - 2)
     # zero-length links repeat a node: step past them
-    h = shape.s[j + 1] - shape.s[j]
-    safe_h = np.where(h > 0, h, 1.0)
-    u = np.where(h > 0, (s_query - shape.s[j]) / safe_h, 0.0)[:, None]
-    p0, p1 = shape.p[j], shape.p[j + 1]
-    t0, t1 = shape.R[j, :, 2] * h[:, None], shape.R[j + 1, :, 2] * h[:, None]
+    h = s[j + 1] - s[j]
+    u = np.where(h > 0, (s_query - s[j]) / np.where(h > 0, h, 1.0), 0.0)
+    return j, h, u
+
+
+def _positions_between_nodes(s, p, R, config, s_query) -> np.ndarray:
+    """Cubic Hermite positions (Q, 3) on backbones p (K, P, 3), R (K, P, 3, 3) with nodes at s (P,)."""
+    j, h, u = _node_interval(s, s_query)
+    u = u[:, None]
+    p0, p1 = p[config, j], p[config, j + 1]
+    t0, t1 = R[config, j, :, 2] * h[:, None], R[config, j + 1, :, 2] * h[:, None]
     return ((2 * u**3 - 3 * u**2 + 1) * p0 + (u**3 - 2 * u**2 + u) * t0
             + (-2 * u**3 + 3 * u**2) * p1 + (u**3 - u**2) * t1)
 
@@ -298,14 +332,10 @@ def _proper_rotations(R: np.ndarray) -> np.ndarray:
     return finite & orthonormal & (np.linalg.det(safe) > 0)
 
 
-def rotations_at(shape: RodShape, s_query) -> np.ndarray:
-    """Backbone rotations (M, 3, 3) at arc lengths ``s_query`` (M,): the nodes' frames, interpolated
-    at constant angular rate between nodes (exact at the nodes, where distal ends lie)."""
-    s_query = np.clip(np.asarray(s_query, dtype=float), shape.s[0], shape.s[-1])
-    j = np.clip(np.searchsorted(shape.s, s_query, side="right") - 1, 0, len(shape.s) - 2)
-    h = shape.s[j + 1] - shape.s[j]
-    u = np.where(h > 0, (s_query - shape.s[j]) / np.where(h > 0, h, 1.0), 0.0)
-    R0, R1 = shape.R[j], shape.R[j + 1]
+def _rotations_between_nodes(s, R, config, s_query) -> np.ndarray:
+    """Rotations (Q, 3, 3) on backbones R (K, P, 3, 3) with nodes at s (P,), at constant rate between nodes."""
+    j, _, u = _node_interval(s, s_query)
+    R0, R1 = R[config, j], R[config, j + 1]
     out = np.full(R0.shape, np.nan)
     # a failed solve leaves NaN frames: they stay NaN, as its positions do
     ok = _proper_rotations(R0) & _proper_rotations(R1)
