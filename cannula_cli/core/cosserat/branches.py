@@ -20,9 +20,12 @@ from ..continuation import (
 from ..loads import NO_LOADS, Loads
 from ..tubes import STIFF_SCALE, TubeSet
 from .equations import DEFAULT_STEP_MM
-from .shooting import MAX_NEWTON_ITERATIONS, DistributedSolution, RodProblem, lumped_guess, rod_shape, solve_rod
+from .shooting import MAX_NEWTON_ITERATIONS, NEWTON_TOLERANCE, DistributedSolution, RodProblem, lumped_guess, rod_shape, solve_rod
 
 CONTINUATION_ITERATIONS = 8
+# a step between waypoints only carries the branch to the next: solved to 1e-6 of the scales (two in three fewer
+# Newton iterations), each waypoint then to the full tolerance (``settle``); waypoints agree with all-tight steps to 1e-11
+CONTINUATION_TOLERANCE = 1e-6
 
 
 @dataclass
@@ -68,8 +71,9 @@ class RodBranches:
             self._problems[key] = rod_problem_for(self.tubes, rho, self.mechanics, self.loads, self.step_mm)
         return self._problems[key]
 
-    def solve(self, rho, alpha, x=None, iterations: int = MAX_NEWTON_ITERATIONS) -> DistributedSolution:
-        return solve_rod(self.problem_at(rho), alpha, guess=x, max_iter=iterations, max_step=0.5)
+    def solve(self, rho, alpha, x=None, iterations: int = MAX_NEWTON_ITERATIONS,
+              tolerance: float = NEWTON_TOLERANCE) -> DistributedSolution:
+        return solve_rod(self.problem_at(rho), alpha, guess=x, max_iter=iterations, max_step=0.5, tolerance=tolerance)
 
     def pack(self, sol: DistributedSolution) -> np.ndarray:
         return np.concatenate([sol.x, sol.theta_preshaped, [np.sign(sol.jacobian_det), float(bool(sol.converged))]])
@@ -87,7 +91,7 @@ class RodBranches:
         for q, i in enumerate(index):
             rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
             x, psi, sign, _ = self.unpack(state[q])
-            sol = self.solve(rho[0], alpha[0], x, CONTINUATION_ITERATIONS)
+            sol = self.solve(rho[0], alpha[0], x, CONTINUATION_ITERATIONS, CONTINUATION_TOLERANCE)
             ok[q] = bool(sol.converged and np.sign(sol.jacobian_det) == sign
                          and np.max(np.abs(sol.theta_preshaped - psi)) <= BRANCH_JUMP_LIMIT_RAD)
             if ok[q]:

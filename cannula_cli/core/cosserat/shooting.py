@@ -116,7 +116,7 @@ def lumped_guess(problem: RodProblem, alpha: np.ndarray, psi: np.ndarray | None 
 
 def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_iter: int = MAX_NEWTON_ITERATIONS,
               max_step: float | None = None, min_steps: int = 0, determinant: bool = True,
-              reference: bool = False) -> DistributedSolution:
+              reference: bool = False, tolerance: float = NEWTON_TOLERANCE) -> DistributedSolution:
     """Newton shooting for the configurations of ``problem`` at inputs alpha (..., n) [rad].
 
     ``guess``: shooting unknowns (..., U) to start from (a warm start along a
@@ -128,7 +128,8 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
     the residual is checked before the Jacobian is built, so a converged
     iterate costs one integration instead of U + 1, and the solution's
     ``jacobian_det`` is NaN (continuation needs it to see folds; a polish
-    does not). The iteration runs compiled (``compiled_shooting``) unless
+    does not). ``tolerance``: the residual, relative to the unknowns' scales,
+    at which an iterate counts as converged. The iteration runs compiled (``compiled_shooting``) unless
     ``reference``: this function's own numpy loop, the readable version the
     tests hold the compiled one to.
     """
@@ -137,7 +138,7 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
     if not reference:
         from .compiled_shooting import newton
 
-        fast = newton(problem, alpha, x, max_iter, max_step, min_steps, determinant, NEWTON_TOLERANCE)
+        fast = newton(problem, alpha, x, max_iter, max_step, min_steps, determinant, tolerance)
         if fast is not None:
             x, converged, norm, det, iterations = fast
             return _solution(problem, alpha, x, converged, norm, det, iterations)
@@ -163,7 +164,7 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
         else:  # check the residual before building the Jacobian
             r0 = residuals(columns[:1])[..., 0, :]
         norm = np.max(np.abs(r0) / scale, axis=-1)
-        converged = norm < NEWTON_TOLERANCE
+        converged = norm < tolerance
         if not determinant and np.all(converged) and iterations > min_steps:
             break
         if not determinant:
