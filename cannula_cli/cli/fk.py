@@ -157,6 +157,9 @@ def _print_human(payload, design, plot, report_path):
         out.print(f"stored energy {rec['energy_mJ']:.3f} mJ{transmissions}; {stability}{eig_text}")
         if "stability" in rec:
             margin = rec["stability"]["margin_deg"]
+            if rec["stability"].get("rod_min_eig_Nmm") is not None:
+                out.print(f"smallest eigenvalue of the rod model's stability operator {rec['stability']['rod_min_eig_Nmm']:.4g} N mm "
+                          "(eq. 3's Hessian in the stiff limit; zero at a fold)")
             if margin is None:
                 out.print("snap margin: no fold within a turn of any tube, either way")
             else:

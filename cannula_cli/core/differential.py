@@ -256,12 +256,14 @@ def rod_fold_distances(tubes: TubeSet, rho, alpha, x, mechanics: str = "distribu
 
 @dataclass(frozen=True)
 class Stability:
-    """How far a configuration is from a snap: H's smallest eigenvalue [N mm] (eq. 3 only, else None) and the
-    fold distances (n, 2) [rad] of each tube turning up and down (``fold_distances``)."""
+    """How far a configuration is from a snap: the smallest eigenvalue of eq. (3)'s Hessian H [N mm] (transmission
+    model) or of the rod model's stability operator (``cosserat.stability_matrix``, H in its stiff limit), and
+    the fold distances (n, 2) [rad] of each tube turning up and down (``fold_distances``)."""
 
     hessian_min_eig_Nmm: float | None
     fold_rad: np.ndarray
     fold_mm: np.ndarray | None = None  # (n, 2) each tube's translation out and in to the next fold (eq. 3 only)
+    rod_min_eig_Nmm: float | None = None  # the rod model's: positive on a stable branch, zero at a fold
 
     @property
     def margin_rad(self) -> float:
@@ -288,7 +290,11 @@ def configuration_stability(fk, k: int, rho_bounds: np.ndarray | None = None) ->
     if c.shooting is not None:
         if fk.mechanics == "rigid":
             return Stability(None, np.full((n, 2), np.inf))
-        return Stability(None, rod_fold_distances(fk.tubes, c.rho, c.alpha, c.shooting, fk.mechanics, fk.loads))
+        from .cosserat import rod_problem_for, smallest_stability_eigenvalue, stability_matrix
+
+        S = stability_matrix(rod_problem_for(fk.tubes, c.rho, fk.mechanics, fk.loads), c.alpha, c.shooting)
+        return Stability(None, rod_fold_distances(fk.tubes, c.rho, c.alpha, c.shooting, fk.mechanics, fk.loads),
+                         rod_min_eig_Nmm=smallest_stability_eigenvalue(S))
     if fk.mechanics == "rigid":  # no torsion: no branch ends (Sec. VI-E)
         return Stability(None, np.full((n, 2), np.inf))
     fold_mm = None if rho_bounds is None else translation_fold_distances(fk.tubes, c.rho, c.alpha, c.theta, rho_bounds)

@@ -70,6 +70,7 @@ def stability_record(stability, names) -> dict:
     fold = np.degrees(stability.fold_rad)
     return {
         "hessian_min_eig_Nmm": stability.hessian_min_eig_Nmm,
+        "rod_min_eig_Nmm": stability.rod_min_eig_Nmm,
         "margin_deg": finite_or_null(np.degrees(stability.margin_rad)),
         "fold_deg": [{"tube": name, "up": finite_or_null(fold[i, 0]), "down": finite_or_null(fold[i, 1])} for i, name in enumerate(names)],
         "note": "rotation of one tube, the others held, before the branch ends (null: no fold within a turn)",
@@ -152,6 +153,10 @@ def _margin_text(rec) -> str:
         " Each tube's translation to the next fold, the others held [mm]: "
         + "; ".join(f"tube {i + 1}: {shown(f['out'])} out, {shown(f['in'])} in" for i, f in enumerate(moves))
         + " (- none within the joint limits).")
+    rod = rec["stability"].get("rod_min_eig_Nmm")
+    if rod is not None:
+        translation += (f" Smallest eigenvalue of the rod model's stability operator {rod:.4g} N mm (eq. 3's Hessian "
+                        "in the stiff limit; zero at a fold).")
     if margin is None:
         return " No tube meets a fold within a turn either way." + translation
     folds = "; ".join(f"tube {i + 1}: {shown(f['up'])} up, {shown(f['down'])} down"

@@ -110,6 +110,9 @@ def test_fk_distributed_model_with_gravity_reports_loads_and_a_rod_shape(tmp_pat
     assert 0 < a["tip_mm"][1] - b["tip_mm"][1] < 2.0  # the robot sags toward -y under its weight
     transmission = json.loads(run("fk", WEBSTER, "--alpha", "0,150", "--json").stdout)["configurations"][0]
     assert a["psi_deg"][1] > transmission["psi_deg"][1]  # the curved sections' twist lets the wire turn further
+    # the rod model's own stability eigenvalue; eq. (3)'s Hessian belongs to the transmission model
+    assert a["stability"]["hessian_min_eig_Nmm"] is None and a["stability"]["rod_min_eig_Nmm"] > 0
+    assert transmission["stability"]["rod_min_eig_Nmm"] is None and transmission["stability"]["hessian_min_eig_Nmm"] > 0
     assert (tmp_path / "s.png").stat().st_size > 10_000
 
 

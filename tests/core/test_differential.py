@@ -7,8 +7,10 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from cannula_cli.core.differential import (_pose_derivative, configuration_stability, fold_distances, rigid_jacobian,
-                                           rod_jacobian, tip_poses, transmission_jacobian)
-from cannula_cli.core.cosserat import RodProblem, rod_shape, solve_rod
+                                           rod_fold_distances, rod_jacobian, tip_poses, transmission_jacobian)
+from cannula_cli.core.cosserat import (RodProblem, rod_problem_for, rod_shape, smallest_stability_eigenvalue, solve_rod,
+                                       stability_matrix)
+from cannula_cli.core.energy import energy_hessian
 from cannula_cli.core.equilibrium import coupling_at, newton_equilibria, solve_equilibrium
 from cannula_cli.core.forward import forward_kinematics
 from cannula_cli.core.parameters import nominal_values
@@ -102,6 +104,42 @@ def test_the_margin_falls_to_zero_at_the_closed_form_snap_angle():
         eigenvalues.append(stability.hessian_min_eig_Nmm)
         assert np.degrees(stability.fold_rad[1, 0]) == pytest.approx(left, abs=0.01)
     assert all(a > b > 0 for a, b in zip(eigenvalues, eigenvalues[1:]))
+
+
+@pytest.mark.parametrize("three", [False, True], ids=["2 tubes", "3 tubes"])
+def test_the_rod_stability_operator_is_eq_3s_hessian_in_the_stiff_limit(three):
+    """Torsionally stiff curved sections: each tube's distal torque is dU/dpsi of eq. (3), so the operator is H."""
+    tubes = THREE if three else prototype_tubes()
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        rho = np.array([0.0, 20.0, 40.0]) + rng.uniform(0, 10) if three else np.array([30.0, rng.uniform(40.0, 100.0)])
+        alpha = np.radians(rng.uniform(-90.0, 90.0, tubes.n))
+        psi = solve_equilibrium(tubes, rho, alpha).psi
+        H = energy_hessian(psi, coupling_at(tubes, rho))
+        problem = rod_problem_for(tubes, rho, "transmission")
+        S = stability_matrix(problem, alpha, solve_rod(problem, alpha).x)
+        assert np.abs(S - H).max() <= 1e-5 * np.abs(H).max()
+        assert smallest_stability_eigenvalue(S) == pytest.approx(np.linalg.eigvalsh(H)[0], rel=1e-5)
+
+
+def test_the_rod_stability_eigenvalue_vanishes_at_the_rod_models_own_fold():
+    """Distributed torsion, full overlap of the prototype: turning the wire toward the fold the rod model's
+    continuation finds, the smallest eigenvalue falls as the square root of the angle left (a fold)."""
+    tubes = prototype_tubes()
+    rho = np.array([30.0, 40.0])
+    home = forward_kinematics(tubes, rho[None], np.zeros((1, 2)), "distributed").configurations[0]
+    fold_deg = float(np.degrees(rod_fold_distances(tubes, rho, home.alpha, home.shooting)[1, 0]))
+    problem = rod_problem_for(tubes, rho, "distributed")
+    eigenvalues = {}
+    for left in (40.0, 0.5, 0.1):
+        fk = forward_kinematics(tubes, np.stack([rho, rho]), np.radians([[0.0, 0.0], [0.0, fold_deg - left]]), "distributed")
+        c = fk.configurations[1]
+        S = stability_matrix(problem, c.alpha, c.shooting)
+        assert np.sign(np.linalg.det(S)) == np.sign(solve_rod(problem, c.alpha, guess=c.shooting).jacobian_det)
+        eigenvalues[left] = smallest_stability_eigenvalue(S)
+    assert eigenvalues[40.0] > eigenvalues[0.5] > eigenvalues[0.1] > 0
+    assert eigenvalues[0.5] / eigenvalues[0.1] == pytest.approx(np.sqrt(5.0), rel=0.05)
+    assert eigenvalues[0.1] < 0.1 * eigenvalues[40.0]
 
 
 def test_fold_distances_are_infinite_without_torsion_coupling():

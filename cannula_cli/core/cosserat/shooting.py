@@ -185,6 +185,43 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
     return _solution(problem, alpha, x, converged & np.all(np.isfinite(x), axis=-1), norm, det, iterations)
 
 
+def stability_matrix(problem: RodProblem, alpha, x) -> np.ndarray:
+    """The rod model's stability operator at a solution (alpha (n,), x (U,)): S (n, n) [N mm/rad].
+
+    S_ij is how tube i's distal torque condition answers a turn of tube j at
+    the start of its pre-shaped part (psi_j of eq. 3; the base torque
+    tau_j(0) = c_j (psi_j - alpha_j), c_j = G J_j / L_j of the straight length
+    up to there): the shooting Jacobian d r / d tau(0) times diag(c),
+    with the tip's bending-moment conditions kept satisfied under load (their
+    unknowns eliminated, a Schur complement). In the stiff limit of the
+    curved sections the distal torque of tube i is dU/dpsi_i of eq. (3), so S
+    is eq. (3)'s Hessian H (tests). det S has the sign of the shooting
+    Jacobian's determinant, which the continuation watches: an eigenvalue of
+    S crosses zero at a fold, where the branch ends. Central differences of
+    the residual (2U trajectories).
+    """
+    n, U = problem.tubes.n, problem.unknowns
+    alpha = np.asarray(alpha, dtype=float)
+    h = 1e-6 * problem.scales()
+    columns = np.concatenate([np.diag(h), -np.diag(h)])
+    end, _ = integrate(problem.mesh, problem.start_state(alpha, np.asarray(x, dtype=float)[None, :] + columns), problem.loads,
+                       pose=problem.loaded)
+    r = problem.residual(end)
+    J = ((r[:U] - r[U:]) / (2.0 * h[:, None])).T  # J[i, j] = d r_i / d x_j
+    reduced = J[:n, :n]
+    if U > n:
+        reduced = reduced - J[:n, n:] @ np.linalg.solve(J[n:, n:], J[n:, :n])
+    # psi_i = alpha_i + tau_i(0) / c_i (``_theta_at_preshaped``): the straight length up to the pre-shaped start
+    c = problem.mesh.GJ_transmission / np.reshape(problem.mesh.transmission + problem.rho, -1)[:n]
+    return reduced * c[None, :]
+
+
+def smallest_stability_eigenvalue(S: np.ndarray) -> float:
+    """The eigenvalue of a stability matrix (n, n) with the smallest real part (its real part) [N mm/rad]:
+    positive on a stable branch, zero at a fold. S need not be symmetric; an eigenvalue that crosses zero is real."""
+    return float(np.min(np.linalg.eigvals(S).real))
+
+
 def _solution(problem: RodProblem, alpha, x, converged, norm, det, iterations) -> DistributedSolution:
     n = problem.tubes.n
     theta0 = alpha + x[..., :n] * problem.mesh.transmission / problem.mesh.GJ_transmission
