@@ -563,11 +563,15 @@ class CalibrationProblem:
         return self.near_cache[key][1]
 
     def on_path(self, u: np.ndarray) -> bool:
-        """Whether the trial prediction at u is the whole path's (same branch at every measured waypoint)."""
-        trial, path = self.trial_prediction(u), self.predictions([u])[0]
+        """Whether the fit saw the whole path's prediction at u: it was the path's, or the trial prediction
+        there agrees with the path (same branch at every measured waypoint)."""
+        trial = self.near_cache.get(np.asarray(u, dtype=float).tobytes())
+        if trial is None:
+            return True
+        path = self.predictions([u])[0]
         with np.errstate(invalid="ignore"):
-            return bool(np.all(np.abs(trial.p_base - path.p_base) <= BRANCH_AGREEMENT_MM)
-                        and np.all(np.abs(trial.R_base - path.R_base) <= BRANCH_AGREEMENT_RAD))
+            return bool(np.all(np.abs(trial[1].p_base - path.p_base) <= BRANCH_AGREEMENT_MM)
+                        and np.all(np.abs(trial[1].R_base - path.R_base) <= BRANCH_AGREEMENT_RAD))
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, Nuisance]:
         return x[:self.P], self.layout.unpack(x[self.P:], self.held)
@@ -820,29 +824,28 @@ def _beta_windows(problem: CalibrationProblem, judged) -> np.ndarray:
 
 
 NEAR_TRIAL_STEP = 0.1  # fit coordinates (relative change, typical sizes, decades) a trial solves near a solved point
-NEAR_ROUNDS = 3  # fits with trial points solved near the last ones before every trial runs the whole path
 BRANCH_AGREEMENT_MM = 1e-4  # a trial prediction on the path's branch agrees with it to the Newton tolerance
 BRANCH_AGREEMENT_RAD = 1e-6
 
 
 def _local_fit(problem: CalibrationProblem, bounds: _Bounds, x0: np.ndarray, loss: str, **tolerances):
-    """Bounded least squares from x0 (``_least_squares``). The rod model steps between Newton solves at the
-    measured waypoints (``CalibrationProblem.trial_prediction``), and the end must be the whole path's
-    prediction: where it is not (the parameters moved a snap past a waypoint), the fit goes on from there, at
-    last with every trial on the whole path, so the result is always the path model's."""
+    """Bounded least squares from x0 (``_least_squares``). The rod model first steps between Newton solves at
+    the measured waypoints (``CalibrationProblem.trial_prediction``); its end must be the whole path's
+    prediction. Where it is not (the parameters moved a snap past a waypoint: on 100 random configurations
+    the steps reached the truth's parameters on a branch the path leaves, 53 mm away), that attempt is
+    dropped and the fit runs again from x0 with every trial on the whole path: the result is always a fit of
+    the path model, and where the shortcut fails the same as without it."""
     if not problem.solved_one_by_one or problem.size == 0:
         return _least_squares(problem, bounds, x0, loss, **tolerances)
-    x = x0
-    for _ in range(NEAR_ROUNDS):
-        problem.trials_near = True
-        try:
-            fit = _least_squares(problem, bounds, x, loss, **tolerances)
-            if problem.on_path(fit.x[:problem.P]):
-                return fit
-        finally:
-            problem.trials_near = False
-        x = fit.x
-    return _least_squares(problem, bounds, x, loss, **tolerances)
+    problem.trials_near = True
+    try:
+        fit = _least_squares(problem, bounds, x0, loss, **tolerances)
+    finally:
+        problem.trials_near = False
+    if problem.on_path(fit.x[:problem.P]):
+        return fit
+    problem.near_cache.clear()  # solved on branches the path left: no start for later trials
+    return _least_squares(problem, bounds, x0, loss, **tolerances)
 
 
 def _least_squares(problem: CalibrationProblem, bounds: _Bounds, x0: np.ndarray, loss: str, **tolerances):

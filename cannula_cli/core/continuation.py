@@ -104,8 +104,9 @@ def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.nda
                     progress=None) -> tuple[np.ndarray, list[Snap]]:
     """Carry N robots along their paths (W, N, n) [mm, rad] from ``start`` (N, S), their states at waypoint 0.
 
-    Segments are subdivided so that no step moves an actuator by more than
-    ``max_step_rad`` or ``max_step_mm``. Returns the states (W, N, S) at the
+    Each path's segments are subdivided so that no step moves an actuator by more than
+    ``max_step_rad`` or ``max_step_mm`` (a short move takes few steps however far
+    the other paths go). Returns the states (W, N, S) at the
     waypoints and every snap, sorted by path, segment and fraction. Segments
     are numbered from ``first_segment`` (LEAD_IN_SEGMENT when waypoint 0 is
     the aligned start). ``progress`` takes the fraction of segments done.
@@ -115,23 +116,24 @@ def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.nda
     states = np.empty((W,) + state.shape)
     states[0] = state
     snaps: list[Snap] = []
-    everyone = np.arange(N)
     for k in range(W - 1):
         segment = Segment(first_segment + k, rho_path[k], alpha_path[k], rho_path[k + 1], alpha_path[k + 1])
         model.prepare(segment)
-        d_alpha = np.abs(segment.d_alpha).max() if segment.d_alpha.size else 0.0
-        d_rho = np.abs(segment.d_rho).max() if segment.d_rho.size else 0.0
-        substeps = max(1, int(np.ceil(max(d_alpha / max_step_rad, d_rho / max_step_mm) - 1e-9)))
-        span = max(d_alpha, d_rho * max_step_rad / max_step_mm, 1e-300)
+        d_alpha = np.abs(segment.d_alpha).max(axis=-1) if segment.d_alpha.size else np.zeros(N)
+        d_rho = np.abs(segment.d_rho).max(axis=-1) if segment.d_rho.size else np.zeros(N)
+        substeps = np.maximum(1, np.ceil(np.maximum(d_alpha / max_step_rad, d_rho / max_step_mm) - 1e-9)).astype(int)
+        span = np.maximum(np.maximum(d_alpha, d_rho * max_step_rad / max_step_mm), 1e-300)
         min_dt = snap_resolution_rad / span
-        for s in range(1, substeps + 1):
-            t0, t1 = (s - 1) / substeps, s / substeps
-            trial, ok = model.step(segment, np.full(N, t1), everyone, state)
+        for s in range(1, int(substeps.max(initial=0)) + 1):
+            moving = np.flatnonzero(substeps >= s)
+            t0, t1 = (s - 1) / substeps[moving], s / substeps[moving]
+            trial, ok = model.step(segment, t1, moving, state[moving])
             failed = np.flatnonzero(~ok)
             if failed.size:
-                trial[failed], found = _through_folds(model, segment, failed, state[failed], t0, t1, min_dt)
+                trial[failed], found = _through_folds(model, segment, moving[failed], state[moving[failed]], t0[failed],
+                                                      t1[failed], min_dt[moving[failed]])
                 snaps.extend(found)
-            state = trial
+            state[moving] = trial
         state = model.settle(segment, state)
         states[k + 1] = state
         if progress is not None:
@@ -141,24 +143,23 @@ def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.nda
 
 
 def _through_folds(model: BranchModel, segment: Segment, index: np.ndarray, state: np.ndarray,
-                   t0: float, t1: float, min_dt: float) -> tuple[np.ndarray, list[Snap]]:
-    """Carry the paths ``index``, whose step from t0 to t1 failed, to t1: bisect each to its fold, fall, go on.
-
-    Vectorised over the paths: every path bisects at once.
-    """
+                   t0: np.ndarray, t1: np.ndarray, min_dt: np.ndarray) -> tuple[np.ndarray, list[Snap]]:
+    """Carry the paths ``index``, whose steps from t0 to t1 (each path's own) failed, to t1: bisect each to its
+    fold (to its ``min_dt``), fall, go on. Vectorised over the paths: every path bisects at once."""
     state = state.copy()
-    t = np.full(len(index), float(t0))
+    t = np.array(t0, dtype=float)
+    t1 = np.asarray(t1, dtype=float)
     pending = np.arange(len(index))
     snaps: list[Snap] = []
-    bisections = int(np.ceil(np.log2(max((t1 - t0) / min_dt, 2.0))))
+    bisections = int(np.ceil(np.log2(max(float(np.max((t1 - t) / min_dt)), 2.0))))
     for attempt in range(MAX_FALLS_PER_STEP):
         if attempt:
-            trial, ok = model.step(segment, np.full(pending.size, t1), index[pending], state[pending])
+            trial, ok = model.step(segment, t1[pending], index[pending], state[pending])
             state[pending[ok]] = trial[ok]
             pending = pending[~ok]
         if pending.size == 0:
             break
-        lo, hi, before = t[pending], np.full(pending.size, float(t1)), state[pending]
+        lo, hi, before = t[pending], t1[pending].copy(), state[pending]
         for _ in range(bisections):
             mid = 0.5 * (lo + hi)
             trial, ok = model.step(segment, mid, index[pending], before)

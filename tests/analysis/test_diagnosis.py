@@ -150,6 +150,25 @@ def test_data_the_model_explains_gets_nothing_added(tmp_path, design_name):
     assert_nested(result)
 
 
+@pytest.mark.slow  # about a minute: the rod model along 100 random configurations, many snaps on the way
+def test_curved_torsion_is_reached_on_a_hundred_random_configurations(tmp_path):
+    """At scale the fit of the curved-torsion candidate must reach the truth, whose basin the snaps along the
+    path make narrow: it once stopped at its stiff limit (scale 1,884) and, with trials solved near earlier
+    ones instead of along the path, on a branch the path leaves (train error 3.2 mm against 0.18)."""
+    design = load_design(DESIGNS / "webster2008.toml")
+    rng = np.random.default_rng(2)
+    visits = [(f"c{k}", (30.0, float(rng.uniform(40.0, 100.0))), (float(rng.uniform(-90, 90)), float(rng.uniform(-180, 180))))
+              for k in range(100)]
+    rows = simulate(design.robot.tubes, visits, markers=("tip", "end1", "s=15", "s=60", "s=100"), noise_mm=0.1,
+                        seed=3, mechanics="distributed")
+    data = read_measurements(design, write_measurements(tmp_path / "shape.csv", rows))
+    result = diagnose(design, data, noise_mm=0.1, candidates=["curved_torsion"], max_steps=1, workers=1)
+    fit = result.ranking[0]
+    assert fit.values["curved_torsion_scale"] == pytest.approx(1.0, abs=0.05), fit.values
+    assert fit.heldout_error_mm <= 1.3 * np.sqrt(3) * 0.1
+    assert result.recommended == ["curved_torsion"] and result.unexplained is False
+
+
 @pytest.mark.slow
 def test_data_the_model_explains_gets_nothing_added_from_every_candidate(tmp_path):
     result, _ = run_case(tmp_path, "webster2008", "none")
