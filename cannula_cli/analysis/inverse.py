@@ -109,16 +109,32 @@ class _Branch:
         eq = assess(psi, alpha, coupling, ok)
         return psi if bool(eq.stable) and np.max(np.abs(psi - state)) < 0.5 else None
 
-    def pose_and_jacobian(self, rho, alpha, state):
+    def state_near(self, q: np.ndarray, psi: np.ndarray):
+        """The rod model's solution at commanded joints q on the branch of eq. (3)'s tube angles psi (None if
+        Newton does not converge there)."""
+        from ..core.cosserat import lumped_guess, rod_problem_for, solve_rod
+
+        n = self.tubes.n
+        rho, alpha = self.true_joints(q[:n], q[n:])
+        problem = rod_problem_for(self.tubes, rho, self.mechanics, self.robot.loads)
+        solution = solve_rod(problem, alpha, guess=lumped_guess(problem, alpha, psi))
+        return solution.x if solution.converged else None
+
+    def pose(self, rho, alpha, state):
+        """The tip pose (4, 4) at an equilibrium."""
         if self.rod:
             from ..core.cosserat import rod_problem_for, rod_shape
 
-            problem = rod_problem_for(self.tubes, rho, self.mechanics, self.robot.loads)
-            T = rod_shape(problem, alpha, state, with_energy=False).T_tip
-            return T, rod_jacobian(self.tubes, rho, alpha, state, self.mechanics, self.robot.loads)
+            return rod_shape(rod_problem_for(self.tubes, rho, self.mechanics, self.robot.loads), alpha, state,
+                             with_energy=False).T_tip
+        return tip_poses(self.tubes, rho, alpha if self.mechanics == "rigid" else state)
+
+    def jacobian(self, rho, alpha, state):
+        if self.rod:
+            return rod_jacobian(self.tubes, rho, alpha, state, self.mechanics, self.robot.loads)
         if self.mechanics == "rigid":
-            return tip_poses(self.tubes, rho, alpha), rigid_jacobian(self.tubes, rho, alpha)
-        return tip_poses(self.tubes, rho, state), transmission_jacobian(self.tubes, rho, alpha, state)
+            return rigid_jacobian(self.tubes, rho, alpha)
+        return transmission_jacobian(self.tubes, rho, alpha, state)
 
     def start_states(self, q: np.ndarray) -> list:
         """Equilibria to start from at configurations q (S, 2n) [mm, rad] (commanded): the first, where the robot
@@ -170,12 +186,15 @@ def _descend(branch: _Branch, q0, state, target, direction, bounds_low, bounds_h
     free = bounds_high > bounds_low + 1e-12
     damping = 1e-3
     rho, alpha = branch.true_joints(q[:n], q[n:])
-    T, J = branch.pose_and_jacobian(rho, alpha, state)
+    T, J = branch.pose(rho, alpha, state), branch.jacobian(rho, alpha, state)
     e = _residual(T, target, direction)
-    for _ in range(MAX_ITERATIONS):
+    history = [float(np.linalg.norm(e))]
+    for iteration in range(MAX_ITERATIONS):
         position_done = np.linalg.norm(e[:3]) < 0.1 * tolerance_mm
         if position_done and (direction is None or np.linalg.norm(e[3:]) < 1e-4 * DIRECTION_WEIGHT_MM):
             break
+        if iteration >= STALL_ITERATIONS and history[-1] > 0.99 * history[-1 - STALL_ITERATIONS]:
+            break  # as descend_compiled: no progress worth the solves
         A = _residual_jacobian(T, J, direction) / scale
         gradient = A.T @ e
         active = free & ~((q <= bounds_low + 1e-12) & (gradient < 0)) & ~((q >= bounds_high - 1e-12) & (gradient > 0))
@@ -193,11 +212,13 @@ def _descend(branch: _Branch, q0, state, target, direction, bounds_low, bounds_h
         if not joint_space_violations(branch.tubes, rho_t):
             settled = branch.settle(rho_t, alpha_t, state)
             if settled is not None:
-                T_t, J_t = branch.pose_and_jacobian(rho_t, alpha_t, settled)
+                T_t = branch.pose(rho_t, alpha_t, settled)
                 e_t = _residual(T_t, target, direction)
-                if e_t @ e_t < e @ e:
+                if e_t @ e_t < e @ e:  # the Jacobian only where the step is taken
+                    J_t = branch.jacobian(rho_t, alpha_t, settled)
                     q, state, T, J, e, accepted = trial, settled, T_t, J_t, e_t, True
         damping = damping * 0.2 if accepted else damping * 10.0
+        history.append(float(np.linalg.norm(e)))
         if damping > 1e8:
             break
     return q, state, T
@@ -395,12 +416,22 @@ def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = No
                 candidates.append(q)
                 break
     found = []
-    states = branch.start_states(np.array(candidates))
     if branch.rod:
-        for q0, state in zip(candidates, states):
+        # the rod model descends from the start and from eq. (3)'s distinct solutions (every start solved by the
+        # compiled eq. 3 first): each rod descent costs what the whole eq. (3) batch does
+        # (which start a solution came from does not matter: every one is checked along the path from the start)
+        seeds = _eq3_seeds(branch, np.array(candidates), target, unit, low, high)
+        if seeds:
+            starts_q, states = [q for q, _ in seeds], [branch.state_near(q, psi) for q, psi in seeds]
+        else:  # eq. (3) comes nowhere near: the rod model from the start itself
+            starts_q, states = candidates[:1], branch.start_states(np.array(candidates[:1]))
+        for q0, state in zip(starts_q, states):
+            if state is None:
+                continue
             q, state, T = _descend(branch, q0, state, target, unit, low, high, tolerance_mm)
             found.append((float(np.linalg.norm(T[:3, 3] - target)), q, state, T))
     else:
+        states = branch.start_states(np.array(candidates))
         if branch.mechanics == "rigid":
             qs, psis, Ts = _descend_together(branch, np.array(candidates), np.array(states), target, unit, low, high,
                                              tolerance_mm)
@@ -429,6 +460,31 @@ def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = No
     return result
 
 
+EQ3_SEED_MM = 2.0  # eq. (3) solutions within this of the target seed the rod model (its tip differs by a few mm)
+
+
+def _eq3_seeds(branch: _Branch, candidates: np.ndarray, target, unit, low, high) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(joints, eq. 3 tube angles) of the distinct solutions eq. (3) finds from every start, its loads left out:
+    starts for the rod model's descent on the same branches."""
+    n = branch.tubes.n
+    rho, alpha = branch.true_joints_many(candidates)
+    psi0 = solve_equilibrium(branch.tubes, rho, alpha).psi
+    S = len(candidates)
+    qs, psis, Ts = descend_compiled(
+        [branch.tubes], np.zeros(S, dtype=np.int64), candidates, psi0, np.tile(target, (S, 1)),
+        np.tile(np.full(3, np.nan) if unit is None else unit, (S, 1)), low, high, TOLERANCE_MM,
+        lambda r, a: branch.true_joints_many(np.concatenate([r, a], axis=1)))
+    errors = np.linalg.norm(Ts[:, :3, 3] - target, axis=1)
+    seeds: list[tuple[np.ndarray, np.ndarray]] = []
+    for k in np.argsort(errors):
+        if errors[k] > EQ3_SEED_MM:
+            break
+        if not any(np.all(np.abs(qs[k, :n] - q[:n]) < DISTINCT_MM) and np.all(np.abs(np.degrees(qs[k, n:] - q[n:])) < DISTINCT_DEG)
+                   for q, _ in seeds):
+            seeds.append((qs[k], psis[k]))
+    return seeds
+
+
 def _checked(design, branch, start_rho, start_alpha, found, target, unit, tolerance_mm) -> list[IkSolution]:
     """Solutions (error, q, state, T) with their margins and what the straight joint path from the start does,
     all followed as one batch (eq. 3) or one by one (the rod model)."""
@@ -443,12 +499,18 @@ def _checked(design, branch, start_rho, start_alpha, found, target, unit, tolera
         path_tips, path_snaps, margins = [], [], []
         from ..core.differential import rod_fold_distances
 
+        known: dict[bytes, float] = {}
         for k, (_, _, state, _) in enumerate(found):
             fk = design.robot.forward_kinematics(rho_cmd[:, k], alpha_cmd[:, k], branch.mechanics)
             path_tips.append(fk.configurations[-1].T_tip[:3, 3])
             path_snaps.append(sum(s.segment == 1 for s in fk.snaps))
-            margins.append(float(np.degrees(np.min(rod_fold_distances(branch.tubes, rho_true[-1, k], alpha_true[-1, k], state,
-                                                                       branch.mechanics, branch.robot.loads)))))
+            # solutions a whole turn of a tube apart (or, unloaded, turned alike) are one robot: one fold search
+            angles = alpha_true[-1, k] - (0.0 if branch.robot.loads.any else alpha_true[-1, k, 0])
+            key = np.round(np.concatenate([rho_true[-1, k], np.mod(angles, 2 * np.pi), state]), 6).tobytes()
+            if key not in known:
+                known[key] = float(np.degrees(np.min(rod_fold_distances(branch.tubes, rho_true[-1, k], alpha_true[-1, k],
+                                                                        state, branch.mechanics, branch.robot.loads))))
+            margins.append(known[key])
     else:
         if branch.mechanics == "rigid":
             psi_path, snaps = alpha_true, []

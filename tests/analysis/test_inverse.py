@@ -30,6 +30,23 @@ def test_random_reachable_targets_are_reached_to_0_01_mm(seed):
     assert result.solutions[0].path == "reachable"  # the straight path from home gets there (it did for the truth)
 
 
+@pytest.mark.parametrize("seed", range(2))
+def test_random_reachable_targets_of_the_rod_model_are_reached_to_0_01_mm(seed):
+    """Targets made by the distributed model's fk; its IK starts from eq. (3)'s solutions and must still land
+    on the rod model's own tip, with the rod model's own margin."""
+    rng = np.random.default_rng(10 + seed)
+    rho = np.array([30.0, rng.uniform(42.0, 98.0)])
+    alpha = np.array([rng.uniform(-60.0, 60.0), rng.uniform(-120.0, 120.0)])
+    target = tip_of(WEBSTER, rho, alpha, "distributed")
+    result = solve_ik(WEBSTER, target, starts=4, seed=seed, mechanics="distributed")
+    assert result.reached
+    for s in result.solutions:
+        assert s.error_mm <= 0.01 and 0 < s.margin_deg
+        if s.path == "reachable":
+            assert np.linalg.norm(tip_of(WEBSTER, s.rho_mm, s.alpha_deg, "distributed") - target) <= 0.01
+    assert any(s.path == "reachable" for s in result.solutions)
+
+
 def test_a_three_tube_target_is_reached_inside_the_limits():
     rho, alpha = np.array(THREE.joints.home.rho_mm) + [0.0, 5.0, 10.0], np.array([10.0, -40.0, 70.0])
     target = tip_of(THREE, rho, alpha)
