@@ -56,14 +56,20 @@ class RodBranches:
 
     State layout (``pack``/``unpack``): the shooting unknowns x (U), the tube
     angles psi at the pre-shaped starts (n), the sign of the shooting
-    Jacobian's determinant, and whether the last solve converged. A step is
-    accepted only if Newton converges nearby with the determinant's sign
-    unchanged (its sign flips at a fold, where the branch ends).
+    Jacobian's determinant, whether the last solve converged, and where the
+    state was reached from (the previous x, the segment fractions of both and
+    the segment; NaN where unknown). A step is accepted only if Newton
+    converges nearby with the determinant's sign unchanged (its sign flips at
+    a fold, where the branch ends). Newton starts from the secant predictor
+    along the segment (x extrapolated from the last two solutions), and from
+    the last solution where that fails: a predictor can only save iterations
+    (a third of them), never fail a step the last solution would pass.
     """
 
     def __init__(self, tubes: TubeSet, mechanics: str, loads: Loads, step_mm: float):
         self.tubes, self.mechanics, self.loads, self.step_mm = tubes, mechanics, loads, step_mm
         self._problems: dict[bytes, RodProblem] = {}
+        self.U = tubes.n + (2 if loads.any else 0)
 
     def problem_at(self, rho) -> RodProblem:
         key = np.round(rho, 12).tobytes()
@@ -75,13 +81,34 @@ class RodBranches:
               tolerance: float = NEWTON_TOLERANCE) -> DistributedSolution:
         return solve_rod(self.problem_at(rho), alpha, guess=x, max_iter=iterations, max_step=0.5, tolerance=tolerance)
 
-    def pack(self, sol: DistributedSolution) -> np.ndarray:
-        return np.concatenate([sol.x, sol.theta_preshaped, [np.sign(sol.jacobian_det), float(bool(sol.converged))]])
+    def pack(self, sol: DistributedSolution, at: tuple[float, int] | None = None,
+             previous: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+        """A state; ``at`` = (segment fraction, segment) where it was solved, ``previous`` = (x, fraction) of the
+        solution it was reached from on that segment."""
+        x_before, t_before = previous if previous is not None else (np.full(self.U, np.nan), np.nan)
+        t_here, segment = at if at is not None else (np.nan, np.nan)
+        return np.concatenate([sol.x, sol.theta_preshaped, [np.sign(sol.jacobian_det), float(bool(sol.converged))],
+                               x_before, [t_before, t_here, segment]])
 
     def unpack(self, state: np.ndarray):
         """x, psi, determinant sign, converged of one state."""
-        U = self.tubes.n + (2 if self.loads.any else 0)
-        return state[:U], state[U:-2], state[-2], bool(state[-1])
+        U, n = self.U, self.tubes.n
+        return state[:U], state[U:U + n], state[U + n], bool(state[U + n + 1])
+
+    def _guesses(self, state: np.ndarray, segment, t: float) -> list[np.ndarray]:
+        """Newton's starts for a step to fraction t: the secant predictor where the state knows its segment
+        history, then the state's own x."""
+        U, n = self.U, self.tubes.n
+        x = state[:U]
+        x_before, (t_before, t_here, number) = state[U + n + 2:2 * U + n + 2], state[2 * U + n + 2:]
+        if number == segment.number and np.isfinite(t_before) and np.all(np.isfinite(x_before)) and t_here != t_before:
+            return [x + (x - x_before) * (t - t_here) / (t_here - t_before), x]
+        return [x]
+
+    def _fraction(self, state: np.ndarray, segment) -> float:
+        """The segment fraction a state was solved at (NaN if not on this segment)."""
+        t_here, number = state[-2], state[-1]
+        return float(t_here) if number == segment.number else np.nan
 
     def prepare(self, segment) -> None:
         pass
@@ -91,11 +118,13 @@ class RodBranches:
         for q, i in enumerate(index):
             rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
             x, psi, sign, _ = self.unpack(state[q])
-            sol = self.solve(rho[0], alpha[0], x, CONTINUATION_ITERATIONS, CONTINUATION_TOLERANCE)
-            ok[q] = bool(sol.converged and np.sign(sol.jacobian_det) == sign
-                         and np.max(np.abs(sol.theta_preshaped - psi)) <= BRANCH_JUMP_LIMIT_RAD)
-            if ok[q]:
-                new[q] = self.pack(sol)
+            for guess in self._guesses(state[q], segment, float(t[q])):
+                sol = self.solve(rho[0], alpha[0], guess, CONTINUATION_ITERATIONS, CONTINUATION_TOLERANCE)
+                ok[q] = bool(sol.converged and np.sign(sol.jacobian_det) == sign
+                             and np.max(np.abs(sol.theta_preshaped - psi)) <= BRANCH_JUMP_LIMIT_RAD)
+                if ok[q]:
+                    new[q] = self.pack(sol, (float(t[q]), segment.number), (x, self._fraction(state[q], segment)))
+                    break
         return new, ok
 
     def fall(self, segment, t, index, state):
@@ -107,12 +136,11 @@ class RodBranches:
             _, psi, sign, _ = self.unpack(state[q])
             psi_fallen = descend_to_minimum(psi, alpha[0], coupling_at(self.tubes, rho[0]))
             sol = _fall(self.problem_at(rho[0]), alpha[0], psi_fallen, self.stable_sign)
-            new[q], landed[q] = self.pack(sol), bool(sol.converged)
+            new[q], landed[q] = self.pack(sol, (float(t[q]), segment.number)), bool(sol.converged)
         return new, landed
 
     def psi(self, state):
-        U = self.tubes.n + (2 if self.loads.any else 0)
-        return state[..., U:-2]
+        return state[..., self.U:self.U + self.tubes.n]
 
     def snaps(self, segment, index, t_before, t_after, before, after):
         out = []
@@ -134,8 +162,8 @@ class RodBranches:
         for q in range(len(state)):
             x, _, sign, _ = self.unpack(state[q])
             sol = self.solve(rho1[q], alpha1[q], x)
-            out[q] = self.pack(sol)
-            out[q, -2] = sign
+            out[q] = self.pack(sol, (0.0, segment.number + 1))  # where the next segment starts
+            out[q, self.U + self.tubes.n] = sign
         return out
 
 
@@ -165,7 +193,7 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
     if start_x is not None:
         start = model.solve(rho_path[0], alpha_path[0], start_x)
         model.stable_sign = np.sign(start.jacobian_det)
-        states, snaps = follow_branches(model, rho_path[:, None, :], alpha_path[:, None, :], model.pack(start)[None],
+        states, snaps = follow_branches(model, rho_path[:, None, :], alpha_path[:, None, :], model.pack(start, (0.0, 0))[None],
                                         max_step_rad=max_step_rad, max_step_mm=max_step_mm,
                                         snap_resolution_rad=snap_resolution_rad)
         states = np.concatenate([states[:1], states])  # the engine's waypoint 0 is the first waypoint itself
@@ -175,7 +203,7 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
     model.stable_sign = np.sign(start.jacobian_det)
     states, snaps = follow_branches(
         model, np.concatenate([rho_path[:1], rho_path])[:, None, :], np.concatenate([aligned[None], alpha_path])[:, None, :],
-        model.pack(start)[None], max_step_rad=max_step_rad, max_step_mm=max_step_mm,
+        model.pack(start, (0.0, LEAD_IN_SEGMENT))[None], max_step_rad=max_step_rad, max_step_mm=max_step_mm,
         snap_resolution_rad=snap_resolution_rad, first_segment=LEAD_IN_SEGMENT)
     return _rod_path(model, rho_path, states, snaps)
 
