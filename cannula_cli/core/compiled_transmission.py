@@ -358,6 +358,40 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
 
 
 @njit(cache=CACHE_COMPILED)
+def _advance(rho0, d_rho, alpha0, d_alpha, psi, substeps, done, tube_set, K, c, offsets, curvatures, section_start,
+             max_iter, ok_out):
+    """Each path's continuation steps along its segment, step done[t] + 1 to substeps[t], psi carried in place:
+    ``continuation.follow_branches``'s stepping without a return to Python per step. A path stops at its first
+    failed step: done[t] is then the last step passed and ok_out[t] False."""
+    N, n = rho0.shape
+    start, ell, present, k, points = _link_buffers(n, section_start)
+    A = np.empty((n, n))
+    g = np.empty(n)
+    H = np.empty((n, n))
+    delta = np.empty(n)
+    work = np.empty((n, n + 1))
+    rho = np.empty(n)
+    alpha = np.empty(n)
+    new = np.empty(n)
+    for t in range(N):
+        s = tube_set[t]
+        ok_out[t] = True
+        for step in range(done[t] + 1, substeps[t] + 1):
+            fraction = step / substeps[t]
+            for i in range(n):
+                rho[i] = rho0[t, i] + fraction * d_rho[t, i]
+                alpha[i] = alpha0[t, i] + fraction * d_alpha[t, i]
+            ok, _ = _warm_step(rho, alpha, psi[t], K[s], c[s], offsets[s], curvatures[s], section_start, n, max_iter, new,
+                               start, ell, present, k, A, g, H, delta, work, points)
+            if not ok:
+                ok_out[t] = False
+                break
+            for i in range(n):
+                psi[t, i] = new[i]
+            done[t] = step
+
+
+@njit(cache=CACHE_COMPILED)
 def _tip_poses(rho, theta, tube_set, K, offsets, curvatures, section_start, out):
     N, n = rho.shape
     start, ell, present, k, points = _link_buffers(n, section_start)
@@ -385,6 +419,20 @@ def warm_steps(packed: PackedTubes, rho, alpha, psi0, max_iter: int, tube_set=No
     _warm_steps(rho, alpha, psi0, _tube_rows(packed, N, tube_set), packed.K, packed.c, packed.offsets, packed.curvatures,
                 packed.section_start, max_iter, psi, ok, False, np.empty((1, 4, 4)))
     return psi, ok
+
+
+def advance(packed: PackedTubes, rho0, d_rho, alpha0, d_alpha, psi0, substeps, done, max_iter: int, tube_set=None):
+    """``_advance`` for N paths: psi (N, n) after the steps passed, the last step passed (N,) and whether each path
+    reached its segment's end (False: its next step failed)."""
+    rho0, d_rho, alpha0, d_alpha = (np.ascontiguousarray(v, dtype=float) for v in (rho0, d_rho, alpha0, d_alpha))
+    psi = np.array(psi0, dtype=float, order="C")
+    N = len(psi)
+    done = np.array(done, dtype=np.int64)
+    ok = np.empty(N, dtype=np.bool_)
+    _advance(rho0, d_rho, alpha0, d_alpha, psi, np.ascontiguousarray(substeps, dtype=np.int64), done,
+             _tube_rows(packed, N, tube_set), packed.K, packed.c, packed.offsets, packed.curvatures, packed.section_start,
+             max_iter, ok)
+    return psi, done, ok
 
 
 def warm_poses(packed: PackedTubes, rho, alpha, psi0, max_iter: int = 8, tube_set=None):

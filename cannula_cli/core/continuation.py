@@ -97,6 +97,10 @@ class BranchModel(Protocol):
     def settle(self, segment: Segment, state: np.ndarray) -> np.ndarray:
         """The states at the segment's end waypoint, polished if the model wants to."""
 
+    # optional: ``advance(segment, index, state, substeps, done)`` takes paths ``index`` from step ``done`` to
+    # ``substeps`` of the segment, stopping each at its first failed step; returns (states, last step passed,
+    # reached the end). The engine then need not return to Python between steps (``_advance_through_folds``).
+
 
 def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.ndarray, start: np.ndarray,
                     max_step_rad: float = DEFAULT_MAX_STEP_RAD, max_step_mm: float = DEFAULT_MAX_STEP_MM,
@@ -124,22 +128,44 @@ def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.nda
         substeps = np.maximum(1, np.ceil(np.maximum(d_alpha / max_step_rad, d_rho / max_step_mm) - 1e-9)).astype(int)
         span = np.maximum(np.maximum(d_alpha, d_rho * max_step_rad / max_step_mm), 1e-300)
         min_dt = snap_resolution_rad / span
-        for s in range(1, int(substeps.max(initial=0)) + 1):
-            moving = np.flatnonzero(substeps >= s)
-            t0, t1 = (s - 1) / substeps[moving], s / substeps[moving]
-            trial, ok = model.step(segment, t1, moving, state[moving])
-            failed = np.flatnonzero(~ok)
-            if failed.size:
-                trial[failed], found = _through_folds(model, segment, moving[failed], state[moving[failed]], t0[failed],
-                                                      t1[failed], min_dt[moving[failed]])
-                snaps.extend(found)
-            state[moving] = trial
+        advance = getattr(model, "advance", None)  # a model may step a whole segment at once (optional)
+        if advance is not None:
+            state = _advance_through_folds(model, advance, segment, state, substeps, min_dt, snaps)
+        else:
+            for s in range(1, int(substeps.max(initial=0)) + 1):
+                moving = np.flatnonzero(substeps >= s)
+                t0, t1 = (s - 1) / substeps[moving], s / substeps[moving]
+                trial, ok = model.step(segment, t1, moving, state[moving])
+                failed = np.flatnonzero(~ok)
+                if failed.size:
+                    trial[failed], found = _through_folds(model, segment, moving[failed], state[moving[failed]], t0[failed],
+                                                          t1[failed], min_dt[moving[failed]])
+                    snaps.extend(found)
+                state[moving] = trial
         state = model.settle(segment, state)
         states[k + 1] = state
         if progress is not None:
             progress((k + 1) / (W - 1))
     snaps.sort(key=lambda sn: (sn.path_index, sn.segment, sn.fraction))
     return states, snaps
+
+
+def _advance_through_folds(model: BranchModel, advance, segment: Segment, state: np.ndarray, substeps: np.ndarray,
+                          min_dt: np.ndarray, snaps: list[Snap]) -> np.ndarray:
+    """The substep loop of ``follow_branches`` by a model's ``advance`` (every path's steps in one call, back
+    only where a step fails): the same steps, the same folds, the same states."""
+    done = np.zeros(len(state), dtype=np.int64)
+    pending = np.flatnonzero(done < substeps)
+    while pending.size:
+        state[pending], done[pending], ok = advance(segment, pending, state[pending], substeps[pending], done[pending])
+        failed = pending[~ok]
+        if failed.size:
+            t0, t1 = done[failed] / substeps[failed], (done[failed] + 1) / substeps[failed]
+            state[failed], found = _through_folds(model, segment, failed, state[failed], t0, t1, min_dt[failed])
+            snaps.extend(found)
+            done[failed] += 1
+        pending = np.flatnonzero(done < substeps)
+    return state
 
 
 def _through_folds(model: BranchModel, segment: Segment, index: np.ndarray, state: np.ndarray,

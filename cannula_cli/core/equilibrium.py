@@ -342,6 +342,7 @@ class EnergyBranches:
             self.packed = compiled_transmission.pack_tubes(tubes)
             self._compiled = compiled_transmission
         self.per_path = not isinstance(tubes, TubeSet)
+        self.advance = self._advance if self.packed is not None else None
 
     def prepare(self, segment: Segment) -> None:
         # translations fixed over the segment: one coupling serves every step
@@ -359,6 +360,13 @@ class EnergyBranches:
                                              tube_set=index if self.per_path else None)
         _, alpha, coupling = self._at(segment, t, index)
         return _try_steps(state, alpha, coupling)
+
+    def _advance(self, segment, index, state, substeps, done):
+        """Paths ``index`` stepped from step ``done`` to ``substeps`` in one compiled call (``continuation``'s
+        optional ``advance``): states, the last step passed, whether each reached the segment's end."""
+        return self._compiled.advance(self.packed, segment.rho0[index], segment.d_rho[index], segment.alpha0[index],
+                                      segment.d_alpha[index], state, substeps, done, CONTINUATION_NEWTON_ITERATIONS,
+                                      tube_set=index if self.per_path else None)
 
     def fall(self, segment, t, index, state):
         if self.packed is not None:
