@@ -138,6 +138,28 @@ def _distal_residual(y, n, T0, R0, M0, tip_moment, loaded, r):
         r[n + i] = total
 
 
+def _kernel_inputs(problem):
+    """The kernel's arrays for a problem, made once per mesh (a path solves one problem many times; the numpy
+    preparation cost a quarter of a warm solve)."""
+    cached = getattr(problem, "_kernel_cache", None)
+    if cached is not None and cached[0] is problem.mesh:
+        return cached[1]
+    mesh = problem.mesh
+    n = problem.tubes.n
+    configs = mesh.end_s.shape
+    C = max(int(np.prod(configs)), 1)
+    transmission = np.ascontiguousarray(np.broadcast_to(mesh.transmission, configs + (n,)).reshape(C, n), dtype=float)
+    force = np.ascontiguousarray(np.broadcast_to(problem.base_force(), configs + (3,)).reshape(C, 3), dtype=float) \
+        if problem.loaded else np.zeros((C, 3))
+    layout = StateLayout(n)
+    inputs = (transmission, np.asarray(mesh.GJ_transmission, dtype=float), force,
+              np.asarray(problem.loads.tip_moment_Nmm, dtype=float), np.asarray(problem.scales(), dtype=float),
+              mesh.kernel_arrays, np.asarray(problem.loads.gravity, dtype=float),
+              np.array([layout.tau, layout.p, layout.R, layout.force, layout.moment, layout.size], dtype=np.int64))
+    problem._kernel_cache = (mesh, inputs)
+    return inputs
+
+
 def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: float | None, min_steps: int,
            determinant: bool, tolerance: float):
     """The compiled Newton for ``problem`` at alpha (..., n) from unknowns x (..., U): x, converged, norm, det
@@ -158,23 +180,16 @@ def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: f
     alpha_b = np.ascontiguousarray(np.broadcast_to(alpha, lead + (n,)).reshape(Bn, n), dtype=float)
     U = x.shape[-1]
     x_b = np.ascontiguousarray(np.broadcast_to(x, lead + (U,)).reshape(Bn, U), dtype=float)
-    transmission = np.ascontiguousarray(np.broadcast_to(mesh.transmission, configs + (n,)).reshape(C, n), dtype=float)
-    force = np.ascontiguousarray(np.broadcast_to(problem.base_force(), configs + (3,)).reshape(C, 3), dtype=float) \
-        if problem.loaded else np.zeros((C, 3))
-    ell, K, GJ, k, mass, substeps = mesh.kernel_arrays
-    scale = np.asarray(problem.scales(), dtype=float)
-    layout = StateLayout(n)
-    offsets = np.array([layout.tau, layout.p, layout.R, layout.force, layout.moment, layout.size], dtype=np.int64)
+    transmission, GJ_transmission, force, tip_moment, scale, kernel_arrays, gravity, offsets = _kernel_inputs(problem)
     x_out = np.empty((Bn, U))
     converged = np.empty(Bn, dtype=np.bool_)
     norm = np.empty(Bn)
     det = np.empty(Bn)
     iterations = np.empty(Bn, dtype=np.int64)
-    _newton_kernel(alpha_b, x_b, config, transmission, np.asarray(mesh.GJ_transmission, dtype=float), force,
-                   np.asarray(problem.loads.tip_moment_Nmm, dtype=float), scale, 1e-7 * scale, ell, K, GJ, k, mass,
-                   np.asarray(problem.loads.gravity, dtype=float), substeps, problem.loaded, max_iter,
-                   -1.0 if max_step is None else float(max_step), min_steps, determinant, tolerance, offsets,
-                   x_out, converged, norm, det, iterations)
+    ell, K, GJ, k, mass, substeps = kernel_arrays
+    _newton_kernel(alpha_b, x_b, config, transmission, GJ_transmission, force, tip_moment, scale, 1e-7 * scale, ell, K,
+                   GJ, k, mass, gravity, substeps, problem.loaded, max_iter, -1.0 if max_step is None else float(max_step),
+                   min_steps, determinant, tolerance, offsets, x_out, converged, norm, det, iterations)
     if not determinant:
         det[:] = np.nan
     return (x_out.reshape(lead + (U,)), converged.reshape(lead), norm.reshape(lead), det.reshape(lead),
