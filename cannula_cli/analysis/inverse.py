@@ -156,7 +156,12 @@ class _Branch:
             return out
         if self.mechanics == "rigid":
             return out + list(alpha)
-        return out + list(solve_equilibrium(self.tubes, rho, alpha).psi)
+        from ..core.compiled_transmission import falls, pack_tubes, warm_steps
+
+        # the minimum downhill of psi = alpha, compiled (as a snap's fall is), polished by Newton
+        packed = pack_tubes(self.tubes)
+        fallen, _ = warm_steps(packed, rho, alpha, falls(packed, rho, alpha, alpha), 30)
+        return out + list(fallen)
 
 
 def _residual(T, target, direction):
