@@ -504,11 +504,17 @@ def _checked(design, branch, start_rho, start_alpha, found, target, unit, tolera
         path_tips, path_snaps, margins = [], [], []
         from ..core.differential import rod_fold_distances
 
+        from ..core.cosserat import follow_rod_path, rod_shape
+        from .calibration import ROD_CONTINUATION_STEP_RAD, SNAP_RESOLUTION_RAD
+
         known: dict[bytes, float] = {}
         for k, (_, _, state, _) in enumerate(found):
-            fk = design.robot.forward_kinematics(rho_cmd[:, k], alpha_cmd[:, k], branch.mechanics)
-            path_tips.append(fk.configurations[-1].T_tip[:3, 3])
-            path_snaps.append(sum(s.segment == 1 for s in fk.snaps))
+            # the path as calibration predicts fk's branch (5 deg steps, tested to follow it on random paths): only
+            # whether it snaps and where the tip ends are wanted, not where exactly it snaps
+            path = follow_rod_path(branch.tubes, rho_true[:, k], alpha_true[:, k], branch.mechanics, branch.robot.loads,
+                                   max_step_rad=ROD_CONTINUATION_STEP_RAD, snap_resolution_rad=SNAP_RESOLUTION_RAD)
+            path_tips.append(rod_shape(path.problems[-1], alpha_true[-1, k], path.x[-1], with_energy=False).T_tip[:3, 3])
+            path_snaps.append(sum(s.segment == 1 for s in path.snaps))
             # solutions a whole turn of a tube apart (or, unloaded, turned alike) are one robot: one fold search
             angles = alpha_true[-1, k] - (0.0 if branch.robot.loads.any else alpha_true[-1, k, 0])
             key = np.round(np.concatenate([rho_true[-1, k], np.mod(angles, 2 * np.pi), state]), 6).tobytes()
