@@ -168,8 +168,9 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
 def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
                  loads: Loads) -> Prediction:
     """The rod model along the measured path: markers from each configuration's backbone."""
+    # a fit counts the snaps; their energies (fk's report) would cost more than the fold
     path = follow_rod_path(tubes, rho, alpha, mechanics, loads, max_step_rad=ROD_CONTINUATION_STEP_RAD,
-                           max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD)
+                           max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD, snap_energies=False)
     p, R, backbones = _rod_markers(data, path.problems, alpha, path.x)
     return Prediction(p, R, path.psi, path.stable, path.snaps, rho, backbones, path.x)
 

@@ -465,6 +465,18 @@ def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = No
     return result
 
 
+def _margin_key(rho, alpha, x, loaded: bool) -> bytes:
+    """Rod-model configurations with one snap margin share a key: a whole turn of a tube apart, and unloaded
+    also turned alike (only relative angles matter) or, for two tubes, mirrored (relative angle and torques
+    negated: each tube curves in one plane, so the mirror image is a solution with up and down swapped, and
+    the smallest fold distance is the same; test in tests/core/test_differential.py)."""
+    angles = np.mod(alpha - (0.0 if loaded else alpha[0]), 2 * np.pi)
+    x = np.asarray(x, dtype=float)
+    if not loaded and len(alpha) == 2 and angles[1] > np.pi:
+        angles, x = np.array([0.0, 2 * np.pi - angles[1]]), -x
+    return np.round(np.concatenate([rho, angles, x]), 6).tobytes()
+
+
 EQ3_SEED_MM = 2.0  # eq. (3) solutions within this of the target seed the rod model (its tip differs by a few mm)
 
 
@@ -512,12 +524,11 @@ def _checked(design, branch, start_rho, start_alpha, found, target, unit, tolera
             # the path as calibration predicts fk's branch (5 deg steps, tested to follow it on random paths): only
             # whether it snaps and where the tip ends are wanted, not where exactly it snaps
             path = follow_rod_path(branch.tubes, rho_true[:, k], alpha_true[:, k], branch.mechanics, branch.robot.loads,
-                                   max_step_rad=ROD_CONTINUATION_STEP_RAD, snap_resolution_rad=SNAP_RESOLUTION_RAD)
+                                   max_step_rad=ROD_CONTINUATION_STEP_RAD, snap_resolution_rad=SNAP_RESOLUTION_RAD,
+                                   snap_energies=False)
             path_tips.append(rod_shape(path.problems[-1], alpha_true[-1, k], path.x[-1], with_energy=False).T_tip[:3, 3])
             path_snaps.append(sum(s.segment == 1 for s in path.snaps))
-            # solutions a whole turn of a tube apart (or, unloaded, turned alike) are one robot: one fold search
-            angles = alpha_true[-1, k] - (0.0 if branch.robot.loads.any else alpha_true[-1, k, 0])
-            key = np.round(np.concatenate([rho_true[-1, k], np.mod(angles, 2 * np.pi), state]), 6).tobytes()
+            key = _margin_key(rho_true[-1, k], alpha_true[-1, k], state, branch.robot.loads.any)
             if key not in known:
                 known[key] = float(np.degrees(np.min(rod_fold_distances(branch.tubes, rho_true[-1, k], alpha_true[-1, k],
                                                                         state, branch.mechanics, branch.robot.loads))))

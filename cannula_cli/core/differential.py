@@ -259,7 +259,7 @@ def rod_fold_distances(tubes: TubeSet, rho, alpha, x, mechanics: str = "distribu
                 end = here.copy()
                 end[i] += sign * search_rad / pieces
                 path = follow_rod_path(tubes, np.stack([rho, rho]), np.stack([here, end]), mechanics, loads,
-                                       max_step_rad=step_rad, start_x=state)
+                                       max_step_rad=step_rad, start_x=state, snap_energies=False)
                 if path.snaps:
                     out[i, d] = (piece + path.snaps[0].fraction) * search_rad / pieces
                     break

@@ -142,6 +142,22 @@ def test_the_rod_stability_eigenvalue_vanishes_at_the_rod_models_own_fold():
     assert eigenvalues[0.1] < 0.1 * eigenvalues[40.0]
 
 
+def test_a_mirrored_two_tube_rod_configuration_has_the_mirrored_fold_distances():
+    """Relative angle and torques negated: the mirror image of the robot (each tube curves in one plane), whose
+    folds lie the same distances away with up and down swapped. IK shares one fold search between the two."""
+    tubes = prototype_tubes()
+    rho, alpha = np.array([30.0, 70.0]), np.radians([-5.0, 141.5])
+    problem = rod_problem_for(tubes, rho, "distributed")
+    x = solve_rod(problem, alpha).x
+    mirrored = np.array([alpha[0], 2 * alpha[0] - alpha[1]])
+    mirrored_x = solve_rod(problem, mirrored, guess=-x).x
+    assert np.allclose(mirrored_x, -x, atol=1e-8 * np.abs(x).max())
+    folds = rod_fold_distances(tubes, rho, alpha, x)
+    assert np.all(np.isfinite(folds).any(axis=1))
+    np.testing.assert_allclose(np.degrees(rod_fold_distances(tubes, rho, mirrored, mirrored_x)), np.degrees(folds[:, ::-1]),
+                               atol=0.01)
+
+
 def test_fold_distances_are_infinite_without_torsion_coupling():
     """Tubes whose precurvatures never interact (one straight) have no branch to end."""
     tubes = prototype_tubes()

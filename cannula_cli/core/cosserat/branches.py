@@ -70,6 +70,7 @@ class RodBranches:
         self.tubes, self.mechanics, self.loads, self.step_mm = tubes, mechanics, loads, step_mm
         self._problems: dict[bytes, RodProblem] = {}
         self.U = tubes.n + (2 if loads.any else 0)
+        self.snap_energies = True  # the snaps' energies (``follow_rod_path``)
 
     def problem_at(self, rho) -> RodProblem:
         key = np.round(rho, 12).tobytes()
@@ -149,8 +150,8 @@ class RodBranches:
             rho_h, alpha_h = segment.joints(t_after[q:q + 1], index[q:q + 1])
             x_l, psi_l, _, _ = self.unpack(before[q])
             x_h, psi_h, _, _ = self.unpack(after[q])
-            shape_l = rod_shape(self.problem_at(rho_l[0]), alpha_l[0], x_l)
-            shape_h = rod_shape(self.problem_at(rho_h[0]), alpha_h[0], x_h)
+            shape_l = rod_shape(self.problem_at(rho_l[0]), alpha_l[0], x_l, with_energy=self.snap_energies)
+            shape_h = rod_shape(self.problem_at(rho_h[0]), alpha_h[0], x_h, with_energy=self.snap_energies)
             out.append(Snap(int(index[q]), segment.number, float(t_before[q]), rho_l[0], alpha_l[0], psi_l, psi_h,
                             shape_l.energy, shape_h.energy, shape_l.p[-1], shape_h.p[-1]))
         return out
@@ -170,7 +171,7 @@ class RodBranches:
 def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "distributed", loads: Loads = NO_LOADS,
                     max_step_rad: float = DEFAULT_MAX_STEP_RAD, max_step_mm: float = DEFAULT_MAX_STEP_MM,
                     snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD, step_mm: float = DEFAULT_STEP_MM,
-                    start_x: np.ndarray | None = None) -> RodPath:
+                    start_x: np.ndarray | None = None, snap_energies: bool = True) -> RodPath:
     """Continuation of the rod model along one path (W, n) [mm, rad], by the engine of ``core.continuation``.
 
     Where the branch ends the robot falls to the minimum below: the
@@ -179,11 +180,14 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
     (every alpha = alpha_1), whose determinant sign marks the stable branch;
     with ``start_x`` (shooting unknowns of a solution at the first waypoint,
     e.g. the end of an earlier path) the robot starts there, on that branch.
+    Without ``snap_energies`` the snaps' energies are NaN (a fold search
+    wants only where the branch ends; the energies cost more than the fold).
     """
     rho_path = np.asarray(rho_path, dtype=float)
     alpha_path = np.asarray(alpha_path, dtype=float)
     W, n = rho_path.shape
     model = RodBranches(tubes, mechanics, loads, step_mm)
+    model.snap_energies = snap_energies
     if mechanics == "rigid":
         # theta = alpha: no branch to follow, every waypoint is solved on its own
         out = [model.solve(rho_path[k], alpha_path[k]) for k in range(W)]
