@@ -54,3 +54,22 @@ def test_piecewise_tube_sections_are_located():
 def test_link_lengths_sum_to_the_reach(prototype, rho2):
     links = links_from_translations(prototype, [30.0, rho2])
     assert np.isclose(links.ell.sum(), max(30.0 + 92.3, rho2 + 85.0))
+
+
+@pytest.mark.parametrize("design", ["webster2008", "three_tube"])
+def test_the_rod_models_compiled_links_are_eq_1s(design):
+    """The rod model builds its mesh at every step of a translation with the compiled eq. (1): the same links,
+    exactly, including aligned transition points."""
+    from cannula_cli.core.cosserat.equations import _one_configuration_links
+    from cannula_cli.specs.loading import load_design
+
+    from ..conftest import DESIGNS
+
+    tubes = load_design(DESIGNS / f"{design}.toml").robot.tubes
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        rho = rng.uniform(0.0, 60.0, tubes.n)
+        rho[rng.uniform(size=tubes.n) < 0.3] = 30.0  # aligned ends: zero-length links
+        numpy_links, compiled = links_from_translations(tubes, rho), _one_configuration_links(tubes, rho)
+        for name in ("start", "ell", "present", "k"):
+            assert np.array_equal(getattr(numpy_links, name), getattr(compiled, name)), name

@@ -148,7 +148,9 @@ def _kernel_inputs(problem):
     n = problem.tubes.n
     configs = mesh.end_s.shape
     C = max(int(np.prod(configs)), 1)
-    transmission = np.ascontiguousarray(np.broadcast_to(mesh.transmission, configs + (n,)).reshape(C, n), dtype=float)
+    transmission = np.asarray(mesh.transmission, dtype=float)
+    transmission = np.ascontiguousarray((transmission if transmission.shape == configs + (n,) else
+                                         np.broadcast_to(transmission, configs + (n,))).reshape(C, n))
     force = np.ascontiguousarray(np.broadcast_to(problem.base_force(), configs + (3,)).reshape(C, 3), dtype=float) \
         if problem.loaded else np.zeros((C, 3))
     layout = StateLayout(n)

@@ -106,15 +106,38 @@ class Mesh:
         n = self.K.shape[-2]
 
         def flat(a, tail):
-            return np.ascontiguousarray(np.broadcast_to(a, configs + tail).reshape((C,) + tail))
+            a = np.asarray(a)
+            if a.shape != configs + tail:  # only a shared array needs broadcasting (it costs more than the rest)
+                a = np.broadcast_to(a, configs + tail)
+            return np.ascontiguousarray(a.reshape((C,) + tail))
         return (flat(self.links.ell, (m,)), flat(self.K, (n, m)), flat(self.GJ, (n, m)), flat(self.k, (n, m)),
                 flat(self.mass, (m,)), flat(self.substeps, (m,)))
+
+
+def _one_configuration_links(tubes: TubeSet, rho: np.ndarray) -> Links:
+    """Eq. (1) at one translation by the compiled loop of ``core.compiled_transmission`` (the numbers of
+    ``links_from_translations``, tests): a rod-model path builds a mesh at every step of a translation, where
+    the numpy version cost more than the step's Newton."""
+    from ..compiled_transmission import _link_buffers, _links
+
+    packed = _packed(tubes)
+    n = tubes.n
+    start, ell, present, k, points = _link_buffers(n, packed.section_start)
+    m = _links(rho, packed.offsets[0], packed.curvatures[0], packed.section_start, n, start, ell, present, k, points)
+    return Links(start=start[:m].copy(), ell=ell[:m].copy(), present=present[:, :m].copy(), k=k[:, :m].copy())
+
+
+@functools.lru_cache(maxsize=64)
+def _packed(tubes: TubeSet):
+    from ..compiled_transmission import pack_tubes
+
+    return pack_tubes(tubes)
 
 
 def build_mesh(tubes: TubeSet, rho, curved_torsion_scale: float = 1.0, step_mm: float = DEFAULT_STEP_MM) -> Mesh:
     """Integration mesh for translations ``rho`` (..., n) [mm]."""
     rho = np.asarray(rho, dtype=float)
-    links = links_from_translations(tubes, rho)
+    links = _one_configuration_links(tubes, rho) if rho.ndim == 1 else links_from_translations(tubes, rho)
     substeps = np.maximum(1, np.ceil(links.ell / step_mm - 1e-9)).astype(np.int64)
     present = links.present.astype(float)
     K = tubes.K[:, None] * present
