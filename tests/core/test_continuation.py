@@ -32,3 +32,27 @@ def test_a_snap_is_located_to_the_resolution_asked():
     alpha = np.radians([[0.0, 0.0], [0.0, 300.0]])
     coarse, fine = (follow_paths(tubes, rho, alpha, snap_resolution_rad=r).snaps[0].alpha[1] for r in (1e-2, 1e-7))
     assert 0 < fine - coarse <= 1e-2  # the coarse one is the last accepted point below the fold
+
+
+@pytest.mark.parametrize("design, loaded", [("webster2008", False), ("webster2008", True), ("three_tube", False)])
+def test_the_compiled_rod_steps_are_the_python_steps(monkeypatch, design, loaded):
+    """A segment's rod-model steps in one compiled call (``RodBranches.advance``) give what stepping from
+    Python gives, bit for bit, on a random path through snaps (translating and turning at once)."""
+    from cannula_cli.core.cosserat import Loads
+    from cannula_cli.core.cosserat.branches import RodBranches
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    tubes = load_design(DESIGNS / f"{design}.toml").robot.tubes
+    loads = Loads(gravity=(0.0, -9.81, 0.0)) if loaded else Loads()
+    rng = np.random.default_rng(4)
+    W, n = 12, tubes.n
+    alpha = np.radians(rng.uniform(-180, 180, (W, n)))
+    rho = (np.column_stack([np.full(W, 30.0), rng.uniform(40, 100, W)]) if n == 2
+           else np.array([0.0, 20.0, 40.0]) + rng.uniform(0, 10, (W, 1)))
+    compiled = follow_rod_path(tubes, rho, alpha, "distributed", loads, max_step_rad=np.radians(5))
+    monkeypatch.setattr(RodBranches, "advance", None)
+    stepped = follow_rod_path(tubes, rho, alpha, "distributed", loads, max_step_rad=np.radians(5))
+    assert len(compiled.snaps) == len(stepped.snaps) > 0
+    assert np.array_equal(compiled.x, stepped.x)
+    assert [s.fraction for s in compiled.snaps] == [s.fraction for s in stepped.snaps]

@@ -63,7 +63,10 @@ class RodBranches:
     a fold, where the branch ends). Newton starts from the secant predictor
     along the segment (x extrapolated from the last two solutions), and from
     the last solution where that fails: a predictor can only save iterations
-    (a third of them), never fail a step the last solution would pass.
+    (a third of them), never fail a step the last solution would pass. The
+    steps of a segment run in one compiled call (``advance``,
+    ``compiled_shooting._advance_kernel``, bit for bit the same as ``step``,
+    test), back in Python only where a step fails.
     """
 
     def __init__(self, tubes: TubeSet, mechanics: str, loads: Loads, step_mm: float):
@@ -127,6 +130,28 @@ class RodBranches:
                     new[q] = self.pack(sol, (float(t[q]), segment.number), (x, self._fraction(state[q], segment)))
                     break
         return new, ok
+
+    def advance(self, segment, index, state, substeps, done):
+        """``step`` for every remaining step of each path in one compiled call (``compiled_shooting.advance``):
+        the continuation engine's optional fast path. A translating segment's meshes are built as one batch."""
+        from .compiled_shooting import advance
+
+        new, reached, ok = state.copy(), np.array(done, dtype=np.int64), np.ones(len(index), dtype=bool)
+        for q, i in enumerate(index):
+            steps = np.arange(done[q] + 1, substeps[q] + 1)
+            if steps.size == 0:
+                continue
+            t = steps / substeps[q]
+            rho, alpha = segment.joints(t, np.full(steps.size, i))
+            if segment.translating:
+                problem, config = rod_problem_for(self.tubes, rho, self.mechanics, self.loads, self.step_mm), np.arange(steps.size)
+            else:
+                problem, config = self.problem_at(rho[0]), np.zeros(steps.size, dtype=np.int64)
+            new[q], passed = advance(problem, state[q], alpha, t, config, segment.number, CONTINUATION_ITERATIONS, 0.5,
+                                     CONTINUATION_TOLERANCE, BRANCH_JUMP_LIMIT_RAD)
+            reached[q] = done[q] + passed
+            ok[q] = passed == steps.size
+        return new, reached, ok
 
     def fall(self, segment, t, index, state):
         from ..equilibrium import coupling_at, descend_to_minimum

@@ -138,6 +138,88 @@ def _distal_residual(y, n, T0, R0, M0, tip_moment, loaded, r):
         r[n + i] = total
 
 
+@njit(cache=CACHE_COMPILED)
+def _advance_kernel(state, alpha, t, lever, config, segment, transmission, GJ_transmission, base_force, tip_moment,
+                    scale, ell, K, GJ, k, mass, gravity, substeps, loaded, max_iter, max_step, tolerance, layout,
+                    jump_limit, n, U):
+    """``branches.RodBranches.step`` for the steps of one path along a segment, in order (fractions t (S,), inputs
+    alpha (S, n), mesh ``config[s]`` of the arrays, psi = alpha + tau(0) lever / GJ), without returning to
+    Python: Newton from the secant predictor, then from the last solution; a step passes when Newton converges
+    with the determinant's sign kept and psi within ``jump_limit``. ``state`` (the ``RodBranches`` layout) is
+    carried in place; returns the steps passed (a failed step stops the path)."""
+    zero = np.zeros(1, dtype=np.int64)
+    x_out = np.empty((1, U))
+    converged = np.empty(1, dtype=np.bool_)
+    norm = np.empty(1)
+    det = np.empty(1)
+    iterations = np.empty(1, dtype=np.int64)
+    guess = np.empty((2, U))
+    theta = np.empty(n)
+    a = np.empty((1, n))
+    for s in range(len(t)):
+        c = config[s]
+        sign = state[U + n]
+        t_before, t_here, number = state[2 * U + n + 2], state[2 * U + n + 3], state[2 * U + n + 4]
+        history = number == segment and np.isfinite(t_before) and t_here != t_before
+        for i in range(U):
+            history = history and np.isfinite(state[U + n + 2 + i])
+        tries = 0
+        if history:
+            for i in range(U):
+                guess[0, i] = state[i] + (state[i] - state[U + n + 2 + i]) * (t[s] - t_here) / (t_here - t_before)
+            tries = 1
+        for i in range(U):
+            guess[tries, i] = state[i]
+        tries += 1
+        for i in range(n):
+            a[0, i] = alpha[s, i]
+        passed = False
+        for g in range(tries):
+            _newton_kernel(a, guess[g:g + 1], zero, transmission[c:c + 1], GJ_transmission, base_force[c:c + 1],
+                           tip_moment, scale[c], 1e-7 * scale[c], ell[c:c + 1], K[c:c + 1], GJ[c:c + 1], k[c:c + 1],
+                           mass[c:c + 1], gravity, substeps[c:c + 1], loaded, max_iter, max_step, 0, True, tolerance,
+                           layout, x_out, converged, norm, det, iterations)
+            jump = 0.0
+            for i in range(n):
+                theta[i] = alpha[s, i] + x_out[0, i] * lever[s, i] / GJ_transmission[i]
+                jump = max(jump, abs(theta[i] - state[U + i]))
+            if converged[0] and np.sign(det[0]) == sign and jump <= jump_limit:
+                passed = True
+                break
+        if not passed:
+            return s
+        own_t = t_here if number == segment else np.nan
+        for i in range(U):
+            state[U + n + 2 + i] = state[i]  # the solution this step came from
+            state[i] = x_out[0, i]
+        for i in range(n):
+            state[U + i] = theta[i]
+        state[U + n] = np.sign(det[0])
+        state[U + n + 1] = 1.0
+        state[2 * U + n + 2] = own_t
+        state[2 * U + n + 3] = t[s]
+        state[2 * U + n + 4] = segment
+    return len(t)
+
+
+def advance(problem, state: np.ndarray, alpha: np.ndarray, t: np.ndarray, config: np.ndarray, segment: int,
+            max_iter: int, max_step: float, tolerance: float, jump_limit: float) -> tuple[np.ndarray, int]:
+    """``_advance_kernel`` on a problem whose configurations (one, or one per step) hold the steps' translations:
+    the state after the steps passed and how many passed."""
+    transmission, GJ_transmission, force, tip_moment, _, kernel_arrays, gravity, offsets = _kernel_inputs(problem)
+    ell, K, GJ, k, mass, substeps = kernel_arrays
+    n = problem.tubes.n
+    rho = np.broadcast_to(problem.rho, problem.mesh.end_s.shape + (n,)).reshape(-1, n)
+    lever = np.ascontiguousarray((transmission + rho)[config])
+    state = np.array(state, dtype=float)
+    passed = _advance_kernel(state, np.ascontiguousarray(alpha, dtype=float), np.ascontiguousarray(t, dtype=float), lever,
+                             np.ascontiguousarray(config, dtype=np.int64), float(segment), transmission, GJ_transmission,
+                             force, tip_moment, np.ascontiguousarray(problem.scales(per_configuration=True)), ell, K, GJ,
+                             k, mass, gravity, substeps, problem.loaded, max_iter, float(max_step), tolerance, offsets,
+                             jump_limit, n, problem.unknowns)
+    return state, int(passed)
+
+
 def _kernel_inputs(problem):
     """The kernel's arrays for a problem, made once per mesh (a path solves one problem many times; the numpy
     preparation cost a quarter of a warm solve)."""
@@ -198,4 +280,4 @@ def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: f
             int(iterations.max()) if Bn else 0)
 
 
-__all__ = ["newton"]
+__all__ = ["advance", "newton"]

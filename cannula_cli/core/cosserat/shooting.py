@@ -85,8 +85,21 @@ class RodProblem:
         m_body = np.einsum("...ji,...j->...i", end.R, end.m - M)
         return np.concatenate([r, m_body[..., :2]], axis=-1)
 
-    def scales(self) -> np.ndarray:
-        """Typical sizes of the unknowns (for steps and tolerances), (U,)."""
+    def scales(self, per_configuration: bool = False) -> np.ndarray:
+        """Typical sizes of the unknowns (for steps and tolerances), (U,): one set for all the problem's
+        configurations, or with ``per_configuration`` each its own, (C, U) over the flattened configurations
+        (each as a problem of that configuration alone would have)."""
+        if per_configuration:
+            C = max(int(np.prod(self.mesh.end_s.shape)), 1)
+            n = self.tubes.n
+            transmission = np.broadcast_to(self.mesh.transmission, self.mesh.end_s.shape + (n,)).reshape(C, n)
+            torque = np.max(self.mesh.GJ_transmission / np.maximum(np.max(transmission, axis=1), 1.0)[:, None], axis=1)
+            out = [torque] * n
+            if self.loaded:
+                ell, K, GJ, k, mass, substeps = self.mesh.kernel_arrays
+                bending = np.max(np.sum(K, axis=1) * np.max(np.abs(k), axis=(1, 2))[:, None], axis=1) + 1.0
+                out += [bending] * 2
+            return np.stack(out, axis=1)
         torque = np.max(self.mesh.GJ_transmission / np.maximum(np.max(self.mesh.transmission), 1.0))
         out = [torque] * self.tubes.n
         if self.loaded:
