@@ -41,7 +41,7 @@ import numpy as np
 from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
-from ..core.cosserat import (NO_LOADS, Loads, backbone_frames, follow_rod_path, rod_problem_for,
+from ..core.cosserat import (NO_LOADS, Loads, backbone_frames, chord_step, follow_rod_path, rod_problem_for, shooting_jacobian,
                              solve_rod)
 from ..core.continuation import Snap
 from ..core.equilibrium import follow_paths
@@ -222,6 +222,45 @@ def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.nda
     p, R, backbones = _rod_markers(data, problems, alpha, x)
     return _tracked_tip(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x), data,
                         instance.tool_offset_mm)
+
+
+CHORD_STEP_LIMIT = 1e-3  # a finite-difference neighbour's solution moves about 1e-6 of the scales: more is not one
+
+
+def _predict_rod_columns(instances: list[ModelInstance], data: MeasurementSet, mechanics: str,
+                         near: Prediction) -> list[Prediction] | None:
+    """The rod model for robots a finite-difference step from ``instances[0]``, whose solution ``near`` is: at
+    each measured waypoint one chord step (``cosserat.chord_step``) from ``near``'s solution with its own
+    shooting Jacobian, built once for all of them (Newton per robot costs U + 2 integrations a waypoint, this
+    one). Accurate to the square of the step, as one Newton step is. None where the robots' unknowns differ or
+    a step moves more than ``CHORD_STEP_LIMIT`` of the scales (then Newton, ``_predict_rod_near``)."""
+    measured = np.unique(data.point_waypoint)
+    x_near = near.rod_x
+    J = np.full((len(x_near), x_near.shape[1], x_near.shape[1]), np.nan)
+    out = []
+    for which, instance in enumerate(instances):
+        rho = data.rho_mm if instance.rho_mm is None else instance.rho_mm
+        alpha = np.radians(data.alpha_deg) if instance.alpha_rad is None else instance.alpha_rad
+        groups: dict[bytes, list[int]] = {}
+        for k in measured:
+            groups.setdefault(np.round(rho[k], 12).tobytes(), []).append(int(k))
+        x = np.zeros_like(x_near)
+        problems = [None] * len(rho)
+        for ks in groups.values():
+            problem = rod_problem_for(instance.tubes, rho[ks[0]], mechanics, instance.loads)
+            if problem.unknowns != x_near.shape[1]:
+                return None
+            if which == 0:
+                J[ks] = shooting_jacobian(problem, alpha[ks], x_near[ks])
+            x[ks] = chord_step(problem, alpha[ks], x_near[ks], J[ks])
+            if not np.all(np.abs(x[ks] - x_near[ks]) <= CHORD_STEP_LIMIT * problem.scales()):
+                return None
+            for k in ks:
+                problems[k] = problem
+        p, R, backbones = _rod_markers(data, problems, alpha, x)
+        out.append(_tracked_tip(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x),
+                                data, instance.tool_offset_mm))
+    return out
 
 
 def fitted_backbone(result: "CalibrationResult", k: int) -> np.ndarray:
@@ -608,10 +647,13 @@ class CalibrationProblem:
             predictions = self.predictions([u] + shifted)
         else:
             base = self.trial_prediction(u)
-            # both sides of each difference polished by the same Newton steps: the path's own solution is
+            # both sides of each difference taken by the same step from the solution: the path's own is
             # converged only to the shooting tolerance, which a step of 1e-6 would see
-            polished = self.near_prediction(base, u)
-            predictions = [base] + [self.near_prediction(base, v) for v in shifted]
+            columns = None if base.rod_x is None else _predict_rod_columns(
+                [self.instance(v) for v in [u] + shifted], self.data, self.mechanics, base)
+            if columns is None:
+                columns = [self.near_prediction(base, v) for v in [u] + shifted]
+            polished, predictions = columns[0], [base] + columns[1:]
         base = predictions[0]
         r = self.observation.blocks(base.p_base, base.R_base, nuisance)
         J = np.empty(r.shape + (self.size,))

@@ -186,6 +186,31 @@ def test_a_loose_combination_of_parameters_is_named():
     assert "barely constrain the combination" in words and "torsion1_scale" in words and "torsion2_scale" in words
 
 
+@pytest.mark.parametrize("names, mechanics", [(["torsion1_scale", "torsion2_scale", "curved_torsion_scale"], "distributed"),
+                                              (["torsion1_scale", "gravity_x_m_per_s2", "gravity_y_m_per_s2"], "transmission")],
+                         ids=["curved torsion", "gravity"])
+def test_the_rod_models_chord_jacobian_is_newtons(monkeypatch, tmp_path, webster_design, names, mechanics):
+    """The rod-model fit's Jacobian columns by one chord step per waypoint from the solution (its shooting
+    Jacobian built once) agree with Newton solves at each waypoint to finite-difference accuracy."""
+    import cannula_cli.analysis.calibration as calibration
+
+    rows = simulate(webster_design.robot.tubes, paper_protocol()[:12], markers=("tip", "end1"), noise_mm=0.0)
+    data = read_measurements(webster_design, write_measurements(tmp_path / "m.csv", rows))
+    start = {"curved_torsion_scale": 2.0} if "curved_torsion_scale" in names else None
+    problem = calibration.calibration_problem(webster_design, data, mechanics, names, 0.1, start_values=start)
+    problem.held = problem.registered(problem.predictions([np.ones(problem.P)])[0], "fit")
+    x = problem.x_from(np.full(problem.P, 1.01), problem.held)
+    used = []
+    chord_columns = calibration._predict_rod_columns
+    monkeypatch.setattr(calibration, "_predict_rod_columns", lambda *args: used.append(chord_columns(*args)) or used[-1])
+    _, chord = problem.blocks_and_jacobian(x)
+    assert used and used[0] is not None  # the chord steps were taken, not the Newton fallback
+    monkeypatch.setattr(calibration, "_predict_rod_columns", lambda *args: None)
+    _, newton = problem.blocks_and_jacobian(x)
+    P = problem.P
+    assert np.abs(chord[..., :P] - newton[..., :P]).max() <= 1e-5 * np.abs(newton[..., :P]).max()
+
+
 def test_a_rod_model_fit_predicts_the_branch_fk_follows(webster_design):
     """The calibration's rod-model continuation (coarser steps, for speed) lands on the branch the forward
     kinematics follows on a random path through snaps; with 15 deg steps it did not (12 snaps against 10 on

@@ -214,19 +214,39 @@ def stability_matrix(problem: RodProblem, alpha, x) -> np.ndarray:
     the residual (2U trajectories).
     """
     n, U = problem.tubes.n, problem.unknowns
-    alpha = np.asarray(alpha, dtype=float)
-    h = 1e-6 * problem.scales()
-    columns = np.concatenate([np.diag(h), -np.diag(h)])
-    end, _ = integrate(problem.mesh, problem.start_state(alpha, np.asarray(x, dtype=float)[None, :] + columns), problem.loads,
-                       pose=problem.loaded)
-    r = problem.residual(end)
-    J = ((r[:U] - r[U:]) / (2.0 * h[:, None])).T  # J[i, j] = d r_i / d x_j
+    J = shooting_jacobian(problem, alpha, x, central=True)
     reduced = J[:n, :n]
     if U > n:
         reduced = reduced - J[:n, n:] @ np.linalg.solve(J[n:, n:], J[n:, :n])
     # psi_i = alpha_i + tau_i(0) / c_i (``_theta_at_preshaped``): the straight length up to the pre-shaped start
     c = problem.mesh.GJ_transmission / np.reshape(problem.mesh.transmission + problem.rho, -1)[:n]
     return reduced * c[None, :]
+
+
+def shooting_jacobian(problem: RodProblem, alpha, x, central: bool = False) -> np.ndarray:
+    """d r / d x (..., U, U) of the distal conditions at unknowns x (..., U), inputs alpha (..., n): forward
+    differences as Newton takes them (U + 1 trajectories, steps 1e-7 of the scales), or central ones (2U,
+    1e-6)."""
+    alpha, x = np.asarray(alpha, dtype=float), np.asarray(x, dtype=float)
+    U = problem.unknowns
+    h = (1e-6 if central else 1e-7) * problem.scales()
+    columns = np.concatenate([np.diag(h), -np.diag(h)]) if central else np.concatenate([np.zeros((1, U)), np.diag(h)])
+    end, _ = integrate(problem.mesh, problem.start_state(alpha, x[..., None, :] + columns), problem.loads, pose=problem.loaded)
+    r = problem.residual(end)
+    if central:
+        J = (r[..., :U, :] - r[..., U:, :]) / (2.0 * h[:, None])
+    else:
+        J = (r[..., 1:, :] - r[..., :1, :]) / h[:, None]
+    return np.swapaxes(J, -1, -2)  # J[..., i, j] = d r_i / d x_j
+
+
+def chord_step(problem: RodProblem, alpha, x, J: np.ndarray) -> np.ndarray:
+    """One Newton step x - J^-1 r(x) with a given Jacobian (..., U, U), a nearby solution's: from the solution
+    of a problem a finite-difference step away it is that problem's solution to the square of the step."""
+    alpha, x = np.asarray(alpha, dtype=float), np.asarray(x, dtype=float)
+    end, _ = integrate(problem.mesh, problem.start_state(alpha, x[..., None, :]), problem.loads, pose=problem.loaded)
+    r = problem.residual(end)[..., 0, :]
+    return x - np.linalg.solve(J, r[..., None])[..., 0]
 
 
 def smallest_stability_eigenvalue(S: np.ndarray) -> float:
