@@ -141,12 +141,14 @@ def _distal_residual(y, n, T0, R0, M0, tip_moment, loaded, r):
 @njit(cache=CACHE_COMPILED)
 def _advance_kernel(state, alpha, t, lever, config, segment, transmission, GJ_transmission, base_force, tip_moment,
                     scale, ell, K, GJ, k, mass, gravity, substeps, loaded, max_iter, max_step, tolerance, layout,
-                    jump_limit, n, U):
+                    jump_limit, n, U, min_steps, determinant):
     """``branches.RodBranches.step`` for the steps of one path along a segment, in order (fractions t (S,), inputs
     alpha (S, n), mesh ``config[s]`` of the arrays, psi = alpha + tau(0) lever / GJ), without returning to
     Python: Newton from the secant predictor, then from the last solution; a step passes when Newton converges
     with the determinant's sign kept and psi within ``jump_limit``. ``state`` (the ``RodBranches`` layout) is
-    carried in place; returns the steps passed (a failed step stops the path)."""
+    carried in place; returns the steps passed (a failed step stops the path). ``min_steps`` (0) and
+    ``determinant`` (True) come from Python so that ``_newton_kernel`` is compiled once, for both callers
+    (constants here would be typed as literals: a second compile of the whole kernel)."""
     zero = np.zeros(1, dtype=np.int64)
     x_out = np.empty((1, U))
     converged = np.empty(1, dtype=np.bool_)
@@ -177,7 +179,8 @@ def _advance_kernel(state, alpha, t, lever, config, segment, transmission, GJ_tr
         for g in range(tries):
             _newton_kernel(a, guess[g:g + 1], zero, transmission[c:c + 1], GJ_transmission, base_force[c:c + 1],
                            tip_moment, scale[c], 1e-7 * scale[c], ell[c:c + 1], K[c:c + 1], GJ[c:c + 1], k[c:c + 1],
-                           mass[c:c + 1], gravity, substeps[c:c + 1], loaded, max_iter, max_step, 0, True, tolerance,
+                           mass[c:c + 1], gravity, substeps[c:c + 1], loaded, max_iter, max_step, min_steps, determinant,
+                           tolerance,
                            layout, x_out, converged, norm, det, iterations)
             jump = 0.0
             for i in range(n):
@@ -216,7 +219,7 @@ def advance(problem, state: np.ndarray, alpha: np.ndarray, t: np.ndarray, config
                              np.ascontiguousarray(config, dtype=np.int64), float(segment), transmission, GJ_transmission,
                              force, tip_moment, np.ascontiguousarray(problem.scales(per_configuration=True)), ell, K, GJ,
                              k, mass, gravity, substeps, problem.loaded, max_iter, float(max_step), tolerance, offsets,
-                             jump_limit, n, problem.unknowns)
+                             jump_limit, n, problem.unknowns, 0, True)
     return state, int(passed)
 
 
@@ -261,9 +264,10 @@ def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: f
         config = np.arange(Bn, dtype=np.int64)
     else:
         return None
-    alpha_b = np.ascontiguousarray(np.broadcast_to(alpha, lead + (n,)).reshape(Bn, n), dtype=float)
+    # writable copies: the kernel's types then match ``_advance_kernel``'s call of it (one compile, not two)
+    alpha_b = np.array(np.broadcast_to(alpha, lead + (n,)).reshape(Bn, n), dtype=float)
     U = x.shape[-1]
-    x_b = np.ascontiguousarray(np.broadcast_to(x, lead + (U,)).reshape(Bn, U), dtype=float)
+    x_b = np.array(np.broadcast_to(x, lead + (U,)).reshape(Bn, U), dtype=float)
     transmission, GJ_transmission, force, tip_moment, scale, kernel_arrays, gravity, offsets = _kernel_inputs(problem)
     x_out = np.empty((Bn, U))
     converged = np.empty(Bn, dtype=np.bool_)
