@@ -74,6 +74,7 @@ def test_evaluations_repeat_exactly_with_the_same_seed(snapping):
     assert (a.passed, a.kept, a.requirement_pass) == (b.passed, b.kept, b.requirement_pass)
 
 
+@pytest.mark.slow  # a LocalCluster takes seconds to start; the process pool's equivalence is in the default suite
 def test_a_dask_cluster_gives_the_local_result(snapping):
     distributed = pytest.importorskip("distributed")
     variables = design_variables(snapping)
