@@ -28,7 +28,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .continuation import DEFAULT_MAX_STEP_RAD
 from .energy import energy_gradient_and_hessian
 from .equilibrium import _solve_small, coupling_at, follow_paths, smallest_eigenvalue
 from .kinematics import marker_frames, tip_and_ends

@@ -6,7 +6,7 @@ import pytest
 from cannula_cli.analysis.design_rules import snap_rule
 from cannula_cli.analysis.distribute import DaskExecutor
 from cannula_cli.analysis.optimize import Settings, design_variables, design_with_values, evaluate, optimize_design
-from cannula_cli.analysis.tolerance import quantities_from_design, snap_yield, wilson_interval
+from cannula_cli.analysis.tolerance import quantities_from_design, snap_yield
 from cannula_cli.specs.loading import load_design
 from tests.conftest import ROOT
 
