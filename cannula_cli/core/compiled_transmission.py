@@ -104,6 +104,12 @@ def _link_buffers(n, section_start):
 
 
 @njit(cache=CACHE_COMPILED)
+def _step_buffers(n):
+    """Scratch space of ``_warm_step`` for n tubes: couplings A, gradient, Hessian, Newton step, solver work."""
+    return np.empty((n, n)), np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n, n + 1))
+
+
+@njit(cache=CACHE_COMPILED)
 def _couplings(K, n, m, ell, present, k, A):
     """A_ab of eq. (3): sum over links of ell K_a k_a K_b k_b / W (a != b)."""
     for a in range(n):
@@ -342,11 +348,7 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
     """Every configuration's ``_warm_step``; with ``with_pose`` its tip pose at the new psi too (links built once)."""
     N, n = rho.shape
     start, ell, present, k, points = _link_buffers(n, section_start)
-    A = np.empty((n, n))
-    g = np.empty(n)
-    H = np.empty((n, n))
-    delta = np.empty(n)
-    work = np.empty((n, n + 1))
+    A, g, H, delta, work = _step_buffers(n)
     R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
     for t in range(N):
         s = tube_set[t]
@@ -365,11 +367,7 @@ def _advance(rho0, d_rho, alpha0, d_alpha, psi, substeps, done, tube_set, K, c, 
     failed step: done[t] is then the last step passed and ok_out[t] False."""
     N, n = rho0.shape
     start, ell, present, k, points = _link_buffers(n, section_start)
-    A = np.empty((n, n))
-    g = np.empty(n)
-    H = np.empty((n, n))
-    delta = np.empty(n)
-    work = np.empty((n, n + 1))
+    A, g, H, delta, work = _step_buffers(n)
     rho = np.empty(n)
     alpha = np.empty(n)
     new = np.empty(n)
