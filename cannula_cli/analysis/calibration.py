@@ -196,17 +196,21 @@ def _rod_markers(data: MeasurementSet, problems, alpha: np.ndarray, x: np.ndarra
     return p, R, backbones
 
 
+def _measured_by_translation(data: MeasurementSet, rho: np.ndarray) -> list[list[int]]:
+    """The measured waypoints grouped by their translations (rho (W, n)): one rod problem (mesh) serves a group."""
+    groups: dict[bytes, list[int]] = {}
+    for k in np.unique(data.point_waypoint):
+        groups.setdefault(np.round(rho[k], 12).tobytes(), []).append(int(k))
+    return list(groups.values())
+
+
 def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
                       near: Prediction) -> Prediction | None:
     """The rod model at each measured waypoint by Newton from ``near``'s solution there (no continuation): the
     same branch for a robot a finite-difference step away. None if a solve does not converge."""
-    measured = np.unique(data.point_waypoint)
     problems = [None] * len(rho)
     x = np.zeros((len(rho), 0))
-    groups: dict[bytes, list[int]] = {}
-    for k in measured:
-        groups.setdefault(np.round(rho[k], 12).tobytes(), []).append(int(k))
-    for ks in groups.values():
+    for ks in _measured_by_translation(data, rho):
         problem = rod_problem_for(instance.tubes, rho[ks[0]], mechanics, instance.loads)
         U = problem.unknowns
         if x.shape[1] != U:
@@ -234,19 +238,15 @@ def _predict_rod_columns(instances: list[ModelInstance], data: MeasurementSet, m
     shooting Jacobian, built once for all of them (Newton per robot costs U + 2 integrations a waypoint, this
     one). Accurate to the square of the step, as one Newton step is. None where the robots' unknowns differ or
     a step moves more than ``CHORD_STEP_LIMIT`` of the scales (then Newton, ``_predict_rod_near``)."""
-    measured = np.unique(data.point_waypoint)
     x_near = near.rod_x
     J = np.full((len(x_near), x_near.shape[1], x_near.shape[1]), np.nan)
     out = []
     for which, instance in enumerate(instances):
         rho = data.rho_mm if instance.rho_mm is None else instance.rho_mm
         alpha = np.radians(data.alpha_deg) if instance.alpha_rad is None else instance.alpha_rad
-        groups: dict[bytes, list[int]] = {}
-        for k in measured:
-            groups.setdefault(np.round(rho[k], 12).tobytes(), []).append(int(k))
         x = np.zeros_like(x_near)
         problems = [None] * len(rho)
-        for ks in groups.values():
+        for ks in _measured_by_translation(data, rho):
             problem = rod_problem_for(instance.tubes, rho[ks[0]], mechanics, instance.loads)
             if problem.unknowns != x_near.shape[1]:
                 return None
@@ -633,10 +633,11 @@ class CalibrationProblem:
         batch both sides are computed; where they agree (within half their
         size) a block gets the central difference, where they do not it gets
         the smaller one, the side without the jump. The rod model, solved one
-        robot at a time, uses forward differences between Newton solves at
-        each measured waypoint from the path's own solution (``near_prediction``):
-        on the branch the robot is on, so a step cannot cross a snap, and at a
-        quarter of the solves a whole path would take.
+        robot at a time, uses forward differences between solutions at each
+        measured waypoint taken from the path's own (one chord step with its
+        shooting Jacobian, ``_predict_rod_columns``; Newton, ``near_prediction``,
+        where that does not apply): on the branch the robot is on, so a step
+        cannot cross a snap, at a fraction of the solves a whole path takes.
         """
         u, nuisance = self.split(x)
         steps = _RELATIVE_STEP * np.maximum(1.0, np.abs(u))
