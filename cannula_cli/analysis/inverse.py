@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.differential import fold_distances, rigid_jacobian, rod_jacobian, tip_poses, transmission_jacobian
-from ..core.equilibrium import assess, coupling_at, follow_paths, newton_equilibria, solve_equilibrium
+from ..core.equilibrium import assess, coupling_at, follow_paths, newton_equilibria
 from ..core.joints import joint_space_violations
 from ..specs.design import Design
 from .workspace import joint_bounds
@@ -156,12 +156,17 @@ class _Branch:
             return out
         if self.mechanics == "rigid":
             return out + list(alpha)
-        from ..core.compiled_transmission import falls, pack_tubes, warm_steps
+        return out + list(_downhill_minima(self.tubes, rho, alpha))
 
-        # the minimum downhill of psi = alpha, compiled (as a snap's fall is), polished by Newton
-        packed = pack_tubes(self.tubes)
-        fallen, _ = warm_steps(packed, rho, alpha, falls(packed, rho, alpha, alpha), 30)
-        return out + list(fallen)
+
+def _downhill_minima(tubes, rho: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """Eq. (3)'s local minima (S, n) downhill of psi = alpha at joints (S, n): any stable branch will do to
+    start a descent on. Compiled, as a snap's fall is, and polished by Newton."""
+    from ..core.compiled_transmission import falls, pack_tubes, warm_steps
+
+    packed = pack_tubes(tubes)
+    fallen, _ = warm_steps(packed, rho, alpha, falls(packed, rho, alpha, alpha), 30)
+    return fallen
 
 
 def _residual(T, target, direction):
@@ -422,9 +427,9 @@ def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = No
                 break
     found = []
     if branch.rod:
-        # the rod model descends from the start and from eq. (3)'s distinct solutions (every start solved by the
-        # compiled eq. 3 first): each rod descent costs what the whole eq. (3) batch does
-        # (which start a solution came from does not matter: every one is checked along the path from the start)
+        # the rod model descends from eq. (3)'s distinct solutions (every start solved by the compiled eq. 3
+        # first): one rod descent costs what the whole eq. (3) batch does. Which start a solution came from does
+        # not matter: every one is checked along the path from the start
         seeds = _eq3_seeds(branch, np.array(candidates), target, unit, low, high)
         if seeds:
             starts_q, states = [q for q, _ in seeds], [branch.state_near(q, psi) for q, psi in seeds]
@@ -485,7 +490,7 @@ def _eq3_seeds(branch: _Branch, candidates: np.ndarray, target, unit, low, high)
     starts for the rod model's descent on the same branches."""
     n = branch.tubes.n
     rho, alpha = branch.true_joints_many(candidates)
-    psi0 = solve_equilibrium(branch.tubes, rho, alpha).psi
+    psi0 = _downhill_minima(branch.tubes, rho, alpha)
     S = len(candidates)
     qs, psis, Ts = descend_compiled(
         [branch.tubes], np.zeros(S, dtype=np.int64), candidates, psi0, np.tile(target, (S, 1)),
@@ -513,11 +518,11 @@ def _checked(design, branch, start_rho, start_alpha, found, target, unit, tolera
     alpha_cmd = np.stack([np.broadcast_to(np.radians(home.alpha_deg), (S, n)), np.broadcast_to(np.radians(start_alpha), (S, n)), q[:, n:]])
     rho_true, alpha_true = design.robot.joints(rho_cmd, alpha_cmd)
     if branch.rod:
-        path_tips, path_snaps, margins = [], [], []
-        from ..core.differential import rod_fold_distances
-
         from ..core.cosserat import follow_rod_path, rod_shape
+        from ..core.differential import rod_fold_distances
         from .calibration import ROD_CONTINUATION_STEP_RAD, SNAP_RESOLUTION_RAD
+
+        path_tips, path_snaps, margins = [], [], []
 
         known: dict[bytes, float] = {}
         for k, (_, _, state, _) in enumerate(found):
