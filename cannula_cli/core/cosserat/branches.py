@@ -23,8 +23,8 @@ from .equations import DEFAULT_STEP_MM
 from .shooting import MAX_NEWTON_ITERATIONS, NEWTON_TOLERANCE, DistributedSolution, RodProblem, lumped_guess, rod_shape, solve_rod
 
 CONTINUATION_ITERATIONS = 8
-# a step between waypoints only carries the branch to the next: solved to 1e-6 of the scales (two in three fewer
-# Newton iterations), each waypoint then to the full tolerance (``settle``); waypoints agree with all-tight steps to 1e-11
+# a step between waypoints only carries the branch to the next: solved to 1e-6 of the scales (3 Newton iterations
+# where 4 were typical), each waypoint then to the full tolerance (``settle``); waypoints agree with all-tight steps to 1e-11
 CONTINUATION_TOLERANCE = 1e-6
 
 
