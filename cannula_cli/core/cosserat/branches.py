@@ -99,19 +99,25 @@ class RodBranches:
         U, n = self.U, self.tubes.n
         return state[:U], state[U:U + n], state[U + n], bool(state[U + n + 1])
 
+    def _history(self, state: np.ndarray):
+        """Where one state was reached from: the previous x, its segment fraction, the state's own, the segment
+        (the layout ``pack`` writes; ``compiled_shooting._advance_kernel`` reads the same offsets)."""
+        U, n = self.U, self.tubes.n
+        t_before, t_here, number = state[2 * U + n + 2:]
+        return state[U + n + 2:2 * U + n + 2], t_before, t_here, number
+
     def _guesses(self, state: np.ndarray, segment, t: float) -> list[np.ndarray]:
         """Newton's starts for a step to fraction t: the secant predictor where the state knows its segment
         history, then the state's own x."""
-        U, n = self.U, self.tubes.n
-        x = state[:U]
-        x_before, (t_before, t_here, number) = state[U + n + 2:2 * U + n + 2], state[2 * U + n + 2:]
+        x = state[:self.U]
+        x_before, t_before, t_here, number = self._history(state)
         if number == segment.number and np.isfinite(t_before) and np.all(np.isfinite(x_before)) and t_here != t_before:
             return [x + (x - x_before) * (t - t_here) / (t_here - t_before), x]
         return [x]
 
     def _fraction(self, state: np.ndarray, segment) -> float:
         """The segment fraction a state was solved at (NaN if not on this segment)."""
-        t_here, number = state[-2], state[-1]
+        _, _, t_here, number = self._history(state)
         return float(t_here) if number == segment.number else np.nan
 
     def prepare(self, segment) -> None:
