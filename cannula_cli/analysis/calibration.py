@@ -35,6 +35,7 @@ Gaussian noise and a linearisation for the other losses.
 from __future__ import annotations
 
 import dataclasses
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,7 +44,7 @@ from scipy.spatial.transform import Rotation
 
 from ..core.cosserat import (NO_LOADS, Loads, backbone_frames, chord_step, follow_rod_path, rod_problem_for, shooting_jacobian,
                              solve_rod)
-from ..core.continuation import Snap
+from ..core.continuation import BRANCH_JUMP_LIMIT_RAD, Snap
 from ..core.equilibrium import follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
 from ..core.kinematics import backbone_shape, marker_frames
@@ -176,23 +177,24 @@ def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: n
 
 
 def _rod_markers(data: MeasurementSet, problems, alpha: np.ndarray, x: np.ndarray):
-    """Marker positions (M, 3), rotations (M, 3, 3) and backbones of the measured waypoints of a rod solution,
-    the waypoints solved at one translation integrated as one batch."""
-    p = np.empty((len(data.markers), 3))
-    R = np.empty((len(data.markers), 3, 3))
-    backbones = [None] * len(alpha)
+    """Marker positions (M, 3), rotations (M, 3, 3) and backbones of the measured waypoints of a rod solution
+    (``backbone_frames``: the waypoints solved at one translation integrated as one batch)."""
     groups: dict[int, list[int]] = {}
     for k in np.unique(data.point_waypoint):
         groups.setdefault(id(problems[k]), []).append(int(k))
+    order = [k for ks in groups.values() for k in ks]
+    number = np.empty(len(alpha), dtype=int)
+    number[order] = np.arange(len(order))
+    end_s = np.zeros((len(alpha), alpha.shape[-1]))  # each tube's distal end on the backbone [mm]
     for ks in groups.values():
-        problem = problems[ks[0]]
-        end_s = problem.rho + problem.tubes.preshaped_lengths
-        mine = np.flatnonzero(np.isin(data.point_waypoint, ks))
-        config = np.searchsorted(ks, data.point_waypoint[mine])
-        s = np.array([end_s[data.markers[j].tube] if data.markers[j].tube is not None else data.markers[j].s_mm for j in mine])
-        p[mine], R[mine], nodes = backbone_frames(problem, alpha[ks], x[ks], config, s)
-        for i, k in enumerate(ks):
-            backbones[k] = nodes[i]
+        end_s[ks] = problems[ks[0]].rho + problems[ks[0]].tubes.preshaped_lengths
+    w = data.point_waypoint
+    tube = np.array([-1 if m.tube is None else m.tube for m in data.markers])
+    s = np.where(tube >= 0, end_s[w, np.maximum(tube, 0)], [np.nan if m.s_mm is None else m.s_mm for m in data.markers])
+    p, R, nodes = backbone_frames([(problems[ks[0]], alpha[ks], x[ks]) for ks in groups.values()], number[w], s)
+    backbones = [None] * len(alpha)
+    for i, k in enumerate(order):
+        backbones[k] = nodes[i]
     return p, R, backbones
 
 
@@ -207,9 +209,13 @@ def _measured_by_translation(data: MeasurementSet, rho: np.ndarray) -> list[list
 def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
                       near: Prediction) -> Prediction | None:
     """The rod model at each measured waypoint by Newton from ``near``'s solution there (no continuation): the
-    same branch for a robot a finite-difference step away. None if a solve does not converge."""
+    same branch for a robot a finite-difference step away. Where Newton does not converge (the robot's branch
+    ends nearby: a fold a parameter step moved past the waypoint), that waypoint is reached as the path reaches
+    it, by continuation from the measured waypoint before it (``_continued_from_previous``). None if that
+    fails too."""
     problems = [None] * len(rho)
     x = np.zeros((len(rho), 0))
+    failed = []
     for ks in _measured_by_translation(data, rho):
         problem = rod_problem_for(instance.tubes, rho[ks[0]], mechanics, instance.loads)
         U = problem.unknowns
@@ -218,14 +224,37 @@ def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.nda
         guess = near.rod_x[ks]
         guess = np.pad(guess, ((0, 0), (0, U - guess.shape[1]))) if guess.shape[1] < U else guess[:, :U]  # a load's base force starts at 0
         solution = solve_rod(problem, alpha[ks], guess=guess, min_steps=1, determinant=False)
-        if not np.all(solution.converged):
-            return None
         x[ks] = solution.x
+        n = problem.tubes.n  # a Newton solve that turned a tube by more than a continuation step may: another branch
+        turned = np.max(np.abs((solution.x - guess)[..., :n] * problem.mesh.transmission / problem.mesh.GJ_transmission), axis=-1)
+        failed += [k for k, ok in zip(ks, np.atleast_1d(solution.converged & (turned <= BRANCH_JUMP_LIMIT_RAD))) if not ok]
         for k in ks:
             problems[k] = problem
+    measured = np.unique(data.point_waypoint)
+    for k in sorted(failed):  # in path order: each from a waypoint already solved
+        before = measured[measured < k]
+        if before.size == 0:
+            return None
+        reached = _continued_from_previous(instance, rho, alpha, mechanics, int(before[-1]), k, x[before[-1]])
+        if reached is None:
+            return None
+        x[k], problems[k] = reached
     p, R, backbones = _rod_markers(data, problems, alpha, x)
     return _tracked_tip(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x), data,
                         instance.tool_offset_mm)
+
+
+def _continued_from_previous(instance: ModelInstance, rho: np.ndarray, alpha: np.ndarray, mechanics: str, j: int, k: int,
+                             x_j: np.ndarray):
+    """The rod model at waypoint k followed along the measured path from waypoint j < k, whose solution x_j is
+    (the whole path's continuation over these segments alone): its unknowns and problem, or None if it does not
+    converge there."""
+    path = follow_rod_path(instance.tubes, rho[j:k + 1], alpha[j:k + 1], mechanics, instance.loads,
+                           max_step_rad=ROD_CONTINUATION_STEP_RAD, max_step_mm=CONTINUATION_STEP_MM,
+                           snap_resolution_rad=SNAP_RESOLUTION_RAD, start_x=x_j, snap_energies=False)
+    if not (path.converged[0] and path.converged[-1]):
+        return None
+    return path.x[-1], path.problems[-1]
 
 
 CHORD_STEP_LIMIT = 1e-3  # a finite-difference neighbour's solution moves about 1e-6 of the scales: more is not one
@@ -537,6 +566,7 @@ class CalibrationProblem:
         # nearest solved point (``trial_prediction``), and the fit's end is checked against the whole path
         self.trials_near = False
         self.near_cache: dict[bytes, tuple[np.ndarray, Prediction]] = {}  # u and its trial prediction
+        self.cpu_seconds = {"path": [], "near": []}  # what a whole path and a Newton solve per waypoint cost here
         self.shared: dict | None = None  # predictions kept across fits of the same data and loads (``calibrate``)
 
     @property
@@ -559,11 +589,14 @@ class CalibrationProblem:
             else:
                 missing[key] = u
         if missing:
+            started = time.process_time()
             instances = [self.instance(u) for u in missing.values()]
             for (key, u), prediction in zip(missing.items(), predict_many(instances, self.mechanics, self.data, rod=self.rod)):
                 self.cache[key] = prediction
                 if self.shared is not None:
                     self.shared[self._shared_key(u)] = prediction
+            if self.solved_one_by_one:
+                self.cpu_seconds["path"].append((time.process_time() - started) / len(missing))
         return [self.cache[np.asarray(u, dtype=float).tobytes()] for u in us]
 
     def _shared_key(self, u: np.ndarray) -> tuple:
@@ -575,11 +608,44 @@ class CalibrationProblem:
         """The rod model at relative values u a finite-difference step from ``near``'s: each measured waypoint
         by Newton from ``near``'s solution (the branch ``near`` is on, no continuation: a quarter of the solves),
         or along the whole path where that does not converge."""
+        prediction = self._solved_near(near, u)
+        return prediction if prediction is not None else self.predictions([u])[0]
+
+    def _solved_near(self, near: Prediction, u: np.ndarray) -> Prediction | None:
+        """``_predict_rod_near`` at relative values u (None where it fails), its cost noted."""
+        if near.rod_x is None:
+            return None
+        started = time.process_time()
         instance = self.instance(u)
         rho = self.data.rho_mm if instance.rho_mm is None else instance.rho_mm
         alpha = np.radians(self.data.alpha_deg) if instance.alpha_rad is None else instance.alpha_rad
-        prediction = None if near.rod_x is None else _predict_rod_near(instance, self.data, rho, alpha, self.mechanics, near)
-        return prediction if prediction is not None else self.predictions([u])[0]
+        prediction = _predict_rod_near(instance, self.data, rho, alpha, self.mechanics, near)
+        self.cpu_seconds["near"].append(time.process_time() - started)
+        return prediction
+
+    def _continued_in_parameters(self, start_u: np.ndarray, start: Prediction, u: np.ndarray) -> Prediction | None:
+        """The prediction at u by a continuation in the parameters from a solved point ``start_u`` farther than
+        ``NEAR_TRIAL_STEP``: Newton at each measured waypoint from the last sub-step's solution, the sub-steps
+        from ``NEAR_TRIAL_STEP`` doubling while they pass (each waypoint converged and its tube angles within the
+        branch-jump limit, else reached along the path, ``_predict_rod_near``). None where a sub-step fails or
+        the sub-steps would cost more than the whole path (the costs seen so far in this fit)."""
+        distance = float(np.max(np.abs(u - start_u)))
+        substeps = int(np.ceil(np.log2(distance / NEAR_TRIAL_STEP + 1.0)))
+        path_cost = np.median(self.cpu_seconds["path"]) if self.cpu_seconds["path"] else np.inf
+        near_cost = np.median(self.cpu_seconds["near"]) if self.cpu_seconds["near"] else 0.25 * path_cost
+        if substeps * near_cost >= path_cost:
+            return None
+        at, prediction, step = start_u, start, NEAR_TRIAL_STEP
+        while prediction is not None:
+            left = float(np.max(np.abs(u - at)))
+            target = u if left <= step else at + (step / left) * (u - at)
+            prediction = self._solved_near(prediction, target)
+            if prediction is not None and target is not u:
+                self.near_cache[target.tobytes()] = (target, prediction)
+            if target is u:
+                return prediction
+            at, step = target, 2.0 * step
+        return None
 
     def trial_prediction(self, u: np.ndarray) -> Prediction:
         """The prediction at u the fit steps with: the whole path (``predictions``), or while ``trials_near``
@@ -598,8 +664,13 @@ class CalibrationProblem:
             distance, nearest = min(((float(np.max(np.abs(v - u))), prediction) for v, prediction in solved),
                                     key=lambda item: item[0])
             if distance > NEAR_TRIAL_STEP:
-                return self.predictions([u])[0]
-            self.near_cache[key] = (u, self.near_prediction(nearest, u))
+                start_u = next(v for v, prediction in solved if prediction is nearest)
+                continued = self._continued_in_parameters(start_u, nearest, u)
+                if continued is None:
+                    return self.predictions([u])[0]
+                self.near_cache[key] = (u, continued)
+            else:
+                self.near_cache[key] = (u, self.near_prediction(nearest, u))
         return self.near_cache[key][1]
 
     def on_path(self, u: np.ndarray) -> bool:

@@ -52,7 +52,7 @@ The package: ``equations`` (state layout, mesh, integrator), ``shooting``
 """
 
 from ..loads import NO_LOADS, Loads
-from .branches import RodBranches, RodPath, follow_rod_path, rod_problem_for
+from .branches import RodBranches, RodPath, follow_rod_path, load_compiled_kernels, rod_problem_for
 from .equations import DEFAULT_STEP_MM, Mesh, State, StateLayout, build_mesh, integrate
 from .shooting import (DistributedSolution, RodProblem, RodShape, backbone_frames, lumped_guess, positions_at, rod_shape, rotations_at,
                        chord_step, shooting_jacobian, smallest_stability_eigenvalue, solve_rod, stability_matrix)
@@ -60,6 +60,6 @@ from .shooting import (DistributedSolution, RodProblem, RodShape, backbone_frame
 __all__ = [
     "NO_LOADS", "Loads", "RodBranches", "RodPath", "follow_rod_path", "rod_problem_for", "DEFAULT_STEP_MM", "Mesh",
     "State", "StateLayout", "build_mesh", "integrate", "DistributedSolution", "RodProblem", "RodShape", "lumped_guess",
-    "backbone_frames", "positions_at", "rod_shape", "rotations_at", "smallest_stability_eigenvalue", "solve_rod",
+    "backbone_frames", "load_compiled_kernels", "positions_at", "rod_shape", "rotations_at", "smallest_stability_eigenvalue", "solve_rod",
     "stability_matrix", "chord_step", "shooting_jacobian",
 ]

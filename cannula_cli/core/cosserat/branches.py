@@ -243,6 +243,17 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
     return _rod_path(model, rho_path, states, snaps)
 
 
+def load_compiled_kernels(tubes: TubeSet) -> None:
+    """Load the rod model's compiled kernels into this process (numba's cache, or a compile) by following a
+    short path, free and under gravity. Worker processes forked afterwards share them: each would otherwise
+    load its own (0.9 s of CPU per process on the development machine)."""
+    rho = np.zeros((2, tubes.n))
+    alpha = np.zeros((2, tubes.n))
+    alpha[1, -1] = DEFAULT_MAX_STEP_RAD
+    for loads in (NO_LOADS, Loads(gravity=(0.0, 0.0, -9.81))):
+        follow_rod_path(tubes, rho, alpha, "distributed", loads, snap_energies=False)
+
+
 def _rod_path(model: RodBranches, rho_path, states, snaps) -> RodPath:
     """The path's solutions from the engine's states (waypoint 0 of ``states`` is the start before the path)."""
     W = len(rho_path)

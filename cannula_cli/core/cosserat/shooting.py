@@ -350,44 +350,61 @@ def positions_at(shape: RodShape, s_query) -> np.ndarray:
     is fourth order in the node spacing (about 1e-7 mm at 2 mm steps).
     """
     s_query = np.asarray(s_query, dtype=float)
-    return _positions_between_nodes(shape.s, shape.p[None], shape.R[None], np.zeros(len(s_query), dtype=int), s_query)
+    return _positions_between_nodes(shape.s[None], shape.p[None], shape.R[None], np.zeros(len(s_query), dtype=int), s_query)
 
 
 def rotations_at(shape: RodShape, s_query) -> np.ndarray:
     """Backbone rotations (M, 3, 3) at arc lengths ``s_query`` (M,): the nodes' frames, interpolated
     at constant angular rate between nodes (exact at the nodes, where distal ends lie)."""
     s_query = np.asarray(s_query, dtype=float)
-    return _rotations_between_nodes(shape.s, shape.R[None], np.zeros(len(s_query), dtype=int), s_query)
+    return _rotations_between_nodes(shape.s[None], shape.R[None], np.zeros(len(s_query), dtype=int), s_query)
 
 
-def backbone_frames(problem: RodProblem, alpha: np.ndarray, x: np.ndarray, config: np.ndarray, s_query: np.ndarray):
+def backbone_frames(batches, config: np.ndarray, s_query: np.ndarray):
     """Positions (Q, 3) and rotations (Q, 3, 3) at arc lengths ``s_query`` (Q,) on the backbones of
-    configurations ``config`` (Q,) of a batch solved at one translation (alpha (K, n), x (K, U)), and
-    the backbones' node positions (K, P, 3): ``positions_at`` and ``rotations_at`` for many at once."""
-    start = problem.start_state(np.asarray(alpha, dtype=float), np.asarray(x, dtype=float)[:, None, :])
-    s_nodes, stacked, layout = integrate_nodes(problem.mesh, start, problem.loads)
-    s = s_nodes.reshape(-1, s_nodes.shape[-1])[0]  # one translation: every configuration has the same nodes
-    nodes = stacked.reshape(len(alpha), len(s), -1)
-    p = nodes[:, :, layout.p:layout.p + 3]
-    R = nodes[:, :, layout.R:layout.R + 9].reshape(len(alpha), len(s), 3, 3)
+    configurations ``config`` (Q,), and every backbone's node positions (a list, (P, 3) each):
+    ``positions_at`` and ``rotations_at`` for many at once. ``batches`` are (problem, alpha (K, n), x (K, U))
+    solved at one translation each; configurations are numbered through the batches in order.
+
+    Each batch is integrated in one call; the interpolation runs once for every query (the backbones' nodes
+    padded to one count by repeating their last node: a zero-length interval, stepped past)."""
+    s_rows, p_rows, R_rows = [], [], []
+    for problem, alpha, x in batches:
+        start = problem.start_state(np.asarray(alpha, dtype=float), np.asarray(x, dtype=float)[:, None, :])
+        s_nodes, stacked, layout = integrate_nodes(problem.mesh, start, problem.loads)
+        s = s_nodes.reshape(-1, s_nodes.shape[-1])[0]  # one translation: every configuration has the same nodes
+        nodes = stacked.reshape(len(alpha), len(s), -1)
+        s_rows.append(np.broadcast_to(s, (len(alpha), len(s))))
+        p_rows.append(nodes[:, :, layout.p:layout.p + 3])
+        R_rows.append(nodes[:, :, layout.R:layout.R + 9].reshape(len(alpha), len(s), 3, 3))
+    width = max(len(s[0]) for s in s_rows)
+
+    def padded(rows):
+        return np.concatenate([np.concatenate([a, np.repeat(a[:, -1:], width - a.shape[1], axis=1)], axis=1)
+                               for a in rows])
+
+    s, p, R = padded(s_rows), padded(p_rows), padded(R_rows)
     config, s_query = np.asarray(config, dtype=int), np.asarray(s_query, dtype=float)
-    return (_positions_between_nodes(s, p, R, config, s_query), _rotations_between_nodes(s, R, config, s_query),
-            p.copy())
+    backbones = [nodes[i] for nodes in p_rows for i in range(len(nodes))]
+    return _positions_between_nodes(s, p, R, config, s_query), _rotations_between_nodes(s, R, config, s_query), backbones
 
 
-def _node_interval(s: np.ndarray, s_query: np.ndarray):
-    """For queries on nodes s (P,): the node before each (Q,), the interval's length and the fraction into it."""
-    s_query = np.clip(s_query, s[0], s[-1])
-    j = np.clip(np.searchsorted(s, s_query, side="right") - 1, 0, len(s) - 2)
+def _node_interval(s: np.ndarray, config: np.ndarray, s_query: np.ndarray):
+    """For queries on the nodes s (K, P) of configurations ``config`` (Q,): the node before each (Q,), the
+    interval's length and the fraction into it."""
+    rows = s[config]
+    s_query = np.clip(s_query, rows[:, 0], rows[:, -1])
+    j = np.clip(np.sum(rows <= s_query[:, None], axis=1) - 1, 0, rows.shape[1] - 2)
     # zero-length links repeat a node: step past them
-    h = s[j + 1] - s[j]
-    u = np.where(h > 0, (s_query - s[j]) / np.where(h > 0, h, 1.0), 0.0)
+    at = np.arange(len(rows))
+    h = rows[at, j + 1] - rows[at, j]
+    u = np.where(h > 0, (s_query - rows[at, j]) / np.where(h > 0, h, 1.0), 0.0)
     return j, h, u
 
 
 def _positions_between_nodes(s, p, R, config, s_query) -> np.ndarray:
-    """Cubic Hermite positions (Q, 3) on backbones p (K, P, 3), R (K, P, 3, 3) with nodes at s (P,)."""
-    j, h, u = _node_interval(s, s_query)
+    """Cubic Hermite positions (Q, 3) on backbones p (K, P, 3), R (K, P, 3, 3) with nodes at s (K, P)."""
+    j, h, u = _node_interval(s, config, s_query)
     u = u[:, None]
     p0, p1 = p[config, j], p[config, j + 1]
     t0, t1 = R[config, j, :, 2] * h[:, None], R[config, j + 1, :, 2] * h[:, None]
@@ -404,8 +421,8 @@ def _proper_rotations(R: np.ndarray) -> np.ndarray:
 
 
 def _rotations_between_nodes(s, R, config, s_query) -> np.ndarray:
-    """Rotations (Q, 3, 3) on backbones R (K, P, 3, 3) with nodes at s (P,), at constant rate between nodes."""
-    j, _, u = _node_interval(s, s_query)
+    """Rotations (Q, 3, 3) on backbones R (K, P, 3, 3) with nodes at s (K, P), at constant rate between nodes."""
+    j, _, u = _node_interval(s, config, s_query)
     R0, R1 = R[config, j], R[config, j + 1]
     out = np.full(R0.shape, np.nan)
     # a failed solve leaves NaN frames: they stay NaN, as its positions do
