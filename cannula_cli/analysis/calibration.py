@@ -35,7 +35,6 @@ Gaussian noise and a linearisation for the other losses.
 from __future__ import annotations
 
 import dataclasses
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -566,7 +565,6 @@ class CalibrationProblem:
         # nearest solved point (``trial_prediction``), and the fit's end is checked against the whole path
         self.trials_near = False
         self.near_cache: dict[bytes, tuple[np.ndarray, Prediction]] = {}  # u and its trial prediction
-        self.cpu_seconds = {"path": [], "near": []}  # what a whole path and a Newton solve per waypoint cost here
         self.shared: dict | None = None  # predictions kept across fits of the same data and loads (``calibrate``)
 
     @property
@@ -589,14 +587,11 @@ class CalibrationProblem:
             else:
                 missing[key] = u
         if missing:
-            started = time.process_time()
             instances = [self.instance(u) for u in missing.values()]
             for (key, u), prediction in zip(missing.items(), predict_many(instances, self.mechanics, self.data, rod=self.rod)):
                 self.cache[key] = prediction
                 if self.shared is not None:
                     self.shared[self._shared_key(u)] = prediction
-            if self.solved_one_by_one:
-                self.cpu_seconds["path"].append((time.process_time() - started) / len(missing))
         return [self.cache[np.asarray(u, dtype=float).tobytes()] for u in us]
 
     def _shared_key(self, u: np.ndarray) -> tuple:
@@ -606,52 +601,22 @@ class CalibrationProblem:
 
     def near_prediction(self, near: Prediction, u: np.ndarray) -> Prediction:
         """The rod model at relative values u a finite-difference step from ``near``'s: each measured waypoint
-        by Newton from ``near``'s solution (the branch ``near`` is on, no continuation: a quarter of the solves),
-        or along the whole path where that does not converge."""
-        prediction = self._solved_near(near, u)
-        return prediction if prediction is not None else self.predictions([u])[0]
-
-    def _solved_near(self, near: Prediction, u: np.ndarray) -> Prediction | None:
-        """``_predict_rod_near`` at relative values u (None where it fails), its cost noted."""
-        if near.rod_x is None:
-            return None
-        started = time.process_time()
+        by Newton from ``near``'s solution (the branch ``near`` is on, no continuation: a quarter of the solves;
+        ``_predict_rod_near``), or along the whole path where that fails."""
         instance = self.instance(u)
         rho = self.data.rho_mm if instance.rho_mm is None else instance.rho_mm
         alpha = np.radians(self.data.alpha_deg) if instance.alpha_rad is None else instance.alpha_rad
-        prediction = _predict_rod_near(instance, self.data, rho, alpha, self.mechanics, near)
-        self.cpu_seconds["near"].append(time.process_time() - started)
-        return prediction
-
-    def _continued_in_parameters(self, start_u: np.ndarray, start: Prediction, u: np.ndarray) -> Prediction | None:
-        """The prediction at u by a continuation in the parameters from a solved point ``start_u`` farther than
-        ``NEAR_TRIAL_STEP``: Newton at each measured waypoint from the last sub-step's solution, the sub-steps
-        from ``NEAR_TRIAL_STEP`` doubling while they pass (each waypoint converged and its tube angles within the
-        branch-jump limit, else reached along the path, ``_predict_rod_near``). None where a sub-step fails or
-        the sub-steps would cost more than the whole path (the costs seen so far in this fit)."""
-        distance = float(np.max(np.abs(u - start_u)))
-        substeps = int(np.ceil(np.log2(distance / NEAR_TRIAL_STEP + 1.0)))
-        path_cost = np.median(self.cpu_seconds["path"]) if self.cpu_seconds["path"] else np.inf
-        near_cost = np.median(self.cpu_seconds["near"]) if self.cpu_seconds["near"] else 0.25 * path_cost
-        if substeps * near_cost >= path_cost:
-            return None
-        at, prediction, step = start_u, start, NEAR_TRIAL_STEP
-        while prediction is not None:
-            left = float(np.max(np.abs(u - at)))
-            target = u if left <= step else at + (step / left) * (u - at)
-            prediction = self._solved_near(prediction, target)
-            if prediction is not None and target is not u:
-                self.near_cache[target.tobytes()] = (target, prediction)
-            if target is u:
-                return prediction
-            at, step = target, 2.0 * step
-        return None
+        prediction = None if near.rod_x is None else _predict_rod_near(instance, self.data, rho, alpha, self.mechanics, near)
+        return prediction if prediction is not None else self.predictions([u])[0]
 
     def trial_prediction(self, u: np.ndarray) -> Prediction:
         """The prediction at u the fit steps with: the whole path (``predictions``), or while ``trials_near``
         and a solved point lies within ``NEAR_TRIAL_STEP`` of u, Newton at each measured waypoint from the
         nearest (a continuation in the parameters at a tenth of a path's solves; the fit's end is then checked
-        against the path, ``on_path``). A longer step can land on another branch (40 mm off, seen): the path."""
+        against the path, ``on_path``). A longer step can land on another branch (40 mm off, seen): the path.
+        A continuation in the parameters for longer steps (sub-steps from 0.1, doubling) was tried and dropped:
+        its trial predictions led the curved-torsion fit on the paper's protocol to another optimum (held-out
+        0.247 mm against 0.179 mm)."""
         if not (self.trials_near and self.solved_one_by_one):
             return self.predictions([u])[0]
         u = np.asarray(u, dtype=float)
@@ -664,13 +629,8 @@ class CalibrationProblem:
             distance, nearest = min(((float(np.max(np.abs(v - u))), prediction) for v, prediction in solved),
                                     key=lambda item: item[0])
             if distance > NEAR_TRIAL_STEP:
-                start_u = next(v for v, prediction in solved if prediction is nearest)
-                continued = self._continued_in_parameters(start_u, nearest, u)
-                if continued is None:
-                    return self.predictions([u])[0]
-                self.near_cache[key] = (u, continued)
-            else:
-                self.near_cache[key] = (u, self.near_prediction(nearest, u))
+                return self.predictions([u])[0]
+            self.near_cache[key] = (u, self.near_prediction(nearest, u))
         return self.near_cache[key][1]
 
     def on_path(self, u: np.ndarray) -> bool:
