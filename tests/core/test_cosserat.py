@@ -183,3 +183,39 @@ def test_the_compiled_newton_is_the_numpy_reference(design_name):
                 assert np.allclose(a.x, b.x, rtol=0, atol=1e-12 * np.max(problem.scales()))
                 assert np.array_equal(a.converged, b.converged) and a.iterations == b.iterations
                 assert np.allclose(a.jacobian_det, b.jacobian_det, rtol=1e-12, equal_nan=True)
+
+
+@pytest.mark.parametrize("design_name", ["webster2008", "three_tube"])
+def test_newton_started_with_a_neighbours_jacobian_is_the_reference_and_finds_the_same_solutions(design_name):
+    """A continuation step hands Newton the last solution's Jacobian (quasi-Newton steps, Broyden-updated, while
+    they cut the residual fourfold): compiled and numpy agree to 1e-12, and after a continuation step the
+    solutions, determinants and Jacobians at the solutions are those of Newton without it (to the tolerance),
+    loaded or not."""
+    from cannula_cli.core.cosserat import Loads, rod_problem_for, solve_rod
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    design = load_design(DESIGNS / f"{design_name}.toml")
+    tubes = design.robot.tubes
+    rho = np.array(design.joints.home.rho_mm, dtype=float)
+    rng = np.random.default_rng(8)
+    for loads in (Loads(), Loads(gravity=(0.0, -9.81, 0.0))):
+        problem = rod_problem_for(tubes, rho, "distributed", loads)
+        start = rng.uniform(-1.0, 1.0, tubes.n)
+        here = solve_rod(problem, start)
+        # continuation-sized steps (5 deg) and one far away (where the quasi-Newton steps stall and Newton takes over)
+        alpha = start + np.array([np.radians(5.0), np.radians(-5.0), 2.0])[:, None] * rng.uniform(-1.0, 1.0, tubes.n)
+        guess = np.tile(here.x, (3, 1))
+        for options in ({}, {"max_step": 0.5}):
+            a = solve_rod(problem, alpha, guess=guess, jacobian=here.jacobian, reference=True, **options)
+            b = solve_rod(problem, alpha, guess=guess, jacobian=here.jacobian, **options)
+            assert np.allclose(a.x, b.x, rtol=0, atol=1e-12 * np.max(problem.scales()))
+            assert np.array_equal(a.converged, b.converged) and a.iterations == b.iterations
+            assert np.allclose(a.jacobian_det, b.jacobian_det, rtol=1e-12, equal_nan=True)
+            assert np.allclose(a.jacobian, b.jacobian, rtol=0, atol=1e-9 * np.max(np.abs(b.jacobian)))
+            # from 2 rad away Newton may end on either branch, with or without the Jacobian: the steps alone
+            plain = solve_rod(problem, alpha[:2], guess=guess[:2], **options)
+            assert np.all(b.converged[:2]) and np.all(plain.converged)
+            assert np.allclose(b.x[:2], plain.x, rtol=0, atol=1e-9 * np.max(problem.scales()))
+            assert np.array_equal(np.sign(b.jacobian_det[:2]), np.sign(plain.jacobian_det))
+            assert np.allclose(b.jacobian[:2], plain.jacobian, rtol=1e-5, atol=1e-9 * np.max(np.abs(plain.jacobian)))

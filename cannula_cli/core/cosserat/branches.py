@@ -56,9 +56,11 @@ class RodBranches:
 
     State layout (``pack``/``unpack``): the shooting unknowns x (U), the tube
     angles psi at the pre-shaped starts (n), the sign of the shooting
-    Jacobian's determinant, whether the last solve converged, and where the
+    Jacobian's determinant, whether the last solve converged, where the
     state was reached from (the previous x, the segment fractions of both and
-    the segment; NaN where unknown). A step is accepted only if Newton
+    the segment; NaN where unknown), and the solution's shooting Jacobian
+    (U x U, row-major), with which the next step's Newton takes its first step
+    (a chord step: U integrations fewer, the same solutions to the tolerance). A step is accepted only if Newton
     converges nearby with the determinant's sign unchanged (its sign flips at
     a fold, where the branch ends). Newton starts from the secant predictor
     along the segment (x extrapolated from the last two solutions), and from
@@ -82,8 +84,9 @@ class RodBranches:
         return self._problems[key]
 
     def solve(self, rho, alpha, x=None, iterations: int = MAX_NEWTON_ITERATIONS,
-              tolerance: float = NEWTON_TOLERANCE) -> DistributedSolution:
-        return solve_rod(self.problem_at(rho), alpha, guess=x, max_iter=iterations, max_step=0.5, tolerance=tolerance)
+              tolerance: float = NEWTON_TOLERANCE, jacobian: np.ndarray | None = None) -> DistributedSolution:
+        return solve_rod(self.problem_at(rho), alpha, guess=x, max_iter=iterations, max_step=0.5, tolerance=tolerance,
+                         jacobian=jacobian)
 
     def pack(self, sol: DistributedSolution, at: tuple[float, int] | None = None,
              previous: tuple[np.ndarray, float] | None = None) -> np.ndarray:
@@ -91,8 +94,9 @@ class RodBranches:
         solution it was reached from on that segment."""
         x_before, t_before = previous if previous is not None else (np.full(self.U, np.nan), np.nan)
         t_here, segment = at if at is not None else (np.nan, np.nan)
+        J = np.full(self.U * self.U, np.nan) if sol.jacobian is None else np.ravel(sol.jacobian)
         return np.concatenate([sol.x, sol.theta_preshaped, [np.sign(sol.jacobian_det), float(bool(sol.converged))],
-                               x_before, [t_before, t_here, segment]])
+                               x_before, [t_before, t_here, segment], J])
 
     def unpack(self, state: np.ndarray):
         """x, psi, determinant sign, converged of one state."""
@@ -103,8 +107,14 @@ class RodBranches:
         """Where one state was reached from: the previous x, its segment fraction, the state's own, the segment
         (the layout ``pack`` writes; ``compiled_shooting._advance_kernel`` reads the same offsets)."""
         U, n = self.U, self.tubes.n
-        t_before, t_here, number = state[2 * U + n + 2:]
+        t_before, t_here, number = state[2 * U + n + 2:2 * U + n + 5]
         return state[U + n + 2:2 * U + n + 2], t_before, t_here, number
+
+    def _jacobian(self, state: np.ndarray) -> np.ndarray:
+        """The shooting Jacobian (U, U) of the state's solution (NaN where it was not built): the first
+        Newton step of the next continuation step is taken with it."""
+        U, n = self.U, self.tubes.n
+        return state[2 * U + n + 5:].reshape(U, U)
 
     def _guesses(self, state: np.ndarray, segment, t: float) -> list[np.ndarray]:
         """Newton's starts for a step to fraction t: the secant predictor where the state knows its segment
@@ -129,7 +139,8 @@ class RodBranches:
             rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
             x, psi, sign, _ = self.unpack(state[q])
             for guess in self._guesses(state[q], segment, float(t[q])):
-                sol = self.solve(rho[0], alpha[0], guess, CONTINUATION_ITERATIONS, CONTINUATION_TOLERANCE)
+                sol = self.solve(rho[0], alpha[0], guess, CONTINUATION_ITERATIONS, CONTINUATION_TOLERANCE,
+                                 self._jacobian(state[q]))
                 ok[q] = bool(sol.converged and np.sign(sol.jacobian_det) == sign
                              and np.max(np.abs(sol.theta_preshaped - psi)) <= BRANCH_JUMP_LIMIT_RAD)
                 if ok[q]:

@@ -15,12 +15,19 @@ import numpy as np
 from ..compiled import CACHE_COMPILED, njit
 from .equations import StateLayout, _integrate_kernel
 
+# a quasi-Newton step must cut the residual at least this much, or the Jacobian is rebuilt (here, where the
+# kernel is: numba's cache sees this file change)
+CHORD_CONTRACTION = 0.25
+
 
 @njit(cache=CACHE_COMPILED)
 def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force, tip_moment, scale, steps, ell, K, GJ, k,
                    mass, gravity, substeps, loaded, max_iter, max_step, min_steps, determinant, tolerance, layout,
-                   x_out, converged_out, norm_out, det_out, iterations_out):
-    """``layout``: the ``StateLayout`` offsets (tau, p, R, force, moment) and the state size."""
+                   jacobian_in, x_out, converged_out, norm_out, det_out, iterations_out, jacobian_out):
+    """``layout``: the ``StateLayout`` offsets (tau, p, R, force, moment) and the state size. ``jacobian_in``
+    (B, U, U): where finite, the first step is taken with it (a chord step: a solution's Jacobian a
+    continuation step away) instead of building the guess's own; ``jacobian_out`` is the last one built
+    (the solution's when ``determinant``), NaN if none was."""
     B, n = alpha.shape
     U = x0.shape[1]
     T0, P, R0, F0, M0, size = layout[0], layout[1], layout[2], layout[3], layout[4], layout[5]
@@ -32,6 +39,8 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
     configs = np.empty(U + 1, dtype=np.int64)
     r = np.empty((U + 1, U))
     J = np.empty((U, U))
+    r_last = np.empty(U)
+    delta = np.zeros(U)
     for b in range(B):
         c = config[b]
         configs[:] = c
@@ -40,6 +49,13 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
         norm = np.inf
         det = np.nan
         iterations = 0
+        quasi = True  # a finite Jacobian given: the first steps are taken with it, Broyden-updated
+        for i in range(U):
+            for j in range(U):
+                quasi = quasi and np.isfinite(jacobian_in[b, i, j])
+                J[i, j] = jacobian_in[b, i, j]
+                jacobian_out[b, i, j] = np.nan
+        last_norm = np.inf
         for iterations in range(1, max_iter + 1):
             for t in range(U + 1):
                 y0[t, :] = 0.0
@@ -60,11 +76,11 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                     for a in range(3):
                         y0[t, F0 + a] = base_force[c, a]
                     y0[t, M0 + 2] = total
-            columns = U + 1 if determinant else 1
-            _integrate_kernel(configs[:columns], y0[:columns], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, False,
-                              out[:columns], nodes, node_s, loaded)
-            for t in range(columns):
-                _distal_residual(out[t], n, T0, R0, M0, tip_moment, loaded, r[t])
+            # the residual first, then (where a step or the determinant needs it) the U nudged trajectories:
+            # each trajectory is integrated on its own, so the split changes no number
+            _integrate_kernel(configs[:1], y0[:1], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, False,
+                              out[:1], nodes, node_s, loaded)
+            _distal_residual(out[0], n, T0, R0, M0, tip_moment, loaded, r[0])
             norm = 0.0
             for i in range(U):
                 if not np.isfinite(r[0, i]):
@@ -72,33 +88,53 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                     break
                 norm = max(norm, abs(r[0, i]) / scale[i])
             converged = norm < tolerance
-            if not determinant and converged and iterations > min_steps:
+            done = converged and iterations > min_steps
+            if done and not determinant:
                 break
-            if not determinant:
+            finite = True
+            # a quasi-Newton step while the residual falls fast (CHORD_CONTRACTION a step), else the exact Jacobian
+            quasi = quasi and not done and (iterations == 1 or norm <= CHORD_CONTRACTION * last_norm)
+            last_norm = norm
+            if quasi and iterations > 1:
+                # Broyden's update along the last step: J delta = the residual's change
+                dd = 0.0
+                for i in range(U):
+                    dd += delta[i] * delta[i]
+                if dd > 0.0:
+                    for i in range(U):
+                        miss = r[0, i] - r_last[i]
+                        for j in range(U):
+                            miss -= J[i, j] * delta[j]
+                        for j in range(U):
+                            J[i, j] += miss * delta[j] / dd
+            if quasi:
+                for i in range(U):
+                    r_last[i] = r[0, i]
+            else:
                 _integrate_kernel(configs[1:], y0[1:], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, False,
                                   out[1:], nodes, node_s, loaded)
                 for t in range(1, U + 1):
                     _distal_residual(out[t], n, T0, R0, M0, tip_moment, loaded, r[t])
-            finite = True
-            for i in range(U):
-                for j in range(U):
-                    J[i, j] = (r[j + 1, i] - r[0, i]) / steps[j]
-                    if not np.isfinite(J[i, j]):
-                        finite = False
-            if determinant:
-                if finite:
-                    det = np.linalg.det(J)
-                else:
-                    cleaned = np.where(np.isfinite(J), J, 0.0)
-                    det = np.linalg.det(cleaned)
-            if converged and iterations > min_steps:
+                for i in range(U):
+                    for j in range(U):
+                        J[i, j] = (r[j + 1, i] - r[0, i]) / steps[j]
+                        jacobian_out[b, i, j] = J[i, j]
+                        if not np.isfinite(J[i, j]):
+                            finite = False
+                if determinant:
+                    if finite:
+                        det = np.linalg.det(J)
+                    else:
+                        cleaned = np.where(np.isfinite(J), J, 0.0)
+                        det = np.linalg.det(cleaned)
+            if done:
                 break
-            delta = np.zeros(U)
+            delta[:] = 0.0
             if finite and np.all(np.isfinite(r[0])):
                 try:
-                    delta = -np.linalg.solve(J, r[0])
+                    delta[:] = -np.linalg.solve(J, r[0])
                 except Exception:  # noqa: BLE001  a singular Jacobian: no step (numpy gives inf or nan, zeroed)
-                    delta = np.zeros(U)
+                    delta[:] = 0.0
                 for i in range(U):
                     if not np.isfinite(delta[i]):
                         delta[i] = 0.0
@@ -144,7 +180,8 @@ def _advance_kernel(state, alpha, t, lever, config, segment, transmission, GJ_tr
                     jump_limit, n, U, min_steps, determinant):
     """``branches.RodBranches.step`` for the steps of one path along a segment, in order (fractions t (S,), inputs
     alpha (S, n), mesh ``config[s]`` of the arrays, psi = alpha + tau(0) lever / GJ), without returning to
-    Python: Newton from the secant predictor, then from the last solution; a step passes when Newton converges
+    Python: Newton from the secant predictor, then from the last solution, each first step taken with the last
+    solution's Jacobian (carried in the state); a step passes when Newton converges
     with the determinant's sign kept and psi within ``jump_limit``. ``state`` (the ``RodBranches`` layout) is
     carried in place; returns the steps passed (a failed step stops the path). ``min_steps`` (0) and
     ``determinant`` (True) come from Python so that ``_newton_kernel`` is compiled once, for both callers
@@ -155,6 +192,9 @@ def _advance_kernel(state, alpha, t, lever, config, segment, transmission, GJ_tr
     norm = np.empty(1)
     det = np.empty(1)
     iterations = np.empty(1, dtype=np.int64)
+    jacobian = np.empty((1, U, U))
+    jacobian_out = np.empty((1, U, U))
+    J_at = 2 * U + n + 5  # the state's solution Jacobian, row-major
     guess = np.empty((2, U))
     theta = np.empty(n)
     a = np.empty((1, n))
@@ -175,13 +215,15 @@ def _advance_kernel(state, alpha, t, lever, config, segment, transmission, GJ_tr
         tries += 1
         for i in range(n):
             a[0, i] = alpha[s, i]
+        for i in range(U):
+            for j in range(U):
+                jacobian[0, i, j] = state[J_at + i * U + j]
         passed = False
         for g in range(tries):
             _newton_kernel(a, guess[g:g + 1], zero, transmission[c:c + 1], GJ_transmission, base_force[c:c + 1],
                            tip_moment, scale[c], 1e-7 * scale[c], ell[c:c + 1], K[c:c + 1], GJ[c:c + 1], k[c:c + 1],
                            mass[c:c + 1], gravity, substeps[c:c + 1], loaded, max_iter, max_step, min_steps, determinant,
-                           tolerance,
-                           layout, x_out, converged, norm, det, iterations)
+                           tolerance, layout, jacobian, x_out, converged, norm, det, iterations, jacobian_out)
             jump = 0.0
             for i in range(n):
                 theta[i] = alpha[s, i] + x_out[0, i] * lever[s, i] / GJ_transmission[i]
@@ -202,6 +244,9 @@ def _advance_kernel(state, alpha, t, lever, config, segment, transmission, GJ_tr
         state[2 * U + n + 2] = own_t
         state[2 * U + n + 3] = t[s]
         state[2 * U + n + 4] = segment
+        for i in range(U):
+            for j in range(U):
+                state[J_at + i * U + j] = jacobian_out[0, i, j]
     return len(t)
 
 
@@ -248,10 +293,11 @@ def _kernel_inputs(problem):
 
 
 def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: float | None, min_steps: int,
-           determinant: bool, tolerance: float):
-    """The compiled Newton for ``problem`` at alpha (..., n) from unknowns x (..., U): x, converged, norm, det
-    (each with the batch's shape) and the largest iteration count; None if the batch does not map onto the
-    mesh's configurations (one, or one per item)."""
+           determinant: bool, tolerance: float, jacobian: np.ndarray | None = None):
+    """The compiled Newton for ``problem`` at alpha (..., n) from unknowns x (..., U), the first step with
+    ``jacobian`` (..., U, U) where given and finite: x, converged, norm, det, the last Jacobian built (each with
+    the batch's shape) and the largest iteration count; None if the batch does not map onto the mesh's
+    configurations (one, or one per item)."""
     mesh = problem.mesh
     n = problem.tubes.n
     configs = mesh.end_s.shape
@@ -274,14 +320,18 @@ def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: f
     norm = np.empty(Bn)
     det = np.empty(Bn)
     iterations = np.empty(Bn, dtype=np.int64)
+    jacobian_in = np.full((Bn, U, U), np.nan) if jacobian is None else \
+        np.array(np.broadcast_to(jacobian, lead + (U, U)).reshape(Bn, U, U), dtype=float)
+    jacobian_out = np.empty((Bn, U, U))
     ell, K, GJ, k, mass, substeps = kernel_arrays
     _newton_kernel(alpha_b, x_b, config, transmission, GJ_transmission, force, tip_moment, scale, 1e-7 * scale, ell, K,
                    GJ, k, mass, gravity, substeps, problem.loaded, max_iter, -1.0 if max_step is None else float(max_step),
-                   min_steps, determinant, tolerance, offsets, x_out, converged, norm, det, iterations)
+                   min_steps, determinant, tolerance, offsets, jacobian_in, x_out, converged, norm, det, iterations,
+                   jacobian_out)
     if not determinant:
         det[:] = np.nan
     return (x_out.reshape(lead + (U,)), converged.reshape(lead), norm.reshape(lead), det.reshape(lead),
-            int(iterations.max()) if Bn else 0)
+            jacobian_out.reshape(lead + (U, U)), int(iterations.max()) if Bn else 0)
 
 
 __all__ = ["advance", "newton"]

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..loads import NO_LOADS, Loads
 from ..tubes import TubeSet
+from .compiled_shooting import CHORD_CONTRACTION
 from .equations import DEFAULT_STEP_MM, Mesh, State, build_mesh, integrate, integrate_nodes
 
 NEWTON_TOLERANCE = 1e-10  # relative to the torque and force scales
@@ -31,6 +32,7 @@ class DistributedSolution:
     theta0: np.ndarray  # (..., n) tube angles at s = 0 [rad]
     theta_preshaped: np.ndarray  # (..., n) at the start of each tube's pre-shaped part (psi of eq. 3) [rad]
     iterations: int = 0
+    jacobian: np.ndarray | None = None  # (..., U, U) the last shooting Jacobian built (the solution's with its determinant)
 
 
 @dataclass
@@ -129,7 +131,8 @@ def lumped_guess(problem: RodProblem, alpha: np.ndarray, psi: np.ndarray | None 
 
 def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_iter: int = MAX_NEWTON_ITERATIONS,
               max_step: float | None = None, min_steps: int = 0, determinant: bool = True,
-              reference: bool = False, tolerance: float = NEWTON_TOLERANCE) -> DistributedSolution:
+              reference: bool = False, tolerance: float = NEWTON_TOLERANCE,
+              jacobian: np.ndarray | None = None) -> DistributedSolution:
     """Newton shooting for the configurations of ``problem`` at inputs alpha (..., n) [rad].
 
     ``guess``: shooting unknowns (..., U) to start from (a warm start along a
@@ -144,17 +147,22 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
     does not). ``tolerance``: the residual, relative to the unknowns' scales,
     at which an iterate counts as converged. The iteration runs compiled (``compiled_shooting``) unless
     ``reference``: this function's own numpy loop, the readable version the
-    tests hold the compiled one to.
+    tests hold the compiled one to. ``jacobian`` (..., U, U): where given and
+    finite (a neighbouring solution's, one continuation step away), Newton's
+    first steps are quasi-Newton steps with it, Broyden-updated, while each
+    cuts the residual by ``CHORD_CONTRACTION`` (one integration a step where
+    Newton takes U + 1); then the exact Jacobian again. The determinant is
+    built from the exact Jacobian at the iterate that converges, as always.
     """
     alpha = np.asarray(alpha, dtype=float)
     x = lumped_guess(problem, alpha) if guess is None else np.array(guess, dtype=float)
     if not reference:
         from .compiled_shooting import newton
 
-        fast = newton(problem, alpha, x, max_iter, max_step, min_steps, determinant, tolerance)
+        fast = newton(problem, alpha, x, max_iter, max_step, min_steps, determinant, tolerance, jacobian)
         if fast is not None:
-            x, converged, norm, det, iterations = fast
-            return _solution(problem, alpha, x, converged, norm, det, iterations)
+            x, converged, norm, det, J, iterations = fast
+            return _solution(problem, alpha, x, converged, norm, det, iterations, J)
     U = problem.unknowns
     scale = problem.scales()
     steps = 1e-7 * scale
@@ -170,23 +178,40 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
         end, _ = integrate(problem.mesh, problem.start_state(alpha, trial), problem.loads, pose=problem.loaded)
         return problem.residual(end)
 
+    batch = x.shape[:-1]
+    J = np.full(batch + (U, U), np.nan) if jacobian is None else np.array(np.broadcast_to(jacobian, batch + (U, U)), dtype=float)
+    quasi = np.all(np.isfinite(J), axis=(-2, -1))  # a Jacobian given: the first steps with it, Broyden-updated
+    J_last = np.full(batch + (U, U), np.nan)
+    last_norm = np.full(batch, np.inf)
+    r_last, delta = np.zeros(batch + (U,)), np.zeros(batch + (U,))
     for iterations in range(1, max_iter + 1):
-        if determinant:
-            r = residuals(columns)
-            r0 = r[..., 0, :]
-        else:  # check the residual before building the Jacobian
-            r0 = residuals(columns[:1])[..., 0, :]
+        # the residual first, then where a step or the determinant needs it the U nudged trajectories
+        r0 = residuals(columns[:1])[..., 0, :]
         norm = np.max(np.abs(r0) / scale, axis=-1)
         converged = norm < tolerance
-        if not determinant and np.all(converged) and iterations > min_steps:
+        item_done = converged & (iterations > min_steps)
+        done = bool(np.all(item_done))
+        if not determinant and done:
             break
-        if not determinant:
+        # a quasi-Newton step while the residual falls fast (CHORD_CONTRACTION a step), else the exact Jacobian
+        with np.errstate(invalid="ignore"):
+            quasi = quasi & ~item_done & ((iterations == 1) | (norm <= CHORD_CONTRACTION * last_norm))
+        last_norm = norm
+        if iterations > 1:  # Broyden's update along the last step: J delta = the residual's change
+            dd = np.sum(delta**2, axis=-1)
+            miss = r0 - r_last - np.einsum("...ij,...j->...i", J, delta)
+            update = miss[..., :, None] * delta[..., None, :] / np.where(dd > 0, dd, 1.0)[..., None, None]
+            J = np.where((quasi & (dd > 0))[..., None, None], J + update, J)
+        r_last = np.where(quasi[..., None], r0, r_last)
+        if not np.all(quasi):
             r = np.concatenate([r0[..., None, :], residuals(columns[1:])], axis=-2)
-        J = np.swapaxes((r[..., 1:, :] - r0[..., None, :]) / steps[:, None], -1, -2)
-        if determinant:
-            with np.errstate(invalid="ignore", over="ignore"):  # a diverged trajectory gives NaN: not converged
-                det = np.linalg.det(np.where(np.isfinite(J), J, 0.0))
-        if np.all(converged) and iterations > min_steps:
+            exact = np.swapaxes((r[..., 1:, :] - r0[..., None, :]) / steps[:, None], -1, -2)
+            J = np.where(quasi[..., None, None], J, exact)
+            J_last = np.where(quasi[..., None, None], J_last, exact)
+            if determinant:
+                with np.errstate(invalid="ignore", over="ignore"):  # a diverged trajectory gives NaN: not converged
+                    det = np.where(quasi, det, np.linalg.det(np.where(np.isfinite(exact), exact, 0.0)))
+        if done:
             break
         with np.errstate(invalid="ignore", divide="ignore"):
             delta = -np.linalg.solve(J, r0[..., None])[..., 0]
@@ -194,8 +219,9 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
         if max_step is not None:
             size = np.max(np.abs(delta) / scale, axis=-1)
             delta = delta * np.minimum(1.0, max_step / np.maximum(size, 1e-300))[..., None]
-        x = np.where(converged[..., None] & (iterations > min_steps), x, x + delta)
-    return _solution(problem, alpha, x, converged & np.all(np.isfinite(x), axis=-1), norm, det, iterations)
+        delta = np.where(item_done[..., None], 0.0, delta)
+        x = x + delta
+    return _solution(problem, alpha, x, converged & np.all(np.isfinite(x), axis=-1), norm, det, iterations, J_last)
 
 
 def stability_matrix(problem: RodProblem, alpha, x) -> np.ndarray:
@@ -255,11 +281,11 @@ def smallest_stability_eigenvalue(S: np.ndarray) -> float:
     return float(np.min(np.linalg.eigvals(S).real))
 
 
-def _solution(problem: RodProblem, alpha, x, converged, norm, det, iterations) -> DistributedSolution:
+def _solution(problem: RodProblem, alpha, x, converged, norm, det, iterations, jacobian=None) -> DistributedSolution:
     n = problem.tubes.n
     theta0 = alpha + x[..., :n] * problem.mesh.transmission / problem.mesh.GJ_transmission
     theta_pre = _theta_at_preshaped(problem, alpha, x)
-    return DistributedSolution(x, converged, norm, det, theta0, theta_pre, iterations)
+    return DistributedSolution(x, converged, norm, det, theta0, theta_pre, iterations, jacobian)
 
 
 def _theta_at_preshaped(problem: RodProblem, alpha, x) -> np.ndarray:
