@@ -104,6 +104,12 @@ class Prediction:
     rod_x: np.ndarray | None = None  # (W, U) the rod model's shooting unknowns at each waypoint, on the branch followed
 
 
+def solved_one_by_one(mechanics: str, names: list[str], loads: Loads) -> bool:
+    """Whether a fit of parameters ``names`` under known ``loads`` solves the rod model, one robot at a time
+    (``predict_many``): the distributed mechanics, any load, or a load among the parameters."""
+    return loads.any or any(name in LOAD_PARAMETERS for name in names) or uses_rod_model(mechanics, NO_LOADS)
+
+
 @dataclass(frozen=True)
 class ModelInstance:
     """One candidate robot: its tubes, its loads, and the joint values it really had along the path."""
@@ -560,7 +566,7 @@ class CalibrationProblem:
         self.held = Nuisance(tuple(IDENTITY_FRAME for _ in data.sessions), NO_TOOL)
         self.cache: dict[bytes, Prediction] = {}
         self.rod = loads.any or any(name in LOAD_PARAMETERS for name in names)
-        self.solved_one_by_one = self.rod or uses_rod_model(mechanics, NO_LOADS)
+        self.solved_one_by_one = solved_one_by_one(mechanics, names, loads)
         # rod model: while ``trials_near`` the fit's trial points are solved at the measured waypoints from the
         # nearest solved point (``trial_prediction``), and the fit's end is checked against the whole path
         self.trials_near = False

@@ -29,14 +29,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize, stats
 
-from ..core.cosserat import NO_LOADS, load_compiled_kernels
-from ..core.forward import uses_rod_model
+from ..core.cosserat import load_compiled_kernels
 from ..core.parameters import EFFECTS as EFFECT_TABLE
 from ..core.parameters import (LOAD_PARAMETERS, effect_parameters, effects_of_mechanics, is_additive, mechanics_for, moves_both_ways,
                                nominal_values, null_value)
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
-from .calibration import CalibrationResult, calibrate
+from .calibration import CalibrationResult, calibrate, solved_one_by_one
 from .observation import noise_from_repeats
 from .residuals import error_trends
 
@@ -297,8 +296,8 @@ def _score_all(jobs: list[tuple], workers: int, done=None) -> list[Score]:
         return scores
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    if any(uses_rod_model(mechanics_for(job[2]), NO_LOADS) or set(parameters_for(job[2], len(job[0].tubes))) & set(LOAD_PARAMETERS)
-           for job in jobs):
+    if any(solved_one_by_one(mechanics_for(effects), parameters_for(effects, len(design.tubes)), design.robot.known_loads)
+           for design, _, effects, *_ in jobs):
         load_compiled_kernels(jobs[0][0].robot.tubes)  # once here, not once in every worker
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
         futures = [pool.submit(_score_job, job) for job in jobs]

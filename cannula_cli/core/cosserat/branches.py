@@ -59,8 +59,8 @@ class RodBranches:
     Jacobian's determinant, whether the last solve converged, where the
     state was reached from (the previous x, the segment fractions of both and
     the segment; NaN where unknown), and the solution's shooting Jacobian
-    (U x U, row-major), with which the next step's Newton takes its first step
-    (a chord step: U integrations fewer, the same solutions to the tolerance). A step is accepted only if Newton
+    (U x U, row-major), with which the next step's Newton takes its first,
+    quasi-Newton steps (``solve_rod``'s ``jacobian``). A step is accepted only if Newton
     converges nearby with the determinant's sign unchanged (its sign flips at
     a fold, where the branch ends). Newton starts from the secant predictor
     along the segment (x extrapolated from the last two solutions), and from
@@ -111,8 +111,8 @@ class RodBranches:
         return state[U + n + 2:2 * U + n + 2], t_before, t_here, number
 
     def _jacobian(self, state: np.ndarray) -> np.ndarray:
-        """The shooting Jacobian (U, U) of the state's solution (NaN where it was not built): the first
-        Newton step of the next continuation step is taken with it."""
+        """The shooting Jacobian (U, U) of the state's solution (NaN where it was not built): the next
+        continuation step's Newton starts with it."""
         U, n = self.U, self.tubes.n
         return state[2 * U + n + 5:].reshape(U, U)
 

@@ -2,10 +2,12 @@
 
 ``shooting.solve_rod`` with ``reference=True`` is the readable numpy version
 of the same iteration; tests hold the two to 1e-12. Per configuration:
-build the U + 1 start states (the unknowns and each one nudged), integrate
-them with ``equations._integrate_kernel``, form the distal residuals and their
-finite-difference Jacobian, stop when the residual is within the tolerance
-(after ``min_steps`` steps), else take the (bounded) Newton step.
+integrate the unknowns' start state with ``equations._integrate_kernel`` and
+form the distal residual, stop when it is within the tolerance (after
+``min_steps`` steps; with the determinant, the U nudged states integrated
+first for the Jacobian there), else take the (bounded) step: quasi-Newton
+with a given Jacobian while that converges fast, else Newton with the
+finite-difference Jacobian of the U nudged states.
 """
 
 from __future__ import annotations
@@ -25,9 +27,9 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                    mass, gravity, substeps, loaded, max_iter, max_step, min_steps, determinant, tolerance, layout,
                    jacobian_in, x_out, converged_out, norm_out, det_out, iterations_out, jacobian_out):
     """``layout``: the ``StateLayout`` offsets (tau, p, R, force, moment) and the state size. ``jacobian_in``
-    (B, U, U): where finite, the first step is taken with it (a chord step: a solution's Jacobian a
-    continuation step away) instead of building the guess's own; ``jacobian_out`` is the last one built
-    (the solution's when ``determinant``), NaN if none was."""
+    (B, U, U): where finite (a solution's Jacobian a continuation step away), the first steps are
+    quasi-Newton steps with it, Broyden-updated, while each cuts the residual by ``CHORD_CONTRACTION``;
+    ``jacobian_out`` is the last exact one built (the solution's when ``determinant``), NaN if none was."""
     B, n = alpha.shape
     U = x0.shape[1]
     T0, P, R0, F0, M0, size = layout[0], layout[1], layout[2], layout[3], layout[4], layout[5]
