@@ -617,7 +617,9 @@ class CalibrationProblem:
 
     def trial_prediction(self, u: np.ndarray) -> Prediction:
         """The prediction at u the fit steps with: the whole path (``predictions``), or while ``trials_near``
-        and a solved point lies within ``NEAR_TRIAL_STEP`` of u, Newton at each measured waypoint from the
+        and a solved point lies within ``NEAR_TRIAL_STEP`` of u (``NEAR_LOAD_TRIAL_STEP`` in a load's
+        coordinates: gravity and tip-load fits on 26, 60 and 100 configurations ended where they ended with every
+        long load step on the whole path, at 0.7 times the CPU), Newton at each measured waypoint from the
         nearest (a continuation in the parameters at a tenth of a path's solves; the fit's end is then checked
         against the path, ``on_path``). A longer step can land on another branch (40 mm off, seen): the path.
         A continuation in the parameters for longer steps (sub-steps from 0.1, doubling) was tried and dropped:
@@ -632,9 +634,10 @@ class CalibrationProblem:
         if key not in self.near_cache:
             solved = [(np.frombuffer(k), prediction) for k, prediction in self.cache.items()]
             solved += list(self.near_cache.values())
-            distance, nearest = min(((float(np.max(np.abs(v - u))), prediction) for v, prediction in solved),
+            reach = np.array([NEAR_LOAD_TRIAL_STEP if name in LOAD_PARAMETERS else NEAR_TRIAL_STEP for name in self.names])
+            distance, nearest = min(((float(np.max(np.abs(v - u) / reach)), prediction) for v, prediction in solved),
                                     key=lambda item: item[0])
-            if distance > NEAR_TRIAL_STEP:
+            if distance > 1.0:
                 return self.predictions([u])[0]
             self.near_cache[key] = (u, self.near_prediction(nearest, u))
         return self.near_cache[key][1]
@@ -905,6 +908,7 @@ def _beta_windows(problem: CalibrationProblem, judged) -> np.ndarray:
 
 
 NEAR_TRIAL_STEP = 0.1  # fit coordinates (relative change, typical sizes, decades) a trial solves near a solved point
+NEAR_LOAD_TRIAL_STEP = 20.0  # typical sizes of a load (1 m/s^2, 0.01 N): the rod bends in proportion to it
 BRANCH_AGREEMENT_MM = 1e-4  # a trial prediction on the path's branch agrees with it to the Newton tolerance
 BRANCH_AGREEMENT_RAD = 1e-6
 
