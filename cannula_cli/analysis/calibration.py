@@ -157,7 +157,7 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
         theta, stable, snaps = alpha_paths, np.ones(alpha_paths.shape[:2], dtype=bool), []
     else:
         solution = follow_paths(tube_sets, rho_paths, alpha_paths, max_step_rad=CONTINUATION_STEP_RAD,
-                                max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD)
+                                max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD, snap_energies=False)
         theta, stable, snaps = solution.psi, solution.stable, solution.snaps
     w = data.point_waypoint
     tube = np.array([-1 if m.tube is None else m.tube for m in data.markers])

@@ -331,8 +331,9 @@ def _try_steps(psi, alpha, coupling):
 class EnergyBranches:
     """Eq. (3) as a ``continuation.BranchModel``: the state is psi (n,), a stable minimum of the energy."""
 
-    def __init__(self, tubes: TubeSet | Sequence[TubeSet], compiled: bool = True):
+    def __init__(self, tubes: TubeSet | Sequence[TubeSet], compiled: bool = True, snap_energies: bool = True):
         self.tubes = tubes
+        self.snap_energies = snap_energies  # the snaps' energies (a fit counts snaps; its couplings would cost more)
         self._fixed: Coupling | None = None
         # the compiled loop (core.compiled_transmission) does the steps; the numpy path is its reference
         self.packed = None
@@ -384,10 +385,13 @@ class EnergyBranches:
 
     def snaps(self, segment, index, t_before, t_after, before, after):
         rho_l, alpha_l = segment.joints(t_before, index)
-        _, alpha_h, coupling_h = self._at(segment, t_after, index)
-        # both energies at the input just past the fold: the fall is a descent there, so it releases energy
-        energy_before = energy(before, alpha_h, coupling_h)
-        energy_after = energy(after, alpha_h, coupling_h)
+        if self.snap_energies:
+            _, alpha_h, coupling_h = self._at(segment, t_after, index)
+            # both energies at the input just past the fold: the fall is a descent there, so it releases energy
+            energy_before = energy(before, alpha_h, coupling_h)
+            energy_after = energy(after, alpha_h, coupling_h)
+        else:
+            energy_before = energy_after = np.full(len(index), np.nan)
         return [Snap(int(index[q]), segment.number, float(t_before[q]), rho_l[q], alpha_l[q], before[q], after[q],
                      float(energy_before[q]), float(energy_after[q])) for q in range(len(index))]
 
@@ -405,6 +409,7 @@ def follow_paths(
     progress=None,
     snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD,
     compiled: bool | None = None,
+    snap_energies: bool = True,
 ) -> PathSolution:
     """Follow N paths through joint space by continuation (Sec. IV-B), vectorised.
 
@@ -427,6 +432,8 @@ def follow_paths(
         the compiled loop runs batches of ``COMPILED_BATCH`` paths or more, or
         once it is loaded: loading it costs about half a second, more than a
         few paths take in numpy (a cold ``cannula fk`` stays fast).
+    snap_energies : without them the snaps' energies are NaN (a fit counts the
+        snaps; their couplings cost more than the fold).
 
     Returns
     -------
@@ -443,7 +450,7 @@ def follow_paths(
         raise ValueError(f"{len(tubes)} tube sets for {N} paths; give one per path")
     if compiled is None:
         compiled = N >= COMPILED_BATCH or "cannula_cli.core.compiled_transmission" in sys.modules
-    model = EnergyBranches(tubes, compiled)
+    model = EnergyBranches(tubes, compiled, snap_energies)
     options = dict(max_step_rad=max_step_rad, max_step_mm=max_step_mm, snap_resolution_rad=snap_resolution_rad)
     if psi_start is None:
         aligned = np.repeat(alpha_path[0, :, :1], n, axis=1)

@@ -56,3 +56,21 @@ def test_the_compiled_rod_steps_are_the_python_steps(monkeypatch, design, loaded
     assert len(compiled.snaps) == len(stepped.snaps) > 0
     assert np.array_equal(compiled.x, stepped.x)
     assert [s.fraction for s in compiled.snaps] == [s.fraction for s in stepped.snaps]
+
+
+def test_snaps_without_their_energies_are_the_same_snaps():
+    """A fit counts snaps and skips their energies (``snap_energies=False``): the states and the snaps
+    (where, on which path and segment, from which psi to which) are the same, the energies NaN."""
+    tubes = prototype_tubes()
+    rng = np.random.default_rng(4)
+    W, N = 6, 40
+    rho = np.broadcast_to(np.column_stack([np.full(N, 30.0), rng.uniform(40, 100, N)]), (W, N, 2)).copy()
+    alpha = np.cumsum(rng.uniform(-2.5, 2.5, (W, N, 2)), axis=0)
+    full = follow_paths(tubes, rho, alpha, psi_start=alpha[0])
+    bare = follow_paths(tubes, rho, alpha, psi_start=alpha[0], snap_energies=False)
+    assert len(full.snaps) > 5
+    assert np.array_equal(full.psi, bare.psi)
+    assert [(s.path_index, s.segment, s.fraction) for s in full.snaps] == [(s.path_index, s.segment, s.fraction) for s in bare.snaps]
+    assert all(np.array_equal(a.psi_after, b.psi_after) for a, b in zip(full.snaps, bare.snaps))
+    assert all(np.isfinite(s.energy_released) for s in full.snaps)
+    assert all(np.isnan(s.energy_before) and np.isnan(s.energy_after) for s in bare.snaps)
