@@ -618,8 +618,8 @@ class CalibrationProblem:
     def trial_prediction(self, u: np.ndarray) -> Prediction:
         """The prediction at u the fit steps with: the whole path (``predictions``), or while ``trials_near``
         and a solved point lies within ``NEAR_TRIAL_STEP`` of u (``NEAR_LOAD_TRIAL_STEP`` in a load's
-        coordinates: gravity and tip-load fits on 26, 60 and 100 configurations ended where they ended with every
-        long load step on the whole path, at 0.7 times the CPU), Newton at each measured waypoint from the
+        coordinates: gravity and tip-load fits on 26, 60 and 100 configurations end at the values they reach with
+        every long load step on the whole path, at 0.7 times the CPU), Newton at each measured waypoint from the
         nearest (a continuation in the parameters at a tenth of a path's solves; the fit's end is then checked
         against the path, ``on_path``). A longer step can land on another branch (40 mm off, seen): the path.
         A continuation in the parameters for longer steps (sub-steps from 0.1, doubling) was tried and dropped:
