@@ -182,8 +182,8 @@ def _advance_kernel(state, alpha, t, lever, config, segment, transmission, GJ_tr
                     jump_limit, n, U, min_steps, determinant):
     """``branches.RodBranches.step`` for the steps of one path along a segment, in order (fractions t (S,), inputs
     alpha (S, n), mesh ``config[s]`` of the arrays, psi = alpha + tau(0) lever / GJ), without returning to
-    Python: Newton from the secant predictor, then from the last solution, each first step taken with the last
-    solution's Jacobian (carried in the state); a step passes when Newton converges
+    Python: Newton from the secant predictor, then from the last solution, each starting with quasi-Newton steps
+    on the last solution's Jacobian (carried in the state); a step passes when Newton converges
     with the determinant's sign kept and psi within ``jump_limit``. ``state`` (the ``RodBranches`` layout) is
     carried in place; returns the steps passed (a failed step stops the path). ``min_steps`` (0) and
     ``determinant`` (True) come from Python so that ``_newton_kernel`` is compiled once, for both callers
@@ -296,10 +296,10 @@ def _kernel_inputs(problem):
 
 def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: float | None, min_steps: int,
            determinant: bool, tolerance: float, jacobian: np.ndarray | None = None):
-    """The compiled Newton for ``problem`` at alpha (..., n) from unknowns x (..., U), the first step with
-    ``jacobian`` (..., U, U) where given and finite: x, converged, norm, det, the last Jacobian built (each with
-    the batch's shape) and the largest iteration count; None if the batch does not map onto the mesh's
-    configurations (one, or one per item)."""
+    """The compiled Newton for ``problem`` at alpha (..., n) from unknowns x (..., U), starting with quasi-Newton
+    steps on ``jacobian`` (..., U, U) where given and finite (``_newton_kernel``): x, converged, norm, det, the
+    last exact Jacobian built (each with the batch's shape) and the largest iteration count; None if the batch
+    does not map onto the mesh's configurations (one, or one per item)."""
     mesh = problem.mesh
     n = problem.tubes.n
     configs = mesh.end_s.shape
