@@ -69,6 +69,7 @@ from ..core.parameters import (
 from ..core.tubes import TubeSet
 from ..specs.design import Design, tolerance_interval
 from ..specs.measurements import MeasurementSet
+from .distribute import one_blas_thread
 from .observation import (FRAME_MODES, IDENTITY_FRAME, NO_TOOL, Frame, Nuisance, NuisanceLayout, Observation, Tool,
                           observation_of, orientation_errors_deg, register_points)
 
@@ -735,6 +736,7 @@ class CalibrationProblem:
         return Nuisance(tuple(frames), NO_TOOL)
 
 
+@one_blas_thread
 def calibrate(
     design: Design,
     data: MeasurementSet,

@@ -36,6 +36,7 @@ from ..core.parameters import (LOAD_PARAMETERS, effect_parameters, effects_of_me
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationResult, calibrate, solved_one_by_one
+from .distribute import one_blas_thread
 from .observation import noise_from_repeats
 from .residuals import error_trends
 
@@ -312,6 +313,7 @@ def default_workers() -> int:
     return max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
 
 
+@one_blas_thread
 def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None, folds: int = 5, seed: int = 0,
              max_steps: int = 4, candidates: list[str] | None = None, progress=None, workers: int | None = None,
              noise_deg: float | None = None) -> Diagnosis:

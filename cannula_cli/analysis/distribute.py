@@ -9,6 +9,8 @@ computed the same way wherever it runs, so results do not depend on where
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 
@@ -36,3 +38,27 @@ def chunks_of(count: int, executor=None, per_chunk: int = 256) -> list[slice]:
         return [slice(0, count)]
     edges = np.linspace(0, count, int(np.ceil(count / per_chunk)) + 1).astype(int)
     return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+@functools.lru_cache(maxsize=1)
+def _blas_pools():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()  # made at the first call, when numpy's and scipy's BLAS are loaded
+
+
+def one_blas_thread(function):
+    """Decorator: ``function`` runs with BLAS on one thread (forked workers inherit it).
+
+    Cannula's parallel work runs in processes (``--workers``); the BLAS
+    products of its fits are small, and a BLAS thread pool only spins
+    between them: diagnosing 100 configurations took 74 s of CPU with
+    OpenBLAS on two threads and 59 s on one, in the same wall-clock time.
+    """
+
+    @functools.wraps(function)
+    def limited(*args, **kwargs):
+        with _blas_pools().limit(limits=1, user_api="blas"):
+            return function(*args, **kwargs)
+
+    return limited
