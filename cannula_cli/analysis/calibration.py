@@ -178,89 +178,79 @@ def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: n
     # a fit counts the snaps; their energies (fk's report) would cost more than the fold
     path = follow_rod_path(tubes, rho, alpha, mechanics, loads, max_step_rad=ROD_CONTINUATION_STEP_RAD,
                            max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD, snap_energies=False)
-    p, R, backbones = _rod_markers(data, path.problems, alpha, path.x)
+    measured = np.unique(data.point_waypoint)
+    problem = rod_problem_for(tubes, rho[measured], mechanics, loads)
+    p, R, backbones = _rod_markers(data, problem, alpha, path.x)
     return Prediction(p, R, path.psi, path.stable, path.snaps, rho, backbones, path.x)
 
 
-def _rod_markers(data: MeasurementSet, problems, alpha: np.ndarray, x: np.ndarray):
+def _measured_problem(instance: ModelInstance, data: MeasurementSet, rho: np.ndarray, mechanics: str):
+    """The measured waypoints (their indices, ascending) and one rod problem holding their translations
+    (rho (W, n) of the whole path): a batch solves each as its own problem would (``RodProblem``)."""
+    measured = np.unique(data.point_waypoint)
+    return measured, rod_problem_for(instance.tubes, rho[measured], mechanics, instance.loads)
+
+
+def _rod_markers(data: MeasurementSet, problem, alpha: np.ndarray, x: np.ndarray):
     """Marker positions (M, 3), rotations (M, 3, 3) and backbones of the measured waypoints of a rod solution
-    (``backbone_frames``: the waypoints solved at one translation integrated as one batch)."""
-    groups: dict[int, list[int]] = {}
-    for k in np.unique(data.point_waypoint):
-        groups.setdefault(id(problems[k]), []).append(int(k))
-    order = [k for ks in groups.values() for k in ks]
-    number = np.empty(len(alpha), dtype=int)
-    number[order] = np.arange(len(order))
-    end_s = np.zeros((len(alpha), alpha.shape[-1]))  # each tube's distal end on the backbone [mm]
-    for ks in groups.values():
-        end_s[ks] = problems[ks[0]].rho + problems[ks[0]].tubes.preshaped_lengths
+    (``backbone_frames``); ``problem`` holds the measured waypoints' translations (``_measured_problem``),
+    alpha (W, n) and x (W, U) are the whole path's."""
+    measured = np.unique(data.point_waypoint)
+    number = np.full(len(alpha), -1)
+    number[measured] = np.arange(len(measured))
+    end_s = problem.rho + problem.tubes.preshaped_lengths  # (W_measured, n) each tube's distal end on the backbone [mm]
     w = data.point_waypoint
     tube = np.array([-1 if m.tube is None else m.tube for m in data.markers])
-    s = np.where(tube >= 0, end_s[w, np.maximum(tube, 0)], [np.nan if m.s_mm is None else m.s_mm for m in data.markers])
-    p, R, nodes = backbone_frames([(problems[ks[0]], alpha[ks], x[ks]) for ks in groups.values()], number[w], s)
+    s = np.where(tube >= 0, end_s[number[w], np.maximum(tube, 0)], [np.nan if m.s_mm is None else m.s_mm for m in data.markers])
+    p, R, nodes = backbone_frames([(problem, alpha[measured], x[measured])], number[w], s)
     backbones = [None] * len(alpha)
-    for i, k in enumerate(order):
+    for i, k in enumerate(measured):
         backbones[k] = nodes[i]
     return p, R, backbones
 
 
-def _measured_by_translation(data: MeasurementSet, rho: np.ndarray) -> list[list[int]]:
-    """The measured waypoints grouped by their translations (rho (W, n)): one rod problem (mesh) serves a group."""
-    groups: dict[bytes, list[int]] = {}
-    for k in np.unique(data.point_waypoint):
-        groups.setdefault(np.round(rho[k], 12).tobytes(), []).append(int(k))
-    return list(groups.values())
-
-
 def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
-                      near: Prediction) -> Prediction | None:
+                      near: Prediction, fragile=()) -> Prediction | None:
     """The rod model at each measured waypoint by Newton from ``near``'s solution there (no continuation): the
     same branch for a robot a finite-difference step away. Where Newton does not converge (the robot's branch
-    ends nearby: a fold a parameter step moved past the waypoint), that waypoint is reached as the path reaches
-    it, by continuation from the measured waypoint before it (``_continued_from_previous``). None if that
-    fails too."""
-    problems = [None] * len(rho)
-    x = np.zeros((len(rho), 0))
-    failed = []
-    for ks in _measured_by_translation(data, rho):
-        problem = rod_problem_for(instance.tubes, rho[ks[0]], mechanics, instance.loads)
-        U = problem.unknowns
-        if x.shape[1] != U:
-            x = np.pad(x, ((0, 0), (0, U - x.shape[1]))) if x.shape[1] < U else x[:, :U]
-        guess = near.rod_x[ks]
-        guess = np.pad(guess, ((0, 0), (0, U - guess.shape[1]))) if guess.shape[1] < U else guess[:, :U]  # a load's base force starts at 0
-        solution = solve_rod(problem, alpha[ks], guess=guess, min_steps=1, determinant=False)
-        x[ks] = solution.x
-        n = problem.tubes.n  # a Newton solve that turned a tube by more than a continuation step may: another branch
-        turned = np.max(np.abs((solution.x - guess)[..., :n] * problem.mesh.transmission / problem.mesh.GJ_transmission), axis=-1)
-        failed += [k for k, ok in zip(ks, np.atleast_1d(solution.converged & (turned <= BRANCH_JUMP_LIMIT_RAD))) if not ok]
-        for k in ks:
-            problems[k] = problem
-    measured = np.unique(data.point_waypoint)
-    for k in sorted(failed):  # in path order: each from a waypoint already solved
+    ends nearby: a fold a parameter step moved past the waypoint), and at the ``fragile`` waypoints (where such
+    solves were seen to leave the path's branch), that waypoint is reached as the path reaches it, by
+    continuation from the measured waypoint before it (``_continued_from_previous``). None if that fails
+    too."""
+    measured, problem = _measured_problem(instance, data, rho, mechanics)
+    U, n = problem.unknowns, problem.tubes.n
+    guess = near.rod_x[measured]
+    guess = np.pad(guess, ((0, 0), (0, U - guess.shape[1]))) if guess.shape[1] < U else guess[:, :U]  # a load's base force starts at 0
+    solution = solve_rod(problem, alpha[measured], guess=guess, min_steps=1, determinant=False)
+    x = np.zeros((len(rho), U))
+    x[measured] = solution.x
+    # a Newton solve that turned a tube by more than a continuation step may: another branch
+    turned = np.max(np.abs((solution.x - guess)[:, :n] * problem.mesh.transmission / problem.mesh.GJ_transmission), axis=-1)
+    failed = np.union1d(measured[~(solution.converged & (turned <= BRANCH_JUMP_LIMIT_RAD))], np.asarray(fragile, dtype=int))
+    for k in failed:  # in path order: each from a waypoint already solved (the first from the aligned start)
         before = measured[measured < k]
-        if before.size == 0:
-            return None
-        reached = _continued_from_previous(instance, rho, alpha, mechanics, int(before[-1]), k, x[before[-1]])
+        j = int(before[-1]) if before.size else None
+        reached = _continued_from_previous(instance, rho, alpha, mechanics, j, int(k), None if j is None else x[j])
         if reached is None:
             return None
-        x[k], problems[k] = reached
-    p, R, backbones = _rod_markers(data, problems, alpha, x)
+        x[k] = reached
+    p, R, backbones = _rod_markers(data, problem, alpha, x)
     return _tracked_tip(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x), data,
                         instance.tool_offset_mm)
 
 
-def _continued_from_previous(instance: ModelInstance, rho: np.ndarray, alpha: np.ndarray, mechanics: str, j: int, k: int,
-                             x_j: np.ndarray):
-    """The rod model at waypoint k followed along the measured path from waypoint j < k, whose solution x_j is
-    (the whole path's continuation over these segments alone): its unknowns and problem, or None if it does not
-    converge there."""
-    path = follow_rod_path(instance.tubes, rho[j:k + 1], alpha[j:k + 1], mechanics, instance.loads,
+def _continued_from_previous(instance: ModelInstance, rho: np.ndarray, alpha: np.ndarray, mechanics: str, j: int | None,
+                             k: int, x_j: np.ndarray | None):
+    """The rod model's unknowns at waypoint k followed along the measured path from waypoint j < k, whose
+    solution x_j is (the whole path's continuation over these segments alone; j None: from the aligned start,
+    as the path begins), or None if it does not converge there."""
+    first = 0 if j is None else j
+    path = follow_rod_path(instance.tubes, rho[first:k + 1], alpha[first:k + 1], mechanics, instance.loads,
                            max_step_rad=ROD_CONTINUATION_STEP_RAD, max_step_mm=CONTINUATION_STEP_MM,
                            snap_resolution_rad=SNAP_RESOLUTION_RAD, start_x=x_j, snap_energies=False)
     if not (path.converged[0] and path.converged[-1]):
         return None
-    return path.x[-1], path.problems[-1]
+    return path.x[-1]
 
 
 CHORD_STEP_LIMIT = 1e-3  # a finite-difference neighbour's solution moves about 1e-6 of the scales: more is not one
@@ -274,25 +264,21 @@ def _predict_rod_columns(instances: list[ModelInstance], data: MeasurementSet, m
     one). Accurate to the square of the step, as one Newton step is. None where the robots' unknowns differ or
     a step moves more than ``CHORD_STEP_LIMIT`` of the scales (then Newton, ``_predict_rod_near``)."""
     x_near = near.rod_x
-    J = np.full((len(x_near), x_near.shape[1], x_near.shape[1]), np.nan)
+    J = None
     out = []
-    for which, instance in enumerate(instances):
+    for instance in instances:
         rho = data.rho_mm if instance.rho_mm is None else instance.rho_mm
         alpha = np.radians(data.alpha_deg) if instance.alpha_rad is None else instance.alpha_rad
+        measured, problem = _measured_problem(instance, data, rho, mechanics)
+        if problem.unknowns != x_near.shape[1]:
+            return None
+        if J is None:
+            J = shooting_jacobian(problem, alpha[measured], x_near[measured])
         x = np.zeros_like(x_near)
-        problems = [None] * len(rho)
-        for ks in _measured_by_translation(data, rho):
-            problem = rod_problem_for(instance.tubes, rho[ks[0]], mechanics, instance.loads)
-            if problem.unknowns != x_near.shape[1]:
-                return None
-            if which == 0:
-                J[ks] = shooting_jacobian(problem, alpha[ks], x_near[ks])
-            x[ks] = chord_step(problem, alpha[ks], x_near[ks], J[ks])
-            if not np.all(np.abs(x[ks] - x_near[ks]) <= CHORD_STEP_LIMIT * problem.scales()):
-                return None
-            for k in ks:
-                problems[k] = problem
-        p, R, backbones = _rod_markers(data, problems, alpha, x)
+        x[measured] = chord_step(problem, alpha[measured], x_near[measured], J)
+        if not np.all(np.abs(x[measured] - x_near[measured]) <= CHORD_STEP_LIMIT * problem.configuration_scales()):
+            return None
+        p, R, backbones = _rod_markers(data, problem, alpha, x)
         out.append(_tracked_tip(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x),
                                 data, instance.tool_offset_mm))
     return out
@@ -572,6 +558,7 @@ class CalibrationProblem:
         # nearest solved point (``trial_prediction``), and the fit's end is checked against the whole path
         self.trials_near = False
         self.near_cache: dict[bytes, tuple[np.ndarray, Prediction]] = {}  # u and its trial prediction
+        self.fragile = np.zeros(0, dtype=int)  # waypoints trial solves reach along the path (``_local_fit``)
         self.shared: dict | None = None  # predictions kept across fits of the same data and loads (``calibrate``)
 
     @property
@@ -613,7 +600,8 @@ class CalibrationProblem:
         instance = self.instance(u)
         rho = self.data.rho_mm if instance.rho_mm is None else instance.rho_mm
         alpha = np.radians(self.data.alpha_deg) if instance.alpha_rad is None else instance.alpha_rad
-        prediction = None if near.rod_x is None else _predict_rod_near(instance, self.data, rho, alpha, self.mechanics, near)
+        prediction = None if near.rod_x is None else _predict_rod_near(instance, self.data, rho, alpha, self.mechanics, near,
+                                                                       self.fragile)
         return prediction if prediction is not None else self.predictions([u])[0]
 
     def trial_prediction(self, u: np.ndarray) -> Prediction:
@@ -622,7 +610,7 @@ class CalibrationProblem:
         coordinates: gravity and tip-load fits on 26, 60 and 100 configurations end at the values they reach with
         every long load step on the whole path, at 0.7 times the CPU), Newton at each measured waypoint from the
         nearest (a continuation in the parameters at a tenth of a path's solves; the fit's end is then checked
-        against the path, ``on_path``). A longer step can land on another branch (40 mm off, seen): the path.
+        against the path, ``off_path``). A longer step can land on another branch (40 mm off, seen): the path.
         A continuation in the parameters for longer steps (sub-steps from 0.1, doubling) was tried and dropped:
         its trial predictions led the curved-torsion fit on the paper's protocol to another optimum (held-out
         0.247 mm against 0.179 mm)."""
@@ -643,16 +631,17 @@ class CalibrationProblem:
             self.near_cache[key] = (u, self.near_prediction(nearest, u))
         return self.near_cache[key][1]
 
-    def on_path(self, u: np.ndarray) -> bool:
-        """Whether the fit saw the whole path's prediction at u: it was the path's, or the trial prediction
-        there agrees with the path (same branch at every measured waypoint)."""
+    def off_path(self, u: np.ndarray) -> np.ndarray:
+        """The measured waypoints where the fit did not see the whole path's prediction at u (none where it was
+        the path's, or where the trial prediction there agrees with the path: the same branch)."""
         trial = self.near_cache.get(np.asarray(u, dtype=float).tobytes())
         if trial is None:
-            return True
+            return np.zeros(0, dtype=int)
         path = self.predictions([u])[0]
         with np.errstate(invalid="ignore"):
-            return bool(np.all(np.abs(trial[1].p_base - path.p_base) <= BRANCH_AGREEMENT_MM)
-                        and np.all(np.abs(trial[1].R_base - path.R_base) <= BRANCH_AGREEMENT_RAD))
+            agree = (np.all(np.abs(trial[1].p_base - path.p_base) <= BRANCH_AGREEMENT_MM, axis=1)
+                     & np.all(np.abs(trial[1].R_base - path.R_base) <= BRANCH_AGREEMENT_RAD, axis=(1, 2)))
+        return np.unique(self.data.point_waypoint[~agree])
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, Nuisance]:
         return x[:self.P], self.layout.unpack(x[self.P:], self.held)
@@ -911,6 +900,7 @@ def _beta_windows(problem: CalibrationProblem, judged) -> np.ndarray:
 
 NEAR_TRIAL_STEP = 0.1  # fit coordinates (relative change, typical sizes, decades) a trial solves near a solved point
 NEAR_LOAD_TRIAL_STEP = 20.0  # typical sizes of a load (1 m/s^2, 0.01 N): the rod bends in proportion to it
+FRAGILE_RETRIES = 2  # fits again with trials near solved points, each time with the waypoints they missed
 BRANCH_AGREEMENT_MM = 1e-4  # a trial prediction on the path's branch agrees with it to the Newton tolerance
 BRANCH_AGREEMENT_RAD = 1e-6
 
@@ -920,18 +910,24 @@ def _local_fit(problem: CalibrationProblem, bounds: _Bounds, x0: np.ndarray, los
     the measured waypoints (``CalibrationProblem.trial_prediction``); its end must be the whole path's
     prediction. Where it is not (the parameters moved a snap past a waypoint: on 100 random configurations
     the steps reached the truth's parameters on a branch the path leaves, 53 mm away), that attempt is
-    dropped and the fit runs again from x0 with every trial on the whole path: the result is always a fit of
-    the path model, and where the shortcut fails the same as without it."""
+    dropped and the fit runs again from x0, the waypoints it missed reached along the path in every trial
+    (``fragile``: a fold next to waypoint 81 there, its 9 whole paths became one; ``FRAGILE_RETRIES`` times),
+    and at last with every trial on the whole path: the result is always a fit of the path model."""
     if not problem.solved_one_by_one or problem.size == 0:
         return _least_squares(problem, bounds, x0, loss, **tolerances)
     problem.trials_near = True
     try:
-        fit = _least_squares(problem, bounds, x0, loss, **tolerances)
+        for _ in range(FRAGILE_RETRIES + 1):
+            fit = _least_squares(problem, bounds, x0, loss, **tolerances)
+            off_path = problem.off_path(fit.x[:problem.P])
+            if off_path.size == 0:
+                return fit
+            # solved on branches the path left: no start for later trials; the waypoints where Newton left it
+            # are continued along the path from now on
+            problem.near_cache.clear()
+            problem.fragile = np.union1d(problem.fragile, off_path)
     finally:
         problem.trials_near = False
-    if problem.on_path(fit.x[:problem.P]):
-        return fit
-    problem.near_cache.clear()  # solved on branches the path left: no start for later trials
     return _least_squares(problem, bounds, x0, loss, **tolerances)
 
 

@@ -231,3 +231,33 @@ def test_a_rod_model_fit_predicts_the_branch_fk_follows(webster_design):
     assert len(fk.snaps) >= 3  # the path does snap
     assert np.allclose(prediction.theta, [c.theta for c in fk.configurations], atol=1e-6)
     assert len(prediction.snaps) == len(fk.snaps)
+
+
+def test_a_rod_model_trial_reaches_its_fragile_waypoints_along_the_path(webster_design):
+    """A fit's trial solves at the measured waypoints by Newton from a nearby solution, except where such a
+    solve was seen to leave the path's branch (``fragile``): those are followed along the path from the
+    waypoint before (the first from the aligned start). With soft curved sections on a random path the robot
+    snaps often, and Newton from the solution 0.05 decades away leaves the path's branch at many waypoints;
+    with those fragile the trial is the whole path's prediction at every waypoint."""
+    from cannula_cli.analysis import calibration
+    from cannula_cli.specs.measurements import MeasurementSet, parse_marker
+
+    rng = np.random.default_rng(2)
+    W = 30
+    rho = np.column_stack([np.full(W, 30.0), rng.uniform(40.0, 100.0, W)])
+    alpha = np.column_stack([rng.uniform(-90, 90, W), rng.uniform(-180, 180, W)])
+    data = MeasurementSet("random", [f"c{k}" for k in range(W)], rho, alpha, np.ones(W, bool), np.arange(W),
+                          [parse_marker("tip", 2)] * W, np.zeros((W, 3)), np.zeros(W, int))
+    problem = calibration.calibration_problem(webster_design, data, "distributed", ["curved_torsion_scale"], 0.1,
+                                              frame_mode="as-measured", start_values={"curved_torsion_scale": 1.0})
+    near = problem.predictions([np.array([-1.0])])[0]  # a scale of 0.01
+    assert len(near.snaps) >= 5
+    step = np.array([-0.95])
+    path = problem.predictions([step])[0]
+    newton = problem.near_prediction(near, step)
+    missed = np.flatnonzero(np.linalg.norm(newton.p_base - path.p_base, axis=1) > 1e-6)
+    assert missed.size >= 5 and 0 in missed
+    problem.fragile = missed
+    trial = problem.near_prediction(near, step)
+    assert trial is not path  # not the path's own prediction (the fallback)
+    assert np.allclose(trial.p_base, path.p_base, rtol=0, atol=1e-6)

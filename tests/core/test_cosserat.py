@@ -219,3 +219,49 @@ def test_newton_started_with_a_neighbours_jacobian_is_the_reference_and_finds_th
             assert np.allclose(b.x[:2], plain.x, rtol=0, atol=1e-9 * np.max(problem.scales()))
             assert np.array_equal(np.sign(b.jacobian_det[:2]), np.sign(plain.jacobian_det))
             assert np.allclose(b.jacobian[:2], plain.jacobian, rtol=1e-5, atol=1e-9 * np.max(np.abs(plain.jacobian)))
+
+
+@pytest.mark.parametrize("design_name", ["webster2008", "three_tube"])
+def test_a_batch_of_translations_is_solved_as_each_translation_alone(design_name):
+    """One problem holding several translations (a fit's measured configurations) gives each configuration's
+    numbers as its own problem does, to the last bit where the arithmetic is the same: Newton (compiled, and
+    the numpy reference to 1e-12; each configuration with its own tolerance scales: the batch's largest moved
+    the iterates by 1e-13), the shooting Jacobian, a chord step and the backbone frames, loaded or not."""
+    from cannula_cli.core.cosserat import Loads, backbone_frames, chord_step, rod_problem_for, shooting_jacobian
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    design = load_design(DESIGNS / f"{design_name}.toml")
+    tubes = design.robot.tubes
+    rng = np.random.default_rng(11)
+    home = np.array(design.joints.home.rho_mm, dtype=float)
+    # the last tube pulled back by different amounts, one translation twice
+    rho = np.tile(home, (4, 1))
+    rho[:, -1] += np.array([0.0, -7.3, -13.1, -7.3])
+    alpha = rng.uniform(-1.5, 1.5, (4, tubes.n))
+    for loads in (Loads(), Loads(gravity=(0.0, -9.81, 0.0))):
+        alone = [rod_problem_for(tubes, r, "distributed", loads) for r in rho]
+        batch = rod_problem_for(tubes, rho, "distributed", loads)
+        assert not np.allclose(batch.configuration_scales()[0], batch.configuration_scales()[2])
+        solved = [solve_rod(p, a) for p, a in zip(alone, alpha)]
+        x = np.array([s.x for s in solved])
+        guess = x + 1e-3 * batch.configuration_scales() * rng.uniform(-1.0, 1.0, x.shape)
+        together = solve_rod(batch, alpha, guess=guess)
+        reference = solve_rod(batch, alpha, guess=guess, reference=True)
+        for k, problem in enumerate(alone):
+            one = solve_rod(problem, alpha[k], guess=guess[k])
+            scale = np.max(problem.scales())
+            assert one.converged and together.converged[k] and reference.converged[k]
+            assert np.array_equal(together.x[k], one.x) and together.jacobian_det[k] == one.jacobian_det
+            assert np.allclose(reference.x[k], one.x, rtol=0, atol=1e-12 * scale)
+        J = shooting_jacobian(batch, alpha, x)
+        stepped = chord_step(batch, alpha, guess, J)
+        for k, problem in enumerate(alone):
+            J_one = shooting_jacobian(problem, alpha[k], x[k])
+            assert np.array_equal(J[k], J_one)
+            assert np.array_equal(stepped[k], chord_step(problem, alpha[k], guess[k], J_one))
+        s_query = np.concatenate([np.linspace(0.0, problem.rho[-1] + tubes.preshaped_lengths[-1], 7) for problem in alone])
+        config = np.repeat(np.arange(4), 7)
+        p_batch, R_batch, _ = backbone_frames([(batch, alpha, x)], config, s_query)
+        p_alone, R_alone, _ = backbone_frames([(p, a[None], xk[None]) for p, a, xk in zip(alone, alpha, x)], config, s_query)
+        assert np.array_equal(p_batch, p_alone) and np.array_equal(R_batch, R_alone)

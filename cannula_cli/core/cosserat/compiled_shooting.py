@@ -29,7 +29,9 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
     """``layout``: the ``StateLayout`` offsets (tau, p, R, force, moment) and the state size. ``jacobian_in``
     (B, U, U): where finite (a solution's Jacobian a continuation step away), the first steps are
     quasi-Newton steps with it, Broyden-updated, while each cuts the residual by ``CHORD_CONTRACTION``;
-    ``jacobian_out`` is the last exact one built (the solution's when ``determinant``), NaN if none was."""
+    ``jacobian_out`` is the last exact one built (the solution's when ``determinant``), NaN if none was.
+    ``scale`` and ``steps`` (C, U): each configuration's own unknown scales and difference steps (a batch of
+    translations is solved as each alone would be)."""
     B, n = alpha.shape
     U = x0.shape[1]
     T0, P, R0, F0, M0, size = layout[0], layout[1], layout[2], layout[3], layout[4], layout[5]
@@ -62,7 +64,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
             for t in range(U + 1):
                 y0[t, :] = 0.0
                 for i in range(U):
-                    value = x[i] + (steps[i] if t == i + 1 else 0.0)
+                    value = x[i] + (steps[c, i] if t == i + 1 else 0.0)
                     if i < n:
                         y0[t, T0 + i] = value  # tau_i(0)
                     else:
@@ -88,7 +90,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                 if not np.isfinite(r[0, i]):
                     norm = np.nan  # a diverged trajectory: not converged
                     break
-                norm = max(norm, abs(r[0, i]) / scale[i])
+                norm = max(norm, abs(r[0, i]) / scale[c, i])
             converged = norm < tolerance
             done = converged and iterations > min_steps
             if done and not determinant:
@@ -119,7 +121,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                     _distal_residual(out[t], n, T0, R0, M0, tip_moment, loaded, r[t])
                 for i in range(U):
                     for j in range(U):
-                        J[i, j] = (r[j + 1, i] - r[0, i]) / steps[j]
+                        J[i, j] = (r[j + 1, i] - r[0, i]) / steps[c, j]
                         jacobian_out[b, i, j] = J[i, j]
                         if not np.isfinite(J[i, j]):
                             finite = False
@@ -143,7 +145,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
             if max_step > 0.0:
                 largest = 0.0
                 for i in range(U):
-                    largest = max(largest, abs(delta[i]) / scale[i])
+                    largest = max(largest, abs(delta[i]) / scale[c, i])
                 if largest > max_step:
                     for i in range(U):
                         delta[i] *= max_step / largest
@@ -189,6 +191,7 @@ def _advance_kernel(state, alpha, t, lever, config, segment, transmission, GJ_tr
     ``determinant`` (True) come from Python so that ``_newton_kernel`` is compiled once, for both callers
     (constants here would be typed as literals: a second compile of the whole kernel)."""
     zero = np.zeros(1, dtype=np.int64)
+    steps = 1e-7 * scale
     x_out = np.empty((1, U))
     converged = np.empty(1, dtype=np.bool_)
     norm = np.empty(1)
@@ -223,7 +226,7 @@ def _advance_kernel(state, alpha, t, lever, config, segment, transmission, GJ_tr
         passed = False
         for g in range(tries):
             _newton_kernel(a, guess[g:g + 1], zero, transmission[c:c + 1], GJ_transmission, base_force[c:c + 1],
-                           tip_moment, scale[c], 1e-7 * scale[c], ell[c:c + 1], K[c:c + 1], GJ[c:c + 1], k[c:c + 1],
+                           tip_moment, scale[c:c + 1], steps[c:c + 1], ell[c:c + 1], K[c:c + 1], GJ[c:c + 1], k[c:c + 1],
                            mass[c:c + 1], gravity, substeps[c:c + 1], loaded, max_iter, max_step, min_steps, determinant,
                            tolerance, layout, jacobian, x_out, converged, norm, det, iterations, jacobian_out)
             jump = 0.0
@@ -256,7 +259,7 @@ def advance(problem, state: np.ndarray, alpha: np.ndarray, t: np.ndarray, config
             max_iter: int, max_step: float, tolerance: float, jump_limit: float) -> tuple[np.ndarray, int]:
     """``_advance_kernel`` on a problem whose configurations (one, or one per step) hold the steps' translations:
     the state after the steps passed and how many passed."""
-    transmission, GJ_transmission, force, tip_moment, _, kernel_arrays, gravity, offsets = _kernel_inputs(problem)
+    transmission, GJ_transmission, force, tip_moment, scale, kernel_arrays, gravity, offsets = _kernel_inputs(problem)
     ell, K, GJ, k, mass, substeps = kernel_arrays
     n = problem.tubes.n
     rho = np.broadcast_to(problem.rho, problem.mesh.end_s.shape + (n,)).reshape(-1, n)
@@ -264,8 +267,7 @@ def advance(problem, state: np.ndarray, alpha: np.ndarray, t: np.ndarray, config
     state = np.array(state, dtype=float)
     passed = _advance_kernel(state, np.ascontiguousarray(alpha, dtype=float), np.ascontiguousarray(t, dtype=float), lever,
                              np.ascontiguousarray(config, dtype=np.int64), float(segment), transmission, GJ_transmission,
-                             force, tip_moment, np.ascontiguousarray(problem.scales(per_configuration=True)), ell, K, GJ,
-                             k, mass, gravity, substeps, problem.loaded, max_iter, float(max_step), tolerance, offsets,
+                             force, tip_moment, scale, ell, K, GJ, k, mass, gravity, substeps, problem.loaded, max_iter, float(max_step), tolerance, offsets,
                              jump_limit, n, problem.unknowns, 0, True)
     return state, int(passed)
 
@@ -287,7 +289,8 @@ def _kernel_inputs(problem):
         if problem.loaded else np.zeros((C, 3))
     layout = StateLayout(n)
     inputs = (transmission, np.asarray(mesh.GJ_transmission, dtype=float), force,
-              np.asarray(problem.loads.tip_moment_Nmm, dtype=float), np.asarray(problem.scales(), dtype=float),
+              np.asarray(problem.loads.tip_moment_Nmm, dtype=float),
+              np.ascontiguousarray(problem.scales(per_configuration=True), dtype=float),
               mesh.kernel_arrays, np.asarray(problem.loads.gravity, dtype=float),
               np.array([layout.tau, layout.p, layout.R, layout.force, layout.moment, layout.size], dtype=np.int64))
     problem._kernel_cache = (mesh, inputs)

@@ -108,6 +108,11 @@ class RodProblem:
             out += [float(np.max(np.sum(self.mesh.K, axis=-2) * np.max(np.abs(self.mesh.k))) + 1.0)] * 2
         return np.array(out)
 
+    def configuration_scales(self) -> np.ndarray:
+        """Each configuration's own scales, shaped (..., U) as the configurations: a batch of translations is
+        solved and differenced as each translation alone would be."""
+        return self.scales(per_configuration=True).reshape(self.mesh.end_s.shape + (self.unknowns,))
+
 
 def lumped_guess(problem: RodProblem, alpha: np.ndarray, psi: np.ndarray | None = None) -> np.ndarray:
     """Shooting unknowns from the transmission model: tau_i(0) = c_i (psi_i - alpha_i), m(0) from a straight rod."""
@@ -164,9 +169,9 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
             x, converged, norm, det, J, iterations = fast
             return _solution(problem, alpha, x, converged, norm, det, iterations, J)
     U = problem.unknowns
-    scale = problem.scales()
+    scale = problem.configuration_scales()
     steps = 1e-7 * scale
-    columns = np.concatenate([np.zeros((1, U)), np.diag(steps)])
+    columns = _difference_columns(steps)
     converged = np.zeros(x.shape[:-1], dtype=bool)
     det = np.full(x.shape[:-1], np.nan)
     norm = np.full(x.shape[:-1], np.inf)
@@ -186,7 +191,7 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
     r_last, delta = np.zeros(batch + (U,)), np.zeros(batch + (U,))
     for iterations in range(1, max_iter + 1):
         # the residual first, then where a step or the determinant needs it the U nudged trajectories
-        r0 = residuals(columns[:1])[..., 0, :]
+        r0 = residuals(columns[..., :1, :])[..., 0, :]
         norm = np.max(np.abs(r0) / scale, axis=-1)
         converged = norm < tolerance
         item_done = converged & (iterations > min_steps)
@@ -204,8 +209,8 @@ def solve_rod(problem: RodProblem, alpha, guess: np.ndarray | None = None, max_i
             J = np.where((quasi & (dd > 0))[..., None, None], J + update, J)
         r_last = np.where(quasi[..., None], r0, r_last)
         if not np.all(quasi):
-            r = np.concatenate([r0[..., None, :], residuals(columns[1:])], axis=-2)
-            exact = np.swapaxes((r[..., 1:, :] - r0[..., None, :]) / steps[:, None], -1, -2)
+            r = np.concatenate([r0[..., None, :], residuals(columns[..., 1:, :])], axis=-2)
+            exact = np.swapaxes((r[..., 1:, :] - r0[..., None, :]) / steps[..., :, None], -1, -2)
             J = np.where(quasi[..., None, None], J, exact)
             J_last = np.where(quasi[..., None, None], J_last, exact)
             if determinant:
@@ -255,15 +260,22 @@ def shooting_jacobian(problem: RodProblem, alpha, x, central: bool = False) -> n
     1e-6)."""
     alpha, x = np.asarray(alpha, dtype=float), np.asarray(x, dtype=float)
     U = problem.unknowns
-    h = (1e-6 if central else 1e-7) * problem.scales()
-    columns = np.concatenate([np.diag(h), -np.diag(h)]) if central else np.concatenate([np.zeros((1, U)), np.diag(h)])
+    h = (1e-6 if central else 1e-7) * problem.configuration_scales()
+    nudges = h[..., None, :] * np.eye(U)
+    columns = np.concatenate([nudges, -nudges], axis=-2) if central else _difference_columns(h)
     end, _ = integrate(problem.mesh, problem.start_state(alpha, x[..., None, :] + columns), problem.loads, pose=problem.loaded)
     r = problem.residual(end)
     if central:
-        J = (r[..., :U, :] - r[..., U:, :]) / (2.0 * h[:, None])
+        J = (r[..., :U, :] - r[..., U:, :]) / (2.0 * h[..., :, None])
     else:
-        J = (r[..., 1:, :] - r[..., :1, :]) / h[:, None]
+        J = (r[..., 1:, :] - r[..., :1, :]) / h[..., :, None]
     return np.swapaxes(J, -1, -2)  # J[..., i, j] = d r_i / d x_j
+
+
+def _difference_columns(steps: np.ndarray) -> np.ndarray:
+    """The unknowns' offsets (..., U + 1, U) of a forward difference: none, then each unknown by its step."""
+    U = steps.shape[-1]
+    return np.concatenate([np.zeros(steps.shape[:-1] + (1, U)), steps[..., None, :] * np.eye(U)], axis=-2)
 
 
 def chord_step(problem: RodProblem, alpha, x, J: np.ndarray) -> np.ndarray:
@@ -389,8 +401,9 @@ def rotations_at(shape: RodShape, s_query) -> np.ndarray:
 def backbone_frames(batches, config: np.ndarray, s_query: np.ndarray):
     """Positions (Q, 3) and rotations (Q, 3, 3) at arc lengths ``s_query`` (Q,) on the backbones of
     configurations ``config`` (Q,), and every backbone's node positions (a list, (P, 3) each):
-    ``positions_at`` and ``rotations_at`` for many at once. ``batches`` are (problem, alpha (K, n), x (K, U))
-    solved at one translation each; configurations are numbered through the batches in order.
+    ``positions_at`` and ``rotations_at`` for many at once. ``batches`` are (problem, alpha (K, n), x (K, U)):
+    solutions at one translation, or at the K translations of a problem's K configurations; configurations
+    are numbered through the batches in order.
 
     Each batch is integrated in one call; the interpolation runs once for every query (the backbones' nodes
     padded to one count by repeating their last node: a zero-length interval, stepped past)."""
@@ -398,11 +411,11 @@ def backbone_frames(batches, config: np.ndarray, s_query: np.ndarray):
     for problem, alpha, x in batches:
         start = problem.start_state(np.asarray(alpha, dtype=float), np.asarray(x, dtype=float)[:, None, :])
         s_nodes, stacked, layout = integrate_nodes(problem.mesh, start, problem.loads)
-        s = s_nodes.reshape(-1, s_nodes.shape[-1])[0]  # one translation: every configuration has the same nodes
-        nodes = stacked.reshape(len(alpha), len(s), -1)
-        s_rows.append(np.broadcast_to(s, (len(alpha), len(s))))
+        s = s_nodes.reshape(len(alpha), -1)
+        nodes = stacked.reshape(s.shape + (-1,))
+        s_rows.append(s)
         p_rows.append(nodes[:, :, layout.p:layout.p + 3])
-        R_rows.append(nodes[:, :, layout.R:layout.R + 9].reshape(len(alpha), len(s), 3, 3))
+        R_rows.append(nodes[:, :, layout.R:layout.R + 9].reshape(s.shape + (3, 3)))
     width = max(len(s[0]) for s in s_rows)
 
     def padded(rows):
