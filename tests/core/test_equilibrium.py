@@ -101,3 +101,32 @@ def test_solve_from_any_guess_returns_a_local_minimum(case, guess):
     assert eq.stable
     scale = tubes.c + np.sum(np.abs(coupling.A), axis=-1)
     assert np.all(np.abs(energy_gradient(eq.psi, alpha, coupling)) < 1e-8 * scale)
+
+
+def test_newton_stops_within_its_tolerance_of_the_exact_equilibrium(prototype):
+    """Newton stops on a step below 1e-10 rad: the result is within that of the equilibrium solved to rounding,
+    for the compiled loop and the numpy reference alike, from continuation-sized steps and from far ones.
+    (Stopping a step early where the quadratic rate predicted the next step below a tenth of the tolerance,
+    tried for speed, failed this: 4 of 4,000 ended 1.0-2.6e-10 away, the first steps' rate not the asymptotic
+    one.)"""
+    from cannula_cli.core import compiled_transmission as compiled
+    from cannula_cli.core.equilibrium import NEWTON_TOL_RAD, newton_equilibria
+
+    rng = np.random.default_rng(4)
+    N = 4000
+    rho = np.column_stack([np.full(N, 30.0), rng.uniform(40.0, 100.0, N)])
+    alpha = rng.uniform(-np.pi, np.pi, (N, 2))
+    coupling = coupling_at(prototype, rho)
+    start, _ = newton_equilibria(alpha, alpha, coupling)
+    moved = alpha + np.radians(rng.choice([2.0, 10.0, 40.0], (N, 1))) * rng.uniform(-1.0, 1.0, (N, 2))
+    psi, converged = newton_equilibria(start, moved, coupling)
+    fast, _ = compiled.warm_steps(compiled.pack_tubes(prototype), rho, moved, start, 30)
+    exact = psi.copy()
+    g_scale = np.abs(coupling.c).max()
+    for _ in range(3):  # plain Newton steps from the result: quadratic convergence to rounding
+        g = energy_gradient(exact, moved, coupling)
+        exact = exact - np.linalg.solve(energy_hessian(exact, coupling), g[..., None])[..., 0]
+    ok = converged & (np.abs(energy_gradient(exact, moved, coupling)).max(axis=-1) < 1e-9 * g_scale)
+    assert ok.mean() > 0.8  # the rest did not converge in 30 iterations from 40 deg away (and are not checked)
+    assert np.max(np.abs(psi - exact)[ok]) < NEWTON_TOL_RAD
+    assert np.max(np.abs(fast - exact)[ok]) < NEWTON_TOL_RAD
