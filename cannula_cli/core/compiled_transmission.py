@@ -390,6 +390,52 @@ def _advance(rho0, d_rho, alpha0, d_alpha, psi, substeps, done, tube_set, K, c, 
 
 
 @njit(cache=CACHE_COMPILED)
+def _advance_segments(rho_path, alpha_path, index, psi, substeps, segment, done, stop, tube_set, K, c, offsets, curvatures,
+                      section_start, max_iter, waypoints, ok_out):
+    """``_advance`` over several segments: path index[t] from step done[t] + 1 of segment segment[t] up to waypoint
+    ``stop``, psi carried in place and written into ``waypoints`` (W, N, n) at each waypoint reached (segment k
+    ends at waypoint k + 1). A path stops at its first failed step: segment[t], done[t] say where (the last step
+    passed) and ok_out[t] is False; a path that reached ``stop`` has segment[t] = stop, done[t] = 0."""
+    n = rho_path.shape[2]
+    start, ell, present, k, points = _link_buffers(n, section_start)
+    A, g, H, delta, work = _step_buffers(n)
+    rho = np.empty(n)
+    alpha = np.empty(n)
+    d_rho = np.empty(n)
+    d_alpha = np.empty(n)
+    new = np.empty(n)
+    for t in range(len(index)):
+        q = index[t]
+        s = tube_set[t]
+        ok_out[t] = True
+        while segment[t] < stop:
+            w = segment[t]
+            for i in range(n):  # as ``continuation.Segment``: the move, then each step's fraction of it
+                d_rho[i] = rho_path[w + 1, q, i] - rho_path[w, q, i]
+                d_alpha[i] = alpha_path[w + 1, q, i] - alpha_path[w, q, i]
+            steps = substeps[w, q]
+            for step in range(done[t] + 1, steps + 1):
+                fraction = step / steps
+                for i in range(n):
+                    rho[i] = rho_path[w, q, i] + fraction * d_rho[i]
+                    alpha[i] = alpha_path[w, q, i] + fraction * d_alpha[i]
+                ok, _ = _warm_step(rho, alpha, psi[t], K[s], c[s], offsets[s], curvatures[s], section_start, n, max_iter,
+                                   new, start, ell, present, k, A, g, H, delta, work, points)
+                if not ok:
+                    ok_out[t] = False
+                    break
+                for i in range(n):
+                    psi[t, i] = new[i]
+                done[t] = step
+            if not ok_out[t]:
+                break
+            for i in range(n):
+                waypoints[w + 1, q, i] = psi[t, i]
+            segment[t] = w + 1
+            done[t] = 0
+
+
+@njit(cache=CACHE_COMPILED)
 def _tip_poses(rho, theta, tube_set, K, offsets, curvatures, section_start, out):
     N, n = rho.shape
     start, ell, present, k, points = _link_buffers(n, section_start)
@@ -431,6 +477,21 @@ def advance(packed: PackedTubes, rho0, d_rho, alpha0, d_alpha, psi0, substeps, d
              _tube_rows(packed, N, tube_set), packed.K, packed.c, packed.offsets, packed.curvatures, packed.section_start,
              max_iter, ok)
     return psi, done, ok
+
+
+def advance_segments(packed: PackedTubes, rho_path, alpha_path, index, psi0, substeps, segment, done, stop: int,
+                     waypoints, max_iter: int, tube_set=None):
+    """``_advance_segments`` for the paths ``index`` of rho_path, alpha_path (W, N, n), substeps (W - 1, N): psi
+    after the steps passed, where each stopped (segment, last step passed) and whether it reached ``stop``; the
+    states at the waypoints reached are written into ``waypoints`` (W, N, n)."""
+    psi = np.array(psi0, dtype=float, order="C")
+    index = np.ascontiguousarray(index, dtype=np.int64)
+    segment, done = np.array(segment, dtype=np.int64), np.array(done, dtype=np.int64)
+    ok = np.empty(len(index), dtype=np.bool_)
+    rows = _tube_rows(packed, rho_path.shape[1], tube_set)[index]
+    _advance_segments(rho_path, alpha_path, index, psi, substeps, segment, done, stop, rows, packed.K, packed.c,
+                      packed.offsets, packed.curvatures, packed.section_start, max_iter, waypoints, ok)
+    return psi, segment, done, ok
 
 
 def warm_poses(packed: PackedTubes, rho, alpha, psi0, max_iter: int = 8, tube_set=None):

@@ -62,13 +62,18 @@ class Snap:
 
 
 class Segment:
-    """Straight joint-space moves of N paths from waypoint ``number`` to the next: rho, alpha (N, n)."""
+    """Straight joint-space moves of N paths from waypoint ``number`` to the next: rho, alpha (N, n). With
+    ``numbers`` (N,) each path is on its own segment (its row holds that segment's move); ``number_of`` says which."""
 
-    def __init__(self, number: int, rho0, alpha0, rho1, alpha1):
+    def __init__(self, number: int, rho0, alpha0, rho1, alpha1, numbers: np.ndarray | None = None):
         self.number = number
+        self.numbers = numbers
         self.rho0, self.alpha0 = rho0, alpha0
         self.d_rho, self.d_alpha = rho1 - rho0, alpha1 - alpha0
         self.translating = bool(np.any(self.d_rho != 0))
+
+    def number_of(self, path_index: int) -> int:
+        return self.number if self.numbers is None else int(self.numbers[path_index])
 
     def joints(self, t, index) -> tuple[np.ndarray, np.ndarray]:
         """rho, alpha (len(index), n) at fractions ``t`` (len(index),) of the segment."""
@@ -100,6 +105,11 @@ class BranchModel(Protocol):
     # optional: ``advance(segment, index, state, substeps, done)`` takes paths ``index`` from step ``done`` to
     # ``substeps`` of the segment, stopping each at its first failed step; returns (states, last step passed,
     # reached the end). The engine then need not return to Python between steps (``_advance_through_folds``).
+    # optional, for a model whose ``settle`` changes nothing: ``advance_segments(rho_path, alpha_path, index,
+    # state, substeps (W - 1, N), segment, done, stop, states)`` does the same across segments up to waypoint
+    # ``stop``, writing the states at the waypoints it reaches into ``states`` (W, N, S); returns (states,
+    # segment and last step passed where each stopped, reached ``stop``). The engine then returns to Python
+    # only at folds (``_follow_across_segments``).
 
 
 def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.ndarray, start: np.ndarray,
@@ -120,6 +130,11 @@ def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.nda
     states = np.empty((W,) + state.shape)
     states[0] = state
     snaps: list[Snap] = []
+    if getattr(model, "advance_segments", None) is not None:
+        _follow_across_segments(model, rho_path, alpha_path, state, states, snaps, max_step_rad, max_step_mm,
+                                snap_resolution_rad, first_segment, progress)
+        snaps.sort(key=lambda sn: (sn.path_index, sn.segment, sn.fraction))
+        return states, snaps
     for k in range(W - 1):
         segment = Segment(first_segment + k, rho_path[k], alpha_path[k], rho_path[k + 1], alpha_path[k + 1])
         model.prepare(segment)
@@ -148,6 +163,51 @@ def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.nda
             progress((k + 1) / (W - 1))
     snaps.sort(key=lambda sn: (sn.path_index, sn.segment, sn.fraction))
     return states, snaps
+
+
+PROGRESS_REPORTS = 20  # with a progress callback, paths are carried across this many blocks of segments
+
+
+def _follow_across_segments(model: BranchModel, rho_path, alpha_path, state, states, snaps, max_step_rad, max_step_mm,
+                            snap_resolution_rad, first_segment, progress) -> None:
+    """``follow_branches`` by a model's ``advance_segments``: each path carried across many segments in one call,
+    back in Python only where a step fails (``_through_folds``, on that step's segment, as the segment loop
+    does): the same steps, folds and states. ``states`` (W, N, S) is filled in place."""
+    W, N, _ = rho_path.shape
+    rho_path, alpha_path = np.ascontiguousarray(rho_path, dtype=float), np.ascontiguousarray(alpha_path, dtype=float)
+    d_alpha = np.abs(alpha_path[1:] - alpha_path[:-1]).max(axis=-1, initial=0.0)
+    d_rho = np.abs(rho_path[1:] - rho_path[:-1]).max(axis=-1, initial=0.0)
+    substeps = np.maximum(1, np.ceil(np.maximum(d_alpha / max_step_rad, d_rho / max_step_mm) - 1e-9)).astype(np.int64)
+    span = np.maximum(np.maximum(d_alpha, d_rho * max_step_rad / max_step_mm), 1e-300)
+    min_dt = snap_resolution_rad / span
+    segment, done = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
+    block = W - 1 if progress is None else max(1, int(np.ceil((W - 1) / PROGRESS_REPORTS)))
+    for stop in range(min(block, W - 1), W - 1 + block, block):
+        stop = min(stop, W - 1)
+        pending = np.flatnonzero(segment < stop)
+        while pending.size:
+            state[pending], segment[pending], done[pending], ok = model.advance_segments(
+                rho_path, alpha_path, pending, state[pending], substeps, segment[pending], done[pending], stop, states)
+            failed = pending[~ok]
+            if failed.size:
+                # every failed step at once, each path on its own segment (one vectorised bisection, as the loop's)
+                k = np.minimum(segment, W - 2)
+                rows = np.arange(N)
+                seg = Segment(first_segment, rho_path[k, rows], alpha_path[k, rows], rho_path[k + 1, rows],
+                              alpha_path[k + 1, rows], numbers=first_segment + k)
+                model.prepare(seg)
+                k_failed = k[failed]
+                t0, t1 = done[failed] / substeps[k_failed, failed], (done[failed] + 1) / substeps[k_failed, failed]
+                state[failed], found = _through_folds(model, seg, failed, state[failed], t0, t1, min_dt[k_failed, failed])
+                snaps.extend(found)
+                done[failed] += 1
+                ended = failed[done[failed] == substeps[k_failed, failed]]
+                states[segment[ended] + 1, ended] = state[ended]
+                segment[ended] += 1
+                done[ended] = 0
+            pending = failed[segment[failed] < stop]
+        if progress is not None:
+            progress(stop / (W - 1))
 
 
 def _advance_through_folds(model: BranchModel, advance, segment: Segment, state: np.ndarray, substeps: np.ndarray,

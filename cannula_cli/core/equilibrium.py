@@ -344,6 +344,7 @@ class EnergyBranches:
             self._compiled = compiled_transmission
         self.per_path = not isinstance(tubes, TubeSet)
         self.advance = self._advance if self.packed is not None else None
+        self.advance_segments = self._advance_segments if self.packed is not None else None
 
     def prepare(self, segment: Segment) -> None:
         # translations fixed over the segment: one coupling serves every step
@@ -369,6 +370,12 @@ class EnergyBranches:
                                       segment.d_alpha[index], state, substeps, done, CONTINUATION_NEWTON_ITERATIONS,
                                       tube_set=index if self.per_path else None)
 
+    def _advance_segments(self, rho_path, alpha_path, index, state, substeps, segment, done, stop, states):
+        """Paths ``index`` carried across segments up to waypoint ``stop`` in one compiled call (``continuation``'s
+        optional ``advance_segments``; ``settle`` changes nothing here)."""
+        return self._compiled.advance_segments(self.packed, rho_path, alpha_path, index, state, substeps, segment, done,
+                                               stop, states, CONTINUATION_NEWTON_ITERATIONS)
+
     def fall(self, segment, t, index, state):
         if self.packed is not None:
             rho, alpha = segment.joints(t, index)
@@ -392,7 +399,7 @@ class EnergyBranches:
             energy_after = energy(after, alpha_h, coupling_h)
         else:
             energy_before = energy_after = np.full(len(index), np.nan)
-        return [Snap(int(index[q]), segment.number, float(t_before[q]), rho_l[q], alpha_l[q], before[q], after[q],
+        return [Snap(int(index[q]), segment.number_of(index[q]), float(t_before[q]), rho_l[q], alpha_l[q], before[q], after[q],
                      float(energy_before[q]), float(energy_after[q])) for q in range(len(index))]
 
     def settle(self, segment, state):

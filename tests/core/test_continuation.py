@@ -74,3 +74,47 @@ def test_snaps_without_their_energies_are_the_same_snaps():
     assert all(np.array_equal(a.psi_after, b.psi_after) for a, b in zip(full.snaps, bare.snaps))
     assert all(np.isfinite(s.energy_released) for s in full.snaps)
     assert all(np.isnan(s.energy_before) and np.isnan(s.energy_after) for s in bare.snaps)
+
+
+@pytest.mark.parametrize("design, per_path", [("webster2008", False), ("three_tube", False), ("webster2008", True)])
+@pytest.mark.parametrize("progress", [False, True])
+def test_eq_3_paths_carried_across_segments_are_the_segment_loop(monkeypatch, design, per_path, progress):
+    """Eq. (3)'s compiled steps carry each path across many segments in one call (``advance_segments``), back
+    in Python only at folds, where every failed step is bisected at once, each path on its own segment: the
+    same states, bit for bit, and the same snaps (path, segment, fraction, psi before and after) as the segment
+    loop, on random paths through many snaps, translating and turning at once; one tube set or one per path,
+    with progress reported in blocks of segments or not."""
+    from cannula_cli.core.equilibrium import EnergyBranches
+    from cannula_cli.core.parameters import tubes_with_parameters
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    loaded = load_design(DESIGNS / f"{design}.toml")
+    tubes = loaded.robot.tubes
+    rng = np.random.default_rng(3)
+    W, N = 25, 60
+    rho = np.tile(np.array(loaded.joints.home.rho_mm, dtype=float), (W, N, 1))
+    rho[..., -1] += rng.uniform(-20, 0, (W, N))
+    alpha = rng.uniform(-np.pi, np.pi, (W, N, tubes.n))
+    if per_path:
+        tubes = [tubes_with_parameters(tubes, {"torsion2_scale": float(f)}) for f in rng.uniform(0.8, 1.2, N)]
+    seen = []
+    options = {"progress": seen.append} if progress else {}
+    across = follow_paths(tubes, rho, alpha, compiled=True, **options)
+    monkeypatch.setattr(EnergyBranches, "_advance_segments", None)
+    monkeypatch.setattr(EnergyBranches, "__init__", _without_segments(EnergyBranches.__init__))
+    loop = follow_paths(tubes, rho, alpha, compiled=True)
+    assert len(loop.snaps) > 50
+    assert np.array_equal(across.psi, loop.psi)
+    key = [(s.path_index, s.segment, s.fraction) for s in loop.snaps]
+    assert [(s.path_index, s.segment, s.fraction) for s in across.snaps] == key
+    assert all(np.array_equal(a.psi_before, b.psi_before) and np.array_equal(a.psi_after, b.psi_after)
+               for a, b in zip(across.snaps, loop.snaps))
+    assert not progress or (len(seen) > 5 and seen[-1] == 1.0)
+
+
+def _without_segments(init):
+    def without(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self.advance_segments = None  # the engine's segment loop, with the compiled steps of one segment
+    return without
