@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Annotated, Optional
 
 import typer
@@ -59,4 +60,9 @@ app.command("simulate", short_help="Write a measurement file from any model and 
 
 
 def main() -> None:
+    from ..core import compile_cache
+
+    compile_cache.on_first_compile = lambda: print(
+        "cannula: compiling the numerical kernels of this version (once; later runs load them from the cache)",
+        file=sys.stderr, flush=True)
     app()

@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
@@ -124,17 +125,70 @@ def test_commands_run_without_a_writable_home_or_cache(tmp_path):
     """A locked-down runner: HOME unwritable and the compile cache pointed at a place that cannot exist."""
     env = {**os.environ, "HOME": "/nonexistent", "NUMBA_CACHE_DIR": "/dev/null/cache"}
     for args in (["check", str(DESIGNS / "webster2008.toml")], ["fk", str(DESIGNS / "webster2008.toml"), "--json"]):
-        done = subprocess.run([sys.executable, "-m", "cannula_cli.cli.app", *args], env=env, capture_output=True, text=True,
+        done = subprocess.run([sys.executable, "-m", "cannula_cli", *args], env=env, capture_output=True, text=True,
                               timeout=300, cwd=tmp_path)
         assert done.returncode == 0, done.stderr
         assert "Traceback" not in done.stderr
+        assert done.stdout.strip()  # the command ran (a module that only defines the app would print nothing)
 
 
 def test_no_compile_cache_when_no_folder_is_writable(monkeypatch):
-    from cannula_cli.core import compiled
+    from cannula_cli.core import compile_cache
 
     monkeypatch.setenv("NUMBA_CACHE_DIR", "/dev/null/cache")
-    assert compiled._choose_cache() is False
+    assert compile_cache.choose_folder() is None
+
+
+def test_the_compile_cache_folder_follows_every_core_source_file(monkeypatch, tmp_path):
+    """Numba would keep a kernel's cached code when a kernel it calls changes in another file: the folder is
+    named by a digest of every core source file, so an edit of any one starts a fresh cache."""
+    from cannula_cli.core import compile_cache
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    copy = tmp_path / "core"
+    for path in compile_cache.CORE.rglob("*.py"):
+        (copy / path.relative_to(compile_cache.CORE)).parent.mkdir(parents=True, exist_ok=True)
+        (copy / path.relative_to(compile_cache.CORE)).write_bytes(path.read_bytes())
+    monkeypatch.setattr(compile_cache, "CORE", copy)
+    before = compile_cache.source_digest()
+    assert before == compile_cache.source_digest()
+    callee = copy / "compiled_transmission.py"
+    callee.write_text(callee.read_text() + "\n# an edit\n")
+    assert compile_cache.source_digest() != before
+    folder = compile_cache.choose_folder()
+    assert folder.name == f"numba-{compile_cache.source_digest()}" and not compile_cache.is_warm(folder)
+
+
+def test_a_cold_compile_cache_is_announced_and_a_warm_one_is_not(tmp_path):
+    """Loading the kernels with no compiled code in this version's cache folder tells the hook (the command line
+    prints a note); once numba's index files are there it does not."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    probe = ("from cannula_cli.core import compile_cache\n"
+             "compile_cache.on_first_compile = lambda: print('cold')\n"
+             "from cannula_cli.core import compiled\n"
+             "print(compiled.CACHE_FOLDER)\n")
+    first = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=120)
+    assert first.returncode == 0, first.stderr
+    said, folder = first.stdout.splitlines()
+    assert said == "cold"
+    (Path(folder) / "kernel.nbi").write_bytes(b"")  # what numba leaves after a compile
+    second = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=120)
+    assert second.stdout.splitlines() == [folder]
+
+
+@pytest.mark.slow
+def test_a_first_compile_is_announced_on_stderr_once(tmp_path):
+    """A fresh cache: the command says on stderr that it compiles its kernels (the rod model's, 20 s); the next
+    run is silent."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    notes = []
+    for _ in range(2):
+        done = subprocess.run([sys.executable, "-m", "cannula_cli", "fk", str(DESIGNS / "webster2008.toml"),
+                               "--alpha", "0,200", "--model", "distributed", "--json"], env=env, capture_output=True,
+                              text=True, timeout=600, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        notes.append([line for line in done.stderr.splitlines() if "compiling" in line])
+    assert len(notes[0]) == 1 and notes[1] == []
 
 
 # --- fuzz: random edits of a good design file and a good measurement file -------------------------------
