@@ -46,8 +46,10 @@ def choose_folder() -> Path | None:
     """The cache folder, set as NUMBA_CACHE_DIR (numba reads it once, at import); None when none is writable."""
     name = f"numba-{source_digest()}"
     user = os.getuid() if hasattr(os, "getuid") else "user"
-    places = ([Path(os.environ["NUMBA_CACHE_DIR"])] if os.environ.get("NUMBA_CACHE_DIR")
-              else [CORE / "__pycache__", Path(tempfile.gettempdir()) / f"cannula-numba-cache-{user}"])
+    given = os.environ.get("NUMBA_CACHE_DIR")
+    if given and Path(given).name == name:  # chosen already, by the process that started this one
+        return Path(given) if _writable(Path(given)) else None
+    places = [Path(given)] if given else [CORE / "__pycache__", Path(tempfile.gettempdir()) / f"cannula-numba-cache-{user}"]
     for folder in (place / name for place in places):
         if _writable(folder):
             os.environ["NUMBA_CACHE_DIR"] = str(folder)

@@ -55,7 +55,7 @@ def pack_tubes(tubes: TubeSet | Sequence[TubeSet]) -> PackedTubes:
                        curvatures.reshape(len(sets), -1), section_start)
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, points):
     """Eq. (1) for one configuration: sorted transition points -> links; returns the link count m.
 
@@ -109,7 +109,7 @@ def _step_buffers(n):
     return np.empty((n, n)), np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n, n + 1))
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _couplings(K, n, m, ell, present, k, A):
     """A_ab of eq. (3): sum over links of ell K_a k_a K_b k_b / W (a != b)."""
     for a in range(n):
@@ -132,7 +132,7 @@ def _couplings(K, n, m, ell, present, k, A):
                     A[b, a] += v
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _gradient_hessian(psi, alpha, c, A, n, g, H):
     for i in range(n):
         g[i] = c[i] * (psi[i] - alpha[i])
@@ -152,7 +152,7 @@ def _gradient_hessian(psi, alpha, c, A, n, g, H):
             H[b, a] -= co
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _solve(H, rhs, n, out, work):
     """H out = rhs by Gaussian elimination with partial pivoting (Cramer for 2 x 2); a singular system gives out = 0."""
     if n == 2:
@@ -193,7 +193,7 @@ def _solve(H, rhs, n, out, work):
         out[i] = v / work[i, i]
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _smallest_eigenvalue(H, n):
     if n == 1:
         return H[0, 0]
@@ -216,7 +216,7 @@ def _smallest_eigenvalue(H, n):
     return np.linalg.eigvalsh(H)[0]
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _arc_pose(chi, gamma, length, T):
     """exp(l xi) of a constant-curvature arc (core.kinematics.transform_from_arc) into T (4, 4)."""
     kappa = np.sqrt(chi * chi + gamma * gamma)
@@ -253,7 +253,7 @@ def _arc_pose(chi, gamma, length, T):
     T[3, 3] = 1.0
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _tip_pose(theta, K, n, m, ell, present, k, out, R, p, arc, R_new, trig):
     """Eq. (2) per link and the product of eq. (4) to the tip, into out (4, 4) (rotation and position composed
     as 3 x 3 and 3-vectors: the 4 x 4 product's bottom row is constant). R, p, arc, R_new: scratch space."""
@@ -297,7 +297,7 @@ def _tip_pose(theta, K, n, m, ell, present, k, out, R, p, arc, R_new, trig):
     out[3, 3] = 1.0
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _warm_step(rho, alpha, psi0, K, c, offsets, curvatures, section_start, n, max_iter, psi, start, ell, present, k, A, g, H,
                delta, work, points):
     """One configuration: links, couplings, Newton from psi0 (bounded steps) into psi; whether it is a nearby stable
@@ -360,39 +360,10 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
 
 
 @njit(cache=CACHE_COMPILED)
-def _advance(rho0, d_rho, alpha0, d_alpha, psi, substeps, done, tube_set, K, c, offsets, curvatures, section_start,
-             max_iter, ok_out):
-    """Each path's continuation steps along its segment, step done[t] + 1 to substeps[t], psi carried in place:
-    ``continuation.follow_branches``'s stepping without a return to Python per step. A path stops at its first
-    failed step: done[t] is then the last step passed and ok_out[t] False."""
-    N, n = rho0.shape
-    start, ell, present, k, points = _link_buffers(n, section_start)
-    A, g, H, delta, work = _step_buffers(n)
-    rho = np.empty(n)
-    alpha = np.empty(n)
-    new = np.empty(n)
-    for t in range(N):
-        s = tube_set[t]
-        ok_out[t] = True
-        for step in range(done[t] + 1, substeps[t] + 1):
-            fraction = step / substeps[t]
-            for i in range(n):
-                rho[i] = rho0[t, i] + fraction * d_rho[t, i]
-                alpha[i] = alpha0[t, i] + fraction * d_alpha[t, i]
-            ok, _ = _warm_step(rho, alpha, psi[t], K[s], c[s], offsets[s], curvatures[s], section_start, n, max_iter, new,
-                               start, ell, present, k, A, g, H, delta, work, points)
-            if not ok:
-                ok_out[t] = False
-                break
-            for i in range(n):
-                psi[t, i] = new[i]
-            done[t] = step
-
-
-@njit(cache=CACHE_COMPILED)
 def _advance_segments(rho_path, alpha_path, index, psi, substeps, segment, done, stop, tube_set, K, c, offsets, curvatures,
                       section_start, max_iter, waypoints, ok_out):
-    """``_advance`` over several segments: path index[t] from step done[t] + 1 of segment segment[t] up to waypoint
+    """Each path's continuation steps across its segments (``continuation.follow_branches``'s stepping without a
+    return to Python per step): path index[t] from step done[t] + 1 of segment segment[t] up to waypoint
     ``stop``, psi carried in place and written into ``waypoints`` (W, N, n) at each waypoint reached (segment k
     ends at waypoint k + 1). A path stops at its first failed step: segment[t], done[t] say where (the last step
     passed) and ok_out[t] is False; a path that reached ``stop`` has segment[t] = stop, done[t] = 0."""
@@ -465,20 +436,6 @@ def warm_steps(packed: PackedTubes, rho, alpha, psi0, max_iter: int, tube_set=No
     return psi, ok
 
 
-def advance(packed: PackedTubes, rho0, d_rho, alpha0, d_alpha, psi0, substeps, done, max_iter: int, tube_set=None):
-    """``_advance`` for N paths: psi (N, n) after the steps passed, the last step passed (N,) and whether each path
-    reached its segment's end (False: its next step failed)."""
-    rho0, d_rho, alpha0, d_alpha = (np.ascontiguousarray(v, dtype=float) for v in (rho0, d_rho, alpha0, d_alpha))
-    psi = np.array(psi0, dtype=float, order="C")
-    N = len(psi)
-    done = np.array(done, dtype=np.int64)
-    ok = np.empty(N, dtype=np.bool_)
-    _advance(rho0, d_rho, alpha0, d_alpha, psi, np.ascontiguousarray(substeps, dtype=np.int64), done,
-             _tube_rows(packed, N, tube_set), packed.K, packed.c, packed.offsets, packed.curvatures, packed.section_start,
-             max_iter, ok)
-    return psi, done, ok
-
-
 def advance_segments(packed: PackedTubes, rho_path, alpha_path, index, psi0, substeps, segment, done, stop: int,
                      waypoints, max_iter: int, tube_set=None):
     """``_advance_segments`` for the paths ``index`` of rho_path, alpha_path (W, N, n), substeps (W - 1, N): psi
@@ -519,7 +476,7 @@ def tip_poses(packed: PackedTubes, rho, theta, tube_set=None) -> np.ndarray:
     return out
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _energy(psi, alpha, c, A, n):
     """Eq. (3) less its constant U0 (falls compare energies of one configuration)."""
     u = 0.0

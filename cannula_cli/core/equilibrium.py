@@ -343,7 +343,6 @@ class EnergyBranches:
             self.packed = compiled_transmission.pack_tubes(tubes)
             self._compiled = compiled_transmission
         self.per_path = not isinstance(tubes, TubeSet)
-        self.advance = self._advance if self.packed is not None else None
         self.advance_segments = self._advance_segments if self.packed is not None else None
 
     def prepare(self, segment: Segment) -> None:
@@ -362,13 +361,6 @@ class EnergyBranches:
                                              tube_set=index if self.per_path else None)
         _, alpha, coupling = self._at(segment, t, index)
         return _try_steps(state, alpha, coupling)
-
-    def _advance(self, segment, index, state, substeps, done):
-        """Paths ``index`` stepped from step ``done`` to ``substeps`` in one compiled call (``continuation``'s
-        optional ``advance``): states, the last step passed, whether each reached the segment's end."""
-        return self._compiled.advance(self.packed, segment.rho0[index], segment.d_rho[index], segment.alpha0[index],
-                                      segment.d_alpha[index], state, substeps, done, CONTINUATION_NEWTON_ITERATIONS,
-                                      tube_set=index if self.per_path else None)
 
     def _advance_segments(self, rho_path, alpha_path, index, state, substeps, segment, done, stop, states):
         """Paths ``index`` carried across segments up to waypoint ``stop`` in one compiled call (``continuation``'s

@@ -157,6 +157,7 @@ def test_the_compile_cache_folder_follows_every_core_source_file(monkeypatch, tm
     assert compile_cache.source_digest() != before
     folder = compile_cache.choose_folder()
     assert folder.name == f"numba-{compile_cache.source_digest()}" and not compile_cache.is_warm(folder)
+    assert compile_cache.choose_folder() == folder  # a process started from this one uses the same folder
 
 
 def test_a_cold_compile_cache_is_announced_and_a_warm_one_is_not(tmp_path):

@@ -116,5 +116,5 @@ def test_eq_3_paths_carried_across_segments_are_the_segment_loop(monkeypatch, de
 def _without_segments(init):
     def without(self, *args, **kwargs):
         init(self, *args, **kwargs)
-        self.advance_segments = None  # the engine's segment loop, with the compiled steps of one segment
+        self.advance_segments = None  # the engine's segment loop, each step a compiled warm step (``step``)
     return without

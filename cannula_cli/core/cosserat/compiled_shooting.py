@@ -40,6 +40,9 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
     out = np.empty((U + 1, size))
     nodes = np.empty((1, 1, 1))
     node_s = np.empty((1, 1))
+    # False at run time: a literal False would type ``_integrate_kernel``'s record as a literal, a second compile
+    # of it beside the one for its Python caller
+    record = min_steps < 0
     configs = np.empty(U + 1, dtype=np.int64)
     r = np.empty((U + 1, U))
     J = np.empty((U, U))
@@ -82,7 +85,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                     y0[t, M0 + 2] = total
             # the residual first, then (where a step or the determinant needs it) the U nudged trajectories:
             # each trajectory is integrated on its own, so the split changes no number
-            _integrate_kernel(configs[:1], y0[:1], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, False,
+            _integrate_kernel(configs[:1], y0[:1], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, record,
                               out[:1], nodes, node_s, loaded)
             _distal_residual(out[0], n, T0, R0, M0, tip_moment, loaded, r[0])
             norm = 0.0
@@ -115,7 +118,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                 for i in range(U):
                     r_last[i] = r[0, i]
             else:
-                _integrate_kernel(configs[1:], y0[1:], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, False,
+                _integrate_kernel(configs[1:], y0[1:], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, record,
                                   out[1:], nodes, node_s, loaded)
                 for t in range(1, U + 1):
                     _distal_residual(out[t], n, T0, R0, M0, tip_moment, loaded, r[t])
@@ -162,7 +165,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
         iterations_out[b] = iterations
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _distal_residual(y, n, T0, R0, M0, tip_moment, loaded, r):
     """``RodProblem.residual`` of one end state (``StateLayout`` vector)."""
     for i in range(n):
@@ -285,7 +288,8 @@ def _kernel_inputs(problem):
     transmission = np.asarray(mesh.transmission, dtype=float)
     transmission = np.ascontiguousarray((transmission if transmission.shape == configs + (n,) else
                                          np.broadcast_to(transmission, configs + (n,))).reshape(C, n))
-    force = np.ascontiguousarray(np.broadcast_to(problem.base_force(), configs + (3,)).reshape(C, 3), dtype=float) \
+    # a writable copy: a read-only array (broadcast_to gives one) would compile every kernel a second time
+    force = np.array(np.broadcast_to(problem.base_force(), configs + (3,)).reshape(C, 3), dtype=float) \
         if problem.loaded else np.zeros((C, 3))
     layout = StateLayout(n)
     inputs = (transmission, np.asarray(mesh.GJ_transmission, dtype=float), force,
@@ -326,7 +330,7 @@ def newton(problem, alpha: np.ndarray, x: np.ndarray, max_iter: int, max_step: f
     det = np.empty(Bn)
     iterations = np.empty(Bn, dtype=np.int64)
     jacobian_in = np.full((Bn, U, U), np.nan) if jacobian is None else \
-        np.array(np.broadcast_to(jacobian, lead + (U, U)).reshape(Bn, U, U), dtype=float)
+        np.array(np.broadcast_to(jacobian, lead + (U, U)).reshape(Bn, U, U), dtype=float, order="C")  # one layout: one compile
     jacobian_out = np.empty((Bn, U, U))
     ell, K, GJ, k, mass, substeps = kernel_arrays
     _newton_kernel(alpha_b, x_b, config, transmission, GJ_transmission, force, tip_moment, scale, 1e-7 * scale, ell, K,

@@ -123,7 +123,9 @@ def _one_configuration_links(tubes: TubeSet, rho: np.ndarray) -> Links:
     packed = _packed(tubes)
     n = tubes.n
     start, ell, present, k, points = _link_buffers(n, packed.section_start)
-    m = _links(rho, packed.offsets[0], packed.curvatures[0], packed.section_start, n, start, ell, present, k, points)
+    # a writable copy: a read-only rho would compile ``_links`` a second time
+    m = _links(np.array(rho, dtype=float), packed.offsets[0], packed.curvatures[0], packed.section_start, n, start, ell,
+               present, k, points)
     return Links(start=start[:m].copy(), ell=ell[:m].copy(), present=present[:, :m].copy(), k=k[:, :m].copy())
 
 
@@ -162,7 +164,7 @@ class State:
     m: np.ndarray | None = None  # (..., S, 3)
 
 
-@njit(cache=CACHE_COMPILED)
+@njit(cache=CACHE_COMPILED, inline='always')
 def _rates(y, dy, n, P, r, f, mm, K, GJ, k, mass, gravity, loaded, with_pose):
     """Right-hand side of the rod equations (``cannula_cli.core.cosserat``) for one link's coefficients.
 
