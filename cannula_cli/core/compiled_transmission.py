@@ -61,13 +61,7 @@ def _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, p
 
     ``points`` is scratch space of the total number of transition points (plus the base)."""
     total = len(points)
-    points[0] = 0.0
-    q = 1
-    for i in range(n):
-        base = section_start[i] + i
-        for r in range(section_start[i + 1] - section_start[i] + 1):
-            points[q] = rho[i] + offsets[base + r]
-            q += 1
+    _transition_points(rho, offsets, section_start, n, points)
     for a in range(1, total):  # insertion sort: a handful of points
         v = points[a]
         b = a - 1
@@ -304,6 +298,12 @@ def _warm_step(rho, alpha, psi0, K, c, offsets, curvatures, section_start, n, ma
     minimum (``core.equilibrium._try_steps``). Returns (ok, m)."""
     m = _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, points)
     _couplings(K, n, m, ell, present, k, A)
+    return _warm_newton(alpha, psi0, c, n, max_iter, psi, A, g, H, delta, work), m
+
+
+@njit(cache=CACHE_COMPILED, inline='always')
+def _warm_newton(alpha, psi0, c, n, max_iter, psi, A, g, H, delta, work):
+    """``_warm_step`` at given couplings A: Newton from psi0 into psi; whether it is a nearby stable minimum."""
     for i in range(n):
         psi[i] = psi0[i]
     converged = False
@@ -339,7 +339,32 @@ def _warm_step(rho, alpha, psi0, K, c, offsets, curvatures, section_start, n, ma
         if tube_scale < softest:
             softest = tube_scale
     stable = _smallest_eigenvalue(H, n) > STABILITY_FACTOR * softest
-    return converged and finite and stable and jump <= BRANCH_JUMP_LIMIT_RAD, m
+    return converged and finite and stable and jump <= BRANCH_JUMP_LIMIT_RAD
+
+
+@njit(cache=CACHE_COMPILED, inline='always')
+def _transition_points(rho, offsets, section_start, n, points):
+    """The base and every tube's section boundaries at translations rho, in tube order (``_links`` sorts them)."""
+    points[0] = 0.0
+    q = 1
+    for i in range(n):
+        base = section_start[i] + i
+        for r in range(section_start[i + 1] - section_start[i] + 1):
+            points[q] = rho[i] + offsets[base + r]
+            q += 1
+
+
+@njit(cache=CACHE_COMPILED, inline='always')
+def _order_kept(rho0, rho1, offsets, section_start, n, before, after):
+    """Whether no two transition points pass each other between translations rho0 and rho1 (each moves linearly
+    with a straight move): the links keep their order, their lengths move linearly, and so do the couplings."""
+    _transition_points(rho0, offsets, section_start, n, before)
+    _transition_points(rho1, offsets, section_start, n, after)
+    for a in range(len(before)):
+        for b in range(a + 1, len(before)):
+            if (before[a] - before[b]) * (after[a] - after[b]) < 0.0:
+                return False
+    return True
 
 
 @njit(cache=CACHE_COMPILED)
@@ -375,23 +400,42 @@ def _advance_segments(rho_path, alpha_path, index, psi, substeps, segment, done,
     d_rho = np.empty(n)
     d_alpha = np.empty(n)
     new = np.empty(n)
+    A0, A1 = np.empty((n, n)), np.empty((n, n))
+    before, after = np.empty(len(points)), np.empty(len(points))
     for t in range(len(index)):
         q = index[t]
         s = tube_set[t]
         ok_out[t] = True
         while segment[t] < stop:
             w = segment[t]
+            moved = False
             for i in range(n):  # as ``continuation.Segment``: the move, then each step's fraction of it
                 d_rho[i] = rho_path[w + 1, q, i] - rho_path[w, q, i]
                 d_alpha[i] = alpha_path[w + 1, q, i] - alpha_path[w, q, i]
+                moved = moved or d_rho[i] != 0.0
+            # couplings once for the segment: constant while the robot only turns, linear in the step's fraction
+            # while the links keep their order (each link's length is); else eq. (1) at every step
+            linear = not moved or _order_kept(rho_path[w, q], rho_path[w + 1, q], offsets[s], section_start, n, before,
+                                               after)
+            if linear:
+                m = _links(rho_path[w, q], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
+                _couplings(K[s], n, m, ell, present, k, A0)
+                m = _links(rho_path[w + 1, q], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
+                _couplings(K[s], n, m, ell, present, k, A1)
             steps = substeps[w, q]
             for step in range(done[t] + 1, steps + 1):
                 fraction = step / steps
                 for i in range(n):
                     rho[i] = rho_path[w, q, i] + fraction * d_rho[i]
                     alpha[i] = alpha_path[w, q, i] + fraction * d_alpha[i]
-                ok, _ = _warm_step(rho, alpha, psi[t], K[s], c[s], offsets[s], curvatures[s], section_start, n, max_iter,
-                                   new, start, ell, present, k, A, g, H, delta, work, points)
+                if linear:
+                    for a in range(n):
+                        for b in range(n):
+                            A[a, b] = A1[a, b] if not moved else A0[a, b] + fraction * (A1[a, b] - A0[a, b])
+                    ok = _warm_newton(alpha, psi[t], c[s], n, max_iter, new, A, g, H, delta, work)
+                else:
+                    ok, _ = _warm_step(rho, alpha, psi[t], K[s], c[s], offsets[s], curvatures[s], section_start, n,
+                                       max_iter, new, start, ell, present, k, A, g, H, delta, work, points)
                 if not ok:
                     ok_out[t] = False
                     break

@@ -78,12 +78,17 @@ def test_snaps_without_their_energies_are_the_same_snaps():
 
 @pytest.mark.parametrize("design, per_path", [("webster2008", False), ("three_tube", False), ("webster2008", True)])
 @pytest.mark.parametrize("progress", [False, True])
-def test_eq_3_paths_carried_across_segments_are_the_segment_loop(monkeypatch, design, per_path, progress):
+@pytest.mark.parametrize("translating", [False, True])
+def test_eq_3_paths_carried_across_segments_are_the_segment_loop(monkeypatch, design, per_path, progress, translating):
     """Eq. (3)'s compiled steps carry each path across many segments in one call (``advance_segments``), back
-    in Python only at folds, where every failed step is bisected at once, each path on its own segment: the
-    same states, bit for bit, and the same snaps (path, segment, fraction, psi before and after) as the segment
-    loop, on random paths through many snaps, translating and turning at once; one tube set or one per path,
-    with progress reported in blocks of segments or not."""
+    in Python only at folds, where every failed step is bisected at once, each path on its own segment; the
+    couplings are built once per segment (constant while only turning, linear in the fraction while the links
+    keep their order). Against the segment loop (eq. 1 at every step), on random paths through many snaps, one
+    tube set or one per path, with progress reported in blocks of segments or not: turning only, the same
+    states and snaps bit for bit; translating too, the states to 1e-12 rad (interpolated couplings differ from
+    eq. (1)'s in the last bits), the same snaps (path, segment, fraction) landing on the same minima, and psi
+    before each snap, the state at the fold located to the bisection's resolution, to 1e-3 rad (at a fold psi
+    moves as the square root of the distance to it: 6e-5 seen)."""
     from cannula_cli.core.equilibrium import EnergyBranches
     from cannula_cli.core.parameters import tubes_with_parameters
     from cannula_cli.specs.loading import load_design
@@ -94,7 +99,7 @@ def test_eq_3_paths_carried_across_segments_are_the_segment_loop(monkeypatch, de
     rng = np.random.default_rng(3)
     W, N = 25, 60
     rho = np.tile(np.array(loaded.joints.home.rho_mm, dtype=float), (W, N, 1))
-    rho[..., -1] += rng.uniform(-20, 0, (W, N))
+    rho[..., -1] += rng.uniform(-20, 0, (W, N) if translating else (1, N))
     alpha = rng.uniform(-np.pi, np.pi, (W, N, tubes.n))
     if per_path:
         tubes = [tubes_with_parameters(tubes, {"torsion2_scale": float(f)}) for f in rng.uniform(0.8, 1.2, N)]
@@ -105,11 +110,16 @@ def test_eq_3_paths_carried_across_segments_are_the_segment_loop(monkeypatch, de
     monkeypatch.setattr(EnergyBranches, "__init__", _without_segments(EnergyBranches.__init__))
     loop = follow_paths(tubes, rho, alpha, compiled=True)
     assert len(loop.snaps) > 50
-    assert np.array_equal(across.psi, loop.psi)
     key = [(s.path_index, s.segment, s.fraction) for s in loop.snaps]
     assert [(s.path_index, s.segment, s.fraction) for s in across.snaps] == key
-    assert all(np.array_equal(a.psi_before, b.psi_before) and np.array_equal(a.psi_after, b.psi_after)
-               for a, b in zip(across.snaps, loop.snaps))
+    if translating:
+        assert np.allclose(across.psi, loop.psi, rtol=0, atol=1e-12)
+        assert all(np.allclose(a.psi_after, b.psi_after, rtol=0, atol=1e-9) for a, b in zip(across.snaps, loop.snaps))
+        assert all(np.allclose(a.psi_before, b.psi_before, rtol=0, atol=1e-3) for a, b in zip(across.snaps, loop.snaps))
+    else:
+        assert np.array_equal(across.psi, loop.psi)
+        assert all(np.array_equal(a.psi_before, b.psi_before) and np.array_equal(a.psi_after, b.psi_after)
+                   for a, b in zip(across.snaps, loop.snaps))
     assert not progress or (len(seen) > 5 and seen[-1] == 1.0)
 
 
