@@ -532,6 +532,27 @@ def _energy(psi, alpha, c, A, n):
     return u
 
 
+@njit(cache=CACHE_COMPILED, inline='always')
+def _symmetric_eigen(H, n, w, V):
+    """Eigenvalues w (ascending) and eigenvectors V (columns) of a symmetric H, as ``np.linalg.eigh`` gives them:
+    for 2 x 2 the closed form (a rotation by half the angle of (a - d, 2 b); a LAPACK call per descent step cost
+    more than the step), else LAPACK."""
+    if n == 2:
+        mean = 0.5 * (H[0, 0] + H[1, 1])
+        radius = np.hypot(0.5 * (H[0, 0] - H[1, 1]), H[0, 1])
+        angle = 0.5 * np.arctan2(2.0 * H[0, 1], H[0, 0] - H[1, 1])
+        cos, sin = np.cos(angle), np.sin(angle)
+        w[0], w[1] = mean - radius, mean + radius
+        V[0, 0], V[1, 0] = -sin, cos
+        V[0, 1], V[1, 1] = cos, sin
+        return
+    values, vectors = np.linalg.eigh(H)
+    for i in range(n):
+        w[i] = values[i]
+        for j in range(n):
+            V[i, j] = vectors[i, j]
+
+
 @njit(cache=CACHE_COMPILED)
 def _descend_one(psi, alpha, c, A, n, max_iter):
     """``core.equilibrium.descend_to_minimum`` for one configuration, in place: saddle-free Newton with backtracking."""
@@ -546,10 +567,12 @@ def _descend_one(psi, alpha, c, A, n, max_iter):
         for b in range(n):
             tube_scale[i] += abs(A[i, b])
     scale = tube_scale.min()
+    w = np.empty(n)
+    V = np.empty((n, n))
     for _ in range(max_iter):
         u = _energy(psi, alpha, c, A, n)
         _gradient_hessian(psi, alpha, c, A, n, g, H)
-        w, V = np.linalg.eigh(H)
+        _symmetric_eigen(H, n, w, V)
         flat = True
         for i in range(n):
             if not abs(g[i]) < 1e-7 * tube_scale[i]:

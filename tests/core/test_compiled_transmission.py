@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from cannula_cli.core.compiled_transmission import falls, pack_tubes, tip_poses, warm_steps
 from cannula_cli.core.equilibrium import _try_steps, coupling_at, descend_to_minimum, follow_paths
@@ -69,3 +70,19 @@ def test_tube_sets_of_a_batch_are_each_used_for_their_own_path():
     fast = follow_paths(sets, paths_rho, paths_alpha, compiled=True)
     reference = follow_paths(sets, paths_rho, paths_alpha, compiled=False)
     assert np.abs(fast.psi - reference.psi).max() <= 1e-9
+
+
+@given(a=st.floats(-1e3, 1e3), b=st.floats(-1e3, 1e3), d=st.floats(-1e3, 1e3))
+@settings(max_examples=200, deadline=None)
+def test_the_closed_form_2x2_eigen_decomposition_is_lapacks(a, b, d):
+    """The falls' descent takes eigenvalues and eigenvectors of 2 x 2 Hessians in closed form: eigh's ascending
+    values, and vectors with H v = w v, orthonormal."""
+    from cannula_cli.core.compiled_transmission import _symmetric_eigen
+
+    H = np.array([[a, b], [b, d]])
+    w, V = np.empty(2), np.empty((2, 2))
+    _symmetric_eigen(H, 2, w, V)
+    size = max(1.0, np.abs(H).max())
+    assert np.allclose(w, np.linalg.eigh(H)[0], rtol=0, atol=1e-12 * size)
+    assert np.allclose(H @ V, V * w, rtol=0, atol=1e-12 * size)
+    assert np.allclose(V.T @ V, np.eye(2), rtol=0, atol=1e-12)
