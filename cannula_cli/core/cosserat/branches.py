@@ -76,6 +76,7 @@ class RodBranches:
         self._problems: dict[bytes, RodProblem] = {}
         self.U = tubes.n + (2 if loads.any else 0)
         self.snap_energies = True  # the snaps' energies (``follow_rod_path``)
+        self._packed = None  # the tubes for eq. (3)'s compiled fall, packed at the first fall
 
     def problem_at(self, rho) -> RodProblem:
         key = np.round(rho, 12).tobytes()
@@ -171,13 +172,16 @@ class RodBranches:
         return new, reached, ok
 
     def fall(self, segment, t, index, state):
-        from ..equilibrium import coupling_at, descend_to_minimum
+        from ..compiled_transmission import falls, pack_tubes, warm_steps
 
+        if self._packed is None:
+            self._packed = pack_tubes(self.tubes)
         new, landed = state.copy(), np.zeros(len(index), dtype=bool)
         for q in range(len(index)):
             rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
             _, psi, sign, _ = self.unpack(state[q])
-            psi_fallen = descend_to_minimum(psi, alpha[0], coupling_at(self.tubes, rho[0]))
+            # eq. (3)'s descent from the tube angles (``equilibrium.descend_to_minimum``, compiled), then its polish
+            psi_fallen = warm_steps(self._packed, rho, alpha, falls(self._packed, rho, alpha, psi[None]), 30)[0][0]
             sol = _fall(self.problem_at(rho[0]), alpha[0], psi_fallen, self.stable_sign)
             new[q], landed[q] = self.pack(sol, (float(t[q]), segment.number)), bool(sol.converged)
         return new, landed
