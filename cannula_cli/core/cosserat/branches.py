@@ -76,7 +76,6 @@ class RodBranches:
         self._problems: dict[bytes, RodProblem] = {}
         self.U = tubes.n + (2 if loads.any else 0)
         self.snap_energies = True  # the snaps' energies (``follow_rod_path``)
-        self._packed = None  # the tubes for eq. (3)'s compiled fall, packed at the first fall
 
     def problem_at(self, rho) -> RodProblem:
         key = np.round(rho, 12).tobytes()
@@ -172,16 +171,16 @@ class RodBranches:
         return new, reached, ok
 
     def fall(self, segment, t, index, state):
-        from ..compiled_transmission import falls, pack_tubes, warm_steps
+        from ..compiled_transmission import falls, warm_steps
+        from .equations import _packed
 
-        if self._packed is None:
-            self._packed = pack_tubes(self.tubes)
         new, landed = state.copy(), np.zeros(len(index), dtype=bool)
         for q in range(len(index)):
             rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
             _, psi, sign, _ = self.unpack(state[q])
             # eq. (3)'s descent from the tube angles (``equilibrium.descend_to_minimum``, compiled), then its polish
-            psi_fallen = warm_steps(self._packed, rho, alpha, falls(self._packed, rho, alpha, psi[None]), 30)[0][0]
+            packed = _packed(self.tubes)
+            psi_fallen = warm_steps(packed, rho, alpha, falls(packed, rho, alpha, psi[None]), 30)[0][0]
             sol = _fall(self.problem_at(rho[0]), alpha[0], psi_fallen, self.stable_sign)
             new[q], landed[q] = self.pack(sol, (float(t[q]), segment.number)), bool(sol.converged)
         return new, landed
