@@ -165,19 +165,25 @@ class State:
 
 
 @njit(cache=CACHE_COMPILED, inline='always')
-def _rates(y, dy, n, P, r, f, mm, K, GJ, k, mass, gravity, loaded, with_pose):
+def _rates(y, dy, n, P, r, f, mm, K, GJ, k, mass, gravity, loaded, with_pose, Kk, sin_theta, cos_theta):
     """Right-hand side of the rod equations (``cannula_cli.core.cosserat``) for one link's coefficients.
 
     ``y`` as ``StateLayout``: theta at 0, tau at n, p at P, R at r, force at f, moment at mm. Without
-    ``with_pose`` (unloaded shooting needs only the torques) the pose rows are left alone.
+    ``with_pose`` (unloaded shooting needs only the torques) the pose rows are left alone. ``Kk``,
+    ``sin_theta``, ``cos_theta`` (n,) are scratch space: each tube's sine and cosine are taken once, and
+    only where it is curved here (the trigonometry was most of the cost).
     """
     K_total = 0.0
     wx = 0.0
     wy = 0.0
     for i in range(n):
         K_total += K[i]
-        wx -= K[i] * k[i] * np.sin(y[i])
-        wy += K[i] * k[i] * np.cos(y[i])
+        Kk[i] = K[i] * k[i]
+        if Kk[i] != 0.0:
+            sin_theta[i] = np.sin(y[i])
+            cos_theta[i] = np.cos(y[i])
+            wx -= Kk[i] * sin_theta[i]
+            wy += Kk[i] * cos_theta[i]
     if loaded:
         wx += y[r + 0] * y[mm] + y[r + 3] * y[mm + 1] + y[r + 6] * y[mm + 2]
         wy += y[r + 1] * y[mm] + y[r + 4] * y[mm + 1] + y[r + 7] * y[mm + 2]
@@ -187,7 +193,7 @@ def _rates(y, dy, n, P, r, f, mm, K, GJ, k, mass, gravity, loaded, with_pose):
     for i in range(n):
         dy[i] = y[n + i] / GJ[i]
         # tau_i' = K_i (w x w_i*)_z with w_i* = k_i (-sin, cos)
-        dy[n + i] = K[i] * k[i] * (wx * np.cos(y[i]) + wy * np.sin(y[i]))
+        dy[n + i] = Kk[i] * (wx * cos_theta[i] + wy * sin_theta[i]) if Kk[i] != 0.0 else 0.0
     if not with_pose:
         return
     for row in range(3):
@@ -226,6 +232,7 @@ def _integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, gravity, substep
     k3 = np.empty(size)
     k4 = np.empty(size)
     tmp = np.empty(size)
+    Kk, sin_theta, cos_theta = np.empty(n), np.empty(n), np.empty(n)
     for t in range(T):
         c = config[t]
         y = y0[t].copy()
@@ -244,16 +251,16 @@ def _integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, gravity, substep
             kj = k[c, :, j]
             mj = mass[c, j]
             for _ in range(q):
-                _rates(y, k1, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose)
+                _rates(y, k1, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose, Kk, sin_theta, cos_theta)
                 for a in range(active):
                     tmp[a] = y[a] + 0.5 * h * k1[a]
-                _rates(tmp, k2, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose)
+                _rates(tmp, k2, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose, Kk, sin_theta, cos_theta)
                 for a in range(active):
                     tmp[a] = y[a] + 0.5 * h * k2[a]
-                _rates(tmp, k3, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose)
+                _rates(tmp, k3, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose, Kk, sin_theta, cos_theta)
                 for a in range(active):
                     tmp[a] = y[a] + h * k3[a]
-                _rates(tmp, k4, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose)
+                _rates(tmp, k4, n, P, r, f, mm, Kj, GJj, kj, mj, gravity, loaded, with_pose, Kk, sin_theta, cos_theta)
                 for a in range(active):
                     y[a] += h * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a]) / 6.0
                 node += 1
