@@ -181,6 +181,8 @@ def _follow_across_segments(model: BranchModel, rho_path, alpha_path, state, sta
     span = np.maximum(np.maximum(d_alpha, d_rho * max_step_rad / max_step_mm), 1e-300)
     min_dt = snap_resolution_rad / span
     segment, done = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
+    if W < 2:  # a path of one waypoint: nothing to follow
+        return
     block = W - 1 if progress is None else max(1, int(np.ceil((W - 1) / PROGRESS_REPORTS)))
     for stop in range(min(block, W - 1), W - 1 + block, block):
         stop = min(stop, W - 1)

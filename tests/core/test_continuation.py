@@ -128,3 +128,12 @@ def _without_segments(init):
         init(self, *args, **kwargs)
         self.advance_segments = None  # the engine's segment loop, each step a compiled warm step (``step``)
     return without
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_path_of_one_waypoint_stays_where_it_starts(compiled):
+    """Nothing to follow: the state at the only waypoint is the start given, no snaps (both engines)."""
+    tubes = prototype_tubes()
+    start = np.array([[0.1, 1.0], [0.0, -2.0]])
+    solution = follow_paths(tubes, np.full((1, 2, 2), [30.0, 40.0]), start[None], psi_start=start, compiled=compiled)
+    assert np.array_equal(solution.psi[0], start) and solution.snaps == []
