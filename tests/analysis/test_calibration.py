@@ -211,20 +211,27 @@ def test_the_rod_models_chord_jacobian_is_newtons(monkeypatch, tmp_path, webster
     assert np.abs(chord[..., :P] - newton[..., :P]).max() <= 1e-5 * np.abs(newton[..., :P]).max()
 
 
+def _random_tip_visits(W: int):
+    """W configurations of the prototype at random joint values (seed 2), visited in order, the tip tracked
+    (positions zero: the tests use the joints)."""
+    from cannula_cli.specs.measurements import MeasurementSet, parse_marker
+
+    rng = np.random.default_rng(2)
+    rho = np.column_stack([np.full(W, 30.0), rng.uniform(40.0, 100.0, W)])
+    alpha = np.column_stack([rng.uniform(-90, 90, W), rng.uniform(-180, 180, W)])
+    return MeasurementSet("random", [f"c{k}" for k in range(W)], rho, alpha, np.ones(W, bool), np.arange(W),
+                          [parse_marker("tip", 2)] * W, np.zeros((W, 3)), np.zeros(W, int))
+
+
 def test_a_rod_model_fit_predicts_the_branch_fk_follows(webster_design):
     """The calibration's rod-model continuation (coarser steps, for speed) lands on the branch the forward
     kinematics follows on a random path through snaps; with 15 deg steps it did not (12 snaps against 10 on
     100 random configurations), and a fit from the truth then stopped at 0.59 mm with 0.1 mm noise."""
     from cannula_cli.analysis.calibration import model_instance, predict_many
     from cannula_cli.core.forward import forward_kinematics
-    from cannula_cli.specs.measurements import MeasurementSet, parse_marker
 
-    rng = np.random.default_rng(2)
-    W = 40
-    rho = np.column_stack([np.full(W, 30.0), rng.uniform(40.0, 100.0, W)])
-    alpha = np.column_stack([rng.uniform(-90, 90, W), rng.uniform(-180, 180, W)])
-    data = MeasurementSet("random", [f"c{k}" for k in range(W)], rho, alpha, np.ones(W, bool), np.arange(W),
-                          [parse_marker("tip", 2)] * W, np.zeros((W, 3)), np.zeros(W, int))
+    data = _random_tip_visits(40)
+    rho, alpha = data.rho_mm, data.alpha_deg
     prediction = predict_many([model_instance(webster_design.robot.nominal, data, {"curved_torsion_scale": 1.0})],
                               "distributed", data)[0]
     fk = forward_kinematics(webster_design.robot.tubes, rho, np.radians(alpha), "distributed")
@@ -243,14 +250,9 @@ def test_a_rod_model_trial_reaches_its_fragile_waypoints_along_the_path(webster_
     waypoint before and the whole path's agree to 1e-14, and one in 30 landed elsewhere). The fit checks its
     end against the whole path and adds such waypoints (``_local_fit``)."""
     from cannula_cli.analysis import calibration
-    from cannula_cli.specs.measurements import MeasurementSet, parse_marker
 
-    rng = np.random.default_rng(2)
     W = 30
-    rho = np.column_stack([np.full(W, 30.0), rng.uniform(40.0, 100.0, W)])
-    alpha = np.column_stack([rng.uniform(-90, 90, W), rng.uniform(-180, 180, W)])
-    data = MeasurementSet("random", [f"c{k}" for k in range(W)], rho, alpha, np.ones(W, bool), np.arange(W),
-                          [parse_marker("tip", 2)] * W, np.zeros((W, 3)), np.zeros(W, int))
+    data = _random_tip_visits(W)
     problem = calibration.calibration_problem(webster_design, data, "distributed", ["curved_torsion_scale"], 0.1,
                                               frame_mode="as-measured", start_values={"curved_torsion_scale": 1.0})
     near = problem.predictions([np.array([-1.0])])[0]  # a scale of 0.01
