@@ -419,9 +419,14 @@ def _advance_segments(rho_path, alpha_path, index, psi, substeps, segment, done,
                                                after)
             if linear:
                 m = _links(rho_path[w, q], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
-                _couplings(K[s], n, m, ell, present, k, A0)
-                m = _links(rho_path[w + 1, q], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
-                _couplings(K[s], n, m, ell, present, k, A1)
+                _couplings(K[s], n, m, ell, present, k, A)
+                if moved:
+                    for a in range(n):
+                        for b in range(n):
+                            A0[a, b] = A[a, b]
+                    m = _links(rho_path[w + 1, q], offsets[s], curvatures[s], section_start, n, start, ell, present, k,
+                               points)
+                    _couplings(K[s], n, m, ell, present, k, A1)
             steps = substeps[w, q]
             for step in range(done[t] + 1, steps + 1):
                 fraction = step / steps
@@ -429,9 +434,10 @@ def _advance_segments(rho_path, alpha_path, index, psi, substeps, segment, done,
                     rho[i] = rho_path[w, q, i] + fraction * d_rho[i]
                     alpha[i] = alpha_path[w, q, i] + fraction * d_alpha[i]
                 if linear:
-                    for a in range(n):
-                        for b in range(n):
-                            A[a, b] = A1[a, b] if not moved else A0[a, b] + fraction * (A1[a, b] - A0[a, b])
+                    if moved:
+                        for a in range(n):
+                            for b in range(n):
+                                A[a, b] = A0[a, b] + fraction * (A1[a, b] - A0[a, b])
                     ok = _warm_newton(alpha, psi[t], c[s], n, max_iter, new, A, g, H, delta, work)
                 else:
                     ok, _ = _warm_step(rho, alpha, psi[t], K[s], c[s], offsets[s], curvatures[s], section_start, n,

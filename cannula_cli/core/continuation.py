@@ -138,11 +138,9 @@ def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.nda
     for k in range(W - 1):
         segment = Segment(first_segment + k, rho_path[k], alpha_path[k], rho_path[k + 1], alpha_path[k + 1])
         model.prepare(segment)
-        d_alpha = np.abs(segment.d_alpha).max(axis=-1) if segment.d_alpha.size else np.zeros(N)
-        d_rho = np.abs(segment.d_rho).max(axis=-1) if segment.d_rho.size else np.zeros(N)
-        substeps = np.maximum(1, np.ceil(np.maximum(d_alpha / max_step_rad, d_rho / max_step_mm) - 1e-9)).astype(int)
-        span = np.maximum(np.maximum(d_alpha, d_rho * max_step_rad / max_step_mm), 1e-300)
-        min_dt = snap_resolution_rad / span
+        substeps, min_dt = _step_plan(np.abs(segment.d_alpha).max(axis=-1, initial=0.0),
+                                      np.abs(segment.d_rho).max(axis=-1, initial=0.0), max_step_rad, max_step_mm,
+                                      snap_resolution_rad)
         advance = getattr(model, "advance", None)  # a model may step a whole segment at once (optional)
         if advance is not None:
             state = _advance_through_folds(model, advance, segment, state, substeps, min_dt, snaps)
@@ -165,6 +163,14 @@ def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.nda
     return states, snaps
 
 
+def _step_plan(d_alpha, d_rho, max_step_rad, max_step_mm, snap_resolution_rad):
+    """Each segment's step count (no step moves an actuator by more than max_step_rad or max_step_mm) and the
+    smallest segment fraction a fold is bisected to, from the largest move of an actuator [rad, mm] (..., N)."""
+    substeps = np.maximum(1, np.ceil(np.maximum(d_alpha / max_step_rad, d_rho / max_step_mm) - 1e-9)).astype(np.int64)
+    span = np.maximum(np.maximum(d_alpha, d_rho * max_step_rad / max_step_mm), 1e-300)
+    return substeps, snap_resolution_rad / span
+
+
 PROGRESS_REPORTS = 20  # with a progress callback, paths are carried across this many blocks of segments
 
 
@@ -174,15 +180,13 @@ def _follow_across_segments(model: BranchModel, rho_path, alpha_path, state, sta
     back in Python only where a step fails (``_through_folds``, on that step's segment, as the segment loop
     does): the same steps, folds and states. ``states`` (W, N, S) is filled in place."""
     W, N, _ = rho_path.shape
-    rho_path, alpha_path = np.ascontiguousarray(rho_path, dtype=float), np.ascontiguousarray(alpha_path, dtype=float)
-    d_alpha = np.abs(alpha_path[1:] - alpha_path[:-1]).max(axis=-1, initial=0.0)
-    d_rho = np.abs(rho_path[1:] - rho_path[:-1]).max(axis=-1, initial=0.0)
-    substeps = np.maximum(1, np.ceil(np.maximum(d_alpha / max_step_rad, d_rho / max_step_mm) - 1e-9)).astype(np.int64)
-    span = np.maximum(np.maximum(d_alpha, d_rho * max_step_rad / max_step_mm), 1e-300)
-    min_dt = snap_resolution_rad / span
-    segment, done = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
     if W < 2:  # a path of one waypoint: nothing to follow
         return
+    rho_path, alpha_path = np.ascontiguousarray(rho_path, dtype=float), np.ascontiguousarray(alpha_path, dtype=float)
+    substeps, min_dt = _step_plan(np.abs(alpha_path[1:] - alpha_path[:-1]).max(axis=-1, initial=0.0),
+                                  np.abs(rho_path[1:] - rho_path[:-1]).max(axis=-1, initial=0.0), max_step_rad,
+                                  max_step_mm, snap_resolution_rad)
+    segment, done = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
     block = W - 1 if progress is None else max(1, int(np.ceil((W - 1) / PROGRESS_REPORTS)))
     for stop in range(min(block, W - 1), W - 1 + block, block):
         stop = min(stop, W - 1)

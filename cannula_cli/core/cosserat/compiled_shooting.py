@@ -270,7 +270,8 @@ def advance(problem, state: np.ndarray, alpha: np.ndarray, t: np.ndarray, config
     state = np.array(state, dtype=float)
     passed = _advance_kernel(state, np.ascontiguousarray(alpha, dtype=float), np.ascontiguousarray(t, dtype=float), lever,
                              np.ascontiguousarray(config, dtype=np.int64), float(segment), transmission, GJ_transmission,
-                             force, tip_moment, scale, ell, K, GJ, k, mass, gravity, substeps, problem.loaded, max_iter, float(max_step), tolerance, offsets,
+                             force, tip_moment, scale, ell, K, GJ, k, mass, gravity, substeps, problem.loaded, max_iter,
+                             float(max_step), tolerance, offsets,
                              jump_limit, n, problem.unknowns, 0, True)
     return state, int(passed)
 
