@@ -46,7 +46,7 @@ from ..core.cosserat import (NO_LOADS, Loads, backbone_frames, chord_step, follo
 from ..core.continuation import BRANCH_JUMP_LIMIT_RAD, Snap
 from ..core.equilibrium import follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
-from ..core.kinematics import backbone_shape, marker_frames
+from ..core.kinematics import backbone_shape, marker_frames, marker_tubes
 from ..core.links import links_from_translations
 from ..core.parameters import (
     LOAD_PARAMETERS,
@@ -92,8 +92,8 @@ SNAP_RESOLUTION_RAD = 1e-2  # where a snap happens does not change the states me
 
 @dataclass(frozen=True)
 class Prediction:
-    """The model along a measured path: points (M, 3) [mm, base frame] with their backbone
-    rotations (M, 3, 3), tube angles (W, n) [rad]."""
+    """The model along a measured path: points (M, 3) [mm, base frame] with their frames (M, 3, 3) (each the
+    material frame of the marker's tube, ``core.kinematics``), tube angles (W, n) [rad]."""
 
     p_base: np.ndarray
     R_base: np.ndarray
@@ -165,7 +165,7 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
     s = np.array([np.nan if m.s_mm is None else m.s_mm for m in data.markers])
     out = []
     for j, tubes in enumerate(tube_sets):
-        T = marker_frames(tubes, rho_paths[w, j], theta[w, j], tube, s)
+        T = marker_frames(tubes, rho_paths[w, j], theta[w, j], tube, s, alpha_paths[w, j])
         out.append(_tracked_tip(Prediction(T[:, :3, 3], T[:, :3, :3], theta[:, j], stable[:, j],
                                            [sn for sn in snaps if sn.path_index == j], rho_paths[:, j]),
                                 data, instances[j].tool_offset_mm))
@@ -202,7 +202,8 @@ def _rod_markers(data: MeasurementSet, problem, alpha: np.ndarray, x: np.ndarray
     w = data.point_waypoint
     tube = np.array([-1 if m.tube is None else m.tube for m in data.markers])
     s = np.where(tube >= 0, end_s[number[w], np.maximum(tube, 0)], [np.nan if m.s_mm is None else m.s_mm for m in data.markers])
-    p, R, nodes = backbone_frames([(problem, alpha[measured], x[measured])], number[w], s)
+    carrier = marker_tubes(problem.tubes, problem.rho[number[w]], tube, s)
+    p, R, nodes = backbone_frames([(problem, alpha[measured], x[measured])], number[w], s, carrier)
     backbones = [None] * len(alpha)
     for i, k in enumerate(measured):
         backbones[k] = nodes[i]
@@ -398,6 +399,8 @@ class CalibrationResult:
     at_bounds: list[str] = field(default_factory=list)  # model parameters that ended on a bound
     nuisance: Nuisance | None = None  # the fitted frames and tool, as a start for a refit
     step_room: tuple[np.ndarray, np.ndarray] | None = None  # (X,) lowest and highest step of each fit coordinate inside its bounds
+    coordinates: np.ndarray | None = None  # (X,) the solution in the fit's coordinates (relative parameters, nuisance)
+    orientation_weighting: "OrientationWeighting | None" = None  # how orientations were weighed, when estimated
 
     @property
     def values(self) -> dict[str, float]:
@@ -776,6 +779,8 @@ def calibrate(
         raise ValueError(f"unknown frame mode {frame_mode!r}; expected one of {FRAME_MODES}")
     problem = calibration_problem(design, data, mechanics, parameter_names, noise_mm, noise_deg, frame_mode, hold_frame,
                                   start_values, loads, fit_mask, fixed_values)
+    if prediction_cache is None and problem.observation.oriented.any() and noise_deg is None:
+        prediction_cache = {}  # the positions-only fit and the joint fit solve the same robots
     problem.shared = prediction_cache
     prediction_before = problem.predictions([np.ones(problem.P)])[0]
     if start_nuisance is None or frame_mode == "as-measured":
@@ -784,9 +789,98 @@ def calibrate(
         raise ValueError(f"{len(start_nuisance.frames)} start frames for {len(data.sessions)} sessions")
     problem.held = start_nuisance
     bounds = _bounds(problem, start_nuisance, rotation_bound_rad)
-    starts = _starts(problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid, extra_starts)
-    solution = _solve(problem, bounds, starts, loss, local_fits, max_nfev)
-    return _result(design, problem, solution, bounds, prediction_before, start_nuisance, loss, frame_mode, hold_frame, noise_deg)
+    weighting = None
+    if problem.observation.oriented.any() and noise_deg is None:
+        # the orientations' weight is estimated: first the fit of positions alone, then the joint fit reweighted
+        positions_only = calibrate(design, dataclasses.replace(data, quaternion=np.full_like(data.quaternion, np.nan)),
+                                   mechanics, parameter_names, loss, noise_mm, rotation_bound_rad, hold_frame, start_values,
+                                   local_fits, loads, grid, fit_mask, max_nfev, fixed_values, None, frame_mode,
+                                   None if start_nuisance is None else Nuisance(start_nuisance.frames, Tool(
+                                       start_nuisance.tool.offset_mm, np.zeros(3))), extra_starts, prediction_cache)
+        weighting = _estimated_orientation_weight(problem, bounds, positions_only, loss, local_fits, max_nfev)
+        solution = weighting.solution
+    else:
+        starts = _starts(problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid, extra_starts)
+        solution = _solve(problem, bounds, starts, loss, local_fits, max_nfev)
+    return _result(design, problem, solution, bounds, prediction_before, start_nuisance, loss, frame_mode, hold_frame,
+                   noise_deg, weighting)
+
+
+ORIENTATION_REWEIGHTS = 8  # refits at most while the orientations' weight settles
+ORIENTATION_WEIGHT_SETTLED = 0.05  # relative change of the orientation sigma that ends the reweighting
+ORIENTATION_FLOOR_DEG = 0.01  # the least orientation sigma when no repeats say how well the tracker resolves
+
+
+@dataclass(frozen=True)
+class OrientationWeighting:
+    """How measured orientations were weighed against positions (``_estimated_orientation_weight``)."""
+
+    sigma_deg: float  # the orientation noise per axis the fit used
+    floor_deg: float  # the least it could be: the tracker's repeatability, from repeated frames
+    floor_source: str
+    position_variance: float  # the position block's variance factor at the end (normalised units)
+    iterations: int
+    positions_only: "CalibrationResult"  # the fit of the positions alone, beside the joint fit
+    solution: object = field(repr=False)
+
+
+def variance_components(blocks: np.ndarray, J_blocks: np.ndarray, is_orientation: np.ndarray) -> tuple[float, float]:
+    """Variance factors of the position and orientation blocks of a fit (Foerstner's estimate): each group's sum
+    of squared normalised residuals over its redundancy, its count less its rows' share of the fitted
+    coordinates (the leverages, diag of J (J^T J)^+ J^T). 1 means a group's residuals are as large as its
+    stated noise; blocks (B, 3), J_blocks (B, 3, X), is_orientation (B,)."""
+    r = blocks.reshape(-1)
+    J = J_blocks.reshape(len(r), -1)
+    leverage = np.einsum("ij,ji->i", J, np.linalg.pinv(J.T @ J) @ J.T) if J.shape[1] else np.zeros(len(r))
+    rows = np.repeat(np.asarray(is_orientation, dtype=bool), 3)
+    out = []
+    for group in (~rows, rows):
+        redundancy = max(float(group.sum() - leverage[group].sum()), 1.0)
+        out.append(float(np.sum(r[group] ** 2)) / redundancy)
+    return out[0], out[1]
+
+
+def _estimated_orientation_weight(problem: CalibrationProblem, bounds: _Bounds, positions_only: CalibrationResult,
+                                  loss: str, local_fits: int, max_nfev: int) -> OrientationWeighting:
+    """The joint fit of positions and orientations with the orientations' noise estimated from the residuals.
+
+    Repeated frames measure the tracker's jitter, not how well any model fits: weighed by it, orientations can
+    outweigh the positions where the model errs. So the orientation sigma is the one that makes the
+    orientation block's variance factor equal to the positions' (variance-component estimation, refitting from
+    the last solution until the sigma settles), never below the repeats' spread (the floor). It starts at the
+    orientation errors left by the fit of positions alone, whose solution is the joint fit's first start."""
+    from .observation import noise_from_repeats
+
+    repeats = noise_from_repeats(problem.data)
+    floor = repeats.sigma_deg if repeats.sigma_deg else ORIENTATION_FLOOR_DEG
+    floor_source = repeats.source if repeats.sigma_deg else "no repeated orientations"
+    observation = problem.observation
+    is_orientation = observation.block_is_orientation[problem.block_fit]
+    P = problem.P
+    start = problem.x_from(positions_only.coordinates[:P], Nuisance(positions_only.nuisance.frames, Tool(
+        positions_only.nuisance.tool.offset_mm, np.zeros(3))))
+    # the orientation errors the positions leave, on the scale the positions' own residuals have
+    problem.observation = dataclasses.replace(observation, noise_deg=1.0)
+    blocks = problem.blocks(start)[problem.block_fit]
+    position_variance = float(np.mean(blocks[~is_orientation] ** 2))
+    sigma = max(floor, float(np.sqrt(np.mean(blocks[is_orientation] ** 2) / max(position_variance, 1e-300))))
+    solution, iterations = None, 0
+    for iterations in range(1, ORIENTATION_REWEIGHTS + 1):
+        problem.observation = dataclasses.replace(observation, noise_deg=sigma)
+        x0 = start if solution is None else solution.x
+        solution = _solve(problem, bounds, [(0.0, x0)], loss, 1, max_nfev)
+        blocks, J_blocks = problem.blocks_and_jacobian(solution.x)
+        position_variance, orientation_variance = variance_components(
+            blocks[problem.block_fit], J_blocks[problem.block_fit], is_orientation)
+        new = max(floor, sigma * float(np.sqrt(orientation_variance / max(position_variance, 1e-300))))
+        settled = abs(new / sigma - 1.0) < ORIENTATION_WEIGHT_SETTLED
+        sigma = new
+        if settled:
+            break
+    problem.observation = dataclasses.replace(observation, noise_deg=sigma)
+    if not settled:
+        solution = _solve(problem, bounds, [(0.0, solution.x)], loss, 1, max_nfev)
+    return OrientationWeighting(sigma, floor, floor_source, position_variance, iterations, positions_only, solution)
 
 
 def calibration_problem(design: Design, data: MeasurementSet, mechanics: str, parameter_names: list[str] | None = None,
@@ -958,7 +1052,8 @@ def _solve(problem: CalibrationProblem, bounds: _Bounds, starts, loss: str, loca
 
 
 def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Bounds, prediction_before: Prediction, start_nuisance: Nuisance,
-            loss: str, frame_mode: str, hold_frame: bool, noise_deg: float | None) -> CalibrationResult:
+            loss: str, frame_mode: str, hold_frame: bool, noise_deg: float | None,
+            weighting: "OrientationWeighting | None" = None) -> CalibrationResult:
     """The fit's values, intervals, errors and warnings at the solution."""
     data, observation, layout, names, P = problem.data, problem.observation, problem.layout, problem.names, problem.P
     u, nuisance = problem.split(solution.x)
@@ -993,8 +1088,12 @@ def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Boun
     at_bounds = [column_names[k] for k in np.flatnonzero(np.asarray(solution.active_mask) != 0)
                  if not (column_names[k] in LOG_PARAMETERS and np.isclose(values[k], null_value(column_names[k], 1.0)))]
     warnings = [f"{name} ended at its bound; the fit may want to go further" for name in at_bounds]
-    if observation.oriented.any() and noise_deg is None:
-        warnings.append(f"orientations weighted with {observation.noise_deg:g} deg per axis (no --noise-deg given)")
+    warnings += _worse_than_start(before, after)
+    if weighting is not None:
+        alone = weighting.positions_only.after.mean_mm
+        if after.mean_mm > POSITIONS_ONLY_AGREEMENT * alone:
+            warnings.append(f"with orientations the mean position error is {after.mean_mm:.3g} mm, against {alone:.3g} mm "
+                            f"from the positions alone: the model cannot match both; compare the two fits")
     return CalibrationResult(
         mechanics=problem.mechanics, loss=loss, parameters=fitted,
         correlations=correlations[:P, :P], frames_start=start_nuisance.frames, frames=nuisance.frames,
@@ -1005,8 +1104,22 @@ def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Boun
         singular_values=singular_values, column_names=column_names,
         evaluations=len(problem.cache), converged=bool(solution.success), message=str(solution.message),
         warnings=warnings, at_bounds=[name for name in at_bounds if name in names], nuisance=nuisance,
-        step_room=(bounds.lower - solution.x, bounds.upper - solution.x),
+        step_room=(bounds.lower - solution.x, bounds.upper - solution.x), coordinates=np.array(solution.x),
+        orientation_weighting=weighting,
     )
+
+
+POSITIONS_ONLY_AGREEMENT = 1.15  # a joint fit's position error beyond this factor of the positions-only fit's is reported
+
+
+def _worse_than_start(before: ErrorSummary, after: ErrorSummary) -> list[str]:
+    """Warnings for each kind of error the fit left above where it started."""
+    out = []
+    if after.mean_mm > before.mean_mm * (1.0 + 1e-9):
+        out.append(f"the mean position error rose from {before.mean_mm:.3g} mm to {after.mean_mm:.3g} mm in the fit")
+    if before.mean_deg is not None and after.mean_deg is not None and after.mean_deg > before.mean_deg * (1.0 + 1e-9):
+        out.append(f"the mean orientation error rose from {before.mean_deg:.3g} deg to {after.mean_deg:.3g} deg in the fit")
+    return out
 
 
 CONFOUNDED_RATIO = 1e-6  # what is left of a parameter's effect once the nuisance has absorbed all it can

@@ -1,15 +1,17 @@
 """How the tracker sees the model: measurement frames per session, a tool on the tip, residuals.
 
 A model predicts, for every measured point j, a base-frame position p_j [mm]
-and backbone rotation R_j (the torsion-free frame, z along the tangent; the
-tip frame of eq. 4 for ``tip``). The tracker sees
+and rotation R_j: the material frame of the tube the marker is fixed to (the
+backbone frame turned by that tube's angle, ``core.kinematics``; the
+innermost tube's for ``tip`` and ``tool``), so it rolls with the tube. The
+tracker sees
 
     p_meas_j = R_s p_j' + t_s,      R_meas_j = R_s R_j'
 
 with (R_s, t_s) the measurement frame of the point's session s (the paper's
 six nuisance parameters, one set per session), and for the ``tool`` marker
 p_j' = p_j + R_j o, R_j' = R_j R_o: a point at the fixed offset o [mm] in the
-tip frame, with the tool's own rotation R_o when orientations are measured.
+innermost tube's material frame at the tip, with the tool's own rotation R_o when orientations are measured.
 Other markers have p_j' = p_j, R_j' = R_j.
 
 Residuals are stacked in blocks of three, each normalised by its noise so
@@ -78,7 +80,8 @@ def register_points(p_base: np.ndarray, p_meas: np.ndarray) -> Frame:
 
 @dataclass(frozen=True)
 class Tool:
-    """A tool fixed to the tip: its point's offset in the tip frame [mm] and its rotation vector [rad]."""
+    """A tool fixed to the tip: its point's offset [mm] and its rotation vector [rad], in the innermost tube's
+    material frame at the tip (it turns with that tube)."""
 
     offset_mm: np.ndarray
     rotation_vector: np.ndarray

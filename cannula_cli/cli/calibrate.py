@@ -22,7 +22,7 @@ def calibrate(
     fit: Annotated[Optional[str], typer.Option("--fit", help="Parameters to fit, comma-separated (b1_per_m, b2, B, bending<i>_scale, torsion<i>_scale, curvature<i>_scale, rho<i>_offset_mm, alpha<i>_offset_deg, gravity_<x|y|z>_m_per_s2), or none. Default: the model's own (b1_per_m,b2 for two tubes with transmission torsion; B for the rigid model).")] = None,
     loss: Annotated[Optional[str], typer.Option("--loss", help="distance (the paper's sum of Euclidean distances), least_squares, or robust (soft-L1 at the --noise-mm scale). Default: the loss of the design's [calibration], else distance.")] = None,
     noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm] of rows without sigma_mm: their weight, the robust loss's scale (default 1 mm) and the level the summary compares the error with.")] = None,
-    noise_deg: Annotated[Optional[float], typer.Option("--noise-deg", help="Orientation noise per axis [deg]: the weight of measured quaternions against positions. Default: estimated from repeated frames, else 1 deg.")] = None,
+    noise_deg: Annotated[Optional[float], typer.Option("--noise-deg", help="Orientation noise per axis [deg]: the weight of measured quaternions against positions. Default: estimated from the fit's residuals (variance components), never below the spread of repeated frames.")] = None,
     frame: Annotated[str, typer.Option("--frame", help="Measurement frame: " + FRAME_MODES_HELP)] = "fit",
     rotation_bound: Annotated[float, typer.Option("--rotation-bound", help="Bound on each rotation-vector component of the frame about its registered start [rad] (the paper's 0.349).")] = 0.349,
     hold_frame: Annotated[bool, typer.Option("--hold-frame", help="Keep the measurement frame at its registered start; fit the model parameters only (Sec. VI-E).")] = False,
@@ -111,10 +111,6 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
         raise SpecError(source, [Problem("--fit", "curved_torsion_scale is a parameter of the distributed model; add --model distributed")])
     data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits)
     report_rows(data)
-    if noise_deg is None and data.has_orientation.any():
-        from ..analysis.observation import noise_from_repeats
-
-        noise_deg = noise_from_repeats(data).sigma_deg
     start = design.calibration.parameters if design.calibration is not None else None
 
     out = console()
@@ -175,7 +171,8 @@ def _print(out, design, data, results, payload):
     from rich.markup import escape
     from rich.table import Table
 
-    from ..reports.calibration import COMPARISON_HEADER, FRAME_MODE_WORDS, comparison_rows, error_rows, frame_words
+    from ..reports.calibration import (COMPARISON_HEADER, FRAME_MODE_WORDS, comparison_rows, error_rows, frame_words,
+                                       weighting_words)
 
     from ..core.parameters import parameter_label
 
@@ -209,6 +206,8 @@ def _print(out, design, data, results, payload):
             e.add_row(*[escape(x) for x in row])
         out.print(e)
         out.print(escape(frame_words(result)))
+        for line in weighting_words(result):
+            out.print(escape(line))
         for line in model["summary"]:
             out.print(f"  {escape(line)}")
         for line in model["identifiability"]:

@@ -249,7 +249,8 @@ def _arc_pose(chi, gamma, length, T):
 
 @njit(cache=CACHE_COMPILED, inline='always')
 def _tip_pose(theta, K, n, m, ell, present, k, out, R, p, arc, R_new, trig):
-    """Eq. (2) per link and the product of eq. (4) to the tip, into out (4, 4) (rotation and position composed
+    """Eq. (2) per link and the product of eq. (4) to the tip, into out (4, 4), the rotation the innermost tube's
+    material frame (``core.kinematics``) (rotation and position composed
     as 3 x 3 and 3-vectors: the 4 x 4 product's bottom row is constant). R, p, arc, R_new: scratch space."""
     for a in range(3):
         p[a] = 0.0
@@ -283,9 +284,13 @@ def _tip_pose(theta, K, n, m, ell, present, k, out, R, p, arc, R_new, trig):
         for a in range(3):
             for b in range(3):
                 R[a, b] = R_new[a, b]
+    # the tip frame is the innermost tube's material frame: the backbone frame turned by its angle
+    c_n = cos_theta[n - 1]
+    s_n = sin_theta[n - 1]
     for a in range(3):
-        for b in range(3):
-            out[a, b] = R[a, b]
+        out[a, 0] = c_n * R[a, 0] + s_n * R[a, 1]
+        out[a, 1] = c_n * R[a, 1] - s_n * R[a, 0]
+        out[a, 2] = R[a, 2]
         out[a, 3] = p[a]
         out[3, a] = 0.0
     out[3, 3] = 1.0

@@ -2,7 +2,8 @@
 
 Joint order everywhere: rho_1..rho_n [mm] then alpha_1..alpha_n [rad]. A
 Jacobian (6, 2n) has the tip position's derivatives in rows 0-2 [mm per mm,
-mm per rad] and the spatial angular velocity of the tip frame in rows 3-5
+mm per rad] and the spatial angular velocity of the tip frame (the innermost tube's material frame, so a
+turn of that tube shows as a roll about the tangent) in rows 3-5
 (dR R^T = [omega]x) [rad per mm, rad per rad].
 
 Transmission model (eq. 3), by implicit differentiation of the equilibrium:
@@ -30,7 +31,7 @@ import numpy as np
 
 from .energy import energy_gradient_and_hessian
 from .equilibrium import _solve_small, coupling_at, follow_paths, smallest_eigenvalue
-from .kinematics import marker_frames, tip_and_ends
+from .kinematics import marker_frames, marker_tubes, tip_and_ends
 from .links import links_from_translations
 from .loads import NO_LOADS, Loads
 from .tubes import TubeSet
@@ -128,8 +129,10 @@ def _rod_pose(problem, alpha, x, marker: tuple | None) -> np.ndarray:
     if marker is None:
         return shape.T_tip
     s = shape.end_s[marker[0]] if marker[0] is not None else marker[1]
+    carrier = marker_tubes(problem.tubes, np.asarray(problem.rho, dtype=float).reshape(1, -1),
+                           [-1 if marker[0] is None else marker[0]], [s])
     T = np.eye(4)
-    T[:3, :3], T[:3, 3] = rotations_at(shape, [s])[0], positions_at(shape, [s])[0]
+    T[:3, :3], T[:3, 3] = rotations_at(shape, [s], carrier)[0], positions_at(shape, [s])[0]
     return T
 
 

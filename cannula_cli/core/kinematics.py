@@ -21,8 +21,16 @@ kappa_j (-sin phi_j, cos phi_j, 0). Eq. (4) writes the same product as
 prod_j exp(xi_phi dphi_j) exp(xi_j l_j) with an in-plane twist; its factors
 telescope to prod_j Rz(phi_j) Arc(kappa_j, l_j) Rz(-phi_j) Rz(phi_m), which
 differs from ours only by the final rotation Rz(phi_m) of the tip frame about
-its own axis. We report the tip frame without it: the frame in which the
-tube angles are measured.
+its own axis.
+
+Two frames live on the backbone. The **backbone frame** (``link_frames``,
+``frames_at_arc_length``, ``Shape.R``) is carried along without twist: the
+frame in which the tube angles theta are measured. A tube's **material
+frame** is the backbone frame turned about the tangent by that tube's angle,
+R Rz(theta_i): it rolls with the tube, so a sensor or tool fixed to tube i
+sees it (``material_rotations``). Every marker pose and the tip pose
+(``tip_and_ends``, ``marker_frames``, ``Shape.T_tip``) are material frames:
+turning every tube by d turns each of them by Rz(d) about the base axis.
 """
 
 from __future__ import annotations
@@ -146,7 +154,8 @@ def frames_at_arc_length(
 @dataclass(frozen=True)
 class Shape:
     """The cannula's backbone: samples ``s`` (P,) [mm], positions ``p`` (P, 3) [mm],
-    rotations ``R`` (P, 3, 3); the tip pose ``T_tip`` (4, 4); and each tube's
+    backbone frames ``R`` (P, 3, 3) (zero twist, module docstring); the tip pose
+    ``T_tip`` (4, 4), the innermost tube's material frame; and each tube's
     distal end ``ends`` (n, 3) [mm] with its arc length ``end_s`` (n,)."""
 
     s: np.ndarray
@@ -167,7 +176,7 @@ def tip_and_ends(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Tip pose (..., 4, 4) and tube distal-end positions (..., n, 3) by eq. (4).
 
-    Every distal end is a transition point, so it is a link boundary: the
+    The tip pose's rotation is the innermost tube's material frame (module docstring). Every distal end is a transition point, so it is a link boundary: the
     running product of eq. (4) already holds its frame.
     """
     chi, gamma, _, _ = arc_parameters(tubes, links, theta)
@@ -176,28 +185,79 @@ def tip_and_ends(
     boundaries = np.concatenate([links.start, links.end[..., -1:]], axis=-1)
     j = np.argmin(np.abs(boundaries[..., None, :] - end_s[..., :, None]), axis=-1)
     ends = np.take_along_axis(frames[..., :3, 3], j[..., None], axis=-2)
-    return frames[..., -1, :, :], ends
+    T_tip = frames[..., -1, :, :].copy()
+    T_tip[..., :3, :3] = material_rotations(T_tip[..., :3, :3], np.asarray(theta, dtype=float)[..., -1])
+    return T_tip, ends
+
+
+def material_rotations(R_backbone: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """A tube's material frames R Rz(theta) (..., 3, 3): backbone frames (..., 3, 3) turned about their tangent
+    by the tube's angle theta (...) [rad].
+
+    >>> R = material_rotations(np.eye(3), np.pi / 2)
+    >>> np.round(R[:, 0], 12).tolist()   # the tube's x axis points along the backbone frame's y
+    [0.0, 1.0, 0.0]
+    """
+    theta = np.asarray(theta, dtype=float)
+    c, s = np.cos(theta), np.sin(theta)
+    out = np.array(R_backbone, dtype=float, copy=True)
+    x, y = R_backbone[..., :, 0], R_backbone[..., :, 1]
+    out[..., :, 0] = c[..., None] * x + s[..., None] * y
+    out[..., :, 1] = c[..., None] * y - s[..., None] * x
+    return out
+
+
+def marker_tubes(tubes: TubeSet, rho: np.ndarray, tube: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """The tube (M,) whose material frame each marker carries: its own (``tube`` >= 0, a distal end), or for a
+    backbone point at arc length ``s`` [mm] (``tube`` -1) the outermost tube there, on whose surface a band
+    or sensor sits. ``rho`` (M, n) [mm]."""
+    tube = np.asarray(tube, dtype=int)
+    end_s = tube_end_arc_lengths(tubes, rho)
+    covering = end_s >= np.asarray(s, dtype=float)[:, None] - 1e-9
+    outermost = np.where(covering.any(axis=-1), np.argmax(covering, axis=-1), tubes.n - 1)
+    return np.where(tube >= 0, tube, outermost)
+
+
+def tube_angles_at(tubes: TubeSet, rho: np.ndarray, alpha: np.ndarray, theta: np.ndarray, tube: np.ndarray,
+                   s: np.ndarray) -> np.ndarray:
+    """Angle (M,) [rad] of tube ``tube`` (M,) at arc length ``s`` (M,) [mm] under the arc models: theta_i
+    beyond rho_i (the tube is torsionally rigid there), and along the straight transmission before it the
+    twist of eq. (3)'s spring, linear from alpha_i at the actuator (s = rho_i - L_i) to theta_i at rho_i.
+    ``rho``, ``alpha``, ``theta`` (M, n); the rigid model has theta = alpha, so alpha_i everywhere."""
+    at = np.arange(len(tube))
+    rho_i, alpha_i, theta_i = rho[at, tube], alpha[at, tube], theta[at, tube]
+    L_i = np.array([t.L for t in tubes.tubes])[tube]
+    fraction = np.clip((np.asarray(s, dtype=float) - (rho_i - L_i)) / L_i, 0.0, 1.0)
+    return alpha_i + fraction * (theta_i - alpha_i)
 
 
 def marker_frames(
-    tubes: TubeSet, rho: np.ndarray, theta: np.ndarray, tube: np.ndarray, s: np.ndarray
+    tubes: TubeSet, rho: np.ndarray, theta: np.ndarray, tube: np.ndarray, s: np.ndarray,
+    alpha: np.ndarray | None = None,
 ) -> np.ndarray:
     """Frames ``T_0j`` (M, 4, 4) of measured markers in the base frame, by eq. (4).
 
     Point j sits in configuration ``rho[j]``, ``theta[j]`` (M, n) [mm, rad] at
     tube ``tube[j]``'s distal end, or at arc length ``s[j]`` [mm] where
     ``tube[j]`` is -1. A distal end is a link boundary, so both kinds are
-    frames of the same running product. The rotation is the backbone's
-    torsion-free frame (z along the tangent), the tip frame of eq. (4).
+    frames of the same running product. The rotation is the material frame of
+    the marker's tube (``marker_tubes``) at that point: the backbone frame
+    turned by the tube's angle (``tube_angles_at``; ``alpha`` (M, n) [rad] the
+    actuators' angles, which only points on a transmission need: None means
+    theta, the rigid model).
     """
     rho = np.asarray(rho, dtype=float)
     theta = np.asarray(theta, dtype=float)
+    alpha = theta if alpha is None else np.asarray(alpha, dtype=float)
     tube = np.asarray(tube, dtype=int)
     end_s = tube_end_arc_lengths(tubes, rho)
     arc = np.where(tube >= 0, np.take_along_axis(end_s, np.maximum(tube, 0)[:, None], axis=-1)[:, 0], s)
     links = links_from_translations(tubes, rho)
     chi, gamma, _, _ = arc_parameters(tubes, links, theta)
-    return frames_at_arc_length(links, chi, gamma, arc[:, None])[:, 0]
+    T = frames_at_arc_length(links, chi, gamma, arc[:, None])[:, 0]
+    carrier = marker_tubes(tubes, rho, tube, arc)
+    T[:, :3, :3] = material_rotations(T[:, :3, :3], tube_angles_at(tubes, rho, alpha, theta, carrier, arc))
+    return T
 
 
 def marker_positions(
@@ -225,7 +285,9 @@ def backbone_shape(
     s = np.unique(np.concatenate([np.linspace(0.0, total, count), links.start, end_s]))
     T = frames_at_arc_length(links, chi, gamma, s)
     T_ends = frames_at_arc_length(links, chi, gamma, end_s)
-    return Shape(s=s, p=T[:, :3, 3], R=T[:, :3, :3], T_tip=T[-1], ends=T_ends[:, :3, 3], end_s=end_s)
+    T_tip = T[-1].copy()
+    T_tip[:3, :3] = material_rotations(T_tip[:3, :3], np.asarray(theta, dtype=float)[-1])
+    return Shape(s=s, p=T[:, :3, 3], R=T[:, :3, :3], T_tip=T_tip, ends=T_ends[:, :3, 3], end_s=end_s)
 
 
 __all__ = [
@@ -235,6 +297,9 @@ __all__ = [
     "frames_at_arc_length",
     "marker_positions",
     "marker_frames",
+    "marker_tubes",
+    "material_rotations",
+    "tube_angles_at",
     "tip_and_ends",
     "backbone_shape",
     "tube_end_arc_lengths",

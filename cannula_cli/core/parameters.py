@@ -30,7 +30,7 @@ not on the tubes, through ``loads_with_parameters`` and ``joints_with_parameters
 ``alpha<i>_offset_deg``       zero offset of tube i's rotation actuator [deg], i >= 2
                               (a common offset of every tube is a frame rotation)
 ``tool_offset_<x|y|z>_mm``    the point tracked as the tip is a tool's, at this fixed offset from the
-                              tip in the tip frame of eq. (4) [mm] (a tool screwed on, a marker's stalk)
+                              tip in the tip frame (the innermost tube's material frame) [mm] (a tool screwed on, a marker's stalk)
 ``rho<i>_backlash_mm``        lost motion of tube i's translation stage [mm]
 ``alpha<i>_backlash_deg``     lost motion of tube i's rotation actuator [deg]
 

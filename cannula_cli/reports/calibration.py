@@ -68,6 +68,7 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
         "tool": {p.name: _fitted_payload(p) for p in result.tool} or None,
         "noise": {"position_mm": _noise_level(result), "orientation_deg": result.observation.noise_deg
                   if result.observation.oriented.any() else None},
+        "orientation_weighting": _weighting_payload(result),
         "before": errors_payload(result.before),
         "after": errors_payload(result.after),
         "residuals": [
@@ -106,6 +107,35 @@ def calibration_payload(design, results: list[CalibrationResult], noise_mm: floa
     payload.update(models[0])
     payload["models"] = models
     return payload
+
+
+def _weighting_payload(result: CalibrationResult) -> dict | None:
+    """How orientations were weighed, when the fit estimated it, with the positions-only fit beside."""
+    w = result.orientation_weighting
+    if w is None:
+        return None
+    alone = w.positions_only
+    return {"method": "variance components", "orientation_sigma_deg": w.sigma_deg, "floor_deg": w.floor_deg,
+            "floor_source": w.floor_source, "reweightings": w.iterations,
+            "positions_only": {"parameters": {p.name: p.value for p in alone.parameters},
+                               "mean_error_mm_after": alone.after.mean_mm}}
+
+
+def weighting_words(result: CalibrationResult) -> list[str]:
+    """The orientation weight in words, with the positions-only fit beside the joint one (reports and terminal)."""
+    w = result.orientation_weighting
+    if w is None:
+        if result.observation.oriented.any():
+            return [f"orientations weighed at {result.observation.noise_deg:.3g} deg per axis (as given)"]
+        return []
+    alone = w.positions_only
+    lines = [f"orientations weighed at {w.sigma_deg:.3g} deg per axis, estimated from the residuals (variance "
+             f"components, {w.iterations} refit(s)); the floor {w.floor_deg:.3g} deg is the tracker's spread "
+             f"({w.floor_source})",
+             f"positions alone: mean position error {alone.after.mean_mm:.3g} mm after the fit "
+             f"({', '.join(f'{p.name} {p.value:.4g}' for p in alone.parameters) or 'frames only'}); "
+             f"with orientations: {result.after.mean_mm:.3g} mm"]
+    return lines
 
 
 def _noise_level(result: CalibrationResult) -> float | None:
@@ -315,6 +345,7 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
             text += ["Correlations of the fitted parameters:", "",
                      table([""] + names, [[a] + [f"{result.correlations[i, j]:+.2f}" for j in range(len(names))] for i, a in enumerate(names)]), ""]
         text += [frame_words(result), ""]
+        text += [line for w in weighting_words(result) for line in (w, "")]
         if result.tool:
             text += ["The tool's offset from the tip (tip frame) and its rotation:", "",
                      table(["tool", "fitted", "95 % interval"],

@@ -53,7 +53,8 @@ MAX_LISTED_PROBLEMS = 20
 class Marker:
     """A measured point's identity: tube ``tube`` (0-based) distal end, arc length ``s_mm``, or the tool.
 
-    The ``tool`` marker sits at an unknown fixed offset from the tip, in the tip frame.
+    The ``tool`` marker sits at an unknown fixed offset from the tip, in the tip frame (the innermost tube's
+    material frame: it turns with that tube).
     """
 
     name: str

@@ -89,23 +89,27 @@ def test_a_tool_offset_is_recovered_within_its_interval(tmp_path):
     assert fit.after.mean_mm < 0.3
 
 
-def test_orientation_makes_an_angle_offset_identifiable_that_positions_leave_open(tmp_path):
-    """With a straight outer tube, turning the wire by an offset turns the whole shape about the base z
-    axis, exactly as a turned tracker frame would: positions cannot tell them apart. The tip frame
-    (carried from the base x axis without twist) turns as Rz R Rz^T under the first and as Rz R under
-    the second, so a tracked orientation separates them."""
+def test_an_oriented_sensor_on_the_outer_tube_identifies_a_wire_offset_that_the_tip_alone_leaves_open(tmp_path):
+    """With a straight outer tube, turning the wire by an offset turns the whole shape, and the wire's own
+    frame at the tip, about the base z axis, exactly as a turned tracker frame would: neither the tip's
+    position nor its tracked orientation can tell them apart. A sensor on the outer tube's end rolls with the
+    outer tube, which the offset does not turn: its orientation separates the two."""
     design = straight_outer_design(tmp_path)
     truth = 8.0
-    path = grid_path(["tip"], rho2_values=(40.0, 60.0, 78.0), angles=range(0, 301, 60))
+    path = grid_path(["tip", "end1"], rho2_values=(40.0, 60.0, 78.0), angles=range(0, 301, 60))
     args = (design, path, "transmission", {"alpha2_offset_deg": truth}, design.model.loads())
     positions = read_measurements(design, write_file(tmp_path, design, simulate(*args, noise_mm=0.1, frames=[FRAME_A], seed=6), "p.csv"))
     poses = read_measurements(design, write_file(tmp_path, design, simulate(*args, noise_mm=0.1, noise_deg=0.2, frames=[FRAME_A], seed=6), "q.csv"))
+    from cannula_cli.analysis.calibration import identifiability
+
     blind = calibrate(design, positions, "transmission", ["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1, grid=False)
     assert not np.isfinite(blind.parameters[0].std)
     assert blind.parameters[0].interval_text == "not identifiable"
-    from cannula_cli.analysis.calibration import identifiability
-
     assert any("measurement frame" in line for line in identifiability(blind))
+    tip_only = poses.subset(np.array([m.name == "tip" for m in poses.markers]))
+    rolled = calibrate(design, tip_only, "transmission", ["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1,
+                       noise_deg=0.2, grid=False)
+    assert not np.isfinite(rolled.parameters[0].std)
     seen = calibrate(design, poses, "transmission", ["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1, noise_deg=0.2, grid=False)
     p = seen.parameters[0]
     assert p.ci95_low <= truth <= p.ci95_high and p.ci95_high - p.ci95_low < 1.0, p
@@ -147,7 +151,7 @@ def test_a_base_offset_is_recovered_and_its_effect_is_a_candidate(tmp_path):
 ])
 def test_a_tool_screwed_on_the_tip_is_recovered_as_the_tool_offset_effect(tmp_path, design_file, offset):
     """The tracker follows a point on a tool fixed to the tip, but the rows say ``tip``: the tool_offset
-    effect puts that point at p_tip + R_tip o (tip frame of eq. 4) and a fit recovers o."""
+    effect puts that point at p_tip + R_tip o (the tip frame, the wire's material frame) and a fit recovers o."""
     from cannula_cli.core.parameters import EFFECTS, TOOL_OFFSET_PARAMETERS, effect_parameters
 
     assert effect_parameters(["tool_offset"], 3) == list(TOOL_OFFSET_PARAMETERS) and "tool_offset" in EFFECTS

@@ -262,6 +262,7 @@ def test_a_batch_of_translations_is_solved_as_each_translation_alone(design_name
             assert np.array_equal(stepped[k], chord_step(problem, alpha[k], guess[k], J_one))
         s_query = np.concatenate([np.linspace(0.0, problem.rho[-1] + tubes.preshaped_lengths[-1], 7) for problem in alone])
         config = np.repeat(np.arange(4), 7)
-        p_batch, R_batch, _ = backbone_frames([(batch, alpha, x)], config, s_query)
-        p_alone, R_alone, _ = backbone_frames([(p, a[None], xk[None]) for p, a, xk in zip(alone, alpha, x)], config, s_query)
+        tube = np.arange(len(config)) % tubes.n
+        p_batch, R_batch, _ = backbone_frames([(batch, alpha, x)], config, s_query, tube)
+        p_alone, R_alone, _ = backbone_frames([(p, a[None], xk[None]) for p, a, xk in zip(alone, alpha, x)], config, s_query, tube)
         assert np.array_equal(p_batch, p_alone) and np.array_equal(R_batch, R_alone)

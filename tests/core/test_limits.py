@@ -74,7 +74,7 @@ def test_rotating_every_tube_rotates_the_shape_about_z(mechanics, delta_deg):
     R = Rz(np.radians(delta_deg))
     np.testing.assert_allclose(turned.T_tip[:3, 3], R @ base.T_tip[:3, 3], atol=1e-8)
     np.testing.assert_allclose(turned.ends, base.ends @ R.T, atol=1e-8)
-    np.testing.assert_allclose(turned.T_tip[:3, :3], R @ base.T_tip[:3, :3] @ R.T, atol=1e-9)
+    np.testing.assert_allclose(turned.T_tip[:3, :3], R @ base.T_tip[:3, :3], atol=1e-9)  # material frames turn with the tubes
     np.testing.assert_allclose(np.unwrap(turned.theta - base.theta), np.radians(delta_deg), atol=1e-8)
 
 

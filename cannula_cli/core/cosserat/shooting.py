@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..loads import NO_LOADS, Loads
+from ..kinematics import material_rotations
 from ..tubes import TubeSet
 from .compiled_shooting import CHORD_CONTRACTION
 from .equations import DEFAULT_STEP_MM, Mesh, State, build_mesh, integrate, integrate_nodes
@@ -309,7 +310,8 @@ def _theta_at_preshaped(problem: RodProblem, alpha, x) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RodShape:
-    """Backbone of one solved configuration: s (P,), p (P, 3), R (P, 3, 3), theta (P, n), tau (P, n)."""
+    """Backbone of one solved configuration: s (P,), p (P, 3), R (P, 3, 3) the backbone (Bishop) frames,
+    theta (P, n), tau (P, n)."""
 
     s: np.ndarray
     p: np.ndarray
@@ -322,8 +324,9 @@ class RodShape:
 
     @property
     def T_tip(self) -> np.ndarray:
+        """The tip pose (4, 4): the innermost tube's material frame at its distal end (``core.kinematics``)."""
         T = np.eye(4)
-        T[:3, :3], T[:3, 3] = self.R[-1], self.p[-1]
+        T[:3, :3], T[:3, 3] = material_rotations(self.R[-1], self.theta[-1, -1]), self.p[-1]
         return T
 
 
@@ -391,23 +394,26 @@ def positions_at(shape: RodShape, s_query) -> np.ndarray:
     return _positions_between_nodes(shape.s[None], shape.p[None], shape.R[None], np.zeros(len(s_query), dtype=int), s_query)
 
 
-def rotations_at(shape: RodShape, s_query) -> np.ndarray:
-    """Backbone rotations (M, 3, 3) at arc lengths ``s_query`` (M,): the nodes' frames, interpolated
-    at constant angular rate between nodes (exact at the nodes, where distal ends lie)."""
+def rotations_at(shape: RodShape, s_query, tube) -> np.ndarray:
+    """Material frames (M, 3, 3) of tubes ``tube`` (M,) (0-based) at arc lengths ``s_query`` (M,): the backbone
+    frames interpolated at constant angular rate between nodes, turned by the tube's angle there (linear
+    between nodes; both exact at the nodes, where distal ends lie)."""
     s_query = np.asarray(s_query, dtype=float)
-    return _rotations_between_nodes(shape.s[None], shape.R[None], np.zeros(len(s_query), dtype=int), s_query)
+    config = np.zeros(len(s_query), dtype=int)
+    R = _rotations_between_nodes(shape.s[None], shape.R[None], config, s_query)
+    return material_rotations(R, _angles_between_nodes(shape.s[None], shape.theta[None], config, s_query, tube))
 
 
-def backbone_frames(batches, config: np.ndarray, s_query: np.ndarray):
-    """Positions (Q, 3) and rotations (Q, 3, 3) at arc lengths ``s_query`` (Q,) on the backbones of
-    configurations ``config`` (Q,), and every backbone's node positions (a list, (P, 3) each):
-    ``positions_at`` and ``rotations_at`` for many at once. ``batches`` are (problem, alpha (K, n), x (K, U)):
-    solutions at one translation, or at the K translations of a problem's K configurations; configurations
-    are numbered through the batches in order.
+def backbone_frames(batches, config: np.ndarray, s_query: np.ndarray, tube: np.ndarray):
+    """Positions (Q, 3) and the material frames (Q, 3, 3) of tubes ``tube`` (Q,) at arc lengths ``s_query`` (Q,)
+    on the backbones of configurations ``config`` (Q,), and every backbone's node positions (a list, (P, 3)
+    each): ``positions_at`` and ``rotations_at`` for many at once. ``batches`` are (problem, alpha (K, n),
+    x (K, U)): solutions at one translation, or at the K translations of a problem's K configurations;
+    configurations are numbered through the batches in order.
 
     Each batch is integrated in one call; the interpolation runs once for every query (the backbones' nodes
     padded to one count by repeating their last node: a zero-length interval, stepped past)."""
-    s_rows, p_rows, R_rows = [], [], []
+    s_rows, p_rows, R_rows, theta_rows = [], [], [], []
     for problem, alpha, x in batches:
         start = problem.start_state(np.asarray(alpha, dtype=float), np.asarray(x, dtype=float)[:, None, :])
         s_nodes, stacked, layout = integrate_nodes(problem.mesh, start, problem.loads)
@@ -416,16 +422,26 @@ def backbone_frames(batches, config: np.ndarray, s_query: np.ndarray):
         s_rows.append(s)
         p_rows.append(nodes[:, :, layout.p:layout.p + 3])
         R_rows.append(nodes[:, :, layout.R:layout.R + 9].reshape(s.shape + (3, 3)))
+        theta_rows.append(nodes[:, :, layout.theta:layout.theta + layout.n])
     width = max(len(s[0]) for s in s_rows)
 
     def padded(rows):
         return np.concatenate([np.concatenate([a, np.repeat(a[:, -1:], width - a.shape[1], axis=1)], axis=1)
                                for a in rows])
 
-    s, p, R = padded(s_rows), padded(p_rows), padded(R_rows)
+    s, p, R, theta = padded(s_rows), padded(p_rows), padded(R_rows), padded(theta_rows)
     config, s_query = np.asarray(config, dtype=int), np.asarray(s_query, dtype=float)
     backbones = [nodes[i] for nodes in p_rows for i in range(len(nodes))]
-    return _positions_between_nodes(s, p, R, config, s_query), _rotations_between_nodes(s, R, config, s_query), backbones
+    frames = material_rotations(_rotations_between_nodes(s, R, config, s_query),
+                                _angles_between_nodes(s, theta, config, s_query, tube))
+    return _positions_between_nodes(s, p, R, config, s_query), frames, backbones
+
+
+def _angles_between_nodes(s, theta, config, s_query, tube) -> np.ndarray:
+    """Angles (Q,) [rad] of tubes ``tube`` (Q,), linear between the nodes s (K, P) of theta (K, P, n)."""
+    j, _, u = _node_interval(s, config, s_query)
+    tube = np.broadcast_to(np.asarray(tube, dtype=int), config.shape)
+    return (1.0 - u) * theta[config, j, tube] + u * theta[config, j + 1, tube]
 
 
 def _node_interval(s: np.ndarray, config: np.ndarray, s_query: np.ndarray):
