@@ -815,10 +815,11 @@ ORIENTATION_FLOOR_DEG = 0.01  # the least orientation sigma when no repeats say 
 class OrientationWeighting:
     """How measured orientations were weighed against positions (``_estimated_orientation_weight``)."""
 
-    sigma_deg: float  # the orientation noise per axis the fit used
+    sigma_deg: float  # the orientation noise per axis the fit used, beside the positions' stated noise
     floor_deg: float  # the least it could be: the tracker's repeatability, from repeated frames
     floor_source: str
-    position_variance: float  # the position block's variance factor at the end (normalised units)
+    position_scatter_mm: float  # what the residuals show: per coordinate (variance components, typical sigma_mm)
+    orientation_scatter_deg: float  # and per axis
     iterations: int
     positions_only: "CalibrationResult"  # the fit of the positions alone, beside the joint fit
     solution: object = field(repr=False)
@@ -842,45 +843,50 @@ def variance_components(blocks: np.ndarray, J_blocks: np.ndarray, is_orientation
 
 def _estimated_orientation_weight(problem: CalibrationProblem, bounds: _Bounds, positions_only: CalibrationResult,
                                   loss: str, local_fits: int, max_nfev: int) -> OrientationWeighting:
-    """The joint fit of positions and orientations with the orientations' noise estimated from the residuals.
+    """The joint fit of positions and orientations with the orientations' weight estimated from the residuals.
 
     Repeated frames measure the tracker's jitter, not how well any model fits: weighed by it, orientations can
-    outweigh the positions where the model errs. So the orientation sigma is the one that makes the
-    orientation block's variance factor equal to the positions' (variance-component estimation, refitting from
-    the last solution until the sigma settles), never below the repeats' spread (the floor). It starts at the
-    orientation errors left by the fit of positions alone, whose solution is the joint fit's first start."""
+    outweigh the positions where the model errs. So each block's scatter is estimated from its residuals
+    (variance components: a block's variance factor times its stated noise), never below what the repeats
+    show for it (the floor), and orientations are weighed at their scatter in the units of the positions'
+    (sigma_deg = orientation scatter x stated position noise / position scatter), refitting from the last
+    solution until that settles. It starts at the errors left by the fit of positions alone, whose solution
+    is the joint fit's first start."""
     from .observation import noise_from_repeats
 
     repeats = noise_from_repeats(problem.data)
-    floor = repeats.sigma_deg if repeats.sigma_deg else ORIENTATION_FLOOR_DEG
+    floor_deg = repeats.sigma_deg if repeats.sigma_deg else ORIENTATION_FLOOR_DEG
+    floor_mm = repeats.sigma_mm or 0.0
     floor_source = repeats.source if repeats.sigma_deg else "no repeated orientations"
     observation = problem.observation
+    typical_mm = float(np.median(observation.sigma_mm))
     is_orientation = observation.block_is_orientation[problem.block_fit]
     P = problem.P
     start = problem.x_from(positions_only.coordinates[:P], Nuisance(positions_only.nuisance.frames, Tool(
         positions_only.nuisance.tool.offset_mm, np.zeros(3))))
-    # the orientation errors the positions leave, on the scale the positions' own residuals have
+
+    def weight(position_variance, orientation_variance, sigma):
+        """The orientation sigma and both blocks' scatter [mm, deg] from their variance factors at ``sigma``."""
+        scatter_mm = max(floor_mm, typical_mm * float(np.sqrt(position_variance)))
+        scatter_deg = max(floor_deg, sigma * float(np.sqrt(orientation_variance)))
+        return scatter_deg * typical_mm / max(scatter_mm, 1e-12), scatter_mm, scatter_deg
+
     problem.observation = dataclasses.replace(observation, noise_deg=1.0)
     blocks = problem.blocks(start)[problem.block_fit]
-    position_variance = float(np.mean(blocks[~is_orientation] ** 2))
-    sigma = max(floor, float(np.sqrt(np.mean(blocks[is_orientation] ** 2) / max(position_variance, 1e-300))))
-    solution, iterations = None, 0
+    sigma, _, _ = weight(np.mean(blocks[~is_orientation] ** 2), np.mean(blocks[is_orientation] ** 2), 1.0)
+    solution = None
     for iterations in range(1, ORIENTATION_REWEIGHTS + 1):
         problem.observation = dataclasses.replace(observation, noise_deg=sigma)
-        x0 = start if solution is None else solution.x
-        solution = _solve(problem, bounds, [(0.0, x0)], loss, 1, max_nfev)
+        solution = _solve(problem, bounds, [(0.0, start if solution is None else solution.x)], loss, 1, max_nfev)
         blocks, J_blocks = problem.blocks_and_jacobian(solution.x)
-        position_variance, orientation_variance = variance_components(
-            blocks[problem.block_fit], J_blocks[problem.block_fit], is_orientation)
-        new = max(floor, sigma * float(np.sqrt(orientation_variance / max(position_variance, 1e-300))))
+        variances = variance_components(blocks[problem.block_fit], J_blocks[problem.block_fit], is_orientation)
+        new, scatter_mm, scatter_deg = weight(*variances, sigma)
         settled = abs(new / sigma - 1.0) < ORIENTATION_WEIGHT_SETTLED
+        if settled or iterations == ORIENTATION_REWEIGHTS:
+            break  # the last fit's weight is the one reported
         sigma = new
-        if settled:
-            break
-    problem.observation = dataclasses.replace(observation, noise_deg=sigma)
-    if not settled:
-        solution = _solve(problem, bounds, [(0.0, solution.x)], loss, 1, max_nfev)
-    return OrientationWeighting(sigma, floor, floor_source, position_variance, iterations, positions_only, solution)
+    return OrientationWeighting(sigma, floor_deg, floor_source, scatter_mm, scatter_deg, iterations, positions_only,
+                                solution)
 
 
 def calibration_problem(design: Design, data: MeasurementSet, mechanics: str, parameter_names: list[str] | None = None,

@@ -38,6 +38,7 @@ from .tubes import TubeSet
 NEWTON_TOL_RAD = 1e-10
 CONTINUATION_NEWTON_ITERATIONS = 8
 COMPILED_BATCH = 16
+COMPILED_WAYPOINTS = 16
 
 
 def coupling_at(tubes: TubeSet | Sequence[TubeSet], rho: np.ndarray) -> Coupling:
@@ -428,9 +429,12 @@ def follow_paths(
         the states at the waypoints do not depend on it, only ``snaps`` do.
     compiled : continuation steps by the compiled loop (``core.compiled_transmission``);
         False runs the numpy reference, which it matches to rounding. By default
-        the compiled loop runs batches of ``COMPILED_BATCH`` paths or more, or
-        once it is loaded: loading it costs about half a second, more than a
-        few paths take in numpy (a cold ``cannula fk`` stays fast).
+        the compiled loop runs batches of ``COMPILED_BATCH`` paths or more, paths
+        of ``COMPILED_WAYPOINTS`` waypoints in all, or once it is loaded:
+        loading it costs about half a second, more than a short path takes in
+        numpy (a cold ``cannula fk`` stays fast), and a measured path (a fit's
+        many solves of it) takes far longer in numpy (36 three-tube
+        configurations: 50 s against 1 s).
     snap_energies : without them the snaps' energies are NaN (a fit counts the
         snaps; their couplings cost more than the fold).
 
@@ -448,7 +452,8 @@ def follow_paths(
     if not isinstance(tubes, TubeSet) and len(tubes) != N:
         raise ValueError(f"{len(tubes)} tube sets for {N} paths; give one per path")
     if compiled is None:
-        compiled = N >= COMPILED_BATCH or "cannula_cli.core.compiled_transmission" in sys.modules
+        compiled = (N >= COMPILED_BATCH or W * N >= COMPILED_WAYPOINTS
+                    or "cannula_cli.core.compiled_transmission" in sys.modules)
     model = EnergyBranches(tubes, compiled, snap_energies)
     options = dict(max_step_rad=max_step_rad, max_step_mm=max_step_mm, snap_resolution_rad=snap_resolution_rad)
     if psi_start is None:

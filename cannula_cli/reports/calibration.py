@@ -115,7 +115,9 @@ def _weighting_payload(result: CalibrationResult) -> dict | None:
     if w is None:
         return None
     alone = w.positions_only
-    return {"method": "variance components", "orientation_sigma_deg": w.sigma_deg, "floor_deg": w.floor_deg,
+    return {"method": "variance components", "orientation_sigma_deg": w.sigma_deg,
+            "position_sigma_mm": _typical_sigma_mm(result), "position_scatter_mm": w.position_scatter_mm,
+            "orientation_scatter_deg": w.orientation_scatter_deg, "floor_deg": w.floor_deg,
             "floor_source": w.floor_source, "reweightings": w.iterations,
             "positions_only": {"parameters": {p.name: p.value for p in alone.parameters},
                                "mean_error_mm_after": alone.after.mean_mm}}
@@ -129,13 +131,18 @@ def weighting_words(result: CalibrationResult) -> list[str]:
             return [f"orientations weighed at {result.observation.noise_deg:.3g} deg per axis (as given)"]
         return []
     alone = w.positions_only
-    lines = [f"orientations weighed at {w.sigma_deg:.3g} deg per axis, estimated from the residuals (variance "
-             f"components, {w.iterations} refit(s)); the floor {w.floor_deg:.3g} deg is the tracker's spread "
-             f"({w.floor_source})",
+    lines = [f"orientations weighed by what the residuals show (variance components, {w.iterations} refit(s)): "
+             f"{w.position_scatter_mm:.3g} mm per coordinate and {w.orientation_scatter_deg:.3g} deg per axis, so "
+             f"{w.sigma_deg:.3g} deg per axis beside the positions' {_typical_sigma_mm(result):.3g} mm; never below the "
+             f"tracker's spread, {w.floor_deg:.3g} deg ({w.floor_source})",
              f"positions alone: mean position error {alone.after.mean_mm:.3g} mm after the fit "
              f"({', '.join(f'{p.name} {p.value:.4g}' for p in alone.parameters) or 'frames only'}); "
              f"with orientations: {result.after.mean_mm:.3g} mm"]
     return lines
+
+
+def _typical_sigma_mm(result: CalibrationResult) -> float:
+    return float(np.median(result.observation.sigma_mm))
 
 
 def _noise_level(result: CalibrationResult) -> float | None:
