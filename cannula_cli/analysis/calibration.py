@@ -954,6 +954,9 @@ def _starts(problem: CalibrationProblem, bounds: _Bounds, start_nuisance: Nuisan
     candidates = judged(factors)
     if grid and {"b1_per_m", "b2"} <= set(problem.names):
         candidates += judged(_beta_windows(problem, judged))
+    elif grid and problem.nominal_tubes.n >= 2 and all(
+            f"torsion{i}_scale" in problem.names for i in range(1, problem.nominal_tubes.n + 1)):
+        candidates += judged(_torsion_windows(problem, judged))
     if extra_starts:
         us = [np.ones(P)] + [_u_from_values(problem.names, problem.start, extra) for extra in extra_starts]
         for u, prediction in zip(us, problem.predictions(us)):
@@ -994,6 +997,37 @@ def _beta_windows(problem: CalibrationProblem, judged) -> np.ndarray:
         for factor in np.geomspace(0.5, 2.0, 9):
             u = np.ones(P)
             u[k], u[b2] = BETA_SCAN[i], factor
+            out.append(u)
+    return np.array(out)
+
+
+def _torsion_windows(problem: CalibrationProblem, judged) -> np.ndarray:
+    """``_beta_windows`` for a fit of the transmission stiffnesses as torsion scales: scaling every c_i by one
+    factor scales beta = -c3 (1/c1 + 1/c2) (and every overlap's snap angle) by its inverse, so a fine scan of
+    that common factor finds the windows where the model snaps where the data do. Two tubes: the ratio
+    c1/c2 (b2) is then spread at each window's beta, as for b1 and b2."""
+    P, names = problem.P, problem.names
+    n = problem.nominal_tubes.n
+    torsion = [names.index(f"torsion{i}_scale") for i in range(1, n + 1)]
+    line = np.ones((len(BETA_SCAN), P))
+    line[:, torsion] = 1.0 / BETA_SCAN[:, None]
+    losses = np.array([item[0] for item in judged(line)])
+    best = []
+    for i in np.argsort(losses):
+        if all(abs(i - j) > 1 for j in best):
+            best.append(int(i))
+        if len(best) == BETA_WINDOWS:
+            break
+    if n != 2:
+        return line[best]
+    c = problem.nominal_tubes.c * problem.start[torsion]  # the stiffnesses at the fit's start (u = 1)
+    out = []
+    for i in best:
+        compliance = (1.0 / c[0] + 1.0 / c[1]) * BETA_SCAN[i]  # 1/c1 + 1/c2 at this window's beta
+        for ratio in np.geomspace(0.5, 2.0, 9) * c[0] / c[1]:
+            c2 = (1.0 / ratio + 1.0) / compliance
+            u = np.ones(P)
+            u[torsion] = np.array([ratio * c2, c2]) / c
             out.append(u)
     return np.array(out)
 

@@ -187,3 +187,27 @@ def test_candidates_whose_held_out_errors_do_not_differ_are_called_indistinguish
     twin = SimpleNamespace(effects=["b"], heldout_by_configuration=base + 1e-4 * (-1.0) ** np.arange(30), diverged=False)  # as often better as worse
     worse = SimpleNamespace(effects=["c"], heldout_by_configuration=base * 3, diverged=False)
     assert indistinguishable([leader, twin, worse]) == ["b"]
+
+
+@pytest.mark.slow  # about two minutes: calibrate and the base fit on 1,000 random configurations
+def test_the_base_fit_reaches_calibrates_optimum_where_snap_basins_matter(tmp_path):
+    """1,000 random turns of the snapping prototype with only b1 changed: the path snaps at hundreds of
+    configurations, and the objective's basin of the truth is a window of beta a few per cent wide. The
+    diagnosis fits the base model in torsion scales; it must start in that window as calibrate's b1, b2
+    fit does (the common-factor scan of the torsion scales), and end at calibrate's error."""
+    from cannula_cli.analysis.calibration import calibrate
+    from cannula_cli.analysis.diagnosis import fold_assignment, score_model
+    from cannula_cli.analysis.simulation import simulate as simulate_rig
+    from tests.analysis.test_lab_data import write_file
+
+    design = load_design(DESIGNS / "webster2008.toml")
+    rng = np.random.default_rng(3)
+    path = [(str(k), np.array([30.0, rng.uniform(40, 100)]), np.array([rng.uniform(-180, 180), rng.uniform(-360, 360)]),
+             ["tip"]) for k in range(1000)]
+    rows = simulate_rig(design, path, "transmission", {"b1_per_m": 6.0}, design.robot.known_loads, noise_mm=0.1, seed=1)
+    data = read_measurements(design, write_file(tmp_path, design, rows))
+    fitted = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.1)
+    base = score_model(design, data, ["transmission_torsion"], {}, fold_assignment(data, 5, 0), grid=True, noise=(0.1, None))
+    assert abs(fitted.values["b1_per_m"] - 6.0) < 0.02
+    assert base.fit.after.mean_mm == pytest.approx(fitted.after.mean_mm, rel=1e-3)
+    assert base.heldout_error_mm < 1.2 * base.train_error_mm
