@@ -93,6 +93,14 @@ class Score:
     train_score: float = float("nan")  # RMS normalised training residual [noise levels]
     cv_method: str = "linearised"  # how the held-out errors were computed
     diverged: bool = False  # the held-out prediction failed: ranked last, never a rival
+    heldout_error_deg: float | None = None  # RMS held-out orientation error [deg per point] (None: no orientations)
+
+    def progress_words(self) -> str:
+        """The held-out figures with their units, and the normalised score that ranks the candidates."""
+        text = f"held-out {self.heldout_error_mm:.3g} mm RMS"
+        if self.heldout_error_deg is not None:
+            text += f", {self.heldout_error_deg:.3g} deg RMS (score {self.heldout_score:.3g} noise levels, which ranks)"
+        return text + (" (diverged)" if self.diverged else "")
 
     @property
     def values(self) -> dict[str, float]:
@@ -119,6 +127,8 @@ class Diagnosis:
     unexplained: bool | None = None  # the final held-out error stays above UNEXPLAINED_FACTOR x noise (None: noise unknown)
     unexplained_ratio: float | None = None  # final held-out error over the noise
     tried: list[str] = field(default_factory=list)  # every candidate effect tried
+    failed: list["FailedCandidate"] = field(default_factory=list)  # candidates whose fit failed numerically
+    session_folds: list = field(default_factory=list)  # per ladder step, each session held out (``session_folds``)
 
     @property
     def final(self) -> Score:
@@ -194,6 +204,8 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
                      local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS,
                      noise_mm=noise[0], noise_deg=noise[1], start_nuisance=start_nuisance, extra_starts=extra,
                      prediction_cache=solved)
+    # the folds weigh orientations as the full fit ended (its estimate, when it made one): one weight per score
+    noise = (noise[0], full.observation.noise_deg if full.observation.oriented.any() else noise[1])
     heldout, method, diverged = _heldout_blocks(design, data, full, folds, mechanics, names, loads, noise, solved)
     M = len(data.markers)
     r = full.block_residuals
@@ -210,8 +222,11 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
     heldout_rms = float(np.sqrt(np.mean(squared)))
     train_rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
     diverged = diverged or not np.isfinite(heldout_rms) or heldout_rms > DIVERGED_FACTOR * max(train_rms, 1.0)
+    oriented = full.observation.block_is_orientation
+    heldout_deg = (float(np.sqrt(np.mean(np.sum((heldout[oriented] * full.observation.noise_deg) ** 2, axis=1))))
+                   if oriented.any() else None)
     return Score(list(effects), mechanics, full, float(np.sqrt(d2.mean())), float(np.sqrt(np.mean(heldout_mm**2))), float(bic),
-                 by_config, heldout_rms, train_rms, method, bool(diverged))
+                 by_config, heldout_rms, train_rms, method, bool(diverged), heldout_deg)
 
 
 def base_effects(base: CalibrationResult, n: int) -> list[str]:
@@ -281,11 +296,23 @@ def significantly_better(candidate: Score, current: Score) -> bool:
     return bool(stats.wilcoxon(diff, alternative="greater").pvalue < SIGNIFICANCE)
 
 
-def _score_job(job) -> Score:
-    return score_model(*job)
+@dataclass(frozen=True)
+class FailedCandidate:
+    """A candidate whose fit or cross-validation failed numerically: reported, never ranked."""
+
+    effect: str
+    reason: str  # the exception, in one line
 
 
-def _score_all(jobs: list[tuple], workers: int, done=None) -> list[Score]:
+def _score_job(job) -> Score | FailedCandidate:
+    """``score_model``, or what went wrong: a solve that fails inside one candidate must not end the ladder."""
+    try:
+        return score_model(*job)
+    except Exception as exc:  # noqa: BLE001 - numpy, scipy and a user's effect raise many kinds; each is reported
+        return FailedCandidate(job[2][-1], f"{type(exc).__name__}: {exc}")
+
+
+def _score_all(jobs: list[tuple], workers: int, done=None) -> list[Score | FailedCandidate]:
     """Score candidates, in parallel processes when ``workers`` > 1 (each candidate is independent);
     ``done(score)`` hears of each as it finishes."""
     done = done or (lambda score: None)
@@ -336,9 +363,6 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         noise_source = f"estimated from {repeats.source} ({repeats.groups} groups): {noise_mm:.3g} mm per coordinate"
     else:
         noise_rms, noise_source = None, "unknown (no --noise-mm and no repeated measurements)"
-    if noise_deg is None and data.has_orientation.any() and repeats.sigma_deg is not None:
-        noise_deg = repeats.sigma_deg
-        noise_source += f"; orientation {noise_deg:.3g} deg per axis from the same repeats"
     noise = (noise_mm, noise_deg)
 
     def tell(text):
@@ -349,7 +373,17 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
     tell("calibrating the design's model")
     start = dict(design.calibration.parameters) if design.calibration is not None else {}
     current = score_model(design, data, effects, start, fold_of, grid=True, noise=noise)
+    weighting = current.fit.orientation_weighting
+    if noise_deg is None and weighting is not None:
+        # every candidate is scored with the base fit's estimate, so that their scores compare
+        noise = (noise_mm, weighting.sigma_deg)
+        noise_source += (f"; orientations weighed at {weighting.sigma_deg:.3g} deg per axis beside the positions, from the "
+                         f"design model's residuals (they scatter {weighting.orientation_scatter_deg:.3g} deg per axis; "
+                         f"the tracker's spread {weighting.floor_deg:.3g} deg is the floor)")
+    elif noise_deg is not None:
+        noise_source += f"; orientations {noise_deg:g} deg per axis, stated"
     steps, rankings = [current], []
+    failed: list[FailedCandidate] = []
     tried: list[str] = []
     stop = ""
     directions = residual_directions(current.fit)
@@ -369,9 +403,15 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
             break
         tell(f"step {len(steps)}: fitting {', '.join(remaining)}")
         jobs = [(design, data, current.effects + [e], current.values, fold_of, False, noise, current.fit) for e in remaining]
-        scores = ranked(_score_all(jobs, workers, lambda sc: tell(
-            f"step {len(steps)}: {sc.effects[-1]} fitted, held-out {sc.heldout_error_mm:.3g} mm" + (" (diverged)" if sc.diverged else ""))))
+        outcomes = _score_all(jobs, workers, lambda sc: tell(
+            f"step {len(steps)}: {sc.effect} failed ({sc.reason})" if isinstance(sc, FailedCandidate)
+            else f"step {len(steps)}: {sc.effects[-1]} fitted, {sc.progress_words()}"))
+        failed += [o for o in outcomes if isinstance(o, FailedCandidate)]
+        scores = ranked([o for o in outcomes if isinstance(o, Score)])
         tried += [e for e in remaining if e not in tried]
+        if not scores:
+            stop = "every candidate of this step failed numerically (see the failures)"
+            break
         rankings.append(scores)
         best = scores[0]
         if not significantly_better(best, current):
@@ -382,10 +422,16 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         steps.append(current)
     recommended = [e for e in steps[-1].effects if e not in steps[0].effects]
     diagnosis = Diagnosis(steps, rankings[0] if rankings else [], rankings, recommended, stop, noise_rms, noise_source,
-                          residual_directions=directions, tried=tried)
+                          residual_directions=directions, tried=tried, failed=failed)
     if noise_rms is not None:
         diagnosis.unexplained_ratio = float(steps[-1].heldout_error_mm / noise_rms)
         diagnosis.unexplained = bool(diagnosis.unexplained_ratio > UNEXPLAINED_FACTOR)
+    if len(data.sessions) > 1:
+        from .session_folds import session_folds
+
+        tell(f"holding out each of {len(data.sessions)} sessions for the ladder's {len(steps)} model(s)")
+        diagnosis.session_folds = [session_folds(design, data, step.fit, design.robot.known_loads, noise_mm)
+                                   for step in steps]
     diagnosis.explanations = explain(diagnosis, data)
     return diagnosis
 
@@ -447,6 +493,17 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
             lines.append(f"The data cannot tell {ranking[0].effects[-1]} from {', '.join(rivals)}: their held-out errors "
                          f"do not differ significantly, so the ranking between them is not evidence; measure configurations "
                          f"where their predictions differ to separate them.")
+    if diagnosis.session_folds:
+        per_step = []
+        for k, folds in enumerate(diagnosis.session_folds):
+            worst = max(folds, key=lambda f: f.mean_mm)
+            per_step.append(f"{'the design model' if k == 0 else '+ ' + diagnosis.steps[k].effects[-1]}: "
+                            f"{sum(f.mean_mm for f in folds) / len(folds):.3g} mm mean over the sessions, worst "
+                            f"{worst.session} {worst.mean_mm:.3g} mm")
+        lines.append("The folds of configurations decide what is added; each session held out in turn (fitted on the "
+                     "others, only its frame registered) gives: " + "; ".join(per_step) + ".")
+    for f in diagnosis.failed:
+        lines.append(f"The candidate {f.effect} failed numerically and was left out of the ranking: {f.reason}.")
     if diagnosis.unexplained:
         lines.append(
             f"Not explained: the final held-out error {diagnosis.final.heldout_error_mm:.3g} mm is "

@@ -28,6 +28,7 @@ def calibrate(
     hold_frame: Annotated[bool, typer.Option("--hold-frame", help="Keep the measurement frame at its registered start; fit the model parameters only (Sec. VI-E).")] = False,
     skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out rows with bad values or markers (each one is listed) instead of stopping.")] = False,
     allow_outside_limits: Annotated[bool, typer.Option("--allow-outside-limits", help="Keep configurations outside the design's joint limits (a warning for each) instead of refusing the file.")] = False,
+    session_folds: Annotated[bool, typer.Option("--session-folds/--no-session-folds", help="With two or more sessions, also hold out each session in turn: fit on the others, register only its frame, and report its error (trained on one day, right on the next?).")] = True,
     save: Annotated[Optional[Path], typer.Option("--save", help="Write the design with a [calibration] table holding the fitted parameters (comments kept); later commands use them.")] = None,
     json_out: JsonFlag = False,
     report: ReportFlag = False,
@@ -38,7 +39,7 @@ def calibrate(
     set_quiet(quiet)
     with user_errors():
         _run(design, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
-             reports_dir, noise_deg, frame, allow_outside_limits)
+             reports_dir, noise_deg, frame, allow_outside_limits, session_folds)
 
 
 def check_noise_options(noise_mm, noise_deg, source: str) -> None:
@@ -63,7 +64,7 @@ def report_rows(data) -> None:
 
 
 def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
-         reports_dir, noise_deg=None, frame="fit", allow_outside_limits=False):
+         reports_dir, noise_deg=None, frame="fit", allow_outside_limits=False, session_folds=True):
     from ..analysis.calibration import LOSSES, calibrate as fit_model, check_parameter_names
     from ..reports.calibration import calibration_payload, write_calibration_report
     from ..specs.errors import Problem, SpecError
@@ -124,7 +125,16 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
                                          frame_mode=frame))
             except ValueError as exc:
                 raise SpecError(str(measurements), [Problem("", str(exc))]) from None
-    payload = calibration_payload(design, results, noise_mm)
+    folds = []
+    if session_folds and len(data.sessions) > 1 and frame == "fit":
+        from ..analysis.session_folds import session_folds as leave_sessions_out
+
+        with progress_reporter("calibrate") as tell:
+            for k, result in enumerate(results):
+                tell(f"{result.mechanics} model: holding out each of {len(data.sessions)} sessions", k / len(results))
+                folds.append(leave_sessions_out(design, data, result, design.robot.known_loads, noise_mm,
+                                                _held(design, names)))
+    payload = calibration_payload(design, results, noise_mm, folds)
     payload["rotation_bound_rad"] = rotation_bound
     report_path = write_calibration_report(design, results, payload, reports_dir) if report else None
     saved = None
@@ -207,6 +217,8 @@ def _print(out, design, data, results, payload):
         out.print(e)
         out.print(escape(frame_words(result)))
         for line in weighting_words(result):
+            out.print(escape(line))
+        for line in model["session_folds_words"]:
             out.print(escape(line))
         for line in model["summary"]:
             out.print(f"  {escape(line)}")

@@ -127,24 +127,20 @@ def _print(payload, data, report_path):
     noise = f"{payload['noise_rms_mm']:.3g} mm RMS" if payload["noise_rms_mm"] is not None else "unknown"
     out.print(f"[bold]{escape(payload['design'])}[/bold]: {payload['configurations']} configurations, {payload['points']} points from "
               f"{escape(payload['measurements'])}; noise {noise} ({escape(payload['noise_source'])})")
-    t = Table(title="ladder (RMS point errors)")
-    for col in ("step", "effects", "parameters", "train [mm]", "held-out [mm]", "BIC"):
-        t.add_column(col, overflow="fold")
-    for k, s in enumerate(payload["steps"]):
-        t.add_row(str(k), escape(", ".join(s["effects"]) or "(none)"),
-                  escape(", ".join(f"{p}={v:.4g}" for p, v in s["parameters"].items()) or "-"),
-                  f"{s['train_error_mm']:.3f}", f"{s['heldout_error_mm']:.3f}", f"{s['criterion']:.1f}")
-    out.print(t)
-    if payload["ranking"]:
-        r = Table(title="first step's candidates, best first")
-        for col in ("rank", "effect", "train [mm]", "held-out [mm]", "BIC", "notes"):
-            r.add_column(col, overflow="fold")
-        for k, c in enumerate(payload["ranking"]):
-            notes = (["diverged"] if c["diverged"] else []) + ([f"on a bound: {', '.join(c['at_bounds'])}"] if c["at_bounds"] else []) + (
-                [c["crossvalidation"]] if c["crossvalidation"] != "linearised" else [])
-            held = f"{c['heldout_error_mm']:.3f}" if c["heldout_error_mm"] is not None and not c["diverged"] else "diverged"
-            r.add_row(str(k + 1), c["effect"], f"{c['train_error_mm']:.3f}", held, f"{c['criterion']:.1f}", escape("; ".join(notes)))
-        out.print(r)
+    from ..reports.diagnosis import candidate_rows, ladder_rows
+
+    for title, (header, rows) in (("ladder", ladder_rows(payload)),
+                                  ("first step's candidates, best first", candidate_rows(payload) if payload["ranking"] else ([], []))):
+        if not rows:
+            continue
+        t = Table(title=title)
+        for col in header:
+            t.add_column(escape(col), overflow="fold")
+        for row in rows:
+            t.add_row(*[escape(c) for c in row])
+        out.print(t)
+    for f in payload["failed"]:
+        out.print(f"[yellow]failed[/yellow]: {escape(f['effect'])}: {escape(f['reason'])}")
     out.print("[bold]recommended:[/bold] " + (", ".join(payload["recommended"]) or "nothing"))
     for line in payload["explanations"]:
         out.print(f"  {escape(line)}")

@@ -90,9 +90,15 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
     }
 
 
-def calibration_payload(design, results: list[CalibrationResult], noise_mm: float | None) -> dict:
+def calibration_payload(design, results: list[CalibrationResult], noise_mm: float | None, session_folds=None) -> dict:
+    """The JSON of a calibration; ``session_folds`` (one list of ``SessionFold`` per result) when computed."""
     data = results[0].data
     models = [model_payload(r, noise_mm) for r in results]
+    for model, folds in zip(models, session_folds or [[] for _ in results]):
+        model["session_folds"] = [{"held_out": f.session, "points": f.points, "mean_error_mm": f.mean_mm,
+                                   "mean_orientation_error_deg": f.mean_deg, "training_mean_error_mm": f.training_mean_mm,
+                                   "trained_values": f.trained_values} for f in folds]
+        model["session_folds_words"] = session_fold_words(folds)
     payload = {
         "design": design.name,
         "measurements": data.source,
@@ -121,6 +127,18 @@ def _weighting_payload(result: CalibrationResult) -> dict | None:
             "floor_source": w.floor_source, "reweightings": w.iterations,
             "positions_only": {"parameters": {p.name: p.value for p in alone.parameters},
                                "mean_error_mm_after": alone.after.mean_mm}}
+
+
+def session_fold_words(folds) -> list[str]:
+    """Leave-one-session-out in words: each held-out session's error beside its training error."""
+    if not folds:
+        return []
+    parts = []
+    for f in folds:
+        angle = f", {f.mean_deg:.3g} deg" if f.mean_deg is not None else ""
+        parts.append(f"{f.session or 'the only session'} {f.mean_mm:.3g} mm{angle} (trained at {f.training_mean_mm:.3g} mm)")
+    return ["held out by session (fitted on the other sessions, only the held-out session's frame registered): "
+            + "; ".join(parts)]
 
 
 def weighting_words(result: CalibrationResult) -> list[str]:
@@ -352,7 +370,7 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
             text += ["Correlations of the fitted parameters:", "",
                      table([""] + names, [[a] + [f"{result.correlations[i, j]:+.2f}" for j in range(len(names))] for i, a in enumerate(names)]), ""]
         text += [frame_words(result), ""]
-        text += [line for w in weighting_words(result) for line in (w, "")]
+        text += [line for w in weighting_words(result) + model.get("session_folds_words", []) for line in (w, "")]
         if result.tool:
             text += ["The tool's offset from the tip (tip frame) and its rotation:", "",
                      table(["tool", "fitted", "95 % interval"],

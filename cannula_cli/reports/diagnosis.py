@@ -16,6 +16,7 @@ from .markdown import finite_or_null, report_dir, table, write_report
 def _step(score: Score) -> dict:
     return {"effects": score.effects, "mechanics": score.mechanics, "parameters": score.values,
             "train_error_mm": score.train_error_mm, "heldout_error_mm": finite_or_null(score.heldout_error_mm),
+            "heldout_error_deg": None if score.heldout_error_deg is None else finite_or_null(score.heldout_error_deg),
             "train_score": score.train_score, "heldout_score": finite_or_null(score.heldout_score), "criterion": score.criterion,
             "crossvalidation": score.cv_method, "diverged": score.diverged, "at_bounds": score.at_bounds,
             "correlations": {a: {b: finite_or_null(score.fit.correlations[i, j]) for j, b in enumerate(score.values)}
@@ -55,14 +56,57 @@ def diagnosis_payload(design, data, diagnosis: Diagnosis) -> dict:
         "unexplained": diagnosis.unexplained,
         "unexplained_ratio": diagnosis.unexplained_ratio,
         "tried": diagnosis.tried,
+        "failed": [{"effect": f.effect, "reason": f.reason} for f in diagnosis.failed],
+        "session_folds": [[{"held_out": f.session, "mean_error_mm": f.mean_mm, "mean_orientation_error_deg": f.mean_deg,
+                            "training_mean_error_mm": f.training_mean_mm} for f in folds] for folds in diagnosis.session_folds],
+        "decided_by": "held-out folds of whole configurations (the session folds are reported beside them)",
         "explanations": diagnosis.explanations,
         "residual_directions": diagnosis.residual_directions,
         "snippet": design_snippet(diagnosis),
         "criterion": "BIC on the coordinate residuals: N ln(RSS/N) + k ln N, N = 3 x points, k = parameters + 6 frame",
         "crossvalidation": ("K folds of whole configurations (seeded), refits linearised at the full fit where the step is "
                             "small, exact refits where it is not (each candidate says which)"),
-        "scores": "train_score and heldout_score: RMS residual in noise levels, positions and orientations together",
+        "scores": ("train_error_mm, heldout_error_mm: RMS point distance [mm]; heldout_error_deg: RMS orientation error "
+                   "[deg]; train_score and heldout_score: RMS residual in noise levels, positions and orientations "
+                   "together: the held-out score ranks the candidates"),
     }
+
+
+def _oriented(payload: dict) -> bool:
+    return any(s["heldout_error_deg"] is not None for s in payload["steps"])
+
+
+def ladder_rows(payload: dict) -> tuple[list[str], list[list[str]]]:
+    """The ladder as a table (terminal and report): each step's errors with their units, and the score that ranks."""
+    oriented = _oriented(payload)
+    header = ["step", "effects", "parameters", "train RMS [mm]", "held-out RMS [mm]"]
+    header += ["held-out RMS [deg]", "held-out score [noise levels]"] if oriented else []
+    rows = []
+    for k, s in enumerate(payload["steps"]):
+        row = [str(k), ", ".join(s["effects"]) or "(none)", ", ".join(f"{p}={v:.4g}" for p, v in s["parameters"].items()) or "-",
+               f"{s['train_error_mm']:.3f}", _held(s, "heldout_error_mm")]
+        row += [_held(s, "heldout_error_deg"), _held(s, "heldout_score")] if oriented else []
+        rows.append(row + [f"{s['criterion']:.1f}"])
+    return header + ["BIC"], rows
+
+
+def candidate_rows(payload: dict) -> tuple[list[str], list[list[str]]]:
+    """The first step's candidates as a table, best first (by the held-out score)."""
+    oriented = _oriented(payload)
+    header = ["rank", "effect", "train RMS [mm]", "held-out RMS [mm]"]
+    header += ["held-out RMS [deg]", "held-out score [noise levels]"] if oriented else []
+    rows = []
+    for k, r in enumerate(payload["ranking"]):
+        notes = (["diverged"] if r["diverged"] else []) + ([f"on a bound: {', '.join(r['at_bounds'])}"] if r["at_bounds"] else []) + (
+            [r["crossvalidation"]] if r["crossvalidation"] != "linearised" else [])
+        row = [str(k + 1), r["effect"], f"{r['train_error_mm']:.3f}", _held(r, "heldout_error_mm")]
+        row += [_held(r, "heldout_error_deg"), _held(r, "heldout_score")] if oriented else []
+        rows.append(row + [f"{r['criterion']:.1f}", "; ".join(notes)])
+    return header + ["BIC", "notes"], rows
+
+
+def _held(s: dict, key: str) -> str:
+    return "diverged" if s["diverged"] or s[key] is None else f"{s[key]:.3f}"
 
 
 def plot_ladder(design, diagnosis: Diagnosis, path) -> Path:
@@ -117,13 +161,8 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
     residual_fits = [first.fit] + ([last.fit] if len(diagnosis.steps) > 1 else [])
     residual_labels = ["before: design model"] + ([f"after: + {', '.join(diagnosis.recommended)}"] if len(diagnosis.steps) > 1 else [])
     figures.append(("residuals", plot_residuals(design, residual_fits, folder / "diagnosis_residuals.png", residual_labels)))
-    rows = [[k, ", ".join(s["effects"]) or "(none)", ", ".join(f"{p}={v:.4g}" for p, v in s["parameters"].items()) or "-",
-             f"{s['train_error_mm']:.3f}", f"{s['heldout_error_mm']:.3f}", f"{s['criterion']:.1f}"] for k, s in enumerate(payload["steps"])]
-    ranking = [[k + 1, r["effect"], f"{r['train_error_mm']:.3f}",
-                "diverged" if r["diverged"] or r["heldout_error_mm"] is None else f"{r['heldout_error_mm']:.3f}",
-                f"{r['criterion']:.1f}", "; ".join(([f"on a bound: {', '.join(r['at_bounds'])}"] if r["at_bounds"] else [])
-                                                   + ([r["crossvalidation"]] if r["crossvalidation"] != "linearised" else []))]
-               for k, r in enumerate(payload["ranking"])]
+    step_header, step_rows = ladder_rows(payload)
+    ranking_header, ranking = candidate_rows(payload)
     directions = ", ".join(f"{name} {100 * share:.0f} %" for name, share in diagnosis.residual_directions.items())
     noise = (f"{diagnosis.noise_rms_mm:.3f} mm RMS ({diagnosis.noise_source})" if diagnosis.noise_rms_mm is not None
              else diagnosis.noise_source)
@@ -137,8 +176,8 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
                      + " ".join(diagnosis.explanations) + f" Stopped: {diagnosis.stop_reason}."
                      + (f" **Unexplained: the final held-out error is {diagnosis.unexplained_ratio:.2f} times the noise.**"
                         if diagnosis.unexplained else ""))),
-        ("Ladder", table(["step", "effects", "parameters", "train [mm]", "held-out [mm]", "BIC"], rows)),
-        ("First step's candidates", table(["rank", "effect", "train [mm]", "held-out [mm]", "BIC", "notes"], ranking) if ranking else "None was tried."),
+        ("Ladder", table(step_header, step_rows)),
+        ("First step's candidates", table(ranking_header, ranking) if ranking else "None was tried."),
         ("Where the design model's residual points", f"Share of the squared residual: {directions}."),
         ("Identifiability of the final model", " ".join(s + "." for s in payload["steps"][-1]["identifiability"])
          or "Every fitted parameter is constrained by the data (no correlation above 0.95, no loose combination)."),

@@ -27,6 +27,7 @@ space it is always an error.
 from __future__ import annotations
 
 import re
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -116,6 +117,14 @@ class MeasurementSet:
     @property
     def has_tool(self) -> bool:
         return any(m.tool for m in self.markers)
+
+    def sessions_subset(self, keep: list[int]) -> "MeasurementSet":
+        """The same path with only the points of sessions ``keep`` (indices into ``sessions``), renumbered."""
+        mine = np.isin(self.point_session, keep)
+        renumber = np.full(len(self.sessions), -1)
+        renumber[list(keep)] = np.arange(len(keep))
+        part = self.subset(mine)
+        return dataclasses.replace(part, point_session=renumber[part.point_session], sessions=[self.sessions[k] for k in keep])
 
     def subset(self, keep: np.ndarray) -> "MeasurementSet":
         """The same path with only the points ``keep`` (M,) bool."""

@@ -74,3 +74,21 @@ def test_weighing_orientations_by_the_jitter_alone_is_what_hurts(tmp_path):
     by_jitter = calibrate(design, data, "transmission", noise_deg=jitter)
     alone = estimated.orientation_weighting.positions_only.after.mean_mm
     assert by_jitter.after.mean_mm > 1.15 * alone
+
+
+def test_each_session_held_out_is_predicted_by_the_model_fitted_on_the_other(tmp_path):
+    """Trained on one session, right on the other: the held-out session's error is its noise once only its
+    frame is registered; a model that misses the hidden b1 carries its error over."""
+    from cannula_cli.analysis.session_folds import session_folds
+
+    design = load_design(WEBSTER)
+    rows = simulate(design, _full_turns(["tip", "end1"]), "transmission", {"b1_per_m": 6.2}, design.robot.known_loads,
+                    noise_mm=0.05, frames=[FRAME_A, FRAME_B], seed=12)
+    data = read_measurements(design, write_file(tmp_path, design, rows, "two_days.csv"))
+    fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.05)
+    folds = session_folds(design, data, fit, design.robot.known_loads, 0.05)
+    assert [f.session for f in folds] == data.sessions and len(folds) == 2
+    for f in folds:
+        assert abs(f.trained_values["b1_per_m"] - 6.2) < 0.1 and f.mean_mm < 0.12, f
+    frames_only = calibrate(design, data, "transmission", [], loss="least_squares", noise_mm=0.05)
+    assert min(f.mean_mm for f in session_folds(design, data, frames_only, design.robot.known_loads, 0.05)) > 0.3
