@@ -63,7 +63,8 @@ from ..core.parameters import (
     nominal_values,
     parameter_conflicts,
     parameter_label,
-    tool_offset_with_parameters,
+    observed_with_parameters,
+    observes,
     tubes_with_parameters,
 )
 from ..core.tubes import TubeSet
@@ -119,25 +120,22 @@ class ModelInstance:
     loads: Loads = NO_LOADS
     rho_mm: np.ndarray | None = None  # (W, n); None: as measured
     alpha_rad: np.ndarray | None = None
-    tool_offset_mm: np.ndarray | None = None  # (3,) the tracked tip's offset in the tip frame; None: the tip itself
+    observation: dict[str, float] | None = None  # the observation effects' values (a tool on the tip); None: none
 
 
 def model_instance(nominal: TubeSet, data: MeasurementSet, values: dict[str, float], loads: Loads = NO_LOADS) -> ModelInstance:
     """The robot that parameter ``values`` describe, on the path of ``data``."""
     rho, alpha = joints_with_parameters(data.rho_mm, np.radians(data.alpha_deg), values)
-    offset = tool_offset_with_parameters(values)
     return ModelInstance(tubes_with_parameters(nominal, values), loads_with_parameters(loads, values), rho, alpha,
-                         offset if offset.any() else None)
+                         values if observes(values) else None)
 
 
-def _tracked_tip(prediction: Prediction, data: MeasurementSet, offset_mm: np.ndarray | None) -> Prediction:
-    """The ``tip`` rows where a tool on the tip puts them (``tool_offset`` effect): p + R o."""
-    if offset_mm is None:
+def _tracked_tip(prediction: Prediction, data: MeasurementSet, observation: dict[str, float] | None) -> Prediction:
+    """The markers where the tracker sees them: the observation effects applied (a tool on the tip: p + R o)."""
+    if observation is None:
         return prediction
-    tip = np.array([m.name == "tip" for m in data.markers], dtype=bool)
-    p = prediction.p_base.copy()
-    p[tip] += prediction.R_base[tip] @ offset_mm
-    return dataclasses.replace(prediction, p_base=p)
+    p, R = observed_with_parameters(prediction.p_base, prediction.R_base, [m.name for m in data.markers], observation)
+    return dataclasses.replace(prediction, p_base=p, R_base=R)
 
 
 def predict_many(instances: list[ModelInstance], mechanics: str, data: MeasurementSet, rod: bool = False) -> list[Prediction]:
@@ -152,7 +150,7 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
         raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
     if rod or uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in instances):
         return [_tracked_tip(_predict_rod(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads), data,
-                             m.tool_offset_mm) for j, m in enumerate(instances)]
+                             m.observation) for j, m in enumerate(instances)]
     tube_sets = [m.tubes for m in instances]
     if mechanics == "rigid":
         theta, stable, snaps = alpha_paths, np.ones(alpha_paths.shape[:2], dtype=bool), []
@@ -168,7 +166,7 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
         T = marker_frames(tubes, rho_paths[w, j], theta[w, j], tube, s, alpha_paths[w, j])
         out.append(_tracked_tip(Prediction(T[:, :3, 3], T[:, :3, :3], theta[:, j], stable[:, j],
                                            [sn for sn in snaps if sn.path_index == j], rho_paths[:, j]),
-                                data, instances[j].tool_offset_mm))
+                                data, instances[j].observation))
     return out
 
 
@@ -237,7 +235,7 @@ def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.nda
         x[k] = reached
     p, R, backbones = _rod_markers(data, problem, alpha, x)
     return _tracked_tip(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x), data,
-                        instance.tool_offset_mm)
+                        instance.observation)
 
 
 def _continued_from_previous(instance: ModelInstance, rho: np.ndarray, alpha: np.ndarray, mechanics: str, j: int | None,
@@ -281,7 +279,7 @@ def _predict_rod_columns(instances: list[ModelInstance], data: MeasurementSet, m
             return None
         p, R, backbones = _rod_markers(data, problem, alpha, x)
         out.append(_tracked_tip(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x),
-                                data, instance.tool_offset_mm))
+                                data, instance.observation))
     return out
 
 
@@ -1261,10 +1259,14 @@ def _parameter_bounds(names: list[str], start: np.ndarray) -> tuple[np.ndarray, 
     additive parameters within 50 typical sizes, logarithmic ones within their stated values."""
     lower, upper = [], []
     for name, value in zip(names, start):
+        info = parameter_info(name)
         if name in LOG_PARAMETERS:
             low, high = LOG_PARAMETERS[name]
             lower.append(1.0 + np.log10(low / value))
             upper.append(1.0 + np.log10(high / value))
+        elif info.low is not None:  # a user effect's parameter: its own bounds, in typical sizes from the start
+            lower.append(1.0 + (info.low - value) / info.typical_size)
+            upper.append(1.0 + (info.high - value) / info.typical_size)
         elif is_additive(name):
             lower.append(1.0 - additive_bound(name))
             upper.append(1.0 + additive_bound(name))

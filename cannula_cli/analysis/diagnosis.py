@@ -1,7 +1,7 @@
 """Diagnosis: which physical effect the model is missing, found from measurements.
 
 Effects are switchable extensions of the model, each with its own parameters
-(``EFFECTS``). A model is a set of effects; its mechanics follows from them
+(the registry ``core.effects.EFFECTS``, a user's effects among them). A model is a set of effects; its mechanics follows from them
 (transmission torsion needs the transmission model, torsion in the curved
 sections the distributed one). The diagnosis calibrates the design's model,
 then tries every effect not yet in it: each candidate is fitted, and scored
@@ -30,7 +30,7 @@ import numpy as np
 from scipy import optimize, stats
 
 from ..core.cosserat import load_compiled_kernels
-from ..core.parameters import EFFECTS as EFFECT_TABLE
+from ..core.effects import EFFECTS
 from ..core.parameters import (LOAD_PARAMETERS, effect_parameters, effects_of_mechanics, is_additive, mechanics_for, moves_both_ways,
                                nominal_values, null_value)
 from ..specs.design import Design
@@ -56,19 +56,6 @@ DIVERGED_FACTOR = 1e3  # held-out residuals this many times the training ones ev
 NOT_MODELLED = ("clearance and friction between the tubes", "hysteresis of the superelastic material",
                 "precurvature that varies along a section", "tube ovality and wall-thickness variation",
                 "errors of the tracker's own calibration", "external contact with tissue or fixtures")
-
-
-@dataclass(frozen=True)
-class Effect:
-    name: str
-    summary: str  # what it is, for explanations
-    mechanics: str | None = None  # the mechanics it needs, if any
-
-    def parameters(self, n: int) -> list[str]:
-        return effect_parameters([self.name], n)
-
-
-EFFECTS = {name: Effect(name, summary, mechanics) for name, (summary, _, mechanics) in EFFECT_TABLE.items()}
 
 
 def parameters_for(effects: list[str], n: int, data: MeasurementSet | None = None) -> list[str]:

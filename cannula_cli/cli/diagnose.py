@@ -41,7 +41,8 @@ def diagnose(
 
 def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
          json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False):
-    from ..analysis.diagnosis import EFFECTS, diagnose as run_diagnosis
+    from ..analysis.diagnosis import diagnose as run_diagnosis
+    from ..core.effects import EFFECTS
     from ..reports.diagnosis import diagnosis_payload, write_diagnosis_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design

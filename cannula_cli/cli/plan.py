@@ -30,7 +30,7 @@ def plan(
 def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out):
     import math
 
-    from ..analysis.diagnosis import EFFECTS
+    from ..core.effects import EFFECTS
     from ..analysis.planning import plan_for_effects, write_plan_csv
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design

@@ -48,7 +48,8 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
 
     from ..analysis.observation import IDENTITY_FRAME, NO_TOOL, Tool
     from ..analysis.simulation import measurement_table, random_frame, simulate as run_simulation
-    from ..core.parameters import EFFECTS, available_parameters, mechanics_for, parameter_conflicts
+    from ..core.effects import EFFECTS
+from ..core.parameters import available_parameters, mechanics_for, parameter_conflicts
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
     from ..specs.measurements import parse_marker

@@ -17,7 +17,7 @@ from functools import cached_property
 import numpy as np
 
 from .loads import NO_LOADS, Loads
-from .parameters import (MECHANICS, joints_with_parameters, loads_with_parameters, tool_offset_with_parameters,
+from .parameters import (MECHANICS, joints_with_parameters, loads_with_parameters, observed_with_parameters, observes,
                          tubes_with_parameters)
 from .tubes import TubeSet
 
@@ -69,9 +69,14 @@ class Cannula:
         return loads_with_parameters(self.known_loads, dict(self.parameters))
 
     @property
-    def tool_offset_mm(self) -> np.ndarray:
-        """Where the tracked tip sits relative to the tip, in the tip frame (3,) [mm] (``tool_offset`` effect)."""
-        return tool_offset_with_parameters(self.parameters)
+    def observed(self) -> bool:
+        """Whether an observation effect (a tool on the tip, a user's) changes what the tracker sees."""
+        return observes(self.parameters)
+
+    def observe(self, p_mm, R, markers) -> tuple[np.ndarray, np.ndarray]:
+        """Marker positions (M, 3) [mm] and frames (M, 3, 3) as the tracker sees them (observation effects)."""
+        return observed_with_parameters(np.asarray(p_mm, dtype=float), np.asarray(R, dtype=float), markers,
+                                        dict(self.parameters))
 
     def joints(self, rho_mm, alpha_rad) -> tuple[np.ndarray, np.ndarray]:
         """Commanded joint values (W, n) [mm, rad], rows in visiting order, as the robot really has them."""

@@ -98,6 +98,10 @@ class Parameter:
     component: int | None = None
     typical_size: float = 1.0
     bound: float = 50.0
+    null: float | None = None  # a user effect's parameter: its null value and bounds, in its unit
+    low: float | None = None
+    high: float | None = None
+    effect: str | None = None  # the user effect it belongs to
 
     @property
     def logarithmic(self) -> bool:
@@ -105,6 +109,8 @@ class Parameter:
 
     def null_value(self, nominal: float) -> float:
         """The value at which this parameter leaves the model unchanged (module docstring)."""
+        if self.null is not None:
+            return self.null
         if self.kind == "curved_torsion":
             return STIFF_SCALE
         return 0.0 if self.additive else nominal
@@ -119,13 +125,24 @@ _FAMILIES = (
 _UNITS = {"b1_per_m": "1/m", "b2": "-", "B": "-", "curved_torsion_scale": "-"}
 
 
-@functools.lru_cache(maxsize=None)
-def parameter_info(name: str) -> Parameter:
-    """The registry entry of a parameter name; ValueError for a name that is not one.
+def parameter_info(name: str, user: bool = True) -> Parameter:
+    """The registry entry of a parameter name: cannula's own, or (``user``) one a user's effect declares
+    (``core.effects``); ValueError for a name that is neither.
 
-    >>> parameter_info("alpha2_offset_deg")
-    Parameter(name='alpha2_offset_deg', kind='alpha_offset', unit='deg', additive=True, tube=1, component=None, typical_size=1.0, bound=50.0)
+    >>> parameter_info("alpha2_offset_deg").kind, parameter_info("alpha2_offset_deg").tube
+    ('alpha_offset', 1)
     """
+    if user:
+        from .effects import EFFECTS
+
+        declared = EFFECTS.declared_parameter(name)
+        if declared is not None:
+            return declared
+    return _built_in_parameter(name)
+
+
+@functools.lru_cache(maxsize=None)
+def _built_in_parameter(name: str) -> Parameter:
     if name in TWO_TUBE_PARAMETERS:
         return Parameter(name, name.replace("_per_m", ""), _UNITS[name], False)
     if name == "curved_torsion_scale":
@@ -160,42 +177,28 @@ def available_parameters(n: int) -> list[str]:
     names += ["curved_torsion_scale", *GRAVITY_PARAMETERS, *TIP_FORCE_PARAMETERS, *TOOL_OFFSET_PARAMETERS]
     names += [f"rho{i}_offset_mm" for i in range(1, n + 1)] + ["base_offset_mm"]
     names += [f"alpha{i}_offset_deg" for i in range(2, n + 1)]
-    return names + [f"rho{i}_backlash_mm" for i in range(1, n + 1)] + [f"alpha{i}_backlash_deg" for i in range(1, n + 1)]
+    names += [f"rho{i}_backlash_mm" for i in range(1, n + 1)] + [f"alpha{i}_backlash_deg" for i in range(1, n + 1)]
+    from .effects import EFFECTS
+
+    return names + EFFECTS.user_parameters()
 
 
-# physical effects a model can switch on: (what it is, its parameters for n tubes, the mechanics it needs)
-EFFECTS = {
-    "transmission_torsion": ("torsional wind-up of the straight transmissions (eq. 3)",
-                             lambda n: [f"torsion{i}_scale" for i in range(1, n + 1)], "transmission"),
-    "curved_torsion": ("torsion inside the pre-curved sections (the distributed model)",
-                       lambda n: ["curved_torsion_scale"], "distributed"),
-    "gravity": ("the tubes' own weight", lambda n: list(GRAVITY_PARAMETERS), None),
-    "precurvature": ("a scale error on the tubes' precurvatures", lambda n: [f"curvature{i}_scale" for i in range(1, n + 1)], None),
-    "lengths": ("zero offsets of the tubes' translations", lambda n: [f"rho{i}_offset_mm" for i in range(1, n + 1)], None),
-    "base_offset": ("where the cannula leaves the actuation unit relative to the joint zeros, along the insertion axis",
-                    lambda n: ["base_offset_mm"], None),
-    "angle_offset": ("zero offsets of the rotation actuators", lambda n: [f"alpha{i}_offset_deg" for i in range(2, n + 1)], None),
-    "stiffness": ("the bending-stiffness ratio of the tubes", lambda n: [f"bending{i}_scale" for i in range(2, n + 1)], None),
-    "tip_load": ("a constant force on the tip (a tool's weight, a cable)", lambda n: list(TIP_FORCE_PARAMETERS), None),
-    "tool_offset": ("the tracked tip is a tool's point at a fixed offset from the tip (tip frame)",
-                    lambda n: list(TOOL_OFFSET_PARAMETERS), None),
-    "backlash": ("lost motion of the rotation and translation actuators, depending on the direction of the last move",
-                 lambda n: [f"alpha{i}_backlash_deg" for i in range(1, n + 1)] + [f"rho{i}_backlash_mm" for i in range(1, n + 1)],
-                 None),
-}
 MECHANICS = ("rigid", "transmission", "distributed")  # in order of fidelity
-MECHANICS_ORDER = MECHANICS
 
 
 def effect_parameters(effects: list[str], n: int) -> list[str]:
-    """The parameters of a set of effects, in order."""
-    return [p for e in effects for p in EFFECTS[e][1](n)]
+    """The parameters of a set of effects (``core.effects``), in order."""
+    from .effects import EFFECTS
+
+    return EFFECTS.parameters(effects, n)
 
 
 def mechanics_for(effects: list[str], floor: str = "rigid") -> str:
     """The simplest mechanics model (at least ``floor``) that has every effect."""
-    need = [floor] + [EFFECTS[e][2] for e in effects if EFFECTS[e][2]]
-    return max(need, key=MECHANICS_ORDER.index)
+    from .effects import EFFECTS
+
+    need = [floor] + [EFFECTS[e].mechanics for e in effects if EFFECTS[e].mechanics]
+    return max(need, key=MECHANICS.index)
 
 
 def effects_of_mechanics(mechanics: str) -> list[str]:
@@ -225,45 +228,41 @@ def null_value(name: str, nominal: float) -> float:
 
 
 def loads_with_parameters(loads: Loads, values: dict[str, float]) -> Loads:
-    """The loads with gravity and the tip force replaced by the parameters given (the rest kept)."""
-    if any(k in values for k in GRAVITY_PARAMETERS):
-        loads = dataclasses.replace(loads, gravity=tuple(values.get(k, g) for k, g in zip(GRAVITY_PARAMETERS, loads.gravity)))
-    if any(k in values for k in TIP_FORCE_PARAMETERS):
-        loads = dataclasses.replace(loads, tip_force_N=tuple(values.get(k, f) for k, f in zip(TIP_FORCE_PARAMETERS, loads.tip_force_N)))
-    return loads
+    """The loads with the load effects applied (``core.effects``): gravity and the tip force replaced by the
+    parameters given, the rest kept."""
+    from .effects import EFFECTS
+
+    return EFFECTS.applied("loads", loads, values, 0)
 
 
-def tool_offset_with_parameters(values: dict[str, float]) -> np.ndarray:
-    """The tracked tip's offset from the tip (3,) [mm, tip frame]: zero unless ``tool_offset_*_mm`` say."""
-    return np.array([values.get(k, 0.0) for k in TOOL_OFFSET_PARAMETERS], dtype=float)
+def observed_with_parameters(p_mm: np.ndarray, R: np.ndarray, markers, values: dict[str, float]):
+    """Marker positions (M, 3) [mm] and frames (M, 3, 3) as the tracker sees them, the observation effects applied
+    (``core.effects``: a tool on the tip); ``markers`` (M,) names."""
+    from .effects import EFFECTS
+
+    return EFFECTS.applied("observation", (p_mm, R), values, 0, np.asarray(markers))
+
+
+def observes(values: dict[str, float]) -> bool:
+    """Whether any observation effect has a parameter among ``values``."""
+    from .effects import EFFECTS
+
+    return any(e.acts_on == "observation" and set(e.parameters(0)) & set(values) for e in EFFECTS.values())
 
 
 def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Joint values (W, n) [mm, rad] as the robot really had them: measured plus the zero offsets, minus
-    the backlash (rows in visiting order; see the module docstring).
+    """Joint values (W, n) [mm, rad] as the robot really had them: the joint effects applied (``core.effects``:
+    measured plus the zero offsets, minus the backlash; rows in visiting order, see the module docstring).
 
     >>> rho, alpha = joints_with_parameters([[30, 40], [30, 40], [30, 40]], np.radians([[0, 0], [0, 20], [0, 10]]),
     ...                                     {"alpha2_backlash_deg": 4.0})
     >>> np.round(np.degrees(alpha[:, 1]), 6).tolist()   # lags 2 deg behind each move
     [0.0, 18.0, 12.0]
     """
+    from .effects import EFFECTS
+
     rho, alpha = np.array(rho, dtype=float), np.array(alpha_rad, dtype=float)
-    commanded = {"rho": rho.copy(), "alpha": alpha.copy()}
-    for name, v in values.items():
-        info = parameter_info(name)
-        i = info.tube
-        if info.kind == "rho_offset":
-            rho[..., i] += v
-        elif info.kind == "base_offset":
-            rho += v
-        elif info.kind == "alpha_offset":
-            alpha[..., i] += np.radians(v)
-        elif info.kind.endswith("_backlash") and v != 0:
-            joint = info.kind.split("_")[0]
-            half = 0.5 * (v if joint == "rho" else np.radians(v))
-            direction = _move_directions(commanded[joint][..., i])
-            (rho if joint == "rho" else alpha)[..., i] -= half * direction
-    return rho, alpha
+    return EFFECTS.applied("joints", (rho, alpha), values, rho.shape[-1])
 
 
 def moves_both_ways(name: str, rho_mm: np.ndarray, alpha_deg: np.ndarray) -> bool:
@@ -277,7 +276,7 @@ def moves_both_ways(name: str, rho_mm: np.ndarray, alpha_deg: np.ndarray) -> boo
     return bool(np.any(steps > 0) and np.any(steps < 0))
 
 
-def _move_directions(q: np.ndarray) -> np.ndarray:
+def move_directions(q: np.ndarray) -> np.ndarray:
     """(W,) sign of each joint's last move along the path (0 before its first move), axis 0 in visiting order."""
     q = np.asarray(q, dtype=float)
     if q.ndim == 0 or q.shape[0] < 2:
@@ -335,7 +334,7 @@ def nominal_values(tubes: TubeSet, names: list[str]) -> dict[str, float]:
         elif name == "curved_torsion_scale":
             out[name] = tubes.tubes[0].curved_torsion_scale
         elif parameter_info(name).additive:
-            out[name] = 0.0
+            out[name] = parameter_info(name).null_value(0.0)
         else:
             out[name] = 1.0
     return out
@@ -359,7 +358,6 @@ def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet
     conflict = parameter_conflicts(list(values))
     if conflict:
         raise ValueError(conflict)
-    tubes = list(nominal.tubes)
     for name, value in values.items():
         info = parameter_info(name)
         if info.additive:
@@ -368,26 +366,16 @@ def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet
             continue
         if not value > 0:
             raise ValueError(f"{name} = {value} must be positive")
-        if info.kind == "curved_torsion":
-            tubes = [dataclasses.replace(t, curved_torsion_scale=value) for t in tubes]
-            continue
-        if name in TWO_TUBE_PARAMETERS:
-            if nominal.n != 2:
-                raise ValueError(f"{name} is defined for two tubes; this design has {nominal.n}")
-            continue
-        kind, i = info.kind, info.tube
-        if not 0 <= i < nominal.n or (kind == "bending" and i == 0):
+        if name in TWO_TUBE_PARAMETERS and nominal.n != 2:
+            raise ValueError(f"{name} is defined for two tubes; this design has {nominal.n}")
+        if info.tube is not None and (not 0 <= info.tube < nominal.n or (info.kind == "bending" and info.tube == 0)):
             raise ValueError(f"{name}: no such tube parameter for {nominal.n} tubes")
-        t = tubes[i]
-        if kind == "bending":
-            tubes[i] = dataclasses.replace(t, E=t.E * value)
-        elif kind == "torsion":
-            tubes[i] = dataclasses.replace(t, G=t.G * value)
-        else:
-            tubes[i] = dataclasses.replace(t, section_curvatures=tuple(k * value for k in t.section_curvatures))
+    from .effects import EFFECTS
+
+    tubes = EFFECTS.applied("tubes", nominal, values, nominal.n)
     if any(name in values for name in TWO_TUBE_PARAMETERS):
-        tubes = _apply_two_tube(nominal, TubeSet(tuple(tubes)), values)
-    return TubeSet(tuple(tubes))
+        tubes = TubeSet(tuple(_apply_two_tube(nominal, tubes, values)))
+    return tubes
 
 
 def _apply_two_tube(nominal: TubeSet, scaled: TubeSet, values: dict[str, float]) -> list[Tube]:

@@ -111,10 +111,9 @@ def fk_payload(design, path, result: ForwardKinematics, show, loads=None, stabil
             record["stability"] = stability_record(stability[q], names)
         if jacobians is not None:
             record["jacobian"] = jacobian_record(jacobians[q], names)
-        offset = design.robot.tool_offset_mm
-        if offset.any():  # a calibrated tool on the tip: where the tracker sees the tip
+        if design.robot.observed:  # a calibrated tool on the tip: where the tracker sees the tip
             T = result.configurations[show[q]].T_tip
-            record["tool_point_mm"] = (T[:3, 3] + T[:3, :3] @ offset).tolist()
+            record["tool_point_mm"] = design.robot.observe(T[None, :3, 3], T[None, :3, :3], ["tip"])[0][0].tolist()
     return {
         "design": design.name,
         "mechanics": result.mechanics,

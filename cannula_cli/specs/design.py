@@ -25,7 +25,8 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_valida
 from ..core.joints import joint_space_violations
 from ..core.loads import Loads
 from ..core.model import Cannula
-from ..core.parameters import EFFECTS, available_parameters, is_additive, mechanics_for, parameter_conflicts
+from ..core.effects import EFFECTS
+from ..core.parameters import available_parameters, is_additive, mechanics_for, parameter_conflicts
 from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
 from .errors import FieldError
 

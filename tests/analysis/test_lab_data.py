@@ -133,7 +133,8 @@ def test_simulate_then_calibrate_covers_the_truth(tmp_path):
 
 def test_a_base_offset_is_recovered_and_its_effect_is_a_candidate(tmp_path):
     """The cannula leaves the actuation unit 3 mm beyond the point its joint zeros were measured from."""
-    from cannula_cli.core.parameters import EFFECTS, effect_parameters
+    from cannula_cli.core.effects import EFFECTS
+    from cannula_cli.core.parameters import effect_parameters
 
     assert effect_parameters(["base_offset"], 2) == ["base_offset_mm"] and "base_offset" in EFFECTS
     design = load_design(DESIGNS / "webster2008.toml")
@@ -152,7 +153,8 @@ def test_a_base_offset_is_recovered_and_its_effect_is_a_candidate(tmp_path):
 def test_a_tool_screwed_on_the_tip_is_recovered_as_the_tool_offset_effect(tmp_path, design_file, offset):
     """The tracker follows a point on a tool fixed to the tip, but the rows say ``tip``: the tool_offset
     effect puts that point at p_tip + R_tip o (the tip frame, the wire's material frame) and a fit recovers o."""
-    from cannula_cli.core.parameters import EFFECTS, TOOL_OFFSET_PARAMETERS, effect_parameters
+    from cannula_cli.core.effects import EFFECTS
+    from cannula_cli.core.parameters import TOOL_OFFSET_PARAMETERS, effect_parameters
 
     assert effect_parameters(["tool_offset"], 3) == list(TOOL_OFFSET_PARAMETERS) and "tool_offset" in EFFECTS
     design = load_design(DESIGNS / design_file)

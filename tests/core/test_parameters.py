@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from cannula_cli.core.parameters import (EFFECTS, available_parameters, effect_parameters, nominal_values, parameter_info,
+from cannula_cli.core.effects import EFFECTS
+from cannula_cli.core.parameters import (available_parameters, effect_parameters, nominal_values, parameter_info,
                                          tubes_with_parameters)
 from tests.conftest import prototype_tubes
 

@@ -1,0 +1,302 @@
+"""Physical effects: the one registry every command reads, built-in effects and a user's alike.
+
+An effect is a switchable extension of the model with its own parameters.
+It declares
+
+- its parameters (``Parameter``: a name ending in its unit, the null value at
+  which the effect vanishes, bounds, a typical size),
+- the layer it changes (``acts_on``):
+
+  ``tubes``        ``apply(tubes: TubeSet, values) -> TubeSet``: precurvature,
+                   stiffness, lengths of the tubes
+  ``joints``       ``apply(rho_mm (W, n), alpha_rad (W, n), values) -> (rho, alpha)``:
+                   the map from commanded to actual joints, rows in visiting
+                   order (so a path-dependent map, backlash say, sees the path)
+  ``loads``        ``apply(loads: Loads, values) -> Loads``
+  ``observation``  ``apply(p_mm (M, 3), R (M, 3, 3), markers (M,) names, values)
+                   -> (p, R)``: how the tracker sees each marker (a tool on the
+                   tip); R is each marker's material frame (``core.kinematics``)
+
+- the mechanics it needs, if any (``transmission``, ``distributed``).
+
+``values`` holds the effect's own parameters by name, in the units their
+names state (``alpha2_gear_ratio``: a pure number; ``_mm``, ``_deg``), and
+every array is in core units (mm, rad, N, N mm). The built-in effects below
+are written through exactly this interface; ``register`` adds a user's
+(``analysis.plugins`` loads them from a file or an installed package).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .loads import Loads
+from .parameters import (GRAVITY_PARAMETERS, TIP_FORCE_PARAMETERS, TOOL_OFFSET_PARAMETERS, Parameter, parameter_info)
+from .tubes import TubeSet
+
+LAYERS = ("tubes", "joints", "loads", "observation")
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One effect (module docstring). ``parameters(n)`` names its parameters for n tubes; ``declared`` are a user
+    effect's own parameter entries (the built-ins' live in ``core.parameters``); ``origin`` says where it was
+    defined: ``built-in``, a file, or an installed package's entry point."""
+
+    name: str
+    summary: str
+    acts_on: str
+    apply: Callable
+    parameters: Callable[[int], list[str]]
+    mechanics: str | None = None
+    declared: tuple[Parameter, ...] = ()
+    origin: str = "built-in"
+
+    @property
+    def built_in(self) -> bool:
+        return self.origin == "built-in"
+
+
+class EffectError(RuntimeError):
+    """A user's effect raised while it was applied: which effect, where it was defined, and what it raised."""
+
+    def __init__(self, effect: Effect, where: str, exc: BaseException):
+        self.effect, self.where, self.original = effect, where, exc
+        super().__init__(f"effect {effect.name!r} ({where}) raised {type(exc).__name__}: {exc}")
+
+
+def user_effect(name: str, summary: str, acts_on: str, apply: Callable, parameters: Sequence[Parameter],
+                mechanics: str | None = None, origin: str = "user") -> Effect:
+    """An effect of a user's: its parameters are the same for any number of tubes (name them by tube, e.g.
+    ``alpha2_gear_ratio``). ValueError where a declaration is not one this registry can use."""
+    if acts_on not in LAYERS:
+        raise ValueError(f"effect {name!r}: acts_on {acts_on!r}; expected one of {', '.join(LAYERS)}")
+    if mechanics not in (None, "rigid", "transmission", "distributed"):
+        raise ValueError(f"effect {name!r}: mechanics {mechanics!r}; expected transmission, distributed or none")
+    declared = tuple(_checked(name, p) for p in parameters)
+    if not declared:
+        raise ValueError(f"effect {name!r} declares no parameters")
+    names = [p.name for p in declared]
+    return Effect(name, summary, acts_on, apply, lambda n: list(names), mechanics, declared, origin)
+
+
+def _checked(effect: str, p: Parameter) -> Parameter:
+    if p.low is None or p.high is None or p.null is None:
+        raise ValueError(f"effect {effect!r}: parameter {p.name!r} needs a null value and bounds")
+    if not (np.isfinite(p.low) and np.isfinite(p.high) and p.low < p.high):
+        raise ValueError(f"effect {effect!r}: parameter {p.name!r} bounds ({p.low}, {p.high}) must be finite, low < high")
+    if not p.low <= p.null <= p.high:
+        raise ValueError(f"effect {effect!r}: parameter {p.name!r} bounds ({p.low:g}, {p.high:g}) do not contain its null "
+                         f"value {p.null:g}")
+    if not (np.isfinite(p.typical_size) and p.typical_size > 0):
+        raise ValueError(f"effect {effect!r}: parameter {p.name!r} needs a typical size > 0 (its scale)")
+    return dataclasses.replace(p, effect=effect, additive=True)
+
+
+# --- the built-in effects, through the interface above -------------------------------------------------------------
+
+def _scaled(kind: str):
+    """A tube property scaled by each tube's ``<kind><i>_scale`` (bending: E, torsion: G, curvature: every k)."""
+
+    def apply(tubes: TubeSet, values: dict[str, float]) -> TubeSet:
+        out = list(tubes.tubes)
+        for name, value in values.items():
+            i = parameter_info(name).tube
+            t = out[i]
+            if kind == "bending":
+                out[i] = dataclasses.replace(t, E=t.E * value)
+            elif kind == "torsion":
+                out[i] = dataclasses.replace(t, G=t.G * value)
+            else:
+                out[i] = dataclasses.replace(t, section_curvatures=tuple(k * value for k in t.section_curvatures))
+        return TubeSet(tuple(out))
+
+    return apply
+
+
+def _curved_torsion(tubes: TubeSet, values: dict[str, float]) -> TubeSet:
+    return TubeSet(tuple(dataclasses.replace(t, curved_torsion_scale=values["curved_torsion_scale"]) for t in tubes.tubes))
+
+
+def _gravity(loads: Loads, values: dict[str, float]) -> Loads:
+    return dataclasses.replace(loads, gravity=tuple(values.get(k, g) for k, g in zip(GRAVITY_PARAMETERS, loads.gravity)))
+
+
+def _tip_force(loads: Loads, values: dict[str, float]) -> Loads:
+    return dataclasses.replace(loads, tip_force_N=tuple(values.get(k, f) for k, f in zip(TIP_FORCE_PARAMETERS, loads.tip_force_N)))
+
+
+def _offsets(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
+    """Zero offsets: tube i's translation (``rho<i>_offset_mm``), every translation (``base_offset_mm``), tube i's
+    rotation (``alpha<i>_offset_deg``)."""
+    rho, alpha = rho.copy(), alpha.copy()
+    for name, v in values.items():
+        info = parameter_info(name)
+        if info.kind == "rho_offset":
+            rho[..., info.tube] += v
+        elif info.kind == "base_offset":
+            rho += v
+        else:
+            alpha[..., info.tube] += np.radians(v)
+    return rho, alpha
+
+
+def _backlash(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
+    """Lost motion: the tube lags its command by half of it, against the direction of its last move."""
+    from .parameters import move_directions
+
+    rho, alpha = rho.copy(), alpha.copy()
+    for name, v in values.items():
+        if v == 0:
+            continue
+        info = parameter_info(name)
+        joint = rho if info.kind == "rho_backlash" else alpha
+        half = 0.5 * (v if info.kind == "rho_backlash" else np.radians(v))
+        joint[..., info.tube] -= half * move_directions(joint[..., info.tube])
+    return rho, alpha
+
+
+def _tool_on_the_tip(p: np.ndarray, R: np.ndarray, markers, values: dict[str, float]):
+    """The point tracked as ``tip`` sits at a fixed offset o in the tip frame: p + R o."""
+    offset = np.array([values.get(k, 0.0) for k in TOOL_OFFSET_PARAMETERS], dtype=float)
+    tip = np.asarray(markers) == "tip"
+    p = p.copy()
+    p[tip] += R[tip] @ offset
+    return p, R
+
+
+def _built_in() -> dict[str, Effect]:
+    def fixed(*names):
+        return lambda n: list(names)
+
+    return {e.name: e for e in (
+        Effect("transmission_torsion", "torsional wind-up of the straight transmissions (eq. 3)", "tubes", _scaled("torsion"),
+               lambda n: [f"torsion{i}_scale" for i in range(1, n + 1)], "transmission"),
+        Effect("curved_torsion", "torsion inside the pre-curved sections (the distributed model)", "tubes", _curved_torsion,
+               fixed("curved_torsion_scale"), "distributed"),
+        Effect("gravity", "the tubes' own weight", "loads", _gravity, fixed(*GRAVITY_PARAMETERS)),
+        Effect("precurvature", "a scale error on the tubes' precurvatures", "tubes", _scaled("curvature"),
+               lambda n: [f"curvature{i}_scale" for i in range(1, n + 1)]),
+        Effect("lengths", "zero offsets of the tubes' translations", "joints", _offsets,
+               lambda n: [f"rho{i}_offset_mm" for i in range(1, n + 1)]),
+        Effect("base_offset", "where the cannula leaves the actuation unit relative to the joint zeros, along the "
+               "insertion axis", "joints", _offsets, fixed("base_offset_mm")),
+        Effect("angle_offset", "zero offsets of the rotation actuators", "joints", _offsets,
+               lambda n: [f"alpha{i}_offset_deg" for i in range(2, n + 1)]),
+        Effect("stiffness", "the bending-stiffness ratio of the tubes", "tubes", _scaled("bending"),
+               lambda n: [f"bending{i}_scale" for i in range(2, n + 1)]),
+        Effect("tip_load", "a constant force on the tip (a tool's weight, a cable)", "loads", _tip_force,
+               fixed(*TIP_FORCE_PARAMETERS)),
+        Effect("tool_offset", "the tracked tip is a tool's point at a fixed offset from the tip (tip frame)", "observation",
+               _tool_on_the_tip, fixed(*TOOL_OFFSET_PARAMETERS)),
+        Effect("backlash", "lost motion of the rotation and translation actuators, depending on the direction of the "
+               "last move", "joints", _backlash,
+               lambda n: [f"alpha{i}_backlash_deg" for i in range(1, n + 1)] + [f"rho{i}_backlash_mm" for i in range(1, n + 1)]),
+    )}
+
+
+@dataclass
+class Registry:
+    """The effects by name, built-ins first, in the order they were registered (the order they are applied in)."""
+
+    effects: dict[str, Effect] = field(default_factory=_built_in)
+
+    def __contains__(self, name) -> bool:
+        return name in self.effects
+
+    def __getitem__(self, name: str) -> Effect:
+        return self.effects[name]
+
+    def __iter__(self):
+        return iter(self.effects)
+
+    def __len__(self) -> int:
+        return len(self.effects)
+
+    def items(self):
+        return self.effects.items()
+
+    def values(self):
+        return self.effects.values()
+
+    def register(self, effect: Effect) -> None:
+        """Add a user's effect; ValueError if its name, or one of its parameters', is taken."""
+        if effect.name in self.effects:
+            raise ValueError(f"effect {effect.name!r} ({effect.origin}) is already defined ({self.effects[effect.name].origin})")
+        for p in effect.declared:
+            owner = self.parameter_owner(p.name)
+            if owner is not None:
+                raise ValueError(f"effect {effect.name!r} ({effect.origin}): parameter {p.name!r} is already a parameter of "
+                                 f"{owner}")
+        self.effects[effect.name] = effect
+
+    def unregister(self, name: str) -> None:
+        """Remove a user's effect (tests, and a file loaded again)."""
+        if self.effects[name].built_in:
+            raise ValueError(f"{name!r} is built in")
+        del self.effects[name]
+
+    def parameter_owner(self, name: str) -> str | None:
+        """Which effect (or the built-in parameter families) already defines a parameter name."""
+        for effect in self.effects.values():
+            if any(p.name == name for p in effect.declared):
+                return f"effect {effect.name!r}"
+        try:
+            parameter_info(name, user=False)
+            return "cannula's built-in parameters"
+        except ValueError:
+            return None
+
+    def declared_parameter(self, name: str) -> Parameter | None:
+        for effect in self.effects.values():
+            for p in effect.declared:
+                if p.name == name:
+                    return p
+        return None
+
+    def user_parameters(self) -> list[str]:
+        return [p.name for e in self.effects.values() for p in e.declared]
+
+    def parameters(self, effects: list[str], n: int) -> list[str]:
+        """The parameters of a set of effects, in order."""
+        return [p for e in effects for p in self.effects[e].parameters(n)]
+
+    def applied(self, layer: str, state, values: dict[str, float], n: int, *extra):
+        """``state`` with every effect of ``layer`` applied whose parameters (for ``n`` tubes) ``values`` name, in
+        registry order; ``extra`` goes to each apply before the values. A user's effect that raises is reported
+        as ``EffectError``."""
+        for effect in self.effects.values():
+            if effect.acts_on != layer:
+                continue
+            mine = {name: values[name] for name in effect.parameters(n) if name in values}
+            if not mine:
+                continue
+            if effect.built_in:
+                state = effect.apply(*_as_tuple(state), *extra, mine)
+                continue
+            try:
+                state = effect.apply(*_as_tuple(state), *extra, mine)
+            except Exception as exc:  # noqa: BLE001 - the user's code: reported with where it was defined
+                raise EffectError(effect, _where(effect, exc), exc) from exc
+        return state
+
+
+def _as_tuple(state):
+    return state if isinstance(state, tuple) else (state,)
+
+
+def _where(effect: Effect, exc: BaseException) -> str:
+    """The file and line of the user's code where ``exc`` was raised (the innermost frame in the effect's file)."""
+    import traceback
+
+    frames = traceback.extract_tb(exc.__traceback__)
+    mine = [f for f in frames if effect.origin.endswith(f.filename) or f.filename in effect.origin]
+    frame = (mine or frames)[-1] if frames else None
+    return f"{effect.origin}, {frame.filename}:{frame.lineno}" if frame else effect.origin
+
+
+EFFECTS = Registry()
