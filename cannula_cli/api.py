@@ -16,10 +16,19 @@ from pathlib import Path
 
 import numpy as np
 
+from .core.effects import effect, parameter
 from .core.forward import ForwardKinematics
 from .specs.design import Design
 from .specs.errors import SpecError
 from .specs.loading import load_design
+
+
+def load_effects(path: str | Path) -> list[str]:
+    """Register the effects a Python file defines (as ``--effects-from`` does); their names. Effects are made
+    with ``effect(...)`` and ``parameter(...)`` (docs/extending.md)."""
+    from .specs.plugins import load_effects_file
+
+    return load_effects_file(Path(path))
 
 
 def load(path: str | Path) -> Design:
@@ -140,5 +149,5 @@ def optimize(design: Design, vary: dict[str, tuple[float, float]] | None = None,
     return optimize_design(design, variables, settings, objective, min_yield, **options)
 
 
-__all__ = ["SpecError", "load", "fk", "jacobian", "stability", "ik", "snap_map", "tolerance", "measurements", "calibrate",
+__all__ = ["SpecError", "effect", "parameter", "load_effects", "load", "fk", "jacobian", "stability", "ik", "snap_map", "tolerance", "measurements", "calibrate",
            "diagnose", "optimize"]

@@ -12,6 +12,7 @@ from . import bifurcation as bifurcation_command
 from . import calibrate as calibrate_command
 from . import check as check_command
 from . import diagnose as diagnose_command
+from . import effects as effects_command
 from . import fk as fk_command
 from . import ik as ik_command
 from . import optimize as optimize_command
@@ -56,6 +57,7 @@ app.command("calibrate", short_help="Fit model parameters and measurement frames
 app.command("diagnose", short_help="Find the physical effect the model misses, cross-validated, and add it.")(diagnose_command.diagnose)
 app.command("review", short_help="The whole design review as one markdown document with its plots.")(review_command.review)
 app.command("plan", short_help="The configurations to measure so that listed effects can be identified.")(plan_command.plan)
+app.add_typer(effects_command.app, name="effects", short_help="List the effects cannula knows; check one of your own before trusting it.")
 app.command("simulate", short_help="Write a measurement file from any model and hidden effect (rehearse a protocol).")(simulate_command.simulate)
 
 

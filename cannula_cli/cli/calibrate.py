@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
+from .common import (EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
                      resolve_model, set_quiet, user_errors)
 
 MeasurementsArg = Annotated[Path, typer.Argument(help="Measurement file (CSV, long format; columns and units in docs/formats.md).", show_default=False)]
@@ -33,11 +33,15 @@ def calibrate(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
     """Fit model parameters and the measurement frame to measured points; errors before and after, and where the model fails."""
     set_quiet(quiet)
     with user_errors():
+        from ..specs.plugins import load_user_effects
+
+        load_user_effects(effects_from)
         _run(design, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
              reports_dir, noise_deg, frame, allow_outside_limits, session_folds)
 

@@ -22,6 +22,8 @@ GravityOption = Annotated[Optional[str], typer.Option("--gravity", help="Gravity
 TipForceOption = Annotated[Optional[str], typer.Option("--tip-force", help="Force on the tip in the base frame [N], e.g. 0.05,0,0. Default: the design's.")]
 TipMomentOption = Annotated[Optional[str], typer.Option("--tip-moment", help="Moment on the tip in the base frame [N mm]. Default: the design's.")]
 
+EffectsFromOption = Annotated[Optional[list[Path]], typer.Option("--effects-from", help="A Python file defining effects of your own (docs/extending.md), loaded before the design; repeatable.")]
+
 EXIT_INVALID = 2
 EXIT_CHECK_FAILED = 1
 
@@ -33,6 +35,7 @@ def error(message: str) -> None:
 @contextlib.contextmanager
 def user_errors():
     """Turn invalid input into a message on stderr and exit code 2 (never a traceback)."""
+    from ..core.effects import EffectError
     from ..specs.errors import SpecError
 
     try:
@@ -40,6 +43,16 @@ def user_errors():
     except SpecError as exc:
         for line in exc.lines():
             error(line)
+        raise typer.Exit(EXIT_INVALID) from None
+    except EffectError as exc:
+        # a user's effect raised: say which, where and what; the traceback only on request
+        import os
+
+        if os.environ.get("CANNULA_TRACEBACK"):
+            import traceback
+
+            traceback.print_exception(exc.original)
+        error(f"{exc} (set CANNULA_TRACEBACK=1 for the full traceback)")
         raise typer.Exit(EXIT_INVALID) from None
     except OSError as exc:
         # a file or folder that cannot be read or written (missing, a folder, read-only, a name too long)

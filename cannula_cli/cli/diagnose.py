@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from .calibrate import MeasurementsArg, check_noise_options, report_rows
-from .common import (DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter, set_quiet,
+from .common import (EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter, set_quiet,
                      user_errors)
 
 
@@ -30,11 +30,15 @@ def diagnose(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
     """Calibrate the design's model, try every missing effect (cross-validated), and add the ones the data support."""
     set_quiet(quiet)
     with user_errors():
+        from ..specs.plugins import load_user_effects
+
+        load_user_effects(effects_from)
         _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
              json_out, report, reports_dir, noise_deg, allow_outside_limits)
 
@@ -43,6 +47,7 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
          json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False):
     from ..analysis.diagnosis import diagnose as run_diagnosis
     from ..core.effects import EFFECTS
+    from ..specs.design import unknown_effect_message
     from ..reports.diagnosis import diagnosis_payload, write_diagnosis_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -72,7 +77,7 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
         pool = [e.strip() for e in effects.split(",") if e.strip()]
         unknown = [e for e in pool if e not in EFFECTS]
         if unknown:
-            raise SpecError(source, [Problem("--effects", f"unknown effect(s) {unknown}; expected some of {', '.join(EFFECTS)}")])
+            raise SpecError(source, [Problem("--effects", unknown_effect_message(e)) for e in unknown])
     data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits)
     report_rows(data)
     if data.configuration_count < folds:

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (DesignArg, GravityOption, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, TipForceOption,
+from .common import (EffectsFromOption, DesignArg, GravityOption, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, TipForceOption,
                      TipMomentOption, console, emit_json, loads_from, resolve_model, set_quiet, user_errors)
 
 
@@ -30,6 +30,7 @@ def fk(
     stability: Annotated[bool, typer.Option("--stability/--no-stability", help="How far each shown configuration is from a snap: each tube's rotation to the next fold.")] = True,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
     """Forward kinematics of a tube set: links (eq. 1), arcs (eq. 2), tube angles (eq. 3), pose (eq. 4).
@@ -47,6 +48,9 @@ def fk(
     """
     set_quiet(quiet)
     with user_errors():
+        from ..specs.plugins import load_user_effects
+
+        load_user_effects(effects_from)
         _run(design, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
              csv_out, markers, jacobian, stability, jacobian_marker)
 

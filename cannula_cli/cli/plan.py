@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import DesignArg, JsonFlag, QuietFlag, console, emit_json, progress_reporter, set_quiet, user_errors
+from .common import EffectsFromOption, DesignArg, JsonFlag, QuietFlag, console, emit_json, progress_reporter, set_quiet, user_errors
 
 
 def plan(
@@ -19,11 +19,15 @@ def plan(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the candidate draw.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="The measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
     json_out: JsonFlag = False,
+    effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
     """Choose the configurations that best identify the listed effects' parameters (D-optimal, frame marginalised)."""
     set_quiet(quiet)
     with user_errors():
+        from ..specs.plugins import load_user_effects
+
+        load_user_effects(effects_from)
         _run(design, effects, budget, noise_mm, candidates, seed, out, json_out)
 
 

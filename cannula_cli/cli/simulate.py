@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import DesignArg, QuietFlag, error, resolve_model, set_quiet, user_errors
+from .common import EffectsFromOption, DesignArg, QuietFlag, error, resolve_model, set_quiet, user_errors
 
 PathArg = Annotated[Path, typer.Argument(help=(
     "Path to follow, in row order: a configuration file (config, rho1_mm, alpha1_deg, ...), or a plan or "
@@ -30,11 +30,15 @@ def simulate(
     tool_offset: Annotated[Optional[str], typer.Option("--tool-offset", help="The tool marker's offset from the tip in the tip frame (the innermost tube's, turning with it) [mm], x,y,z.")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the noise and the random frames.")] = 0,
     truth: Annotated[Optional[Path], typer.Option("--truth", help="Also write what made the data (parameters, frames, tool) as JSON.")] = None,
+    effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
     """Write a measurement file that a robot with the given model, effects and parameter values would give."""
     set_quiet(quiet)
     with user_errors():
+        from ..specs.plugins import load_user_effects
+
+        load_user_effects(effects_from)
         _run(design, path, out, markers, noise_mm, noise_deg, model, effects, set_values or [], frame, sessions, repeats,
              tool_offset, seed, truth)
 
@@ -49,7 +53,8 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
     from ..analysis.observation import IDENTITY_FRAME, NO_TOOL, Tool
     from ..analysis.simulation import measurement_table, random_frame, simulate as run_simulation
     from ..core.effects import EFFECTS
-from ..core.parameters import available_parameters, mechanics_for, parameter_conflicts
+    from ..specs.design import unknown_effect_message
+    from ..core.parameters import available_parameters, mechanics_for, parameter_conflicts
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
     from ..specs.measurements import parse_marker
@@ -74,7 +79,7 @@ from ..core.parameters import available_parameters, mechanics_for, parameter_con
     effect_list = [e.strip() for e in (effects or "").split(",") if e.strip()]
     unknown = [e for e in effect_list if e not in EFFECTS]
     if unknown:
-        raise SpecError(source, [Problem("--effects", f"unknown effect(s) {unknown}; expected some of {', '.join(EFFECTS)}")])
+        raise SpecError(source, [Problem("--effects", unknown_effect_message(e)) for e in unknown])
     values = dict(design.calibration.parameters) if design.calibration is not None else {}
     valid = available_parameters(n)
     for item in set_values:

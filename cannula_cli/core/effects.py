@@ -300,3 +300,18 @@ def _where(effect: Effect, exc: BaseException) -> str:
 
 
 EFFECTS = Registry()
+
+
+def parameter(name: str, unit: str, null: float, bounds: tuple[float, float], scale: float) -> Parameter:
+    """A user effect's parameter: its name (ending in its unit, e.g. ``alpha2_gear_ratio``, ``k2_drift_per_mm2``),
+    unit, the null value where the effect vanishes, bounds (which must contain it) and a typical size (the
+    step a fit takes in it)."""
+    low, high = bounds
+    return Parameter(name, "user", unit, True, typical_size=float(scale), null=float(null), low=float(low), high=float(high))
+
+
+def effect(name: str, summary: str, acts_on: str, apply: Callable, parameters: Sequence[Parameter],
+           mechanics: str | None = None) -> Effect:
+    """A user's effect (module docstring): what it is in one line, the layer it changes, the function that changes
+    it, its parameters, and the mechanics it needs if any. The built-ins are this same kind of object."""
+    return user_effect(name, summary, acts_on, apply, parameters, mechanics)

@@ -295,6 +295,15 @@ class Joints(Strict):
 Vector3 = tuple[Number, Number, Number]
 
 
+def unknown_effect_message(name: str) -> str:
+    """What to do about an effect name that is neither built in nor loaded: a design names effects, never loads one."""
+    built_in = [n for n, e in EFFECTS.items() if e.built_in]
+    return (f"unknown effect {name!r}: neither built in ({', '.join(built_in)}) nor loaded. An effect of your own is "
+            f"loaded with --effects-from FILE.py (fk, simulate, calibrate, diagnose, plan, effects check) or from an "
+            f"installed package's 'cannula.effects' entry points; a design file never loads code, and cannula check "
+            f"runs none")
+
+
 class ModelSpec(Strict):
     """The mechanics model and the loads on the robot (base-frame vectors)."""
 
@@ -304,14 +313,15 @@ class ModelSpec(Strict):
     gravity_m_per_s2: Vector3 = Field((0.0, 0.0, 0.0), description="gravity in the base frame, e.g. [0, -9.81, 0]; the tubes' own weight")
     tip_force_N: Vector3 = (0.0, 0.0, 0.0)
     tip_moment_Nmm: Vector3 = (0.0, 0.0, 0.0)
-    effects: list[str] = Field([], description="physical effects switched on (cannula diagnose recommends them): " + ", ".join(EFFECTS))
+    effects: list[str] = Field([], description="physical effects switched on (cannula diagnose recommends them): "
+                               + ", ".join(EFFECTS) + ", or one of your own, loaded with --effects-from")
 
     @field_validator("effects")
     @classmethod
     def _known_effects(cls, effects: list[str]) -> list[str]:
         for e in effects:
             if e not in EFFECTS:
-                raise ValueError(f"unknown effect {e!r}; expected some of {', '.join(EFFECTS)}")
+                raise ValueError(unknown_effect_message(e))
         if len(set(effects)) != len(effects):
             raise ValueError(f"{effects} lists an effect twice")
         return effects
