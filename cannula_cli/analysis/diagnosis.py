@@ -81,6 +81,7 @@ class Score:
     cv_method: str = "linearised"  # how the held-out errors were computed
     diverged: bool = False  # the held-out prediction failed: ranked last, never a rival
     heldout_error_deg: float | None = None  # RMS held-out orientation error [deg per point] (None: no orientations)
+    heldout_residuals_mm: np.ndarray | None = None  # (M, 3) held-out position residuals, base frame [mm]
 
     def progress_words(self) -> str:
         """The held-out figures with their units, and the normalised score that ranks the candidates."""
@@ -116,6 +117,7 @@ class Diagnosis:
     tried: list[str] = field(default_factory=list)  # every candidate effect tried
     failed: list["FailedCandidate"] = field(default_factory=list)  # candidates whose fit failed numerically
     session_folds: list = field(default_factory=list)  # per ladder step, each session held out (``session_folds``)
+    dependence: list = field(default_factory=list)  # where the final model's rest lives (``residual_dependence``)
 
     @property
     def final(self) -> Score:
@@ -212,8 +214,10 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
     oriented = full.observation.block_is_orientation
     heldout_deg = (float(np.sqrt(np.mean(np.sum((heldout[oriented] * full.observation.noise_deg) ** 2, axis=1))))
                    if oriented.any() else None)
+    R_frames = np.stack([f.R for f in full.frames])[data.point_session]
+    heldout_base = np.einsum("mji,mj->mi", R_frames, heldout[:M] * full.observation.sigma_mm[:, None])
     return Score(list(effects), mechanics, full, float(np.sqrt(d2.mean())), float(np.sqrt(np.mean(heldout_mm**2))), float(bic),
-                 by_config, heldout_rms, train_rms, method, bool(diverged), heldout_deg)
+                 by_config, heldout_rms, train_rms, method, bool(diverged), heldout_deg, heldout_base)
 
 
 def base_effects(base: CalibrationResult, n: int) -> list[str]:
@@ -330,12 +334,14 @@ def default_workers() -> int:
 @one_blas_thread
 def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None, folds: int = 5, seed: int = 0,
              max_steps: int = 4, candidates: list[str] | None = None, progress=None, workers: int | None = None,
-             noise_deg: float | None = None) -> Diagnosis:
+             noise_deg: float | None = None, where: bool = False) -> Diagnosis:
     """The greedy ladder of the module docstring; ``progress(text)`` is told what is being fitted.
 
     ``workers``: processes that fit candidates side by side (default: the cores, up to 4).
     ``noise_mm`` (per coordinate) and ``noise_deg`` (per axis), when not given,
-    are estimated from repeated measurements where the data have them.
+    are estimated from repeated measurements where the data have them. Where the final held-out error stays
+    above the noise, or with ``where``, the rest is tested for what it still depends on
+    (``analysis.residual_dependence``).
     """
     workers = default_workers() if workers is None else workers
     n = len(design.tubes)
@@ -419,6 +425,11 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         tell(f"holding out each of {len(data.sessions)} sessions for the ladder's {len(steps)} model(s)")
         diagnosis.session_folds = [session_folds(design, data, step.fit, design.robot.known_loads, noise_mm)
                                    for step in steps]
+    if where or diagnosis.unexplained or diagnosis.unexplained is None:
+        from .residual_dependence import residual_dependence
+
+        tell("testing where the rest lives: held-out residuals against every joint variable")
+        diagnosis.dependence = residual_dependence(data, steps[-1].heldout_residuals_mm, seed)
     diagnosis.explanations = explain(diagnosis, data)
     return diagnosis
 
@@ -489,6 +500,10 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
                             f"{worst.session} {worst.mean_mm:.3g} mm")
         lines.append("The folds of configurations decide what is added; each session held out in turn (fitted on the "
                      "others, only its frame registered) gives: " + "; ".join(per_step) + ".")
+    if diagnosis.dependence:
+        from .residual_dependence import dependence_words
+
+        lines.append(dependence_words(diagnosis.dependence))
     for f in diagnosis.failed:
         lines.append(f"The candidate {f.effect} failed numerically and was left out of the ranking: {f.reason}.")
     if diagnosis.unexplained:

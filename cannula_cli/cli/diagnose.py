@@ -30,6 +30,7 @@ def diagnose(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    where: Annotated[bool, typer.Option("--where", help="Test where the final model's held-out rest lives (which joint variables it follows) even when it is at the noise; done anyway when it is not.")] = False,
     effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
@@ -40,11 +41,11 @@ def diagnose(
 
         load_user_effects(effects_from)
         _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
-             json_out, report, reports_dir, noise_deg, allow_outside_limits)
+             json_out, report, reports_dir, noise_deg, allow_outside_limits, where)
 
 
 def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
-         json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False):
+         json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False, where=False):
     from ..analysis.diagnosis import diagnose as run_diagnosis
     from ..core.effects import EFFECTS
     from ..specs.design import unknown_effect_message
@@ -84,7 +85,7 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
         raise SpecError(str(measurements), [Problem("", f"{data.configuration_count} configurations cannot fill {folds} folds; measure more or lower --folds")])
     with progress_reporter("diagnose") as tell:
         result = run_diagnosis(design, data, noise_mm, folds, seed, max_steps, pool, progress=tell, workers=workers,
-                               noise_deg=noise_deg)
+                               noise_deg=noise_deg, where=where)
     payload = diagnosis_payload(design, data, result)
     if suggest:
         payload["suggestion"] = _suggest(design, result, suggest, noise_mm, plan_out, source)

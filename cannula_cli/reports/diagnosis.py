@@ -59,6 +59,10 @@ def diagnosis_payload(design, data, diagnosis: Diagnosis) -> dict:
         "failed": [{"effect": f.effect, "reason": f.reason} for f in diagnosis.failed],
         "session_folds": [[{"held_out": f.session, "mean_error_mm": f.mean_mm, "mean_orientation_error_deg": f.mean_deg,
                             "training_mean_error_mm": f.training_mean_mm} for f in folds] for folds in diagnosis.session_folds],
+        "where_the_rest_lives": [{"variable": d.variable, "marker": d.marker, "explained": d.explained,
+                                  "p_value": d.p_value, "significant": d.significant, "configurations": d.configurations,
+                                  "response": d.response}
+                                 for d in diagnosis.dependence],
         "decided_by": "held-out folds of whole configurations (the session folds are reported beside them)",
         "explanations": diagnosis.explanations,
         "residual_directions": diagnosis.residual_directions,
