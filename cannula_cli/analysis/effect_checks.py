@@ -59,6 +59,8 @@ def check_effect(design: Design, effect: Effect, seed: int = 0) -> list[CheckOut
             passed, detail = call()
         except EffectError as exc:
             passed, detail = False, str(exc)
+        except Exception as exc:  # noqa: BLE001 - what the effect made of the model broke it: a failed check
+            passed, detail = False, f"the prediction failed: {type(exc).__name__}: {exc}"
         out.append(CheckOutcome(effect.name, name, bool(passed), detail))
 
     p0, q0 = predicted({}, inside)

@@ -279,10 +279,31 @@ class Registry:
                 state = effect.apply(*_as_tuple(state), *extra, mine)
                 continue
             try:
-                state = effect.apply(*_as_tuple(state), *extra, mine)
+                state = _checked_output(layer, state, effect.apply(*_as_tuple(state), *extra, mine))
             except Exception as exc:  # noqa: BLE001 - the user's code: reported with where it was defined
                 raise EffectError(effect, _where(effect, exc), exc) from exc
         return state
+
+
+def _checked_output(layer: str, before, after):
+    """What a user's apply returned, if it is what its layer needs: the same kind, shapes, and finite numbers."""
+    if layer == "tubes":
+        if not isinstance(after, TubeSet) or after.n != before.n:
+            raise TypeError(f"a tubes effect must return a TubeSet of {before.n} tubes, not {type(after).__name__}")
+        return after
+    if layer == "loads":
+        if not isinstance(after, Loads):
+            raise TypeError(f"a loads effect must return a Loads, not {type(after).__name__}")
+        return after
+    if not (isinstance(after, tuple) and len(after) == 2):
+        raise TypeError(f"a {layer} effect must return two arrays, {'rho and alpha' if layer == 'joints' else 'p and R'}")
+    out = tuple(np.asarray(a, dtype=float) for a in after)
+    for a, b in zip(out, before):
+        if a.shape != np.shape(b):
+            raise ValueError(f"returned an array of shape {a.shape} where {np.shape(b)} was given")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"returned {int(np.sum(~np.isfinite(a)))} values that are NaN or infinite")
+    return out
 
 
 def _as_tuple(state):

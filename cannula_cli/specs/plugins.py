@@ -20,18 +20,20 @@ from ..core.effects import EFFECTS, Effect
 from .errors import Problem, SpecError
 
 ENTRY_POINT_GROUP = "cannula.effects"
-_loaded: dict[str, list[str]] = {}  # what each source registered, so that loading it twice is a no-op
+_loaded: dict[str, list[str]] = {}  # what each source (a file's content, an entry point) registered: loaded once
 
 
 def load_effects_file(path: Path, option: str = "--effects-from") -> list[str]:
     """Import ``path`` and register the effects it defines; their names. SpecError (exit 2) naming the file and
     line for a file that is missing, does not import, defines no effect, or clashes with a registered one."""
     path = Path(path)
-    key = str(path.resolve())
-    if key in _loaded:
-        return _loaded[key]
     if not path.is_file() or path.suffix != ".py":
         raise SpecError(str(path), [Problem(option, "expected a Python file (.py) that defines effects")])
+    import hashlib
+
+    key = hashlib.sha256(path.read_bytes()).hexdigest()  # the same file, or a copy of it, loads once
+    if key in _loaded:
+        return _loaded[key]
     spec = importlib.util.spec_from_file_location(f"cannula_user_effects_{len(_loaded)}_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
     try:

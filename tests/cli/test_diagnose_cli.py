@@ -71,7 +71,7 @@ def test_data_the_model_explains_gets_nothing(tmp_path):
 
 
 @pytest.mark.parametrize("args, expected", [
-    (("--effects", "magnetism"), "--effects: unknown effect(s) ['magnetism']"),
+    (("--effects", "magnetism"), "--effects: unknown effect 'magnetism': neither built in"),
     (("--folds", "1"), "--folds: 1: expected 2 to 50"),
     (("--noise-mm", "0"), "--noise-mm: 0: expected a finite noise level > 0 mm"),
     (("--suggest", "-1"), "--suggest: -1: expected 0 to 100"),

@@ -55,7 +55,7 @@ def test_fk_csv_predictions_are_the_tip_pose_of_fk(tmp_path):
     (["--noise-mm", "-1"], "--noise-mm: -1: expected a finite noise level >= 0"),
     (["--noise-deg", "nan"], "--noise-deg: nan: expected a finite noise level >= 0"),
     (["--tool-offset", "1,2"], "--tool-offset: '1,2' has 2 values; expected 3"),
-    (["--effects", "magnetism"], "--effects: unknown effect(s) ['magnetism']"),
+    (["--effects", "magnetism"], "--effects: unknown effect 'magnetism': neither built in"),
     (["--model", "elastic"], "--model: 'elastic' is not a mechanics model"),
 ])
 def test_bad_simulate_options_exit_2_naming_the_option(tmp_path, args, expected):
