@@ -1,4 +1,4 @@
-"""Every `cannula` command in the README and in examples/README.md runs as written, from a copy of the
+"""Every `cannula` command in the README, examples/README.md and docs/commands.md runs as written, from a copy of the
 repository, and the bundled example data are what their documented commands make."""
 
 import csv
@@ -17,14 +17,14 @@ from typer.testing import CliRunner
 from cannula_cli.cli.app import app
 from tests.conftest import ROOT
 
-DOCUMENTS = [ROOT / "README.md", ROOT / "examples" / "README.md"]
+DOCUMENTS = [ROOT / "README.md", ROOT / "examples" / "README.md", ROOT / "docs" / "commands.md"]
 # commands that take more than a few seconds: run with -m slow
 SLOW = ("cannula diagnose", "cannula review designs/*.toml", "--overlap 20:90:1", "--samples 200000",
         "designs/three_tube.toml examples/three_tube_tracked.csv", "--model rigid,transmission",
         "cannula bifurcation designs/webster2008.toml --sweep --report", "diagnosed.toml",
         "examples/webster2008_measured.csv --report", "alpha2_offset_deg --loss robust", "cannula review designs/webster2008.toml --json",
         "--from partial_overlap", "webster2008_targets.csv", "--configs configs.csv", "examples/snapping_prototype.toml",
-        "optimised.toml")
+        "optimised.toml", "examples/gear_ratio_measured.csv --effects-from", "cannula review designs/three_tube.toml")
 
 
 def documented_commands() -> list[tuple[str, str]]:
@@ -90,7 +90,7 @@ def read_numbers(path: Path) -> tuple[list[list[str]], np.ndarray]:
     return text, np.array(numbers, dtype=float)
 
 
-@pytest.mark.parametrize("name", ["webster2008_measured.csv", "three_tube_tracked.csv"])
+@pytest.mark.parametrize("name", ["webster2008_measured.csv", "three_tube_tracked.csv", "gear_ratio_measured.csv"])
 def test_the_bundled_examples_are_what_their_commands_make(tmp_path, name):
     command = next(c for d, c in COMMANDS if d == "examples/README.md" and f"-o examples/{name}" in c)
     for folder in ("designs", "examples"):
