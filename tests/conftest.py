@@ -6,6 +6,8 @@ import pytest
 from cannula_cli.core.tubes import Tube, TubeSet, shear_modulus_from_poisson
 from cannula_cli.specs.loading import load_design
 
+collect_ignore_glob = ["data/*"]  # effect files the tests load as a user would, not test modules
+
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = ROOT / "designs"
 # Table I of the paper (Sec. VI-C), copied from shared/data/paper so the suite runs anywhere

@@ -30,7 +30,6 @@ from scipy.spatial.transform import Rotation
 
 from ..specs.measurements import MeasurementSet
 
-IDENTITY_ROTATION_VECTOR = np.zeros(3)
 DEFAULT_NOISE_MM = 1.0  # the position scale when neither --noise-mm nor sigma_mm says
 DEFAULT_NOISE_DEG = 1.0  # the orientation scale when neither --noise-deg nor repeats say
 FRAME_MODES = ("fit", "registered", "as-measured")
@@ -288,8 +287,12 @@ def noise_from_repeats(data: MeasurementSet) -> RepeatNoise:
             deviation = (rotations * rotations.mean().inv()).as_rotvec()
             angle_squares += float(np.sum(np.degrees(deviation) ** 2))
             angle_dof += 3 * (len(oriented) - 1)
-    return RepeatNoise(float(np.sqrt(squares / dof)) if dof else None,
-                       float(np.sqrt(angle_squares / angle_dof)) if angle_dof else None, len(groups), source)
+    # exactly repeated rows (copies, not new frames) show no spread: they say nothing of the noise
+    sigma_mm = float(np.sqrt(squares / dof)) if dof and squares > 0 else None
+    sigma_deg = float(np.sqrt(angle_squares / angle_dof)) if angle_dof and angle_squares > 0 else None
+    if sigma_mm is None and sigma_deg is None:
+        return RepeatNoise(None, None, 0, f"no spread among the {source} (exact copies of rows)")
+    return RepeatNoise(sigma_mm, sigma_deg, len(groups), source)
 
 
 def _repeat_groups(data: MeasurementSet, by_visit: bool) -> list[list[int]]:

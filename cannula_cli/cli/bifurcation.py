@@ -43,6 +43,8 @@ def bifurcation(
 
 
 def parse_range(text: str, source: str) -> list[float]:
+    import math
+
     from ..specs.errors import Problem, SpecError
 
     parts = text.split(":")
@@ -50,6 +52,8 @@ def parse_range(text: str, source: str) -> list[float]:
         start, stop, step = (float(p) for p in parts)
     except ValueError:
         raise SpecError(source, [Problem("--overlap", f"{text!r} is not START:STOP:STEP in mm, e.g. 20:90:1")]) from None
+    if not all(math.isfinite(v) for v in (start, stop, step)):
+        raise SpecError(source, [Problem("--overlap", f"{text!r}: START, STOP and STEP must be finite numbers of mm")])
     if step <= 0 or stop < start or start <= 0:
         raise SpecError(source, [Problem("--overlap", f"{text!r}: expected 0 < START <= STOP and STEP > 0")])
     count = int(round((stop - start) / step)) + 1

@@ -126,12 +126,20 @@ def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: s
     from ..core.loads import Loads
     from ..specs.paths import parse_number_list
 
+    from ..specs.design import load_problem
+    from ..specs.errors import Problem, SpecError
+
     spec = design.robot.loads
-    return Loads(
-        tuple(parse_number_list(gravity, "--gravity", 3, source)) if gravity is not None else spec.gravity,
-        tuple(parse_number_list(tip_force, "--tip-force", 3, source)) if tip_force is not None else spec.tip_force_N,
-        tuple(parse_number_list(tip_moment, "--tip-moment", 3, source)) if tip_moment is not None else spec.tip_moment_Nmm,
-    )
+    given = {}
+    for option, text, field in (("--gravity", gravity, "gravity_m_per_s2"), ("--tip-force", tip_force, "tip_force_N"),
+                                ("--tip-moment", tip_moment, "tip_moment_Nmm")):
+        if text is not None:
+            given[field] = tuple(parse_number_list(text, option, 3, source))
+            problem = load_problem(field, given[field])
+            if problem:
+                raise SpecError(source, [Problem(option, problem)])
+    return Loads(given.get("gravity_m_per_s2", spec.gravity), given.get("tip_force_N", spec.tip_force_N),
+                 given.get("tip_moment_Nmm", spec.tip_moment_Nmm))
 
 
 QuietFlag = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr (errors and warnings still go there).")]

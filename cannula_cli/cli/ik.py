@@ -19,7 +19,7 @@ def ik(
     start: Annotated[str, typer.Option("--from", help="The configuration the robot is in: home or a named configuration of the design.")] = "home",
     model: ModelOption = None,
     starts: Annotated[int, typer.Option("--starts", help="Random starts inside the joint limits, besides --from.")] = 8,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the random starts.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the random starts.")] = 0,
     tolerance_mm: Annotated[float, typer.Option("--tolerance-mm", help="How close the tip must come to count as reached [mm].")] = 0.01,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write the best solution of each reached target as a configuration file (fk --configs reads it).")] = None,
     json_out: JsonFlag = False,

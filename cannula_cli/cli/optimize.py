@@ -20,7 +20,7 @@ def optimize(
     samples: Annotated[Optional[int], typer.Option("--samples", help="Tolerance samples of the final yields. Default: [optimize] samples, else 1000.")] = None,
     screen_samples: Annotated[int, typer.Option("--screen-samples", help="Tolerance samples per candidate during the search.")] = 200,
     snap_free: Annotated[Optional[bool], typer.Option("--snap-free/--allow-snaps", help="Require no snap within the joint limits, of the design's own tubes and of every sample. Default: [requirements] snap_free.")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the tolerance samples and the search.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the tolerance samples and the search.")] = 0,
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write the optimised design here (your file with the varied values replaced, comments kept).")] = None,

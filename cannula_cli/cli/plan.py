@@ -16,7 +16,7 @@ def plan(
     budget: Annotated[int, typer.Option("--budget", help="Number of configurations to measure.")] = 10,
     noise_mm: Annotated[float, typer.Option("--noise-mm", help="Expected measurement noise per coordinate [mm].")] = 0.5,
     candidates: Annotated[int, typer.Option("--candidates", help="Configurations drawn inside the joint limits to choose from.")] = 200,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the candidate draw.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the candidate draw.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="The measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
     json_out: JsonFlag = False,
     effects_from: EffectsFromOption = None,

@@ -77,7 +77,7 @@ def _print(payload, report_path):
 
     out = console()
     verdict = "[green]PASS[/green]" if payload["passed"] else "[red]FAIL[/red]"
-    out.print(f"[bold]{escape(payload['design'])}[/bold] ({escape(payload['file'])}): {verdict}, {payload['mechanics']} model, parameters {payload['parameters_source']}")
+    out.print(f"[bold]{escape(payload['design'])}[/bold] ({escape(payload['file'])}): {verdict}, {payload['mechanics']} model, parameters {escape(payload['parameters_source'])}")
     for check in payload["checks"]:
         mark = "pass" if check["passed"] else "[red]FAIL[/red]"
         out.print(f"  {mark} {check['rule']}: {escape(check['message'])}")

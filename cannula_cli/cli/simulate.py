@@ -28,7 +28,7 @@ def simulate(
     sessions: Annotated[int, typer.Option("--sessions", help="Times the whole path is measured, each session with its own frame.")] = 1,
     repeats: Annotated[int, typer.Option("--repeats", help="Frames recorded per marker and configuration.")] = 1,
     tool_offset: Annotated[Optional[str], typer.Option("--tool-offset", help="The tool marker's offset from the tip in the tip frame (the innermost tube's, turning with it) [mm], x,y,z.")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the noise and the random frames.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the noise and the random frames.")] = 0,
     truth: Annotated[Optional[Path], typer.Option("--truth", help="Also write what made the data (parameters, frames, tool) as JSON.")] = None,
     effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,

@@ -16,7 +16,7 @@ def tolerance(
     samples: Annotated[int, typer.Option("--samples", help="Monte Carlo samples of the parameters (0: first order only).")] = 100_000,
     tip_samples: Annotated[int, typer.Option("--tip-samples", help="Monte Carlo samples through the forward kinematics for the tip spread [mm] (0: skip).")] = 200,
     snap_yield_samples: Annotated[int, typer.Option("--snap-yield", help="Monte Carlo samples for the share of manufactured tube sets that do not snap within the joint limits (0: skip).")] = 0,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed (results are reproducible).")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed (results are reproducible).")] = 0,
     distribution: Annotated[str, typer.Option("--distribution", help="'paper': a range is +-1 sigma about its middle (Sec. VI-B); 'uniform': a range is a uniform distribution.")] = "paper",
     model: ModelOption = None,
     workers: WorkersOption = None,

@@ -295,6 +295,21 @@ class Joints(Strict):
 Vector3 = tuple[Number, Number, Number]
 
 
+# the largest load a thin tube set can carry and still be the robot this models: beyond, a units slip
+LOAD_LIMITS = {"gravity_m_per_s2": (1000.0, "m/s^2, 100 g"), "tip_force_N": (100.0, "N"), "tip_moment_Nmm": (1e4, "N mm")}
+
+
+def load_problem(name: str, vector) -> str | None:
+    """Why a load vector (the design's [model] field ``name``, or its option) is refused, or None."""
+    limit, unit = LOAD_LIMITS[name]
+    if len(vector) != 3 or not all(math.isfinite(x) for x in vector):
+        return f"{list(vector)} must be three finite numbers"
+    size = math.hypot(*vector)
+    if size > limit:
+        return f"{list(vector)}: its size {size:.3g} is beyond {limit:g} {unit}; check the units"
+    return None
+
+
 def unknown_effect_message(name: str) -> str:
     """What to do about an effect name that is neither built in nor loaded: a design names effects, never loads one."""
     built_in = [n for n, e in EFFECTS.items() if e.built_in]
@@ -333,9 +348,10 @@ class ModelSpec(Strict):
 
     @field_validator("gravity_m_per_s2", "tip_force_N", "tip_moment_Nmm")
     @classmethod
-    def _finite_vector(cls, v):
-        if not all(math.isfinite(x) for x in v):
-            raise ValueError(f"{list(v)} must be three finite numbers")
+    def _finite_vector(cls, v, info):
+        problem = load_problem(info.field_name, v)
+        if problem:
+            raise ValueError(problem)
         return v
 
     def loads(self) -> Loads:

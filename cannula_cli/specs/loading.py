@@ -76,7 +76,7 @@ def problems_from_validation(error: ValidationError, data: dict, text: str) -> l
 def read_toml(path: str | Path) -> tuple[dict, str]:
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (Windows editors write one) is not TOML
     except FileNotFoundError:
         raise SpecError(str(path), [Problem("", "file not found")]) from None
     except (OSError, UnicodeDecodeError) as exc:
