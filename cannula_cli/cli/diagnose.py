@@ -96,7 +96,8 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
         final = result.final
         saved = write_calibrated_design(design_path, save, {
             "mechanics": final.mechanics, "parameters": final.values, "measurements": str(measurements),
-            "loss": "least_squares", "frame": {"rotation_vector_rad": final.fit.frame.rotation_vector.tolist(),
+            # the user's loss stays (the ladder's least squares is its own business): a later calibrate compares
+            "loss": design.calibration.loss if design.calibration is not None else None, "frame": {"rotation_vector_rad": final.fit.frame.rotation_vector.tolist(),
                                                "translation_mm": final.fit.frame.translation_mm.tolist()},
             "mean_tip_error_mm": final.fit.after.mean_tip_mm if "tip" in final.fit.after.per_marker else None,
         }, {"mechanics": final.mechanics, "effects": [e for e in final.effects]}, command="cannula diagnose --save")
@@ -155,7 +156,7 @@ def _print(payload, data, report_path):
     if payload["unexplained"]:
         out.print(f"[red]unexplained[/red]: the final held-out error is {payload['unexplained_ratio']:.2f} times the noise")
     out.print("design-file snippet:")
-    out.print(escape(payload["snippet"]), highlight=False)
+    out.print(escape(payload["snippet"]), highlight=False, soft_wrap=True)  # for copying: never wrapped
     if "saved" in payload:
         out.print(f"saved the design with these effects to {payload['saved']}")
     if "suggestion" in payload:

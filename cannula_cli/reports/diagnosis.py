@@ -37,7 +37,6 @@ def design_snippet(diagnosis: Diagnosis) -> str:
         "[calibration]",
         f'mechanics = "{final.mechanics}"',
         f"parameters = {{ {parameters} }}",
-        'loss = "least_squares"',
     ])
 
 

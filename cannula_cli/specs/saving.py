@@ -45,8 +45,43 @@ def write_calibrated_design(design_path: str | Path, out_path: str | Path, calib
             document["model"][key] = value
     if "calibration" in document:
         del document["calibration"]
+    if "measurements" in table:  # as given on the command line: from here, relative to the saved file where it can be
+        moved = os.path.relpath(Path(str(table["measurements"])).resolve(), out_path.resolve().parent)
+        table["measurements"] = moved if not moved.startswith("..") else str(Path(str(table["measurements"])).resolve())
     document["calibration"] = table
+    _moved(document, design_path, out_path, command)
     return _write_validated(tomlkit.dumps(document), design_path, out_path, "--save")
+
+
+def _moved(document, design_path: Path, out_path: Path, command: str) -> None:
+    """A design written to another file: a name of its own (its reports then do not overwrite the original's)
+    and every file it names relative to the new file's folder, so that it works from wherever it was written."""
+    if out_path.resolve() == design_path.resolve():
+        return
+    old_name = str(document.get("name", ""))
+    if old_name and old_name != out_path.stem:
+        name = tomlkit.item(out_path.stem)
+        name.comment(f"{command}: a design of its own, made from {old_name!r}")
+        document["name"] = name
+    source, target = design_path.resolve().parent, out_path.resolve().parent
+    if source == target:
+        return
+
+    def relocated(text: str, field: str) -> str:
+        if not text or Path(text).is_absolute():
+            return text
+        moved = os.path.relpath(source / text, target)
+        if moved.startswith(".."):
+            raise SpecError(str(out_path), [Problem(field, (
+                f"{text!r} lies beside {design_path.name}, outside {target}; a design names files in its own folder "
+                f"only: copy {Path(text).name} into {target} and name it there, or write the design beside the "
+                f"original"))])
+        return moved
+
+    if "optimize" in document and "targets" in document["optimize"]:
+        document["optimize"]["targets"] = relocated(str(document["optimize"]["targets"]), "optimize.targets")
+    if "measurements" in document:
+        document["measurements"] = [relocated(str(m), "measurements") for m in document["measurements"]]
 
 
 def write_design_with_values(design_path: str | Path, out_path: str | Path, edits: list[tuple[tuple, float]],
@@ -70,6 +105,7 @@ def write_design_with_values(design_path: str | Path, out_path: str | Path, edit
         if tolerance is not None and name in tolerance and isinstance(tolerance[name], list):
             shift = float(value) - old
             tolerance[name] = [float(tolerance[name][0]) + shift, float(tolerance[name][1]) + shift]
+    _moved(document, design_path, out_path, command)
     return _write_validated(tomlkit.dumps(document), design_path, out_path, "--out")
 
 

@@ -104,3 +104,25 @@ def test_plan_command_beats_random_and_writes_its_plan(tmp_path):
     assert len(payload["configurations"]) == 4 and out.exists()
     bad = run("plan", WEBSTER, "--effects", "telepathy")
     assert bad.exit_code == 2 and "--effects: 'telepathy'" in bad.stderr
+
+
+def test_the_snippet_copies_as_valid_toml_on_a_narrow_terminal(tmp_path):
+    """COLUMNS=60: the design-file snippet is printed unwrapped, so the lines copied parse as TOML."""
+    import os
+    import subprocess
+    import sys
+    import tomllib
+
+    from tests.conftest import ROOT
+
+    env = {**os.environ, "COLUMNS": "60"}
+    out = subprocess.run([sys.executable, "-m", "cannula_cli", "diagnose", "designs/webster2008.toml",
+                          "examples/webster2008_measured.csv", "--effects", "angle_offset", "--workers", "1", "-q"],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    snippet = out.stdout.split("design-file snippet:\n", 1)[1].split("\n\n[calibration]")[0]
+    text = out.stdout.split("design-file snippet:\n", 1)[1]
+    text = "\n".join(line for line in text.splitlines() if not line.startswith(("saved", "report")))
+    parsed = tomllib.loads(text)
+    assert parsed["model"]["effects"][-1] == "angle_offset" and "alpha2_offset_deg" in parsed["calibration"]["parameters"]
+    assert snippet

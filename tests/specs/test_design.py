@@ -156,3 +156,35 @@ def test_infinite_dimensions_are_refused(tmp_path):
 ])
 def test_values_of_the_wrong_type_are_refused_not_converted(tmp_path, old, new, expected):
     assert expected in errors_of(tmp_path, BASE.replace(old, new, 1))
+
+
+def test_a_design_saved_elsewhere_is_its_own_and_finds_its_files(tmp_path):
+    """Written to another folder, a design gets a name of its own (its reports do not overwrite the original's)
+    and the files it names are rewritten relative to its new folder, or refused with the reason where a design
+    could not name them (outside its folder)."""
+    import shutil
+
+    from cannula_cli.specs.errors import SpecError
+    from cannula_cli.specs.loading import load_design
+    from cannula_cli.specs.saving import write_calibrated_design, write_design_with_values
+    from tests.conftest import ROOT
+
+    (tmp_path / "a" / "sub").mkdir(parents=True)
+    (tmp_path / "b").mkdir()
+    shutil.copy(ROOT / "examples" / "snapping_prototype.toml", tmp_path / "a" / "sub" / "proto.toml")
+    shutil.copy(ROOT / "examples" / "snapping_prototype_targets.csv", tmp_path / "a" / "sub")
+    original = tmp_path / "a" / "sub" / "proto.toml"
+    out = write_design_with_values(original, tmp_path / "a" / "optimised.toml", [(("tubes", 0, "od_mm"), 2.39)])
+    moved = load_design(out)
+    assert moved.name == "optimised"
+    assert (out.parent / moved.optimize.targets).resolve() == (tmp_path / "a" / "sub" / "snapping_prototype_targets.csv").resolve()
+    with pytest.raises(SpecError, match="optimize.targets.*outside"):
+        write_design_with_values(original, tmp_path / "b" / "optimised.toml", [(("tubes", 0, "od_mm"), 2.39)])
+    assert not (tmp_path / "b" / "optimised.toml").exists()
+    measured = tmp_path / "a" / "sub" / "measured.csv"
+    shutil.copy(ROOT / "examples" / "webster2008_measured.csv", measured)
+    saved = write_calibrated_design(ROOT / "designs" / "webster2008.toml", tmp_path / "a" / "fitted.toml",
+                                    {"mechanics": "transmission", "parameters": {"b2": 5.0}, "measurements": str(measured)})
+    fitted = load_design(saved)
+    assert fitted.name == "fitted"
+    assert (saved.parent / fitted.calibration.measurements).resolve() == measured.resolve()
