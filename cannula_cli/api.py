@@ -120,11 +120,17 @@ def measurements(design: Design, path: str | Path, allow_outside_limits: bool = 
 
 
 def calibrate(design: Design, data, mechanics: str | None = None, parameters: list[str] | None = None, **options):
-    """Fit the model to measurements (``analysis.calibration.CalibrationResult``): ``parameters`` named as in
-    ``core.parameters`` (default: the paper's choice), other options as ``analysis.calibration.calibrate``."""
+    """Fit the model to measurements (``analysis.calibration.CalibrationResult``) as ``cannula calibrate`` does:
+    ``parameters`` named as in ``core.parameters`` (default: the design's effects', else the paper's choice),
+    the design's known loads, saved values as the start and saved offsets held (``analysis.fit_defaults``);
+    other options as ``analysis.calibration.calibrate`` (given ones win)."""
     from .analysis.calibration import calibrate as run
+    from .analysis.fit_defaults import fit_defaults
 
-    return run(design, data, mechanics or design.robot.mechanics, parameters, **options)
+    defaults = fit_defaults(design, parameters)
+    options = {"loads": defaults.loads, "start_values": defaults.start_values, "fixed_values": defaults.fixed_values,
+               **options}
+    return run(design, data, mechanics or design.model.effective_mechanics, defaults.parameter_names, **options)
 
 
 def diagnose(design: Design, data, candidates: list[str] | None = None, **options):

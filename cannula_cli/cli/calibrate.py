@@ -100,13 +100,11 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
         raise SpecError(source, [Problem("--frame", "registered fits the measurement frames only; drop --fit, or use --frame fit")])
     if not 0 < rotation_bound <= 3.15:
         raise SpecError(source, [Problem("--rotation-bound", f"{rotation_bound:g}: expected a bound in (0, pi] rad")])
-    names = [] if fit is not None and fit.strip() == "none" else [p.strip() for p in fit.split(",") if p.strip()] if fit else None
-    if names is None and design.model.effects:
-        # a design with effects fits their parameters (what cannula diagnose recommended)
-        from ..core.parameters import effect_parameters, effects_of_mechanics
+    from ..analysis.fit_defaults import fit_defaults
 
-        effects = list(dict.fromkeys(effects_of_mechanics(design.model.mechanics) + design.model.effects))
-        names = effect_parameters(effects, len(design.tubes))
+    names = [] if fit is not None and fit.strip() == "none" else [p.strip() for p in fit.split(",") if p.strip()] if fit else None
+    defaults = fit_defaults(design, names)
+    names = defaults.parameter_names
     if names is not None:
         try:
             check_parameter_names(names, len(design.tubes))
@@ -116,7 +114,6 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
         raise SpecError(source, [Problem("--fit", "curved_torsion_scale is a parameter of the distributed model; add --model distributed")])
     data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits)
     report_rows(data)
-    start = design.calibration.parameters if design.calibration is not None else None
 
     out = console()
     results = []
@@ -124,9 +121,9 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
         with progress_reporter("calibrate") as tell:
             tell(f"calibrating the {mechanics} model", k / len(models))
             try:
-                results.append(fit_model(design, data, mechanics, names, loss, noise_mm, rotation_bound, hold_frame, start,
-                                         loads=design.robot.known_loads, fixed_values=_held(design, names), noise_deg=noise_deg,
-                                         frame_mode=frame))
+                results.append(fit_model(design, data, mechanics, names, loss, noise_mm, rotation_bound, hold_frame,
+                                         defaults.start_values, loads=defaults.loads, fixed_values=defaults.fixed_values,
+                                         noise_deg=noise_deg, frame_mode=frame))
             except ValueError as exc:
                 raise SpecError(str(measurements), [Problem("", str(exc))]) from None
     folds = []
@@ -136,15 +133,14 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
         with progress_reporter("calibrate") as tell:
             for k, result in enumerate(results):
                 tell(f"{result.mechanics} model: holding out each of {len(data.sessions)} sessions", k / len(results))
-                folds.append(leave_sessions_out(design, data, result, design.robot.known_loads, noise_mm,
-                                                _held(design, names)))
+                folds.append(leave_sessions_out(design, data, result, defaults.loads, noise_mm, defaults.fixed_values))
     payload = calibration_payload(design, results, noise_mm, folds)
     payload["rotation_bound_rad"] = rotation_bound
     report_path = write_calibration_report(design, results, payload, reports_dir) if report else None
     saved = None
     if save is not None:
         best = min(results, key=lambda r: r.after.mean_mm)
-        saved = _save(design_path, save, best, measurements, _held(design, [p.name for p in best.parameters]))
+        saved = _save(design_path, save, best, measurements, fit_defaults(design, [p.name for p in best.parameters]).fixed_values)
         payload["saved"] = {"path": str(saved), "model": best.mechanics}
     if json_out:
         emit_json(payload)
@@ -157,14 +153,6 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
             out.print(f"note: the design's [model] mechanics is {design.model.effective_mechanics}; pass --model {payload['saved']['model']} to later commands, or change it in the file")
     if report_path is not None:
         out.print(f"report written to {report_path}")
-
-
-def _held(design, names) -> dict:
-    """Saved offsets and gravity that this fit does not refit: the robot keeps them."""
-    from ..core.parameters import is_additive
-
-    saved = design.calibration.parameters if design.calibration is not None else {}
-    return {k: v for k, v in saved.items() if is_additive(k) and k not in (names or [])}
 
 
 def _save(design_path, out_path, result, measurements, held=None):

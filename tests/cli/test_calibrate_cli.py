@@ -131,3 +131,33 @@ def test_one_configuration_gives_no_interval_rather_than_a_zero_width_one(tmp_pa
     for name in ("b1_per_m", "b2"):
         assert payload["parameters"][name]["identifiable"] is False
         assert payload["parameters"][name]["ci95_low"] is None and payload["parameters"][name]["ci95_high"] is None
+
+
+@pytest.mark.parametrize("gravity", [
+    None, pytest.param("[0.0, -9.81, 0.0]", marks=pytest.mark.slow)])  # gravity: the rod model, a minute
+def test_the_command_and_the_api_calibrate_alike(tmp_path, gravity):
+    """A design with [model] effects, a saved calibration (an offset it does not refit) and known loads:
+    `cannula calibrate` and `api.calibrate` fit the same parameters from the same start to the same numbers."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from cannula_cli import api
+    from cannula_cli.cli.app import app
+    from tests.conftest import DESIGNS, ROOT
+
+    text = (DESIGNS / "webster2008.toml").read_text().replace("[model]\n", '[model]\neffects = ["angle_offset"]\n'
+                                                                        + (f"gravity_m_per_s2 = {gravity}\n" if gravity else ""), 1)
+    text += '\n[calibration]\nmechanics = "transmission"\nparameters = { b1_per_m = 5.5, rho2_offset_mm = 0.4 }\n'
+    design_file = tmp_path / "with_effects.toml"
+    design_file.write_text(text)
+    measured = ROOT / "examples" / "webster2008_measured.csv"
+    result = CliRunner().invoke(app, ["calibrate", str(design_file), str(measured), "--json", "-q"])
+    assert result.exit_code == 0, result.output
+    printed = json.loads(result.output[result.output.index("{"):])
+    design = api.load(design_file)
+    fitted = api.calibrate(design, api.measurements(design, measured))
+    assert set(printed["parameters"]) == set(fitted.values) == {"torsion1_scale", "torsion2_scale", "alpha2_offset_deg"}
+    for name, value in fitted.values.items():
+        assert printed["parameters"][name]["value"] == pytest.approx(value, rel=1e-9, abs=1e-12)
+    assert printed["after"]["mean_error_mm"] == pytest.approx(fitted.after.mean_mm, rel=1e-9)
