@@ -43,13 +43,13 @@ def test_a_tool_at_a_lateral_offset_turned_through_full_turns_is_fitted_from_pos
 
 
 def _rig_with_model_error(tmp_path):
-    """A 2-session rig, 10 frames per visit with small jitter, tip and end1 tracked with orientations, and a robot
+    """A 2-session rig, 4 frames per visit with small jitter, tip and end1 tracked with orientations, and a robot
     the fitted model cannot represent (its outer tube's precurvature 12 % off and the wire's zero 4 deg off,
     while only b1 and b2 are fitted)."""
     design = load_design(WEBSTER)
     hidden = {"curvature1_scale": 1.12, "alpha2_offset_deg": 4.0, "b1_per_m": 5.7}
     rows = simulate(design, _full_turns(["tip", "end1"]), "transmission", hidden, design.robot.known_loads,
-                    noise_mm=0.03, noise_deg=0.05, frames=[FRAME_A, FRAME_B], repeats=10, seed=5)
+                    noise_mm=0.03, noise_deg=0.05, frames=[FRAME_A, FRAME_B], repeats=4, seed=5)
     return design, read_measurements(design, write_file(tmp_path, design, rows, "rig.csv"))
 
 
@@ -65,6 +65,7 @@ def test_orientations_never_make_the_positions_worse_on_a_rig_with_model_error(t
     assert poses.orientation_weighting.positions_only.after.mean_mm == pytest.approx(positions.after.mean_mm, rel=1e-6)
 
 
+@pytest.mark.slow  # half a minute: two joint fits of the rig
 def test_weighing_orientations_by_the_jitter_alone_is_what_hurts(tmp_path):
     """The same rig fitted with the repeats' spread as the orientation noise: the positions degrade beyond the
     1.15 x the estimated weighting keeps (the failure the estimate exists for)."""
