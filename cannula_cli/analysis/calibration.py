@@ -38,11 +38,10 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize, special
 from scipy.spatial.transform import Rotation
 
-from ..core.cosserat import (NO_LOADS, Loads, backbone_frames, chord_step, follow_rod_path, rod_problem_for, shooting_jacobian,
-                             solve_rod)
+from ..core.loads import NO_LOADS, Loads
 from ..core.continuation import BRANCH_JUMP_LIMIT_RAD, Snap
 from ..core.equilibrium import follow_paths
 from ..core.forward import MECHANICS, uses_rod_model
@@ -173,6 +172,8 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
 def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
                  loads: Loads) -> Prediction:
     """The rod model along the measured path: markers from each configuration's backbone."""
+    from ..core.cosserat import follow_rod_path, rod_problem_for  # the rod model loads only when it is used
+
     # a fit counts the snaps; their energies (fk's report) would cost more than the fold
     path = follow_rod_path(tubes, rho, alpha, mechanics, loads, max_step_rad=ROD_CONTINUATION_STEP_RAD,
                            max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD, snap_energies=False)
@@ -185,6 +186,8 @@ def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: n
 def _measured_problem(instance: ModelInstance, data: MeasurementSet, rho: np.ndarray, mechanics: str):
     """The measured waypoints (their indices, ascending) and one rod problem holding their translations
     (rho (W, n) of the whole path): a batch solves each as its own problem would (``RodProblem``)."""
+    from ..core.cosserat import rod_problem_for  # the rod model loads only when it is used
+
     measured = np.unique(data.point_waypoint)
     return measured, rod_problem_for(instance.tubes, rho[measured], mechanics, instance.loads)
 
@@ -193,6 +196,8 @@ def _rod_markers(data: MeasurementSet, problem, alpha: np.ndarray, x: np.ndarray
     """Marker positions (M, 3), rotations (M, 3, 3) and backbones of the measured waypoints of a rod solution
     (``backbone_frames``); ``problem`` holds the measured waypoints' translations (``_measured_problem``),
     alpha (W, n) and x (W, U) are the whole path's."""
+    from ..core.cosserat import backbone_frames  # the rod model loads only when it is used
+
     measured = np.unique(data.point_waypoint)
     number = np.full(len(alpha), -1)
     number[measured] = np.arange(len(measured))
@@ -216,6 +221,8 @@ def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.nda
     solves were seen to leave the path's branch), that waypoint is reached as the path reaches it, by
     continuation from the measured waypoint before it (``_continued_from_previous``). None if that fails
     too."""
+    from ..core.cosserat import solve_rod  # the rod model loads only when it is used
+
     measured, problem = _measured_problem(instance, data, rho, mechanics)
     U, n = problem.unknowns, problem.tubes.n
     guess = near.rod_x[measured]
@@ -243,6 +250,8 @@ def _continued_from_previous(instance: ModelInstance, rho: np.ndarray, alpha: np
     """The rod model's unknowns at waypoint k followed along the measured path from waypoint j < k, whose
     solution x_j is (the whole path's continuation over these segments alone; j None: from the aligned start,
     as the path begins), or None if it does not converge there."""
+    from ..core.cosserat import follow_rod_path  # the rod model loads only when it is used
+
     first = 0 if j is None else j
     path = follow_rod_path(instance.tubes, rho[first:k + 1], alpha[first:k + 1], mechanics, instance.loads,
                            max_step_rad=ROD_CONTINUATION_STEP_RAD, max_step_mm=CONTINUATION_STEP_MM,
@@ -262,6 +271,8 @@ def _predict_rod_columns(instances: list[ModelInstance], data: MeasurementSet, m
     shooting Jacobian, built once for all of them (Newton per robot costs U + 2 integrations a waypoint, this
     one). Accurate to the square of the step, as one Newton step is. None where the robots' unknowns differ or
     a step moves more than ``CHORD_STEP_LIMIT`` of the scales (then Newton, ``_predict_rod_near``)."""
+    from ..core.cosserat import chord_step, shooting_jacobian  # the rod model loads only when it is used
+
     x_near = near.rod_x
     J = None
     out = []
@@ -529,7 +540,9 @@ def start_grid(parameter_count: int, seed: int = 0) -> np.ndarray:
     if parameter_count <= 2:
         axis = np.geomspace(0.5, 2.0, 9)
         return np.stack(np.meshgrid(*[axis] * parameter_count, indexing="ij"), axis=-1).reshape(-1, parameter_count)
-    sobol = stats.qmc.Sobol(parameter_count, seed=seed).random(32)
+    from scipy.stats import qmc  # scipy.stats takes half a second to load: only when a grid is drawn
+
+    sobol = qmc.Sobol(parameter_count, seed=seed).random(32)
     return np.vstack([np.ones(parameter_count), 2.0 ** (2.0 * sobol - 1.0)])
 
 
@@ -1108,7 +1121,7 @@ def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Boun
     # a parameter whose effect the nuisance (frames, tool) can mimic exactly has no interval, not a zero-width one
     unidentified = _confounded_with_nuisance(J_blocks[problem.block_fit], P)
     std[:P][unidentified] = np.inf
-    t95 = float(stats.t.ppf(0.975, dof))
+    t95 = float(special.stdtrit(dof, 0.975))  # Student's t quantile (scipy.stats.t.ppf, without loading scipy.stats)
     expected = expected_ranges(design, names)
     fitted = [
         FittedParameter(name, float(problem.start[k]), float(values[k]), float(std[k]),

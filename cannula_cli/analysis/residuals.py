@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from ..specs.measurements import MeasurementSet
 
@@ -55,6 +54,8 @@ class Trend:
 
 def error_trends(data: MeasurementSet, distances_mm: np.ndarray) -> list[Trend]:
     """For each marker and variable, how the error follows the variable, strongest first."""
+    from scipy import stats  # half a second to load: only where trends are asked for
+
     names = np.array([m.name for m in data.markers])
     trends = []
     for marker in data.marker_names:

@@ -9,7 +9,6 @@ import numpy as np
 from ..analysis.calibration import CalibrationResult, ErrorSummary, fitted_backbone, identifiability
 from ..analysis.residuals import configuration_errors, failure_summary, point_variables
 from ..core.parameters import parameter_label
-from .figures import TUBE_COLOURS, _save, plt
 from .markdown import finite_or_null, report_dir, table, write_report
 
 LOSS_WORDS = {
@@ -171,6 +170,8 @@ def _noise_level(result: CalibrationResult) -> float | None:
 
 def plot_residuals(design, results: list[CalibrationResult], path, labels: list[str] | None = None) -> Path:
     """Error of every point after fitting against every joint and derived variable, per model (or ``labels``)."""
+    from .figures import TUBE_COLOURS, _save, plt  # matplotlib loads only when a figure is drawn
+
     data = results[0].data
     variables = point_variables(data)
     names = np.array([m.name for m in data.markers])
@@ -199,6 +200,8 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
 def plot_errors(design, results: list[CalibrationResult], path) -> Path:
     """Mean and max error per marker before and after fitting, per model: positions, and orientations
     where they were measured (a second panel)."""
+    from .figures import TUBE_COLOURS, _save, plt  # matplotlib loads only when a figure is drawn
+
     markers = results[0].data.marker_names
     oriented = [m for m in markers if m in results[0].after.per_marker_deg]
     panels = [("per_marker", markers, "position error [mm]")] + ([("per_marker_deg", oriented, "orientation error [deg]")] if oriented else [])
@@ -235,6 +238,8 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
     (the lowest mean error); each model's shape is mapped through its own
     fitted frame first. The worst configurations are those of the first model.
     """
+    from .figures import TUBE_COLOURS, _save, plt  # matplotlib loads only when a figure is drawn
+
     data = results[0].data
     best = min(results, key=lambda r: r.after.mean_mm)
     ordered = [label for label, _ in configuration_errors(data, results[0].after.distances_mm)]
