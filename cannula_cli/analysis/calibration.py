@@ -574,6 +574,8 @@ class CalibrationProblem:
         self.near_cache: dict[bytes, tuple[np.ndarray, Prediction]] = {}  # u and its trial prediction
         self.fragile = np.zeros(0, dtype=int)  # waypoints trial solves reach along the path (``_local_fit``)
         self.shared: dict | None = None  # predictions kept across fits of the same data and loads (``calibrate``)
+        self.progress = None  # told of each iteration (``calibrate``)
+        self.iterations = 0
 
     @property
     def size(self) -> int:
@@ -717,6 +719,11 @@ class CalibrationProblem:
             h = _NUISANCE_STEP
             nudged = self.layout.unpack(v + h * np.eye(len(v))[k], self.held)
             J[:, :, self.P + k] = (self.observation.blocks(base.p_base, base.R_base, nudged) - r) / h
+        if self.progress is not None:
+            self.iterations += 1
+            fitted = _finite_blocks(r)[self.block_fit]
+            self.progress(f"iteration {self.iterations}: RMS residual {np.sqrt(np.mean(np.sum(fitted ** 2, axis=1))):.4g} "
+                          f"noise levels, {len(self.cache)} model solves")
         # a model solve that failed (NaN) is a very bad fit, not a crash: the optimiser steps back from it
         return _finite_blocks(r), np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0)
 
@@ -761,6 +768,7 @@ def calibrate(
     start_nuisance: Nuisance | None = None,
     extra_starts: list[dict[str, float]] | None = None,
     prediction_cache: dict | None = None,
+    progress=None,
 ) -> CalibrationResult:
     """Fit the model parameters and the measurement frames to measured points and poses (Sec. VI-D).
 
@@ -783,6 +791,7 @@ def calibrate(
     value sits on a plateau of the objective. ``prediction_cache`` (a dict
     the caller keeps) shares model solves between fits of the same data and
     loads, such as a candidate's fit and its cross-validation refits.
+    ``progress(text)`` hears of every iteration (each Jacobian) with the cost reached.
     """
     if loss not in LOSSES:
         raise ValueError(f"unknown loss {loss!r}; expected one of {LOSSES}")
@@ -793,6 +802,7 @@ def calibrate(
     if prediction_cache is None and problem.observation.oriented.any() and noise_deg is None:
         prediction_cache = {}  # the positions-only fit and the joint fit solve the same robots
     problem.shared = prediction_cache
+    problem.progress = progress
     prediction_before = problem.predictions([np.ones(problem.P)])[0]
     if start_nuisance is None or frame_mode == "as-measured":
         start_nuisance = problem.registered(prediction_before, frame_mode)

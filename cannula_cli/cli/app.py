@@ -11,6 +11,7 @@ from .. import __version__
 from . import bifurcation as bifurcation_command
 from . import calibrate as calibrate_command
 from . import check as check_command
+from . import compare as compare_command
 from . import diagnose as diagnose_command
 from . import effects as effects_command
 from . import fk as fk_command
@@ -54,6 +55,7 @@ app.command("check", short_help="Validate design files and apply the design rule
 app.command("bifurcation", short_help="Where the tube set snaps: rotation sweeps by continuation, the closed form, fits to observed snaps.")(bifurcation_command.bifurcation)
 app.command("tolerance", short_help="Propagate manufacturing tolerances to b1, b2, beta, B and the predictions (eqs. 12-13).")(tolerance_command.tolerance)
 app.command("calibrate", short_help="Fit model parameters and measurement frames to measured points and poses.")(calibrate_command.calibrate)
+app.command("compare", short_help="One measurement file under several designs: the error falling through the loop.")(compare_command.compare)
 app.command("diagnose", short_help="Find the physical effect the model misses, cross-validated, and add it.")(diagnose_command.diagnose)
 app.command("review", short_help="The whole design review as one markdown document with its plots.")(review_command.review)
 app.command("plan", short_help="The configurations to measure so that listed effects can be identified.")(plan_command.plan)

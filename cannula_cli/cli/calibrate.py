@@ -123,7 +123,8 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
             try:
                 results.append(fit_model(design, data, mechanics, names, loss, noise_mm, rotation_bound, hold_frame,
                                          defaults.start_values, loads=defaults.loads, fixed_values=defaults.fixed_values,
-                                         noise_deg=noise_deg, frame_mode=frame))
+                                         noise_deg=noise_deg, frame_mode=frame,
+                                         progress=lambda text, m=mechanics: tell(f"{m} model: {text}")))
             except ValueError as exc:
                 raise SpecError(str(measurements), [Problem("", str(exc))]) from None
     folds = []

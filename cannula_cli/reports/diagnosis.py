@@ -112,25 +112,23 @@ def _held(s: dict, key: str) -> str:
     return "diverged" if s["diverged"] or s[key] is None else f"{s[key]:.3f}"
 
 
-def plot_ladder(design, diagnosis: Diagnosis, path) -> Path:
+def plot_ladder(design, data, diagnosis: Diagnosis, path) -> Path:
+    """The ladder as the loop's figure (``figures.plot_error_falling``): each step's training and held-out error,
+    and its held-out error at every configuration, beside the noise."""
+    from .figures import plot_error_falling
+
     steps = diagnosis.steps
     labels = ["design model"] + [f"+ {s.effects[-1]}" for s in steps[1:]]
-    x = np.arange(len(steps))
-    fig, ax = plt.subplots(figsize=(2.2 + 1.8 * len(steps), 4.2))
-    ax.bar(x - 0.18, [s.train_error_mm for s in steps], 0.36, color="#9ecae1", label="training error (all points)")
-    ax.bar(x + 0.18, [s.heldout_error_mm for s in steps], 0.36, color="#1f77b4", label="held-out error (cross-validation)")
-    if diagnosis.noise_rms_mm is not None:
-        ax.axhline(diagnosis.noise_rms_mm, color="#d62728", ls="--",
-                   label=f"noise: {diagnosis.noise_rms_mm:.2f} mm RMS point distance ({diagnosis.noise_source.split(';')[0]})")
-    ax.set_xticks(x)
-    ax.set_xticklabels(labels, fontsize=8)
-    ax.set_xlabel("ladder step (effect added)")
-    ax.set_ylabel("RMS point error [mm]")
-    ax.set_title(f"{design.name}: the error falling as effects are added")
-    ax.legend(fontsize=7)
-    ax.grid(True, axis="y", alpha=0.3)
-    fig.tight_layout()
-    return _save(fig, path)
+    configs = np.unique(data.point_waypoint)
+
+    def by_configuration(score):
+        d = np.linalg.norm(score.heldout_residuals_mm, axis=1)
+        return [float(np.sqrt(np.mean(d[data.point_waypoint == c] ** 2))) for c in configs]
+
+    return plot_error_falling(f"{design.name}: the error falling as the diagnosis adds effects", labels,
+                              [s.train_error_mm for s in steps], [s.heldout_error_mm for s in steps],
+                              np.array([by_configuration(s) for s in steps]), [data.labels[c] for c in configs],
+                              diagnosis.noise_rms_mm, diagnosis.noise_source.split(";")[0].split(":")[0], path)
 
 
 def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
@@ -156,8 +154,8 @@ def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
 
 def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, root) -> Path:
     folder = report_dir(root, design.name)
-    ladder = plot_ladder(design, diagnosis, folder / "diagnosis_ladder.png")
-    figures = [("ladder", ladder)]
+    ladder = plot_ladder(design, data, diagnosis, folder / "diagnosis_ladder.png")
+    figures = []
     if diagnosis.ranking:
         figures.append(("ranking", plot_ranking(design, diagnosis, folder / "diagnosis_ranking.png")))
     first, last = diagnosis.steps[0], diagnosis.final
@@ -170,6 +168,7 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
     noise = (f"{diagnosis.noise_rms_mm:.3f} mm RMS ({diagnosis.noise_source})" if diagnosis.noise_rms_mm is not None
              else diagnosis.noise_source)
     sections = [
+        ("The error falling", f"![the ladder: training and held-out error per step and per configuration]({ladder.name})"),
         ("Data and method", (
             f"`{data.source}`: {data.configuration_count} configurations, {len(data.markers)} points. Errors are RMS point "
             f"distances. Noise: {noise}. Held-out error: {payload['crossvalidation']}. Criterion: {payload['criterion']}. "

@@ -77,3 +77,42 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
     fig.subplots_adjust(wspace=0.35, bottom=0.33)
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_error_falling(title: str, labels: list[str], train_mm, heldout_mm, per_configuration_mm, configuration_labels,
+                       noise_rms_mm: float | None, noise_words: str, path) -> Path:
+    """The loop's figure: each model's training and held-out RMS error [mm] side by side (left), and each
+    model's held-out error at every configuration (right, log scale), with the noise level on both.
+
+    ``labels`` (K,) name the models in order (the design, each effect added, a saved design);
+    ``per_configuration_mm`` (K, C) their held-out RMS error per configuration."""
+    K = len(labels)
+    fig, (bars, lines) = plt.subplots(1, 2, figsize=(6.0 + 1.3 * K, 4.6), layout="constrained",
+                                      gridspec_kw={"width_ratios": [1.0 + 0.35 * K, 2.6]})
+    x = np.arange(K)
+    bars.bar(x - 0.2, train_mm, 0.4, color="#9ecae1", label="training (all points)")
+    bars.bar(x + 0.2, heldout_mm, 0.4, color="#1f77b4", label="held-out (cross-validation)")
+    bars.set_xticks(x)
+    bars.set_xticklabels(labels, rotation=20, ha="right", fontsize=8)
+    bars.set_ylabel("RMS point error [mm]")
+    bars.set_title("per model", fontsize=9)
+    bars.grid(True, axis="y", alpha=0.3)
+    order = np.argsort(np.asarray(per_configuration_mm)[0])[::-1]  # the first model's worst configuration first
+    for k in range(K):
+        lines.plot(np.arange(len(order)), np.asarray(per_configuration_mm)[k][order], "o-", ms=3, lw=1,
+                   color=TUBE_COLOURS[k % len(TUBE_COLOURS)], label=labels[k])
+    lines.set_yscale("log")
+    lines.set_xlabel(f"configuration ({len(order)}, worst for '{labels[0]}' first)")
+    lines.set_ylabel("held-out RMS error [mm] (log scale)")
+    lines.set_title("per configuration", fontsize=9)
+    lines.grid(True, which="both", alpha=0.3)
+    if noise_rms_mm is not None:
+        for ax in (bars, lines):
+            ax.axhline(noise_rms_mm, color="#d62728", ls="--", lw=1.2)
+        bars.plot([], [], color="#d62728", ls="--", label=f"noise {noise_rms_mm:.2f} mm RMS ({noise_words})")
+    handles, names = bars.get_legend_handles_labels()
+    more, more_names = lines.get_legend_handles_labels()
+    fig.legend(handles + more, names + more_names, loc="outside lower center", ncol=min(4, len(names) + len(more_names)),
+               fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)

@@ -1,0 +1,66 @@
+"""One view of the loop: the same measurements under several designs (the design as given, each effect a diagnosis
+added, a saved design), each calibrated as ``calibrate`` would and cross-validated as ``diagnose`` scores a
+model: training and held-out errors, per configuration and per marker, beside the noise."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.parameters import effects_of_mechanics
+from ..specs.design import Design
+from ..specs.measurements import MeasurementSet
+from .diagnosis import Score, fold_assignment, score_model
+from .observation import noise_from_repeats
+
+
+@dataclass(frozen=True)
+class Compared:
+    label: str  # the design's name (or file)
+    design: Design
+    score: Score
+    heldout_by_configuration_mm: np.ndarray  # (C,) RMS held-out point distance per measured configuration
+    per_marker_mm: dict[str, tuple[float, float]]  # marker -> (training RMS, held-out RMS)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    data: MeasurementSet
+    models: list[Compared]
+    noise_rms_mm: float | None
+    noise_source: str
+    configurations: list[str]
+
+
+def compare(models: list[tuple[str, Design, MeasurementSet]], noise_mm: float | None = None, folds: int = 5,
+            seed: int = 0, progress=None) -> Comparison:
+    """Each (label, design, data) (one measurement file, read against each design) fitted from the design's own
+    [calibration] with its own effects' parameters, and scored by folds of whole configurations (the same
+    folds for every design)."""
+    data = models[0][2]
+    repeats = noise_from_repeats(data)
+    if noise_mm is not None:
+        noise_source = f"stated: {noise_mm:g} mm per coordinate"
+    elif repeats.sigma_mm is not None:
+        noise_mm, noise_source = repeats.sigma_mm, f"from {repeats.source}: {repeats.sigma_mm:.3g} mm per coordinate"
+    else:
+        noise_source = "unknown (no --noise-mm and no repeated measurements)"
+    fold_of = fold_assignment(data, min(folds, len(np.unique(data.point_waypoint))), seed)
+    configs = np.unique(data.point_waypoint)
+    names = np.array([m.name for m in data.markers])
+    out = []
+    for k, (label, design, data) in enumerate(models):
+        if progress is not None:
+            progress(f"fitting and cross-validating {label}", k / len(models))
+        effects = list(dict.fromkeys(effects_of_mechanics(design.model.mechanics) + design.model.effects))
+        start = dict(design.calibration.parameters) if design.calibration is not None else {}
+        score = score_model(design, data, effects, start, fold_of, grid=True, noise=(noise_mm, None))
+        heldout = np.linalg.norm(score.heldout_residuals_mm, axis=1)
+        train = score.fit.after.distances_mm
+        by_config = np.array([np.sqrt(np.mean(heldout[data.point_waypoint == c] ** 2)) for c in configs])
+        per_marker = {m: (float(np.sqrt(np.mean(train[names == m] ** 2))), float(np.sqrt(np.mean(heldout[names == m] ** 2))))
+                      for m in data.marker_names}
+        out.append(Compared(label, design, score, by_config, per_marker))
+    return Comparison(models[0][2], out, None if noise_mm is None else float(np.sqrt(3.0) * noise_mm), noise_source,
+                      [data.labels[c] for c in configs])

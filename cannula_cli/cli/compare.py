@@ -1,0 +1,83 @@
+"""``cannula compare``: one measurement file under several designs, to watch the error fall."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .common import (EffectsFromOption, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json,
+                     progress_reporter, set_quiet, user_errors)
+
+
+def compare(
+    measurements: Annotated[Path, typer.Argument(help="Measurement file (CSV, long format; docs/formats.md).", show_default=False)],
+    designs: Annotated[list[Path], typer.Argument(help="Design files, in the order the loop made them (the design, then each with more effects or a saved calibration).", show_default=False)],
+    noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm]. Default: estimated from repeated frames.")] = None,
+    folds: Annotated[int, typer.Option("--folds", min=2, max=50, help="Folds of whole configurations for the held-out errors.")] = 5,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the fold assignment.")] = 0,
+    json_out: JsonFlag = False,
+    report: ReportFlag = False,
+    reports_dir: ReportsDirOption = Path("reports"),
+    effects_from: EffectsFromOption = None,
+    quiet: QuietFlag = False,
+) -> None:
+    """Fit each design to the same measurements as calibrate would and cross-validate it as diagnose does: training
+    and held-out errors per model, per configuration and per marker, beside the noise."""
+    set_quiet(quiet)
+    with user_errors():
+        from ..specs.plugins import load_user_effects
+
+        load_user_effects(effects_from)
+        _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports_dir)
+
+
+def _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports_dir):
+    from rich.markup import escape
+    from rich.table import Table
+
+    from ..analysis.compare import compare as run_compare
+    from ..reports.compare import compare_payload, write_compare_report
+    from ..specs.errors import Problem, SpecError
+    from ..specs.loading import load_design
+    from ..specs.measurements import read_measurements
+    from ..specs.output import check_reports_dir
+    from .calibrate import check_noise_options, report_rows
+
+    source = str(measurements)
+    if not designs:
+        raise SpecError(source, [Problem("designs", "name at least one design file")])
+    check_noise_options(noise_mm, None, source)
+    if report:
+        check_reports_dir(reports_dir, source)
+    models = []
+    for path in designs:
+        design = load_design(path)
+        data = read_measurements(design, measurements)
+        label = design.name if design.name not in [m[0] for m in models] else f"{design.name} ({path.name})"
+        models.append((label, design, data))
+    report_rows(models[0][2])
+    if models[0][2].configuration_count < folds:
+        raise SpecError(source, [Problem("--folds", f"{models[0][2].configuration_count} configurations cannot fill {folds} folds")])
+    with progress_reporter("compare") as tell:
+        result = run_compare(models, noise_mm, folds, seed, progress=tell)
+    payload = compare_payload(result)
+    report_path = write_compare_report(result, payload, reports_dir) if report else None
+    if json_out:
+        emit_json(payload)
+        return
+    out = console()
+    noise = f"{payload['noise_rms_mm']:.3g} mm RMS" if payload["noise_rms_mm"] is not None else "unknown"
+    out.print(f"{escape(source)}: {payload['configurations']} configurations, {payload['points']} points; noise {noise} "
+              f"({escape(payload['noise_source'])})")
+    t = Table(title="the same measurements under each design (RMS point errors)")
+    for col in ("design", "effects", "train RMS [mm]", "held-out RMS [mm]", "held-out / noise"):
+        t.add_column(col, overflow="fold")
+    for m in payload["models"]:
+        ratio = f"{m['heldout_over_noise']:.2f}" if m["heldout_over_noise"] is not None else "-"
+        t.add_row(escape(m["label"]), escape(", ".join(m["effects"]) or "-"), f"{m['train_error_mm']:.3f}",
+                  f"{m['heldout_error_mm']:.3f}", ratio)
+    out.print(t)
+    if report_path is not None:
+        out.print(f"report written to {report_path}")
