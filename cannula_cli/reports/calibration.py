@@ -111,6 +111,15 @@ def calibration_payload(design, results: list[CalibrationResult], noise_mm: floa
     }
     payload.update(models[0])
     payload["models"] = models
+    from ..analysis.observation import noise_from_repeats
+
+    repeats = noise_from_repeats(data)
+    payload["noise_estimate"] = {
+        "stated_mm": noise_mm, "from_repeats_mm": repeats.sigma_mm, "from_repeats_deg": repeats.sigma_deg,
+        "source": repeats.source,
+        "words": (f"noise {noise_mm:g} mm per coordinate (stated)" if noise_mm is not None else
+                  f"noise {repeats.sigma_mm:.3g} mm per coordinate from {repeats.source}" if repeats.sigma_mm else
+                  "noise unknown (no --noise-mm and no repeated measurements)")}
     return payload
 
 
@@ -168,8 +177,11 @@ def _noise_level(result: CalibrationResult) -> float | None:
     return float(sigma[0]) if sigma.size == 1 else None
 
 
-def plot_residuals(design, results: list[CalibrationResult], path, labels: list[str] | None = None) -> Path:
-    """Error of every point after fitting against every joint and derived variable, per model (or ``labels``)."""
+def plot_residuals(design, results: list[CalibrationResult], path, labels: list[str] | None = None,
+                   noise_mm: float | None = None) -> Path:
+    """Error of every point of each fitted model against every joint and derived variable, per model (or
+    ``labels``), with the band the noise alone fills (``noise_mm`` per coordinate: 95 % of its point distances lie
+    below 2.80 sigma)."""
     from .figures import TUBE_COLOURS, _save, plt  # matplotlib loads only when a figure is drawn
 
     data = results[0].data
@@ -184,8 +196,11 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
                 mask = names == marker
                 ax.plot(v.values[mask], result.after.distances_mm[mask], MARKER_STYLES[k % len(MARKER_STYLES)],
                         color=TUBE_COLOURS[k % len(TUBE_COLOURS)], ms=4, label=marker)
+            if noise_mm is not None:
+                ax.axhspan(0.0, NOISE_DISTANCE_95 * noise_mm, color="0.85", zorder=0,
+                           label=f"noise alone (95 % below {NOISE_DISTANCE_95 * noise_mm:.2f} mm)")
             ax.set_xlabel(v.label)
-            ax.set_ylabel("error after fit [mm]")
+            ax.set_ylabel("point error of the fitted model [mm]")
             ax.set_title(labels[row] if labels else f"{result.mechanics} model", fontsize=9)
             ax.grid(True, alpha=0.3)
             ax.set_ylim(bottom=0)
@@ -193,8 +208,11 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
     handles, names_shown = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, names_shown, loc="outside lower center", ncol=len(names_shown), fontsize=8, title="marker",
                title_fontsize=8)
-    fig.suptitle(f"{design.name}: calibrated model error at each measured point against the joint variables")
+    fig.suptitle(f"{design.name}: each model's error at every measured point against the joint variables")
     return _save(fig, path)
+
+
+NOISE_DISTANCE_95 = 2.7955  # the 95 % quantile of |n| for n ~ N(0, sigma^2 I_3), in sigmas (chi, 3 degrees of freedom)
 
 
 def plot_errors(design, results: list[CalibrationResult], path) -> Path:
@@ -205,7 +223,8 @@ def plot_errors(design, results: list[CalibrationResult], path) -> Path:
     markers = results[0].data.marker_names
     oriented = [m for m in markers if m in results[0].after.per_marker_deg]
     panels = [("per_marker", markers, "position error [mm]")] + ([("per_marker_deg", oriented, "orientation error [deg]")] if oriented else [])
-    fig, axes = plt.subplots(1, len(panels), figsize=(len(panels) * (2.4 + 1.6 * len(markers) * len(results)), 4.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(panels), figsize=(len(panels) * (2.4 + 1.6 * len(markers) * len(results)), 4.6),
+                             squeeze=False, layout="constrained")
     width = 0.8 / (2 * len(results))
     for ax, (field_name, names, label) in zip(axes[0], panels):
         x = np.arange(len(names))
@@ -222,12 +241,17 @@ def plot_errors(design, results: list[CalibrationResult], path) -> Path:
         ax.set_xticks(x)
         ax.set_xticklabels(names)
         ax.set_xlabel("marker")
+        shown = [v for r in results for summary in (r.before, r.after) for (v, _) in getattr(summary, field_name).values()]
+        if len(shown) and min(shown) > 0 and max(shown) > 20 * min(shown):  # bars orders apart: the small ones show
+            ax.set_yscale("log")
+            label += " (log scale)"
+        else:
+            ax.set_ylim(bottom=0)
         ax.set_ylabel(label)
-        ax.set_ylim(bottom=0)
-        ax.legend(fontsize=7)
         ax.grid(True, axis="y", alpha=0.3)
+    handles, names_shown = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names_shown, loc="outside lower center", ncol=min(4, len(names_shown)), fontsize=7)
     fig.suptitle(f"{design.name}: error per marker before and after calibration")
-    fig.tight_layout()
     return _save(fig, path)
 
 
@@ -261,10 +285,25 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
             for ax, (a, b) in zip(axes[row], ((0, 2), (1, 2))):
                 ax.plot(p[:, a], p[:, b], styles[r % len(styles)], color=TUBE_COLOURS[r % len(TUBE_COLOURS)], lw=2,
                         label=f"{result.mechanics} model (mean error {error:.1f} mm)")
+        # each measured point's error from the best model's prediction, magnified to be seen on a shape this size
+        predicted = reference.to_base(data.position_mm[mask] - best.after.residuals_mm[mask])
+        error = measured - predicted
+        span = float(np.ptp(np.concatenate([measured, predicted]), axis=0).max()) or 1.0
+        largest = float(np.max(np.linalg.norm(error, axis=1))) or 1e-9
+        magnify = 10.0 ** np.floor(np.log10(max(0.08 * span / largest, 1.0)))
         for ax, (a, b) in zip(axes[row], ((0, 2), (1, 2))):
             ax.plot(measured[:, a], measured[:, b], "ko", ms=6, mfc="none", mew=1.5, label="measured")
-            for name, point in zip([m.name for m, keep in zip(data.markers, mask) if keep], measured):
-                ax.annotate(name, (point[a], point[b]), textcoords="offset points", xytext=(5, 3), fontsize=7)
+            ax.quiver(predicted[:, a], predicted[:, b], magnify * error[:, a], magnify * error[:, b], angles="xy",
+                      scale_units="xy", scale=1.0, color="#d62728", width=0.004,
+                      label=f"error of the {best.mechanics} model x {magnify:g}")
+            names_here = [m.name for m, keep in zip(data.markers, mask) if keep]
+            seen = set()
+            for j, (name, point) in enumerate(zip(names_here, measured)):
+                if name in seen:  # repeated frames of one marker: one label
+                    continue
+                seen.add(name)
+                ax.annotate(name, (point[a], point[b]), textcoords="offset points", xytext=(6, -10 if j % 2 else 4),
+                            fontsize=7)
             ax.set_xlabel(f"{'xyz'[a]} [mm] (base frame)")
             ax.set_ylabel(f"{'xyz'[b]} [mm] (base frame)")
             ax.set_aspect("equal", adjustable="datalim")
@@ -342,7 +381,8 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
     folder = report_dir(root, design.name)
     figures = {
         "errors": plot_errors(design, results, folder / "calibration_errors.png"),
-        "residuals": plot_residuals(design, results, folder / "calibration_residuals.png"),
+        "residuals": plot_residuals(design, results, folder / "calibration_residuals.png",
+                                    noise_mm=payload["noise_estimate"]["stated_mm"] or payload["noise_estimate"]["from_repeats_mm"]),
         "shapes": plot_worst_shapes(design, results, folder / "calibration_worst_shapes.png"),
     }
     data = results[0].data

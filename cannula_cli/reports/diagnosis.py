@@ -161,7 +161,9 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
     first, last = diagnosis.steps[0], diagnosis.final
     residual_fits = [first.fit] + ([last.fit] if len(diagnosis.steps) > 1 else [])
     residual_labels = ["before: design model"] + ([f"after: + {', '.join(diagnosis.recommended)}"] if len(diagnosis.steps) > 1 else [])
-    figures.append(("residuals", plot_residuals(design, residual_fits, folder / "diagnosis_residuals.png", residual_labels)))
+    noise_mm = None if diagnosis.noise_rms_mm is None else diagnosis.noise_rms_mm / np.sqrt(3.0)
+    figures.append(("residuals", plot_residuals(design, residual_fits, folder / "diagnosis_residuals.png", residual_labels,
+                                                noise_mm)))
     step_header, step_rows = ladder_rows(payload)
     ranking_header, ranking = candidate_rows(payload)
     directions = ", ".join(f"{name} {100 * share:.0f} %" for name, share in diagnosis.residual_directions.items())
