@@ -818,7 +818,7 @@ def calibrate(
                                    local_fits, loads, grid, fit_mask, max_nfev, fixed_values, None, frame_mode,
                                    None if start_nuisance is None else Nuisance(start_nuisance.frames, Tool(
                                        start_nuisance.tool.offset_mm, np.zeros(3))), extra_starts, prediction_cache)
-        weighting = _estimated_orientation_weight(problem, bounds, positions_only, loss, local_fits, max_nfev)
+        weighting = _estimated_orientation_weight(problem, bounds, positions_only, loss, max_nfev)
         solution = weighting.solution
     else:
         starts = _starts(problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid, extra_starts)
@@ -863,7 +863,7 @@ def variance_components(blocks: np.ndarray, J_blocks: np.ndarray, is_orientation
 
 
 def _estimated_orientation_weight(problem: CalibrationProblem, bounds: _Bounds, positions_only: CalibrationResult,
-                                  loss: str, local_fits: int, max_nfev: int) -> OrientationWeighting:
+                                  loss: str, max_nfev: int) -> OrientationWeighting:
     """The joint fit of positions and orientations with the orientations' weight estimated from the residuals.
 
     Repeated frames measure the tracker's jitter, not how well any model fits: weighed by it, orientations can

@@ -21,15 +21,32 @@ def _save(fig, path) -> Path:
     return path
 
 
+MAX_NAMED_SHAPES = 4  # configurations a shape plot names one by one in its legend
+
+
 def plot_shapes(shapes, tube_names, title: str, path) -> Path:
     """3-D view and two projections of one or more backbones; each tube's extent drawn.
 
     ``shapes`` is a list of (label, Shape).
     """
-    fig = plt.figure(figsize=(15, 6.6))
-    ax3 = fig.add_subplot(1, 3, 1, projection="3d")
-    ax_xz = fig.add_subplot(1, 3, 2)
-    ax_yz = fig.add_subplot(1, 3, 3)
+    # configurations with the same shape are drawn once, under every name they have
+    merged: list[tuple[str, object]] = []
+    for label, shape in shapes:
+        same = next((k for k, (_, other) in enumerate(merged) if other.p.shape == shape.p.shape
+                     and np.allclose(other.p, shape.p, atol=1e-6)), None)
+        if same is None:
+            merged.append((label, shape))
+        else:
+            merged[same] = (f"{merged[same][0]} = {label}", merged[same][1])
+    shapes = merged
+    few = len(shapes) <= MAX_NAMED_SHAPES  # more would fill the figure with legend: the title says how many
+    if not few:
+        title += f" ({len(shapes)} configurations, each tip marked)"
+    fig = plt.figure(figsize=(16, 6.8))
+    grid = fig.add_gridspec(1, 3, width_ratios=[1.25, 1.0, 1.0], wspace=0.45)
+    ax3 = fig.add_subplot(grid[0], projection="3d")
+    ax_xz = fig.add_subplot(grid[1])
+    ax_yz = fig.add_subplot(grid[2])
     n = len(tube_names)
     styles = ["-", "--", ":", "-."]
     for c, (label, shape) in enumerate(shapes):
@@ -50,10 +67,10 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
             ax_yz.plot(end[1], end[2], "|", color=colour, ms=12, mew=2, zorder=10)
         tip = shape.T_tip[:3, 3]
         marker = "o^sDvP*X"[c % 8]
-        ax3.scatter(*tip, color="k", marker=marker, s=30, label=f"tip: {label}")
-        ax_xz.plot(tip[0], tip[2], "k" + marker, ms=5, label=f"tip: {label}")
+        ax3.scatter(*tip, color="k", marker=marker, s=30)
+        ax_xz.plot(tip[0], tip[2], "k" + marker, ms=5, label=f"tip at {label}" if few else None)
         ax_yz.plot(tip[1], tip[2], "k" + marker, ms=5)
-    if len(shapes) > 1:  # which line style is which configuration
+    if 1 < len(shapes) and few:  # which line style is which configuration
         for c, (label, _) in enumerate(shapes):
             ax_xz.plot([], [], color="0.3", lw=2, ls=styles[c % len(styles)], label=f"configuration: {label}")
     all_p = np.concatenate([s.p for _, s in shapes])
@@ -63,18 +80,19 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
         setter(centre[k] - span / 2, centre[k] + span / 2)
     ax3.set_xlabel("x [mm]")
     ax3.set_ylabel("y [mm]")
-    ax3.set_zlabel("z [mm]")
+    ax3.set_zlabel("z [mm]", labelpad=2)
+    ax3.set_box_aspect(None, zoom=0.85)  # room for the z label beside the next panel
     ax3.set_title("3-D shape (base frame)")
-    ax3.legend(loc="upper left", fontsize=7, bbox_to_anchor=(-0.15, 1.0))
     for ax, xl, name in ((ax_xz, "x [mm]", "side view, x-z"), (ax_yz, "y [mm]", "side view, y-z")):
         ax.set_xlabel(xl)
         ax.set_ylabel("z [mm]")
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, alpha=0.3)
         ax.set_title(name)
-    # below the side views, so that it covers no tube
-    ax_xz.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), fontsize=7, ncol=4, frameon=False)
-    fig.subplots_adjust(wspace=0.35, bottom=0.33)
+    # one legend, below the side views, so that it covers no tube
+    handles, names = ax_xz.get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", bbox_to_anchor=(0.6, 0.0), fontsize=7, ncol=3, frameon=False)
+    fig.subplots_adjust(bottom=0.1 + 0.035 * int(np.ceil(len(names) / 3)))
     fig.suptitle(title)
     return _save(fig, path)
 

@@ -130,7 +130,8 @@ def plot_workspace(review: Review, path) -> Path:
     for ax, (a, b) in zip(axes, ((0, 1), (0, 2), (1, 2))):
         points = ax.scatter(w.tip_mm[:, a], w.tip_mm[:, b], c=margin, s=3, cmap="viridis", vmin=0.0, vmax=360.0,
                             label="reached from home (colour: snap margin)")
-        ax.plot(w.tip_mm[w.snapped, a], w.tip_mm[w.snapped, b], "x", ms=2.5, mew=0.6, color="#d62728", alpha=0.6,
+        # magenta is in no part of viridis: the crosses stay visible on its yellow end as on its purple one
+        ax.plot(w.tip_mm[w.snapped, a], w.tip_mm[w.snapped, b], "x", ms=3.5, mew=0.9, color="#e7298a",
                 label="a snap on the way from home")
         ax.set_xlabel(f"tip {'xyz'[a]} [mm]")
         ax.set_ylabel(f"tip {'xyz'[b]} [mm]")
