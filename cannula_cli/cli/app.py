@@ -69,4 +69,12 @@ def main() -> None:
     compile_cache.on_first_compile = lambda: print(
         "cannula: compiling the numerical kernels of this version (once; later runs load them from the cache)",
         file=sys.stderr, flush=True)
-    app()
+    try:
+        app()
+    except BrokenPipeError:
+        # stdout's reader stopped reading: no message, and no second error when Python flushes stdout at exit
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        sys.exit(128 + 13)  # as a process ended by SIGPIPE

@@ -54,6 +54,8 @@ def user_errors():
             traceback.print_exception(exc.original)
         error(f"{exc} (set CANNULA_TRACEBACK=1 for the full traceback)")
         raise typer.Exit(EXIT_INVALID) from None
+    except BrokenPipeError:
+        raise  # the reader of stdout went away (`| head`): ``app.main`` ends quietly, as other Unix tools do
     except OSError as exc:
         # a file or folder that cannot be read or written (missing, a folder, read-only, a name too long)
         where = exc.filename if exc.filename is not None else "a file"

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption, console,
+from .common import (error, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption, console,
                      emit_json, executor_from_options, progress_reporter, set_quiet, user_errors)
 
 
@@ -118,8 +118,13 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
         _print_human(payload, report_path)
     best = result.best
     if not best.feasible:
+        error("exit 1: the best design found breaks a design rule (see the result)")
         return 1
-    return 0 if best.yield_share >= min_yield else 1
+    if best.yield_share < min_yield:
+        error(f"exit 1: the result's yield {best.yield_share:.3f} is below the least accepted, {min_yield:g} "
+              f"(--min-yield, [optimize] min_yield, else 0.9)")
+        return 1
+    return 0
 
 
 def _print_human(payload, report_path) -> None:

@@ -11,7 +11,7 @@ from .common import EffectsFromOption, DesignArg, QuietFlag, error, resolve_mode
 
 PathArg = Annotated[Path, typer.Argument(help=(
     "Path to follow, in row order: a configuration file (config, rho1_mm, alpha1_deg, ...), or a plan or "
-    "measurement file, whose markers are used unless --markers is given (docs/formats.md).", ), show_default=False)]
+    "measurement file, whose markers are used unless --markers is given (docs/formats.md)."), show_default=False)]
 
 
 def simulate(
