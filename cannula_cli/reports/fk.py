@@ -121,6 +121,8 @@ def fk_payload(design, path, result: ForwardKinematics, show, loads=None, stabil
             "gravity_m_per_s2": list(loads.gravity), "tip_force_N": list(loads.tip_force_N), "tip_moment_Nmm": list(loads.tip_moment_Nmm)},
         "calibrated_parameters": design.calibration.parameters if design.calibration is not None else None,
         "path": "straight lines in joint space from home through each configuration in order",
+        "tip_frame": ("tip_rotation is the innermost tube's material frame at the tip: z along the tangent, turned "
+                      "with the tube (docs/conventions.md)"),
         "configurations": records,
         "snaps": snap_records(result, path.labels),
     }
