@@ -49,7 +49,7 @@ def residual_dependence(data: MeasurementSet, residuals_mm: np.ndarray, seed: in
                         permutations: int = PERMUTATIONS) -> list[Dependence]:
     """Every (variable, marker) test of the module docstring, the most explaining first; residuals (M, 3) [mm]."""
     rng = np.random.default_rng(seed)
-    variables = point_variables(data) + _move_variables(data)
+    variables = point_variables(data) + move_variables(data)
     names = np.array([m.name for m in data.markers])
     out = []
     for marker in data.marker_names:
@@ -103,7 +103,7 @@ def _p(d: Dependence) -> str:
     return f"< {floor:.3f}" if d.p_value <= floor + 1e-12 else f"= {d.p_value:.3f}"
 
 
-def _move_variables(data: MeasurementSet) -> list[Variable]:
+def move_variables(data: MeasurementSet) -> list[Variable]:
     """The direction (+1, -1, 0 before any move) of each joint's last move along the measured path, per point."""
     w = data.point_waypoint
     out = []

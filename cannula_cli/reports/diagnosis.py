@@ -131,6 +131,41 @@ def plot_ladder(design, data, diagnosis: Diagnosis, path) -> Path:
                               diagnosis.noise_rms_mm, diagnosis.noise_source.split(";")[0].split(":")[0], path)
 
 
+def plot_where_the_rest_lives(design, data, diagnosis: Diagnosis, path, count: int = 3) -> Path:
+    """The final model's held-out residual size [mm] per configuration against the variables it follows most
+    (``analysis.residual_dependence``), one panel each, with the noise level."""
+    from ..analysis.residual_dependence import move_variables
+    from ..analysis.residuals import point_variables
+
+    top = []
+    for d in diagnosis.dependence:
+        if (d.variable, d.marker) not in [(t.variable, t.marker) for t in top]:
+            top.append(d)
+        if len(top) == count:
+            break
+    variables = {v.label: v for v in point_variables(data) + move_variables(data)}
+    names = np.array([m.name for m in data.markers])
+    size = np.linalg.norm(diagnosis.final.heldout_residuals_mm, axis=1)
+    fig, axes = plt.subplots(1, len(top), figsize=(4.6 * len(top), 4.0), squeeze=False, layout="constrained")
+    for ax, d in zip(axes[0], top):
+        mine = names == d.marker
+        configs = np.unique(data.point_waypoint[mine])
+        x = np.array([variables[d.variable].values[mine & (data.point_waypoint == c)][0] for c in configs])
+        y = np.array([np.sqrt(np.mean(size[mine & (data.point_waypoint == c)] ** 2)) for c in configs])
+        ax.plot(x, y, "o", ms=4, color="#1f77b4", label=f"{d.marker}: one configuration")
+        if diagnosis.noise_rms_mm is not None:
+            ax.axhline(diagnosis.noise_rms_mm, color="#d62728", ls="--", label=f"noise {diagnosis.noise_rms_mm:.2f} mm RMS")
+        ax.set_xlabel(d.variable)
+        ax.set_ylabel(f"held-out RMS error at the {d.marker} [mm]")
+        verdict = "significant" if d.significant else "not significant"
+        ax.set_title(f"explains {100 * d.explained:.0f} % of the {d.response} (p {d.p_value:.3f}, {verdict})", fontsize=9)
+        ax.set_ylim(bottom=0)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(f"{design.name}: where the final model's held-out rest lives")
+    return _save(fig, path)
+
+
 def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
     ranking = diagnosis.ranking
     fig, ax = plt.subplots(figsize=(7.5, 0.45 * max(len(ranking), 1) + 1.6))
@@ -164,6 +199,9 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
     noise_mm = None if diagnosis.noise_rms_mm is None else diagnosis.noise_rms_mm / np.sqrt(3.0)
     figures.append(("residuals", plot_residuals(design, residual_fits, folder / "diagnosis_residuals.png", residual_labels,
                                                 noise_mm)))
+    if diagnosis.dependence:
+        figures.append(("where the rest lives", plot_where_the_rest_lives(design, data, diagnosis,
+                                                                         folder / "diagnosis_where_the_rest_lives.png")))
     step_header, step_rows = ladder_rows(payload)
     ranking_header, ranking = candidate_rows(payload)
     directions = ", ".join(f"{name} {100 * share:.0f} %" for name, share in diagnosis.residual_directions.items())

@@ -116,3 +116,22 @@ def test_effects_in_two_layers_made_by_simulate_are_found_by_diagnose(tmp_path, 
     if effect == "gear_ratio":
         without = diagnose(design, data, workers=1, candidates=[e for e in EFFECTS if EFFECTS[e].built_in])
         assert without.unexplained and any("alpha2" in d.variable for d in without.dependence if d.significant)
+
+
+def test_an_installed_package_provides_effects_through_its_entry_points(tmp_path, monkeypatch):
+    """A distribution on the path whose entry points (group cannula.effects) name an effect: loaded by every command
+    that loads user effects, with the entry point as its origin."""
+    from cannula_cli.specs.plugins import load_installed_effects
+
+    (tmp_path / "my_rig_effects.py").write_text(
+        "from cannula_cli.api import effect, parameter\n"
+        "STAGE = effect('stage_coupling', 'turning stage 1 drags stage 2', 'joints',"
+        " lambda rho, alpha, v: (rho, alpha + 0 * alpha), [parameter('alpha21_coupling', '-', 0.0, (-0.1, 0.1), 0.005)])\n")
+    info = tmp_path / "my_rig-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-rig\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[cannula.effects]\nstage = my_rig_effects:STAGE\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert "stage_coupling" in load_installed_effects()
+    assert EFFECTS["stage_coupling"].origin.startswith("entry point stage")
+    assert load_installed_effects() == ["stage_coupling"]  # loaded once
