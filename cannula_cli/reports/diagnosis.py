@@ -13,8 +13,21 @@ from .figures import _save, plt
 from .markdown import finite_or_null, report_dir, table, write_report
 
 
+def paper_equivalents(score: Score) -> dict[str, float]:
+    """For two tubes, the paper's b1 [1/m] and b2 of a fit in torsion scales: what ``calibrate`` reports."""
+    from ..core.parameters import first_curvature, nominal_values
+
+    tubes = score.fit.tubes  # the fitted tubes
+    if tubes.n != 2 or not {"torsion1_scale", "torsion2_scale"} & set(score.values):
+        return {}
+    if any(first_curvature(t) == 0 for t in tubes.tubes):  # a straight tube: b1 and b2 are not defined
+        return {}
+    return nominal_values(tubes, ["b1_per_m", "b2"])
+
+
 def _step(score: Score) -> dict:
     return {"effects": score.effects, "mechanics": score.mechanics, "parameters": score.values,
+            "paper_equivalents": paper_equivalents(score),
             "train_error_mm": score.train_error_mm, "heldout_error_mm": finite_or_null(score.heldout_error_mm),
             "heldout_error_deg": None if score.heldout_error_deg is None else finite_or_null(score.heldout_error_deg),
             "train_score": score.train_score, "heldout_score": finite_or_null(score.heldout_score), "criterion": score.criterion,
@@ -86,7 +99,10 @@ def ladder_rows(payload: dict) -> tuple[list[str], list[list[str]]]:
     header += ["held-out RMS [deg]", "held-out score [noise levels]"] if oriented else []
     rows = []
     for k, s in enumerate(payload["steps"]):
-        row = [str(k), ", ".join(s["effects"]) or "(none)", ", ".join(f"{p}={v:.4g}" for p, v in s["parameters"].items()) or "-",
+        fitted = ", ".join(f"{p}={v:.4g}" for p, v in s["parameters"].items()) or "-"
+        if s["paper_equivalents"]:
+            fitted += f" (b1 {s['paper_equivalents']['b1_per_m']:.4g} 1/m, b2 {s['paper_equivalents']['b2']:.4g})"
+        row = [str(k), ", ".join(s["effects"]) or "(none)", fitted,
                f"{s['train_error_mm']:.3f}", _held(s, "heldout_error_mm")]
         row += [_held(s, "heldout_error_deg"), _held(s, "heldout_score")] if oriented else []
         rows.append(row + [f"{s['criterion']:.1f}"])
