@@ -22,6 +22,15 @@ def prototype_tubes(E=58e3, nu=0.425) -> TubeSet:
     return TubeSet((tube, wire))
 
 
+@pytest.fixture(autouse=True)
+def _no_user_effects_left_over():
+    """Each test starts as a fresh process does: effects a test loads are gone after it."""
+    yield
+    from cannula_cli.specs.plugins import unload_user_effects
+
+    unload_user_effects()
+
+
 @pytest.fixture
 def prototype() -> TubeSet:
     return prototype_tubes()

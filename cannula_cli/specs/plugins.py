@@ -99,3 +99,11 @@ def _failure(path: Path, exc: BaseException) -> str:
     line = getattr(exc, "lineno", None) if isinstance(exc, SyntaxError) else (frames[-1].lineno if frames else None)
     where = f"line {line}: " if line else ""
     return f"{where}{type(exc).__name__}: {exc} (while loading the file)"
+
+
+def unload_user_effects() -> None:
+    """Forget every user effect loaded in this process (the registry back to the built-ins): what a fresh process
+    has, for tests that run commands in one process."""
+    for name in [n for n, e in EFFECTS.items() if not e.built_in]:
+        EFFECTS.unregister(name)
+    _loaded.clear()

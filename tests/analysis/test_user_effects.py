@@ -39,8 +39,8 @@ def test_every_rule_an_effect_breaks_is_reported_by_the_check():
     assert "curvature2_boom_scale moves a prediction" in failed["boom"]
     outcome = next(o for o in check_effect(design, EFFECTS["boom"]) if not o.passed)
     assert "boom" in outcome.detail and "broken.py" in outcome.detail and "ZeroDivisionError" in outcome.detail
-    assert all(o.passed for o in check_effect(design, EFFECTS["gear_ratio"] if "gear_ratio" in EFFECTS else
-                                              EFFECTS[load_effects_file(ROOT / "examples" / "gear_ratio.py")[0]]))
+    load_effects_file(ROOT / "examples" / "gear_ratio.py")
+    assert all(o.passed for o in check_effect(design, EFFECTS["gear_ratio"]))
 
 
 def test_bounds_that_miss_the_null_value_are_refused_when_the_file_loads():
@@ -61,6 +61,11 @@ def test_a_name_or_parameter_that_clashes_is_refused(tmp_path):
                      " [parameter('alpha2_offset_deg', 'deg', 0.0, (-5.0, 5.0), 1.0)])\n")
     with pytest.raises(SpecError, match="alpha2_offset_deg.*already a parameter"):
         load_effects_file(taken)
+
+
+def test_effects_a_test_loads_are_gone_after_it():
+    """(the conftest fixture): tests that run commands in one process start as a fresh process would"""
+    assert all(e.built_in for e in EFFECTS.values())
 
 
 def test_a_user_effect_that_raises_names_itself_its_file_and_line():
