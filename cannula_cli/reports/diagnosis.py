@@ -235,7 +235,7 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
                      + (f" **Unexplained: the final held-out error is {diagnosis.unexplained_ratio:.2f} times the noise.**"
                         if diagnosis.unexplained else ""))),
         ("Ladder", table(step_header, step_rows)),
-        ("First step's candidates", table(ranking_header, ranking) if ranking else "None was tried."),
+        ("First step's candidates", table(ranking_header, ranking) if ranking else "No candidate was fitted (the verdict says why)."),
         ("Where the design model's residual points", f"Share of the squared residual: {directions}."),
         ("Identifiability of the final model", " ".join(s + "." for s in payload["steps"][-1]["identifiability"])
          or "Every fitted parameter is constrained by the data (no correlation above 0.95, no loose combination)."),
