@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (error, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption, console,
+from .common import (EffectsFromOption, error, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption, console,
                      emit_json, executor_from_options, progress_reporter, set_quiet, user_errors)
 
 
@@ -27,6 +27,7 @@ def optimize(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
     """Robust design optimisation: vary the chosen design values within their bounds so that the share of
@@ -43,6 +44,9 @@ def optimize(
     """
     set_quiet(quiet)
     with user_errors():
+        from ..specs.plugins import load_user_effects
+
+        load_user_effects(effects_from)
         raise typer.Exit(_run(design, targets, vary, objective, min_yield, samples, screen_samples, snap_free, seed, workers,
                               scheduler, out, json_out, report, reports_dir))
 

@@ -7,9 +7,9 @@ from typing import Annotated
 
 import typer
 
-from .common import (EXIT_CHECK_FAILED, EXIT_INVALID, JsonFlag, ModelOption, QuietFlag, ReportsDirOption, SchedulerOption,
+from .common import (EffectsFromOption, EXIT_CHECK_FAILED, EXIT_INVALID, JsonFlag, ModelOption, QuietFlag, ReportsDirOption, SchedulerOption,
                      WorkersOption, console, emit_json, error, executor_from_options, progress_reporter, resolve_model,
-                     set_quiet)
+                     set_quiet, user_errors)
 
 
 def review(
@@ -22,6 +22,7 @@ def review(
     scheduler: SchedulerOption = None,
     json_out: JsonFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
     """Write the design review: tube set, workspace, shapes, snapping, tolerances, strain margins and calibration.
@@ -36,6 +37,10 @@ def review(
     from ..specs.loading import load_design
 
     set_quiet(quiet)
+    with user_errors():
+        from ..specs.plugins import load_user_effects
+
+        load_user_effects(effects_from)
     payloads, failed, invalid = [], False, False
     for path in designs:
         try:

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import (DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption,
+from .common import (EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption,
                      console, emit_json, executor_from_options, progress_reporter, resolve_model, set_quiet, user_errors)
 
 
@@ -24,11 +24,15 @@ def tolerance(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
     """Propagate tolerances (eqs. 12-13) to b1 [1/m], b2, beta [1/m], B, the critical overlap [mm], the snap angle [deg] and the tip position [mm]."""
     set_quiet(quiet)
     with user_errors():
+        from ..specs.plugins import load_user_effects
+
+        load_user_effects(effects_from)
         _run(design, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir, snap_yield_samples,
              workers, scheduler)
 

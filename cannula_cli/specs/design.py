@@ -314,7 +314,7 @@ def unknown_effect_message(name: str) -> str:
     """What to do about an effect name that is neither built in nor loaded: a design names effects, never loads one."""
     built_in = [n for n, e in EFFECTS.items() if e.built_in]
     return (f"unknown effect {name!r}: neither built in ({', '.join(built_in)}) nor loaded. An effect of your own is "
-            f"loaded with --effects-from FILE.py (fk, simulate, calibrate, diagnose, plan, effects check) or from an "
+            f"loaded with --effects-from FILE.py (every command but check) or from an "
             f"installed package's 'cannula.effects' entry points; a design file never loads code, and cannula check "
             f"runs none")
 
