@@ -105,6 +105,7 @@ def test_bad_distribution_exits_2():
     assert result.exit_code == 2 and "--distribution: 'gauss'" in result.stderr
 
 
+@pytest.mark.slow  # ten seconds: every sample swept by continuation twice
 def test_the_snap_yield_is_what_an_independent_loop_over_the_same_samples_counts(tmp_path):
     """A prototype whose wire may turn 255 deg: the nominal set stops short of its 267 deg snap; sets that snap
     earlier fail. The batch screen (compiled, one path per sample) counts what a sample-by-sample numpy loop counts."""
