@@ -194,9 +194,8 @@ def test_the_base_fit_reaches_calibrates_optimum_where_snap_basins_matter(tmp_pa
     """1,000 random turns of the snapping prototype with only b1 changed: the path snaps at hundreds of
     configurations, and the objective's basin of the truth is a window of beta a few per cent wide. The
     diagnosis fits the base model in torsion scales; it must start in that window as calibrate's b1, b2
-    fit does (the common-factor scan of the torsion scales), and end at calibrate's error."""
+    fit does (the common-factor scan of the torsion scales), end at calibrate's error, and add nothing."""
     from cannula_cli.analysis.calibration import calibrate
-    from cannula_cli.analysis.diagnosis import fold_assignment, score_model
     from cannula_cli.analysis.simulation import simulate as simulate_rig
     from tests.analysis.test_lab_data import write_file
 
@@ -207,7 +206,9 @@ def test_the_base_fit_reaches_calibrates_optimum_where_snap_basins_matter(tmp_pa
     rows = simulate_rig(design, path, "transmission", {"b1_per_m": 6.0}, design.robot.known_loads, noise_mm=0.1, seed=1)
     data = read_measurements(design, write_file(tmp_path, design, rows))
     fitted = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.1)
-    base = score_model(design, data, ["transmission_torsion"], {}, fold_assignment(data, 5, 0), grid=True, noise=(0.1, None))
+    result = diagnose(design, data, noise_mm=0.1, workers=2)
+    base = result.steps[0]
     assert abs(fitted.values["b1_per_m"] - 6.0) < 0.02
     assert base.fit.after.mean_mm == pytest.approx(fitted.after.mean_mm, rel=1e-3)
     assert base.heldout_error_mm < 1.2 * base.train_error_mm
+    assert result.recommended == [] and not result.unexplained  # the base model explains the data: nothing is added
