@@ -39,10 +39,7 @@ def bifurcation(
     [1/m] to observed snap angles with a 95 % interval.
     """
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
         _run(design, sweep, fit, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir)
 
 

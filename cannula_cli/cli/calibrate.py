@@ -38,10 +38,7 @@ def calibrate(
 ) -> None:
     """Fit model parameters and the measurement frame to measured points; errors before and after, and where the model fails."""
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
         _run(design, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
              reports_dir, noise_deg, frame, allow_outside_limits, session_folds)
 

@@ -33,12 +33,17 @@ def error(message: str) -> None:
 
 
 @contextlib.contextmanager
-def user_errors():
-    """Turn invalid input into a message on stderr and exit code 2 (never a traceback)."""
+def user_errors(effects_from: list[Path] | None = None, load_effects: bool = False):
+    """Turn invalid input into a message on stderr and exit code 2 (never a traceback). With ``load_effects``, first
+    the user effects every predicting command takes: installed ones and the ``--effects-from`` files."""
     from ..core.effects import EffectError
     from ..specs.errors import SpecError
 
     try:
+        if load_effects:
+            from ..specs.plugins import load_user_effects
+
+            load_user_effects(effects_from)
         yield
     except SpecError as exc:
         for line in exc.lines():

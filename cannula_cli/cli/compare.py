@@ -26,10 +26,7 @@ def compare(
     """Fit each design to the same measurements as calibrate would and cross-validate it as diagnose does: training
     and held-out errors per model, per configuration and per marker, beside the noise."""
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
         _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports_dir)
 
 

@@ -36,10 +36,7 @@ def diagnose(
 ) -> None:
     """Calibrate the design's model, try every missing effect (cross-validated), and add the ones the data support."""
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
         _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
              json_out, report, reports_dir, noise_deg, allow_outside_limits, where)
 

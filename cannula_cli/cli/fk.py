@@ -47,10 +47,7 @@ def fk(
     branch ends); --jacobian adds the differential kinematics.
     """
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
         _run(design, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
              csv_out, markers, jacobian, stability, jacobian_marker)
 

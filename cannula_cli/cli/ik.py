@@ -38,10 +38,7 @@ def ik(
     found and its distance, and the exit code is 1.
     """
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
         raise typer.Exit(_run(design, target, targets, direction, start, model, starts, seed, tolerance_mm, out, json_out,
                               report, reports_dir))
 

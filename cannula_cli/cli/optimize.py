@@ -43,10 +43,7 @@ def optimize(
     fails a check rule).
     """
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
         raise typer.Exit(_run(design, targets, vary, objective, min_yield, samples, screen_samples, snap_free, seed, workers,
                               scheduler, out, json_out, report, reports_dir))
 

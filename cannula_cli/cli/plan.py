@@ -24,10 +24,7 @@ def plan(
 ) -> None:
     """Choose the configurations that best identify the listed effects' parameters (D-optimal, frame marginalised)."""
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
         _run(design, effects, budget, noise_mm, candidates, seed, out, json_out)
 
 

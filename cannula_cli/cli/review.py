@@ -37,10 +37,8 @@ def review(
     from ..specs.loading import load_design
 
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
+        pass  # the effects load before any design is read; each design's errors are its own below
     payloads, failed, invalid = [], False, False
     for path in designs:
         try:

@@ -35,10 +35,7 @@ def simulate(
 ) -> None:
     """Write a measurement file that a robot with the given model, effects and parameter values would give."""
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
         _run(design, path, out, markers, noise_mm, noise_deg, model, effects, set_values or [], frame, sessions, repeats,
              tool_offset, seed, truth)
 

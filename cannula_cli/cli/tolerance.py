@@ -29,10 +29,7 @@ def tolerance(
 ) -> None:
     """Propagate tolerances (eqs. 12-13) to b1 [1/m], b2, beta [1/m], B, the critical overlap [mm], the snap angle [deg] and the tip position [mm]."""
     set_quiet(quiet)
-    with user_errors():
-        from ..specs.plugins import load_user_effects
-
-        load_user_effects(effects_from)
+    with user_errors(effects_from, load_effects=True):
         _run(design, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir, snap_yield_samples,
              workers, scheduler)
 
