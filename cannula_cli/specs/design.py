@@ -185,7 +185,15 @@ class Section(Strict):
     """A pre-shaped section of constant curvature (0 for straight)."""
 
     length_mm: Number = Field(ge=0.01, le=10_000.0, description="arc length [mm], 0.01 to 10,000")
-    curvature_per_mm: Number = Field(ge=-10.0, le=10.0, allow_inf_nan=False, description="curvature [1/mm], 0 for straight; |k| <= 10 (a 0.1 mm radius)")
+    curvature_per_mm: Number = Field(allow_inf_nan=False, description="curvature [1/mm], 0 for straight; |k| <= 10 (a 0.1 mm radius)")
+
+    @field_validator("curvature_per_mm")
+    @classmethod
+    def _curvature_in_1_per_mm(cls, k: float) -> float:
+        if abs(k) > MAX_CURVATURE_PER_MM:
+            raise ValueError(f"{k:g} 1/mm is a bend radius of {1.0 / abs(k):.3g} mm, beyond {MAX_CURVATURE_PER_MM:g} 1/mm; "
+                             f"is it in 1/m? {k:g} 1/m is {k / 1000.0:g} 1/mm")
+        return k
     tolerance: SectionTolerance = SectionTolerance()
 
     @model_validator(mode="after")
@@ -310,6 +318,29 @@ def load_problem(name: str, vector) -> str | None:
     return None
 
 
+MAX_CURVATURE_PER_MM = 10.0  # a 0.1 mm radius: no tube bends tighter
+
+
+def calibration_range(name: str) -> tuple[float, float]:
+    """The values a saved calibration parameter may take: what a fit can reach (a scale or ratio within a thousand
+    times either way, an offset or load within ten times the bound a fit gives it, a user parameter within its
+    declared bounds)."""
+    from ..core.parameters import LOG_PARAMETERS, parameter_info
+
+    if name in LOG_PARAMETERS:
+        return LOG_PARAMETERS[name]
+    try:
+        info = parameter_info(name)
+    except ValueError:
+        return (-math.inf, math.inf)  # an unknown name is refused by its own check, with the names that exist
+    if info.low is not None:
+        return (info.low, info.high)
+    if info.additive:
+        reach = 10.0 * info.bound * info.typical_size
+        return (-reach, reach)
+    return (1e-3, 1e3)
+
+
 def unknown_effect_message(name: str) -> str:
     """What to do about an effect name that is neither built in nor loaded: a design names effects, never loads one."""
     built_in = [n for n, e in EFFECTS.items() if e.built_in]
@@ -386,6 +417,10 @@ class CalibrationSpec(Strict):
         for name, v in values.items():
             if not math.isfinite(v) or (v <= 0 and not is_additive(name)):
                 raise ValueError(f"{name} = {v} must be a finite positive number (offsets and gravity may be any finite number)")
+            low, high = calibration_range(name)
+            if not low <= v <= high:
+                raise ValueError(f"{name} = {v:g} is outside {low:g} to {high:g}, the range a fit of it can reach; "
+                                 f"a value beyond is a units slip or a failed fit")
         return values
 
 
