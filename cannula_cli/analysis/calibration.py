@@ -129,7 +129,7 @@ def model_instance(nominal: TubeSet, data: MeasurementSet, values: dict[str, flo
                          values if observes(values) else None)
 
 
-def _tracked_tip(prediction: Prediction, data: MeasurementSet, observation: dict[str, float] | None) -> Prediction:
+def _observed(prediction: Prediction, data: MeasurementSet, observation: dict[str, float] | None) -> Prediction:
     """The markers where the tracker sees them: the observation effects applied (a tool on the tip: p + R o)."""
     if observation is None:
         return prediction
@@ -148,7 +148,7 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
     if mechanics not in MECHANICS:
         raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
     if rod or uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in instances):
-        return [_tracked_tip(_predict_rod(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads), data,
+        return [_observed(_predict_rod(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads), data,
                              m.observation) for j, m in enumerate(instances)]
     tube_sets = [m.tubes for m in instances]
     if mechanics == "rigid":
@@ -163,7 +163,7 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
     out = []
     for j, tubes in enumerate(tube_sets):
         T = marker_frames(tubes, rho_paths[w, j], theta[w, j], tube, s, alpha_paths[w, j])
-        out.append(_tracked_tip(Prediction(T[:, :3, 3], T[:, :3, :3], theta[:, j], stable[:, j],
+        out.append(_observed(Prediction(T[:, :3, 3], T[:, :3, :3], theta[:, j], stable[:, j],
                                            [sn for sn in snaps if sn.path_index == j], rho_paths[:, j]),
                                 data, instances[j].observation))
     return out
@@ -241,7 +241,7 @@ def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.nda
             return None
         x[k] = reached
     p, R, backbones = _rod_markers(data, problem, alpha, x)
-    return _tracked_tip(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x), data,
+    return _observed(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x), data,
                         instance.observation)
 
 
@@ -289,7 +289,7 @@ def _predict_rod_columns(instances: list[ModelInstance], data: MeasurementSet, m
         if not np.all(np.abs(x[measured] - x_near[measured]) <= CHORD_STEP_LIMIT * problem.configuration_scales()):
             return None
         p, R, backbones = _rod_markers(data, problem, alpha, x)
-        out.append(_tracked_tip(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x),
+        out.append(_observed(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x),
                                 data, instance.observation))
     return out
 
@@ -816,8 +816,8 @@ def calibrate(
         positions_only = calibrate(design, dataclasses.replace(data, quaternion=np.full_like(data.quaternion, np.nan)),
                                    mechanics, parameter_names, loss, noise_mm, rotation_bound_rad, hold_frame, start_values,
                                    local_fits, loads, grid, fit_mask, max_nfev, fixed_values, None, frame_mode,
-                                   None if start_nuisance is None else Nuisance(start_nuisance.frames, Tool(
-                                       start_nuisance.tool.offset_mm, np.zeros(3))), extra_starts, prediction_cache)
+                                   Nuisance(start_nuisance.frames, Tool(start_nuisance.tool.offset_mm, np.zeros(3))),
+                                   extra_starts, prediction_cache)
         weighting = _estimated_orientation_weight(problem, bounds, positions_only, loss, max_nfev)
         solution = weighting.solution
     else:

@@ -12,7 +12,7 @@ from ..core.parameters import effects_of_mechanics
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .diagnosis import Score, fold_assignment, score_model
-from .observation import noise_from_repeats
+from .observation import position_noise
 
 
 @dataclass(frozen=True)
@@ -39,13 +39,7 @@ def compare(models: list[tuple[str, Design, MeasurementSet]], noise_mm: float | 
     [calibration] with its own effects' parameters, and scored by folds of whole configurations (the same
     folds for every design)."""
     data = models[0][2]
-    repeats = noise_from_repeats(data)
-    if noise_mm is not None:
-        noise_source = f"stated: {noise_mm:g} mm per coordinate"
-    elif repeats.sigma_mm is not None:
-        noise_mm, noise_source = repeats.sigma_mm, f"from {repeats.source}: {repeats.sigma_mm:.3g} mm per coordinate"
-    else:
-        noise_source = "unknown (no --noise-mm and no repeated measurements)"
+    noise_mm, noise_source = position_noise(data, noise_mm)
     fold_of = fold_assignment(data, min(folds, len(np.unique(data.point_waypoint))), seed)
     configs = np.unique(data.point_waypoint)
     names = np.array([m.name for m in data.markers])

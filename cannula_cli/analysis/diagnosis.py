@@ -37,7 +37,7 @@ from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationResult, calibrate, solved_one_by_one
 from .distribute import one_blas_thread
-from .observation import noise_from_repeats
+from .observation import position_noise
 from .residuals import error_trends
 
 MIN_RELATIVE_IMPROVEMENT = 0.05
@@ -347,15 +347,8 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
     n = len(design.tubes)
     pool = [e for e in (candidates or list(EFFECTS)) if parameters_for([e], n, data)]
     fold_of = fold_assignment(data, min(folds, len(np.unique(data.point_waypoint))), seed)
-    repeats = noise_from_repeats(data)
-    if noise_mm is not None:
-        noise_rms, noise_source = float(np.sqrt(3.0) * noise_mm), f"stated: {noise_mm:g} mm per coordinate"
-    elif repeats.sigma_mm is not None:
-        noise_mm = repeats.sigma_mm
-        noise_rms = float(np.sqrt(3.0) * noise_mm)
-        noise_source = f"estimated from {repeats.source} ({repeats.groups} groups): {noise_mm:.3g} mm per coordinate"
-    else:
-        noise_rms, noise_source = None, "unknown (no --noise-mm and no repeated measurements)"
+    noise_mm, noise_source = position_noise(data, noise_mm)
+    noise_rms = None if noise_mm is None else float(np.sqrt(3.0) * noise_mm)
     noise = (noise_mm, noise_deg)
 
     def tell(text):

@@ -295,6 +295,18 @@ def noise_from_repeats(data: MeasurementSet) -> RepeatNoise:
     return RepeatNoise(sigma_mm, sigma_deg, len(groups), source)
 
 
+def position_noise(data: MeasurementSet, noise_mm: float | None = None) -> tuple[float | None, str]:
+    """The position noise per coordinate [mm] a verdict is judged against, and where it comes from in words: the
+    stated ``noise_mm``, else the repeats' spread, else None (unknown)."""
+    if noise_mm is not None:
+        return float(noise_mm), f"stated: {noise_mm:g} mm per coordinate"
+    repeats = noise_from_repeats(data)
+    if repeats.sigma_mm is not None:
+        return repeats.sigma_mm, (f"estimated from {repeats.source} ({repeats.groups} groups): "
+                                  f"{repeats.sigma_mm:.3g} mm per coordinate")
+    return None, "unknown (no --noise-mm and no repeated measurements)"
+
+
 def _repeat_groups(data: MeasurementSet, by_visit: bool) -> list[list[int]]:
     groups: dict[tuple, list[int]] = {}
     for j, m in enumerate(data.markers):

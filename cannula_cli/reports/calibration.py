@@ -111,15 +111,12 @@ def calibration_payload(design, results: list[CalibrationResult], noise_mm: floa
     }
     payload.update(models[0])
     payload["models"] = models
-    from ..analysis.observation import noise_from_repeats
+    from ..analysis.observation import noise_from_repeats, position_noise
 
     repeats = noise_from_repeats(data)
     payload["noise_estimate"] = {
         "stated_mm": noise_mm, "from_repeats_mm": repeats.sigma_mm, "from_repeats_deg": repeats.sigma_deg,
-        "source": repeats.source,
-        "words": (f"noise {noise_mm:g} mm per coordinate (stated)" if noise_mm is not None else
-                  f"noise {repeats.sigma_mm:.3g} mm per coordinate from {repeats.source}" if repeats.sigma_mm else
-                  "noise unknown (no --noise-mm and no repeated measurements)")}
+        "source": repeats.source, "words": "noise " + position_noise(data, noise_mm)[1]}
     return payload
 
 
