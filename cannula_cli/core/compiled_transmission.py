@@ -20,11 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .compiled import CACHE_COMPILED, njit
+from .continuation import BRANCH_JUMP_LIMIT_RAD, MAX_FALLS_PER_STEP
 from .tubes import TubeSet
 
 NEWTON_TOL_RAD = 1e-10  # as core.equilibrium
 NEWTON_STEP_BOUND_RAD = 0.5
-BRANCH_JUMP_LIMIT_RAD = 0.25  # as core.continuation
+FALL_ITERATIONS = 500  # the descent's cap (as core.equilibrium.descend_to_minimum)
+FALL_POLISH_ITERATIONS = 30  # Newton steps that polish where a fall lands (as EnergyBranches.fall)
 CHUNK = 65_536  # configurations per compiled call of a large batch
 STABILITY_FACTOR = 1e-12  # a Hessian eigenvalue above this times the softest tube's scale is stable (as _try_steps)
 
@@ -389,17 +391,84 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
             _tip_pose(psi_out[t], K[s], n, m, ell, present, k, pose_out[t], R, p, arc, R_new, trig)
 
 
+@njit(cache=CACHE_COMPILED, inline='always')
+def _joints_at(rho_path, alpha_path, w, q, fraction, n, rho, alpha):
+    """rho, alpha at ``fraction`` of path q's segment w (as ``continuation.Segment.joints``)."""
+    for i in range(n):
+        rho[i] = rho_path[w, q, i] + fraction * (rho_path[w + 1, q, i] - rho_path[w, q, i])
+        alpha[i] = alpha_path[w, q, i] + fraction * (alpha_path[w + 1, q, i] - alpha_path[w, q, i])
+
+
 @njit(cache=CACHE_COMPILED)
-def _advance_segments(rho_path, alpha_path, index, psi, substeps, segment, done, stop, tube_set, K, c, offsets, curvatures,
-                      section_start, max_iter, waypoints, ok_out):
-    """Each path's continuation steps across its segments (``continuation.follow_branches``'s stepping without a
-    return to Python per step): path index[t] from step done[t] + 1 of segment segment[t] up to waypoint
+def _through_fold(rho_path, alpha_path, w, q, t0, t1, min_dt, psi, K, c, offsets, curvatures, section_start, max_iter,
+                  start, ell, present, k, points, A, g, H, delta, work, rho, alpha, before, trial, snap_path,
+                  snap_segment, snap_fraction, snap_before, snap_after, snap_count):
+    """``continuation._through_folds`` for one path whose step from t0 to t1 of segment w failed: bisect to the
+    fold (to ``min_dt``), fall, go on, at most MAX_FALLS_PER_STEP times; psi (at t0) is carried to t1 in place
+    and each snap appended to the snap arrays (its fractions lo, hi in snap_fraction)."""
+    n = len(psi)
+    bisections = int(np.ceil(np.log2(max((t1 - t0) / min_dt, 2.0))))
+    t = t0
+    for attempt in range(MAX_FALLS_PER_STEP):
+        if attempt:
+            _joints_at(rho_path, alpha_path, w, q, t1, n, rho, alpha)
+            ok, _ = _warm_step(rho, alpha, psi, K, c, offsets, curvatures, section_start, n, max_iter, trial, start, ell,
+                               present, k, A, g, H, delta, work, points)
+            if ok:
+                for i in range(n):
+                    psi[i] = trial[i]
+                return
+        lo, hi = t, t1
+        for i in range(n):
+            before[i] = psi[i]
+        for _ in range(bisections):
+            mid = 0.5 * (lo + hi)
+            _joints_at(rho_path, alpha_path, w, q, mid, n, rho, alpha)
+            ok, _ = _warm_step(rho, alpha, before, K, c, offsets, curvatures, section_start, n, max_iter, trial, start, ell,
+                               present, k, A, g, H, delta, work, points)
+            if ok:
+                lo = mid
+                for i in range(n):
+                    before[i] = trial[i]
+            else:
+                hi = mid
+        # the fall at hi: the descent, then its Newton polish
+        _joints_at(rho_path, alpha_path, w, q, hi, n, rho, alpha)
+        m = _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, points)
+        _couplings(K, n, m, ell, present, k, A)
+        for i in range(n):
+            trial[i] = before[i]
+        _descend_one(trial, alpha, c, A, n, FALL_ITERATIONS)
+        _warm_newton(alpha, trial, c, n, FALL_POLISH_ITERATIONS, psi, A, g, H, delta, work)
+        jump = 0.0
+        for i in range(n):
+            jump = max(jump, abs(psi[i] - before[i]))
+        if jump > BRANCH_JUMP_LIMIT_RAD:
+            e = snap_count[0]
+            snap_path[e], snap_segment[e] = q, w
+            snap_fraction[e, 0], snap_fraction[e, 1] = lo, hi
+            for i in range(n):
+                snap_before[e, i] = before[i]
+                snap_after[e, i] = psi[i]
+            snap_count[0] = e + 1
+        t = hi
+
+
+@njit(cache=CACHE_COMPILED)
+def _advance_segments(rho_path, alpha_path, index, psi, substeps, min_dt, segment, done, stop, tube_set, K, c, offsets,
+                      curvatures, section_start, max_iter, waypoints, ok_out, snap_path, snap_segment, snap_fraction,
+                      snap_before, snap_after, snap_count):
+    """Each path's continuation (``continuation.follow_branches``) across its segments in one call, folds
+    included (``_through_fold``): path index[t] from step done[t] + 1 of segment segment[t] up to waypoint
     ``stop``, psi carried in place and written into ``waypoints`` (W, N, n) at each waypoint reached (segment k
-    ends at waypoint k + 1). A path stops at its first failed step: segment[t], done[t] say where (the last step
-    passed) and ok_out[t] is False; a path that reached ``stop`` has segment[t] = stop, done[t] = 0."""
+    ends at waypoint k + 1), snaps appended to the snap arrays. A path stops early only where the snap arrays
+    could overflow at a fold: segment[t], done[t] say where (the last step passed) and ok_out[t] is False; a
+    path that reached ``stop`` has segment[t] = stop, done[t] = 0."""
     n = rho_path.shape[2]
     start, ell, present, k, points = _link_buffers(n, section_start)
     A, g, H, delta, work = _step_buffers(n)
+    A_fold = np.empty((n, n))  # the fold's own couplings: A holds the segment's between steps
+    fold_rho, fold_alpha, fold_before, fold_trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     rho = np.empty(n)
     alpha = np.empty(n)
     d_rho = np.empty(n)
@@ -447,11 +516,17 @@ def _advance_segments(rho_path, alpha_path, index, psi, substeps, segment, done,
                 else:
                     ok, _ = _warm_step(rho, alpha, psi[t], K[s], c[s], offsets[s], curvatures[s], section_start, n,
                                        max_iter, new, start, ell, present, k, A, g, H, delta, work, points)
-                if not ok:
-                    ok_out[t] = False
-                    break
-                for i in range(n):
-                    psi[t, i] = new[i]
+                if ok:
+                    for i in range(n):
+                        psi[t, i] = new[i]
+                else:
+                    if snap_count[0] + MAX_FALLS_PER_STEP > len(snap_path):
+                        ok_out[t] = False  # the caller makes room and calls again from here
+                        break
+                    _through_fold(rho_path, alpha_path, w, q, (step - 1) / steps, fraction, min_dt[w, q], psi[t], K[s],
+                                  c[s], offsets[s], curvatures[s], section_start, max_iter, start, ell, present, k, points,
+                                  A_fold, g, H, delta, work, fold_rho, fold_alpha, fold_before, fold_trial, snap_path,
+                                  snap_segment, snap_fraction, snap_before, snap_after, snap_count)
                 done[t] = step
             if not ok_out[t]:
                 break
@@ -491,19 +566,53 @@ def warm_steps(packed: PackedTubes, rho, alpha, psi0, max_iter: int, tube_set=No
     return psi, ok
 
 
-def advance_segments(packed: PackedTubes, rho_path, alpha_path, index, psi0, substeps, segment, done, stop: int,
-                     waypoints, max_iter: int, tube_set=None):
-    """``_advance_segments`` for the paths ``index`` of rho_path, alpha_path (W, N, n), substeps (W - 1, N): psi
-    after the steps passed, where each stopped (segment, last step passed) and whether it reached ``stop``; the
-    states at the waypoints reached are written into ``waypoints`` (W, N, n)."""
+@dataclass(frozen=True)
+class FoundSnaps:
+    """Snaps found by ``advance_segments``, one row each: path, segment, the fractions lo < hi of the segment
+    between which the branch ended, psi before (at lo) and after the fall (at hi), (F, n)."""
+
+    path: np.ndarray
+    segment: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    before: np.ndarray
+    after: np.ndarray
+
+
+SNAP_ROOM = 1024  # snaps recorded per compiled call before it returns for more room
+
+
+def advance_segments(packed: PackedTubes, rho_path, alpha_path, index, psi0, substeps, min_dt, segment, done, stop: int,
+                     waypoints, max_iter: int, tube_set=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, FoundSnaps]:
+    """``_advance_segments`` for the paths ``index`` of rho_path, alpha_path (W, N, n), substeps and min_dt
+    (W - 1, N) (``continuation._step_plan``), each carried to waypoint ``stop`` through every fold: psi there,
+    segment and step reached (``stop``, 0) and the snaps on the way; the states at the waypoints reached are
+    written into ``waypoints`` (W, N, n)."""
+    n = rho_path.shape[2]
     psi = np.array(psi0, dtype=float, order="C")
     index = np.ascontiguousarray(index, dtype=np.int64)
     segment, done = np.array(segment, dtype=np.int64), np.array(done, dtype=np.int64)
-    ok = np.empty(len(index), dtype=np.bool_)
     rows = _tube_rows(packed, rho_path.shape[1], tube_set)[index]
-    _advance_segments(rho_path, alpha_path, index, psi, substeps, segment, done, stop, rows, packed.K, packed.c,
-                      packed.offsets, packed.curvatures, packed.section_start, max_iter, waypoints, ok)
-    return psi, segment, done, ok
+    min_dt = np.ascontiguousarray(min_dt, dtype=float)
+    found: list[tuple] = []
+    room = SNAP_ROOM
+    pending = np.arange(len(index))
+    while pending.size:
+        ok = np.empty(len(pending), dtype=np.bool_)
+        snap_path, snap_segment = np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64)
+        snap_fraction, snap_before, snap_after = np.empty((room, 2)), np.empty((room, n)), np.empty((room, n))
+        count = np.zeros(1, dtype=np.int64)
+        part_psi, part_segment, part_done = psi[pending], segment[pending], done[pending]
+        _advance_segments(rho_path, alpha_path, index[pending], part_psi, substeps, min_dt, part_segment, part_done, stop,
+                          rows[pending], packed.K, packed.c, packed.offsets, packed.curvatures, packed.section_start,
+                          max_iter, waypoints, ok, snap_path, snap_segment, snap_fraction, snap_before, snap_after, count)
+        psi[pending], segment[pending], done[pending] = part_psi, part_segment, part_done
+        e = int(count[0])
+        found.append((snap_path[:e], snap_segment[:e], snap_fraction[:e, 0], snap_fraction[:e, 1], snap_before[:e],
+                      snap_after[:e]))
+        pending = pending[~ok]
+        room *= 4
+    return psi, segment, done, FoundSnaps(*(np.concatenate(column) for column in zip(*found)))
 
 
 def warm_poses(packed: PackedTubes, rho, alpha, psi0, max_iter: int = 8, tube_set=None):
@@ -649,7 +758,7 @@ def _falls(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_start,
             psi_out[t, i] = psi[i]
 
 
-def falls(packed: PackedTubes, rho, alpha, psi0, max_iter: int = 500, tube_set=None) -> np.ndarray:
+def falls(packed: PackedTubes, rho, alpha, psi0, max_iter: int = FALL_ITERATIONS, tube_set=None) -> np.ndarray:
     """Where each robot falls from psi0 at (rho, alpha) (N, n): the descent of ``core.equilibrium.descend_to_minimum``
     (before its final Newton polish, which the caller applies)."""
     rho, alpha, psi0 = (np.ascontiguousarray(np.atleast_2d(v), dtype=float) for v in (rho, alpha, psi0))

@@ -105,11 +105,11 @@ class BranchModel(Protocol):
     # optional: ``advance(segment, index, state, substeps, done)`` takes paths ``index`` from step ``done`` to
     # ``substeps`` of the segment, stopping each at its first failed step; returns (states, last step passed,
     # reached the end). The engine then need not return to Python between steps (``_advance_through_folds``).
-    # optional, for a model whose ``settle`` changes nothing: ``advance_segments(rho_path, alpha_path, index,
-    # state, substeps (W - 1, N), segment, done, stop, states)`` does the same across segments up to waypoint
-    # ``stop``, writing the states at the waypoints it reaches into ``states`` (W, N, S); returns (states,
-    # segment and last step passed where each stopped, reached ``stop``). The engine then returns to Python
-    # only at folds (``_follow_across_segments``).
+    # optional, for a model whose ``settle`` changes nothing: ``advance_segments(rho_path, alpha_path, state,
+    # substeps, min_dt (W - 1, N), first_segment, start, stop, states)`` carries every path from waypoint
+    # ``start`` to waypoint ``stop`` through every fold as ``_through_folds`` does (its own bisection and fall),
+    # writing the states at the waypoints into ``states`` (W, N, S); returns (states at ``stop``, snaps). The
+    # engine then never returns to Python between waypoints (``_follow_across_segments``).
 
 
 def follow_branches(model: BranchModel, rho_path: np.ndarray, alpha_path: np.ndarray, start: np.ndarray,
@@ -176,9 +176,9 @@ PROGRESS_REPORTS = 20  # with a progress callback, paths are carried across this
 
 def _follow_across_segments(model: BranchModel, rho_path, alpha_path, state, states, snaps, max_step_rad, max_step_mm,
                             snap_resolution_rad, first_segment, progress) -> None:
-    """``follow_branches`` by a model's ``advance_segments``: each path carried across many segments in one call,
-    back in Python only where a step fails (``_through_folds``, on that step's segment, as the segment loop
-    does): the same steps, folds and states. ``states`` (W, N, S) is filled in place."""
+    """``follow_branches`` by a model's ``advance_segments``: every path carried across its segments and through
+    its folds by the model, in blocks of segments when progress is reported: the steps, folds and states of
+    the segment loop. ``states`` (W, N, S) is filled in place."""
     W, N, _ = rho_path.shape
     if W < 2:  # a path of one waypoint: nothing to follow
         return
@@ -186,32 +186,14 @@ def _follow_across_segments(model: BranchModel, rho_path, alpha_path, state, sta
     substeps, min_dt = _step_plan(np.abs(alpha_path[1:] - alpha_path[:-1]).max(axis=-1, initial=0.0),
                                   np.abs(rho_path[1:] - rho_path[:-1]).max(axis=-1, initial=0.0), max_step_rad,
                                   max_step_mm, snap_resolution_rad)
-    segment, done = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
     block = W - 1 if progress is None else max(1, int(np.ceil((W - 1) / PROGRESS_REPORTS)))
-    for stop in range(min(block, W - 1), W - 1 + block, block):
-        stop = min(stop, W - 1)
-        pending = np.flatnonzero(segment < stop)
-        while pending.size:
-            state[pending], segment[pending], done[pending], ok = model.advance_segments(
-                rho_path, alpha_path, pending, state[pending], substeps, segment[pending], done[pending], stop, states)
-            failed = pending[~ok]
-            if failed.size:
-                # every failed step at once, each path on its own segment (one vectorised bisection, as the loop's)
-                k = np.minimum(segment, W - 2)
-                rows = np.arange(N)
-                seg = Segment(first_segment, rho_path[k, rows], alpha_path[k, rows], rho_path[k + 1, rows],
-                              alpha_path[k + 1, rows], numbers=first_segment + k)
-                model.prepare(seg)
-                k_failed = k[failed]
-                t0, t1 = done[failed] / substeps[k_failed, failed], (done[failed] + 1) / substeps[k_failed, failed]
-                state[failed], found = _through_folds(model, seg, failed, state[failed], t0, t1, min_dt[k_failed, failed])
-                snaps.extend(found)
-                done[failed] += 1
-                ended = failed[done[failed] == substeps[k_failed, failed]]
-                states[segment[ended] + 1, ended] = state[ended]
-                segment[ended] += 1
-                done[ended] = 0
-            pending = failed[segment[failed] < stop]
+    reached = 0
+    while reached < W - 1:
+        stop = min(reached + block, W - 1)
+        state[:], found = model.advance_segments(rho_path, alpha_path, state, substeps, min_dt, first_segment, reached,
+                                                 stop, states)
+        snaps.extend(found)
+        reached = stop
         if progress is not None:
             progress(stop / (W - 1))
 
@@ -243,7 +225,8 @@ def _through_folds(model: BranchModel, segment: Segment, index: np.ndarray, stat
     t1 = np.asarray(t1, dtype=float)
     pending = np.arange(len(index))
     snaps: list[Snap] = []
-    bisections = int(np.ceil(np.log2(max(float(np.max((t1 - t) / min_dt)), 2.0))))
+    # each path bisects its own failed step to its own resolution: a path's result does not depend on its batch
+    bisections = np.ceil(np.log2(np.maximum((t1 - t) / min_dt, 2.0))).astype(np.int64)
     for attempt in range(MAX_FALLS_PER_STEP):
         if attempt:
             trial, ok = model.step(segment, t1[pending], index[pending], state[pending])
@@ -252,11 +235,12 @@ def _through_folds(model: BranchModel, segment: Segment, index: np.ndarray, stat
         if pending.size == 0:
             break
         lo, hi, before = t[pending], t1[pending].copy(), state[pending]
-        for _ in range(bisections):
-            mid = 0.5 * (lo + hi)
-            trial, ok = model.step(segment, mid, index[pending], before)
-            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-            before = np.where(ok[:, None], trial, before)
+        for b in range(int(bisections[pending].max())):
+            rows = np.flatnonzero(bisections[pending] > b)
+            mid = 0.5 * (lo[rows] + hi[rows])
+            trial, ok = model.step(segment, mid, index[pending[rows]], before[rows])
+            lo[rows], hi[rows] = np.where(ok, mid, lo[rows]), np.where(ok, hi[rows], mid)
+            before[rows] = np.where(ok[:, None], trial, before[rows])
         after, landed = model.fall(segment, hi, index[pending], before)
         jumped = landed & (np.max(np.abs(model.psi(after) - model.psi(before)), axis=-1) > BRANCH_JUMP_LIMIT_RAD)
         if jumped.any():

@@ -363,11 +363,19 @@ class EnergyBranches:
         _, alpha, coupling = self._at(segment, t, index)
         return _try_steps(state, alpha, coupling)
 
-    def _advance_segments(self, rho_path, alpha_path, index, state, substeps, segment, done, stop, states):
-        """Paths ``index`` carried across segments up to waypoint ``stop`` in one compiled call (``continuation``'s
-        optional ``advance_segments``; ``settle`` changes nothing here)."""
-        return self._compiled.advance_segments(self.packed, rho_path, alpha_path, index, state, substeps, segment, done,
-                                               stop, states, CONTINUATION_NEWTON_ITERATIONS)
+    def _advance_segments(self, rho_path, alpha_path, state, substeps, min_dt, first_segment, start, stop, states):
+        """Every path carried from waypoint ``start`` to ``stop``, folds included, in compiled calls
+        (``continuation``'s optional ``advance_segments``; ``settle`` changes nothing here)."""
+        N = rho_path.shape[1]
+        psi, _, _, found = self._compiled.advance_segments(
+            self.packed, rho_path, alpha_path, np.arange(N), state, substeps, min_dt, np.full(N, start), np.zeros(N, int),
+            stop, states, CONTINUATION_NEWTON_ITERATIONS)
+        q, w = found.path, found.segment
+        rho0, alpha0 = rho_path[w, q], alpha_path[w, q]
+        d_rho, d_alpha = rho_path[w + 1, q] - rho0, alpha_path[w + 1, q] - alpha0
+        return psi, self._snap_list(q, first_segment + w, found.lo, rho0 + found.lo[:, None] * d_rho,
+                                    alpha0 + found.lo[:, None] * d_alpha, rho0 + found.hi[:, None] * d_rho,
+                                    alpha0 + found.hi[:, None] * d_alpha, found.before, found.after)
 
     def fall(self, segment, t, index, state):
         if self.packed is not None:
@@ -375,7 +383,8 @@ class EnergyBranches:
             rows = index if self.per_path else None
             fallen = self._compiled.falls(self.packed, rho, alpha, state, tube_set=rows)
             # descend_to_minimum's final Newton polish
-            polished, _ = self._compiled.warm_steps(self.packed, rho, alpha, fallen, 30, tube_set=rows)
+            polished, _ = self._compiled.warm_steps(self.packed, rho, alpha, fallen, self._compiled.FALL_POLISH_ITERATIONS,
+                                                    tube_set=rows)
             return polished, np.ones(len(index), dtype=bool)
         _, alpha, coupling = self._at(segment, t, index)
         return descend_to_minimum(state, alpha, coupling), np.ones(len(index), dtype=bool)
@@ -385,14 +394,21 @@ class EnergyBranches:
 
     def snaps(self, segment, index, t_before, t_after, before, after):
         rho_l, alpha_l = segment.joints(t_before, index)
-        if self.snap_energies:
-            _, alpha_h, coupling_h = self._at(segment, t_after, index)
+        rho_h, alpha_h = segment.joints(t_after, index)
+        return self._snap_list(index, [segment.number_of(q) for q in index], t_before, rho_l, alpha_l, rho_h, alpha_h,
+                               before, after)
+
+    def _snap_list(self, index, numbers, t_before, rho_l, alpha_l, rho_h, alpha_h, before, after) -> list[Snap]:
+        """Snaps of paths ``index`` on segments ``numbers``: the branch ended at (rho_l, alpha_l), fraction
+        t_before, and the robot fell from ``before`` to ``after`` at (rho_h, alpha_h)."""
+        if self.snap_energies and len(index):
+            coupling_h = coupling_at(_tubes_of(self.tubes, index), rho_h)
             # both energies at the input just past the fold: the fall is a descent there, so it releases energy
             energy_before = energy(before, alpha_h, coupling_h)
             energy_after = energy(after, alpha_h, coupling_h)
         else:
             energy_before = energy_after = np.full(len(index), np.nan)
-        return [Snap(int(index[q]), segment.number_of(index[q]), float(t_before[q]), rho_l[q], alpha_l[q], before[q], after[q],
+        return [Snap(int(index[q]), int(numbers[q]), float(t_before[q]), rho_l[q], alpha_l[q], before[q], after[q],
                      float(energy_before[q]), float(energy_after[q])) for q in range(len(index))]
 
     def settle(self, segment, state):

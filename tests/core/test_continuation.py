@@ -80,8 +80,8 @@ def test_snaps_without_their_energies_are_the_same_snaps():
 @pytest.mark.parametrize("progress", [False, True])
 @pytest.mark.parametrize("translating", [False, True])
 def test_eq_3_paths_carried_across_segments_are_the_segment_loop(monkeypatch, design, per_path, progress, translating):
-    """Eq. (3)'s compiled steps carry each path across many segments in one call (``advance_segments``), back
-    in Python only at folds, where every failed step is bisected at once, each path on its own segment; the
+    """Eq. (3)'s compiled steps carry each path across many segments in one call (``advance_segments``), its
+    folds bisected and fallen through in the same call, each path to its own resolution; the
     couplings are built once per segment (constant while only turning, linear in the fraction while the links
     keep their order). Against the segment loop (eq. 1 at every step), on random paths through many snaps, one
     tube set or one per path, with progress reported in blocks of segments or not: turning only, the same
