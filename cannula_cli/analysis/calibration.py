@@ -410,6 +410,7 @@ class CalibrationResult:
     step_room: tuple[np.ndarray, np.ndarray] | None = None  # (X,) lowest and highest step of each fit coordinate inside its bounds
     coordinates: np.ndarray | None = None  # (X,) the solution in the fit's coordinates (relative parameters, nuisance)
     orientation_weighting: "OrientationWeighting | None" = None  # how orientations were weighed, when estimated
+    starts_ranked_on: int | None = None  # measured configurations of the path prefix the starts were ranked on (None: all)
 
     @property
     def values(self) -> dict[str, float]:
@@ -662,6 +663,21 @@ class CalibrationProblem:
     def split(self, x: np.ndarray) -> tuple[np.ndarray, Nuisance]:
         return x[:self.P], self.layout.unpack(x[self.P:], self.held)
 
+    def path_prefix(self, configurations: int) -> "CalibrationProblem | None":
+        """This fit on the path's prefix up to its ``configurations``-th measured configuration, each point
+        weighed as here (None if the path has no more): the predictions there are the whole path's
+        (``MeasurementSet.path_prefix``) at a fraction of the solves. It shares no solves with this one."""
+        measured = np.flatnonzero(self.data.measured)
+        if len(measured) <= configurations:
+            return None
+        waypoints = int(measured[configurations - 1]) + 1
+        keep = self.data.point_waypoint < waypoints
+        prefix = CalibrationProblem(self.nominal_tubes, self.data.path_prefix(waypoints), self.mechanics, self.names,
+                                    self.start, self.loads, self.fixed, self.observation.subset(keep), self.layout,
+                                    self.fit[keep])
+        prefix.held = self.held
+        return prefix
+
     def x_from(self, u: np.ndarray, nuisance: Nuisance) -> np.ndarray:
         return np.concatenate([u, self.layout.pack(nuisance)])
 
@@ -820,11 +836,17 @@ def calibrate(
                                    extra_starts, prediction_cache)
         weighting = _estimated_orientation_weight(problem, bounds, positions_only, loss, max_nfev)
         solution = weighting.solution
+        ranked_on = positions_only.starts_ranked_on  # the joint fit starts where the positions-only fit ended
     else:
-        starts = _starts(problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid, extra_starts)
+        # a long path's starts are ranked on its prefix (the fit itself sees every point): the ranking takes
+        # most of a fit's solves, and a prefix predicts as the whole path does
+        ranking = problem.path_prefix(RANKING_CONFIGURATIONS) if grid else None
+        starts = _starts(ranking or problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid,
+                         extra_starts, progress)
         solution = _solve(problem, bounds, starts, loss, local_fits, max_nfev)
+        ranked_on = None if ranking is None else ranking.data.configuration_count
     return _result(design, problem, solution, bounds, prediction_before, start_nuisance, loss, frame_mode, hold_frame,
-                   noise_deg, weighting)
+                   noise_deg, weighting, ranked_on)
 
 
 ORIENTATION_REWEIGHTS = 8  # refits at most while the orientations' weight settles
@@ -957,13 +979,16 @@ def _bounds(problem: CalibrationProblem, start_nuisance: Nuisance, rotation_boun
 
 
 def _starts(problem: CalibrationProblem, bounds: _Bounds, start_nuisance: Nuisance, frame_mode: str,
-            rotation_bound_rad: float, loss: str, grid: bool, extra_starts) -> list[tuple[float, np.ndarray]]:
+            rotation_bound_rad: float, loss: str, grid: bool, extra_starts, progress=None) -> list[tuple[float, np.ndarray]]:
     """Starting points (loss, x), best first: each grid point with the frames registered to its own prediction,
-    and any extra starts with the start's own frames (a start that moves a few parameters is judged on its merit)."""
+    and any extra starts with the start's own frames (a start that moves a few parameters is judged on its merit).
+    ``progress(text)`` hears of each batch of starts before it is solved."""
     P = problem.P
     factors = start_grid(P) if grid else np.ones((1, P))
 
     def judged(us):
+        if progress is not None:
+            progress(f"judging {len(us)} starts on {problem.data.configuration_count} configurations")
         out = []
         for u, prediction in zip(us, problem.predictions(list(us))):
             nuisance = start_nuisance if not problem.layout.fit_frames else problem.registered(
@@ -987,6 +1012,7 @@ def _starts(problem: CalibrationProblem, bounds: _Bounds, start_nuisance: Nuisan
     return candidates
 
 
+RANKING_CONFIGURATIONS = 2000  # a path with more measured configurations has its starts ranked on a prefix this long
 BETA_SCAN = np.geomspace(0.5, 2.0, 49)  # factors on beta = -b1 (1 + b2): 3 % apart
 BETA_WINDOWS = 3
 
@@ -1114,8 +1140,9 @@ def _solve(problem: CalibrationProblem, bounds: _Bounds, starts, loss: str, loca
 
 def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Bounds, prediction_before: Prediction, start_nuisance: Nuisance,
             loss: str, frame_mode: str, hold_frame: bool, noise_deg: float | None,
-            weighting: "OrientationWeighting | None" = None) -> CalibrationResult:
-    """The fit's values, intervals, errors and warnings at the solution."""
+            weighting: "OrientationWeighting | None" = None, ranked_on: int | None = None) -> CalibrationResult:
+    """The fit's values, intervals, errors and warnings at the solution; ``ranked_on``: the measured
+    configurations of the prefix the starts were ranked on, if not all."""
     data, observation, layout, names, P = problem.data, problem.observation, problem.layout, problem.names, problem.P
     u, nuisance = problem.split(solution.x)
     values = problem.values_from(u)
@@ -1166,7 +1193,7 @@ def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Boun
         evaluations=len(problem.cache), converged=bool(solution.success), message=str(solution.message),
         warnings=warnings, at_bounds=[name for name in at_bounds if name in names], nuisance=nuisance,
         step_room=(bounds.lower - solution.x, bounds.upper - solution.x), coordinates=np.array(solution.x),
-        orientation_weighting=weighting,
+        orientation_weighting=weighting, starts_ranked_on=ranked_on,
     )
 
 

@@ -207,7 +207,7 @@ def _print(out, design, data, results, payload):
             e.add_row(*[escape(x) for x in row])
         out.print(e)
         out.print(escape(frame_words(result)))
-        for line in weighting_words(result):
+        for line in model["starts_words"] + weighting_words(result):
             out.print(escape(line))
         for line in model["session_folds_words"]:
             out.print(escape(line))

@@ -68,6 +68,8 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
         "noise": {"position_mm": _noise_level(result), "orientation_deg": result.observation.noise_deg
                   if result.observation.oriented.any() else None},
         "orientation_weighting": _weighting_payload(result),
+        "starts_ranked_on_configurations": result.starts_ranked_on,
+        "starts_words": start_words(result),
         "before": errors_payload(result.before),
         "after": errors_payload(result.after),
         "residuals": [
@@ -144,6 +146,14 @@ def session_fold_words(folds) -> list[str]:
         parts.append(f"{f.session or 'the only session'} {f.mean_mm:.3g} mm{angle} (trained at {f.training_mean_mm:.3g} mm)")
     return ["held out by session (fitted on the other sessions, only the held-out session's frame registered): "
             + "; ".join(parts)]
+
+
+def start_words(result: CalibrationResult) -> list[str]:
+    """Where the fit's starts were ranked, when not on every configuration (terminal and reports)."""
+    if result.starts_ranked_on is None:
+        return []
+    return [f"starts ranked on the path's first {result.starts_ranked_on:,} of {result.data.configuration_count:,} "
+            f"configurations (the robot's state there does not depend on what follows); the best refined on all of them"]
 
 
 def weighting_words(result: CalibrationResult) -> list[str]:
@@ -412,7 +422,8 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
             text += ["Correlations of the fitted parameters:", "",
                      table([""] + names, [[a] + [f"{result.correlations[i, j]:+.2f}" for j in range(len(names))] for i, a in enumerate(names)]), ""]
         text += [frame_words(result), ""]
-        text += [line for w in weighting_words(result) + model.get("session_folds_words", []) for line in (w, "")]
+        text += [line for w in model["starts_words"] + weighting_words(result) + model.get("session_folds_words", [])
+                 for line in (w, "")]
         if result.tool:
             text += ["The tool's offset from the tip (tip frame) and its rotation:", "",
                      table(["tool", "fitted", "95 % interval"],

@@ -137,6 +137,17 @@ class MeasurementSet:
             self.sessions, self.skipped, self.warnings)
 
 
+    def path_prefix(self, waypoints: int) -> "MeasurementSet":
+        """The path's first ``waypoints`` waypoints and their points: what the robot does there does not depend
+        on what follows, so a model predicts them as it does on the whole path."""
+        keep = self.point_waypoint < waypoints
+        return MeasurementSet(
+            self.source, self.labels[:waypoints], self.rho_mm[:waypoints], self.alpha_deg[:waypoints],
+            self.measured[:waypoints], self.point_waypoint[keep], [m for m, k in zip(self.markers, keep) if k],
+            self.position_mm[keep], self.point_line[keep], self.quaternion[keep], self.sigma_mm[keep],
+            self.point_session[keep], self.sessions, self.skipped, self.warnings)
+
+
 def _marker_order(name: str):
     if name == "tip":
         return (0, 0.0)

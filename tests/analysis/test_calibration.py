@@ -1,5 +1,7 @@
 """Calibration on simulated data (Sec. VI-D, VI-E): known truth, noise, an unknown camera frame."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -247,8 +249,9 @@ def test_a_rod_model_trial_reaches_its_fragile_waypoints_along_the_path(webster_
     snaps often, and Newton from the solution 0.05 decades away leaves the path's branch at many waypoints
     (20 of 30); with those fragile the trial is the whole path's prediction at every waypoint but where the
     path fell from a fold just before it: where a fall lands can turn on rounding (the state continued from the
-    waypoint before and the whole path's agree to 1e-14, and one in 30 landed elsewhere). The fit checks its
-    end against the whole path and adds such waypoints (``_local_fit``)."""
+    waypoint before and the whole path's agree to 1e-14, and one or two in 30 landed elsewhere, depending on
+    the machine's rounding), and a fragile waypoint right after such a one, continued from it, lands with it.
+    The fit checks its end against the whole path and adds such waypoints (``_local_fit``)."""
     from cannula_cli.analysis import calibration
 
     W = 30
@@ -267,4 +270,51 @@ def test_a_rod_model_trial_reaches_its_fragile_waypoints_along_the_path(webster_
     assert trial is not path  # not the path's own prediction (the fallback)
     still = np.flatnonzero(np.linalg.norm(trial.p_base - path.p_base, axis=1) > 1e-6)
     after_a_fall = {snap.segment + 1 for snap in path.snaps}
-    assert len(still) <= 2 and set(still) <= after_a_fall
+    # a fragile waypoint is continued from the trial's waypoint before: it inherits that one's landing
+    inherited = {k for k in still if k - 1 in still and k in missed}
+    origins = set(still) - inherited
+    assert len(origins) <= 2 and origins <= after_a_fall
+
+
+@pytest.mark.parametrize("mechanics", ["transmission", "rigid"])
+def test_a_path_prefix_predicts_what_the_whole_path_does(webster_design, mechanics):
+    """What the robot does at a waypoint depends on the path up to it, not after it: on a random path through
+    snaps, the prediction on the path's first 25 waypoints is the whole path's there, bit for bit."""
+    from cannula_cli.analysis import calibration
+
+    data = _random_tip_visits(60)
+    data = dataclasses.replace(data, alpha_deg=data.alpha_deg * [1.0, 2.0])  # tube 2 over +-360 deg
+    snapping = {"b1_per_m": 7.0} if mechanics == "transmission" else None  # beta past 1: it snaps
+    problem = calibration.calibration_problem(webster_design, data, mechanics, frame_mode="as-measured",
+                                              start_values=snapping)
+    prefix = problem.path_prefix(25)
+    assert prefix.data.configuration_count == 25 and problem.path_prefix(60) is None
+    whole, part = problem.predictions([np.ones(problem.P)])[0], prefix.predictions([np.ones(problem.P)])[0]
+    assert mechanics == "rigid" or len(whole.snaps) > len(part.snaps) > 0  # snaps before and after the cut
+    assert np.array_equal(part.p_base, whole.p_base[:25]) and np.array_equal(part.R_base, whole.R_base[:25])
+
+
+def test_a_long_path_ranks_its_starts_on_its_prefix_and_fits_on_every_point(monkeypatch, fits):
+    """Above ``RANKING_CONFIGURATIONS`` the starts are ranked on the path's prefix, and the best refined on
+    every point: on the paper's protocol ranked on its first 13 of 26 configurations, the fit of all 26 is
+    the one ranked on all of them (within a twentieth of its standard deviations), and it says so."""
+    from cannula_cli.analysis import calibration
+    from cannula_cli.reports.calibration import model_payload
+
+    everything = fits["transmission"]
+    monkeypatch.setattr(calibration, "RANKING_CONFIGURATIONS", 13)
+    seen = []
+    ranked = calibrate(everything_design(), everything.data, "transmission", progress=seen.append)
+    assert everything.starts_ranked_on is None and ranked.starts_ranked_on == 13
+    assert "judging 81 starts on 13 configurations" in seen
+    for p, q in zip(ranked.parameters, everything.parameters):
+        assert abs(p.value - q.value) < 0.05 * q.std and np.isclose(p.std, q.std, rtol=1e-3)
+    words = model_payload(ranked, None)["starts_words"]
+    assert len(words) == 1 and "first 13 of 26 configurations" in words[0]
+
+
+def everything_design():
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    return load_design(DESIGNS / "webster2008.toml")
