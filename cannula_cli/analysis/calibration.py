@@ -35,6 +35,7 @@ Gaussian noise and a linearisation for the other losses.
 from __future__ import annotations
 
 import dataclasses
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,6 +104,41 @@ class Prediction:
     rho_mm: np.ndarray | None = None  # (W, n) the translations the robot had (offsets applied)
     backbones: list[np.ndarray] | None = None  # the rod model's backbone (P, 3) at each measured waypoint
     rod_x: np.ndarray | None = None  # (W, U) the rod model's shooting unknowns at each waypoint, on the branch followed
+
+
+PREDICTION_CACHE_POINTS = 4_000_000  # predicted points a fit keeps (about 100 bytes each)
+
+
+class PredictionCache:
+    """Predictions by key, the least recently used dropped once more than ``PREDICTION_CACHE_POINTS`` points
+    are kept, never fewer than ``minimum`` predictions: one prediction of a long path is large (100,000
+    configurations x 4 markers: 40 MB), and a fit reuses only its latest few."""
+
+    def __init__(self, points_each: int, minimum: int):
+        self._items: OrderedDict = OrderedDict()
+        self.limit = max(minimum, PREDICTION_CACHE_POINTS // max(points_each, 1))
+
+    def __contains__(self, key) -> bool:
+        return key in self._items
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __getitem__(self, key):
+        self._items.move_to_end(key)
+        return self._items[key]
+
+    def get(self, key, default=None):
+        return self[key] if key in self._items else default
+
+    def __setitem__(self, key, value) -> None:
+        self._items[key] = value
+        self._items.move_to_end(key)
+        while len(self._items) > self.limit:
+            self._items.popitem(last=False)
+
+    def items(self):
+        return self._items.items()
 
 
 def solved_one_by_one(mechanics: str, names: list[str], loads: Loads) -> bool:
@@ -566,7 +602,9 @@ class CalibrationProblem:
         self.P = len(names)
         self.block_fit = fit[observation.block_point]
         self.held = Nuisance(tuple(IDENTITY_FRAME for _ in data.sessions), NO_TOOL)
-        self.cache: dict[bytes, Prediction] = {}
+        # a finite-difference Jacobian's predictions (both sides) and the steps around it stay cached
+        self.cache = PredictionCache(len(data.markers), minimum=2 * (2 * self.P + 1) + 4)
+        self.evaluations = 0  # predictions the fit asked for that it had not seen (each a model solve or a shared one)
         self.rod = loads.any or any(name in LOAD_PARAMETERS for name in names)
         self.solved_one_by_one = solved_one_by_one(mechanics, names, loads)
         # rod model: while ``trials_near`` the fit's trial points are solved at the measured waypoints from the
@@ -587,23 +625,29 @@ class CalibrationProblem:
 
     def predictions(self, us: list[np.ndarray]) -> list[Prediction]:
         """Predictions at relative parameter values u, the missing ones in one batch."""
-        missing = {}
+        found, missing = {}, {}
         for u in us:
             key = np.asarray(u, dtype=float).tobytes()
-            if key in self.cache:
+            if key in found or key in missing:
                 continue
-            known = self.shared.get(self._shared_key(u)) if self.shared is not None else None
+            known = self.cache.get(key)
+            if known is None and self.shared is not None:
+                known = self.shared.get(self._shared_key(u))
+                self.evaluations += known is not None
             if known is not None:
-                self.cache[key] = known
+                found[key] = known
             else:
                 missing[key] = u
         if missing:
             instances = [self.instance(u) for u in missing.values()]
             for (key, u), prediction in zip(missing.items(), predict_many(instances, self.mechanics, self.data, rod=self.rod)):
-                self.cache[key] = prediction
+                found[key] = prediction
                 if self.shared is not None:
                     self.shared[self._shared_key(u)] = prediction
-        return [self.cache[np.asarray(u, dtype=float).tobytes()] for u in us]
+            self.evaluations += len(missing)
+        for key, prediction in found.items():
+            self.cache[key] = prediction
+        return [found[np.asarray(u, dtype=float).tobytes()] for u in us]
 
     def _shared_key(self, u: np.ndarray) -> tuple:
         """What a prediction depends on besides the data: the mechanics and every parameter's value."""
@@ -739,7 +783,7 @@ class CalibrationProblem:
             self.iterations += 1
             fitted = _finite_blocks(r)[self.block_fit]
             self.progress(f"iteration {self.iterations}: RMS residual {np.sqrt(np.mean(np.sum(fitted ** 2, axis=1))):.4g} "
-                          f"noise levels, {len(self.cache)} model solves")
+                          f"noise levels, {self.evaluations} model solves")
         # a model solve that failed (NaN) is a very bad fit, not a crash: the optimiser steps back from it
         return _finite_blocks(r), np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0)
 
@@ -816,7 +860,8 @@ def calibrate(
     problem = calibration_problem(design, data, mechanics, parameter_names, noise_mm, noise_deg, frame_mode, hold_frame,
                                   start_values, loads, fit_mask, fixed_values)
     if prediction_cache is None and problem.observation.oriented.any() and noise_deg is None:
-        prediction_cache = {}  # the positions-only fit and the joint fit solve the same robots
+        # the positions-only fit and the joint fit solve the same robots
+        prediction_cache = PredictionCache(len(data.markers), minimum=2 * (2 * problem.P + 1) + 4)
     problem.shared = prediction_cache
     problem.progress = progress
     prediction_before = problem.predictions([np.ones(problem.P)])[0]
@@ -833,7 +878,8 @@ def calibrate(
                                    mechanics, parameter_names, loss, noise_mm, rotation_bound_rad, hold_frame, start_values,
                                    local_fits, loads, grid, fit_mask, max_nfev, fixed_values, None, frame_mode,
                                    Nuisance(start_nuisance.frames, Tool(start_nuisance.tool.offset_mm, np.zeros(3))),
-                                   extra_starts, prediction_cache)
+                                   extra_starts, prediction_cache,
+                                   None if progress is None else lambda text: progress(f"positions alone: {text}"))
         weighting = _estimated_orientation_weight(problem, bounds, positions_only, loss, max_nfev)
         solution = weighting.solution
         ranked_on = positions_only.starts_ranked_on  # the joint fit starts where the positions-only fit ended
@@ -1190,7 +1236,7 @@ def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Boun
         tubes=tubes_with_parameters(problem.nominal_tubes, {**problem.fixed, **dict(zip(names, values))}), data=data,
         observation=observation, fit_mask=problem.fit, tool=tool, block_residuals=blocks, block_jacobian=J_blocks,
         singular_values=singular_values, column_names=column_names,
-        evaluations=len(problem.cache), converged=bool(solution.success), message=str(solution.message),
+        evaluations=problem.evaluations, converged=bool(solution.success), message=str(solution.message),
         warnings=warnings, at_bounds=[name for name in at_bounds if name in names], nuisance=nuisance,
         step_room=(bounds.lower - solution.x, bounds.upper - solution.x), coordinates=np.array(solution.x),
         orientation_weighting=weighting, starts_ranked_on=ranked_on,

@@ -36,7 +36,7 @@ from ..core.parameters import (LOAD_PARAMETERS, effect_parameters, effects_of_me
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationResult, calibrate, solved_one_by_one
-from .distribute import one_blas_thread
+from .distribute import one_blas_thread, run_each_as_done
 from .observation import position_noise
 from .residuals import error_trends
 
@@ -303,26 +303,18 @@ def _score_job(job) -> Score | FailedCandidate:
         return FailedCandidate(job[2][-1], f"{type(exc).__name__}: {exc}")
 
 
-def _score_all(jobs: list[tuple], workers: int, done=None) -> list[Score | FailedCandidate]:
-    """Score candidates, in parallel processes when ``workers`` > 1 (each candidate is independent);
-    ``done(score)`` hears of each as it finishes."""
-    done = done or (lambda score: None)
-    if workers <= 1 or len(jobs) <= 1:
-        scores = []
-        for job in jobs:
-            scores.append(_score_job(job))
-            done(scores[-1])
-        return scores
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+def _score_all(jobs: list[tuple], workers: int, done=None, executor=None) -> list[Score | FailedCandidate]:
+    """Score candidates (each is independent) on ``executor`` (``analysis.distribute``), else in parallel local
+    processes when ``workers`` > 1; ``done(score)`` hears of each as it finishes."""
+    if executor is not None or workers <= 1 or len(jobs) <= 1:
+        return run_each_as_done(_score_job, jobs, executor, done)
+    from concurrent.futures import ProcessPoolExecutor
 
     if any(solved_one_by_one(mechanics_for(effects), parameters_for(effects, len(design.tubes)), design.robot.known_loads)
            for design, _, effects, *_ in jobs):
         load_compiled_kernels(jobs[0][0].robot.tubes)  # once here, not once in every worker
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-        futures = [pool.submit(_score_job, job) for job in jobs]
-        for future in as_completed(futures):
-            done(future.result())
-        return [f.result() for f in futures]
+        return run_each_as_done(_score_job, jobs, pool, done)
 
 
 def default_workers() -> int:
@@ -334,10 +326,11 @@ def default_workers() -> int:
 @one_blas_thread
 def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None, folds: int = 5, seed: int = 0,
              max_steps: int = 4, candidates: list[str] | None = None, progress=None, workers: int | None = None,
-             noise_deg: float | None = None, where: bool = False) -> Diagnosis:
+             noise_deg: float | None = None, where: bool = False, executor=None) -> Diagnosis:
     """The greedy ladder of the module docstring; ``progress(text)`` is told what is being fitted.
 
-    ``workers``: processes that fit candidates side by side (default: the cores, up to 4).
+    ``workers``: processes that fit candidates side by side (default: the cores, up to 4); an ``executor``
+    (``analysis.distribute``: a process pool, a Dask cluster) fits them there instead.
     ``noise_mm`` (per coordinate) and ``noise_deg`` (per axis), when not given,
     are estimated from repeated measurements where the data have them. Where the final held-out error stays
     above the noise, or with ``where``, the rest is tested for what it still depends on
@@ -391,7 +384,7 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         jobs = [(design, data, current.effects + [e], current.values, fold_of, False, noise, current.fit) for e in remaining]
         outcomes = _score_all(jobs, workers, lambda sc: tell(
             f"step {len(steps)}: {sc.effect} failed ({sc.reason})" if isinstance(sc, FailedCandidate)
-            else f"step {len(steps)}: {sc.effects[-1]} fitted, {sc.progress_words()}"))
+            else f"step {len(steps)}: {sc.effects[-1]} fitted, {sc.progress_words()}"), executor)
         failed += [o for o in outcomes if isinstance(o, FailedCandidate)]
         scores = ranked([o for o in outcomes if isinstance(o, Score)])
         tried += [e for e in remaining if e not in tried]

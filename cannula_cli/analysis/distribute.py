@@ -15,14 +15,57 @@ import numpy as np
 
 
 class DaskExecutor:
-    """Runs ``map`` on a Dask distributed cluster (``dask.distributed.Client``)."""
+    """Runs ``map`` on a Dask distributed cluster (``dask.distributed.Client``). Each task first loads the user
+    effects this process loaded (their files' contents travel with it: a worker's file system is its own)."""
 
     def __init__(self, client):
+        from ..specs.plugins import loaded_effect_files
+
         self.client = client
+        self.effect_files = loaded_effect_files()
+
+    def _task(self, function):
+        return functools.partial(_with_user_effects, self.effect_files, function)
 
     def map(self, function, *iterables):
-        futures = self.client.map(function, *iterables, pure=False)
+        futures = self.client.map(self._task(function), *iterables, pure=False)
         return self.client.gather(futures)
+
+    def each_as_done(self, function, items: list, done) -> list:
+        """``function(item)`` for each item, in order; ``done(result)`` hears of each as it finishes."""
+        from distributed import as_completed
+
+        futures = self.client.map(self._task(function), items, pure=False)
+        for future in as_completed(futures):
+            done(future.result())
+        return self.client.gather(futures)
+
+
+def _with_user_effects(effect_files, function, *arguments):
+    from ..specs.plugins import load_effect_files
+
+    load_effect_files(effect_files)
+    return function(*arguments)
+
+
+def run_each_as_done(function, items: list, executor=None, done=None) -> list:
+    """``function(item)`` for each item, in order, on ``executor`` (module docstring; a ``concurrent.futures``
+    pool or a ``DaskExecutor``); ``done(result)`` hears of each as it finishes."""
+    done = done or (lambda result: None)
+    if executor is None:
+        results = []
+        for item in items:
+            results.append(function(item))
+            done(results[-1])
+        return results
+    if isinstance(executor, DaskExecutor):
+        return executor.each_as_done(function, items, done)
+    from concurrent.futures import as_completed
+
+    futures = [executor.submit(function, item) for item in items]
+    for future in as_completed(futures):
+        done(future.result())
+    return [future.result() for future in futures]
 
 
 def run_map(function, argument_lists: list[list], executor=None) -> list:

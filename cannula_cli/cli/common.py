@@ -202,6 +202,9 @@ def executor_from_options(workers: int | None, scheduler: str | None, source: st
     from ..specs.errors import Problem, SpecError
 
     if scheduler is not None:
+        if workers is not None:
+            raise SpecError(source, [Problem("--workers", f"{workers} with --scheduler {scheduler}: the cluster's workers do "
+                                                          "the work; give one of the two")])
         try:
             from distributed import Client
         except ImportError:

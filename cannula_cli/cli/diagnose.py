@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from .calibrate import MeasurementsArg, check_noise_options, report_rows
-from .common import (EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter, set_quiet,
-                     user_errors)
+from .common import (EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, console,
+                     emit_json, executor_from_options, progress_reporter, set_quiet, user_errors)
 
 
 def diagnose(
@@ -22,6 +23,7 @@ def diagnose(
     max_steps: Annotated[int, typer.Option("--max-steps", help="Most effects the ladder adds.")] = 4,
     effects: Annotated[Optional[str], typer.Option("--effects", help="Candidate effects, comma-separated. Default: all (transmission_torsion, curved_torsion, gravity, precurvature, lengths, angle_offset, stiffness).")] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Processes fitting candidates side by side (default: the cores, up to 4).")] = None,
+    scheduler: SchedulerOption = None,
     skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out bad rows (each one is listed) instead of stopping.")] = False,
     allow_outside_limits: Annotated[bool, typer.Option("--allow-outside-limits", help="Keep configurations outside the design's joint limits (a warning for each) instead of refusing the file.")] = False,
     save: Annotated[Optional[Path], typer.Option("--save", help="Write the design with the recommended effects and their calibrated values.")] = None,
@@ -38,11 +40,11 @@ def diagnose(
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
         _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
-             json_out, report, reports_dir, noise_deg, allow_outside_limits, where)
+             json_out, report, reports_dir, noise_deg, allow_outside_limits, where, scheduler)
 
 
 def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
-         json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False, where=False):
+         json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False, where=False, scheduler=None):
     from ..analysis.diagnosis import diagnose as run_diagnosis
     from ..core.effects import EFFECTS
     from ..specs.design import unknown_effect_message
@@ -80,9 +82,11 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
     report_rows(data)
     if data.configuration_count < folds:
         raise SpecError(str(measurements), [Problem("", f"{data.configuration_count} configurations cannot fill {folds} folds; measure more or lower --folds")])
-    with progress_reporter("diagnose") as tell:
+    # the candidates' fits run on a Dask cluster with --scheduler, else on the local process pool diagnose makes
+    remote = executor_from_options(workers, scheduler, source) if scheduler is not None else contextlib.nullcontext(None)
+    with remote as executor, progress_reporter("diagnose") as tell:
         result = run_diagnosis(design, data, noise_mm, folds, seed, max_steps, pool, progress=tell, workers=workers,
-                               noise_deg=noise_deg, where=where)
+                               noise_deg=noise_deg, where=where, executor=executor)
     payload = diagnosis_payload(design, data, result)
     if suggest:
         payload["suggestion"] = _suggest(design, result, suggest, noise_mm, plan_out, source)

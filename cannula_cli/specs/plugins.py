@@ -21,6 +21,7 @@ from .errors import Problem, SpecError
 
 ENTRY_POINT_GROUP = "cannula.effects"
 _loaded: dict[str, list[str]] = {}  # what each source (a file's content, an entry point) registered: loaded once
+_files: dict[str, tuple[str, bytes]] = {}  # each loaded file's name and content, by content: what a remote worker loads
 
 
 def load_effects_file(path: Path, option: str = "--effects-from") -> list[str]:
@@ -46,6 +47,7 @@ def load_effects_file(path: Path, option: str = "--effects-from") -> list[str]:
                                                     "file's top level)")])
     names = _register(effects, str(path), option)
     _loaded[key] = names
+    _files[key] = (path.name, path.read_bytes())
     sys.modules[spec.name] = module  # worker processes forked later find the functions the effects call
     return names
 
@@ -70,6 +72,28 @@ def load_installed_effects() -> list[str]:
         _loaded[key] = _register(effects, key, ENTRY_POINT_GROUP)
         names += _loaded[key]
     return names
+
+
+def loaded_effect_files() -> list[tuple[str, bytes]]:
+    """The ``--effects-from`` files loaded in this process, (file name, content) each: a worker on another machine
+    (``analysis.distribute.DaskExecutor``) loads them from these, the file system there being its own."""
+    return list(_files.values())
+
+
+def load_effect_files(files: list[tuple[str, bytes]]) -> None:
+    """Load effect files given as (file name, content), as ``loaded_effect_files`` returns them, and the
+    installed effects: what a remote worker does before it runs a task (each file once per process)."""
+    import hashlib
+    import tempfile
+
+    load_installed_effects()
+    for name, content in files:
+        if hashlib.sha256(content).hexdigest() in _loaded:
+            continue
+        with tempfile.TemporaryDirectory() as folder:
+            path = Path(folder) / name
+            path.write_bytes(content)
+            load_effects_file(path)
 
 
 def load_user_effects(files: list[Path] | None) -> list[str]:
@@ -107,3 +131,4 @@ def unload_user_effects() -> None:
     for name in [n for n, e in EFFECTS.items() if not e.built_in]:
         EFFECTS.unregister(name)
     _loaded.clear()
+    _files.clear()

@@ -212,3 +212,36 @@ def test_the_base_fit_reaches_calibrates_optimum_where_snap_basins_matter(tmp_pa
     assert base.fit.after.mean_mm == pytest.approx(fitted.after.mean_mm, rel=1e-3)
     assert base.heldout_error_mm < 1.2 * base.train_error_mm
     assert result.recommended == [] and not result.unexplained  # the base model explains the data: nothing is added
+
+
+@pytest.mark.slow  # a LocalCluster of worker processes takes seconds to start and each worker loads cannula
+def test_a_dask_cluster_gives_the_in_process_ladder_with_a_user_effect_it_never_saw_on_disk(tmp_path):
+    """``diagnose`` with its candidates fitted on a Dask LocalCluster of two worker processes: the same ladder,
+    the same scores and values bit for bit as in this process. The user's effect file is deleted once loaded
+    here: the workers load it from the content that travels with each task, not from a path of theirs."""
+    import shutil
+
+    distributed = pytest.importorskip("distributed")
+    from cannula_cli.analysis.distribute import DaskExecutor
+    from cannula_cli.analysis.simulation import simulate as simulate_rig
+    from cannula_cli.specs.plugins import load_effects_file
+    from tests.analysis.test_lab_data import grid_path, write_file
+    from tests.conftest import ROOT
+
+    effect_file = tmp_path / "my_gears.py"
+    shutil.copy(ROOT / "examples" / "gear_ratio.py", effect_file)
+    load_effects_file(effect_file)
+    effect_file.unlink()
+    design = load_design(DESIGNS / "webster2008.toml")
+    rows = simulate_rig(design, grid_path(["tip", "end1"]), "transmission", {"alpha2_gear_ratio": 1.04},
+                        design.robot.known_loads, noise_mm=0.05, seed=17)
+    data = read_measurements(design, write_file(tmp_path, design, rows))
+    candidates = ["gear_ratio", "angle_offset", "lengths"]
+    here = diagnose(design, data, noise_mm=0.05, candidates=candidates, workers=1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        there = diagnose(design, data, noise_mm=0.05, candidates=candidates, executor=DaskExecutor(client))
+    assert here.recommended[:1] == ["gear_ratio"] and there.recommended == here.recommended
+    assert not there.failed and [s.effects for s in there.steps] == [s.effects for s in here.steps]
+    for a, b in zip([s for r in there.rankings for s in r], [s for r in here.rankings for s in r]):
+        assert a.effects == b.effects and a.heldout_score == b.heldout_score and a.fit.values == b.fit.values

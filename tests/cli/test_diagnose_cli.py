@@ -75,6 +75,7 @@ def test_data_the_model_explains_gets_nothing(tmp_path):
     (("--folds", "1"), "--folds: 1: expected 2 to 50"),
     (("--noise-mm", "0"), "--noise-mm: 0: expected a finite noise level > 0 mm"),
     (("--suggest", "-1"), "--suggest: -1: expected 0 to 100"),
+    (("--workers", "2", "--scheduler", "tcp://127.0.0.1:1"), "--workers: 2 with --scheduler tcp://127.0.0.1:1: the cluster's"),
 ])
 def test_bad_options_exit_2(offset_csv, args, expected):
     result = run("diagnose", WEBSTER, offset_csv, *args)
