@@ -11,11 +11,13 @@ import csv
 import math
 from pathlib import Path
 
+import numpy as np
+
 from .errors import Problem, SpecError
 
 
-def read_csv_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
-    """(header, rows as (line number, cells)); SpecError on an unreadable or undecodable file."""
+def read_csv_text(path: str | Path) -> str:
+    """A CSV file's text; SpecError on an unreadable or undecodable file."""
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -31,19 +33,53 @@ def read_csv_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[st
     if "\x00" in text:
         line = text[: text.index("\x00")].count("\n") + 1
         raise SpecError(str(path), [Problem("", "holds a NUL byte: this is not a text CSV file", line)])
+    return text
+
+
+def read_csv_table(path: str | Path, text: str | None = None) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """(header, rows as (line number, cells)); SpecError on an unreadable or undecodable file. ``text``: the
+    file's, when already read (``read_csv_text``)."""
+    path = Path(path)
+    text = read_csv_text(path) if text is None else text
     try:
         table = list(csv.reader(text.splitlines()))
     except csv.Error as exc:
         raise SpecError(str(path), [Problem("", f"is not readable as CSV: {exc}")]) from None
     if not table:
         raise SpecError(str(path), [Problem("header", "the file is empty; expected a header row", 1)])
-    header = [c.strip() for c in table[0]]
+    header = _checked_header(path, table[0])
+    rows = [(line, cells) for line, cells in enumerate(table[1:], start=2) if any(c.strip() for c in cells)]
+    return header, rows
+
+
+def _checked_header(path: Path, cells: list[str]) -> list[str]:
+    header = [c.strip() for c in cells]
     twice = sorted({c for c in header if header.count(c) > 1})
     if twice:
         raise SpecError(str(path), [Problem("header", (
             f"column {twice[0]!r} appears {header.count(twice[0])} times; each column may appear once"), 1)])
-    rows = [(line, cells) for line, cells in enumerate(table[1:], start=2) if any(c.strip() for c in cells)]
-    return header, rows
+    return header
+
+
+PLAIN_LINE_LIMIT = 4096  # characters: a longer line goes through the csv module, which limits its cells
+
+
+def plain_csv_columns(path: str | Path, text: str) -> tuple[list[str], dict[str, list[str]]] | None:
+    """(header, each column's cells below it (R,), as written) of a plain CSV file: no quote character,
+    every row as many cells as the header, no blank row, so that each line splits at its commas exactly as
+    the csv module reads it; row r is on line r + 2. None for any other file (read it with
+    ``read_csv_table``). For files of many rows: a few calls per column, not a Python loop over the cells."""
+    if '"' in text:
+        return None
+    lines = text.splitlines()
+    if len(lines) < 2 or max(map(len, lines)) > PLAIN_LINE_LIMIT:
+        return None
+    width = lines[0].count(",") + 1
+    if any(line.count(",") != width - 1 or not line.replace(",", "").strip() for line in lines):
+        return None  # a row of another width, or a blank row (read_csv_table leaves it out)
+    header = _checked_header(Path(path), lines[0].split(","))
+    cells = ",".join(lines[1:]).split(",")
+    return header, {name: cells[j::width] for j, name in enumerate(header)}
 
 
 def read_csv_rows(path: str | Path, required: list[str], optional) -> tuple[list[tuple[int, dict]], list[str]]:

@@ -34,9 +34,10 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from .csv_files import finite_or_none, read_csv_table
-from .design import Design, JointValues
+from .csv_files import finite_or_none, plain_csv_columns, read_csv_table, read_csv_text
+from .design import JOINT_BOUND, Design, JointValues
 from .errors import FieldError, Problem, SpecError
+from ..core.joints import in_joint_space
 from .paths import joint_columns
 
 POSITION_COLUMNS = ["x_mm", "y_mm", "z_mm"]
@@ -211,7 +212,14 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
     n = len(design.tubes)
     if not path.is_file():
         raise SpecError(str(path), [Problem("", "no such file" if not path.exists() else "is not a file")])
-    header, table = read_csv_table(path)
+    text = read_csv_text(path)
+    plain = plain_csv_columns(path, text)
+    if plain is not None:
+        _check_header(path, plain[0], n)
+        clean = _read_clean(design, path, *plain)
+        if clean is not None:
+            return clean
+    header, table = read_csv_table(path, text)
     _check_header(path, header, n)
     tubes = design.robot.nominal
     has = set(header)
@@ -413,12 +421,142 @@ def _parse_quaternion(texts: list[str], line: int) -> tuple[np.ndarray, Problem 
         bad = [f"{c}={t!r}" for c, t, v in zip(QUATERNION_COLUMNS, texts, values) if v is None]
         return nothing, Problem("qw,qx,qy,qz", (
             f"{', '.join(bad)}: an orientation needs four finite numbers (or leave all four empty)"), line)
-    q = np.array(values)
-    norm = float(np.linalg.norm(q))
-    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+    q, norm = _normalised(np.array([values]))
+    if abs(norm[0] - 1.0) > QUATERNION_NORM_TOLERANCE:
         return nothing, Problem("qw,qx,qy,qz", (
-            f"has norm {norm:.4g}; expected a unit quaternion (within {QUATERNION_NORM_TOLERANCE:g}), scalar first"), line)
-    return q / norm, None
+            f"has norm {norm[0]:.4g}; expected a unit quaternion (within {QUATERNION_NORM_TOLERANCE:g}), scalar first"), line)
+    return q[0], None
+
+
+def _normalised(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Quaternions (N, 4) divided by their norms, and the norms (N,) (one formula for every reader)."""
+    norm = np.sqrt(np.sum(q * q, axis=1))
+    return q / norm[:, None], norm
+
+
+def _read_clean(design: Design, path: Path, header: list[str], cells: dict[str, list[str]]) -> MeasurementSet | None:
+    """``read_measurements`` of a plain file (``plain_csv_columns``) in which nothing needs a word: every row a
+    measured point whose cells are valid, every configuration inside the limits and the joint space, no
+    label reused with other joint values, no row flagged invalid. Column by column, for files of many rows;
+    None at the first thing that needs a word, and the row-by-row reader then says it (or if the file is
+    fine after all, reads it as this would: a test holds the two to the same result on every file)."""
+    n = len(design.tubes)
+    tubes = design.robot.nominal
+    R = len(cells["config"])
+
+    def numbers(name):
+        try:
+            values = np.array(cells[name], dtype=float)  # float() of each cell, as the row-by-row reader's
+        except ValueError:
+            return None
+        return values if np.all(np.isfinite(values)) else None
+
+    columns = {name: np.char.strip(np.array(cells[name], dtype=str)) for name in header
+               if name in ("config", "marker", "session", "valid", "sigma_mm") or name in QUATERNION_COLUMNS}
+
+    rho = [numbers(f"rho{i}_mm") for i in range(1, n + 1)]
+    alpha = [numbers(f"alpha{i}_deg") for i in range(1, n + 1)]
+    position = [numbers(c) for c in POSITION_COLUMNS]
+    if any(v is None for v in rho + alpha + position):
+        return None
+    rho, alpha, position = np.column_stack(rho), np.column_stack(alpha), np.column_stack(position)
+    if np.any(np.abs(rho) > JOINT_BOUND["rho_mm"]) or np.any(np.abs(alpha) > JOINT_BOUND["alpha_deg"]):
+        return None
+    config = columns["config"]
+    marker_text = columns["marker"]
+    if np.any(config == "") or np.any(marker_text == ""):
+        return None  # a waypoint, or a row without its label or marker
+    names, marker_code = np.unique(marker_text, return_inverse=True)
+    try:
+        kinds = [parse_marker(str(name), n) for name in names]
+    except ValueError:
+        return None
+    quaternion = np.full((R, 4), np.nan)
+    if "qw" in columns:
+        texts = np.column_stack([columns[c] for c in QUATERNION_COLUMNS])
+        given = texts != ""
+        oriented = np.all(given, axis=1)
+        if np.any(given.any(axis=1) & ~oriented):
+            return None
+        try:
+            q = np.array([[float(v) for v in row] for row in texts[oriented]], dtype=float).reshape(-1, 4) \
+                if not oriented.all() else np.column_stack([np.array(cells[c], dtype=float) for c in QUATERNION_COLUMNS])
+        except ValueError:
+            return None
+        q, norm = _normalised(q)
+        if not np.all(np.isfinite(q)) or np.any(np.abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE):
+            return None
+        quaternion[oriented] = q
+    sigma = np.full(R, np.nan)
+    if "sigma_mm" in columns:
+        stated = columns["sigma_mm"] != ""
+        try:
+            sigma[stated] = [float(v) for v in columns["sigma_mm"][stated]]
+        except ValueError:
+            return None
+        if not np.all(np.isfinite(sigma[stated]) & (sigma[stated] > 0)):
+            return None
+    session = columns.get("session", np.full(R, "", dtype=str))
+    if "session" in columns and np.any(session == ""):
+        return None
+    if "valid" in columns and not np.all(np.isin(np.char.lower(columns["valid"]), _TRUE)):
+        return None  # a flagged or unreadable row: the row-by-row reader lists it
+    # a visit: consecutive rows of one session, label and joint values
+    joints = np.hstack([rho, alpha])
+    new_visit = np.ones(R, dtype=bool)
+    new_visit[1:] = (session[1:] != session[:-1]) | (config[1:] != config[:-1]) | np.any(joints[1:] != joints[:-1], axis=1)
+    first = np.flatnonzero(new_visit)
+    # a label visited again must come with the same joint values
+    labelled = np.char.add(np.char.add(session[first], "\x1f"), config[first])
+    _, first_of_label, label_index = np.unique(labelled, return_index=True, return_inverse=True)
+    if np.any(joints[first] != joints[first][first_of_label[label_index]]):
+        return None
+    visit_rho, visit_alpha = rho[first], alpha[first]
+    limits = design.joints.limits
+    for values, bounds in ((visit_rho, limits.rho_mm), (visit_alpha, limits.alpha_deg)):
+        if bounds is not None:
+            low, high = np.array(bounds, dtype=float).T
+            if np.any((values < low - 1e-9) | (values > high + 1e-9)):
+                return None
+    L = np.array([t.L for t in tubes.tubes])
+    if not np.all(in_joint_space(L, tubes.preshaped_lengths, visit_rho)):
+        return None
+    s_mm = np.array([np.nan if k.s_mm is None else k.s_mm for k in kinds])[marker_code]
+    end_mm = np.max(rho + tubes.preshaped_lengths, axis=1)
+    if np.any(s_mm > end_mm + 1e-9):
+        return None
+    waypoint = np.cumsum(new_visit) - 1
+    line = np.arange(2, R + 2)
+    session_names, session_index = _first_seen(session)
+    # a row identical to the first of its waypoint and marker: a copy of a row rather than a new frame?
+    _, name_code = np.unique([k.name for k in kinds], return_inverse=True)  # s=15 and s=15.0 are one marker
+    group = waypoint * len(names) + name_code[marker_code]
+    _, first_of_group, group_index = np.unique(group, return_index=True, return_inverse=True)
+    head = first_of_group[group_index]
+    compared = np.hstack([position, np.nan_to_num(quaternion, nan=np.inf)])
+    copies = np.flatnonzero((head != np.arange(R)) & np.all(compared == compared[head], axis=1))
+    warnings = [(str(config[r]), Problem("marker", (
+        f"repeats line {line[head[r]]} exactly (every value identical): a copy of a row rather than a new "
+        f"frame? kept as a repeated measurement"), int(line[r]))) for r in copies]
+    warnings += [("", w) for w in _unit_warnings(visit_alpha, position, float(np.max(visit_rho + tubes.preshaped_lengths)))]
+    return MeasurementSet(
+        source=str(path), labels=[str(c) for c in config[first]], rho_mm=visit_rho, alpha_deg=visit_alpha,
+        measured=np.ones(len(first), dtype=bool), point_waypoint=waypoint, markers=[kinds[k] for k in marker_code],
+        position_mm=position, point_line=line, quaternion=quaternion, sigma_mm=sigma, point_session=session_index,
+        sessions=session_names, skipped=[], warnings=_grouped(warnings),
+    )
+
+
+def _first_seen(labels: np.ndarray) -> tuple[list[str], np.ndarray]:
+    """The distinct labels in the order they first appear, and each row's index into them."""
+    distinct, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty(len(order), dtype=int)
+    rank[order] = np.arange(len(order))
+    return [str(distinct[k]) for k in order], rank[inverse]
+    rho, alpha = np.column_stack(joints[:n]), np.column_stack(joints[n:]) if False else np.column_stack(joints[1::2])
+    return None
+
 
 
 def _grouped(items: list[tuple[str, Problem]]) -> list[Problem]:

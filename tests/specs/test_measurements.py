@@ -1,7 +1,10 @@
 """Measurement CSV validation (docs/formats.md): every bad input named with file, line and field."""
 
+import dataclasses
+
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from cannula_cli.specs.errors import SpecError
 from cannula_cli.specs.measurements import read_measurements
@@ -161,3 +164,112 @@ def test_radians_and_metres_are_suspected_and_said(webster_design, tmp_path):
     assert "look like radians" in words and "look like metres" in words
     ok = read_measurements(webster_design, write(tmp_path, ["0,30,0,40,0,tip,1,2,3", "1,30,0,40,90,tip,30,2,60"]))
     assert ok.warnings == []
+
+
+def _read_both(design, path, monkeypatch, **options):
+    """The file read column by column (``_read_clean``) where it can be and row by row: each result or error."""
+    from cannula_cli.specs import measurements
+
+    def outcome():
+        try:
+            return read_measurements(design, path, **options)
+        except SpecError as exc:
+            return exc.lines()
+
+    taken = []
+    original = measurements._read_clean
+    monkeypatch.setattr(measurements, "_read_clean", lambda *a: taken.append(original(*a)) or taken[-1])
+    fast = outcome()
+    monkeypatch.setattr(measurements, "_read_clean", lambda *a: None)
+    slow = outcome()
+    return fast, slow, bool(taken) and taken[-1] is not None
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, list) or isinstance(b, list):
+        return a == b
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            if not (x.shape == y.shape and x.dtype.kind == y.dtype.kind and np.array_equal(x, y, equal_nan=True)):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+@pytest.mark.parametrize("design_name, example", [
+    ("webster2008", "webster2008_measured.csv"), ("webster2008", "gear_ratio_measured.csv"),
+    ("three_tube", "three_tube_tracked.csv")])
+def test_a_plain_file_is_read_column_by_column_as_row_by_row(monkeypatch, design_name, example):
+    """The bundled measurement files take the column-by-column reader, which gives what the row-by-row
+    reader gives, field by field."""
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS, ROOT
+
+    fast, slow, taken = _read_both(load_design(DESIGNS / f"{design_name}.toml"), ROOT / "examples" / example, monkeypatch)
+    assert taken and _same(fast, slow)
+
+
+CELLS = {
+    "config": ["a", "b", "c", ""],
+    "rho1_mm": ["30", "30.0", " 30", "31", "x"],
+    "alpha1_deg": ["0", "10", "-180", "200", "1e500", "1_0"],
+    "rho2_mm": ["40", "60", "99.5", "101", "10"],
+    "alpha2_deg": ["0", "90", "-360", "nan"],
+    "marker": ["tip", "end1", "s=15", "s=15.0", " tip", "s=500", "end3", ""],
+    "x_mm": ["1", "2.5", "-3e2", ""],
+    "q": [("", "", "", ""), ("1", "0", "0", "0"), ("0.5", "0.5", "0.5", "0.5"), ("1", "0", "", "0"), ("2", "0", "0", "0")],
+    "sigma_mm": ["", "0.1", "0.05", "0", "-1"],
+    "session": ["day1", "day2", "day1 ", ""],
+    "valid": ["true", "1", "TRUE", "0", "maybe"],
+}
+
+
+@settings(max_examples=150, deadline=None)
+@given(rows=st.lists(st.tuples(*[st.integers(0, 5)] * 11, st.booleans()), min_size=1, max_size=12),
+       optional=st.sets(st.sampled_from(["q", "sigma_mm", "session", "valid"])), clean=st.booleans())
+def test_any_file_reads_column_by_column_as_row_by_row(rows, optional, clean):
+    """Files drawn from cells that are good, odd but good (spaces, 30.0 for 30, s=15.0, TRUE) and bad (text,
+    infinities, partial and non-unit quaternions, labels reused with other joints, points beyond the robot,
+    outside the limits), rows repeated exactly: the column-by-column reader gives what the row-by-row one
+    does, result or error, with and without --skip-bad-rows and --allow-outside-limits. Drawn ``clean``, only
+    each column's first three cells, a label with its own joint values: the column-by-column reader then takes
+    many files itself."""
+    import tempfile
+    from pathlib import Path
+
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    design = load_design(DESIGNS / "webster2008.toml")
+    header = ["config", "rho1_mm", "alpha1_deg", "rho2_mm", "alpha2_deg", "marker", "x_mm", "y_mm", "z_mm"]
+    header += (["qw", "qx", "qy", "qz"] if "q" in optional else []) + [c for c in ("sigma_mm", "session", "valid") if c in optional]
+    lines = []
+    for *picks, repeat in rows:
+        pick = dict(zip(list(CELLS), picks))
+        if clean:  # a label keeps its joint values
+            pick.update({name: pick["config"] for name in ("rho1_mm", "alpha1_deg", "rho2_mm", "alpha2_deg")})
+        cell = {name: CELLS[name][pick[name] % (3 if clean else len(CELLS[name]))] for name in CELLS}
+        x = cell["x_mm"]
+        line = [cell["config"], cell["rho1_mm"], cell["alpha1_deg"], cell["rho2_mm"], cell["alpha2_deg"], cell["marker"],
+                x, x, x] + (list(cell["q"]) if "q" in optional else [])
+        line += [cell[c] for c in ("sigma_mm", "session", "valid") if c in optional]
+        lines += [",".join(line)] * (2 if repeat else 1)
+    with tempfile.TemporaryDirectory() as folder, pytest.MonkeyPatch.context() as monkeypatch:
+        path = Path(folder) / "drawn.csv"
+        path.write_text("\n".join([",".join(header)] + lines) + "\n")
+        for options in ({}, {"skip_bad_rows": True}, {"allow_outside_limits": True}):
+            fast, slow, taken = _read_both(design, path, monkeypatch, **options)
+            assert _same(fast, slow), (options, fast, slow)
+            READS_TAKEN.append(taken)
+
+
+READS_TAKEN: list[bool] = []  # whether each drawn file took the column-by-column reader
+
+
+def test_the_drawn_files_take_both_readers():
+    """The draws above exercise both readers: some files column by column, some row by row (run after them)."""
+    if not READS_TAKEN:
+        pytest.skip("the drawn files' test did not run")
+    assert 0.1 < np.mean(READS_TAKEN) < 0.9
