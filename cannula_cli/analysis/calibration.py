@@ -446,7 +446,7 @@ class CalibrationResult:
     step_room: tuple[np.ndarray, np.ndarray] | None = None  # (X,) lowest and highest step of each fit coordinate inside its bounds
     coordinates: np.ndarray | None = None  # (X,) the solution in the fit's coordinates (relative parameters, nuisance)
     orientation_weighting: "OrientationWeighting | None" = None  # how orientations were weighed, when estimated
-    starts_ranked_on: int | None = None  # measured configurations of the path prefix the starts were ranked on (None: all)
+    prefix_configurations: int | None = None  # measured configurations of the path prefix fitted first, if one was
 
     @property
     def values(self) -> dict[str, float]:
@@ -707,21 +707,6 @@ class CalibrationProblem:
     def split(self, x: np.ndarray) -> tuple[np.ndarray, Nuisance]:
         return x[:self.P], self.layout.unpack(x[self.P:], self.held)
 
-    def path_prefix(self, configurations: int) -> "CalibrationProblem | None":
-        """This fit on the path's prefix up to its ``configurations``-th measured configuration, each point
-        weighed as here (None if the path has no more): the predictions there are the whole path's
-        (``MeasurementSet.path_prefix``) at a fraction of the solves. It shares no solves with this one."""
-        measured = np.flatnonzero(self.data.measured)
-        if len(measured) <= configurations:
-            return None
-        waypoints = int(measured[configurations - 1]) + 1
-        keep = self.data.point_waypoint < waypoints
-        prefix = CalibrationProblem(self.nominal_tubes, self.data.path_prefix(waypoints), self.mechanics, self.names,
-                                    self.start, self.loads, self.fixed, self.observation.subset(keep), self.layout,
-                                    self.fit[keep])
-        prefix.held = self.held
-        return prefix
-
     def x_from(self, u: np.ndarray, nuisance: Nuisance) -> np.ndarray:
         return np.concatenate([u, self.layout.pack(nuisance)])
 
@@ -882,15 +867,27 @@ def calibrate(
                                    None if progress is None else lambda text: progress(f"positions alone: {text}"))
         weighting = _estimated_orientation_weight(problem, bounds, positions_only, loss, max_nfev)
         solution = weighting.solution
-        ranked_on = positions_only.starts_ranked_on  # the joint fit starts where the positions-only fit ended
+        ranked_on = positions_only.prefix_configurations  # the joint fit starts where the positions-only fit ended
     else:
-        # a long path's starts are ranked on its prefix (the fit itself sees every point): the ranking takes
-        # most of a fit's solves, and a prefix predicts as the whole path does
-        ranking = problem.path_prefix(RANKING_CONFIGURATIONS) if grid else None
-        starts = _starts(ranking or problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid,
-                         extra_starts, progress)
-        solution = _solve(problem, bounds, starts, loss, local_fits, max_nfev)
-        ranked_on = None if ranking is None else ranking.data.configuration_count
+        # a long path is first fitted on its prefix, starts and all (they take most of a fit's solves, and a
+        # prefix predicts as the whole path does), then on every point from there
+        waypoints = _prefix_waypoints(problem, RANKING_CONFIGURATIONS) if grid else None
+        ranked_on = None
+        if waypoints is None:
+            starts = _starts(problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid, extra_starts,
+                             progress)
+            solution = _solve(problem, bounds, starts, loss, local_fits, max_nfev)
+        else:
+            keep = data.point_waypoint < waypoints
+            seed = calibrate(design, data.path_prefix(waypoints), mechanics, parameter_names, loss, noise_mm,
+                             rotation_bound_rad, hold_frame, start_values, local_fits, loads, grid,
+                             None if fit_mask is None else np.asarray(fit_mask)[keep], max_nfev, fixed_values, noise_deg,
+                             frame_mode, start_nuisance, extra_starts, None,
+                             None if progress is None else lambda text: progress(f"on the path's prefix: {text}"))
+            u = np.clip(_u_from_values(problem.names, problem.start, seed.values), bounds.lower[:problem.P],
+                        bounds.upper[:problem.P])
+            solution = _solve(problem, bounds, [(0.0, problem.x_from(u, seed.nuisance))], loss, 1, max_nfev)
+            ranked_on = seed.data.configuration_count
     return _result(design, problem, solution, bounds, prediction_before, start_nuisance, loss, frame_mode, hold_frame,
                    noise_deg, weighting, ranked_on)
 
@@ -1058,7 +1055,22 @@ def _starts(problem: CalibrationProblem, bounds: _Bounds, start_nuisance: Nuisan
     return candidates
 
 
-RANKING_CONFIGURATIONS = 2000  # a path with more measured configurations has its starts ranked on a prefix this long
+RANKING_CONFIGURATIONS = 2000  # a path with more measured configurations is first fitted on a prefix this long
+
+
+def _prefix_waypoints(problem: CalibrationProblem, configurations: int) -> int | None:
+    """The waypoints of the path's prefix up to its ``configurations``-th measured configuration, if the path
+    has more and the prefix registers every session's frame (3 fitted points each); None otherwise."""
+    data = problem.data
+    measured = np.flatnonzero(data.measured)
+    if len(measured) <= configurations:
+        return None
+    waypoints = int(measured[configurations - 1]) + 1
+    fitted = problem.fit & (data.point_waypoint < waypoints)
+    if any(np.sum(fitted & (data.point_session == s)) < 3 for s in range(len(data.sessions))):
+        return None
+    return waypoints
+
 BETA_SCAN = np.geomspace(0.5, 2.0, 49)  # factors on beta = -b1 (1 + b2): 3 % apart
 BETA_WINDOWS = 3
 
@@ -1239,7 +1251,7 @@ def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Boun
         evaluations=problem.evaluations, converged=bool(solution.success), message=str(solution.message),
         warnings=warnings, at_bounds=[name for name in at_bounds if name in names], nuisance=nuisance,
         step_room=(bounds.lower - solution.x, bounds.upper - solution.x), coordinates=np.array(solution.x),
-        orientation_weighting=weighting, starts_ranked_on=ranked_on,
+        orientation_weighting=weighting, prefix_configurations=ranked_on,
     )
 
 

@@ -205,11 +205,6 @@ class Observation:
     def block_is_orientation(self) -> np.ndarray:
         return np.concatenate([np.zeros(len(self.position_mm), bool), np.ones(int(self.oriented.sum()), bool)])
 
-    def subset(self, keep: np.ndarray) -> "Observation":
-        """The observation of the points ``keep`` (M,) bool, each weighed as here."""
-        return Observation(self.position_mm[keep], self.R_obs[keep], self.oriented[keep], self.session[keep],
-                           self.tool[keep], self.sigma_mm[keep], self.noise_deg)
-
     def seen(self, p_base: np.ndarray, R_base: np.ndarray, nuisance: Nuisance) -> tuple[np.ndarray, np.ndarray]:
         """What the tracker would see: positions (M, 3) [mm] and rotations (M, 3, 3) in the measurement frames."""
         p, R = p_base, R_base

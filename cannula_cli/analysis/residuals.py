@@ -54,8 +54,6 @@ class Trend:
 
 def error_trends(data: MeasurementSet, distances_mm: np.ndarray) -> list[Trend]:
     """For each marker and variable, how the error follows the variable, strongest first."""
-    from scipy import stats  # half a second to load: only where trends are asked for
-
     names = np.array([m.name for m in data.markers])
     trends = []
     for marker in data.marker_names:
@@ -64,13 +62,32 @@ def error_trends(data: MeasurementSet, distances_mm: np.ndarray) -> list[Trend]:
             x, d = v.values[mask], distances_mm[mask]
             if x.size < 3 or np.ptp(x) == 0 or np.ptp(d) == 0:
                 continue
-            r = float(stats.spearmanr(x, d).statistic)
+            r = spearman(x, d)
             middle = 0.5 * (x.min() + x.max())
             low, high = d[x <= middle], d[x > middle]
             trends.append(Trend(v, marker, r, float(low.mean()) if low.size else np.nan,
                                 float(high.mean()) if high.size else np.nan))
     trends.sort(key=lambda t: -abs(t.spearman) if np.isfinite(t.spearman) else 0.0)
     return trends
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation: Pearson's of the ranks, ties at their mean rank (scipy.stats.spearmanr's
+    statistic, without the half second scipy.stats takes to load)."""
+    rx, ry = _ranks(np.asarray(x, dtype=float)), _ranks(np.asarray(y, dtype=float))
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    return float(np.sum(rx * ry) / np.sqrt(np.sum(rx * rx) * np.sum(ry * ry)))
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 1..N, tied values sharing their mean rank."""
+    order = np.argsort(x, kind="stable")
+    ordered = x[order]
+    first = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
+    last = np.r_[first[1:], len(x)]
+    ranks = np.empty(len(x))
+    ranks[order] = np.repeat(0.5 * (first + 1 + last), last - first)
+    return ranks
 
 
 def configuration_errors(data: MeasurementSet, distances_mm: np.ndarray) -> list[tuple[str, float]]:

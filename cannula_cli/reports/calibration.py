@@ -68,7 +68,7 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
         "noise": {"position_mm": _noise_level(result), "orientation_deg": result.observation.noise_deg
                   if result.observation.oriented.any() else None},
         "orientation_weighting": _weighting_payload(result),
-        "starts_ranked_on_configurations": result.starts_ranked_on,
+        "prefix_fitted_configurations": result.prefix_configurations,
         "starts_words": start_words(result),
         "before": errors_payload(result.before),
         "after": errors_payload(result.after),
@@ -149,11 +149,12 @@ def session_fold_words(folds) -> list[str]:
 
 
 def start_words(result: CalibrationResult) -> list[str]:
-    """Where the fit's starts were ranked, when not on every configuration (terminal and reports)."""
-    if result.starts_ranked_on is None:
+    """Where the fit started, when a long path was first fitted on its prefix (terminal and reports)."""
+    if result.prefix_configurations is None:
         return []
-    return [f"starts ranked on the path's first {result.starts_ranked_on:,} of {result.data.configuration_count:,} "
-            f"configurations (the robot's state there does not depend on what follows); the best refined on all of them"]
+    return [f"fitted first on the path's first {result.prefix_configurations:,} of {result.data.configuration_count:,} "
+            f"configurations, its starts ranked there (the robot's state there does not depend on what follows), "
+            f"then on all of them from that fit"]
 
 
 def weighting_words(result: CalibrationResult) -> list[str]:

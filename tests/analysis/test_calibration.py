@@ -285,19 +285,19 @@ def test_a_path_prefix_predicts_what_the_whole_path_does(webster_design, mechani
     data = _random_tip_visits(60)
     data = dataclasses.replace(data, alpha_deg=data.alpha_deg * [1.0, 2.0])  # tube 2 over +-360 deg
     snapping = {"b1_per_m": 7.0} if mechanics == "transmission" else None  # beta past 1: it snaps
-    problem = calibration.calibration_problem(webster_design, data, mechanics, frame_mode="as-measured",
-                                              start_values=snapping)
-    prefix = problem.path_prefix(25)
-    assert prefix.data.configuration_count == 25 and problem.path_prefix(60) is None
+    problem, prefix = (calibration.calibration_problem(webster_design, d, mechanics, frame_mode="as-measured",
+                                                       start_values=snapping) for d in (data, data.path_prefix(25)))
+    assert prefix.data.configuration_count == 25
     whole, part = problem.predictions([np.ones(problem.P)])[0], prefix.predictions([np.ones(problem.P)])[0]
     assert mechanics == "rigid" or len(whole.snaps) > len(part.snaps) > 0  # snaps before and after the cut
     assert np.array_equal(part.p_base, whole.p_base[:25]) and np.array_equal(part.R_base, whole.R_base[:25])
 
 
-def test_a_long_path_ranks_its_starts_on_its_prefix_and_fits_on_every_point(monkeypatch, fits):
-    """Above ``RANKING_CONFIGURATIONS`` the starts are ranked on the path's prefix, and the best refined on
-    every point: on the paper's protocol ranked on its first 13 of 26 configurations, the fit of all 26 is
-    the one ranked on all of them (within a twentieth of its standard deviations), and it says so."""
+def test_a_long_path_is_fitted_first_on_its_prefix_then_on_every_point(monkeypatch, fits):
+    """Above ``RANKING_CONFIGURATIONS`` a path is first fitted on its prefix, starts and all, then on every
+    point from there: on the paper's protocol fitted first on its first 13 of 26 configurations, the fit of all
+    26 is the one started from the grid on all of them (within a twentieth of its standard deviations), and
+    it says so."""
     from cannula_cli.analysis import calibration
     from cannula_cli.reports.calibration import model_payload
 
@@ -305,12 +305,13 @@ def test_a_long_path_ranks_its_starts_on_its_prefix_and_fits_on_every_point(monk
     monkeypatch.setattr(calibration, "RANKING_CONFIGURATIONS", 13)
     seen = []
     ranked = calibrate(everything_design(), everything.data, "transmission", progress=seen.append)
-    assert everything.starts_ranked_on is None and ranked.starts_ranked_on == 13
-    assert "judging 81 starts on 13 configurations" in seen
+    assert everything.prefix_configurations is None and ranked.prefix_configurations == 13
+    assert "on the path's prefix: judging 81 starts on 13 configurations" in seen
     for p, q in zip(ranked.parameters, everything.parameters):
         assert abs(p.value - q.value) < 0.05 * q.std and np.isclose(p.std, q.std, rtol=1e-3)
     words = model_payload(ranked, None)["starts_words"]
     assert len(words) == 1 and "first 13 of 26 configurations" in words[0]
+    assert any(text.startswith("on the path's prefix: iteration") for text in seen)
 
 
 def everything_design():
