@@ -1,4 +1,4 @@
-"""Real-rig-sized data (issue: scale). Run: python benchmarks/bench_scale.py [--quick]
+"""Real-rig-sized data (issue: scale). Run: python benchmarks/bench_scale.py [--quick] [--write]
 
 Random configurations of the prototype (designs/webster2008.toml: rho2 in
 40-100 mm, alpha1 within +-180 deg, alpha2 within +-360 deg, each visited
@@ -18,7 +18,8 @@ hidden (the design says 5.22) and 0.1 mm noise, then:
 
 Each command runs as its own process; its CPU time (user + system, with the
 worker processes it waited for) and its peak memory come from the kernel
-(os.wait4), printed beside the target.
+(os.wait4), printed beside the target. ``--write`` puts the table into its
+section of docs/performance.md (between the bench_scale markers).
 """
 
 from __future__ import annotations
@@ -59,9 +60,26 @@ def write_path(path: Path, count: int) -> Path:
     return path
 
 
+ROWS: list[tuple[str, str, str]] = []  # (figure, measured, target) for docs/performance.md
+
+
 def line(figure: str, measured: float, target: float | None, unit: str = "s", extra: str = "") -> None:
     verdict = "-" if target is None else f"target: {target:g} {unit}   {'ok' if measured <= target else 'MISS'}"
     print(f"{figure}: {measured:.3g} {unit}{extra}   {verdict}", flush=True)
+    met = "" if target is None else (" (met)" if measured <= target else " (missed)")
+    ROWS.append((figure, f"{measured:.3g} {unit}{extra}", "-" if target is None else f"{target:g} {unit}{met}"))
+
+
+def write_page(quick: bool) -> None:
+    """The table into docs/performance.md, between its bench_scale markers."""
+    page = ROOT / "docs" / "performance.md"
+    begin, end = "<!-- bench_scale: begin -->", "<!-- bench_scale: end -->"
+    text = page.read_text()
+    head, rest = text.split(begin)
+    _, tail = rest.split(end)
+    table = ["", f"`python benchmarks/bench_scale.py{' --quick' if quick else ''}` (CPU time, this machine):", "",
+             "| figure | measured | target |", "|---|---|---|"] + [f"| {a} | {b} | {c} |" for a, b, c in ROWS] + [""]
+    page.write_text(head + begin + "\n".join(table) + end + tail)
 
 
 def main(quick: bool) -> None:
@@ -95,8 +113,8 @@ def main(quick: bool) -> None:
         widths[n] = b1["ci95_high"] - b1["ci95_low"]
         line(f"calibrate {n:,} configurations x tip (b1, b2, frame), CPU", cpu, target,
              extra=f" ({memory:.0f} MB peak; b1 {b1['value']:.4f} ({b1['ci95_low']:.4f}-{b1['ci95_high']:.4f}), 6.0 hidden)")
-    print(f"b1 interval width, 1,000 / 10,000 configurations: {widths[1_000] / widths[10_000]:.2f} (1/sqrt(N): "
-          f"{np.sqrt(10):.2f})", flush=True)
+    line("b1's 95 % interval, 1,000 configurations against 10,000: times as wide", widths[1_000] / widths[10_000], None,
+         "", extra=f" (1/sqrt(N) says {np.sqrt(10):.2f})")
 
     # a 6 deg zero offset of the wire's rotation hidden too: the design model cannot reach the noise, so every
     # candidate is fitted
@@ -116,6 +134,8 @@ def main(quick: bool) -> None:
         line("calibrate 100,000 configurations x 4 markers with orientations, CPU", cpu / 60, 15.0, "min",
              extra=f" (b1 {b1['value']:.4f} ({b1['ci95_low']:.4f}-{b1['ci95_high']:.4f}))")
         line("... its peak memory", memory / 1024, 4.0, "GB")
+    if "--write" in sys.argv:
+        write_page(quick)
 
 
 if __name__ == "__main__":

@@ -1187,7 +1187,8 @@ def _least_squares(problem: CalibrationProblem, bounds: _Bounds, x0: np.ndarray,
 
 def _solve(problem: CalibrationProblem, bounds: _Bounds, starts, loss: str, local_fits: int, max_nfev: int):
     """The best of the refined starts. Least squares first: Gauss-Newton converges fast on it; the other losses,
-    nearly L1, converge slowly from far away and are refined from the best."""
+    nearly L1, converge slowly and are refined from the best (from a start near their optimum too: refined
+    alone from there, they stop short of it)."""
     fits = [_local_fit(problem, bounds, x0, "least_squares", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
             for _, x0 in starts[:max(1, local_fits)]]
     solution = min(fits, key=lambda result: result.cost)
