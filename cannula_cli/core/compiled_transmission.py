@@ -298,7 +298,7 @@ def _tip_pose(theta, K, n, m, ell, present, k, out, R, p, arc, R_new, trig):
     out[3, 3] = 1.0
 
 
-@njit(cache=CACHE_COMPILED, inline='always')
+@njit(cache=CACHE_COMPILED)
 def _warm_step(rho, alpha, psi0, K, c, offsets, curvatures, section_start, n, max_iter, psi, start, ell, present, k, A, g, H,
                delta, work, points):
     """One configuration: links, couplings, Newton from psi0 (bounded steps) into psi; whether it is a nearby stable
@@ -308,7 +308,7 @@ def _warm_step(rho, alpha, psi0, K, c, offsets, curvatures, section_start, n, ma
     return _warm_newton(alpha, psi0, c, n, max_iter, psi, A, g, H, delta, work), m
 
 
-@njit(cache=CACHE_COMPILED, inline='always')
+@njit(cache=CACHE_COMPILED)
 def _warm_newton(alpha, psi0, c, n, max_iter, psi, A, g, H, delta, work):
     """``_warm_step`` at given couplings A: Newton from psi0 into psi; whether it is a nearby stable minimum."""
     for i in range(n):
@@ -410,28 +410,27 @@ def _through_fold(rho_path, alpha_path, w, q, t0, t1, min_dt, psi, K, c, offsets
     bisections = int(np.ceil(np.log2(max((t1 - t0) / min_dt, 2.0))))
     t = t0
     for attempt in range(MAX_FALLS_PER_STEP):
-        if attempt:
-            _joints_at(rho_path, alpha_path, w, q, t1, n, rho, alpha)
-            ok, _ = _warm_step(rho, alpha, psi, K, c, offsets, curvatures, section_start, n, max_iter, trial, start, ell,
-                               present, k, A, g, H, delta, work, points)
-            if ok:
-                for i in range(n):
-                    psi[i] = trial[i]
-                return
         lo, hi = t, t1
         for i in range(n):
             before[i] = psi[i]
-        for _ in range(bisections):
-            mid = 0.5 * (lo + hi)
-            _joints_at(rho_path, alpha_path, w, q, mid, n, rho, alpha)
+        # after a fall, first the step to t1 from where it landed (b = -1), then the bisection; one call site of
+        # _warm_step keeps the kernel's compile time down
+        for b in range(-1 if attempt else 0, bisections):
+            target = t1 if b < 0 else 0.5 * (lo + hi)
+            _joints_at(rho_path, alpha_path, w, q, target, n, rho, alpha)
             ok, _ = _warm_step(rho, alpha, before, K, c, offsets, curvatures, section_start, n, max_iter, trial, start, ell,
                                present, k, A, g, H, delta, work, points)
-            if ok:
-                lo = mid
+            if b < 0 and ok:
                 for i in range(n):
-                    before[i] = trial[i]
-            else:
-                hi = mid
+                    psi[i] = trial[i]
+                return
+            if b >= 0:
+                if ok:
+                    lo = target
+                    for i in range(n):
+                        before[i] = trial[i]
+                else:
+                    hi = target
         # the fall at hi: the descent, then its Newton polish
         _joints_at(rho_path, alpha_path, w, q, hi, n, rho, alpha)
         m = _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, points)
