@@ -602,8 +602,8 @@ class CalibrationProblem:
         self.P = len(names)
         self.block_fit = fit[observation.block_point]
         self.held = Nuisance(tuple(IDENTITY_FRAME for _ in data.sessions), NO_TOOL)
-        # a finite-difference Jacobian's predictions (both sides) and the steps around it stay cached
-        self.cache = PredictionCache(len(data.markers), minimum=2 * (2 * self.P + 1) + 4)
+        # a finite-difference Jacobian's predictions (both sides) and the trial step after it stay cached
+        self.cache = PredictionCache(len(data.markers), minimum=2 * self.P + 3)
         self.evaluations = 0  # predictions the fit asked for that it had not seen (each a model solve or a shared one)
         self.rod = loads.any or any(name in LOAD_PARAMETERS for name in names)
         self.solved_one_by_one = solved_one_by_one(mechanics, names, loads)
@@ -846,7 +846,7 @@ def calibrate(
                                   start_values, loads, fit_mask, fixed_values)
     if prediction_cache is None and problem.observation.oriented.any() and noise_deg is None:
         # the positions-only fit and the joint fit solve the same robots
-        prediction_cache = PredictionCache(len(data.markers), minimum=2 * (2 * problem.P + 1) + 4)
+        prediction_cache = PredictionCache(len(data.markers), minimum=2 * problem.P + 3)
     problem.shared = prediction_cache
     problem.progress = progress
     prediction_before = problem.predictions([np.ones(problem.P)])[0]
@@ -1193,8 +1193,15 @@ def _solve(problem: CalibrationProblem, bounds: _Bounds, starts, loss: str, loca
             for _, x0 in starts[:max(1, local_fits)]]
     solution = min(fits, key=lambda result: result.cost)
     if loss != "least_squares":
-        solution = _local_fit(problem, bounds, solution.x, loss, xtol=1e-10, ftol=1e-4, gtol=1e-10, max_nfev=max_nfev)
+        # the relative change of the cost at which to stop: the optimum's own spread narrows as 1/sqrt(blocks), so
+        # a fixed relative change would stop further from it, counted in its standard deviations, the more data
+        ftol = REFINE_FTOL * min(1.0, REFINE_FTOL_BLOCKS / max(int(problem.block_fit.sum()), 1))
+        solution = _local_fit(problem, bounds, solution.x, loss, xtol=1e-10, ftol=ftol, gtol=1e-10, max_nfev=max_nfev)
     return solution
+
+
+REFINE_FTOL = 1e-4  # the nearly-L1 losses' stopping tolerance on the cost, up to REFINE_FTOL_BLOCKS residual blocks
+REFINE_FTOL_BLOCKS = 1000
 
 
 def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Bounds, prediction_before: Prediction, start_nuisance: Nuisance,
