@@ -104,7 +104,7 @@ def measurement_table(rows: list[SimulatedRow], n: int) -> tuple[list[str], list
     header += ["session"] if sessions else []
     cells = []
     for r in rows:
-        row = [r.config] + [f"{v:.6g}" for pair in zip(r.rho_mm, r.alpha_deg) for v in pair]
+        row = [r.config] + [repr(float(v)) for pair in zip(r.rho_mm, r.alpha_deg) for v in pair]  # as given: round trip
         if r.marker is None:
             row += ["", "", "", ""] + (["", "", "", ""] if oriented else [])
         else:

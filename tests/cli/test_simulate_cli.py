@@ -68,3 +68,16 @@ def test_bad_simulate_options_exit_2_naming_the_option(tmp_path, args, expected)
 def test_fk_refuses_a_tool_marker_it_cannot_place(tmp_path):
     result = run("fk", WEBSTER, "--csv", tmp_path / "p.csv", "--markers", "tool")
     assert result.exit_code == 2 and "--markers: the tool marker's offset is not known" in result.stderr
+
+
+def test_simulate_writes_the_joint_values_of_the_path_as_given(tmp_path):
+    """The measurement file carries the configurations the path asked for, digit for digit (a lab's encoder
+    values are not rounded on the way)."""
+    path = tmp_path / "path.csv"
+    path.write_text("config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg\na,30,-85.81961234,57.90951234,226.24251234\n"
+                    "b,30,0.1,40.000001,359.9999999\n")
+    out = tmp_path / "m.csv"
+    assert run("simulate", WEBSTER, path, "-o", out, "--quiet").exit_code == 0
+    data = read_measurements(load_design(WEBSTER), out)
+    assert data.alpha_deg.tolist() == [[-85.81961234, 226.24251234], [0.1, 359.9999999]]
+    assert data.rho_mm.tolist() == [[30.0, 57.90951234], [30.0, 40.000001]]
