@@ -14,6 +14,39 @@ DESIGNS = ROOT / "designs"
 PAPER_DATA = ROOT / "tests" / "data"
 
 
+def pytest_sessionstart(session):
+    """On a cold kernel cache (a fresh install) the rod model's kernels compile in a second process while the
+    first tests compile the others: on two cores the suite then waits for one compile, not for both."""
+    import os
+    import subprocess
+    import sys
+
+    from cannula_cli.core.compile_cache import is_warm
+    from cannula_cli.core.compiled import CACHE_FOLDER
+
+    if CACHE_FOLDER is None or is_warm(CACHE_FOLDER) or (os.cpu_count() or 1) < 2:
+        return
+    session.config.stash[_ROD_COMPILE] = subprocess.Popen(
+        [sys.executable, "-c", "from tests.conftest import compile_rod_kernels; compile_rod_kernels()"], cwd=ROOT,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def pytest_sessionfinish(session):
+    compiling = session.config.stash.get(_ROD_COMPILE, None)
+    if compiling is not None:
+        compiling.wait()
+
+
+_ROD_COMPILE = pytest.StashKey()
+
+
+def compile_rod_kernels():
+    """The rod model's kernels into the cache (``pytest_sessionstart``)."""
+    from cannula_cli.core.cosserat import load_compiled_kernels
+
+    load_compiled_kernels(load_design(DESIGNS / "webster2008.toml").robot.tubes)
+
+
 def prototype_tubes(E=58e3, nu=0.425) -> TubeSet:
     """The paper's tube and wire (Sec. VI-A), core units."""
     G = shear_modulus_from_poisson(E, nu)
