@@ -26,10 +26,10 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +49,17 @@ def run(*arguments: str) -> tuple[float, float, str]:
     if process.returncode not in (0, 1):
         raise SystemExit(f"cannula {' '.join(arguments)} exited {process.returncode}")
     return usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024, out
+
+
+READ = """
+import time
+from cannula_cli.specs.loading import load_design
+from cannula_cli.specs.measurements import read_measurements
+design = load_design(r"{design}")
+started = time.process_time()
+data = read_measurements(design, r"{path}")
+print(len(data.markers), time.process_time() - started)
+"""
 
 
 def write_path(path: Path, count: int) -> Path:
@@ -94,15 +105,13 @@ def main(quick: bool) -> None:
     big = folder / "tracked100000.csv"
     run("simulate", str(DESIGN), str(paths[100_000]), "--markers", "tip,end1,s=15,s=60", *HIDDEN, "--noise-deg", "0.5",
         "-o", str(big), "--quiet")
-    sys.path.insert(0, str(ROOT))
-    from cannula_cli.specs.loading import load_design
-    from cannula_cli.specs.measurements import read_measurements
-
-    design = load_design(DESIGN)
-    started = time.process_time()
-    data = read_measurements(design, big)
-    line(f"read and validate {len(data.markers):,} measurement rows (100,000 configurations x 4 markers with "
-         "orientations), CPU", time.process_time() - started, 3.0)
+    # in a process of its own: this one stays small, so that the commands' peak memory is their own (a child
+    # counts its parent's pages until it has started)
+    reading = subprocess.run([sys.executable, "-c", READ.format(design=DESIGN, path=big)], capture_output=True, text=True,
+                             check=True, cwd=ROOT)
+    rows, spent = reading.stdout.split()
+    line(f"read and validate {int(rows):,} measurement rows (100,000 configurations x 4 markers with "
+         "orientations), CPU", float(spent), 3.0)
 
     widths = {}
     for n, target in ((1_000, None), (10_000, 60.0)):
@@ -136,6 +145,7 @@ def main(quick: bool) -> None:
         line("... its peak memory", memory / 1024, 4.0, "GB")
     if "--write" in sys.argv:
         write_page(quick)
+    shutil.rmtree(folder)
 
 
 if __name__ == "__main__":
