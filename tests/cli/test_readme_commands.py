@@ -78,7 +78,12 @@ def run_documented(command: str, cwd: Path):
 ])
 def test_a_documented_command_runs_as_written(repository_copy, document, command):
     started = time.process_time()
-    result = run_documented(command, repository_copy)
+    if "--scheduler tcp://host:8786" in command:  # the cluster the README starts: a LocalCluster of worker processes
+        distributed = pytest.importorskip("distributed")
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+            result = run_documented(command.replace("tcp://host:8786", cluster.scheduler_address), repository_copy)
+    else:
+        result = run_documented(command, repository_copy)
     assert result.exit_code == 0, f"{command}\n{result.output}"
     print(f"{time.process_time() - started:.1f} s CPU: {command}")
 
