@@ -867,12 +867,12 @@ def calibrate(
                                    None if progress is None else lambda text: progress(f"positions alone: {text}"))
         weighting = _estimated_orientation_weight(problem, bounds, positions_only, loss, max_nfev)
         solution = weighting.solution
-        ranked_on = positions_only.prefix_configurations  # the joint fit starts where the positions-only fit ended
+        prefix_configurations = positions_only.prefix_configurations  # the joint fit starts where the positions-only fit ended
     else:
         # a long path is first fitted on its prefix, starts and all (they take most of a fit's solves, and a
         # prefix predicts as the whole path does), then on every point from there
-        waypoints = _prefix_waypoints(problem, RANKING_CONFIGURATIONS) if grid else None
-        ranked_on = None
+        waypoints = _prefix_waypoints(problem, PREFIX_CONFIGURATIONS) if grid else None
+        prefix_configurations = None
         if waypoints is None:
             starts = _starts(problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid, extra_starts,
                              progress)
@@ -887,9 +887,9 @@ def calibrate(
             u = np.clip(_u_from_values(problem.names, problem.start, seed.values), bounds.lower[:problem.P],
                         bounds.upper[:problem.P])
             solution = _solve(problem, bounds, [(0.0, problem.x_from(u, seed.nuisance))], loss, 1, max_nfev)
-            ranked_on = seed.data.configuration_count
+            prefix_configurations = seed.data.configuration_count
     return _result(design, problem, solution, bounds, prediction_before, start_nuisance, loss, frame_mode, hold_frame,
-                   noise_deg, weighting, ranked_on)
+                   noise_deg, weighting, prefix_configurations)
 
 
 ORIENTATION_REWEIGHTS = 8  # refits at most while the orientations' weight settles
@@ -1055,7 +1055,7 @@ def _starts(problem: CalibrationProblem, bounds: _Bounds, start_nuisance: Nuisan
     return candidates
 
 
-RANKING_CONFIGURATIONS = 2000  # a path with more measured configurations is first fitted on a prefix this long
+PREFIX_CONFIGURATIONS = 2000  # a path with more measured configurations is first fitted on a prefix this long
 
 
 def _prefix_waypoints(problem: CalibrationProblem, configurations: int) -> int | None:
@@ -1206,9 +1206,9 @@ REFINE_FTOL_BLOCKS = 1000
 
 def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Bounds, prediction_before: Prediction, start_nuisance: Nuisance,
             loss: str, frame_mode: str, hold_frame: bool, noise_deg: float | None,
-            weighting: "OrientationWeighting | None" = None, ranked_on: int | None = None) -> CalibrationResult:
-    """The fit's values, intervals, errors and warnings at the solution; ``ranked_on``: the measured
-    configurations of the prefix the starts were ranked on, if not all."""
+            weighting: "OrientationWeighting | None" = None, prefix_configurations: int | None = None) -> CalibrationResult:
+    """The fit's values, intervals, errors and warnings at the solution; ``prefix_configurations``: the measured
+    configurations of the path prefix fitted first, if one was."""
     data, observation, layout, names, P = problem.data, problem.observation, problem.layout, problem.names, problem.P
     u, nuisance = problem.split(solution.x)
     values = problem.values_from(u)
@@ -1259,7 +1259,7 @@ def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Boun
         evaluations=problem.evaluations, converged=bool(solution.success), message=str(solution.message),
         warnings=warnings, at_bounds=[name for name in at_bounds if name in names], nuisance=nuisance,
         step_room=(bounds.lower - solution.x, bounds.upper - solution.x), coordinates=np.array(solution.x),
-        orientation_weighting=weighting, prefix_configurations=ranked_on,
+        orientation_weighting=weighting, prefix_configurations=prefix_configurations,
     )
 
 

@@ -294,7 +294,7 @@ def test_a_path_prefix_predicts_what_the_whole_path_does(webster_design, mechani
 
 
 def test_a_long_path_is_fitted_first_on_its_prefix_then_on_every_point(monkeypatch, fits):
-    """Above ``RANKING_CONFIGURATIONS`` a path is first fitted on its prefix, starts and all, then on every
+    """Above ``PREFIX_CONFIGURATIONS`` a path is first fitted on its prefix, starts and all, then on every
     point from there: on the paper's protocol fitted first on its first 13 of 26 configurations, the fit of all
     26 is the one started from the grid on all of them (within a twentieth of its standard deviations), and
     it says so."""
@@ -302,7 +302,7 @@ def test_a_long_path_is_fitted_first_on_its_prefix_then_on_every_point(monkeypat
     from cannula_cli.reports.calibration import model_payload
 
     everything = fits["transmission"]
-    monkeypatch.setattr(calibration, "RANKING_CONFIGURATIONS", 13)
+    monkeypatch.setattr(calibration, "PREFIX_CONFIGURATIONS", 13)
     seen = []
     ranked = calibrate(everything_design(), everything.data, "transmission", progress=seen.append)
     assert everything.prefix_configurations is None and ranked.prefix_configurations == 13
