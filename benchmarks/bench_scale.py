@@ -76,9 +76,9 @@ ROWS: list[tuple[str, str, str]] = []  # (figure, measured, target) for docs/per
 
 def line(figure: str, measured: float, target: float | None, unit: str = "s", extra: str = "") -> None:
     verdict = "-" if target is None else f"target: {target:g} {unit}   {'ok' if measured <= target else 'MISS'}"
-    print(f"{figure}: {measured:.3g} {unit}{extra}   {verdict}", flush=True)
+    print(f"{figure}: {f'{measured:.3g} {unit}'.strip()}{extra}   {verdict}", flush=True)
     met = "" if target is None else (" (met)" if measured <= target else " (missed)")
-    ROWS.append((figure, f"{measured:.3g} {unit}{extra}", "-" if target is None else f"{target:g} {unit}{met}"))
+    ROWS.append((figure, f"{f'{measured:.3g} {unit}'.strip()}{extra}", "-" if target is None else f"{target:g} {unit}{met}"))
 
 
 def write_page(quick: bool) -> None:
@@ -141,7 +141,7 @@ def main(quick: bool) -> None:
         cpu, memory, out = run("calibrate", str(DESIGN), str(big), "--json", "--quiet")
         b1 = json.loads(out)["parameters"]["b1_per_m"]
         line("calibrate 100,000 configurations x 4 markers with orientations, CPU", cpu / 60, 15.0, "min",
-             extra=f" (b1 {b1['value']:.4f} ({b1['ci95_low']:.4f}-{b1['ci95_high']:.4f}))")
+             extra=f" (b1 {b1['value']:.4f} ({b1['ci95_low']:.4f}-{b1['ci95_high']:.4f}), 6.0 hidden)")
         line("... its peak memory", memory / 1024, 4.0, "GB")
     if "--write" in sys.argv:
         write_page(quick)
