@@ -3,7 +3,11 @@
 Candidate configurations are drawn uniformly (seeded) inside the joint
 limits; the plan has the robot return home between them (waypoint rows), so
 each is reached from home along a straight line and its prediction does not
-depend on the plan's order.
+depend on the plan's order. A candidate is kept only if the robot can be
+measured there as the plan says (``safe_candidates``): the straight path from
+home and back does not snap, and no single tube's rotation of less than the
+snap margin ends the branch it sits on (eq. 3; a measurement a few degrees
+from a fold is at the mercy of every error of the model).
 
 ``plan_for_effects`` (before any measurement): greedy D-optimal selection on
 the effects' parameters with the measurement frame marginalised out: the
@@ -23,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.differential import fold_distances
+from ..core.forward import tube_angles_along_path
 from ..core.joints import joint_space_violations
 from ..core.parameters import nominal_values
 from ..specs.design import Design
@@ -41,6 +47,41 @@ def candidate_configurations(design: Design, count: int, seed: int = 0) -> tuple
     alpha = np.round(rng.uniform(alpha_bounds[:, 0], alpha_bounds[:, 1], (count, n)), 1)
     keep = np.array([not joint_space_violations(tubes, r) for r in rho], dtype=bool)
     return np.round(rho[keep], 2), alpha[keep]
+
+
+SNAP_MARGIN_DEG = 5.0  # the least rotation of any one tube from a planned configuration to a fold
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Configurations a plan may use: rho (N, n) [mm], alpha (N, n) [deg], each one's snap margin [deg], and how
+    many drawn ones were left out because the path there or back snaps, or because they sit too near a fold."""
+
+    rho_mm: np.ndarray
+    alpha_deg: np.ndarray
+    margin_deg: np.ndarray
+    snapping: int
+    near_a_fold: int
+
+
+def safe_candidates(design: Design, count: int, seed: int = 0, margin_deg: float = SNAP_MARGIN_DEG) -> Candidates:
+    """``candidate_configurations`` the robot reaches from home and leaves for home without a snap, each at least
+    ``margin_deg`` from a fold (eq. 3 with the design's calibrated joints; the rigid model never snaps)."""
+    rho, alpha = candidate_configurations(design, count, seed)
+    if design.model.effective_mechanics == "rigid" or len(rho) == 0:
+        return Candidates(rho, alpha, np.full(len(rho), np.inf), 0, 0)
+    robot = design.robot
+    home_rho = np.broadcast_to(np.array(design.joints.home.rho_mm, dtype=float), rho.shape)
+    home_alpha = np.broadcast_to(np.radians(design.joints.home.alpha_deg), rho.shape)
+    rho_path, alpha_path = robot.joints(np.stack([home_rho, rho, home_rho]),
+                                        np.stack([home_alpha, np.radians(alpha), home_alpha]))
+    theta, _, _, snaps = tube_angles_along_path(robot.tubes, rho_path, alpha_path)
+    snapped = np.zeros(len(rho), dtype=bool)
+    snapped[[snap.path_index for snap in snaps]] = True
+    margin = np.degrees(np.min(fold_distances(robot.tubes, rho_path[1], alpha_path[1], theta[1]), axis=(1, 2)))
+    near = ~snapped & (margin < margin_deg)
+    keep = ~snapped & ~near
+    return Candidates(rho[keep], alpha[keep], margin[keep], int(snapped.sum()), int(near.sum()))
 
 
 def default_markers(n: int) -> list[Marker]:
@@ -99,11 +140,15 @@ class Plan:
     expected_std: dict[str, float]  # each parameter's expected standard error
     random_criterion: float  # the same criterion for random configurations (median of draws)
     gains: list[float]  # criterion after each added configuration
+    margin_deg: np.ndarray  # each planned configuration's snap margin
+    candidates: Candidates  # what the plan chose from
 
 
 def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: float = 0.5, candidates: int = 200,
-                     seed: int = 0, random_draws: int = 20) -> Plan:
-    """The best ``budget`` configurations to identify ``effects``' parameters (module docstring)."""
+                     seed: int = 0, random_draws: int = 20, markers: list[Marker] | None = None,
+                     margin_deg: float = SNAP_MARGIN_DEG) -> Plan:
+    """The best ``budget`` configurations to identify ``effects``' parameters (module docstring), measured at
+    ``markers`` (default: the tip and every tube's end), among the safe candidates (``safe_candidates``)."""
     from .diagnosis import mechanics_for, parameters_for
 
     n = len(design.tubes)
@@ -112,8 +157,13 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
     if not names:
         raise ValueError(f"the effects {effects} have no parameters for {n} tubes")
     values = nominal_values(design.robot.nominal, names)
-    rho, alpha = candidate_configurations(design, candidates, seed)
-    markers = default_markers(n)
+    drawn = safe_candidates(design, candidates, seed, margin_deg)
+    if len(drawn.rho_mm) == 0:
+        raise ValueError(f"none of {candidates} drawn configurations is reached from home without a snap and "
+                         f"{margin_deg:g} deg from a fold ({drawn.snapping} snap on the way, {drawn.near_a_fold} nearer "
+                         f"a fold); draw more (--candidates) or lower the margin (--snap-margin-deg)")
+    rho, alpha = drawn.rho_mm, drawn.alpha_deg
+    markers = markers or default_markers(n)
     data = plan_data(design, rho, alpha, markers)
     J = point_jacobian(design, data, mechanics, names, values) / noise_mm
     per_config = J.reshape(len(rho), len(markers) * 3, -1)
@@ -135,7 +185,7 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
         random_scores.append(log_det(marginal_information(infos[pick].sum(axis=0), P)))
     return Plan(rho[chosen], alpha[chosen], markers, names, gains[-1],
                 {k: float(np.sqrt(max(covariance[i, i], 0.0))) for i, k in enumerate(names)},
-                float(np.median(random_scores)), gains)
+                float(np.median(random_scores)), gains, drawn.margin_deg[chosen], drawn)
 
 
 @dataclass
@@ -153,7 +203,8 @@ def separating_configurations(design: Design, first, second, count: int, noise_m
                               seed: int = 0) -> Suggestion:
     """The ``count`` configurations where two fitted candidates (diagnosis Scores) disagree most."""
     n = len(design.tubes)
-    rho, alpha = candidate_configurations(design, candidates, seed)
+    drawn = safe_candidates(design, candidates, seed)
+    rho, alpha = drawn.rho_mm, drawn.alpha_deg
     markers = default_markers(n)
     data = plan_data(design, rho, alpha, markers)
     nominal = design.robot.nominal

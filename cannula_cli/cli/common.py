@@ -190,6 +190,30 @@ def progress_reporter(command: str, quiet: bool | None = None):
     yield tell
 
 
+def markers_option(text: str, n: int, source: str, tool: bool = True) -> list:
+    """The markers of a --markers option (``specs.measurements.parse_marker``), each named once; SpecError (exit 2)
+    naming the option and the marker otherwise. Without ``tool`` the tool marker is refused: its offset from
+    the tip is not known before a calibration."""
+    from ..specs.errors import Problem, SpecError
+    from ..specs.measurements import parse_marker
+
+    names = [m.strip() for m in text.split(",") if m.strip()]
+    markers = []
+    for name in names:
+        try:
+            marker = parse_marker(name, n)
+            if marker.tool and not tool:
+                raise ValueError("the tool marker's offset from the tip is not known before a calibration; use tip")
+        except ValueError as exc:
+            raise SpecError(source, [Problem("--markers", str(exc))]) from None
+        markers.append(marker)
+    if not markers:
+        raise SpecError(source, [Problem("--markers", f"{text!r}: expected markers, comma-separated: tip, end<i>, s=<mm>")])
+    if len({m.name for m in markers}) != len(markers):
+        raise SpecError(source, [Problem("--markers", f"{text!r} names a marker twice")])
+    return markers
+
+
 WorkersOption = Annotated[Optional[int], typer.Option("--workers", help="Local processes that share the work (1: in this process). Default: the cores, up to 4.")]
 SchedulerOption = Annotated[Optional[str], typer.Option("--scheduler", help="Run the work on a Dask distributed cluster at this address, e.g. tcp://host:8786 (needs the distributed extra: pip install '.[distributed]' in the repository).")]
 

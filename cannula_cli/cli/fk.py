@@ -222,17 +222,11 @@ def _print_jacobian(out, jac) -> None:
 
 def _check_csv_output(design, design_path, configs, csv_out, markers: str, source: str) -> list[str]:
     """The --markers of --csv, checked (and the output path) before any work."""
-    from ..specs.errors import Problem, SpecError
-    from ..specs.measurements import parse_marker
     from ..specs.output import check_output_path
+    from .common import markers_option
 
     names = [m.strip() for m in markers.split(",") if m.strip()]
-    for m in names:
-        try:
-            if parse_marker(m, len(design.tubes)).tool:
-                raise ValueError("the tool marker's offset is not known to the design; predict tip instead")
-        except ValueError as exc:
-            raise SpecError(source, [Problem("--markers", str(exc))]) from None
+    markers_option(markers, len(design.tubes), source, tool=False)
     if csv_out is not None:
         check_output_path(csv_out, "--csv", [design_path] + ([configs] if configs else []), (".csv",), source)
     return names

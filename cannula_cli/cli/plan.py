@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Optional
 
 import typer
 
-from .common import EffectsFromOption, DesignArg, JsonFlag, QuietFlag, console, emit_json, progress_reporter, set_quiet, user_errors
+from .common import (EffectsFromOption, DesignArg, JsonFlag, QuietFlag, console, emit_json, markers_option, progress_reporter,
+                     set_quiet, user_errors)
 
 
 def plan(
@@ -17,7 +18,9 @@ def plan(
     noise_mm: Annotated[float, typer.Option("--noise-mm", help="Expected measurement noise per coordinate [mm].")] = 0.5,
     candidates: Annotated[int, typer.Option("--candidates", help="Configurations drawn inside the joint limits to choose from.")] = 200,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the candidate draw.")] = 0,
-    out: Annotated[Path, typer.Option("--out", help="The measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="The measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
+    markers: Annotated[Optional[str], typer.Option("--markers", help="Markers the rig measures at every configuration, comma-separated: tip, end<i>, s=<mm>. Default: the tip and every tube's end.")] = None,
+    snap_margin_deg: Annotated[float, typer.Option("--snap-margin-deg", help="The least rotation of any one tube from a planned configuration to a fold [deg]; configurations nearer, or whose straight path from home or back snaps, are not planned.")] = 5.0,
     json_out: JsonFlag = False,
     effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
@@ -25,10 +28,10 @@ def plan(
     """Choose the configurations that best identify the listed effects' parameters (D-optimal, frame marginalised)."""
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
-        _run(design, effects, budget, noise_mm, candidates, seed, out, json_out)
+        _run(design, effects, budget, noise_mm, candidates, seed, out, json_out, markers, snap_margin_deg)
 
 
-def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out):
+def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out, markers=None, snap_margin_deg=5.0):
     import math
 
     from ..core.effects import EFFECTS
@@ -47,19 +50,28 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
             raise SpecError(source, [Problem(option, f"{value}: expected {low} to {high}")])
     if not (math.isfinite(noise_mm) and noise_mm > 0):
         raise SpecError(source, [Problem("--noise-mm", f"{noise_mm:g}: expected a finite noise level > 0 mm")])
+    if not (math.isfinite(snap_margin_deg) and 0 <= snap_margin_deg <= 90):
+        raise SpecError(source, [Problem("--snap-margin-deg", f"{snap_margin_deg:g}: expected 0 to 90 deg")])
+    chosen_markers = None if markers is None else markers_option(markers, len(design.tubes), source, tool=False)
     from ..specs.output import check_output_path
 
     check_output_path(out, "--out", [design_path], (".csv",), source)
     try:
         with progress_reporter("plan") as tell:
             tell(f"linearising the model at {candidates} candidate configurations, choosing {budget}")
-            result = plan_for_effects(design, names, budget, noise_mm, candidates, seed)
+            result = plan_for_effects(design, names, budget, noise_mm, candidates, seed, markers=chosen_markers,
+                                      margin_deg=snap_margin_deg)
     except ValueError as exc:
-        raise SpecError(source, [Problem("--effects", str(exc))]) from None
+        where = "--candidates" if "drawn configurations" in str(exc) else "--effects"
+        raise SpecError(source, [Problem(where, str(exc))]) from None
     write_plan_csv(out, design, result.rho_mm, result.alpha_deg, result.markers)
     payload = {
         "design": design.name, "effects": names, "parameters": result.names, "budget": budget,
-        "configurations": [{"rho_mm": r.tolist(), "alpha_deg": a.tolist()} for r, a in zip(result.rho_mm, result.alpha_deg)],
+        "configurations": [{"rho_mm": r.tolist(), "alpha_deg": a.tolist(), "snap_margin_deg": float(m)}
+                           for r, a, m in zip(result.rho_mm, result.alpha_deg, result.margin_deg)],
+        "snap_margin_deg": snap_margin_deg,
+        "left_out": {"snap_on_the_way": result.candidates.snapping, "near_a_fold": result.candidates.near_a_fold,
+                     "drawn": candidates},
         "markers": [m.name for m in result.markers],
         "criterion": result.criterion, "random_criterion": result.random_criterion,
         "criterion_description": "log det of the effects' Fisher information with the measurement frame marginalised",
@@ -72,8 +84,13 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
 
     c = console()
     c.print(f"[bold]{escape(design.name)}[/bold]: {budget} configurations for {', '.join(names)} (markers {', '.join(payload['markers'])}, noise {noise_mm:g} mm)")
+    left = payload["left_out"]
+    c.print(f"chosen among the drawn configurations reached from home and back without a snap and at least "
+            f"{snap_margin_deg:g} deg from a fold ({left['snap_on_the_way']} left out for a snap on the way, "
+            f"{left['near_a_fold']} for a fold nearer)")
     for k, conf in enumerate(payload["configurations"]):
-        c.print(f"  {k + 1}: rho = {conf['rho_mm']} mm, alpha = {conf['alpha_deg']} deg")
+        margin = "no fold within a turn" if not math.isfinite(conf["snap_margin_deg"]) else f"{conf['snap_margin_deg']:.1f} deg to a fold"
+        c.print(f"  {k + 1}: rho = {conf['rho_mm']} mm, alpha = {conf['alpha_deg']} deg ({margin})")
     c.print(f"criterion (log det, frame marginalised): {result.criterion:.2f}; the same number of random configurations: {result.random_criterion:.2f}")
     for name, std in result.expected_std.items():
         c.print(f"  expected standard error of {escape(name)}: {std:.3g}")

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import EffectsFromOption, DesignArg, QuietFlag, error, resolve_model, set_quiet, user_errors
+from .common import EffectsFromOption, DesignArg, QuietFlag, error, markers_option, resolve_model, set_quiet, user_errors
 
 PathArg = Annotated[Path, typer.Argument(help=(
     "Path to follow, in row order: a configuration file (config, rho1_mm, alpha1_deg, ...), or a plan or "
@@ -94,14 +94,7 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
     tool = NO_TOOL if tool_offset is None else Tool(np.array(parse_number_list(tool_offset, "--tool-offset", 3, source)), np.zeros(3))
     marker_names = None
     if markers is not None:
-        marker_names = [m.strip() for m in markers.split(",") if m.strip()]
-        for m in marker_names:
-            try:
-                parse_marker(m, n)
-            except ValueError as exc:
-                raise SpecError(source, [Problem("--markers", str(exc))]) from None
-        if len(set(marker_names)) != len(marker_names):
-            raise SpecError(source, [Problem("--markers", f"{markers!r} names a marker twice")])
+        marker_names = [m.name for m in markers_option(markers, n, source)]
     rows = read_path_csv(design, path_file)
     path = []
     for row in rows:

@@ -73,3 +73,22 @@ def test_a_candidate_a_model_cannot_solve_is_left_out_of_the_suggestion_and_its_
     found = separating_configurations(webster_design, first, second, 4, 0.5, candidates=20)
     assert found.unsolved == 1
     assert np.isfinite(found.random_separation) and np.all(np.isfinite(found.separation))
+
+
+def test_every_planned_configuration_is_reached_and_left_without_a_snap_and_away_from_a_fold(webster_design):
+    """On the prototype, whose random configurations often snap on the way from home: the plan leaves those out,
+    and forward kinematics (its own continuation) confirms the straight path from home to each planned
+    configuration and back does not snap, and that each sits at least the margin from a fold (its stability)."""
+    from cannula_cli.core.differential import configuration_stability
+    from cannula_cli.core.forward import forward_kinematics
+
+    plan = plan_for_effects(webster_design, ["angle_offset"], budget=6, candidates=80, margin_deg=10.0)
+    assert plan.candidates.snapping > 5  # the filter had work to do
+    assert np.all(plan.margin_deg >= 10.0)
+    robot = webster_design.robot
+    home_rho, home_alpha = np.array(webster_design.joints.home.rho_mm), np.radians(webster_design.joints.home.alpha_deg)
+    for rho, alpha in zip(plan.rho_mm, np.radians(plan.alpha_deg)):
+        rho_path, alpha_path = robot.joints(np.stack([home_rho, rho, home_rho]), np.stack([home_alpha, alpha, home_alpha]))
+        fk = forward_kinematics(robot.tubes, rho_path, alpha_path)
+        assert not fk.snaps, (rho, np.degrees(alpha))
+        assert np.degrees(configuration_stability(fk, 1).margin_rad) >= 10.0 - 1e-3  # from fk's own equilibrium

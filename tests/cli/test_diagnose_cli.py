@@ -107,6 +107,25 @@ def test_plan_command_beats_random_and_writes_its_plan(tmp_path):
     assert bad.exit_code == 2 and "--effects: 'telepathy'" in bad.stderr
 
 
+def test_plan_takes_the_rigs_markers_and_a_snap_margin(tmp_path):
+    """-o and --markers as the other commands have them; each configuration's snap margin in the JSON, none below
+    --snap-margin-deg; a tool marker (offset unknown before a calibration) and a margin beyond 90 deg refused."""
+    out = tmp_path / "plan.csv"
+    result = run("plan", WEBSTER, "--effects", "angle_offset", "--budget", "3", "--candidates", "40", "-o", out,
+                 "--markers", "tip,s=15", "--snap-margin-deg", "8", "--json")
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.stdout)
+    assert payload["markers"] == ["tip", "s=15"] and payload["snap_margin_deg"] == 8.0
+    assert all(c["snap_margin_deg"] is None or c["snap_margin_deg"] >= 8.0 for c in payload["configurations"])
+    assert payload["left_out"]["snap_on_the_way"] > 0
+    measured_rows = [line.split(",") for line in out.read_text().splitlines()[1:] if line.split(",")[0]]
+    assert sorted({row[5] for row in measured_rows}) == ["s=15", "tip"]
+    for args, expected in ((("--markers", "tip,tool"), "--markers: the tool marker's offset from the tip is not known"),
+                           (("--snap-margin-deg", "95"), "--snap-margin-deg: 95: expected 0 to 90 deg")):
+        bad = run("plan", WEBSTER, "--effects", "angle_offset", "-o", out, *args)
+        assert bad.exit_code == 2 and expected in bad.stderr, bad.stderr
+
+
 def test_the_snippet_copies_as_valid_toml_on_a_narrow_terminal(tmp_path):
     """COLUMNS=60: the design-file snippet is printed unwrapped, so the lines copied parse as TOML."""
     import os

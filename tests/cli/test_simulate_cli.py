@@ -67,7 +67,7 @@ def test_bad_simulate_options_exit_2_naming_the_option(tmp_path, args, expected)
 
 def test_fk_refuses_a_tool_marker_it_cannot_place(tmp_path):
     result = run("fk", WEBSTER, "--csv", tmp_path / "p.csv", "--markers", "tool")
-    assert result.exit_code == 2 and "--markers: the tool marker's offset is not known" in result.stderr
+    assert result.exit_code == 2 and "--markers: the tool marker's offset from the tip is not known" in result.stderr
 
 
 def test_simulate_writes_the_joint_values_of_the_path_as_given(tmp_path):
