@@ -446,7 +446,7 @@ class CalibrationResult:
     step_room: tuple[np.ndarray, np.ndarray] | None = None  # (X,) lowest and highest step of each fit coordinate inside its bounds
     coordinates: np.ndarray | None = None  # (X,) the solution in the fit's coordinates (relative parameters, nuisance)
     orientation_weighting: "OrientationWeighting | None" = None  # how orientations were weighed, when estimated
-    prefix_configurations: int | None = None  # measured configurations of the path prefix fitted first, if one was
+    prefix_stages: tuple[int, ...] = ()  # measured configurations of each path prefix fitted first, shortest first
 
     @property
     def values(self) -> dict[str, float]:
@@ -867,12 +867,12 @@ def calibrate(
                                    None if progress is None else lambda text: progress(f"positions alone: {text}"))
         weighting = _estimated_orientation_weight(problem, bounds, positions_only, loss, max_nfev)
         solution = weighting.solution
-        prefix_configurations = positions_only.prefix_configurations  # the joint fit starts where the positions-only fit ended
+        prefix_stages = positions_only.prefix_stages  # the joint fit starts where the positions-only fit ended
     else:
         # a long path is first fitted on its prefix, starts and all (they take most of a fit's solves, and a
         # prefix predicts as the whole path does), then on every point from there
         waypoints = _prefix_waypoints(problem, PREFIX_CONFIGURATIONS) if grid else None
-        prefix_configurations = None
+        prefix_stages = ()
         if waypoints is None:
             starts = _starts(problem, bounds, start_nuisance, frame_mode, rotation_bound_rad, loss, grid, extra_starts,
                              progress)
@@ -887,9 +887,9 @@ def calibrate(
             u = np.clip(_u_from_values(problem.names, problem.start, seed.values), bounds.lower[:problem.P],
                         bounds.upper[:problem.P])
             solution = _solve(problem, bounds, [(0.0, problem.x_from(u, seed.nuisance))], loss, 1, max_nfev)
-            prefix_configurations = seed.data.configuration_count
+            prefix_stages = seed.prefix_stages + (seed.data.configuration_count,)
     return _result(design, problem, solution, bounds, prediction_before, start_nuisance, loss, frame_mode, hold_frame,
-                   noise_deg, weighting, prefix_configurations)
+                   noise_deg, weighting, prefix_stages)
 
 
 ORIENTATION_REWEIGHTS = 8  # refits at most while the orientations' weight settles
@@ -1055,16 +1055,21 @@ def _starts(problem: CalibrationProblem, bounds: _Bounds, start_nuisance: Nuisan
     return candidates
 
 
-PREFIX_CONFIGURATIONS = 2000  # a path with more measured configurations is first fitted on a prefix this long
+PREFIX_CONFIGURATIONS = 2000  # a path with more measured configurations is first fitted on a prefix at least this long
+PREFIX_SHARE = 10  # ... and at least this fraction of it (1 / PREFIX_SHARE): stages of at most tenfold the data
 
 
 def _prefix_waypoints(problem: CalibrationProblem, configurations: int) -> int | None:
-    """The waypoints of the path's prefix up to its ``configurations``-th measured configuration, if the path
-    has more and the prefix registers every session's frame (3 fitted points each); None otherwise."""
+    """The waypoints of the path's prefix up to its ``configurations``-th measured configuration, or its
+    1 / PREFIX_SHARE if longer, if the path has more and the prefix registers every session's frame (3 fitted
+    points each); None otherwise. Each stage's fit starts the next within its statistical reach: walls of
+    the objective (snaps crossing measured configurations) come denser with the data, and a fit started from a
+    much shorter prefix can stop at one several of its standard deviations short of its optimum."""
     data = problem.data
     measured = np.flatnonzero(data.measured)
     if len(measured) <= configurations:
         return None
+    configurations = max(configurations, len(measured) // PREFIX_SHARE)
     waypoints = int(measured[configurations - 1]) + 1
     fitted = problem.fit & (data.point_waypoint < waypoints)
     if any(np.sum(fitted & (data.point_session == s)) < 3 for s in range(len(data.sessions))):
@@ -1206,9 +1211,9 @@ REFINE_FTOL_BLOCKS = 1000
 
 def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Bounds, prediction_before: Prediction, start_nuisance: Nuisance,
             loss: str, frame_mode: str, hold_frame: bool, noise_deg: float | None,
-            weighting: "OrientationWeighting | None" = None, prefix_configurations: int | None = None) -> CalibrationResult:
-    """The fit's values, intervals, errors and warnings at the solution; ``prefix_configurations``: the measured
-    configurations of the path prefix fitted first, if one was."""
+            weighting: "OrientationWeighting | None" = None, prefix_stages: tuple[int, ...] = ()) -> CalibrationResult:
+    """The fit's values, intervals, errors and warnings at the solution; ``prefix_stages``: the measured
+    configurations of each path prefix fitted first, if any."""
     data, observation, layout, names, P = problem.data, problem.observation, problem.layout, problem.names, problem.P
     u, nuisance = problem.split(solution.x)
     values = problem.values_from(u)
@@ -1259,7 +1264,7 @@ def _result(design: Design, problem: CalibrationProblem, solution, bounds: _Boun
         evaluations=problem.evaluations, converged=bool(solution.success), message=str(solution.message),
         warnings=warnings, at_bounds=[name for name in at_bounds if name in names], nuisance=nuisance,
         step_room=(bounds.lower - solution.x, bounds.upper - solution.x), coordinates=np.array(solution.x),
-        orientation_weighting=weighting, prefix_configurations=prefix_configurations,
+        orientation_weighting=weighting, prefix_stages=prefix_stages,
     )
 
 

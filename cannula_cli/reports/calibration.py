@@ -68,7 +68,7 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
         "noise": {"position_mm": _noise_level(result), "orientation_deg": result.observation.noise_deg
                   if result.observation.oriented.any() else None},
         "orientation_weighting": _weighting_payload(result),
-        "prefix_fitted_configurations": result.prefix_configurations,
+        "prefix_fitted_configurations": list(result.prefix_stages),
         "starts_words": start_words(result),
         "before": errors_payload(result.before),
         "after": errors_payload(result.after),
@@ -150,11 +150,12 @@ def session_fold_words(folds) -> list[str]:
 
 def start_words(result: CalibrationResult) -> list[str]:
     """Where the fit started, when a long path was first fitted on its prefix (terminal and reports)."""
-    if result.prefix_configurations is None:
+    if not result.prefix_stages:
         return []
-    return [f"fitted first on the path's first {result.prefix_configurations:,} of {result.data.configuration_count:,} "
-            f"configurations, its starts ranked there (the robot's state there does not depend on what follows), "
-            f"then on all of them from that fit"]
+    stages = " and ".join(f"{count:,}" for count in result.prefix_stages)
+    return [f"fitted in stages on the path's first {stages} of {result.data.configuration_count:,} configurations, "
+            f"its starts ranked on the first {result.prefix_stages[0]:,} (the robot's state there does not depend on what "
+            f"follows), each stage's fit starting the next, the last on all of them"]
 
 
 def weighting_words(result: CalibrationResult) -> list[str]:

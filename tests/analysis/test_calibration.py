@@ -305,13 +305,30 @@ def test_a_long_path_is_fitted_first_on_its_prefix_then_on_every_point(monkeypat
     monkeypatch.setattr(calibration, "PREFIX_CONFIGURATIONS", 13)
     seen = []
     ranked = calibrate(everything_design(), everything.data, "transmission", progress=seen.append)
-    assert everything.prefix_configurations is None and ranked.prefix_configurations == 13
+    assert everything.prefix_stages == () and ranked.prefix_stages == (13,)
     assert "on the path's prefix: judging 81 starts on 13 configurations" in seen
     for p, q in zip(ranked.parameters, everything.parameters):
         assert abs(p.value - q.value) < 0.05 * q.std and np.isclose(p.std, q.std, rtol=1e-3)
     words = model_payload(ranked, None)["starts_words"]
     assert len(words) == 1 and "first 13 of 26 configurations" in words[0]
     assert any(text.startswith("on the path's prefix: iteration") for text in seen)
+
+
+def test_a_long_path_is_fitted_in_stages_of_at_most_tenfold_the_data(monkeypatch, fits):
+    """Each stage's prefix is at least ``PREFIX_CONFIGURATIONS`` and at least 1 / ``PREFIX_SHARE`` of the
+    path: with 6 and 2 on the paper's protocol, 6 then 13 configurations, then all 26, ending at the fit of all
+    26 from the grid (within a twentieth of its standard deviations); the words name the stages."""
+    from cannula_cli.analysis import calibration
+    from cannula_cli.reports.calibration import model_payload
+
+    everything = fits["transmission"]
+    monkeypatch.setattr(calibration, "PREFIX_CONFIGURATIONS", 6)
+    monkeypatch.setattr(calibration, "PREFIX_SHARE", 2)
+    staged = calibrate(everything_design(), everything.data, "transmission")
+    assert staged.prefix_stages == (6, 13)
+    for p, q in zip(staged.parameters, everything.parameters):
+        assert abs(p.value - q.value) < 0.05 * q.std
+    assert "first 6 and 13 of 26 configurations" in model_payload(staged, None)["starts_words"][0]
 
 
 def everything_design():
