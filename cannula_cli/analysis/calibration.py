@@ -55,6 +55,7 @@ from ..core.parameters import (
     null_value,
     parameter_info,
     additive_scale,
+    first_curvature,
     available_parameters,
     default_parameters,
     is_additive,
@@ -509,6 +510,36 @@ class CalibrationResult:
 
 
 STRONG_CORRELATION = 0.95
+B_FROM_SCALES_STEP = 1e-6  # relative step of the torsion scales for the derivatives of b1, b2
+
+
+def b_values_of_torsion_scales(result: "CalibrationResult") -> list[FittedParameter]:
+    """b1 and b2 (eq. 7) of a two-tube fit that fitted the transmission stiffnesses as torsion scales (as
+    diagnose does), with their intervals from the scales' covariance (first order): one fit in the words of
+    both calibrate and diagnose. Empty for any other fit, and where a tube is straight (b1, b2 need curvature)."""
+    names = [p.name for p in result.parameters]
+    scales = [p for p in result.parameters if p.name in ("torsion1_scale", "torsion2_scale")]
+    if result.tubes.n != 2 or not scales or any(first_curvature(t) == 0 for t in result.tubes.tubes):
+        return []
+    b_names = ["b1_per_m", "b2"]
+
+    def b_at(factors):  # b1, b2 with each scale multiplied by its factor (a scale multiplies the tube's c_i)
+        tubes = tubes_with_parameters(result.tubes, {p.name: f for p, f in zip(scales, factors)})
+        values = nominal_values(tubes, b_names)
+        return np.array([values[b] for b in b_names])
+
+    value = b_at([1.0, 1.0])
+    start = b_at([p.start / p.value for p in scales])
+    h = B_FROM_SCALES_STEP
+    J = np.column_stack([(b_at(1.0 + h * e) - b_at(1.0 - h * e)) / (2.0 * h * p.value)
+                         for e, p in zip(np.eye(len(scales)), scales)])
+    k = [names.index(p.name) for p in scales]
+    std = np.array([p.std for p in scales])
+    covariance = result.correlations[np.ix_(k, k)] * np.outer(std, std)
+    b_std = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", J, covariance, J), 0.0, None))
+    t95 = (scales[0].ci95_high - scales[0].value) / scales[0].std if np.isfinite(scales[0].std) and scales[0].std > 0 else np.nan
+    return [FittedParameter(b, float(s), float(v), float(sd), float(v - t95 * sd), float(v + t95 * sd))
+            for b, s, v, sd in zip(b_names, start, value, b_std)]
 
 
 def identifiability(result: "CalibrationResult") -> list[str]:

@@ -171,8 +171,9 @@ def _print(out, design, data, results, payload):
     from rich.markup import escape
     from rich.table import Table
 
-    from ..reports.calibration import (COMPARISON_HEADER, FRAME_MODE_WORDS, comparison_rows, error_rows, frame_words,
-                                       weighting_words)
+    from ..analysis.calibration import b_values_of_torsion_scales
+    from ..reports.calibration import (COMPARISON_HEADER, FRAME_MODE_WORDS, SAME_FIT, comparison_rows, error_rows,
+                                       frame_words, weighting_words)
 
     from ..core.parameters import parameter_label
 
@@ -191,6 +192,9 @@ def _print(out, design, data, results, payload):
             expected = "-" if p.expected_low is None else f"{p.expected_low:.3g} to {p.expected_high:.3g}"
             t.add_row(escape(parameter_label(p.name)), f"{p.start:.4g}", f"{p.value:.4g}", p.interval_text,
                       expected, {None: "-", True: "yes", False: "[red]no[/red]"}[p.inside_expected])
+        for p in b_values_of_torsion_scales(result):
+            t.add_row(escape(f"{parameter_label(p.name)}, {SAME_FIT}"), f"{p.start:.4g}", f"{p.value:.4g}", p.interval_text,
+                      "-", "-")
         out.print(t)
         if result.tool:
             tt = Table(title=f"{result.mechanics} model: the tool's offset from the tip (tip frame)")

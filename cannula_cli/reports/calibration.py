@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.calibration import CalibrationResult, ErrorSummary, fitted_backbone, identifiability
+from ..analysis.calibration import CalibrationResult, ErrorSummary, b_values_of_torsion_scales, fitted_backbone, identifiability
 from ..analysis.residuals import configuration_errors, failure_summary, point_variables
 from ..core.parameters import parameter_label
 from .markdown import finite_or_null, report_dir, table, write_report
@@ -50,6 +50,7 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
         "loss": result.loss,
         "loss_description": LOSS_WORDS[result.loss],
         "parameters": {p.name: _fitted_payload(p) for p in result.parameters},
+        "same_fit_as": {p.name: _fitted_payload(p) for p in b_values_of_torsion_scales(result)},
         "correlations": {a: {b: finite_or_null(result.correlations[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)},
         "frame_mode": result.frame_mode,
         "nuisance": {
@@ -333,7 +334,12 @@ def _parameter_rows(result: CalibrationResult) -> list[list]:
         expected = "-" if p.expected_low is None else f"{p.expected_low:.3g} to {p.expected_high:.3g}"
         inside = {None: "-", True: "yes", False: "no"}[p.inside_expected]
         rows.append([parameter_label(p.name), f"{p.start:.4g}", f"{p.value:.4g}", p.interval_text, expected, inside])
+    for p in b_values_of_torsion_scales(result):
+        rows.append([f"{parameter_label(p.name)}, {SAME_FIT}", f"{p.start:.4g}", f"{p.value:.4g}", p.interval_text, "-", "-"])
     return rows
+
+
+SAME_FIT = "from the scales"  # the row label of b1, b2 beside a fit of the torsion scales
 
 
 def comparison_rows(results: list[CalibrationResult]) -> list[list]:

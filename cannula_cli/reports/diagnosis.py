@@ -15,14 +15,9 @@ from .markdown import finite_or_null, report_dir, table, write_report
 
 def paper_equivalents(score: Score) -> dict[str, float]:
     """For two tubes, the paper's b1 [1/m] and b2 of a fit in torsion scales: what ``calibrate`` reports."""
-    from ..core.parameters import first_curvature, nominal_values
+    from ..analysis.calibration import b_values_of_torsion_scales
 
-    tubes = score.fit.tubes  # the fitted tubes
-    if tubes.n != 2 or not {"torsion1_scale", "torsion2_scale"} & set(score.values):
-        return {}
-    if any(first_curvature(t) == 0 for t in tubes.tubes):  # a straight tube: b1 and b2 are not defined
-        return {}
-    return nominal_values(tubes, ["b1_per_m", "b2"])
+    return {p.name: p.value for p in b_values_of_torsion_scales(score.fit)}
 
 
 def _step(score: Score) -> dict:

@@ -336,3 +336,19 @@ def everything_design():
     from tests.conftest import DESIGNS
 
     return load_design(DESIGNS / "webster2008.toml")
+
+
+def test_a_fit_of_the_torsion_scales_says_the_b1_b2_the_fit_of_b1_b2_finds(fits):
+    """diagnose fits the transmission stiffnesses as torsion scales, calibrate as b1 and b2 (eq. 7): the same
+    model in two coordinates. The scales' fit, put in b terms (first-order intervals), is the b1, b2 fit: values
+    to a thousandth of their standard deviation, interval ends to a hundredth of the interval."""
+    from cannula_cli.analysis.calibration import b_values_of_torsion_scales
+
+    data = fits["transmission"].data
+    as_b = calibrate(everything_design(), data, "transmission", ["b1_per_m", "b2"], loss="least_squares")
+    as_scales = calibrate(everything_design(), data, "transmission", ["torsion1_scale", "torsion2_scale"], loss="least_squares")
+    assert b_values_of_torsion_scales(as_b) == []
+    for p, q in zip(b_values_of_torsion_scales(as_scales), as_b.parameters):
+        assert p.name == q.name and abs(p.value - q.value) < 1e-3 * q.std
+        width = q.ci95_high - q.ci95_low
+        assert abs(p.ci95_low - q.ci95_low) < 1e-2 * width and abs(p.ci95_high - q.ci95_high) < 1e-2 * width
