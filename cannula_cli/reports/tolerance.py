@@ -52,8 +52,12 @@ def plot_tornado(design, result: Propagation, names, path) -> Path:
     index = {q.name: k for k, q in enumerate(quantities)}
     parameter_names = list(result.contributions)
     shown = max(sum(1 for v in result.contributions[n].values() if v >= 0.001) for n in names)
-    fig, axes = plt.subplots(1, len(names), figsize=(6.2 * len(names), 0.42 * shown + 2.2), squeeze=False)
-    for ax, name in zip(axes[0], names):
+    columns = min(2, len(names))  # two panels a row: each needs the width of its long tolerance labels
+    rows = int(np.ceil(len(names) / columns))
+    fig, axes = plt.subplots(rows, columns, figsize=(7.0 * columns, (0.42 * shown + 1.6) * rows + 0.8), squeeze=False)
+    for ax in axes.flat[len(names):]:
+        ax.set_visible(False)
+    for ax, name in zip(axes.flat, names):
         row = result.jacobian[parameter_names.index(name)]
         shares = {q: v for q, v in result.contributions[name].items() if v >= 0.001}
         order = sorted(shares, key=shares.get)
@@ -64,15 +68,15 @@ def plot_tornado(design, result: Propagation, names, path) -> Path:
         ax.barh(y, high, color="#ff7f0e", label="quantity at the high end")
         ax.axvline(0, color="k", lw=0.8)
         ax.set_yticks(y)
-        ax.set_yticklabels([f"{q} ({100 * shares[q]:.0f} %)" for q in order], fontsize=8)
+        ax.set_yticklabels([f"{q} ({100 * shares[q]:.0f} %)" for q in order], fontsize=9)
         ax.set_xlabel(f"change of {name} [{unit_of(name)}]")
-        ax.set_title(name, fontsize=10)
+        ax.set_title(name, fontsize=11)
         ax.grid(True, axis="x", alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
-    fig.suptitle(f"{design.name}: what each tolerance does to each parameter (first order, eq. 13; "
-                 f"share of variance in brackets, below 0.1 % left out)", fontsize=10)
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=9, frameon=False)
+    fig.suptitle(f"{design.name}: what each tolerance does to each parameter\n(first order, eq. 13; "
+                 f"share of variance in brackets, below 0.1 % left out)", fontsize=11)
+    fig.tight_layout(rect=(0, 0.5 / fig.get_figheight(), 1, 1))
     return _save(fig, path)
 
 
@@ -108,13 +112,12 @@ def plot_histograms(design, result: Propagation, names, path) -> Path:
         unit = unit_of(name)
         ax.set_xlim(lo, hi)
         ax.set_xlabel(f"{name} [{unit or '-'}]")
-        ax.set_ylabel(f"probability density [1/({unit})]" if unit and unit != "-" else "probability density")
+        ax.set_ylabel(f"probability density [per {unit}]" if unit and unit != "-" else "probability density")
         ax.set_title(name, fontsize=10)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=9, frameon=False)
     fig.suptitle(f"{design.name}: parameter distributions from the tolerances (axes: the middle 99 % of the samples)")
     fig.tight_layout(rect=(0, 0.08, 1, 1))
-    fig.tight_layout()
     return _save(fig, path)
 
 
