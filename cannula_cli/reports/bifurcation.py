@@ -69,19 +69,30 @@ def comparison_payload(distributed: SnapMap, transmission: SnapMap) -> dict:
     }
 
 
-def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None) -> Path:
+def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, stage: str | None = None) -> Path:
+    """Where a tube pair snaps over the overlaps swept, against the closed form; ``stage`` names which design it is
+    in the title (e.g. the start and the optimised design, which share a name). The legend lists what is drawn."""
     fig, ax = plt.subplots(figsize=(8, 5.5))
     l2 = np.array([e.l2_mm for e in snap_map.entries])
     up = np.array([e.snap_alpha_deg for e in snap_map.entries])
     down = np.array([e.return_alpha_deg for e in snap_map.entries])
-    ax.plot(l2, up, "o", ms=4, color="#d62728", label="snap, rotating up (continuation)")
-    ax.plot(l2, down, "s", ms=4, color="#1f77b4", label="return snap, rotating back down")
+    if np.any(np.isfinite(up)):
+        ax.plot(l2, up, "o", ms=4, color="#d62728", label="snap, rotating up (continuation)")
+    if np.any(np.isfinite(down)):
+        ax.plot(l2, down, "s", ms=4, color="#1f77b4", label="return snap, rotating back down")
     cf = snap_map.closed_form
+    beyond = ""
     if cf is not None and l2.size:
         fine = np.linspace(l2.min(), l2.max(), 400)
-        ax.plot(fine, cf.snap_deg(fine), "-", color="k", lw=1, label=f"closed form, corrected eq. (11), beta = {1000 * cf.beta:.2f} 1/m")
-        ax.plot(fine, 360 - cf.snap_deg(fine), "--", color="k", lw=1, label="closed form, 360 deg minus it")
-        ax.axvline(cf.critical_overlap_mm, color="grey", ls=":", label=f"critical overlap {cf.critical_overlap_mm:.1f} mm")
+        if np.any(np.isfinite(cf.snap_deg(fine))):
+            ax.plot(fine, cf.snap_deg(fine), "-", color="k", lw=1,
+                    label=f"closed form, corrected eq. (11), beta = {1000 * cf.beta:.2f} 1/m")
+            ax.plot(fine, 360 - cf.snap_deg(fine), "--", color="k", lw=1, label="closed form, 360 deg minus it")
+        if l2.min() <= cf.critical_overlap_mm <= l2.max() or np.any(np.isfinite(up)):
+            ax.axvline(cf.critical_overlap_mm, color="grey", ls=":", label=f"critical overlap {cf.critical_overlap_mm:.1f} mm")
+        else:
+            beyond = (f"\n(beta = {1000 * cf.beta:.2f} 1/m: it would snap beyond a critical overlap of "
+                      f"{cf.critical_overlap_mm:.1f} mm)" if np.isfinite(cf.critical_overlap_mm) else "")
     if fit is not None:
         ax.plot(fit.l2_mm, fit.observed_deg, "k^", label="observed snaps")
     ax.axhline(180, color="grey", lw=0.5)
@@ -89,14 +100,17 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None) -
         # nothing snaps: say so over the overlaps swept (and keep the axes on them, not on the critical overlap)
         ax.set_xlim(l2.min() - 1.0, max(l2.max(), l2.min() + 1.0) + 1.0)
         ax.set_ylim(0.0, 360.0)
-        ax.text(0.5, 0.5, f"no snap at overlaps {l2.min():.1f}-{l2.max():.1f} mm within a full turn",
-                transform=ax.transAxes, ha="center", va="center", fontsize=11)
+        ax.text(0.5, 0.5, f"no snap at overlaps {l2.min():.1f}-{l2.max():.1f} mm within a full turn{beyond}",
+                transform=ax.transAxes, ha="center", va="center", fontsize=11,
+                bbox=dict(facecolor="white", edgecolor="none", alpha=0.9))
     names = [t.name for t in design.tubes]
     ax.set_xlabel(f"curved overlap l2 of tube {snap_map.rotate + 1} and tube {snap_map.against + 1} [mm]")
     ax.set_ylabel(f"relative rotation alpha{snap_map.rotate + 1} - alpha{snap_map.against + 1} at the snap [deg]")
-    ax.set_title(f"{design.name}: where {names[snap_map.rotate]} snaps against {names[snap_map.against]}")
+    ax.set_title(f"{design.name}{f' ({stage})' if stage else ''}: where {names[snap_map.rotate]} snaps against "
+                 f"{names[snap_map.against]}")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8, loc="upper left")
     return _save(fig, path)
 
 

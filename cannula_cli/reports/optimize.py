@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from .markdown import report_dir, table, write_report
 
 OBJECTIVE_TEXT = {
@@ -75,8 +77,9 @@ def plot_history(design, result, path) -> Path:
     ax.set_ylabel(f"yield on {result.screen_samples} samples [-]")
     ax.set_ylim(-0.05, 1.05)
     ax.set_title(f"{design.name}: robust optimisation, yield of each candidate")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, fontsize=8, frameon=False)  # below: covers nothing
     ax.grid(alpha=0.3)
+    fig.tight_layout()
     return _save(fig, path)
 
 
@@ -126,9 +129,12 @@ def plot_workspaces(before, after, targets, path) -> Path:
     from ..analysis.workspace import sample_workspace
     from .figures import _save, plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10.0, 3.6), sharex=True, sharey=True)
-    for ax, design, name in ((axes[0], before, "start"), (axes[1], after, "optimised")):
-        ws = sample_workspace(design, 1500, "transmission", seed=0)
+    samples = [sample_workspace(design, 1500, "transmission", seed=0) for design in (before, after)]
+    tips = np.concatenate([ws.tip_mm for ws in samples] + ([np.array([t.point_mm for t in targets])] if targets else []))
+    x_span, z_span = np.ptp(tips[:, 0]) or 1.0, np.ptp(tips[:, 2]) or 1.0
+    # equal axes: the panels as tall as the data, not a fixed height with empty bands
+    fig, axes = plt.subplots(1, 2, figsize=(10.0, min(8.0, 1.6 + 4.4 * z_span / x_span)), sharex=True, sharey=True)
+    for ax, design, name, ws in ((axes[0], before, "start", samples[0]), (axes[1], after, "optimised", samples[1])):
         ax.scatter(ws.tip_mm[:, 0], ws.tip_mm[:, 2], s=2, alpha=0.4, color="tab:blue", label="tip at random joint values")
         if targets:
             ax.scatter([t.point_mm[0] for t in targets], [t.point_mm[2] for t in targets], marker="x", s=40,
@@ -139,8 +145,12 @@ def plot_workspaces(before, after, targets, path) -> Path:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("z [mm]")
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, bbox_to_anchor=(0.5, -0.08), markerscale=3)
+    legend = fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
+    for handle in legend.legend_handles:
+        handle.set_sizes([20])  # the tips' dots readable, the targets' crosses as drawn
+        handle.set_alpha(1.0)
     fig.suptitle("Workspace before and after (transmission model, projected on x-z)")
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     return _save(fig, path)
 
 
@@ -160,8 +170,9 @@ def write_optimize_report(design, optimised_design, result, payload, root) -> Pa
     workspace = plot_workspaces(design, optimised_design, result.settings.targets, folder / "optimize_workspace.png")
     snap_before = snap_after = None
     if len(design.tubes) >= 2:
-        snap_before = plot_snap_map(design, design_snap_map(design), folder / "optimize_snap_map_start.png")
-        snap_after = plot_snap_map(optimised_design, design_snap_map(optimised_design), folder / "optimize_snap_map_optimised.png")
+        snap_before = plot_snap_map(design, design_snap_map(design), folder / "optimize_snap_map_start.png", stage="start")
+        snap_after = plot_snap_map(optimised_design, design_snap_map(optimised_design),
+                                   folder / "optimize_snap_map_optimised.png", stage="optimised")
     start, best = payload["start"], payload["optimised"]
 
     def shown(record):
