@@ -109,8 +109,9 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, s
     ax.set_title(f"{design.name}{f' ({stage})' if stage else ''}: where {names[snap_map.rotate]} snaps against "
                  f"{names[snap_map.against]}")
     ax.grid(True, alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8, loc="upper left")
+    if ax.get_legend_handles_labels()[0]:  # below the axes: snaps can fill any corner of them
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, frameon=False)
+    fig.tight_layout()
     return _save(fig, path)
 
 

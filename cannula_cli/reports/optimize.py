@@ -100,8 +100,10 @@ def plot_tradeoff(design, result, path) -> Path:
         ax.set_ylabel("yield [-]")
         ax.set_ylim(-0.05, 1.05)
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="lower left", fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)  # below: covers nothing
     fig.suptitle(f"{design.name}: yield against cost over the candidates")
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     return _save(fig, path)
 
 
