@@ -252,5 +252,12 @@ def write_review(review: Review, root) -> Path:
                      f"![worst shapes]({figures[f'calibration {k + 1} shapes'].name})", ""]
         sections.append(("Calibration", "\n".join(text)))
     else:
-        sections.append(("Calibration", "The design names no measurement files (`measurements = [...]`), so nothing was calibrated."))
+        saved = design.calibration
+        words = "The design names no measurement files (`measurements = [...]`), so nothing was calibrated here."
+        if saved is not None and saved.parameters:
+            source = f" on `{saved.measurements}`" if saved.measurements else ""
+            error = f", mean tip error {saved.mean_tip_error_mm:.2f} mm then" if saved.mean_tip_error_mm is not None else ""
+            words = (f"Its `[calibration]` table holds parameters calibrated{source} ({saved.mechanics} model{error}), which "
+                     f"every number above applies; {words[0].lower()}{words[1:]}")
+        sections.append(("Calibration", words))
     return write_report(folder / "review.md", f"Design review: {design.name}", sections), payload

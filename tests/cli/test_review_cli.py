@@ -101,3 +101,15 @@ def test_an_invalid_design_exits_2(tmp_path):
     bad.write_text((DESIGNS / "webster2008.toml").read_text().replace("od_mm = 1.60", "od_mm = 2.30"))
     result = run("review", bad, *SMALL, "--reports-dir", tmp_path)
     assert result.exit_code == 2 and "od_mm" in result.stderr
+
+
+def test_a_saved_designs_review_says_where_its_calibration_came_from(tmp_path):
+    """A design whose [calibration] table names the file it was fitted on, and no measurements of its own: the
+    review says the numbers apply that calibration and where it came from, not only that nothing was fitted."""
+    design = tmp_path / "saved.toml"
+    design.write_text((DESIGNS / "webster2008.toml").read_text() + '\n[calibration]\nmechanics = "transmission"\n'
+                      'parameters = { alpha2_offset_deg = 6.0 }\nmeasurements = "rig_day1.csv"\nmean_tip_error_mm = 0.17\n')
+    result = run("review", design, "--reports-dir", tmp_path / "reports", "--quiet")
+    assert result.exit_code == 0, result.output
+    text = " ".join((tmp_path / "reports" / "webster2008" / "review.md").read_text().split())
+    assert "parameters calibrated on `rig_day1.csv` (transmission model, mean tip error 0.17 mm then)" in text
