@@ -184,6 +184,8 @@ def _print(out, design, data, results, payload):
     if data.has_orientation.any():
         out.print(f"{int(data.has_orientation.sum())} points carry a measured orientation")
     out.print(escape(payload["noise_estimate"]["words"]))
+    if payload["started_from"]:
+        out.print(escape(payload["started_from"]))
     for result, model in zip(results, payload["models"]):
         t = Table(title=f"{result.mechanics} model: fitted parameters")
         for col in ("parameter", "start", "fitted", "95 % interval", "range from tolerances", "inside?"):

@@ -114,6 +114,7 @@ def calibration_payload(design, results: list[CalibrationResult], noise_mm: floa
     }
     payload.update(models[0])
     payload["models"] = models
+    payload["started_from"] = started_from(design)
     from ..analysis.observation import noise_from_repeats, position_noise
 
     repeats = noise_from_repeats(data)
@@ -147,6 +148,16 @@ def session_fold_words(folds) -> list[str]:
         parts.append(f"{f.session or 'the only session'} {f.mean_mm:.3g} mm{angle} (trained at {f.training_mean_mm:.3g} mm)")
     return ["held out by session (fitted on the other sessions, only the held-out session's frame registered): "
             + "; ".join(parts)]
+
+
+def started_from(design) -> str | None:
+    """Where the fit's start came from, when the design carries a calibration of its own (a saved design)."""
+    saved = design.calibration
+    if saved is None or not saved.parameters:
+        return None
+    source = f", calibrated on {saved.measurements}" if saved.measurements else ""
+    error = f" (mean tip error {saved.mean_tip_error_mm:.2f} mm then)" if saved.mean_tip_error_mm is not None else ""
+    return f"the fit starts from the design's [calibration] values{source}{error}"
 
 
 def start_words(result: CalibrationResult) -> list[str]:
@@ -420,6 +431,7 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
         f"within +-{payload.get('rotation_bound_rad', 0.349):g} of that start" + (" (held fixed here)" if results[0].hold_frame else "") + ". "
         "Residuals are weighed by their noise (a row's sigma_mm, else --noise-mm; orientations by --noise-deg) before "
         "the loss adds them up. 95 % intervals: Gauss-Newton covariance of the weighed residuals with Student-t quantiles."
+        + (f" The {payload['started_from'].removeprefix('the ')}." if payload.get("started_from") else "")
     )))
     if len(results) > 1:
         sections.append(("Models side by side", table(COMPARISON_HEADER, comparison_rows(results))))

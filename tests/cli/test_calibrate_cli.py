@@ -161,3 +161,18 @@ def test_the_command_and_the_api_calibrate_alike(tmp_path, gravity):
     for name, value in fitted.values.items():
         assert printed["parameters"][name]["value"] == pytest.approx(value, rel=1e-9, abs=1e-12)
     assert printed["after"]["mean_error_mm"] == pytest.approx(fitted.after.mean_mm, rel=1e-9)
+
+
+def test_recalibrating_a_saved_design_says_what_it_started_from(tmp_path):
+    """A design with a [calibration] table starts its fit there, and says so, naming the file it came from."""
+    from tests.conftest import ROOT
+
+    measured = ROOT / "examples" / "webster2008_measured.csv"
+    saved = tmp_path / "saved.toml"
+    saved.write_text((DESIGNS / "webster2008.toml").read_text() + '\n[calibration]\nmechanics = "transmission"\n'
+                     'parameters = { b1_per_m = 5.3, b2 = 5.9 }\nmeasurements = "day1.csv"\nmean_tip_error_mm = 0.2\n')
+    payload = json.loads(run("calibrate", saved, measured, "--json", "--quiet").stdout)
+    assert payload["started_from"] == ("the fit starts from the design's [calibration] values, calibrated on day1.csv "
+                                       "(mean tip error 0.20 mm then)")
+    assert payload["parameters"]["b1_per_m"]["start"] == 5.3
+    assert json.loads(run("calibrate", WEBSTER, measured, "--json", "--quiet").stdout)["started_from"] is None
