@@ -27,14 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.differential import fold_distances
-from ..core.forward import tube_angles_along_path
 from ..core.joints import joint_space_violations
 from ..core.parameters import nominal_values
 from ..specs.design import Design
 from ..specs.measurements import Marker, MeasurementSet
 from .calibration import ModelInstance, calibration_problem, model_instance, predict_many
-from .workspace import joint_bounds
+from .workspace import joint_bounds, visits_from_home
 
 
 def candidate_configurations(design: Design, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -68,17 +66,11 @@ def safe_candidates(design: Design, count: int, seed: int = 0, margin_deg: float
     """``candidate_configurations`` the robot reaches from home and leaves for home without a snap, each at least
     ``margin_deg`` from a fold (eq. 3 with the design's calibrated joints; the rigid model never snaps)."""
     rho, alpha = candidate_configurations(design, count, seed)
-    if design.model.effective_mechanics == "rigid" or len(rho) == 0:
-        return Candidates(rho, alpha, np.full(len(rho), np.inf), 0, 0)
-    robot = design.robot
-    home_rho = np.broadcast_to(np.array(design.joints.home.rho_mm, dtype=float), rho.shape)
-    home_alpha = np.broadcast_to(np.radians(design.joints.home.alpha_deg), rho.shape)
-    rho_path, alpha_path = robot.joints(np.stack([home_rho, rho, home_rho]),
-                                        np.stack([home_alpha, np.radians(alpha), home_alpha]))
-    theta, _, _, snaps = tube_angles_along_path(robot.tubes, rho_path, alpha_path)
-    snapped = np.zeros(len(rho), dtype=bool)
-    snapped[[snap.path_index for snap in snaps]] = True
-    margin = np.degrees(np.min(fold_distances(robot.tubes, rho_path[1], alpha_path[1], theta[1]), axis=(1, 2)))
+    if len(rho) == 0:
+        return Candidates(rho, alpha, np.zeros(0), 0, 0)
+    mechanics = "rigid" if design.model.effective_mechanics == "rigid" else "transmission"
+    visit = visits_from_home(design, rho, alpha, mechanics, back_home=True)
+    snapped, margin = visit.snapped, visit.margin_deg
     near = ~snapped & (margin < margin_deg)
     keep = ~snapped & ~near
     return Candidates(rho[keep], alpha[keep], margin[keep], int(snapped.sum()), int(near.sum()))

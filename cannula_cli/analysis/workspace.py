@@ -67,17 +67,39 @@ def sample_workspace(design: Design, count: int, mechanics: str, seed: int = 0, 
 
 def _workspace_chunk(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, mechanics: str):
     """Tips (S, 3), whether each snapped on its way from home, and its snap margin [deg], of joint values (S, n)."""
+    visit = visits_from_home(design, rho, alpha_deg, mechanics)
+    return tip_positions(design.robot.tubes, visit.rho_mm, visit.theta), visit.snapped, visit.margin_deg
+
+
+@dataclass(frozen=True)
+class Visits:
+    """Configurations reached from home: the joints as the robot has them (S, n) [mm, rad], the tube angles there,
+    whether the path snapped, and the snap margin [deg] (inf: rigid, or no fold within a turn)."""
+
+    rho_mm: np.ndarray
+    alpha_rad: np.ndarray
+    theta: np.ndarray
+    snapped: np.ndarray
+    margin_deg: np.ndarray
+
+
+def visits_from_home(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, mechanics: str,
+                     back_home: bool = False) -> Visits:
+    """Each of the commanded joint values (S, n) [mm, deg] reached along a straight path from home (eq. 3 or the
+    rigid model), and with ``back_home`` left for home again: a snap on either way counts."""
     robot = design.robot
-    tubes = robot.tubes
     home_rho = np.broadcast_to(np.array(design.joints.home.rho_mm, dtype=float), rho.shape)
     home_alpha = np.broadcast_to(np.radians(design.joints.home.alpha_deg), rho.shape)
+    waypoints_rho, waypoints_alpha = [home_rho, rho], [home_alpha, np.radians(alpha_deg)]
+    if back_home:
+        waypoints_rho, waypoints_alpha = waypoints_rho + [home_rho], waypoints_alpha + [home_alpha]
     # commanded joints; the robot has them with its calibrated offsets
-    rho_path, alpha_path = robot.joints(np.stack([home_rho, rho]), np.stack([home_alpha, np.radians(alpha_deg)]))
-    theta, _, _, snaps = tube_angles_along_path(tubes, rho_path, alpha_path, mechanics)
+    rho_path, alpha_path = robot.joints(np.stack(waypoints_rho), np.stack(waypoints_alpha))
+    theta, _, _, snaps = tube_angles_along_path(robot.tubes, rho_path, alpha_path, mechanics)
     snapped = np.zeros(len(rho), dtype=bool)
     snapped[[s.path_index for s in snaps]] = True
     if mechanics == "rigid" or len(rho) == 0:
         margin = np.full(len(rho), np.inf)
     else:
-        margin = np.degrees(np.min(fold_distances(tubes, rho_path[-1], alpha_path[-1], theta[-1]), axis=(1, 2)))
-    return tip_positions(tubes, rho_path[-1], theta[-1]), snapped, margin
+        margin = np.degrees(np.min(fold_distances(robot.tubes, rho_path[1], alpha_path[1], theta[1]), axis=(1, 2)))
+    return Visits(rho_path[1], alpha_path[1], theta[1], snapped, margin)
