@@ -582,11 +582,10 @@ SNAP_ROOM = 1024  # snaps recorded per compiled call before it returns for more 
 
 
 def advance_segments(packed: PackedTubes, rho_path, alpha_path, index, psi0, substeps, min_dt, segment, done, stop: int,
-                     waypoints, max_iter: int, tube_set=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, FoundSnaps]:
+                     waypoints, max_iter: int, tube_set=None) -> tuple[np.ndarray, FoundSnaps]:
     """``_advance_segments`` for the paths ``index`` of rho_path, alpha_path (W, N, n), substeps and min_dt
-    (W - 1, N) (``continuation._step_plan``), each carried to waypoint ``stop`` through every fold: psi there,
-    segment and step reached (``stop``, 0) and the snaps on the way; the states at the waypoints reached are
-    written into ``waypoints`` (W, N, n)."""
+    (W - 1, N) (``continuation._step_plan``), each carried to waypoint ``stop`` through every fold: psi there
+    and the snaps on the way; the states at the waypoints reached are written into ``waypoints`` (W, N, n)."""
     n = rho_path.shape[2]
     psi = np.array(psi0, dtype=float, order="C")
     index = np.ascontiguousarray(index, dtype=np.int64)
@@ -611,7 +610,7 @@ def advance_segments(packed: PackedTubes, rho_path, alpha_path, index, psi0, sub
                       snap_after[:e]))
         pending = pending[~ok]
         room *= 4
-    return psi, segment, done, FoundSnaps(*(np.concatenate(column) for column in zip(*found)))
+    return psi, FoundSnaps(*(np.concatenate(column) for column in zip(*found)))
 
 
 def warm_poses(packed: PackedTubes, rho, alpha, psi0, max_iter: int = 8, tube_set=None):

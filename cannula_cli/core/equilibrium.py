@@ -367,7 +367,7 @@ class EnergyBranches:
         """Every path carried from waypoint ``start`` to ``stop``, folds included, in compiled calls
         (``continuation``'s optional ``advance_segments``; ``settle`` changes nothing here)."""
         N = rho_path.shape[1]
-        psi, _, _, found = self._compiled.advance_segments(
+        psi, found = self._compiled.advance_segments(
             self.packed, rho_path, alpha_path, np.arange(N), state, substeps, min_dt, np.full(N, start), np.zeros(N, int),
             stop, states, CONTINUATION_NEWTON_ITERATIONS)
         q, w = found.path, found.segment
