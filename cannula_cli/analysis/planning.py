@@ -53,27 +53,30 @@ SNAP_MARGIN_DEG = 5.0  # the least rotation of any one tube from a planned confi
 @dataclass(frozen=True)
 class Candidates:
     """Configurations a plan may use: rho (N, n) [mm], alpha (N, n) [deg], each one's snap margin [deg], and how
-    many drawn ones were left out because the path there or back snaps, or because they sit too near a fold."""
+    many drawn ones were left out because they break the joint space (a tube's curve or end inside the tube
+    around it, eq. 1's ordering), because the path there or back snaps, or because they sit too near a fold."""
 
     rho_mm: np.ndarray
     alpha_deg: np.ndarray
     margin_deg: np.ndarray
     snapping: int
     near_a_fold: int
+    outside_joint_space: int = 0
 
 
 def safe_candidates(design: Design, count: int, seed: int = 0, margin_deg: float = SNAP_MARGIN_DEG) -> Candidates:
     """``candidate_configurations`` the robot reaches from home and leaves for home without a snap, each at least
     ``margin_deg`` from a fold (eq. 3 with the design's calibrated joints; the rigid model never snaps)."""
     rho, alpha = candidate_configurations(design, count, seed)
+    outside = count - len(rho)
     if len(rho) == 0:
-        return Candidates(rho, alpha, np.zeros(0), 0, 0)
+        return Candidates(rho, alpha, np.zeros(0), 0, 0, outside)
     mechanics = "rigid" if design.model.effective_mechanics == "rigid" else "transmission"
     visit = visits_from_home(design, rho, alpha, mechanics, back_home=True)
     snapped, margin = visit.snapped, visit.margin_deg
     near = ~snapped & (margin < margin_deg)
     keep = ~snapped & ~near
-    return Candidates(rho[keep], alpha[keep], margin[keep], int(snapped.sum()), int(near.sum()))
+    return Candidates(rho[keep], alpha[keep], margin[keep], int(snapped.sum()), int(near.sum()), outside)
 
 
 def default_markers(n: int) -> list[Marker]:
@@ -152,8 +155,9 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
     drawn = safe_candidates(design, candidates, seed, margin_deg)
     if len(drawn.rho_mm) == 0:
         raise ValueError(f"none of {candidates} drawn configurations is reached from home without a snap and "
-                         f"{margin_deg:g} deg from a fold ({drawn.snapping} snap on the way, {drawn.near_a_fold} nearer "
-                         f"a fold); draw more (--candidates) or lower the margin (--snap-margin-deg)")
+                         f"{margin_deg:g} deg from a fold ({drawn.outside_joint_space} outside the joint space, "
+                         f"{drawn.snapping} snap on the way, {drawn.near_a_fold} nearer a fold); draw more "
+                         "(--candidates), widen the joint limits or lower the margin (--snap-margin-deg)")
     rho, alpha = drawn.rho_mm, drawn.alpha_deg
     markers = markers or default_markers(n)
     data = plan_data(design, rho, alpha, markers)

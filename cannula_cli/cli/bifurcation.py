@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from .common import (EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
-                     resolve_model, set_quiet, user_errors)
+                     resolve_model, set_quiet, user_errors, styled)
 
 
 def bifurcation(
@@ -64,7 +64,7 @@ def parse_range(text: str, source: str) -> list[float]:
 
 
 def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir):
-    from ..analysis.bifurcation import design_snap_map, fit_beta
+    from ..analysis.bifurcation import design_overlaps, design_snap_map, fit_beta
     from ..reports.bifurcation import comparison_payload, fit_payload, snap_map_payload, write_bifurcation_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -100,6 +100,11 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
     snap_map = None
     if sweep:
         overlaps = parse_range(overlap, source) if overlap else None
+        if overlaps is None and not design_overlaps(design, design.robot.tubes, r, a):
+            low, high = design.joints.limits.rho_mm[r] if design.joints.limits.rho_mm else (0.0, design.tubes[r].transmission_mm)
+            raise SpecError(source, [Problem("--overlap", (
+                f"translating tube {r + 1} ({design.tubes[r].name}) over its limits [{low:g}, {high:g}] mm gives no curved overlap "
+                f"with tube {a + 1} ({design.tubes[a].name}); give --overlap START:STOP:STEP or another --rotate/--against"))])
         with progress_reporter("bifurcation") as tell:
             snap_map = design_snap_map(design, r, a, overlaps, max_deg, step_deg,
                                        progress=lambda f: tell("sweeping the overlaps", f), mechanics=mechanics)
@@ -141,19 +146,18 @@ def expected_beta_range(design):
 
 
 def _print_human(payload, report_path):
-    from rich.markup import escape
     from rich.table import Table
 
     out = console()
     if "map" in payload:
-        out.print(f"[bold]{escape(payload['design'])}[/bold]: {payload['rotate']} rotated against {payload['against']}, 0 -> {payload['max_relative_deg']:g} -> 0 deg")
+        out.print(styled(payload['design'], "bold"), f": {payload['rotate']} rotated against {payload['against']}, 0 -> {payload['max_relative_deg']:g} -> 0 deg", sep="")
         if payload["beta_per_m"] is not None:
             out.print(f"closed form: b1 = {payload['b1_per_m']:.3f} 1/m, b2 = {payload['b2']:.3f}, beta = {payload['beta_per_m']:.3f} 1/m; "
                       f"critical overlap {payload['critical_overlap_mm']:.2f} mm")
         out.print(f"shortest swept overlap that snapped: {payload['shortest_snapping_overlap_mm']} mm")
         t = Table(title="Snap map")
         for col in ("l2 [mm]", "snap up [deg]", "closed form [deg]", "return [deg]", "released [mJ]", "tip jump [mm]"):
-            t.add_column(escape(col), justify="right", overflow="fold")
+            t.add_column(col, justify="right", overflow="fold")
         fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
         for e in payload["map"]:
             t.add_row(f"{e['l2_mm']:.1f}", fmt(e["snap_alpha_deg"]), fmt(e["closed_form_snap_alpha_deg"]), fmt(e["return_alpha_deg"]),
@@ -167,7 +171,7 @@ def _print_human(payload, report_path):
                   f"RMS residual {f['rms_residual_deg']:.2f} deg")
         t = Table(title="Residuals")
         for col in ("l2 [mm]", "observed [deg]", "residual [deg]"):
-            t.add_column(escape(col), justify="right", overflow="fold")
+            t.add_column(col, justify="right", overflow="fold")
         for p in f["points"]:
             t.add_row(f"{p['l2_mm']:.1f}", f"{p['observed_deg']:.1f}", f"{p['residual_deg']:+.2f}")
         out.print(t)

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from .common import (EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
-                     resolve_model, set_quiet, user_errors)
+                     resolve_model, set_quiet, user_errors, styled)
 
 MeasurementsArg = Annotated[Path, typer.Argument(help="Measurement file (CSV, long format; columns and units in docs/formats.md).", show_default=False)]
 FRAME_MODES_HELP = ("fit (default: the measurement frames and the model parameters), registered (frames only, the "
@@ -168,7 +168,6 @@ def _save(design_path, out_path, result, measurements, held=None):
 
 
 def _print(out, design, data, results, payload):
-    from rich.markup import escape
     from rich.table import Table
 
     from ..analysis.calibration import b_values_of_torsion_scales
@@ -177,25 +176,25 @@ def _print(out, design, data, results, payload):
 
     from ..core.parameters import parameter_label
 
-    out.print(f"[bold]{escape(design.name)}[/bold]: {data.configuration_count} configurations, {len(data.markers)} points "
-              f"({', '.join(data.marker_names)}) from {escape(data.source)}; loss: {payload['loss_description']}")
+    out.print(styled(design.name, "bold"), f": {data.configuration_count} configurations, {len(data.markers)} points "
+              f"({', '.join(data.marker_names)}) from {data.source}; loss: {payload['loss_description']}", sep="")
     if len(data.sessions) > 1:
-        out.print(f"sessions (one measurement frame each): {escape(', '.join(data.sessions))}")
+        out.print(f"sessions (one measurement frame each): {', '.join(data.sessions)}")
     if data.has_orientation.any():
         out.print(f"{int(data.has_orientation.sum())} points carry a measured orientation")
-    out.print(escape(payload["noise_estimate"]["words"]))
+    out.print(payload["noise_estimate"]["words"])
     if payload["started_from"]:
-        out.print(escape(payload["started_from"]))
+        out.print(payload["started_from"])
     for result, model in zip(results, payload["models"]):
         t = Table(title=f"{result.mechanics} model: fitted parameters")
         for col in ("parameter", "start", "fitted", "95 % interval", "range from tolerances", "inside?"):
-            t.add_column(escape(col), justify="left" if col == "parameter" else "right", overflow="fold")
+            t.add_column(col, justify="left" if col == "parameter" else "right", overflow="fold")
         for p in result.parameters:
             expected = "-" if p.expected_low is None else f"{p.expected_low:.3g} to {p.expected_high:.3g}"
-            t.add_row(escape(parameter_label(p.name)), f"{p.start:.4g}", f"{p.value:.4g}", p.interval_text,
-                      expected, {None: "-", True: "yes", False: "[red]no[/red]"}[p.inside_expected])
+            t.add_row(parameter_label(p.name), f"{p.start:.4g}", f"{p.value:.4g}", p.interval_text,
+                      expected, {None: "-", True: "yes", False: styled("no", "red")}[p.inside_expected])
         for p in b_values_of_torsion_scales(result):
-            t.add_row(escape(f"{parameter_label(p.name)}, {SAME_FIT}"), f"{p.start:.4g}", f"{p.value:.4g}", p.interval_text,
+            t.add_row(f"{parameter_label(p.name)}, {SAME_FIT}", f"{p.start:.4g}", f"{p.value:.4g}", p.interval_text,
                       "-", "-")
         out.print(t)
         if result.tool:
@@ -208,27 +207,27 @@ def _print(out, design, data, results, payload):
         header, rows = error_rows(result)
         e = Table(title=f"{result.mechanics} model: error per marker ({FRAME_MODE_WORDS[result.frame_mode]})")
         for col in header:
-            e.add_column(escape(col), justify="left" if col == "marker" else "right", overflow="fold")
+            e.add_column(col, justify="left" if col == "marker" else "right", overflow="fold")
         for row in rows:
-            e.add_row(*[escape(x) for x in row])
+            e.add_row(*[x for x in row])
         out.print(e)
-        out.print(escape(frame_words(result)))
+        out.print(frame_words(result))
         for line in model["starts_words"] + weighting_words(result):
-            out.print(escape(line))
+            out.print(line)
         for line in model["session_folds_words"]:
-            out.print(escape(line))
+            out.print(line)
         for line in model["summary"]:
-            out.print(f"  {escape(line)}")
+            out.print(f"  {line}")
         for line in model["identifiability"]:
-            out.print(f"  [yellow]identifiability[/yellow]: {escape(line)}")
+            out.print("  ", styled("identifiability", "yellow"), f": {line}", sep="")
         for w in result.warnings:
-            out.print(f"[yellow]warning[/yellow]: {escape(w)}")
+            out.print(styled("warning", "yellow"), f": {w}", sep="")
         if not result.converged:
-            out.print(f"[yellow]the optimiser stopped without converging[/yellow]: {escape(result.message)}")
+            out.print(styled("the optimiser stopped without converging", "yellow"), f": {result.message}", sep="")
     if len(results) > 1:
         c = Table(title="models side by side")
         for col in COMPARISON_HEADER:
-            c.add_column(escape(col), overflow="fold")
+            c.add_column(col, overflow="fold")
         for row in comparison_rows(results):
-            c.add_row(*[escape(str(x)) for x in row])
+            c.add_row(*[str(x) for x in row])
         out.print(c)

@@ -116,16 +116,25 @@ def resolve_model(option: str | None, design, source: str) -> str:
 
 
 def console():
+    """The terminal's console. It reads no markup, so a name such as "out[/]er" prints as written; style
+    comes from ``styled``."""
     from rich.console import Console
 
-    return Console()
+    return Console(markup=False)
 
 
 def console_stderr():
     """Where progress displays go, so that stdout stays clean for --json."""
     from rich.console import Console
 
-    return Console(stderr=True)
+    return Console(stderr=True, markup=False)
+
+
+def styled(text: str, style: str):
+    """``text`` printed in a rich style ("bold", "red", ...) by ``console``."""
+    from rich.text import Text
+
+    return Text(text, style=style)
 
 
 def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: str | None, source: str):
@@ -170,7 +179,7 @@ def progress_reporter(command: str, quiet: bool | None = None):
     if err.is_terminal:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err, transient=True) as bar:
+        with Progress(TextColumn("{task.description}", markup=False), BarColumn(), TimeElapsedColumn(), console=err, transient=True) as bar:
             task = bar.add_task(command, total=1.0)
 
             def tell(text, fraction=None):

@@ -31,7 +31,6 @@ def compare(
 
 
 def _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports_dir):
-    from rich.markup import escape
     from rich.table import Table
 
     from ..analysis.compare import compare as run_compare
@@ -66,14 +65,14 @@ def _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports
         return
     out = console()
     noise = f"{payload['noise_rms_mm']:.3g} mm RMS" if payload["noise_rms_mm"] is not None else "unknown"
-    out.print(f"{escape(source)}: {payload['configurations']} configurations, {payload['points']} points; noise {noise} "
-              f"({escape(payload['noise_source'])})")
+    out.print(f"{source}: {payload['configurations']} configurations, {payload['points']} points; noise {noise} "
+              f"({payload['noise_source']})")
     t = Table(title="the same measurements under each design (RMS point errors)")
     for col in ("design", "effects", "train RMS [mm]", "held-out RMS [mm]", "held-out / noise"):
         t.add_column(col, overflow="fold")
     for m in payload["models"]:
         ratio = f"{m['heldout_over_noise']:.2f}" if m["heldout_over_noise"] is not None else "-"
-        t.add_row(escape(m["label"]), escape(", ".join(m["effects"]) or "-"), f"{m['train_error_mm']:.3f}",
+        t.add_row(m["label"], ", ".join(m["effects"]) or "-", f"{m['train_error_mm']:.3f}",
                   f"{m['heldout_error_mm']:.3f}", ratio)
     out.print(t)
     if report_path is not None:

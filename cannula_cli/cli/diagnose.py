@@ -10,7 +10,7 @@ import typer
 
 from .calibrate import MeasurementsArg, check_noise_options, report_rows
 from .common import (EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, console,
-                     emit_json, executor_from_options, progress_reporter, set_quiet, user_errors)
+                     emit_json, executor_from_options, progress_reporter, set_quiet, user_errors, styled)
 
 
 def diagnose(
@@ -129,13 +129,12 @@ def _suggest(design, result, count, noise_mm, plan_out, source):
 
 
 def _print(payload, data, report_path):
-    from rich.markup import escape
     from rich.table import Table
 
     out = console()
     noise = f"{payload['noise_rms_mm']:.3g} mm RMS" if payload["noise_rms_mm"] is not None else "unknown"
-    out.print(f"[bold]{escape(payload['design'])}[/bold]: {payload['configurations']} configurations, {payload['points']} points from "
-              f"{escape(payload['measurements'])}; noise {noise} ({escape(payload['noise_source'])})")
+    out.print(styled(payload['design'], "bold"), f": {payload['configurations']} configurations, {payload['points']} points from "
+              f"{payload['measurements']}; noise {noise} ({payload['noise_source']})", sep="")
     from ..reports.diagnosis import candidate_rows, ladder_rows
 
     for title, (header, rows) in (("ladder", ladder_rows(payload)),
@@ -144,20 +143,20 @@ def _print(payload, data, report_path):
             continue
         t = Table(title=title)
         for col in header:
-            t.add_column(escape(col), overflow="fold")
+            t.add_column(col, overflow="fold")
         for row in rows:
-            t.add_row(*[escape(c) for c in row])
+            t.add_row(*[c for c in row])
         out.print(t)
     for f in payload["failed"]:
-        out.print(f"[yellow]failed[/yellow]: {escape(f['effect'])}: {escape(f['reason'])}")
-    out.print("[bold]recommended:[/bold] " + (", ".join(payload["recommended"]) or "nothing"))
+        out.print(styled("failed", "yellow"), f": {f['effect']}: {f['reason']}", sep="")
+    out.print(styled("recommended:", "bold"), f" " + (", ".join(payload["recommended"]) or "nothing"), sep="")
     for line in payload["explanations"]:
-        out.print(f"  {escape(line)}")
-    out.print(f"  stopped: {escape(payload['stop_reason'])}")
+        out.print(f"  {line}")
+    out.print(f"  stopped: {payload['stop_reason']}")
     if payload["unexplained"]:
-        out.print(f"[red]unexplained[/red]: the final held-out error is {payload['unexplained_ratio']:.2f} times the noise")
+        out.print(styled("unexplained", "red"), f": the final held-out error is {payload['unexplained_ratio']:.2f} times the noise", sep="")
     out.print("design-file snippet:")
-    out.print(escape(payload["snippet"]), highlight=False, soft_wrap=True)  # for copying: never wrapped
+    out.print(payload["snippet"], highlight=False, soft_wrap=True)  # for copying: never wrapped
     if "saved" in payload:
         out.print(f"saved the design with these effects to {payload['saved']}")
     if "suggestion" in payload:

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from .common import (EffectsFromOption, DesignArg, GravityOption, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, TipForceOption,
-                     TipMomentOption, console, emit_json, loads_from, resolve_model, set_quiet, user_errors)
+                     TipMomentOption, console, emit_json, loads_from, resolve_model, set_quiet, user_errors, styled)
 
 
 def fk(
@@ -117,27 +117,26 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
 
 
 def _print_human(payload, design, plot, report_path):
-    from rich.markup import escape
     from rich.table import Table
 
     out = console()
-    out.print(f"[bold]{escape(payload['design'])}[/bold]: {payload['mechanics']} model, {len(design.tubes)} tubes")
+    out.print(styled(payload['design'], "bold"), f": {payload['mechanics']} model, {len(design.tubes)} tubes", sep="")
     if payload["calibrated_parameters"]:
         values = ", ".join(f"{k} = {v:.4g}" for k, v in payload["calibrated_parameters"].items())
-        out.print(escape(f"calibrated parameters from the design's [calibration] table: {values}"))
+        out.print(f"calibrated parameters from the design's [calibration] table: {values}")
     names = [t.name for t in design.tubes]
     for rec in payload["configurations"]:
-        out.print(f"\n[bold]{escape(rec['label'])}[/bold]: rho = {_fmt(rec['rho_mm'])} mm, alpha = {_fmt(rec['alpha_deg'])} deg")
+        out.print("\n", styled(rec['label'], "bold"), f": rho = {_fmt(rec['rho_mm'])} mm, alpha = {_fmt(rec['alpha_deg'])} deg", sep="")
         links = Table(title="Links (eq. 1) and arc parameters (eq. 2)")
         for col in ("start [mm]", "length [mm]", "curvature [1/mm]", "plane [deg]", "tubes (curved*)"):
-            links.add_column(escape(col), justify="right" if "[" in col else "left", overflow="fold")
+            links.add_column(col, justify="right" if "[" in col else "left", overflow="fold")
         for lk in rec["links"]:
             tubes = ", ".join(t + ("*" if t in lk["curved_tubes"] else "") for t in lk["tubes"])
             links.add_row(f"{lk['start_mm']:.2f}", f"{lk['length_mm']:.2f}", _number(lk['curvature_per_mm'], ".5f"), _number(lk['plane_deg'], ".2f"), tubes)
         out.print(links)
         angles = Table(title="Tube angles")
         for col in ("tube", "alpha [deg]", "psi [deg]", "wind-up [deg]", "distal end [mm]"):
-            angles.add_column(escape(col), justify="left" if col == "tube" else "right", overflow="fold")
+            angles.add_column(col, justify="left" if col == "tube" else "right", overflow="fold")
         for i, name in enumerate(names):
             a, p = rec["alpha_deg"][i], rec["psi_deg"][i]
             angles.add_row(f"{i + 1} ({name})", f"{a:.2f}", f"{p:.2f}", f"{a - p:.2f}", _fmt(rec["ends_mm"][i]))
@@ -147,7 +146,7 @@ def _print_human(payload, design, plot, report_path):
         if "tool_point_mm" in rec:
             out.print(f"tool point (the calibrated tool offset from the tip) {_fmt(rec['tool_point_mm'])} mm")
         eig = rec["hessian_min_eig_Nmm"]
-        stability = "stable" if rec["stable"] else "[red]NOT stable[/red]"
+        stability = "stable" if rec["stable"] else styled("NOT stable", "red")
         if eig is not None:
             eig_text = f", smallest Hessian eigenvalue {eig:.4g} N mm"
         elif payload["mechanics"] == "rigid" and payload["loads"] is None:
@@ -155,7 +154,7 @@ def _print_human(payload, design, plot, report_path):
         else:
             eig_text = " (rod model: on the branch of the aligned state, by the sign of the shooting Jacobian)"
         transmissions = f" (transmissions {rec['torsion_energy_mJ']:.3f} mJ)" if rec["torsion_energy_mJ"] is not None else ""
-        out.print(f"stored energy {rec['energy_mJ']:.3f} mJ{transmissions}; {stability}{eig_text}")
+        out.print(f"stored energy {rec['energy_mJ']:.3f} mJ{transmissions}; ", stability, eig_text, sep="")
         if "stability" in rec:
             margin = rec["stability"]["margin_deg"]
             if rec["stability"].get("rod_min_eig_Nmm") is not None:
@@ -173,12 +172,12 @@ def _print_human(payload, design, plot, report_path):
                     return "none" if value is None else f"{value:.1f} mm"
 
                 text = "; ".join(f"tube {i + 1}: {mm(f['out'])} out, {mm(f['in'])} in" for i, f in enumerate(moves))
-                out.print(escape(f"translation to the next fold, the others held: {text} "
-                                 "(none: not within the joint limits)"))
+                out.print(f"translation to the next fold, the others held: {text} "
+                                 "(none: not within the joint limits)")
         if "jacobian" in rec:
             _print_jacobian(out, rec["jacobian"])
     for s in payload["snaps"]:
-        out.print(f"[yellow]snap[/yellow] between {s['after_waypoint']} and {s['toward_waypoint']} at alpha = {_fmt(s['alpha_deg'])} deg, releasing {s['energy_released_mJ']:.2f} mJ")
+        out.print(styled("snap", "yellow"), f" between {s['after_waypoint']} and {s['toward_waypoint']} at alpha = {_fmt(s['alpha_deg'])} deg, releasing {s['energy_released_mJ']:.2f} mJ", sep="")
     if plot is not None:
         out.print(f"plot written to {plot}")
     if payload.get("csv") is not None:
@@ -206,15 +205,14 @@ def _fold(deg) -> str:
 
 
 def _print_jacobian(out, jac) -> None:
-    from rich.markup import escape
     from rich.table import Table
 
     table = Table(title="Tip Jacobian: d tip / d joint (mm per mm or per deg; deg per mm or per deg)")
     table.add_column("row", overflow="fold")
     for name in jac["columns"]:
-        table.add_column(escape(name.replace("_mm", " [mm]").replace("_deg", " [deg]")), justify="right", overflow="fold")
+        table.add_column(name.replace("_mm", " [mm]").replace("_deg", " [deg]"), justify="right", overflow="fold")
     for label, row in zip(jac["position_rows"] + jac["rotation_rows"], jac["position"] + jac["rotation"]):
-        table.add_row(escape(label.replace("_mm", " [mm]").replace("_deg", " [deg]")), *[f"{v:.4g}" for v in row])
+        table.add_row(label.replace("_mm", " [mm]").replace("_deg", " [deg]"), *[f"{v:.4g}" for v in row])
     out.print(table)
     condition = "inf" if jac["condition_number"] is None else f"{jac['condition_number']:.3g}"
     out.print(f"position manipulability {jac['manipulability']:.4g}, condition number {condition} (joints in mm and deg)")

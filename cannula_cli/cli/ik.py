@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from .common import (EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
-                     resolve_model, set_quiet, user_errors)
+                     resolve_model, set_quiet, user_errors, styled)
 
 
 def ik(
@@ -106,28 +106,27 @@ def _run(design_path, target, targets_path, direction, start, model, starts, see
 
 
 def _print_human(payload, report_path) -> None:
-    from rich.markup import escape
     from rich.table import Table
 
     out = console()
-    out.print(f"[bold]{escape(payload['design'])}[/bold]: inverse kinematics, {payload['mechanics']} model, "
-              f"from {escape(payload['from'])}")
+    out.print(styled(payload['design'], "bold"), f": inverse kinematics, {payload['mechanics']} model, "
+              f"from {payload['from']}", sep="")
     for t in payload["targets"]:
         where = ", ".join(f"{v:.3f}" for v in t["target_mm"])
-        out.print(f"\n[bold]{escape(t['label'])}[/bold]: tip to ({where}) mm"
-                  + ("" if t["direction"] is None else f", pointing ({', '.join(f'{v:.3f}' for v in t['direction'])})"))
+        out.print("\n", styled(t['label'], "bold"), f": tip to ({where}) mm"
+                  + ("" if t["direction"] is None else f", pointing ({', '.join(f'{v:.3f}' for v in t['direction'])})"), sep="")
         if not t["reached"]:
             near = t["nearest"]
-            out.print(f"[red]not reached[/red]: the nearest tip found is ({', '.join(f'{v:.2f}' for v in near['tip_mm'])}) mm, "
-                      f"{near['error_mm']:.3f} mm away, at rho = {_fmt(near['rho_mm'])} mm, alpha = {_fmt(near['alpha_deg'])} deg")
+            out.print(styled("not reached", "red"), f": the nearest tip found is ({', '.join(f'{v:.2f}' for v in near['tip_mm'])}) mm, "
+                      f"{near['error_mm']:.3f} mm away, at rho = {_fmt(near['rho_mm'])} mm, alpha = {_fmt(near['alpha_deg'])} deg", sep="")
             continue
         table = Table(title=f"{len(t['solutions'])} distinct solution(s), best first; margin: one tube's rotation to the next "
                             "fold (none: not within a turn)")
         for col in ("rho [mm]", "alpha [deg]", "error [mm]", "margin [deg]", "path from the start"):
             if col.startswith("path"):
-                table.add_column(escape(col), min_width=14, overflow="fold")
+                table.add_column(col, min_width=14, overflow="fold")
             else:
-                table.add_column(escape(col), justify="right", overflow="fold")
+                table.add_column(col, justify="right", overflow="fold")
         for s in t["solutions"]:
             margin = "none" if s["margin_deg"] is None else f"{s['margin_deg']:.1f}"
             path = s["path"] + (f" ({s['path_snaps']})" if s["path_snaps"] > 1 else "")

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from .common import (EffectsFromOption, error, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption, console,
-                     emit_json, executor_from_options, progress_reporter, set_quiet, user_errors)
+                     emit_json, executor_from_options, progress_reporter, set_quiet, user_errors, styled)
 
 
 def optimize(
@@ -129,12 +129,11 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
 
 
 def _print_human(payload, report_path) -> None:
-    from rich.markup import escape
     from rich.table import Table
 
     out = console()
-    out.print(f"[bold]{escape(payload['design'])}[/bold]: robust optimisation ({escape(payload['objective_meaning'])}), "
-              f"transmission model; requirements: {escape(', '.join(payload['requirements']))}")
+    out.print(styled(payload['design'], "bold"), f": robust optimisation ({payload['objective_meaning']}), "
+              f"transmission model; requirements: {', '.join(payload['requirements'])}", sep="")
     table = Table(title=f"start and optimised design ({payload['samples']} tolerance samples each, seed {payload['seed']})")
     for col in ("", "start", "optimised", "bounds"):
         table.add_column(col, justify="left" if col == "" else "right", overflow="fold")
@@ -148,7 +147,7 @@ def _print_human(payload, report_path) -> None:
     start, best = payload["start"], payload["optimised"]
     table.add_row("yield (95 % interval)", shown(start), shown(best), "")
     for v in payload["variables"]:
-        table.add_row(escape(v["path"]), f"{v['start']:.6g}", f"{v['optimised']:.6g}", f"{v['low']:.6g} to {v['high']:.6g}")
+        table.add_row(v["path"], f"{v['start']:.6g}", f"{v['optimised']:.6g}", f"{v['low']:.6g} to {v['high']:.6g}")
     for name, share in best["requirement_pass_share"].items():
         before = start["requirement_pass_share"].get(name)
         table.add_row(f"passes {name}", "-" if before is None else f"{before:.3f}", f"{share:.3f}", "")
@@ -158,19 +157,19 @@ def _print_human(payload, report_path) -> None:
                   f"{best['cost'].get('length_mm', float('nan')):.1f}", "")
     out.print(table)
     if not start["feasible"]:
-        out.print(escape(f"the start fails: {start['reason']}"))
+        out.print(f"the start fails: {start['reason']}")
     if not best["feasible"]:
-        out.print(f"[red]no candidate passes every check rule[/red]: {escape(best['reason'] or '')}")
+        out.print(styled("no candidate passes every check rule", "red"), f": {best['reason'] or ''}", sep="")
     elif not payload["improved"]:
         out.print("no candidate beat the start on the full sample: the start is kept")
     if payload["tolerance_sensitivity"]:
         top = [r for r in payload["tolerance_sensitivity"] if r["gain"] > 0][:3]
         if top:
-            out.print("to raise the yield, tighten: " + escape("; ".join(f"{r['quantity']} (+{100 * r['gain']:.1f} points if halved)"
-                                                                  for r in top)))
+            out.print("to raise the yield, tighten: " + "; ".join(f"{r['quantity']} (+{100 * r['gain']:.1f} points if halved)"
+                                                                  for r in top))
         else:
             out.print("halving any one tolerance does not raise the yield")
     if payload["out"]:
-        out.print(f"wrote {escape(payload['out'])}")
+        out.print(f"wrote {payload['out']}")
     if report_path:
-        out.print(f"report: {escape(str(report_path))}")
+        out.print(f"report: {str(report_path)}")

@@ -7,8 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (EffectsFromOption, DesignArg, JsonFlag, QuietFlag, console, emit_json, markers_option, progress_reporter,
-                     set_quiet, user_errors)
+from .common import (EffectsFromOption, error, DesignArg, JsonFlag, QuietFlag, console, emit_json, markers_option, progress_reporter,
+                     set_quiet, user_errors, styled)
 
 
 def plan(
@@ -70,28 +70,33 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
         "configurations": [{"rho_mm": r.tolist(), "alpha_deg": a.tolist(), "snap_margin_deg": float(m)}
                            for r, a, m in zip(result.rho_mm, result.alpha_deg, result.margin_deg)],
         "snap_margin_deg": snap_margin_deg,
-        "left_out": {"snap_on_the_way": result.candidates.snapping, "near_a_fold": result.candidates.near_a_fold,
+        "planned": len(result.rho_mm),
+        "left_out": {"outside_joint_space": result.candidates.outside_joint_space,
+                     "snap_on_the_way": result.candidates.snapping, "near_a_fold": result.candidates.near_a_fold,
                      "drawn": candidates},
         "markers": [m.name for m in result.markers],
         "criterion": result.criterion, "random_criterion": result.random_criterion,
         "criterion_description": "log det of the effects' Fisher information with the measurement frame marginalised",
         "expected_std": result.expected_std, "plan": str(out),
     }
+    if payload["planned"] < budget:
+        error(f"warning: {source}: only {payload['planned']} of the {candidates} drawn configurations could be planned, "
+              f"fewer than --budget {budget}; draw more (--candidates) or widen the joint limits")
     if json_out:
         emit_json(payload)
         return
-    from rich.markup import escape
 
     c = console()
-    c.print(f"[bold]{escape(design.name)}[/bold]: {budget} configurations for {', '.join(names)} (markers {', '.join(payload['markers'])}, noise {noise_mm:g} mm)")
+    planned = payload["planned"]
+    c.print(styled(design.name, "bold"), f": {planned} configurations for {', '.join(names)} (markers {', '.join(payload['markers'])}, noise {noise_mm:g} mm)", sep="")
     left = payload["left_out"]
     c.print(f"chosen among the drawn configurations reached from home and back without a snap and at least "
             f"{snap_margin_deg:g} deg from a fold ({left['snap_on_the_way']} left out for a snap on the way, "
-            f"{left['near_a_fold']} for a fold nearer)")
+            f"{left['near_a_fold']} for a fold nearer, {left['outside_joint_space']} outside the joint space)")
     for k, conf in enumerate(payload["configurations"]):
         margin = "no fold within a turn" if not math.isfinite(conf["snap_margin_deg"]) else f"{conf['snap_margin_deg']:.1f} deg to a fold"
         c.print(f"  {k + 1}: rho = {conf['rho_mm']} mm, alpha = {conf['alpha_deg']} deg ({margin})")
     c.print(f"criterion (log det, frame marginalised): {result.criterion:.2f}; the same number of random configurations: {result.random_criterion:.2f}")
     for name, std in result.expected_std.items():
-        c.print(f"  expected standard error of {escape(name)}: {std:.3g}")
+        c.print(f"  expected standard error of {name}: {std:.3g}")
     c.print(f"plan written to {out} (return home between configurations)")

@@ -9,7 +9,7 @@ import typer
 
 from .common import (EffectsFromOption, EXIT_CHECK_FAILED, EXIT_INVALID, JsonFlag, ModelOption, QuietFlag, ReportsDirOption, SchedulerOption,
                      WorkersOption, console, emit_json, error, executor_from_options, progress_reporter, resolve_model,
-                     set_quiet, user_errors)
+                     set_quiet, user_errors, styled)
 
 
 def review(
@@ -76,17 +76,17 @@ def review(
 
 
 def _print(payload, report_path):
-    from rich.markup import escape
 
     out = console()
-    verdict = "[green]PASS[/green]" if payload["passed"] else "[red]FAIL[/red]"
-    out.print(f"[bold]{escape(payload['design'])}[/bold] ({escape(payload['file'])}): {verdict}, {payload['mechanics']} model, parameters {escape(payload['parameters_source'])}")
+    verdict = styled("PASS", "green") if payload["passed"] else styled("FAIL", "red")
+    out.print(styled(payload["design"], "bold"), f" ({payload['file']}): ", verdict,
+              f", {payload['mechanics']} model, parameters {payload['parameters_source']}", sep="")
     for check in payload["checks"]:
-        mark = "pass" if check["passed"] else "[red]FAIL[/red]"
-        out.print(f"  {mark} {check['rule']}: {escape(check['message'])}")
+        mark = "pass" if check["passed"] else styled("FAIL", "red")
+        out.print("  ", mark, f" {check['rule']}: {check['message']}", sep="")
     if payload["critical_overlap_mm"] is not None:
         out.print(f"  critical overlap {payload['critical_overlap_mm']:.1f} mm; snap-free within the joint limits: "
                   f"{ {True: 'yes', False: 'no', None: '-'}[payload['snap_free_within_limits']] }")
     for c in payload["calibration"]:
-        out.print(f"  calibration on {escape(c['measurements'])}: mean tip error {c['before_mean_tip_error_mm']:.2f} -> {c['after_mean_tip_error_mm']:.2f} mm")
+        out.print(f"  calibration on {c['measurements']}: mean tip error {c['before_mean_tip_error_mm']:.2f} -> {c['after_mean_tip_error_mm']:.2f} mm")
     out.print(f"  review written to {report_path}")

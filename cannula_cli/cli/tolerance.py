@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from .common import (EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption,
-                     console, emit_json, executor_from_options, progress_reporter, resolve_model, set_quiet, user_errors)
+                     console, emit_json, executor_from_options, progress_reporter, resolve_model, set_quiet, user_errors, styled)
 
 
 def tolerance(
@@ -85,14 +85,13 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     if json_out:
         emit_json(payload)
         return
-    from rich.markup import escape
     from rich.table import Table
 
     out = console()
-    out.print(f"[bold]{escape(design.name)}[/bold]: {len(quantities.items)} toleranced quantities; {payload['convention']}")
+    out.print(styled(design.name, "bold"), f": {len(quantities.items)} toleranced quantities; {payload['convention']}", sep="")
     t = Table(title="Parameters (first order, eq. 13, and Monte Carlo)")
     for col in ("parameter", "nominal", "sigma", "range (first order)", "range (Monte Carlo)", "dominant tolerance"):
-        t.add_column(escape(col), justify="left" if col in ("parameter", "dominant tolerance") else "right", overflow="fold")
+        t.add_column(col, justify="left" if col in ("parameter", "dominant tolerance") else "right", overflow="fold")
     for r in result.ranges:
         shares = result.contributions[r.name]
         top = max(shares, key=shares.get)

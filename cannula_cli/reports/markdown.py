@@ -12,9 +12,13 @@ def finite_or_null(x) -> float | None:
 
 
 def table(header: list[str], rows: list[list]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    """A markdown table; a '|' or a line break inside a cell (a name may hold one) stays inside its cell."""
+    def cell(x) -> str:
+        return str(x).replace("|", "\\|").replace("\n", " ")
+
+    lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     for row in rows:
-        lines.append("| " + " | ".join(str(x) for x in row) + " |")
+        lines.append("| " + " | ".join(cell(x) for x in row) + " |")
     return "\n".join(lines)
 
 
