@@ -112,11 +112,11 @@ def tolerance(design: Design, samples: int = 0, seed: int = 0, distribution: str
     return propagate_monte_carlo(result, samples, seed) if samples else result
 
 
-def measurements(design: Design, path: str | Path, allow_outside_limits: bool = False):
+def measurements(design: Design, path: str | Path, allow_outside_limits: bool = False, units_as_written: bool = False):
     """A measurement file (docs/formats.md), checked against the design (``specs.measurements.MeasurementSet``)."""
     from .specs.measurements import read_measurements
 
-    return read_measurements(design, path, allow_outside_limits=allow_outside_limits)
+    return read_measurements(design, path, allow_outside_limits=allow_outside_limits, units_as_written=units_as_written)
 
 
 def calibrate(design: Design, data, mechanics: str | None = None, parameters: list[str] | None = None, **options):

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
+from .common import (UnitsAsWrittenFlag, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
                      resolve_model, set_quiet, user_errors, styled)
 
 MeasurementsArg = Annotated[Path, typer.Argument(help="Measurement file (CSV, long format; columns and units in docs/formats.md).", show_default=False)]
@@ -28,6 +28,7 @@ def calibrate(
     hold_frame: Annotated[bool, typer.Option("--hold-frame", help="Keep the measurement frame at its registered start; fit the model parameters only (Sec. VI-E).")] = False,
     skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out rows with bad values or markers (each one is listed) instead of stopping.")] = False,
     allow_outside_limits: Annotated[bool, typer.Option("--allow-outside-limits", help="Keep configurations outside the design's joint limits (a warning for each) instead of refusing the file.")] = False,
+    units_as_written: UnitsAsWrittenFlag = False,
     session_folds: Annotated[bool, typer.Option("--session-folds/--no-session-folds", help="With two or more sessions, also hold out each session in turn: fit on the others, register only its frame, and report its error (trained on one day, right on the next?).")] = True,
     save: Annotated[Optional[Path], typer.Option("--save", help="Write the design with a [calibration] table holding the fitted parameters (comments kept); later commands use them.")] = None,
     json_out: JsonFlag = False,
@@ -40,7 +41,7 @@ def calibrate(
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
         _run(design, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
-             reports_dir, noise_deg, frame, allow_outside_limits, session_folds)
+             reports_dir, noise_deg, frame, allow_outside_limits, session_folds, units_as_written)
 
 
 def check_noise_options(noise_mm, noise_deg, source: str) -> None:
@@ -65,7 +66,7 @@ def report_rows(data) -> None:
 
 
 def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
-         reports_dir, noise_deg=None, frame="fit", allow_outside_limits=False, session_folds=True):
+         reports_dir, noise_deg=None, frame="fit", allow_outside_limits=False, session_folds=True, units_as_written=False):
     from ..analysis.calibration import LOSSES, calibrate as fit_model, check_parameter_names
     from ..reports.calibration import calibration_payload, write_calibration_report
     from ..specs.errors import Problem, SpecError
@@ -109,7 +110,8 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
             raise SpecError(source, [Problem("--fit", str(exc))]) from None
     if names is not None and "curved_torsion_scale" in names and any(m != "distributed" for m in models):
         raise SpecError(source, [Problem("--fit", "curved_torsion_scale is a parameter of the distributed model; add --model distributed")])
-    data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits)
+    data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits,
+                             units_as_written=units_as_written)
     report_rows(data)
 
     out = console()

@@ -158,6 +158,9 @@ def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: s
                  given.get("tip_moment_Nmm", spec.tip_moment_Nmm))
 
 
+UnitsAsWrittenFlag = Annotated[bool, typer.Option("--units-as-written", help=(
+    "Read a measurement file whose numbers look like radians or metres as degrees and millimetres all the same "
+    "(refused otherwise); every result repeats the warning."))]
 QuietFlag = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr (errors and warnings still go there).")]
 _QUIET = {"on": False}
 

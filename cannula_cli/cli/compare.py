@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (EffectsFromOption, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json,
+from .common import (UnitsAsWrittenFlag, EffectsFromOption, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json,
                      progress_reporter, set_quiet, user_errors)
 
 
@@ -20,6 +20,7 @@ def compare(
     json_out: JsonFlag = False,
     report: ReportFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    units_as_written: UnitsAsWrittenFlag = False,
     effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
@@ -27,10 +28,10 @@ def compare(
     and held-out errors per model, per configuration and per marker, beside the noise."""
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
-        _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports_dir)
+        _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports_dir, units_as_written)
 
 
-def _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports_dir):
+def _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports_dir, units_as_written):
     from rich.table import Table
 
     from ..analysis.compare import compare as run_compare
@@ -50,7 +51,7 @@ def _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports
     models = []
     for path in designs:
         design = load_design(path)
-        data = read_measurements(design, measurements)
+        data = read_measurements(design, measurements, units_as_written=units_as_written)
         label = design.name if design.name not in [m[0] for m in models] else f"{design.name} ({path.name})"
         models.append((label, design, data))
     report_rows(models[0][2])

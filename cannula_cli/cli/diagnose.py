@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from .calibrate import MeasurementsArg, check_noise_options, report_rows
-from .common import (EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, console,
+from .common import (UnitsAsWrittenFlag, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, console,
                      emit_json, executor_from_options, progress_reporter, set_quiet, user_errors, styled)
 
 
@@ -26,6 +26,7 @@ def diagnose(
     scheduler: SchedulerOption = None,
     skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out bad rows (each one is listed) instead of stopping.")] = False,
     allow_outside_limits: Annotated[bool, typer.Option("--allow-outside-limits", help="Keep configurations outside the design's joint limits (a warning for each) instead of refusing the file.")] = False,
+    units_as_written: UnitsAsWrittenFlag = False,
     save: Annotated[Optional[Path], typer.Option("--save", help="Write the design with the recommended effects and their calibrated values.")] = None,
     suggest: Annotated[int, typer.Option("--suggest", help="Propose this many configurations that would best separate the two leading candidates (0: none).")] = 0,
     plan_out: Annotated[Path, typer.Option("--plan-out", help="Where --suggest writes its measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
@@ -40,11 +41,11 @@ def diagnose(
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
         _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
-             json_out, report, reports_dir, noise_deg, allow_outside_limits, where, scheduler)
+             json_out, report, reports_dir, noise_deg, allow_outside_limits, where, scheduler, units_as_written)
 
 
 def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
-         json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False, where=False, scheduler=None):
+         json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False, where=False, scheduler=None, units_as_written=False):
     from ..analysis.diagnosis import diagnose as run_diagnosis
     from ..core.effects import EFFECTS
     from ..specs.design import unknown_effect_message
@@ -78,7 +79,8 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
         unknown = [e for e in pool if e not in EFFECTS]
         if unknown:
             raise SpecError(source, [Problem("--effects", unknown_effect_message(e)) for e in unknown])
-    data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits)
+    data = read_measurements(design, measurements, skip_bad_rows=skip_bad_rows, allow_outside_limits=allow_outside_limits,
+                             units_as_written=units_as_written)
     report_rows(data)
     if data.configuration_count < folds:
         raise SpecError(str(measurements), [Problem("", f"{data.configuration_count} configurations cannot fill {folds} folds; measure more or lower --folds")])

@@ -22,6 +22,10 @@ configuration, column and cause, with the count of rows. With
 ``allow_outside_limits`` a configuration outside the design's joint limits is
 kept with a warning (one per configuration); outside the reachable joint
 space it is always an error.
+
+Numbers that look like radians or metres (``_unit_suspicions``) are refused
+with the conversion that fixes them; with ``units_as_written`` they are read
+as degrees and millimetres all the same, and every result repeats the warning.
 """
 
 from __future__ import annotations
@@ -206,7 +210,7 @@ def _check_header(path: Path, header: list[str], n: int) -> list[str]:
 
 
 def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = False,
-                      allow_outside_limits: bool = False) -> MeasurementSet:
+                      allow_outside_limits: bool = False, units_as_written: bool = False) -> MeasurementSet:
     """Read and validate a measurement CSV against ``design``; SpecError lists every problem (grouped)."""
     path = Path(path)
     n = len(design.tubes)
@@ -216,7 +220,7 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
     plain = plain_csv_columns(path, text)
     if plain is not None:
         _check_header(path, plain[0], n)
-        clean = _read_clean(design, path, *plain)
+        clean = _read_clean(design, path, *plain, units_as_written=units_as_written)
         if clean is not None:
             return clean
     header, table = read_csv_table(path, text)
@@ -234,6 +238,8 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
     first_row: dict[tuple, tuple[int, tuple]] = {}  # (waypoint, marker) -> (line, values) of its first row
     outside_reported: set[tuple] = set()
     current: tuple | None = None  # (session, config, joints) of the open waypoint
+    seen_rho, seen_alpha = [], []  # every row's joint values, bad rows' too: a units slip shows there
+    measured_lines: set[int] = set()
 
     def reject(config, problem):
         (skipped if skip_bad_rows else fatal).append((config, problem))
@@ -293,6 +299,11 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
                 if flag not in _TRUE + _FALSE:
                     problems.append(Problem("valid", f"{row['valid']!r}: expected true or false (1 or 0)", line))
                 valid = flag in _TRUE
+        if not waypoint_only:
+            measured_lines.add(line)
+        if all(v is not None for v in joints.values()):
+            seen_rho.append([joints[f"rho{i}_mm"] for i in range(1, n + 1)])
+            seen_alpha.append([joints[f"alpha{i}_deg"] for i in range(1, n + 1)])
         if problems:
             for p in problems:
                 reject(group, p)
@@ -364,18 +375,28 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
                            sigma=sigma, session=session_names.index(session), line=line))
 
     if fatal:
+        suspicions = [] if units_as_written else _unit_suspicions(
+            design, np.array(seen_rho, dtype=float).reshape(-1, n), np.array(seen_alpha, dtype=float).reshape(-1, n),
+            np.zeros((0, 3)))  # the rows' configurations may be outside the joint space: no tip to compare with
         shown = _grouped(fatal)
-        if len(shown) > MAX_LISTED_PROBLEMS:
-            rest = len(shown) - MAX_LISTED_PROBLEMS
-            shown = shown[:MAX_LISTED_PROBLEMS] + [Problem("", (
-                f"... and {rest} more problems (calibrate and diagnose --skip-bad-rows leave such rows out, each listed)"))]
-        raise SpecError(str(path), shown)
+        every_row = measured_lines <= {p.line for _, p in fatal}
+        if suspicions:
+            listed = 3  # the unit slip is the news; a few of the rows it breaks show how
+        else:
+            listed = MAX_LISTED_PROBLEMS
+        if len(shown) > listed:
+            rest = len(shown) - listed
+            hint = ("every measured row has a problem, so --skip-bad-rows would leave nothing" if every_row else
+                    "calibrate and diagnose --skip-bad-rows leave such rows out, each listed")
+            shown = shown[:listed] + [Problem("", f"... and {rest} more problems ({hint})")]
+        raise SpecError(str(path), [_refused(p) for p in suspicions] + shown)
     if not points:
         raise SpecError(str(path), [Problem("", "no measured points in the file" + (" after leaving rows out" if skipped else ""))])
     measured = np.zeros(len(labels), dtype=bool)
     measured[[p["waypoint"] for p in points]] = True
-    warnings += [("", w) for w in _unit_warnings(np.array(alpha_rows, dtype=float), np.array([p["position"] for p in points]),
-                                                  float(np.max(np.array(rho_rows)[:, :] + tubes.preshaped_lengths)))]
+    warnings += _units_read_as_written(path, _unit_suspicions(
+        design, np.array(rho_rows, dtype=float), np.array(alpha_rows, dtype=float),
+        np.array([p["position"] for p in points], dtype=float)), units_as_written)
     return MeasurementSet(
         source=str(path),
         labels=labels,
@@ -395,20 +416,52 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
     )
 
 
-def _unit_warnings(alpha_deg: np.ndarray, position_mm: np.ndarray, robot_length_mm: float) -> list[Problem]:
-    """Numbers that look like radians or metres: the file says degrees and millimetres."""
+METRES_BELOW_MM = 1.0  # every translation under 1 mm on a robot whose limits reach 20 mm or more: metres
+UNITS_FLAG = "--units-as-written"
+
+
+def _unit_suspicions(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, position_mm: np.ndarray) -> list[Problem]:
+    """Numbers that look like radians or metres although the file says degrees and millimetres, each with
+    the conversion that fixes it."""
+    from ..core.forward import forward_kinematics
+
     out = []
     span = float(np.ptp(alpha_deg)) if alpha_deg.size else 0.0
     if span > 0.5 and float(np.max(np.abs(alpha_deg))) <= 2 * np.pi + 1e-9:
         out.append(Problem("alpha<i>_deg", (
-            f"every rotation lies within +-2 pi although the path turns (they span {span:.3g}): they look like radians; "
-            f"the file is read in degrees (multiply by 180/pi = 57.296 if they are radians)")))
-    extent = float(np.max(np.ptp(position_mm, axis=0))) if len(position_mm) > 1 else 0.0
-    if 0 < extent < 0.01 * robot_length_mm:
+            f"every rotation lies within +-2 pi although the path turns (they span {span:.3g}): they look like "
+            f"radians; the file must give degrees (multiply by 180/pi = 57.296)")))
+    limits = design.joints.limits.rho_mm
+    reach_mm = max(high for _, high in limits) if limits else max(t.transmission_mm for t in design.tubes)
+    largest = float(np.max(np.abs(rho_mm))) if rho_mm.size else 0.0
+    if 0 < largest < METRES_BELOW_MM and reach_mm >= 20 * METRES_BELOW_MM:
+        out.append(Problem("rho<i>_mm", (
+            f"every translation lies within {largest:.3g} although the design's translations reach {reach_mm:g} mm: "
+            f"they look like metres; the file must give millimetres (multiply by 1000)")))
+    if any(p.field == "rho<i>_mm" for p in out) or len(position_mm) < 2:
+        return out
+    # points a thousandth as far apart as the nominal robot's tip moves between the same configurations: metres
+    sample = np.unique(np.linspace(0, len(rho_mm) - 1, min(len(rho_mm), 200)).astype(int))
+    tips = forward_kinematics(design.robot.nominal, rho_mm[sample], np.radians(alpha_deg[sample]), "rigid")
+    predicted_mm = float(np.max(np.ptp([c.T_tip[:3, 3] for c in tips.configurations], axis=0)))
+    measured = float(np.max(np.ptp(position_mm, axis=0)))
+    if predicted_mm > 2.0 and 0 < measured < 0.02 * predicted_mm:
         out.append(Problem("x_mm,y_mm,z_mm", (
-            f"the measured points spread over {extent:.3g} only, on a robot {robot_length_mm:.0f} mm long: they look "
-            f"like metres; the file is read in millimetres (multiply by 1000 if they are metres)")))
+            f"the measured points spread over {measured:.3g} only, where the robot's tip moves {predicted_mm:.0f} mm "
+            f"between these configurations: they look like metres; the file must give millimetres (multiply by 1000)")))
     return out
+
+
+def _refused(suspicion: Problem) -> Problem:
+    return Problem(suspicion.field, (f"{suspicion.message}; or give {UNITS_FLAG} to read the numbers as degrees and "
+                                     "millimetres all the same"))
+
+
+def _units_read_as_written(path: Path, suspicions: list[Problem], units_as_written: bool) -> list[tuple[str, Problem]]:
+    """``suspicions`` refused (SpecError), or with ``units_as_written`` kept as warnings every result repeats."""
+    if suspicions and not units_as_written:
+        raise SpecError(str(path), [_refused(p) for p in suspicions])
+    return [("", Problem(p.field, f"{p.message}; read as written ({UNITS_FLAG})")) for p in suspicions]
 
 
 def _parse_quaternion(texts: list[str], line: int) -> tuple[np.ndarray, Problem | None]:
@@ -434,7 +487,8 @@ def _normalised(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q / norm[:, None], norm
 
 
-def _read_clean(design: Design, path: Path, header: list[str], cells: dict[str, list[str]]) -> MeasurementSet | None:
+def _read_clean(design: Design, path: Path, header: list[str], cells: dict[str, list[str]],
+                units_as_written: bool = False) -> MeasurementSet | None:
     """``read_measurements`` of a plain file (``plain_csv_columns``) in which nothing needs a word: every row a
     measured point whose cells are valid, every configuration inside the limits and the joint space, no
     label reused with other joint values, no row flagged invalid. Column by column, for files of many rows;
@@ -538,7 +592,7 @@ def _read_clean(design: Design, path: Path, header: list[str], cells: dict[str, 
     warnings = [(str(config[r]), Problem("marker", (
         f"repeats line {line[head[r]]} exactly (every value identical): a copy of a row rather than a new "
         f"frame? kept as a repeated measurement"), int(line[r]))) for r in copies]
-    warnings += [("", w) for w in _unit_warnings(visit_alpha, position, float(np.max(visit_rho + tubes.preshaped_lengths)))]
+    warnings += _units_read_as_written(path, _unit_suspicions(design, visit_rho, visit_alpha, position), units_as_written)
     return MeasurementSet(
         source=str(path), labels=[str(c) for c in config[first]], rho_mm=visit_rho, alpha_deg=visit_alpha,
         measured=np.ones(len(first), dtype=bool), point_waypoint=waypoint, markers=[kinds[k] for k in marker_code],
@@ -554,9 +608,6 @@ def _first_seen(labels: np.ndarray) -> tuple[list[str], np.ndarray]:
     rank = np.empty(len(order), dtype=int)
     rank[order] = np.arange(len(order))
     return [str(distinct[k]) for k in order], rank[inverse]
-    rho, alpha = np.column_stack(joints[:n]), np.column_stack(joints[n:]) if False else np.column_stack(joints[1::2])
-    return None
-
 
 
 def _grouped(items: list[tuple[str, Problem]]) -> list[Problem]:

@@ -8,6 +8,7 @@ from hypothesis import given, settings, strategies as st
 
 from cannula_cli.specs.errors import SpecError
 from cannula_cli.specs.measurements import read_measurements
+from tests.conftest import ROOT
 
 HEADER = "config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg,marker,x_mm,y_mm,z_mm"
 GOOD = [
@@ -157,11 +158,57 @@ def test_excel_byte_order_mark_and_bad_encodings(webster_design, tmp_path):
         read_measurements(webster_design, path)
 
 
-def test_radians_and_metres_are_suspected_and_said(webster_design, tmp_path):
-    lines = [f"a{k},30,0,40,{a},tip,{0.1 + 0.01 * k},0.02,0.11" for k, a in enumerate((0.0, 0.5, 1.0, 2.0, 3.0))]
-    data = read_measurements(webster_design, write(tmp_path, lines))
-    words = " ".join(w.message for w in data.warnings)
-    assert "look like radians" in words and "look like metres" in words
+def _lab_file_in_other_units(tmp_path, column_scale: dict[str, float]):
+    """The bundled example file with some columns converted, as a rig's export might be."""
+    lines = (ROOT / "examples" / "webster2008_measured.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    rows = []
+    for line in lines[1:]:
+        cells = line.split(",")
+        for name, scale in column_scale.items():
+            k = header.index(name)
+            cells[k] = repr(float(cells[k]) * scale)
+        rows.append(",".join(cells))
+    return write(tmp_path, rows, header=lines[0])
+
+
+@pytest.mark.parametrize("scales, words", [
+    ({"alpha1_deg": np.pi / 180, "alpha2_deg": np.pi / 180}, ["alpha<i>_deg", "look like radians", "57.296"]),
+    ({"x_mm": 1e-3, "y_mm": 1e-3, "z_mm": 1e-3}, ["x_mm,y_mm,z_mm", "look like metres", "multiply by 1000"]),
+])
+def test_radians_and_metres_are_refused_with_their_fix_or_read_as_written_when_asked(webster_design, tmp_path, scales, words):
+    path = _lab_file_in_other_units(tmp_path, scales)
+    with pytest.raises(SpecError) as refused:
+        read_measurements(webster_design, path)
+    text = str(refused.value)
+    assert str(path) in text and "--units-as-written" in text
+    for word in words:
+        assert word in text
+    data = read_measurements(webster_design, path, units_as_written=True)
+    kept = " ".join(w.message for w in data.warnings)
+    assert words[1] in kept and "read as written (--units-as-written)" in kept
+    original = read_measurements(webster_design, ROOT / "examples" / "webster2008_measured.csv")
+    assert original.warnings == []
+    column = next(iter(scales))
+    if column.startswith("alpha"):  # nothing converted behind the user's back
+        np.testing.assert_allclose(data.alpha_deg, original.alpha_deg * np.pi / 180)
+    else:
+        np.testing.assert_allclose(data.position_mm, original.position_mm * 1e-3)
+
+
+def test_a_single_configuration_measured_again_and_again_is_not_taken_for_metres(webster_design, tmp_path):
+    lines = [f"still,30,0,70,45,tip,{10 + 0.05 * k},{-20 - 0.03 * k},{300 + 0.02 * k}" for k in range(20)]
+    assert read_measurements(webster_design, write(tmp_path, lines)).warnings == []
+
+
+def test_translations_in_metres_are_named_before_the_joint_limits_they_break(webster_design, tmp_path):
+    lines = [f"c{k},0.03,{10 * k},{0.04 + 0.002 * k},{10 * k},tip,{k},2,300" for k in range(25)]
+    with pytest.raises(SpecError) as refused:
+        read_measurements(webster_design, write(tmp_path, lines))
+    problems = refused.value.problems
+    assert "look like metres" in problems[0].message and "multiply by 1000" in problems[0].message
+    assert len(problems) <= 6
+    assert "--skip-bad-rows would leave nothing" in problems[-1].message
     ok = read_measurements(webster_design, write(tmp_path, ["0,30,0,40,0,tip,1,2,3", "1,30,0,40,90,tip,30,2,60"]))
     assert ok.warnings == []
 
@@ -178,9 +225,9 @@ def _read_both(design, path, monkeypatch, **options):
 
     taken = []
     original = measurements._read_clean
-    monkeypatch.setattr(measurements, "_read_clean", lambda *a: taken.append(original(*a)) or taken[-1])
+    monkeypatch.setattr(measurements, "_read_clean", lambda *a, **k: taken.append(original(*a, **k)) or taken[-1])
     fast = outcome()
-    monkeypatch.setattr(measurements, "_read_clean", lambda *a: None)
+    monkeypatch.setattr(measurements, "_read_clean", lambda *a, **k: None)
     slow = outcome()
     return fast, slow, bool(taken) and taken[-1] is not None
 
