@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
-from .common import (EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
-                     resolve_model, set_quiet, user_errors, styled)
+from .common import (EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, check_range, console, emit_json,
+                     progress_reporter, resolve_model, set_quiet, styled, user_errors)
+
+
+SWEEP_STEP_RANGE_DEG = (0.01, 10.0)
+# swept waypoints (overlaps x steps up and back) a sweep may take: eq. (3)'s batch solves some 10^6 a second,
+# the rod model some 2,000
+MAX_SWEEP_WAYPOINTS = {"transmission": 20_000_000, "distributed": 100_000}
 
 
 def bifurcation(
@@ -44,8 +51,6 @@ def bifurcation(
 
 
 def parse_range(text: str, source: str) -> list[float]:
-    import math
-
     from ..specs.errors import Problem, SpecError
 
     parts = text.split(":")
@@ -90,21 +95,26 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
             raise SpecError(source, [Problem(name, f"{value + 1} is not a tube of this design; expected 1..{n}")])
     if r == a:
         raise SpecError(source, [Problem("--rotate", f"tube {r + 1} cannot be rotated against itself")])
-    if not 0 < step_deg <= 10:
-        raise SpecError(source, [Problem("--step", f"{step_deg:g} deg: expected a step in (0, 10] deg")])
-    if not 0 < max_deg <= 1080:
-        raise SpecError(source, [Problem("--max-angle", f"{max_deg:g} deg: expected (0, 1080] deg")])
+    check_range(source, "--step", step_deg, *SWEEP_STEP_RANGE_DEG, "deg")
+    check_range(source, "--max-angle", max_deg, 1.0, 1080.0, "deg")
     landscape_degs = parse_number_list(landscapes, "--landscapes", len(landscapes.split(",")), source)
 
     payload: dict = {"design": design.name, "mechanics": mechanics}
     snap_map = None
     if sweep:
         overlaps = parse_range(overlap, source) if overlap else None
-        if overlaps is None and not design_overlaps(design, design.robot.tubes, r, a):
+        swept = overlaps if overlaps is not None else design_overlaps(design, design.robot.tubes, r, a)
+        if not swept:
             low, high = design.joints.limits.rho_mm[r] if design.joints.limits.rho_mm else (0.0, design.tubes[r].transmission_mm)
             raise SpecError(source, [Problem("--overlap", (
                 f"translating tube {r + 1} ({design.tubes[r].name}) over its limits [{low:g}, {high:g}] mm gives no curved overlap "
                 f"with tube {a + 1} ({design.tubes[a].name}); give --overlap START:STOP:STEP or another --rotate/--against"))])
+        waypoints = len(swept) * 2 * math.ceil(max_deg / step_deg)
+        if waypoints > MAX_SWEEP_WAYPOINTS[mechanics]:
+            raise SpecError(source, [Problem("--step", (
+                f"{len(swept)} overlaps swept to {max_deg:g} deg and back in {step_deg:g} deg steps are {waypoints:,} solves; "
+                f"at most {MAX_SWEEP_WAYPOINTS[mechanics]:,} under the {mechanics} model: a coarser --step, a smaller "
+                "--max-angle or fewer overlaps (--overlap START:STOP:STEP)"))])
         with progress_reporter("bifurcation") as tell:
             snap_map = design_snap_map(design, r, a, overlaps, max_deg, step_deg,
                                        progress=lambda f: tell("sweeping the overlaps", f), mechanics=mechanics)

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (UnitsAsWrittenFlag, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
+from .common import (UnitsAsWrittenFlag, check_range, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
                      resolve_model, set_quiet, user_errors, styled)
 
 MeasurementsArg = Annotated[Path, typer.Argument(help="Measurement file (CSV, long format; columns and units in docs/formats.md).", show_default=False)]
@@ -44,15 +44,14 @@ def calibrate(
              reports_dir, noise_deg, frame, allow_outside_limits, session_folds, units_as_written)
 
 
+NOISE_MM_RANGE = (1e-4, 100.0)  # a tenth of a micrometre to 10 cm, 1 sigma per coordinate
+NOISE_DEG_RANGE = (1e-4, 90.0)
+
+
 def check_noise_options(noise_mm, noise_deg, source: str) -> None:
-    """--noise-mm and --noise-deg: finite and positive, else exit 2 naming the option."""
-    import math
-
-    from ..specs.errors import Problem, SpecError
-
-    for option, value, unit in (("--noise-mm", noise_mm, "mm"), ("--noise-deg", noise_deg, "deg")):
-        if value is not None and not (math.isfinite(value) and value > 0):
-            raise SpecError(source, [Problem(option, f"{value:g}: expected a finite noise level > 0 {unit}")])
+    """--noise-mm and --noise-deg: a measurement noise level, 1 sigma, else exit 2 naming the option."""
+    check_range(source, "--noise-mm", noise_mm, *NOISE_MM_RANGE, "mm")
+    check_range(source, "--noise-deg", noise_deg, *NOISE_DEG_RANGE, "deg")
 
 
 def report_rows(data) -> None:

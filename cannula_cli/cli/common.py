@@ -25,6 +25,7 @@ TipMomentOption = Annotated[Optional[str], typer.Option("--tip-moment", help="Mo
 EffectsFromOption = Annotated[Optional[list[Path]], typer.Option("--effects-from", help="A Python file defining effects of your own (docs/extending.md), loaded before the design; repeatable.")]
 
 EXIT_INVALID = 2
+MAX_WORKERS = 64
 EXIT_CHECK_FAILED = 1
 
 
@@ -113,6 +114,23 @@ def resolve_model(option: str | None, design, source: str) -> str:
     if option not in MECHANICS:
         raise SpecError(source, [Problem("--model", f"{option!r} is not a mechanics model; expected one of {', '.join(MECHANICS)}")])
     return option
+
+
+def check_range(source: str, option: str, value, low, high, unit: str = "") -> None:
+    """Every command's numeric option: None (not given), or finite and within [low, high] in its unit; else exit 2
+    naming the option, the value and the range. The ranges keep every command's work bounded."""
+    import math
+
+    from ..specs.errors import Problem, SpecError
+
+    if value is None or (math.isfinite(value) and low <= value <= high):
+        return
+
+    def shown(x):
+        return f"{x:,}" if isinstance(x, int) else f"{x:g}"
+
+    suffix = f" {unit}" if unit else ""
+    raise SpecError(source, [Problem(option, f"{shown(value)}{suffix}: expected {shown(low)} to {shown(high)}{suffix}")])
 
 
 def console():
@@ -261,8 +279,7 @@ def executor_from_options(workers: int | None, scheduler: str | None, source: st
 
         return dask()
     workers = max(1, min(4, os.cpu_count() or 1)) if workers is None else workers
-    if not 1 <= workers <= 64:
-        raise SpecError(source, [Problem("--workers", f"{workers}: expected 1 to 64")])
+    check_range(source, "--workers", workers, 1, MAX_WORKERS)
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 

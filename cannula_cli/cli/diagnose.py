@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from .calibrate import MeasurementsArg, check_noise_options, report_rows
-from .common import (UnitsAsWrittenFlag, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, console,
+from .common import (UnitsAsWrittenFlag, MAX_WORKERS, check_range, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, console,
                      emit_json, executor_from_options, progress_reporter, set_quiet, user_errors, styled)
 
 
@@ -65,14 +65,10 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
     if report:
         check_reports_dir(reports_dir, source)
     check_noise_options(noise_mm, noise_deg, source)
-    if not 0 <= suggest <= 100:
-        raise SpecError(source, [Problem("--suggest", f"{suggest}: expected 0 to 100")])
-    if not 2 <= folds <= 50:
-        raise SpecError(source, [Problem("--folds", f"{folds}: expected 2 to 50")])
-    if not 1 <= max_steps <= 10:
-        raise SpecError(source, [Problem("--max-steps", f"{max_steps}: expected 1 to 10")])
-    if workers is not None and not 1 <= workers <= 64:
-        raise SpecError(source, [Problem("--workers", f"{workers}: expected 1 to 64")])
+    check_range(source, "--suggest", suggest, 0, 100)
+    check_range(source, "--folds", folds, 2, 50)
+    check_range(source, "--max-steps", max_steps, 1, 10)
+    check_range(source, "--workers", workers, 1, MAX_WORKERS)
     pool = None
     if effects:
         pool = [e.strip() for e in effects.split(",") if e.strip()]

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
+from .common import (check_range, EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
                      resolve_model, set_quiet, user_errors, styled)
 
 
@@ -45,7 +45,6 @@ def ik(
 
 def _run(design_path, target, targets_path, direction, start, model, starts, seed, tolerance_mm, out, json_out,
          report, reports_dir) -> int:
-    import math
 
     import numpy as np
 
@@ -63,10 +62,8 @@ def _run(design_path, target, targets_path, direction, start, model, starts, see
         raise SpecError(source, [Problem("options", "give one of --target or --targets")])
     if direction is not None and target is None:
         raise SpecError(source, [Problem("--direction", "goes with --target; a --targets file gives directions in dx, dy, dz")])
-    if not 0 <= starts <= 100:
-        raise SpecError(source, [Problem("--starts", f"{starts}: expected 0 to 100")])
-    if not (math.isfinite(tolerance_mm) and tolerance_mm > 0):
-        raise SpecError(source, [Problem("--tolerance-mm", f"{tolerance_mm:g}: expected a finite tolerance > 0 mm")])
+    check_range(source, "--starts", starts, 0, 100)
+    check_range(source, "--tolerance-mm", tolerance_mm, 1e-4, 100.0, "mm")
     names = ["home"] + list(design.joints.configurations)
     if start not in names:
         raise SpecError(source, [Problem("--from", f"{start!r} is not a configuration of the design; expected one of {names}")])

@@ -7,7 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (EffectsFromOption, error, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption, console,
+from ..specs.design import MAX_OPTIMIZE_SAMPLES
+from .common import (check_range, EffectsFromOption, error, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption, console,
                      emit_json, executor_from_options, progress_reporter, set_quiet, user_errors, styled)
 
 
@@ -50,7 +51,6 @@ def optimize(
 
 def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_samples, snap_free, seed, workers, scheduler,
          out, json_out, report, reports_dir) -> int:
-    import math
 
     from ..analysis.optimize import design_variables, design_with_values, optimize_design, settings_for
     from ..reports.optimize import optimize_payload, write_optimize_report
@@ -68,13 +68,10 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
     if objective not in OPTIMIZE_OBJECTIVES:
         raise SpecError(source, [Problem("--objective", f"{objective!r}: expected one of {', '.join(OPTIMIZE_OBJECTIVES)}")])
     min_yield = min_yield if min_yield is not None else (spec.min_yield if spec else 0.9)
-    if not (math.isfinite(min_yield) and 0 < min_yield <= 1):
-        raise SpecError(source, [Problem("--min-yield", f"{min_yield:g}: expected a share in (0, 1]")])
+    check_range(source, "--min-yield", min_yield, 1e-3, 1.0)
     samples = samples if samples is not None else (spec.samples if spec else 1000)
-    if not 20 <= samples <= 1_000_000:
-        raise SpecError(source, [Problem("--samples", f"{samples}: expected 20 to 1,000,000")])
-    if not 20 <= screen_samples <= 1_000_000:
-        raise SpecError(source, [Problem("--screen-samples", f"{screen_samples}: expected 20 to 1,000,000")])
+    check_range(source, "--samples", samples, 20, MAX_OPTIMIZE_SAMPLES)
+    check_range(source, "--screen-samples", screen_samples, 20, MAX_OPTIMIZE_SAMPLES)
     names, bounds = None, {}
     if vary:
         names = []

@@ -7,7 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (EffectsFromOption, error, DesignArg, JsonFlag, QuietFlag, console, emit_json, markers_option, progress_reporter,
+from .calibrate import NOISE_MM_RANGE
+from .common import (check_range, EffectsFromOption, error, DesignArg, JsonFlag, QuietFlag, console, emit_json, markers_option, progress_reporter,
                      set_quiet, user_errors, styled)
 
 
@@ -45,13 +46,10 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
     unknown = [e for e in names if e not in EFFECTS]
     if unknown or not names:
         raise SpecError(source, [Problem("--effects", f"{effects!r}: expected some of {', '.join(EFFECTS)}")])
-    for option, value, low, high in (("--budget", budget, 1, 200), ("--candidates", candidates, 10, 5000)):
-        if not low <= value <= high:
-            raise SpecError(source, [Problem(option, f"{value}: expected {low} to {high}")])
-    if not (math.isfinite(noise_mm) and noise_mm > 0):
-        raise SpecError(source, [Problem("--noise-mm", f"{noise_mm:g}: expected a finite noise level > 0 mm")])
-    if not (math.isfinite(snap_margin_deg) and 0 <= snap_margin_deg <= 90):
-        raise SpecError(source, [Problem("--snap-margin-deg", f"{snap_margin_deg:g}: expected 0 to 90 deg")])
+    check_range(source, "--budget", budget, 1, 200)
+    check_range(source, "--candidates", candidates, 10, 5000)
+    check_range(source, "--noise-mm", noise_mm, *NOISE_MM_RANGE, "mm")
+    check_range(source, "--snap-margin-deg", snap_margin_deg, 0.0, 90.0, "deg")
     chosen_markers = None if markers is None else markers_option(markers, len(design.tubes), source, tool=False)
     from ..specs.output import check_output_path
 

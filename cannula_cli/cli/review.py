@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from .common import (EffectsFromOption, EXIT_CHECK_FAILED, EXIT_INVALID, JsonFlag, ModelOption, QuietFlag, ReportsDirOption, SchedulerOption,
+from .bifurcation import SWEEP_STEP_RANGE_DEG
+from .common import (check_range, EffectsFromOption, EXIT_CHECK_FAILED, EXIT_INVALID, JsonFlag, ModelOption, QuietFlag, ReportsDirOption, SchedulerOption,
                      WorkersOption, console, emit_json, error, executor_from_options, progress_reporter, resolve_model,
                      set_quiet, user_errors, styled)
 
@@ -44,14 +45,12 @@ def review(
         try:
             design = load_design(path)
             mechanics = resolve_model(model, design, str(path))
-            for name, value, low in (("--workspace-samples", workspace_samples, 1), ("--monte-carlo", monte_carlo, 0)):
-                if not low <= value <= 1_000_000:
-                    raise SpecError(str(path), [Problem(name, f"{value}: expected {low} to 1,000,000")])
+            check_range(str(path), "--workspace-samples", workspace_samples, 1, 100_000)
+            check_range(str(path), "--monte-carlo", monte_carlo, 0, 1_000_000)
             from ..specs.output import check_reports_dir
 
             check_reports_dir(reports_dir, str(path))
-            if not 0 < snap_step <= 10:
-                raise SpecError(str(path), [Problem("--snap-step", f"{snap_step:g} deg: expected a step in (0, 10] deg")])
+            check_range(str(path), "--snap-step", snap_step, *SWEEP_STEP_RANGE_DEG, "deg")
             counts = ReviewCounts(workspace_samples, monte_carlo, snap_step)
             with executor_from_options(workers, scheduler, str(path)) as executor, progress_reporter("review") as tell:
                 result = review_design(design, path, mechanics, counts,

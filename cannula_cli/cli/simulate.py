@@ -7,7 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import EffectsFromOption, DesignArg, QuietFlag, error, markers_option, resolve_model, set_quiet, user_errors
+from .calibrate import NOISE_DEG_RANGE, NOISE_MM_RANGE
+from .common import EffectsFromOption, DesignArg, QuietFlag, check_range, error, markers_option, resolve_model, set_quiet, user_errors
 
 PathArg = Annotated[Path, typer.Argument(help=(
     "Path to follow, in row order: a configuration file (config, rho1_mm, alpha1_deg, ...), or a plan or "
@@ -43,7 +44,6 @@ def simulate(
 def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effects, set_values, frame, sessions, repeats,
          tool_offset, seed, truth):
     import json
-    import math
 
     import numpy as np
 
@@ -64,15 +64,12 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
     check_output_path(out, "--out", [design_path, path_file], (".csv",), source)
     if truth is not None:
         check_output_path(truth, "--truth", [design_path, path_file, out], (".json",), source)
-    for option, value in (("--noise-mm", noise_mm), ("--noise-deg", noise_deg)):
-        if value is not None and not (math.isfinite(value) and value >= 0):
-            raise SpecError(source, [Problem(option, f"{value:g}: expected a finite noise level >= 0")])
+    check_range(source, "--noise-mm", noise_mm, 0.0, NOISE_MM_RANGE[1], "mm")  # 0: noiseless
+    check_range(source, "--noise-deg", noise_deg, 0.0, NOISE_DEG_RANGE[1], "deg")
     if frame not in ("random", "identity"):
         raise SpecError(source, [Problem("--frame", f"{frame!r}: expected random or identity")])
-    if not 1 <= sessions <= 20:
-        raise SpecError(source, [Problem("--sessions", f"{sessions}: expected 1 to 20")])
-    if not 1 <= repeats <= 1000:
-        raise SpecError(source, [Problem("--repeats", f"{repeats}: expected 1 to 1000")])
+    check_range(source, "--sessions", sessions, 1, 20)
+    check_range(source, "--repeats", repeats, 1, 1000)
     effect_list = [e.strip() for e in (effects or "").split(",") if e.strip()]
     unknown = [e for e in effect_list if e not in EFFECTS]
     if unknown:

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import (EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption,
+from .common import (check_range, EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, WorkersOption,
                      console, emit_json, executor_from_options, progress_reporter, resolve_model, set_quiet, user_errors, styled)
 
 
@@ -50,9 +50,10 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     mechanics = resolve_model(model, design, source)
     if distribution not in ("paper", "uniform"):
         raise SpecError(source, [Problem("--distribution", f"{distribution!r}: expected 'paper' or 'uniform'")])
-    for name, value in (("--samples", samples), ("--tip-samples", tip_samples), ("--snap-yield", snap_yield_samples)):
-        if value < 0 or value > 10_000_000:
-            raise SpecError(source, [Problem(name, f"{value}: expected 0 to 10,000,000")])
+    # bounds by cost: a parameter sample is a few microseconds, a tip sample a forward solve, a snap sample a sweep
+    check_range(source, "--samples", samples, 0, 10_000_000)
+    check_range(source, "--tip-samples", tip_samples, 0, 100_000)
+    check_range(source, "--snap-yield", snap_yield_samples, 0, 2_000)
     quantities = quantities_from_design(design)
     if quantities is None:
         raise SpecError(source, [Problem("tolerance", "no quantity in the design carries a tolerance; add tolerance = {...} to tubes, materials or sections")])

@@ -87,7 +87,21 @@ def links_from_translations(tubes: TubeSet, rho: np.ndarray) -> Links:
     for i, tube in enumerate(tubes.tubes):
         bounds = per_tube[i]
         present[..., i, :] = mid < bounds[..., -1:]
-        for q, kappa in enumerate(tube.section_curvatures):
-            inside = (mid >= bounds[..., q : q + 1]) & (mid < bounds[..., q + 1 : q + 2])
-            k[..., i, :] = np.where(inside, kappa, k[..., i, :])
+        k[..., i, :] = section_curvature_at(tube, rho[..., i, None], mid)
     return Links(start=start, ell=ell, present=present, k=k)
+
+
+def section_curvature_at(tube, rho_i: np.ndarray, s_mm: np.ndarray) -> np.ndarray:
+    """The tube's precurvature at arc lengths ``s_mm`` (0 before its first section and past its end): section q
+    holds rho_i + o_q <= s < rho_i + o_(q+1), o the cumulative section lengths. A binary search in the tube's
+    own coordinates, then one step either way so that the comparisons are exactly those of the bounds
+    rho_i + o_q (a design may have hundreds of sections)."""
+    offsets = np.concatenate([[0.0], np.cumsum(tube.section_lengths)])
+    S = len(offsets) - 1
+    q = np.searchsorted(offsets, s_mm - rho_i, side="right") - 1
+    low = rho_i + offsets[np.clip(q, 0, S)]
+    q = np.where((q >= 0) & (s_mm < low), q - 1, q)
+    high = rho_i + offsets[np.clip(q + 1, 0, S)]
+    q = np.where((q < S) & (s_mm >= high), q + 1, q)
+    curvatures = np.append(np.asarray(tube.section_curvatures, dtype=float), 0.0)  # index -1 and S: no section
+    return np.where((q >= 0) & (q < S), curvatures[np.clip(q, 0, S)], 0.0)

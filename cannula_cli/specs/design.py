@@ -55,6 +55,13 @@ Number = Annotated[float, BeforeValidator(_not_text)]
 Flag = Annotated[bool, BeforeValidator(_a_flag)]
 
 
+# What every command stays quick on (a design review of 10 tubes of 6 sections takes under a minute)
+MAX_TUBES = 10
+MAX_SECTIONS_PER_TUBE = 20
+MAX_SECTIONS = 60
+MAX_OPTIMIZE_SAMPLES = 100_000  # tolerance samples of an optimised design's yields
+
+
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # inf and nan are never a dimension
 
@@ -222,7 +229,8 @@ class TubeSpec(Strict):
     od_mm: Number = Field(ge=0.01, le=100.0, description="outer diameter [mm], 0.01 to 100")
     id_mm: Number = Field(ge=0, le=100.0, description="inner diameter [mm], 0 for a solid wire")
     transmission_mm: Number = Field(ge=0.1, le=10_000.0, description="straight transmission length L, actuator to first section [mm], 0.1 to 10,000")
-    sections: list[Section] = Field(min_length=1)
+    sections: list[Section] = Field(min_length=1, max_length=MAX_SECTIONS_PER_TUBE, description=(
+        f"pre-shaped sections from the transmission's end to the tip, 1 to {MAX_SECTIONS_PER_TUBE}"))
     material: Material = Material()
     tolerance: TubeTolerance = TubeTolerance()
 
@@ -449,7 +457,7 @@ class OptimizeSpec(Strict):
         "a tube's recoverable strain used) or length (the sum of the tube lengths [mm]): minimise it with the "
         "yield at least min_yield"))
     min_yield: Number = Field(0.9, gt=0, le=1, description="the least yield a cost objective accepts")
-    samples: int = Field(1000, ge=20, le=1_000_000, strict=True, description="tolerance samples of the final yields")
+    samples: int = Field(1000, ge=20, le=MAX_OPTIMIZE_SAMPLES, strict=True, description="tolerance samples of the final yields")
     targets: str = Field("", description="a target file (relative to this file) every set must reach")
     target_tolerance_mm: Number = Field(0.5, gt=0, le=100, description="how close the tip must come to a target [mm]")
     direction_tolerance_deg: Number = Field(5.0, gt=0, le=180, description="how close to a target's approach direction [deg]")
@@ -474,7 +482,7 @@ class Design(Strict):
 
     name: str = Field(min_length=1)
     description: str = ""
-    tubes: list[TubeSpec] = Field(min_length=1)
+    tubes: list[TubeSpec] = Field(min_length=1, max_length=MAX_TUBES, description=f"tubes, outermost first, 1 to {MAX_TUBES}")
     joints: Joints
     model: ModelSpec = ModelSpec()
     requirements: Requirements = Requirements()
@@ -491,6 +499,11 @@ class Design(Strict):
 
     @model_validator(mode="after")
     def _cross_checks(self) -> "Design":
+        sections = sum(len(t.sections) for t in self.tubes)
+        if sections > MAX_SECTIONS:
+            raise FieldError(("tubes",), (
+                f"{sections} sections in all; at most {MAX_SECTIONS} (every section adds links to every solve: "
+                f"merge sections of equal curvature, or describe a gradual curve with fewer steps)"))
         for i in range(1, len(self.tubes)):
             outer, inner = self.tubes[i - 1], self.tubes[i]
             if inner.od_mm >= outer.id_mm:

@@ -58,6 +58,8 @@ def problems_from_validation(error: ValidationError, data: dict, text: str) -> l
                 message = "unknown field (check the spelling; see the README for the design-file fields)"
             elif item["type"] == "missing":
                 message = "required field is missing"
+            elif item["type"] == "too_long":
+                message = f"{len(item['input'])} given; {message.removeprefix('List should have ').split(' after')[0]}"
             else:
                 message = f"{item['input']!r}: {message}" if not isinstance(item["input"], dict) else message
         if loc and loc[-1] in ("tuple[float, float]", "float", "str", "function-after[check_tolerance(), union[float,tuple[float, float],str]]"):

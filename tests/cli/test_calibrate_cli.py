@@ -90,9 +90,9 @@ def test_human_output_names_the_loss_and_the_failure(paper_protocol_csv):
     (("--fit", "B,bending2_scale"), "--fit: ['B', 'bending2_scale'] all set the stiffness ratio"),
     (("--loss", "l1"), "--loss: 'l1': expected one of distance, least_squares, robust"),
     (("--model", "elastic"), "--model: 'elastic' is not a mechanics model"),
-    (("--noise-mm", "-1"), "--noise-mm: -1: expected a finite noise level > 0 mm"),
-    (("--noise-mm", "inf"), "--noise-mm: inf: expected a finite noise level > 0 mm"),
-    (("--noise-deg", "0"), "--noise-deg: 0: expected a finite noise level > 0 deg"),
+    (("--noise-mm", "-1"), "--noise-mm: -1 mm: expected 0.0001 to 100 mm"),
+    (("--noise-mm", "inf"), "--noise-mm: inf mm: expected 0.0001 to 100 mm"),
+    (("--noise-deg", "0"), "--noise-deg: 0 deg: expected 0.0001 to 90 deg"),
     (("--frame", "camera"), "--frame: 'camera': expected one of fit, registered, as-measured"),
     (("--fit", "curved_torsion_scale"), "--fit: curved_torsion_scale is a parameter of the distributed model"),
 ])

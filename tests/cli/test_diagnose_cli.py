@@ -73,7 +73,7 @@ def test_data_the_model_explains_gets_nothing(tmp_path):
 @pytest.mark.parametrize("args, expected", [
     (("--effects", "magnetism"), "--effects: unknown effect 'magnetism': neither built in"),
     (("--folds", "1"), "--folds: 1: expected 2 to 50"),
-    (("--noise-mm", "0"), "--noise-mm: 0: expected a finite noise level > 0 mm"),
+    (("--noise-mm", "0"), "--noise-mm: 0 mm: expected 0.0001 to 100 mm"),
     (("--suggest", "-1"), "--suggest: -1: expected 0 to 100"),
     (("--workers", "2", "--scheduler", "tcp://127.0.0.1:1"), "--workers: 2 with --scheduler tcp://127.0.0.1:1: the cluster's"),
 ])
@@ -121,7 +121,7 @@ def test_plan_takes_the_rigs_markers_and_a_snap_margin(tmp_path):
     measured_rows = [line.split(",") for line in out.read_text().splitlines()[1:] if line.split(",")[0]]
     assert sorted({row[5] for row in measured_rows}) == ["s=15", "tip"]
     for args, expected in ((("--markers", "tip,tool"), "--markers: the tool marker's offset from the tip is not known"),
-                           (("--snap-margin-deg", "95"), "--snap-margin-deg: 95: expected 0 to 90 deg")):
+                           (("--snap-margin-deg", "95"), "--snap-margin-deg: 95 deg: expected 0 to 90 deg")):
         bad = run("plan", WEBSTER, "--effects", "angle_offset", "-o", out, *args)
         assert bad.exit_code == 2 and expected in bad.stderr, bad.stderr
 

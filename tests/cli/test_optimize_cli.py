@@ -42,7 +42,7 @@ def test_the_optimised_design_keeps_the_comments_and_passes_check(tmp_path):
     (["--vary", "tubes[1].transmission_mm=150:200"], "bounds [150, 200] do not contain the design's value 218.5"),
     (["--vary", "tubes[1].id_mm"], "expected path=low:high"),
     (["--objective", "cheapest"], "--objective: 'cheapest': expected one of yield, strain, length"),
-    (["--samples", "5"], "--samples: 5: expected 20 to 1,000,000"),
+    (["--samples", "5"], "--samples: 5: expected 20 to 100,000"),
 ])
 def test_bad_options_exit_2_with_the_option_named(tmp_path, args, expected):
     result = runner.invoke(app, ["optimize", str(without_targets(tmp_path))] + args)

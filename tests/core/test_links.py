@@ -1,7 +1,9 @@
 import numpy as np
 import pytest
 
-from cannula_cli.core.links import links_from_translations
+from hypothesis import given, settings, strategies as st
+
+from cannula_cli.core.links import section_curvature_at, links_from_translations
 from cannula_cli.core.tubes import Tube, TubeSet
 
 from ..conftest import FULL_OVERLAP_RHO, PARTIAL_OVERLAP_RHO
@@ -73,3 +75,27 @@ def test_the_rod_models_compiled_links_are_eq_1s(design):
         numpy_links, compiled = links_from_translations(tubes, rho), _one_configuration_links(tubes, rho)
         for name in ("start", "ell", "present", "k"):
             assert np.array_equal(getattr(numpy_links, name), getattr(compiled, name)), name
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_each_link_takes_the_curvature_of_the_section_holding_it(seed):
+    # the definition, section by section: rho_i + o_q <= s < rho_i + o_(q+1); also at the bounds themselves
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 5))
+    tubes = []
+    for i in range(n):
+        lengths = tuple(np.round(rng.uniform(0.1, 20.0, rng.integers(1, 30)), 1))
+        tubes.append(Tube(3.0 - 0.4 * i, 2.8 - 0.4 * i, 5e4, 2e4, 100.0 + 50 * i, lengths, tuple(rng.uniform(0, 0.02, len(lengths)))))
+    tubes = TubeSet(tuple(tubes))
+    rho = np.round(rng.uniform(0.0, 60.0, (20, n)), 1)
+    links = links_from_translations(tubes, rho)
+    mid = links.start + 0.5 * links.ell
+    for i, tube in enumerate(tubes.tubes):
+        bounds = rho[:, i, None] + np.concatenate([[0.0], np.cumsum(tube.section_lengths)])
+        for s in (mid, bounds):  # the links' midpoints and every transition point
+            expected = np.zeros(s.shape)
+            for q, kappa in enumerate(tube.section_curvatures):
+                expected[(s >= bounds[:, q : q + 1]) & (s < bounds[:, q + 1 : q + 2])] = kappa
+            got = links.k[:, i, :] if s is mid else section_curvature_at(tube, rho[:, i, None], s)
+            np.testing.assert_array_equal(got, expected)
