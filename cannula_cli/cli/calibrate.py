@@ -95,8 +95,7 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
         raise SpecError(source, [Problem("--frame", f"{frame!r}: expected one of {', '.join(FRAME_MODES)}: {FRAME_MODES_HELP}")])
     if frame == "registered" and fit and fit.strip() != "none":
         raise SpecError(source, [Problem("--frame", "registered fits the measurement frames only; drop --fit, or use --frame fit")])
-    if not 0 < rotation_bound <= 3.15:
-        raise SpecError(source, [Problem("--rotation-bound", f"{rotation_bound:g}: expected a bound in (0, pi] rad")])
+    check_range(source, "--rotation-bound", rotation_bound, 1e-3, 3.15, "rad")
     from ..analysis.fit_defaults import fit_defaults
 
     names = [] if fit is not None and fit.strip() == "none" else [p.strip() for p in fit.split(",") if p.strip()] if fit else None
