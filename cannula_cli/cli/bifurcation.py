@@ -97,7 +97,7 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
         raise SpecError(source, [Problem("--rotate", f"tube {r + 1} cannot be rotated against itself")])
     check_range(source, "--step", step_deg, *SWEEP_STEP_RANGE_DEG, "deg")
     check_range(source, "--max-angle", max_deg, 1.0, 1080.0, "deg")
-    landscape_degs = parse_number_list(landscapes, "--landscapes", len(landscapes.split(",")), source)
+    landscape_degs = parse_number_list(landscapes, "--landscapes", len(landscapes.split(",")), source, "relative rotations")
 
     payload: dict = {"design": design.name, "mechanics": mechanics}
     snap_map = None

@@ -168,7 +168,7 @@ def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: s
     for option, text, field in (("--gravity", gravity, "gravity_m_per_s2"), ("--tip-force", tip_force, "tip_force_N"),
                                 ("--tip-moment", tip_moment, "tip_moment_Nmm")):
         if text is not None:
-            given[field] = tuple(parse_number_list(text, option, 3, source))
+            given[field] = tuple(parse_number_list(text, option, 3, source, "x, y, z in the base frame"))
             problem = load_problem(field, given[field])
             if problem:
                 raise SpecError(source, [Problem(option, problem)])

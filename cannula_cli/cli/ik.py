@@ -53,7 +53,7 @@ def _run(design_path, target, targets_path, direction, start, model, starts, see
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
     from ..specs.output import check_output_path, check_reports_dir, write_text_atomic
-    from ..specs.paths import Target, configurations_csv_text, parse_number_list, read_targets_csv
+    from ..specs.paths import Target, checked_target, configurations_csv_text, parse_number_list, read_targets_csv
 
     source = str(design_path)
     design = load_design(design_path)
@@ -74,12 +74,11 @@ def _run(design_path, target, targets_path, direction, start, model, starts, see
     if targets_path is not None:
         goals = read_targets_csv(targets_path)
     else:
-        point = np.array(parse_number_list(target, "--target", 3, source))
+        point = np.array(parse_number_list(target, "--target", 3, source, "x, y, z in the base frame"))
         unit = None
         if direction is not None:
-            unit = np.array(parse_number_list(direction, "--direction", 3, source))
-            if np.linalg.norm(unit) == 0:
-                raise SpecError(source, [Problem("--direction", "(0, 0, 0) is not a direction")])
+            unit = np.array(parse_number_list(direction, "--direction", 3, source, "dx, dy, dz in the base frame"))
+        point, unit = checked_target(point, unit, source, "--target", "--direction")
         goals = [Target("target", point, unit)]
     from_values = design.named_configuration(start)
     results = []

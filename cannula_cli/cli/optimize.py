@@ -79,7 +79,7 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
             path, sep, rng = text.partition("=")
             if not sep:
                 raise SpecError(source, [Problem("--vary", f"{text!r}: expected path=low:high, e.g. tubes[1].transmission_mm=150:260")])
-            low_high = parse_number_list(rng.replace(":", ","), "--vary", 2, source)
+            low_high = parse_number_list(rng.replace(":", ","), "--vary", 2, source, "low:high")
             names.append(path.strip())
             bounds[path.strip()] = tuple(low_high)
     try:

@@ -81,14 +81,14 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
         name = name.strip()
         if name not in valid:
             raise SpecError(source, [Problem("--set", f"{item!r}: unknown parameter {name!r}; expected name=value with a name among {', '.join(valid)}")])
-        value = parse_number_list(text, "--set", 1, source)[0]
+        value = parse_number_list(text, "--set", 1, source, "the value after name=")[0]
         values[name] = value
     conflict = parameter_conflicts(list(values))
     if conflict:
         raise SpecError(source, [Problem("--set", conflict)])
     floor = mechanics_for(effect_list, design.model.effective_mechanics)
     mechanics = resolve_model(model, design, source) if model is not None else floor
-    tool = NO_TOOL if tool_offset is None else Tool(np.array(parse_number_list(tool_offset, "--tool-offset", 3, source)), np.zeros(3))
+    tool = NO_TOOL if tool_offset is None else Tool(np.array(parse_number_list(tool_offset, "--tool-offset", 3, source, "x, y, z in the tip frame")), np.zeros(3))
     marker_names = None
     if markers is not None:
         marker_names = [m.name for m in markers_option(markers, n, source)]

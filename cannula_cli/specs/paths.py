@@ -40,8 +40,8 @@ def path_from_home(design: Design, targets: list[tuple[str, JointValues]]) -> Jo
     return JointPath(labels, np.array(rho, dtype=float), np.array(alpha, dtype=float))
 
 
-def parse_number_list(text: str, option: str, count: int, source: str) -> list[float]:
-    """``"30,40"`` -> [30.0, 40.0]; a clear SpecError otherwise."""
+def parse_number_list(text: str, option: str, count: int, source: str, each: str = "one per tube (outermost first)") -> list[float]:
+    """``"30,40"`` -> [30.0, 40.0]; a clear SpecError otherwise, saying what the ``count`` values are (``each``)."""
     parts = [p.strip() for p in text.split(",")]
     values = []
     for p in parts:
@@ -53,7 +53,7 @@ def parse_number_list(text: str, option: str, count: int, source: str) -> list[f
             raise SpecError(source, [Problem(option, f"{p!r} is not a finite number")])
         values.append(v)
     if len(values) != count:
-        raise SpecError(source, [Problem(option, f"{text!r} has {len(values)} values; expected {count}, one per tube (outermost first)")])
+        raise SpecError(source, [Problem(option, f"{text!r} has {len(values)} values; expected {count}, {each}")])
     return values
 
 
@@ -160,6 +160,26 @@ TARGET_COLUMNS = ["x_mm", "y_mm", "z_mm"]
 TARGET_OPTIONAL = ["target", "dx", "dy", "dz"]
 
 
+TARGET_BOUND_MM = 10_000.0  # a target 10 m from the base is a units slip
+
+
+def checked_target(point, direction, source: str, point_field: str, direction_field: str, line: int | None = None):
+    """A target point (3,) [mm] within +-TARGET_BOUND_MM and its approach direction (3,) as a unit vector (or None);
+    SpecError naming the field otherwise. The direction is scaled before its norm, so 1e308 or 1e-300 is a direction."""
+    point = np.asarray(point, dtype=float)
+    if np.any(np.abs(point) > TARGET_BOUND_MM):
+        raise SpecError(source, [Problem(point_field, (
+            f"({', '.join(f'{v:g}' for v in point)}) mm: expected coordinates within +-{TARGET_BOUND_MM:,.0f} mm of the base"), line)])
+    if direction is None:
+        return point, None
+    direction = np.asarray(direction, dtype=float)
+    largest = float(np.max(np.abs(direction)))
+    if largest == 0:
+        raise SpecError(source, [Problem(direction_field, "(0, 0, 0) is not a direction", line)])
+    scaled = direction / largest
+    return point, scaled / np.linalg.norm(scaled)
+
+
 def read_targets_csv(path: str | Path) -> list[Target]:
     """A target file: x_mm, y_mm, z_mm, optionally a ``target`` label and an approach direction dx, dy, dz."""
     path = Path(path)
@@ -175,8 +195,7 @@ def read_targets_csv(path: str | Path) -> list[Target]:
         direction = None
         if direction_columns and any((row.get(c) or "").strip() for c in ("dx", "dy", "dz")):
             direction = np.array([finite_number((row.get(c) or "").strip(), c, path, line) for c in ("dx", "dy", "dz")])
-            if np.linalg.norm(direction) == 0:
-                raise SpecError(str(path), [Problem("dx,dy,dz", "(0, 0, 0) is not a direction", line)])
+        point, direction = checked_target(point, direction, str(path), "x_mm,y_mm,z_mm", "dx,dy,dz", line)
         label = (row.get("target") or "").strip() or f"target_{len(targets) + 1}"
         targets.append(Target(label, point, direction))
     if not targets:
