@@ -137,3 +137,60 @@ def test_a_path_of_one_waypoint_stays_where_it_starts(compiled):
     start = np.array([[0.1, 1.0], [0.0, -2.0]])
     solution = follow_paths(tubes, np.full((1, 2, 2), [30.0, 40.0]), start[None], psi_start=start, compiled=compiled)
     assert np.array_equal(solution.psi[0], start) and solution.snaps == []
+
+
+def _random_path(design, seed, waypoints=30):
+    """Joint values drawn inside the limits and the joint space, in the order drawn: a path through snaps."""
+    from cannula_cli.core.joints import joint_space_violations
+
+    rng = np.random.default_rng(seed)
+    limits = np.array(design.joints.limits.rho_mm)
+    rho = rng.uniform(limits[:, 0], limits[:, 1], (waypoints, len(design.tubes)))
+    alpha = np.radians(rng.uniform(-180.0, 180.0, rho.shape))
+    keep = [k for k in range(waypoints) if not joint_space_violations(design.robot.tubes, rho[k])]
+    return rho[keep], alpha[keep]
+
+
+@pytest.mark.parametrize("design_name, seeds", [("webster2008", (0, 1)), ("three_tube", (2, 4))])
+@pytest.mark.parametrize("mechanics", ["transmission", "distributed"])
+def test_a_fall_lands_alike_from_states_an_ulp_apart(monkeypatch, design_name, seeds, mechanics):
+    """A snap's landing does not depend on rounding: every fall met on random paths through snaps, repeated from
+    its state perturbed by 1e-12 (relative) in every physical component, lands within 1e-9 rad of where it did.
+    The rod model's fall leaves the fold along the direction its tube angles were moving; falling from eq. (3)'s
+    minimum at the fold's tube angles, next to a ridge, it landed on another branch for some of these states."""
+    from cannula_cli.core.cosserat import branches
+    from cannula_cli.core.equilibrium import EnergyBranches
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    design = load_design(DESIGNS / f"{design_name}.toml")
+    model_class = branches.RodBranches if mechanics == "distributed" else EnergyBranches
+    falls, fall = [], model_class.fall
+
+    def recorded(self, segment, t, index, state):
+        falls.append((self, segment, t.copy(), index.copy(), state.copy()))
+        return fall(self, segment, t, index, state)
+
+    monkeypatch.setattr(model_class, "fall", recorded)
+    for seed in seeds:
+        rho, alpha = _random_path(design, seed)
+        if mechanics == "distributed":
+            branches.follow_rod_path(design.robot.tubes, rho, alpha, mechanics)
+        else:
+            follow_paths(design.robot.tubes, rho, alpha, compiled=False)
+    monkeypatch.setattr(model_class, "fall", fall)
+    assert len(falls) >= (4 if design_name == "three_tube" else 1)
+    rng = np.random.default_rng(1)
+    for model, segment, t, index, state in falls:
+        for q in range(len(index)):
+            landed, _ = model.fall(segment, t[q:q + 1], index[q:q + 1], state[q:q + 1])
+            if mechanics == "distributed":  # x, psi and the previous x; not the branch's sign or the bookkeeping
+                U, n = model.U, model.tubes.n
+                physical = np.r_[0:U + n, U + n + 2:2 * U + n + 2]
+            else:
+                physical = np.arange(state.shape[1])
+            for _ in range(6):
+                nudged = state[q:q + 1].copy()
+                nudged[0, physical] *= 1.0 + 1e-12 * rng.standard_normal(len(physical))
+                again, _ = model.fall(segment, t[q:q + 1], index[q:q + 1], nudged)
+                np.testing.assert_allclose(model.psi(again), model.psi(landed), rtol=0, atol=1e-9)

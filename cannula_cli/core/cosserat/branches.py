@@ -26,6 +26,10 @@ CONTINUATION_ITERATIONS = 8
 # a step between waypoints only carries the branch to the next: solved to 1e-6 of the scales (3 Newton iterations
 # where 4 were typical), each waypoint then to the full tolerance (``settle``); waypoints agree with all-tight steps to 1e-11
 CONTINUATION_TOLERANCE = 1e-6
+# a fall leaves the fold along the direction the branch was moving: starts every LANDING_STEP_RAD along it, for a
+# turn; a solution Newton finds farther than LANDING_RADIUS_RAD from its start was wandered to, not fallen to
+LANDING_STEP_RAD = 0.25
+LANDING_RADIUS_RAD = 0.5
 
 
 @dataclass
@@ -171,19 +175,35 @@ class RodBranches:
         return new, reached, ok
 
     def fall(self, segment, t, index, state):
-        from ..compiled_transmission import falls, warm_steps
-        from .equations import _packed
-
+        """Where the robot lands past a fold: the first stable solution along the direction its tube angles were
+        moving as the branch ended (the fold's null direction, on the side the path was going), each start
+        relaxed by eq. (3)'s descent (``_fall_along``); where that direction is not known, or nothing is found
+        along it, from eq. (3)'s downhill minimum (``_fall``)."""
         new, landed = state.copy(), np.zeros(len(index), dtype=bool)
         for q in range(len(index)):
             rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
-            _, psi, sign, _ = self.unpack(state[q])
-            # eq. (3)'s descent from the tube angles (``equilibrium.descend_to_minimum``, compiled), then its polish
-            packed = _packed(self.tubes)
-            psi_fallen = warm_steps(packed, rho, alpha, falls(packed, rho, alpha, psi[None]), 30)[0][0]
-            sol = _fall(self.problem_at(rho[0]), alpha[0], psi_fallen, self.stable_sign)
+            _, psi, _, _ = self.unpack(state[q])
+            problem = self.problem_at(rho[0])
+            direction = self._moving(state[q], segment, index[q])
+            sol = None if direction is None else _fall_along(self.tubes, problem, rho, alpha, psi, direction, self.stable_sign)
+            if sol is None:
+                sol = _fall(problem, alpha[0], _descended(self.tubes, rho, alpha, psi[None])[0], self.stable_sign)
             new[q], landed[q] = self.pack(sol, (float(t[q]), segment.number)), bool(sol.converged)
         return new, landed
+
+    def _moving(self, state: np.ndarray, segment, path: int) -> np.ndarray | None:
+        """The unit direction in which a state's tube angles moved from the solution it was reached from on this
+        segment (None where that is not known or they did not move). psi = alpha + tau(0) / c along the straight
+        transmission, tau(0) the first n shooting unknowns."""
+        x = state[:self.U]
+        x_before, t_before, t_here, number = self._history(state)
+        if number != segment.number or not (np.isfinite(t_before) and np.isfinite(t_here)) or not np.all(np.isfinite(x_before)):
+            return None
+        n, c = self.tubes.n, self.tubes.c
+        _, alpha = segment.joints(np.array([t_before, t_here]), np.array([path, path]))
+        moved = (alpha[1] + x[:n] / c) - (alpha[0] + x_before[:n] / c)
+        size = float(np.linalg.norm(moved))
+        return moved / size if size > 1e-12 else None
 
     def psi(self, state):
         return state[..., self.U:self.U + self.tubes.n]
@@ -219,9 +239,8 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
                     start_x: np.ndarray | None = None, snap_energies: bool = True) -> RodPath:
     """Continuation of the rod model along one path (W, n) [mm, rad], by the engine of ``core.continuation``.
 
-    Where the branch ends the robot falls to the minimum below: the
-    transmission model's downhill minimum from the last tube angles is the
-    guess for Newton. The first waypoint is reached from the aligned state
+    Where the branch ends the robot falls: to the first stable solution along
+    the direction its tube angles were moving (``RodBranches.fall``). The first waypoint is reached from the aligned state
     (every alpha = alpha_1), whose determinant sign marks the stable branch;
     with ``start_x`` (shooting unknowns of a solution at the first waypoint,
     e.g. the end of an earlier path) the robot starts there, on that branch.
@@ -277,6 +296,36 @@ def _rod_path(model: RodBranches, rho_path, states, snaps) -> RodPath:
     converged = np.array([p[3] for p in parts])
     stable = converged & np.array([p[2] == model.stable_sign for p in parts])
     return RodPath(x, psi, converged, stable, snaps, [model.problem_at(rho_path[k]) for k in range(W)])
+
+
+def _descended(tubes: TubeSet, rho, alpha, psi_starts) -> np.ndarray:
+    """Eq. (3)'s downhill minima (``equilibrium.descend_to_minimum``, compiled, with its polish) from starts (N, n)
+    at one configuration."""
+    from ..compiled_transmission import falls, warm_steps
+    from .equations import _packed
+
+    packed = _packed(tubes)
+    rho_n, alpha_n = np.repeat(rho, len(psi_starts), axis=0), np.repeat(alpha, len(psi_starts), axis=0)
+    return warm_steps(packed, rho_n, alpha_n, falls(packed, rho_n, alpha_n, psi_starts), 30)[0]
+
+
+def _fall_along(tubes: TubeSet, problem: RodProblem, rho, alpha, psi, direction, stable_sign) -> DistributedSolution | None:
+    """The first stable solution met leaving the fold at ``psi`` along ``direction`` (unit): from starts every
+    LANDING_STEP_RAD along it, for a turn, each relaxed by eq. (3)'s descent, Newton keeps a solution only near
+    its start (``LANDING_RADIUS_RAD``). States an ulp apart start alike, so they land alike; None if nothing is
+    met."""
+    reach = np.arange(1, int(2 * np.pi / LANDING_STEP_RAD) + 2) * LANDING_STEP_RAD  # off the fold first: at it lies a ridge
+    starts = psi[None] + reach[:, None] * direction[None]
+    tried: list[np.ndarray] = []
+    for start in starts:
+        if any(np.max(np.abs(start - other)) < 1e-6 for other in tried):
+            continue  # a start that relaxed to one already tried
+        tried.append(start)
+        sol = solve_rod(problem, alpha[0], guess=lumped_guess(problem, alpha[0], start), max_step=0.5)
+        if (sol.converged and np.sign(sol.jacobian_det) == stable_sign
+                and np.max(np.abs(sol.theta_preshaped - start)) <= LANDING_RADIUS_RAD):
+            return sol
+    return None
 
 
 def _fall(problem: RodProblem, alpha, psi_fallen, stable_sign) -> DistributedSolution:
