@@ -247,11 +247,10 @@ def test_a_rod_model_trial_reaches_its_fragile_waypoints_along_the_path(webster_
     solve was seen to leave the path's branch (``fragile``): those are followed along the path from the
     waypoint before (the first from the aligned start). With soft curved sections on a random path the robot
     snaps often, and Newton from the solution 0.05 decades away leaves the path's branch at many waypoints
-    (20 of 30); with those fragile the trial is the whole path's prediction at every waypoint but where the
-    path fell from a fold just before it: where a fall lands can turn on rounding (the state continued from the
-    waypoint before and the whole path's agree to 1e-14, and one or two in 30 landed elsewhere, depending on
-    the machine's rounding), and a fragile waypoint right after such a one, continued from it, lands with it.
-    The fit checks its end against the whole path and adds such waypoints (``_local_fit``)."""
+    (20 of 30); with those fragile the trial is the whole path's prediction at every waypoint. The state
+    continued from the waypoint before and the whole path's agree to 1e-14, and a fall lands alike from
+    both (``RodBranches.fall`` leaves the fold along the direction the tube angles were moving; falling
+    from eq. (3)'s minimum at the fold's tube angles one or two in 30 landed elsewhere, by rounding)."""
     from cannula_cli.analysis import calibration
 
     W = 30
@@ -264,16 +263,12 @@ def test_a_rod_model_trial_reaches_its_fragile_waypoints_along_the_path(webster_
     path = problem.predictions([step])[0]
     newton = problem.near_prediction(near, step)
     missed = np.flatnonzero(np.linalg.norm(newton.p_base - path.p_base, axis=1) > 1e-6)
-    assert missed.size >= 5 and 0 in missed
+    assert missed.size >= 5
     problem.fragile = missed
     trial = problem.near_prediction(near, step)
     assert trial is not path  # not the path's own prediction (the fallback)
     still = np.flatnonzero(np.linalg.norm(trial.p_base - path.p_base, axis=1) > 1e-6)
-    after_a_fall = {snap.segment + 1 for snap in path.snaps}
-    # a fragile waypoint is continued from the trial's waypoint before: it inherits that one's landing
-    inherited = {k for k in still if k - 1 in still and k in missed}
-    origins = set(still) - inherited
-    assert len(origins) <= 2 and origins <= after_a_fall
+    assert still.size == 0, still
 
 
 @pytest.mark.parametrize("mechanics", ["transmission", "rigid"])

@@ -175,19 +175,24 @@ class RodBranches:
         return new, reached, ok
 
     def fall(self, segment, t, index, state):
-        """Where the robot lands past a fold: the first stable solution along the direction its tube angles were
-        moving as the branch ended (the fold's null direction, on the side the path was going), each start
-        relaxed by eq. (3)'s descent (``_fall_along``); where that direction is not known, or nothing is found
-        along it, from eq. (3)'s downhill minimum (``_fall``)."""
+        """Where the robot lands past a fold: on its own branch if a full solve still finds it there; else the
+        first stable solution along the direction its tube angles were moving as the branch ended (the fold's
+        null direction, on the side the path was going: ``_fall_along``); where that direction is not known, or
+        nothing is met along it, from eq. (3)'s downhill minimum (``_fall``)."""
         new, landed = state.copy(), np.zeros(len(index), dtype=bool)
         for q in range(len(index)):
             rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
-            _, psi, _, _ = self.unpack(state[q])
+            x, psi, sign, _ = self.unpack(state[q])
             problem = self.problem_at(rho[0])
-            direction = self._moving(state[q], segment, index[q])
-            sol = None if direction is None else _fall_along(self.tubes, problem, rho, alpha, psi, direction, self.stable_sign)
-            if sol is None:
-                sol = _fall(problem, alpha[0], _descended(self.tubes, rho, alpha, psi[None])[0], self.stable_sign)
+            # a step may fail for want of iterations where the branch goes on (its determinant small, not past
+            # zero): the full solve a waypoint gets decides, so the fold found and the waypoints agree
+            sol = self.solve(rho[0], alpha[0], x)
+            if not (sol.converged and np.sign(sol.jacobian_det) == sign
+                    and np.max(np.abs(sol.theta_preshaped - psi)) <= BRANCH_JUMP_LIMIT_RAD):
+                direction = self._moving(state[q], segment, index[q])
+                sol = None if direction is None else _fall_along(problem, alpha[0], psi, direction, self.stable_sign)
+                if sol is None:
+                    sol = _fall(problem, alpha[0], _descended(self.tubes, rho, alpha, psi[None])[0], self.stable_sign)
             new[q], landed[q] = self.pack(sol, (float(t[q]), segment.number)), bool(sol.converged)
         return new, landed
 
@@ -309,19 +314,16 @@ def _descended(tubes: TubeSet, rho, alpha, psi_starts) -> np.ndarray:
     return warm_steps(packed, rho_n, alpha_n, falls(packed, rho_n, alpha_n, psi_starts), 30)[0]
 
 
-def _fall_along(tubes: TubeSet, problem: RodProblem, rho, alpha, psi, direction, stable_sign) -> DistributedSolution | None:
-    """The first stable solution met leaving the fold at ``psi`` along ``direction`` (unit): from starts every
-    LANDING_STEP_RAD along it, for a turn, each relaxed by eq. (3)'s descent, Newton keeps a solution only near
-    its start (``LANDING_RADIUS_RAD``). States an ulp apart start alike, so they land alike; None if nothing is
-    met."""
+def _fall_along(problem: RodProblem, alpha, psi, direction, stable_sign) -> DistributedSolution | None:
+    """The first stable solution met leaving the fold at ``psi`` along ``direction`` (unit): Newton from the
+    transmission model's unknowns at starts every LANDING_STEP_RAD along it, for a turn, keeping a solution only
+    near its start (``LANDING_RADIUS_RAD``). States an ulp apart start alike, so they land alike; None if nothing
+    is met. (Eq. (3)'s descent is no guide here: where the rod's branch ends eq. (3)'s may go on, and every start
+    would relax back to it.)"""
     reach = np.arange(1, int(2 * np.pi / LANDING_STEP_RAD) + 2) * LANDING_STEP_RAD  # off the fold first: at it lies a ridge
     starts = psi[None] + reach[:, None] * direction[None]
-    tried: list[np.ndarray] = []
     for start in starts:
-        if any(np.max(np.abs(start - other)) < 1e-6 for other in tried):
-            continue  # a start that relaxed to one already tried
-        tried.append(start)
-        sol = solve_rod(problem, alpha[0], guess=lumped_guess(problem, alpha[0], start), max_step=0.5)
+        sol = solve_rod(problem, alpha, guess=lumped_guess(problem, alpha, start), max_step=0.5)
         if (sol.converged and np.sign(sol.jacobian_det) == stable_sign
                 and np.max(np.abs(sol.theta_preshaped - start)) <= LANDING_RADIUS_RAD):
             return sol
