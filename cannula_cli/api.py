@@ -1,8 +1,8 @@
 """cannula from Python: the commands' work, for notebooks and scripts (docs/api.md shows it in use).
 
-Every function takes a loaded design (``load``) and returns the same result
-objects the commands print and report from; nothing here prints or writes
-files. Units: mm and degrees at this surface, as in the design files
+Every function takes a design file's path or a loaded design (``load``) and
+returns the result object its command prints and reports from; nothing here
+prints or writes files. Units: mm and degrees at this surface, as in the design files
 (the core works in mm and radians). Errors in a file raise ``SpecError``,
 whose ``str`` names the file, field or line, the value and what was expected.
 
@@ -36,7 +36,71 @@ def load(path: str | Path) -> Design:
     return load_design(path)
 
 
-def fk(design: Design, rho_mm=None, alpha_deg=None, mechanics: str | None = None) -> ForwardKinematics:
+def _loaded(design: Design | str | Path) -> Design:
+    return design if isinstance(design, Design) else load_design(design)
+
+
+def check(design: Design | str | Path):
+    """``cannula check``: a file validated and every design rule applied (``analysis.checks.FileCheck``, status
+    "pass", "fail" or "invalid", each rule's result with its line in the file). A loaded design has no lines."""
+    from .analysis.checks import FileCheck, check_design_file
+    from .analysis.design_rules import all_rules
+
+    if not isinstance(design, Design):
+        return check_design_file(design)
+    rules = all_rules(design)
+    return FileCheck(design.name, "pass" if all(r.passed for r in rules) else "fail", rules)
+
+
+def review(design: Design | str | Path, mechanics: str | None = None, counts=None, design_path: str | Path | None = None,
+           executor=None, progress=None):
+    """``cannula review``: every analysis of a design review (``analysis.review.Review``); ``counts`` the samples
+    (``analysis.review.ReviewCounts``). The design's measurement files are found beside ``design_path`` (the
+    file's own path when one is given); ``progress(stage)`` is told each stage."""
+    from .analysis.review import ReviewCounts, review_design
+
+    if design_path is None and not isinstance(design, Design):
+        design_path = design
+    design = _loaded(design)
+    return review_design(design, design_path if design_path is not None else Path(design.name + ".toml"),
+                         mechanics or design.model.effective_mechanics, counts or ReviewCounts(), progress, executor)
+
+
+def plan(design: Design | str | Path, effects: list[str], budget: int = 10, noise_mm: float = 0.5, candidates: int = 200,
+         seed: int = 0, markers: list[str] | None = None, snap_margin_deg: float = 5.0):
+    """``cannula plan``: the ``budget`` configurations that best identify ``effects``' parameters
+    (``analysis.planning.Plan``), measured at ``markers`` (default: the tip and every tube's end), each at least
+    ``snap_margin_deg`` from a fold and reached from home and back without a snap."""
+    from .analysis.planning import plan_for_effects
+    from .specs.measurements import parse_marker
+
+    design = _loaded(design)
+    chosen = None if markers is None else [parse_marker(m, len(design.tubes)) for m in markers]
+    return plan_for_effects(design, list(effects), budget, noise_mm, candidates, seed, markers=chosen, margin_deg=snap_margin_deg)
+
+
+def simulate(design: Design | str | Path, path_file: str | Path, effects: list[str] = (), values: dict[str, float] | None = None,
+             mechanics: str | None = None, markers: list[str] | None = None, noise_mm: float = 0.0,
+             noise_deg: float | None = None, sessions: int = 1, frame: str = "random", repeats: int = 1,
+             tool_offset_mm=None, seed: int = 0):
+    """``cannula simulate``: the measurement file a robot with ``effects`` and hidden parameter ``values`` (on top
+    of the design's ``[calibration]``) would give along a configuration, plan or measurement file
+    (``analysis.simulation.Simulation``: its rows and the truth). ``mechanics`` defaults to the simplest model
+    that has the design's and the effects'."""
+    from .analysis.observation import NO_TOOL, Tool
+    from .analysis.simulation import simulate_path_file
+    from .core.parameters import mechanics_for
+
+    design = _loaded(design)
+    hidden = dict(design.calibration.parameters) if design.calibration is not None else {}
+    hidden.update(values or {})
+    mechanics = mechanics or mechanics_for(list(effects), design.model.effective_mechanics)
+    tool = NO_TOOL if tool_offset_mm is None else Tool(np.asarray(tool_offset_mm, dtype=float), np.zeros(3))
+    return simulate_path_file(design, path_file, mechanics, hidden, markers, noise_mm, noise_deg, sessions, frame, tool,
+                              repeats, seed)
+
+
+def fk(design: Design | str | Path, rho_mm=None, alpha_deg=None, mechanics: str | None = None) -> ForwardKinematics:
     """Forward kinematics along a path of commanded joint values from home, in order (the mechanics is path dependent).
 
     ``rho_mm`` and ``alpha_deg``: one configuration (n,) or a path (W, n);
@@ -45,6 +109,7 @@ def fk(design: Design, rho_mm=None, alpha_deg=None, mechanics: str | None = None
     out stays at home for every waypoint; without joint values, just home. ``mechanics``: rigid, transmission or distributed
     (default: the design's, with its effects).
     """
+    design = _loaded(design)
     home = design.joints.home
     n = len(design.tubes)
     rho = np.atleast_2d(np.asarray(home.rho_mm if rho_mm is None else rho_mm, dtype=float))
@@ -79,30 +144,33 @@ def stability(result: ForwardKinematics, k: int = -1):
     return configuration_stability(result, k % len(result.configurations))
 
 
-def ik(design: Design, target_mm, direction=None, start: str = "home", mechanics: str | None = None, starts: int = 8,
+def ik(design: Design | str | Path, target_mm, direction=None, start: str = "home", mechanics: str | None = None, starts: int = 8,
        seed: int = 0, tolerance_mm: float = 0.01):
     """Joint values that put the tip at ``target_mm`` [mm, base frame] (``analysis.inverse.IkResult``), with the
     robot starting from the named configuration ``start``; each solution says whether the straight joint path from
     there reaches it without snapping."""
+    design = _loaded(design)
     from .analysis.inverse import solve_ik
 
     values = design.named_configuration(start)
     return solve_ik(design, target_mm, direction, (values.rho_mm, values.alpha_deg), mechanics, starts, seed, tolerance_mm)
 
 
-def snap_map(design: Design, rotate: int | None = None, against: int = 0, step_deg: float = 1.0,
+def snap_map(design: Design | str | Path, rotate: int | None = None, against: int = 0, step_deg: float = 1.0,
              max_deg: float = 360.0, mechanics: str = "transmission"):
     """Where the robot snaps: tube ``rotate`` (0-based, default the innermost) turned against tube ``against``
     up to ``max_deg`` and back, at every overlap its translation limits reach (``analysis.bifurcation.SnapMap``)."""
+    design = _loaded(design)
     from .analysis.bifurcation import design_snap_map
 
     return design_snap_map(design, rotate, against, step_deg=step_deg, max_deg=max_deg, mechanics=mechanics)
 
 
-def tolerance(design: Design, samples: int = 0, seed: int = 0, distribution: str = "paper"):
+def tolerance(design: Design | str | Path, samples: int = 0, seed: int = 0, distribution: str = "paper"):
     """Eqs. (12)-(13): the ranges of b1, b2, beta, B (and the pair parameters of more tubes) that the design's
     tolerances imply, first order, and by Monte Carlo with ``samples`` > 0 (``analysis.tolerance.Propagation``).
     None when nothing in the design carries a tolerance."""
+    design = _loaded(design)
     from .analysis.tolerance import propagate_linear, propagate_monte_carlo, quantities_from_design
 
     quantities = quantities_from_design(design)
@@ -112,18 +180,20 @@ def tolerance(design: Design, samples: int = 0, seed: int = 0, distribution: str
     return propagate_monte_carlo(result, samples, seed) if samples else result
 
 
-def measurements(design: Design, path: str | Path, allow_outside_limits: bool = False, units_as_written: bool = False):
+def measurements(design: Design | str | Path, path: str | Path, allow_outside_limits: bool = False, units_as_written: bool = False):
     """A measurement file (docs/formats.md), checked against the design (``specs.measurements.MeasurementSet``)."""
+    design = _loaded(design)
     from .specs.measurements import read_measurements
 
     return read_measurements(design, path, allow_outside_limits=allow_outside_limits, units_as_written=units_as_written)
 
 
-def calibrate(design: Design, data, mechanics: str | None = None, parameters: list[str] | None = None, **options):
+def calibrate(design: Design | str | Path, data, mechanics: str | None = None, parameters: list[str] | None = None, **options):
     """Fit the model to measurements (``analysis.calibration.CalibrationResult``) as ``cannula calibrate`` does:
     ``parameters`` named as in ``core.parameters`` (default: the design's effects', else the paper's choice),
     the design's known loads, saved values as the start and saved offsets held (``analysis.fit_defaults``);
     other options as ``analysis.calibration.calibrate`` (given ones win)."""
+    design = _loaded(design)
     from .analysis.calibration import calibrate as run
     from .analysis.fit_defaults import fit_defaults
 
@@ -133,20 +203,22 @@ def calibrate(design: Design, data, mechanics: str | None = None, parameters: li
     return run(design, data, mechanics or design.model.effective_mechanics, defaults.parameter_names, **options)
 
 
-def diagnose(design: Design, data, candidates: list[str] | None = None, **options):
+def diagnose(design: Design | str | Path, data, candidates: list[str] | None = None, **options):
     """Which physical effect the model misses (``analysis.diagnosis.Diagnosis``): ``candidates`` from
     ``core.parameters.EFFECTS`` (default: all), other options as ``analysis.diagnosis.diagnose``."""
+    design = _loaded(design)
     from .analysis.diagnosis import diagnose as run
 
     return run(design, data, candidates=candidates, **options)
 
 
-def optimize(design: Design, vary: dict[str, tuple[float, float]] | None = None, targets: str | Path | None = None,
+def optimize(design: Design | str | Path, vary: dict[str, tuple[float, float]] | None = None, targets: str | Path | None = None,
              objective: str = "yield", min_yield: float = 0.9, samples: int = 1000, seed: int = 0, snap_free: bool | None = None,
              **options):
     """Robust design optimisation (``analysis.optimize.OptimizeResult``): ``vary`` maps design-file paths to
     (low, high) (default: the design's ``[optimize]`` table), ``targets`` a target file; other options as
     ``analysis.optimize.optimize_design`` (``screen_samples``, ``executor``, ...)."""
+    design = _loaded(design)
     from .analysis.optimize import design_variables, optimize_design, settings_for
     from .specs.paths import read_targets_csv
 
@@ -155,5 +227,5 @@ def optimize(design: Design, vary: dict[str, tuple[float, float]] | None = None,
     return optimize_design(design, variables, settings, objective, min_yield, **options)
 
 
-__all__ = ["SpecError", "effect", "parameter", "load_effects", "load", "fk", "jacobian", "stability", "ik", "snap_map", "tolerance", "measurements", "calibrate",
-           "diagnose", "optimize"]
+__all__ = ["SpecError", "effect", "parameter", "load_effects", "load", "check", "review", "fk", "jacobian", "stability", "ik", "snap_map",
+           "tolerance", "measurements", "calibrate", "diagnose", "optimize", "plan", "simulate"]

@@ -95,6 +95,42 @@ def simulate(design: Design, path: list[tuple[str, np.ndarray, np.ndarray, list[
     return rows
 
 
+@dataclass(frozen=True)
+class Simulation:
+    """A simulated measurement file: its rows, and the truth that made them (``cannula simulate --truth``)."""
+
+    rows: list[SimulatedRow]
+    mechanics: str
+    values: dict[str, float]
+    frames: list[Frame]
+    tool: Tool
+
+
+def simulate_path_file(design: Design, path_file, mechanics: str, values: dict[str, float], marker_names=None,
+                       noise_mm: float = 0.0, noise_deg: float | None = None, sessions: int = 1, frame: str = "random",
+                       tool: Tool = NO_TOOL, repeats: int = 1, seed: int = 0) -> Simulation:
+    """``simulate`` along a configuration, plan or measurement file (``specs.paths.read_path_csv``), measured at
+    ``marker_names`` (default: the file's, else the tip) in ``sessions`` sessions, each seen in a frame drawn from
+    ``seed`` (``frame`` "random") or in the base frame ("identity")."""
+    from ..specs.errors import Problem, SpecError
+    from ..specs.paths import read_path_csv
+
+    n = len(design.tubes)
+    path = []
+    for row in read_path_csv(design, path_file):
+        names = None if row.markers is None else (marker_names or row.markers or ["tip"])
+        for m in names or []:
+            try:
+                parse_marker(m, n)
+            except ValueError as exc:
+                raise SpecError(str(path_file), [Problem("marker", f"{row.label}: {exc}")]) from None
+        path.append((row.label, np.array(row.values.rho_mm), np.array(row.values.alpha_deg), names))
+    rng = np.random.default_rng(seed)
+    frames = [random_frame(rng) if frame == "random" else IDENTITY_FRAME for _ in range(sessions)]
+    rows = simulate(design, path, mechanics, values, design.robot.known_loads, noise_mm, noise_deg, frames, tool, repeats, seed + 1)
+    return Simulation(rows, mechanics, values, frames, tool)
+
+
 def measurement_table(rows: list[SimulatedRow], n: int) -> tuple[list[str], list[list[str]]]:
     """Header and cells of the measurement file (docs/formats.md) for ``rows``."""
     oriented = any(r.quaternion is not None for r in rows)

@@ -24,9 +24,9 @@ def check(
     breaks a rule, 2 when a file is invalid. One line per problem,
     'file:line: message'.
     """
-    from ..analysis.checks import check_design_file
+    from .. import api
 
-    results = [check_design_file(path) for path in designs]
+    results = [api.check(path) for path in designs]
     if json_out:
         emit_json({"files": [r.as_dict() for r in results], "passed": all(r.status == "pass" for r in results)})
     else:

@@ -36,7 +36,8 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
     import math
 
     from ..core.effects import EFFECTS
-    from ..analysis.planning import plan_for_effects, write_plan_csv
+    from .. import api
+    from ..analysis.planning import write_plan_csv
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
 
@@ -57,8 +58,8 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
     try:
         with progress_reporter("plan") as tell:
             tell(f"linearising the model at {candidates} candidate configurations, choosing {budget}")
-            result = plan_for_effects(design, names, budget, noise_mm, candidates, seed, markers=chosen_markers,
-                                      margin_deg=snap_margin_deg)
+            result = api.plan(design, names, budget, noise_mm, candidates, seed,
+                              None if chosen_markers is None else [m.name for m in chosen_markers], snap_margin_deg)
     except ValueError as exc:
         where = "--candidates" if "drawn configurations" in str(exc) else "--effects"
         raise SpecError(source, [Problem(where, str(exc))]) from None

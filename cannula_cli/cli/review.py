@@ -32,7 +32,8 @@ def review(
     a summary at the top of what passes and what fails. Exit 0 when every design
     rule passes, 1 when one fails (as `cannula check`), 2 when a file is invalid.
     """
-    from ..analysis.review import STAGES, ReviewCounts, review_design
+    from .. import api
+    from ..analysis.review import STAGES, ReviewCounts
     from ..reports.review import write_review
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -53,9 +54,8 @@ def review(
             check_range(str(path), "--snap-step", snap_step, *SWEEP_STEP_RANGE_DEG, "deg")
             counts = ReviewCounts(workspace_samples, monte_carlo, snap_step)
             with executor_from_options(workers, scheduler, str(path)) as executor, progress_reporter("review") as tell:
-                result = review_design(design, path, mechanics, counts,
-                                       lambda stage: tell(f"{design.name}: {stage}", STAGES.index(stage) / len(STAGES)),
-                                       executor)
+                result = api.review(design, mechanics, counts, path, executor,
+                                    lambda stage: tell(f"{design.name}: {stage}", STAGES.index(stage) / len(STAGES)))
             report_path, payload = write_review(result, reports_dir)
         except SpecError as exc:
             for line in exc.lines():

@@ -45,18 +45,15 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
          tool_offset, seed, truth):
     import json
 
-    import numpy as np
-
-    from ..analysis.observation import IDENTITY_FRAME, NO_TOOL, Tool
-    from ..analysis.simulation import measurement_table, random_frame, simulate as run_simulation
+    from .. import api
+    from ..analysis.simulation import measurement_table
     from ..core.effects import EFFECTS
     from ..specs.design import unknown_effect_message
-    from ..core.parameters import available_parameters, mechanics_for, parameter_conflicts
+    from ..core.parameters import available_parameters, parameter_conflicts
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
-    from ..specs.measurements import parse_marker
     from ..specs.output import check_output_path, write_text_atomic
-    from ..specs.paths import parse_number_list, read_path_csv
+    from ..specs.paths import parse_number_list
 
     source = str(design_path)
     design = load_design(design_path)
@@ -86,29 +83,17 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
     conflict = parameter_conflicts(list(values))
     if conflict:
         raise SpecError(source, [Problem("--set", conflict)])
-    floor = mechanics_for(effect_list, design.model.effective_mechanics)
-    mechanics = resolve_model(model, design, source) if model is not None else floor
-    tool = NO_TOOL if tool_offset is None else Tool(np.array(parse_number_list(tool_offset, "--tool-offset", 3, source, "x, y, z in the tip frame")), np.zeros(3))
+    mechanics = resolve_model(model, design, source) if model is not None else None
+    tool_offset_mm = None if tool_offset is None else parse_number_list(tool_offset, "--tool-offset", 3, source, "x, y, z in the tip frame")
     marker_names = None
     if markers is not None:
         marker_names = [m.name for m in markers_option(markers, n, source)]
-    rows = read_path_csv(design, path_file)
-    path = []
-    for row in rows:
-        names = None if row.markers is None else (marker_names or row.markers or ["tip"])
-        for m in names or []:
-            try:
-                parse_marker(m, n)
-            except ValueError as exc:
-                raise SpecError(str(path_file), [Problem("marker", f"{row.label}: {exc}")]) from None
-        path.append((row.label, np.array(row.values.rho_mm), np.array(row.values.alpha_deg), names))
-    rng = np.random.default_rng(seed)
-    frames = [random_frame(rng) if frame == "random" else IDENTITY_FRAME for _ in range(sessions)]
     try:
-        simulated = run_simulation(design, path, mechanics, values, design.robot.known_loads, noise_mm, noise_deg, frames, tool,
-                                   repeats, seed + 1)
+        result = api.simulate(design, path_file, effect_list, values, mechanics, marker_names, noise_mm, noise_deg, sessions,
+                              frame, repeats, tool_offset_mm, seed)
     except ValueError as exc:
         raise SpecError(source, [Problem("--set", str(exc))]) from None
+    simulated, mechanics, frames, tool = result.rows, result.mechanics, result.frames, result.tool
     header, cells = measurement_table(simulated, n)
     import csv
     import io
