@@ -45,11 +45,12 @@ from scipy.spatial.transform import Rotation
 from ..core.loads import NO_LOADS, Loads
 from ..core.continuation import BRANCH_JUMP_LIMIT_RAD, Snap
 from ..core.equilibrium import follow_paths
-from ..core.forward import MECHANICS, uses_rod_model
+from ..core.forward import uses_rod_model
 from ..core.kinematics import backbone_shape, marker_frames, marker_tubes
 from ..core.links import links_from_translations
 from ..core.parameters import (
     LOAD_PARAMETERS,
+    checked_mechanics,
     additive_bound,
     LOG_PARAMETERS,
     null_value,
@@ -182,8 +183,7 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
     """
     rho_paths = np.stack([data.rho_mm if m.rho_mm is None else m.rho_mm for m in instances], axis=1)
     alpha_paths = np.stack([np.radians(data.alpha_deg) if m.alpha_rad is None else m.alpha_rad for m in instances], axis=1)
-    if mechanics not in MECHANICS:
-        raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
+    checked_mechanics(mechanics)
     if rod or uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in instances):
         return [_observed(_predict_rod(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads), data,
                              m.observation) for j, m in enumerate(instances)]

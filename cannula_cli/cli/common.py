@@ -106,14 +106,15 @@ def _json_default(value):
 
 
 def resolve_model(option: str | None, design, source: str) -> str:
-    from ..core.forward import MECHANICS
+    from ..core.parameters import checked_mechanics
     from ..specs.errors import Problem, SpecError
 
     if option is None:
         return design.model.effective_mechanics
-    if option not in MECHANICS:
-        raise SpecError(source, [Problem("--model", f"{option!r} is not a mechanics model; expected one of {', '.join(MECHANICS)}")])
-    return option
+    try:
+        return checked_mechanics(option)
+    except ValueError as exc:
+        raise SpecError(source, [Problem("--model", str(exc))]) from None
 
 
 def check_range(source: str, option: str, value, low, high, unit: str = "") -> None:

@@ -29,7 +29,7 @@ from .equilibrium import follow_paths
 from .kinematics import Shape, arc_parameters, backbone_shape, tip_and_ends
 from .links import Links, links_from_translations
 from .loads import NO_LOADS, Loads
-from .parameters import MECHANICS
+from .parameters import checked_mechanics
 from .tubes import TubeSet
 
 
@@ -82,8 +82,7 @@ def tube_angles_along_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str 
         return alpha_path.copy(), np.full(W, np.nan), np.ones(W, dtype=bool), []
     if mechanics == "distributed":
         raise ValueError("the distributed model's tube angles vary along each tube; use forward_kinematics or core.cosserat")
-    if mechanics != "transmission":
-        raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
+    checked_mechanics(mechanics)
     # a single path can afford to place its snaps finely: where it says the robot snaps and where a
     # path that stops just short says it is stable must agree to this resolution
     solution = follow_paths(tubes, rho_path, alpha_path, snap_resolution_rad=FK_SNAP_RESOLUTION_RAD)
@@ -106,8 +105,7 @@ def forward_kinematics(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "t
     """
     rho_path = np.atleast_2d(np.asarray(rho_path, dtype=float))
     alpha_path = np.atleast_2d(np.asarray(alpha_path, dtype=float))
-    if mechanics not in MECHANICS:
-        raise ValueError(f"unknown mechanics model {mechanics!r}; expected one of {MECHANICS}")
+    checked_mechanics(mechanics)
     if uses_rod_model(mechanics, loads):
         return _rod_forward_kinematics(tubes, rho_path, alpha_path, mechanics, loads)
     theta, min_eig, stable, snaps = tube_angles_along_path(tubes, rho_path, alpha_path, mechanics)

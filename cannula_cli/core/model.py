@@ -17,7 +17,7 @@ from functools import cached_property
 import numpy as np
 
 from .loads import NO_LOADS, Loads
-from .parameters import (MECHANICS, joints_with_parameters, loads_with_parameters, observed_with_parameters, observes,
+from .parameters import (checked_mechanics, joints_with_parameters, loads_with_parameters, observed_with_parameters, observes,
                          tubes_with_parameters)
 from .tubes import TubeSet
 
@@ -45,8 +45,7 @@ class Cannula:
     effects: tuple[str, ...] = ()
 
     def __post_init__(self):
-        if self.mechanics not in MECHANICS:
-            raise ValueError(f"unknown mechanics model {self.mechanics!r}; expected one of {MECHANICS}")
+        checked_mechanics(self.mechanics)
         object.__setattr__(self, "parameters", dict(self.parameters))  # a copy: the caller's dict may change
         object.__setattr__(self, "effects", tuple(self.effects))
 

@@ -186,6 +186,13 @@ def available_parameters(n: int) -> list[str]:
 MECHANICS = ("rigid", "transmission", "distributed")  # in order of fidelity
 
 
+def checked_mechanics(name: str) -> str:
+    """``name`` if it is a mechanics model; ValueError naming the models otherwise (the one check every layer uses)."""
+    if name not in MECHANICS:
+        raise ValueError(f"unknown mechanics model {name!r}; expected one of {', '.join(MECHANICS)}")
+    return name
+
+
 def effect_parameters(effects: list[str], n: int) -> list[str]:
     """The parameters of a set of effects (``core.effects``), in order."""
     from .effects import EFFECTS

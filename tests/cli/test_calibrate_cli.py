@@ -89,7 +89,7 @@ def test_human_output_names_the_loss_and_the_failure(paper_protocol_csv):
     (("--fit", "b3"), "--fit: unknown parameter 'b3' for 2 tubes"),
     (("--fit", "B,bending2_scale"), "--fit: ['B', 'bending2_scale'] all set the stiffness ratio"),
     (("--loss", "l1"), "--loss: 'l1': expected one of distance, least_squares, robust"),
-    (("--model", "elastic"), "--model: 'elastic' is not a mechanics model"),
+    (("--model", "elastic"), "--model: unknown mechanics model 'elastic'; expected one of rigid, transmission, distributed"),
     (("--noise-mm", "-1"), "--noise-mm: -1 mm: expected 0.0001 to 100 mm"),
     (("--noise-mm", "inf"), "--noise-mm: inf mm: expected 0.0001 to 100 mm"),
     (("--noise-deg", "0"), "--noise-deg: 0 deg: expected 0.0001 to 90 deg"),

@@ -68,7 +68,7 @@ def test_fk_plot_and_report(tmp_path):
     (("--rho", "30,abc"), "--rho: 'abc' is not a number"),
     (("--alpha", "0,1,2"), "--alpha: '0,1,2' has 3 values; expected 2"),
     (("--rho", "30,500"), "rho_mm[1]: tube 2 (wire): 500 is outside the joint limits"),
-    (("--model", "cosserat"), "--model: 'cosserat' is not a mechanics model"),
+    (("--model", "cosserat"), "--model: unknown mechanics model 'cosserat'; expected one of rigid, transmission, distributed"),
     (("--config", "nowhere"), "--config: 'nowhere' is not a configuration"),
 ])
 def test_fk_bad_options_exit_2_with_a_message(args, message):

@@ -56,7 +56,7 @@ def test_fk_csv_predictions_are_the_tip_pose_of_fk(tmp_path):
     (["--noise-deg", "nan"], "--noise-deg: nan deg: expected 0 to 90 deg"),
     (["--tool-offset", "1,2"], "--tool-offset: '1,2' has 2 values; expected 3"),
     (["--effects", "magnetism"], "--effects: unknown effect 'magnetism': neither built in"),
-    (["--model", "elastic"], "--model: 'elastic' is not a mechanics model"),
+    (["--model", "elastic"], "--model: unknown mechanics model 'elastic'; expected one of rigid, transmission, distributed"),
 ])
 def test_bad_simulate_options_exit_2_naming_the_option(tmp_path, args, expected):
     result = run("simulate", WEBSTER, PATH, "-o", tmp_path / "m.csv", *args)
