@@ -21,14 +21,11 @@ import numpy as np
 
 from .compiled import CACHE_COMPILED, njit
 from .continuation import BRANCH_JUMP_LIMIT_RAD, MAX_FALLS_PER_STEP
+from .equilibrium import FALL_ITERATIONS, NEWTON_STEP_BOUND_RAD, NEWTON_TOL_RAD, STABILITY_FACTOR
+from .equilibrium import NEWTON_ITERATIONS as FALL_POLISH_ITERATIONS  # descend_to_minimum's final Newton polish
 from .tubes import TubeSet
 
-NEWTON_TOL_RAD = 1e-10  # as core.equilibrium
-NEWTON_STEP_BOUND_RAD = 0.5
-FALL_ITERATIONS = 500  # the descent's cap (as core.equilibrium.descend_to_minimum)
-FALL_POLISH_ITERATIONS = 30  # Newton steps that polish where a fall lands (as EnergyBranches.fall)
 CHUNK = 65_536  # configurations per compiled call of a large batch
-STABILITY_FACTOR = 1e-12  # a Hessian eigenvalue above this times the softest tube's scale is stable (as _try_steps)
 
 
 @dataclass(frozen=True)

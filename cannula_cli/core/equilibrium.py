@@ -36,6 +36,10 @@ from .links import links_from_translations
 from .tubes import TubeSet
 
 NEWTON_TOL_RAD = 1e-10
+NEWTON_STEP_BOUND_RAD = 0.5  # the largest Newton step of any tube angle
+NEWTON_ITERATIONS = 30  # also the polish of where a fall lands
+FALL_ITERATIONS = 500  # the descent's cap
+STABILITY_FACTOR = 1e-12  # a Hessian eigenvalue above this times the softest tube's scale is stable
 CONTINUATION_NEWTON_ITERATIONS = 8
 COMPILED_BATCH = 16
 COMPILED_WAYPOINTS = 16
@@ -117,7 +121,7 @@ def _stiffness_scale(coupling: Coupling) -> np.ndarray:
 
 
 def newton_equilibria(
-    psi0: np.ndarray, alpha: np.ndarray, coupling: Coupling, max_iter: int = 30
+    psi0: np.ndarray, alpha: np.ndarray, coupling: Coupling, max_iter: int = NEWTON_ITERATIONS
 ) -> tuple[np.ndarray, np.ndarray]:
     """Newton's method on grad U = 0 (eq. (3)) from warm starts, vectorised.
 
@@ -151,7 +155,7 @@ def newton_equilibria(
         delta = _solve_small(H, -g)
         size = np.max(np.abs(delta), axis=-1)
         # a bounded step keeps Newton from leaping across basins
-        sub_psi = sub_psi + delta * np.minimum(1.0, 0.5 / np.maximum(size, 1e-300))[:, None]
+        sub_psi = sub_psi + delta * np.minimum(1.0, NEWTON_STEP_BOUND_RAD / np.maximum(size, 1e-300))[:, None]
         psi[active] = sub_psi
         finished = size < NEWTON_TOL_RAD
         converged[active[finished]] = True
@@ -180,7 +184,7 @@ def _broadcast(coupling: Coupling, N: int) -> Coupling:
 
 
 def descend_to_minimum(
-    psi0: np.ndarray, alpha: np.ndarray, coupling: Coupling, max_iter: int = 500
+    psi0: np.ndarray, alpha: np.ndarray, coupling: Coupling, max_iter: int = FALL_ITERATIONS
 ) -> np.ndarray:
     """Follow the energy downhill from ``psi0`` (..., n) to a local minimum of eq. (3).
 
@@ -324,7 +328,7 @@ def _try_steps(psi, alpha, coupling):
     """
     new, converged = newton_equilibria(psi, alpha, coupling, max_iter=CONTINUATION_NEWTON_ITERATIONS)
     _, H = energy_gradient_and_hessian(new, alpha, coupling)
-    stable = smallest_eigenvalue(H) > 1e-12 * _stiffness_scale(coupling)
+    stable = smallest_eigenvalue(H) > STABILITY_FACTOR * _stiffness_scale(coupling)
     near = np.max(np.abs(new - psi), axis=-1) <= BRANCH_JUMP_LIMIT_RAD
     return new, converged & stable & near
 
