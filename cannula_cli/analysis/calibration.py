@@ -83,13 +83,12 @@ _RELATIVE_STEP = 1e-6
 DISTANCE_LOSS_SCALE = 0.01  # soft_l1 scale of the distance loss, in noise levels
 _NUISANCE_STEP = 1e-7  # forward-difference step on the frame and tool coordinates [rad, mm]
 _SCALE_BOUNDS = (0.02, 50.0)  # a fitted value stays within these factors of its start
-# continuation step along measured paths: 5 deg gave tube angles equal to 1e-15 rad to the
-# default 2 deg on the paper's protocol, snaps included (each snap is bisected anyway)
+# continuation steps along measured paths, longer than fk's 2 deg: each snap is bisected anyway, and the tube
+# angles at the waypoints equal fk's to 1e-15 rad (eq. 3) on the paper's protocol. The rod model's steps are
+# Newton solves with a fold test; at 5 deg they stay on the branch fk follows on random paths, at 15 deg not always
 CONTINUATION_STEP_RAD = np.radians(5.0)
 CONTINUATION_STEP_MM = 5.0
-# the rod model's continuation: each step is a Newton solve with a fold test, so larger steps stay on
-# the branch; 15 deg gave the same tube angles as 2 deg to 1e-9 rad on the paper's protocol
-ROD_CONTINUATION_STEP_RAD = np.radians(5.0)  # 15 deg left the branch fk follows (2 deg) on random paths; 5 deg did not
+ROD_CONTINUATION_STEP_RAD = np.radians(5.0)
 SNAP_RESOLUTION_RAD = 1e-2  # where a snap happens does not change the states measured after it
 
 
@@ -255,7 +254,7 @@ def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.nda
     """The rod model at each measured waypoint by Newton from ``near``'s solution there (no continuation): the
     same branch for a robot a finite-difference step away. Where Newton does not converge (the robot's branch
     ends nearby: a fold a parameter step moved past the waypoint), and at the ``fragile`` waypoints (where such
-    solves were seen to leave the path's branch), that waypoint is reached as the path reaches it, by
+    a solve leaves the path's branch), that waypoint is reached as the path reaches it, by
     continuation from the measured waypoint before it (``_continued_from_previous``). None if that fails
     too."""
     from ..core.cosserat import solve_rod  # the rod model loads only when it is used
@@ -702,10 +701,9 @@ class CalibrationProblem:
         coordinates: gravity and tip-load fits on 26, 60 and 100 configurations end at the values they reach with
         every long load step on the whole path, at 0.7 times the CPU), Newton at each measured waypoint from the
         nearest (a continuation in the parameters at a tenth of a path's solves; the fit's end is then checked
-        against the path, ``off_path``). A longer step can land on another branch (40 mm off, seen): the path.
-        A continuation in the parameters for longer steps (sub-steps from 0.1, doubling) was tried and dropped:
-        its trial predictions led the curved-torsion fit on the paper's protocol to another optimum (held-out
-        0.247 mm against 0.179 mm)."""
+        against the path, ``off_path``). A longer step can land on another branch, tens of mm away: the path.
+        Longer steps are not continued in the parameters: such trial predictions can lead a fit to another
+        optimum than the path's."""
         if not (self.trials_near and self.solved_one_by_one):
             return self.predictions([u])[0]
         u = np.asarray(u, dtype=float)
@@ -1183,11 +1181,10 @@ BRANCH_AGREEMENT_RAD = 1e-6
 def _local_fit(problem: CalibrationProblem, bounds: _Bounds, x0: np.ndarray, loss: str, **tolerances):
     """Bounded least squares from x0 (``_least_squares``). The rod model first steps between Newton solves at
     the measured waypoints (``CalibrationProblem.trial_prediction``); its end must be the whole path's
-    prediction. Where it is not (the parameters moved a snap past a waypoint: on 100 random configurations
-    the steps reached the truth's parameters on a branch the path leaves, 53 mm away), that attempt is
-    dropped and the fit runs again from x0, the waypoints it missed reached along the path in every trial
-    (``fragile``: a fold next to waypoint 81 there, its 9 whole paths became one; ``FRAGILE_RETRIES`` times),
-    and at last with every trial on the whole path: the result is always a fit of the path model."""
+    prediction. Where it is not (the parameters moved a snap past a waypoint, and the steps reached parameters
+    on a branch the path leaves), that attempt is dropped and the fit runs again from x0, the waypoints it
+    missed reached along the path in every trial (``fragile``; ``FRAGILE_RETRIES`` times), and at last with
+    every trial on the whole path: the result is always a fit of the path model."""
     if not problem.solved_one_by_one or problem.size == 0:
         return _least_squares(problem, bounds, x0, loss, **tolerances)
     problem.trials_near = True

@@ -148,8 +148,8 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
                 base: CalibrationResult | None = None) -> Score:
     """Fit a model (all points, every parameter of its effects) and cross-validate it (module docstring).
 
-    Fitting only a candidate's new parameters was tried and dropped: torsion
-    in the curved sections needs the transmission stiffnesses to move with it.
+    Every parameter is fitted, not only the candidate's new ones: torsion in
+    the curved sections needs the transmission stiffnesses to move with it.
     ``noise`` (mm per coordinate, deg per axis) weighs positions against
     orientations; the refits run on the normalised residual blocks, so
     measured orientations count in the held-out score. With ``base`` (the

@@ -283,8 +283,8 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
 
 def load_compiled_kernels(tubes: TubeSet) -> None:
     """Load the rod model's compiled kernels into this process (numba's cache, or a compile) by following a
-    short path, free and under gravity. Worker processes forked afterwards share them: each would otherwise
-    load its own (0.9 s of CPU per process on the development machine)."""
+    short path, free and under gravity. Worker processes forked afterwards share them instead of each loading
+    its own (about a second of CPU per process)."""
     rho = np.zeros((2, tubes.n))
     alpha = np.zeros((2, tubes.n))
     alpha[1, -1] = DEFAULT_MAX_STEP_RAD
