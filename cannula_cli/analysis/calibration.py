@@ -43,6 +43,7 @@ from scipy import optimize, special
 from scipy.spatial.transform import Rotation
 
 from ..core.loads import NO_LOADS, Loads
+from ..core.model import Cannula
 from ..core.continuation import BRANCH_JUMP_LIMIT_RAD, Snap
 from ..core.equilibrium import follow_paths
 from ..core.forward import uses_rod_model
@@ -60,13 +61,9 @@ from ..core.parameters import (
     available_parameters,
     default_parameters,
     is_additive,
-    joints_with_parameters,
-    loads_with_parameters,
     nominal_values,
     parameter_conflicts,
     parameter_label,
-    observed_with_parameters,
-    observes,
     tubes_with_parameters,
 )
 from ..core.tubes import TubeSet
@@ -148,45 +145,34 @@ def solved_one_by_one(mechanics: str, names: list[str], loads: Loads) -> bool:
     return loads.any or any(name in LOAD_PARAMETERS for name in names) or uses_rod_model(mechanics, NO_LOADS)
 
 
-@dataclass(frozen=True)
-class ModelInstance:
-    """One candidate robot: its tubes, its loads, and the joint values it really had along the path."""
-
-    tubes: TubeSet
-    loads: Loads = NO_LOADS
-    rho_mm: np.ndarray | None = None  # (W, n); None: as measured
-    alpha_rad: np.ndarray | None = None
-    observation: dict[str, float] | None = None  # the observation effects' values (a tool on the tip); None: none
+def _path_joints(robot: Cannula, data: MeasurementSet) -> tuple[np.ndarray, np.ndarray]:
+    """The joint values (W, n) [mm, rad] the robot really had along the measured path (``Cannula.joints``)."""
+    return robot.joints(data.rho_mm, np.radians(data.alpha_deg))
 
 
-def model_instance(nominal: TubeSet, data: MeasurementSet, values: dict[str, float], loads: Loads = NO_LOADS) -> ModelInstance:
-    """The robot that parameter ``values`` describe, on the path of ``data``."""
-    rho, alpha = joints_with_parameters(data.rho_mm, np.radians(data.alpha_deg), values)
-    return ModelInstance(tubes_with_parameters(nominal, values), loads_with_parameters(loads, values), rho, alpha,
-                         values if observes(values) else None)
-
-
-def _observed(prediction: Prediction, data: MeasurementSet, observation: dict[str, float] | None) -> Prediction:
-    """The markers where the tracker sees them: the observation effects applied (a tool on the tip: p + R o)."""
-    if observation is None:
+def _observed(prediction: Prediction, data: MeasurementSet, robot: Cannula) -> Prediction:
+    """The markers where the tracker sees them: the robot's observation effects applied (a tool on the tip: p + R o)."""
+    if not robot.observed:
         return prediction
-    p, R = observed_with_parameters(prediction.p_base, prediction.R_base, [m.name for m in data.markers], observation)
+    p, R = robot.observe(prediction.p_base, prediction.R_base, [m.name for m in data.markers])
     return dataclasses.replace(prediction, p_base=p, R_base=R)
 
 
-def predict_many(instances: list[ModelInstance], mechanics: str, data: MeasurementSet, rod: bool = False) -> list[Prediction]:
-    """``predict`` for many candidate robots: the eq. (3) continuation runs them as one batch, the rod model one by one.
+def predict_many(robots: list[Cannula], mechanics: str, data: MeasurementSet, rod: bool = False) -> list[Prediction]:
+    """``predict`` for many candidate robots (``core.model.Cannula``, their parameter values applied): the eq. (3)
+    continuation runs them as one batch, the rod model one by one.
 
     With ``rod`` every robot is solved with the rod model, loaded or not: a fit whose parameters are loads
     must not compare eq. (3) at zero load with the rod model at a small one.
     """
-    rho_paths = np.stack([data.rho_mm if m.rho_mm is None else m.rho_mm for m in instances], axis=1)
-    alpha_paths = np.stack([np.radians(data.alpha_deg) if m.alpha_rad is None else m.alpha_rad for m in instances], axis=1)
+    joints = [_path_joints(m, data) for m in robots]
+    rho_paths = np.stack([rho for rho, _ in joints], axis=1)
+    alpha_paths = np.stack([alpha for _, alpha in joints], axis=1)
     checked_mechanics(mechanics)
-    if rod or uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in instances):
-        return [_observed(_predict_rod(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads), data,
-                             m.observation) for j, m in enumerate(instances)]
-    tube_sets = [m.tubes for m in instances]
+    if rod or uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in robots):
+        return [_observed(_predict_rod(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads), data, m)
+                for j, m in enumerate(robots)]
+    tube_sets = [m.tubes for m in robots]
     if mechanics == "rigid":
         theta, stable, snaps = alpha_paths, np.ones(alpha_paths.shape[:2], dtype=bool), []
     else:
@@ -201,7 +187,7 @@ def predict_many(instances: list[ModelInstance], mechanics: str, data: Measureme
         T = marker_frames(tubes, rho_paths[w, j], theta[w, j], tube, s, alpha_paths[w, j])
         out.append(_observed(Prediction(T[:, :3, 3], T[:, :3, :3], theta[:, j], stable[:, j],
                                            [sn for sn in snaps if sn.path_index == j], rho_paths[:, j]),
-                                data, instances[j].observation))
+                                data, robots[j]))
     return out
 
 
@@ -219,7 +205,7 @@ def _predict_rod(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: n
     return Prediction(p, R, path.psi, path.stable, path.snaps, rho, backbones, path.x)
 
 
-def _measured_problem(instance: ModelInstance, data: MeasurementSet, rho: np.ndarray, mechanics: str):
+def _measured_problem(instance: Cannula, data: MeasurementSet, rho: np.ndarray, mechanics: str):
     """The measured waypoints (their indices, ascending) and one rod problem holding their translations
     (rho (W, n) of the whole path): a batch solves each as its own problem would (``RodProblem``)."""
     from ..core.cosserat import rod_problem_for  # the rod model loads only when it is used
@@ -249,7 +235,7 @@ def _rod_markers(data: MeasurementSet, problem, alpha: np.ndarray, x: np.ndarray
     return p, R, backbones
 
 
-def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
+def _predict_rod_near(instance: Cannula, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
                       near: Prediction, fragile=()) -> Prediction | None:
     """The rod model at each measured waypoint by Newton from ``near``'s solution there (no continuation): the
     same branch for a robot a finite-difference step away. Where Newton does not converge (the robot's branch
@@ -278,10 +264,10 @@ def _predict_rod_near(instance: ModelInstance, data: MeasurementSet, rho: np.nda
         x[k] = reached
     p, R, backbones = _rod_markers(data, problem, alpha, x)
     return _observed(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x), data,
-                        instance.observation)
+                        instance)
 
 
-def _continued_from_previous(instance: ModelInstance, rho: np.ndarray, alpha: np.ndarray, mechanics: str, j: int | None,
+def _continued_from_previous(instance: Cannula, rho: np.ndarray, alpha: np.ndarray, mechanics: str, j: int | None,
                              k: int, x_j: np.ndarray | None):
     """The rod model's unknowns at waypoint k followed along the measured path from waypoint j < k, whose
     solution x_j is (the whole path's continuation over these segments alone; j None: from the aligned start,
@@ -300,7 +286,7 @@ def _continued_from_previous(instance: ModelInstance, rho: np.ndarray, alpha: np
 CHORD_STEP_LIMIT = 1e-3  # a finite-difference neighbour's solution moves about 1e-6 of the scales: more is not one
 
 
-def _predict_rod_columns(instances: list[ModelInstance], data: MeasurementSet, mechanics: str,
+def _predict_rod_columns(instances: list[Cannula], data: MeasurementSet, mechanics: str,
                          near: Prediction) -> list[Prediction] | None:
     """The rod model for robots a finite-difference step from ``instances[0]``, whose solution ``near`` is: at
     each measured waypoint one chord step (``cosserat.chord_step``) from ``near``'s solution with its own
@@ -313,8 +299,7 @@ def _predict_rod_columns(instances: list[ModelInstance], data: MeasurementSet, m
     J = None
     out = []
     for instance in instances:
-        rho = data.rho_mm if instance.rho_mm is None else instance.rho_mm
-        alpha = np.radians(data.alpha_deg) if instance.alpha_rad is None else instance.alpha_rad
+        rho, alpha = _path_joints(instance, data)
         measured, problem = _measured_problem(instance, data, rho, mechanics)
         if problem.unknowns != x_near.shape[1]:
             return None
@@ -326,7 +311,7 @@ def _predict_rod_columns(instances: list[ModelInstance], data: MeasurementSet, m
             return None
         p, R, backbones = _rod_markers(data, problem, alpha, x)
         out.append(_observed(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x),
-                                data, instance.observation))
+                                data, instance))
     return out
 
 
@@ -650,8 +635,10 @@ class CalibrationProblem:
     def size(self) -> int:
         return self.P + self.layout.size
 
-    def instance(self, u: np.ndarray) -> ModelInstance:
-        return model_instance(self.nominal_tubes, self.data, {**self.fixed, **dict(zip(self.names, self.values_from(u)))}, self.loads)
+    def instance(self, u: np.ndarray) -> Cannula:
+        """The robot at fit coordinates u: the nominal tubes with the held and fitted values, the known loads."""
+        return Cannula(self.nominal_tubes, self.mechanics, {**self.fixed, **dict(zip(self.names, self.values_from(u)))},
+                       self.loads)
 
     def predictions(self, us: list[np.ndarray]) -> list[Prediction]:
         """Predictions at relative parameter values u, the missing ones in one batch."""
@@ -689,8 +676,7 @@ class CalibrationProblem:
         by Newton from ``near``'s solution (the branch ``near`` is on, no continuation: a quarter of the solves;
         ``_predict_rod_near``), or along the whole path where that fails."""
         instance = self.instance(u)
-        rho = self.data.rho_mm if instance.rho_mm is None else instance.rho_mm
-        alpha = np.radians(self.data.alpha_deg) if instance.alpha_rad is None else instance.alpha_rad
+        rho, alpha = _path_joints(instance, self.data)
         prediction = None if near.rod_x is None else _predict_rod_near(instance, self.data, rho, alpha, self.mechanics, near,
                                                                        self.fragile)
         return prediction if prediction is not None else self.predictions([u])[0]

@@ -31,7 +31,8 @@ from ..core.joints import joint_space_violations
 from ..core.parameters import nominal_values
 from ..specs.design import Design
 from ..specs.measurements import Marker, MeasurementSet
-from .calibration import ModelInstance, calibration_problem, model_instance, predict_many
+from ..core.model import Cannula
+from .calibration import calibration_problem, predict_many
 from .workspace import joint_bounds, visits_from_home
 
 
@@ -207,8 +208,8 @@ def separating_configurations(design: Design, first, second, count: int, noise_m
     loads = design.robot.known_loads
     points = []
     for score in (first, second):
-        instance: ModelInstance = model_instance(nominal, data, score.values, loads)
-        points.append(predict_many([instance], score.mechanics, data)[0].p_base)
+        robot = Cannula(nominal, score.mechanics, score.values, loads)
+        points.append(predict_many([robot], score.mechanics, data)[0].p_base)
     difference = np.sum((points[0] - points[1]) ** 2, axis=1) / noise_mm**2
     per_config = difference.reshape(len(rho), len(markers)).sum(axis=1)
     # a candidate where either model has no solution (a failed rod solve) is neither suggested nor averaged

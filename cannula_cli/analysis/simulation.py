@@ -19,9 +19,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..core.loads import Loads
+from ..core.model import Cannula
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet, parse_marker
-from .calibration import model_instance, predict_many
+from .calibration import predict_many
 from .observation import IDENTITY_FRAME, NO_TOOL, Frame, Nuisance, Tool, observation_of, quaternion_from_matrix
 
 
@@ -73,7 +74,7 @@ def simulate(design: Design, path: list[tuple[str, np.ndarray, np.ndarray, list[
                           np.isin(np.arange(len(labels)), waypoint), np.array(waypoint, int), markers, np.zeros((M, 3)),
                           np.zeros(M, int), point_session=np.array(session_of, int), sessions=sessions)
     nominal = design.robot.nominal
-    prediction = predict_many([model_instance(nominal, data, values, loads)], mechanics, data)[0]
+    prediction = predict_many([Cannula(nominal, mechanics, values, loads)], mechanics, data)[0]
     p, R = observation_of(data).seen(prediction.p_base, prediction.R_base, Nuisance(tuple(frames), tool))
     rng = np.random.default_rng(seed)
     p = p + noise_mm * rng.standard_normal(p.shape)

@@ -229,12 +229,13 @@ def test_a_rod_model_fit_predicts_the_branch_fk_follows(webster_design):
     """The calibration's rod-model continuation (coarser steps, for speed) lands on the branch the forward
     kinematics follows on a random path through snaps; with 15 deg steps it did not (12 snaps against 10 on
     100 random configurations), and a fit from the truth then stopped at 0.59 mm with 0.1 mm noise."""
-    from cannula_cli.analysis.calibration import model_instance, predict_many
+    from cannula_cli.analysis.calibration import predict_many
     from cannula_cli.core.forward import forward_kinematics
+    from cannula_cli.core.model import Cannula
 
     data = _random_tip_visits(40)
     rho, alpha = data.rho_mm, data.alpha_deg
-    prediction = predict_many([model_instance(webster_design.robot.nominal, data, {"curved_torsion_scale": 1.0})],
+    prediction = predict_many([Cannula(webster_design.robot.nominal, "distributed", {"curved_torsion_scale": 1.0})],
                               "distributed", data)[0]
     fk = forward_kinematics(webster_design.robot.tubes, rho, np.radians(alpha), "distributed")
     assert len(fk.snaps) >= 3  # the path does snap
