@@ -82,7 +82,7 @@ class _Branch:
         self.home = design.joints.home  # where every start's path begins
         self.tubes = self.robot.tubes
         self.mechanics = mechanics
-        self.rod = mechanics == "distributed" or self.robot.loads.any
+        self.rod = self.robot.with_mechanics(mechanics).needs_rod_model
 
     def true_joints(self, rho_mm, alpha_rad):
         rho, alpha = self.robot.joints(np.atleast_2d(rho_mm), np.atleast_2d(alpha_rad))

@@ -293,9 +293,7 @@ def _spread_of_samples(quantities: Quantities, x: np.ndarray, mechanics: str, pr
         fk = robot.forward_kinematics(rho_path[name], alpha_path[name], mechanics)
         out[name] = [fk.configurations[-1].T_tip[:3, 3], [], 0]
     made = [robot.with_nominal(_tubes_with_values(quantities, sample)) for sample in x]
-    from ..core.forward import uses_rod_model
-
-    if x.shape[0] and not uses_rod_model(mechanics, robot.loads):
+    if x.shape[0] and not robot.with_mechanics(mechanics).needs_rod_model:
         # eq. (3) or the rigid model: every sample's path in one batch, each with its own tubes
         from ..core.equilibrium import follow_paths
         from ..core.forward import tip_positions_of_sets

@@ -90,6 +90,7 @@ def tube_angles_along_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str 
 
 
 def uses_rod_model(mechanics: str, loads: Loads) -> bool:
+    """Whether a robot of this mechanics under these loads is solved by the rod model (``Cannula.needs_rod_model``)."""
     return mechanics == "distributed" or loads.any
 
 

@@ -68,6 +68,14 @@ class Cannula:
         return loads_with_parameters(self.known_loads, dict(self.parameters))
 
     @property
+    def needs_rod_model(self) -> bool:
+        """Whether this robot is solved by the rod model: under the distributed mechanics, or under any load (the
+        rigid and transmission models are the rod model's torsionally stiff limits, unloaded)."""
+        from .forward import uses_rod_model
+
+        return uses_rod_model(self.mechanics, self.loads)
+
+    @property
     def observed(self) -> bool:
         """Whether an observation effect (a tool on the tip, a user's) changes what the tracker sees."""
         return observes(self.parameters)
