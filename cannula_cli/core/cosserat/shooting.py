@@ -471,8 +471,10 @@ def _proper_rotations(R: np.ndarray) -> np.ndarray:
     """(M,) which of the frames (M, 3, 3) are rotations (finite, orthonormal, right-handed)."""
     finite = np.all(np.isfinite(R), axis=(1, 2))
     safe = np.where(finite[:, None, None], R, np.eye(3))
-    orthonormal = np.max(np.abs(np.swapaxes(safe, 1, 2) @ safe - np.eye(3)), axis=(1, 2)) < 1e-6
-    return finite & orthonormal & (np.linalg.det(safe) > 0)
+    with np.errstate(over="ignore", invalid="ignore"):  # entries so large that R^T R overflows: not a rotation
+        orthonormal = np.max(np.abs(np.swapaxes(safe, 1, 2) @ safe - np.eye(3)), axis=(1, 2)) < 1e-6
+        proper = np.linalg.det(safe) > 0
+    return finite & orthonormal & proper
 
 
 def _rotations_between_nodes(s, R, config, s_query) -> np.ndarray:
