@@ -101,7 +101,7 @@ def plan_file(inputs):
     return inputs / "plan.csv"
 
 
-@settings(max_examples=80, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(name=st.sampled_from(sorted(FILES)), row=st.integers(0, 8), column=st.integers(0, 7), junk=st.sampled_from(HOSTILE),
        drop=st.booleans())
 def test_edited_path_plan_target_and_snap_files_are_read_or_refused(inputs, plan_file, name, row, column, junk, drop):

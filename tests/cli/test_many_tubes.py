@@ -24,6 +24,7 @@ def test_more_tubes_or_sections_than_the_rules_bound_are_refused(tmp_path, n, se
     assert_refused(run("check", path), str(path), *words)
 
 
+@pytest.mark.slow
 def test_ten_tubes_work_from_check_to_calibrate(tmp_path):
     design = write(tmp_path, nested_design_text(10))
     assert run("check", design).exit_code == 0
@@ -62,3 +63,13 @@ def test_ten_tubes_of_six_sections_are_reviewed_and_diagnosed(tmp_path):
     assert run("simulate", design, plan, "-o", measured, "--noise-mm", "0.1", "--repeats", "2", "-q").exit_code == 0
     diagnosed = run("diagnose", design, measured, "--folds", "3", "-q")
     assert diagnosed.exit_code == 0, diagnosed.output
+
+
+def test_ten_tubes_are_computed_and_planned(tmp_path):
+    design = write(tmp_path, nested_design_text(10))
+    fk = run("fk", design, "--config", "bent", "--json")
+    assert fk.exit_code == 0, fk.output
+    assert len(json.loads(fk.stdout)["configurations"][-1]["psi_deg"]) == 10
+    planned = run("plan", design, "--effects", "lengths", "--budget", "2", "--candidates", "20", "-o", tmp_path / "p.csv", "--json")
+    assert planned.exit_code == 0, planned.output
+    assert json.loads(planned.stdout)["planned"] == 2

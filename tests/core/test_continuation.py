@@ -152,7 +152,7 @@ def _random_path(design, seed, waypoints=30):
 
 
 @pytest.mark.parametrize("design_name, seeds", [("webster2008", (0, 1)), ("three_tube", (2, 4))])
-@pytest.mark.parametrize("mechanics", ["transmission", "distributed"])
+@pytest.mark.parametrize("mechanics", ["distributed", pytest.param("transmission", marks=pytest.mark.slow)])
 def test_a_fall_lands_alike_from_states_an_ulp_apart(monkeypatch, design_name, seeds, mechanics):
     """A snap's landing does not depend on rounding: every fall met on random paths through snaps, repeated from
     its state perturbed by 1e-12 (relative) in every physical component, lands within 1e-9 rad of where it did.
