@@ -10,7 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-TUBE_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
+TUBE_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
+                "#17becf"]  # one for each of the ten tubes a design may have
 
 
 def _save(fig, path) -> Path:
@@ -54,7 +55,7 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
         for i in range(n):
             mask = shape.s <= shape.end_s[i] + 1e-9
             p = shape.p[mask]
-            width = 1.5 + 2.5 * (n - i)
+            width = 1.5 + 2.5 * (n - i) * min(1.0, 5.0 / n)  # outer tubes drawn thicker, the outermost at most 14 pt
             colour = TUBE_COLOURS[i % len(TUBE_COLOURS)]
             tube_label = f"tube {i + 1} ({tube_names[i]})" if c == 0 else None
             ls = styles[c % len(styles)]
@@ -91,7 +92,9 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
         ax.set_title(name)
     # one legend, below the side views, so that it covers no tube
     handles, names = ax_xz.get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", bbox_to_anchor=(0.6, 0.0), fontsize=7, ncol=3, frameon=False)
+    legend = fig.legend(handles, names, loc="lower center", bbox_to_anchor=(0.6, 0.0), fontsize=7, ncol=3, frameon=False)
+    for line in legend.get_lines():  # a thick tube's sample would cover its label
+        line.set_linewidth(min(line.get_linewidth(), 4.0))
     fig.subplots_adjust(bottom=0.1 + 0.035 * int(np.ceil(len(names) / 3)))
     fig.suptitle(title)
     return _save(fig, path)
