@@ -123,7 +123,8 @@ def test_the_hidden_effect_is_found_among_the_candidates_without_rod_solves(tmp_
     assert_found(result, effect, noise)
 
 
-@pytest.mark.parametrize("design_name", ["webster2008", pytest.param("three_tube", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("design_name", ["webster2008", "three_tube"])
 def test_a_tool_screwed_on_the_tip_is_found_as_the_tool_offset(tmp_path, design_name):
     """The points recorded as tip are a tool's, 7 mm beyond the tip: the diagnosis adds tool_offset and
     recovers the offset."""

@@ -25,6 +25,7 @@ def _tracked_rig(tmp_path):
     return design, read_measurements(design, write_file(tmp_path, design, rows, "tracked.csv"))
 
 
+@pytest.mark.slow
 def test_a_two_session_tracked_file_runs_to_its_verdict_with_session_folds(tmp_path):
     design, data = _tracked_rig(tmp_path)
     result = diagnose(design, data, workers=1, candidates=["angle_offset", "lengths", "precurvature"])

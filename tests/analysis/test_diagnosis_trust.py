@@ -131,6 +131,7 @@ def three_tube_there_and_back():
     ({"base_offset_mm": 3.0}, "base_offset", {"base_offset_mm": 3.0}),
     ({"rho3_backlash_mm": 2.0}, "backlash", {"rho3_backlash_mm": 2.0}),
 ])
+@pytest.mark.slow
 def test_three_tube_effects_of_real_rigs_are_found(tmp_path, hidden, effect, expected):
     design = load_design(DESIGNS / "three_tube.toml")
     rows = simulate(design, three_tube_there_and_back(), "transmission", hidden, design.robot.known_loads, noise_mm=NOISE_MM,

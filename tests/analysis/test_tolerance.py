@@ -77,6 +77,7 @@ def test_monte_carlo_is_reproducible(webster_quantities):
     assert a.mc_low == b.mc_low and a.mc_high == b.mc_high
 
 
+@pytest.mark.slow
 def test_cli_json_and_report(tmp_path):
     runner = CliRunner()
     result = runner.invoke(app, ["tolerance", str(DESIGNS / "webster2008.toml"), "--samples", "20000", "--tip-samples", "20",

@@ -53,6 +53,7 @@ def _rig_with_model_error(tmp_path):
     return design, read_measurements(design, write_file(tmp_path, design, rows, "rig.csv"))
 
 
+@pytest.mark.slow
 def test_orientations_never_make_the_positions_worse_on_a_rig_with_model_error(tmp_path):
     design, data = _rig_with_model_error(tmp_path)
     jitter = noise_from_repeats(data).sigma_deg

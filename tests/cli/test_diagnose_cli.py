@@ -126,6 +126,7 @@ def test_plan_takes_the_rigs_markers_and_a_snap_margin(tmp_path):
         assert bad.exit_code == 2 and expected in bad.stderr, bad.stderr
 
 
+@pytest.mark.slow
 def test_the_snippet_copies_as_valid_toml_on_a_narrow_terminal(tmp_path):
     """COLUMNS=60: the design-file snippet is printed unwrapped, so the lines copied parse as TOML."""
     import os

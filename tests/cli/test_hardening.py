@@ -244,6 +244,7 @@ def test_duplicated_csv_columns_are_refused(tmp_path):
     assert_refused(run("calibrate", DESIGNS / "webster2008.toml", path), "column 'x_mm' appears 2 times")
 
 
+@pytest.mark.slow
 def test_long_work_says_what_it_does_on_stderr_even_with_json_and_quiet_silences_it():
     import subprocess
     import sys

@@ -103,6 +103,7 @@ def test_an_invalid_design_exits_2(tmp_path):
     assert result.exit_code == 2 and "od_mm" in result.stderr
 
 
+@pytest.mark.slow
 def test_a_saved_designs_review_says_where_its_calibration_came_from(tmp_path):
     """A design whose [calibration] table names the file it was fitted on, and no measurements of its own: the
     review says the numbers apply that calibration and where it came from, not only that nothing was fitted."""
