@@ -423,7 +423,7 @@ UNITS_FLAG = "--units-as-written"
 def _unit_suspicions(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, position_mm: np.ndarray) -> list[Problem]:
     """Numbers that look like radians or metres although the file says degrees and millimetres, each with
     the conversion that fixes it."""
-    from ..core.forward import forward_kinematics
+    from ..core.forward import tip_positions
 
     out = []
     span = float(np.ptp(alpha_deg)) if alpha_deg.size else 0.0
@@ -442,8 +442,8 @@ def _unit_suspicions(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, 
         return out
     # points a thousandth as far apart as the nominal robot's tip moves between the same configurations: metres
     sample = np.unique(np.linspace(0, len(rho_mm) - 1, min(len(rho_mm), 200)).astype(int))
-    tips = forward_kinematics(design.robot.nominal, rho_mm[sample], np.radians(alpha_deg[sample]), "rigid")
-    predicted_mm = float(np.max(np.ptp([c.T_tip[:3, 3] for c in tips.configurations], axis=0)))
+    tips = tip_positions(design.robot.nominal, rho_mm[sample], np.radians(alpha_deg[sample]))  # rigid: theta = alpha
+    predicted_mm = float(np.max(np.ptp(tips, axis=0)))
     measured = float(np.max(np.ptp(position_mm, axis=0)))
     if predicted_mm > 2.0 and 0 < measured < 0.02 * predicted_mm:
         out.append(Problem("x_mm,y_mm,z_mm", (
