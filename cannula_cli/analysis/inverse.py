@@ -162,11 +162,9 @@ class _Branch:
 def _downhill_minima(tubes, rho: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     """Eq. (3)'s local minima (S, n) downhill of psi = alpha at joints (S, n): any stable branch will do to
     start a descent on. Compiled, as a snap's fall is, and polished by Newton."""
-    from ..core.compiled_transmission import falls, pack_tubes, warm_steps
+    from ..core.compiled_transmission import fallen_and_polished, pack_tubes
 
-    packed = pack_tubes(tubes)
-    fallen, _ = warm_steps(packed, rho, alpha, falls(packed, rho, alpha, alpha), 30)
-    return fallen
+    return fallen_and_polished(pack_tubes(tubes), rho, alpha, alpha)
 
 
 def _residual(T, target, direction):

@@ -755,9 +755,16 @@ def _falls(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_start,
 
 def falls(packed: PackedTubes, rho, alpha, psi0, max_iter: int = FALL_ITERATIONS, tube_set=None) -> np.ndarray:
     """Where each robot falls from psi0 at (rho, alpha) (N, n): the descent of ``core.equilibrium.descend_to_minimum``
-    (before its final Newton polish, which the caller applies)."""
+    (before its final Newton polish: ``fallen_and_polished``)."""
     rho, alpha, psi0 = (np.ascontiguousarray(np.atleast_2d(v), dtype=float) for v in (rho, alpha, psi0))
     out = np.empty_like(psi0)
     _falls(rho, alpha, psi0, _tube_rows(packed, len(rho), tube_set), packed.K, packed.c, packed.offsets, packed.curvatures,
            packed.section_start, max_iter, out)
     return out
+
+
+def fallen_and_polished(packed: PackedTubes, rho, alpha, psi0, tube_set=None) -> np.ndarray:
+    """``core.equilibrium.descend_to_minimum`` compiled: the descent from psi0 (``falls``), then its Newton polish."""
+    polished, _ = warm_steps(packed, rho, alpha, falls(packed, rho, alpha, psi0, tube_set=tube_set), FALL_POLISH_ITERATIONS,
+                             tube_set=tube_set)
+    return polished

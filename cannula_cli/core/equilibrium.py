@@ -385,10 +385,7 @@ class EnergyBranches:
         if self.packed is not None:
             rho, alpha = segment.joints(t, index)
             rows = index if self.per_path else None
-            fallen = self._compiled.falls(self.packed, rho, alpha, state, tube_set=rows)
-            # descend_to_minimum's final Newton polish
-            polished, _ = self._compiled.warm_steps(self.packed, rho, alpha, fallen, self._compiled.FALL_POLISH_ITERATIONS,
-                                                    tube_set=rows)
+            polished = self._compiled.fallen_and_polished(self.packed, rho, alpha, state, tube_set=rows)
             return polished, np.ones(len(index), dtype=bool)
         _, alpha, coupling = self._at(segment, t, index)
         return descend_to_minimum(state, alpha, coupling), np.ones(len(index), dtype=bool)

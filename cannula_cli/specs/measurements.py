@@ -380,10 +380,7 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
             np.zeros((0, 3)))  # the rows' configurations may be outside the joint space: no tip to compare with
         shown = _grouped(fatal)
         every_row = measured_lines <= {p.line for _, p in fatal}
-        if suspicions:
-            listed = 3  # the unit slip is the news; a few of the rows it breaks show how
-        else:
-            listed = MAX_LISTED_PROBLEMS
+        listed = 3 if suspicions else MAX_LISTED_PROBLEMS  # a unit slip is the news; a few of the rows it breaks show how
         if len(shown) > listed:
             rest = len(shown) - listed
             hint = ("every measured row has a problem, so --skip-bad-rows would leave nothing" if every_row else

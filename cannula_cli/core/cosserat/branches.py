@@ -179,6 +179,8 @@ class RodBranches:
         first stable solution along the direction its tube angles were moving as the branch ended (the fold's
         null direction, on the side the path was going: ``_fall_along``); where that direction is not known, or
         nothing is met along it, from eq. (3)'s downhill minimum (``_fall``)."""
+        from ..compiled_transmission import fallen_and_polished, pack_tubes
+
         new, landed = state.copy(), np.zeros(len(index), dtype=bool)
         for q in range(len(index)):
             rho, alpha = segment.joints(t[q:q + 1], index[q:q + 1])
@@ -192,7 +194,8 @@ class RodBranches:
                 direction = self._moving(state[q], segment, index[q])
                 sol = None if direction is None else _fall_along(problem, alpha[0], psi, direction, self.stable_sign)
                 if sol is None:
-                    sol = _fall(problem, alpha[0], _descended(self.tubes, rho, alpha, psi[None])[0], self.stable_sign)
+                    sol = _fall(problem, alpha[0], fallen_and_polished(pack_tubes(self.tubes), rho, alpha, psi[None])[0],
+                                self.stable_sign)
             new[q], landed[q] = self.pack(sol, (float(t[q]), segment.number)), bool(sol.converged)
         return new, landed
 
@@ -301,17 +304,6 @@ def _rod_path(model: RodBranches, rho_path, states, snaps) -> RodPath:
     converged = np.array([p[3] for p in parts])
     stable = converged & np.array([p[2] == model.stable_sign for p in parts])
     return RodPath(x, psi, converged, stable, snaps, [model.problem_at(rho_path[k]) for k in range(W)])
-
-
-def _descended(tubes: TubeSet, rho, alpha, psi_starts) -> np.ndarray:
-    """Eq. (3)'s downhill minima (``equilibrium.descend_to_minimum``, compiled, with its polish) from starts (N, n)
-    at one configuration."""
-    from ..compiled_transmission import falls, warm_steps
-    from .equations import _packed
-
-    packed = _packed(tubes)
-    rho_n, alpha_n = np.repeat(rho, len(psi_starts), axis=0), np.repeat(alpha, len(psi_starts), axis=0)
-    return warm_steps(packed, rho_n, alpha_n, falls(packed, rho_n, alpha_n, psi_starts), 30)[0]
 
 
 def _fall_along(problem: RodProblem, alpha, psi, direction, stable_sign) -> DistributedSolution | None:
