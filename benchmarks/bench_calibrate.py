@@ -15,7 +15,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cannula_cli.analysis.calibration import calibrate  # noqa: E402
+from cannula_cli.analysis.calibration import CalibrationOptions, calibrate  # noqa: E402
 from cannula_cli.specs.loading import load_design  # noqa: E402
 from cannula_cli.specs.measurements import read_measurements  # noqa: E402
 from tests.conftest import hidden_prototype  # noqa: E402
@@ -29,7 +29,7 @@ for mechanics, target in (("transmission", 1.0), ("rigid", 1.0)):
     times = []
     for _ in range(3):
         t = time.process_time()
-        result = calibrate(design, data, mechanics)
+        result = calibrate(design, data, CalibrationOptions(mechanics))
         times.append(time.process_time() - t)
     best = min(times)
     print(f"{mechanics} calibration, 26 configurations x 3 markers, {len(result.parameters)} + 6 parameters: "
@@ -45,7 +45,7 @@ for count, target in ((100, None), (1000, 20.0)):
         path = write_measurements(Path(folder) / "many.csv", simulate(hidden_prototype(), visits, noise_mm=0.5, seed=3))
         many = read_measurements(design, path)
     t = time.process_time()
-    result = calibrate(design, many, "transmission")
+    result = calibrate(design, many, CalibrationOptions("transmission"))
     spent = time.process_time() - t
     verdict = "-" if target is None else f"target: {target:g} s   {'ok' if spent <= target else 'MISS'}"
     print(f"transmission calibration, {count} configurations x 3 markers: {spent:.2f} s ({spent / count * 1e3:.1f} ms per "

@@ -188,19 +188,23 @@ def measurements(design: Design | str | Path, path: str | Path, allow_outside_li
     return read_measurements(design, path, allow_outside_limits=allow_outside_limits, units_as_written=units_as_written)
 
 
-def calibrate(design: Design | str | Path, data, mechanics: str | None = None, parameters: list[str] | None = None, **options):
+def calibrate(design: Design | str | Path, data, mechanics: str | None = None, parameters: list[str] | None = None,
+              progress=None, **options):
     """Fit the model to measurements (``analysis.calibration.CalibrationResult``) as ``cannula calibrate`` does:
-    ``parameters`` named as in ``core.parameters`` (default: the design's effects', else the paper's choice),
-    the design's known loads, saved values as the start and saved offsets held (``analysis.fit_defaults``);
-    other options as ``analysis.calibration.calibrate`` (given ones win)."""
+    ``data`` a measurement file or a read one (``measurements``), ``parameters`` named as in ``core.parameters``
+    (default: the design's effects', else the paper's choice), the design's mechanics and known loads, saved
+    values as the start and saved offsets held (``analysis.calibration.fit_defaults``); other options as the
+    fields of ``analysis.calibration.CalibrationOptions`` (given ones win). ``progress(text)`` hears of every
+    iteration."""
     design = _loaded(design)
-    from .analysis.calibration import calibrate as run
-    from .analysis.fit_defaults import fit_defaults
+    from .analysis.calibration import calibrate as run, fit_defaults
 
-    defaults = fit_defaults(design, parameters)
-    options = {"loads": defaults.loads, "start_values": defaults.start_values, "fixed_values": defaults.fixed_values,
-               **options}
-    return run(design, data, mechanics or design.model.effective_mechanics, defaults.parameter_names, **options)
+    if isinstance(data, (str, Path)):
+        data = measurements(design, data)
+    fit_options = fit_defaults(design, parameters, **options)
+    if mechanics is not None:
+        fit_options = fit_options.replace(mechanics=mechanics)
+    return run(design, data, fit_options, progress=progress)
 
 
 def diagnose(design: Design | str | Path, data, candidates: list[str] | None = None, **options):

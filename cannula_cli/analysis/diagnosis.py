@@ -35,7 +35,7 @@ from ..core.parameters import (LOAD_PARAMETERS, effect_parameters, effects_of_me
                                nominal_values, null_value)
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
-from .calibration import CalibrationResult, calibrate, solved_one_by_one
+from .calibration import CalibrationOptions, CalibrationResult, calibrate, solved_one_by_one
 from .distribute import one_blas_thread, run_each_as_done
 from .observation import position_noise
 from .residuals import error_trends
@@ -179,9 +179,10 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
         # jumps where a configuration snaps one step further), and a first step that moves every parameter meets
         # that wall and stalls; the full fit then starts from there, so its training error stays below the base's
         held = {name: start[name] for name in names if name not in new}
-        first = calibrate(design, data, mechanics, new, loss="least_squares", start_values=start, grid=False,
-                          local_fits=1, loads=loads, max_nfev=CANDIDATE_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
-                          start_nuisance=start_nuisance, extra_starts=extra, fixed_values=held, prediction_cache=solved)
+        first = calibrate(design, data, CalibrationOptions(
+            mechanics, new, loss="least_squares", start_values=start, grid=False, local_fits=1, loads=loads,
+            max_nfev=CANDIDATE_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1], start_nuisance=start_nuisance,
+            extra_starts=extra, fixed_values=held), solved)
         # an effect the base compensated for (curved torsion lowers the transmission stiffnesses the base fitted)
         # also starts from the design's nominal values of the base's parameters, with the effect's own starts:
         # on 100 random configurations with curved torsion hidden only these reach it (scale 1.007 against a
@@ -189,10 +190,10 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
         nominal_base = {name: nominal[name] for name in names if name not in new}
         extra = [{**nominal_base, **values} for values in extra]
         start, start_nuisance = {**start, **first.values}, first.nuisance
-    full = calibrate(design, data, mechanics, names, loss="least_squares", start_values=start, grid=grid and bool(names),
-                     local_fits=1, loads=loads, max_nfev=60 if grid else CANDIDATE_EVALUATIONS,
-                     noise_mm=noise[0], noise_deg=noise[1], start_nuisance=start_nuisance, extra_starts=extra,
-                     prediction_cache=solved)
+    full = calibrate(design, data, CalibrationOptions(
+        mechanics, names, loss="least_squares", start_values=start, grid=grid and bool(names), local_fits=1, loads=loads,
+        max_nfev=60 if grid else CANDIDATE_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
+        start_nuisance=start_nuisance, extra_starts=extra), solved)
     # the folds weigh orientations as the full fit ended (its estimate, when it made one): one weight per score
     noise = (noise[0], full.observation.noise_deg if full.observation.oriented.any() else noise[1])
     heldout, method, diverged = _heldout_blocks(design, data, full, folds, mechanics, names, loads, noise, solved)
@@ -263,9 +264,10 @@ def _heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, me
             heldout[~train] = predicted
             continue
         exact_folds += 1
-        refit = calibrate(design, data, mechanics, names, loss="least_squares", start_values=full.values, grid=False,
-                          local_fits=1, loads=loads, max_nfev=EXACT_REFIT_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
-                          start_nuisance=full.nuisance, fit_mask=folds != k, prediction_cache=solved)
+        refit = calibrate(design, data, CalibrationOptions(
+            mechanics, names, loss="least_squares", start_values=full.values, grid=False, local_fits=1, loads=loads,
+            max_nfev=EXACT_REFIT_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1], start_nuisance=full.nuisance,
+            fit_mask=folds != k), solved)
         heldout[~train] = refit.block_residuals[~train]
     method = "linearised" if exact_folds == 0 else f"exact refit in {exact_folds} of {len(np.unique(folds))} folds"
     return heldout, method, not np.all(np.isfinite(heldout))

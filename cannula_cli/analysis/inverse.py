@@ -518,7 +518,7 @@ def _checked(design, branch, start_rho, start_alpha, found, target, unit, tolera
     if branch.rod:
         from ..core.cosserat import follow_rod_path, rod_shape
         from ..core.differential import rod_fold_distances
-        from .calibration import ROD_CONTINUATION_STEP_RAD, SNAP_RESOLUTION_RAD
+        from .calibration.prediction import ROD_CONTINUATION_STEP_RAD, SNAP_RESOLUTION_RAD
 
         path_tips, path_snaps, margins = [], [], []
 

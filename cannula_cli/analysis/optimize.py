@@ -43,7 +43,7 @@ import numpy as np
 
 from ..specs.design import OPTIMIZE_PATH, Design, tolerance_interval
 from ..specs.paths import Target
-from .tolerance import (_tubes_with_values, draw_samples, physical, quantities_from_design, samples_that_snap_screened,
+from .tolerance import (sampled_tube_set, draw_samples, physical, quantities_from_design, samples_that_snap_screened,
                         snap_screen, wilson_interval)
 from .distribute import run_map
 from .workspace import joint_bounds
@@ -224,7 +224,7 @@ def evaluate(design: Design, variables: list[DesignVariable], values, settings: 
         sets = [candidate.robot.tubes] * settings.samples
     else:
         x = draw_samples(quantities, settings.samples, settings.seed, settings.distribution)
-        sets = [candidate.robot.with_nominal(_tubes_with_values(quantities, sample)).tubes for sample in x]
+        sets = [candidate.robot.with_nominal(sampled_tube_set(quantities, sample)).tubes for sample in x]
     kept = np.array([physical(t) for t in sets], dtype=bool)
     passes = {"clearance": _clearance_ok(candidate, sets), "strain": _strain_ok(candidate, sets)}
     if settings.snap_free:

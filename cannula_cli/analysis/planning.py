@@ -32,7 +32,7 @@ from ..core.parameters import nominal_values
 from ..specs.design import Design
 from ..specs.measurements import Marker, MeasurementSet
 from ..core.model import Cannula
-from .calibration import calibration_problem, predict_many
+from .calibration import CalibrationOptions, calibration_problem, predict_many
 from .workspace import joint_bounds, visits_from_home
 
 
@@ -104,8 +104,8 @@ def plan_data(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: l
 def point_jacobian(design: Design, data: MeasurementSet, mechanics: str, names: list[str], values: dict[str, float]) -> np.ndarray:
     """d residual / d (parameters in their own units, frame) at ``values`` and the identity frame, (M, 3, P + 6) [per mm
     of noise]: the calibration problem's own Jacobian, its fit coordinates mapped back to the parameters' units."""
-    problem = calibration_problem(design, data, mechanics, names, noise_mm=1.0, start_values=values,
-                                  loads=design.robot.known_loads)
+    problem = calibration_problem(design, data, CalibrationOptions(mechanics, names, noise_mm=1.0, start_values=values,
+                                                                   loads=design.robot.known_loads))
     P = problem.P
     _, J = problem.blocks_and_jacobian(problem.x_from(np.ones(P), problem.held))
     h = 1e-6

@@ -16,7 +16,7 @@ from ..core.parameters import nominal_values
 from ..specs.design import Design
 from ..specs.paths import JointPath, path_from_home
 from .bifurcation import SnapMap, design_overlaps, design_snap_map
-from .calibration import CalibrationResult, calibrate
+from .calibration import CalibrationOptions, CalibrationResult, calibrate
 from .design_rules import RuleResult, all_rules, bending_strain, snap_pairs, snaps_within_limits
 from .tolerance import Propagation, propagate_linear, propagate_monte_carlo, quantities_from_design
 from .workspace import Workspace, sample_workspace
@@ -144,7 +144,7 @@ def review_design(design: Design, design_path: str | Path, mechanics: str, count
     calibrations = []
     for path in measurement_files(design, design_path):
         data = read_measurements(design, path)
-        calibrations.append((str(path), calibrate(design, data, mechanics)))
+        calibrations.append((str(path), calibrate(design, data, CalibrationOptions(mechanics))))
 
     return Review(design, str(design_path), mechanics, rules, snap_limits, paths, shapes, workspace, snap_maps,
                   tolerance, strain_margins(design), calibrations, notes)

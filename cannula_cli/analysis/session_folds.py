@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from ..core.loads import NO_LOADS, Loads
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
-from .calibration import CalibrationResult, calibrate
+from .calibration import CalibrationOptions, CalibrationResult, calibrate
 
 
 @dataclass(frozen=True)
@@ -45,15 +45,15 @@ def session_folds(design: Design, data: MeasurementSet, fit: CalibrationResult, 
     fixed = dict(fixed_values or {})
     names = [p.name for p in fit.parameters]
     noise_deg = fit.observation.noise_deg if fit.observation.oriented.any() else None
-    common = dict(loss=fit.loss, loads=loads, noise_deg=noise_deg)
+    common = CalibrationOptions(fit.mechanics, loss=fit.loss, loads=loads, noise_mm=noise_mm, noise_deg=noise_deg,
+                                grid=False)
     out = []
     for k, session in enumerate(data.sessions):
         others = [j for j in range(len(data.sessions)) if j != k]
-        training = calibrate(design, data.sessions_subset(others), fit.mechanics, names, noise_mm=noise_mm,
-                             start_values=fit.values, grid=False, local_fits=1, max_nfev=max_nfev, fixed_values=fixed,
-                             **common)
-        held = calibrate(design, data.sessions_subset([k]), fit.mechanics, [], noise_mm=noise_mm,
-                         fixed_values={**fixed, **training.values}, grid=False, **common)
+        training = calibrate(design, data.sessions_subset(others), common.replace(
+            parameter_names=names, start_values=fit.values, local_fits=1, max_nfev=max_nfev, fixed_values=fixed))
+        held = calibrate(design, data.sessions_subset([k]), common.replace(
+            parameter_names=[], fixed_values={**fixed, **training.values}))
         out.append(SessionFold(session, len(held.data.markers), held.after.mean_mm, held.after.mean_deg,
                                training.values, training.after.mean_mm))
     return out

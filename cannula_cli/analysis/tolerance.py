@@ -33,7 +33,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..core import two_tube
-from ..core.tubes import second_moment_of_area, shear_modulus_from_poisson, transmission_torsional_stiffness
+from ..core.parameters import first_curved_section
+from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
 from ..specs.design import Design, tolerance_interval
 
 
@@ -95,79 +96,84 @@ def quantities_from_design(design: Design) -> Quantities | None:
     return Quantities(design, items, np.array(rho, dtype=float))
 
 
-def _tube_values(quantities: Quantities, x: np.ndarray) -> list[dict]:
-    """Per tube, each physical value as an array over samples (x: (..., Q))."""
+# a toleranced quantity's field -> the Tube attribute it sets and the factor to core units (GPa -> MPa)
+_TUBE_FIELDS = {"E_GPa": ("E", 1e3), "G_GPa": ("G", 1e3), "od_mm": ("od", 1.0), "id_mm": ("id", 1.0),
+                "transmission_mm": ("L", 1.0), "length_mm": ("section_lengths", 1.0),
+                "curvature_per_mm": ("section_curvatures", 1.0)}
+
+
+def sampled_tubes(quantities: Quantities, x: np.ndarray) -> list[Tube]:
+    """The design's nominal tubes with the quantity values x (..., Q): each toleranced field an array over the
+    samples (complex x too), in core units; everything not toleranced kept."""
     design = quantities.design
-    shape = x.shape[:-1]
-    values = []
-    for tube in design.tubes:
-        values.append({
-            "E_GPa": np.full(shape, tube.material.E_GPa, dtype=x.dtype),
-            "poisson": np.full(shape, tube.material.nu, dtype=x.dtype),
-            "G_GPa": np.full(shape, tube.material.shear_GPa, dtype=x.dtype),
-            "od_mm": np.full(shape, tube.od_mm, dtype=x.dtype),
-            "id_mm": np.full(shape, tube.id_mm, dtype=x.dtype),
-            "transmission_mm": np.full(shape, tube.transmission_mm, dtype=x.dtype),
-            "length_mm": [np.full(shape, s.length_mm, dtype=x.dtype) for s in tube.sections],
-            "curvature_per_mm": [np.full(shape, s.curvature_per_mm, dtype=x.dtype) for s in tube.sections],
-        })
+    fields = []
+    for spec, nominal in zip(design.tubes, design.robot.nominal.tubes):
+        fields.append({"E": nominal.E, "G": nominal.G, "od": nominal.od, "id": nominal.id, "L": nominal.L,
+                       "section_lengths": list(nominal.section_lengths),
+                       "section_curvatures": list(nominal.section_curvatures), "poisson": spec.material.nu})
     for k, q in enumerate(quantities.items):
         i, name, section = q.key
+        if name == "poisson":
+            fields[i]["poisson"] = x[..., k]
+            continue
+        attribute, factor = _TUBE_FIELDS[name]
         if section is None:
-            values[i][name] = x[..., k]
+            fields[i][attribute] = factor * x[..., k]
         else:
-            values[i][name][section] = x[..., k]
-    for tube, v in zip(design.tubes, values):
-        # eq. (12) is written with Poisson's ratio; a material given by its shear modulus enters through
-        # the ratio that E = 2 G (1 + nu) assigns it (any value: the tube need not be isotropic)
-        if tube.material.G_GPa is not None:
-            v["poisson"] = v["E_GPa"] / (2 * v["G_GPa"]) - 1
-    return values
+            fields[i][attribute][section] = factor * x[..., k]
+    tubes = []
+    for spec, nominal, f in zip(design.tubes, design.robot.nominal.tubes, fields):
+        poisson = f.pop("poisson")
+        if spec.material.G_GPa is None:  # a material given by Poisson's ratio: G follows E
+            f["G"] = shear_modulus_from_poisson(f["E"], poisson)
+        tubes.append(replace(nominal, **{**f, "section_lengths": tuple(f["section_lengths"]),
+                                         "section_curvatures": tuple(f["section_curvatures"])}))
+    return tubes
 
 
-def _first_curved(tube_values: dict, tube_spec) -> tuple[int, np.ndarray]:
-    for q, s in enumerate(tube_spec.sections):
-        if s.curvature_per_mm != 0:
-            return q, tube_values["curvature_per_mm"][q]
-    return 0, tube_values["curvature_per_mm"][0] * 0
+def sampled_tube_set(quantities: Quantities, x: np.ndarray) -> TubeSet:
+    """The design's nominal tubes with one sample's values x (Q,), as floats."""
+    tubes = []
+    for t in sampled_tubes(quantities, x):
+        tubes.append(replace(t, od=float(t.od), id=float(t.id), E=float(t.E), G=float(t.G), L=float(t.L),
+                             section_lengths=tuple(float(v) for v in t.section_lengths),
+                             section_curvatures=tuple(float(v) for v in t.section_curvatures)))
+    return TubeSet(tuple(tubes))
 
 
-def _pair_parameters(v1, v2, k1, k2):
-    I1 = second_moment_of_area(v1["od_mm"], v1["id_mm"])
-    I2 = second_moment_of_area(v2["od_mm"], v2["id_mm"])
-    b1, b2 = two_tube.b_from_physical(v1["E_GPa"], v2["E_GPa"], I1, I2, v1["transmission_mm"], v2["transmission_mm"],
-                                      k1, k2, v1["poisson"], v2["poisson"])
-    B = two_tube.bending_stiffness_ratio(v1["E_GPa"] * I1, v2["E_GPa"] * I2)
-    return 1000 * b1, b2, 1000 * two_tube.beta_from_b(b1, b2), B
+def _curvature_of_first_curved(tube: Tube, nominal: Tube):
+    """The sampled curvature of the section that is the nominal tube's first curved one (0 if it is straight)."""
+    q = first_curved_section(nominal)
+    return tube.section_curvatures[0] * 0 if q is None else tube.section_curvatures[q]
 
 
 def parameters_from_quantities(quantities: Quantities, x: np.ndarray) -> dict[str, np.ndarray]:
     """Model parameters and predictions from quantity values x (..., Q); works for complex x."""
     design = quantities.design
-    values = _tube_values(quantities, x)
+    tubes = sampled_tubes(quantities, x)
+    nominal = design.robot.nominal.tubes
     out: dict[str, np.ndarray] = {}
-    n = len(design.tubes)
-    for i, v in enumerate(values):
-        G = shear_modulus_from_poisson(v["E_GPa"] * 1e3, v["poisson"])
-        I = second_moment_of_area(v["od_mm"], v["id_mm"])
-        out[f"c{i + 1}_Nmm_per_rad"] = transmission_torsional_stiffness(G, I, v["transmission_mm"])
+    n = len(tubes)
+    for i, t in enumerate(tubes):
+        out[f"c{i + 1}_Nmm_per_rad"] = t.c
     for i in range(n - 1):
-        q1, k1 = _first_curved(values[i], design.tubes[i])
-        q2, k2 = _first_curved(values[i + 1], design.tubes[i + 1])
-        b1, b2, beta, B = _pair_parameters(values[i], values[i + 1], k1, k2)
+        t1, t2 = tubes[i], tubes[i + 1]
+        k1 = _curvature_of_first_curved(t1, nominal[i])
+        k2 = _curvature_of_first_curved(t2, nominal[i + 1])
+        b1, b2 = two_tube.b_from_physical(t1.E, t2.E, t1.I, t2.I, t1.L, t2.L, k1, k2, t1.poisson, t2.poisson)
         suffix = "" if n == 2 else f"_{i + 1}{i + 2}"
-        out[f"b1{suffix}_per_m"] = b1
+        out[f"b1{suffix}_per_m"] = 1000 * b1
         out[f"b2{suffix}"] = b2
-        out[f"beta{suffix}_per_m"] = beta
-        out[f"B{suffix}"] = B
+        out[f"beta{suffix}_per_m"] = 1000 * two_tube.beta_from_b(b1, b2)
+        out[f"B{suffix}"] = two_tube.bending_stiffness_ratio(t1.K, t2.K)
     single_section = n == 2 and all(len(t.sections) == 1 for t in design.tubes)
     if single_section:
         with np.errstate(divide="ignore", invalid="ignore"):  # beta = 0 (a straight tube): no snap, inf or NaN
             beta = out["beta_per_m"] * 1e-3
             out["critical_overlap_mm"] = two_tube.critical_overlap(beta)
             rho1, rho2 = quantities.full_overlap_rho
-            end1 = rho1 + values[0]["length_mm"][0]
-            end2 = rho2 + values[1]["length_mm"][0]
+            end1 = rho1 + tubes[0].section_lengths[0]
+            end2 = rho2 + tubes[1].section_lengths[0]
             # the overlap of the curves; min/max chosen on real parts so complex steps pass through
             l2 = np.where(np.real(end1) < np.real(end2), end1, end2) - max(rho1, rho2)
             out["snap_full_overlap_deg"] = (180.0 / np.pi) * two_tube.snap_relative_angle(l2, beta)
@@ -292,7 +298,7 @@ def _spread_of_samples(quantities: Quantities, x: np.ndarray, mechanics: str, pr
     for name in configs:
         fk = robot.forward_kinematics(rho_path[name], alpha_path[name], mechanics)
         out[name] = [fk.configurations[-1].T_tip[:3, 3], [], 0]
-    made = [robot.with_nominal(_tubes_with_values(quantities, sample)) for sample in x]
+    made = [robot.with_nominal(sampled_tube_set(quantities, sample)) for sample in x]
     if x.shape[0] and not robot.with_mechanics(mechanics).needs_rod_model:
         # eq. (3) or the rigid model: every sample's path in one batch, each with its own tubes
         from ..core.equilibrium import follow_paths
@@ -331,25 +337,6 @@ def physical(tubes) -> bool:
     such as E 41-75 GPa, reaches zero in its tails; such a sample is dropped, not solved)."""
     return all(t.E > 0 and t.G > 0 and t.L > 0 and t.od > t.id >= 0 and all(length > 0 for length in t.section_lengths)
                for t in tubes.tubes)
-
-
-def _tubes_with_values(quantities: Quantities, x: np.ndarray):
-    """The design's nominal tubes with the sampled values x (Q,); everything not toleranced kept."""
-    import dataclasses
-
-    from ..core.tubes import TubeSet
-
-    design = quantities.design
-    tubes = []
-    for spec, nominal, v in zip(design.tubes, design.robot.nominal.tubes, _tube_values(quantities, x)):
-        E = float(v["E_GPa"]) * 1e3
-        G = float(v["G_GPa"]) * 1e3 if spec.material.G_GPa is not None else shear_modulus_from_poisson(E, float(v["poisson"]))
-        tubes.append(dataclasses.replace(
-            nominal, od=float(v["od_mm"]), id=float(v["id_mm"]), E=E, G=G, L=float(v["transmission_mm"]),
-            section_lengths=tuple(float(s) for s in v["length_mm"]),
-            section_curvatures=tuple(float(k) for k in v["curvature_per_mm"])))
-    return TubeSet(tuple(tubes))
-
 
 
 @dataclass(frozen=True)
@@ -395,7 +382,7 @@ def snap_yield(quantities: Quantities, count: int, seed: int, distribution: str 
     design = quantities.design
     screened = snap_screen(design)
     x = draw_samples(quantities, count, seed, distribution)
-    sets = [design.robot.with_nominal(_tubes_with_values(quantities, sample)).tubes for sample in x]
+    sets = [design.robot.with_nominal(sampled_tube_set(quantities, sample)).tubes for sample in x]
     parts = chunks_of(len(sets), executor)
     k = len(parts)
     results = run_map(samples_that_snap_screened, [[design] * k, [sets[part] for part in parts], [screened] * k, [step_deg] * k],

@@ -66,7 +66,8 @@ def report_rows(data) -> None:
 
 def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
          reports_dir, noise_deg=None, frame="fit", allow_outside_limits=False, session_folds=True, units_as_written=False):
-    from ..analysis.calibration import LOSSES, calibrate as fit_model, check_parameter_names
+    from .. import api
+    from ..analysis.calibration import LOSSES, check_parameter_names, fit_defaults
     from ..reports.calibration import calibration_payload, write_calibration_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -96,7 +97,6 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
     if frame == "registered" and fit and fit.strip() != "none":
         raise SpecError(source, [Problem("--frame", "registered fits the measurement frames only; drop --fit, or use --frame fit")])
     check_range(source, "--rotation-bound", rotation_bound, 1e-3, 3.15, "rad")
-    from ..analysis.fit_defaults import fit_defaults
 
     names = [] if fit is not None and fit.strip() == "none" else [p.strip() for p in fit.split(",") if p.strip()] if fit else None
     defaults = fit_defaults(design, names)
@@ -118,10 +118,9 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
         with progress_reporter("calibrate") as tell:
             tell(f"calibrating the {mechanics} model", k / len(models))
             try:
-                results.append(fit_model(design, data, mechanics, names, loss, noise_mm, rotation_bound, hold_frame,
-                                         defaults.start_values, loads=defaults.loads, fixed_values=defaults.fixed_values,
-                                         noise_deg=noise_deg, frame_mode=frame,
-                                         progress=lambda text, m=mechanics: tell(f"{m} model: {text}")))
+                results.append(api.calibrate(design, data, mechanics, names, loss=loss, noise_mm=noise_mm,
+                                             rotation_bound_rad=rotation_bound, hold_frame=hold_frame, noise_deg=noise_deg,
+                                             frame_mode=frame, progress=lambda text, m=mechanics: tell(f"{m} model: {text}")))
             except ValueError as exc:
                 raise SpecError(str(measurements), [Problem("", str(exc))]) from None
     folds = []

@@ -147,7 +147,7 @@ def _print(payload, data, report_path):
         out.print(t)
     for f in payload["failed"]:
         out.print(styled("failed", "yellow"), f": {f['effect']}: {f['reason']}", sep="")
-    out.print(styled("recommended:", "bold"), f" " + (", ".join(payload["recommended"]) or "nothing"), sep="")
+    out.print(styled("recommended:", "bold"), " " + (", ".join(payload["recommended"]) or "nothing"), sep="")
     for line in payload["explanations"]:
         out.print(f"  {line}")
     out.print(f"  stopped: {payload['stop_reason']}")

@@ -35,7 +35,7 @@ def review(
     from .. import api
     from ..analysis.review import STAGES, ReviewCounts
     from ..reports.review import write_review
-    from ..specs.errors import Problem, SpecError
+    from ..specs.errors import SpecError
     from ..specs.loading import load_design
 
     set_quiet(quiet)

@@ -55,7 +55,7 @@ def pack_tubes(tubes: TubeSet | Sequence[TubeSet]) -> PackedTubes:
 
 
 @njit(cache=CACHE_COMPILED, inline='always')
-def _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, points):
+def links_kernel(rho, offsets, curvatures, section_start, n, start, ell, present, k, points):
     """Eq. (1) for one configuration: sorted transition points -> links; returns the link count m.
 
     ``points`` is scratch space of the total number of transition points (plus the base)."""
@@ -87,8 +87,8 @@ def _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, p
 
 
 @njit(cache=CACHE_COMPILED)
-def _link_buffers(n, section_start):
-    """Scratch space of ``_links`` for one configuration of n tubes: start, ell, present, k and the points."""
+def link_buffers(n, section_start):
+    """Scratch space of ``links_kernel`` for one configuration of n tubes: start, ell, present, k and the points."""
     count = 1  # the base and every transition point
     for i in range(n):
         count += section_start[i + 1] - section_start[i] + 1
@@ -300,7 +300,7 @@ def _warm_step(rho, alpha, psi0, K, c, offsets, curvatures, section_start, n, ma
                delta, work, points):
     """One configuration: links, couplings, Newton from psi0 (bounded steps) into psi; whether it is a nearby stable
     minimum (``core.equilibrium._try_steps``). Returns (ok, m)."""
-    m = _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, points)
+    m = links_kernel(rho, offsets, curvatures, section_start, n, start, ell, present, k, points)
     _couplings(K, n, m, ell, present, k, A)
     return _warm_newton(alpha, psi0, c, n, max_iter, psi, A, g, H, delta, work), m
 
@@ -348,7 +348,7 @@ def _warm_newton(alpha, psi0, c, n, max_iter, psi, A, g, H, delta, work):
 
 @njit(cache=CACHE_COMPILED, inline='always')
 def _transition_points(rho, offsets, section_start, n, points):
-    """The base and every tube's section boundaries at translations rho, in tube order (``_links`` sorts them)."""
+    """The base and every tube's section boundaries at translations rho, in tube order (``links_kernel`` sorts them)."""
     points[0] = 0.0
     q = 1
     for i in range(n):
@@ -376,7 +376,7 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
                 with_pose, pose_out):
     """Every configuration's ``_warm_step``; with ``with_pose`` its tip pose at the new psi too (links built once)."""
     N, n = rho.shape
-    start, ell, present, k, points = _link_buffers(n, section_start)
+    start, ell, present, k, points = link_buffers(n, section_start)
     A, g, H, delta, work = _step_buffers(n)
     R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
     for t in range(N):
@@ -430,7 +430,7 @@ def _through_fold(rho_path, alpha_path, w, q, t0, t1, min_dt, psi, K, c, offsets
                     hi = target
         # the fall at hi: the descent, then its Newton polish
         _joints_at(rho_path, alpha_path, w, q, hi, n, rho, alpha)
-        m = _links(rho, offsets, curvatures, section_start, n, start, ell, present, k, points)
+        m = links_kernel(rho, offsets, curvatures, section_start, n, start, ell, present, k, points)
         _couplings(K, n, m, ell, present, k, A)
         for i in range(n):
             trial[i] = before[i]
@@ -461,7 +461,7 @@ def _advance_segments(rho_path, alpha_path, index, psi, substeps, min_dt, segmen
     could overflow at a fold: segment[t], done[t] say where (the last step passed) and ok_out[t] is False; a
     path that reached ``stop`` has segment[t] = stop, done[t] = 0."""
     n = rho_path.shape[2]
-    start, ell, present, k, points = _link_buffers(n, section_start)
+    start, ell, present, k, points = link_buffers(n, section_start)
     A, g, H, delta, work = _step_buffers(n)
     A_fold = np.empty((n, n))  # the fold's own couplings: A holds the segment's between steps
     fold_rho, fold_alpha, fold_before, fold_trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
@@ -488,13 +488,13 @@ def _advance_segments(rho_path, alpha_path, index, psi, substeps, min_dt, segmen
             linear = not moved or _order_kept(rho_path[w, q], rho_path[w + 1, q], offsets[s], section_start, n, before,
                                                after)
             if linear:
-                m = _links(rho_path[w, q], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
+                m = links_kernel(rho_path[w, q], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
                 _couplings(K[s], n, m, ell, present, k, A)
                 if moved:
                     for a in range(n):
                         for b in range(n):
                             A0[a, b] = A[a, b]
-                    m = _links(rho_path[w + 1, q], offsets[s], curvatures[s], section_start, n, start, ell, present, k,
+                    m = links_kernel(rho_path[w + 1, q], offsets[s], curvatures[s], section_start, n, start, ell, present, k,
                                points)
                     _couplings(K[s], n, m, ell, present, k, A1)
             steps = substeps[w, q]
@@ -535,11 +535,11 @@ def _advance_segments(rho_path, alpha_path, index, psi, substeps, min_dt, segmen
 @njit(cache=CACHE_COMPILED)
 def _tip_poses(rho, theta, tube_set, K, offsets, curvatures, section_start, out):
     N, n = rho.shape
-    start, ell, present, k, points = _link_buffers(n, section_start)
+    start, ell, present, k, points = link_buffers(n, section_start)
     R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
     for t in range(N):
         s = tube_set[t]
-        m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
+        m = links_kernel(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
         _tip_pose(theta[t], K[s], n, m, ell, present, k, out[t], R, p, arc, R_new, trig)
 
 
@@ -739,12 +739,12 @@ def _descend_one(psi, alpha, c, A, n, max_iter):
 @njit(cache=CACHE_COMPILED)
 def _falls(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_start, max_iter, psi_out):
     N, n = rho.shape
-    start, ell, present, k, points = _link_buffers(n, section_start)
+    start, ell, present, k, points = link_buffers(n, section_start)
     A = np.empty((n, n))
     psi = np.empty(n)
     for t in range(N):
         s = tube_set[t]
-        m = _links(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
+        m = links_kernel(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
         _couplings(K[s], n, m, ell, present, k, A)
         for i in range(n):
             psi[i] = psi0[t, i]

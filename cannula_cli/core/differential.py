@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .energy import energy_gradient_and_hessian
-from .equilibrium import _solve_small, coupling_at, follow_paths, smallest_eigenvalue
+from .equilibrium import solve_small, coupling_at, follow_paths, smallest_eigenvalue
 from .kinematics import marker_frames, marker_tubes, tip_and_ends
 from .links import links_from_translations
 from .loads import NO_LOADS, Loads
@@ -82,7 +82,7 @@ def equilibrium_sensitivity(tubes: TubeSet, rho, alpha, psi) -> tuple[np.ndarray
     dg_drho = np.swapaxes(g[:, :n] - g[:, n:], -1, -2) / (2 * h)  # (S, n, n): column j is d g / d rho_j
     dg_dalpha = -np.broadcast_to(np.diag(np.broadcast_to(tubes.c, (n,))), (S, n, n))
     rhs = -np.concatenate([dg_drho, dg_dalpha], axis=-1)  # (S, n, 2n)
-    dpsi = _solve_small(np.repeat(H, 2 * n, axis=0), np.swapaxes(rhs, -1, -2).reshape(-1, n))
+    dpsi = solve_small(np.repeat(H, 2 * n, axis=0), np.swapaxes(rhs, -1, -2).reshape(-1, n))
     dpsi = np.swapaxes(dpsi.reshape(S, 2 * n, n), -1, -2)
     return dpsi.reshape(lead + (n, 2 * n)), smallest_eigenvalue(H).reshape(lead)
 

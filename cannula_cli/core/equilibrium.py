@@ -66,7 +66,7 @@ def _tubes_of(tubes: TubeSet | Sequence[TubeSet], index) -> TubeSet | list[TubeS
     return [tubes[j] for j in np.arange(len(tubes))[index]]
 
 
-def _solve_small(H: np.ndarray, b: np.ndarray) -> np.ndarray:
+def solve_small(H: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solve H x = b for stacks of small systems; singular systems give x = 0."""
     n = b.shape[-1]
     if n == 1:
@@ -152,7 +152,7 @@ def newton_equilibria(
     sub_psi, sub_alpha, sub_coupling = psi, alpha, coupling
     for _ in range(max_iter):
         g, H = energy_gradient_and_hessian(sub_psi, sub_alpha, sub_coupling)
-        delta = _solve_small(H, -g)
+        delta = solve_small(H, -g)
         size = np.max(np.abs(delta), axis=-1)
         # a bounded step keeps Newton from leaping across basins
         sub_psi = sub_psi + delta * np.minimum(1.0, NEWTON_STEP_BOUND_RAD / np.maximum(size, 1e-300))[:, None]

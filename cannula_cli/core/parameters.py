@@ -318,9 +318,15 @@ def parameter_conflicts(names: list[str]) -> str | None:
     return None
 
 
+def first_curved_section(tube: Tube) -> int | None:
+    """The index of the tube's first curved section (None if it is straight)."""
+    return next((q for q, k in enumerate(tube.section_curvatures) if k != 0), None)
+
+
 def first_curvature(tube: Tube) -> float:
     """The curvature of the tube's first curved section [1/mm] (0 if it is straight)."""
-    return next((k for k in tube.section_curvatures if k != 0), 0.0)
+    q = first_curved_section(tube)
+    return 0.0 if q is None else tube.section_curvatures[q]
 
 
 def nominal_values(tubes: TubeSet, names: list[str]) -> dict[str, float]:
@@ -420,10 +426,10 @@ __all__ = [
     "tubes_with_parameters",
     "parameter_label",
     "first_curvature",
+    "first_curved_section",
     "null_value",
     "is_additive",
     "loads_with_parameters",
     "joints_with_parameters",
-    "tool_offset_with_parameters",
 ]
 

@@ -72,7 +72,7 @@ class Tube:
 
     @property
     def I(self) -> float:  # noqa: E743 - the paper's symbol
-        return float(second_moment_of_area(self.od, self.id))
+        return second_moment_of_area(self.od, self.id)
 
     @property
     def J(self) -> float:
@@ -87,6 +87,12 @@ class Tube:
     def c(self) -> float:
         """Transmission torsional stiffness G J / L [N mm/rad]."""
         return transmission_torsional_stiffness(self.G, self.I, self.L)
+
+    @property
+    def poisson(self) -> float:
+        """Poisson's ratio that E = 2 G (1 + nu) assigns the tube (eq. 12 is written with it; the tube need not be
+        isotropic)."""
+        return self.E / (2.0 * self.G) - 1.0
 
     @property
     def area(self) -> float:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.bifurcation import BetaFit, SnapMap, energy_landscape, landscape_index
-from .figures import _save, plt
+from .figures import save_figure, plt
 from .markdown import report_dir, table, write_report
 
 
@@ -112,7 +112,7 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, s
     if ax.get_legend_handles_labels()[0]:  # below the axes: snaps can fill any corner of them
         ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, frameon=False)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_landscapes(design, snap_map: SnapMap, relative_degs, path) -> Path:
@@ -140,7 +140,7 @@ def plot_landscapes(design, snap_map: SnapMap, relative_degs, path) -> Path:
         fig.colorbar(cs, ax=ax, label="energy, eq. (3) [mJ]", shrink=0.8)
     fig.suptitle(f"{design.name}: energy landscape at l2 = {entry.l2_mm:.1f} mm while rotating up")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_hysteresis(design, snap_map: SnapMap, path) -> Path:
@@ -162,7 +162,7 @@ def plot_hysteresis(design, snap_map: SnapMap, path) -> Path:
     ax.set_title(f"{design.name}: hysteresis at l2 = {entry.l2_mm:.1f} mm")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_tip_path(design, snap_map: SnapMap, path) -> Path:
@@ -187,7 +187,7 @@ def plot_tip_path(design, snap_map: SnapMap, path) -> Path:
     ax.grid(True, alpha=0.3)
     ax.set_title(f"{design.name}: tip path seen from above, l2 = {entry.l2_mm:.1f} mm")
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_beta_fit(design, fit: BetaFit, path) -> Path:
@@ -206,7 +206,7 @@ def plot_beta_fit(design, fit: BetaFit, path) -> Path:
     ax.set_title(f"{design.name}: bifurcation parameter fitted to observed snaps")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def fit_payload(fit: BetaFit, expected=None) -> dict:

@@ -203,7 +203,7 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
     """Error of every point of each fitted model against every joint and derived variable, per model (or
     ``labels``), with the band the noise alone fills (``noise_mm`` per coordinate: 95 % of its point distances lie
     below 2.80 sigma)."""
-    from .figures import TUBE_COLOURS, _save, plt  # matplotlib loads only when a figure is drawn
+    from .figures import TUBE_COLOURS, save_figure, plt  # matplotlib loads only when a figure is drawn
 
     data = results[0].data
     variables = point_variables(data)
@@ -230,7 +230,7 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
     fig.legend(handles, names_shown, loc="outside lower center", ncol=len(names_shown), fontsize=8, title="marker",
                title_fontsize=8)
     fig.suptitle(f"{design.name}: each model's error at every measured point against the joint variables")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 NOISE_DISTANCE_95 = 2.7955  # the 95 % quantile of |n| for n ~ N(0, sigma^2 I_3), in sigmas (chi, 3 degrees of freedom)
@@ -239,7 +239,7 @@ NOISE_DISTANCE_95 = 2.7955  # the 95 % quantile of |n| for n ~ N(0, sigma^2 I_3)
 def plot_errors(design, results: list[CalibrationResult], path) -> Path:
     """Mean and max error per marker before and after fitting, per model: positions, and orientations
     where they were measured (a second panel)."""
-    from .figures import TUBE_COLOURS, _save, plt  # matplotlib loads only when a figure is drawn
+    from .figures import TUBE_COLOURS, save_figure, plt  # matplotlib loads only when a figure is drawn
 
     markers = results[0].data.marker_names
     oriented = [m for m in markers if m in results[0].after.per_marker_deg]
@@ -273,7 +273,7 @@ def plot_errors(design, results: list[CalibrationResult], path) -> Path:
     handles, names_shown = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, names_shown, loc="outside lower center", ncol=min(4, len(names_shown)), fontsize=7)
     fig.suptitle(f"{design.name}: error per marker before and after calibration")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int = 2) -> Path:
@@ -283,7 +283,7 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
     (the lowest mean error); each model's shape is mapped through its own
     fitted frame first. The worst configurations are those of the first model.
     """
-    from .figures import TUBE_COLOURS, _save, plt  # matplotlib loads only when a figure is drawn
+    from .figures import TUBE_COLOURS, save_figure, plt  # matplotlib loads only when a figure is drawn
 
     data = results[0].data
     best = min(results, key=lambda r: r.after.mean_mm)
@@ -336,7 +336,7 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
     fig.suptitle(f"{design.name}: measured against calibrated shapes at the worst configuration"
                  + (" (top) and the worst at another translation (bottom)" if len(worst_labels) > 1 else ""))
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _parameter_rows(result: CalibrationResult) -> list[list]:

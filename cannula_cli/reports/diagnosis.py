@@ -9,7 +9,7 @@ import numpy as np
 from ..analysis.calibration import identifiability
 from ..analysis.diagnosis import Diagnosis, Score
 from .calibration import plot_residuals
-from .figures import _save, plt
+from .figures import save_figure, plt
 from .markdown import finite_or_null, report_dir, table, write_report
 
 
@@ -174,7 +174,7 @@ def plot_where_the_rest_lives(design, data, diagnosis: Diagnosis, path, count: i
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="upper left")
     fig.suptitle(f"{design.name}: where the final model's held-out rest lives")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
@@ -195,7 +195,7 @@ def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
     ax.set_title(f"{design.name}: first step's candidates" + (f" ({', '.join(gone)} diverged: not shown)" if gone else ""), fontsize=10)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, root) -> Path:

@@ -14,7 +14,7 @@ TUBE_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"
                 "#17becf"]  # one for each of the ten tubes a design may have
 
 
-def _save(fig, path) -> Path:
+def save_figure(fig, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130, bbox_inches="tight")
@@ -97,7 +97,7 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
         line.set_linewidth(min(line.get_linewidth(), 4.0))
     fig.subplots_adjust(bottom=0.1 + 0.035 * int(np.ceil(len(names) / 3)))
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_error_falling(title: str, labels: list[str], train_mm, heldout_mm, per_configuration_mm, configuration_labels,
@@ -136,4 +136,4 @@ def plot_error_falling(title: str, labels: list[str], train_mm, heldout_mm, per_
     fig.legend(handles + more, names + more_names, loc="outside lower center", ncol=min(4, len(names) + len(more_names)),
                fontsize=7)
     fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -58,7 +58,7 @@ def requirement_names(result) -> list[str]:
 
 def plot_history(design, result, path) -> Path:
     """The yield of every candidate the search screened, in order, with the best so far."""
-    from .figures import _save, plt
+    from .figures import save_figure, plt
 
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     ys = [e.yield_share if e.feasible else 0.0 for _, e in result.history]
@@ -80,12 +80,12 @@ def plot_history(design, result, path) -> Path:
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, fontsize=8, frameon=False)  # below: covers nothing
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_tradeoff(design, result, path) -> Path:
     """Yield against each cost, over the candidates screened."""
-    from .figures import _save, plt
+    from .figures import save_figure, plt
 
     fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.8))
     valid = [e for _, e in result.history if e.feasible]
@@ -104,7 +104,7 @@ def plot_tradeoff(design, result, path) -> Path:
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)  # below: covers nothing
     fig.suptitle(f"{design.name}: yield against cost over the candidates")
     fig.tight_layout(rect=(0, 0.07, 1, 1))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_sensitivity(design, result, path) -> Path | None:
@@ -112,7 +112,7 @@ def plot_sensitivity(design, result, path) -> Path | None:
     rows = [r for r in result.sensitivity][:10]
     if not rows:
         return None
-    from .figures import _save, plt
+    from .figures import save_figure, plt
 
     fig, ax = plt.subplots(figsize=(8.0, 0.45 * len(rows) + 1.6))
     ax.barh(range(len(rows)), [100.0 * r["gain"] for r in rows], color="tab:green", label="yield gained")
@@ -123,13 +123,13 @@ def plot_sensitivity(design, result, path) -> Path | None:
     ax.set_title(f"{design.name} (optimised): which tolerance limits the yield")
     ax.legend(loc="lower right", fontsize=8)
     ax.grid(axis="x", alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_workspaces(before, after, targets, path) -> Path:
     """Tip positions of random joint values inside the limits, before and after, with the targets (x-z view)."""
     from ..analysis.workspace import sample_workspace
-    from .figures import _save, plt
+    from .figures import save_figure, plt
 
     samples = [sample_workspace(design, 1500, "transmission", seed=0) for design in (before, after)]
     tips = np.concatenate([ws.tip_mm for ws in samples] + ([np.array([t.point_mm for t in targets])] if targets else []))
@@ -153,7 +153,7 @@ def plot_workspaces(before, after, targets, path) -> Path:
         handle.set_alpha(1.0)
     fig.suptitle("Workspace before and after (transmission model, projected on x-z)")
     fig.tight_layout(rect=(0, 0.08, 1, 1))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _share(record, name) -> str:

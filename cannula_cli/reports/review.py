@@ -10,7 +10,7 @@ from matplotlib.patches import Circle, Rectangle
 from ..analysis.review import Review, model_parameters
 from .bifurcation import plot_snap_map, snap_map_payload
 from .calibration import plot_residuals, plot_worst_shapes
-from .figures import TUBE_COLOURS, _save, plot_shapes, plt
+from .figures import TUBE_COLOURS, save_figure, plot_shapes, plt
 from .fk import configuration_record
 from .markdown import report_dir, table, write_report
 from .tolerance import headline_parameters, plot_tornado
@@ -111,7 +111,7 @@ def plot_tube_set(review: Review, path) -> Path:
     ax_cs.legend(fontsize=7, loc="upper right")
     fig.suptitle(f"{design.name}: the tube set")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _median_margin(workspace) -> float | None:
@@ -143,7 +143,7 @@ def plot_workspace(review: Review, path) -> Path:
     fig.suptitle(f"{review.design.name}: tip positions of {len(w.tip_mm)} joint values drawn inside the joint limits, "
                  f"each reached from home ({review.mechanics} model);\ncolour: the smallest rotation of one tube, the "
                  f"others held, before the robot snaps")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_review(review: Review, root) -> Path:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.tolerance import Propagation
-from .figures import _save, plt
+from .figures import save_figure, plt
 from .markdown import report_dir, table, write_report
 
 PAPER_RANGES = {"b1_per_m": (3.36, 7.06), "b2": (3.14, 8.45), "beta_per_m": (-41.45, -29.41), "B": (0.630, 4.33)}
@@ -77,7 +77,7 @@ def plot_tornado(design, result: Propagation, names, path) -> Path:
     fig.suptitle(f"{design.name}: what each tolerance does to each parameter\n(first order, eq. 13; "
                  f"share of variance in brackets, below 0.1 % left out)", fontsize=11)
     fig.tight_layout(rect=(0, 0.5 / fig.get_figheight(), 1, 1))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def unit_of(name: str) -> str:
@@ -118,7 +118,7 @@ def plot_histograms(design, result: Propagation, names, path) -> Path:
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=9, frameon=False)
     fig.suptitle(f"{design.name}: parameter distributions from the tolerances (axes: the middle 99 % of the samples)")
     fig.tight_layout(rect=(0, 0.08, 1, 1))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_tolerance_report(design, result: Propagation, payload, root) -> Path:

@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.spatial.transform import Rotation
 
-from cannula_cli.analysis.calibration import Frame, calibrate, register_points
+from cannula_cli.analysis.calibration import CalibrationOptions, calibrate
+from cannula_cli.analysis.observation import Frame, register_points
 from cannula_cli.analysis.residuals import error_trends
 from cannula_cli.core.parameters import nominal_values, tubes_with_parameters
 from cannula_cli.core.tubes import Tube, TubeSet
@@ -28,7 +29,7 @@ def fits(paper_protocol_csv):
 
     design = load_design(DESIGNS / "webster2008.toml")
     data = read_measurements(design, paper_protocol_csv)
-    return {m: calibrate(design, data, m) for m in ("transmission", "rigid")}
+    return {m: calibrate(design, data, CalibrationOptions(m)) for m in ("transmission", "rigid")}
 
 
 def test_transmission_model_recovers_b1_b2_within_their_confidence_intervals(fits):
@@ -66,7 +67,7 @@ def test_the_fitted_frame_is_the_camera_frame(fits):
 def test_least_squares_and_robust_losses_recover_the_truth_too(webster_design, paper_protocol_csv):
     data = read_measurements(webster_design, paper_protocol_csv)
     for loss in ("least_squares", "robust"):
-        fit = calibrate(webster_design, data, "transmission", loss=loss, noise_mm=SIMULATED_NOISE_MM)
+        fit = calibrate(webster_design, data, CalibrationOptions("transmission", loss=loss, noise_mm=SIMULATED_NOISE_MM))
         for p in fit.parameters:
             assert p.ci95_low <= TRUTH[p.name] <= p.ci95_high, (loss, p)
 
@@ -78,8 +79,8 @@ def test_robust_loss_resists_an_outlier_that_biases_least_squares(webster_design
     for r in tip_rows[10:13]:  # three gross mislabelled points
         r[6] += 25.0
     data = read_measurements(webster_design, write_measurements(tmp_path / "outliers.csv", rows))
-    robust = calibrate(webster_design, data, "transmission", loss="robust", noise_mm=SIMULATED_NOISE_MM)
-    squares = calibrate(webster_design, data, "transmission", loss="least_squares")
+    robust = calibrate(webster_design, data, CalibrationOptions("transmission", loss="robust", noise_mm=SIMULATED_NOISE_MM))
+    squares = calibrate(webster_design, data, CalibrationOptions("transmission", loss="least_squares"))
     robust_miss = max(abs(p.value - TRUTH[p.name]) / TRUTH[p.name] for p in robust.parameters)
     squares_miss = max(abs(p.value - TRUTH[p.name]) / TRUTH[p.name] for p in squares.parameters)
     assert robust_miss < 0.5 * squares_miss
@@ -87,8 +88,8 @@ def test_robust_loss_resists_an_outlier_that_biases_least_squares(webster_design
 
 def test_hold_frame_fits_the_model_only(webster_design, paper_protocol_csv):
     data = read_measurements(webster_design, paper_protocol_csv)
-    fit = calibrate(webster_design, data, "rigid", hold_frame=True)
-    free = calibrate(webster_design, data, "rigid")
+    fit = calibrate(webster_design, data, CalibrationOptions("rigid", hold_frame=True))
+    free = calibrate(webster_design, data, CalibrationOptions("rigid"))
     assert np.allclose(fit.frame.rotation_vector, fit.frame_start.rotation_vector)
     assert fit.rotation_moved_deg == 0.0 and fit.origin_moved_mm == 0.0
     # the model still fits (its error falls), but a frame free to move fits at least as well
@@ -109,7 +110,7 @@ def test_single_tube_curvature_scale_is_recovered_exactly_without_noise(tmp_path
     visits = [(f"r{rho:g}_a{a}", (rho,), (float(a),)) for rho in (10.0, 30.0) for a in (0, 90, 180)]
     rows = simulate(truth, visits, markers=("tip", "s=5", "s=40"), noise_mm=0.0, rigid=True)
     data = read_measurements(design, write_measurements(tmp_path / "one.csv", rows, n=1))
-    fit = calibrate(design, data, "rigid", ["curvature1_scale"], loss="least_squares")
+    fit = calibrate(design, data, CalibrationOptions("rigid", parameter_names=["curvature1_scale"], loss="least_squares"))
     assert fit.parameters[0].value == pytest.approx(1.2, rel=1e-6)
     assert fit.after.mean_mm < 1e-4
 
@@ -154,7 +155,7 @@ def test_a_parameter_the_model_ignores_is_reported_unidentifiable(webster_design
     from cannula_cli.analysis.calibration import identifiability
 
     data = read_measurements(webster_design, paper_protocol_csv)
-    fit = calibrate(webster_design, data, "rigid", ["B", "torsion1_scale"], loss="least_squares")
+    fit = calibrate(webster_design, data, CalibrationOptions("rigid", parameter_names=["B", "torsion1_scale"], loss="least_squares"))
     words = " ".join(identifiability(fit))
     assert "torsion1_scale has no effect on the measured points" in words
 
@@ -165,7 +166,7 @@ def test_the_distributed_model_calibrates_on_data_with_curved_torsion(webster_de
     are 19 %): the fine scan of beta finds it (before it, the fit stopped at b1 5.23, b2 5.37, 2.3 mm)."""
     rows = simulate(hidden_prototype(), paper_protocol(), noise_mm=SIMULATED_NOISE_MM, seed=4, mechanics="distributed")
     data = read_measurements(webster_design, write_measurements(tmp_path / "distributed.csv", rows))
-    fit = calibrate(webster_design, data, "distributed", loss="least_squares")
+    fit = calibrate(webster_design, data, CalibrationOptions("distributed", loss="least_squares"))
     for p in fit.parameters:
         assert p.ci95_low <= TRUTH[p.name] <= p.ci95_high, p
     assert fit.after.mean_mm <= 1.3 * NOISE_MEAN_DISTANCE_MM
@@ -199,15 +200,15 @@ def test_the_rod_models_chord_jacobian_is_newtons(monkeypatch, tmp_path, webster
     rows = simulate(webster_design.robot.tubes, paper_protocol()[:12], markers=("tip", "end1"), noise_mm=0.0)
     data = read_measurements(webster_design, write_measurements(tmp_path / "m.csv", rows))
     start = {"curved_torsion_scale": 2.0} if "curved_torsion_scale" in names else None
-    problem = calibration.calibration_problem(webster_design, data, mechanics, names, 0.1, start_values=start)
-    problem.held = problem.registered(problem.predictions([np.ones(problem.P)])[0], "fit")
-    x = problem.x_from(np.full(problem.P, 1.01), problem.held)
+    problem = calibration.calibration_problem(webster_design, data, CalibrationOptions(mechanics, parameter_names=names, noise_mm=0.1, start_values=start))
+    _, start_nuisance = problem.registered_start("fit")
+    x = problem.x_from(np.full(problem.P, 1.01), start_nuisance)
     used = []
-    chord_columns = calibration._predict_rod_columns
-    monkeypatch.setattr(calibration, "_predict_rod_columns", lambda *args: used.append(chord_columns(*args)) or used[-1])
+    chord_columns = calibration.problem.predict_rod_columns
+    monkeypatch.setattr(calibration.problem, "predict_rod_columns", lambda *args: used.append(chord_columns(*args)) or used[-1])
     _, chord = problem.blocks_and_jacobian(x)
     assert used and used[0] is not None  # the chord steps were taken, not the Newton fallback
-    monkeypatch.setattr(calibration, "_predict_rod_columns", lambda *args: None)
+    monkeypatch.setattr(calibration.problem, "predict_rod_columns", lambda *args: None)
     _, newton = problem.blocks_and_jacobian(x)
     P = problem.P
     assert np.abs(chord[..., :P] - newton[..., :P]).max() <= 1e-5 * np.abs(newton[..., :P]).max()
@@ -256,8 +257,7 @@ def test_a_rod_model_trial_reaches_its_fragile_waypoints_along_the_path(webster_
 
     W = 30
     data = _random_tip_visits(W)
-    problem = calibration.calibration_problem(webster_design, data, "distributed", ["curved_torsion_scale"], 0.1,
-                                              frame_mode="as-measured", start_values={"curved_torsion_scale": 1.0})
+    problem = calibration.calibration_problem(webster_design, data, CalibrationOptions("distributed", parameter_names=["curved_torsion_scale"], noise_mm=0.1, frame_mode="as-measured", start_values={"curved_torsion_scale": 1.0}))
     near = problem.predictions([np.array([-1.0])])[0]  # a scale of 0.01
     assert len(near.snaps) >= 5
     step = np.array([-0.95])
@@ -265,7 +265,7 @@ def test_a_rod_model_trial_reaches_its_fragile_waypoints_along_the_path(webster_
     newton = problem.near_prediction(near, step)
     missed = np.flatnonzero(np.linalg.norm(newton.p_base - path.p_base, axis=1) > 1e-6)
     assert missed.size >= 5
-    problem.fragile = missed
+    problem.trials.fragile = missed
     trial = problem.near_prediction(near, step)
     assert trial is not path  # not the path's own prediction (the fallback)
     still = np.flatnonzero(np.linalg.norm(trial.p_base - path.p_base, axis=1) > 1e-6)
@@ -281,8 +281,7 @@ def test_a_path_prefix_predicts_what_the_whole_path_does(webster_design, mechani
     data = _random_tip_visits(60)
     data = dataclasses.replace(data, alpha_deg=data.alpha_deg * [1.0, 2.0])  # tube 2 over +-360 deg
     snapping = {"b1_per_m": 7.0} if mechanics == "transmission" else None  # beta past 1: it snaps
-    problem, prefix = (calibration.calibration_problem(webster_design, d, mechanics, frame_mode="as-measured",
-                                                       start_values=snapping) for d in (data, data.path_prefix(25)))
+    problem, prefix = (calibration.calibration_problem(webster_design, d, CalibrationOptions(mechanics, frame_mode="as-measured", start_values=snapping)) for d in (data, data.path_prefix(25)))
     assert prefix.data.configuration_count == 25
     whole, part = problem.predictions([np.ones(problem.P)])[0], prefix.predictions([np.ones(problem.P)])[0]
     assert mechanics == "rigid" or len(whole.snaps) > len(part.snaps) > 0  # snaps before and after the cut
@@ -298,9 +297,9 @@ def test_a_long_path_is_fitted_first_on_its_prefix_then_on_every_point(monkeypat
     from cannula_cli.reports.calibration import model_payload
 
     everything = fits["transmission"]
-    monkeypatch.setattr(calibration, "PREFIX_CONFIGURATIONS", 13)
+    monkeypatch.setattr(calibration.strategy, "PREFIX_CONFIGURATIONS", 13)
     seen = []
-    ranked = calibrate(everything_design(), everything.data, "transmission", progress=seen.append)
+    ranked = calibrate(everything_design(), everything.data, CalibrationOptions("transmission"), progress=seen.append)
     assert everything.prefix_stages == () and ranked.prefix_stages == (13,)
     assert "on the path's prefix: judging 81 starts on 13 configurations" in seen
     for p, q in zip(ranked.parameters, everything.parameters):
@@ -318,9 +317,9 @@ def test_a_long_path_is_fitted_in_stages_of_at_most_tenfold_the_data(monkeypatch
     from cannula_cli.reports.calibration import model_payload
 
     everything = fits["transmission"]
-    monkeypatch.setattr(calibration, "PREFIX_CONFIGURATIONS", 6)
-    monkeypatch.setattr(calibration, "PREFIX_SHARE", 2)
-    staged = calibrate(everything_design(), everything.data, "transmission")
+    monkeypatch.setattr(calibration.strategy, "PREFIX_CONFIGURATIONS", 6)
+    monkeypatch.setattr(calibration.strategy, "PREFIX_SHARE", 2)
+    staged = calibrate(everything_design(), everything.data, CalibrationOptions("transmission"))
     assert staged.prefix_stages == (6, 13)
     for p, q in zip(staged.parameters, everything.parameters):
         assert abs(p.value - q.value) < 0.05 * q.std
@@ -341,8 +340,8 @@ def test_a_fit_of_the_torsion_scales_says_the_b1_b2_the_fit_of_b1_b2_finds(fits)
     from cannula_cli.analysis.calibration import b_values_of_torsion_scales
 
     data = fits["transmission"].data
-    as_b = calibrate(everything_design(), data, "transmission", ["b1_per_m", "b2"], loss="least_squares")
-    as_scales = calibrate(everything_design(), data, "transmission", ["torsion1_scale", "torsion2_scale"], loss="least_squares")
+    as_b = calibrate(everything_design(), data, CalibrationOptions("transmission", parameter_names=["b1_per_m", "b2"], loss="least_squares"))
+    as_scales = calibrate(everything_design(), data, CalibrationOptions("transmission", parameter_names=["torsion1_scale", "torsion2_scale"], loss="least_squares"))
     assert b_values_of_torsion_scales(as_b) == []
     for p, q in zip(b_values_of_torsion_scales(as_scales), as_b.parameters):
         assert p.name == q.name and abs(p.value - q.value) < 1e-3 * q.std

@@ -196,7 +196,7 @@ def test_the_base_fit_reaches_calibrates_optimum_where_snap_basins_matter(tmp_pa
     configurations, and the objective's basin of the truth is a window of beta a few per cent wide. The
     diagnosis fits the base model in torsion scales; it must start in that window as calibrate's b1, b2
     fit does (the common-factor scan of the torsion scales), end at calibrate's error, and add nothing."""
-    from cannula_cli.analysis.calibration import calibrate
+    from cannula_cli.analysis.calibration import CalibrationOptions, calibrate
     from cannula_cli.analysis.simulation import simulate as simulate_rig
     from tests.analysis.test_lab_data import write_file
 
@@ -206,7 +206,7 @@ def test_the_base_fit_reaches_calibrates_optimum_where_snap_basins_matter(tmp_pa
              ["tip"]) for k in range(1000)]
     rows = simulate_rig(design, path, "transmission", {"b1_per_m": 6.0}, design.robot.known_loads, noise_mm=0.1, seed=1)
     data = read_measurements(design, write_file(tmp_path, design, rows))
-    fitted = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.1)
+    fitted = calibrate(design, data, CalibrationOptions("transmission", loss="least_squares", noise_mm=0.1))
     result = diagnose(design, data, noise_mm=0.1, workers=2)
     base = result.steps[0]
     assert abs(fitted.values["b1_per_m"] - 6.0) < 0.02

@@ -7,7 +7,7 @@ import io
 import numpy as np
 import pytest
 
-from cannula_cli.analysis.calibration import calibrate
+from cannula_cli.analysis.calibration import CalibrationOptions, calibrate
 from cannula_cli.analysis.observation import Frame, Tool, noise_from_repeats
 from cannula_cli.analysis.simulation import measurement_table, simulate
 from cannula_cli.specs.loading import load_design
@@ -52,7 +52,7 @@ def test_two_sessions_get_two_frames_and_the_same_physics(tmp_path):
                     noise_mm=0.1, frames=[FRAME_A, FRAME_B], seed=3)
     data = read_measurements(design, write_file(tmp_path, design, rows))
     assert data.sessions == ["session1", "session2"]
-    fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.1)
+    fit = calibrate(design, data, CalibrationOptions("transmission", loss="least_squares", noise_mm=0.1))
     for p in fit.parameters:
         assert p.ci95_low <= truth[p.name] <= p.ci95_high, p
     for fitted, true in zip(fit.frames, (FRAME_A, FRAME_B)):
@@ -60,7 +60,7 @@ def test_two_sessions_get_two_frames_and_the_same_physics(tmp_path):
         assert np.allclose(fitted.translation_mm, true.translation_mm, atol=0.3)
     # one frame for both sessions cannot explain the data
     merged = read_measurements(design, write_file(tmp_path, design, [r.__class__(**{**r.__dict__, "session": ""}) for r in rows], "merged.csv"))
-    single = calibrate(design, merged, "transmission", loss="least_squares", noise_mm=0.1)
+    single = calibrate(design, merged, CalibrationOptions("transmission", loss="least_squares", noise_mm=0.1))
     assert single.after.mean_mm > 20 * fit.after.mean_mm
 
 
@@ -81,7 +81,7 @@ def test_a_tool_offset_is_recovered_within_its_interval(tmp_path):
     rows = simulate(design, grid_path(["tool", "end1"]), "transmission", {}, design.robot.known_loads, noise_mm=0.1,
                     frames=[FRAME_A], tool=Tool(offset, np.zeros(3)), seed=5)
     data = read_measurements(design, write_file(tmp_path, design, rows))
-    fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.1)
+    fit = calibrate(design, data, CalibrationOptions("transmission", loss="least_squares", noise_mm=0.1))
     assert [p.name for p in fit.tool] == ["tool_x_mm", "tool_y_mm", "tool_z_mm"]
     for p, true in zip(fit.tool, offset):
         assert p.ci95_low <= true <= p.ci95_high, p
@@ -102,15 +102,14 @@ def test_an_oriented_sensor_on_the_outer_tube_identifies_a_wire_offset_that_the_
     poses = read_measurements(design, write_file(tmp_path, design, simulate(*args, noise_mm=0.1, noise_deg=0.2, frames=[FRAME_A], seed=6), "q.csv"))
     from cannula_cli.analysis.calibration import identifiability
 
-    blind = calibrate(design, positions, "transmission", ["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1, grid=False)
+    blind = calibrate(design, positions, CalibrationOptions("transmission", parameter_names=["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1, grid=False))
     assert not np.isfinite(blind.parameters[0].std)
     assert blind.parameters[0].interval_text == "not identifiable"
     assert any("measurement frame" in line for line in identifiability(blind))
     tip_only = poses.subset(np.array([m.name == "tip" for m in poses.markers]))
-    rolled = calibrate(design, tip_only, "transmission", ["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1,
-                       noise_deg=0.2, grid=False)
+    rolled = calibrate(design, tip_only, CalibrationOptions("transmission", parameter_names=["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1, noise_deg=0.2, grid=False))
     assert not np.isfinite(rolled.parameters[0].std)
-    seen = calibrate(design, poses, "transmission", ["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1, noise_deg=0.2, grid=False)
+    seen = calibrate(design, poses, CalibrationOptions("transmission", parameter_names=["alpha2_offset_deg"], loss="least_squares", noise_mm=0.1, noise_deg=0.2, grid=False))
     p = seen.parameters[0]
     assert p.ci95_low <= truth <= p.ci95_high and p.ci95_high - p.ci95_low < 1.0, p
     assert seen.after.mean_deg < 0.5
@@ -126,7 +125,7 @@ def test_simulate_then_calibrate_covers_the_truth(tmp_path):
         rows = simulate(design, grid_path(["tip", "end1"]), "transmission", truth, design.robot.known_loads, noise_mm=0.2,
                         frames=[FRAME_B], seed=10 + seed)
         data = read_measurements(design, write_file(tmp_path, design, rows))
-        fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.2)
+        fit = calibrate(design, data, CalibrationOptions("transmission", loss="least_squares", noise_mm=0.2))
         misses += sum(not (p.ci95_low <= truth[p.name] <= p.ci95_high) for p in fit.parameters)
     assert misses <= 2
 
@@ -141,7 +140,7 @@ def test_a_base_offset_is_recovered_and_its_effect_is_a_candidate(tmp_path):
     rows = simulate(design, grid_path(["tip", "end1", "s=15"]), "transmission", {"base_offset_mm": 3.0},
                     design.robot.known_loads, noise_mm=0.1, seed=4)
     data = read_measurements(design, write_file(tmp_path, design, rows, "base.csv"))
-    fit = calibrate(design, data, "transmission", ["b1_per_m", "b2", "base_offset_mm"])
+    fit = calibrate(design, data, CalibrationOptions("transmission", parameter_names=["b1_per_m", "b2", "base_offset_mm"]))
     offset = next(p for p in fit.parameters if p.name == "base_offset_mm")
     assert offset.ci95_low <= 3.0 <= offset.ci95_high and abs(offset.value - 3.0) < 0.3
 
@@ -162,8 +161,8 @@ def test_a_tool_screwed_on_the_tip_is_recovered_as_the_tool_offset_effect(tmp_pa
     rows = simulate(design, _rotation_grid(design), design.model.mechanics, hidden, design.robot.known_loads,
                     noise_mm=0.1, seed=7)
     data = read_measurements(design, write_file(tmp_path, design, rows, "tool.csv"))
-    plain = calibrate(design, data, design.model.mechanics, [], noise_mm=0.1)
-    fit = calibrate(design, data, design.model.mechanics, list(TOOL_OFFSET_PARAMETERS), noise_mm=0.1)
+    plain = calibrate(design, data, CalibrationOptions(design.model.mechanics, parameter_names=[], noise_mm=0.1))
+    fit = calibrate(design, data, CalibrationOptions(design.model.mechanics, parameter_names=list(TOOL_OFFSET_PARAMETERS), noise_mm=0.1))
     for p in fit.parameters:
         assert p.ci95_low <= hidden[p.name] <= p.ci95_high and abs(p.value - hidden[p.name]) < 0.5, p
     assert fit.after.mean_tip_mm < 0.25 < plain.after.mean_tip_mm

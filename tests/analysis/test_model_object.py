@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cannula_cli.analysis.calibration import calibrate, fitted_backbone
+from cannula_cli.analysis.calibration import CalibrationOptions, calibrate, fitted_backbone
 from cannula_cli.analysis.tolerance import quantities_from_design, tip_spread
 from cannula_cli.specs.loading import load_design
 from cannula_cli.specs.measurements import read_measurements
@@ -48,7 +48,7 @@ def test_the_tip_spread_of_a_calibrated_design_is_about_its_calibrated_tip(tmp_p
 def test_the_drawn_shape_of_a_lengths_fit_ends_at_its_predicted_tip(webster_design, paper_protocol_csv):
     """plot_worst_shapes draws what the fit predicted: with translation offsets, the arcs at the corrected rho."""
     data = read_measurements(webster_design, paper_protocol_csv)
-    fit = calibrate(webster_design, data, "transmission", ["b1_per_m", "b2", "rho2_offset_mm"])
+    fit = calibrate(webster_design, data, CalibrationOptions("transmission", parameter_names=["b1_per_m", "b2", "rho2_offset_mm"]))
     assert abs(fit.values["rho2_offset_mm"]) > 0.05
     tip = [j for j, m in enumerate(data.markers) if m.name == "tip"]
     for j in tip[:5]:

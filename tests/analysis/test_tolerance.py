@@ -110,7 +110,7 @@ def test_bad_distribution_exits_2():
 def test_the_snap_yield_is_what_an_independent_loop_over_the_same_samples_counts(tmp_path):
     """A prototype whose wire may turn 255 deg: the nominal set stops short of its 267 deg snap; sets that snap
     earlier fail. The batch screen (compiled, one path per sample) counts what a sample-by-sample numpy loop counts."""
-    from cannula_cli.analysis.tolerance import _tubes_with_values, draw_samples, physical, snap_yield
+    from cannula_cli.analysis.tolerance import sampled_tube_set, draw_samples, physical, snap_yield
     from cannula_cli.core.equilibrium import follow_paths
     from cannula_cli.core.joints import joint_space_violations
     from cannula_cli.specs.loading import load_design
@@ -130,7 +130,7 @@ def test_the_snap_yield_is_what_an_independent_loop_over_the_same_samples_counts
     alpha[:, 1] = np.radians(np.linspace(0.0, pair["reach_deg"], steps))
     free = dropped = 0
     for sample in draw_samples(quantities, 60, 2):
-        tubes = quantities.design.robot.with_nominal(_tubes_with_values(quantities, sample)).tubes
+        tubes = quantities.design.robot.with_nominal(sampled_tube_set(quantities, sample)).tubes
         if not physical(tubes) or joint_space_violations(tubes, rho):
             dropped += 1
             continue
@@ -143,7 +143,7 @@ def test_the_closed_form_screen_decides_the_samples_as_the_continuation_does():
     """Two one-section tubes: eq. (11) decides the samples far from the reach, continuation the rest; every
     sample gets the verdict the continuation alone gives it."""
     from cannula_cli.analysis.optimize import design_variables, design_with_values
-    from cannula_cli.analysis.tolerance import (_tubes_with_values, draw_samples, quantities_from_design, samples_that_snap,
+    from cannula_cli.analysis.tolerance import (sampled_tube_set, draw_samples, quantities_from_design, samples_that_snap,
                                                 samples_that_snap_screened, snap_screen)
     from cannula_cli.specs.loading import load_design
     from tests.conftest import ROOT
@@ -152,7 +152,7 @@ def test_the_closed_form_screen_decides_the_samples_as_the_continuation_does():
     for values in ([0.0065, 0.0085, 150.0], [0.0099, 0.0138, 218.5]):
         design = design_with_values(example, design_variables(example), values)
         quantities = quantities_from_design(design)
-        sets = [design.robot.with_nominal(_tubes_with_values(quantities, x)).tubes for x in draw_samples(quantities, 400, 7)]
+        sets = [design.robot.with_nominal(sampled_tube_set(quantities, x)).tubes for x in draw_samples(quantities, 400, 7)]
         screened = snap_screen(design)
         full = samples_that_snap(design, sets, screened)
         fast = samples_that_snap_screened(design, sets, screened)

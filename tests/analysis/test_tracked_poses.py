@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cannula_cli.analysis.calibration import calibrate
+from cannula_cli.analysis.calibration import CalibrationOptions, calibrate
 from cannula_cli.analysis.observation import Tool, noise_from_repeats
 from cannula_cli.analysis.simulation import simulate
 from cannula_cli.specs.loading import load_design
@@ -32,7 +32,7 @@ def test_a_tool_at_a_lateral_offset_turned_through_full_turns_is_fitted_from_pos
     rows = simulate(design, _full_turns(["tool"]), "transmission", {}, design.robot.known_loads, noise_mm=0.05,
                     noise_deg=0.1, frames=[FRAME_A, FRAME_B], tool=tool, repeats=3, seed=21)
     data = read_measurements(design, write_file(tmp_path, design, rows, "tool.csv"))
-    fit = calibrate(design, data, "transmission", [], loss="least_squares")
+    fit = calibrate(design, data, CalibrationOptions("transmission", parameter_names=[], loss="least_squares"))
     truth = dict(zip(["tool_x_mm", "tool_y_mm", "tool_z_mm"], tool.offset_mm))
     truth.update(zip(["tool_wx_deg", "tool_wy_deg", "tool_wz_deg"], np.degrees(tool.rotation_vector)))
     for p in fit.tool:
@@ -58,8 +58,8 @@ def test_orientations_never_make_the_positions_worse_on_a_rig_with_model_error(t
     design, data = _rig_with_model_error(tmp_path)
     jitter = noise_from_repeats(data).sigma_deg
     assert jitter < 0.1  # the repeats see the tracker, not the model error
-    positions = calibrate(design, dataclasses.replace(data, quaternion=np.full_like(data.quaternion, np.nan)), "transmission")
-    poses = calibrate(design, data, "transmission")
+    positions = calibrate(design, dataclasses.replace(data, quaternion=np.full_like(data.quaternion, np.nan)), CalibrationOptions("transmission"))
+    poses = calibrate(design, data, CalibrationOptions("transmission"))
     assert poses.after.mean_mm <= 1.15 * positions.after.mean_mm, (poses.after.mean_mm, positions.after.mean_mm)
     assert poses.after.mean_deg < poses.before.mean_deg
     assert poses.orientation_weighting.sigma_deg > 10 * jitter  # the model error, not the jitter, sets the weight
@@ -72,8 +72,8 @@ def test_weighing_orientations_by_the_jitter_alone_is_what_hurts(tmp_path):
     1.15 x the estimated weighting keeps (the failure the estimate exists for)."""
     design, data = _rig_with_model_error(tmp_path)
     jitter = noise_from_repeats(data).sigma_deg
-    estimated = calibrate(design, data, "transmission")
-    by_jitter = calibrate(design, data, "transmission", noise_deg=jitter)
+    estimated = calibrate(design, data, CalibrationOptions("transmission"))
+    by_jitter = calibrate(design, data, CalibrationOptions("transmission", noise_deg=jitter))
     alone = estimated.orientation_weighting.positions_only.after.mean_mm
     assert by_jitter.after.mean_mm > 1.15 * alone
 
@@ -87,10 +87,10 @@ def test_each_session_held_out_is_predicted_by_the_model_fitted_on_the_other(tmp
     rows = simulate(design, _full_turns(["tip", "end1"]), "transmission", {"b1_per_m": 6.2}, design.robot.known_loads,
                     noise_mm=0.05, frames=[FRAME_A, FRAME_B], seed=12)
     data = read_measurements(design, write_file(tmp_path, design, rows, "two_days.csv"))
-    fit = calibrate(design, data, "transmission", loss="least_squares", noise_mm=0.05)
+    fit = calibrate(design, data, CalibrationOptions("transmission", loss="least_squares", noise_mm=0.05))
     folds = session_folds(design, data, fit, design.robot.known_loads, 0.05)
     assert [f.session for f in folds] == data.sessions and len(folds) == 2
     for f in folds:
         assert abs(f.trained_values["b1_per_m"] - 6.2) < 0.1 and f.mean_mm < 0.12, f
-    frames_only = calibrate(design, data, "transmission", [], loss="least_squares", noise_mm=0.05)
+    frames_only = calibrate(design, data, CalibrationOptions("transmission", parameter_names=[], loss="least_squares", noise_mm=0.05))
     assert min(f.mean_mm for f in session_folds(design, data, frames_only, design.robot.known_loads, 0.05)) > 0.3

@@ -2,7 +2,7 @@
 
 ``shooting.solve_rod`` with ``reference=True`` is the readable numpy version
 of the same iteration; tests hold the two to 1e-12. Per configuration:
-integrate the unknowns' start state with ``equations._integrate_kernel`` and
+integrate the unknowns' start state with ``equations.integrate_kernel`` and
 form the distal residual, stop when it is within the tolerance (after
 ``min_steps`` steps; with the determinant, the U nudged states integrated
 first for the Jacobian there), else take the (bounded) step: quasi-Newton
@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..compiled import CACHE_COMPILED, njit
-from .equations import StateLayout, _integrate_kernel
+from .equations import StateLayout, integrate_kernel
 
 # a quasi-Newton step must cut the residual at least this much, or the Jacobian is rebuilt (here, where the
 # kernel is: numba's cache sees this file change)
@@ -40,7 +40,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
     out = np.empty((U + 1, size))
     nodes = np.empty((1, 1, 1))
     node_s = np.empty((1, 1))
-    # False at run time: a literal False would type ``_integrate_kernel``'s record as a literal, a second compile
+    # False at run time: a literal False would type ``integrate_kernel``'s record as a literal, a second compile
     # of it beside the one for its Python caller
     record = min_steps < 0
     configs = np.empty(U + 1, dtype=np.int64)
@@ -85,7 +85,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                     y0[t, M0 + 2] = total
             # the residual first, then (where a step or the determinant needs it) the U nudged trajectories:
             # each trajectory is integrated on its own, so the split changes no number
-            _integrate_kernel(configs[:1], y0[:1], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, record,
+            integrate_kernel(configs[:1], y0[:1], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, record,
                               out[:1], nodes, node_s, loaded)
             _distal_residual(out[0], n, T0, R0, M0, tip_moment, loaded, r[0])
             norm = 0.0
@@ -118,7 +118,7 @@ def _newton_kernel(alpha, x0, config, transmission, GJ_transmission, base_force,
                 for i in range(U):
                     r_last[i] = r[0, i]
             else:
-                _integrate_kernel(configs[1:], y0[1:], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, record,
+                integrate_kernel(configs[1:], y0[1:], offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, record,
                                   out[1:], nodes, node_s, loaded)
                 for t in range(1, U + 1):
                     _distal_residual(out[t], n, T0, R0, M0, tip_moment, loaded, r[t])
@@ -279,7 +279,7 @@ def advance(problem, state: np.ndarray, alpha: np.ndarray, t: np.ndarray, config
 def _kernel_inputs(problem):
     """The kernel's arrays for a problem, made once per mesh (a path solves one problem many times; the numpy
     preparation cost a quarter of a warm solve)."""
-    cached = getattr(problem, "_kernel_cache", None)
+    cached = problem.kernel_inputs
     if cached is not None and cached[0] is problem.mesh:
         return cached[1]
     mesh = problem.mesh
@@ -298,7 +298,7 @@ def _kernel_inputs(problem):
               np.ascontiguousarray(problem.scales(per_configuration=True), dtype=float),
               mesh.kernel_arrays, np.asarray(problem.loads.gravity, dtype=float),
               np.array([layout.tau, layout.p, layout.R, layout.force, layout.moment, layout.size], dtype=np.int64))
-    problem._kernel_cache = (mesh, inputs)
+    problem.kernel_inputs = (mesh, inputs)
     return inputs
 
 

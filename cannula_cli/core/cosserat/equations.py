@@ -118,13 +118,13 @@ def _one_configuration_links(tubes: TubeSet, rho: np.ndarray) -> Links:
     """Eq. (1) at one translation by the compiled loop of ``core.compiled_transmission`` (the numbers of
     ``links_from_translations``, tests): a rod-model path builds a mesh at every step of a translation, where
     the numpy version cost more than the step's Newton."""
-    from ..compiled_transmission import _link_buffers, _links
+    from ..compiled_transmission import link_buffers, links_kernel
 
     packed = _packed(tubes)
     n = tubes.n
-    start, ell, present, k, points = _link_buffers(n, packed.section_start)
-    # a writable copy: a read-only rho would compile ``_links`` a second time
-    m = _links(np.array(rho, dtype=float), packed.offsets[0], packed.curvatures[0], packed.section_start, n, start, ell,
+    start, ell, present, k, points = link_buffers(n, packed.section_start)
+    # a writable copy: a read-only rho would compile ``links_kernel`` a second time
+    m = links_kernel(np.array(rho, dtype=float), packed.offsets[0], packed.curvatures[0], packed.section_start, n, start, ell,
                present, k, points)
     return Links(start=start[:m].copy(), ell=ell[:m].copy(), present=present[:, :m].copy(), k=k[:, :m].copy())
 
@@ -216,7 +216,7 @@ def _rates(y, dy, n, P, r, f, mm, K, GJ, k, mass, gravity, loaded, with_pose, Kk
 
 
 @njit(cache=CACHE_COMPILED)
-def _integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, record, out, nodes, node_s,
+def integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, gravity, substeps, loaded, record, out, nodes, node_s,
                       with_pose):
     """Fixed-step RK4 of every trajectory t (its configuration ``config[t]``) from s = 0 to the end.
 
@@ -313,7 +313,7 @@ def _integrate(mesh: Mesh, start: State, loads: Loads, record: bool, pose: bool)
     nodes = np.empty((T, P, y0.shape[1]) if record else (1, 1, 1))
     node_s = np.empty((T, P) if record else (1, 1))
     offsets = np.array([layout.p, layout.R, layout.force, layout.moment], dtype=np.int64)
-    _integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, np.asarray(loads.gravity, dtype=float), substeps,
+    integrate_kernel(config, y0, offsets, ell, K, GJ, k, mass, np.asarray(loads.gravity, dtype=float), substeps,
                       loads.any, record, out, nodes, node_s, bool(pose or record or loads.any))
     end = layout.unpack(out.reshape(lead + (-1,)), loads.any)
     if not record:

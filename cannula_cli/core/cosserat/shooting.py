@@ -46,6 +46,8 @@ class RodProblem:
     curved_torsion_scale: float = 1.0
     step_mm: float = DEFAULT_STEP_MM
     mesh: Mesh = field(init=False)
+    # the compiled kernel's arrays for ``mesh``, made once per mesh by the compiled shooting
+    kernel_inputs: tuple | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
         self.rho = np.asarray(self.rho, dtype=float)
