@@ -180,12 +180,15 @@ def tolerance(design: Design | str | Path, samples: int = 0, seed: int = 0, dist
     return propagate_monte_carlo(result, samples, seed) if samples else result
 
 
-def measurements(design: Design | str | Path, path: str | Path, allow_outside_limits: bool = False, units_as_written: bool = False):
+def measurements(design: Design | str | Path, path: str | Path, allow_outside_limits: bool = False, units_as_written: bool = False,
+                 skip_bad_rows: bool = False):
     """A measurement file (docs/formats.md), checked against the design (``specs.measurements.MeasurementSet``)."""
     design = _loaded(design)
     from .specs.measurements import read_measurements
 
-    return read_measurements(design, path, allow_outside_limits=allow_outside_limits, units_as_written=units_as_written)
+    return read_measurements(design, path, allow_outside_limits=allow_outside_limits, units_as_written=units_as_written,
+                             skip_bad_rows=skip_bad_rows)
+
 
 
 def calibrate(design: Design | str | Path, data, mechanics: str | None = None, parameters: list[str] | None = None,
@@ -205,6 +208,30 @@ def calibrate(design: Design | str | Path, data, mechanics: str | None = None, p
     if mechanics is not None:
         fit_options = fit_options.replace(mechanics=mechanics)
     return run(design, data, fit_options, progress=progress)
+
+
+def compare(measurements: str | Path, designs: list, noise_mm: float | None = None, folds: int = 5, seed: int = 0,
+            units_as_written: bool = False, progress=None):
+    """``cannula compare``: one measurement file fitted under each design (paths or loaded designs, in the order
+    the loop made them) and cross-validated by ``folds`` folds of whole configurations
+    (``analysis.compare.Comparison``); ``progress(text, fraction)`` hears of each fit. ``SpecError`` if the
+    file has fewer configurations than folds."""
+    from .analysis.compare import compare as run
+    from .specs.errors import Problem
+    from .specs.measurements import read_measurements
+
+    if not designs:
+        raise SpecError(str(measurements), [Problem("designs", "name at least one design file")])
+    models = []
+    for design in designs:
+        name = design.name if isinstance(design, Design) else Path(design).name
+        design = _loaded(design)
+        label = design.name if design.name not in [m[0] for m in models] else f"{design.name} ({name})"
+        models.append((label, design, read_measurements(design, measurements, units_as_written=units_as_written)))
+    count = models[0][2].configuration_count
+    if count < folds:
+        raise SpecError(str(measurements), [Problem("--folds", f"{count} configurations cannot fill {folds} folds")])
+    return run(models, noise_mm, folds, seed, progress=progress)
 
 
 def diagnose(design: Design | str | Path, data, candidates: list[str] | None = None, **options):
@@ -232,4 +259,4 @@ def optimize(design: Design | str | Path, vary: dict[str, tuple[float, float]] |
 
 
 __all__ = ["SpecError", "effect", "parameter", "load_effects", "load", "check", "review", "fk", "jacobian", "stability", "ik", "snap_map",
-           "tolerance", "measurements", "calibrate", "diagnose", "optimize", "plan", "simulate"]
+           "tolerance", "measurements", "calibrate", "compare", "diagnose", "optimize", "plan", "simulate"]

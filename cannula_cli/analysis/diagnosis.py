@@ -196,7 +196,7 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
         start_nuisance=start_nuisance, extra_starts=extra), solved)
     # the folds weigh orientations as the full fit ended (its estimate, when it made one): one weight per score
     noise = (noise[0], full.observation.noise_deg if full.observation.oriented.any() else noise[1])
-    heldout, method, diverged = _heldout_blocks(design, data, full, folds, mechanics, names, loads, noise, solved)
+    heldout, method, diverged = heldout_blocks(design, data, full, folds, mechanics, names, loads, noise, solved)
     M = len(data.markers)
     r = full.block_residuals
     point_of = full.observation.block_point
@@ -227,7 +227,7 @@ def base_effects(base: CalibrationResult, n: int) -> list[str]:
     return [e for e in EFFECTS if parameters_for([e], n, base.data) and set(parameters_for([e], n, base.data)) <= fitted]
 
 
-def _heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, mechanics, names, loads, noise, solved=None):
+def heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, mechanics, names, loads, noise, solved=None):
     """Held-out normalised residual blocks (B, 3) of every fold, how they were computed, and whether it failed.
 
     The fast path refits each fold by one Gauss-Newton step at the full fit

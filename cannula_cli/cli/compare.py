@@ -34,31 +34,18 @@ def compare(
 def _run(measurements, designs, noise_mm, folds, seed, json_out, report, reports_dir, units_as_written):
     from rich.table import Table
 
-    from ..analysis.compare import compare as run_compare
+    from .. import api
     from ..reports.compare import compare_payload, write_compare_report
-    from ..specs.errors import Problem, SpecError
-    from ..specs.loading import load_design
-    from ..specs.measurements import read_measurements
     from ..specs.output import check_reports_dir
     from .calibrate import check_noise_options, report_rows
 
     source = str(measurements)
-    if not designs:
-        raise SpecError(source, [Problem("designs", "name at least one design file")])
     check_noise_options(noise_mm, None, source)
     if report:
         check_reports_dir(reports_dir, source)
-    models = []
-    for path in designs:
-        design = load_design(path)
-        data = read_measurements(design, measurements, units_as_written=units_as_written)
-        label = design.name if design.name not in [m[0] for m in models] else f"{design.name} ({path.name})"
-        models.append((label, design, data))
-    report_rows(models[0][2])
-    if models[0][2].configuration_count < folds:
-        raise SpecError(source, [Problem("--folds", f"{models[0][2].configuration_count} configurations cannot fill {folds} folds")])
     with progress_reporter("compare") as tell:
-        result = run_compare(models, noise_mm, folds, seed, progress=tell)
+        result = api.compare(measurements, designs, noise_mm, folds, seed, units_as_written, progress=tell)
+    report_rows(result.data)
     payload = compare_payload(result)
     report_path = write_compare_report(result, payload, reports_dir) if report else None
     if json_out:

@@ -299,7 +299,7 @@ def _tip_pose(theta, K, n, m, ell, present, k, out, R, p, arc, R_new, trig):
 def _warm_step(rho, alpha, psi0, K, c, offsets, curvatures, section_start, n, max_iter, psi, start, ell, present, k, A, g, H,
                delta, work, points):
     """One configuration: links, couplings, Newton from psi0 (bounded steps) into psi; whether it is a nearby stable
-    minimum (``core.equilibrium._try_steps``). Returns (ok, m)."""
+    minimum (``core.equilibrium.try_steps``). Returns (ok, m)."""
     m = links_kernel(rho, offsets, curvatures, section_start, n, start, ell, present, k, points)
     _couplings(K, n, m, ell, present, k, A)
     return _warm_newton(alpha, psi0, c, n, max_iter, psi, A, g, H, delta, work), m
@@ -552,7 +552,7 @@ def _tube_rows(packed: PackedTubes, N: int, tube_set) -> np.ndarray:
 
 
 def warm_steps(packed: PackedTubes, rho, alpha, psi0, max_iter: int, tube_set=None) -> tuple[np.ndarray, np.ndarray]:
-    """``core.equilibrium._try_steps`` for N configurations (N, n): new psi and whether each is a nearby stable minimum."""
+    """``core.equilibrium.try_steps`` for N configurations (N, n): new psi and whether each is a nearby stable minimum."""
     rho, alpha, psi0 = (np.ascontiguousarray(np.atleast_2d(v), dtype=float) for v in (rho, alpha, psi0))
     N = len(rho)
     psi = np.empty_like(psi0)
@@ -648,7 +648,7 @@ def _energy(psi, alpha, c, A, n):
 
 
 @njit(cache=CACHE_COMPILED, inline='always')
-def _symmetric_eigen(H, n, w, V):
+def symmetric_eigen(H, n, w, V):
     """Eigenvalues w (ascending) and eigenvectors V (columns) of a symmetric H, as ``np.linalg.eigh`` gives them:
     for 2 x 2 the closed form (a rotation by half the angle of (a - d, 2 b); a LAPACK call per descent step cost
     more than the step), else LAPACK."""
@@ -687,7 +687,7 @@ def _descend_one(psi, alpha, c, A, n, max_iter):
     for _ in range(max_iter):
         u = _energy(psi, alpha, c, A, n)
         _gradient_hessian(psi, alpha, c, A, n, g, H)
-        _symmetric_eigen(H, n, w, V)
+        symmetric_eigen(H, n, w, V)
         flat = True
         for i in range(n):
             if not abs(g[i]) < 1e-7 * tube_scale[i]:

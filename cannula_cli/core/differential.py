@@ -58,7 +58,7 @@ def tip_poses(tubes: TubeSet, rho: np.ndarray, psi: np.ndarray, marker: tuple | 
     return T
 
 
-def _pose_derivative(T_plus: np.ndarray, T_minus: np.ndarray, T: np.ndarray, h: float) -> np.ndarray:
+def pose_derivative(T_plus: np.ndarray, T_minus: np.ndarray, T: np.ndarray, h: float) -> np.ndarray:
     """(6, ...) position and spatial angular velocity rows from poses at +-h (..., 4, 4)."""
     dp = (T_plus[..., :3, 3] - T_minus[..., :3, 3]) / (2 * h)
     dR = (T_plus[..., :3, :3] - T_minus[..., :3, :3]) / (2 * h)
@@ -115,8 +115,8 @@ def _kinematic_jacobian(tubes: TubeSet, rho, psi, dpsi, marker: tuple | None = N
     T = tip_poses(tubes, (rho[:, None, :] + rho_steps).reshape(-1, n),
                   (psi[:, None, :] + psi_steps).reshape(-1, n), marker).reshape(S, 4 * n + 1, 4, 4)
     here = T[:, -1:]
-    d_rho = _pose_derivative(T[:, :n], T[:, n:2 * n], here, h)  # (6, S, n)
-    d_psi = _pose_derivative(T[:, 2 * n:3 * n], T[:, 3 * n:4 * n], here, h)
+    d_rho = pose_derivative(T[:, :n], T[:, n:2 * n], here, h)  # (6, S, n)
+    d_psi = pose_derivative(T[:, 2 * n:3 * n], T[:, 3 * n:4 * n], here, h)
     J = np.einsum("asi,sij->saj", d_psi, dpsi)
     J[:, :, :n] += np.moveaxis(d_rho, 0, 1)
     return J.reshape(lead + (6, 2 * n))
@@ -154,7 +154,7 @@ def rod_jacobian(tubes: TubeSet, rho, alpha, x, mechanics: str = "distributed", 
             poses.append(_rod_pose(problem, a, solution.x, marker))
     poses = np.array(poses).reshape(2 * n, 2, 4, 4)
     here = _rod_pose(rod_problem_for(tubes, rho, mechanics, loads), alpha, x, marker)
-    return _pose_derivative(poses[:, 0], poses[:, 1], here, h).reshape(6, 2 * n)
+    return pose_derivative(poses[:, 0], poses[:, 1], here, h).reshape(6, 2 * n)
 
 
 @dataclass(frozen=True)

@@ -320,7 +320,7 @@ class PathSolution:
         return self.converged & (self.hessian_min_eig > 0)
 
 
-def _try_steps(psi, alpha, coupling):
+def try_steps(psi, alpha, coupling):
     """Newton from the previous state; accept only a nearby stable minimum.
 
     A warm-started step that stays on its branch converges quadratically in a
@@ -365,7 +365,7 @@ class EnergyBranches:
             return self._compiled.warm_steps(self.packed, rho, alpha, state, CONTINUATION_NEWTON_ITERATIONS,
                                              tube_set=index if self.per_path else None)
         _, alpha, coupling = self._at(segment, t, index)
-        return _try_steps(state, alpha, coupling)
+        return try_steps(state, alpha, coupling)
 
     def _advance_segments(self, rho_path, alpha_path, state, substeps, min_dt, first_segment, start, stop, states):
         """Every path carried from waypoint ``start`` to ``stop``, folds included, in compiled calls

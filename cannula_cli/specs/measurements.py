@@ -220,7 +220,7 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
     plain = plain_csv_columns(path, text)
     if plain is not None:
         _check_header(path, plain[0], n)
-        clean = _read_clean(design, path, *plain, units_as_written=units_as_written)
+        clean = read_clean(design, path, *plain, units_as_written=units_as_written)
         if clean is not None:
             return clean
     header, table = read_csv_table(path, text)
@@ -484,7 +484,7 @@ def _normalised(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q / norm[:, None], norm
 
 
-def _read_clean(design: Design, path: Path, header: list[str], cells: dict[str, list[str]],
+def read_clean(design: Design, path: Path, header: list[str], cells: dict[str, list[str]],
                 units_as_written: bool = False) -> MeasurementSet | None:
     """``read_measurements`` of a plain file (``plain_csv_columns``) in which nothing needs a word: every row a
     measured point whose cells are valid, every configuration inside the limits and the joint space, no

@@ -228,8 +228,8 @@ def _random_tip_visits(W: int):
 
 def test_a_rod_model_fit_predicts_the_branch_fk_follows(webster_design):
     """The calibration's rod-model continuation (coarser steps, for speed) lands on the branch the forward
-    kinematics follows on a random path through snaps; with 15 deg steps it did not (12 snaps against 10 on
-    100 random configurations), and a fit from the truth then stopped at 0.59 mm with 0.1 mm noise."""
+    kinematics follows on a random path through snaps; with 15 deg steps it does not (12 snaps against 10 on
+    100 random configurations), and a fit from the truth then stops at 0.59 mm with 0.1 mm noise."""
     from cannula_cli.analysis.calibration import predict_many
     from cannula_cli.core.forward import forward_kinematics
     from cannula_cli.core.model import Cannula
@@ -251,8 +251,8 @@ def test_a_rod_model_trial_reaches_its_fragile_waypoints_along_the_path(webster_
     snaps often, and Newton from the solution 0.05 decades away leaves the path's branch at many waypoints
     (20 of 30); with those fragile the trial is the whole path's prediction at every waypoint. The state
     continued from the waypoint before and the whole path's agree to 1e-14, and a fall lands alike from
-    both (``RodBranches.fall`` leaves the fold along the direction the tube angles were moving; falling
-    from eq. (3)'s minimum at the fold's tube angles one or two in 30 landed elsewhere, by rounding)."""
+    both (``RodBranches.fall`` leaves the fold along the direction the tube angles were moving; a fall
+    from eq. (3)'s minimum at the fold's tube angles lands elsewhere in one or two of 30, by rounding)."""
     from cannula_cli.analysis import calibration
 
     W = 30

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cannula_cli.analysis.diagnosis import (_heldout_blocks, diagnose, fold_assignment, indistinguishable, ranked,
+from cannula_cli.analysis.diagnosis import (heldout_blocks, diagnose, fold_assignment, indistinguishable, ranked,
                                             score_model, significantly_better)
 from cannula_cli.analysis.observation import Frame
 from cannula_cli.analysis.simulation import simulate
@@ -75,7 +75,7 @@ def test_a_linearised_refit_that_leaves_its_region_is_redone_exactly(tmp_path):
     assert score.cv_method == "linearised"
     broken = dataclasses.replace(score.fit, block_jacobian=score.fit.block_jacobian.copy())
     broken.block_jacobian[:, :, 2] *= 1e-4  # alpha2_offset_deg: the data seem to barely see it
-    heldout, method, diverged = _heldout_blocks(design, data, broken, folds, "transmission", list(score.values), design.robot.known_loads,
+    heldout, method, diverged = heldout_blocks(design, data, broken, folds, "transmission", list(score.values), design.robot.known_loads,
                                                 (NOISE_MM, None))
     assert method == "exact refit in 4 of 4 folds" and not diverged
     assert np.sqrt(np.mean(np.sum(heldout**2, axis=1))) < 2.0  # in noise levels: the exact refits are sound

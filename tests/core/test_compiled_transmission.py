@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from cannula_cli.core.compiled_transmission import falls, pack_tubes, tip_poses, warm_steps
-from cannula_cli.core.equilibrium import _try_steps, coupling_at, descend_to_minimum, follow_paths
+from cannula_cli.core.equilibrium import try_steps, coupling_at, descend_to_minimum, follow_paths
 from cannula_cli.core.kinematics import tip_and_ends
 from cannula_cli.core.links import links_from_translations
 from cannula_cli.specs.loading import load_design
@@ -29,7 +29,7 @@ def test_warm_steps_and_tip_poses_match_the_numpy_reference(name):
     tubes, rho, alpha, rng = random_configurations(name, 2000, 0)
     psi0 = alpha + rng.normal(0.0, 0.08, alpha.shape)
     psi, ok = warm_steps(pack_tubes(tubes), rho, alpha, psi0, 8)
-    psi_ref, ok_ref = _try_steps(psi0, alpha, coupling_at(tubes, rho))
+    psi_ref, ok_ref = try_steps(psi0, alpha, coupling_at(tubes, rho))
     assert np.array_equal(ok, ok_ref) and 0.05 < ok.mean() < 0.95  # both outcomes are exercised
     assert np.abs(psi - psi_ref)[ok].max() <= 1e-9
     T = tip_poses(pack_tubes(tubes), rho, psi_ref)
@@ -77,11 +77,11 @@ def test_tube_sets_of_a_batch_are_each_used_for_their_own_path():
 def test_the_closed_form_2x2_eigen_decomposition_is_lapacks(a, b, d):
     """The falls' descent takes eigenvalues and eigenvectors of 2 x 2 Hessians in closed form: eigh's ascending
     values, and vectors with H v = w v, orthonormal."""
-    from cannula_cli.core.compiled_transmission import _symmetric_eigen
+    from cannula_cli.core.compiled_transmission import symmetric_eigen
 
     H = np.array([[a, b], [b, d]])
     w, V = np.empty(2), np.empty((2, 2))
-    _symmetric_eigen(H, 2, w, V)
+    symmetric_eigen(H, 2, w, V)
     size = max(1.0, np.abs(H).max())
     assert np.allclose(w, np.linalg.eigh(H)[0], rtol=0, atol=1e-12 * size)
     assert np.allclose(H @ V, V * w, rtol=0, atol=1e-12 * size)

@@ -156,8 +156,8 @@ def _random_path(design, seed, waypoints=30):
 def test_a_fall_lands_alike_from_states_an_ulp_apart(monkeypatch, design_name, seeds, mechanics):
     """A snap's landing does not depend on rounding: every fall met on random paths through snaps, repeated from
     its state perturbed by 1e-12 (relative) in every physical component, lands within 1e-9 rad of where it did.
-    The rod model's fall leaves the fold along the direction its tube angles were moving; falling from eq. (3)'s
-    minimum at the fold's tube angles, next to a ridge, it landed on another branch for some of these states."""
+    The rod model's fall leaves the fold along the direction its tube angles were moving; a fall from eq. (3)'s
+    minimum at the fold's tube angles, next to a ridge, lands on another branch for some of these states."""
     from cannula_cli.core.cosserat import branches
     from cannula_cli.core.equilibrium import EnergyBranches
     from cannula_cli.specs.loading import load_design

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from cannula_cli.core.differential import (_pose_derivative, configuration_stability, fold_distances, rigid_jacobian,
+from cannula_cli.core.differential import (pose_derivative, configuration_stability, fold_distances, rigid_jacobian,
                                            rod_fold_distances, rod_jacobian, tip_poses, transmission_jacobian)
 from cannula_cli.core.cosserat import (RodProblem, rod_problem_for, rod_shape, smallest_stability_eigenvalue, solve_rod,
                                        stability_matrix)
@@ -35,7 +35,7 @@ def resolved_jacobian(tubes, rho, alpha, psi, h=1e-5):
             moved, ok = newton_equilibria(psi, a, coupling_at(tubes, r))
             assert ok
             poses.append(tip_poses(tubes, r, moved))
-        J[:, j] = _pose_derivative(poses[0], poses[1], here, h)
+        J[:, j] = pose_derivative(poses[0], poses[1], here, h)
     return J
 
 
@@ -81,7 +81,7 @@ def test_the_rod_jacobian_matches_its_finite_differences_and_its_stiff_limit_is_
             (r if j < 2 else a)[j % 2] += sign * h
             p = RodProblem(tubes, r)
             poses.append(rod_shape(p, a, solve_rod(p, a, guess=x).x, with_energy=False).T_tip)
-        column = _pose_derivative(poses[0], poses[1], here, h)
+        column = pose_derivative(poses[0], poses[1], here, h)
         assert np.abs(J[:, j] - column).max() <= 1e-5 * np.abs(J).max()
     lumped = transmission_jacobian(tubes, rho, alpha, solve_equilibrium(tubes, rho, alpha).psi)
     assert np.abs(J - lumped).max() <= 1e-2 * np.abs(lumped).max()
@@ -182,7 +182,7 @@ def test_a_marker_jacobian_matches_finite_differences(marker):
             (r if j < 2 else a)[j % 2] += sign * h
             moved, _ = newton_equilibria(psi, a, coupling_at(tubes, r))
             poses.append(tip_poses(tubes, r, moved, marker))
-        assert np.abs(J[:, j] - _pose_derivative(poses[0], poses[1], here, h)).max() <= 1e-6 * np.abs(J).max()
+        assert np.abs(J[:, j] - pose_derivative(poses[0], poses[1], here, h)).max() <= 1e-6 * np.abs(J).max()
 
 
 @pytest.mark.parametrize("relative_deg", [200.0, 240.0])

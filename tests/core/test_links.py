@@ -62,7 +62,7 @@ def test_link_lengths_sum_to_the_reach(prototype, rho2):
 def test_the_rod_models_compiled_links_are_eq_1s(design):
     """The rod model builds its mesh at every step of a translation with the compiled eq. (1): the same links,
     exactly, including aligned transition points."""
-    from cannula_cli.core.cosserat.equations import _one_configuration_links
+    from cannula_cli.core.cosserat.equations import one_configuration_links
     from cannula_cli.specs.loading import load_design
 
     from ..conftest import DESIGNS
@@ -72,7 +72,7 @@ def test_the_rod_models_compiled_links_are_eq_1s(design):
     for _ in range(500):
         rho = rng.uniform(0.0, 60.0, tubes.n)
         rho[rng.uniform(size=tubes.n) < 0.3] = 30.0  # aligned ends: zero-length links
-        numpy_links, compiled = links_from_translations(tubes, rho), _one_configuration_links(tubes, rho)
+        numpy_links, compiled = links_from_translations(tubes, rho), one_configuration_links(tubes, rho)
         for name in ("start", "ell", "present", "k"):
             assert np.array_equal(getattr(numpy_links, name), getattr(compiled, name)), name
 

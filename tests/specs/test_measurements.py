@@ -214,7 +214,7 @@ def test_translations_in_metres_are_named_before_the_joint_limits_they_break(web
 
 
 def _read_both(design, path, monkeypatch, **options):
-    """The file read column by column (``_read_clean``) where it can be and row by row: each result or error."""
+    """The file read column by column (``read_clean``) where it can be and row by row: each result or error."""
     from cannula_cli.specs import measurements
 
     def outcome():
@@ -224,10 +224,10 @@ def _read_both(design, path, monkeypatch, **options):
             return exc.lines()
 
     taken = []
-    original = measurements._read_clean
-    monkeypatch.setattr(measurements, "_read_clean", lambda *a, **k: taken.append(original(*a, **k)) or taken[-1])
+    original = measurements.read_clean
+    monkeypatch.setattr(measurements, "read_clean", lambda *a, **k: taken.append(original(*a, **k)) or taken[-1])
     fast = outcome()
-    monkeypatch.setattr(measurements, "_read_clean", lambda *a, **k: None)
+    monkeypatch.setattr(measurements, "read_clean", lambda *a, **k: None)
     slow = outcome()
     return fast, slow, bool(taken) and taken[-1] is not None
 

@@ -24,7 +24,7 @@ from .shooting import MAX_NEWTON_ITERATIONS, NEWTON_TOLERANCE, DistributedSoluti
 
 CONTINUATION_ITERATIONS = 8
 # a step between waypoints only carries the branch to the next: solved to 1e-6 of the scales (3 Newton iterations
-# where 4 were typical), each waypoint then to the full tolerance (``settle``); waypoints agree with all-tight steps to 1e-11
+# where the full tolerance takes 4), each waypoint then to the full tolerance (``settle``); waypoints agree with all-tight steps to 1e-11
 CONTINUATION_TOLERANCE = 1e-6
 # a fall leaves the fold along the direction the branch was moving: starts every LANDING_STEP_RAD along it, for a
 # turn; a solution Newton finds farther than LANDING_RADIUS_RAD from its start was wandered to, not fallen to

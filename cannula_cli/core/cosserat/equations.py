@@ -114,7 +114,7 @@ class Mesh:
                 flat(self.mass, (m,)), flat(self.substeps, (m,)))
 
 
-def _one_configuration_links(tubes: TubeSet, rho: np.ndarray) -> Links:
+def one_configuration_links(tubes: TubeSet, rho: np.ndarray) -> Links:
     """Eq. (1) at one translation by the compiled loop of ``core.compiled_transmission`` (the numbers of
     ``links_from_translations``, tests): a rod-model path builds a mesh at every step of a translation, where
     the numpy version cost more than the step's Newton."""
@@ -139,7 +139,7 @@ def _packed(tubes: TubeSet):
 def build_mesh(tubes: TubeSet, rho, curved_torsion_scale: float = 1.0, step_mm: float = DEFAULT_STEP_MM) -> Mesh:
     """Integration mesh for translations ``rho`` (..., n) [mm]."""
     rho = np.asarray(rho, dtype=float)
-    links = _one_configuration_links(tubes, rho) if rho.ndim == 1 else links_from_translations(tubes, rho)
+    links = one_configuration_links(tubes, rho) if rho.ndim == 1 else links_from_translations(tubes, rho)
     substeps = np.maximum(1, np.ceil(links.ell / step_mm - 1e-9)).astype(np.int64)
     present = links.present.astype(float)
     K = tubes.K[:, None] * present
