@@ -258,8 +258,7 @@ class _CompiledDescent:
 def _damped_step(A, e, q, damping, bounds_low, bounds_high, free, scale, limit) -> np.ndarray:
     """One Levenberg-Marquardt trial for K problems at once: the residuals' Jacobian A (K, m, 2n) in scaled joint
     units, residuals e (K, m), joints q (K, 2n), damping (K,). Joints at a bound the step pushes outward, and fixed
-    joints, are held; the step is bounded by ``limit`` per joint and clipped to the bounds. Returns the trial
-    joints and whether any joint of each problem may move."""
+    joints, are held; the step is bounded by ``limit`` per joint and clipped to the bounds."""
     size = q.shape[1]
     gradient = np.einsum("kmi,km->ki", A, e)
     active = free & ~((q <= bounds_low + 1e-12) & (gradient < 0)) & ~((q >= bounds_high - 1e-12) & (gradient > 0))
@@ -271,7 +270,7 @@ def _damped_step(A, e, q, damping, bounds_low, bounds_high, free, scale, limit) 
     M = np.where(mask, M, 0.0) + np.einsum("ki,ij->kij", (~active).astype(float), np.eye(size))
     step = np.linalg.solve(M, np.where(active, gradient, 0.0)[..., None])[..., 0] / scale
     step *= np.minimum(1.0, np.min(limit / np.maximum(np.abs(step), 1e-300), axis=1))[:, None]
-    return np.clip(q + step, bounds_low, bounds_high), active.any(axis=1)
+    return np.clip(q + step, bounds_low, bounds_high)
 
 
 def _descend(descent, q0, states, targets, directions, bounds_low, bounds_high, tolerance_mm: float,
@@ -321,12 +320,7 @@ def _descend(descent, q0, states, targets, directions, bounds_low, bounds_high, 
             A[fresh] = descent.derivative(q[fresh], states[fresh], T[fresh], residuals, weight[fresh]) / scale
             stale[fresh] = False
         index = np.flatnonzero(running)
-        trial, moving = _damped_step(A[index], e[index], q[index], damping[index], bounds_low, bounds_high, free, scale,
-                                     limit)
-        running[index[~moving]] = False  # every joint held (at a bound the step pushes against, or fixed)
-        index, trial = index[moving], trial[moving]
-        if not index.size:
-            break
+        trial = _damped_step(A[index], e[index], q[index], damping[index], bounds_low, bounds_high, free, scale, limit)
         descent.index = index
         settled, valid, T_t = descent.settle(trial, states[index])
         e_t = residuals(T_t, index)
