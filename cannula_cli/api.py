@@ -235,11 +235,14 @@ def compare(measurements: str | Path, designs: list, noise_mm: float | None = No
 
 
 def diagnose(design: Design | str | Path, data, candidates: list[str] | None = None, **options):
-    """Which physical effect the model misses (``analysis.diagnosis.Diagnosis``): ``candidates`` from
-    ``core.parameters.EFFECTS`` (default: all), other options as ``analysis.diagnosis.diagnose``."""
+    """Which physical effect the model misses (``analysis.diagnosis.Diagnosis``): ``data`` a measurement file or a
+    read one (``measurements``), ``candidates`` from ``core.effects.EFFECTS`` (default: all), other options as
+    ``analysis.diagnosis.diagnose``."""
     design = _loaded(design)
     from .analysis.diagnosis import diagnose as run
 
+    if isinstance(data, (str, Path)):
+        data = measurements(design, data)
     return run(design, data, candidates=candidates, **options)
 
 

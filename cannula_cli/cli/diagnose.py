@@ -46,7 +46,7 @@ def diagnose(
 
 def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
          json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False, where=False, scheduler=None, units_as_written=False):
-    from ..analysis.diagnosis import diagnose as run_diagnosis
+    from .. import api
     from ..core.effects import EFFECTS
     from ..specs.design import unknown_effect_message
     from ..reports.diagnosis import diagnosis_payload, write_diagnosis_report
@@ -83,8 +83,8 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
     # the candidates' fits run on a Dask cluster with --scheduler, else on the local process pool diagnose makes
     remote = executor_from_options(workers, scheduler, source) if scheduler is not None else contextlib.nullcontext(None)
     with remote as executor, progress_reporter("diagnose") as tell:
-        result = run_diagnosis(design, data, noise_mm, folds, seed, max_steps, pool, progress=tell, workers=workers,
-                               noise_deg=noise_deg, where=where, executor=executor)
+        result = api.diagnose(design, data, pool, noise_mm=noise_mm, folds=folds, seed=seed, max_steps=max_steps,
+                              progress=tell, workers=workers, noise_deg=noise_deg, where=where, executor=executor)
     payload = diagnosis_payload(design, data, result)
     if suggest:
         payload["suggestion"] = _suggest(design, result, suggest, noise_mm, plan_out, source)

@@ -25,3 +25,24 @@ def test_the_error_falls_from_the_design_to_the_design_with_the_hidden_effect(tm
     report = (tmp_path / "reports" / "compare_webster2008_measured" / "compare.md").read_text()
     assert report.splitlines()[2] == "## The error falling" and "compare_error_falling.png" in report
     assert (tmp_path / "reports" / "compare_webster2008_measured" / "compare_error_falling.png").stat().st_size > 10_000
+    # the API gives the numbers the command printed
+    from cannula_cli import api
+
+    compared = api.compare(measured, [DESIGNS / "webster2008.toml", with_offset], folds=3)
+    assert [m.label for m in compared.models] == [m["label"] for m in payload["models"]]
+    for printed, model in zip(payload["models"], compared.models):
+        assert printed["heldout_error_mm"] == model.score.heldout_error_mm
+        assert printed["parameters"] == model.score.values
+
+
+def test_compare_refuses_more_folds_than_configurations(tmp_path):
+    import pytest
+
+    from cannula_cli import api
+    from cannula_cli.specs.errors import SpecError
+
+    measured = ROOT / "examples" / "webster2008_measured.csv"
+    with pytest.raises(SpecError, match="cannot fill 50 folds"):
+        api.compare(measured, [DESIGNS / "webster2008.toml"], folds=50)
+    result = CliRunner().invoke(app, ["compare", str(measured), str(DESIGNS / "webster2008.toml"), "--folds", "50"])
+    assert result.exit_code == 2 and "--folds" in result.output and "cannot fill 50 folds" in result.output

@@ -79,7 +79,12 @@ def test_every_command_option_is_fuzzed():
     assert len(OPTIONS) > 80
 
 
-@pytest.mark.parametrize("command, option", OPTIONS, ids=[f"{c} {o}" for c, o in OPTIONS])
+SLOW_COMMANDS = ("diagnose", "review")  # a fit or a whole review per value: half the corpus's time
+
+
+@pytest.mark.parametrize("command, option", [
+    pytest.param(c, o, marks=pytest.mark.slow) if c in SLOW_COMMANDS else (c, o) for c, o in OPTIONS],
+    ids=[f"{c} {o}" for c, o in OPTIONS])
 def test_a_hostile_option_value_is_answered_or_refused(inputs, command, option):
     value = random.Random(f"{command} {option}").choice(HOSTILE)  # seeded by the option: the same corpus every run
     _answers_or_refuses(inputs, [command, *BASE[command], option, value])

@@ -18,7 +18,7 @@ def run(*args):
     return runner.invoke(app, [str(a) for a in args])
 
 
-@pytest.fixture(scope="module", params=["webster2008", "three_tube"])
+@pytest.fixture(scope="module", params=["webster2008", pytest.param("three_tube", marks=pytest.mark.slow)])
 def reviewed(request, tmp_path_factory):
     folder = tmp_path_factory.mktemp("review")
     design = DESIGNS / f"{request.param}.toml"
