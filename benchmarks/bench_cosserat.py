@@ -1,4 +1,4 @@
-"""Rod-model speed (issues: Cosserat; compiled-loop speed). Run: python benchmarks/bench_cosserat.py
+"""Rod-model speed (issues: Cosserat; compiled-loop speed). Run: python benchmarks/bench_cosserat.py [--write]
 
 A warm-started solve: Newton shooting from the solution one degree of input
 rotation away, as continuation along a path does it, in CPU time (best of 10
@@ -7,15 +7,18 @@ from the same solve with a 16 times finer integration step: the accuracy the
 default step buys.
 """
 
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from cannula_cli.core.cosserat import DEFAULT_STEP_MM, Loads, RodProblem, rod_shape, solve_rod
-from cannula_cli.specs.loading import load_design
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-ROOT = Path(__file__).resolve().parents[1]
+from page import ROOT, Figures  # noqa: E402
+
+from cannula_cli.core.cosserat import DEFAULT_STEP_MM, Loads, RodProblem, rod_shape, solve_rod  # noqa: E402
+from cannula_cli.specs.loading import load_design  # noqa: E402
 
 
 def cpu_per_call(fn, calls=50, repeat=10):
@@ -28,6 +31,7 @@ def cpu_per_call(fn, calls=50, repeat=10):
     return best
 
 
+figures = Figures("bench_cosserat", "The rod model")
 for design, rho, alpha in (("webster2008", [30.0, 40.0], [0.0, 120.0]), ("three_tube", [20.0, 40.0, 70.0], [0.0, 90.0, -90.0])):
     tubes = load_design(ROOT / f"designs/{design}.toml").robot.tubes
     for loads, label in ((Loads(), "unloaded"), (Loads(gravity=(0.0, -9.81, 0.0)), "with gravity")):
@@ -43,7 +47,7 @@ for design, rho, alpha in (("webster2008", [30.0, 40.0], [0.0, 120.0]), ("three_
         fine_solution = solve_rod(fine, step, guess=solution.x)
         error_mm = np.linalg.norm(rod_shape(problem, step, solution.x, with_energy=False).p[-1]
                                   - rod_shape(fine, step, fine_solution.x, with_energy=False).p[-1])
-        print(f"warm-started rod solve, {design} ({tubes.n} tubes), {label}: {1e3 * cpu:.2f} ms CPU "
-              f"({solution.iterations} Newton iterations, {tubes.n + (2 if loads.any else 0) + 1} trajectories each; "
-              f"tip {error_mm:.1e} mm from a {DEFAULT_STEP_MM / 16:g} mm step's)   "
-              f"target: {1e3 * target:g} ms   {'ok' if cpu <= target else 'MISS'}")
+        figures.add(f"warm-started rod solve, {design} ({tubes.n} tubes), {label} ({solution.iterations} Newton iterations, "
+                    f"{tubes.n + (2 if loads.any else 0) + 1} trajectories each; tip {error_mm:.1e} mm from a "
+                    f"{DEFAULT_STEP_MM / 16:g} mm step's)", f"{1e3 * cpu:.2f} ms", f"{1e3 * target:g} ms", cpu <= target)
+figures.finish()

@@ -1,4 +1,4 @@
-"""Diagnosis speed (issues: diagnose, diagnosis you can trust). Run: python benchmarks/bench_diagnose.py
+"""Diagnosis speed (issues: diagnose, diagnosis you can trust). Run: python benchmarks/bench_diagnose.py [--quick] [--write]
 
 Data sets simulated with torsion in the curved sections (the distributed model), 0.1 mm noise:
 the paper's protocol (26 configurations, tip, end1 and a base fiducial), and 60 and 100
@@ -16,7 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from page import ROOT, Figures  # noqa: E402
+
 sys.path.insert(0, str(ROOT))
 
 from cannula_cli.analysis.diagnosis import diagnose  # noqa: E402
@@ -39,6 +42,7 @@ def spread_protocol(count: int, seed: int):
     return visits
 
 
+figures = Figures("bench_diagnose", "Diagnosis")
 design = load_design(ROOT / "designs/webster2008.toml")
 cheap = ["precurvature", "lengths", "angle_offset", "stiffness", "backlash"]
 cases = [("paper protocol, 26 configurations x 3 markers", paper_protocol(), ("tip", "end1", "s=15"), 5.0)]
@@ -54,6 +58,8 @@ for name, visits, markers, target in cases:
         wall, cpu = time.perf_counter(), cpu_seconds()
         result = diagnose(design, data, noise_mm=0.1, candidates=pool)
         wall, cpu = time.perf_counter() - wall, cpu_seconds() - cpu
-        verdict = "" if goal is None else f"   target: {goal:g} s   {'ok' if cpu <= goal else 'MISS'} (CPU)"
-        print(f"diagnosis, {name}, {label}: {wall:.1f} s wall, {cpu:.1f} s CPU{verdict}   "
-              f"(recommended: {', '.join(result.recommended) or 'nothing'}; unexplained: {result.unexplained})", flush=True)
+        figures.add(f"diagnosis, {name}, {label} (recommended: {', '.join(result.recommended) or 'nothing'}; "
+                    f"unexplained: {result.unexplained}), CPU of the process and its candidate workers, wall beside it",
+                    f"{cpu:.1f} s CPU, {wall:.1f} s wall", "-" if goal is None else f"{goal:g} s CPU",
+                    None if goal is None else cpu <= goal)
+figures.finish()

@@ -1,35 +1,26 @@
 """Speed figures for the foundation (issue: fk), printed beside their targets.
 
-Run: python benchmarks/bench_fk.py
+Run: python benchmarks/bench_fk.py [--write]
 """
 
 from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from cannula_cli.core.compiled_transmission import pack_tubes, warm_poses
-from cannula_cli.core.energy import coupling_from_links
-from cannula_cli.core.equilibrium import coupling_at, follow_paths, newton_equilibria, solve_equilibrium
-from cannula_cli.core.kinematics import tip_and_ends
-from cannula_cli.core.links import links_from_translations
-from cannula_cli.specs.loading import load_design
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-ROOT = Path(__file__).resolve().parents[1]
+from page import ROOT, Figures, cpu_of  # noqa: E402
 
-
-def cpu_of(fn, repeat=3):
-    """Best CPU time of ``repeat`` runs (the machine is shared: wall time would count other load)."""
-    times = []
-    for _ in range(repeat):
-        t = time.process_time()
-        fn()
-        times.append(time.process_time() - t)
-    return min(times)
+from cannula_cli.core.compiled_transmission import pack_tubes, warm_poses  # noqa: E402
+from cannula_cli.core.energy import coupling_from_links  # noqa: E402
+from cannula_cli.core.equilibrium import coupling_at, follow_paths, newton_equilibria, solve_equilibrium  # noqa: E402
+from cannula_cli.core.kinematics import tip_and_ends  # noqa: E402
+from cannula_cli.core.links import links_from_translations  # noqa: E402
+from cannula_cli.specs.loading import load_design  # noqa: E402
 
 
 def floor_two_tubes(tubes):
@@ -111,8 +102,21 @@ def floor_two_tubes(tubes):
     return run
 
 
+FIGURES = Figures("bench_fk", "Forward kinematics and the batch")
+
+
+def process_cpu(arguments: list[str]) -> float:
+    """CPU time [s] of one ``cannula`` process with these arguments."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    subprocess.run([str(Path(sys.executable).with_name("cannula")), *arguments], capture_output=True, check=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+
+
 def line(name, value, unit, target, ok):
-    print(f"{name:<62} {value:>12.3g} {unit:<10} target {target:<14} {'ok' if ok else 'MISS'}")
+    FIGURES.add(name, f"{value:.3g} {unit}", target, None if target == "-" else ok)
 
 
 def main():
@@ -207,23 +211,11 @@ def main():
     snaps = len(workspace().snaps)
     line(f"10,000 workspace configs from home by continuation ({snaps} snaps), CPU", t_ws, "s", "<= 0.5 s", t_ws <= 0.5)
 
-    times = []
-    for _ in range(5):
-        t = time.perf_counter()
-        subprocess.run([str(Path(sys.executable).with_name("cannula")), "--help"], capture_output=True, check=True)
-        times.append(time.perf_counter() - t)
-    line("cannula --help start-up", min(times), "s", "<= 0.3 s", min(times) <= 0.3)
-
-    import resource
-
-    cpu = []
-    for _ in range(3):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        subprocess.run([str(Path(sys.executable).with_name("cannula")), "fk", str(ROOT / "designs/webster2008.toml")],
-                       capture_output=True, check=True)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
-    line("cold `cannula fk designs/webster2008.toml` process, CPU", min(cpu), "s", "<= 1 s", min(cpu) <= 1.0)
+    help_cpu = min(process_cpu(["--help"]) for _ in range(5))
+    line("`cannula --help` process, CPU", help_cpu, "s", "<= 0.3 s", help_cpu <= 0.3)
+    fk_cpu = min(process_cpu(["fk", str(ROOT / "designs/webster2008.toml")]) for _ in range(3))
+    line("cold `cannula fk designs/webster2008.toml` process, CPU", fk_cpu, "s", "<= 1 s", fk_cpu <= 1.0)
+    FIGURES.finish()
 
 
 if __name__ == "__main__":

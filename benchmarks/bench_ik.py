@@ -1,4 +1,4 @@
-"""Differential and inverse kinematics speed (issue 16). Run: python benchmarks/bench_ik.py
+"""Differential and inverse kinematics speed (issue 16). Run: python benchmarks/bench_ik.py [--write]
 
 CPU time (time.process_time), so other load on the machine does not count.
 - The tip Jacobian (transmission model, 2 tubes) against the fk it differentiates: a warm-started equilibrium
@@ -7,17 +7,22 @@ CPU time (time.process_time), so other load on the machine does not count.
   model target 20 ms, rod model 200 ms; with the default 8 random starts and with the start alone.
 """
 
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from cannula_cli import api
-from cannula_cli.analysis.inverse import solve_ik
-from cannula_cli.core.differential import tip_poses, transmission_jacobian
-from cannula_cli.core.equilibrium import coupling_at, newton_equilibria
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-ROOT = Path(__file__).resolve().parents[1]
+from page import ROOT, Figures  # noqa: E402
+
+from cannula_cli import api  # noqa: E402
+from cannula_cli.analysis.inverse import solve_ik  # noqa: E402
+from cannula_cli.core.differential import tip_poses, transmission_jacobian  # noqa: E402
+from cannula_cli.core.equilibrium import coupling_at, newton_equilibria  # noqa: E402
+
+figures = Figures("bench_ik", "Differential and inverse kinematics")
 
 
 def cpu_per_call(fn, repeat):
@@ -42,9 +47,9 @@ def warm_fk():
 
 fk_time = cpu_per_call(warm_fk, 2000)
 jacobian_time = cpu_per_call(lambda: transmission_jacobian(tubes, rho, alpha, psi), 2000)
-print(f"warm fk (equilibrium + tip pose), 2 tubes: {1e6 * fk_time:.0f} us")
-print(f"tip Jacobian, 2 tubes: {1e6 * jacobian_time:.0f} us = {jacobian_time / fk_time:.1f} x the fk   "
-      f"target <= 2 x   {'ok' if jacobian_time <= 2 * fk_time else 'MISS'}")
+figures.add("tip Jacobian, 2 tubes (transmission model), against a warm numpy fk (equilibrium + tip pose)",
+            f"{1e3 * jacobian_time:.2f} ms = {jacobian_time / fk_time:.1f} x the fk ({1e3 * fk_time:.2f} ms)", "2 x the fk",
+            jacobian_time <= 2 * fk_time)
 
 rng = np.random.default_rng(1)
 targets = []
@@ -55,10 +60,11 @@ for _ in range(10):
 for mechanics, target_s, count in (("transmission", 0.020, 10), ("distributed", 0.200, 2)):
     t = time.process_time()
     solve_ik(design, targets[-1], starts=1, mechanics=mechanics)  # loads the compiled kernels once per process
-    print(f"first IK of the process ({mechanics} model, compiled kernels loaded): {time.process_time() - t:.2f} s")
+    figures.add(f"first IK of the process ({mechanics} model, compiled kernels loaded)", f"{time.process_time() - t:.2f} s")
     for starts in (8, 0):
         t = time.process_time()
         reached = sum(solve_ik(design, x, starts=starts, mechanics=mechanics).reached for x in targets[:count])
         per = (time.process_time() - t) / count
-        print(f"IK, {mechanics} model, {starts} random starts: {1e3 * per:.0f} ms per target ({reached}/{count} reached)   "
-              f"target <= {1e3 * target_s:g} ms   {'ok' if per <= target_s else 'MISS'}")
+        figures.add(f"IK per reachable target, 2 tubes, {mechanics} model, 0.01 mm, {starts} random starts "
+                    f"({reached}/{count} reached)", f"{1e3 * per:.0f} ms", f"{1e3 * target_s:g} ms", per <= target_s)
+figures.finish()

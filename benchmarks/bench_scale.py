@@ -19,7 +19,7 @@ hidden (the design says 5.22) and 0.1 mm noise, then:
 Each command runs as its own process; its CPU time (user + system, with the
 worker processes it waited for) and its peak memory come from the kernel
 (os.wait4), printed beside the target. ``--write`` puts the table into its
-section of docs/performance.md (between the bench_scale markers).
+section of docs/performance.md (``page.Figures``).
 """
 
 from __future__ import annotations
@@ -34,7 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from page import ROOT, Figures  # noqa: E402
 DESIGN = ROOT / "designs" / "webster2008.toml"
 HIDDEN = ["--set", "b1_per_m=6.0", "--noise-mm", "0.1"]
 
@@ -71,26 +73,12 @@ def write_path(path: Path, count: int) -> Path:
     return path
 
 
-ROWS: list[tuple[str, str, str]] = []  # (figure, measured, target) for docs/performance.md
+FIGURES = Figures("bench_scale", "Real-rig-sized data")
 
 
 def line(figure: str, measured: float, target: float | None, unit: str = "s", extra: str = "") -> None:
-    verdict = "-" if target is None else f"target: {target:g} {unit}   {'ok' if measured <= target else 'MISS'}"
-    print(f"{figure}: {f'{measured:.3g} {unit}'.strip()}{extra}   {verdict}", flush=True)
-    met = "" if target is None else (" (met)" if measured <= target else " (missed)")
-    ROWS.append((figure, f"{f'{measured:.3g} {unit}'.strip()}{extra}", "-" if target is None else f"{target:g} {unit}{met}"))
-
-
-def write_page(quick: bool) -> None:
-    """The table into docs/performance.md, between its bench_scale markers."""
-    page = ROOT / "docs" / "performance.md"
-    begin, end = "<!-- bench_scale: begin -->", "<!-- bench_scale: end -->"
-    text = page.read_text()
-    head, rest = text.split(begin)
-    _, tail = rest.split(end)
-    table = ["", f"`python benchmarks/bench_scale.py{' --quick' if quick else ''}` (CPU time, this machine):", "",
-             "| figure | measured | target |", "|---|---|---|"] + [f"| {a} | {b} | {c} |" for a, b, c in ROWS] + [""]
-    page.write_text(head + begin + "\n".join(table) + end + tail)
+    FIGURES.add(figure, f"{f'{measured:.3g} {unit}'.strip()}{extra}", "-" if target is None else f"{target:g} {unit}",
+                None if target is None else measured <= target)
 
 
 def main(quick: bool) -> None:
@@ -143,8 +131,7 @@ def main(quick: bool) -> None:
         line("calibrate 100,000 configurations x 4 markers with orientations, CPU", cpu / 60, 15.0, "min",
              extra=f" (b1 {b1['value']:.4f} ({b1['ci95_low']:.4f}-{b1['ci95_high']:.4f}), 6.0 hidden)")
         line("... its peak memory", memory / 1024, 4.0, "GB")
-    if "--write" in sys.argv:
-        write_page(quick)
+    FIGURES.finish()
     shutil.rmtree(folder)
 
 
