@@ -245,9 +245,9 @@ def sweep_snaps(
             snap_alpha_deg=_relative_deg(ups[0], rotate, against) if ups else float("nan"),
             return_alpha_deg=_relative_deg(downs[0], rotate, against) if downs else float("nan"),
             energy_released_mJ=ups[0].energy_released if ups else 0.0,
-            tip_jump_mm=_tip_jump(tubes, ups[0]) if ups else 0.0,
+            tip_jump_mm=snap_tip_jump(tubes, ups[0]) if ups else 0.0,
             return_energy_released_mJ=downs[0].energy_released if downs else 0.0,
-            return_tip_jump_mm=_tip_jump(tubes, downs[0]) if downs else 0.0,
+            return_tip_jump_mm=snap_tip_jump(tubes, downs[0]) if downs else 0.0,
         ))
     return SnapMap(rotate, against, max_deg, step_deg, entries, closed_form_for(tubes), relative, psi, tips,
                    skipped, np.array(rhos), mechanics, tubes)
@@ -273,7 +273,8 @@ def _relative_deg(snap, rotate, against) -> float:
     return float(np.degrees(snap.alpha[rotate] - snap.alpha[against]))
 
 
-def _tip_jump(tubes, snap) -> float:
+def snap_tip_jump(tubes, snap) -> float:
+    """How far the tip jumps at a snap [mm]: the rod model records its tips, eq. (4) gives the arc models'."""
     if snap.tip_before is not None:
         return float(np.linalg.norm(snap.tip_after - snap.tip_before))
     before = tip_positions(tubes, snap.rho[None], snap.psi_before[None])[0]

@@ -71,38 +71,9 @@ def user_errors(effects_from: list[Path] | None = None, load_effects: bool = Fal
 
 def emit_json(payload) -> None:
     """Strict JSON on stdout: a value that is not a finite number is written as null."""
+    from ..specs.output import strict_json
+
     print(json.dumps(strict_json(payload), indent=2, allow_nan=False))
-
-
-def strict_json(value):
-    """``value`` with numpy types made plain and NaN or infinite numbers made None."""
-    import math
-
-    import numpy as np
-
-    if isinstance(value, dict):
-        return {str(k): strict_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [strict_json(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return strict_json(value.tolist())
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if value is None or isinstance(value, (str, int, float, bool)):
-        return value
-    return _json_default(value)
-
-
-def _json_default(value):
-    import numpy as np
-
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
-    raise TypeError(f"cannot serialise {type(value).__name__}")
 
 
 def resolve_model(option: str | None, design, source: str) -> str:

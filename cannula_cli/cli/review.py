@@ -22,6 +22,7 @@ def review(
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
     json_out: JsonFlag = False,
+    page: Annotated[bool, typer.Option("--html", help="Also an interactive page beside the report (review.html: turn the shapes in 3-D, scrub through a snap, hover the snap map); it opens from disk, with no network.")] = False,
     reports_dir: ReportsDirOption = Path("reports"),
     effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
@@ -34,7 +35,7 @@ def review(
     """
     from .. import api
     from ..analysis.review import STAGES, ReviewCounts
-    from ..reports.review import write_review
+    from ..reports.review import write_review, write_review_page
     from ..specs.errors import SpecError
     from ..specs.loading import load_design
 
@@ -57,6 +58,8 @@ def review(
                 result = api.review(design, mechanics, counts, path, executor,
                                     lambda stage: tell(f"{design.name}: {stage}", STAGES.index(stage) / len(STAGES)))
             report_path, payload = write_review(result, reports_dir)
+            if page:
+                payload["page"] = str(write_review_page(result, reports_dir, payload))
         except SpecError as exc:
             for line in exc.lines():
                 error(line)
@@ -89,3 +92,5 @@ def _print(payload, report_path):
     for c in payload["calibration"]:
         out.print(f"  calibration on {c['measurements']}: mean tip error {c['before_mean_tip_error_mm']:.2f} -> {c['after_mean_tip_error_mm']:.2f} mm")
     out.print(f"  review written to {report_path}")
+    if payload.get("page"):
+        out.print(f"  interactive page written to {payload['page']}")

@@ -146,6 +146,78 @@ def plot_workspace(review: Review, path) -> Path:
     return save_figure(fig, path)
 
 
+RULE_HEADER = ["rule", "result", "numbers"]
+CONFIGURATION_HEADER = ["configuration", "rho [mm]", "alpha [deg]", "psi [deg]", "tip [mm]", "stable"]
+
+
+def rule_rows(review: Review) -> list[list[str]]:
+    """The design rules as the report and the page write them (result "pass" or "FAIL")."""
+    return [[r.rule, "pass" if r.passed else "FAIL", r.message] for r in review.rules]
+
+
+def configuration_rows(payload: dict) -> list[list[str]]:
+    """The named configurations as the report and the page write them (stable "yes" or "no")."""
+    return [[name, ", ".join(f"{x:g}" for x in rec["rho_mm"]), ", ".join(f"{x:g}" for x in rec["alpha_deg"]),
+             ", ".join(f"{x:.1f}" for x in rec["psi_deg"]), ", ".join(f"{x:.2f}" for x in rec["tip_mm"]),
+             "yes" if rec["stable"] else "no"] for name, rec in payload["configurations"].items()]
+
+
+def sweep_payload(review: Review) -> dict | None:
+    """The turn through a snap the page's slider shows (``analysis.review.SnapSweep``)."""
+    sweep = review.sweep
+    if sweep is None:
+        return None
+    names = [t.name for t in review.design.tubes]
+    return {"rotate": f"tube {sweep.rotate + 1} ({names[sweep.rotate]})",
+            "against": f"tube {sweep.against + 1} ({names[sweep.against]})", "l2_mm": sweep.l2_mm,
+            "labels": sweep.path.labels, "rho_mm": sweep.path.rho_mm.tolist(), "alpha_deg": sweep.path.alpha_deg.tolist(),
+            "tip_mm": [c.T_tip[:3, 3].tolist() for c in sweep.fk.configurations],
+            "margin_deg": sweep.margin_deg.tolist(), "snaps": sweep.snaps}
+
+
+def write_review_page(review: Review, root, payload: dict) -> Path:
+    """The interactive review page (``reports.html``) beside review.md, from the same payload."""
+    from .html import (figure_html, html_table, measurements_figure, path_figure, shapes_figure, snap_map_figure,
+                       workspace_figure, write_page)
+
+    design = review.design
+    folder = report_dir(root, design.name)
+    snaps = [snap_map_payload(design, m) for m in review.snap_maps]
+    data = {**payload, "snap_maps": snaps, "sweep": sweep_payload(review)}
+    verdict = "pass" if review.passed else "fail"
+    sections = [("Summary", f'<p class="{verdict}">{verdict.upper()}: {sum(r.passed for r in review.rules)} of '
+                            f'{len(review.rules)} design rules pass ({review.mechanics} model, parameters '
+                            f'{payload["parameters_source"]}).</p>' + html_table(RULE_HEADER, rule_rows(review)))]
+    shapes = [(name, fk.shape(len(fk.configurations) - 1)) for name, fk in review.shapes.items()]
+    sections.append(("Shapes at the named configurations",
+                     figure_html(shapes_figure(design, shapes, f"{design.name}: the named configurations to scale, each "
+                                                                f"tube its outer diameter ({review.mechanics} model)"),
+                                 "shapes") + html_table(CONFIGURATION_HEADER, configuration_rows(payload))))
+    if review.sweep is not None:
+        sweep = data["sweep"]
+        words = (f"{sweep['rotate']} turned against {sweep['against']} at a curved overlap of {sweep['l2_mm']:.1f} mm "
+                 f"(the swept overlap whose snap releases the most energy), from home, in {review.sweep.path.labels[2]} "
+                 "steps; move the slider to follow it.")
+        sections.append(("Turning through a snap", f'<p class="note">{words}</p>' + figure_html(path_figure(
+            design, review.sweep.path.labels, review.sweep.fk, review.sweep.margin_deg, review.sweep.snaps,
+            f"{design.name}: {sweep['rotate']} turned at {sweep['l2_mm']:.1f} mm overlap ({review.sweep.fk.mechanics} model)"),
+            "path")))
+    for m, snap in zip(review.snap_maps, snaps):
+        sections.append((f"Snap map, {snap['rotate']} against {snap['against']}", figure_html(snap_map_figure(
+            snap, f"{design.name}: where {snap['rotate']} snaps against {snap['against']} ({snap['mechanics']} model)"),
+            f"snap-map-{m.rotate + 1}-{m.against + 1}")))
+    w = payload["workspace"]
+    sections.append(("Workspace", f'<p class="note">{w["samples"]} joint values drawn inside the joint limits, each '
+                                  f'reached from home; {w["snapped_on_the_way"]} snap on the way.</p>' + figure_html(
+        workspace_figure(review.workspace, f"{design.name}: tip positions coloured by their snap margin"), "workspace")))
+    for k, (path, c) in enumerate(review.calibrations):
+        figure, scale = measurements_figure(c, f"{design.name}: {Path(path).name}, measured and predicted ({c.mechanics} model)")
+        sections.append((f"Calibration on {Path(path).name}", f'<p class="note">mean tip error {c.before.mean_tip_mm:.2f} mm '
+                         f'before, {c.after.mean_tip_mm:.2f} mm (max {c.after.max_tip_mm:.2f}) after; errors drawn '
+                         f'{scale:g} times their size.</p>' + figure_html(figure, f"calibration-{k + 1}")))
+    return write_page(folder / "review.html", f"Design review: {design.name}", sections, data)
+
+
 def write_review(review: Review, root) -> Path:
     design = review.design
     folder = report_dir(root, design.name)
@@ -168,7 +240,8 @@ def write_review(review: Review, root) -> Path:
 
     summary = [f"**{'PASS' if review.passed else 'FAIL'}**: {sum(r.passed for r in review.rules)} of {len(review.rules)} design rules pass "
                f"(the rules of `cannula check`).", ""]
-    summary.append(table(["rule", "result", "numbers"], [[r.rule, "pass" if r.passed else "**FAIL**", r.message] for r in review.rules]))
+    summary.append(table(RULE_HEADER, [[rule, "**FAIL**" if result == "FAIL" else result, numbers]
+                                       for rule, result, numbers in rule_rows(review)]))
     facts = []
     if payload["critical_overlap_mm"] is not None:
         facts.append(f"critical overlap {payload['critical_overlap_mm']:.1f} mm")
@@ -209,10 +282,8 @@ def write_review(review: Review, root) -> Path:
         + ("" if w["median_snap_margin_deg"] is None else f" (median {w['median_snap_margin_deg']:.0f} deg, a full turn counted for none)")
         + f".\n\n![workspace]({figures['workspace'].name})"
     )))
-    rows = [[name, ", ".join(f"{x:g}" for x in rec["rho_mm"]), ", ".join(f"{x:g}" for x in rec["alpha_deg"]),
-             ", ".join(f"{x:.1f}" for x in rec["psi_deg"]), ", ".join(f"{x:.2f}" for x in rec["tip_mm"]),
-             "yes" if rec["stable"] else "**no**"] for name, rec in payload["configurations"].items()]
-    sections.append(("Shapes at the named configurations", table(["configuration", "rho [mm]", "alpha [deg]", "psi [deg]", "tip [mm]", "stable"], rows)
+    rows = [row[:-1] + ["**no**" if row[-1] == "no" else row[-1]] for row in configuration_rows(payload)]
+    sections.append(("Shapes at the named configurations", table(CONFIGURATION_HEADER, rows)
                      + f"\n\n![shapes]({figures['shapes'].name})"))
     if len(design.tubes) > 1:
         text = ["Each tube is rotated against each tube around it, from 0 to 360 deg and back, over the curved overlaps its "

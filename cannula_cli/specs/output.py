@@ -53,3 +53,24 @@ def check_reports_dir(path: Path, source: str) -> Path:
     if not parent.is_dir() or not os.access(parent, os.W_OK):
         raise SpecError(source, [Problem("--reports-dir", f"{str(path)!r}: {str(parent)!r} is not a writable folder")])
     return path
+
+
+def strict_json(value):
+    """``value`` with numpy types made plain and NaN or infinite numbers made None."""
+    import math
+
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return strict_json(value.tolist())
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if value is None or isinstance(value, (str, int, float, bool)):
+        return value
+    raise TypeError(f"cannot serialise {type(value).__name__}")

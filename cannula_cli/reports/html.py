@@ -1,0 +1,332 @@
+"""Interactive pages: one HTML file per result beside its markdown report, drawn with plotly.
+
+A page opens from disk with no network: plotly's JavaScript is written once
+into the report folder beside it (``plotly.min.js``), and the page's numbers
+ride along as JSON (``<script type="application/json" id="cannula-data">``), the
+same payload the command prints with ``--json``. Figures:
+
+- ``shapes_figure``: the backbones of named configurations, each tube a
+  surface of its own outer diameter, to scale (mm);
+- ``path_figure``: a joint path frame by frame with a slider, each snap
+  marked with its energy and tip jump, the snap margin along the way;
+- ``snap_map_figure``: snap angles over the curved overlap, hoverable, the
+  closed form beside the continuation;
+- ``workspace_figure``: tips coloured by their snap margin;
+- ``measurements_figure``: measured points against the prediction before and
+  after calibration, error vectors magnified;
+- ``ladder_figure``: the diagnosis ladder's held-out error per configuration.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .figures import TUBE_COLOURS
+
+PLOTLY_JS = "plotly.min.js"
+TUBE_SIDES = 10  # facets around each tube's surface
+SLIDER_POINT_MM = 2.0  # backbone samples of the path's frames: about one every 2 mm
+ERROR_MAGNIFICATION_LIMIT = 1000.0
+FIGURE_CONFIG = {"displaylogo": False, "responsive": True}
+
+
+def _plotly():
+    import plotly.graph_objects as go  # plotly loads only when a page is written
+
+    return go
+
+
+def _tube_label(design, i: int) -> str:
+    return f"tube {i + 1} ({design.tubes[i].name})"
+
+
+def _tube_surface(p: np.ndarray, R: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (P * sides, 3) and triangles (T, 3) of a tube of ``radius`` [mm] around backbone points p (P, 3)
+    with frames R (P, 3, 3) (columns x, y across the backbone, z along it)."""
+    angles = np.linspace(0.0, 2.0 * np.pi, TUBE_SIDES, endpoint=False)
+    ring = np.cos(angles)[:, None] * R[:, None, :, 0] + np.sin(angles)[:, None] * R[:, None, :, 1]  # (P, sides, 3)
+    vertices = (p[:, None, :] + radius * ring).reshape(-1, 3)
+    P = len(p)
+    k, j = np.meshgrid(np.arange(P - 1), np.arange(TUBE_SIDES), indexing="ij")
+    a = k * TUBE_SIDES + j
+    b = k * TUBE_SIDES + (j + 1) % TUBE_SIDES
+    c, d = a + TUBE_SIDES, b + TUBE_SIDES
+    triangles = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([b, d, c], -1).reshape(-1, 3)])
+    return vertices, triangles
+
+
+def _scene(points: np.ndarray, frame: str = "base frame") -> dict:
+    """A 3-D scene to scale around ``points`` (K, 3) [mm]: every axis spans the same length, so that a millimetre
+    is as long along each; the grid lines are the scale."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    points = points[np.all(np.isfinite(points), axis=1)]
+    low, high = (points.min(axis=0), points.max(axis=0)) if len(points) else (np.zeros(3), np.ones(3))
+    half = 0.55 * max(float(np.max(high - low)), 1.0)
+    middle = 0.5 * (low + high)
+    axis = dict(showbackground=True, backgroundcolor="#f6f6f6", gridcolor="#d0d0d0")
+    return dict(**{f"{a}axis": dict(title=f"{a} [mm] ({frame})" if a == "x" else f"{a} [mm]", range=[m - half, m + half], **axis)
+                   for a, m in zip("xyz", middle)},
+                aspectmode="cube", camera=dict(eye=dict(x=1.7, y=-1.7, z=0.9), up=dict(x=0, y=0, z=1)))
+
+
+def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
+    """The backbones (label, ``core.kinematics.Shape``) to scale: each tube a surface of its outer diameter from
+    the base to its distal end, the tip marked; one legend entry per configuration and tube."""
+    go = _plotly()
+    fig = go.Figure()
+    merged: list[tuple[str, object]] = []  # configurations with the same shape drawn once, under every name they have
+    for label, shape in shapes:
+        same = next((k for k, (_, other) in enumerate(merged) if other.p.shape == shape.p.shape
+                     and np.allclose(other.p, shape.p, atol=1e-6)), None)
+        if same is None:
+            merged.append((label, shape))
+        else:
+            merged[same] = (f"{merged[same][0]} = {label}", merged[same][1])
+    for c, (label, shape) in enumerate(merged):
+        for i, tube in enumerate(design.tubes):
+            mask = shape.s <= shape.end_s[i] + 1e-9
+            vertices, triangles = _tube_surface(shape.p[mask], shape.R[mask], tube.od_mm / 2)
+            fig.add_trace(go.Mesh3d(x=vertices[:, 0], y=vertices[:, 1], z=vertices[:, 2], i=triangles[:, 0],
+                                    j=triangles[:, 1], k=triangles[:, 2], color=TUBE_COLOURS[i % len(TUBE_COLOURS)],
+                                    flatshading=False, name=f"{label}: {_tube_label(design, i)}, od {tube.od_mm:g} mm",
+                                    legendgroup=label, showlegend=True, hoverinfo="name"))
+        tip = shape.T_tip[:3, 3]
+        fig.add_trace(go.Scatter3d(x=[tip[0]], y=[tip[1]], z=[tip[2]], mode="markers+text", text=[label],
+                                   textposition="top center", marker=dict(size=3, color="black"), legendgroup=label,
+                                   name=f"{label}: tip ({tip[0]:.2f}, {tip[1]:.2f}, {tip[2]:.2f}) mm"))
+    fig.update_layout(title=title, scene=_scene(np.concatenate([shape.p for _, shape in merged])),
+                      legend=dict(font=dict(size=10)), margin=dict(l=0, r=0, t=50, b=0), height=640)
+    return fig
+
+
+def _thinned(shape) -> tuple[np.ndarray, np.ndarray]:
+    step = max(1, int(round(SLIDER_POINT_MM / max(float(np.median(np.diff(shape.s))), 1e-9))))
+    keep = np.unique(np.concatenate([np.arange(0, len(shape.s), step), [len(shape.s) - 1],
+                                     np.searchsorted(shape.s, shape.end_s)]).clip(0, len(shape.s) - 1))
+    return shape.s[keep], shape.p[keep]
+
+
+def _tube_lines(design, shape):
+    """Per tube, the backbone points (k, 3) from the base to its distal end."""
+    s, p = _thinned(shape)
+    return [p[s <= end + 1e-9] for end in shape.end_s]
+
+
+def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: list[dict], title: str):
+    """The robot along a joint path, one frame per waypoint with a slider; beside it the snap margin along the
+    way. A frame just after a snap says the energy it released and how far the tip jumped."""
+    from plotly.subplots import make_subplots
+
+    go = _plotly()
+    W = len(fk.configurations)
+    n = len(design.tubes)
+    widths = [2.0 + 10.0 * (t.od_mm / max(u.od_mm for u in design.tubes)) ** 2 for t in design.tubes]
+    margin = np.minimum(np.asarray(margin_deg, dtype=float), 360.0)
+    after = {s["after_waypoint"] + 1: s for s in snaps}  # the first waypoint past each snap
+    # no subplot titles: a frame's note is the layout's one annotation, and a frame replaces them all
+    fig = make_subplots(rows=1, cols=2, column_widths=[0.6, 0.4], specs=[[{"type": "scene"}, {"type": "xy"}]],
+                        horizontal_spacing=0.08)
+    lines = [_tube_lines(design, fk.shape(k)) for k in range(W)]
+    tips = np.array([c.T_tip[:3, 3] for c in fk.configurations])
+    everything = np.concatenate([np.concatenate(frame) for frame in lines])
+    for i in range(n):
+        p = lines[0][i]
+        fig.add_trace(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="lines", name=_tube_label(design, i),
+                                   line=dict(color=TUBE_COLOURS[i % len(TUBE_COLOURS)], width=widths[i])), row=1, col=1)
+    fig.add_trace(go.Scatter3d(x=tips[:, 0], y=tips[:, 1], z=tips[:, 2], mode="lines", name="the tip's path",
+                               line=dict(color="#888888", width=2, dash="dot")), row=1, col=1)
+    x = np.arange(W)
+    fig.add_trace(go.Scatter(x=x, y=margin, mode="lines+markers", name="snap margin [deg]", marker=dict(size=4),
+                             line=dict(color="#1b9e77"), customdata=np.array(labels)[:, None],
+                             hovertemplate="%{customdata[0]}<br>margin %{y:.1f} deg<extra></extra>"), row=1, col=2)
+    for k, s in after.items():
+        fig.add_trace(go.Scatter(x=[k - 0.5, k - 0.5], y=[0.0, 360.0], mode="lines", showlegend=True,
+                                 name=f"snap: {s['energy_released_mJ']:.1f} mJ released, tip jumps {s['tip_jump_mm']:.1f} mm",
+                                 line=dict(color="#e7298a", dash="dash")), row=1, col=2)
+    fig.add_trace(go.Scatter(x=[0], y=[margin[0]], mode="markers", name="this waypoint",
+                             marker=dict(size=12, color="#d95f02", symbol="diamond")), row=1, col=2)
+    marker_trace = len(fig.data) - 1
+    frames, steps = [], []
+    for k in range(W):
+        data = [go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2]) for p in lines[k]]
+        data.append(go.Scatter3d(x=tips[: k + 1, 0], y=tips[: k + 1, 1], z=tips[: k + 1, 2]))
+        data.append(go.Scatter(x=[k], y=[margin[k]]))
+        label = labels[k] + (" (just snapped)" if k in after else "")
+        frames.append(go.Frame(name=str(k), data=data, traces=list(range(n + 1)) + [marker_trace],
+                               layout=dict(annotations=_frame_note(labels[k], after.get(k), margin[k]))))
+        steps.append(dict(method="animate", label=label,
+                          args=[[str(k)], dict(mode="immediate", frame=dict(duration=0, redraw=True), transition=dict(duration=0))]))
+    fig.frames = frames
+    fig.update_layout(
+        title=dict(text=title + "<br><sup>left: the shape at the waypoint (line width: tube diameter, not to scale); "
+                   "right: the snap margin along the path</sup>"), height=720, margin=dict(l=0, r=10, t=110, b=150),
+        scene=_scene(everything),
+        sliders=[dict(active=0, steps=steps, currentvalue=dict(prefix="waypoint: "), pad=dict(t=30), len=0.95)],
+        annotations=_frame_note(labels[0], after.get(0), margin[0]),
+        legend=dict(font=dict(size=10), orientation="h", x=0.0, y=-0.32, xanchor="left", yanchor="top"))
+    fig.update_xaxes(title_text="waypoint", row=1, col=2)
+    fig.update_yaxes(title_text="snap margin [deg] (360: none within a turn)", range=[0, 370], row=1, col=2)
+    return fig
+
+
+def _frame_note(label: str, snap: dict | None, margin: float) -> list[dict]:
+    text = f"<b>{html.escape(label)}</b>: snap margin {margin:.1f} deg"
+    if snap is not None:
+        text += (f"<br><b>snapped</b> on the way here: {snap['energy_released_mJ']:.1f} mJ released, "
+                 f"the tip jumped {snap['tip_jump_mm']:.1f} mm")
+    return [dict(text=text, xref="paper", yref="paper", x=0.0, y=1.04, xanchor="left", yanchor="bottom", showarrow=False, align="left",
+                 font=dict(size=13, color="#b3005c" if snap is not None else "#333333"))]
+
+
+def snap_map_figure(snap_payload: dict, title: str):
+    """Snap angles over the curved overlap (``reports.bifurcation.snap_map_payload``): turning up and back down,
+    by continuation, beside the closed form (eq. 11); every point's numbers on hover."""
+    go = _plotly()
+    rows = snap_payload["map"]
+    overlap = np.array([r["l2_mm"] for r in rows])
+
+    def column(key):
+        return np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=float)
+
+    custom = np.column_stack([overlap, column("snap_alpha_deg"), column("return_alpha_deg"), column("energy_released_mJ"),
+                              column("tip_jump_mm"), column("closed_form_snap_alpha_deg")])
+    hover = ("overlap %{customdata[0]:.2f} mm<br>snap going up %{customdata[1]:.2f} deg<br>"
+             "snap coming back %{customdata[2]:.2f} deg<br>energy released %{customdata[3]:.2f} mJ<br>"
+             "tip jump %{customdata[4]:.2f} mm<br>closed form (eq. 11) %{customdata[5]:.2f} deg<extra></extra>")
+    fig = go.Figure()
+    fig.add_trace(go.Scatter(x=overlap, y=column("snap_alpha_deg"), mode="markers+lines", name="snap turning up (continuation)",
+                             customdata=custom, hovertemplate=hover, marker=dict(size=7, color="#d95f02")))
+    fig.add_trace(go.Scatter(x=overlap, y=column("return_alpha_deg"), mode="markers+lines",
+                             name="snap turning back down (continuation)", customdata=custom, hovertemplate=hover,
+                             marker=dict(size=6, color="#7570b3", symbol="square")))
+    if snap_payload.get("beta_per_m") is not None:
+        fig.add_trace(go.Scatter(x=overlap, y=column("closed_form_snap_alpha_deg"), mode="lines",
+                                 name="closed form, eq. (11)", line=dict(color="black", dash="dash"), hoverinfo="skip"))
+    if snap_payload.get("critical_overlap_mm") is not None:
+        fig.add_vline(x=snap_payload["critical_overlap_mm"], line=dict(color="#999999", dash="dot"),
+                      annotation_text=f"critical overlap {snap_payload['critical_overlap_mm']:.1f} mm")
+    fig.update_layout(title=title, height=480, hovermode="closest", legend=dict(font=dict(size=10)),
+                      xaxis_title="curved overlap l2 [mm]",
+                      yaxis_title=f"relative rotation of {snap_payload['rotate']} against {snap_payload['against']} [deg]")
+    return fig
+
+
+def workspace_figure(workspace, title: str):
+    """Tip positions coloured by snap margin, those reached through a snap marked."""
+    go = _plotly()
+    margin = np.minimum(workspace.margin_deg, 360.0) if workspace.margin_deg is not None else np.full(len(workspace.tip_mm), 360.0)
+    tip = workspace.tip_mm
+    fig = go.Figure()
+    fig.add_trace(go.Scatter3d(x=tip[:, 0], y=tip[:, 1], z=tip[:, 2], mode="markers", name="reached from home",
+                               marker=dict(size=2, color=margin, colorscale="Viridis", cmin=0, cmax=360,
+                                           colorbar=dict(title="snap margin [deg]", x=1.0)),
+                               customdata=np.column_stack([margin, workspace.rho_mm, workspace.alpha_deg]),
+                               hovertemplate="margin %{customdata[0]:.1f} deg<extra></extra>"))
+    snapped = workspace.snapped
+    fig.add_trace(go.Scatter3d(x=tip[snapped, 0], y=tip[snapped, 1], z=tip[snapped, 2], mode="markers",
+                               name="a snap on the way from home", marker=dict(size=3, color="#e7298a", symbol="x")))
+    fig.update_layout(title=title, scene=_scene(tip), height=600, margin=dict(l=0, r=0, t=50, b=0),
+                      legend=dict(font=dict(size=10), x=0.0, y=1.0))
+    return fig
+
+
+def error_magnification(errors_mm: np.ndarray, extent_mm: float) -> float:
+    """A round factor that draws the largest error at about a tenth of the shape's extent (1 for errors that
+    large already; at most ``ERROR_MAGNIFICATION_LIMIT``)."""
+    largest = float(np.nanmax(np.linalg.norm(errors_mm, axis=1))) if len(errors_mm) else 0.0
+    if largest <= 0 or not np.isfinite(largest):
+        return 1.0
+    wanted = min(max(0.1 * extent_mm / largest, 1.0), ERROR_MAGNIFICATION_LIMIT)
+    return float(10 ** np.floor(np.log10(wanted)) * (5 if wanted / 10 ** np.floor(np.log10(wanted)) >= 5 else
+                                                      2 if wanted / 10 ** np.floor(np.log10(wanted)) >= 2 else 1))
+
+
+def measurements_figure(result, title: str):
+    """Each measured point against the model's prediction before and after the fit (base frame), with the
+    errors after the fit drawn magnified (the factor in the legend)."""
+    go = _plotly()
+    data = result.data
+    measured = np.einsum("mji,mj->mi", np.stack([f.R for f in result.frames])[data.point_session],
+                         data.position_mm - np.stack([f.translation_mm for f in result.frames])[data.point_session])
+    predicted_after = measured - result.residuals_in_base()
+    before = result.prediction_before.p_base
+    after = predicted_after
+    extent = float(np.max(np.ptp(measured, axis=0))) if len(measured) else 1.0
+    scale = error_magnification(measured - after, extent)
+    labels = np.array([f"{data.labels[w]} {m.name}" for w, m in zip(data.point_waypoint, data.markers)])
+    fig = go.Figure()
+    fig.add_trace(go.Scatter3d(x=measured[:, 0], y=measured[:, 1], z=measured[:, 2], mode="markers", name="measured",
+                               marker=dict(size=4, color="black"), text=labels,
+                               hovertemplate="%{text}<br>measured (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
+    fig.add_trace(go.Scatter3d(x=before[:, 0], y=before[:, 1], z=before[:, 2], mode="markers",
+                               name=f"predicted before the fit (mean tip error {result.before.mean_tip_mm:.2f} mm)",
+                               marker=dict(size=3, color="#d95f02", symbol="diamond-open")))
+    fig.add_trace(go.Scatter3d(x=after[:, 0], y=after[:, 1], z=after[:, 2], mode="markers",
+                               name=f"predicted after the fit (mean tip error {result.after.mean_tip_mm:.2f} mm)",
+                               marker=dict(size=3, color="#1b9e77", symbol="circle-open")))
+    tips = after + scale * (measured - after)
+    xs, ys, zs = (np.column_stack([after[:, k], tips[:, k], np.full(len(after), np.nan)]).ravel() for k in range(3))
+    fig.add_trace(go.Scatter3d(x=xs, y=ys, z=zs, mode="lines", line=dict(color="#e7298a", width=3),
+                               name=f"error after the fit, magnified {scale:g} x", hoverinfo="skip"))
+    fig.update_layout(title=title, scene=_scene(np.concatenate([measured, before, after])), height=600,
+                      margin=dict(l=0, r=0, t=50, b=0),
+                      legend=dict(font=dict(size=10), x=0.0, y=1.0))
+    return fig, scale
+
+
+def ladder_figure(steps: list[dict], configurations: list[str], title: str):
+    """The diagnosis ladder: each step's held-out RMS error per configuration [mm]."""
+    go = _plotly()
+    fig = go.Figure()
+    for s in steps:
+        fig.add_trace(go.Scatter(x=configurations, y=s["heldout_by_configuration_mm"], mode="lines+markers",
+                                 name=f"{s['label']} (held-out RMS {s['heldout_error_mm']:.3f} mm)"))
+    fig.update_layout(title=title, height=460, hovermode="x unified", xaxis_title="measured configuration",
+                      yaxis_title="held-out RMS error of the configuration's points [mm]", legend=dict(font=dict(size=10)))
+    return fig
+
+
+def figure_html(fig, div_id: str) -> str:
+    return fig.to_html(full_html=False, include_plotlyjs=False, div_id=div_id, config=FIGURE_CONFIG, auto_play=False)
+
+
+STYLE = """body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:1.5em auto;max-width:1280px;color:#222;padding:0 1em}
+h1{font-size:1.6em}h2{font-size:1.25em;margin-top:2em;border-bottom:1px solid #ccc}
+table{border-collapse:collapse;margin:0.6em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:0.92em}
+th{background:#f0f0f0}.pass{color:#1b7e3a;font-weight:bold}.fail{color:#b30000;font-weight:bold}p.note{color:#555}"""
+
+
+def html_table(header: list[str], rows: list[list]) -> str:
+    head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def write_page(path: Path, title: str, sections: list[tuple[str, str]], data: dict) -> Path:
+    """The page at ``path``: a title, each (heading, HTML) section, and ``data`` as its JSON block; plotly's
+    JavaScript written beside it."""
+    from plotly.offline import get_plotlyjs
+
+    from ..specs.output import strict_json, write_text_atomic
+
+    path = Path(path)
+    script = path.parent / PLOTLY_JS
+    code = get_plotlyjs()
+    if not script.exists() or script.stat().st_size != len(code.encode()):
+        write_text_atomic(script, code)
+    body = "\n".join(f'<section id="section-{html.escape(_anchor(h))}"><h2>{html.escape(h)}</h2>\n{content}\n</section>'
+                     for h, content in sections)
+    blob = json.dumps(strict_json(data), allow_nan=False).replace("</", "<\\/")
+    page = (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>\n'
+            f'<style>{STYLE}</style>\n<script src="{PLOTLY_JS}"></script></head>\n<body>\n<h1>{html.escape(title)}</h1>\n'
+            f'{body}\n<script type="application/json" id="cannula-data">{blob}</script>\n</body></html>\n')
+    write_text_atomic(path, page)
+    return path
+
+
+def _anchor(heading: str) -> str:
+    return "".join(ch if ch.isalnum() else "-" for ch in heading.lower()).strip("-")
