@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import brentq, least_squares
@@ -32,6 +33,11 @@ from ..core.joints import joint_space_violations
 from ..core.links import links_from_translations
 from ..core.parameters import two_tube_values
 from ..core.tubes import TubeSet
+
+if TYPE_CHECKING:
+    from ..core.forward import ForwardKinematics
+    from ..specs.design import Design
+    from ..specs.paths import JointPath
 
 
 def curved_overlap(tubes: TubeSet, rho: np.ndarray, r: int, a: int) -> np.ndarray:
@@ -403,3 +409,46 @@ def energy_landscape(snap_map: SnapMap, relative_deg: float) -> Landscape:
         elif negatives == 0 and np.max(np.abs(q - psi_eq)) > 1e-4:
             minima.append(q)
     return Landscape(float(snap_map.relative_deg[k]), ga, gr, U, psi_eq, saddles, minima)
+
+
+SWEEP_STEP_DEG = 5.0  # the turn through a snap, waypoint by waypoint (the snap itself placed by the continuation)
+
+
+@dataclass
+class SnapSweep:
+    """One tube turned against another through its snap at one overlap (the overlap of the snap map that releases
+    the most energy): from home to that overlap, then a full turn, with each waypoint's snap margin."""
+
+    rotate: int  # 0-based
+    against: int
+    l2_mm: float
+    path: JointPath  # commanded joint values
+    fk: ForwardKinematics
+    margin_deg: np.ndarray  # (W,) the smallest rotation of one tube, the others held, before its branch ends (inf: none)
+    snaps: list[dict]  # after_waypoint, alpha_deg (commanded), energy_released_mJ, tip_jump_mm
+
+
+def snap_sweep(design: Design, snap_map: SnapMap, step_deg: float = SWEEP_STEP_DEG) -> SnapSweep | None:
+    """The turn of ``snap_map``'s rotated tube through a snap (``SnapSweep``), under the snap map's mechanics; None
+    where no swept overlap snaps."""
+    from ..core.differential import configuration_stability
+    from ..specs.paths import JointPath
+
+    snapping = [e for e in snap_map.entries if np.isfinite(e.snap_alpha_deg)]
+    if not snapping:
+        return None
+    entry = max(snapping, key=lambda e: e.energy_released_mJ)
+    home = design.joints.home
+    start = np.array(home.alpha_deg, dtype=float)
+    start[snap_map.rotate] = start[snap_map.against]
+    turn = np.arange(0.0, snap_map.max_deg + 1e-9, step_deg)
+    alpha = np.vstack([home.alpha_deg, np.repeat(start[None], len(turn), axis=0)])
+    alpha[1:, snap_map.rotate] += turn
+    rho = np.vstack([home.rho_mm, np.repeat(np.array(entry.rho_mm, dtype=float)[None], len(turn), axis=0)])
+    path = JointPath(["home"] + [f"{t:g} deg" for t in turn], rho, alpha)
+    fk = design.robot.forward_kinematics(path.rho_mm, path.alpha_rad, snap_map.mechanics)
+    margin = np.degrees([configuration_stability(fk, k).margin_rad for k in range(len(fk.configurations))])
+    snaps = [{"after_waypoint": int(s.segment), "alpha_deg": np.degrees(s.alpha).tolist(),
+              "energy_released_mJ": float(s.energy_released), "tip_jump_mm": snap_tip_jump(fk.tubes, s)}
+             for s in fk.snaps if not s.on_lead_in]
+    return SnapSweep(snap_map.rotate, snap_map.against, entry.l2_mm, path, fk, margin, snaps)

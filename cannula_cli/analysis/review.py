@@ -11,20 +11,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from ..core.forward import ForwardKinematics
 from ..core.parameters import nominal_values
 from ..specs.design import Design
 from ..specs.paths import JointPath, path_from_home
-from .bifurcation import SnapMap, design_overlaps, design_snap_map, snap_tip_jump
+from .bifurcation import SnapMap, SnapSweep, design_overlaps, design_snap_map, snap_sweep
 from .calibration import CalibrationOptions, CalibrationResult, calibrate
 from .design_rules import RuleResult, all_rules, bending_strain, snap_pairs, snaps_within_limits
 from .tolerance import Propagation, propagate_linear, propagate_monte_carlo, quantities_from_design
 from .workspace import Workspace, sample_workspace
 
 STAGES = ("design rules", "shapes", "workspace", "snap map", "tolerances", "calibration")
-SWEEP_STEP_DEG = 5.0  # the turn through a snap, waypoint by waypoint (the snap itself placed by the continuation)
 
 
 @dataclass(frozen=True)
@@ -47,45 +44,6 @@ class ReviewCounts:
     monte_carlo_samples: int = 20_000
     snap_step_deg: float = 1.0
     snap_rule_overlaps: int = 12
-
-
-@dataclass
-class SnapSweep:
-    """One tube turned against another through its snap at one overlap (the overlap of the snap map that releases
-    the most energy): from home to that overlap, then a full turn, with each waypoint's snap margin."""
-
-    rotate: int  # 0-based
-    against: int
-    l2_mm: float
-    path: JointPath  # commanded joint values
-    fk: ForwardKinematics
-    margin_deg: np.ndarray  # (W,) the smallest rotation of one tube, the others held, before its branch ends (inf: none)
-    snaps: list[dict]  # after_waypoint, alpha_deg (commanded), energy_released_mJ, tip_jump_mm
-
-
-def snap_sweep(design: Design, snap_map: SnapMap, step_deg: float = SWEEP_STEP_DEG) -> SnapSweep | None:
-    """The turn of ``snap_map``'s rotated tube through a snap (``SnapSweep``), under the snap map's mechanics; None
-    where no swept overlap snaps."""
-    from ..core.differential import configuration_stability
-
-    snapping = [e for e in snap_map.entries if np.isfinite(e.snap_alpha_deg)]
-    if not snapping:
-        return None
-    entry = max(snapping, key=lambda e: e.energy_released_mJ)
-    home = design.joints.home
-    start = np.array(home.alpha_deg, dtype=float)
-    start[snap_map.rotate] = start[snap_map.against]
-    turn = np.arange(0.0, snap_map.max_deg + 1e-9, step_deg)
-    alpha = np.vstack([home.alpha_deg, np.repeat(start[None], len(turn), axis=0)])
-    alpha[1:, snap_map.rotate] += turn
-    rho = np.vstack([home.rho_mm, np.repeat(np.array(entry.rho_mm, dtype=float)[None], len(turn), axis=0)])
-    path = JointPath(["home"] + [f"{t:g} deg" for t in turn], rho, alpha)
-    fk = design.robot.forward_kinematics(path.rho_mm, path.alpha_rad, snap_map.mechanics)
-    margin = np.degrees([configuration_stability(fk, k).margin_rad for k in range(len(fk.configurations))])
-    snaps = [{"after_waypoint": int(s.segment), "alpha_deg": np.degrees(s.alpha).tolist(),
-              "energy_released_mJ": float(s.energy_released), "tip_jump_mm": snap_tip_jump(fk.tubes, s)}
-             for s in fk.snaps if not s.on_lead_in]
-    return SnapSweep(snap_map.rotate, snap_map.against, entry.l2_mm, path, fk, margin, snaps)
 
 
 @dataclass

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, check_range, console, emit_json,
+from .common import (HtmlFlag, EffectsFromOption, DesignArg, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, check_range, console, emit_json,
                      progress_reporter, resolve_model, set_quiet, styled, user_errors)
 
 
@@ -31,6 +31,7 @@ def bifurcation(
     model: ModelOption = None,
     json_out: JsonFlag = False,
     report: ReportFlag = False,
+    html_page: HtmlFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
     effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
@@ -47,7 +48,8 @@ def bifurcation(
     """
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
-        _run(design, sweep, fit, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir)
+        _run(design, sweep, fit, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir,
+             html_page)
 
 
 def parse_range(text: str, source: str) -> list[float]:
@@ -68,7 +70,8 @@ def parse_range(text: str, source: str) -> list[float]:
     return [start + i * step for i in range(count)]
 
 
-def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir):
+def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir,
+         html_page=False):
     from ..analysis.bifurcation import design_overlaps, design_snap_map, fit_beta
     from ..reports.bifurcation import comparison_payload, fit_payload, snap_map_payload, write_bifurcation_report
     from ..specs.errors import Problem, SpecError
@@ -78,7 +81,9 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
 
     source = str(design_path)
     design = load_design(design_path)
-    if report:
+    if html_page and not sweep:
+        raise SpecError(source, [Problem("--html", "the page shows a snap map: add --sweep")])
+    if report or html_page:
         from ..specs.output import check_reports_dir
 
         check_reports_dir(reports_dir, str(design_path))
@@ -135,6 +140,10 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
     report_path = None
     if report:
         report_path = write_bifurcation_report(design, snap_map, payload, fit, fit_info, reports_dir, landscape_degs)
+    if html_page:
+        from ..reports.bifurcation import write_bifurcation_page
+
+        payload["page"] = str(write_bifurcation_page(design, snap_map, payload, reports_dir))
     if json_out:
         emit_json(payload)
         return
@@ -190,3 +199,5 @@ def _print_human(payload, report_path):
             out.print(f"tolerances predict beta in [{low:.2f}, {high:.2f}] 1/m: fit {'inside' if f['inside_expected_range'] else 'OUTSIDE'} it")
     if report_path is not None:
         out.print(f"report written to {report_path}")
+    if payload.get("page"):
+        out.print(f"interactive page written to {payload['page']}")

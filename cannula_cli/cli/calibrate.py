@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (UnitsAsWrittenFlag, check_range, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
+from .common import (HtmlFlag, UnitsAsWrittenFlag, check_range, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
                      resolve_model, set_quiet, user_errors, styled)
 
 MeasurementsArg = Annotated[Path, typer.Argument(help="Measurement file (CSV, long format; columns and units in docs/formats.md).", show_default=False)]
@@ -33,6 +33,7 @@ def calibrate(
     save: Annotated[Optional[Path], typer.Option("--save", help="Write the design with a [calibration] table holding the fitted parameters (comments kept); later commands use them.")] = None,
     json_out: JsonFlag = False,
     report: ReportFlag = False,
+    html_page: HtmlFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
     effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
@@ -41,7 +42,7 @@ def calibrate(
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
         _run(design, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
-             reports_dir, noise_deg, frame, allow_outside_limits, session_folds, units_as_written)
+             reports_dir, noise_deg, frame, allow_outside_limits, session_folds, units_as_written, html_page)
 
 
 NOISE_MM_RANGE = (1e-4, 100.0)  # a tenth of a micrometre to 10 cm, 1 sigma per coordinate
@@ -65,7 +66,8 @@ def report_rows(data) -> None:
 
 
 def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, hold_frame, skip_bad_rows, save, json_out, report,
-         reports_dir, noise_deg=None, frame="fit", allow_outside_limits=False, session_folds=True, units_as_written=False):
+         reports_dir, noise_deg=None, frame="fit", allow_outside_limits=False, session_folds=True, units_as_written=False,
+         html_page=False):
     from .. import api
     from ..analysis.calibration import LOSSES, check_parameter_names, fit_defaults
     from ..reports.calibration import calibration_payload, write_calibration_report
@@ -79,7 +81,7 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
 
     if save is not None:
         check_output_path(save, "--save", [measurements], (".toml",), source)
-    if report:
+    if report or html_page:
         check_reports_dir(reports_dir, source)
     models = [resolve_model(m.strip(), design, source) for m in model.split(",")] if model else [design.model.effective_mechanics]
     if len(set(models)) != len(models):
@@ -134,6 +136,10 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
     payload = calibration_payload(design, results, noise_mm, folds)
     payload["rotation_bound_rad"] = rotation_bound
     report_path = write_calibration_report(design, results, payload, reports_dir) if report else None
+    if html_page:
+        from ..reports.calibration import write_calibration_page
+
+        payload["page"] = str(write_calibration_page(design, results, payload, reports_dir))
     saved = None
     if save is not None:
         best = min(results, key=lambda r: r.after.mean_mm)
@@ -150,6 +156,8 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
             out.print(f"note: the design's [model] mechanics is {design.model.effective_mechanics}; pass --model {payload['saved']['model']} to later commands, or change it in the file")
     if report_path is not None:
         out.print(f"report written to {report_path}")
+    if payload.get("page"):
+        out.print(f"interactive page written to {payload['page']}")
 
 
 def _save(design_path, out_path, result, measurements, held=None):

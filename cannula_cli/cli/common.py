@@ -13,6 +13,7 @@ import typer
 DesignArg = Annotated[Path, typer.Argument(help="Design file (TOML; every field in docs/formats.md).", show_default=False)]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print only JSON on stdout.")]
 ReportFlag = Annotated[bool, typer.Option("--report", help="Write a markdown report (with its plots) under --reports-dir/<design name>/.")]
+HtmlFlag = Annotated[bool, typer.Option("--html", help="Write an interactive page under --reports-dir/<design name>/ (turn the 3-D views, scrub along the path, hover the points); it opens from disk, with no network.")]
 ReportsDirOption = Annotated[Path, typer.Option("--reports-dir", help="Root folder for reports.")]
 ModelOption = Annotated[
     Optional[str],

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from .calibrate import MeasurementsArg, check_noise_options, report_rows
-from .common import (UnitsAsWrittenFlag, MAX_WORKERS, check_range, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, console,
+from .common import (HtmlFlag, UnitsAsWrittenFlag, MAX_WORKERS, check_range, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, console,
                      emit_json, executor_from_options, progress_reporter, set_quiet, user_errors, styled)
 
 
@@ -32,6 +32,7 @@ def diagnose(
     plan_out: Annotated[Path, typer.Option("--plan-out", help="Where --suggest writes its measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
     json_out: JsonFlag = False,
     report: ReportFlag = False,
+    html_page: HtmlFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
     where: Annotated[bool, typer.Option("--where", help="Test where the final model's held-out rest lives (which joint variables it follows) even when it is at the noise; done anyway when it is not.")] = False,
     effects_from: EffectsFromOption = None,
@@ -41,11 +42,12 @@ def diagnose(
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
         _run(design, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
-             json_out, report, reports_dir, noise_deg, allow_outside_limits, where, scheduler, units_as_written)
+             json_out, report, reports_dir, noise_deg, allow_outside_limits, where, scheduler, units_as_written, html_page)
 
 
 def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, workers, skip_bad_rows, save, suggest, plan_out,
-         json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False, where=False, scheduler=None, units_as_written=False):
+         json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False, where=False, scheduler=None, units_as_written=False,
+         html_page=False):
     from .. import api
     from ..core.effects import EFFECTS
     from ..specs.design import unknown_effect_message
@@ -62,7 +64,7 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
         check_output_path(save, "--save", [measurements], (".toml",), source)
     if suggest:
         check_output_path(plan_out, "--plan-out", [design_path, measurements] + ([save] if save else []), (".csv",), source)
-    if report:
+    if report or html_page:
         check_reports_dir(reports_dir, source)
     check_noise_options(noise_mm, noise_deg, source)
     check_range(source, "--suggest", suggest, 0, 100)
@@ -89,6 +91,10 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
     if suggest:
         payload["suggestion"] = _suggest(design, result, suggest, noise_mm, plan_out, source)
     report_path = write_diagnosis_report(design, data, result, payload, reports_dir) if report else None
+    if html_page:
+        from ..reports.diagnosis import write_diagnosis_page
+
+        payload["page"] = str(write_diagnosis_page(design, data, result, payload, reports_dir))
     if save is not None:
         from ..specs.saving import write_calibrated_design
 
@@ -166,3 +172,5 @@ def _print(payload, data, report_path):
         out.print(f"plan written to {s['plan']} (return home between configurations)")
     if report_path is not None:
         out.print(f"report written to {report_path}")
+    if payload.get("page"):
+        out.print(f"interactive page written to {payload['page']}")

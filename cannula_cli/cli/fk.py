@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (EffectsFromOption, DesignArg, GravityOption, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, TipForceOption,
+from .common import (HtmlFlag, EffectsFromOption, DesignArg, GravityOption, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, TipForceOption,
                      TipMomentOption, console, emit_json, loads_from, resolve_model, set_quiet, user_errors, styled)
 
 
@@ -29,6 +29,7 @@ def fk(
     jacobian_marker: Annotated[str, typer.Option("--jacobian-marker", help="The point --jacobian differentiates: tip, end<i> or s=<mm>.")] = "tip",
     stability: Annotated[bool, typer.Option("--stability/--no-stability", help="How far each shown configuration is from a snap: each tube's rotation to the next fold.")] = True,
     report: ReportFlag = False,
+    html_page: HtmlFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
     effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
@@ -49,11 +50,11 @@ def fk(
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
         _run(design, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
-             csv_out, markers, jacobian, stability, jacobian_marker)
+             csv_out, markers, jacobian, stability, jacobian_marker, html_page)
 
 
 def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
-         csv_out=None, markers="tip", jacobian=False, stability=True, jacobian_marker="tip"):
+         csv_out=None, markers="tip", jacobian=False, stability=True, jacobian_marker="tip", html_page=False):
     from ..core.forward import forward_kinematics
     from ..reports.fk import fk_payload, write_fk_plot, write_fk_report
     from ..specs.errors import Problem, SpecError
@@ -70,7 +71,7 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
 
     if plot is not None:
         check_output_path(plot, "--plot", [design_path] + ([configs] if configs else []), (".png",), source)
-    if report:
+    if report or html_page:
         check_reports_dir(reports_dir, source)
     chosen = sum(x is not None for x in (config, configs)) + (rho is not None or alpha is not None)
     if chosen > 1:
@@ -110,6 +111,10 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
         for record in payload["configurations"]:
             record["jacobian"]["marker"] = jacobian_marker
     payload["csv"] = str(csv_out) if csv_out is not None else None
+    if html_page:
+        from ..reports.fk import write_fk_page
+
+        payload["page"] = str(write_fk_page(design, path, result, show, reports_dir, payload))
     if json_out:
         emit_json(payload)
         return
@@ -184,6 +189,8 @@ def _print_human(payload, design, plot, report_path):
         out.print(f"predictions written to {payload['csv']}")
     if report_path is not None:
         out.print(f"report written to {report_path}")
+    if payload.get("page"):
+        out.print(f"interactive page written to {payload['page']}")
 
 
 def _jacobian_point(design, text: str, source: str):

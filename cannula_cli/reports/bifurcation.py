@@ -293,3 +293,22 @@ def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, lan
         rows = [[f"{p['l2_mm']:.1f}", f"{p['observed_deg']:.1f}", f"{p['residual_deg']:+.2f}"] for p in fit_info["points"]]
         sections.append(("Fit of beta to observed snaps", text + "\n\n![fit](beta_fit.png)\n\n" + table(["l2 [mm]", "observed [deg]", "residual [deg]"], rows)))
     return write_report(folder / "bifurcation.md", f"Snapping: {design.name}", sections)
+
+
+def write_bifurcation_page(design, snap_map: SnapMap, payload: dict, root) -> Path:
+    """The interactive page of a sweep (``reports.html``): the snap map, hoverable, and the turn through the snap
+    of the overlap that releases the most energy, frame by frame."""
+    from ..analysis.bifurcation import snap_sweep
+    from .html import figure_html, path_figure, snap_map_figure, write_page
+    from .markdown import report_dir
+
+    folder = report_dir(root, design.name)
+    snap = snap_map_payload(design, snap_map)
+    sections = [("Snap map", figure_html(snap_map_figure(snap, f"{design.name}: where {snap['rotate']} snaps against "
+                                                               f"{snap['against']} ({snap['mechanics']} model)"), "snap-map"))]
+    sweep = snap_sweep(design, snap_map)
+    if sweep is not None:
+        sections.append(("Turning through a snap", figure_html(path_figure(
+            design, sweep.path.labels, sweep.fk, sweep.margin_deg, sweep.snaps,
+            f"{design.name}: {snap['rotate']} turned at {sweep.l2_mm:.1f} mm overlap ({sweep.fk.mechanics} model)"), "path")))
+    return write_page(folder / "bifurcation.html", f"Snapping: {design.name}", sections, payload)

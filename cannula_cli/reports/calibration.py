@@ -469,3 +469,19 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
             worst.append([result.mechanics, label, f"{error:.2f}"])
     sections.append(("Error of every configuration after fitting", table(["model", "configuration", "mean error [mm]"], worst)))
     return write_report(folder / "calibration.md", f"Calibration of {design.name}", sections)
+
+
+def write_calibration_page(design, results: list[CalibrationResult], payload: dict, root) -> Path:
+    """The interactive page of a calibration (``reports.html``): per model, each measured point against the
+    prediction before and after the fit, the errors magnified."""
+    from .html import figure_html, html_table, measurements_figure, write_page
+
+    folder = report_dir(root, design.name)
+    sections = []
+    for k, result in enumerate(results):
+        figure, scale = measurements_figure(result, f"{design.name}: {Path(result.data.source).name}, measured and predicted "
+                                                    f"({result.mechanics} model)")
+        header, rows = error_rows(result)
+        sections.append((f"The {result.mechanics} model", f'<p class="note">errors after the fit drawn {scale:g} times '
+                         f'their size</p>' + figure_html(figure, f"measured-{k + 1}") + html_table(header, rows)))
+    return write_page(folder / "calibration.html", f"Calibration: {design.name}", sections, payload)

@@ -129,6 +129,17 @@ def plot_ladder(design, data, diagnosis: Diagnosis, path) -> Path:
     from .figures import plot_error_falling
 
     steps = diagnosis.steps
+    labels, configurations, by_configuration = ladder_by_configuration(data, diagnosis)
+    return plot_error_falling(f"{design.name}: the error falling as the diagnosis adds effects", labels,
+                              [s.train_error_mm for s in steps], [s.heldout_error_mm for s in steps],
+                              by_configuration, configurations,
+                              diagnosis.noise_rms_mm, diagnosis.noise_source.split(";")[0].split(":")[0], path)
+
+
+def ladder_by_configuration(data, diagnosis: Diagnosis) -> tuple[list[str], list[str], np.ndarray]:
+    """The ladder's step labels, the measured configurations, and each step's held-out RMS point error at each
+    configuration (steps, configurations) [mm]."""
+    steps = diagnosis.steps
     labels = ["design model"] + [f"+ {s.effects[-1]}" for s in steps[1:]]
     configs = np.unique(data.point_waypoint)
 
@@ -136,10 +147,7 @@ def plot_ladder(design, data, diagnosis: Diagnosis, path) -> Path:
         d = np.linalg.norm(score.heldout_residuals_mm, axis=1)
         return [float(np.sqrt(np.mean(d[data.point_waypoint == c] ** 2))) for c in configs]
 
-    return plot_error_falling(f"{design.name}: the error falling as the diagnosis adds effects", labels,
-                              [s.train_error_mm for s in steps], [s.heldout_error_mm for s in steps],
-                              np.array([by_configuration(s) for s in steps]), [data.labels[c] for c in configs],
-                              diagnosis.noise_rms_mm, diagnosis.noise_source.split(";")[0].split(":")[0], path)
+    return labels, [data.labels[c] for c in configs], np.array([by_configuration(s) for s in steps])
 
 
 def plot_where_the_rest_lives(design, data, diagnosis: Diagnosis, path, count: int = 3) -> Path:
@@ -238,3 +246,26 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
         ("Plots", "\n\n".join(f"![{name}]({p.name})" for name, p in figures)),
     ]
     return write_report(folder / "diagnosis.md", f"Diagnosis of {design.name}", sections)
+
+
+def write_diagnosis_page(design, data, diagnosis: Diagnosis, payload: dict, root) -> Path:
+    """The interactive page of a diagnosis (``reports.html``): the ladder's held-out error per configuration, and
+    the measured points against the design model's and the final model's predictions."""
+    from .html import figure_html, html_table, ladder_figure, measurements_figure, write_page
+
+    folder = report_dir(root, design.name)
+    labels, configurations, errors = ladder_by_configuration(data, diagnosis)
+    steps = [{"label": label, "heldout_error_mm": s.heldout_error_mm, "heldout_by_configuration_mm": row.tolist()}
+             for label, s, row in zip(labels, diagnosis.steps, errors)]
+    header, rows = ladder_rows(payload)
+    sections = [("The error falling", figure_html(ladder_figure(
+        steps, configurations, f"{design.name}: held-out error per configuration at each step of the diagnosis"), "ladder")
+        + html_table(header, rows))]
+    for k, (title, score) in enumerate((("The design model", diagnosis.steps[0]), ("The final model", diagnosis.final))):
+        if k == 1 and len(diagnosis.steps) == 1:
+            break
+        figure, scale = measurements_figure(score.fit, f"{design.name}: {title.lower()}, measured and predicted")
+        sections.append((title, f'<p class="note">errors after its fit drawn {scale:g} times their size</p>'
+                         + figure_html(figure, f"measured-{k + 1}")))
+    return write_page(folder / "diagnosis.html", f"Diagnosis: {design.name}", sections,
+                      {**payload, "ladder_by_configuration": {"configurations": configurations, "steps": steps}})

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.bifurcation import snap_tip_jump
 from ..core.forward import ForwardKinematics
 from .markdown import finite_or_null, report_dir, table, write_report
 
@@ -60,6 +61,7 @@ def snap_records(result: ForwardKinematics, labels) -> list[dict]:
             "psi_before_deg": np.degrees(s.psi_before).tolist(),
             "psi_after_deg": np.degrees(s.psi_after).tolist(),
             "energy_released_mJ": s.energy_released,
+            "tip_jump_mm": snap_tip_jump(result.tubes, s),
         }
         for s in result.snaps
     ]
@@ -203,3 +205,30 @@ def write_fk_report(design, path, result, show, root, stability=None) -> Path:
         sections.append(("Snaps on the path", table(["after", "toward", "alpha at snap [deg]", "energy released [mJ]"], rows)))
     sections.append(("Shape", f"![shape]({plot.name})"))
     return write_report(folder / "fk.md", f"Forward kinematics: {design.name}", sections)
+
+
+def write_fk_page(design, path, result: ForwardKinematics, show, root, payload: dict) -> Path:
+    """The interactive page of an fk run (``reports.html``): the shown configurations to scale, and the path
+    frame by frame with its snaps and the snap margin at every waypoint."""
+    from ..core.differential import configuration_stability
+    from .html import figure_html, html_table, path_figure, shapes_figure, write_page
+
+    folder = report_dir(root, design.name)
+    names = [t.name for t in design.tubes]
+    shapes = shapes_for(result, path.labels, show)
+    sections = [("Shapes", figure_html(shapes_figure(design, shapes, f"{design.name}: the shape under the {result.mechanics} "
+                                                                     "model, to scale (each tube its outer diameter)"), "shapes"))]
+    rows = [[rec["label"], ", ".join(f"{v:g}" for v in rec["rho_mm"]), ", ".join(f"{v:g}" for v in rec["alpha_deg"]),
+             ", ".join(f"{v:.2f}" for v in rec["psi_deg"]), ", ".join(f"{v:.2f}" for v in rec["tip_mm"]),
+             "yes" if rec["stable"] else "no"] for rec in payload["configurations"]]
+    sections.append(("Configurations", html_table(["configuration", "rho [mm]", "alpha [deg]", "psi [deg]", "tip [mm]",
+                                                   "stable"], rows)))
+    if len(result.configurations) > 1:
+        margin = np.degrees([configuration_stability(result, k).margin_rad for k in range(len(result.configurations))])
+        snaps = [{"after_waypoint": int(s.segment), "energy_released_mJ": float(s.energy_released),
+                  "tip_jump_mm": snap_tip_jump(result.tubes, s)} for s in result.snaps if not s.on_lead_in]
+        sections.append(("Along the path", figure_html(path_figure(
+            design, list(path.labels), result, margin, snaps, f"{design.name}: the path from home, waypoint by waypoint "
+                                                              f"({result.mechanics} model)"), "path")))
+    return write_page(folder / "fk.html", f"Forward kinematics: {design.name}", sections,
+                      {**payload, "tubes": names})

@@ -31,6 +31,7 @@ PLOTLY_JS = "plotly.min.js"
 TUBE_SIDES = 10  # facets around each tube's surface
 SLIDER_POINT_MM = 2.0  # backbone samples of the path's frames: about one every 2 mm
 ERROR_MAGNIFICATION_LIMIT = 1000.0
+MAX_SHAPES = 8  # configurations drawn as surfaces on one page (each a few hundred kB)
 FIGURE_CONFIG = {"displaylogo": False, "responsive": True}
 
 
@@ -86,6 +87,10 @@ def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
             merged.append((label, shape))
         else:
             merged[same] = (f"{merged[same][0]} = {label}", merged[same][1])
+    if len(merged) > MAX_SHAPES:
+        chosen = np.unique(np.linspace(0, len(merged) - 1, MAX_SHAPES).round().astype(int))
+        title += f" ({len(chosen)} of {len(merged)} configurations, evenly chosen)"
+        merged = [merged[k] for k in chosen]
     for c, (label, shape) in enumerate(merged):
         for i, tube in enumerate(design.tubes):
             mask = shape.s <= shape.end_s[i] + 1e-9
@@ -126,7 +131,9 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
     n = len(design.tubes)
     widths = [2.0 + 10.0 * (t.od_mm / max(u.od_mm for u in design.tubes)) ** 2 for t in design.tubes]
     margin = np.minimum(np.asarray(margin_deg, dtype=float), 360.0)
-    after = {s["after_waypoint"] + 1: s for s in snaps}  # the first waypoint past each snap
+    after: dict[int, list[dict]] = {}  # the first waypoint past each snap: the snaps on the way there
+    for s in snaps:
+        after.setdefault(s["after_waypoint"] + 1, []).append(s)
     # no subplot titles: a frame's note is the layout's one annotation, and a frame replaces them all
     fig = make_subplots(rows=1, cols=2, column_widths=[0.6, 0.4], specs=[[{"type": "scene"}, {"type": "xy"}]],
                         horizontal_spacing=0.08)
@@ -137,16 +144,17 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
         p = lines[0][i]
         fig.add_trace(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="lines", name=_tube_label(design, i),
                                    line=dict(color=TUBE_COLOURS[i % len(TUBE_COLOURS)], width=widths[i])), row=1, col=1)
-    fig.add_trace(go.Scatter3d(x=tips[:, 0], y=tips[:, 1], z=tips[:, 2], mode="lines", name="the tip's path",
+    fig.add_trace(go.Scatter3d(x=tips[:1, 0], y=tips[:1, 1], z=tips[:1, 2], mode="lines", name="the tip's path",
                                line=dict(color="#888888", width=2, dash="dot")), row=1, col=1)
     x = np.arange(W)
     fig.add_trace(go.Scatter(x=x, y=margin, mode="lines+markers", name="snap margin [deg]", marker=dict(size=4),
                              line=dict(color="#1b9e77"), customdata=np.array(labels)[:, None],
                              hovertemplate="%{customdata[0]}<br>margin %{y:.1f} deg<extra></extra>"), row=1, col=2)
-    for k, s in after.items():
-        fig.add_trace(go.Scatter(x=[k - 0.5, k - 0.5], y=[0.0, 360.0], mode="lines", showlegend=True,
-                                 name=f"snap: {s['energy_released_mJ']:.1f} mJ released, tip jumps {s['tip_jump_mm']:.1f} mm",
-                                 line=dict(color="#e7298a", dash="dash")), row=1, col=2)
+    for k, group in after.items():
+        for s in group:
+            fig.add_trace(go.Scatter(x=[k - 0.5, k - 0.5], y=[0.0, 360.0], mode="lines", showlegend=True,
+                                     name=f"snap before {labels[k]}: {_snap_words(s)}",
+                                     line=dict(color="#e7298a", dash="dash")), row=1, col=2)
     fig.add_trace(go.Scatter(x=[0], y=[margin[0]], mode="markers", name="this waypoint",
                              marker=dict(size=12, color="#d95f02", symbol="diamond")), row=1, col=2)
     marker_trace = len(fig.data) - 1
@@ -163,7 +171,8 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
     fig.frames = frames
     fig.update_layout(
         title=dict(text=title + "<br><sup>left: the shape at the waypoint (line width: tube diameter, not to scale); "
-                   "right: the snap margin along the path</sup>"), height=720, margin=dict(l=0, r=10, t=110, b=150),
+                   "right: the snap margin along the path</sup>", y=0.965, yanchor="top"),
+        height=760, margin=dict(l=0, r=10, t=150, b=150),
         scene=_scene(everything),
         sliders=[dict(active=0, steps=steps, currentvalue=dict(prefix="waypoint: "), pad=dict(t=30), len=0.95)],
         annotations=_frame_note(labels[0], after.get(0), margin[0]),
@@ -173,13 +182,16 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
     return fig
 
 
-def _frame_note(label: str, snap: dict | None, margin: float) -> list[dict]:
+def _snap_words(snap: dict) -> str:
+    return f"{snap['energy_released_mJ']:.3g} mJ released, the tip jumped {snap['tip_jump_mm']:.1f} mm"
+
+
+def _frame_note(label: str, snaps: list[dict] | None, margin: float) -> list[dict]:
     text = f"<b>{html.escape(label)}</b>: snap margin {margin:.1f} deg"
-    if snap is not None:
-        text += (f"<br><b>snapped</b> on the way here: {snap['energy_released_mJ']:.1f} mJ released, "
-                 f"the tip jumped {snap['tip_jump_mm']:.1f} mm")
+    for snap in snaps or []:
+        text += f"<br><b>snapped</b> on the way here: {_snap_words(snap)}"
     return [dict(text=text, xref="paper", yref="paper", x=0.0, y=1.04, xanchor="left", yanchor="bottom", showarrow=False, align="left",
-                 font=dict(size=13, color="#b3005c" if snap is not None else "#333333"))]
+                 font=dict(size=13, color="#b3005c" if snaps else "#333333"))]
 
 
 def snap_map_figure(snap_payload: dict, title: str):

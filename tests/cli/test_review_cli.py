@@ -22,7 +22,7 @@ def run(*args):
 def reviewed(request, tmp_path_factory):
     folder = tmp_path_factory.mktemp("review")
     design = DESIGNS / f"{request.param}.toml"
-    result = run("review", design, *SMALL, "--json", "--reports-dir", folder)
+    result = run("review", design, *SMALL, "--json", "--html", "--reports-dir", folder)
     assert result.exit_code == 0, result.output
     return design, json.loads(result.stdout)["reviews"][0], folder / request.param
 
@@ -114,3 +114,61 @@ def test_a_saved_designs_review_says_where_its_calibration_came_from(tmp_path):
     assert result.exit_code == 0, result.output
     text = " ".join((tmp_path / "reports" / "webster2008" / "review.md").read_text().split())
     assert "parameters calibrated on `rig_day1.csv` (transmission model, mean tip error 0.17 mm then)" in text
+
+
+def _page_data(page):
+    import re
+
+    text = page.read_text()
+    blob = re.search(r'<script type="application/json" id="cannula-data">(.*?)</script>', text, re.S).group(1)
+    return text, json.loads(blob.replace("<\\/", "</"))
+
+
+def _html_tables(text):
+    import html
+    import re
+
+    return [[[html.unescape(c) for c in re.findall(r"<t[dh]>(.*?)</t[dh]>", row)] for row in re.findall(r"<tr>(.*?)</tr>", t)]
+            for t in re.findall(r"<table>(.*?)</table>", text, re.S)]
+
+
+def _markdown_table(text, heading):
+    block = []
+    for line in text[text.index(heading):].splitlines():
+        if line.startswith("|"):
+            block.append(line)
+        elif block:
+            break
+    rows = [[c.strip().replace("**", "").replace("\\|", "|") for c in line.strip("|").split(" | ")] for line in block]
+    return [rows[0]] + rows[2:]
+
+
+def test_the_page_opens_offline_and_has_the_reports_numbers(reviewed):
+    """review --html: the page loads nothing from the network (plotly's script beside it), and its numbers are the
+    markdown report's and the JSON's: the same rule and configuration rows, the same payload."""
+    import re
+
+    _, payload, folder = reviewed
+    page = folder / "review.html"
+    text, data = _page_data(page)
+    assert re.findall(r'<script src="([^"]+)"', text) == ["plotly.min.js"]
+    assert (folder / "plotly.min.js").stat().st_size > 1_000_000
+    assert not re.search(r'(src|href)="(https?:)?//', text)
+    assert page.stat().st_size < 5_000_000
+    for key, value in payload.items():
+        if key not in ("snap_maps", "page"):
+            assert data[key] == value, key
+    assert [{k: m[k] for k in payload["snap_maps"][0]} for m in data["snap_maps"]] == payload["snap_maps"]
+    markdown = (folder / "review.md").read_text()
+    tables = _html_tables(text)
+    assert tables[0] == _markdown_table(markdown, "## Summary")
+    assert tables[1] == _markdown_table(markdown, "## Shapes at the named configurations")
+    # the snap map's hover values are the bifurcation command's JSON cells
+    entry = next(e for e in data["snap_maps"][0]["map"] if e["snap_alpha_deg"] is not None)
+    assert {"l2_mm", "snap_alpha_deg", "return_alpha_deg", "energy_released_mJ", "tip_jump_mm",
+            "closed_form_snap_alpha_deg"} <= set(entry)
+    if data["sweep"] is not None:  # the slider's snap is the snap map's, at the overlap it was taken from
+        cell = next(e for e in data["snap_maps"][0]["map"] if e["l2_mm"] == data["sweep"]["l2_mm"])
+        snap = data["sweep"]["snaps"][0]
+        assert snap["energy_released_mJ"] == pytest.approx(cell["energy_released_mJ"], rel=1e-3)
+        assert snap["tip_jump_mm"] == pytest.approx(cell["tip_jump_mm"], rel=1e-3)

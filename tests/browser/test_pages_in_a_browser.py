@@ -1,0 +1,136 @@
+"""The interactive pages in a real browser (headless Chromium, driven by Playwright): every bundled design's
+review page opens from disk with no console error, its 3-D view and snap map draw, moving the slider to the snap
+redraws the shape, and a hover on the snap map shows the numbers the page's JSON has for that point.
+
+Chromium is Debian's (``.ci/run`` installs it); these cases skip only where it is missing outside CI."""
+
+import json
+import os
+import re
+import shutil
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cannula_cli.cli.app import app
+from tests.conftest import DESIGNS
+
+pytestmark = pytest.mark.slow
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+SMALL = ("--workspace-samples", "150", "--monte-carlo", "0", "--snap-step", "2")
+SHOTS = os.environ.get("CANNULA_SCREENSHOTS")  # a folder to keep the screenshots in, to look at them
+
+
+@pytest.fixture(scope="module")
+def browser():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        sync_playwright = None
+    if CHROMIUM is None or sync_playwright is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must have Chromium (Debian's chromium package) and the playwright package")
+        pytest.skip("no Chromium or playwright on this machine")
+    with sync_playwright() as p:
+        # as root, in a closed network: no sandbox, and no background connections that would be refused
+        instance = p.chromium.launch(executable_path=CHROMIUM, args=[
+            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+            "--disable-sync", "--no-first-run", "--disable-quic"])
+        yield instance
+        instance.close()
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    import io
+
+    import matplotlib.image
+
+    return matplotlib.image.imread(io.BytesIO(png), format="png")[..., :3]
+
+
+def _drawn(png: bytes) -> bool:
+    """A screenshot with something on it: many distinct colours, not one flat field."""
+    pixels = _pixels(png)
+    return float(pixels.std()) > 0.05 and len(np.unique(pixels.reshape(-1, 3).round(2), axis=0)) > 50
+
+
+def _keep(name: str, png: bytes) -> None:
+    if SHOTS:
+        os.makedirs(SHOTS, exist_ok=True)
+        with open(os.path.join(SHOTS, name), "wb") as f:
+            f.write(png)
+
+
+@pytest.mark.parametrize("name", ["webster2008", "three_tube"])
+def test_the_review_page_works_in_a_browser(browser, tmp_path, name):
+    result = CliRunner().invoke(app, ["review", str(DESIGNS / f"{name}.toml"), *SMALL, "--html", "--json", "-q",
+                                      "--reports-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    page_path = tmp_path / name / "review.html"
+    text = page_path.read_text()
+    data = json.loads(re.search(r'id="cannula-data">(.*?)</script>', text, re.S).group(1).replace("<\\/", "</"))
+    page = browser.new_page(viewport={"width": 1300, "height": 900})
+    errors, requests = [], []
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.on("request", lambda r: requests.append(r.url))
+    page.goto(page_path.as_uri())
+    page.wait_for_function("() => document.querySelectorAll('.js-plotly-plot').length > 0 && "
+                           "[...document.querySelectorAll('.js-plotly-plot')].every(d => d._fullLayout)")
+    page.wait_for_timeout(1000)
+    assert errors == []
+    assert all(url.startswith("file://") for url in requests), requests  # nothing from the network
+
+    # the 3-D view and the snap map draw
+    for div in ["shapes"] + [m for m in re.findall(r'id="(snap-map-[0-9-]+)"', text)]:
+        element = page.locator(f"#{div}")
+        element.scroll_into_view_if_needed()
+        shot = element.screenshot()
+        _keep(f"{name}_{div}.png", shot)
+        assert _drawn(shot), div
+
+    # the slider: the waypoint before the snap, then the one after it; the shape changes and the page says so
+    sweep = data["sweep"]
+    assert sweep is not None and sweep["snaps"], "every bundled design snaps somewhere in its snap map"
+    after = sweep["snaps"][0]["after_waypoint"] + 1
+    path = page.locator("#path")
+    path.scroll_into_view_if_needed()
+
+    def move_slider_to(step: int) -> bytes:
+        ticks = page.locator("#path .slider-tick-rect")
+        rail = page.locator("#path .slider-rail-touch-rect").bounding_box()
+        box = ticks.nth(step).bounding_box()
+        page.mouse.click(box["x"] + box["width"] / 2, rail["y"] + rail["height"] / 2)
+        page.wait_for_timeout(600)
+        assert page.evaluate("() => document.getElementById('path')._fullLayout.sliders[0].active") == step
+        return path.screenshot()
+
+    before_shot = move_slider_to(after - 1)
+    after_shot = move_slider_to(after)
+    _keep(f"{name}_path_before_snap.png", before_shot)
+    _keep(f"{name}_path_after_snap.png", after_shot)
+    assert _drawn(before_shot) and _drawn(after_shot)
+    difference = np.abs(_pixels(before_shot) - _pixels(after_shot)).max(axis=-1)
+    assert (difference > 0.1).mean() > 0.002  # the shape and the marker moved
+    note = page.evaluate("() => document.getElementById('path')._fullLayout.annotations[0].text")
+    assert "snapped" in note and f"{sweep['snaps'][0]['tip_jump_mm']:.1f} mm" in note
+
+    # a hover on the snap map shows that point's numbers
+    div = re.findall(r'id="(snap-map-[0-9-]+)"', text)[0]
+    cells = data["snap_maps"][0]["map"]
+    k = next(i for i, e in enumerate(cells) if e["snap_alpha_deg"] is not None and i >= len(cells) // 2)
+    page.locator(f"#{div}").scroll_into_view_if_needed()
+    x, y = page.evaluate(f"""() => {{
+        const d = document.getElementById('{div}'), L = d._fullLayout, r = d.getBoundingClientRect();
+        return [r.left + L._size.l + L.xaxis.l2p({cells[k]['l2_mm']}), r.top + L._size.t + L.yaxis.l2p({cells[k]['snap_alpha_deg']})];
+    }}""")
+    page.mouse.move(x, y)
+    page.wait_for_selector(f"#{div} .hovertext", timeout=5000)
+    shown = page.locator(f"#{div} .hovertext").first.text_content()
+    _keep(f"{name}_{div}_hover.png", page.locator(f"#{div}").screenshot())
+    cell = cells[k]
+    for key, words in (("l2_mm", "overlap"), ("snap_alpha_deg", "snap going up"), ("return_alpha_deg", "snap coming back"),
+                       ("energy_released_mJ", "energy released"), ("tip_jump_mm", "tip jump")):
+        assert f"{words} {cell[key]:.2f}" in shown, (key, shown)
+    page.close()
