@@ -180,6 +180,9 @@ def parameters_from_quantities(quantities: Quantities, x: np.ndarray) -> dict[st
     return out
 
 
+TIED_SHARE = 1e-9  # relative: variance shares this close are one share
+
+
 @dataclass(frozen=True)
 class ParameterRange:
     name: str
@@ -203,6 +206,20 @@ class Propagation:
 
     def parameter(self, name: str) -> ParameterRange:
         return next(r for r in self.ranges if r.name == name)
+
+    def dominant(self, name: str) -> tuple[str, float]:
+        """The quantity with the largest share of a parameter's variance, in words, and that share. Quantities
+        whose shares are equal to rounding (symmetric ones, such as the two tubes' curvatures in beta) are named
+        together, in the design's order ("A and B", each with that share)."""
+        shares = self.contributions[name]
+        largest = max(shares.values())
+        tied = [q for q, share in shares.items() if share >= largest * (1.0 - TIED_SHARE)]
+        return " and ".join(tied), shares[tied[0]]
+
+    def dominant_words(self, name: str, digits: int = 0) -> str:
+        """``dominant`` as the reports write it: "A (34 %)", or "A and B (34 % each)"."""
+        top, share = self.dominant(name)
+        return f"{top} ({100 * share:.{digits}f} %{' each' if ' and ' in top else ''})"
 
 
 def jacobian(quantities: Quantities, x0: np.ndarray | None = None, step: float = 1e-30) -> tuple[list[str], np.ndarray, dict]:

@@ -94,10 +94,8 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     for col in ("parameter", "nominal", "sigma", "range (first order)", "range (Monte Carlo)", "dominant tolerance"):
         t.add_column(col, justify="left" if col in ("parameter", "dominant tolerance") else "right", overflow="fold")
     for r in result.ranges:
-        shares = result.contributions[r.name]
-        top = max(shares, key=shares.get)
         mc = "-" if r.mc_low != r.mc_low else f"{r.mc_low:.4g} to {r.mc_high:.4g}"
-        t.add_row(r.name, f"{r.nominal:.4g}", f"{r.sigma:.3g}", f"{r.low:.4g} to {r.high:.4g}", mc, f"{top} ({100 * shares[top]:.0f} %)")
+        t.add_row(r.name, f"{r.nominal:.4g}", f"{r.sigma:.3g}", f"{r.low:.4g} to {r.high:.4g}", mc, result.dominant_words(r.name))
     out.print(t)
     if spread is not None:
         for name, v in payload["tip_spread_mm"].items():

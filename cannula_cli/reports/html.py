@@ -174,7 +174,7 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
                    "right: the snap margin along the path</sup>", y=0.965, yanchor="top"),
         height=760, margin=dict(l=0, r=10, t=150, b=150),
         scene=_scene(everything),
-        sliders=[dict(active=0, steps=steps, currentvalue=dict(prefix="waypoint: "), pad=dict(t=30), len=0.95)],
+        sliders=[dict(active=0, steps=steps, currentvalue=dict(prefix="waypoint: "), pad=dict(t=30), x=0.02, len=0.94)],
         annotations=_frame_note(labels[0], after.get(0), margin[0]),
         legend=dict(font=dict(size=10), orientation="h", x=0.0, y=-0.32, xanchor="left", yanchor="top"))
     fig.update_xaxes(title_text="waypoint", row=1, col=2)

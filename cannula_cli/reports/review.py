@@ -17,9 +17,7 @@ from .tolerance import headline_parameters, plot_tornado
 
 
 def _dominant(review: Review, name: str) -> tuple[str, float]:
-    shares = review.tolerance.contributions[name]
-    top = max(shares, key=shares.get)
-    return top, shares[top]
+    return review.tolerance.dominant(name)
 
 
 def review_payload(review: Review, report_path: Path | None) -> dict:
@@ -252,8 +250,8 @@ def write_review(review: Review, root) -> Path:
         facts.append(f"least strain margin {100 * worst.margin:.2f} % (tube {worst.tube + 1}, section {worst.section + 1})")
     if review.tolerance is not None and "beta_per_m" in review.tolerance.contributions:
         beta = review.tolerance.parameter("beta_per_m")
-        top, share = _dominant(review, "beta_per_m")
-        facts.append(f"beta {beta.low:.1f} to {beta.high:.1f} 1/m from the tolerances, dominated by {top} ({100 * share:.0f} %)")
+        facts.append(f"beta {beta.low:.1f} to {beta.high:.1f} 1/m from the tolerances, dominated by "
+                     f"{review.tolerance.dominant_words('beta_per_m')}")
     ext = review.workspace.extent_mm
     facts.append("tip workspace x " + ", y ".join(f"{lo:.0f} to {hi:.0f}" for lo, hi in (ext["x"], ext["y"])) + f", z {ext['z'][0]:.0f} to {ext['z'][1]:.0f} mm")
     for path, c in review.calibrations:
@@ -305,7 +303,7 @@ def write_review(review: Review, root) -> Path:
     if review.tolerance is not None:
         rows = [[r.name, f"{r.nominal:.4g}", f"{r.low:.4g} to {r.high:.4g}",
                  "-" if r.mc_low != r.mc_low else f"{r.mc_low:.4g} to {r.mc_high:.4g}",
-                 f"{_dominant(review, r.name)[0]} ({100 * _dominant(review, r.name)[1]:.0f} %)"] for r in review.tolerance.ranges]
+                 review.tolerance.dominant_words(r.name)] for r in review.tolerance.ranges]
         sections.append(("Tolerances", table(["parameter", "nominal", "first order (eq. 13)", "Monte Carlo", "dominant tolerance"], rows)
                          + f"\n\nA stated range is read as +-1 sigma about its middle (the paper's convention).\n\n![tornado]({figures['tolerances'].name})"))
     rows = [[f"{s.tube + 1} ({design.tubes[s.tube].name})", s.section + 1, f"{100 * s.strain:.2f}", f"{100 * s.limit:g}", f"{100 * s.margin:.2f}"]

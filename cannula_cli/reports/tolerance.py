@@ -154,8 +154,8 @@ def write_tolerance_report(design, result: Propagation, payload, root) -> Path:
         )))
     dominant = []
     for name in main:
-        top = max(result.contributions[name], key=result.contributions[name].get)
-        dominant.append([name, top, f"{100 * result.contributions[name][top]:.1f} %"])
+        top, share = result.dominant(name)
+        dominant.append([name, top, f"{100 * share:.1f} %{' each' if ' and ' in top else ''}"])
     sections.append(("Which tolerance to tighten", table(["parameter", "dominant tolerance", "share of variance"], dominant)
                      + "\n\n![tornado](tolerance_tornado.png)"))
     if result.samples:

@@ -24,7 +24,8 @@ SLOW = ("cannula diagnose", "cannula review designs/*.toml", "--overlap 20:90:1"
         "cannula bifurcation designs/webster2008.toml --sweep --report", "diagnosed.toml",
         "examples/webster2008_measured.csv --report", "alpha2_offset_deg --loss robust", "cannula review designs/webster2008.toml --json",
         "--from partial_overlap", "webster2008_targets.csv", "--configs configs.csv", "examples/snapping_prototype.toml",
-        "optimised.toml", "examples/gear_ratio_measured.csv --effects-from", "cannula review designs/three_tube.toml")
+        "optimised.toml", "examples/gear_ratio_measured.csv --effects-from", "cannula review designs/three_tube.toml",
+        "--html")
 
 
 def documented_commands() -> list[tuple[str, str]]:
