@@ -25,12 +25,9 @@ def save_figure(fig, path) -> Path:
 MAX_NAMED_SHAPES = 4  # configurations a shape plot names one by one in its legend
 
 
-def plot_shapes(shapes, tube_names, title: str, path) -> Path:
-    """3-D view and two projections of one or more backbones; each tube's extent drawn.
-
-    ``shapes`` is a list of (label, Shape).
-    """
-    # configurations with the same shape are drawn once, under every name they have
+def merged_shapes(shapes):
+    """(label, Shape) pairs with configurations of the same shape merged into one, under every name they have
+    ("home = full_overlap")."""
     merged: list[tuple[str, object]] = []
     for label, shape in shapes:
         same = next((k for k, (_, other) in enumerate(merged) if other.p.shape == shape.p.shape
@@ -39,7 +36,15 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
             merged.append((label, shape))
         else:
             merged[same] = (f"{merged[same][0]} = {label}", merged[same][1])
-    shapes = merged
+    return merged
+
+
+def plot_shapes(shapes, tube_names, title: str, path) -> Path:
+    """3-D view and two projections of one or more backbones; each tube's extent drawn.
+
+    ``shapes`` is a list of (label, Shape).
+    """
+    shapes = merged_shapes(shapes)
     few = len(shapes) <= MAX_NAMED_SHAPES  # more would fill the figure with legend: the title says how many
     if not few:
         title += f" ({len(shapes)} configurations, each tip marked)"

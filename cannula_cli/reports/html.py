@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .figures import TUBE_COLOURS
+from .figures import TUBE_COLOURS, merged_shapes
 
 PLOTLY_JS = "plotly.min.js"
 TUBE_SIDES = 10  # facets around each tube's surface
@@ -79,14 +79,7 @@ def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
     the base to its distal end, the tip marked; one legend entry per configuration and tube."""
     go = _plotly()
     fig = go.Figure()
-    merged: list[tuple[str, object]] = []  # configurations with the same shape drawn once, under every name they have
-    for label, shape in shapes:
-        same = next((k for k, (_, other) in enumerate(merged) if other.p.shape == shape.p.shape
-                     and np.allclose(other.p, shape.p, atol=1e-6)), None)
-        if same is None:
-            merged.append((label, shape))
-        else:
-            merged[same] = (f"{merged[same][0]} = {label}", merged[same][1])
+    merged = merged_shapes(shapes)
     if len(merged) > MAX_SHAPES:
         chosen = np.unique(np.linspace(0, len(merged) - 1, MAX_SHAPES).round().astype(int))
         title += f" ({len(chosen)} of {len(merged)} configurations, evenly chosen)"
