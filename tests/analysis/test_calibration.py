@@ -73,6 +73,7 @@ def test_least_squares_and_robust_losses_recover_the_truth_too(webster_design, p
 
 
 # a robust fit from the start grid (11 s before the compiled loop, about 2 s now)
+@pytest.mark.slow
 def test_robust_loss_resists_an_outlier_that_biases_least_squares(webster_design, tmp_path):
     rows = simulate(hidden_prototype(), paper_protocol(), noise_mm=SIMULATED_NOISE_MM, seed=3)
     tip_rows = [r for r in rows if r[5] == "tip"]

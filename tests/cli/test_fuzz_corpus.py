@@ -79,7 +79,8 @@ def test_every_command_option_is_fuzzed():
     assert len(OPTIONS) > 80
 
 
-SLOW_COMMANDS = ("diagnose", "review")  # a fit or a whole review per value: half the corpus's time
+# a fit, a sweep, a search or a whole review per value: two thirds of the corpus's time
+SLOW_COMMANDS = ("diagnose", "review", "bifurcation", "calibrate", "compare", "optimize", "ik")
 
 
 @pytest.mark.parametrize("command, option", [

@@ -77,7 +77,7 @@ def test_snaps_without_their_energies_are_the_same_snaps():
 
 
 @pytest.mark.parametrize("design, per_path", [("webster2008", False), ("three_tube", False), ("webster2008", True)])
-@pytest.mark.parametrize("progress", [False, True])
+@pytest.mark.parametrize("progress", [False, pytest.param(True, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("translating", [False, True])
 def test_eq_3_paths_carried_across_segments_are_the_segment_loop(monkeypatch, design, per_path, progress, translating):
     """Eq. (3)'s compiled steps carry each path across many segments in one call (``advance_segments``), its
