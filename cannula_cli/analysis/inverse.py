@@ -130,15 +130,15 @@ class _RigidDescent:
     def __init__(self, robot: Cannula):
         self.robot = robot
 
-    def start(self, q, states):
+    def start(self, which, q, states):
         return states, tip_poses(self.robot.tubes, _true_joints(self.robot, q)[0], states)
 
-    def settle(self, q, states):
+    def settle(self, which, q, states):
         rho, alpha = _true_joints(self.robot, q)
         valid = np.array([not joint_space_violations(self.robot.tubes, r) for r in rho], dtype=bool)
         return alpha, valid, tip_poses(self.robot.tubes, rho, alpha)
 
-    def derivative(self, q, states, T, residuals, weight):
+    def derivative(self, which, q, states, T, residuals, weight):
         rho, alpha = _true_joints(self.robot, q)
         return _residual_derivative(T, rigid_jacobian(self.robot.tubes, rho, alpha), weight)
 
@@ -159,11 +159,11 @@ class _RodDescent:
 
         return np.array([rod_shape(self._problem(r), a, x, with_energy=False).T_tip for r, a, x in zip(rho, alpha, states)])
 
-    def start(self, q, states):
+    def start(self, which, q, states):
         rho, alpha = _true_joints(self.robot, q)
         return states, self._poses(rho, alpha, states)
 
-    def settle(self, q, states):
+    def settle(self, which, q, states):
         """The equilibrium at each trial warm-started from its state; valid where Newton converges there."""
         from ..core.cosserat import solve_rod
 
@@ -179,7 +179,7 @@ class _RodDescent:
                 T[k] = self._poses(r[None], a[None], solution.x[None])[0]
         return settled, valid, T
 
-    def derivative(self, q, states, T, residuals, weight):
+    def derivative(self, which, q, states, T, residuals, weight):
         rho, alpha = _true_joints(self.robot, q)
         J = np.array([rod_jacobian(self.robot.tubes, r, a, x, self.robot.mechanics, self.robot.loads)
                       for r, a, x in zip(rho, alpha, states)])
@@ -212,7 +212,6 @@ class _CompiledDescent:
         self.d = np.array([ts.preshaped_lengths for ts in tube_sets])[self.rows]
         self.bounds_high = bounds_high
         self.true_joints = true_joints or (lambda rho, alpha: (rho, alpha))
-        self.index = np.arange(len(self.rows))  # the problems the next call is about (set by the driver)
 
     def _solve(self, which, q, psi):
         from ..core.compiled_transmission import tip_poses as compiled_tip_poses, warm_steps
@@ -225,21 +224,21 @@ class _CompiledDescent:
         ok &= in_joint_space(self.L[which], self.d[which], rho)
         return new_psi, ok, compiled_tip_poses(self.packed, rho, new_psi, tube_set=self.rows[which])
 
-    def start(self, q, states):
+    def start(self, which, q, states):
         """Each start's equilibrium on the branch of its state (the state itself if it is one)."""
         from ..core.compiled_transmission import tip_poses as compiled_tip_poses
 
-        settled, ok, T = self._solve(self.index, q, states)
+        settled, ok, T = self._solve(which, q, states)
         psi = np.where(ok[:, None], settled, states)
         if not ok.all():
             rho, alpha = self.true_joints(q[~ok, :self.n], q[~ok, self.n:])
-            T[~ok] = compiled_tip_poses(self.packed, rho, psi[~ok], tube_set=self.rows[self.index][~ok])
+            T[~ok] = compiled_tip_poses(self.packed, rho, psi[~ok], tube_set=self.rows[which][~ok])
         return psi, T
 
-    def settle(self, q, states):
-        return self._solve(self.index, q, states)
+    def settle(self, which, q, states):
+        return self._solve(which, q, states)
 
-    def derivative(self, q, states, T, residuals, weight):
+    def derivative(self, which, q, states, T, residuals, weight):
         """d (-residual) / dq by forward differences (backward at an upper bound), every joint's nudge of every
         problem in one batch; ``residuals(T, which)`` weighs the direction as the driver does."""
         n2, K = 2 * self.n, len(q)
@@ -248,10 +247,10 @@ class _CompiledDescent:
         for j in range(n2):
             h[j] = np.where(q[:, j] + self.NUDGE <= self.bounds_high[j], self.NUDGE, -self.NUDGE)
             nudged[j * K:(j + 1) * K, j] += h[j]
-        which = np.tile(self.index, n2)
-        _, _, T_nudged = self._solve(which, nudged, np.tile(states, (n2, 1)))
-        e = residuals(T, self.index)
-        e_nudged = residuals(T_nudged, which).reshape(n2, K, -1)
+        nudged_which = np.tile(which, n2)
+        _, _, T_nudged = self._solve(nudged_which, nudged, np.tile(states, (n2, 1)))
+        e = residuals(T, which)
+        e_nudged = residuals(T_nudged, nudged_which).reshape(n2, K, -1)
         return -np.transpose((e_nudged - e[None]) / h[:, :, None], (1, 2, 0))
 
 
@@ -298,8 +297,7 @@ def _descend(descent, q0, states, targets, directions, bounds_low, bounds_high, 
         """(target - tip, weighted (direction - tip axis z)) (K, 6)."""
         return np.concatenate([targets[which] - T[:, :3, 3], weight[which] * (unit[which] - T[:, :3, 2])], axis=1)
 
-    descent.index = np.arange(S)
-    states, T = descent.start(q, np.array(states, dtype=float))
+    states, T = descent.start(np.arange(S), q, np.array(states, dtype=float))
     e = residuals(T, np.arange(S))
     A = np.zeros((S, 6, size))
     stale = np.ones(S, dtype=bool)
@@ -316,13 +314,11 @@ def _descend(descent, q0, states, targets, directions, bounds_low, bounds_high, 
             break
         fresh = np.flatnonzero(running & stale)
         if fresh.size:
-            descent.index = fresh
-            A[fresh] = descent.derivative(q[fresh], states[fresh], T[fresh], residuals, weight[fresh]) / scale
+            A[fresh] = descent.derivative(fresh, q[fresh], states[fresh], T[fresh], residuals, weight[fresh]) / scale
             stale[fresh] = False
         index = np.flatnonzero(running)
         trial = _damped_step(A[index], e[index], q[index], damping[index], bounds_low, bounds_high, free, scale, limit)
-        descent.index = index
-        settled, valid, T_t = descent.settle(trial, states[index])
+        settled, valid, T_t = descent.settle(index, trial, states[index])
         e_t = residuals(T_t, index)
         with np.errstate(invalid="ignore"):
             better = valid & (np.sum(e_t**2, axis=1) < np.sum(e[index] ** 2, axis=1))

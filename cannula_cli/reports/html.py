@@ -240,14 +240,18 @@ def workspace_figure(workspace, title: str):
 
 
 def error_magnification(errors_mm: np.ndarray, extent_mm: float) -> float:
-    """A round factor that draws the largest error at about a tenth of the shape's extent (1 for errors that
-    large already; at most ``ERROR_MAGNIFICATION_LIMIT``)."""
+    """A round factor (1, 2 or 5 times a power of ten) that draws the largest error at about a tenth of the
+    shape's extent; 1 for errors that large already, at most ``ERROR_MAGNIFICATION_LIMIT``.
+
+    >>> error_magnification(np.array([[0.1, 0.0, 0.0]]), 100.0)
+    100.0
+    """
     largest = float(np.nanmax(np.linalg.norm(errors_mm, axis=1))) if len(errors_mm) else 0.0
-    if largest <= 0 or not np.isfinite(largest):
+    if not (largest > 0 and np.isfinite(largest)):
         return 1.0
     wanted = min(max(0.1 * extent_mm / largest, 1.0), ERROR_MAGNIFICATION_LIMIT)
-    return float(10 ** np.floor(np.log10(wanted)) * (5 if wanted / 10 ** np.floor(np.log10(wanted)) >= 5 else
-                                                      2 if wanted / 10 ** np.floor(np.log10(wanted)) >= 2 else 1))
+    decade = 10.0 ** np.floor(np.log10(wanted))
+    return float(decade * max(m for m in (1, 2, 5) if m * decade <= wanted * (1 + 1e-12)))
 
 
 def measurements_figure(result, title: str):
