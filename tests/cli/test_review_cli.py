@@ -171,4 +171,6 @@ def test_the_page_opens_offline_and_has_the_reports_numbers(reviewed):
         cell = next(e for e in data["snap_maps"][0]["map"] if e["l2_mm"] == data["sweep"]["l2_mm"])
         snap = data["sweep"]["snaps"][0]
         assert snap["energy_released_mJ"] == pytest.approx(cell["energy_released_mJ"], rel=1e-3)
-        assert snap["tip_jump_mm"] == pytest.approx(cell["tip_jump_mm"], rel=1e-3)
+        # the map places a snap to 5e-5 rad; next to a fold the tube angles move as the square root of the
+        # rotation left, sqrt(5e-5) = 7e-3 rad, which moves a tip some 40 mm off the axis by 0.3 mm
+        assert snap["tip_jump_mm"] == pytest.approx(cell["tip_jump_mm"], abs=0.5)
