@@ -100,14 +100,15 @@ def simulate(design: Design | str | Path, path_file: str | Path, effects: list[s
                               repeats, seed)
 
 
-def fk(design: Design | str | Path, rho_mm=None, alpha_deg=None, mechanics: str | None = None) -> ForwardKinematics:
+def fk(design: Design | str | Path, rho_mm=None, alpha_deg=None, mechanics: str | None = None, loads=None) -> ForwardKinematics:
     """Forward kinematics along a path of commanded joint values from home, in order (the mechanics is path dependent).
 
     ``rho_mm`` and ``alpha_deg``: one configuration (n,) or a path (W, n);
     the robot starts at the design's home and moves along straight joint-space
     segments through them. The result's configuration 0 is home. A value left
-    out stays at home for every waypoint; without joint values, just home. ``mechanics``: rigid, transmission or distributed
-    (default: the design's, with its effects).
+    out stays at home for every waypoint; without joint values, just home (as with an empty path, (0, n)).
+    ``mechanics``: rigid, transmission or distributed (default: the design's, with its effects); ``loads``
+    (``core.loads.Loads``) in place of the design's.
     """
     design = _loaded(design)
     home = design.joints.home
@@ -122,7 +123,7 @@ def fk(design: Design | str | Path, rho_mm=None, alpha_deg=None, mechanics: str 
         raise ValueError(f"rho_mm {rho.shape} and alpha_deg {alpha.shape}: expected the same shape, (n,) or (W, n), n = {n}")
     rho = np.vstack([home.rho_mm, rho])
     alpha = np.vstack([home.alpha_deg, alpha])
-    return design.robot.forward_kinematics(rho, np.radians(alpha), mechanics)
+    return design.robot.forward_kinematics(rho, np.radians(alpha), mechanics, loads)
 
 
 def jacobian(result: ForwardKinematics, k: int = -1, marker: str = "tip") -> np.ndarray:

@@ -55,7 +55,9 @@ def fk(
 
 def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
          csv_out=None, markers="tip", jacobian=False, stability=True, jacobian_marker="tip", html_page=False):
-    from ..core.forward import forward_kinematics
+    import numpy as np
+
+    from .. import api
     from ..reports.fk import fk_payload, write_fk_plot, write_fk_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -88,9 +90,8 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
     else:
         targets = []
     path = path_from_home(design, targets)
-    # the robot's own joint values: commanded plus any calibrated zero offsets
-    rho_true, alpha_true = design.robot.joints(path.rho_mm, path.alpha_rad)
-    result = forward_kinematics(design.robot.tubes, rho_true, alpha_true, mechanics, loads)
+    result = api.fk(design, path.rho_mm[1:], path.alpha_deg[1:], mechanics, loads)
+    rho_true = np.array([c.rho for c in result.configurations])  # commanded plus any calibrated zero offsets
     show = list(range(1, len(path.labels))) if targets else [0]
 
     if csv_out is not None:

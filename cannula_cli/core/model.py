@@ -103,9 +103,10 @@ class Cannula:
         """Other nominal tubes (a manufactured sample), with the same calibration, loads and offsets."""
         return dataclasses.replace(self, nominal=nominal)
 
-    def forward_kinematics(self, rho_mm, alpha_rad, mechanics: str | None = None):
-        """``core.forward.forward_kinematics`` along a commanded path (W, n) [mm, rad], every correction applied."""
+    def forward_kinematics(self, rho_mm, alpha_rad, mechanics: str | None = None, loads: Loads | None = None):
+        """``core.forward.forward_kinematics`` along a commanded path (W, n) [mm, rad], every correction applied;
+        ``loads`` in place of the robot's own, where given."""
         from .forward import forward_kinematics
 
         rho, alpha = self.joints(np.atleast_2d(rho_mm), np.atleast_2d(alpha_rad))
-        return forward_kinematics(self.tubes, rho, alpha, mechanics or self.mechanics, self.loads)
+        return forward_kinematics(self.tubes, rho, alpha, mechanics or self.mechanics, self.loads if loads is None else loads)
