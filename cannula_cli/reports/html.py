@@ -85,16 +85,18 @@ def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
         title += f" ({len(chosen)} of {len(merged)} configurations, evenly chosen)"
         merged = [merged[k] for k in chosen]
     for c, (label, shape) in enumerate(merged):
+        short = label.split(" (")[0]  # the name; the joint values a label may carry go to the legend and hover
         for i, tube in enumerate(design.tubes):
             mask = shape.s <= shape.end_s[i] + 1e-9
             vertices, triangles = _tube_surface(shape.p[mask], shape.R[mask], tube.od_mm / 2)
             fig.add_trace(go.Mesh3d(x=vertices[:, 0], y=vertices[:, 1], z=vertices[:, 2], i=triangles[:, 0],
                                     j=triangles[:, 1], k=triangles[:, 2], color=TUBE_COLOURS[i % len(TUBE_COLOURS)],
-                                    flatshading=False, name=f"{label}: {_tube_label(design, i)}, od {tube.od_mm:g} mm",
-                                    legendgroup=label, showlegend=True, hoverinfo="name"))
+                                    flatshading=False, name=f"{_tube_label(design, i)}, od {tube.od_mm:g} mm",
+                                    legendgroup=f"tube {i}", showlegend=c == 0, hovertext=f"{short}: {_tube_label(design, i)}",
+                                    hoverinfo="text"))
         tip = shape.T_tip[:3, 3]
-        fig.add_trace(go.Scatter3d(x=[tip[0]], y=[tip[1]], z=[tip[2]], mode="markers+text", text=[label],
-                                   textposition="top center", marker=dict(size=3, color="black"), legendgroup=label,
+        fig.add_trace(go.Scatter3d(x=[tip[0]], y=[tip[1]], z=[tip[2]], mode="markers+text", text=[short],
+                                   textposition="top center", marker=dict(size=3, color="black"),
                                    name=f"{label}: tip ({tip[0]:.2f}, {tip[1]:.2f}, {tip[2]:.2f}) mm"))
     fig.update_layout(title=title, scene=_scene(np.concatenate([shape.p for _, shape in merged])),
                       legend=dict(font=dict(size=10)), margin=dict(l=0, r=0, t=50, b=0), height=640)
