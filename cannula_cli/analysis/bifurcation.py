@@ -431,7 +431,6 @@ class SnapSweep:
 def snap_sweep(design: Design, snap_map: SnapMap, step_deg: float = SWEEP_STEP_DEG) -> SnapSweep | None:
     """The turn of ``snap_map``'s rotated tube through a snap (``SnapSweep``), under the snap map's mechanics; None
     where no swept overlap snaps."""
-    from ..core.differential import configuration_stability
     from ..specs.paths import JointPath
 
     snapping = [e for e in snap_map.entries if np.isfinite(e.snap_alpha_deg)]
@@ -447,8 +446,18 @@ def snap_sweep(design: Design, snap_map: SnapMap, step_deg: float = SWEEP_STEP_D
     rho = np.vstack([home.rho_mm, np.repeat(np.array(entry.rho_mm, dtype=float)[None], len(turn), axis=0)])
     path = JointPath(["home"] + [f"{t:g} deg" for t in turn], rho, alpha)
     fk = design.robot.forward_kinematics(path.rho_mm, path.alpha_rad, snap_map.mechanics)
+    margin, snaps = margins_and_snaps(fk)
+    return SnapSweep(snap_map.rotate, snap_map.against, entry.l2_mm, path, fk, margin, snaps)
+
+
+def margins_and_snaps(fk: ForwardKinematics) -> tuple[np.ndarray, list[dict]]:
+    """Along a forward-kinematics path: each waypoint's snap margin [deg] (the smallest rotation of one tube, the
+    others held, before its branch ends; inf: none within a turn), and each snap past the lead-in (the waypoint
+    it happened after, its joint values, the energy it released and the tip's jump)."""
+    from ..core.differential import configuration_stability
+
     margin = np.degrees([configuration_stability(fk, k).margin_rad for k in range(len(fk.configurations))])
     snaps = [{"after_waypoint": int(s.segment), "alpha_deg": np.degrees(s.alpha).tolist(),
               "energy_released_mJ": float(s.energy_released), "tip_jump_mm": snap_tip_jump(fk.tubes, s)}
              for s in fk.snaps if not s.on_lead_in]
-    return SnapSweep(snap_map.rotate, snap_map.against, entry.l2_mm, path, fk, margin, snaps)
+    return margin, snaps

@@ -207,10 +207,20 @@ def write_fk_report(design, path, result, show, root, stability=None) -> Path:
     return write_report(folder / "fk.md", f"Forward kinematics: {design.name}", sections)
 
 
+CONFIGURATION_HEADER = ["configuration", "rho [mm]", "alpha [deg]", "psi [deg]", "tip [mm]", "stable"]
+
+
+def configuration_rows(records: list[tuple[str, dict]]) -> list[list[str]]:
+    """(name, ``configuration_record``) as the reports and pages write them (stable "yes" or "no")."""
+    return [[name, ", ".join(f"{x:g}" for x in rec["rho_mm"]), ", ".join(f"{x:g}" for x in rec["alpha_deg"]),
+             ", ".join(f"{x:.1f}" for x in rec["psi_deg"]), ", ".join(f"{x:.2f}" for x in rec["tip_mm"]),
+             "yes" if rec["stable"] else "no"] for name, rec in records]
+
+
 def write_fk_page(design, path, result: ForwardKinematics, show, root, payload: dict) -> Path:
     """The interactive page of an fk run (``reports.html``): the shown configurations to scale, and the path
     frame by frame with its snaps and the snap margin at every waypoint."""
-    from ..core.differential import configuration_stability
+    from ..analysis.bifurcation import margins_and_snaps
     from .html import figure_html, html_table, path_figure, shapes_figure, write_page
 
     folder = report_dir(root, design.name)
@@ -218,15 +228,10 @@ def write_fk_page(design, path, result: ForwardKinematics, show, root, payload: 
     shapes = shapes_for(result, path.labels, show)
     sections = [("Shapes", figure_html(shapes_figure(design, shapes, f"{design.name}: the shape under the {result.mechanics} "
                                                                      "model, to scale (each tube its outer diameter)"), "shapes"))]
-    rows = [[rec["label"], ", ".join(f"{v:g}" for v in rec["rho_mm"]), ", ".join(f"{v:g}" for v in rec["alpha_deg"]),
-             ", ".join(f"{v:.2f}" for v in rec["psi_deg"]), ", ".join(f"{v:.2f}" for v in rec["tip_mm"]),
-             "yes" if rec["stable"] else "no"] for rec in payload["configurations"]]
-    sections.append(("Configurations", html_table(["configuration", "rho [mm]", "alpha [deg]", "psi [deg]", "tip [mm]",
-                                                   "stable"], rows)))
+    rows = configuration_rows([(rec["label"], rec) for rec in payload["configurations"]])
+    sections.append(("Configurations", html_table(CONFIGURATION_HEADER, rows)))
     if len(result.configurations) > 1:
-        margin = np.degrees([configuration_stability(result, k).margin_rad for k in range(len(result.configurations))])
-        snaps = [{"after_waypoint": int(s.segment), "energy_released_mJ": float(s.energy_released),
-                  "tip_jump_mm": snap_tip_jump(result.tubes, s)} for s in result.snaps if not s.on_lead_in]
+        margin, snaps = margins_and_snaps(result)
         sections.append(("Along the path", figure_html(path_figure(
             design, list(path.labels), result, margin, snaps, f"{design.name}: the path from home, waypoint by waypoint "
                                                               f"({result.mechanics} model)"), "path")))

@@ -11,7 +11,7 @@ from ..analysis.review import Review, model_parameters
 from .bifurcation import plot_snap_map, snap_map_payload
 from .calibration import plot_residuals, plot_worst_shapes
 from .figures import TUBE_COLOURS, save_figure, plot_shapes, plt
-from .fk import configuration_record
+from .fk import CONFIGURATION_HEADER, configuration_record, configuration_rows
 from .markdown import report_dir, table, write_report
 from .tolerance import headline_parameters, plot_tornado
 
@@ -145,19 +145,11 @@ def plot_workspace(review: Review, path) -> Path:
 
 
 RULE_HEADER = ["rule", "result", "numbers"]
-CONFIGURATION_HEADER = ["configuration", "rho [mm]", "alpha [deg]", "psi [deg]", "tip [mm]", "stable"]
 
 
 def rule_rows(review: Review) -> list[list[str]]:
     """The design rules as the report and the page write them (result "pass" or "FAIL")."""
     return [[r.rule, "pass" if r.passed else "FAIL", r.message] for r in review.rules]
-
-
-def configuration_rows(payload: dict) -> list[list[str]]:
-    """The named configurations as the report and the page write them (stable "yes" or "no")."""
-    return [[name, ", ".join(f"{x:g}" for x in rec["rho_mm"]), ", ".join(f"{x:g}" for x in rec["alpha_deg"]),
-             ", ".join(f"{x:.1f}" for x in rec["psi_deg"]), ", ".join(f"{x:.2f}" for x in rec["tip_mm"]),
-             "yes" if rec["stable"] else "no"] for name, rec in payload["configurations"].items()]
 
 
 def sweep_payload(review: Review) -> dict | None:
@@ -190,7 +182,7 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
     sections.append(("Shapes at the named configurations",
                      figure_html(shapes_figure(design, shapes, f"{design.name}: the named configurations to scale, each "
                                                                 f"tube its outer diameter ({review.mechanics} model)"),
-                                 "shapes") + html_table(CONFIGURATION_HEADER, configuration_rows(payload))))
+                                 "shapes") + html_table(CONFIGURATION_HEADER, configuration_rows(payload["configurations"].items()))))
     if review.sweep is not None:
         sweep = data["sweep"]
         words = (f"{sweep['rotate']} turned against {sweep['against']} at a curved overlap of {sweep['l2_mm']:.1f} mm "
@@ -280,7 +272,7 @@ def write_review(review: Review, root) -> Path:
         + ("" if w["median_snap_margin_deg"] is None else f" (median {w['median_snap_margin_deg']:.0f} deg, a full turn counted for none)")
         + f".\n\n![workspace]({figures['workspace'].name})"
     )))
-    rows = [row[:-1] + ["**no**" if row[-1] == "no" else row[-1]] for row in configuration_rows(payload)]
+    rows = [row[:-1] + ["**no**" if row[-1] == "no" else row[-1]] for row in configuration_rows(payload["configurations"].items())]
     sections.append(("Shapes at the named configurations", table(CONFIGURATION_HEADER, rows)
                      + f"\n\n![shapes]({figures['shapes'].name})"))
     if len(design.tubes) > 1:
