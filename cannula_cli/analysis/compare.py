@@ -11,7 +11,8 @@ import numpy as np
 from ..core.parameters import effects_of_mechanics
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
-from .diagnosis import Score, fold_assignment, score_model
+from .diagnosis import Score, score_model
+from .heldout import repeated_folds
 from .observation import position_noise
 
 
@@ -40,7 +41,7 @@ def compare(models: list[tuple[str, Design, MeasurementSet]], noise_mm: float | 
     folds for every design)."""
     data = models[0][2]
     noise_mm, noise_source = position_noise(data, noise_mm)
-    fold_of = fold_assignment(data, min(folds, len(np.unique(data.point_waypoint))), seed)
+    fold_of = repeated_folds(data, folds, seed)
     configs = np.unique(data.point_waypoint)
     names = np.array([m.name for m in data.markers])
     out = []
@@ -50,10 +51,10 @@ def compare(models: list[tuple[str, Design, MeasurementSet]], noise_mm: float | 
         effects = list(dict.fromkeys(effects_of_mechanics(design.model.mechanics) + design.model.effects))
         start = dict(design.calibration.parameters) if design.calibration is not None else {}
         score = score_model(design, data, effects, start, fold_of, grid=True, noise=(noise_mm, None))
-        heldout = np.linalg.norm(score.heldout_residuals_mm, axis=1)
+        heldout = score.heldout_point_errors_mm
         train = score.fit.after.distances_mm
-        by_config = np.array([np.sqrt(np.mean(heldout[data.point_waypoint == c] ** 2)) for c in configs])
-        per_marker = {m: (float(np.sqrt(np.mean(train[names == m] ** 2))), float(np.sqrt(np.mean(heldout[names == m] ** 2))))
+        by_config = np.array([np.sqrt(np.mean(heldout[data.point_waypoint == c] ** 2)) for c in configs])  # NaN: changed branch
+        per_marker = {m: (float(np.sqrt(np.mean(train[names == m] ** 2))), float(np.sqrt(np.nanmean(heldout[names == m] ** 2))))
                       for m in data.marker_names}
         out.append(Compared(label, design, score, by_config, per_marker))
     return Comparison(models[0][2], out, None if noise_mm is None else float(np.sqrt(3.0) * noise_mm), noise_source,

@@ -12,11 +12,13 @@ when it lowers the held-out error significantly (a one-sided Wilcoxon test on
 the configurations' held-out errors, p < 0.05, and at least 5 %), and the
 ladder repeats until nothing improves or the error reaches the noise.
 
-Cross-validation is linearised: each fold's refit is one Gauss-Newton step
-from the full fit on the training points, with the fit's own Jacobian (kept
-inside the fit's bounds), and the held-out points are predicted to first order. Exact for a model linear in
-its parameters near the fit; it needs no model solve, which is what makes
-the rod-model candidates affordable.
+Cross-validation is repeated K-fold and knows the robot's branches
+(``analysis.heldout``): each fold is refitted by one Gauss-Newton step from the
+full fit (exactly where that step cannot be trusted) and its held-out points
+are predicted by the model there, along the whole path. A held-out
+configuration predicted on another branch than the full fit's sits next to a
+snap: it is counted and named, and left out of every score the ladder
+compares, so that one configuration next to a fold cannot decide a verdict.
 
 Errors are RMS point distances [mm]; the noise of sigma mm per coordinate
 gives an RMS distance of sqrt(3) sigma.
@@ -27,16 +29,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import stats
 
 from ..core.cosserat import load_compiled_kernels
 from ..core.effects import EFFECTS
-from ..core.parameters import (LOAD_PARAMETERS, effect_parameters, effects_of_mechanics, is_additive, mechanics_for, moves_both_ways,
-                               nominal_values, null_value)
+from ..core.parameters import effect_parameters, effects_of_mechanics, mechanics_for, moves_both_ways, nominal_values, null_value
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationOptions, CalibrationResult, calibrate, solved_one_by_one
 from .distribute import one_blas_thread, run_each_as_done
+from .heldout import FOLD_REPEATS, BranchChange, HeldOut, heldout_blocks, repeated_folds
 from .observation import position_noise
 from .residuals import error_trends
 
@@ -46,12 +48,6 @@ CANDIDATE_EVALUATIONS = 10  # a candidate starts from the current fit: its effec
 NOISE_FACTOR_STOP = 1.05  # held-out error within 5 % of the noise: nothing left to find
 UNEXPLAINED_FACTOR = 1.3  # a final held-out error above this many noise levels: something is not modelled
 CURVED_TORSION_STARTS = (30.0, 10.0, 3.0, 1.0, 0.3)  # decades where torsion in the curved sections acts
-LSTSQ_RCOND = 1e-8  # directions the data barely see do not move a fold's linearised refit
-LINEAR_STEP_LIMIT = 0.5  # a fold's step beyond this relative change of a scale or ratio is not a small step
-ADDITIVE_STEP_LIMIT = 10.0  # nor beyond this many typical sizes of an offset (10 mm, 10 deg)
-LOAD_STEP_LIMIT = 100.0  # a small load bends the robot in proportion: 100 m/s^2 or 1 N before a fold's step is doubted
-LINEAR_RESIDUAL_LIMIT = 10.0  # held-out residuals this many times the training ones: the linearisation failed
-EXACT_REFIT_EVALUATIONS = 5  # a fold refit starts at the full fit: a few steps bring it to the fold's optimum
 DIVERGED_FACTOR = 1e3  # held-out residuals this many times the training ones even after an exact refit
 NOT_MODELLED = ("clearance and friction between the tubes", "hysteresis of the superelastic material",
                 "precurvature that varies along a section", "tube ovality and wall-thickness variation",
@@ -78,10 +74,31 @@ class Score:
     heldout_by_configuration: np.ndarray  # mean squared normalised held-out residual of each configuration
     heldout_score: float = float("nan")  # RMS normalised held-out residual, positions and orientations [noise levels]
     train_score: float = float("nan")  # RMS normalised training residual [noise levels]
-    cv_method: str = "linearised"  # how the held-out errors were computed
+    cv_method: str = ""  # where the held-out errors depart from the scheme (``heldout.SCHEME``): exact refits
     diverged: bool = False  # the held-out prediction failed: ranked last, never a rival
     heldout_error_deg: float | None = None  # RMS held-out orientation error [deg per point] (None: no orientations)
     heldout_residuals_mm: np.ndarray | None = None  # (M, 3) held-out position residuals, base frame [mm]
+    heldout: HeldOut | None = None  # the cross-validation behind the held-out figures
+
+    @property
+    def branch_changes(self) -> list[BranchChange]:
+        """Held-out configurations predicted on another branch than the full fit's (left out of the scores)."""
+        return [] if self.heldout is None else self.heldout.branch_changes
+
+    @property
+    def heldout_point_errors_mm(self) -> np.ndarray:
+        """(M,) each point's held-out distance, RMS over the repetitions [mm]; NaN where its configuration changed
+        branch."""
+        M = len(self.fit.data.markers)
+        errors = np.sqrt(self.heldout.squared[:M]) * self.fit.observation.sigma_mm
+        return np.where(self.heldout.branch_changed[:M], np.nan, errors)
+
+    @property
+    def heldout_spread(self) -> tuple[float, float] | None:
+        """The lowest and highest held-out score [noise levels] of the cross-validation's repetitions."""
+        if self.heldout is None or not np.isfinite(self.heldout.repeat_scores).all():
+            return None
+        return float(np.min(self.heldout.repeat_scores)), float(np.max(self.heldout.repeat_scores))
 
     def progress_words(self) -> str:
         """The held-out figures with their units, and the normalised score that ranks the candidates."""
@@ -118,18 +135,18 @@ class Diagnosis:
     failed: list["FailedCandidate"] = field(default_factory=list)  # candidates whose fit failed numerically
     session_folds: list = field(default_factory=list)  # per ladder step, each session held out (``session_folds``)
     dependence: list = field(default_factory=list)  # where the final model's rest lives (``residual_dependence``)
+    fold_seeds: tuple[int, ...] = (0,)  # one shuffle of the configurations into folds per seed
+    fold_count: int = 5
 
     @property
     def final(self) -> Score:
         return self.steps[-1]
 
-
-def fold_assignment(data: MeasurementSet, folds: int, seed: int) -> np.ndarray:
-    """Fold of each point (M,): whole configurations together, configurations shuffled by ``seed``."""
-    configs = np.unique(data.point_waypoint)
-    order = np.random.default_rng(seed).permutation(configs)
-    fold_of_config = {c: k % folds for k, c in enumerate(order)}
-    return np.array([fold_of_config[w] for w in data.point_waypoint])
+    @property
+    def folds_words(self) -> str:
+        """The cross-validation in a phrase: how many shuffles of how many folds, their seeds."""
+        seeds = ", ".join(str(s) for s in self.fold_seeds)
+        return f"{len(self.fold_seeds)} x {self.fold_count}-fold (seeds {seeds})"
 
 
 def candidate_starts(effect: str, n: int) -> list[dict[str, float]]:
@@ -196,81 +213,39 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
         start_nuisance=start_nuisance, extra_starts=extra), solved)
     # the folds weigh orientations as the full fit ended (its estimate, when it made one): one weight per score
     noise = (noise[0], full.observation.noise_deg if full.observation.oriented.any() else noise[1])
-    heldout, method, diverged = heldout_blocks(design, data, full, folds, mechanics, names, loads, noise, solved)
+    held = heldout_blocks(design, data, full, folds, mechanics, names, loads, noise, solved)
     M = len(data.markers)
     r = full.block_residuals
     point_of = full.observation.block_point
-    heldout_mm = np.linalg.norm(heldout[:M] * full.observation.sigma_mm[:, None], axis=1)
+    kept = ~held.branch_changed
+    position_kept = kept[:M]
+    heldout_mm2 = held.squared[:M] * full.observation.sigma_mm**2
     d2 = full.after.distances_mm**2
     N = r.size
     k_params = full.block_jacobian.shape[-1]
     rss = float(np.sum(r**2))
     bic = N * np.log(max(rss, 1e-300) / N) + k_params * np.log(N)
     configs = np.unique(data.point_waypoint)
-    squared = np.sum(heldout**2, axis=1)
-    by_config = np.array([np.mean(squared[data.point_waypoint[point_of] == c]) for c in configs])
-    heldout_rms = float(np.sqrt(np.mean(squared)))
+    block_waypoint = data.point_waypoint[point_of]
+    by_config = np.array([np.mean(held.squared[block_waypoint == c]) if kept[block_waypoint == c].all() else np.nan
+                          for c in configs])
+    heldout_rms = float(np.sqrt(np.mean(held.squared[kept]))) if kept.any() else float("nan")
     train_rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
-    diverged = diverged or not np.isfinite(heldout_rms) or heldout_rms > DIVERGED_FACTOR * max(train_rms, 1.0)
-    oriented = full.observation.block_is_orientation
-    heldout_deg = (float(np.sqrt(np.mean(np.sum((heldout[oriented] * full.observation.noise_deg) ** 2, axis=1))))
+    diverged = held.diverged or not np.isfinite(heldout_rms) or heldout_rms > DIVERGED_FACTOR * max(train_rms, 1.0)
+    oriented = full.observation.block_is_orientation & kept
+    heldout_deg = (float(np.sqrt(np.mean(held.squared[oriented] * full.observation.noise_deg**2)))
                    if oriented.any() else None)
     R_frames = np.stack([f.R for f in full.frames])[data.point_session]
-    heldout_base = np.einsum("mji,mj->mi", R_frames, heldout[:M] * full.observation.sigma_mm[:, None])
-    return Score(list(effects), mechanics, full, float(np.sqrt(d2.mean())), float(np.sqrt(np.mean(heldout_mm**2))), float(bic),
-                 by_config, heldout_rms, train_rms, method, bool(diverged), heldout_deg, heldout_base)
+    heldout_base = np.einsum("mji,mj->mi", R_frames, held.residuals[:M] * full.observation.sigma_mm[:, None])
+    heldout_error = float(np.sqrt(np.mean(heldout_mm2[position_kept]))) if position_kept.any() else float("nan")
+    return Score(list(effects), mechanics, full, float(np.sqrt(d2.mean())), heldout_error, float(bic),
+                 by_config, heldout_rms, train_rms, held.method, bool(diverged), heldout_deg, heldout_base, held)
 
 
 def base_effects(base: CalibrationResult, n: int) -> list[str]:
     """The effects whose parameters a fit already has."""
     fitted = set(base.values)
     return [e for e in EFFECTS if parameters_for([e], n, base.data) and set(parameters_for([e], n, base.data)) <= fitted]
-
-
-def heldout_blocks(design, data, full: CalibrationResult, folds: np.ndarray, mechanics, names, loads, noise, solved=None):
-    """Held-out normalised residual blocks (B, 3) of every fold, how they were computed, and whether it failed.
-
-    The fast path refits each fold by one Gauss-Newton step at the full fit
-    (needs no model solve); a step that would leave the fit's bounds is the
-    bounded linear least-squares step instead (a fit against a bound, such as
-    gravity at its limit, stays there as the exact refit would). Where that step leaves the region in which a
-    linearisation can be trusted (a parameter moved by more than
-    ``LINEAR_STEP_LIMIT`` of its coordinate, a bound crossed, or held-out
-    residuals ``LINEAR_RESIDUAL_LIMIT`` times the training ones) the fold is
-    refitted exactly from the full fit.
-    """
-    J, r = full.block_jacobian, full.block_residuals
-    point_of = full.observation.block_point
-    block_fold = folds[point_of]
-    X = J.shape[-1]
-    P = len(names)
-    train_rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
-    # a scale or ratio is nonlinear beyond a fraction of itself; an offset, a load or gravity acts nearly linearly
-    step_limit = np.array([LOAD_STEP_LIMIT if name in LOAD_PARAMETERS else ADDITIVE_STEP_LIMIT if is_additive(name)
-                           else LINEAR_STEP_LIMIT for name in names])
-    heldout = np.empty_like(r)
-    exact_folds = 0
-    for k in np.unique(folds):
-        train = block_fold != k
-        A = J[train].reshape(-1, X)
-        step = np.linalg.lstsq(A, -r[train].ravel(), rcond=LSTSQ_RCOND)[0]
-        if full.step_room is not None and not np.all((full.step_room[0] <= step) & (step <= full.step_room[1])):
-            room = (np.minimum(full.step_room[0], 0.0), np.maximum(full.step_room[1], 0.0))
-            step = optimize.lsq_linear(A, -r[train].ravel(), bounds=room, method="bvls").x
-        predicted = r[~train] + J[~train] @ step
-        trusted = (np.all(np.abs(step[:P]) <= step_limit)
-                   and np.sqrt(np.mean(np.sum(predicted**2, axis=1))) <= LINEAR_RESIDUAL_LIMIT * max(train_rms, 1.0))
-        if trusted:
-            heldout[~train] = predicted
-            continue
-        exact_folds += 1
-        refit = calibrate(design, data, CalibrationOptions(
-            mechanics, names, loss="least_squares", start_values=full.values, grid=False, local_fits=1, loads=loads,
-            max_nfev=EXACT_REFIT_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1], start_nuisance=full.nuisance,
-            fit_mask=folds != k), solved)
-        heldout[~train] = refit.block_residuals[~train]
-    method = "linearised" if exact_folds == 0 else f"exact refit in {exact_folds} of {len(np.unique(folds))} folds"
-    return heldout, method, not np.all(np.isfinite(heldout))
 
 
 def ranked(scores: list[Score]) -> list[Score]:
@@ -283,10 +258,17 @@ def significantly_better(candidate: Score, current: Score) -> bool:
         return False
     if candidate.heldout_score > (1.0 - MIN_RELATIVE_IMPROVEMENT) * current.heldout_score:
         return False
-    diff = current.heldout_by_configuration - candidate.heldout_by_configuration
-    if np.all(diff == 0):
+    diff = paired_differences(current, candidate)
+    if diff.size == 0 or np.all(diff == 0):
         return False
     return bool(stats.wilcoxon(diff, alternative="greater").pvalue < SIGNIFICANCE)
+
+
+def paired_differences(worse: Score, better: Score) -> np.ndarray:
+    """Per configuration, ``worse``'s held-out error minus ``better``'s, on the configurations both kept on their
+    branch (a branch change is a question of which side of a snap, for neither model's score)."""
+    diff = worse.heldout_by_configuration - better.heldout_by_configuration
+    return diff[np.isfinite(diff)]
 
 
 @dataclass(frozen=True)
@@ -328,7 +310,7 @@ def default_workers() -> int:
 @one_blas_thread
 def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None, folds: int = 5, seed: int = 0,
              max_steps: int = 4, candidates: list[str] | None = None, progress=None, workers: int | None = None,
-             noise_deg: float | None = None, where: bool = False, executor=None) -> Diagnosis:
+             noise_deg: float | None = None, where: bool = False, executor=None, repeats: int = FOLD_REPEATS) -> Diagnosis:
     """The greedy ladder of the module docstring; ``progress(text)`` is told what is being fitted.
 
     ``workers``: processes that fit candidates side by side (default: the cores, up to 4); an ``executor``
@@ -341,7 +323,7 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
     workers = default_workers() if workers is None else workers
     n = len(design.tubes)
     pool = [e for e in (candidates or list(EFFECTS)) if parameters_for([e], n, data)]
-    fold_of = fold_assignment(data, min(folds, len(np.unique(data.point_waypoint))), seed)
+    fold_of = repeated_folds(data, folds, seed, repeats)
     noise_mm, noise_source = position_noise(data, noise_mm)
     noise_rms = None if noise_mm is None else float(np.sqrt(3.0) * noise_mm)
     noise = (noise_mm, noise_deg)
@@ -403,7 +385,8 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         steps.append(current)
     recommended = [e for e in steps[-1].effects if e not in steps[0].effects]
     diagnosis = Diagnosis(steps, rankings[0] if rankings else [], rankings, recommended, stop, noise_rms, noise_source,
-                          residual_directions=directions, tried=tried, failed=failed)
+                          residual_directions=directions, tried=tried, failed=failed,
+                          fold_seeds=tuple(seed + r for r in range(len(fold_of))), fold_count=int(fold_of.max()) + 1)
     if noise_rms is not None:
         diagnosis.unexplained_ratio = float(steps[-1].heldout_error_mm / noise_rms)
         diagnosis.unexplained = bool(diagnosis.unexplained_ratio > UNEXPLAINED_FACTOR)
@@ -479,6 +462,15 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
             lines.append(f"The data cannot tell {ranking[0].effects[-1]} from {', '.join(rivals)}: their held-out errors "
                          f"do not differ significantly, so the ranking between them is not evidence; measure configurations "
                          f"where their predictions differ to separate them.")
+    for k, step in enumerate(diagnosis.steps):
+        if step.branch_changes:
+            where = "the design's model" if k == 0 else f"the model after step {k}"
+            named = "; ".join(f"{b.label} ({b.next_to}, in {b.repeats} of {len(diagnosis.fold_seeds)} repetitions)"
+                              for b in step.branch_changes)
+            lines.append(f"Left out of the held-out scores of {where}: {len(step.branch_changes)} configuration(s) whose "
+                         f"held-out prediction lands on another branch than the full fit's: {named}. Which side of a snap "
+                         f"a configuration next to a fold is predicted on is a branch question, not evidence of a "
+                         f"missing effect.")
     if diagnosis.session_folds:
         per_step = []
         for k, folds in enumerate(diagnosis.session_folds):
@@ -516,7 +508,7 @@ def indistinguishable(ranking: list[Score]) -> list[str]:
     for other in ranking[1:]:
         if other.diverged:
             continue
-        diff = other.heldout_by_configuration - best.heldout_by_configuration
-        if np.all(diff == 0) or stats.wilcoxon(diff, alternative="greater").pvalue >= SIGNIFICANCE:
+        diff = paired_differences(other, best)
+        if diff.size == 0 or np.all(diff == 0) or stats.wilcoxon(diff, alternative="greater").pvalue >= SIGNIFICANCE:
             out.append(other.effects[-1])
     return out

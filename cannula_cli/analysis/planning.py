@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.joints import joint_space_violations
+from ..core.linalg import pinv
 from ..core.parameters import nominal_values
 from ..specs.design import Design
 from ..specs.measurements import Marker, MeasurementSet
@@ -174,7 +175,7 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
         F = F + infos[best]
         gains.append(scores[best])
     S = marginal_information(F, P)
-    covariance = np.linalg.pinv(S)
+    covariance = pinv(S)
     rng = np.random.default_rng(seed + 1)
     random_scores = []
     for _ in range(random_draws):

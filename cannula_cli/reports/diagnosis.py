@@ -8,6 +8,7 @@ import numpy as np
 
 from ..analysis.calibration import identifiability
 from ..analysis.diagnosis import Diagnosis, Score
+from ..analysis.heldout import SCHEME
 from .calibration import plot_residuals
 from .figures import save_figure, plt
 from .markdown import finite_or_null, report_dir, table, write_report
@@ -27,6 +28,9 @@ def _step(score: Score) -> dict:
             "heldout_error_deg": None if score.heldout_error_deg is None else finite_or_null(score.heldout_error_deg),
             "train_score": score.train_score, "heldout_score": finite_or_null(score.heldout_score), "criterion": score.criterion,
             "crossvalidation": score.cv_method, "diverged": score.diverged, "at_bounds": score.at_bounds,
+            "heldout_score_spread": None if score.heldout_spread is None else list(score.heldout_spread),
+            "branch_changes": [{"configuration": b.label, "repeats": b.repeats, "next_to": b.next_to}
+                               for b in score.branch_changes],
             "correlations": {a: {b: finite_or_null(score.fit.correlations[i, j]) for j, b in enumerate(score.values)}
                              for i, a in enumerate(score.values)},
             "identifiability": identifiability(score.fit)}
@@ -75,8 +79,7 @@ def diagnosis_payload(design, data, diagnosis: Diagnosis) -> dict:
         "residual_directions": diagnosis.residual_directions,
         "snippet": design_snippet(diagnosis),
         "criterion": "BIC on the coordinate residuals: N ln(RSS/N) + k ln N, N = 3 x points, k = parameters + 6 frame",
-        "crossvalidation": ("K folds of whole configurations (seeded), refits linearised at the full fit where the step is "
-                            "small, exact refits where it is not (each candidate says which)"),
+        "crossvalidation": f"{diagnosis.folds_words}: {SCHEME}",
         "scores": ("train_error_mm, heldout_error_mm: RMS point distance [mm]; heldout_error_deg: RMS orientation error "
                    "[deg]; train_score and heldout_score: RMS residual in noise levels, positions and orientations "
                    "together: the held-out score ranks the candidates"),
@@ -100,8 +103,11 @@ def ladder_rows(payload: dict) -> tuple[list[str], list[list[str]]]:
         row = [str(k), ", ".join(s["effects"]) or "(none)", fitted,
                f"{s['train_error_mm']:.3f}", _held(s, "heldout_error_mm")]
         row += [_held(s, "heldout_error_deg"), _held(s, "heldout_score")] if oriented else []
+        spread = s["heldout_score_spread"]
+        row.append("-" if spread is None else f"{spread[0]:.3g} to {spread[1]:.3g}")
+        row.append(str(len(s["branch_changes"])))
         rows.append(row + [f"{s['criterion']:.1f}"])
-    return header + ["BIC"], rows
+    return header + ["held-out score per repetition [noise levels]", "changed branch", "BIC"], rows
 
 
 def candidate_rows(payload: dict) -> tuple[list[str], list[list[str]]]:
@@ -112,7 +118,8 @@ def candidate_rows(payload: dict) -> tuple[list[str], list[list[str]]]:
     rows = []
     for k, r in enumerate(payload["ranking"]):
         notes = (["diverged"] if r["diverged"] else []) + ([f"on a bound: {', '.join(r['at_bounds'])}"] if r["at_bounds"] else []) + (
-            [r["crossvalidation"]] if r["crossvalidation"] != "linearised" else [])
+            [r["crossvalidation"]] if r["crossvalidation"] else []) + (
+            [f"{len(r['branch_changes'])} configuration(s) changed branch"] if r["branch_changes"] else [])
         row = [str(k + 1), r["effect"], f"{r['train_error_mm']:.3f}", _held(r, "heldout_error_mm")]
         row += [_held(r, "heldout_error_deg"), _held(r, "heldout_score")] if oriented else []
         rows.append(row + [f"{r['criterion']:.1f}", "; ".join(notes)])

@@ -6,7 +6,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cannula_cli.analysis.diagnosis import (heldout_blocks, diagnose, fold_assignment, indistinguishable, ranked,
+from cannula_cli.analysis.heldout import fold_assignment, heldout_blocks
+from cannula_cli.analysis.diagnosis import (diagnose, indistinguishable, ranked,
                                             score_model, significantly_better)
 from cannula_cli.analysis.observation import Frame
 from cannula_cli.analysis.simulation import simulate
@@ -72,13 +73,13 @@ def test_a_linearised_refit_that_leaves_its_region_is_redone_exactly(tmp_path):
     folds = fold_assignment(data, 4, 0)
     base = score_model(design, data, ["transmission_torsion"], {}, folds, noise=(NOISE_MM, None))
     score = score_model(design, data, ["transmission_torsion", "angle_offset"], base.values, folds, noise=(NOISE_MM, None), base=base.fit)
-    assert score.cv_method == "linearised"
+    assert "exact refit" not in score.cv_method
     broken = dataclasses.replace(score.fit, block_jacobian=score.fit.block_jacobian.copy())
     broken.block_jacobian[:, :, 2] *= 1e-4  # alpha2_offset_deg: the data seem to barely see it
-    heldout, method, diverged = heldout_blocks(design, data, broken, folds, "transmission", list(score.values), design.robot.known_loads,
-                                                (NOISE_MM, None))
-    assert method == "exact refit in 4 of 4 folds" and not diverged
-    assert np.sqrt(np.mean(np.sum(heldout**2, axis=1))) < 2.0  # in noise levels: the exact refits are sound
+    held = heldout_blocks(design, data, broken, folds, "transmission", list(score.values), design.robot.known_loads,
+                          (NOISE_MM, None))
+    assert held.method.endswith("exact refit in 4 of 4 folds") and not held.diverged
+    assert np.sqrt(np.mean(held.squared)) < 2.0  # in noise levels: the exact refits are sound
 
 
 def test_a_diverged_candidate_is_ranked_last_and_is_nobody_s_rival():

@@ -16,6 +16,7 @@ from scipy import special
 from scipy.spatial.transform import Rotation
 
 from ...core.kinematics import backbone_shape
+from ...core import linalg
 from ...core.links import links_from_translations
 from ...core.parameters import (LOG_PARAMETERS, additive_scale, first_curvature, is_additive, nominal_values, null_value,
                                 parameter_info, parameter_label, tubes_with_parameters)
@@ -271,10 +272,10 @@ def identifiability(result: "CalibrationResult") -> list[str]:
         J = jacobian.reshape(-1, jacobian.shape[-1])
         model, frame = J[:, :len(names)], J[:, len(names):]
         if frame.shape[1]:
-            model = model - frame @ np.linalg.lstsq(frame, model, rcond=None)[0]
+            model = model - frame @ linalg.lstsq(frame, model)
         scale = np.linalg.norm(model, axis=0)
         if np.all(scale > 0):
-            _, sv, vt = np.linalg.svd(model / scale, full_matrices=False)
+            _, sv, vt = linalg.svd(model / scale)
             if sv[-1] < 0.05 * sv[0]:
                 v = vt[-1] / scale
                 v = v / np.max(np.abs(v))
@@ -373,7 +374,7 @@ def _confounded_with_nuisance(J_blocks: np.ndarray, P: int) -> np.ndarray:
     model, nuisance = J[:, :P], J[:, P:]
     size = np.linalg.norm(model, axis=0)
     if nuisance.shape[1]:
-        model = model - nuisance @ np.linalg.lstsq(nuisance, model, rcond=None)[0]
+        model = model - nuisance @ linalg.lstsq(nuisance, model)
     return np.linalg.norm(model, axis=0) <= CONFOUNDED_RATIO * np.maximum(size, 1e-300)
 
 
@@ -400,8 +401,8 @@ def _uncertainty(problem: CalibrationProblem, u: np.ndarray, blocks: np.ndarray,
     J_value = J @ np.linalg.inv(D)
     # model columns per relative change of each parameter, nuisance columns per rad and mm
     typical = np.array([additive_scale(k) if is_additive(k) else abs(v) for k, v in zip(problem.names, problem.values_from(u))])
-    singular_values = np.linalg.svd(J_value * np.concatenate([typical, np.ones(X - P)]), compute_uv=False) if X else np.zeros(0)
-    covariance = s2 * np.linalg.pinv(J_value.T @ J_value) if X else np.zeros((0, 0))
+    singular_values = linalg.singular_values(J_value * np.concatenate([typical, np.ones(X - P)])) if X else np.zeros(0)
+    covariance = s2 * linalg.pinv(J_value.T @ J_value) if X else np.zeros((0, 0))
     return covariance, singular_values, dof
 
 

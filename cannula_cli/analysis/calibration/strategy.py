@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize
 
+from ...core.linalg import pinv
 from ...specs.design import Design
 from ...specs.measurements import MeasurementSet
 from ..distribute import one_blas_thread
@@ -121,7 +122,7 @@ def variance_components(blocks: np.ndarray, J_blocks: np.ndarray, is_orientation
     stated noise; blocks (B, 3), J_blocks (B, 3, X), is_orientation (B,)."""
     r = blocks.reshape(-1)
     J = J_blocks.reshape(len(r), -1)
-    leverage = np.einsum("ij,ji->i", J, np.linalg.pinv(J.T @ J) @ J.T) if J.shape[1] else np.zeros(len(r))
+    leverage = np.einsum("ij,ji->i", J, pinv(J.T @ J) @ J.T) if J.shape[1] else np.zeros(len(r))
     rows = np.repeat(np.asarray(is_orientation, dtype=bool), 3)
     out = []
     for group in (~rows, rows):

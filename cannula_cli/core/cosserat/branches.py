@@ -249,9 +249,10 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
 
     Where the branch ends the robot falls: to the first stable solution along
     the direction its tube angles were moving (``RodBranches.fall``). The first waypoint is reached from the aligned state
-    (every alpha = alpha_1), whose determinant sign marks the stable branch;
-    with ``start_x`` (shooting unknowns of a solution at the first waypoint,
-    e.g. the end of an earlier path) the robot starts there, on that branch.
+    (every alpha = alpha_1), whose determinant sign marks the stable side of
+    every fall; with ``start_x`` (shooting unknowns of a solution at the first
+    waypoint, e.g. the end of an earlier path) the robot starts there, on that
+    branch, and its falls land as the whole path's would.
     Without ``snap_energies`` the snaps' energies are NaN (a fold search
     wants only where the branch ends; the energies cost more than the fold).
     """
@@ -266,20 +267,21 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
         converged = np.array([bool(s.converged) for s in out])
         return RodPath(np.array([s.x for s in out]), np.array([s.theta_preshaped for s in out]), converged, converged,
                        [], [model.problem_at(rho_path[k]) for k in range(W)])
+    aligned = np.full(n, alpha_path[0, 0])
+    aligned_start = model.solve(rho_path[0], aligned)
+    # the aligned tubes rest at their global minimum: its determinant's sign marks the stable side, whatever
+    # branch a path starts on, so a path continued from a state lands where the whole path does
+    model.stable_sign = np.sign(aligned_start.jacobian_det)
     if start_x is not None:
         start = model.solve(rho_path[0], alpha_path[0], start_x)
-        model.stable_sign = np.sign(start.jacobian_det)
         states, snaps = follow_branches(model, rho_path[:, None, :], alpha_path[:, None, :], model.pack(start, (0.0, 0))[None],
                                         max_step_rad=max_step_rad, max_step_mm=max_step_mm,
                                         snap_resolution_rad=snap_resolution_rad)
         states = np.concatenate([states[:1], states])  # the engine's waypoint 0 is the first waypoint itself
         return _rod_path(model, rho_path, states, snaps)
-    aligned = np.full(n, alpha_path[0, 0])
-    start = model.solve(rho_path[0], aligned)
-    model.stable_sign = np.sign(start.jacobian_det)
     states, snaps = follow_branches(
         model, np.concatenate([rho_path[:1], rho_path])[:, None, :], np.concatenate([aligned[None], alpha_path])[:, None, :],
-        model.pack(start, (0.0, LEAD_IN_SEGMENT))[None], max_step_rad=max_step_rad, max_step_mm=max_step_mm,
+        model.pack(aligned_start, (0.0, LEAD_IN_SEGMENT))[None], max_step_rad=max_step_rad, max_step_mm=max_step_mm,
         snap_resolution_rad=snap_resolution_rad, first_segment=LEAD_IN_SEGMENT)
     return _rod_path(model, rho_path, states, snaps)
 
