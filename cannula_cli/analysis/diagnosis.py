@@ -47,6 +47,9 @@ SIGNIFICANCE = 0.05
 CANDIDATE_EVALUATIONS = 10  # a candidate starts from the current fit: its effect shows within a few steps
 NOISE_FACTOR_STOP = 1.05  # held-out error within 5 % of the noise: nothing left to find
 UNEXPLAINED_FACTOR = 1.3  # a final held-out error above this many noise levels: something is not modelled
+PLAUSIBLE_ANGLE_OFFSET_DEG = 20.0  # a stage zeroed by eye is off by a few degrees, not by tens
+PLAUSIBLE_SCALE = (0.5, 2.0)  # a tube's stiffness or curvature differs from its datasheet by tens of per cent
+PLAUSIBLE_TORSION_SCALE = 0.2  # a transmission five times softer in torsion than its material is not the material
 CURVED_TORSION_STARTS = (30.0, 10.0, 3.0, 1.0, 0.3)  # decades where torsion in the curved sections acts
 DIVERGED_FACTOR = 1e3  # held-out residuals this many times the training ones even after an exact refit
 NOT_MODELLED = ("clearance and friction between the tubes", "hysteresis of the superelastic material",
@@ -483,7 +486,15 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
     if diagnosis.dependence:
         from .residual_dependence import dependence_words
 
-        lines.append(dependence_words(diagnosis.dependence))
+        lines.append(dependence_words(diagnosis.dependence, None if diagnosis.unexplained is None else not diagnosis.unexplained))
+    if diagnosis.unexplained and diagnosis.recommended:
+        lines.append(f"The effects the ladder added ({', '.join(diagnosis.recommended)}) are compensations that lower the "
+                     f"error, not evidence of the physics: the final model is still {diagnosis.unexplained_ratio:.2f} times "
+                     f"the noise, so their fitted values stand in for what is missing.")
+    for k, step in enumerate(diagnosis.steps):
+        for name, reason in implausible_values(step.values).items():
+            where = "the design's model" if k == 0 else f"the model after step {k}"
+            lines.append(f"In {where}, {name} = {step.values[name]:.3g} is physically implausible: {reason}.")
     for f in diagnosis.failed:
         lines.append(f"The candidate {f.effect} failed numerically and was left out of the ranking: {f.reason}.")
     if diagnosis.unexplained:
@@ -497,6 +508,24 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
         lines.append("The noise level is unknown (no --noise-mm and no repeated frames), so whether anything is left "
                      "unexplained cannot be judged.")
     return lines
+
+
+def implausible_values(values: dict[str, float]) -> dict[str, str]:
+    """The fitted values outside the range a built robot can have, each with its likely reason."""
+    out = {}
+    for name, value in values.items():
+        if name.endswith("_offset_deg") and abs(value) > PLAUSIBLE_ANGLE_OFFSET_DEG:
+            out[name] = (f"beyond {PLAUSIBLE_ANGLE_OFFSET_DEG:g} deg; the design's zero of that rotation likely differs from "
+                         f"the rig's, or the offset stands in for a missing effect")
+        elif name.startswith("torsion") and name.endswith("_scale") and value < PLAUSIBLE_TORSION_SCALE:
+            out[name] = (f"a transmission {1 / value:.1f} times softer in torsion than its material gives (below "
+                         f"{PLAUSIBLE_TORSION_SCALE:g}); the design's transmission lengths or diameters likely differ from "
+                         f"the rig's, or the scale stands in for a missing effect")
+        elif (name.startswith(("curvature", "bending")) and name.endswith("_scale")
+              and not PLAUSIBLE_SCALE[0] <= value <= PLAUSIBLE_SCALE[1]):
+            out[name] = (f"outside {PLAUSIBLE_SCALE[0]:g}-{PLAUSIBLE_SCALE[1]:g} of the design's value; the design's "
+                         f"dimensions or material likely differ from the rig's tubes")
+    return out
 
 
 def indistinguishable(ranking: list[Score]) -> list[str]:

@@ -39,6 +39,7 @@ class Dependence:
     p_value: float
     configurations: int
     response: str = "residual"  # what the regression predicts: the residual vector, or its size
+    detectable: float = MEANINGFUL_SHARE  # the share it had to explain to be significant (the test's power here)
 
     @property
     def significant(self) -> bool:
@@ -77,7 +78,8 @@ def residual_dependence(data: MeasurementSet, residuals_mm: np.ndarray, seed: in
                 shuffled = np.array([_explained(response[rng.permutation(len(response))], neighbours)
                                      for _ in range(permutations)])
                 p = (1.0 + np.sum(shuffled >= observed)) / (permutations + 1.0)
-                found = Dependence(v.label, marker, float(max(observed, 0.0)), float(p), len(y), what)
+                detectable = max(MEANINGFUL_SHARE, float(np.quantile(shuffled, 1.0 - SIGNIFICANT_P)))
+                found = Dependence(v.label, marker, float(max(observed, 0.0)), float(p), len(y), what, detectable)
                 if best is None or (found.significant, found.explained) > (best.significant, best.explained):
                     best = found
             out.append(best)
@@ -85,13 +87,21 @@ def residual_dependence(data: MeasurementSet, residuals_mm: np.ndarray, seed: in
     return out
 
 
-def dependence_words(found: list[Dependence]) -> str:
-    """The verdict in a sentence: which variables the rest follows, or that it looks like noise."""
+def dependence_words(found: list[Dependence], at_noise: bool | None = None) -> str:
+    """The verdict in a sentence: which variables the rest follows; without one, that the rest is noise only where
+    its size is the noise (``at_noise``), else that the test, with the configurations it had, sees no structure."""
     strong = [d for d in found if d.significant]
     if not strong:
         best = max((d.explained for d in found), default=0.0)
-        return (f"The rest looks like repeatability noise: no joint variable explains more than {100 * best:.0f} % of it "
-                f"significantly (k-nearest neighbours, permutation test).")
+        if at_noise:
+            return (f"The rest looks like repeatability noise: its size is the noise's, and no joint variable explains more "
+                    f"than {100 * best:.0f} % of it significantly (k-nearest neighbours, permutation test).")
+        configurations = max((d.configurations for d in found), default=0)
+        needed = min((d.detectable for d in found), default=MEANINGFUL_SHARE)
+        return (f"No structure the test can see with {configurations} configurations: no joint variable explains more "
+                f"than {100 * best:.0f} % of the rest significantly, and with this many a variable had to explain at least "
+                f"{100 * needed:.0f} % to be seen (k-nearest neighbours, permutation test at p < {SIGNIFICANT_P:g}). "
+                f"That is not evidence of noise: more configurations would see smaller dependences.")
     parts = [f"{d.variable} at the {d.marker} (explains {100 * d.explained:.0f} % of the {d.response}, p {_p(d)})"
              for d in strong[:3]]
     return ("The rest follows " + "; ".join(parts) + ": the missing effect depends on "

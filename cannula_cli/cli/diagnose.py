@@ -159,7 +159,7 @@ def _print(payload, data, report_path):
     out.print(f"  stopped: {payload['stop_reason']}")
     if payload["unexplained"]:
         out.print(styled("unexplained", "red"), f": the final held-out error is {payload['unexplained_ratio']:.2f} times the noise", sep="")
-    out.print("design-file snippet:")
+    out.print(f"{payload['snippet_label']}:")
     out.print(payload["snippet"], highlight=False, soft_wrap=True)  # for copying: never wrapped
     if "saved" in payload:
         out.print(f"saved the design with these effects to {payload['saved']}")

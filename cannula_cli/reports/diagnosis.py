@@ -52,6 +52,14 @@ def design_snippet(diagnosis: Diagnosis) -> str:
     ])
 
 
+def snippet_label(diagnosis: Diagnosis) -> str:
+    """What the snippet is: the model the data support, or, after an unexplained verdict, compensations."""
+    if diagnosis.unexplained and diagnosis.recommended:
+        return ("design-file snippet of compensations (the verdict is unexplained: these effects lower the error, "
+                "they are not shown to be the physics)")
+    return "design-file snippet"
+
+
 def diagnosis_payload(design, data, diagnosis: Diagnosis) -> dict:
     return {
         "design": design.name,
@@ -78,6 +86,7 @@ def diagnosis_payload(design, data, diagnosis: Diagnosis) -> dict:
         "explanations": diagnosis.explanations,
         "residual_directions": diagnosis.residual_directions,
         "snippet": design_snippet(diagnosis),
+        "snippet_label": snippet_label(diagnosis),
         "criterion": "BIC on the coordinate residuals: N ln(RSS/N) + k ln N, N = 3 x points, k = parameters + 6 frame",
         "crossvalidation": f"{diagnosis.folds_words}: {SCHEME}",
         "scores": ("train_error_mm, heldout_error_mm: RMS point distance [mm]; heldout_error_deg: RMS orientation error "
@@ -249,7 +258,7 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
         ("Where the design model's residual points", f"Share of the squared residual: {directions}."),
         ("Identifiability of the final model", " ".join(s + "." for s in payload["steps"][-1]["identifiability"])
          or "Every fitted parameter is constrained by the data (no correlation above 0.95, no loose combination)."),
-        ("Design-file snippet", "```toml\n" + payload["snippet"] + "\n```"),
+        (payload["snippet_label"][0].upper() + payload["snippet_label"][1:], "```toml\n" + payload["snippet"] + "\n```"),
         ("Plots", "\n\n".join(f"![{name}]({p.name})" for name, p in figures)),
     ]
     return write_report(folder / "diagnosis.md", f"Diagnosis of {design.name}", sections)
