@@ -19,7 +19,7 @@ def diagnose(
     noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm]. Default: estimated from repeated frames (or repeated configurations), if any.")] = None,
     noise_deg: Annotated[Optional[float], typer.Option("--noise-deg", help="Orientation noise per axis [deg], for measured quaternions. Default: estimated from repeated frames, else 1 deg.")] = None,
     folds: Annotated[int, typer.Option("--folds", help="Cross-validation folds (whole configurations are left out).")] = 5,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the fold assignment.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the first of the three shuffles of the configurations into folds (seed, seed+1, seed+2, pooled).")] = 0,
     max_steps: Annotated[int, typer.Option("--max-steps", help="Most effects the ladder adds.")] = 4,
     effects: Annotated[Optional[str], typer.Option("--effects", help="Candidate effects, comma-separated. Default: all (transmission_torsion, curved_torsion, gravity, precurvature, lengths, angle_offset, stiffness).")] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Processes fitting candidates side by side (default: the cores, up to 4).")] = None,

@@ -348,3 +348,28 @@ def test_a_fit_of_the_torsion_scales_says_the_b1_b2_the_fit_of_b1_b2_finds(fits)
         assert p.name == q.name and abs(p.value - q.value) < 1e-3 * q.std
         width = q.ci95_high - q.ci95_low
         assert abs(p.ci95_low - q.ci95_low) < 1e-2 * width and abs(p.ci95_high - q.ci95_high) < 1e-2 * width
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scale", [1.0, 0.3])
+def test_rod_model_landings_do_not_hang_on_the_last_bits_of_the_path(webster_design, scale):
+    """Where the robot lands after each snap is physics, not rounding: the path's joint values perturbed by a
+    relative 1e-9 (more than any CPU's rounding moves them) give the same branch at every waypoint, through the
+    snaps of 60 random configurations, for nominal and soft (0.3) torsion in the curved sections."""
+    from cannula_cli.analysis.calibration.prediction import (CONTINUATION_STEP_MM, ROD_CONTINUATION_STEP_RAD,
+                                                             SNAP_RESOLUTION_RAD, path_joints)
+    from cannula_cli.core.cosserat import follow_rod_path
+    from cannula_cli.core.model import Cannula
+
+    data = _random_tip_visits(60)
+    robot = Cannula(webster_design.robot.nominal, "distributed", {"curved_torsion_scale": scale})
+    rho, alpha = path_joints(robot, data)
+    options = dict(max_step_rad=ROD_CONTINUATION_STEP_RAD, max_step_mm=CONTINUATION_STEP_MM,
+                   snap_resolution_rad=SNAP_RESOLUTION_RAD, snap_energies=False)
+    path = follow_rod_path(robot.tubes, rho, alpha, "distributed", robot.loads, **options)
+    assert path.snaps  # the path does snap
+    rng = np.random.default_rng(0)
+    nudged = follow_rod_path(robot.tubes, rho * (1 + 1e-9 * rng.standard_normal(rho.shape)),
+                             alpha * (1 + 1e-9 * rng.standard_normal(alpha.shape)), "distributed", robot.loads, **options)
+    assert len(nudged.snaps) == len(path.snaps)
+    assert np.max(np.abs(nudged.psi - path.psi)) < 1e-4  # rad: the same branch everywhere
