@@ -154,3 +154,24 @@ def test_the_rest_is_called_noise_only_when_its_size_is_the_noise():
     above = dependence_words(weak, at_noise=False)
     assert "noise" not in above.replace("not evidence of noise", "")
     assert "16 configurations" in above and "45 %" in above
+
+
+def test_a_fit_whose_trust_region_svd_fails_is_solved_without_it(monkeypatch):
+    """scipy's trust-region step factorises the Jacobian by SVD; where LAPACK does not converge the fit goes on
+    with LSMR, which needs no factorisation, and ends where the factorised fit does."""
+    from scipy.optimize._lsq import trf
+
+    from cannula_cli.analysis.calibration import CalibrationOptions, calibrate
+
+    design = load_design(ROOT / "designs" / "webster2008.toml")
+    data = read_measurements(design, ROOT / "examples" / "webster2008_measured.csv")
+    options = CalibrationOptions("transmission", ["b1_per_m", "b2"], grid=False, local_fits=1, max_nfev=30, noise_mm=0.1)
+    plain = calibrate(design, data, options)
+
+    def fails(*args, **kwargs):
+        raise np.linalg.LinAlgError("SVD did not converge")
+
+    monkeypatch.setattr(trf, "svd", fails)
+    rescued = calibrate(design, data, options)
+    for name in ("b1_per_m", "b2"):
+        assert rescued.values[name] == pytest.approx(plain.values[name], rel=1e-3)

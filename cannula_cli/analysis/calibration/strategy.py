@@ -329,14 +329,22 @@ def _least_squares(problem: CalibrationProblem, bounds: Bounds, x0: np.ndarray, 
     if problem.size == 0:
         return optimize.OptimizeResult(x=x0, cost=0.0, success=True, message="nothing to fit", active_mask=np.zeros(0))
     f_scale = {"distance": DISTANCE_LOSS_SCALE, "robust": 1.0}
-    return optimize.least_squares(
-        lambda x: loss_residuals(problem.blocks(x)[problem.block_fit], loss),
-        np.clip(x0, bounds.lower, bounds.upper),
-        jac=lambda x: loss_jacobian(*(a[problem.block_fit] for a in problem.blocks_and_jacobian(x)), loss),
-        bounds=(bounds.lower, bounds.upper), method="trf", x_scale=bounds.scale,
-        loss="linear" if loss == "least_squares" else "soft_l1",
-        **({} if loss == "least_squares" else {"f_scale": f_scale[loss]}), **tolerances,
-    )
+
+    def solve(**solver):
+        return optimize.least_squares(
+            lambda x: loss_residuals(problem.blocks(x)[problem.block_fit], loss),
+            np.clip(x0, bounds.lower, bounds.upper),
+            jac=lambda x: loss_jacobian(*(a[problem.block_fit] for a in problem.blocks_and_jacobian(x)), loss),
+            bounds=(bounds.lower, bounds.upper), method="trf", x_scale=bounds.scale,
+            loss="linear" if loss == "least_squares" else "soft_l1",
+            **({} if loss == "least_squares" else {"f_scale": f_scale[loss]}), **tolerances, **solver,
+        )
+
+    try:
+        return solve()
+    except np.linalg.LinAlgError:
+        # the trust region's SVD of a badly scaled Jacobian did not converge: LSMR needs no factorisation
+        return solve(tr_solver="lsmr")
 
 
 def _solve(problem: CalibrationProblem, bounds: Bounds, starts, loss: str, local_fits: int, max_nfev: int):
