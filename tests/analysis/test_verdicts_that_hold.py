@@ -32,16 +32,17 @@ def _fold_angle_deg(tubes, rho2: float, alpha1: float) -> float:
     return float(np.degrees(snaps[0].alpha[1]))
 
 
-def near_snap_path(seed: int = 0):
-    """Forty configurations of the prototype: at eight translations the wire turned to 8 deg and to 0.3 deg short of
-    its first snap (actual angles, the stage turning RATIO times its command), then back to 0; the rest random."""
+def near_snap_path(seed: int = 0, margins_deg=(0.3,) * 8):
+    """Forty configurations of the prototype: at eight translations the wire turned to 8 deg and then to
+    ``margins_deg`` short of its first snap (actual angles, the stage turning RATIO times its command), then back
+    to 0; the rest random."""
     design = load_design(PROTOTYPE)
     rng = np.random.default_rng(seed)
     path = []
-    for rho2 in np.linspace(40.0, 75.0, 8):
+    for rho2, margin in zip(np.linspace(40.0, 75.0, 8), margins_deg):
         a1 = rng.uniform(-30.0, 30.0)
         fold = _fold_angle_deg(design.robot.tubes, rho2, a1)
-        for back in (8.0, 0.3):
+        for back in (8.0, margin):
             path.append((f"c{len(path)}", np.array([30.0, rho2]), np.array([a1, (fold - back) / RATIO]), ["tip", "end1"]))
         path.append((f"w{len(path)}", np.array([30.0, rho2]), np.zeros(2), ["tip", "end1"]))
     while len(path) < 40:
