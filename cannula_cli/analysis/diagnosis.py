@@ -97,11 +97,11 @@ class Score:
         return np.where(self.heldout.branch_changed[:M], np.nan, errors)
 
     @property
-    def heldout_spread(self) -> tuple[float, float] | None:
-        """The lowest and highest held-out score [noise levels] of the cross-validation's repetitions."""
-        if self.heldout is None or not np.isfinite(self.heldout.repeat_scores).all():
+    def heldout_spread_mm(self) -> tuple[float, float] | None:
+        """The lowest and highest held-out RMS point distance [mm] of the cross-validation's repetitions."""
+        if self.heldout is None or not np.isfinite(self.heldout.repeat_errors_mm).all():
             return None
-        return float(np.min(self.heldout.repeat_scores)), float(np.max(self.heldout.repeat_scores))
+        return float(np.min(self.heldout.repeat_errors_mm)), float(np.max(self.heldout.repeat_errors_mm))
 
     def progress_words(self) -> str:
         """The held-out figures with their units, and the normalised score that ranks the candidates."""

@@ -81,6 +81,7 @@ class HeldOut:
     squared: np.ndarray  # (B,) each block's squared held-out residual, averaged over the repetitions
     branch_changed: np.ndarray  # (B,) the block's configuration changed branch in some repetition
     repeat_scores: np.ndarray  # (R,) RMS held-out residual of each repetition, on the blocks that kept their branch
+    repeat_errors_mm: np.ndarray  # (R,) RMS held-out point distance of each repetition [mm], on the same points
     branch_changes: list[BranchChange] = field(default_factory=list)
     method: str = ""  # what departs from the scheme: exact refits, held-out points to first order
     diverged: bool = False
@@ -156,10 +157,15 @@ def heldout_blocks(design, data: MeasurementSet, full: CalibrationResult, folds:
     kept = ~branch_changed
     squared = np.sum(heldout**2, axis=-1)
     repeat_scores = np.array([float(np.sqrt(np.mean(s[kept]))) if kept.any() else float("nan") for s in squared])
+    M = len(data.markers)
+    kept_points = kept[:M]
+    distance2 = squared[:, :M] * full.observation.sigma_mm**2
+    repeat_errors = np.array([float(np.sqrt(np.mean(d[kept_points]))) if kept_points.any() else float("nan")
+                              for d in distance2])
     how = "" if evaluate is not None else "held-out points to first order"
     if exact_folds:
         how += ("; " if how else "") + f"exact refit in {exact_folds} of {total_folds} folds"
-    return HeldOut(heldout.mean(axis=0), squared.mean(axis=0), branch_changed, repeat_scores,
+    return HeldOut(heldout.mean(axis=0), squared.mean(axis=0), branch_changed, repeat_scores, repeat_errors,
                    _branch_changes(data, changed, block_waypoint, full.prediction.snaps + fold_snaps), how,
                    not np.all(np.isfinite(heldout)))
 

@@ -28,7 +28,7 @@ def _step(score: Score) -> dict:
             "heldout_error_deg": None if score.heldout_error_deg is None else finite_or_null(score.heldout_error_deg),
             "train_score": score.train_score, "heldout_score": finite_or_null(score.heldout_score), "criterion": score.criterion,
             "crossvalidation": score.cv_method, "diverged": score.diverged, "at_bounds": score.at_bounds,
-            "heldout_score_spread": None if score.heldout_spread is None else list(score.heldout_spread),
+            "heldout_error_mm_per_repetition": None if score.heldout_spread_mm is None else list(score.heldout_spread_mm),
             "branch_changes": [{"configuration": b.label, "repeats": b.repeats, "next_to": b.next_to}
                                for b in score.branch_changes],
             "correlations": {a: {b: finite_or_null(score.fit.correlations[i, j]) for j, b in enumerate(score.values)}
@@ -112,11 +112,11 @@ def ladder_rows(payload: dict) -> tuple[list[str], list[list[str]]]:
         row = [str(k), ", ".join(s["effects"]) or "(none)", fitted,
                f"{s['train_error_mm']:.3f}", _held(s, "heldout_error_mm")]
         row += [_held(s, "heldout_error_deg"), _held(s, "heldout_score")] if oriented else []
-        spread = s["heldout_score_spread"]
-        row.append("-" if spread is None else f"{spread[0]:.3g} to {spread[1]:.3g}")
+        spread = s["heldout_error_mm_per_repetition"]
+        row.append("-" if spread is None else f"{spread[0]:.3f} to {spread[1]:.3f}")
         row.append(str(len(s["branch_changes"])))
         rows.append(row + [f"{s['criterion']:.1f}"])
-    return header + ["held-out score per repetition [noise levels]", "changed branch", "BIC"], rows
+    return header + ["held-out RMS per repetition [mm]", "changed branch", "BIC"], rows
 
 
 def candidate_rows(payload: dict) -> tuple[list[str], list[list[str]]]:

@@ -78,8 +78,8 @@ def test_configurations_next_to_a_snap_are_named_and_left_out_of_the_scores(near
     kept = ~held.branch_changed
     assert base.heldout_score == pytest.approx(np.sqrt(np.mean(held.squared[kept])), rel=1e-12)
     assert np.isnan(base.heldout_by_configuration[[b.waypoint for b in base.branch_changes]]).all()
-    low, high = base.heldout_spread
-    assert low <= high and all(np.isfinite(held.repeat_scores))
+    low, high = base.heldout_spread_mm  # the pooled RMS lies between its repetitions' RMS
+    assert low <= base.heldout_error_mm <= high and all(np.isfinite(held.repeat_scores))
     words = " ".join(result.explanations)
     assert "another branch" in words and base.branch_changes[0].label in words
     assert result.recommended == ["gear_ratio"] and result.unexplained is False
