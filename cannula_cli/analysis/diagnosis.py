@@ -468,8 +468,7 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
     for k, step in enumerate(diagnosis.steps):
         if step.branch_changes:
             where = "the design's model" if k == 0 else f"the model after step {k}"
-            named = "; ".join(f"{b.label} ({b.next_to}, in {b.repeats} of {len(diagnosis.fold_seeds)} repetitions)"
-                              for b in step.branch_changes)
+            named = "; ".join(b.words for b in step.branch_changes)
             lines.append(f"Left out of the held-out scores of {where}: {len(step.branch_changes)} configuration(s) whose "
                          f"held-out prediction lands on another branch than the full fit's: {named}. Which side of a snap "
                          f"a configuration next to a fold is predicted on is a branch question, not evidence of a "

@@ -70,7 +70,13 @@ class BranchChange:
     waypoint: int
     label: str
     repeats: int  # repetitions in which its held-out prediction changed branch
+    of: int  # repetitions in all
     next_to: str  # the snap it sits next to, in words
+
+    @property
+    def words(self) -> str:
+        """``c7 (next to the snap between c6 and c7, in 2 of 3 repetitions)``."""
+        return f"{self.label} ({self.next_to}, in {self.repeats} of {self.of} repetitions)"
 
 
 @dataclass
@@ -191,7 +197,7 @@ def _branch_changes(data: MeasurementSet, changed: np.ndarray, block_waypoint: n
             near = "next to the snap on the way to the first configuration"
         else:
             near = f"next to the snap between {data.labels[before[-1]]} and {data.labels[before[-1] + 1]}"
-        out.append(BranchChange(int(w), data.labels[w], repeats, near))
+        out.append(BranchChange(int(w), data.labels[w], repeats, len(changed), near))
     return out
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.compare import Comparison
+from .diagnosis import branch_change_records
 from .markdown import report_dir, table, write_report
 
 
@@ -21,10 +22,13 @@ def compare_payload(result: Comparison) -> dict:
             "heldout_over_noise": None if result.noise_rms_mm is None else score.heldout_error_mm / result.noise_rms_mm,
             "per_marker": {k: {"train_rms_mm": a, "heldout_rms_mm": b} for k, (a, b) in m.per_marker_mm.items()},
             "heldout_by_configuration_mm": dict(zip(result.configurations, m.heldout_by_configuration_mm.tolist())),
+            "branch_changes": branch_change_records(score),
         })
     return {"measurements": data.source, "configurations": data.configuration_count, "points": len(data.markers),
             "noise_rms_mm": result.noise_rms_mm, "noise_source": result.noise_source, "models": models,
-            "errors": "RMS point distances [mm]; held-out: folds of whole configurations, the same for every design"}
+            "errors": ("RMS point distances [mm]; held-out: repeated folds of whole configurations, the same for every "
+                       "design; a configuration whose held-out prediction changed branch (next to a snap) has no held-out "
+                       "error (null) and is left out of its design's held-out figures")}
 
 
 def write_compare_report(result: Comparison, payload: dict, root) -> Path:
@@ -50,4 +54,9 @@ def write_compare_report(result: Comparison, payload: dict, root) -> Path:
                    + table(["design", "effects", "train RMS [mm]", "held-out RMS [mm]", "held-out / noise"], rows)),
         ("Per marker (train / held-out RMS [mm])", table(["design"] + markers, marker_rows)),
     ]
+    changed = [f"{m['label']}: " + "; ".join(b["words"] for b in m["branch_changes"]) for m in payload["models"] if m["branch_changes"]]
+    if changed:
+        sections.append(("Configurations next to a snap", "Held out, these configurations were predicted on another "
+                         "branch than the design's full fit: which side of a snap they land on is a branch question, so "
+                         "they are left out of the held-out figures.\n\n" + "\n".join(f"- {line}" for line in changed)))
     return write_report(folder / "compare.md", f"The loop on {Path(result.data.source).name}", sections)

@@ -21,6 +21,12 @@ def paper_equivalents(score: Score) -> dict[str, float]:
     return {p.name: p.value for p in b_values_of_torsion_scales(score.fit)}
 
 
+def branch_change_records(score: Score) -> list[dict]:
+    """The held-out configurations that changed branch, for JSON (the diagnosis's and the comparison's)."""
+    return [{"configuration": b.label, "repeats": b.repeats, "of": b.of, "next_to": b.next_to, "words": b.words}
+            for b in score.branch_changes]
+
+
 def _step(score: Score) -> dict:
     return {"effects": score.effects, "mechanics": score.mechanics, "parameters": score.values,
             "paper_equivalents": paper_equivalents(score),
@@ -29,8 +35,7 @@ def _step(score: Score) -> dict:
             "train_score": score.train_score, "heldout_score": finite_or_null(score.heldout_score), "criterion": score.criterion,
             "crossvalidation": score.cv_method, "diverged": score.diverged, "at_bounds": score.at_bounds,
             "heldout_error_mm_per_repetition": None if score.heldout_spread_mm is None else list(score.heldout_spread_mm),
-            "branch_changes": [{"configuration": b.label, "repeats": b.repeats, "next_to": b.next_to}
-                               for b in score.branch_changes],
+            "branch_changes": branch_change_records(score),
             "correlations": {a: {b: finite_or_null(score.fit.correlations[i, j]) for j, b in enumerate(score.values)}
                              for i, a in enumerate(score.values)},
             "identifiability": identifiability(score.fit)}

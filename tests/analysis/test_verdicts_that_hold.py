@@ -176,3 +176,23 @@ def test_a_fit_whose_trust_region_svd_fails_is_solved_without_it(monkeypatch):
     rescued = calibrate(design, data, options)
     for name in ("b1_per_m", "b2"):
         assert rescued.values[name] == pytest.approx(plain.values[name], rel=1e-3)
+
+
+@pytest.mark.slow
+def test_compare_names_the_configurations_it_left_out_next_to_a_snap(near_snap_data):
+    """The comparison scores designs by the same folds: a configuration whose held-out prediction changed branch
+    has no held-out error (null in JSON), is named with its snap, and the held-out RMS is over the others."""
+    from cannula_cli.analysis.compare import compare
+    from cannula_cli.reports.compare import compare_payload
+
+    design, data = near_snap_data
+    result = compare([("prototype", design, data)], noise_mm=NOISE_MM)
+    payload = compare_payload(result)
+    model = payload["models"][0]
+    changed = {b["configuration"] for b in model["branch_changes"]}
+    assert changed and all(model["heldout_by_configuration_mm"][c] is None or np.isnan(model["heldout_by_configuration_mm"][c])
+                           for c in changed)
+    kept = [v for c, v in model["heldout_by_configuration_mm"].items() if c not in changed]
+    assert all(np.isfinite(kept))
+    points = result.models[0].score.heldout_point_errors_mm
+    assert model["heldout_error_mm"] == pytest.approx(np.sqrt(np.nanmean(points**2)), rel=1e-12)
