@@ -86,3 +86,17 @@ def test_the_closed_form_2x2_eigen_decomposition_is_lapacks(a, b, d):
     assert np.allclose(w, np.linalg.eigh(H)[0], rtol=0, atol=1e-12 * size)
     assert np.allclose(H @ V, V * w, rtol=0, atol=1e-12 * size)
     assert np.allclose(V.T @ V, np.eye(2), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", DESIGN_NAMES)
+def test_where_a_path_lands_after_its_snaps_does_not_hang_on_the_last_bits_of_its_inputs(name):
+    """Eq. (3)'s landings are physics, not rounding: a random path through many snaps, its joint values perturbed
+    by a relative 1e-9 (far more than another CPU's rounding), lands on the same branch at every waypoint."""
+    tubes, rho, alpha, rng = random_configurations(name, 300, 5)
+    path = follow_paths(tubes, rho[:, None], alpha[:, None])
+    assert len(path.snaps) >= 10  # the path does snap, often
+    for trial in range(3):
+        nudged = follow_paths(tubes, (rho * (1 + 1e-9 * rng.standard_normal(rho.shape)))[:, None],
+                              (alpha * (1 + 1e-9 * rng.standard_normal(alpha.shape)))[:, None])
+        assert len(nudged.snaps) == len(path.snaps)
+        assert np.max(np.abs(nudged.psi - path.psi)) < 1e-6  # rad: the same branch everywhere
