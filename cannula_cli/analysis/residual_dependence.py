@@ -26,6 +26,8 @@ from ..specs.measurements import MeasurementSet
 from .residuals import Variable, point_variables
 
 PERMUTATIONS = 199
+CLOSE_CALL_PERMUTATIONS = 999  # a p-value within CLOSE_CALL_FACTOR of the threshold is resolved to 0.001
+CLOSE_CALL_FACTOR = 5.0
 SIGNIFICANT_P = 0.01
 MEANINGFUL_SHARE = 0.1  # a variable explaining less of the rest than this is not where it lives
 MAX_GROUPS = 2000  # configurations a test uses (a seeded sample beyond): the neighbour table is groups squared
@@ -75,9 +77,13 @@ def residual_dependence(data: MeasurementSet, residuals_mm: np.ndarray, seed: in
             best = None
             for what, response in responses:
                 observed = _explained(response, neighbours)
-                shuffled = np.array([_explained(response[rng.permutation(len(response))], neighbours)
-                                     for _ in range(permutations)])
-                p = (1.0 + np.sum(shuffled >= observed)) / (permutations + 1.0)
+                shuffled = _shuffled_shares(response, neighbours, permutations, rng)
+                p = (1.0 + np.sum(shuffled >= observed)) / (len(shuffled) + 1.0)
+                if p <= CLOSE_CALL_FACTOR * SIGNIFICANT_P and permutations < CLOSE_CALL_PERMUTATIONS:
+                    # 199 shuffles resolve p to 0.005, too coarse against 0.01: a close call gets more
+                    more = _shuffled_shares(response, neighbours, CLOSE_CALL_PERMUTATIONS - permutations, rng)
+                    shuffled = np.concatenate([shuffled, more])
+                    p = (1.0 + np.sum(shuffled >= observed)) / (len(shuffled) + 1.0)
                 detectable = max(MEANINGFUL_SHARE, float(np.quantile(shuffled, 1.0 - SIGNIFICANT_P)))
                 found = Dependence(v.label, marker, float(max(observed, 0.0)), float(p), len(y), what, detectable)
                 if best is None or (found.significant, found.explained) > (best.significant, best.explained):
@@ -108,8 +114,13 @@ def dependence_words(found: list[Dependence], at_noise: bool | None = None) -> s
             + ("it" if len(strong) == 1 else "these") + " (k-nearest neighbours on each variable alone, permutation test).")
 
 
+def _shuffled_shares(response: np.ndarray, neighbours: np.ndarray, count: int, rng) -> np.ndarray:
+    """The shares a regression on the neighbours explains of ``count`` shuffles of the response (the null)."""
+    return np.array([_explained(response[rng.permutation(len(response))], neighbours) for _ in range(count)])
+
+
 def _p(d: Dependence) -> str:
-    floor = 1.0 / (PERMUTATIONS + 1.0)
+    floor = 1.0 / (CLOSE_CALL_PERMUTATIONS + 1.0)
     return f"< {floor:.3f}" if d.p_value <= floor + 1e-12 else f"= {d.p_value:.3f}"
 
 
