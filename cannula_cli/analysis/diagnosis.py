@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
+from ..core.continuation import BRANCH_JUMP_LIMIT_RAD
 from ..core.cosserat import load_compiled_kernels
 from ..core.effects import EFFECTS
 from ..core.parameters import effect_parameters, effects_of_mechanics, mechanics_for, moves_both_ways, nominal_values, null_value
@@ -470,8 +471,9 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
             where = "the design's model" if k == 0 else f"the model after step {k}"
             named = "; ".join(b.words for b in step.branch_changes)
             lines.append(f"Left out of the held-out scores of {where}: {len(step.branch_changes)} configuration(s) whose "
-                         f"held-out prediction lands on another branch than the full fit's: {named}. Which side of a snap "
-                         f"a configuration next to a fold is predicted on is a branch question, not evidence of a "
+                         f"held-out prediction lands on another branch than the full fit's (its tube angles more than "
+                         f"{np.degrees(BRANCH_JUMP_LIMIT_RAD):.0f} deg from the full fit's): {named}. Which side of a snap "
+                         f"a configuration next to a snap is predicted on is a branch question, not evidence of a "
                          f"missing effect.")
     if diagnosis.session_folds:
         per_step = []

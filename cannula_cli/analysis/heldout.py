@@ -75,8 +75,8 @@ class BranchChange:
 
     @property
     def words(self) -> str:
-        """``c7 (next to the snap between c6 and c7, in 2 of 3 repetitions)``."""
-        return f"{self.label} ({self.next_to}, in {self.repeats} of {self.of} repetitions)"
+        """``c7 (next to the snap between c6 and c7; changed branch in 2 of 3 repetitions, left out of all)``."""
+        return f"{self.label} ({self.next_to}; changed branch in {self.repeats} of {self.of} repetitions, left out of all)"
 
 
 @dataclass

@@ -34,7 +34,8 @@ def _step(score: Score) -> dict:
             "heldout_error_deg": None if score.heldout_error_deg is None else finite_or_null(score.heldout_error_deg),
             "train_score": score.train_score, "heldout_score": finite_or_null(score.heldout_score), "criterion": score.criterion,
             "crossvalidation": score.cv_method, "diverged": score.diverged, "at_bounds": score.at_bounds,
-            "heldout_error_mm_per_repetition": None if score.heldout_spread_mm is None else list(score.heldout_spread_mm),
+            "heldout_error_mm_per_repetition": (None if score.heldout is None
+                                                else [finite_or_null(v) for v in score.heldout.repeat_errors_mm]),
             "branch_changes": branch_change_records(score),
             "correlations": {a: {b: finite_or_null(score.fit.correlations[i, j]) for j, b in enumerate(score.values)}
                              for i, a in enumerate(score.values)},
@@ -117,11 +118,11 @@ def ladder_rows(payload: dict) -> tuple[list[str], list[list[str]]]:
         row = [str(k), ", ".join(s["effects"]) or "(none)", fitted,
                f"{s['train_error_mm']:.3f}", _held(s, "heldout_error_mm")]
         row += [_held(s, "heldout_error_deg"), _held(s, "heldout_score")] if oriented else []
-        spread = s["heldout_error_mm_per_repetition"]
-        row.append("-" if spread is None else f"{spread[0]:.3f} to {spread[1]:.3f}")
+        spread = [v for v in (s["heldout_error_mm_per_repetition"] or []) if v is not None]
+        row.append(f"{min(spread):.3f} to {max(spread):.3f}" if spread else "-")
         row.append(str(len(s["branch_changes"])))
         rows.append(row + [f"{s['criterion']:.1f}"])
-    return header + ["held-out RMS per repetition [mm]", "changed branch", "BIC"], rows
+    return header + ["held-out RMS per repetition, lowest to highest [mm]", "changed branch (left out)", "BIC"], rows
 
 
 def candidate_rows(payload: dict) -> tuple[list[str], list[list[str]]]:
@@ -165,7 +166,8 @@ def ladder_by_configuration(data, diagnosis: Diagnosis) -> tuple[list[str], list
     configs = np.unique(data.point_waypoint)
 
     def by_configuration(score):
-        d = np.linalg.norm(score.heldout_residuals_mm, axis=1)
+        # pooled over the repetitions; NaN (not drawn) where the configuration changed branch and was left out
+        d = score.heldout_point_errors_mm
         return [float(np.sqrt(np.mean(d[data.point_waypoint == c] ** 2))) for c in configs]
 
     return labels, [data.labels[c] for c in configs], np.array([by_configuration(s) for s in steps])

@@ -130,7 +130,9 @@ def plot_error_falling(title: str, labels: list[str], train_mm, heldout_mm, per_
     lines.set_yscale("log")
     lines.set_xlabel(f"configuration ({len(order)}, worst for '{labels[0]}' first)")
     lines.set_ylabel("held-out RMS error [mm] (log scale)")
-    lines.set_title("per configuration", fontsize=9)
+    left_out = int(np.sum((~np.isfinite(np.asarray(per_configuration_mm, dtype=float))).any(axis=0)))
+    lines.set_title("per configuration" + (f" ({left_out} not drawn: held out, a model predicted them on another branch)"
+                                          if left_out else ""), fontsize=9)
     lines.grid(True, which="both", alpha=0.3)
     if noise_rms_mm is not None:
         for ax in (bars, lines):
