@@ -53,9 +53,8 @@ def compare(models: list[tuple[str, Design, MeasurementSet]], noise_mm: float | 
         score = score_model(design, data, effects, start, fold_of, grid=True, noise=(noise_mm, None))
         heldout = score.heldout_point_errors_mm
         train = score.fit.after.distances_mm
-        by_config = np.array([np.sqrt(np.mean(heldout[data.point_waypoint == c] ** 2)) for c in configs])  # NaN: changed branch
         per_marker = {m: (float(np.sqrt(np.mean(train[names == m] ** 2))), float(np.sqrt(np.nanmean(heldout[names == m] ** 2))))
                       for m in data.marker_names}
-        out.append(Compared(label, design, score, by_config, per_marker))
+        out.append(Compared(label, design, score, score.heldout_by_configuration_mm, per_marker))
     return Comparison(models[0][2], out, None if noise_mm is None else float(np.sqrt(3.0) * noise_mm), noise_source,
                       [data.labels[c] for c in configs])

@@ -93,9 +93,14 @@ class Score:
     def heldout_point_errors_mm(self) -> np.ndarray:
         """(M,) each point's held-out distance, RMS over the repetitions [mm]; NaN where its configuration changed
         branch."""
-        M = len(self.fit.data.markers)
-        errors = np.sqrt(self.heldout.squared[:M]) * self.fit.observation.sigma_mm
-        return np.where(self.heldout.branch_changed[:M], np.nan, errors)
+        return self.heldout.point_errors_mm
+
+    @property
+    def heldout_by_configuration_mm(self) -> np.ndarray:
+        """(C,) RMS held-out point distance of each measured configuration [mm]; NaN where it changed branch."""
+        waypoint = self.fit.data.point_waypoint
+        d = self.heldout_point_errors_mm
+        return np.array([np.sqrt(np.mean(d[waypoint == c] ** 2)) for c in np.unique(waypoint)])
 
     @property
     def heldout_spread_mm(self) -> tuple[float, float] | None:
@@ -222,8 +227,6 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
     r = full.block_residuals
     point_of = full.observation.block_point
     kept = ~held.branch_changed
-    position_kept = kept[:M]
-    heldout_mm2 = held.squared[:M] * full.observation.sigma_mm**2
     d2 = full.after.distances_mm**2
     N = r.size
     k_params = full.block_jacobian.shape[-1]
@@ -241,7 +244,8 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
                    if oriented.any() else None)
     R_frames = np.stack([f.R for f in full.frames])[data.point_session]
     heldout_base = np.einsum("mji,mj->mi", R_frames, held.residuals[:M] * full.observation.sigma_mm[:, None])
-    heldout_error = float(np.sqrt(np.mean(heldout_mm2[position_kept]))) if position_kept.any() else float("nan")
+    positions = held.point_errors_mm[np.isfinite(held.point_errors_mm)]
+    heldout_error = float(np.sqrt(np.mean(positions**2))) if positions.size else float("nan")
     return Score(list(effects), mechanics, full, float(np.sqrt(d2.mean())), heldout_error, float(bic),
                  by_config, heldout_rms, train_rms, held.method, bool(diverged), heldout_deg, heldout_base, held)
 
@@ -452,7 +456,7 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
         lines.append(f"No effect is added: {diagnosis.stop_reason}.")
     for k, step in enumerate(diagnosis.steps):
         if step.at_bounds:
-            where = "the design's model" if k == 0 else f"the model after step {k}"
+            where = _model_name(k)
             lines.append(f"In {where}, {', '.join(step.at_bounds)} ended on the bound of its range: the fit wanted to go "
                          f"further than a physical value allows, so it is likely standing in for an effect that is not "
                          f"in the model.")
@@ -468,7 +472,7 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
                          f"where their predictions differ to separate them.")
     for k, step in enumerate(diagnosis.steps):
         if step.branch_changes:
-            where = "the design's model" if k == 0 else f"the model after step {k}"
+            where = _model_name(k)
             named = "; ".join(b.words for b in step.branch_changes)
             lines.append(f"Left out of the held-out scores of {where}: {len(step.branch_changes)} configuration(s) whose "
                          f"held-out prediction lands on another branch than the full fit's (its tube angles more than "
@@ -494,7 +498,7 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
                      f"the noise, so their fitted values stand in for what is missing.")
     for k, step in enumerate(diagnosis.steps):
         for name, reason in implausible_values(step.values).items():
-            where = "the design's model" if k == 0 else f"the model after step {k}"
+            where = _model_name(k)
             lines.append(f"In {where}, {name} = {step.values[name]:.3g} is physically implausible: {reason}.")
     for f in diagnosis.failed:
         lines.append(f"The candidate {f.effect} failed numerically and was left out of the ranking: {f.reason}.")
@@ -509,6 +513,11 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
         lines.append("The noise level is unknown (no --noise-mm and no repeated frames), so whether anything is left "
                      "unexplained cannot be judged.")
     return lines
+
+
+def _model_name(step: int) -> str:
+    """The ladder step's model in words."""
+    return "the design's model" if step == 0 else f"the model after step {step}"
 
 
 def implausible_values(values: dict[str, float]) -> dict[str, str]:

@@ -32,7 +32,6 @@ from ..core.linalg import lstsq
 from ..core.parameters import LOAD_PARAMETERS, is_additive
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationOptions, CalibrationResult, calibrate, calibration_problem
-from .calibration.losses import finite_blocks
 
 FOLD_REPEATS = 3  # shuffles pooled into one held-out figure
 SCHEME = ("repeated K-fold cross-validation of whole configurations (each repetition its own shuffle, pooled): each fold "
@@ -88,6 +87,7 @@ class HeldOut:
     branch_changed: np.ndarray  # (B,) the block's configuration changed branch in some repetition
     repeat_scores: np.ndarray  # (R,) RMS held-out residual of each repetition, on the blocks that kept their branch
     repeat_errors_mm: np.ndarray  # (R,) RMS held-out point distance of each repetition [mm], on the same points
+    point_errors_mm: np.ndarray  # (M,) each point's held-out distance, RMS over the repetitions [mm]; NaN: changed branch
     branch_changes: list[BranchChange] = field(default_factory=list)
     method: str = ""  # what departs from the scheme: exact refits, held-out points to first order
     diverged: bool = False
@@ -168,10 +168,11 @@ def heldout_blocks(design, data: MeasurementSet, full: CalibrationResult, folds:
     distance2 = squared[:, :M] * full.observation.sigma_mm**2
     repeat_errors = np.array([float(np.sqrt(np.mean(d[kept_points]))) if kept_points.any() else float("nan")
                               for d in distance2])
+    point_errors = np.where(kept_points, np.sqrt(distance2.mean(axis=0)), np.nan)
     how = "" if evaluate is not None else "held-out points to first order"
     if exact_folds:
         how += ("; " if how else "") + f"exact refit in {exact_folds} of {total_folds} folds"
-    return HeldOut(heldout.mean(axis=0), squared.mean(axis=0), branch_changed, repeat_scores, repeat_errors,
+    return HeldOut(heldout.mean(axis=0), squared.mean(axis=0), branch_changed, repeat_scores, repeat_errors, point_errors,
                    _branch_changes(data, changed, block_waypoint, full.prediction.snaps + fold_snaps), how,
                    not np.all(np.isfinite(heldout)))
 
@@ -212,19 +213,15 @@ def _fold_evaluator(design, data, full: CalibrationResult, mechanics, names, loa
         loads=loads, start_values={p.name: p.start for p in full.parameters}), solved)
     if problem.size != full.coordinates.size:
         return None
-    problem.observation = full.observation
+    if full.observation.noise_deg is not None:
+        problem.weigh_orientations(full.observation.noise_deg)
     problem.held = full.nuisance
     with np.errstate(invalid="ignore"):
         if not np.allclose(problem.blocks(full.coordinates), full.block_residuals, rtol=0.0, atol=REBUILT_AGREEMENT):
             return None
 
     def evaluate(xs: list[np.ndarray]):
-        P = problem.P
-        predictions = problem.predictions([x[:P] for x in xs])
-        out = []
-        for x, prediction in zip(xs, predictions):
-            _, nuisance = problem.split(x)
-            out.append((finite_blocks(problem.observation.blocks(prediction.p_base, prediction.R_base, nuisance)), prediction))
-        return out
+        predictions = problem.predictions([x[:problem.P] for x in xs])  # one batch; ``blocks`` then finds them solved
+        return [(problem.blocks(x), prediction) for x, prediction in zip(xs, predictions)]
 
     return evaluate

@@ -164,13 +164,8 @@ def ladder_by_configuration(data, diagnosis: Diagnosis) -> tuple[list[str], list
     steps = diagnosis.steps
     labels = ["design model"] + [f"+ {s.effects[-1]}" for s in steps[1:]]
     configs = np.unique(data.point_waypoint)
-
-    def by_configuration(score):
-        # pooled over the repetitions; NaN (not drawn) where the configuration changed branch and was left out
-        d = score.heldout_point_errors_mm
-        return [float(np.sqrt(np.mean(d[data.point_waypoint == c] ** 2))) for c in configs]
-
-    return labels, [data.labels[c] for c in configs], np.array([by_configuration(s) for s in steps])
+    # pooled over the repetitions; NaN (not drawn) where the configuration changed branch and was left out
+    return labels, [data.labels[c] for c in configs], np.array([s.heldout_by_configuration_mm for s in steps])
 
 
 def plot_where_the_rest_lives(design, data, diagnosis: Diagnosis, path, count: int = 3) -> Path:

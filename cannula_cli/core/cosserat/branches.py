@@ -4,6 +4,7 @@ the shooting Jacobian's determinant, and where the robot lands when its branch e
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -268,7 +269,8 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
         return RodPath(np.array([s.x for s in out]), np.array([s.theta_preshaped for s in out]), converged, converged,
                        [], [model.problem_at(rho_path[k]) for k in range(W)])
     aligned = np.full(n, alpha_path[0, 0])
-    aligned_start = model.solve(rho_path[0], aligned)
+    aligned_start = _aligned_solution(tubes, mechanics, loads, step_mm, np.ascontiguousarray(rho_path[0]).tobytes(),
+                                      float(alpha_path[0, 0]))
     # the aligned tubes rest at their global minimum: its determinant's sign marks the stable side, whatever
     # branch a path starts on, so a path continued from a state lands where the whole path does
     model.stable_sign = np.sign(aligned_start.jacobian_det)
@@ -284,6 +286,14 @@ def follow_rod_path(tubes: TubeSet, rho_path, alpha_path, mechanics: str = "dist
         model.pack(aligned_start, (0.0, LEAD_IN_SEGMENT))[None], max_step_rad=max_step_rad, max_step_mm=max_step_mm,
         snap_resolution_rad=snap_resolution_rad, first_segment=LEAD_IN_SEGMENT)
     return _rod_path(model, rho_path, states, snaps)
+
+
+@functools.lru_cache(maxsize=64)
+def _aligned_solution(tubes: TubeSet, mechanics: str, loads: Loads, step_mm: float, rho_bytes: bytes,
+                      alpha1: float) -> DistributedSolution:
+    """The rod model with every tube at alpha1, at the translations ``rho_bytes`` (float64 bytes): kept, since the
+    paths a fold search follows from one configuration (``differential.rod_fold_distances``) all start there."""
+    return RodBranches(tubes, mechanics, loads, step_mm).solve(np.frombuffer(rho_bytes), np.full(tubes.n, alpha1))
 
 
 def load_compiled_kernels(tubes: TubeSet) -> None:
