@@ -45,6 +45,9 @@ def simulate(
     loads: Loads = Loads(),
     alpha_offset_deg=None,
     tool_offset_mm=None,
+    true_joints=None,
+    placement=None,
+    tracker_scale: float = 1.0,
 ):
     """Rows of a measurement CSV: the hidden model's points seen by a camera, plus Gaussian noise.
 
@@ -52,23 +55,28 @@ def simulate(
     transmission model; ``rigid=True`` for the rigid one) and ``loads``; its
     rotation actuators sit ``alpha_offset_deg`` (n,) away from what the file records.
     With ``tool_offset_mm`` (3,) the point recorded as ``tip`` is a tool's, fixed
-    to the tip at that offset in the tip frame T_tip of eq. (4).
+    to the tip at that offset in the tip frame T_tip of eq. (4). ``true_joints(rho (W, n), alpha_deg (W, n))``
+    gives the joints the robot really has along the visits (friction, say); ``placement(p (3,), rho (n,),
+    alpha_deg (n,))`` moves each point where the rig really holds it; the camera reads every distance
+    ``tracker_scale`` long (about its own origin).
     """
     mechanics = mechanics or ("rigid" if rigid else "transmission")
     rho = np.array([v[1] for v in visits], dtype=float)
     alpha_recorded = np.array([v[2] for v in visits], dtype=float)
     alpha_true = alpha_recorded + (0.0 if alpha_offset_deg is None else np.asarray(alpha_offset_deg, dtype=float))
+    if true_joints is not None:
+        rho, alpha_true = true_joints(rho, alpha_true)
     fk = forward_kinematics(tubes, rho, np.radians(alpha_true), mechanics, loads)
     R = Rotation.from_rotvec(rotation_vector).as_matrix()
     rng = np.random.default_rng(seed)
     n = tubes.n
     rows = []
-    for (label, r, a), configuration in zip(visits, fk.configurations):
+    for (label, r, a), r_true, a_true, configuration in zip(visits, rho, alpha_true, fk.configurations):
         joints = [x for pair in zip(r, a) for x in pair]
         if label is None:
             rows.append(["", *joints, "", "", "", ""])
             continue
-        ends = tube_end_arc_lengths(tubes, np.asarray(r))
+        ends = tube_end_arc_lengths(tubes, np.asarray(r_true))
         for m in markers:
             s = ends[n - 1] if m == "tip" else ends[int(m[3:]) - 1] if m.startswith("end") else float(m[2:])
             if configuration.shape is not None:  # the rod model's backbone
@@ -78,7 +86,9 @@ def simulate(
                 p = frames_at_arc_length(configuration.links, chi, gamma, np.array([s]))[0, :3, 3]
             if m == "tip" and tool_offset_mm is not None:
                 p = p + configuration.T_tip[:3, :3] @ np.asarray(tool_offset_mm, dtype=float)
-            p = R @ p + translation_mm + noise_mm * rng.standard_normal(3)
+            if placement is not None:
+                p = placement(p, r_true, a_true)
+            p = tracker_scale * (R @ p + translation_mm) + noise_mm * rng.standard_normal(3)
             rows.append([label, *joints, m, *p])
     return rows
 

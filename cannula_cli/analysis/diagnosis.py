@@ -34,7 +34,7 @@ from scipy import stats
 from ..core.continuation import BRANCH_JUMP_LIMIT_RAD
 from ..core.cosserat import load_compiled_kernels
 from ..core.effects import EFFECTS
-from ..core.parameters import effect_parameters, effects_of_mechanics, mechanics_for, moves_both_ways, nominal_values, null_value
+from ..core.parameters import effect_parameters, effects_of_mechanics, data_can_tell, mechanics_for, nominal_values, null_value
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationOptions, CalibrationResult, calibrate, solved_one_by_one
@@ -59,12 +59,12 @@ NOT_MODELLED = ("clearance and friction between the tubes", "hysteresis of the s
 
 
 def parameters_for(effects: list[str], n: int, data: MeasurementSet | None = None) -> list[str]:
-    """The parameters of a set of effects; with ``data``, without the backlash of an actuator that never
-    reverses along the measured path (its backlash is then a zero offset the data cannot tell)."""
+    """The parameters of a set of effects; with ``data``, without those the measured path cannot tell from the
+    others (``core.parameters.data_can_tell``: the backlash of an actuator that never reverses is a zero offset)."""
     names = effect_parameters(effects, n)
     if data is None:
         return names
-    return [name for name in names if moves_both_ways(name, data.rho_mm, data.alpha_deg)]
+    return [name for name in names if data_can_tell(name, data.rho_mm, data.alpha_deg)]
 
 
 @dataclass

@@ -13,9 +13,15 @@ It declares
                    the map from commanded to actual joints, rows in visiting
                    order (so a path-dependent map, backlash say, sees the path)
   ``loads``        ``apply(loads: Loads, values) -> Loads``
+  ``placement``    ``apply(p_mm (M, 3), R (M, 3, 3), markers (M,) names, rho_mm (M, n),
+                   alpha_rad (M, n), values) -> (p, R)``: where the rig really puts
+                   each marker, given the actual joints of its configuration
+                   (a stage that holds the cannula tilted: a wobble once per
+                   turn); p and R are the model's, in the base frame
   ``observation``  ``apply(p_mm (M, 3), R (M, 3, 3), markers (M,) names, values)
                    -> (p, R)``: how the tracker sees each marker (a tool on the
-                   tip); R is each marker's material frame (``core.kinematics``)
+                   tip, the tracker's scale); R is each marker's material frame
+                   (``core.kinematics``)
 
 - the mechanics it needs, if any (``transmission``, ``distributed``).
 
@@ -35,10 +41,11 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .loads import Loads
-from .parameters import (GRAVITY_PARAMETERS, TIP_FORCE_PARAMETERS, TOOL_OFFSET_PARAMETERS, Parameter, parameter_info)
+from .parameters import (GRAVITY_PARAMETERS, STAGE_ECCENTRICITY_PARAMETERS, STAGE_TILT_PARAMETERS, TIP_FORCE_PARAMETERS,
+                         TOOL_OFFSET_PARAMETERS, TRACKER_SCALE_PARAMETER, Parameter, move_directions, parameter_info)
 from .tubes import TubeSet
 
-LAYERS = ("tubes", "joints", "loads", "observation")
+LAYERS = ("tubes", "joints", "loads", "placement", "observation")
 
 
 @dataclass(frozen=True)
@@ -147,8 +154,6 @@ def _offsets(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
 
 def _backlash(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
     """Lost motion: the tube lags its command by half of it, against the direction of its last move."""
-    from .parameters import move_directions
-
     rho, alpha = rho.copy(), alpha.copy()
     for name, v in values.items():
         if v == 0:
@@ -158,6 +163,84 @@ def _backlash(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
         half = 0.5 * (v if info.kind == "rho_backlash" else np.radians(v))
         joint[..., info.tube] -= half * move_directions(joint[..., info.tube])
     return rho, alpha
+
+
+def _friction(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
+    """Friction between tube i and the next outer tube i - 1 (Lock and Dupont, ICRA 2011, model it as Coulomb
+    friction along the contact): the relative motion sticks until the joint has moved through a dead band,
+    so tube i lags by half the band against the direction of its last move relative to tube i - 1. In rotation
+    the band is 2 T (L_i / (G_i J_i) + L_(i-1) / (G_(i-1) J_(i-1))) for a friction torque T twisting both
+    transmissions; in translation 2 F (L_i / (E_i A_i) + ...) for a friction force F, where the tubes' axial
+    compliance and the stages' stick-slip add to it."""
+    rho_given, alpha_given = rho, alpha
+    rho, alpha = rho.copy(), alpha.copy()
+    for name, v in values.items():
+        if v == 0:
+            continue
+        info = parameter_info(name)
+        rotation = info.kind == "alpha_friction"
+        given, joint = (alpha_given, alpha) if rotation else (rho_given, rho)
+        relative = given[..., info.tube] - given[..., info.tube - 1]
+        joint[..., info.tube] -= 0.5 * (np.radians(v) if rotation else v) * move_directions(relative)
+    return rho, alpha
+
+
+GRADE_STEPS = 4  # a graded section is solved as this many arcs of constant curvature (the models' own kind of section)
+
+
+def _graded(tubes: TubeSet, values: dict[str, float]) -> TubeSet:
+    """Precurvature that varies linearly along each pre-shaped section of tube i: k (1 + g (s / l - 1/2)) over the
+    section's length l, so that its mean stays k (``curvature<i>_scale`` sets that), in ``GRADE_STEPS`` arcs
+    (each at the curvature of its middle). A superelastic tube shape-set on a mandrel keeps the mandrel's
+    curvature only where it was held against it; a relaxed or re-set tube changes along its length."""
+    out = list(tubes.tubes)
+    for name, g in values.items():
+        i = parameter_info(name).tube
+        t = out[i]
+        lengths, curvatures = [], []
+        for length, k in zip(t.section_lengths, t.section_curvatures):
+            if k == 0:
+                lengths.append(length)
+                curvatures.append(k)
+                continue
+            middles = (np.arange(GRADE_STEPS) + 0.5) / GRADE_STEPS
+            lengths += [length / GRADE_STEPS] * GRADE_STEPS
+            curvatures += [float(k * (1.0 + g * (m - 0.5))) for m in middles]
+        out[i] = dataclasses.replace(t, section_lengths=tuple(lengths), section_curvatures=tuple(curvatures))
+    return TubeSet(tuple(out))
+
+
+def _about_z(angle_rad: np.ndarray) -> np.ndarray:
+    """(M, 3, 3) rotations about the base z axis."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    R = np.zeros(np.shape(angle_rad) + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def _stage_wobble(p: np.ndarray, R: np.ndarray, markers, rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
+    """Tube 1's rotation stage holds the cannula tilted by the small rotation t = (tilt_x, tilt_y, 0) and with its
+    axis off the rotation axis by e = (ecc_x, ecc_y, 0), both fixed in the stage, which turns by alpha1 about the
+    insertion axis: every point is turned about the base origin by C = Rz(alpha1) Rot(t) Rz(-alpha1) and moved
+    by Rz(alpha1) e, a wobble once per turn of tube 1. (A stage axis tilted against the insertion axis adds a
+    constant rotation of the whole robot, which the registration of the tracker's frame takes.)"""
+    tilt = np.radians([values.get(STAGE_TILT_PARAMETERS[0], 0.0), values.get(STAGE_TILT_PARAMETERS[1], 0.0), 0.0])
+    e = np.array([values.get(STAGE_ECCENTRICITY_PARAMETERS[0], 0.0), values.get(STAGE_ECCENTRICITY_PARAMETERS[1], 0.0), 0.0])
+    angle = np.linalg.norm(tilt)
+    if angle > 0:  # Rodrigues
+        K = np.array([[0, -tilt[2], tilt[1]], [tilt[2], 0, -tilt[0]], [-tilt[1], tilt[0], 0]]) / angle
+        tilted = np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * K @ K
+    else:
+        tilted = np.eye(3)
+    Rz = _about_z(alpha[:, 0])
+    C = Rz @ tilted @ np.swapaxes(Rz, -1, -2)
+    return np.einsum("mij,mj->mi", C, p) + Rz @ e, C @ R
+
+
+def _tracker_scale(p: np.ndarray, R: np.ndarray, markers, values: dict[str, float]):
+    """The tracker reads every distance (1 + s / 100) long: a scale about its own origin, which is one about the
+    base origin and a shift the registration of its frame takes."""
+    return p * (1.0 + values[TRACKER_SCALE_PARAMETER] / 100.0), R
 
 
 def _tool_on_the_tip(p: np.ndarray, R: np.ndarray, markers, values: dict[str, float]):
@@ -196,6 +279,15 @@ def _built_in() -> dict[str, Effect]:
         Effect("backlash", "lost motion of the rotation and translation actuators, depending on the direction of the "
                "last move", "joints", _backlash,
                lambda n: [f"alpha{i}_backlash_deg" for i in range(1, n + 1)] + [f"rho{i}_backlash_mm" for i in range(1, n + 1)]),
+        Effect("friction", "friction between neighbouring tubes: each tube's rotation and insertion relative to the next "
+               "outer one lag by a dead band, depending on the direction of the last relative move", "joints", _friction,
+               lambda n: [f"alpha{i}_friction_deg" for i in range(2, n + 1)] + [f"rho{i}_friction_mm" for i in range(2, n + 1)]),
+        Effect("precurvature_grade", "precurvature that varies linearly along each pre-shaped section", "tubes", _graded,
+               lambda n: [f"curvature{i}_grade" for i in range(1, n + 1)]),
+        Effect("stage_wobble", "tube 1's rotation stage holds the cannula tilted and off its axis: a wobble once per turn",
+               "placement", _stage_wobble, fixed(*STAGE_TILT_PARAMETERS, *STAGE_ECCENTRICITY_PARAMETERS)),
+        Effect("tracker_scale", "the tracker reads distances a fixed fraction long", "observation", _tracker_scale,
+               fixed(TRACKER_SCALE_PARAMETER)),
     )}
 
 

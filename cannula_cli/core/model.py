@@ -77,13 +77,15 @@ class Cannula:
 
     @property
     def observed(self) -> bool:
-        """Whether an observation effect (a tool on the tip, a user's) changes what the tracker sees."""
+        """Whether a placement or observation effect (a stage's wobble, a tool on the tip, a user's) changes what
+        the tracker sees."""
         return observes(self.parameters)
 
-    def observe(self, p_mm, R, markers) -> tuple[np.ndarray, np.ndarray]:
-        """Marker positions (M, 3) [mm] and frames (M, 3, 3) as the tracker sees them (observation effects)."""
+    def observe(self, p_mm, R, markers, rho_mm=None, alpha_rad=None) -> tuple[np.ndarray, np.ndarray]:
+        """Marker positions (M, 3) [mm] and frames (M, 3, 3) as the tracker sees them (placement effects, given
+        each marker's actual joints (M, n) [mm, rad], then observation effects)."""
         return observed_with_parameters(np.asarray(p_mm, dtype=float), np.asarray(R, dtype=float), markers,
-                                        dict(self.parameters))
+                                        dict(self.parameters), rho_mm, alpha_rad)
 
     def joints(self, rho_mm, alpha_rad) -> tuple[np.ndarray, np.ndarray]:
         """Commanded joint values (W, n) [mm, rad], rows in visiting order, as the robot really has them."""

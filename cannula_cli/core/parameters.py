@@ -33,10 +33,20 @@ not on the tubes, through ``loads_with_parameters`` and ``joints_with_parameters
                               tip in the tip frame (the innermost tube's material frame) [mm] (a tool screwed on, a marker's stalk)
 ``rho<i>_backlash_mm``        lost motion of tube i's translation stage [mm]
 ``alpha<i>_backlash_deg``     lost motion of tube i's rotation actuator [deg]
+``rho<i>_friction_mm``        dead band of tube i's insertion in tube i - 1 (friction between them) [mm], i >= 2
+``alpha<i>_friction_deg``     dead band of tube i's rotation in tube i - 1 (friction between them) [deg], i >= 2
+``curvature<i>_grade``        how much tube i's precurvature changes along each pre-shaped section, distal end
+                              minus proximal end over the section's curvature [-]
+``stage_tilt_<x|y>_deg``      tube 1's rotation stage holds the cannula tilted from its rotation axis [deg]
+``stage_eccentricity_<x|y>_mm`` tube 1's axis offset from its stage's rotation axis [mm]
+``tracker_scale_percent``     the tracker reads every distance this many per cent long [%]
 
 Backlash: the tube lags its command by half the lost motion, against the
 direction of its last move along the path (``joints_with_parameters``, rows
 in visiting order); before its first move it sits where it was commanded.
+Friction between tubes i - 1 and i does the same to the relative motion: tube
+i lags by half the dead band against the direction of the last move of its
+joint relative to tube i - 1's.
 
 Null values (``null_value``): the value at which a parameter leaves the model
 as it was, so that a model with an effect added contains the model without
@@ -72,6 +82,10 @@ TWO_TUBE_PARAMETERS = ("b1_per_m", "b2", "B")
 GRAVITY_PARAMETERS = ("gravity_x_m_per_s2", "gravity_y_m_per_s2", "gravity_z_m_per_s2")
 TIP_FORCE_PARAMETERS = ("tip_force_x_N", "tip_force_y_N", "tip_force_z_N")
 TOOL_OFFSET_PARAMETERS = ("tool_offset_x_mm", "tool_offset_y_mm", "tool_offset_z_mm")
+STAGE_TILT_PARAMETERS = ("stage_tilt_x_deg", "stage_tilt_y_deg")
+STAGE_ECCENTRICITY_PARAMETERS = ("stage_eccentricity_x_mm", "stage_eccentricity_y_mm")
+TRACKER_SCALE_PARAMETER = "tracker_scale_percent"
+STAGE_TILT_MIN_SPAN_DEG = 45.0  # tube 1 turned less than this: its stage's wobble is nearly a fixed frame rotation
 LOAD_PARAMETERS = GRAVITY_PARAMETERS + TIP_FORCE_PARAMETERS  # parameters that need the rod model at any value
 LOG_PARAMETERS = {"curved_torsion_scale": (0.02, STIFF_SCALE)}  # fitted in decades, within these values
 
@@ -82,7 +96,8 @@ class Parameter:
 
     ``kind``: b1, b2, B, bending, torsion, curvature, curved_torsion, gravity,
     tip_force, tool_offset, rho_offset, alpha_offset, base_offset,
-    rho_backlash or alpha_backlash;
+    rho_backlash, alpha_backlash, rho_friction, alpha_friction, curvature_grade,
+    stage_tilt, stage_eccentricity or tracker_scale;
     ``tube``: 0-based tube index (None for the whole robot); ``component``:
     0, 1, 2 for x, y, z of a vector; ``typical_size``: an additive
     parameter's step in a fit's coordinates; ``bound``: how far an additive
@@ -121,6 +136,7 @@ _FAMILIES = (
     (re.compile(r"^(bending|torsion|curvature)(\d+)_scale$"), "-", False),
     (re.compile(r"^(rho|alpha)(\d+)_offset_(?:mm|deg)$"), None, True),
     (re.compile(r"^(rho|alpha)(\d+)_backlash_(?:mm|deg)$"), None, True),
+    (re.compile(r"^(rho|alpha)(\d+)_friction_(?:mm|deg)$"), None, True),
 )
 _UNITS = {"b1_per_m": "1/m", "b2": "-", "B": "-", "curved_torsion_scale": "-"}
 
@@ -155,14 +171,24 @@ def _built_in_parameter(name: str) -> Parameter:
         return Parameter(name, "tip_force", "N", True, component=TIP_FORCE_PARAMETERS.index(name), typical_size=0.01)
     if name in TOOL_OFFSET_PARAMETERS:
         return Parameter(name, "tool_offset", "mm", True, component=TOOL_OFFSET_PARAMETERS.index(name))
+    if name in STAGE_TILT_PARAMETERS:  # up to 5 deg
+        return Parameter(name, "stage_tilt", "deg", True, component=STAGE_TILT_PARAMETERS.index(name), typical_size=0.1)
+    if name in STAGE_ECCENTRICITY_PARAMETERS:  # up to 2 mm
+        return Parameter(name, "stage_eccentricity", "mm", True, component=STAGE_ECCENTRICITY_PARAMETERS.index(name),
+                         typical_size=0.05, bound=40.0)
+    if name == TRACKER_SCALE_PARAMETER:  # up to 5 %
+        return Parameter(name, "tracker_scale", "%", True, typical_size=0.1)
+    grade = re.match(r"^curvature(\d+)_grade$", name)
+    if grade and int(grade.group(1)) >= 1:  # up to +-1: the curvature stays positive along the section
+        return Parameter(name, "curvature_grade", "-", True, tube=int(grade.group(1)) - 1, typical_size=0.1, bound=10.0)
     for pattern, unit, additive in _FAMILIES:
         match = pattern.match(name)
         if match:
             kind, tube = match.group(1), int(match.group(2)) - 1
             if additive:
-                kind += "_offset" if "_offset_" in name else "_backlash"
+                kind += next(f"_{k}" for k in ("offset", "backlash", "friction") if f"_{k}_" in name)
                 unit = "mm" if name.endswith("_mm") else "deg"
-            if tube < 0:
+            if tube < 0 or (kind.endswith("_friction") and tube < 1):  # friction is between a tube and the next outer one
                 break
             return Parameter(name, kind, unit, additive, tube=tube)
     raise ValueError(f"unknown parameter {name!r}")
@@ -178,6 +204,9 @@ def available_parameters(n: int) -> list[str]:
     names += [f"rho{i}_offset_mm" for i in range(1, n + 1)] + ["base_offset_mm"]
     names += [f"alpha{i}_offset_deg" for i in range(2, n + 1)]
     names += [f"rho{i}_backlash_mm" for i in range(1, n + 1)] + [f"alpha{i}_backlash_deg" for i in range(1, n + 1)]
+    names += [f"rho{i}_friction_mm" for i in range(2, n + 1)] + [f"alpha{i}_friction_deg" for i in range(2, n + 1)]
+    names += [f"curvature{i}_grade" for i in range(1, n + 1)]
+    names += [*STAGE_TILT_PARAMETERS, *STAGE_ECCENTRICITY_PARAMETERS, TRACKER_SCALE_PARAMETER]
     from .effects import EFFECTS
 
     return names + EFFECTS.user_parameters()
@@ -242,19 +271,28 @@ def loads_with_parameters(loads: Loads, values: dict[str, float]) -> Loads:
     return EFFECTS.applied("loads", loads, values, 0)
 
 
-def observed_with_parameters(p_mm: np.ndarray, R: np.ndarray, markers, values: dict[str, float]):
-    """Marker positions (M, 3) [mm] and frames (M, 3, 3) as the tracker sees them, the observation effects applied
-    (``core.effects``: a tool on the tip); ``markers`` (M,) names."""
+def observed_with_parameters(p_mm: np.ndarray, R: np.ndarray, markers, values: dict[str, float],
+                             rho_mm: np.ndarray | None = None, alpha_rad: np.ndarray | None = None):
+    """Marker positions (M, 3) [mm] and frames (M, 3, 3) as the tracker sees them: the placement effects applied
+    (``core.effects``: where the rig puts the cannula, given each marker's configuration's actual joints
+    ``rho_mm``, ``alpha_rad`` (M, n)), then the observation effects (a tool on the tip, the tracker's scale);
+    ``markers`` (M,) names. ValueError where a placement effect is on and the joints are not given."""
     from .effects import EFFECTS
 
-    return EFFECTS.applied("observation", (p_mm, R), values, 0, np.asarray(markers))
+    markers = np.asarray(markers)
+    if rho_mm is not None:
+        rho_mm, alpha_rad = np.atleast_2d(np.asarray(rho_mm, dtype=float)), np.atleast_2d(np.asarray(alpha_rad, dtype=float))
+        p_mm, R = EFFECTS.applied("placement", (p_mm, R), values, rho_mm.shape[-1], markers, rho_mm, alpha_rad)
+    elif observes(values, ("placement",)):
+        raise ValueError("a placement effect needs each marker's joint values")
+    return EFFECTS.applied("observation", (p_mm, R), values, 0, markers)
 
 
-def observes(values: dict[str, float]) -> bool:
-    """Whether any observation effect has a parameter among ``values``."""
+def observes(values: dict[str, float], layers: tuple[str, ...] = ("placement", "observation")) -> bool:
+    """Whether any effect of ``layers`` (placement, observation) has a parameter among ``values``."""
     from .effects import EFFECTS
 
-    return any(e.acts_on == "observation" and set(e.parameters(0)) & set(values) for e in EFFECTS.values())
+    return any(e.acts_on in layers and set(e.parameters(0)) & set(values) for e in EFFECTS.values())
 
 
 def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -272,13 +310,19 @@ def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[
     return EFFECTS.applied("joints", (rho, alpha), values, rho.shape[-1])
 
 
-def moves_both_ways(name: str, rho_mm: np.ndarray, alpha_deg: np.ndarray) -> bool:
-    """Whether a backlash parameter's actuator reverses along a path (W, n) in visiting order: only then does
-    its backlash differ from a zero offset, so only then can data tell it. Other parameters: True."""
+def data_can_tell(name: str, rho_mm: np.ndarray, alpha_deg: np.ndarray) -> bool:
+    """Whether a path (W, n) in visiting order can tell a parameter from the others: a backlash only where its
+    actuator reverses (else it is a zero offset), a friction only where its tube's motion relative to the next
+    outer tube reverses, a stage's wobble only where tube 1 turns by ``STAGE_TILT_MIN_SPAN_DEG`` or more (else
+    it is a fixed rotation of the whole robot, the frame's). Other parameters: True."""
     info = parameter_info(name)
-    if not info.kind.endswith("_backlash"):
+    alpha_deg = np.asarray(alpha_deg, dtype=float)
+    if info.kind in ("stage_tilt", "stage_eccentricity"):
+        return bool(np.ptp(alpha_deg[:, 0]) >= STAGE_TILT_MIN_SPAN_DEG)
+    if not info.kind.endswith(("_backlash", "_friction")):
         return True
-    q = np.asarray(rho_mm if info.kind == "rho_backlash" else alpha_deg, dtype=float)[:, info.tube]
+    joint = np.asarray(rho_mm if info.kind.startswith("rho") else alpha_deg, dtype=float)
+    q = joint[:, info.tube] - (joint[:, info.tube - 1] if info.kind.endswith("_friction") else 0.0)
     steps = np.sign(np.diff(q))
     return bool(np.any(steps > 0) and np.any(steps < 0))
 
@@ -376,6 +420,8 @@ def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet
         if info.additive:
             if not np.isfinite(value):
                 raise ValueError(f"{name} = {value} must be finite")
+            if info.kind == "curvature_grade" and not info.tube < nominal.n:
+                raise ValueError(f"{name}: no such tube parameter for {nominal.n} tubes")
             continue
         if not value > 0:
             raise ValueError(f"{name} = {value} must be positive")
@@ -385,10 +431,13 @@ def tubes_with_parameters(nominal: TubeSet, values: dict[str, float]) -> TubeSet
             raise ValueError(f"{name}: no such tube parameter for {nominal.n} tubes")
     from .effects import EFFECTS
 
-    tubes = EFFECTS.applied("tubes", nominal, values, nominal.n)
+    # a grade splits each pre-shaped section, and the two-tube parameters read the first section's curvature:
+    # it comes last
+    graded = {k: v for k, v in values.items() if parameter_info(k).kind == "curvature_grade"}
+    tubes = EFFECTS.applied("tubes", nominal, {k: v for k, v in values.items() if k not in graded}, nominal.n)
     if any(name in values for name in TWO_TUBE_PARAMETERS):
         tubes = TubeSet(tuple(_apply_two_tube(nominal, tubes, values)))
-    return tubes
+    return EFFECTS.applied("tubes", tubes, graded, nominal.n) if graded else tubes
 
 
 def _apply_two_tube(nominal: TubeSet, scaled: TubeSet, values: dict[str, float]) -> list[Tube]:

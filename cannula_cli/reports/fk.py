@@ -113,9 +113,11 @@ def fk_payload(design, path, result: ForwardKinematics, show, loads=None, stabil
             record["stability"] = stability_record(stability[q], names)
         if jacobians is not None:
             record["jacobian"] = jacobian_record(jacobians[q], names)
-        if design.robot.observed:  # a calibrated tool on the tip: where the tracker sees the tip
+        if design.robot.observed:  # a calibrated tool on the tip, a stage's wobble: where the tracker sees the tip
             T = result.configurations[show[q]].T_tip
-            record["tool_point_mm"] = design.robot.observe(T[None, :3, 3], T[None, :3, :3], ["tip"])[0][0].tolist()
+            rho, alpha = design.robot.joints(path.rho_mm[:show[q] + 1], path.alpha_rad[:show[q] + 1])
+            record["tool_point_mm"] = design.robot.observe(T[None, :3, 3], T[None, :3, :3], ["tip"], rho[-1:],
+                                                           alpha[-1:])[0][0].tolist()
     return {
         "design": design.name,
         "mechanics": result.mechanics,

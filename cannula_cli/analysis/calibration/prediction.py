@@ -97,10 +97,13 @@ def path_joints(robot: Cannula, data: MeasurementSet) -> tuple[np.ndarray, np.nd
 
 
 def as_observed(prediction: Prediction, data: MeasurementSet, robot: Cannula) -> Prediction:
-    """The markers where the tracker sees them: the robot's observation effects applied (a tool on the tip: p + R o)."""
+    """The markers where the tracker sees them: the robot's placement effects (at each marker's actual joints) and
+    observation effects applied (a tool on the tip: p + R o)."""
     if not robot.observed:
         return prediction
-    p, R = robot.observe(prediction.p_base, prediction.R_base, [m.name for m in data.markers])
+    rho, alpha = path_joints(robot, data)
+    w = data.point_waypoint
+    p, R = robot.observe(prediction.p_base, prediction.R_base, [m.name for m in data.markers], rho[w], alpha[w])
     return dataclasses.replace(prediction, p_base=p, R_base=R)
 
 
