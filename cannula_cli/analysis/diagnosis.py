@@ -40,7 +40,9 @@ from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationOptions, CalibrationResult, calibrate, solved_one_by_one
 from .distribute import one_blas_thread, run_each_as_done
 from .heldout import FOLD_REPEATS, BranchChange, HeldOut, heldout_blocks, repeated_folds
-from .observation import position_noise
+from .observation import Repeatability, position_noise, rig_repeatability
+from .rest_signature import MEANINGFUL_SHARE as MEANINGFUL_SIGNATURE
+from .rest_signature import EffectMatch, Signature, effect_matches, matching_causes, rest_signatures
 from .residuals import error_trends
 
 MIN_RELATIVE_IMPROVEMENT = 0.05
@@ -53,9 +55,6 @@ PLAUSIBLE_SCALE = (0.5, 2.0)  # a tube's stiffness or curvature differs from its
 PLAUSIBLE_TORSION_SCALE = 0.2  # a transmission five times softer in torsion than its material is not the material
 CURVED_TORSION_STARTS = (30.0, 10.0, 3.0, 1.0, 0.3)  # decades where torsion in the curved sections acts
 DIVERGED_FACTOR = 1e3  # held-out residuals this many times the training ones even after an exact refit
-NOT_MODELLED = ("clearance and friction between the tubes", "hysteresis of the superelastic material",
-                "precurvature that varies along a section", "tube ovality and wall-thickness variation",
-                "errors of the tracker's own calibration", "external contact with tissue or fixtures")
 
 
 def parameters_for(effects: list[str], n: int, data: MeasurementSet | None = None) -> list[str]:
@@ -146,10 +145,34 @@ class Diagnosis:
     dependence: list = field(default_factory=list)  # where the final model's rest lives (``residual_dependence``)
     fold_seeds: tuple[int, ...] = (0,)  # one shuffle of the configurations into folds per seed
     fold_count: int = 5
+    repeatability: Repeatability | None = None  # the rig's, from revisited configurations (``observation``)
+    signatures: list[Signature] = field(default_factory=list)  # the final rest's shapes (``rest_signature``)
+    effect_matches: list[EffectMatch] = field(default_factory=list)  # score tests of the effects not in the final model
+
+    @property
+    def strong_signatures(self) -> list[Signature]:
+        return [s for s in self.signatures if s.significant]
+
+    @property
+    def matching_causes(self) -> list[str]:
+        """The causes cannula cannot model whose known signatures the final rest shows, best matched first."""
+        return matching_causes(self.signatures)
 
     @property
     def final(self) -> Score:
         return self.steps[-1]
+
+    @property
+    def floor_words(self) -> str:
+        """Which floor the verdict is judged against, in a phrase."""
+        rig = self.repeatability
+        per_coordinate = self.noise_rms_mm / np.sqrt(3.0)
+        if rig is not None and rig.floor_mm is not None and self.noise_source.startswith("the rig's"):
+            jitter = "" if rig.jitter_mm is None else f", not the tracker's jitter within a visit, {rig.jitter_mm:.3g} mm"
+            return f"the floor is the rig's repeatability over revisits, {per_coordinate:.3g} mm per coordinate{jitter}"
+        if self.noise_source.startswith("stated"):
+            return f"the floor is the noise stated, {per_coordinate:.3g} mm per coordinate"
+        return f"the floor is the spread of the repeated measurements, {per_coordinate:.3g} mm per coordinate"
 
     @property
     def folds_words(self) -> str:
@@ -404,11 +427,16 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         tell(f"holding out each of {len(data.sessions)} sessions for the ladder's {len(steps)} model(s)")
         diagnosis.session_folds = [session_folds(design, data, step.fit, design.robot.known_loads, noise_mm)
                                    for step in steps]
+    diagnosis.repeatability = rig_repeatability(data)
     if where or diagnosis.unexplained or diagnosis.unexplained is None:
         from .residual_dependence import residual_dependence
 
         tell("testing where the rest lives: held-out residuals against every joint variable")
         diagnosis.dependence = residual_dependence(data, steps[-1].heldout_residuals_mm, seed)
+        tell("the rest's signature: harmonics, trends, loops; and a score test of every effect not in the model")
+        diagnosis.signatures = rest_signatures(data, steps[-1].heldout_residuals_mm, steps[-1].fit.prediction.p_base)
+        diagnosis.effect_matches = effect_matches(design, data, steps[-1], noise,
+                                                  [e for e in EFFECTS if parameters_for([e], n, data)])
     diagnosis.explanations = explain(diagnosis, data)
     return diagnosis
 
@@ -505,13 +533,37 @@ def explain(diagnosis: Diagnosis, data: MeasurementSet) -> list[str]:
     if diagnosis.unexplained:
         lines.append(
             f"Not explained: the final held-out error {diagnosis.final.heldout_error_mm:.3g} mm is "
-            f"{diagnosis.unexplained_ratio:.2f} times the noise ({diagnosis.noise_rms_mm:.3g} mm RMS), above "
-            f"{UNEXPLAINED_FACTOR:g} times: an effect outside the candidates is likely. Tried: "
-            f"{', '.join(diagnosis.tried) or 'none'}. Not modelled by cannula: {', '.join(NOT_MODELLED)}. "
-            f"Check the noise level, and measure where the leading candidates differ (--suggest N).")
+            f"{diagnosis.unexplained_ratio:.2f} times the noise ({diagnosis.noise_rms_mm:.3g} mm RMS; "
+            f"{diagnosis.floor_words}), above {UNEXPLAINED_FACTOR:g} times: an effect outside the candidates is likely. "
+            f"Tried: {', '.join(diagnosis.tried) or 'none'}.")
+        lines += signature_words(diagnosis)
     elif diagnosis.unexplained is None:
         lines.append("The noise level is unknown (no --noise-mm and no repeated frames), so whether anything is left "
                      "unexplained cannot be judged.")
+    return lines
+
+
+def signature_words(diagnosis: Diagnosis) -> list[str]:
+    """The rest's shape, the effects whose derivatives span it, and the causes cannula cannot model that leave
+    that shape (``rest_signature``), in sentences."""
+    lines = []
+    strong = diagnosis.strong_signatures
+    if strong:
+        lines.append("The rest's shape: " + "; ".join(s.words for s in strong[:3]) + ".")
+    else:
+        lines.append("The rest shows none of the shapes a joint effect leaves (harmonics of each rotation, trends in each "
+                     "insertion, a loop with the direction of a move, the point's place in the tracker's volume, each "
+                     f"explaining at least {100 * MEANINGFUL_SIGNATURE:.0f} % of it held out).")
+    matched = [m for m in diagnosis.effect_matches if m.matches]
+    if matched:
+        lines.append("Effects cannula has whose derivatives at the final fit span the rest (a score test, no fit): "
+                     + ", ".join(m.words for m in matched[:3]) + ". Fit them with --candidates, or measure where they "
+                     "act (--suggest N), if the ladder did not add them.")
+    causes = diagnosis.matching_causes
+    if causes:
+        lines.append("Not modelled by cannula, and leaving this shape: " + "; ".join(causes) + ".")
+    elif strong:
+        lines.append("None of the causes cannula does not model is known to leave this shape.")
     return lines
 
 

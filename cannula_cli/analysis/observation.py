@@ -297,14 +297,127 @@ def noise_from_repeats(data: MeasurementSet) -> RepeatNoise:
 
 def position_noise(data: MeasurementSet, noise_mm: float | None = None) -> tuple[float | None, str]:
     """The position noise per coordinate [mm] a verdict is judged against, and where it comes from in words: the
-    stated ``noise_mm``, else the repeats' spread, else None (unknown)."""
+    stated ``noise_mm``; else the rig's repeatability where the data revisit configurations at other times
+    (``rig_repeatability``: the floor any model of the commanded joints can reach); else the spread of frames
+    within a visit; else None (unknown)."""
+    rig = rig_repeatability(data)
     if noise_mm is not None:
-        return float(noise_mm), f"stated: {noise_mm:g} mm per coordinate"
+        return float(noise_mm), f"stated: {noise_mm:g} mm per coordinate" + (f" ({rig.words})" if rig.groups else "")
+    if rig.floor_mm is not None:
+        return rig.floor_mm, f"the rig's repeatability: {rig.words}"
     repeats = noise_from_repeats(data)
     if repeats.sigma_mm is not None:
         return repeats.sigma_mm, (f"estimated from {repeats.source} ({repeats.groups} groups): "
                                   f"{repeats.sigma_mm:.3g} mm per coordinate")
     return None, "unknown (no --noise-mm and no repeated measurements)"
+
+
+MIN_REVISITED = 3  # configurations visited more than once before their spread is the rig's floor
+
+
+@dataclass(frozen=True)
+class Repeatability:
+    """How well the rig repeats itself, per coordinate [mm] (``rig_repeatability``).
+
+    ``jitter_mm``: the tracker's, frames within one visit; ``revisit_mm``: one frame's spread about what the
+    configuration gives on average over visits at other times (jitter and the visits' own spread);
+    ``same_direction_mm``: the same over visits approached from the same direction (hysteresis taken out);
+    ``approach_gap_mm``: how far apart, on average, the visits approached from other directions land (the
+    hysteresis loop's width, a distance); ``floor_mm``: the floor a verdict is judged against.
+    """
+
+    jitter_mm: float | None
+    revisit_mm: float | None
+    same_direction_mm: float | None
+    approach_gap_mm: float | None
+    groups: int  # configurations visited more than once
+    visits: int  # their visits
+    floor_mm: float | None
+    floor: str  # which: "same direction", "every visit", or "" (none)
+
+    @property
+    def words(self) -> str:
+        if not self.groups:
+            return "no configuration is visited more than once"
+        jitter = "unknown (one frame per visit)" if self.jitter_mm is None else f"{self.jitter_mm:.3g} mm"
+        text = (f"{self.groups} configurations visited {self.visits} times: a visit repeats to {self.revisit_mm:.3g} mm "
+                f"per coordinate, the tracker's jitter within a visit is {jitter}")
+        if self.approach_gap_mm is not None:
+            text += f"; visits approached from other directions land {self.approach_gap_mm:.3g} mm apart on average"
+        if self.same_direction_mm is not None:
+            text += f", from the same direction they repeat to {self.same_direction_mm:.3g} mm"
+        if self.floor_mm is None:
+            return text + (f" (fewer than {MIN_REVISITED} configurations visited twice from the same direction: not "
+                           f"the floor, since the gap between approaches is a backlash or friction a model can have)")
+        return text + (f"; the floor is the same-direction repeatability, {self.floor_mm:.3g} mm per coordinate (the "
+                       f"direction of approach is a joint effect a model can have)")
+
+
+def rig_repeatability(data: MeasurementSet) -> Repeatability:
+    """The rig's repeatability from configurations visited more than once (the same commanded joints, in one
+    session, at different waypoints of the path), marker by marker.
+
+    Each visit's points are averaged; the visits' means scatter by the rig's repeatability plus the jitter
+    left in a mean of k frames (sigma_j^2 / k), which is taken out, so that one frame's floor is
+    sqrt(sigma_j^2 + sigma_visits^2). The visits of a configuration are split by the direction of approach
+    (the sign of each joint's last move): the means of opposite approaches differ by the hysteresis, those of
+    one approach by the rest.
+    """
+    from ..core.parameters import move_directions
+
+    jitter = noise_from_repeats(data)
+    jitter_mm = jitter.sigma_mm if jitter.source == "repeated frames within a visit" else None
+    w = data.point_waypoint
+    approach = np.concatenate([move_directions(data.rho_mm), move_directions(data.alpha_deg)], axis=1)
+    names = np.array([m.name for m in data.markers])
+    places: dict[tuple, dict[int, list[int]]] = {}
+    for j in range(len(w)):
+        key = (int(data.point_session[j]), names[j], tuple(np.round(data.rho_mm[w[j]], 9)),
+               tuple(np.round(data.alpha_deg[w[j]], 9)))
+        places.setdefault(key, {}).setdefault(int(w[j]), []).append(j)
+    revisited = {k: v for k, v in places.items() if len(v) > 1}
+    if not revisited:
+        return Repeatability(jitter_mm, None, None, None, 0, 0, None, "")
+    jitter2 = 0.0 if jitter_mm is None else jitter_mm**2
+
+    def spread(groups: list[list[tuple[np.ndarray, int]]]) -> float | None:
+        """Between-visit variance per coordinate of groups of (visit mean, frames), the jitter in the means out."""
+        squares, dof, left_in = 0.0, 0, 0.0
+        for g in groups:
+            if len(g) < 2:
+                continue
+            means = np.array([m for m, _ in g])
+            squares += float(np.sum((means - means.mean(axis=0)) ** 2))
+            dof += 3 * (len(g) - 1)
+            left_in += 3 * (len(g) - 1) * np.mean([jitter2 / k for _, k in g])
+        return None if dof == 0 else max(squares - left_in, 0.0) / dof
+
+    every, same, gaps = [], [], []
+    same_configurations: set[int] = set()  # a configuration (its first waypoint) visited twice from one direction
+    for visits in revisited.values():
+        group = [(data.position_mm[js].mean(axis=0), len(js)) for js in visits.values()]
+        every.append(group)
+        by_direction: dict[tuple, list] = {}
+        for (waypoint, js), item in zip(visits.items(), group):
+            by_direction.setdefault(tuple(approach[waypoint]), []).append(item)
+        same += list(by_direction.values())
+        repeated_here = any(len(g) > 1 for g in by_direction.values())
+        if repeated_here:
+            same_configurations.add(next(iter(visits)))
+        if len(by_direction) > 1:
+            centres = [np.mean([m for m, _ in g], axis=0) for g in by_direction.values()]
+            gaps += [float(np.linalg.norm(a - b)) for i, a in enumerate(centres) for b in centres[i + 1:]]
+    configurations = {(k[0],) + k[2:] for k in revisited}
+    visit_count = len({(k[0],) + k[2:] + (v,) for k, vs in revisited.items() for v in vs})
+    between = spread(every)
+    between_same = spread(same)
+    revisit_mm = float(np.sqrt(jitter2 + between))
+    same_mm = None if between_same is None else float(np.sqrt(jitter2 + between_same))
+    # the floor takes only visits from one direction: the gap between approaches is a backlash or a
+    # friction, which a model of the commanded joints along the path can have
+    enough = len(same_configurations) >= MIN_REVISITED
+    return Repeatability(jitter_mm, revisit_mm, same_mm, float(np.mean(gaps)) if gaps else None, len(configurations),
+                         visit_count, same_mm if enough else None, "same direction" if enough else "")
 
 
 def _repeat_groups(data: MeasurementSet, by_visit: bool) -> list[list[int]]:

@@ -185,7 +185,9 @@ def _friction(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
     return rho, alpha
 
 
-GRADE_STEPS = 4  # a graded section is solved as this many arcs of constant curvature (the models' own kind of section)
+# a graded section is solved as this many arcs of constant curvature: on the prototype the tip is then within 0.5 %
+# of the grade's effect from a smooth grade's (4 arcs: 15 %)
+GRADE_STEPS = 16
 
 
 def _graded(tubes: TubeSet, values: dict[str, float]) -> TubeSet:
