@@ -42,7 +42,7 @@ from .distribute import one_blas_thread, run_each_as_done
 from .heldout import FOLD_REPEATS, BranchChange, HeldOut, heldout_blocks, repeated_folds
 from .observation import Repeatability, position_noise, rig_repeatability
 from .rest_signature import MEANINGFUL_SHARE as MEANINGFUL_SIGNATURE
-from .rest_signature import EffectMatch, Signature, effect_matches, matching_causes, rest_signatures
+from .rest_signature import EffectMatch, Signature, effect_matches, matching_causes, predictable_share, rest_signatures
 from .residuals import error_trends
 
 MIN_RELATIVE_IMPROVEMENT = 0.05
@@ -148,6 +148,7 @@ class Diagnosis:
     repeatability: Repeatability | None = None  # the rig's, from revisited configurations (``observation``)
     signatures: list[Signature] = field(default_factory=list)  # the final rest's shapes (``rest_signature``)
     effect_matches: list[EffectMatch] = field(default_factory=list)  # score tests of the effects not in the final model
+    predictable: float | None = None  # held-out share of the final rest the joints predict (``rest_signature``)
 
     @property
     def strong_signatures(self) -> list[Signature]:
@@ -434,7 +435,9 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         tell("testing where the rest lives: held-out residuals against every joint variable")
         diagnosis.dependence = residual_dependence(data, steps[-1].heldout_residuals_mm, seed)
         tell("the rest's signature: harmonics, trends, loops; and a score test of every effect not in the model")
-        diagnosis.signatures = rest_signatures(data, steps[-1].heldout_residuals_mm, steps[-1].fit.prediction.p_base)
+        points = steps[-1].fit.prediction.p_base
+        diagnosis.signatures = rest_signatures(data, steps[-1].heldout_residuals_mm, points)
+        diagnosis.predictable = predictable_share(data, steps[-1].heldout_residuals_mm, points, diagnosis.signatures)
         diagnosis.effect_matches = effect_matches(design, data, steps[-1], noise,
                                                   [e for e in EFFECTS if parameters_for([e], n, data)])
     diagnosis.explanations = explain(diagnosis, data)
@@ -557,8 +560,18 @@ def signature_words(diagnosis: Diagnosis) -> list[str]:
     matched = [m for m in diagnosis.effect_matches if m.matches]
     if matched:
         lines.append("Effects cannula has whose derivatives at the final fit span the rest (a score test, no fit): "
-                     + ", ".join(m.words for m in matched[:3]) + ". Fit them with --candidates, or measure where they "
-                     "act (--suggest N), if the ladder did not add them.")
+                     + ", ".join(m.words for m in matched[:3]) + ". Where the ladder did not add them, their fits did not "
+                     "lower the held-out error significantly (or they were not among the --effects): measure where they act "
+                     "(--suggest N), or try them on their own.")
+    if diagnosis.predictable is not None:
+        share = diagnosis.predictable
+        rig = diagnosis.repeatability is not None and diagnosis.repeatability.floor_mm is not None
+        what = ("a deterministic effect of the joints remains" if share >= MEANINGFUL_SIGNATURE else
+                "what lies above the floor is an effect of a shape these tests do not see (several joints at once), or "
+                + ("hysteresis and repeatability the path does not tell" if rig else
+                   "the rig's repeatability beyond the floor used: revisit configurations from the same direction to "
+                   "measure it"))
+        lines.append(f"The joints predict {100 * share:.0f} % of the rest (the shapes above together, held out): {what}.")
     causes = diagnosis.matching_causes
     if causes:
         lines.append("Not modelled by cannula, and leaving this shape: " + "; ".join(causes) + ".")

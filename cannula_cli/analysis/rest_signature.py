@@ -226,6 +226,35 @@ def _regressed(y: np.ndarray, features: np.ndarray):
     return float(max(1.0 - press / total, 0.0)), float(stats.f.sf(F, 3 * q, dof)), fitted
 
 
+def predictable_share(data: MeasurementSet, residuals_mm: np.ndarray, points_mm: np.ndarray,
+                      signatures: list[Signature]) -> float:
+    """How much of the rest the joints predict at all: the held-out share (PRESS) of one regression of each
+    marker's rest on the functions of all its significant signatures together, in the better of the two frames,
+    pooled over the markers (0 where none is significant). A rest the joints do not predict is the rig's
+    repeatability and hysteresis beyond what the path tells, not a missing deterministic effect."""
+    names = np.array([m.name for m in data.markers])
+    explained, total = 0.0, 0.0
+    for marker in data.marker_names:
+        mine = np.flatnonzero((names == marker) & np.all(np.isfinite(residuals_mm), axis=1))
+        groups, first, inverse = np.unique(data.point_waypoint[mine], return_index=True, return_inverse=True)
+        if len(groups) < MIN_CONFIGURATIONS:
+            continue
+        strong = {(s.kind, s.variable, s.order) for s in signatures if s.significant and s.marker == marker}
+        chosen = [f for kind, words, order, *_, f in _variables(data, groups, mine[first]) if (kind, words, order) in strong]
+        best, size = 0.0, 0.0
+        for rest in (residuals_mm[mine], point_components(residuals_mm[mine], points_mm[mine])):
+            y = np.zeros((len(groups), 3))
+            np.add.at(y, inverse, rest)
+            y = y / np.bincount(inverse)[:, None]
+            y -= y.mean(axis=0)
+            size = float(np.sum(y**2))
+            found = _regressed(y, np.column_stack(chosen)) if chosen else None
+            best = max(best, 0.0 if found is None else found[0])
+        explained += best * size
+        total += size
+    return float(explained / total) if total > 0 else 0.0
+
+
 def matching_causes(signatures: list[Signature]) -> list[str]:
     """The causes cannula cannot model whose known signatures the rest shows, the best matched first."""
     strong = [s for s in signatures if s.significant]

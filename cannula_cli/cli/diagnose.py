@@ -8,6 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
+from ..core.effects import EFFECTS
 from .calibrate import MeasurementsArg, check_noise_options, report_rows
 from .common import (HtmlFlag, UnitsAsWrittenFlag, MAX_WORKERS, check_range, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, console,
                      emit_json, executor_from_options, progress_reporter, set_quiet, user_errors, styled)
@@ -16,12 +17,12 @@ from .common import (HtmlFlag, UnitsAsWrittenFlag, MAX_WORKERS, check_range, Eff
 def diagnose(
     design: DesignArg,
     measurements: MeasurementsArg,
-    noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm]. Default: estimated from repeated frames (or repeated configurations), if any.")] = None,
+    noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm]. Default: the rig's repeatability where configurations are revisited from the same direction, else the spread of repeated frames (or repeated configurations), if any.")] = None,
     noise_deg: Annotated[Optional[float], typer.Option("--noise-deg", help="Orientation noise per axis [deg], for measured quaternions. Default: estimated from repeated frames, else 1 deg.")] = None,
     folds: Annotated[int, typer.Option("--folds", help="Cross-validation folds (whole configurations are left out).")] = 5,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the first of the three shuffles of the configurations into folds (seed, seed+1, seed+2, pooled).")] = 0,
     max_steps: Annotated[int, typer.Option("--max-steps", help="Most effects the ladder adds.")] = 4,
-    effects: Annotated[Optional[str], typer.Option("--effects", help="Candidate effects, comma-separated. Default: all (transmission_torsion, curved_torsion, gravity, precurvature, lengths, angle_offset, stiffness).")] = None,
+    effects: Annotated[Optional[str], typer.Option("--effects", help=f"Candidate effects, comma-separated. Default: every effect, the built-in ones ({', '.join(EFFECTS)}) and those loaded with --effects-from.")] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Processes fitting candidates side by side (default: the cores, up to 4).")] = None,
     scheduler: SchedulerOption = None,
     skip_bad_rows: Annotated[bool, typer.Option("--skip-bad-rows", help="Leave out bad rows (each one is listed) instead of stopping.")] = False,

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.calibration import identifiability
-from ..analysis.diagnosis import Diagnosis, Score
+from ..analysis.diagnosis import Diagnosis, Score, signature_words
 from ..analysis.heldout import SCHEME
 from .calibration import plot_residuals
 from .figures import save_figure, plt
@@ -66,6 +66,28 @@ def snippet_label(diagnosis: Diagnosis) -> str:
     return "design-file snippet"
 
 
+SIGNATURES_LISTED = 12  # the strongest signatures a payload lists
+
+
+def repeatability_record(diagnosis: Diagnosis) -> dict | None:
+    """The rig's repeatability beside the tracker's jitter, per coordinate [mm], and which floor judged the verdict."""
+    rig = diagnosis.repeatability
+    if rig is None:
+        return None
+    return {"tracker_jitter_mm": rig.jitter_mm, "revisit_mm": rig.revisit_mm, "same_direction_mm": rig.same_direction_mm,
+            "approach_gap_mm": rig.approach_gap_mm, "revisited_configurations": rig.groups, "visits": rig.visits,
+            "floor_mm": rig.floor_mm, "verdict_judged_against": diagnosis.floor_words if diagnosis.noise_rms_mm else None,
+            "words": rig.words,
+            "units": "per coordinate [mm]; approach_gap_mm: the mean distance between the means of visits approached "
+                     "from different directions"}
+
+
+def signature_record(sig) -> dict:
+    return {"shape": sig.kind, "variable": sig.variable, "harmonic": sig.order, "marker": sig.marker, "frame": sig.frame,
+            "share_of_rest": sig.share, "rms_mm": sig.rms_mm, "peak_mm": sig.peak_mm, "p_value": sig.p_value,
+            "significant": sig.significant, "configurations": sig.configurations, "words": sig.words}
+
+
 def diagnosis_payload(design, data, diagnosis: Diagnosis) -> dict:
     return {
         "design": design.name,
@@ -88,6 +110,12 @@ def diagnosis_payload(design, data, diagnosis: Diagnosis) -> dict:
                                   "p_value": d.p_value, "significant": d.significant, "configurations": d.configurations,
                                   "response": d.response}
                                  for d in diagnosis.dependence],
+        "repeatability": repeatability_record(diagnosis),
+        "rest_signatures": [signature_record(sig) for sig in diagnosis.signatures[:SIGNATURES_LISTED]],
+        "effect_matches": [{"effect": m.effect, "share_of_rest": m.share, "p_value": m.p_value, "parameters": m.parameters,
+                            "matches": m.matches} for m in diagnosis.effect_matches],
+        "matching_causes": diagnosis.matching_causes if diagnosis.signatures else [],
+        "predictable_share": diagnosis.predictable,
         "decided_by": "held-out folds of whole configurations (the session folds are reported beside them)",
         "explanations": diagnosis.explanations,
         "residual_directions": diagnosis.residual_directions,
@@ -203,6 +231,53 @@ def plot_where_the_rest_lives(design, data, diagnosis: Diagnosis, path, count: i
     return save_figure(fig, path)
 
 
+def plot_rest_signatures(design, diagnosis: Diagnosis, path, count: int = 3) -> Path:
+    """The final rest per configuration against the variables of its strongest signatures (``rest_signature``),
+    one panel each: each component of the rest as points, the signature's fit as a line through them."""
+    from matplotlib.lines import Line2D
+
+    shown = (diagnosis.strong_signatures or diagnosis.signatures)[:count]
+    fig, axes = plt.subplots(1, len(shown), figsize=(4.8 * len(shown), 4.4), squeeze=False, layout="constrained")
+    colours = ("#1f77b4", "#ff7f0e", "#2ca02c")
+    for ax, sig in zip(axes[0], shown):
+        order = np.argsort(sig.x, kind="stable")
+        spread = 0.06 if sig.kind == "loop" else 0.0  # the two sides of a loop: the components side by side
+        for c, colour in enumerate(colours):
+            x = sig.x[order] + (c - 1) * spread
+            ax.plot(x, sig.rest_mm[order, c], "o", ms=3, alpha=0.55, color=colour)
+            ax.plot(x, sig.fitted_mm[order, c], "_" if sig.kind == "loop" else "-", ms=16, mew=2, lw=1.6, color=colour)
+        if sig.kind == "loop":
+            ax.set_xticks([-1, 1], ["-1 (down)", "+1 (up)"])
+            ax.set_xlabel(f"direction of {sig.variable.replace('the ', '', 1)}")
+        elif sig.kind == "position":
+            ax.set_xlabel("x where the tracker saw the point [mm]")
+        else:
+            ax.set_xlabel(f"{sig.variable} [{sig.unit}]")
+        where = "the tip" if sig.marker == "tip" else sig.marker
+        frame = "base frame" if sig.frame == "base" else "the point's own frame"
+        ax.set_ylabel(f"held-out rest at {where} [mm], {frame}")
+        status = "significant" if sig.significant else "not significant"
+        ax.set_title(f"{sig.shape_words} at {where}\n{100 * sig.share:.0f} % of the rest held out, "
+                     f"{sig.rms_mm:.2g} mm RMS ({status})", fontsize=9)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.grid(True, alpha=0.3)
+    handles = [Line2D([], [], color=c, lw=2, label=label) for c, label in
+               zip(colours, ("x, or radial in the bending plane", "y, or across the bending plane", "z, along the base axis"))]
+    handles += [Line2D([], [], color="grey", marker="o", ls="", ms=4, label="the rest at one configuration"),
+                Line2D([], [], color="grey", lw=1.6, label="the signature's fit")]
+    fig.legend(handles=handles, loc="outside lower center", ncol=5, fontsize=8)
+    fig.suptitle(f"{design.name}: the shape of the final model's held-out rest")
+    return save_figure(fig, path)
+
+
+def signature_rows(diagnosis: Diagnosis, count: int = 6) -> tuple[list[str], list[list[str]]]:
+    header = ["shape", "marker", "frame", "share of the rest (held out)", "RMS [mm]", "largest [mm]", "p", "significant"]
+    rows = [[sig.shape_words, sig.marker, "base" if sig.frame == "base" else "point's own", f"{100 * sig.share:.0f} %",
+             f"{sig.rms_mm:.3g}", f"{sig.peak_mm:.3g}", f"{sig.p_value:.2g}", "yes" if sig.significant else "no"]
+            for sig in diagnosis.signatures[:count]]
+    return header, rows
+
+
 def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
     ranking = diagnosis.ranking
     fig, ax = plt.subplots(figsize=(7.5, 0.45 * max(len(ranking), 1) + 1.6))
@@ -239,6 +314,8 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
     if diagnosis.dependence:
         figures.append(("where the rest lives", plot_where_the_rest_lives(design, data, diagnosis,
                                                                          folder / "diagnosis_where_the_rest_lives.png")))
+    if diagnosis.signatures:
+        figures.append(("the rest's shape", plot_rest_signatures(design, diagnosis, folder / "diagnosis_rest_signature.png")))
     step_header, step_rows = ladder_rows(payload)
     ranking_header, ranking = candidate_rows(payload)
     directions = ", ".join(f"{name} {100 * share:.0f} %" for name, share in diagnosis.residual_directions.items())
@@ -258,6 +335,10 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
         ("Ladder", table(step_header, step_rows)),
         ("First step's candidates", table(ranking_header, ranking) if ranking else "No candidate was fitted (the verdict says why)."),
         ("Where the design model's residual points", f"Share of the squared residual: {directions}."),
+        ("The rig's repeatability", (diagnosis.repeatability.words[0].upper() + diagnosis.repeatability.words[1:] + "."
+                                     if diagnosis.repeatability is not None else "Not measured.")),
+        *([("The shape of the rest", table(*signature_rows(diagnosis)) + "\n\n" + " ".join(signature_words(diagnosis)))]
+          if diagnosis.signatures else []),
         ("Identifiability of the final model", " ".join(s + "." for s in payload["steps"][-1]["identifiability"])
          or "Every fitted parameter is constrained by the data (no correlation above 0.95, no loose combination)."),
         (payload["snippet_label"][0].upper() + payload["snippet_label"][1:], "```toml\n" + payload["snippet"] + "\n```"),
