@@ -571,7 +571,7 @@ def signature_words(diagnosis: Diagnosis) -> list[str]:
                 + ("hysteresis and repeatability the path does not tell" if rig else
                    "the rig's repeatability beyond the floor used: revisit configurations from the same direction to "
                    "measure it"))
-        lines.append(f"The joints predict {100 * share:.0f} % of the rest (the shapes above together, held out): {what}.")
+        lines.append(f"The joints predict {100 * share:.0f} % of the rest (its strongest shapes together, held out; the choice of shapes sees that figure, so it leans high): {what}.")
     causes = diagnosis.matching_causes
     if causes:
         lines.append("Not modelled by cannula, and leaving this shape: " + "; ".join(causes) + ".")

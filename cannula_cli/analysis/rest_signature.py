@@ -15,7 +15,8 @@ shows there:
 
 ``harmonic``  cos(k q), sin(k q) of a rotation q (alpha_i, or alpha_j - alpha_i),
               k = 1 (once per turn) and 2 (twice per turn)
-``trend``     q and q^2 of an insertion rho_i (centred, scaled)
+``trend``     q and q^2 of an insertion rho_i or of a rotation (centred, scaled): what
+              grows with a joint (a gear ratio, a lead screw's pitch)
 ``loop``      the direction (+1, -1) of the last move of a joint, or of a tube
               relative to the next outer one: the two sides of a hysteresis loop
 ``position``  x, y, z of the point where the tracker saw it
@@ -55,6 +56,8 @@ NOT_MODELLED = (
     ("a wobble of an inner tube's rotation stage, taken up in the outer tube's bore", ("harmonic 1 inner",)),
     ("tube ovality or wall-thickness variation (bending stiffer in one direction: twice per turn)",
      ("harmonic 2 relative", "harmonic 2 inner", "harmonic 2 outer")),
+    ("a gear-ratio or encoder-scale error of a rotation stage (grows with the rotation)", ("trend rotation",)),
+    ("a pitch error of a translation stage's lead screw (grows with the insertion)", ("trend insertion",)),
     ("a distortion of the tracker's field (follows where in its volume the point is)", ("position",)),
     ("external contact with tissue or fixtures (follows where the point is)", ("position",)),
 )
@@ -93,6 +96,8 @@ class Signature:
             return f"harmonic {self.order} {where}"
         if self.kind == "loop":
             return "loop relative" if self.relative else "loop"
+        if self.kind == "trend":
+            return "trend rotation" if self.unit == "deg" else "trend insertion"
         return self.kind
 
     @property
@@ -148,6 +153,8 @@ def _variables(data: MeasurementSet, w: np.ndarray, first_point: np.ndarray):
         for order in (1, 2):
             out.append(("harmonic", words, order, relative, tube, np.degrees(q), "deg",
                         np.column_stack([np.cos(order * q), np.sin(order * q)])))
+        z = (q - q.mean()) / np.ptp(q)
+        out.append(("trend", words, None, relative, tube, np.degrees(q), "deg", np.column_stack([z, z**2 - np.mean(z**2)])))
     for i in range(n):
         q = rho[:, i]
         if np.ptp(q) > 0:
@@ -229,8 +236,10 @@ def _regressed(y: np.ndarray, features: np.ndarray):
 def predictable_share(data: MeasurementSet, residuals_mm: np.ndarray, points_mm: np.ndarray,
                       signatures: list[Signature]) -> float:
     """How much of the rest the joints predict at all: the held-out share (PRESS) of one regression of each
-    marker's rest on the functions of all its significant signatures together, in the better of the two frames,
-    pooled over the markers (0 where none is significant). A rest the joints do not predict is the rig's
+    marker's rest on the functions of its significant signatures together, in the better of the two frames,
+    pooled over the markers (0 where none is significant). The signatures join strongest first, each kept only
+    where it raises the held-out share (all of them at once would outnumber the configurations); the choice
+    sees the held-out share it reports, so the share leans high. A rest the joints do not predict is the rig's
     repeatability and hysteresis beyond what the path tells, not a missing deterministic effect."""
     names = np.array([m.name for m in data.markers])
     explained, total = 0.0, 0.0
@@ -239,8 +248,10 @@ def predictable_share(data: MeasurementSet, residuals_mm: np.ndarray, points_mm:
         groups, first, inverse = np.unique(data.point_waypoint[mine], return_index=True, return_inverse=True)
         if len(groups) < MIN_CONFIGURATIONS:
             continue
-        strong = {(s.kind, s.variable, s.order) for s in signatures if s.significant and s.marker == marker}
-        chosen = [f for kind, words, order, *_, f in _variables(data, groups, mine[first]) if (kind, words, order) in strong]
+        ranked = sorted((s for s in signatures if s.significant and s.marker == marker), key=lambda s: -s.share)
+        features = {(kind, words, order): f for kind, words, order, *_, f in _variables(data, groups, mine[first])}
+        candidates = [features[key] for key in dict.fromkeys((s.kind, s.variable, s.order) for s in ranked)
+                      if key in features]
         best, size = 0.0, 0.0
         for rest in (residuals_mm[mine], point_components(residuals_mm[mine], points_mm[mine])):
             y = np.zeros((len(groups), 3))
@@ -248,8 +259,12 @@ def predictable_share(data: MeasurementSet, residuals_mm: np.ndarray, points_mm:
             y = y / np.bincount(inverse)[:, None]
             y -= y.mean(axis=0)
             size = float(np.sum(y**2))
-            found = _regressed(y, np.column_stack(chosen)) if chosen else None
-            best = max(best, 0.0 if found is None else found[0])
+            chosen, share = [], 0.0
+            for f in candidates:
+                found = _regressed(y, np.column_stack(chosen + [f]))
+                if found is not None and found[0] > share:
+                    chosen, share = chosen + [f], found[0]
+            best = max(best, share)
         explained += best * size
         total += size
     return float(explained / total) if total > 0 else 0.0
@@ -266,10 +281,15 @@ def matching_causes(signatures: list[Signature]) -> list[str]:
     return [cause for _, cause in sorted(scored, key=lambda t: -t[0])]
 
 
-def score_test(full_J: np.ndarray, residual: np.ndarray, fitted_columns: int) -> tuple[float, float]:
+def score_test(full_J: np.ndarray, residual: np.ndarray, fitted_columns: int,
+               added_room: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float, float]:
     """The share of ``residual`` (N,) that the columns of ``full_J`` (N, X) beyond the first ``fitted_columns``
     span beyond what those span, and its F test's p-value (the Lagrange-multiplier test of the added
-    parameters at zero, with the rest's own scale)."""
+    parameters at zero, with the rest's own scale). ``added_room`` (lowest, highest step of each added column)
+    keeps the step a Gauss-Newton fit would take (minus the regression's coefficients) inside the parameters'
+    range: a dead band at zero width explains nothing by going negative."""
+    from scipy import optimize
+
     from ..core.linalg import lstsq
 
     def explained(A):
@@ -279,7 +299,13 @@ def score_test(full_J: np.ndarray, residual: np.ndarray, fitted_columns: int) ->
     total = float(np.sum(residual**2))
     added = full_J.shape[1] - fitted_columns
     before = explained(full_J[:, :fitted_columns]) if fitted_columns else 0.0
-    after = explained(full_J)
+    if added_room is None:
+        after = explained(full_J)
+    else:
+        free = np.full(fitted_columns, np.inf)
+        low, high = np.concatenate([-free, added_room[0]]), np.concatenate([free, added_room[1]])
+        step = optimize.lsq_linear(full_J, -residual, bounds=(low, high), method="bvls").x
+        after = total - float(np.sum((residual + full_J @ step) ** 2))
     gain = max(after - before, 0.0)
     dof = residual.size - full_J.shape[1]
     if total <= 0 or dof <= 0 or added <= 0:
@@ -298,7 +324,7 @@ def effect_matches(design, data: MeasurementSet, final, noise, effects: list[str
     it, is left out: its derivative there is not the final model's). Best match first."""
     from ..core.parameters import LOAD_PARAMETERS, mechanics_for, nominal_values, null_value
     from .calibration import CalibrationOptions
-    from .calibration.coordinates import u_from_values
+    from .calibration.coordinates import parameter_bounds, u_from_values
     from .calibration.problem import calibration_problem
     from .diagnosis import parameters_for
 
@@ -341,7 +367,8 @@ def effect_matches(design, data: MeasurementSet, final, noise, effects: list[str
         X = J.shape[-1]
         order = [k for k in range(X) if not P <= k < P + len(new)] + list(range(P, P + len(new)))
         A = J[fitted].reshape(-1, X)[:, order]
-        share, p = score_test(A, blocks[fitted].ravel(), X - len(new))
+        lower, upper = parameter_bounds(new, np.array([start_values[k] for k in new]))
+        share, p = score_test(A, blocks[fitted].ravel(), X - len(new), (lower - u_new, upper - u_new))
         out.append(EffectMatch(effect, share, p, len(new)))
     out.sort(key=lambda m: (-m.matches, -m.share))
     return out

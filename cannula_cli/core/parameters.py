@@ -138,6 +138,7 @@ _FAMILIES = (
     (re.compile(r"^(rho|alpha)(\d+)_backlash_(?:mm|deg)$"), None, True),
     (re.compile(r"^(rho|alpha)(\d+)_friction_(?:mm|deg)$"), None, True),
 )
+DEAD_BAND_LIMIT = {"mm": 50.0, "deg": 50.0}  # the widest dead band a fit may give a backlash or friction
 _UNITS = {"b1_per_m": "1/m", "b2": "-", "B": "-", "curved_torsion_scale": "-"}
 
 
@@ -190,6 +191,8 @@ def _built_in_parameter(name: str) -> Parameter:
                 unit = "mm" if name.endswith("_mm") else "deg"
             if tube < 0 or (kind.endswith("_friction") and tube < 1):  # friction is between a tube and the next outer one
                 break
+            if kind.endswith(("_backlash", "_friction")):  # a dead band is a width: a negative one is no physics
+                return Parameter(name, kind, unit, additive, tube=tube, low=0.0, high=DEAD_BAND_LIMIT[unit])
             return Parameter(name, kind, unit, additive, tube=tube)
     raise ValueError(f"unknown parameter {name!r}")
 
