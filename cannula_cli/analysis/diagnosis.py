@@ -155,8 +155,9 @@ class Diagnosis:
         return [s for s in self.signatures if s.significant]
 
     @property
-    def matching_causes(self) -> list[str]:
-        """The causes cannula cannot model whose known signatures the final rest shows, best matched first."""
+    def matching_causes(self) -> list[tuple[str, float]]:
+        """The causes cannula cannot model whose known signatures the final rest shows, with the share of the rest
+        their signature explains, best matched first."""
         return matching_causes(self.signatures)
 
     @property
@@ -574,7 +575,8 @@ def signature_words(diagnosis: Diagnosis) -> list[str]:
         lines.append(f"The joints predict {100 * share:.0f} % of the rest (its strongest shapes together, held out; the choice of shapes sees that figure, so it leans high): {what}.")
     causes = diagnosis.matching_causes
     if causes:
-        lines.append("Not modelled by cannula, and leaving this shape: " + "; ".join(causes) + ".")
+        lines.append("Not modelled by cannula, and leaving this shape (the share of the rest its signature explains, held "
+                     "out): " + "; ".join(f"{cause} ({100 * share:.0f} %)" for cause, share in causes) + ".")
     elif strong:
         lines.append("None of the causes cannula does not model is known to leave this shape.")
     return lines

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..core.parameters import move_directions
 from ..specs.measurements import MeasurementSet
-from .residuals import Variable, point_variables
+from .residuals import Variable, marker_words, point_variables
 
 PERMUTATIONS = 199
 CLOSE_CALL_PERMUTATIONS = 999  # a p-value within CLOSE_CALL_FACTOR of the threshold is resolved to 0.001
@@ -108,7 +108,7 @@ def dependence_words(found: list[Dependence], at_noise: bool | None = None) -> s
                 f"than {100 * best:.0f} % of the rest significantly, and with this many a variable had to explain at least "
                 f"{100 * needed:.0f} % to be seen (k-nearest neighbours, permutation test at p < {SIGNIFICANT_P:g}). "
                 f"That is not evidence of noise: more configurations would see smaller dependences.")
-    parts = [f"{d.variable} at the {d.marker} (explains {100 * d.explained:.0f} % of the {d.response}, p {_p(d)})"
+    parts = [f"{d.variable} at {marker_words(d.marker)} (explains {100 * d.explained:.0f} % of the {d.response}, p {_p(d)})"
              for d in strong[:3]]
     return ("The rest follows " + "; ".join(parts) + ": the missing effect depends on "
             + ("it" if len(strong) == 1 else "these") + " (k-nearest neighbours on each variable alone, permutation test).")

@@ -18,6 +18,15 @@ from ..specs.measurements import MeasurementSet
 STRONG_TREND = 0.5  # |Spearman| of an error against a joint variable that reads as a trend
 
 
+def marker_words(marker: str) -> str:
+    """A marker's name in a sentence: "the tip", "the end1 marker".
+
+    >>> marker_words("end1")
+    'the end1 marker'
+    """
+    return "the tip" if marker == "tip" else f"the {marker} marker"
+
+
 @dataclass(frozen=True)
 class Variable:
     name: str  # e.g. "alpha2_deg - alpha1_deg"

@@ -43,6 +43,7 @@ from scipy import stats
 
 from ..core.parameters import move_directions
 from ..specs.measurements import MeasurementSet
+from .residuals import marker_words
 
 SIGNIFICANT_P = 0.01
 MEANINGFUL_SHARE = 0.1  # a signature explaining less of the rest than this (held out) is not its shape
@@ -112,7 +113,7 @@ class Signature:
 
     @property
     def words(self) -> str:
-        where = "the tip" if self.marker == "tip" else f"the {self.marker} marker"
+        where = marker_words(self.marker)
         frame = "in the base frame" if self.frame == "base" else "in and across its bending plane"
         return (f"{self.shape_words} at {where}, {frame}: {self.rms_mm:.3g} mm RMS, up to {self.peak_mm:.3g} mm "
                 f"({100 * self.share:.0f} % of the rest, held out; p {_p_words(self.p_value)})")
@@ -270,15 +271,16 @@ def predictable_share(data: MeasurementSet, residuals_mm: np.ndarray, points_mm:
     return float(explained / total) if total > 0 else 0.0
 
 
-def matching_causes(signatures: list[Signature]) -> list[str]:
-    """The causes cannula cannot model whose known signatures the rest shows, the best matched first."""
+def matching_causes(signatures: list[Signature]) -> list[tuple[str, float]]:
+    """The causes cannula cannot model whose known signatures the rest shows, each with the held-out share of
+    the rest its best-matching signature explains, the best matched first."""
     strong = [s for s in signatures if s.significant]
     scored = []
     for cause, kinds in NOT_MODELLED:
         best = max((s.share for s in strong if s.kind_key in kinds), default=None)
         if best is not None:
-            scored.append((best, cause))
-    return [cause for _, cause in sorted(scored, key=lambda t: -t[0])]
+            scored.append((cause, best))
+    return sorted(scored, key=lambda t: -t[1])
 
 
 def score_test(full_J: np.ndarray, residual: np.ndarray, fitted_columns: int,

@@ -9,6 +9,7 @@ import numpy as np
 from ..analysis.calibration import identifiability
 from ..analysis.diagnosis import Diagnosis, Score, signature_words
 from ..analysis.heldout import SCHEME
+from ..analysis.residuals import marker_words
 from .calibration import plot_residuals
 from .figures import save_figure, plt
 from .markdown import finite_or_null, report_dir, table, write_report
@@ -114,7 +115,7 @@ def diagnosis_payload(design, data, diagnosis: Diagnosis) -> dict:
         "rest_signatures": [signature_record(sig) for sig in diagnosis.signatures[:SIGNATURES_LISTED]],
         "effect_matches": [{"effect": m.effect, "share_of_rest": m.share, "p_value": m.p_value, "parameters": m.parameters,
                             "matches": m.matches} for m in diagnosis.effect_matches],
-        "matching_causes": diagnosis.matching_causes if diagnosis.signatures else [],
+        "matching_causes": [{"cause": cause, "share_of_rest": share} for cause, share in diagnosis.matching_causes],
         "predictable_share": diagnosis.predictable,
         "decided_by": "held-out folds of whole configurations (the session folds are reported beside them)",
         "explanations": diagnosis.explanations,
@@ -253,7 +254,7 @@ def plot_rest_signatures(design, diagnosis: Diagnosis, path, count: int = 3) -> 
             ax.set_xlabel("x where the tracker saw the point [mm]")
         else:
             ax.set_xlabel(f"{sig.variable} [{sig.unit}]")
-        where = "the tip" if sig.marker == "tip" else sig.marker
+        where = marker_words(sig.marker)
         frame = "base frame" if sig.frame == "base" else "the point's own frame"
         ax.set_ylabel(f"held-out rest at {where} [mm], {frame}")
         status = "significant" if sig.significant else "not significant"

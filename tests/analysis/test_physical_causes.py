@@ -302,7 +302,7 @@ def test_an_effect_cannula_cannot_model_is_named_by_its_signature_and_its_candid
     assert result.unexplained
     strong = result.strong_signatures
     assert strong and strong[0].kind == "harmonic" and strong[0].order == 2 and strong[0].variable == "alpha2 - alpha1"
-    assert result.matching_causes and result.matching_causes[0].startswith("tube ovality")
+    assert result.matching_causes and result.matching_causes[0][0].startswith("tube ovality")
     text = " ".join(result.explanations)
     assert "twice per turn of alpha2 - alpha1" in text and "tube ovality" in text
     assert "hysteresis of the superelastic material" not in text  # only what matches is named
