@@ -67,16 +67,23 @@ def review(design: Design | str | Path, mechanics: str | None = None, counts=Non
 
 
 def plan(design: Design | str | Path, effects: list[str], budget: int = 10, noise_mm: float = 0.5, candidates: int = 200,
-         seed: int = 0, markers: list[str] | None = None, snap_margin_deg: float = 5.0):
+         seed: int = 0, markers: list[str] | None = None, snap_margin_deg: float = 5.0, revisits: int = 0):
     """``cannula plan``: the ``budget`` configurations that best identify ``effects``' parameters
     (``analysis.planning.Plan``), measured at ``markers`` (default: the tip and every tube's end), each at least
-    ``snap_margin_deg`` from a fold and reached from home and back without a snap."""
-    from .analysis.planning import plan_for_effects
+    ``snap_margin_deg`` from a fold and reached from home and back without a snap; the first ``revisits`` that
+    can be measured again from home and from beyond (``analysis.planning.plan_revisits``) are."""
+    import dataclasses
+
+    from .analysis.planning import plan_for_effects, plan_revisits
     from .specs.measurements import parse_marker
 
     design = _loaded(design)
     chosen = None if markers is None else [parse_marker(m, len(design.tubes)) for m in markers]
-    return plan_for_effects(design, list(effects), budget, noise_mm, candidates, seed, markers=chosen, margin_deg=snap_margin_deg)
+    result = plan_for_effects(design, list(effects), budget, noise_mm, candidates, seed, markers=chosen,
+                              margin_deg=snap_margin_deg)
+    if revisits:
+        result = dataclasses.replace(result, revisits=plan_revisits(design, result.rho_mm, result.alpha_deg, revisits))
+    return result
 
 
 def simulate(design: Design | str | Path, path_file: str | Path, effects: list[str] = (), values: dict[str, float] | None = None,

@@ -16,6 +16,12 @@ effects' parameters and the six frame parameters; the criterion is
 log det of its Schur complement on the effects' parameters, whose inverse is
 their expected covariance.
 
+``plan_revisits``: planned configurations measured again at the end, each
+twice: from home as before (the rig's repeatability from one direction of
+approach) and from a point beyond it (every joint that moved overshoots and
+turns back: the gap between the two sides is hysteresis), so that a diagnosis
+can judge the model against the rig's own floor.
+
 ``separating_configurations`` (after a diagnosis the data cannot settle): the
 configurations where two fitted candidate models' predictions differ most,
 in units of the noise: sum over markers of |p_A - p_B|^2 / sigma^2.
@@ -34,7 +40,7 @@ from ..specs.design import Design
 from ..specs.measurements import Marker, MeasurementSet
 from ..core.model import Cannula
 from .calibration import CalibrationOptions, calibration_problem, predict_many
-from .workspace import joint_bounds, visits_from_home
+from .workspace import followed_paths, joint_bounds, visits_from_home
 
 
 def candidate_configurations(design: Design, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -139,6 +145,7 @@ class Plan:
     gains: list[float]  # criterion after each added configuration
     margin_deg: np.ndarray  # each planned configuration's snap margin
     candidates: Candidates  # what the plan chose from
+    revisits: Revisits | None = None  # configurations measured again from both sides (``plan_revisits``)
 
 
 def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: float = 0.5, candidates: int = 200,
@@ -186,6 +193,46 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
                 float(np.median(random_scores)), gains, drawn.margin_deg[chosen], drawn)
 
 
+REVISIT_OVERSHOOT_MM = 5.0  # how far past a configuration a revisit from the other side goes before turning back
+REVISIT_OVERSHOOT_DEG = 10.0  # wider than the dead bands (backlash, friction) it is meant to show
+
+
+@dataclass(frozen=True)
+class Revisits:
+    """Planned configurations measured again (``plan_revisits``): their indices in the plan (K,), the point beyond
+    each where the revisit from the other side turns back (K, n) [mm, deg], and how many planned configurations
+    were passed over because that way leaves the joint space or snaps."""
+
+    index: np.ndarray
+    beyond_rho_mm: np.ndarray
+    beyond_alpha_deg: np.ndarray
+    passed_over: int
+
+
+def plan_revisits(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, count: int) -> Revisits:
+    """The first ``count`` planned configurations (in plan order) that can be revisited from both sides: from
+    home (the first visit's direction), and from beyond (each joint that moves from home carried on by
+    ``REVISIT_OVERSHOOT_MM`` or ``_DEG`` within its limits, then back), the way home -> beyond -> the
+    configuration -> home inside the joint space and without a snap (eq. 3 with the design's calibrated joints)."""
+    n = len(design.tubes)
+    home_rho, home_alpha = np.array(design.joints.home.rho_mm, dtype=float), np.array(design.joints.home.alpha_deg, dtype=float)
+    rho_bounds, alpha_bounds = joint_bounds(design)
+    beyond_rho = np.clip(rho + REVISIT_OVERSHOOT_MM * np.sign(rho - home_rho), rho_bounds[:, 0], rho_bounds[:, 1])
+    beyond_alpha = np.clip(alpha_deg + REVISIT_OVERSHOOT_DEG * np.sign(alpha_deg - home_alpha),
+                           alpha_bounds[:, 0], alpha_bounds[:, 1])
+    if len(rho) == 0:
+        return Revisits(np.zeros(0, dtype=int), np.zeros((0, n)), np.zeros((0, n)), 0)
+    inside = np.array([not joint_space_violations(design.robot.nominal, r) for r in beyond_rho], dtype=bool)
+    mechanics = "rigid" if design.model.effective_mechanics == "rigid" else "transmission"
+    home_r, home_a = np.broadcast_to(home_rho, rho.shape), np.broadcast_to(home_alpha, rho.shape)
+    _, _, _, snapped = followed_paths(design, np.stack([home_r, beyond_rho, rho, home_r]),
+                                      np.stack([home_a, beyond_alpha, alpha_deg, home_a]), mechanics)
+    fit = inside & ~snapped
+    chosen = np.flatnonzero(fit)[:count]
+    looked_at = chosen[-1] + 1 if len(chosen) == count and count > 0 else len(rho)
+    return Revisits(chosen, beyond_rho[chosen], beyond_alpha[chosen], int(np.sum(~fit[:looked_at])))
+
+
 @dataclass
 class Suggestion:
     rho_mm: np.ndarray
@@ -220,18 +267,35 @@ def separating_configurations(design: Design, first, second, count: int, noise_m
                       (first.effects[-1], second.effects[-1]), len(rho) - len(solved))
 
 
-def write_plan_csv(path, design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: list[Marker], prefix: str = "plan") -> None:
-    """The plan in the measurement format, positions left empty for the lab; home waypoints between configurations."""
+def write_plan_csv(path, design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: list[Marker], prefix: str = "plan",
+                   revisits: Revisits | None = None) -> None:
+    """The plan in the measurement format, positions left empty for the lab; home waypoints between configurations,
+    then the ``revisits``: each configuration again from home (``<label>_again``) and from beyond it (a waypoint
+    there, then ``<label>_from_beyond``), with the same joint values as written the first time."""
     import csv
 
     n = len(design.tubes)
     header = ["config"] + [c for i in range(1, n + 1) for c in (f"rho{i}_mm", f"alpha{i}_deg")] + ["marker", "x_mm", "y_mm", "z_mm"]
     home = [x for pair in zip(design.joints.home.rho_mm, design.joints.home.alpha_deg) for x in pair]
+
+    def joints(r, a):
+        return [f"{v:g}" for pair in zip(r, a) for v in pair]
+
     with open(path, "w", newline="", encoding="utf-8") as handle:
         writer = csv.writer(handle)
         writer.writerow(header)
-        for k in range(len(rho)):
+
+        def visit(label, r, a, via=None):
             writer.writerow(["", *home, "", "", "", ""])
-            joints = [x for pair in zip(rho[k], alpha_deg[k]) for x in pair]
+            if via is not None:
+                writer.writerow(["", *joints(*via), "", "", "", ""])
             for m in markers:
-                writer.writerow([f"{prefix}_{k + 1}", *[f"{v:g}" for v in joints], m.name, "", "", ""])
+                writer.writerow([label, *joints(r, a), m.name, "", "", ""])
+
+        for k in range(len(rho)):
+            visit(f"{prefix}_{k + 1}", rho[k], alpha_deg[k])
+        if revisits is not None:
+            for j, k in enumerate(revisits.index):
+                visit(f"{prefix}_{k + 1}_again", rho[k], alpha_deg[k])
+                visit(f"{prefix}_{k + 1}_from_beyond", rho[k], alpha_deg[k],
+                      via=(revisits.beyond_rho_mm[j], revisits.beyond_alpha_deg[j]))

@@ -71,6 +71,17 @@ def _workspace_chunk(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, mec
     return tip_positions(design.robot.tubes, visit.rho_mm, visit.theta), visit.snapped, visit.margin_deg
 
 
+def followed_paths(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, mechanics: str):
+    """S paths of commanded joint values (K waypoints, S paths, n) [mm, deg], each followed along straight
+    segments (eq. 3 or the rigid model): the joints as the robot has them (with its calibrated offsets) and its
+    tube angles (K, S, n) [mm, rad], and whether each path snapped (S,)."""
+    rho_path, alpha_path = design.robot.joints(np.asarray(rho_mm, dtype=float), np.radians(alpha_deg))
+    theta, _, _, snaps = tube_angles_along_path(design.robot.tubes, rho_path, alpha_path, mechanics)
+    snapped = np.zeros(rho_path.shape[1], dtype=bool)
+    snapped[[s.path_index for s in snaps]] = True
+    return rho_path, alpha_path, theta, snapped
+
+
 @dataclass(frozen=True)
 class Visits:
     """Configurations reached from home: the joints as the robot has them (S, n) [mm, rad], the tube angles there,
@@ -87,19 +98,15 @@ def visits_from_home(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, mec
                      back_home: bool = False) -> Visits:
     """Each of the commanded joint values (S, n) [mm, deg] reached along a straight path from home (eq. 3 or the
     rigid model), and with ``back_home`` left for home again: a snap on either way counts."""
-    robot = design.robot
     home_rho = np.broadcast_to(np.array(design.joints.home.rho_mm, dtype=float), rho.shape)
-    home_alpha = np.broadcast_to(np.radians(design.joints.home.alpha_deg), rho.shape)
-    waypoints_rho, waypoints_alpha = [home_rho, rho], [home_alpha, np.radians(alpha_deg)]
+    home_alpha = np.broadcast_to(np.array(design.joints.home.alpha_deg, dtype=float), rho.shape)
+    waypoints_rho, waypoints_alpha = [home_rho, rho], [home_alpha, alpha_deg]
     if back_home:
         waypoints_rho, waypoints_alpha = waypoints_rho + [home_rho], waypoints_alpha + [home_alpha]
-    # commanded joints; the robot has them with its calibrated offsets
-    rho_path, alpha_path = robot.joints(np.stack(waypoints_rho), np.stack(waypoints_alpha))
-    theta, _, _, snaps = tube_angles_along_path(robot.tubes, rho_path, alpha_path, mechanics)
-    snapped = np.zeros(len(rho), dtype=bool)
-    snapped[[s.path_index for s in snaps]] = True
+    rho_path, alpha_path, theta, snapped = followed_paths(design, np.stack(waypoints_rho), np.stack(waypoints_alpha),
+                                                          mechanics)
     if mechanics == "rigid" or len(rho) == 0:
         margin = np.full(len(rho), np.inf)
     else:
-        margin = np.degrees(np.min(fold_distances(robot.tubes, rho_path[1], alpha_path[1], theta[1]), axis=(1, 2)))
+        margin = np.degrees(np.min(fold_distances(design.robot.tubes, rho_path[1], alpha_path[1], theta[1]), axis=(1, 2)))
     return Visits(rho_path[1], alpha_path[1], theta[1], snapped, margin)

@@ -21,6 +21,7 @@ def plan(
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the candidate draw.")] = 0,
     out: Annotated[Path, typer.Option("--out", "-o", help="The measurement plan (CSV, the measurement format without positions).")] = Path("measurement_plan.csv"),
     markers: Annotated[Optional[str], typer.Option("--markers", help="Markers the rig measures at every configuration, comma-separated: tip, end<i>, s=<mm>. Default: the tip and every tube's end.")] = None,
+    revisits: Annotated[int, typer.Option("--revisits", help="Planned configurations to measure again at the end, each from home and from beyond it (every joint that moved overshoots and turns back): the rig's repeatability and its hysteresis, the floor diagnose judges the model against.")] = 0,
     snap_margin_deg: Annotated[float, typer.Option("--snap-margin-deg", help="The least rotation of any one tube from a planned configuration to a fold [deg]; configurations nearer, or whose straight path from home or back snaps, are not planned.")] = 5.0,
     json_out: JsonFlag = False,
     effects_from: EffectsFromOption = None,
@@ -29,10 +30,11 @@ def plan(
     """Choose the configurations that best identify the listed effects' parameters (D-optimal, frame marginalised)."""
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
-        _run(design, effects, budget, noise_mm, candidates, seed, out, json_out, markers, snap_margin_deg)
+        _run(design, effects, budget, noise_mm, candidates, seed, out, json_out, markers, snap_margin_deg, revisits)
 
 
-def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out, markers=None, snap_margin_deg=5.0):
+def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out, markers=None, snap_margin_deg=5.0,
+         revisits=0):
     import math
 
     from ..core.effects import EFFECTS
@@ -51,6 +53,7 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
     check_range(source, "--candidates", candidates, 10, 5000)
     check_range(source, "--noise-mm", noise_mm, *NOISE_MM_RANGE, "mm")
     check_range(source, "--snap-margin-deg", snap_margin_deg, 0.0, 90.0, "deg")
+    check_range(source, "--revisits", revisits, 0, budget)
     chosen_markers = None if markers is None else markers_option(markers, len(design.tubes), source, tool=False)
     from ..specs.output import check_output_path
 
@@ -59,11 +62,13 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
         with progress_reporter("plan") as tell:
             tell(f"linearising the model at {candidates} candidate configurations, choosing {budget}")
             result = api.plan(design, names, budget, noise_mm, candidates, seed,
-                              None if chosen_markers is None else [m.name for m in chosen_markers], snap_margin_deg)
+                              None if chosen_markers is None else [m.name for m in chosen_markers], snap_margin_deg,
+                              revisits)
     except ValueError as exc:
         where = "--candidates" if "drawn configurations" in str(exc) else "--effects"
         raise SpecError(source, [Problem(where, str(exc))]) from None
-    write_plan_csv(out, design, result.rho_mm, result.alpha_deg, result.markers)
+    write_plan_csv(out, design, result.rho_mm, result.alpha_deg, result.markers, revisits=result.revisits)
+    again = result.revisits
     payload = {
         "design": design.name, "effects": names, "parameters": result.names, "budget": budget,
         "configurations": [{"rho_mm": r.tolist(), "alpha_deg": a.tolist(), "snap_margin_deg": float(m)}
@@ -77,10 +82,18 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
         "criterion": result.criterion, "random_criterion": result.random_criterion,
         "criterion_description": "log det of the effects' Fisher information with the measurement frame marginalised",
         "expected_std": result.expected_std, "plan": str(out),
+        "revisits": [] if again is None else [
+            {"config": f"plan_{k + 1}", "again": f"plan_{k + 1}_again", "from_beyond": f"plan_{k + 1}_from_beyond",
+             "beyond_rho_mm": r.tolist(), "beyond_alpha_deg": a.tolist()}
+            for k, r, a in zip(again.index.tolist(), again.beyond_rho_mm, again.beyond_alpha_deg)],
+        "revisits_passed_over": 0 if again is None else again.passed_over,
     }
     if payload["planned"] < budget:
         error(f"warning: {source}: only {payload['planned']} of the {candidates} drawn configurations could be planned, "
               f"fewer than --budget {budget}; draw more (--candidates) or widen the joint limits")
+    if again is not None and len(again.index) < revisits:
+        error(f"warning: {source}: only {len(again.index)} of the planned configurations can be revisited from beyond "
+              f"(fewer than --revisits {revisits}): for {again.passed_over} the way there leaves the joint space or snaps")
     if json_out:
         emit_json(payload)
         return
@@ -98,4 +111,9 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
     c.print(f"criterion (log det, frame marginalised): {result.criterion:.2f}; the same number of random configurations: {result.random_criterion:.2f}")
     for name, std in result.expected_std.items():
         c.print(f"  expected standard error of {name}: {std:.3g}")
+    if payload["revisits"]:
+        c.print(f"revisited at the end, each from home and from beyond it (the rig's repeatability and hysteresis): "
+                + ", ".join(r["config"] for r in payload["revisits"])
+                + (f" ({again.passed_over} planned configurations passed over: the way from beyond leaves the joint "
+                   "space or snaps)" if again.passed_over else ""))
     c.print(f"plan written to {out} (return home between configurations)")

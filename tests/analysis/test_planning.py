@@ -92,3 +92,37 @@ def test_every_planned_configuration_is_reached_and_left_without_a_snap_and_away
         fk = forward_kinematics(robot.tubes, rho_path, alpha_path)
         assert not fk.snaps, (rho, np.degrees(alpha))
         assert np.degrees(configuration_stability(fk, 1).margin_rad) >= 10.0 - 1e-3  # from fk's own equilibrium
+
+
+def test_revisits_from_both_sides_measure_the_rig_s_floor_and_its_hysteresis(tmp_path):
+    """A plan with revisits, measured on a rig whose wire stage has 4 deg of backlash: the visits from one side
+    agree to the tracker's jitter (the rig repeats itself), those from beyond differ by what the backlash moves,
+    recomputed here from a noise-free simulation of the same file."""
+    from typer.testing import CliRunner
+
+    from cannula_cli import api
+    from cannula_cli.analysis.observation import rig_repeatability
+    from cannula_cli.analysis.planning import write_plan_csv
+    from cannula_cli.cli.app import app
+    from tests.conftest import DESIGNS
+
+    design = api.load(DESIGNS / "webster2008.toml")
+    plan = api.plan(design, ["backlash"], budget=6, candidates=60, revisits=3)
+    assert len(plan.revisits.index) == 3 and plan.revisits.passed_over == 0
+    plan_file = tmp_path / "plan.csv"
+    write_plan_csv(plan_file, design, plan.rho_mm, plan.alpha_deg, plan.markers, revisits=plan.revisits)
+    jitter_mm, out = 0.02, tmp_path / "measured.csv"
+    result = CliRunner().invoke(app, ["simulate", str(DESIGNS / "webster2008.toml"), str(plan_file), "-o", str(out),
+                                      "--effects", "backlash", "--set", "alpha2_backlash_deg=4", "--noise-mm",
+                                      str(jitter_mm), "--repeats", "3", "--frame", "identity", "--seed", "2"])
+    assert result.exit_code == 0, result.output
+    rig = rig_repeatability(api.measurements(design, out))
+    assert rig.groups == 3 and rig.visits == 9  # three configurations, each visited three times
+    assert rig.floor_mm is not None and rig.floor_mm < 1.5 * jitter_mm
+    # by hand: each revisited configuration's point from beyond against its first visit's, noise free
+    exact = {(r.config, r.marker): r.position_mm for r in api.simulate(
+        design, plan_file, ["backlash"], {"alpha2_backlash_deg": 4.0}, frame="identity").rows if r.marker}
+    gaps = [np.linalg.norm(exact[(f"plan_{k + 1}_from_beyond", m.name)] - exact[(f"plan_{k + 1}", m.name)])
+            for k in plan.revisits.index for m in plan.markers]
+    assert min(gaps[::len(plan.markers)]) > 10 * jitter_mm  # at the tip; the outer tube's end hardly feels the wire
+    assert rig.approach_gap_mm == pytest.approx(np.mean(gaps), rel=0.05)
