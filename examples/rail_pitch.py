@@ -10,9 +10,9 @@ import numpy as np
 from cannula_cli.api import effect, parameter
 
 
-def pitch_with_travel(p_mm, R, markers, rho_mm, alpha_rad, values):
+def pitch_with_travel(p_mm, R, markers, rho_mm, alpha_rad, exits, values):
     """Each marker (rows: markers, with the actual joints of its own configuration) turned about the base's
-    x axis by the pitch the carriage has at tube 1's insertion."""
+    x axis by the pitch the carriage has at tube 1's insertion (the tubes' exits are not needed here)."""
     angle = np.radians(values["rail_pitch_deg_per_m"]) * rho_mm[:, 0] / 1000.0  # tube 1 is column 0
     c, s = np.cos(angle), np.sin(angle)
     about_x = np.zeros((len(angle), 3, 3))

@@ -48,6 +48,7 @@ def simulate(
     true_joints=None,
     placement=None,
     tracker_scale: float = 1.0,
+    bore_offset_mm: float = 0.0,
 ):
     """Rows of a measurement CSV: the hidden model's points seen by a camera, plus Gaussian noise.
 
@@ -58,7 +59,10 @@ def simulate(
     to the tip at that offset in the tip frame T_tip of eq. (4). ``true_joints(rho (W, n), alpha_deg (W, n))``
     gives the joints the robot really has along the visits (friction, say); ``placement(p (3,), rho (n,),
     alpha_deg (n,))`` moves each point where the rig really holds it; the camera reads every distance
-    ``tracker_scale`` long (about its own origin).
+    ``tracker_scale`` long (about its own origin). ``bore_offset_mm``: the innermost tube leaves the bore of the
+    one around it that far off its axis, toward its own bending direction there (the backbone frame turned by
+    its angle theta: the arc models, with the tube's curve begun before the bore ends), and every point beyond
+    moves with it.
     """
     mechanics = mechanics or ("rigid" if rigid else "transmission")
     rho = np.array([v[1] for v in visits], dtype=float)
@@ -84,6 +88,11 @@ def simulate(
             else:
                 chi, gamma, _, _ = arc_parameters(tubes, configuration.links, configuration.theta)
                 p = frames_at_arc_length(configuration.links, chi, gamma, np.array([s]))[0, :3, 3]
+            if bore_offset_mm and s > ends[n - 2] + 1e-9:
+                chi, gamma, _, _ = arc_parameters(tubes, configuration.links, configuration.theta)
+                backbone = frames_at_arc_length(configuration.links, chi, gamma, np.array([ends[n - 2]]))[0, :3, :3]
+                theta = configuration.theta[n - 1]
+                p = p + bore_offset_mm * backbone @ np.array([np.cos(theta), np.sin(theta), 0.0])
             if m == "tip" and tool_offset_mm is not None:
                 p = p + configuration.T_tip[:3, :3] @ np.asarray(tool_offset_mm, dtype=float)
             if placement is not None:

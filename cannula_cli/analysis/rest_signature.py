@@ -52,8 +52,8 @@ MIN_CONFIGURATIONS = 8
 # causes cannula has no model of, each with the signatures it is known to leave (kinds as ``Signature.kind_key``)
 NOT_MODELLED = (
     ("hysteresis of the superelastic material (a loop in the joints' motion)", ("loop",)),
-    ("clearance between the tubes (play on reversing a relative motion, and a once-per-turn offset of the relative "
-     "rotation)", ("loop relative", "harmonic 1 relative")),
+    ("the tilt the play lets a tube take in the bore it leaves, and its play on reversing a relative motion "
+     "(clearance beyond the offset cannula fits)", ("loop relative", "harmonic 1 relative")),
     ("a wobble of an inner tube's rotation stage, taken up in the outer tube's bore", ("harmonic 1 inner",)),
     ("tube ovality or wall-thickness variation (bending stiffer in one direction: twice per turn)",
      ("harmonic 2 relative", "harmonic 2 inner", "harmonic 2 outer")),

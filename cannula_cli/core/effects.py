@@ -14,10 +14,13 @@ It declares
                    order (so a path-dependent map, backlash say, sees the path)
   ``loads``        ``apply(loads: Loads, values) -> Loads``
   ``placement``    ``apply(p_mm (M, 3), R (M, 3, 3), markers (M,) names, rho_mm (M, n),
-                   alpha_rad (M, n), values) -> (p, R)``: where the rig really puts
-                   each marker, given the actual joints of its configuration
-                   (a stage that holds the cannula tilted: a wobble once per
-                   turn); p and R are the model's, in the base frame
+                   alpha_rad (M, n), exits, values) -> (p, R)``: where the rig
+                   really puts each marker, given the actual joints of its
+                   configuration and the model's geometry (a stage that holds
+                   the cannula tilted: a wobble once per turn; a tube off the
+                   axis of the bore it leaves); p and R are the model's, in
+                   the base frame; ``exits`` (``core.kinematics.Exits``) where
+                   each tube leaves the one around it, with its frame there
   ``observation``  ``apply(p_mm (M, 3), R (M, 3, 3), markers (M,) names, values)
                    -> (p, R)``: how the tracker sees each marker (a tool on the
                    tip, the tracker's scale); R is each marker's material frame
@@ -43,6 +46,7 @@ import numpy as np
 from .loads import Loads
 from .parameters import (GRAVITY_PARAMETERS, STAGE_ECCENTRICITY_PARAMETERS, STAGE_TILT_PARAMETERS, TIP_FORCE_PARAMETERS,
                          TOOL_OFFSET_PARAMETERS, TRACKER_SCALE_PARAMETER, Parameter, move_directions, parameter_info)
+from .kinematics import Exits
 from .tubes import TubeSet
 
 LAYERS = ("tubes", "joints", "loads", "placement", "observation")
@@ -220,7 +224,8 @@ def _about_z(angle_rad: np.ndarray) -> np.ndarray:
     return R
 
 
-def _stage_wobble(p: np.ndarray, R: np.ndarray, markers, rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
+def _stage_wobble(p: np.ndarray, R: np.ndarray, markers, rho: np.ndarray, alpha: np.ndarray, exits,
+                  values: dict[str, float]):
     """Tube 1's rotation stage holds the cannula tilted by the small rotation t = (tilt_x, tilt_y, 0) and with its
     axis off the rotation axis by e = (ecc_x, ecc_y, 0), both fixed in the stage, which turns by alpha1 about the
     insertion axis: every point is turned about the base origin by C = Rz(alpha1) Rot(t) Rz(-alpha1) and moved
@@ -237,6 +242,22 @@ def _stage_wobble(p: np.ndarray, R: np.ndarray, markers, rho: np.ndarray, alpha:
     Rz = _about_z(alpha[:, 0])
     C = Rz @ tilted @ np.swapaxes(Rz, -1, -2)
     return np.einsum("mij,mj->mi", C, p) + Rz @ e, C @ R
+
+
+def _clearance(p: np.ndarray, R: np.ndarray, markers, rho: np.ndarray, alpha: np.ndarray, exits: Exits,
+               values: dict[str, float]):
+    """Tube i leaves tube i - 1's bore off its axis, by the fraction f of its radial play c (``Exits.play_mm``)
+    along its own bending direction (its material x there; f < 0: away from it): a precurved tube held straight
+    in a bore bears on the wall on the side it bends toward where it leaves it. Every point beyond that exit,
+    on tube i or inside it, moves by that offset, f c R_exit x (its direction turns with tube i against tube
+    i - 1: once per relative turn); the tilt the play also allows is left out."""
+    p = p.copy()
+    for name, fraction in values.items():
+        i = parameter_info(name).tube
+        beyond = exits.marker_s_mm > exits.s_mm[:, i] + 1e-9
+        offset = fraction * exits.play_mm[i] * exits.frames[:, i, :3, 0]
+        p[beyond] += offset[beyond]
+    return p, R
 
 
 def _tracker_scale(p: np.ndarray, R: np.ndarray, markers, values: dict[str, float]):
@@ -288,6 +309,9 @@ def _built_in() -> dict[str, Effect]:
                lambda n: [f"curvature{i}_grade" for i in range(1, n + 1)]),
         Effect("stage_wobble", "tube 1's rotation stage holds the cannula tilted and off its axis: a wobble once per turn",
                "placement", _stage_wobble, fixed(*STAGE_TILT_PARAMETERS, *STAGE_ECCENTRICITY_PARAMETERS)),
+        Effect("clearance", "each inner tube leaves the outer tube's bore off its axis, within the radial play, toward "
+               "its own bending direction", "placement", _clearance,
+               lambda n: [f"clearance{i}_fraction" for i in range(2, n + 1)]),
         Effect("tracker_scale", "the tracker reads distances a fixed fraction long", "observation", _tracker_scale,
                fixed(TRACKER_SCALE_PARAMETER)),
     )}

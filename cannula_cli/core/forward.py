@@ -26,7 +26,8 @@ import numpy as np
 from .energy import coupling_from_links, energy, torsion_energy
 from .continuation import Snap
 from .equilibrium import follow_paths
-from .kinematics import Shape, arc_parameters, backbone_shape, tip_and_ends
+from .kinematics import (Exits, Shape, arc_parameters, backbone_shape, marker_arc_lengths, radial_play_mm, tip_and_ends,
+                         tube_end_arc_lengths, tube_exits)
 from .links import Links, links_from_translations
 from .loads import NO_LOADS, Loads
 from .parameters import checked_mechanics
@@ -68,6 +69,27 @@ class ForwardKinematics:
         """The backbone of configuration k: the rod model's own, or the arcs of eq. (4) sampled along s."""
         c = self.configurations[k]
         return c.shape if c.shape is not None else backbone_shape(self.tubes, c.links, c.theta, c.rho)
+
+    def exits(self, k: int, tube: np.ndarray, s: np.ndarray) -> Exits:
+        """``core.kinematics.Exits`` of markers (``tube`` (M,), ``s`` (M,) as ``marker_frames`` takes them) in
+        configuration k: the rod model's own frames, or eq. (4)'s."""
+        c = self.configurations[k]
+        M = len(tube)
+        rho, alpha = np.broadcast_to(c.rho, (M, len(c.rho))), np.broadcast_to(c.alpha, (M, len(c.alpha)))
+        if c.shooting is None:
+            return tube_exits(self.tubes, rho, np.broadcast_to(c.theta, rho.shape), tube, s, alpha)
+        from .cosserat import backbone_frames, rod_problem_for  # the compiled rod model loads only when it is used
+
+        problem = rod_problem_for(self.tubes, c.rho[None], self.mechanics, self.loads)
+        n = len(c.rho)
+        exit_s = np.concatenate([np.zeros((M, 1)), tube_end_arc_lengths(self.tubes, rho)[:, :-1]], axis=1)
+        p, R, _ = backbone_frames([(problem, c.alpha[None], c.shooting[None])], np.zeros(M * n, dtype=int),
+                                  exit_s.T.ravel(), np.repeat(np.arange(n), M))
+        frames = np.zeros((M, n, 4, 4))
+        frames[..., 3, 3] = 1.0
+        frames[..., :3, :3] = np.swapaxes(R.reshape(n, M, 3, 3), 0, 1)
+        frames[..., :3, 3] = np.swapaxes(p.reshape(n, M, 3), 0, 1)
+        return Exits(exit_s, frames, marker_arc_lengths(self.tubes, rho, tube, s), radial_play_mm(self.tubes))
 
 
 FK_SNAP_RESOLUTION_RAD = 1e-7  # 6e-6 deg

@@ -231,6 +231,53 @@ def tube_angles_at(tubes: TubeSet, rho: np.ndarray, alpha: np.ndarray, theta: np
     return alpha_i + fraction * (theta_i - alpha_i)
 
 
+@dataclass(frozen=True)
+class Exits:
+    """Where each tube leaves the one around it, in each marker's configuration: ``s_mm`` (M, n) the arc length
+    of tube i - 1's distal end (0 for tube 1, which leaves the actuation unit at the base), ``frames`` (M, n, 4, 4)
+    tube i's material frame there in the base frame, ``marker_s_mm`` (M,) each marker's own arc length (a marker
+    at a larger arc length than ``s_mm[:, i]`` is on tube i or one inside it, beyond that exit), and ``play_mm``
+    (n,) the radial play of tube i in tube i - 1's bore, (inner diameter - outer diameter) / 2 (0 for tube 1)."""
+
+    s_mm: np.ndarray
+    frames: np.ndarray
+    marker_s_mm: np.ndarray
+    play_mm: np.ndarray
+
+
+def radial_play_mm(tubes: TubeSet) -> np.ndarray:
+    """Each tube's radial play in the bore of the tube around it (n,) [mm], 0 for the outermost."""
+    play = np.zeros(tubes.n)
+    for i in range(1, tubes.n):
+        play[i] = 0.5 * (tubes.tubes[i - 1].id - tubes.tubes[i].od)
+    return play
+
+
+def marker_arc_lengths(tubes: TubeSet, rho: np.ndarray, tube: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Each marker's arc length (M,) [mm]: its tube's distal end (``tube`` >= 0), else ``s``; ``rho`` (M, n)."""
+    tube = np.asarray(tube, dtype=int)
+    end_s = tube_end_arc_lengths(tubes, rho)
+    return np.where(tube >= 0, np.take_along_axis(end_s, np.maximum(tube, 0)[:, None], axis=-1)[:, 0], s)
+
+
+def tube_exits(tubes: TubeSet, rho: np.ndarray, theta: np.ndarray, tube: np.ndarray, s: np.ndarray,
+               alpha: np.ndarray | None = None) -> Exits:
+    """``Exits`` of markers (``marker_frames``' arguments) by eq. (4): the backbone frame at each exit turned by
+    the emerging tube's angle there (``tube_angles_at``)."""
+    rho = np.asarray(rho, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    alpha = theta if alpha is None else np.asarray(alpha, dtype=float)
+    M, n = rho.shape
+    exit_s = np.concatenate([np.zeros((M, 1)), tube_end_arc_lengths(tubes, rho)[:, :-1]], axis=1)
+    links = links_from_translations(tubes, rho)
+    chi, gamma, _, _ = arc_parameters(tubes, links, theta)
+    T = frames_at_arc_length(links, chi, gamma, exit_s)
+    for i in range(n):
+        T[:, i, :3, :3] = material_rotations(T[:, i, :3, :3],
+                                             tube_angles_at(tubes, rho, alpha, theta, np.full(M, i), exit_s[:, i]))
+    return Exits(exit_s, T, marker_arc_lengths(tubes, rho, tube, s), radial_play_mm(tubes))
+
+
 def marker_frames(
     tubes: TubeSet, rho: np.ndarray, theta: np.ndarray, tube: np.ndarray, s: np.ndarray,
     alpha: np.ndarray | None = None,
@@ -250,8 +297,7 @@ def marker_frames(
     theta = np.asarray(theta, dtype=float)
     alpha = theta if alpha is None else np.asarray(alpha, dtype=float)
     tube = np.asarray(tube, dtype=int)
-    end_s = tube_end_arc_lengths(tubes, rho)
-    arc = np.where(tube >= 0, np.take_along_axis(end_s, np.maximum(tube, 0)[:, None], axis=-1)[:, 0], s)
+    arc = marker_arc_lengths(tubes, rho, tube, s)
     links = links_from_translations(tubes, rho)
     chi, gamma, _, _ = arc_parameters(tubes, links, theta)
     T = frames_at_arc_length(links, chi, gamma, arc[:, None])[:, 0]
@@ -298,6 +344,10 @@ __all__ = [
     "marker_positions",
     "marker_frames",
     "marker_tubes",
+    "marker_arc_lengths",
+    "Exits",
+    "tube_exits",
+    "radial_play_mm",
     "material_rotations",
     "tube_angles_at",
     "tip_and_ends",

@@ -79,13 +79,14 @@ class Cannula:
     def observed(self) -> bool:
         """Whether a placement or observation effect (a stage's wobble, a tool on the tip, a user's) changes what
         the tracker sees."""
-        return observes(self.parameters)
+        return observes(self.parameters, self.nominal.n)
 
-    def observe(self, p_mm, R, markers, rho_mm=None, alpha_rad=None) -> tuple[np.ndarray, np.ndarray]:
+    def observe(self, p_mm, R, markers, rho_mm=None, alpha_rad=None, exits=None) -> tuple[np.ndarray, np.ndarray]:
         """Marker positions (M, 3) [mm] and frames (M, 3, 3) as the tracker sees them (placement effects, given
-        each marker's actual joints (M, n) [mm, rad], then observation effects)."""
+        each marker's actual joints (M, n) [mm, rad] and the model's ``exits``, ``core.kinematics.Exits``, then
+        observation effects)."""
         return observed_with_parameters(np.asarray(p_mm, dtype=float), np.asarray(R, dtype=float), markers,
-                                        dict(self.parameters), rho_mm, alpha_rad)
+                                        dict(self.parameters), rho_mm, alpha_rad, exits)
 
     def joints(self, rho_mm, alpha_rad) -> tuple[np.ndarray, np.ndarray]:
         """Commanded joint values (W, n) [mm, rad], rows in visiting order, as the robot really has them."""

@@ -40,6 +40,8 @@ not on the tubes, through ``loads_with_parameters`` and ``joints_with_parameters
 ``stage_tilt_<x|y>_deg``      tube 1's rotation stage holds the cannula tilted from its rotation axis [deg]
 ``stage_eccentricity_<x|y>_mm`` tube 1's axis offset from its stage's rotation axis [mm]
 ``tracker_scale_percent``     the tracker reads every distance this many per cent long [%]
+``clearance<i>_fraction``     how far tube i's axis sits off tube i - 1's where it leaves that bore, as a fraction
+                              of the radial play (-1 to 1; > 0 toward tube i's own bending direction) [-], i >= 2
 
 Backlash: the tube lags its command by half the lost motion, against the
 direction of its last move along the path (``joints_with_parameters``, rows
@@ -75,7 +77,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .loads import Loads
-from .tubes import STIFF_SCALE, Tube, TubeSet
+from .tubes import MAX_TUBES, STIFF_SCALE, Tube, TubeSet
 from .two_tube import b_parameters, bending_stiffness_ratio, c3_from_stiffness
 
 TWO_TUBE_PARAMETERS = ("b1_per_m", "b2", "B")
@@ -97,7 +99,7 @@ class Parameter:
     ``kind``: b1, b2, B, bending, torsion, curvature, curved_torsion, gravity,
     tip_force, tool_offset, rho_offset, alpha_offset, base_offset,
     rho_backlash, alpha_backlash, rho_friction, alpha_friction, curvature_grade,
-    stage_tilt, stage_eccentricity or tracker_scale;
+    stage_tilt, stage_eccentricity, tracker_scale or clearance;
     ``tube``: 0-based tube index (None for the whole robot); ``component``:
     0, 1, 2 for x, y, z of a vector; ``typical_size``: an additive
     parameter's step in a fit's coordinates; ``bound``: how far an additive
@@ -179,6 +181,10 @@ def _built_in_parameter(name: str) -> Parameter:
                          typical_size=0.05, bound=40.0)
     if name == TRACKER_SCALE_PARAMETER:  # up to 5 %
         return Parameter(name, "tracker_scale", "%", True, typical_size=0.1)
+    clearance = re.match(r"^clearance(\d+)_fraction$", name)
+    if clearance and int(clearance.group(1)) >= 2:  # within the play: the tube touches the bore's wall at +-1
+        return Parameter(name, "clearance", "-", True, tube=int(clearance.group(1)) - 1, typical_size=0.1, low=-1.0,
+                         high=1.0)
     grade = re.match(r"^curvature(\d+)_grade$", name)
     if grade and int(grade.group(1)) >= 1:  # up to +-1: the curvature stays positive along the section
         return Parameter(name, "curvature_grade", "-", True, tube=int(grade.group(1)) - 1, typical_size=0.1, bound=10.0)
@@ -210,6 +216,7 @@ def available_parameters(n: int) -> list[str]:
     names += [f"rho{i}_friction_mm" for i in range(2, n + 1)] + [f"alpha{i}_friction_deg" for i in range(2, n + 1)]
     names += [f"curvature{i}_grade" for i in range(1, n + 1)]
     names += [*STAGE_TILT_PARAMETERS, *STAGE_ECCENTRICITY_PARAMETERS, TRACKER_SCALE_PARAMETER]
+    names += [f"clearance{i}_fraction" for i in range(2, n + 1)]
     from .effects import EFFECTS
 
     return names + EFFECTS.user_parameters()
@@ -275,27 +282,31 @@ def loads_with_parameters(loads: Loads, values: dict[str, float]) -> Loads:
 
 
 def observed_with_parameters(p_mm: np.ndarray, R: np.ndarray, markers, values: dict[str, float],
-                             rho_mm: np.ndarray | None = None, alpha_rad: np.ndarray | None = None):
+                             rho_mm: np.ndarray | None = None, alpha_rad: np.ndarray | None = None, exits=None):
     """Marker positions (M, 3) [mm] and frames (M, 3, 3) as the tracker sees them: the placement effects applied
     (``core.effects``: where the rig puts the cannula, given each marker's configuration's actual joints
-    ``rho_mm``, ``alpha_rad`` (M, n)), then the observation effects (a tool on the tip, the tracker's scale);
-    ``markers`` (M,) names. ValueError where a placement effect is on and the joints are not given."""
+    ``rho_mm``, ``alpha_rad`` (M, n) and the model's ``exits``, ``core.kinematics.Exits``), then the observation
+    effects (a tool on the tip, the tracker's scale); ``markers`` (M,) names. ValueError where a placement
+    effect is on and the joints are not given, or one that needs the exits (``clearance``) lacks them."""
     from .effects import EFFECTS
 
     markers = np.asarray(markers)
     if rho_mm is not None:
         rho_mm, alpha_rad = np.atleast_2d(np.asarray(rho_mm, dtype=float)), np.atleast_2d(np.asarray(alpha_rad, dtype=float))
-        p_mm, R = EFFECTS.applied("placement", (p_mm, R), values, rho_mm.shape[-1], markers, rho_mm, alpha_rad)
-    elif observes(values, ("placement",)):
+        if exits is None and any(name.startswith("clearance") for name in values):
+            raise ValueError("the clearance effect needs the model's frames where each tube leaves the one around it")
+        p_mm, R = EFFECTS.applied("placement", (p_mm, R), values, rho_mm.shape[-1], markers, rho_mm, alpha_rad, exits)
+    elif observes(values, MAX_TUBES, ("placement",)):  # every tube-numbered name a design can have
         raise ValueError("a placement effect needs each marker's joint values")
     return EFFECTS.applied("observation", (p_mm, R), values, 0, markers)
 
 
-def observes(values: dict[str, float], layers: tuple[str, ...] = ("placement", "observation")) -> bool:
-    """Whether any effect of ``layers`` (placement, observation) has a parameter among ``values``."""
+def observes(values: dict[str, float], n: int, layers: tuple[str, ...] = ("placement", "observation")) -> bool:
+    """Whether any effect of ``layers`` (placement, observation) has a parameter among ``values`` (for ``n``
+    tubes)."""
     from .effects import EFFECTS
 
-    return any(e.acts_on in layers and set(e.parameters(0)) & set(values) for e in EFFECTS.values())
+    return any(e.acts_on in layers and set(e.parameters(n)) & set(values) for e in EFFECTS.values())
 
 
 def joints_with_parameters(rho: np.ndarray, alpha_rad: np.ndarray, values: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:

@@ -49,6 +49,8 @@ def shear_modulus_from_poisson(E: float, poisson: float) -> float:
     return E / (2.0 * (1.0 + poisson))
 
 
+MAX_TUBES = 10  # the most tubes a design may have
+
 @dataclass(frozen=True)
 class Tube:
     """One tube: a straight transmission of length ``L`` then pre-shaped sections.

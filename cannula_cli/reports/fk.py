@@ -116,8 +116,9 @@ def fk_payload(design, path, result: ForwardKinematics, show, loads=None, stabil
         if design.robot.observed:  # a calibrated tool on the tip, a stage's wobble: where the tracker sees the tip
             T = result.configurations[show[q]].T_tip
             rho, alpha = design.robot.joints(path.rho_mm[:show[q] + 1], path.alpha_rad[:show[q] + 1])
+            exits = result.exits(show[q], np.array([len(design.tubes) - 1]), np.array([np.nan]))
             record["tool_point_mm"] = design.robot.observe(T[None, :3, 3], T[None, :3, :3], ["tip"], rho[-1:],
-                                                           alpha[-1:])[0][0].tolist()
+                                                           alpha[-1:], exits)[0][0].tolist()
     return {
         "design": design.name,
         "mechanics": result.mechanics,

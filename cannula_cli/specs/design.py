@@ -27,7 +27,7 @@ from ..core.loads import Loads
 from ..core.model import Cannula
 from ..core.effects import EFFECTS
 from ..core.parameters import available_parameters, is_additive, mechanics_for, parameter_conflicts
-from ..core.tubes import Tube, TubeSet, shear_modulus_from_poisson
+from ..core.tubes import MAX_TUBES, Tube, TubeSet, shear_modulus_from_poisson
 from .errors import FieldError
 
 NITINOL_E_GPA = 58.0
@@ -55,8 +55,7 @@ Number = Annotated[float, BeforeValidator(_not_text)]
 Flag = Annotated[bool, BeforeValidator(_a_flag)]
 
 
-# What every command stays quick on (a design review of 10 tubes of 6 sections takes under a minute)
-MAX_TUBES = 10
+# What every command stays quick on (a design review of 10 tubes of 6 sections takes under a minute): MAX_TUBES
 MAX_SECTIONS_PER_TUBE = 20
 MAX_SECTIONS = 60
 MAX_OPTIMIZE_SAMPLES = 100_000  # tolerance samples of an optimised design's yields

@@ -29,7 +29,9 @@ from tests.simulated import simulate, write_measurements
 NOISE_MM = 0.1
 # the fast candidates of tests/analysis/test_diagnosis.py and the effects of this issue
 CANDIDATES = ["precurvature", "lengths", "angle_offset", "stiffness", "backlash", "tool_offset", "friction",
-              "precurvature_grade", "stage_wobble", "tracker_scale"]
+              "precurvature_grade", "stage_wobble", "tracker_scale", "clearance"]
+PLAY_MM = (2.01 - 1.60) / 2  # the wire's radial play in the prototype's tube
+FINE_NOISE_MM = 0.02
 
 
 def turning_protocol(configurations=60, seed=3):
@@ -87,9 +89,10 @@ def graded_tubes(tubes: TubeSet, tube: int, grade: float, arcs: int = 20) -> Tub
     return TubeSet(tuple(out))
 
 
-def made_with(tmp_path, physics: dict, tubes: TubeSet | None = None, visits=None, name="measured.csv"):
+def made_with(tmp_path, physics: dict, tubes: TubeSet | None = None, visits=None, name="measured.csv",
+              noise_mm=NOISE_MM):
     design = load_design(DESIGNS / "webster2008.toml")
-    rows = simulate(tubes or design.robot.tubes, visits or turning_protocol(), markers=("tip", "end1"), noise_mm=NOISE_MM,
+    rows = simulate(tubes or design.robot.tubes, visits or turning_protocol(), markers=("tip", "end1"), noise_mm=noise_mm,
                     seed=5, **physics)
     return design, read_measurements(design, write_measurements(tmp_path / name, rows, n=2))
 
@@ -172,21 +175,53 @@ def test_the_tracker_scale_stretches_every_distance():
 
 # --- diagnose finds each, and adds none where it is absent -----------------------------------------------------
 
+@pytest.mark.parametrize("mechanics", ["rigid", "transmission", "distributed"])
+def test_clearance_moves_what_lies_beyond_the_bore_by_its_share_of_the_play_along_the_wire_s_bend(mechanics):
+    """The wire leaves the tube's bore 0.6 of the play off its axis: the tip moves by that much, perpendicular to
+    the tube's end tangent, at the angle theta2 - theta1 in the tube's end frame (rigid model: alpha2 - alpha1;
+    eq. (3): the tube angles its solver gives; the rod model twists along the tubes, so only the size and the
+    perpendicular are checked there); the tube's own end stays."""
+    from cannula_cli.analysis.calibration.prediction import predict_many
+    from cannula_cli.specs.measurements import MeasurementSet, Marker
+
+    design = load_design(DESIGNS / "webster2008.toml")
+    rho, alpha_deg = np.array([[30.0, 70.0], [30.0, 78.0]]), np.array([[20.0, 130.0], [-60.0, -10.0]])
+    markers = [Marker("tip", tube=1), Marker("end1", tube=0)]
+    data = MeasurementSet("made here", ["a", "b"], rho, alpha_deg, np.array([True, True]), np.repeat([0, 1], 2),
+                          markers * 2, np.zeros((4, 3)), np.zeros(4, dtype=int))
+    robot = Cannula(design.robot.nominal, mechanics)
+    plain, moved = predict_many([robot, robot.with_parameters({"clearance2_fraction": 0.6})], mechanics, data)
+    shift = moved.p_base - plain.p_base
+    assert np.allclose(shift[1::2], 0.0, atol=1e-12)  # end1: the tube's own end
+    tip_shift, end_frames = shift[0::2], plain.R_base[1::2]
+    assert np.allclose(np.linalg.norm(tip_shift, axis=1), 0.6 * PLAY_MM, rtol=1e-9)
+    assert np.allclose(np.einsum("mi,mi->m", tip_shift, end_frames[:, :, 2]), 0.0, atol=1e-9)
+    in_end_frame = np.einsum("mji,mj->mi", end_frames, tip_shift)
+    angle = np.degrees(np.arctan2(in_end_frame[:, 1], in_end_frame[:, 0]))
+    if mechanics != "distributed":
+        relative = np.degrees(plain.theta[:, 1] - plain.theta[:, 0])
+        if mechanics == "rigid":
+            assert np.allclose(relative, alpha_deg[:, 1] - alpha_deg[:, 0])
+        assert np.allclose((angle - relative + 180) % 360 - 180, 0.0, atol=1e-6)
+
+
 @pytest.mark.parametrize("effect, physics", [
     ("stage_wobble", wobbling_stage()),
     ("friction", rubbing_tubes()),
     ("tracker_scale", {"tracker_scale": 1.012}),
+    ("clearance", {"bore_offset_mm": 0.8 * PLAY_MM}),  # 0.16 mm: seen by a tracker of 0.02 mm (below)
     ("precurvature_grade", "graded"),
 ])
 def test_each_rig_effect_is_found_as_itself_and_the_error_falls_to_the_noise(tmp_path, effect, physics):
     tubes = None
     if physics == "graded":
         tubes, physics = graded_tubes(load_design(DESIGNS / "webster2008.toml").robot.tubes, 1, 0.5), {}
-    design, data = made_with(tmp_path, physics, tubes)
-    result = diagnose(design, data, noise_mm=NOISE_MM, candidates=CANDIDATES)
+    noise_mm = FINE_NOISE_MM if effect == "clearance" else NOISE_MM  # the play is 0.2 mm: under 0.1 mm noise it hides
+    design, data = made_with(tmp_path, physics, tubes, noise_mm=noise_mm)
+    result = diagnose(design, data, noise_mm=noise_mm, candidates=CANDIDATES)
     assert result.recommended == [effect], [(s.effects[-1], s.heldout_error_mm) for s in result.ranking]
     assert result.unexplained is False
-    assert result.final.heldout_error_mm <= 1.3 * np.sqrt(3) * NOISE_MM
+    assert result.final.heldout_error_mm <= 1.3 * np.sqrt(3) * noise_mm
 
 
 def test_the_tilt_the_diagnosis_finds_is_the_stage_s(tmp_path):
@@ -194,6 +229,12 @@ def test_the_tilt_the_diagnosis_finds_is_the_stage_s(tmp_path):
     values = diagnose(design, data, noise_mm=NOISE_MM, candidates=CANDIDATES).final.values
     tilt = np.hypot(values["stage_tilt_x_deg"], values["stage_tilt_y_deg"])
     assert tilt == pytest.approx(0.5, abs=0.05)
+
+
+def test_the_clearance_the_diagnosis_finds_is_the_bore_s(tmp_path):
+    design, data = made_with(tmp_path, {"bore_offset_mm": 0.8 * PLAY_MM}, noise_mm=FINE_NOISE_MM)
+    values = diagnose(design, data, noise_mm=FINE_NOISE_MM, candidates=CANDIDATES).final.values
+    assert values["clearance2_fraction"] == pytest.approx(0.8, abs=0.05)
 
 
 def test_data_without_a_rig_effect_get_none_of_them(tmp_path):

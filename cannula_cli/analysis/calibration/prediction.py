@@ -19,7 +19,7 @@ import numpy as np
 from ...core.continuation import BRANCH_JUMP_LIMIT_RAD, Snap
 from ...core.equilibrium import follow_paths
 from ...core.forward import uses_rod_model
-from ...core.kinematics import marker_frames, marker_tubes
+from ...core.kinematics import Exits, marker_frames, marker_tubes, tube_exits
 from ...core.loads import NO_LOADS, Loads
 from ...core.model import Cannula
 from ...core.parameters import LOAD_PARAMETERS, checked_mechanics
@@ -48,6 +48,7 @@ class Prediction:
     rho_mm: np.ndarray | None = None  # (W, n) the translations the robot had (offsets applied)
     backbones: list[np.ndarray] | None = None  # the rod model's backbone (P, 3) at each measured waypoint
     rod_x: np.ndarray | None = None  # (W, U) the rod model's shooting unknowns at each waypoint, on the branch followed
+    exits: Exits | None = None  # the rod model's frames where each tube leaves the one around it (placement effects)
 
 
 PREDICTION_CACHE_POINTS = 4_000_000  # predicted points a fit keeps (about 100 bytes each)
@@ -96,14 +97,28 @@ def path_joints(robot: Cannula, data: MeasurementSet) -> tuple[np.ndarray, np.nd
     return robot.joints(data.rho_mm, np.radians(data.alpha_deg))
 
 
+def marker_columns(data: MeasurementSet) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's marker as the kinematics takes it: its tube (M,) (-1 for a point at an arc length) and that
+    arc length (M,) [mm] (NaN for a tube's end)."""
+    tube = np.array([-1 if m.tube is None else m.tube for m in data.markers], dtype=int)
+    s = np.array([np.nan if m.s_mm is None else m.s_mm for m in data.markers])
+    return tube, s
+
+
 def as_observed(prediction: Prediction, data: MeasurementSet, robot: Cannula) -> Prediction:
-    """The markers where the tracker sees them: the robot's placement effects (at each marker's actual joints) and
-    observation effects applied (a tool on the tip: p + R o)."""
+    """The markers where the tracker sees them: the robot's placement effects (at each marker's actual joints and
+    the model's exits: the rod model's own, else eq. (4)'s at the predicted tube angles) and observation effects
+    applied (a tool on the tip: p + R o)."""
     if not robot.observed:
         return prediction
     rho, alpha = path_joints(robot, data)
     w = data.point_waypoint
-    p, R = robot.observe(prediction.p_base, prediction.R_base, [m.name for m in data.markers], rho[w], alpha[w])
+    exits = prediction.exits
+    if exits is None:
+        if prediction.rod_x is not None:
+            raise RuntimeError("a rod-model prediction of an observed robot is made with its exits (rod_markers)")
+        exits = tube_exits(robot.tubes, rho[w], prediction.theta[w], *marker_columns(data), alpha[w])
+    p, R = robot.observe(prediction.p_base, prediction.R_base, [m.name for m in data.markers], rho[w], alpha[w], exits)
     return dataclasses.replace(prediction, p_base=p, R_base=R)
 
 
@@ -119,7 +134,8 @@ def predict_many(robots: list[Cannula], mechanics: str, data: MeasurementSet, ro
     alpha_paths = np.stack([alpha for _, alpha in joints], axis=1)
     checked_mechanics(mechanics)
     if rod or uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in robots):
-        return [as_observed(predict_rod_path(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads), data, m)
+        return [as_observed(predict_rod_path(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads,
+                                             m.observed), data, m)
                 for j, m in enumerate(robots)]
     tube_sets = [m.tubes for m in robots]
     if mechanics == "rigid":
@@ -129,8 +145,7 @@ def predict_many(robots: list[Cannula], mechanics: str, data: MeasurementSet, ro
                                 max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD, snap_energies=False)
         theta, stable, snaps = solution.psi, solution.stable, solution.snaps
     w = data.point_waypoint
-    tube = np.array([-1 if m.tube is None else m.tube for m in data.markers])
-    s = np.array([np.nan if m.s_mm is None else m.s_mm for m in data.markers])
+    tube, s = marker_columns(data)
     out = []
     for j, tubes in enumerate(tube_sets):
         T = marker_frames(tubes, rho_paths[w, j], theta[w, j], tube, s, alpha_paths[w, j])
@@ -141,8 +156,9 @@ def predict_many(robots: list[Cannula], mechanics: str, data: MeasurementSet, ro
 
 
 def predict_rod_path(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
-                 loads: Loads) -> Prediction:
-    """The rod model along the measured path: markers from each configuration's backbone."""
+                 loads: Loads, with_exits: bool = False) -> Prediction:
+    """The rod model along the measured path: markers from each configuration's backbone (and ``with_exits``, the
+    frames where each tube leaves the one around it, for placement effects)."""
     from ...core.cosserat import follow_rod_path, rod_problem_for  # the rod model loads only when it is used
 
     # a fit counts the snaps; their energies (fk's report) would cost more than the fold
@@ -150,8 +166,8 @@ def predict_rod_path(tubes: TubeSet, data: MeasurementSet, rho: np.ndarray, alph
                            max_step_mm=CONTINUATION_STEP_MM, snap_resolution_rad=SNAP_RESOLUTION_RAD, snap_energies=False)
     measured = np.unique(data.point_waypoint)
     problem = rod_problem_for(tubes, rho[measured], mechanics, loads)
-    p, R, backbones = rod_markers(data, problem, alpha, path.x)
-    return Prediction(p, R, path.psi, path.stable, path.snaps, rho, backbones, path.x)
+    p, R, backbones, exits = rod_markers(data, problem, alpha, path.x, with_exits)
+    return Prediction(p, R, path.psi, path.stable, path.snaps, rho, backbones, path.x, exits)
 
 
 def measured_problem(instance: Cannula, data: MeasurementSet, rho: np.ndarray, mechanics: str):
@@ -163,25 +179,41 @@ def measured_problem(instance: Cannula, data: MeasurementSet, rho: np.ndarray, m
     return measured, rod_problem_for(instance.tubes, rho[measured], mechanics, instance.loads)
 
 
-def rod_markers(data: MeasurementSet, problem, alpha: np.ndarray, x: np.ndarray):
+def rod_markers(data: MeasurementSet, problem, alpha: np.ndarray, x: np.ndarray, with_exits: bool = False):
     """Marker positions (M, 3), rotations (M, 3, 3) and backbones of the measured waypoints of a rod solution
-    (``backbone_frames``); ``problem`` holds the measured waypoints' translations (``measured_problem``),
-    alpha (W, n) and x (W, U) are the whole path's."""
+    (``backbone_frames``), and with ``with_exits`` their ``Exits`` (else None); ``problem`` holds the measured
+    waypoints' translations (``measured_problem``), alpha (W, n) and x (W, U) are the whole path's."""
     from ...core.cosserat import backbone_frames  # the rod model loads only when it is used
+    from ...core.kinematics import radial_play_mm
 
     measured = np.unique(data.point_waypoint)
     number = np.full(len(alpha), -1)
     number[measured] = np.arange(len(measured))
     end_s = problem.rho + problem.tubes.preshaped_lengths  # (W_measured, n) each tube's distal end on the backbone [mm]
     w = data.point_waypoint
-    tube = np.array([-1 if m.tube is None else m.tube for m in data.markers])
-    s = np.where(tube >= 0, end_s[number[w], np.maximum(tube, 0)], [np.nan if m.s_mm is None else m.s_mm for m in data.markers])
+    tube, s = marker_columns(data)
+    s = np.where(tube >= 0, end_s[number[w], np.maximum(tube, 0)], s)
     carrier = marker_tubes(problem.tubes, problem.rho[number[w]], tube, s)
-    p, R, nodes = backbone_frames([(problem, alpha[measured], x[measured])], number[w], s, carrier)
+    M, n = len(w), problem.tubes.n
+    configs, queries, carriers = [number[w]], [s], [carrier]
+    if with_exits:  # tube i's frame where tube i - 1 ends (tube 1's at the base), in the same integration
+        exit_s = np.concatenate([np.zeros((M, 1)), end_s[number[w], :-1]], axis=1)
+        configs += [number[w]] * n
+        queries += [exit_s[:, i] for i in range(n)]
+        carriers += [np.full(M, i) for i in range(n)]
+    p, R, nodes = backbone_frames([(problem, alpha[measured], x[measured])], np.concatenate(configs),
+                                  np.concatenate(queries), np.concatenate(carriers))
     backbones = [None] * len(alpha)
     for i, k in enumerate(measured):
         backbones[k] = nodes[i]
-    return p, R, backbones
+    exits = None
+    if with_exits:
+        frames = np.zeros((M, n, 4, 4))
+        frames[..., 3, 3] = 1.0
+        frames[..., :3, :3] = np.swapaxes(R[M:].reshape(n, M, 3, 3), 0, 1)
+        frames[..., :3, 3] = np.swapaxes(p[M:].reshape(n, M, 3), 0, 1)
+        exits = Exits(exit_s, frames, s, radial_play_mm(problem.tubes))
+    return p[:M], R[:M], backbones, exits
 
 
 def predict_rod_near(instance: Cannula, data: MeasurementSet, rho: np.ndarray, alpha: np.ndarray, mechanics: str,
@@ -211,9 +243,9 @@ def predict_rod_near(instance: Cannula, data: MeasurementSet, rho: np.ndarray, a
         if reached is None:
             return None
         x[k] = reached
-    p, R, backbones = rod_markers(data, problem, alpha, x)
-    return as_observed(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x), data,
-                        instance)
+    p, R, backbones, exits = rod_markers(data, problem, alpha, x, instance.observed)
+    return as_observed(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x,
+                                           exits=exits), data, instance)
 
 
 def _continued_from_previous(instance: Cannula, rho: np.ndarray, alpha: np.ndarray, mechanics: str, j: int | None,
@@ -258,8 +290,8 @@ def predict_rod_columns(instances: list[Cannula], data: MeasurementSet, mechanic
         x[measured] = chord_step(problem, alpha[measured], x_near[measured], J)
         if not np.all(np.abs(x[measured] - x_near[measured]) <= CHORD_STEP_LIMIT * problem.configuration_scales()):
             return None
-        p, R, backbones = rod_markers(data, problem, alpha, x)
-        out.append(as_observed(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x),
-                                data, instance))
+        p, R, backbones, exits = rod_markers(data, problem, alpha, x, instance.observed)
+        out.append(as_observed(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x,
+                                                   exits=exits), data, instance))
     return out
 
