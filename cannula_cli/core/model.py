@@ -81,6 +81,12 @@ class Cannula:
         the tracker sees."""
         return observes(self.parameters, self.nominal.n)
 
+    @property
+    def placed(self) -> bool:
+        """Whether a placement effect (a stage's wobble, clearance, a user's) moves the robot: then it needs each
+        marker's joints and the model's exits."""
+        return observes(self.parameters, self.nominal.n, ("placement",))
+
     def observe(self, p_mm, R, markers, rho_mm=None, alpha_rad=None, exits=None) -> tuple[np.ndarray, np.ndarray]:
         """Marker positions (M, 3) [mm] and frames (M, 3, 3) as the tracker sees them (placement effects, given
         each marker's actual joints (M, n) [mm, rad] and the model's ``exits``, ``core.kinematics.Exits``, then

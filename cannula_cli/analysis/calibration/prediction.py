@@ -114,9 +114,9 @@ def as_observed(prediction: Prediction, data: MeasurementSet, robot: Cannula) ->
     rho, alpha = path_joints(robot, data)
     w = data.point_waypoint
     exits = prediction.exits
-    if exits is None:
+    if exits is None and robot.placed:
         if prediction.rod_x is not None:
-            raise RuntimeError("a rod-model prediction of an observed robot is made with its exits (rod_markers)")
+            raise RuntimeError("a rod-model prediction of a placed robot is made with its exits (rod_markers)")
         exits = tube_exits(robot.tubes, rho[w], prediction.theta[w], *marker_columns(data), alpha[w])
     p, R = robot.observe(prediction.p_base, prediction.R_base, [m.name for m in data.markers], rho[w], alpha[w], exits)
     return dataclasses.replace(prediction, p_base=p, R_base=R)
@@ -135,7 +135,7 @@ def predict_many(robots: list[Cannula], mechanics: str, data: MeasurementSet, ro
     checked_mechanics(mechanics)
     if rod or uses_rod_model(mechanics, NO_LOADS) or any(m.loads.any for m in robots):
         return [as_observed(predict_rod_path(m.tubes, data, rho_paths[:, j], alpha_paths[:, j], mechanics, m.loads,
-                                             m.observed), data, m)
+                                             m.placed), data, m)
                 for j, m in enumerate(robots)]
     tube_sets = [m.tubes for m in robots]
     if mechanics == "rigid":
@@ -243,7 +243,7 @@ def predict_rod_near(instance: Cannula, data: MeasurementSet, rho: np.ndarray, a
         if reached is None:
             return None
         x[k] = reached
-    p, R, backbones, exits = rod_markers(data, problem, alpha, x, instance.observed)
+    p, R, backbones, exits = rod_markers(data, problem, alpha, x, instance.placed)
     return as_observed(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x,
                                            exits=exits), data, instance)
 
@@ -290,7 +290,7 @@ def predict_rod_columns(instances: list[Cannula], data: MeasurementSet, mechanic
         x[measured] = chord_step(problem, alpha[measured], x_near[measured], J)
         if not np.all(np.abs(x[measured] - x_near[measured]) <= CHORD_STEP_LIMIT * problem.configuration_scales()):
             return None
-        p, R, backbones, exits = rod_markers(data, problem, alpha, x, instance.observed)
+        p, R, backbones, exits = rod_markers(data, problem, alpha, x, instance.placed)
         out.append(as_observed(dataclasses.replace(near, p_base=p, R_base=R, rho_mm=rho, backbones=backbones, rod_x=x,
                                                    exits=exits), data, instance))
     return out
