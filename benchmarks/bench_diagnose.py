@@ -62,4 +62,27 @@ for name, visits, markers, target in cases:
                     f"unexplained: {result.unexplained}), CPU of the process and its candidate workers, wall beside it",
                     f"{cpu:.1f} s CPU, {wall:.1f} s wall", "-" if goal is None else f"{goal:g} s CPU",
                     None if goal is None else cpu <= goal)
+# the rig's effects (issue 43): each added to the cheap pool costs its own fit, and together no more than the sum
+rig = ["friction", "precurvature_grade", "stage_wobble", "clearance", "tracker_scale"]
+with tempfile.TemporaryDirectory() as folder:
+    rows = simulate(design.robot.tubes, paper_protocol(), markers=("tip", "end1", "s=15"), noise_mm=0.1, seed=3,
+                    mechanics="distributed")
+    data = read_measurements(design, write_measurements(Path(folder) / "shape.csv", rows))
+
+
+def diagnosis_cpu(pool):
+    cpu = cpu_seconds()
+    diagnose(design, data, noise_mm=0.1, candidates=pool, workers=1)
+    return cpu_seconds() - cpu
+
+
+base = diagnosis_cpu(cheap)
+figures.add("diagnosis, paper protocol, the cheap candidates alone (one process)", f"{base:.2f} s CPU", "-", None)
+alone = {}
+for effect in rig:
+    alone[effect] = diagnosis_cpu(cheap + [effect]) - base
+    figures.add(f"  + {effect}: what it adds", f"{alone[effect]:.2f} s CPU", "-", None)
+together = diagnosis_cpu(cheap + rig) - base
+figures.add("  + all five together: what they add, beside the sum of each alone", f"{together:.2f} s CPU against "
+            f"{sum(alone.values()):.2f} s", "<= 1.2 x the sum", together <= 1.2 * sum(alone.values()))
 figures.finish()
