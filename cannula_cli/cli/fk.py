@@ -125,6 +125,8 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
 def _print_human(payload, design, plot, report_path):
     from rich.table import Table
 
+    from ..reports.fk import tool_point_words
+
     out = console()
     out.print(styled(payload['design'], "bold"), f": {payload['mechanics']} model, {len(design.tubes)} tubes", sep="")
     if payload["calibrated_parameters"]:
@@ -150,7 +152,7 @@ def _print_human(payload, design, plot, report_path):
         R = rec["tip_rotation"]
         out.print(f"tip position {_fmt(rec['tip_mm'])} mm; tip direction (z axis) {_fmt([R[0][2], R[1][2], R[2][2]], 4)}")
         if "tool_point_mm" in rec:
-            out.print(f"tool point (the calibrated tool offset from the tip) {_fmt(rec['tool_point_mm'])} mm")
+            out.print(f"the tip as the tracker sees it ({tool_point_words(rec)}) {_fmt(rec['tool_point_mm'])} mm")
         eig = rec["hessian_min_eig_Nmm"]
         stability = "stable" if rec["stable"] else styled("NOT stable", "red")
         if eig is not None:

@@ -105,6 +105,19 @@ def jacobian_record(J: np.ndarray, names) -> dict:
     }
 
 
+def seen_by_the_tracker(design) -> list[str]:
+    """The calibrated placement and observation effects that move the tip the tracker sees (a tool, a stage's
+    wobble, clearance)."""
+    from ..core.effects import EFFECTS
+
+    values, n = set(design.robot.parameters), len(design.tubes)
+    return [e.name for e in EFFECTS.values() if e.acts_on in ("placement", "observation") and set(e.parameters(n)) & values]
+
+
+def tool_point_words(record: dict) -> str:
+    return "moved by the calibrated " + ", ".join(record["tool_point_effects"])
+
+
 def fk_payload(design, path, result: ForwardKinematics, show, loads=None, stability=None, jacobians=None) -> dict:
     names = [t.name for t in design.tubes]
     records = [configuration_record(path.labels[k], result.configurations[k], names, path.alpha_deg[k].tolist()) for k in show]
@@ -119,6 +132,7 @@ def fk_payload(design, path, result: ForwardKinematics, show, loads=None, stabil
             exits = result.exits(show[q], np.array([len(design.tubes) - 1]), np.array([np.nan]))
             record["tool_point_mm"] = design.robot.observe(T[None, :3, 3], T[None, :3, :3], ["tip"], rho[-1:],
                                                            alpha[-1:], exits)[0][0].tolist()
+            record["tool_point_effects"] = seen_by_the_tracker(design)
     return {
         "design": design.name,
         "mechanics": result.mechanics,
@@ -197,7 +211,8 @@ def write_fk_report(design, path, result, show, root, stability=None) -> Path:
             + table(["start [mm]", "length [mm]", "curvature [1/mm]", "plane [deg]", "tubes"], rows)
             + f"\n\nTip at ({', '.join(f'{x:.2f}' for x in rec['tip_mm'])}) mm; stored energy "
             f"{rec['energy_mJ']:.3f} mJ; {'stable' if rec['stable'] else 'NOT stable'}."
-            + (f" The tool's point (calibrated tool offset) at ({', '.join(f'{x:.2f}' for x in rec['tool_point_mm'])}) mm."
+            + (f" The tip as the tracker sees it ({tool_point_words(rec)}) at "
+               f"({', '.join(f'{x:.2f}' for x in rec['tool_point_mm'])}) mm."
                if "tool_point_mm" in rec else "")
             + _margin_text(rec)
         )

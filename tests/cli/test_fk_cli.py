@@ -148,3 +148,19 @@ def test_fk_jacobian_and_margin_in_json_match_finite_differences_of_fk_itself():
     assert jac["manipulability"] > 0 and jac["condition_number"] >= 1
     assert record["stability"]["margin_deg"] == pytest.approx(110.1, abs=0.1)
     assert "stability" not in plus["configurations"][0]
+
+
+def test_a_calibrated_clearance_moves_the_tip_the_tracker_sees_by_its_share_of_the_play(tmp_path):
+    """Half the wire's radial play, (2.01 - 1.60) / 2 mm, off the tube's axis: the tracked tip sits that far from
+    the model's, across the tip's own direction of the wire leaving the tube, and the output names the effect."""
+    text = (DESIGNS / "webster2008.toml").read_text().replace(
+        '[model]\nmechanics = "transmission"\n', '[model]\nmechanics = "transmission"\neffects = ["clearance"]\n')
+    design = tmp_path / "clear.toml"
+    design.write_text(text + '\n[calibration]\nmechanics = "transmission"\nparameters = { clearance2_fraction = 0.5 }\n')
+    result = run("fk", str(design), "--alpha", "0,100", "--rho", "30,70", "--json")
+    assert result.exit_code == 0, result.output
+    rec = json.loads(result.stdout)["configurations"][-1]
+    shift = np.array(rec["tool_point_mm"]) - np.array(rec["tip_mm"])
+    assert np.linalg.norm(shift) == pytest.approx(0.5 * (2.01 - 1.60) / 2, rel=1e-9)
+    assert rec["tool_point_effects"] == ["clearance"]
+    assert "moved by the calibrated clearance" in " ".join(run("fk", str(design), "--alpha", "0,100", "--rho", "30,70").output.split())
