@@ -255,15 +255,15 @@ def plot_rest_signatures(design, diagnosis: Diagnosis, path, count: int = 3) -> 
         else:
             ax.set_xlabel(f"{sig.variable} [{sig.unit}]")
         where = marker_words(sig.marker)
-        frame = "base frame" if sig.frame == "base" else "the point's own frame"
-        ax.set_ylabel(f"held-out rest at {where} [mm], {frame}")
+        frame = "in the base frame" if sig.frame == "base" else "in the point's own frame"
+        ax.set_ylabel("held-out rest per configuration [mm]")
         status = "significant" if sig.significant else "not significant"
-        ax.set_title(f"{sig.shape_words} at {where}\n{100 * sig.share:.0f} % of the rest held out, "
+        ax.set_title(f"{sig.shape_words} at {where},\n{frame}: {100 * sig.share:.0f} % of the rest held out,\n"
                      f"{sig.rms_mm:.2g} mm RMS ({status})", fontsize=9)
         ax.axhline(0.0, color="k", lw=0.5)
         ax.grid(True, alpha=0.3)
     handles = [Line2D([], [], color=c, lw=2, label=label) for c, label in
-               zip(colours, ("x, or radial in the bending plane", "y, or across the bending plane", "z, along the base axis"))]
+               zip(colours, ("x, or radial in the bending plane", "y, or across the bending plane", "z, or along the axis"))]
     handles += [Line2D([], [], color="grey", marker="o", ls="", ms=4, label="the rest at one configuration"),
                 Line2D([], [], color="grey", lw=1.6, label="the signature's fit")]
     fig.legend(handles=handles, loc="outside lower center", ncol=5, fontsize=8)
