@@ -225,6 +225,7 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
     start_nuisance = base.nuisance if base is not None else None
     solved: dict = {}  # model solves shared by the fits below (same data, same loads)
     new = [name for name in names if base is not None and name not in base.values]
+    released: dict[str, float] = {}
     if new:
         # first the new parameters alone, the base's held: a base optimum often sits against a snap (the objective
         # jumps where a configuration snaps one step further), and a first step that moves every parameter meets
@@ -241,10 +242,21 @@ def score_model(design: Design, data: MeasurementSet, effects: list[str], start:
         nominal_base = {name: nominal[name] for name in names if name not in new}
         extra = [{**nominal_base, **values} for values in extra]
         start, start_nuisance = {**start, **first.values}, first.nuisance
+        # a base parameter that ended on its bound stood in for something; the candidate may be it, so the full fit
+        # may also start with those at their nominal values (a hidden base offset drove tube 1's torsion scale to
+        # its bound, and from there the fit with the offset stayed at 4.8, three times the noise)
+        released = {name: nominal[name] for name in base.at_bounds if name in nominal_base}
     full = calibrate(design, data, CalibrationOptions(
         mechanics, names, loss="least_squares", start_values=start, grid=grid and bool(names), local_fits=1, loads=loads,
         max_nfev=60 if grid else CANDIDATE_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
         start_nuisance=start_nuisance, extra_starts=extra), solved)
+    if new and released:  # its own fit: judged at its start it loses to the base's optimum it is meant to leave
+        again = calibrate(design, data, CalibrationOptions(
+            mechanics, names, loss="least_squares", start_values={**start, **released}, grid=False, local_fits=1,
+            loads=loads, max_nfev=CANDIDATE_EVALUATIONS, noise_mm=noise[0], noise_deg=noise[1],
+            start_nuisance=start_nuisance), solved)
+        if np.sum(again.block_residuals**2) < np.sum(full.block_residuals**2):
+            full = again
     # the folds weigh orientations as the full fit ended (its estimate, when it made one): one weight per score
     noise = (noise[0], full.observation.noise_deg if full.observation.oriented.any() else noise[1])
     held = heldout_blocks(design, data, full, folds, mechanics, names, loads, noise, solved)
