@@ -474,7 +474,7 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
 def write_calibration_page(design, results: list[CalibrationResult], payload: dict, root) -> Path:
     """The interactive page of a calibration (``reports.html``): per model, each measured point against the
     prediction before and after the fit, the errors magnified."""
-    from .html import figure_html, html_table, measurements_figure, write_page
+    from .html import figure_html, html_table, measurements_figure, note_html, write_page
 
     folder = report_dir(root, design.name)
     sections = []
@@ -482,6 +482,6 @@ def write_calibration_page(design, results: list[CalibrationResult], payload: di
         figure, scale = measurements_figure(result, f"{design.name}: {Path(result.data.source).name}, measured and predicted "
                                                     f"({result.mechanics} model)")
         header, rows = error_rows(result)
-        sections.append((f"The {result.mechanics} model", f'<p class="note">errors after the fit drawn {scale:g} times '
-                         f'their size</p>' + figure_html(figure, f"measured-{k + 1}") + html_table(header, rows)))
+        sections.append((f"The {result.mechanics} model", note_html(f'errors after the fit drawn {scale:g} times '
+                         f'their size') + figure_html(figure, f"measured-{k + 1}") + html_table(header, rows)))
     return write_page(folder / "calibration.html", f"Calibration: {design.name}", sections, payload)

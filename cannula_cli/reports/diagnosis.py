@@ -351,7 +351,7 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
 def write_diagnosis_page(design, data, diagnosis: Diagnosis, payload: dict, root) -> Path:
     """The interactive page of a diagnosis (``reports.html``): the ladder's held-out error per configuration, and
     the measured points against the design model's and the final model's predictions."""
-    from .html import figure_html, html_table, ladder_figure, measurements_figure, write_page
+    from .html import figure_html, html_table, ladder_figure, measurements_figure, note_html, write_page
 
     folder = report_dir(root, design.name)
     labels, configurations, errors = ladder_by_configuration(data, diagnosis)
@@ -365,7 +365,7 @@ def write_diagnosis_page(design, data, diagnosis: Diagnosis, payload: dict, root
         if k == 1 and len(diagnosis.steps) == 1:
             break
         figure, scale = measurements_figure(score.fit, f"{design.name}: {title.lower()}, measured and predicted")
-        sections.append((title, f'<p class="note">errors after its fit drawn {scale:g} times their size</p>'
+        sections.append((title, note_html(f'errors after its fit drawn {scale:g} times their size')
                          + figure_html(figure, f"measured-{k + 1}")))
     return write_page(folder / "diagnosis.html", f"Diagnosis: {design.name}", sections,
                       {**payload, "ladder_by_configuration": {"configurations": configurations, "steps": steps}})

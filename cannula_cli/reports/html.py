@@ -311,6 +311,11 @@ table{border-collapse:collapse;margin:0.6em 0}td,th{border:1px solid #ccc;paddin
 th{background:#f0f0f0}.pass{color:#1b7e3a;font-weight:bold}.fail{color:#b30000;font-weight:bold}p.note{color:#555}"""
 
 
+def note_html(text: str, css: str = "note") -> str:
+    """A paragraph of plain text (names from a user's files among it), escaped."""
+    return f'<p class="{css}">{html.escape(text)}</p>'
+
+
 def html_table(header: list[str], rows: list[list]) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in rows)

@@ -167,17 +167,17 @@ def sweep_payload(review: Review) -> dict | None:
 
 def write_review_page(review: Review, root, payload: dict) -> Path:
     """The interactive review page (``reports.html``) beside review.md, from the same payload."""
-    from .html import (figure_html, html_table, measurements_figure, path_figure, shapes_figure, snap_map_figure,
-                       workspace_figure, write_page)
+    from .html import (figure_html, html_table, measurements_figure, note_html, path_figure, shapes_figure,
+                       snap_map_figure, workspace_figure, write_page)
 
     design = review.design
     folder = report_dir(root, design.name)
     snaps = [snap_map_payload(design, m) for m in review.snap_maps]
     data = {**payload, "snap_maps": snaps, "sweep": sweep_payload(review)}
     verdict = "pass" if review.passed else "fail"
-    sections = [("Summary", f'<p class="{verdict}">{verdict.upper()}: {sum(r.passed for r in review.rules)} of '
-                            f'{len(review.rules)} design rules pass ({review.mechanics} model, parameters '
-                            f'{payload["parameters_source"]}).</p>' + html_table(RULE_HEADER, rule_rows(review)))]
+    sections = [("Summary", note_html(f'{verdict.upper()}: {sum(r.passed for r in review.rules)} of '
+                                      f'{len(review.rules)} design rules pass ({review.mechanics} model, parameters '
+                                      f'{payload["parameters_source"]}).', verdict) + html_table(RULE_HEADER, rule_rows(review)))]
     shapes = [(name, fk.shape(len(fk.configurations) - 1)) for name, fk in review.shapes.items()]
     sections.append(("Shapes at the named configurations",
                      figure_html(shapes_figure(design, shapes, f"{design.name}: the named configurations to scale, each "
@@ -188,7 +188,7 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
         words = (f"{sweep['rotate']} turned against {sweep['against']} at a curved overlap of {sweep['l2_mm']:.1f} mm "
                  f"(the swept overlap whose snap releases the most energy), from home, in {review.sweep.path.labels[2]} "
                  "steps; move the slider to follow it.")
-        sections.append(("Turning through a snap", f'<p class="note">{words}</p>' + figure_html(path_figure(
+        sections.append(("Turning through a snap", note_html(words) + figure_html(path_figure(
             design, review.sweep.path.labels, review.sweep.fk, review.sweep.margin_deg, review.sweep.snaps,
             f"{design.name}: {sweep['rotate']} turned at {sweep['l2_mm']:.1f} mm overlap ({review.sweep.fk.mechanics} model)"),
             "path")))
@@ -197,14 +197,14 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
             snap, f"{design.name}: where {snap['rotate']} snaps against {snap['against']} ({snap['mechanics']} model)"),
             f"snap-map-{m.rotate + 1}-{m.against + 1}")))
     w = payload["workspace"]
-    sections.append(("Workspace", f'<p class="note">{w["samples"]} joint values drawn inside the joint limits, each '
-                                  f'reached from home; {w["snapped_on_the_way"]} snap on the way.</p>' + figure_html(
+    sections.append(("Workspace", note_html(f'{w["samples"]} joint values drawn inside the joint limits, each '
+                                            f'reached from home; {w["snapped_on_the_way"]} snap on the way.') + figure_html(
         workspace_figure(review.workspace, f"{design.name}: tip positions coloured by their snap margin"), "workspace")))
     for k, (path, c) in enumerate(review.calibrations):
         figure, scale = measurements_figure(c, f"{design.name}: {Path(path).name}, measured and predicted ({c.mechanics} model)")
-        sections.append((f"Calibration on {Path(path).name}", f'<p class="note">mean tip error {c.before.mean_tip_mm:.2f} mm '
-                         f'before, {c.after.mean_tip_mm:.2f} mm (max {c.after.max_tip_mm:.2f}) after; errors drawn '
-                         f'{scale:g} times their size.</p>' + figure_html(figure, f"calibration-{k + 1}")))
+        sections.append((f"Calibration on {Path(path).name}", note_html(
+            f'mean tip error {c.before.mean_tip_mm:.2f} mm before, {c.after.mean_tip_mm:.2f} mm (max '
+            f'{c.after.max_tip_mm:.2f}) after; errors drawn {scale:g} times their size.') + figure_html(figure, f"calibration-{k + 1}")))
     return write_page(folder / "review.html", f"Design review: {design.name}", sections, data)
 
 

@@ -56,3 +56,63 @@ def test_a_page_without_a_sweep_is_refused(tmp_path):
     result = CliRunner().invoke(app, ["bifurcation", str(DESIGNS / "webster2008.toml"), "--fit",
                                       str(ROOT / "tests" / "data" / "table1_bifurcation.csv"), "--html"])
     assert result.exit_code == 2 and "--html" in result.output and "--sweep" in result.output
+
+
+HOSTILE = ['tube<script>alert(3)</script>', 'wire" onmouseover="alert(4)" x="', "a & b </script><img src=x onerror=alert(5)>"]
+
+
+class _Elements(__import__("html.parser").parser.HTMLParser):
+    """Every element of a page with its attributes, and the text inside each script element."""
+
+    def __init__(self):
+        super().__init__()
+        self.elements, self.scripts, self._in_script = [], [], None
+
+    def handle_starttag(self, tag, attrs):
+        self.elements.append((tag, dict(attrs)))
+        if tag == "script":
+            self._in_script = dict(attrs)
+            self.scripts.append([dict(attrs), ""])
+
+    def handle_endtag(self, tag):
+        if tag == "script":
+            self._in_script = None
+
+    def handle_data(self, data):
+        if self._in_script is not None:
+            self.scripts[-1][1] += data
+
+
+def assert_runs_only_its_own_code(page):
+    parsed = _Elements()
+    parsed.feed(page.read_text())
+    for tag, attrs in parsed.elements:
+        assert tag not in ("img", "a", "iframe", "object", "embed"), (page, tag, attrs)
+        assert not any(name.lower().startswith("on") for name in attrs), (page, tag, attrs)
+    for attrs, text in parsed.scripts:
+        if attrs:  # the plotly library beside the page, and the page's data
+            assert attrs in ({"src": "plotly.min.js"}, {"type": "application/json", "id": "cannula-data"}), (page, attrs)
+        else:  # a figure: plotly's own call, its data a JSON literal with < and > escaped
+            assert text.strip().startswith("window.PLOTLYENV") and "Plotly.newPlot" in text, (page, text[:200])
+            assert "<" not in text and ">" not in text.replace("=>", ""), (page, text[:200])
+
+
+@pytest.mark.parametrize("command, page", [
+    (["review", "{design}", "--html"], "hostile/review.html"),
+    (["fk", "{design}", "--alpha", "0,150", "--html"], "hostile/fk.html"),
+    (["bifurcation", "{design}", "--sweep", "--step", "8", "--html"], "hostile/bifurcation.html"),
+])
+def test_names_from_a_design_file_reach_a_page_as_text_never_as_code(tmp_path, command, page):
+    text = (DESIGNS / "webster2008.toml").read_text()
+    text = text.replace('name = "webster2008"', 'name = "hostile"').replace(
+        'description = "', 'description = "<script>alert(1)</script> & ', 1)
+    text = text.replace('name = "tube"', f'name = {json.dumps(HOSTILE[0])}', 1).replace(
+        'name = "wire"', f'name = {json.dumps(HOSTILE[1])}', 1).replace('name = "nitinol"', f'name = {json.dumps(HOSTILE[2])}', 1)
+    design = tmp_path / "hostile.toml"
+    design.write_text(text)
+    args = [str(design) if a == "{design}" else a for a in command]
+    result = CliRunner().invoke(app, args + ["-q", "--reports-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    written = (tmp_path / page).read_text()
+    assert "alert(3)" in written or "alert(4)" in written  # the names are there, as text
+    assert_runs_only_its_own_code(tmp_path / page)
