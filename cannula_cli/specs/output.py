@@ -28,13 +28,26 @@ def check_output_path(path: Path, option: str, inputs: list[Path], suffixes: tup
     return path
 
 
+def plain_mode(path: Path) -> int:
+    """The permissions a plain write of ``path`` gives: an existing file's own, else what the umask leaves of
+    rw-rw-rw- (a temporary file is made rw------- whatever the umask)."""
+    try:
+        return os.stat(path).st_mode & 0o7777
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 def write_text_atomic(path: Path, text: str) -> Path:
-    """Write ``text`` to a temporary file beside ``path``, then rename it over ``path``."""
+    """Write ``text`` to a temporary file beside ``path``, then rename it over ``path``, with the permissions a plain
+    write would give (``plain_mode``)."""
     path = Path(path)
     handle, temporary = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(handle, "w", encoding="utf-8", newline="") as out:
             out.write(text)
+        os.chmod(temporary, plain_mode(path))
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)

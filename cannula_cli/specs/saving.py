@@ -11,6 +11,7 @@ import tomlkit
 
 from .errors import Problem, SpecError
 from .loading import load_design
+from .output import plain_mode
 
 
 def write_calibrated_design(design_path: str | Path, out_path: str | Path, calibration: dict,
@@ -117,6 +118,7 @@ def _write_validated(text: str, design_path: Path, out_path: Path, option: str) 
         with os.fdopen(handle, "w", encoding="utf-8") as out:
             out.write(text)
         load_design(temporary)
+        os.chmod(temporary, plain_mode(out_path))
         if out_path.exists() and out_path.resolve() == design_path.resolve():
             shutil.copy2(design_path, design_path.with_name(design_path.name + ".bak"))
         os.replace(temporary, out_path)
