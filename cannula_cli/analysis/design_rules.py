@@ -148,7 +148,7 @@ def snaps_within_limits(design: Design, overlaps_per_tube: int = 12, step_deg: f
             "snap_free", False,
             f"{name}: snaps in {len(snapping)} of {len(snap_map.entries)} swept overlaps; worst at l2 = {worst.l2_mm:.1f} mm "
             f"(rho = {[round(x, 2) for x in worst.rho_mm]} mm) when the relative rotation reaches {worst.snap_alpha_deg:.1f} deg "
-            f"(limits allow {reach:g} deg), releasing {worst.energy_released_mJ:.1f} mJ with a {worst.tip_jump_mm:.1f} mm tip jump; "
+            f"(limits allow {reach:g} deg), releasing {worst.energy_released_mJ:.3g} mJ with a {worst.tip_jump_mm:.1f} mm tip jump; "
             f"earliest snap at {first.snap_alpha_deg:.1f} deg (l2 = {first.l2_mm:.1f} mm)",
             ("requirements", "snap_free"),
             worst={"l2_mm": worst.l2_mm, "rho_mm": worst.rho_mm, "snap_alpha_deg": worst.snap_alpha_deg,

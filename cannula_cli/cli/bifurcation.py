@@ -180,7 +180,7 @@ def _print_human(payload, report_path):
         fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
         for e in payload["map"]:
             t.add_row(f"{e['l2_mm']:.1f}", fmt(e["snap_alpha_deg"]), fmt(e["closed_form_snap_alpha_deg"]), fmt(e["return_alpha_deg"]),
-                      f"{e['energy_released_mJ']:.2f}", f"{e['tip_jump_mm']:.2f}")
+                      f"{e['energy_released_mJ']:.3g}", f"{e['tip_jump_mm']:.2f}")
         out.print(t)
         for s in payload["skipped"]:
             out.print(f"skipped l2 = {s['l2_mm']:g} mm: {s['reason']}")

@@ -161,8 +161,8 @@ def _print_human(payload, design, plot, report_path):
             eig_text = " (rigid model: no torsional freedom)"
         else:
             eig_text = " (rod model: on the branch of the aligned state, by the sign of the shooting Jacobian)"
-        transmissions = f" (transmissions {rec['torsion_energy_mJ']:.3f} mJ)" if rec["torsion_energy_mJ"] is not None else ""
-        out.print(f"stored energy {rec['energy_mJ']:.3f} mJ{transmissions}; ", stability, eig_text, sep="")
+        transmissions = f" (transmissions {rec['torsion_energy_mJ']:.4g} mJ)" if rec["torsion_energy_mJ"] is not None else ""
+        out.print(f"stored energy {rec['energy_mJ']:.4g} mJ{transmissions}; ", stability, eig_text, sep="")
         if "stability" in rec:
             margin = rec["stability"]["margin_deg"]
             if rec["stability"].get("rod_min_eig_Nmm") is not None:
@@ -185,7 +185,7 @@ def _print_human(payload, design, plot, report_path):
         if "jacobian" in rec:
             _print_jacobian(out, rec["jacobian"])
     for s in payload["snaps"]:
-        out.print(styled("snap", "yellow"), f" between {s['after_waypoint']} and {s['toward_waypoint']} at alpha = {_fmt(s['alpha_deg'])} deg, releasing {s['energy_released_mJ']:.2f} mJ", sep="")
+        out.print(styled("snap", "yellow"), f" between {s['after_waypoint']} and {s['toward_waypoint']} at alpha = {_fmt(s['alpha_deg'])} deg, releasing {s['energy_released_mJ']:.3g} mJ", sep="")
     if plot is not None:
         out.print(f"plot written to {plot}")
     if payload.get("csv") is not None:

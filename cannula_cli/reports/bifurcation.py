@@ -249,7 +249,7 @@ def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, lan
         for e in payload["map"]:
             fmt = lambda v, d=2: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
             rows.append([f"{e['l2_mm']:.1f}", fmt(e["snap_alpha_deg"]), fmt(e["closed_form_snap_alpha_deg"]),
-                         fmt(e["return_alpha_deg"]), f"{e['energy_released_mJ']:.2f}", f"{e['tip_jump_mm']:.2f}"])
+                         fmt(e["return_alpha_deg"]), f"{e['energy_released_mJ']:.3g}", f"{e['tip_jump_mm']:.2f}"])
         sections.append(("Snap map", summary + "\n\n![snap map](snap_map.png)\n\n" + table(
             ["l2 [mm]", "snap up [deg]", "closed form [deg]", "return [deg]", "energy released [mJ]", "tip jump [mm]"], rows)))
         if "comparison" in payload:

@@ -210,7 +210,7 @@ def write_fk_report(design, path, result, show, root, stability=None) -> Path:
             f"psi = {[round(a, 2) for a in rec['psi_deg']]} deg\n\n"
             + table(["start [mm]", "length [mm]", "curvature [1/mm]", "plane [deg]", "tubes"], rows)
             + f"\n\nTip at ({', '.join(f'{x:.2f}' for x in rec['tip_mm'])}) mm; stored energy "
-            f"{rec['energy_mJ']:.3f} mJ; {'stable' if rec['stable'] else 'NOT stable'}."
+            f"{rec['energy_mJ']:.4g} mJ; {'stable' if rec['stable'] else 'NOT stable'}."
             + (f" The tip as the tracker sees it ({tool_point_words(rec)}) at "
                f"({', '.join(f'{x:.2f}' for x in rec['tool_point_mm'])}) mm."
                if "tool_point_mm" in rec else "")
@@ -218,7 +218,7 @@ def write_fk_report(design, path, result, show, root, stability=None) -> Path:
         )
         sections.append((f"Configuration: {rec['label']}", text))
     if payload["snaps"]:
-        rows = [[s["after_waypoint"], s["toward_waypoint"], [round(a, 2) for a in s["alpha_deg"]], f"{s['energy_released_mJ']:.2f}"]
+        rows = [[s["after_waypoint"], s["toward_waypoint"], [round(a, 2) for a in s["alpha_deg"]], f"{s['energy_released_mJ']:.3g}"]
                 for s in payload["snaps"]]
         sections.append(("Snaps on the path", table(["after", "toward", "alpha at snap [deg]", "energy released [mJ]"], rows)))
     sections.append(("Shape", f"![shape]({plot.name})"))

@@ -202,7 +202,7 @@ def snap_map_figure(snap_payload: dict, title: str):
     custom = np.column_stack([overlap, column("snap_alpha_deg"), column("return_alpha_deg"), column("energy_released_mJ"),
                               column("tip_jump_mm"), column("closed_form_snap_alpha_deg")])
     hover = ("overlap %{customdata[0]:.2f} mm<br>snap going up %{customdata[1]:.2f} deg<br>"
-             "snap coming back %{customdata[2]:.2f} deg<br>energy released %{customdata[3]:.2f} mJ<br>"
+             "snap coming back %{customdata[2]:.2f} deg<br>energy released %{customdata[3]:.3g} mJ<br>"
              "tip jump %{customdata[4]:.2f} mm<br>closed form (eq. 11) %{customdata[5]:.2f} deg<extra></extra>")
     fig = go.Figure()
     fig.add_trace(go.Scatter(x=overlap, y=column("snap_alpha_deg"), mode="markers+lines", name="snap turning up (continuation)",

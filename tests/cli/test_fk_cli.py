@@ -164,3 +164,17 @@ def test_a_calibrated_clearance_moves_the_tip_the_tracker_sees_by_its_share_of_t
     assert np.linalg.norm(shift) == pytest.approx(0.5 * (2.01 - 1.60) / 2, rel=1e-9)
     assert rec["tool_point_effects"] == ["clearance"]
     assert "moved by the calibrated clearance" in " ".join(run("fk", str(design), "--alpha", "0,100", "--rho", "30,70").output.split())
+
+
+def test_each_snap_s_printed_energy_is_the_json_s_to_three_significant_digits():
+    """A snap releasing 0.0035 mJ was printed as "releasing 0.00 mJ"."""
+    import re
+
+    from ..conftest import ROOT
+
+    args = ["fk", str(DESIGNS / "three_tube.toml"), "--configs", str(ROOT / "examples" / "three_tube_path.csv")]
+    snaps = json.loads(run(*args, "--json").stdout)["snaps"]
+    printed = [float(x) for x in re.findall(r"releasing (\S+) mJ", " ".join(run(*args).output.split()))]
+    assert len(printed) == len(snaps) > 0
+    for words, snap in zip(printed, snaps):
+        assert words == pytest.approx(snap["energy_released_mJ"], rel=5e-3), (words, snap)
