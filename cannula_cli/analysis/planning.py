@@ -29,6 +29,7 @@ in units of the noise: sum over markers of |p_A - p_B|^2 / sigma^2.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,6 +134,39 @@ def log_det(S: np.ndarray) -> float:
     return float(value) if sign > 0 else -np.inf
 
 
+NO_INFORMATION = 1e-10  # a parameter whose information is this small a share of the largest: the plan tells nothing of it
+
+
+def unidentifiable(design: Design, names: list[str], S: np.ndarray, rho: np.ndarray, alpha_deg: np.ndarray) -> dict[str, str]:
+    """The parameters the planned configurations cannot fix, each with why: its marginal information ``S``
+    (frame marginalised) is zero to rounding, because the joint it belongs to never moves across the plan (its
+    limits, or the plan) or because no planned marker moves with it."""
+    from ..core.parameters import parameter_info
+
+    diagonal = np.diag(S)
+    top = max(float(np.max(diagonal)), 1e-300) if diagonal.size else 1e-300
+    out = {}
+    for i, name in enumerate(names):
+        if diagonal[i] > NO_INFORMATION * top:
+            continue
+        info = parameter_info(name)
+        joint = None
+        if info.tube is not None and info.kind.split("_")[0] in ("rho", "alpha"):
+            joint = info.kind.split("_")[0]
+        if joint is not None:
+            values = (rho if joint == "rho" else alpha_deg)[:, info.tube]
+            unit = "mm" if joint == "rho" else "deg"
+            low, high = joint_bounds(design)[0 if joint == "rho" else 1][info.tube]
+            if low == high:
+                out[name] = f"{joint}{info.tube + 1} never moves: its joint limits are {low:g} to {high:g} {unit}"
+                continue
+            if np.ptp(values) == 0:
+                out[name] = f"{joint}{info.tube + 1} does not move across the planned configurations"
+                continue
+        out[name] = "no planned marker moves with it, the measurement frame taken out"
+    return out
+
+
 @dataclass
 class Plan:
     rho_mm: np.ndarray
@@ -140,11 +174,12 @@ class Plan:
     markers: list[Marker]
     names: list[str]
     criterion: float  # log det of the effects' marginal information
-    expected_std: dict[str, float]  # each parameter's expected standard error
+    expected_std: dict[str, float | None]  # each parameter's expected standard error (None: not identifiable)
     random_criterion: float  # the same criterion for random configurations (median of draws)
     gains: list[float]  # criterion after each added configuration
     margin_deg: np.ndarray  # each planned configuration's snap margin
     candidates: Candidates  # what the plan chose from
+    not_identifiable: dict[str, str] = dataclasses.field(default_factory=dict)  # parameter: why the plan cannot fix it
     revisits: Revisits | None = None  # configurations measured again from both sides (``plan_revisits``)
 
 
@@ -182,15 +217,18 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
         F = F + infos[best]
         gains.append(scores[best])
     S = marginal_information(F, P)
-    covariance = pinv(S)
+    loose = unidentifiable(design, names, S, rho[chosen], alpha[chosen])
+    tight = [i for i, k in enumerate(names) if k not in loose]
+    covariance = np.full((P, P), np.nan)
+    covariance[np.ix_(tight, tight)] = pinv(S[np.ix_(tight, tight)])
     rng = np.random.default_rng(seed + 1)
     random_scores = []
     for _ in range(random_draws):
         pick = rng.choice(len(rho), size=len(chosen), replace=False)
         random_scores.append(log_det(marginal_information(infos[pick].sum(axis=0), P)))
     return Plan(rho[chosen], alpha[chosen], markers, names, gains[-1],
-                {k: float(np.sqrt(max(covariance[i, i], 0.0))) for i, k in enumerate(names)},
-                float(np.median(random_scores)), gains, drawn.margin_deg[chosen], drawn)
+                {k: None if k in loose else float(np.sqrt(max(covariance[i, i], 0.0))) for i, k in enumerate(names)},
+                float(np.median(random_scores)), gains, drawn.margin_deg[chosen], drawn, not_identifiable=loose)
 
 
 REVISIT_OVERSHOOT_MM = 5.0  # how far past a configuration a revisit from the other side goes before turning back

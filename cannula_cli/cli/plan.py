@@ -81,7 +81,7 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
         "markers": [m.name for m in result.markers],
         "criterion": result.criterion, "random_criterion": result.random_criterion,
         "criterion_description": "log det of the effects' Fisher information with the measurement frame marginalised",
-        "expected_std": result.expected_std, "plan": str(out),
+        "expected_std": result.expected_std, "not_identifiable": result.not_identifiable, "plan": str(out),
         "revisits": [] if again is None else [
             {"config": f"plan_{k + 1}", "again": f"plan_{k + 1}_again", "from_beyond": f"plan_{k + 1}_from_beyond",
              "beyond_rho_mm": r.tolist(), "beyond_alpha_deg": a.tolist()}
@@ -110,7 +110,10 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
         c.print(f"  {k + 1}: rho = {conf['rho_mm']} mm, alpha = {conf['alpha_deg']} deg ({margin})")
     c.print(f"criterion (log det, frame marginalised): {result.criterion:.2f}; the same number of random configurations: {result.random_criterion:.2f}")
     for name, std in result.expected_std.items():
-        c.print(f"  expected standard error of {name}: {std:.3g}")
+        if std is None:
+            c.print(f"  {name}: not identifiable ({result.not_identifiable[name]})")
+        else:
+            c.print(f"  expected standard error of {name}: {std:.3g}")
     if payload["revisits"]:
         c.print(f"revisited at the end, each from home and from beyond it (the rig's repeatability and hysteresis): "
                 + ", ".join(r["config"] for r in payload["revisits"])

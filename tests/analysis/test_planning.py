@@ -126,3 +126,19 @@ def test_revisits_from_both_sides_measure_the_rig_s_floor_and_its_hysteresis(tmp
             for k in plan.revisits.index for m in plan.markers]
     assert min(gaps[::len(plan.markers)]) > 10 * jitter_mm  # at the tip; the outer tube's end hardly feels the wire
     assert rig.approach_gap_mm == pytest.approx(np.mean(gaps), rel=0.05)
+
+
+def test_a_parameter_the_plan_cannot_fix_is_called_so_with_why_not_a_standard_error_of_zero(webster_design):
+    """The prototype's tube 1 is held at rho1 = 30 mm (limits [30, 30]): its backlash moves nothing, its column of
+    the plan's Jacobian is zero, and its "expected standard error" was printed as 0."""
+    from cannula_cli.analysis.planning import plan_data, point_jacobian
+    from cannula_cli.core.parameters import nominal_values
+
+    plan = plan_for_effects(webster_design, ["backlash"], budget=6, candidates=60)
+    assert plan.expected_std["rho1_backlash_mm"] is None
+    assert "rho1 never moves" in plan.not_identifiable["rho1_backlash_mm"]
+    assert all(plan.expected_std[k] > 0 for k in plan.names if k != "rho1_backlash_mm")
+    # a second route: the Jacobian of the planned points has no column for it
+    J = point_jacobian(webster_design, plan_data(webster_design, plan.rho_mm, plan.alpha_deg, plan.markers), "transmission",
+                       plan.names, nominal_values(webster_design.robot.nominal, plan.names))
+    assert np.allclose(J[..., plan.names.index("rho1_backlash_mm")], 0.0)
