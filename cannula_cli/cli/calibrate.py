@@ -7,6 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
+from ..core.parameters import parameter_forms
+
 from .common import (HtmlFlag, UnitsAsWrittenFlag, check_range, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
                      resolve_model, set_quiet, user_errors, styled)
 
@@ -19,7 +21,7 @@ def calibrate(
     design: DesignArg,
     measurements: MeasurementsArg,
     model: Annotated[Optional[str], typer.Option("--model", help="Mechanics model(s) to calibrate, comma-separated for a side-by-side comparison: rigid, transmission. Default: the design's.")] = None,
-    fit: Annotated[Optional[str], typer.Option("--fit", help="Parameters to fit, comma-separated (b1_per_m, b2, B, bending<i>_scale, torsion<i>_scale, curvature<i>_scale, rho<i>_offset_mm, alpha<i>_offset_deg, gravity_<x|y|z>_m_per_s2), or none. Default: the model's own (b1_per_m,b2 for two tubes with transmission torsion; B for the rigid model).")] = None,
+    fit: Annotated[Optional[str], typer.Option("--fit", help=f"Parameters to fit, comma-separated ({', '.join(parameter_forms())}, and a loaded effect's own), or none. Default: the model's own (b1_per_m,b2 for two tubes with transmission torsion; B for the rigid model).")] = None,
     loss: Annotated[Optional[str], typer.Option("--loss", help="distance (the paper's sum of Euclidean distances), least_squares, or robust (soft-L1 at the --noise-mm scale). Default: the loss of the design's [calibration], else distance.")] = None,
     noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Measurement noise per coordinate [mm] of rows without sigma_mm: their weight, the robust loss's scale (default 1 mm) and the level the summary compares the error with.")] = None,
     noise_deg: Annotated[Optional[float], typer.Option("--noise-deg", help="Orientation noise per axis [deg]: the weight of measured quaternions against positions. Default: estimated from the fit's residuals (variance components), never below the spread of repeated frames.")] = None,

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (UnitsAsWrittenFlag, EffectsFromOption, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json,
+from .common import (UnitsAsWrittenFlag, EffectsFromOption, JsonFlag, QuietFlag, ReportsDirOption, console, emit_json,
                      progress_reporter, set_quiet, user_errors)
 
 
@@ -18,7 +18,7 @@ def compare(
     folds: Annotated[int, typer.Option("--folds", min=2, max=50, help="Folds of whole configurations for the held-out errors.")] = 5,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the fold assignment.")] = 0,
     json_out: JsonFlag = False,
-    report: ReportFlag = False,
+    report: Annotated[bool, typer.Option("--report", help="Write a markdown report (with its plots) under --reports-dir/compare_<measurement file name>/.")] = False,
     reports_dir: ReportsDirOption = Path("reports"),
     units_as_written: UnitsAsWrittenFlag = False,
     effects_from: EffectsFromOption = None,

@@ -51,7 +51,9 @@ def check(
 
 
 @app.command("list")
-def list_effects(effects_from: EffectsFromOption = None, json_out: JsonFlag = False) -> None:
+def list_effects(effects_from: Annotated[Optional[list[Path]], typer.Option(
+        "--effects-from", help="A Python file defining effects of your own (docs/extending.md), listed beside the "
+        "built-in ones; repeatable.")] = None, json_out: JsonFlag = False) -> None:
     """Every effect cannula knows here, with its layer, parameters and where it is defined."""
     with user_errors():
         from ..core.effects import EFFECTS

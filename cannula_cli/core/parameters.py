@@ -222,6 +222,59 @@ def available_parameters(n: int) -> list[str]:
     return names + EFFECTS.user_parameters()
 
 
+def parameter_forms() -> list[str]:
+    """The built-in parameter names as families, for help texts: ``torsion<i>_scale``, ``alpha<i>_offset_deg
+    (i >= 2)``, ``gravity_<x|y|z>_m_per_s2``, each once, in ``available_parameters``' order (two and three tubes).
+
+    >>> parameter_forms()[:4]
+    ['b1_per_m (two tubes)', 'b2 (two tubes)', 'B (two tubes)', 'bending<i>_scale (i >= 2)']
+    """
+    from .effects import EFFECTS
+
+    user = set(EFFECTS.user_parameters())
+    forms: dict[str, tuple[int, set[str]]] = {}
+    for name in dict.fromkeys(available_parameters(2) + available_parameters(3)):
+        if name in user:
+            continue
+        tube = None if name in TWO_TUBE_PARAMETERS else re.search(r"(?<=[a-z])(\d+)(?=_)", name)
+        component = re.search(r"_([xyz])_", name)
+        form = re.sub(r"(?<=[a-z])\d+(?=_)", "<i>", name) if tube else name
+        form = re.sub(r"_[xyz]_", "_<c>_", form) if component else form
+        low, components = forms.get(form, (10**9, set()))
+        forms[form] = (min(low, int(tube.group(1)) if tube else 0), components | ({component.group(1)} if component else set()))
+    out = []
+    for form, (low, components) in forms.items():
+        text = form.replace("<c>", "<" + "|".join(sorted(components)) + ">")
+        if form in TWO_TUBE_PARAMETERS:
+            text += " (two tubes)"
+        elif low > 1:
+            text += f" (i >= {low})"
+        out.append(text)
+    return out
+
+
+def why_not_a_parameter(name: str, n: int) -> str | None:
+    """Why a name of a known family is no parameter of ``n`` tubes (None where it is one, or of no family)."""
+    if name in available_parameters(n):
+        return None
+    if name in TWO_TUBE_PARAMETERS:
+        return f"{name} is a parameter of the two-tube closed form (eq. 7); this design has {n} tubes"
+    tube = re.search(r"(?<=[a-z])(\d+)(?=_)", name)
+    if tube is None:
+        return None
+    i = int(tube.group(1))
+    if i < 1 or i > n:
+        return f"{name}: the design has tubes 1 to {n}"
+    if name == "alpha1_offset_deg":
+        return ("a zero offset of tube 1's rotation turns the whole robot about the insertion axis, which the "
+                "registration of the measurement frame takes: fit alpha<i>_offset_deg for i >= 2")
+    if name == "bending1_scale":
+        return "only ratios of bending stiffness shape the robot, tube 1's is the reference: fit bending<i>_scale for i >= 2"
+    if i == 1 and re.match(r"^(rho|alpha)1_friction_|^clearance1_", name):
+        return f"{name}: friction and clearance are between a tube and the next outer one: i >= 2"
+    return None
+
+
 MECHANICS = ("rigid", "transmission", "distributed")  # in order of fidelity
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...core.parameters import (LOG_PARAMETERS, additive_bound, additive_scale, available_parameters, is_additive,
-                                parameter_conflicts, parameter_info)
+                                parameter_conflicts, parameter_info, why_not_a_parameter)
 from ..observation import Frame, Nuisance
 
 PAPER_ROTATION_BOUND_RAD = 0.349  # +-20 deg as a rotation vector, Sec. VI-D footnote 2
@@ -24,6 +24,9 @@ def check_parameter_names(names: list[str], n: int) -> None:
     valid = available_parameters(n)
     for name in names:
         if name not in valid:
+            why = why_not_a_parameter(name, n)
+            if why is not None:
+                raise ValueError(f"{name!r} is not a parameter here: {why}")
             raise ValueError(f"unknown parameter {name!r} for {n} tubes; expected some of {', '.join(valid)}")
     if len(set(names)) != len(names):
         raise ValueError(f"a parameter is listed twice in {names}")
