@@ -135,5 +135,5 @@ def failure_summary(data: MeasurementSet, distances_mm: np.ndarray, noise_mm: fl
         expected = 2.0 * noise_mm * np.sqrt(2.0 / np.pi)
         mean = float(distances_mm.mean())
         verdict = "at the noise level" if mean <= 1.3 * expected else f"{mean / expected:.1f} times what the noise alone gives"
-        lines.append(f"Mean error {mean:.2f} mm against {expected:.2f} mm expected from {noise_mm:g} mm noise per coordinate: {verdict}.")
+        lines.append(f"Mean error {mean:.2f} mm against {expected:.2f} mm expected from {noise_mm:.3g} mm noise per coordinate: {verdict}.")
     return lines

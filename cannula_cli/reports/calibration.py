@@ -80,7 +80,7 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
              "orientation_error_after_deg": finite_or_null(result.after.orientation_deg[j])}
             for j, m in enumerate(data.markers)
         ],
-        "summary": failure_summary(data, result.after.distances_mm, noise_mm),
+        "summary": failure_summary(data, result.after.distances_mm, noise_mm) + worst_rise(result),
         "identifiability": identifiability(result),
         "snaps_along_path": len(result.prediction.snaps),
         "singular_values": result.singular_values.tolist(),
@@ -92,10 +92,23 @@ def model_payload(result: CalibrationResult, noise_mm: float | None) -> dict:
     }
 
 
+def worst_rise(result: CalibrationResult) -> list[str]:
+    """A sentence where the fit lowered the mean error but raised the largest one."""
+    before, after = result.before, result.after
+    if after.max_tip_mm > before.max_tip_mm and after.mean_tip_mm < before.mean_tip_mm:
+        return [f"The largest tip error rose from {before.max_tip_mm:.3g} to {after.max_tip_mm:.3g} mm while the mean fell "
+                f"from {before.mean_tip_mm:.3g} to {after.mean_tip_mm:.3g} mm: the fit traded its worst configuration for "
+                f"the others (the loss weighs every point alike); look at that configuration before trusting the fit there."]
+    return []
+
+
 def calibration_payload(design, results: list[CalibrationResult], noise_mm: float | None, session_folds=None) -> dict:
     """The JSON of a calibration; ``session_folds`` (one list of ``SessionFold`` per result) when computed."""
+    from ..analysis.observation import noise_from_repeats, position_noise
+
     data = results[0].data
-    models = [model_payload(r, noise_mm) for r in results]
+    noise_used_mm, noise_words = position_noise(data, noise_mm)  # stated, else the repeats' (the diagnosis's rule)
+    models = [model_payload(r, noise_used_mm) for r in results]
     for model, folds in zip(models, session_folds or [[] for _ in results]):
         model["session_folds"] = [{"held_out": f.session, "points": f.points, "mean_error_mm": f.mean_mm,
                                    "mean_orientation_error_deg": f.mean_deg, "training_mean_error_mm": f.training_mean_mm,
@@ -115,12 +128,10 @@ def calibration_payload(design, results: list[CalibrationResult], noise_mm: floa
     payload.update(models[0])
     payload["models"] = models
     payload["started_from"] = started_from(design)
-    from ..analysis.observation import noise_from_repeats, position_noise
-
     repeats = noise_from_repeats(data)
     payload["noise_estimate"] = {
         "stated_mm": noise_mm, "from_repeats_mm": repeats.sigma_mm, "from_repeats_deg": repeats.sigma_deg,
-        "source": repeats.source, "words": "noise " + position_noise(data, noise_mm)[1]}
+        "source": repeats.source, "used_mm": noise_used_mm, "words": "noise " + noise_words}
     return payload
 
 

@@ -176,3 +176,35 @@ def test_recalibrating_a_saved_design_says_what_it_started_from(tmp_path):
                                        "(mean tip error 0.20 mm then)")
     assert payload["parameters"]["b1_per_m"]["start"] == 5.3
     assert json.loads(run("calibrate", WEBSTER, measured, "--json", "--quiet").stdout)["started_from"] is None
+
+
+def test_the_noise_the_repeats_give_judges_the_fit_as_a_stated_one_does_and_the_progress_says_its_units():
+    """Without --noise-mm the summary had no "against the noise" line, and the progress called residuals in units
+    of the 1 mm default weight "noise levels"."""
+    import re
+
+    from ..conftest import ROOT
+
+    measured = ROOT / "examples" / "webster2008_measured.csv"
+    payload = json.loads(run("calibrate", WEBSTER, measured, "--fit", "b1_per_m,b2,alpha2_offset_deg", "--json").stdout)
+    estimate = payload["noise_estimate"]
+    assert estimate["stated_mm"] is None and estimate["used_mm"] == estimate["from_repeats_mm"] > 0
+    verdict = [line for line in payload["summary"] if "expected from" in line]
+    assert len(verdict) == 1 and f"{estimate['from_repeats_mm']:.3g} mm noise" in verdict[0]
+    mean = payload["after"]["mean_error_mm"]
+    expected = 2 * estimate["from_repeats_mm"] * (2 / 3.141592653589793) ** 0.5  # mean distance of 3-D Gaussian noise
+    assert f"Mean error {mean:.2f} mm against {expected:.2f} mm" in verdict[0]
+    progress = run("calibrate", WEBSTER, measured, "--fit", "alpha2_offset_deg").output
+    assert "noise levels" not in progress and re.search(r"RMS residual \S+ in units of the 1 mm weight", progress)
+
+
+def test_a_fit_that_raises_the_largest_error_says_so():
+    from types import SimpleNamespace
+
+    from cannula_cli.reports.calibration import worst_rise
+
+    result = SimpleNamespace(before=SimpleNamespace(max_tip_mm=1.22, mean_tip_mm=0.5),
+                             after=SimpleNamespace(max_tip_mm=1.87, mean_tip_mm=0.3))
+    assert "rose from 1.22 to 1.87 mm" in worst_rise(result)[0]
+    result.after.max_tip_mm = 1.0
+    assert worst_rise(result) == []

@@ -257,8 +257,11 @@ class CalibrationProblem:
         if self.progress is not None:
             self.iterations += 1
             fitted = finite_blocks(r)[self.block_fit]
+            sigma = np.unique(self.observation.sigma_mm)
+            weights = (f"the {sigma[0]:.3g} mm weight of a position coordinate" if len(sigma) == 1
+                       else "each row's sigma_mm")
             self.progress(f"iteration {self.iterations}: RMS residual {np.sqrt(np.mean(np.sum(fitted ** 2, axis=1))):.4g} "
-                          f"noise levels, {self.evaluations} model solves")
+                          f"in units of {weights}, {self.evaluations} model solves")
         # a model solve that failed (NaN) is a very bad fit, not a crash: the optimiser steps back from it
         return finite_blocks(r), np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0)
 
