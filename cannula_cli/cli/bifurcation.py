@@ -173,7 +173,7 @@ def _print_human(payload, report_path):
         if payload["beta_per_m"] is not None:
             out.print(f"closed form: b1 = {payload['b1_per_m']:.3f} 1/m, b2 = {payload['b2']:.3f}, beta = {payload['beta_per_m']:.3f} 1/m; "
                       f"critical overlap {payload['critical_overlap_mm']:.2f} mm")
-        out.print(f"shortest swept overlap that snapped: {payload['shortest_snapping_overlap_mm']} mm")
+        out.print(f"critical overlap {payload['critical_overlap_words']}")
         t = Table(title="Snap map")
         for col in ("l2 [mm]", "snap up [deg]", "closed form [deg]", "return [deg]", "released [mJ]", "tip jump [mm]"):
             t.add_column(col, justify="right", overflow="fold")

@@ -86,8 +86,8 @@ def _print(payload, report_path):
     for check in payload["checks"]:
         mark = "pass" if check["passed"] else styled("FAIL", "red")
         out.print("  ", mark, f" {check['rule']}: {check['message']}", sep="")
-    if payload["critical_overlap_mm"] is not None:
-        out.print(f"  critical overlap {payload['critical_overlap_mm']:.1f} mm; snap-free within the joint limits: "
+    if payload["critical_overlap_words"] is not None:
+        out.print(f"  critical overlap {payload['critical_overlap_words']}; snap-free within the joint limits: "
                   f"{ {True: 'yes', False: 'no', None: '-'}[payload['snap_free_within_limits']] }")
     for c in payload["calibration"]:
         out.print(f"  calibration on {c['measurements']}: mean tip error {c['before_mean_tip_error_mm']:.2f} -> {c['after_mean_tip_error_mm']:.2f} mm")

@@ -42,12 +42,38 @@ def snap_map_payload(design, snap_map: SnapMap) -> dict:
         "beta_per_m": 1000 * cf.beta if cf else None,
         "b1_per_m": 1000 * cf.b1 if cf else None,
         "b2": cf.b2 if cf else None,
-        "critical_overlap_mm": cf.critical_overlap_mm if cf else _num(snap_map.numerical_critical_overlap_mm),
-        "critical_overlap_source": "closed form, -1/beta" if cf else "shortest swept overlap that snapped",
+        "critical_overlap_mm": cf.critical_overlap_mm if cf else None,
+        "critical_overlap_source": "closed form, -1/beta" if cf else "no closed form here (more than two tubes press on the turned one)",
+        "critical_overlap_bracket_mm": overlap_bracket(snap_map),
+        "critical_overlap_words": critical_overlap_words(snap_map, cf),
         "shortest_snapping_overlap_mm": _num(snap_map.numerical_critical_overlap_mm),
         "map": entries,
         "skipped": [{"l2_mm": l2, "reason": why} for l2, why in snap_map.skipped],
     }
+
+
+def overlap_bracket(snap_map: SnapMap) -> list | None:
+    """Where the sweep puts the critical overlap: [the longest swept overlap below the first that snapped, that one]
+    ([None, it] where the shortest swept overlap already snapped), or None where none snapped."""
+    swept = sorted(e.l2_mm for e in snap_map.entries)
+    first = snap_map.numerical_critical_overlap_mm
+    if not np.isfinite(first):
+        return None
+    below = [l2 for l2 in swept if l2 < first]
+    return [below[-1] if below else None, first]
+
+
+def critical_overlap_words(snap_map: SnapMap, cf) -> str:
+    """The critical overlap in words: the closed form's where it applies, else what the sweep shows of it."""
+    if cf is not None:
+        return f"{cf.critical_overlap_mm:.1f} mm (closed form, -1/beta)"
+    bracket = overlap_bracket(snap_map)
+    swept = sorted(e.l2_mm for e in snap_map.entries)
+    if bracket is None:
+        return f"above the swept range: no swept overlap up to {swept[-1]:.1f} mm snaps" if swept else "not swept"
+    if bracket[0] is None:
+        return f"below the swept range: the shortest swept overlap, {bracket[1]:.1f} mm, already snaps"
+    return f"between {bracket[0]:.1f} and {bracket[1]:.1f} mm (the swept overlaps either side of the first snap)"
 
 
 def comparison_payload(distributed: SnapMap, transmission: SnapMap) -> dict:

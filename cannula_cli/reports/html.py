@@ -199,11 +199,17 @@ def snap_map_figure(snap_payload: dict, title: str):
     def column(key):
         return np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=float)
 
-    custom = np.column_stack([overlap, column("snap_alpha_deg"), column("return_alpha_deg"), column("energy_released_mJ"),
-                              column("tip_jump_mm"), column("closed_form_snap_alpha_deg")])
-    hover = ("overlap %{customdata[0]:.2f} mm<br>snap going up %{customdata[1]:.2f} deg<br>"
-             "snap coming back %{customdata[2]:.2f} deg<br>energy released %{customdata[3]:.3g} mJ<br>"
-             "tip jump %{customdata[4]:.2f} mm<br>closed form (eq. 11) %{customdata[5]:.2f} deg<extra></extra>")
+    def words(key, spec, unit, missing):
+        return [missing if r[key] is None or not np.isfinite(r[key]) else f"{r[key]:{spec}} {unit}" for r in rows]
+
+    custom = np.column_stack([[f"{l2:.2f}" for l2 in overlap], words("snap_alpha_deg", ".2f", "deg", "none"),
+                              words("return_alpha_deg", ".2f", "deg", "none"), words("energy_released_mJ", ".3g", "mJ", "-"),
+                              words("tip_jump_mm", ".2f", "mm", "-"),
+                              words("closed_form_snap_alpha_deg", ".2f", "deg",
+                                    "none: no closed form here" if snap_payload.get("beta_per_m") is None else "no snap")])
+    hover = ("overlap %{customdata[0]} mm<br>snap going up %{customdata[1]}<br>"
+             "snap coming back %{customdata[2]}<br>energy released %{customdata[3]}<br>"
+             "tip jump %{customdata[4]}<br>closed form (eq. 11) %{customdata[5]}<extra></extra>")
     fig = go.Figure()
     fig.add_trace(go.Scatter(x=overlap, y=column("snap_alpha_deg"), mode="markers+lines", name="snap turning up (continuation)",
                              customdata=custom, hovertemplate=hover, marker=dict(size=7, color="#d95f02")))

@@ -36,8 +36,10 @@ def review_payload(review: Review, report_path: Path | None) -> dict:
         "snap_free_within_limits": review.snap_free_within_limits,
         "snaps_within_limits": [r.message for r in review.snap_limits],
         "critical_overlap_mm": snap["critical_overlap_mm"] if snap else None,
+        "critical_overlap_words": snap["critical_overlap_words"] if snap else None,
         "shortest_snapping_overlap_mm": snap["shortest_snapping_overlap_mm"] if snap else None,
         "snap_maps": [{k: m[k] for k in ("rotate", "against", "beta_per_m", "critical_overlap_mm", "critical_overlap_source",
+                                          "critical_overlap_bracket_mm", "critical_overlap_words",
                                           "shortest_snapping_overlap_mm")} for m in snaps],
         "configurations": {
             name: configuration_record(name, fk.configurations[-1], names, review.paths[name].alpha_deg[-1].tolist())
@@ -233,8 +235,8 @@ def write_review(review: Review, root) -> Path:
     summary.append(table(RULE_HEADER, [[rule, "**FAIL**" if result == "FAIL" else result, numbers]
                                        for rule, result, numbers in rule_rows(review)]))
     facts = []
-    if payload["critical_overlap_mm"] is not None:
-        facts.append(f"critical overlap {payload['critical_overlap_mm']:.1f} mm")
+    if payload["critical_overlap_words"] is not None:
+        facts.append(f"critical overlap {payload['critical_overlap_words']}")
     if review.snap_free_within_limits is not None:
         facts.append("snap-free within the joint limits" if review.snap_free_within_limits else "**snaps within the joint limits**")
     if review.strains:

@@ -90,3 +90,26 @@ def test_distributed_sweep_sits_beside_the_transmission_one(tmp_path):
     for r in rows:  # the curved sections' twist delays each snap
         assert r["snap_distributed_deg"] > r["snap_transmission_deg"] + 5
     assert "## Distributed against transmission torsion" in (tmp_path / "webster2008" / "bifurcation.md").read_text()
+
+
+@pytest.mark.parametrize("rotate, against", [("2", "1"), ("3", "2")])
+def test_where_no_closed_form_applies_the_critical_overlap_is_what_the_sweep_brackets_never_a_first_overlap(rotate, against):
+    """On the three-tube design the first swept overlap (1.0 mm) snapped, and "critical overlap 1.0 mm" read as
+    the threshold; the map's own rows decide the words here."""
+    args = ["bifurcation", str(DESIGNS / "three_tube.toml"), "--sweep", "--step", "8", "--rotate", rotate, "--against", against]
+    result = runner.invoke(app, args + ["--json"])
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.stdout)
+    assert payload["beta_per_m"] is None and payload["critical_overlap_mm"] is None
+    rows = sorted(payload["map"], key=lambda r: r["l2_mm"])
+    snapped = [r["l2_mm"] for r in rows if r["snap_alpha_deg"] is not None]
+    bracket, words = payload["critical_overlap_bracket_mm"], payload["critical_overlap_words"]
+    if not snapped:
+        assert bracket is None and words.startswith("above the swept range")
+    elif snapped[0] == rows[0]["l2_mm"]:
+        assert bracket == [None, rows[0]["l2_mm"]] and words.startswith("below the swept range")
+    else:
+        below = [r["l2_mm"] for r in rows if r["l2_mm"] < snapped[0]]
+        assert bracket == [below[-1], snapped[0]] and words.startswith("between")
+    text = " ".join(runner.invoke(app, args).output.split())
+    assert f"critical overlap {words}" in text
