@@ -108,10 +108,58 @@ def check_range(source: str, option: str, value, low, high, unit: str = "") -> N
 
 def console():
     """The terminal's console. It reads no markup, so a name such as "out[/]er" prints as written; style
-    comes from ``styled``."""
+    comes from ``styled``; a table's first column keeps its names whole (``names_whole``)."""
     from rich.console import Console
+    from rich.table import Table
 
-    return Console(markup=False)
+    class NamesWhole(Console):
+        def print(self, *objects, **options):
+            for item in objects:
+                if isinstance(item, Table):
+                    names_whole(item, self)
+            super().print(*objects, **options)
+
+    return NamesWhole(markup=False)
+
+
+def names_whole(table, console) -> None:
+    """A rich table's first column (the rows' names: parameters, markers, tubes) as wide as its longest word, the
+    other columns narrowed to what is left (numbers to their longest, text sharing the rest), where the table fits
+    the console (rich's own column widths, measured): a narrow terminal wraps the names between words, never
+    inside one ("alpha2_offset_d/eg"), and nothing is cut off."""
+    columns = list(table.columns)
+    if not columns:
+        return
+
+    def longest(column) -> int:
+        cells = [str(column.header)] + [str(c) for c in column.cells]
+        return max((len(word) for text in cells for word in text.split()), default=1)
+
+    def fits() -> bool:
+        try:  # rich's layout of the columns (a private method: where it is missing, the names may fold)
+            widths = table._calculate_column_widths(console, console.options)
+        except Exception:  # noqa: BLE001 - a change in rich's internals only costs the names' wholeness
+            return False
+        return sum(widths) + len(widths) + 1 <= console.width  # each width has its padding; the borders beside
+
+    saved = [(c.min_width, c.max_width) for c in columns]
+    columns[0].min_width = max(columns[0].min_width or 0, longest(columns[0]))
+    if fits():
+        return
+    others = columns[1:]
+    room = console.width - (len(columns) + 1) - (columns[0].min_width + 2) - 2 * len(others)
+    if others and room > 0:
+        numbers = [c for c in others if c.justify == "right"]  # numbers stay whole; text columns wrap into the rest
+        texts = [c for c in others if c.justify != "right"]
+        for c in numbers:
+            c.max_width = longest(c)
+        left = room - sum(c.max_width for c in numbers)
+        for c in texts:
+            c.max_width = max(left // len(texts), 6)
+        if fits():
+            return
+    for c, (low, high) in zip(columns, saved):
+        c.min_width, c.max_width = low, high
 
 
 def console_stderr():

@@ -51,3 +51,18 @@ def test_help_says_where_reports_go_and_what_effects_from_does_for_each_command(
     assert "--reports-dir/compare_<measurement file name>/" in help_text("compare")
     effects_list = help_text("effects", "list")
     assert "listed beside the built-in ones" in effects_list and "loaded before the design" not in effects_list
+
+
+def test_tables_at_eighty_columns_keep_every_name_whole_and_fit():
+    """"c1_Nmm_per_r/ad", "critical_ove/rlap_mm", "alpha2_offset_d/eg" at 80 columns."""
+    import json
+
+    runner = CliRunner()
+    design, measured = str(ROOT / "designs" / "webster2008.toml"), str(ROOT / "examples" / "webster2008_measured.csv")
+    for command in (["tolerance", design, "--samples", "0", "--tip-samples", "0"],
+                    ["calibrate", design, measured, "--fit", "b1_per_m,b2,alpha2_offset_deg"]):
+        text = runner.invoke(app, command, env={"COLUMNS": "80"}).stdout
+        assert max(len(line) for line in text.splitlines()) <= 80
+        payload = json.loads(runner.invoke(app, command + ["--json"]).stdout)
+        names = list(payload["parameters"])
+        assert names and all(name in text for name in names if name not in ("b1_per_m", "b2")), names
