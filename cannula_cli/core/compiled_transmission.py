@@ -589,7 +589,8 @@ def advance_segments(packed: PackedTubes, rho_path, alpha_path, index, psi0, sub
     segment, done = np.array(segment, dtype=np.int64), np.array(done, dtype=np.int64)
     rows = _tube_rows(packed, rho_path.shape[1], tube_set)[index]
     min_dt = np.ascontiguousarray(min_dt, dtype=float)
-    found: list[tuple] = []
+    found: list[tuple] = [(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0),
+                           np.zeros((0, n)), np.zeros((0, n)))]  # no path to advance: no snaps, not a failure
     room = SNAP_ROOM
     pending = np.arange(len(index))
     while pending.size:

@@ -194,3 +194,19 @@ def test_a_fall_lands_alike_from_states_an_ulp_apart(monkeypatch, design_name, s
                 nudged[0, physical] *= 1.0 + 1e-12 * rng.standard_normal(len(physical))
                 again, _ = model.fall(segment, t[q:q + 1], index[q:q + 1], nudged)
                 np.testing.assert_allclose(model.psi(again), model.psi(landed), rtol=0, atol=1e-9)
+
+
+def test_advancing_no_path_finds_no_snaps_rather_than_failing():
+    """A review of a ten-tube design came to the compiled steps with no path left to advance and ended in a
+    TypeError building its (empty) record of snaps."""
+    from cannula_cli.core.compiled_transmission import advance_segments, pack_tubes
+    from cannula_cli.specs.loading import load_design
+    from tests.conftest import DESIGNS
+
+    tubes = load_design(DESIGNS / "webster2008.toml").robot.tubes
+    W, N, n = 3, 2, tubes.n
+    rho, alpha = np.full((W, N, n), 40.0), np.zeros((W, N, n))
+    psi, found = advance_segments(pack_tubes(tubes), rho, alpha, np.zeros(0, dtype=np.int64), np.zeros((0, n)),
+                                  np.ones((W - 1, N), dtype=np.int64), np.full((W - 1, N), 1e-3), np.zeros(0), np.zeros(0),
+                                  W - 1, np.zeros((W, N, n)), 8)
+    assert psi.shape == (0, n) and len(found.path) == 0 and found.before.shape == (0, n)
