@@ -10,8 +10,9 @@ from .errors import Problem, SpecError
 
 
 def check_output_path(path: Path, option: str, inputs: list[Path], suffixes: tuple[str, ...], source: str) -> Path:
-    """SpecError (exit 2) unless ``path`` can be written: a file name with one of ``suffixes``, in an
-    existing writable folder, not a folder itself and not one of the files this run reads."""
+    """SpecError (exit 2) unless ``path`` can be written: a file name with one of ``suffixes``, in a writable
+    folder (made, as --reports-dir is, where it does not exist yet and can be), not a folder itself and not one
+    of the files this run reads."""
     path = Path(path)
     if path.is_dir():
         raise SpecError(source, [Problem(option, f"{str(path)!r} is a folder; expected a file name")])
@@ -19,7 +20,13 @@ def check_output_path(path: Path, option: str, inputs: list[Path], suffixes: tup
         raise SpecError(source, [Problem(option, f"{str(path)!r}: expected a file name ending in {' or '.join(suffixes)}")])
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
-        raise SpecError(source, [Problem(option, f"{str(path)!r}: the folder {str(folder)!r} does not exist")])
+        existing = folder
+        while not existing.exists() and existing != existing.parent:
+            existing = existing.parent
+        if not existing.is_dir() or not os.access(existing, os.W_OK):
+            raise SpecError(source, [Problem(option, f"{str(path)!r}: the folder {str(folder)!r} cannot be made "
+                                                     f"({str(existing)!r} is not a writable folder)")])
+        folder.mkdir(parents=True, exist_ok=True)
     if not os.access(folder, os.W_OK):
         raise SpecError(source, [Problem(option, f"{str(path)!r}: the folder {str(folder)!r} is not writable")])
     for given in inputs:

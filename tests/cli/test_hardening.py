@@ -76,7 +76,7 @@ def test_markup_in_a_name_is_printed_as_written(tmp_path):
 
 
 @pytest.mark.parametrize("args, words", [
-    (["fk", "{design}", "--plot", "{tmp}/missing/shape.png"], ["--plot", "does not exist"]),
+    (["fk", "{design}", "--plot", "{design}/under/shape.png"], ["--plot", "cannot be made", "is not a writable folder"]),
     (["fk", "{design}", "--plot", "{tmp}"], ["--plot", "is a folder"]),
     (["fk", "{design}", "--plot", "{tmp}/w.toml"], ["--plot", "ending in .png"]),
     (["fk", "{design}", "--report", "--reports-dir", "{design}"], ["--reports-dir", "is a file"]),
@@ -86,7 +86,7 @@ def test_markup_in_a_name_is_printed_as_written(tmp_path):
     (["fk", "{design}", "--csv", "{design}"], ["--csv", "ending in .csv"]),
     (["diagnose", "{design}", "{measured}", "--suggest", "1", "--plan-out", "{design}"], ["--plan-out", "ending in .csv"]),
     (["diagnose", "{design}", "{measured}", "--suggest", "1", "--plan-out", "{measured}"], ["--plan-out", "a file this command reads"]),
-    (["diagnose", "{design}", "{measured}", "--save", "{tmp}/missing/d.toml"], ["--save", "does not exist"]),
+    (["diagnose", "{design}", "{measured}", "--save", "{measured}/under/d.toml"], ["--save", "cannot be made"]),
 ])
 def test_output_paths_are_checked_before_the_work(tmp_path, args, words):
     design = design_file(tmp_path)

@@ -49,3 +49,18 @@ def test_reports_pages_data_and_saved_designs_are_readable_by_the_group_and_othe
     written = [p for p in tmp_path.rglob("*") if p.is_file()]
     assert {p.suffix for p in written} >= {".md", ".html", ".js", ".csv", ".toml", ".png"}
     assert {str(p.relative_to(tmp_path)): oct(mode(p)) for p in written if mode(p) != 0o644} == {}
+
+
+def test_every_output_file_makes_its_folder_as_the_reports_do_and_a_folder_that_cannot_be_made_is_refused(tmp_path):
+    runner = CliRunner()
+    design, path = str(DESIGNS / "webster2008.toml"), str(ROOT / "examples" / "webster2008_path.csv")
+    simulated = tmp_path / "new" / "deeper" / "measured.csv"
+    result = runner.invoke(app, ["simulate", design, path, "-o", str(simulated), "-q"])
+    assert result.exit_code == 0 and simulated.exists(), result.output
+    saved = tmp_path / "out" / "saved.toml"
+    result = runner.invoke(app, ["calibrate", design, str(simulated), "--fit", "alpha2_offset_deg", "--save", str(saved), "-q"])
+    assert result.exit_code == 0 and saved.exists(), result.output
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    result = runner.invoke(app, ["simulate", design, path, "-o", str(blocker / "x.csv")])
+    assert result.exit_code == 2 and "cannot be made" in result.output and "a_file" in result.output
