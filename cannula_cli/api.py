@@ -89,7 +89,7 @@ def plan(design: Design | str | Path, effects: list[str], budget: int = 10, nois
 def simulate(design: Design | str | Path, path_file: str | Path, effects: list[str] = (), values: dict[str, float] | None = None,
              mechanics: str | None = None, markers: list[str] | None = None, noise_mm: float = 0.0,
              noise_deg: float | None = None, sessions: int = 1, frame: str = "random", repeats: int = 1,
-             tool_offset_mm=None, seed: int = 0):
+             tool_offset_mm=None, seed: int = 0, units_as_written: bool = False):
     """``cannula simulate``: the measurement file a robot with ``effects`` and hidden parameter ``values`` (on top
     of the design's ``[calibration]``) would give along a configuration, plan or measurement file
     (``analysis.simulation.Simulation``: its rows and the truth). ``mechanics`` defaults to the simplest model
@@ -104,7 +104,7 @@ def simulate(design: Design | str | Path, path_file: str | Path, effects: list[s
     mechanics = mechanics or mechanics_for(list(effects), design.model.effective_mechanics)
     tool = NO_TOOL if tool_offset_mm is None else Tool(np.asarray(tool_offset_mm, dtype=float), np.zeros(3))
     return simulate_path_file(design, path_file, mechanics, hidden, markers, noise_mm, noise_deg, sessions, frame, tool,
-                              repeats, seed)
+                              repeats, seed, units_as_written)
 
 
 def fk(design: Design | str | Path, rho_mm=None, alpha_deg=None, mechanics: str | None = None, loads=None) -> ForwardKinematics:

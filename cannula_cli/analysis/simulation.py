@@ -109,7 +109,7 @@ class Simulation:
 
 def simulate_path_file(design: Design, path_file, mechanics: str, values: dict[str, float], marker_names=None,
                        noise_mm: float = 0.0, noise_deg: float | None = None, sessions: int = 1, frame: str = "random",
-                       tool: Tool = NO_TOOL, repeats: int = 1, seed: int = 0) -> Simulation:
+                       tool: Tool = NO_TOOL, repeats: int = 1, seed: int = 0, units_as_written: bool = False) -> Simulation:
     """``simulate`` along a configuration, plan or measurement file (``specs.paths.read_path_csv``), measured at
     ``marker_names`` (default: the file's, else the tip) in ``sessions`` sessions, each seen in a frame drawn from
     ``seed`` (``frame`` "random") or in the base frame ("identity")."""
@@ -118,7 +118,7 @@ def simulate_path_file(design: Design, path_file, mechanics: str, values: dict[s
 
     n = len(design.tubes)
     path = []
-    for row in read_path_csv(design, path_file):
+    for row in read_path_csv(design, path_file, units_as_written):
         names = None if row.markers is None else (marker_names or row.markers or ["tip"])
         for m in names or []:
             try:

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (HtmlFlag, EffectsFromOption, DesignArg, GravityOption, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, TipForceOption,
+from .common import (HtmlFlag, UnitsAsWrittenFlag, EffectsFromOption, DesignArg, GravityOption, JsonFlag, ModelOption, QuietFlag, ReportFlag, ReportsDirOption, TipForceOption,
                      TipMomentOption, console, emit_json, loads_from, resolve_model, set_quiet, user_errors, styled)
 
 
@@ -31,6 +31,7 @@ def fk(
     report: ReportFlag = False,
     html_page: HtmlFlag = False,
     reports_dir: ReportsDirOption = Path("reports"),
+    units_as_written: UnitsAsWrittenFlag = False,
     effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
@@ -50,11 +51,12 @@ def fk(
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
         _run(design, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
-             csv_out, markers, jacobian, stability, jacobian_marker, html_page)
+             csv_out, markers, jacobian, stability, jacobian_marker, html_page, units_as_written)
 
 
 def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, tip_moment, json_out, plot, report, reports_dir,
-         csv_out=None, markers="tip", jacobian=False, stability=True, jacobian_marker="tip", html_page=False):
+         csv_out=None, markers="tip", jacobian=False, stability=True, jacobian_marker="tip", html_page=False,
+         units_as_written=False):
     import numpy as np
 
     from .. import api
@@ -79,7 +81,7 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
     if chosen > 1:
         raise SpecError(source, [Problem("options", "give one of --rho/--alpha, --config or --configs")])
     if configs is not None:
-        targets = read_configurations_csv(design, configs)
+        targets = read_configurations_csv(design, configs, units_as_written)
     elif config is not None:
         names = ["home"] + list(design.joints.configurations)
         if config not in names:

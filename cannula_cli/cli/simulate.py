@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from .calibrate import NOISE_DEG_RANGE, NOISE_MM_RANGE
-from .common import EffectsFromOption, DesignArg, QuietFlag, check_range, error, markers_option, resolve_model, set_quiet, user_errors
+from .common import UnitsAsWrittenFlag, EffectsFromOption, DesignArg, QuietFlag, check_range, error, markers_option, resolve_model, set_quiet, user_errors
 
 PathArg = Annotated[Path, typer.Argument(help=(
     "Path to follow, in row order: a configuration file (config, rho1_mm, alpha1_deg, ...), or a plan or "
@@ -31,6 +31,7 @@ def simulate(
     tool_offset: Annotated[Optional[str], typer.Option("--tool-offset", help="The tool marker's offset from the tip in the tip frame (the innermost tube's, turning with it) [mm], x,y,z.")] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the noise and the random frames.")] = 0,
     truth: Annotated[Optional[Path], typer.Option("--truth", help="Also write what made the data (parameters, frames, tool) as JSON.")] = None,
+    units_as_written: UnitsAsWrittenFlag = False,
     effects_from: EffectsFromOption = None,
     quiet: QuietFlag = False,
 ) -> None:
@@ -38,11 +39,11 @@ def simulate(
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
         _run(design, path, out, markers, noise_mm, noise_deg, model, effects, set_values or [], frame, sessions, repeats,
-             tool_offset, seed, truth)
+             tool_offset, seed, truth, units_as_written)
 
 
 def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effects, set_values, frame, sessions, repeats,
-         tool_offset, seed, truth):
+         tool_offset, seed, truth, units_as_written=False):
     import json
 
     from .. import api
@@ -90,7 +91,7 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
         marker_names = [m.name for m in markers_option(markers, n, source)]
     try:
         result = api.simulate(design, path_file, effect_list, values, mechanics, marker_names, noise_mm, noise_deg, sessions,
-                              frame, repeats, tool_offset_mm, seed)
+                              frame, repeats, tool_offset_mm, seed, units_as_written)
     except ValueError as exc:
         raise SpecError(source, [Problem("--set", str(exc))]) from None
     simulated, mechanics, frames, tool = result.rows, result.mechanics, result.frames, result.tool

@@ -417,11 +417,9 @@ METRES_BELOW_MM = 1.0  # every translation under 1 mm on a robot whose limits re
 UNITS_FLAG = "--units-as-written"
 
 
-def _unit_suspicions(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, position_mm: np.ndarray) -> list[Problem]:
-    """Numbers that look like radians or metres although the file says degrees and millimetres, each with
-    the conversion that fixes it."""
-    from ..core.forward import tip_positions
-
+def joint_unit_suspicions(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray) -> list[Problem]:
+    """Joint values that look like radians or metres although the file says degrees and millimetres, each with
+    the conversion that fixes it (the one rule of every file of joint values: measurements, paths, plans)."""
     out = []
     span = float(np.ptp(alpha_deg)) if alpha_deg.size else 0.0
     if span > 0.5 and float(np.max(np.abs(alpha_deg))) <= 2 * np.pi + 1e-9:
@@ -435,6 +433,21 @@ def _unit_suspicions(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, 
         out.append(Problem("rho<i>_mm", (
             f"every translation lies within {largest:.3g} although the design's translations reach {reach_mm:g} mm: "
             f"they look like metres; the file must give millimetres (multiply by 1000)")))
+    return out
+
+
+def refuse_suspicious_units(path, suspicions: list[Problem], units_as_written: bool) -> None:
+    """SpecError with the conversion and the flag where ``suspicions`` are not waived by ``units_as_written``."""
+    if suspicions and not units_as_written:
+        raise SpecError(str(path), [_refused(p) for p in suspicions])
+
+
+def _unit_suspicions(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, position_mm: np.ndarray) -> list[Problem]:
+    """Numbers that look like radians or metres although the file says degrees and millimetres, each with
+    the conversion that fixes it: the joints' (``joint_unit_suspicions``) and the measured points'."""
+    from ..core.forward import tip_positions
+
+    out = joint_unit_suspicions(design, rho_mm, alpha_deg)
     if any(p.field == "rho<i>_mm" for p in out) or len(position_mm) < 2:
         return out
     # points a thousandth as far apart as the nominal robot's tip moves between the same configurations: metres
@@ -456,8 +469,7 @@ def _refused(suspicion: Problem) -> Problem:
 
 def _units_read_as_written(path: Path, suspicions: list[Problem], units_as_written: bool) -> list[tuple[str, Problem]]:
     """``suspicions`` refused (SpecError), or with ``units_as_written`` kept as warnings every result repeats."""
-    if suspicions and not units_as_written:
-        raise SpecError(str(path), [_refused(p) for p in suspicions])
+    refuse_suspicious_units(path, suspicions, units_as_written)
     return [("", Problem(p.field, f"{p.message}; read as written ({UNITS_FLAG})")) for p in suspicions]
 
 

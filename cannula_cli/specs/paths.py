@@ -87,11 +87,12 @@ class PathRow:
     markers: list[str] | None
 
 
-def read_path_csv(design: Design, path: str | Path) -> list[PathRow]:
+def read_path_csv(design: Design, path: str | Path, units_as_written: bool = False) -> list[PathRow]:
     """A configuration file (``config`` optional, then rho<i>_mm, alpha<i>_deg, one row each), or a
     measurement or plan file, whose consecutive rows of one configuration are one visit with their
-    markers (its positions and other columns are not read)."""
-    from .measurements import OPTIONAL_COLUMNS, POSITION_COLUMNS
+    markers (its positions and other columns are not read). Joint values that look like radians or metres are
+    refused as a measurement file's are (``measurements.joint_unit_suspicions``), unless ``units_as_written``."""
+    from .measurements import OPTIONAL_COLUMNS, POSITION_COLUMNS, joint_unit_suspicions, refuse_suspicious_units
 
     path = Path(path)
     n = len(design.tubes)
@@ -126,12 +127,15 @@ def read_path_csv(design: Design, path: str | Path) -> list[PathRow]:
             out.append(PathRow(label, jv, [marker]))
     if not out:
         raise SpecError(str(path), [Problem("", "no configurations in the file")])
+    rho = np.array([row.values.rho_mm for row in out], dtype=float)
+    alpha = np.array([row.values.alpha_deg for row in out], dtype=float)
+    refuse_suspicious_units(path, joint_unit_suspicions(design, rho, alpha), units_as_written)
     return out
 
 
-def read_configurations_csv(design: Design, path: str | Path) -> list[tuple[str, JointValues]]:
+def read_configurations_csv(design: Design, path: str | Path, units_as_written: bool = False) -> list[tuple[str, JointValues]]:
     """Configurations in file order (``read_path_csv``), each visit once, waypoints included."""
-    return [(row.label, row.values) for row in read_path_csv(design, path)]
+    return [(row.label, row.values) for row in read_path_csv(design, path, units_as_written)]
 
 
 def configurations_csv_text(n: int, labels: list[str], rho_mm: np.ndarray, alpha_deg: np.ndarray) -> str:

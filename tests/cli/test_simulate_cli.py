@@ -81,3 +81,19 @@ def test_simulate_writes_the_joint_values_of_the_path_as_given(tmp_path):
     data = read_measurements(load_design(WEBSTER), out)
     assert data.alpha_deg.tolist() == [[-85.81961234, 226.24251234], [0.1, 359.9999999]]
     assert data.rho_mm.tolist() == [[30.0, 57.90951234], [30.0, 40.000001]]
+
+
+def test_a_path_in_radians_is_refused_by_every_reader_of_joint_values_as_a_measurement_file_is(tmp_path):
+    import numpy as np
+
+    from ..conftest import DESIGNS
+
+    path = tmp_path / "radians.csv"
+    path.write_text("config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg\n"
+                    + "".join(f"c{k},30,0,60,{a:.3f}\n" for k, a in enumerate(np.linspace(0, 3.49, 6))))
+    design = str(DESIGNS / "webster2008.toml")
+    for command in (["simulate", design, str(path), "-o", str(tmp_path / "out.csv")], ["fk", design, "--configs", str(path)]):
+        refused = CliRunner().invoke(app, command)
+        words = " ".join(refused.output.split())
+        assert refused.exit_code == 2 and "look like radians" in words and "--units-as-written" in words, refused.output
+        assert CliRunner().invoke(app, command + ["--units-as-written", "-q"]).exit_code == 0
