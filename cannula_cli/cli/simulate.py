@@ -81,6 +81,10 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
             raise SpecError(source, [Problem("--set", f"{item!r}: unknown parameter {name!r}; expected name=value with a name among {', '.join(valid)}")])
         value = parse_number_list(text, "--set", 1, source, "the value after name=")[0]
         values[name] = value
+    for name in effect_list:
+        if not set(EFFECTS[name].parameters(n)) & set(values):
+            error(f"warning: {source}: --effects {name}: none of its parameters is set (--set, e.g. "
+                  f"{EFFECTS[name].parameters(n)[0]}=...), so it is simulated at its null values: as if absent")
     conflict = parameter_conflicts(list(values))
     if conflict:
         raise SpecError(source, [Problem("--set", conflict)])
@@ -108,5 +112,8 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
             "frames": [{"rotation_vector_rad": f.rotation_vector.tolist(), "translation_mm": f.translation_mm.tolist()} for f in frames],
             "tool_offset_mm": tool.offset_mm.tolist(), "seed": seed}, indent=2, allow_nan=False) + "\n")
     measured = sum(1 for r in simulated if r.marker is not None)
-    error(f"wrote {out}: {measured} measured rows, {len(simulated) - measured} waypoints, {sessions} session(s), "
+    visits = len({(r.session, k) for k, r in enumerate(simulated) if r.marker is not None
+                  and (k == 0 or simulated[k - 1].marker is None or simulated[k - 1].config != r.config)})
+    error(f"wrote {out}: {measured} measured rows at {visits} visited configurations, "
+          f"{len(simulated) - measured} unmeasured waypoints between them, {sessions} session(s), "
           f"{mechanics} model" + (f", hidden {', '.join(f'{k}={v:g}' for k, v in values.items())}" if values else ""))

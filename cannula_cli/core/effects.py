@@ -95,7 +95,26 @@ def user_effect(name: str, summary: str, acts_on: str, apply: Callable, paramete
     return Effect(name, summary, acts_on, apply, lambda n: list(names), mechanics, declared, origin)
 
 
+def unit_suffix(unit: str) -> str | None:
+    """How a parameter's name ends for its unit: ``_mm``, ``_deg``, ``_deg_per_m`` (deg/m), ``_percent`` (%);
+    None for a pure number ("-", "1"), whose name may end as it likes (``alpha2_gear_ratio``).
+
+    >>> unit_suffix("deg/m"), unit_suffix("1/mm"), unit_suffix("-")
+    ('_deg_per_m', '_per_mm', None)
+    """
+    unit = unit.strip()
+    if unit in ("-", "1", ""):
+        return None
+    words = unit.replace("%", "percent").replace("^", "").replace("*", "_").replace(" ", "_")
+    words = words.replace("1/", "per_", 1) if words.startswith("1/") else words.replace("/", "_per_")
+    return "_" + words
+
+
 def _checked(effect: str, p: Parameter) -> Parameter:
+    suffix = unit_suffix(p.unit)
+    if suffix is not None and not p.name.endswith(suffix):
+        raise ValueError(f"effect {effect!r}: parameter {p.name!r} has the unit {p.unit!r}, so its name must end in "
+                         f"{suffix!r} (e.g. {p.name}{suffix}); a pure number takes unit '-'")
     if p.low is None or p.high is None or p.null is None:
         raise ValueError(f"effect {effect!r}: parameter {p.name!r} needs a null value and bounds")
     if not (np.isfinite(p.low) and np.isfinite(p.high) and p.low < p.high):

@@ -44,11 +44,17 @@ def read_csv_table(path: str | Path, text: str | None = None) -> tuple[list[str]
         table = list(csv.reader(text.splitlines()))
     except csv.Error as exc:
         raise SpecError(str(path), [Problem("", f"is not readable as CSV: {exc}")]) from None
-    if not table:
+    numbered = [(line, cells) for line, cells in enumerate(table, start=1) if not is_comment(cells)]
+    if not numbered:
         raise SpecError(str(path), [Problem("header", "the file is empty; expected a header row", 1)])
-    header = _checked_header(path, table[0])
-    rows = [(line, cells) for line, cells in enumerate(table[1:], start=2) if any(c.strip() for c in cells)]
+    header = _checked_header(path, numbered[0][1])
+    rows = [(line, cells) for line, cells in numbered[1:] if any(c.strip() for c in cells)]
     return header, rows
+
+
+def is_comment(cells: list[str]) -> bool:
+    """A line whose first cell begins with # (after spaces): a comment, skipped wherever it stands."""
+    return bool(cells) and cells[0].lstrip().startswith("#")
 
 
 def _checked_header(path: Path, cells: list[str]) -> list[str]:
@@ -68,7 +74,7 @@ def plain_csv_columns(path: str | Path, text: str) -> tuple[list[str], dict[str,
     every row as many cells as the header, no blank row, so that each line splits at its commas exactly as
     the csv module reads it; row r is on line r + 2. None for any other file (read it with
     ``read_csv_table``). For files of many rows: a few calls per column, not a Python loop over the cells."""
-    if '"' in text:
+    if '"' in text or "#" in text:  # quotes, or a comment line: the csv module's reader
         return None
     lines = text.splitlines()
     if len(lines) < 2 or max(map(len, lines)) > PLAIN_LINE_LIMIT:

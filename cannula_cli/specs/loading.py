@@ -55,7 +55,7 @@ def problems_from_validation(error: ValidationError, data: dict, text: str) -> l
         else:
             message = item["msg"].removeprefix("Value error, ")
             if item["type"] == "extra_forbidden":
-                message = "unknown field (check the spelling; see the README for the design-file fields)"
+                message = "unknown field (check the spelling; see docs/formats.md for the design-file fields)"
             elif item["type"] == "missing":
                 message = "required field is missing"
             elif item["type"] == "too_long":

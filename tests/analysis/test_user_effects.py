@@ -140,3 +140,17 @@ def test_an_installed_package_provides_effects_through_its_entry_points(tmp_path
     assert "stage_coupling" in load_installed_effects()
     assert EFFECTS["stage_coupling"].origin.startswith("entry point stage")
     assert load_installed_effects() == ["stage_coupling"]  # loaded once
+
+
+def test_a_parameter_whose_name_does_not_end_in_its_unit_is_refused():
+    from cannula_cli.api import parameter
+    from cannula_cli.core.effects import user_effect
+
+    def nothing(rho_mm, alpha_rad, values):
+        return rho_mm, alpha_rad
+
+    with pytest.raises(ValueError, match="must end in '_mm'"):
+        user_effect("stretchy", "a stretch", "joints", nothing,
+                    [parameter("stretch", unit="mm", null=0.0, bounds=(-1.0, 1.0), scale=0.1)])
+    user_effect("stretchy", "a stretch", "joints", nothing,
+                [parameter("stretch_mm", unit="mm", null=0.0, bounds=(-1.0, 1.0), scale=0.1)])

@@ -97,3 +97,19 @@ def test_a_path_in_radians_is_refused_by_every_reader_of_joint_values_as_a_measu
         words = " ".join(refused.output.split())
         assert refused.exit_code == 2 and "look like radians" in words and "--units-as-written" in words, refused.output
         assert CliRunner().invoke(app, command + ["--units-as-written", "-q"]).exit_code == 0
+
+
+def test_comment_lines_are_skipped_and_the_summary_counts_what_was_written(tmp_path):
+    """A comment line read as "rho1_mm: '' is not a finite number"; a path of 60 configurations was summed up as
+    "0 waypoints"; --effects without --set simulated the effect at its null values without a word."""
+    path = tmp_path / "commented.csv"
+    path.write_text("# two configurations of the prototype\nconfig,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg\n"
+                    "c1,30,0,60,30\n  # between them\nc2,30,0,60,90\n")
+    out = tmp_path / "out.csv"
+    result = CliRunner().invoke(app, ["simulate", str(DESIGNS / "webster2008.toml"), str(path), "-o", str(out),
+                                      "--effects", "backlash"])
+    assert result.exit_code == 0, result.output
+    words = " ".join(result.output.split())
+    assert "2 measured rows at 2 visited configurations" in words
+    assert "--effects backlash: none of its parameters is set" in words and "as if absent" in words
+    assert [line.split(",")[0] for line in out.read_text().splitlines()[1:]] == ["c1", "c2"]
