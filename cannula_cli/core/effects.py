@@ -208,18 +208,30 @@ def _friction(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
     return rho, alpha
 
 
-# a graded section is solved as this many arcs of constant curvature: on the prototype the tip is then within 0.5 %
-# of the grade's effect from a smooth grade's (4 arcs: 15 %)
+# a graded section is solved as arcs of constant curvature, at most this many: on the prototype the tip is then within
+# 0.5 % of the grade's effect from a smooth grade's (4 arcs: 15 %)
 GRADE_STEPS = 16
+# the arcs' error at the tip goes as g k l^2 / steps^2, so a section gets steps ~ sqrt(k l^2): the prototype's
+# (k l^2 = 84 and 100 mm) 15 and 16, a 5 mm section of 0.015 / mm two
+GRADE_STEPS_PER_ROOT_MM = 1.6
+
+
+def grade_steps(length_mm: float, curvature_per_mm: float) -> int:
+    """How many arcs a graded section of this length and mean curvature is solved as (2 to ``GRADE_STEPS``).
+
+    >>> grade_steps(85.0, 0.0138), grade_steps(5.0, 0.015)
+    (16, 2)
+    """
+    return int(min(GRADE_STEPS, max(2, np.ceil(GRADE_STEPS_PER_ROOT_MM * np.sqrt(abs(curvature_per_mm) * length_mm**2)))))
 
 
 def _graded(tubes: TubeSet, values: dict[str, float]) -> TubeSet:
     """Precurvature that varies linearly along each pre-shaped section of tube i: k (1 + g (s / l - 1/2)) over the
-    section's length l, so that its mean stays k (``curvature<i>_scale`` sets that), in ``GRADE_STEPS`` arcs
+    section's length l, so that its mean stays k (``curvature<i>_scale`` sets that), in ``grade_steps`` arcs
     (each at the curvature of its middle). A superelastic tube shape-set on a mandrel keeps the mandrel's
     curvature only where it was held against it; a relaxed or re-set tube changes along its length."""
     out = list(tubes.tubes)
-    for name, g in values.items():
+    for name, g in values.items():  # split at g = 0 too: a batch of robots shares one count of sections
         i = parameter_info(name).tube
         t = out[i]
         lengths, curvatures = [], []
@@ -228,8 +240,9 @@ def _graded(tubes: TubeSet, values: dict[str, float]) -> TubeSet:
                 lengths.append(length)
                 curvatures.append(k)
                 continue
-            middles = (np.arange(GRADE_STEPS) + 0.5) / GRADE_STEPS
-            lengths += [length / GRADE_STEPS] * GRADE_STEPS
+            steps = grade_steps(length, k)
+            middles = (np.arange(steps) + 0.5) / steps
+            lengths += [length / steps] * steps
             curvatures += [float(k * (1.0 + g * (m - 0.5))) for m in middles]
         out[i] = dataclasses.replace(t, section_lengths=tuple(lengths), section_curvatures=tuple(curvatures))
     return TubeSet(tuple(out))
