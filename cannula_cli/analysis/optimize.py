@@ -161,6 +161,8 @@ class Evaluation:
     cost: dict[str, float] = field(default_factory=dict)  # strain (share of the limit), length_mm
     solutions: list[list[float]] = field(default_factory=list)  # per target, the design's joint values (rho mm, alpha rad)
     rules_failed: int = 0  # check rules the design's own values fail
+    sample_kept: np.ndarray | None = field(default=None, compare=False, repr=False)  # (samples,) which can exist
+    sample_passed: np.ndarray | None = field(default=None, compare=False, repr=False)  # (samples,) which meet every requirement
 
     @property
     def yield_share(self) -> float:
@@ -244,7 +246,7 @@ def evaluate(design: Design, variables: list[DesignVariable], values, settings: 
     every = np.logical_and.reduce([kept] + list(passes.values()))
     share = {name: float(np.mean(ok[kept])) if kept.any() else 0.0 for name, ok in passes.items()}
     return Evaluation(values, not reason, reason, len(sets), int(kept.sum()), int(every.sum()), share, nominal_reached,
-                      cost, solutions, len(failed))
+                      cost, solutions, len(failed), kept, every)
 
 
 def _clearance_ok(design: Design, sets) -> np.ndarray:
@@ -430,9 +432,25 @@ def optimize_design(design: Design, variables: list[DesignVariable], settings: S
     return OptimizeResult(variables, objective, min_yield, start_full, best_full, history, sensitivity, screen.samples, settings)
 
 
+def paired_gain(base: Evaluation, other: Evaluation, z: float = 1.96) -> tuple[float, float, float]:
+    """The yield's change from ``base`` to ``other`` drawn from the same random numbers, and its 95 % interval:
+    per sample the difference of passing (-1, 0, 1) over the samples both keep, its mean plus or minus z standard
+    errors. (The shares over each one's own kept samples can differ from the mean a little.)"""
+    if base.sample_passed is None or other.sample_passed is None or len(base.sample_passed) != len(other.sample_passed):
+        return other.yield_share - base.yield_share, float("nan"), float("nan")
+    both = base.sample_kept & other.sample_kept
+    if not both.any():
+        return other.yield_share - base.yield_share, float("nan"), float("nan")
+    d = other.sample_passed[both].astype(float) - base.sample_passed[both].astype(float)
+    half = z * float(np.std(d, ddof=1)) / np.sqrt(len(d)) if len(d) > 1 else float("nan")
+    gain = other.yield_share - base.yield_share
+    return gain, gain - half, gain + half
+
+
 def tolerance_sensitivity(design: Design, settings: Settings, executor=None, top: int | None = None) -> list[dict]:
     """Which tolerance limits the yield: the yield with each toleranced quantity's tolerance halved (the same
-    samples otherwise), largest gain first."""
+    random numbers otherwise), largest gain first, each gain with its paired 95 % interval (``paired_gain``) and
+    whether that interval excludes zero."""
     quantities = quantities_from_design(design)
     if quantities is None:
         return []
@@ -441,7 +459,9 @@ def tolerance_sensitivity(design: Design, settings: Settings, executor=None, top
     results = run_evaluations_of_designs(tightened, settings, executor)
     out = []
     for item, e in zip(quantities.items, results):
-        out.append({"quantity": item.name, "unit": item.unit, "yield": e.yield_share, "gain": e.yield_share - base.yield_share})
+        gain, low, high = paired_gain(base, e)
+        out.append({"quantity": item.name, "unit": item.unit, "yield": e.yield_share, "gain": gain,
+                    "gain_ci95": [low, high], "significant": bool(np.isfinite(low) and (low > 0 or high < 0))})
     out.sort(key=lambda r: -r["gain"])
     return out[:top] if top else out
 

@@ -160,12 +160,14 @@ def _print_human(payload, report_path) -> None:
     elif not payload["improved"]:
         out.print("no candidate beat the start on the full sample: the start is kept")
     if payload["tolerance_sensitivity"]:
-        top = [r for r in payload["tolerance_sensitivity"] if r["gain"] > 0][:3]
+        top = [r for r in payload["tolerance_sensitivity"] if r["gain"] > 0 and r["significant"]][:3]
         if top:
-            out.print("to raise the yield, tighten: " + "; ".join(f"{r['quantity']} (+{100 * r['gain']:.1f} points if halved)"
-                                                                  for r in top))
+            out.print("to raise the yield, tighten: " + "; ".join(
+                f"{r['quantity']} (+{100 * r['gain']:.1f} points if halved, 95 % {100 * r['gain_ci95'][0]:+.1f} to "
+                f"{100 * r['gain_ci95'][1]:+.1f})" for r in top))
         else:
-            out.print("halving any one tolerance does not raise the yield")
+            out.print("halving any one tolerance raises the yield by no more than these samples can tell (every "
+                      "gain's 95 % interval holds zero); draw more samples (--samples) to tell smaller gains")
     if payload["out"]:
         out.print(f"wrote {payload['out']}")
     if report_path:

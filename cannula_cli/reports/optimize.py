@@ -199,10 +199,12 @@ def write_optimize_report(design, optimised_design, result, payload, root) -> Pa
         ("Search", f"![yield of each candidate]({history.name})\n\n![yield against cost]({tradeoff.name})"),
     ]
     if sensitivity is not None:
-        rows = [[r["quantity"], f"{r['yield']:.3f}", f"{100 * r['gain']:+.1f}"] for r in result.sensitivity[:10]]
+        rows = [[r["quantity"], f"{r['yield']:.3f}", f"{100 * r['gain']:+.1f}",
+                 f"{100 * r['gain_ci95'][0]:+.1f} to {100 * r['gain_ci95'][1]:+.1f}", "yes" if r["significant"] else "no"]
+                for r in result.sensitivity[:10]]
         sections.append(("What to ask the vendor to tighten", (
             "The optimised design's yield with one tolerance halved at a time (the same samples otherwise):\n\n"
-            + table(["tolerance", "yield", "gain [points]"], rows) + f"\n\n![sensitivity]({sensitivity.name})")))
+            + table(["tolerance", "yield", "gain [points]", "95 % interval [points]", "significant"], rows) + f"\n\n![sensitivity]({sensitivity.name})")))
     sections.append(("Workspace before and after", f"![workspaces]({workspace.name})"))
     if snap_before is not None:
         sections.append(("Snap maps before and after",

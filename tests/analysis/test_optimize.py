@@ -129,3 +129,25 @@ def test_the_workspace_map_gives_the_same_numbers_on_a_pool():
     assert local.snapped.any() and not local.snapped.all()
     assert np.array_equal(local.tip_mm, pooled.tip_mm) and np.array_equal(local.snapped, pooled.snapped)
     assert np.array_equal(local.margin_deg, pooled.margin_deg)
+
+
+def test_a_tightened_tolerance_s_gain_has_the_interval_of_its_paired_samples():
+    """The advice "+7.1 points if halved" had no interval; the gain's is that of the per-sample differences of the
+    same random numbers, here against McNemar's counts by hand (b: only the base passes, c: only the other)."""
+    from cannula_cli.analysis.optimize import Evaluation, paired_gain
+
+    rng = np.random.default_rng(4)
+    N = 400
+    kept = np.ones(N, dtype=bool)
+    base_pass = rng.random(N) < 0.4
+    other_pass = base_pass | (rng.random(N) < 0.1)  # tightening only adds passes here
+    base = Evaluation([], True, "", N, N, int(base_pass.sum()), sample_kept=kept, sample_passed=base_pass)
+    other = Evaluation([], True, "", N, N, int(other_pass.sum()), sample_kept=kept, sample_passed=other_pass)
+    gain, low, high = paired_gain(base, other)
+    b, c = int(np.sum(base_pass & ~other_pass)), int(np.sum(~base_pass & other_pass))
+    assert gain == pytest.approx((c - b) / N)
+    variance = ((b + c) / N - ((c - b) / N) ** 2) * N / (N - 1)  # of one sample's difference, unbiased
+    assert high - gain == pytest.approx(1.96 * np.sqrt(variance / N), rel=1e-9)
+    assert low > 0  # 10 % more passes in 400 samples: told apart from nothing
+    same = Evaluation([], True, "", N, N, int(base_pass.sum()), sample_kept=kept, sample_passed=base_pass.copy())
+    assert paired_gain(base, same)[1:] == (0.0, 0.0)
