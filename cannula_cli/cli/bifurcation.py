@@ -139,7 +139,7 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
         payload["fit"] = fit_info
     report_path = None
     if report:
-        report_path = write_bifurcation_report(design, snap_map, payload, fit, fit_info, reports_dir, landscape_degs)
+        report_path = write_bifurcation_report(design, snap_map, payload, fit, fit_info, reports_dir, landscape_degs, fit_path)
     if html_page:
         from ..reports.bifurcation import write_bifurcation_page
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..analysis.bifurcation import BetaFit, SnapMap, energy_landscape, landscape_index
 from .figures import save_figure, plt
-from .markdown import report_dir, table, write_report
+from .markdown import report_dir, run_name, table, write_report
 
 
 def _num(x):
@@ -255,11 +255,18 @@ def fit_payload(fit: BetaFit, expected=None) -> dict:
     return out
 
 
-def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, landscapes_deg) -> Path:
+def bifurcation_name(snap_map, fit_path) -> str:
+    """``bifurcation_sweep``, ``bifurcation_fit_<observations>``, or both: a sweep's report and a fit's never share files."""
+    return run_name("bifurcation", "sweep" if snap_map is not None else None,
+                    None if fit_path is None else f"fit_{Path(fit_path).stem}")
+
+
+def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, landscapes_deg, fit_path=None) -> Path:
     folder = report_dir(root, design.name)
+    stem = bifurcation_name(snap_map, fit_path)
     sections = []
     if snap_map is not None:
-        plot_snap_map(design, snap_map, folder / "snap_map.png", fit)
+        plot_snap_map(design, snap_map, folder / f"{stem}_snap_map.png", fit)
         cf = snap_map.closed_form
         summary = (
             f"Tube {snap_map.rotate + 1} rotated against tube {snap_map.against + 1} from 0 to {snap_map.max_deg:g} deg "
@@ -276,7 +283,7 @@ def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, lan
             fmt = lambda v, d=2: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
             rows.append([f"{e['l2_mm']:.1f}", fmt(e["snap_alpha_deg"]), fmt(e["closed_form_snap_alpha_deg"]),
                          fmt(e["return_alpha_deg"]), f"{e['energy_released_mJ']:.3g}", f"{e['tip_jump_mm']:.2f}"])
-        sections.append(("Snap map", summary + "\n\n![snap map](snap_map.png)\n\n" + table(
+        sections.append(("Snap map", summary + f"\n\n![snap map]({stem}_snap_map.png)\n\n" + table(
             ["l2 [mm]", "snap up [deg]", "closed form [deg]", "return [deg]", "energy released [mJ]", "tip jump [mm]"], rows)))
         if "comparison" in payload:
             c = payload["comparison"]
@@ -294,19 +301,19 @@ def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, lan
                                         "return, transmission [deg]", "return, distributed [deg]"], rows))
             sections.append(("Distributed against transmission torsion", text))
         if snap_map.entries and snap_map.mechanics == "distributed":
-            plot_hysteresis(design, snap_map, folder / "hysteresis.png")
-            plot_tip_path(design, snap_map, folder / "tip_path.png")
-            sections.append(("Hysteresis", "![hysteresis](hysteresis.png)"))
-            sections.append(("Tip path and jump", "![tip path](tip_path.png)"))
+            plot_hysteresis(design, snap_map, folder / f"{stem}_hysteresis.png")
+            plot_tip_path(design, snap_map, folder / f"{stem}_tip_path.png")
+            sections.append(("Hysteresis", f"![hysteresis]({stem}_hysteresis.png)"))
+            sections.append(("Tip path and jump", f"![tip path]({stem}_tip_path.png)"))
         elif snap_map.entries:
-            plot_landscapes(design, snap_map, landscapes_deg, folder / "landscapes.png")
-            plot_hysteresis(design, snap_map, folder / "hysteresis.png")
-            plot_tip_path(design, snap_map, folder / "tip_path.png")
-            sections.append(("Energy landscapes (Fig. 5)", "![landscapes](landscapes.png)"))
-            sections.append(("Hysteresis", "![hysteresis](hysteresis.png)"))
-            sections.append(("Tip path and jump", "![tip path](tip_path.png)"))
+            plot_landscapes(design, snap_map, landscapes_deg, folder / f"{stem}_landscapes.png")
+            plot_hysteresis(design, snap_map, folder / f"{stem}_hysteresis.png")
+            plot_tip_path(design, snap_map, folder / f"{stem}_tip_path.png")
+            sections.append(("Energy landscapes (Fig. 5)", f"![landscapes]({stem}_landscapes.png)"))
+            sections.append(("Hysteresis", f"![hysteresis]({stem}_hysteresis.png)"))
+            sections.append(("Tip path and jump", f"![tip path]({stem}_tip_path.png)"))
     if fit is not None:
-        plot_beta_fit(design, fit, folder / "beta_fit.png")
+        plot_beta_fit(design, fit, folder / f"{stem}_beta_fit.png")
         text = (
             f"beta = {fit.beta_per_m:.2f} 1/m, 95 % interval +-{fit.ci95_per_m:.2f} 1/m (least squares on the corrected eq. (11), "
             f"Student's t on the Jacobian's standard error, as nlinfit); predicted critical overlap {fit.critical_overlap_mm:.2f} mm; "
@@ -317,8 +324,8 @@ def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, lan
             where = "inside" if fit_info["inside_expected_range"] else "outside"
             text += f"\n\nThe design's tolerances predict beta in [{low:.2f}, {high:.2f}] 1/m (first order, +-1 sigma): the fit is **{where}**."
         rows = [[f"{p['l2_mm']:.1f}", f"{p['observed_deg']:.1f}", f"{p['residual_deg']:+.2f}"] for p in fit_info["points"]]
-        sections.append(("Fit of beta to observed snaps", text + "\n\n![fit](beta_fit.png)\n\n" + table(["l2 [mm]", "observed [deg]", "residual [deg]"], rows)))
-    return write_report(folder / "bifurcation.md", f"Snapping: {design.name}", sections)
+        sections.append(("Fit of beta to observed snaps", text + f"\n\n![fit]({stem}_beta_fit.png)\n\n" + table(["l2 [mm]", "observed [deg]", "residual [deg]"], rows)))
+    return write_report(folder / f"{stem}.md", f"Snapping: {design.name}", sections)
 
 
 def write_bifurcation_page(design, snap_map: SnapMap, payload: dict, root) -> Path:
@@ -337,4 +344,4 @@ def write_bifurcation_page(design, snap_map: SnapMap, payload: dict, root) -> Pa
         sections.append(("Turning through a snap", figure_html(path_figure(
             design, sweep.path.labels, sweep.fk, sweep.margin_deg, sweep.snaps,
             f"{design.name}: {snap['rotate']} turned at {sweep.l2_mm:.1f} mm overlap ({sweep.fk.mechanics} model)"), "path")))
-    return write_page(folder / "bifurcation.html", f"Snapping: {design.name}", sections, payload)
+    return write_page(folder / f"{bifurcation_name(snap_map, None)}.html", f"Snapping: {design.name}", sections, payload)

@@ -9,7 +9,7 @@ import numpy as np
 from ..analysis.calibration import CalibrationResult, ErrorSummary, b_values_of_torsion_scales, fitted_backbone, identifiability
 from ..analysis.residuals import configuration_errors, failure_summary, point_variables
 from ..core.parameters import parameter_label
-from .markdown import finite_or_null, report_dir, table, write_report
+from .markdown import finite_or_null, report_dir, run_name, table, write_report
 
 LOSS_WORDS = {
     "distance": "sum of Euclidean distances over all markers (the paper's objective, Sec. VI-D)",
@@ -416,11 +416,12 @@ def error_rows(result: CalibrationResult) -> tuple[list[str], list[list[str]]]:
 
 def write_calibration_report(design, results: list[CalibrationResult], payload: dict, root) -> Path:
     folder = report_dir(root, design.name)
+    stem = run_name("calibration", results[0].data.source)
     figures = {
-        "errors": plot_errors(design, results, folder / "calibration_errors.png"),
-        "residuals": plot_residuals(design, results, folder / "calibration_residuals.png",
+        "errors": plot_errors(design, results, folder / f"{stem}_errors.png"),
+        "residuals": plot_residuals(design, results, folder / f"{stem}_residuals.png",
                                     noise_mm=payload["noise_estimate"]["stated_mm"] or payload["noise_estimate"]["from_repeats_mm"]),
-        "shapes": plot_worst_shapes(design, results, folder / "calibration_worst_shapes.png"),
+        "shapes": plot_worst_shapes(design, results, folder / f"{stem}_worst_shapes.png"),
     }
     data = results[0].data
     sections = [("Data", (
@@ -479,7 +480,7 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
         for label, error in configuration_errors(data, result.after.distances_mm):
             worst.append([result.mechanics, label, f"{error:.2f}"])
     sections.append(("Error of every configuration after fitting", table(["model", "configuration", "mean error [mm]"], worst)))
-    return write_report(folder / "calibration.md", f"Calibration of {design.name}", sections)
+    return write_report(folder / f"{stem}.md", f"Calibration of {design.name} on {Path(results[0].data.source).name}", sections)
 
 
 def write_calibration_page(design, results: list[CalibrationResult], payload: dict, root) -> Path:
@@ -495,4 +496,5 @@ def write_calibration_page(design, results: list[CalibrationResult], payload: di
         header, rows = error_rows(result)
         sections.append((f"The {result.mechanics} model", note_html(f'errors after the fit drawn {scale:g} times '
                          f'their size') + figure_html(figure, f"measured-{k + 1}") + html_table(header, rows)))
-    return write_page(folder / "calibration.html", f"Calibration: {design.name}", sections, payload)
+    return write_page(folder / f"{run_name('calibration', results[0].data.source)}.html",
+                      f"Calibration: {design.name} on {Path(results[0].data.source).name}", sections, payload)

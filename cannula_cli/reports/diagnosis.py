@@ -12,7 +12,7 @@ from ..analysis.heldout import SCHEME
 from ..analysis.residuals import marker_words
 from .calibration import plot_residuals
 from .figures import save_figure, plt
-from .markdown import finite_or_null, report_dir, table, write_report
+from .markdown import finite_or_null, report_dir, run_name, table, write_report
 
 
 def paper_equivalents(score: Score) -> dict[str, float]:
@@ -302,21 +302,22 @@ def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
 
 def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, root) -> Path:
     folder = report_dir(root, design.name)
-    ladder = plot_ladder(design, data, diagnosis, folder / "diagnosis_ladder.png")
+    stem = run_name("diagnosis", data.source)
+    ladder = plot_ladder(design, data, diagnosis, folder / f"{stem}_ladder.png")
     figures = []
     if diagnosis.ranking:
-        figures.append(("ranking", plot_ranking(design, diagnosis, folder / "diagnosis_ranking.png")))
+        figures.append(("ranking", plot_ranking(design, diagnosis, folder / f"{stem}_ranking.png")))
     first, last = diagnosis.steps[0], diagnosis.final
     residual_fits = [first.fit] + ([last.fit] if len(diagnosis.steps) > 1 else [])
     residual_labels = ["before: design model"] + ([f"after: + {', '.join(diagnosis.recommended)}"] if len(diagnosis.steps) > 1 else [])
     noise_mm = None if diagnosis.noise_rms_mm is None else diagnosis.noise_rms_mm / np.sqrt(3.0)
-    figures.append(("residuals", plot_residuals(design, residual_fits, folder / "diagnosis_residuals.png", residual_labels,
+    figures.append(("residuals", plot_residuals(design, residual_fits, folder / f"{stem}_residuals.png", residual_labels,
                                                 noise_mm)))
     if diagnosis.dependence:
         figures.append(("where the rest lives", plot_where_the_rest_lives(design, data, diagnosis,
-                                                                         folder / "diagnosis_where_the_rest_lives.png")))
+                                                                         folder / f"{stem}_where_the_rest_lives.png")))
     if diagnosis.signatures:
-        figures.append(("the rest's shape", plot_rest_signatures(design, diagnosis, folder / "diagnosis_rest_signature.png")))
+        figures.append(("the rest's shape", plot_rest_signatures(design, diagnosis, folder / f"{stem}_rest_signature.png")))
     step_header, step_rows = ladder_rows(payload)
     ranking_header, ranking = candidate_rows(payload)
     directions = ", ".join(f"{name} {100 * share:.0f} %" for name, share in diagnosis.residual_directions.items())
@@ -345,7 +346,7 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
         (payload["snippet_label"][0].upper() + payload["snippet_label"][1:], "```toml\n" + payload["snippet"] + "\n```"),
         ("Plots", "\n\n".join(f"![{name}]({p.name})" for name, p in figures)),
     ]
-    return write_report(folder / "diagnosis.md", f"Diagnosis of {design.name}", sections)
+    return write_report(folder / f"{stem}.md", f"Diagnosis of {design.name} on {Path(data.source).name}", sections)
 
 
 def write_diagnosis_page(design, data, diagnosis: Diagnosis, payload: dict, root) -> Path:
@@ -367,5 +368,5 @@ def write_diagnosis_page(design, data, diagnosis: Diagnosis, payload: dict, root
         figure, scale = measurements_figure(score.fit, f"{design.name}: {title.lower()}, measured and predicted")
         sections.append((title, note_html(f'errors after its fit drawn {scale:g} times their size')
                          + figure_html(figure, f"measured-{k + 1}")))
-    return write_page(folder / "diagnosis.html", f"Diagnosis: {design.name}", sections,
+    return write_page(folder / f"{run_name('diagnosis', data.source)}.html", f"Diagnosis: {design.name} on {Path(data.source).name}", sections,
                       {**payload, "ladder_by_configuration": {"configurations": configurations, "steps": steps}})

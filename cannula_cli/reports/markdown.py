@@ -29,6 +29,17 @@ def report_dir(root: str | Path, design_name: str) -> Path:
     return path
 
 
+def run_name(kind: str, *of: str | Path | None) -> str:
+    """What a report's files are named by: its kind and what it is of (a data file's stem), so that a run on other
+    data or in another mode never replaces one's report or plots ("diagnosis_webster2008_measured").
+
+    >>> run_name("diagnosis", "examples/gear_ratio_measured.csv"), run_name("bifurcation", "sweep")
+    ('diagnosis_gear_ratio_measured', 'bifurcation_sweep')
+    """
+    parts = [kind] + [Path(str(x)).stem for x in of if x is not None and str(x)]
+    return folder_name("_".join(parts))
+
+
 def folder_name(design_name: str) -> str:
     """A design name as one path component: letters, digits, '-', '_' and '.' kept, anything else '_',
     no leading dot, at most 80 characters ("../x" becomes "_.._x"... never a way out of the folder)."""

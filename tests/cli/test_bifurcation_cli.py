@@ -32,14 +32,15 @@ def test_fit_table_I_with_report(tmp_path):
     assert result.exit_code == 0, result.output
     fit = json.loads(result.stdout)["fit"]
     assert fit["beta_per_m"] == pytest.approx(-44.91, abs=0.5)
-    assert (tmp_path / "webster2008" / "beta_fit.png").exists()
+    assert (tmp_path / "webster2008" / "bifurcation_fit_table1_bifurcation_beta_fit.png").exists()
 
 
 def test_sweep_report_writes_every_plot(tmp_path):
     result = runner.invoke(app, ["bifurcation", WEBSTER, "--sweep", "--overlap", "30:80:25", "--report", "--reports-dir", str(tmp_path)])
     assert result.exit_code == 0, result.output
     folder = tmp_path / "webster2008"
-    for name in ("snap_map.png", "landscapes.png", "hysteresis.png", "tip_path.png", "bifurcation.md"):
+    for name in ("bifurcation_sweep_snap_map.png", "bifurcation_sweep_landscapes.png", "bifurcation_sweep_hysteresis.png",
+                 "bifurcation_sweep_tip_path.png", "bifurcation_sweep.md"):
         assert (folder / name).exists(), name
 
 
@@ -89,7 +90,7 @@ def test_distributed_sweep_sits_beside_the_transmission_one(tmp_path):
     assert [r["l2_mm"] for r in rows] == [40.0, 60.0, 80.0]
     for r in rows:  # the curved sections' twist delays each snap
         assert r["snap_distributed_deg"] > r["snap_transmission_deg"] + 5
-    assert "## Distributed against transmission torsion" in (tmp_path / "webster2008" / "bifurcation.md").read_text()
+    assert "## Distributed against transmission torsion" in (tmp_path / "webster2008" / "bifurcation_sweep.md").read_text()
 
 
 @pytest.mark.parametrize("rotate, against", [("2", "1"), ("3", "2")])

@@ -44,10 +44,10 @@ def test_json_has_steps_ranking_and_recommendation(diagnosed):
 
 def test_report_has_the_ladder_and_every_plot(diagnosed):
     _, folder = diagnosed
-    text = (folder / "reports" / "webster2008" / "diagnosis.md").read_text()
+    text = (folder / "reports" / "webster2008" / "diagnosis_offset.md").read_text()  # named by its data: offset.csv
     for part in ("## Verdict", "## Ladder", "## First step's candidates", "## Design-file snippet"):
         assert part in text
-    for png in ("diagnosis_ladder.png", "diagnosis_ranking.png", "diagnosis_residuals.png"):
+    for png in ("diagnosis_offset_ladder.png", "diagnosis_offset_ranking.png", "diagnosis_offset_residuals.png"):
         assert (folder / "reports" / "webster2008" / png).stat().st_size > 10_000 and f"]({png})" in text
 
 
@@ -147,3 +147,26 @@ def test_the_snippet_copies_as_valid_toml_on_a_narrow_terminal(tmp_path):
     parsed = tomllib.loads(text)
     assert parsed["model"]["effects"][-1] == "angle_offset" and "alpha2_offset_deg" in parsed["calibration"]["parameters"]
     assert snippet
+
+
+def test_reports_of_runs_on_other_data_or_in_another_mode_never_share_a_file(tmp_path):
+    """Two diagnoses on different data wrote one diagnosis.md (the .md and .html of one folder could describe
+    different data); a sweep's and a fit's bifurcation reports were one bifurcation.md."""
+    from tests.conftest import PAPER_DATA, ROOT
+
+    measured = tmp_path / "copy_of_measured.csv"
+    measured.write_text((ROOT / "examples" / "webster2008_measured.csv").read_text())
+    files = []
+    for args in (["diagnose", WEBSTER, ROOT / "examples" / "webster2008_measured.csv", "--max-steps", "1", "--effects", "angle_offset"],
+                 ["diagnose", WEBSTER, measured, "--max-steps", "1", "--effects", "angle_offset"],
+                 ["bifurcation", WEBSTER, "--sweep", "--overlap", "30:80:25"],
+                 ["bifurcation", WEBSTER, "--fit", ROOT / "tests" / "data" / "table1_bifurcation.csv"]):
+        before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+        result = run(*args, "--report", "--reports-dir", tmp_path / "reports", "-q")
+        assert result.exit_code == 0, result.output
+        written = [p for p in (tmp_path / "reports").rglob("*") if p.is_file() and p.suffix in (".md", ".png")
+                   and before.get(p) != p.stat().st_mtime_ns]
+        assert written and not [p for p in written if p in before], (args, [p.name for p in written if p in before])
+        files.append({p.name for p in written})
+    assert "diagnosis_webster2008_measured.md" in files[0] and "diagnosis_copy_of_measured.md" in files[1]
+    assert "bifurcation_sweep.md" in files[2] and "bifurcation_fit_table1_bifurcation.md" in files[3]

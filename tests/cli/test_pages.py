@@ -31,12 +31,12 @@ def _run(tmp_path, *args):
 CASES = [
     ("fk", ["fk", DESIGNS / "three_tube.toml", "--configs", ROOT / "examples" / "three_tube_path.csv"], "three_tube/fk.html",
      ["shapes", "path"]),
-    ("bifurcation", ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4"], "webster2008/bifurcation.html",
+    ("bifurcation", ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4"], "webster2008/bifurcation_sweep.html",
      ["snap-map", "path"]),
-    pytest.param("calibrate", ["calibrate", DESIGNS / "webster2008.toml", MEASURED], "webster2008/calibration.html",
+    pytest.param("calibrate", ["calibrate", DESIGNS / "webster2008.toml", MEASURED], "webster2008/calibration_webster2008_measured.html",
                  ["measured-1"], marks=pytest.mark.slow),
     pytest.param("diagnose", ["diagnose", DESIGNS / "webster2008.toml", MEASURED, "--max-steps", "1"],
-                 "webster2008/diagnosis.html", ["ladder", "measured-1"], marks=pytest.mark.slow),
+                 "webster2008/diagnosis_webster2008_measured.html", ["ladder", "measured-1"], marks=pytest.mark.slow),
 ]
 
 
@@ -100,7 +100,7 @@ def assert_runs_only_its_own_code(page):
 @pytest.mark.parametrize("command, page", [
     (["review", "{design}", "--html"], "hostile/review.html"),
     (["fk", "{design}", "--alpha", "0,150", "--html"], "hostile/fk.html"),
-    (["bifurcation", "{design}", "--sweep", "--step", "8", "--html"], "hostile/bifurcation.html"),
+    (["bifurcation", "{design}", "--sweep", "--step", "8", "--html"], "hostile/bifurcation_sweep.html"),
 ])
 def test_names_from_a_design_file_reach_a_page_as_text_never_as_code(tmp_path, command, page):
     text = (DESIGNS / "webster2008.toml").read_text()
