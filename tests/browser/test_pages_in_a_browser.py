@@ -130,7 +130,8 @@ def test_the_review_page_works_in_a_browser(browser, tmp_path, name):
     shown = page.locator(f"#{div} .hovertext").first.text_content()
     _keep(f"{name}_{div}_hover.png", page.locator(f"#{div}").screenshot())
     cell = cells[k]
-    for key, words in (("l2_mm", "overlap"), ("snap_alpha_deg", "snap going up"), ("return_alpha_deg", "snap coming back"),
-                       ("energy_released_mJ", "energy released"), ("tip_jump_mm", "tip jump")):
-        assert f"{words} {cell[key]:.2f}" in shown, (key, shown)
+    for key, words, spec in (("l2_mm", "overlap", ".2f"), ("snap_alpha_deg", "snap going up", ".2f"),
+                             ("return_alpha_deg", "snap coming back", ".2f"),
+                             ("energy_released_mJ", "energy released", ".3g"), ("tip_jump_mm", "tip jump", ".2f")):
+        assert f"{words} {cell[key]:{spec}}" in shown, (key, shown)  # an energy to three significant digits
     page.close()
