@@ -184,6 +184,27 @@ def stability_margin_rule(design: Design) -> list[RuleResult]:
     return out
 
 
+CURL_LIMIT_DEG = 180.0  # a section bending further curls back on itself
+
+
+def design_warnings(design: Design) -> list[RuleResult]:
+    """What a valid design may mean but likely does not, reported without failing the check: a pre-shaped
+    section bending more than ``CURL_LIMIT_DEG`` (a tube curling back on itself: a length or a curvature in other
+    units, most likely)."""
+    out = []
+    for i, tube in enumerate(design.tubes):
+        for q, section in enumerate(tube.sections):
+            bend_deg = float(np.degrees(abs(section.curvature_per_mm) * section.length_mm))
+            if bend_deg > CURL_LIMIT_DEG:
+                out.append(RuleResult(
+                    "curl", False,
+                    f"tube {i + 1} ({tube.name}) section {q + 1} bends {bend_deg:.0f} deg ({section.length_mm:g} mm at "
+                    f"{section.curvature_per_mm:g} 1/mm): past {CURL_LIMIT_DEG:g} deg a tube curls back on itself; "
+                    f"check the length (mm) and the curvature (1/mm)",
+                    ("tubes", i, "sections", q, "length_mm")))
+    return out
+
+
 def all_rules(design: Design) -> list[RuleResult]:
     return static_rules(design) + snap_rule(design) + stability_margin_rule(design)
 

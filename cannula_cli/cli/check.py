@@ -22,7 +22,8 @@ def check(
     stay within 0 <= rho <= L; with [requirements] snap_free = true, no snap
     within the joint limits (transmission model). Exit 0 when all pass, 1 when a valid design
     breaks a rule, 2 when a file is invalid. One line per problem,
-    'file:line: message'.
+    'file:line: message'. A valid design's likely mistakes (a section bending past 180 deg) are
+    warned on stderr, 'file:line: warning: ...', and fail nothing.
     """
     from .. import api
 
@@ -35,6 +36,8 @@ def check(
                 print(f"{r.path}: pass ({len(r.rules)} rules)")
             for line in r.problem_lines():
                 (error if r.status == "invalid" else print)(line)
+            for line in r.warning_lines():
+                error(line)
     if any(r.status == "invalid" for r in results):
         raise typer.Exit(EXIT_INVALID)
     if any(r.status == "fail" for r in results):

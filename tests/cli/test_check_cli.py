@@ -56,3 +56,23 @@ def test_the_stability_margin_rule_names_each_configuration_short_of_it(tmp_path
         home = next(r for r in rules if r["message"].startswith("home"))
         assert home["passed"] == (required < 267.6)
         assert "267.6 deg" in home["message"]
+
+
+def test_a_section_that_curls_back_on_itself_is_warned_of_and_fails_nothing(tmp_path):
+    """A wire section of 300 mm at 0.0138 1/mm (237 deg) passed with no word."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from cannula_cli.cli.app import app
+    from tests.conftest import DESIGNS
+
+    design = tmp_path / "curl.toml"
+    design.write_text((DESIGNS / "webster2008.toml").read_text().replace("length_mm = 85.0", "length_mm = 300.0"))
+    result = CliRunner().invoke(app, ["check", str(design)])
+    assert result.exit_code == 0, result.output
+    assert "warning: curl: tube 2 (wire) section 1 bends 237 deg" in " ".join(result.output.split())
+    record = json.loads(CliRunner().invoke(app, ["check", str(design), "--json"]).stdout)["files"][0]
+    line = next(k for k, text in enumerate(design.read_text().splitlines(), 1) if "length_mm = 300.0" in text)
+    assert record["status"] == "pass" and record["warnings"][0]["line"] == line
+    assert json.loads(CliRunner().invoke(app, ["check", str(DESIGNS / "webster2008.toml"), "--json"]).stdout)["files"][0]["warnings"] == []
