@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 
@@ -51,10 +52,35 @@ def folder_name(design_name: str) -> str:
     return safe or "design"
 
 
+def inert(markdown: str) -> str:
+    """Markdown in which no text becomes HTML: outside code blocks and code spans (which show text as written)
+    every < that could open a tag or a comment is an entity, so a name from a user's file ("tube<script>...")
+    reads as text in any viewer; "p < 0.001" and "<=" stay as written.
+
+    >>> inert("tube <script>x</script> p < 0.01, `a<b>`")
+    'tube &lt;script>x&lt;/script> p < 0.01, `a<b>`'
+    """
+    out, fenced = [], False
+    for line in markdown.split("\n"):
+        if line.lstrip().startswith("```"):
+            fenced = not fenced
+            out.append(line)
+            continue
+        if fenced:
+            out.append(line)
+            continue
+        parts = line.split("`")
+        for k in range(0, len(parts), 2):  # the even parts lie outside code spans
+            parts[k] = re.sub(r"<(?=[A-Za-z/!?])", "&lt;", parts[k])
+        out.append("`".join(parts))
+    return "\n".join(out)
+
+
 def write_report(path: Path, title: str, sections: list[tuple[str, str]]) -> Path:
+    """A markdown report of titled sections, made inert (``inert``: no text of a user's file becomes HTML)."""
     body = [f"# {title}", ""]
     for heading, text in sections:
         body += [f"## {heading}", "", text.rstrip(), ""]
     from ..specs.output import write_text_atomic
 
-    return write_text_atomic(path, "\n".join(body))
+    return write_text_atomic(path, inert("\n".join(body)))

@@ -97,12 +97,7 @@ def assert_runs_only_its_own_code(page):
             assert "<" not in text and ">" not in text.replace("=>", ""), (page, text[:200])
 
 
-@pytest.mark.parametrize("command, page", [
-    (["review", "{design}", "--html"], "hostile/review.html"),
-    (["fk", "{design}", "--alpha", "0,150", "--html"], "hostile/fk.html"),
-    (["bifurcation", "{design}", "--sweep", "--step", "8", "--html"], "hostile/bifurcation_sweep.html"),
-])
-def test_names_from_a_design_file_reach_a_page_as_text_never_as_code(tmp_path, command, page):
+def hostile_design(tmp_path):
     text = (DESIGNS / "webster2008.toml").read_text()
     text = text.replace('name = "webster2008"', 'name = "hostile"').replace(
         'description = "', 'description = "<script>alert(1)</script> & ', 1)
@@ -110,6 +105,29 @@ def test_names_from_a_design_file_reach_a_page_as_text_never_as_code(tmp_path, c
         'name = "wire"', f'name = {json.dumps(HOSTILE[1])}', 1).replace('name = "nitinol"', f'name = {json.dumps(HOSTILE[2])}', 1)
     design = tmp_path / "hostile.toml"
     design.write_text(text)
+    return design
+
+
+def test_names_from_a_design_file_reach_a_markdown_report_as_text(tmp_path):
+    """A markdown viewer renders raw HTML: outside code, no < of a user's name may open a tag."""
+    design = hostile_design(tmp_path)
+    for command in (["review", str(design)], ["fk", str(design), "--alpha", "0,150", "--report"]):
+        result = CliRunner().invoke(app, command + ["-q", "--reports-dir", str(tmp_path)])
+        assert result.exit_code == 0, result.output
+    for report in (tmp_path / "hostile").glob("*.md"):
+        text = re.sub(r"```.*?```", "", report.read_text(), flags=re.S)
+        text = re.sub(r"`[^`\n]*`", "", text)
+        assert "alert(" in report.read_text()  # the names are there
+        assert not re.search(r"<[A-Za-z/!?]", text), (report.name, re.search(r".{30}<[A-Za-z/!?].{30}", text))
+
+
+@pytest.mark.parametrize("command, page", [
+    (["review", "{design}", "--html"], "hostile/review.html"),
+    (["fk", "{design}", "--alpha", "0,150", "--html"], "hostile/fk.html"),
+    (["bifurcation", "{design}", "--sweep", "--step", "8", "--html"], "hostile/bifurcation_sweep.html"),
+])
+def test_names_from_a_design_file_reach_a_page_as_text_never_as_code(tmp_path, command, page):
+    design = hostile_design(tmp_path)
     args = [str(design) if a == "{design}" else a for a in command]
     result = CliRunner().invoke(app, args + ["-q", "--reports-dir", str(tmp_path)])
     assert result.exit_code == 0, result.output
