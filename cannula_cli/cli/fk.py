@@ -88,7 +88,7 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
             raise SpecError(source, [Problem("--config", f"{config!r} is not a configuration of the design; expected one of {names}")])
         targets = [(config, design.named_configuration(config))]
     elif rho is not None or alpha is not None:
-        targets = [("target", target_from_flags(design, rho, alpha, source))]
+        targets = [("target", target_from_flags(design, rho, alpha, source, units_as_written))]
     else:
         targets = []
     path = path_from_home(design, targets)

@@ -57,12 +57,24 @@ def parse_number_list(text: str, option: str, count: int, source: str, each: str
     return values
 
 
-def target_from_flags(design: Design, rho: str | None, alpha: str | None, design_path: str) -> JointValues:
-    """A single target from ``--rho``/``--alpha``; an omitted one keeps the home value."""
+def target_from_flags(design: Design, rho: str | None, alpha: str | None, design_path: str,
+                      units_as_written: bool = False) -> JointValues:
+    """A single target from ``--rho``/``--alpha``; an omitted one keeps the home value. The path home -> target
+    is held to the joint-unit rule of files (``measurements.joint_unit_suspicions``) where a given rotation is not a
+    whole number of degrees ("--alpha 0,3.49" looks like radians; "--alpha 0,5" is five degrees), unless
+    ``units_as_written``."""
+    from .measurements import joint_unit_suspicions, refuse_suspicious_units
+
     n = len(design.tubes)
     home = design.joints.home
     rho_mm = parse_number_list(rho, "--rho", n, design_path) if rho is not None else home.rho_mm
     alpha_deg = parse_number_list(alpha, "--alpha", n, design_path) if alpha is not None else home.alpha_deg
+    if alpha is not None and any(a != round(a) for a in alpha_deg):
+        both_alpha = np.array([home.alpha_deg, alpha_deg], dtype=float)
+        both_rho = np.array([home.rho_mm, rho_mm], dtype=float)
+        suspicions = [p for p in joint_unit_suspicions(design, both_rho, both_alpha) if p.field == "alpha<i>_deg"]
+        refuse_suspicious_units(design_path, [Problem("--alpha", p.message.replace("the file must give", "--alpha takes"))
+                                              for p in suspicions], units_as_written)
     return joint_values_from_lists(design, rho_mm, alpha_deg, design_path, "--rho/--alpha")
 
 

@@ -178,3 +178,12 @@ def test_each_snap_s_printed_energy_is_the_json_s_to_three_significant_digits():
     assert len(printed) == len(snaps) > 0
     for words, snap in zip(printed, snaps):
         assert words == pytest.approx(snap["energy_released_mJ"], rel=5e-3), (words, snap)
+
+
+def test_rotations_on_the_command_line_that_look_like_radians_are_refused_with_the_factor():
+    refused = run("fk", WEBSTER, "--alpha", "0,3.49")
+    words = " ".join(refused.output.split())
+    assert refused.exit_code == 2 and "--alpha" in words and "look like radians" in words and "57.296" in words
+    assert "--units-as-written" in words and "the file" not in words
+    assert run("fk", WEBSTER, "--alpha", "0,3.49", "--units-as-written", "--json").exit_code == 0
+    assert run("fk", WEBSTER, "--alpha", "0,5", "--json").exit_code == 0  # five degrees: whole degrees pass
