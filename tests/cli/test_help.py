@@ -66,3 +66,18 @@ def test_tables_at_eighty_columns_keep_every_name_whole_and_fit():
         payload = json.loads(runner.invoke(app, command + ["--json"]).stdout)
         names = list(payload["parameters"])
         assert names and all(name in text for name in names if name not in ("b1_per_m", "b2")), names
+
+
+def test_the_losses_and_markers_a_help_names_are_the_ones_accepted():
+    from cannula_cli.analysis.calibration.losses import LOSSES
+    from cannula_cli.specs.measurements import parse_marker
+
+    text = help_text("calibrate")
+    assert all(name in text for name in LOSSES)
+    refused = CliRunner().invoke(app, ["calibrate", str(ROOT / "designs" / "webster2008.toml"),
+                                       str(ROOT / "examples" / "webster2008_measured.csv"), "--loss", "huber"])
+    assert refused.exit_code == 2 and all(name in refused.output for name in LOSSES)
+    simulate = help_text("simulate")
+    assert "tip, tool, end<i>, s=<mm>" in simulate
+    for marker in ("tip", "tool", "end1", "end2", "s=15"):
+        parse_marker(marker, 3)  # every form the help names is read
