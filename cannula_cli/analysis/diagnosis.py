@@ -369,7 +369,8 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
     n = len(design.tubes)
     pool = [e for e in (candidates or list(EFFECTS)) if parameters_for([e], n, data)]
     fold_of = repeated_folds(data, folds, seed, repeats)
-    noise_mm, noise_source = position_noise(data, noise_mm)
+    rig = rig_repeatability(data)
+    noise_mm, noise_source = position_noise(data, noise_mm, rig)
     noise_rms = None if noise_mm is None else float(np.sqrt(3.0) * noise_mm)
     noise = (noise_mm, noise_deg)
 
@@ -441,7 +442,7 @@ def diagnose(design: Design, data: MeasurementSet, noise_mm: float | None = None
         tell(f"holding out each of {len(data.sessions)} sessions for the ladder's {len(steps)} model(s)")
         diagnosis.session_folds = [session_folds(design, data, step.fit, design.robot.known_loads, noise_mm)
                                    for step in steps]
-    diagnosis.repeatability = rig_repeatability(data)
+    diagnosis.repeatability = rig
     if where or diagnosis.unexplained or diagnosis.unexplained is None:
         from .residual_dependence import residual_dependence
 

@@ -295,12 +295,13 @@ def noise_from_repeats(data: MeasurementSet) -> RepeatNoise:
     return RepeatNoise(sigma_mm, sigma_deg, len(groups), source)
 
 
-def position_noise(data: MeasurementSet, noise_mm: float | None = None) -> tuple[float | None, str]:
+def position_noise(data: MeasurementSet, noise_mm: float | None = None,
+                   rig: Repeatability | None = None) -> tuple[float | None, str]:
     """The position noise per coordinate [mm] a verdict is judged against, and where it comes from in words: the
     stated ``noise_mm``; else the rig's repeatability where the data revisit configurations at other times
-    (``rig_repeatability``: the floor any model of the commanded joints can reach); else the spread of frames
-    within a visit; else None (unknown)."""
-    rig = rig_repeatability(data)
+    (``rig_repeatability``, or ``rig`` where the caller has it: the floor any model of the commanded joints can
+    reach); else the spread of frames within a visit; else None (unknown)."""
+    rig = rig_repeatability(data) if rig is None else rig
     if noise_mm is not None:
         return float(noise_mm), f"stated: {noise_mm:g} mm per coordinate" + (f" ({rig.words})" if rig.groups else "")
     if rig.floor_mm is not None:
@@ -332,8 +333,7 @@ class Repeatability:
     approach_gap_mm: float | None
     groups: int  # configurations visited more than once
     visits: int  # their visits
-    floor_mm: float | None
-    floor: str  # which: "same direction", "every visit", or "" (none)
+    floor_mm: float | None  # the same-direction repeatability, where enough configurations were revisited so
 
     @property
     def words(self) -> str:
@@ -377,7 +377,7 @@ def rig_repeatability(data: MeasurementSet) -> Repeatability:
         places.setdefault(key, {}).setdefault(int(w[j]), []).append(j)
     revisited = {k: v for k, v in places.items() if len(v) > 1}
     if not revisited:
-        return Repeatability(jitter_mm, None, None, None, 0, 0, None, "")
+        return Repeatability(jitter_mm, None, None, None, 0, 0, None)
     jitter2 = 0.0 if jitter_mm is None else jitter_mm**2
 
     def spread(groups: list[list[tuple[np.ndarray, int]]]) -> float | None:
@@ -417,7 +417,7 @@ def rig_repeatability(data: MeasurementSet) -> Repeatability:
     # friction, which a model of the commanded joints along the path can have
     enough = len(same_configurations) >= MIN_REVISITED
     return Repeatability(jitter_mm, revisit_mm, same_mm, float(np.mean(gaps)) if gaps else None, len(configurations),
-                         visit_count, same_mm if enough else None, "same direction" if enough else "")
+                         visit_count, same_mm if enough else None)
 
 
 def _repeat_groups(data: MeasurementSet, by_visit: bool) -> list[list[int]]:

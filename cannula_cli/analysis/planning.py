@@ -73,6 +73,11 @@ class Candidates:
     outside_joint_space: int = 0
 
 
+def path_mechanics(design: Design) -> str:
+    """The model a plan's paths are checked for snaps with: eq. (3), or the rigid model (which never snaps)."""
+    return "rigid" if design.model.effective_mechanics == "rigid" else "transmission"
+
+
 def safe_candidates(design: Design, count: int, seed: int = 0, margin_deg: float = SNAP_MARGIN_DEG) -> Candidates:
     """``candidate_configurations`` the robot reaches from home and leaves for home without a snap, each at least
     ``margin_deg`` from a fold (eq. 3 with the design's calibrated joints; the rigid model never snaps)."""
@@ -80,8 +85,7 @@ def safe_candidates(design: Design, count: int, seed: int = 0, margin_deg: float
     outside = count - len(rho)
     if len(rho) == 0:
         return Candidates(rho, alpha, np.zeros(0), 0, 0, outside)
-    mechanics = "rigid" if design.model.effective_mechanics == "rigid" else "transmission"
-    visit = visits_from_home(design, rho, alpha, mechanics, back_home=True)
+    visit = visits_from_home(design, rho, alpha, path_mechanics(design), back_home=True)
     snapped, margin = visit.snapped, visit.margin_deg
     near = ~snapped & (margin < margin_deg)
     keep = ~snapped & ~near
@@ -261,10 +265,9 @@ def plan_revisits(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, count:
     if len(rho) == 0:
         return Revisits(np.zeros(0, dtype=int), np.zeros((0, n)), np.zeros((0, n)), 0)
     inside = np.array([not joint_space_violations(design.robot.nominal, r) for r in beyond_rho], dtype=bool)
-    mechanics = "rigid" if design.model.effective_mechanics == "rigid" else "transmission"
     home_r, home_a = np.broadcast_to(home_rho, rho.shape), np.broadcast_to(home_alpha, rho.shape)
     _, _, _, snapped = followed_paths(design, np.stack([home_r, beyond_rho, rho, home_r]),
-                                      np.stack([home_a, beyond_alpha, alpha_deg, home_a]), mechanics)
+                                      np.stack([home_a, beyond_alpha, alpha_deg, home_a]), path_mechanics(design))
     fit = inside & ~snapped
     chosen = np.flatnonzero(fit)[:count]
     looked_at = chosen[-1] + 1 if len(chosen) == count and count > 0 else len(rho)

@@ -263,14 +263,11 @@ def _stage_wobble(p: np.ndarray, R: np.ndarray, markers, rho: np.ndarray, alpha:
     insertion axis: every point is turned about the base origin by C = Rz(alpha1) Rot(t) Rz(-alpha1) and moved
     by Rz(alpha1) e, a wobble once per turn of tube 1. (A stage axis tilted against the insertion axis adds a
     constant rotation of the whole robot, which the registration of the tracker's frame takes.)"""
+    from scipy.spatial.transform import Rotation  # only where a wobble is fitted: reading a design stays light
+
     tilt = np.radians([values.get(STAGE_TILT_PARAMETERS[0], 0.0), values.get(STAGE_TILT_PARAMETERS[1], 0.0), 0.0])
     e = np.array([values.get(STAGE_ECCENTRICITY_PARAMETERS[0], 0.0), values.get(STAGE_ECCENTRICITY_PARAMETERS[1], 0.0), 0.0])
-    angle = np.linalg.norm(tilt)
-    if angle > 0:  # Rodrigues
-        K = np.array([[0, -tilt[2], tilt[1]], [tilt[2], 0, -tilt[0]], [-tilt[1], tilt[0], 0]]) / angle
-        tilted = np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * K @ K
-    else:
-        tilted = np.eye(3)
+    tilted = Rotation.from_rotvec(tilt).as_matrix()
     Rz = _about_z(alpha[:, 0])
     C = Rz @ tilted @ np.swapaxes(Rz, -1, -2)
     return np.einsum("mij,mj->mi", C, p) + Rz @ e, C @ R

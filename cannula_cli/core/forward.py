@@ -26,8 +26,8 @@ import numpy as np
 from .energy import coupling_from_links, energy, torsion_energy
 from .continuation import Snap
 from .equilibrium import follow_paths
-from .kinematics import (Exits, Shape, arc_parameters, backbone_shape, marker_arc_lengths, radial_play_mm, tip_and_ends,
-                         tube_end_arc_lengths, tube_exits)
+from .kinematics import (Exits, Shape, arc_parameters, backbone_shape, exit_arc_lengths, exits_from_points,
+                         marker_arc_lengths, tip_and_ends, tube_end_arc_lengths, tube_exits)
 from .links import Links, links_from_translations
 from .loads import NO_LOADS, Loads
 from .parameters import checked_mechanics
@@ -82,14 +82,10 @@ class ForwardKinematics:
 
         problem = rod_problem_for(self.tubes, c.rho[None], self.mechanics, self.loads)
         n = len(c.rho)
-        exit_s = np.concatenate([np.zeros((M, 1)), tube_end_arc_lengths(self.tubes, rho)[:, :-1]], axis=1)
+        exit_s = exit_arc_lengths(tube_end_arc_lengths(self.tubes, rho))
         p, R, _ = backbone_frames([(problem, c.alpha[None], c.shooting[None])], np.zeros(M * n, dtype=int),
                                   exit_s.T.ravel(), np.repeat(np.arange(n), M))
-        frames = np.zeros((M, n, 4, 4))
-        frames[..., 3, 3] = 1.0
-        frames[..., :3, :3] = np.swapaxes(R.reshape(n, M, 3, 3), 0, 1)
-        frames[..., :3, 3] = np.swapaxes(p.reshape(n, M, 3), 0, 1)
-        return Exits(exit_s, frames, marker_arc_lengths(self.tubes, rho, tube, s), radial_play_mm(self.tubes))
+        return exits_from_points(self.tubes, exit_s, p, R, marker_arc_lengths(self.tubes, rho, tube, s))
 
 
 FK_SNAP_RESOLUTION_RAD = 1e-7  # 6e-6 deg

@@ -260,6 +260,25 @@ def marker_arc_lengths(tubes: TubeSet, rho: np.ndarray, tube: np.ndarray, s: np.
     return np.where(tube >= 0, np.take_along_axis(end_s, np.maximum(tube, 0)[:, None], axis=-1)[:, 0], s)
 
 
+def exit_arc_lengths(end_s: np.ndarray) -> np.ndarray:
+    """Where each tube leaves the one around it (M, n) [mm], from each tube's distal end ``end_s`` (M, n): tube i
+    at tube i - 1's end, tube 1 at the base (0)."""
+    return np.concatenate([np.zeros((len(end_s), 1)), end_s[:, :-1]], axis=1)
+
+
+def exits_from_points(tubes: TubeSet, exit_s: np.ndarray, p: np.ndarray, R: np.ndarray,
+                      marker_s: np.ndarray) -> Exits:
+    """``Exits`` from tube i's position and material frame at each exit, stacked tube by tube: ``p`` (n M, 3),
+    ``R`` (n M, 3, 3), as a rod model's backbone gives them at the arc lengths ``exit_s`` (M, n) taken column by
+    column."""
+    M, n = exit_s.shape
+    frames = np.zeros((M, n, 4, 4))
+    frames[..., 3, 3] = 1.0
+    frames[..., :3, :3] = np.swapaxes(np.reshape(R, (n, M, 3, 3)), 0, 1)
+    frames[..., :3, 3] = np.swapaxes(np.reshape(p, (n, M, 3)), 0, 1)
+    return Exits(exit_s, frames, marker_s, radial_play_mm(tubes))
+
+
 def tube_exits(tubes: TubeSet, rho: np.ndarray, theta: np.ndarray, tube: np.ndarray, s: np.ndarray,
                alpha: np.ndarray | None = None) -> Exits:
     """``Exits`` of markers (``marker_frames``' arguments) by eq. (4): the backbone frame at each exit turned by
@@ -268,7 +287,7 @@ def tube_exits(tubes: TubeSet, rho: np.ndarray, theta: np.ndarray, tube: np.ndar
     theta = np.asarray(theta, dtype=float)
     alpha = theta if alpha is None else np.asarray(alpha, dtype=float)
     M, n = rho.shape
-    exit_s = np.concatenate([np.zeros((M, 1)), tube_end_arc_lengths(tubes, rho)[:, :-1]], axis=1)
+    exit_s = exit_arc_lengths(tube_end_arc_lengths(tubes, rho))
     links = links_from_translations(tubes, rho)
     chi, gamma, _, _ = arc_parameters(tubes, links, theta)
     T = frames_at_arc_length(links, chi, gamma, exit_s)
@@ -347,6 +366,8 @@ __all__ = [
     "marker_arc_lengths",
     "Exits",
     "tube_exits",
+    "exit_arc_lengths",
+    "exits_from_points",
     "radial_play_mm",
     "material_rotations",
     "tube_angles_at",

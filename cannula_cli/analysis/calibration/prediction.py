@@ -19,7 +19,7 @@ import numpy as np
 from ...core.continuation import BRANCH_JUMP_LIMIT_RAD, Snap
 from ...core.equilibrium import follow_paths
 from ...core.forward import uses_rod_model
-from ...core.kinematics import Exits, marker_frames, marker_tubes, tube_exits
+from ...core.kinematics import Exits, exit_arc_lengths, exits_from_points, marker_frames, marker_tubes, tube_exits
 from ...core.loads import NO_LOADS, Loads
 from ...core.model import Cannula
 from ...core.parameters import LOAD_PARAMETERS, checked_mechanics
@@ -184,7 +184,6 @@ def rod_markers(data: MeasurementSet, problem, alpha: np.ndarray, x: np.ndarray,
     (``backbone_frames``), and with ``with_exits`` their ``Exits`` (else None); ``problem`` holds the measured
     waypoints' translations (``measured_problem``), alpha (W, n) and x (W, U) are the whole path's."""
     from ...core.cosserat import backbone_frames  # the rod model loads only when it is used
-    from ...core.kinematics import radial_play_mm
 
     measured = np.unique(data.point_waypoint)
     number = np.full(len(alpha), -1)
@@ -197,7 +196,7 @@ def rod_markers(data: MeasurementSet, problem, alpha: np.ndarray, x: np.ndarray,
     M, n = len(w), problem.tubes.n
     configs, queries, carriers = [number[w]], [s], [carrier]
     if with_exits:  # tube i's frame where tube i - 1 ends (tube 1's at the base), in the same integration
-        exit_s = np.concatenate([np.zeros((M, 1)), end_s[number[w], :-1]], axis=1)
+        exit_s = exit_arc_lengths(end_s[number[w]])
         configs += [number[w]] * n
         queries += [exit_s[:, i] for i in range(n)]
         carriers += [np.full(M, i) for i in range(n)]
@@ -206,13 +205,7 @@ def rod_markers(data: MeasurementSet, problem, alpha: np.ndarray, x: np.ndarray,
     backbones = [None] * len(alpha)
     for i, k in enumerate(measured):
         backbones[k] = nodes[i]
-    exits = None
-    if with_exits:
-        frames = np.zeros((M, n, 4, 4))
-        frames[..., 3, 3] = 1.0
-        frames[..., :3, :3] = np.swapaxes(R[M:].reshape(n, M, 3, 3), 0, 1)
-        frames[..., :3, 3] = np.swapaxes(p[M:].reshape(n, M, 3), 0, 1)
-        exits = Exits(exit_s, frames, s, radial_play_mm(problem.tubes))
+    exits = exits_from_points(problem.tubes, exit_s, p[M:], R[M:], s) if with_exits else None
     return p[:M], R[:M], backbones, exits
 
 
