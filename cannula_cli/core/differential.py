@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .energy import energy_gradient_and_hessian
-from .equilibrium import solve_small, coupling_at, follow_paths, smallest_eigenvalue
+from .equilibrium import branch_states, coupling_at, follow_paths, smallest_eigenvalue, solve_small
 from .kinematics import marker_frames, marker_tubes, tip_and_ends
 from .links import links_from_translations
 from .loads import NO_LOADS, Loads
@@ -188,10 +188,10 @@ def fold_distances(tubes: TubeSet, rho, alpha, psi, step_rad: float = FOLD_SEARC
     start_alpha = np.repeat(alpha, 2 * n, axis=0)
     end_alpha = start_alpha + np.tile(directions, (N, 1)) * search_rad
     rho_paths = np.repeat(rho, 2 * n, axis=0)
-    solution = follow_paths(tubes, np.stack([rho_paths, rho_paths]), np.stack([start_alpha, end_alpha]),
-                            psi_start=np.repeat(psi, 2 * n, axis=0), max_step_rad=step_rad)
+    _, snaps = branch_states(tubes, np.stack([rho_paths, rho_paths]), np.stack([start_alpha, end_alpha]),
+                             np.repeat(psi, 2 * n, axis=0), max_step_rad=step_rad)
     distance = np.full(N * 2 * n, np.inf)
-    for snap in solution.snaps:
+    for snap in snaps:
         distance[snap.path_index] = min(distance[snap.path_index], snap.fraction * search_rad)
     # path p = configuration * 2n + direction index (up for tube i at i, down at n + i)
     return distance.reshape(N, 2, n).transpose(0, 2, 1)

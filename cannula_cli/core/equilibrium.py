@@ -416,6 +416,25 @@ class EnergyBranches:
         return state
 
 
+def _compiled_pays(W: int, N: int) -> bool:
+    """Whether N paths of W waypoints go to the compiled loop (``follow_paths``'s ``compiled``)."""
+    return N >= COMPILED_BATCH or W * N >= COMPILED_WAYPOINTS or "cannula_cli.core.compiled_transmission" in sys.modules
+
+
+def branch_states(tubes: TubeSet | Sequence[TubeSet], rho_path: np.ndarray, alpha_path: np.ndarray, psi_start: np.ndarray,
+                  max_step_rad: float = DEFAULT_MAX_STEP_RAD, max_step_mm: float = DEFAULT_MAX_STEP_MM,
+                  snap_resolution_rad: float = DEFAULT_SNAP_RESOLUTION_RAD) -> tuple[np.ndarray, list[Snap]]:
+    """``follow_paths`` from equilibria ``psi_start`` (N, n) along waypoints (W, N, n) [mm, rad], giving only the
+    states (W, N, n) and the snaps (their energies NaN): no energies or Hessians at the waypoints, whose
+    couplings cost more than the continuation when only where the branch ends is wanted.
+    The loop is the one ``follow_paths`` would choose."""
+    W, N = np.shape(rho_path)[:2]
+    model = EnergyBranches(tubes, compiled=_compiled_pays(W, N), snap_energies=False)
+    start = np.array(np.broadcast_to(psi_start, np.shape(rho_path)[1:]), dtype=float)
+    return follow_branches(model, np.asarray(rho_path, dtype=float), np.asarray(alpha_path, dtype=float), start,
+                           max_step_rad=max_step_rad, max_step_mm=max_step_mm, snap_resolution_rad=snap_resolution_rad)
+
+
 def follow_paths(
     tubes: TubeSet | Sequence[TubeSet],
     rho_path: np.ndarray,
@@ -468,10 +487,7 @@ def follow_paths(
     W, N, n = rho_path.shape
     if not isinstance(tubes, TubeSet) and len(tubes) != N:
         raise ValueError(f"{len(tubes)} tube sets for {N} paths; give one per path")
-    if compiled is None:
-        compiled = (N >= COMPILED_BATCH or W * N >= COMPILED_WAYPOINTS
-                    or "cannula_cli.core.compiled_transmission" in sys.modules)
-    model = EnergyBranches(tubes, compiled, snap_energies)
+    model = EnergyBranches(tubes, _compiled_pays(W, N) if compiled is None else compiled, snap_energies)
     options = dict(max_step_rad=max_step_rad, max_step_mm=max_step_mm, snap_resolution_rad=snap_resolution_rad)
     if psi_start is None:
         aligned = np.repeat(alpha_path[0, :, :1], n, axis=1)
