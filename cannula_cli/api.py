@@ -164,6 +164,29 @@ def ik(design: Design | str | Path, target_mm, direction=None, start: str = "hom
     return solve_ik(design, target_mm, direction, (values.rho_mm, values.alpha_deg), mechanics, starts, seed, tolerance_mm)
 
 
+def path(design: Design | str | Path, start="home", end=None, target_mm=None, mechanics: str | None = None,
+         margin_deg: float = 5.0, mm_per_deg: float = 0.2, seconds: float = 60.0, progress=None):
+    """``cannula path``: a joint path from ``start`` to ``end`` (each "home", a configuration of the design, or
+    (rho_mm, alpha_deg)), or to the tip at ``target_mm`` [mm], that never snaps and keeps ``margin_deg`` to every
+    fold (``analysis.safe_path.SafePath``: the path and its check, the straight path's, or why none exists).
+    Length: sqrt(sum drho^2 + (mm_per_deg dalpha)^2) [mm]. None for a target no IK solution reaches."""
+    from .analysis.safe_path import plan_safe_path, plan_to_target
+
+    design = _loaded(design)
+    mechanics = mechanics or design.model.effective_mechanics
+
+    def values(which):
+        if isinstance(which, str):
+            v = design.named_configuration(which)
+            return v.rho_mm, v.alpha_deg
+        return which
+
+    a = values(start)
+    if target_mm is not None:
+        return plan_to_target(design, *a, target_mm, mechanics, margin_deg, mm_per_deg, seconds, progress)
+    return plan_safe_path(design, *a, *values(end), mechanics, margin_deg, mm_per_deg, seconds, progress)
+
+
 def snap_map(design: Design | str | Path, rotate: int | None = None, against: int = 0, step_deg: float = 1.0,
              max_deg: float = 360.0, mechanics: str = "transmission"):
     """Where the robot snaps: tube ``rotate`` (0-based, default the innermost) turned against tube ``against``

@@ -279,12 +279,18 @@ def _relative_deg(snap, rotate, against) -> float:
     return float(np.degrees(snap.alpha[rotate] - snap.alpha[against]))
 
 
-def snap_tip_jump(tubes, snap) -> float:
-    """How far the tip jumps at a snap [mm]: the rod model records its tips, eq. (4) gives the arc models'."""
+def snap_tips(tubes, snap) -> tuple[np.ndarray, np.ndarray]:
+    """The tip (3,) [mm] just before and just after a snap: the rod model records its tips, eq. (4) gives the arc
+    models'."""
     if snap.tip_before is not None:
-        return float(np.linalg.norm(snap.tip_after - snap.tip_before))
-    before = tip_positions(tubes, snap.rho[None], snap.psi_before[None])[0]
-    after = tip_positions(tubes, snap.rho[None], snap.psi_after[None])[0]
+        return snap.tip_before, snap.tip_after
+    return (tip_positions(tubes, snap.rho[None], snap.psi_before[None])[0],
+            tip_positions(tubes, snap.rho[None], snap.psi_after[None])[0])
+
+
+def snap_tip_jump(tubes, snap) -> float:
+    """How far the tip jumps at a snap [mm] (``snap_tips``)."""
+    before, after = snap_tips(tubes, snap)
     return float(np.linalg.norm(after - before))
 
 

@@ -56,6 +56,10 @@ SAMPLE_MM = 1.0
 GUARD_DEG = 2.0  # margin asked at the samples beyond the stated one (a sample's rotation)
 VERIFY_DEG = 0.5  # the returned path's margin is measured at samples this far apart
 VERIFY_MM = 0.25
+ROD_VERIFY_DEG = 5.0  # ... under the rod model (a margin there costs a rod continuation a turn each way)
+ROD_VERIFY_MM = 2.5
+PAGE_STEP_DEG = 5.0  # the page's frames along the path
+PAGE_STEP_MM = 2.5
 BRANCH_KEY_RAD = 0.05  # equilibria at one lattice node closer than this are one branch
 EXPANSION_BATCH = 96  # lattice nodes expanded per batch of continuation
 DEFAULT_SEARCH_SECONDS = 60.0  # CPU time before the lattice search gives up
@@ -126,6 +130,8 @@ class SafePath:
     barrier: Barrier | None = None
     nearest: dict | None = None  # the safe configuration found nearest the end: rho_mm, alpha_deg, margin_deg, distance
     searched: dict = field(default_factory=dict)  # lattice levels, nodes reached, moves followed, CPU seconds, why it stopped
+    target_mm: np.ndarray | None = None  # with an IK target: the tip's target, and how many solutions were tried
+    solutions_tried: int = 0
 
     @property
     def safe(self) -> bool:
@@ -441,7 +447,7 @@ def check_path(robot: Cannula, mechanics: str, home_rho_mm, home_alpha_deg, rho_
                step_deg: float = VERIFY_DEG, step_mm: float = VERIFY_MM) -> PathCheck:
     """Forward kinematics' continuation along home -> the path's waypoints (W, n) [mm, deg], each segment
     sampled ``step_deg`` / ``step_mm`` apart, under ``mechanics``: snaps, tips and every sample's margin."""
-    from ..core.differential import configuration_stability, tip_poses
+    from ..core.differential import configuration_stability
     from .bifurcation import snap_tip_jump
 
     rho_mm, alpha_deg = np.asarray(rho_mm, dtype=float), np.asarray(alpha_deg, dtype=float)
@@ -471,11 +477,7 @@ def check_path(robot: Cannula, mechanics: str, home_rho_mm, home_alpha_deg, rho_
         margin = np.degrees(np.min(fold_distances(fk.tubes, rho, alpha, theta), axis=(1, 2)))
     else:
         margin = np.degrees([configuration_stability(fk, k + 1).margin_rad for k in range(len(configurations))])
-    if configurations[0].shooting is None:
-        tips = tip_poses(fk.tubes, np.array([c.rho for c in configurations]),
-                         np.array([c.theta for c in configurations]))[:, :3, 3]
-    else:
-        tips = np.array([fk.shape(k + 1).positions[-1] for k in range(len(configurations))])
+    tips = np.array([c.T_tip[:3, 3] for c in configurations])
     # snaps on the way home -> start are the start's business (its state is where the robot is): only the path's
     sample_of_waypoint = np.concatenate([[0], np.cumsum([len(s) for s in segment])])
     path_snaps = [s for s in fk.snaps if s.segment >= 1]
@@ -598,8 +600,9 @@ def plan_safe_path(design: Design, start_rho_mm, start_alpha_deg, end_rho_mm, en
     start_rho, start_alpha, end_rho, end_alpha = (np.asarray(v, dtype=float)
                                                   for v in (start_rho_mm, start_alpha_deg, end_rho_mm, end_alpha_deg))
     tell("following the straight path")
+    steps = (ROD_VERIFY_DEG, ROD_VERIFY_MM) if robot.with_mechanics(mechanics).needs_rod_model else (VERIFY_DEG, VERIFY_MM)
     straight = check_path(robot, mechanics, home.rho_mm, home.alpha_deg, np.stack([start_rho, end_rho]),
-                          np.stack([start_alpha, end_alpha]))
+                          np.stack([start_alpha, end_alpha]), *steps)
     straight_length = path_length(straight.rho_mm, straight.alpha_deg, mm_per_deg)
     answer = SafePath("straight", mechanics, mechanics if mechanics == "rigid" else "transmission", margin_deg, mm_per_deg,
                       start_rho, start_alpha, end_rho, end_alpha, straight, straight_length)
@@ -637,7 +640,7 @@ def plan_safe_path(design: Design, start_rho_mm, start_alpha_deg, end_rho_mm, en
     if chain is not None:
         waypoints = np.array([q for q, _ in chain])
         tell(f"checking the path of {len(chain)} waypoints under the {mechanics} model")
-        check = check_path(robot, mechanics, home.rho_mm, home.alpha_deg, waypoints[:, :n], waypoints[:, n:])
+        check = check_path(robot, mechanics, home.rho_mm, home.alpha_deg, waypoints[:, :n], waypoints[:, n:], *steps)
         answer.path, answer.length = check, path_length(check.rho_mm, check.alpha_deg, mm_per_deg)
         if _is_safe(check, margin_deg):
             answer.status = "found"
@@ -658,3 +661,55 @@ def plan_safe_path(design: Design, start_rho_mm, start_alpha_deg, end_rho_mm, en
     answer.status = "impossible" if barrier is not None else "not found"
     answer.barrier = barrier
     return answer
+
+
+IK_SOLUTIONS_TRIED = 4  # a target's distinct IK solutions planned to, best first
+
+
+def plan_to_target(design: Design, start_rho_mm, start_alpha_deg, target_mm, mechanics: str,
+                   margin_deg: float = SNAP_MARGIN_DEG, mm_per_deg: float = MM_PER_DEG,
+                   seconds: float = DEFAULT_SEARCH_SECONDS, progress=None) -> SafePath | None:
+    """``plan_safe_path`` to each of the first ``IK_SOLUTIONS_TRIED`` distinct IK solutions that put the tip at
+    ``target_mm`` (``analysis.inverse.solve_ik`` from the start): the shortest safe path, else the first
+    solution's answer; None where no solution reaches the target."""
+    from .inverse import solve_ik
+
+    tell = progress or (lambda text: None)
+    tell("solving the inverse kinematics")
+    ik = solve_ik(design, target_mm, None, (start_rho_mm, start_alpha_deg), mechanics)
+    if not ik.reached:
+        return None
+    answers = []
+    for k, solution in enumerate(ik.solutions[:IK_SOLUTIONS_TRIED]):
+        tell(f"IK solution {k + 1} of {min(len(ik.solutions), IK_SOLUTIONS_TRIED)}")
+        answers.append(plan_safe_path(design, start_rho_mm, start_alpha_deg, solution.rho_mm, solution.alpha_deg, mechanics,
+                                      margin_deg, mm_per_deg, seconds))
+    safe = [a for a in answers if a.safe]
+    best = min(safe, key=lambda a: a.length) if safe else answers[0]
+    best.target_mm = np.asarray(target_mm, dtype=float)
+    best.solutions_tried = len(answers)
+    return best
+
+
+def page_kinematics(design: Design, mechanics: str, check: PathCheck, step_deg: float = PAGE_STEP_DEG,
+                    step_mm: float = PAGE_STEP_MM):
+    """Forward kinematics along a checked path, home first and then frames ``step_deg`` / ``step_mm`` apart
+    (every waypoint among them): labels and the result, for a page that shows the path frame by frame."""
+    n = design.robot.n
+    labels, rho, alpha = [], [], []
+    W = len(check.rho_mm)
+    for k in range(W - 1):
+        q0 = np.concatenate([check.rho_mm[k], check.alpha_deg[k]])[None]
+        q1 = np.concatenate([check.rho_mm[k + 1], check.alpha_deg[k + 1]])[None]
+        t = _samples(q0, q1, n, step_deg, step_mm)
+        t = t if k == W - 2 else t[:-1]
+        for f in t:
+            rho.append(check.rho_mm[k] + f * (check.rho_mm[k + 1] - check.rho_mm[k]))
+            alpha.append(check.alpha_deg[k] + f * (check.alpha_deg[k + 1] - check.alpha_deg[k]))
+            labels.append("start" if (k == 0 and f == 0) else "end" if (k == W - 2 and f == 1) else
+                          f"waypoint {k + 1}" if f == 0 else f"segment {k + 1}, {100 * f:.0f} %")
+    home = design.joints.home
+    rho = np.concatenate([np.asarray(home.rho_mm, dtype=float)[None], np.array(rho)])
+    alpha = np.concatenate([np.asarray(home.alpha_deg, dtype=float)[None], np.array(alpha)])
+    fk = design.robot.with_mechanics(mechanics).forward_kinematics(rho, np.radians(alpha))
+    return ["home"] + labels, fk

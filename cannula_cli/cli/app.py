@@ -17,6 +17,7 @@ from . import effects as effects_command
 from . import fk as fk_command
 from . import ik as ik_command
 from . import optimize as optimize_command
+from . import path as path_command
 from . import plan as plan_command
 from . import review as review_command
 from . import simulate as simulate_command
@@ -50,6 +51,7 @@ def root(
 
 app.command("fk", short_help="Links, arcs, tube angles, shape and tip pose along a joint path (eqs. 1-4).")(fk_command.fk)
 app.command("ik", short_help="Inverse kinematics: joint values that put the tip at a target, and whether the robot gets there without snapping.")(ik_command.ik)
+app.command("path", short_help="A joint path between two configurations that never snaps, or the proof that none does.")(path_command.path)
 app.command("optimize", short_help="Robust design optimisation: a tube set that reaches its targets without snapping for the tubes you will get.")(optimize_command.optimize)
 app.command("check", short_help="Validate design files and apply the design rules (a CI gate).")(check_command.check)
 app.command("bifurcation", short_help="Where the tube set snaps: rotation sweeps by continuation, the closed form, fits to observed snaps.")(bifurcation_command.bifurcation)

@@ -78,6 +78,33 @@ def target_from_flags(design: Design, rho: str | None, alpha: str | None, design
     return joint_values_from_lists(design, rho_mm, alpha_deg, design_path, "--rho/--alpha")
 
 
+def configuration_from_text(design: Design, text: str, option: str, source: str,
+                            units_as_written: bool = False) -> tuple[str, JointValues]:
+    """``home``, a named configuration of the design, or joint values ``rho1,alpha1,rho2,alpha2,...`` [mm, deg]
+    (a configuration file's column order), checked against the joint limits and, beside home, the joint-unit
+    rule of files (a rotation of a fraction of a degree inside +-2 pi looks like radians); (label, values)."""
+    from .measurements import joint_unit_suspicions, refuse_suspicious_units
+
+    names = ["home"] + list(design.joints.configurations)
+    text = text.strip()
+    if text in names:
+        return text, design.named_configuration(text)
+    n = len(design.tubes)
+    if "," not in text:
+        raise SpecError(source, [Problem(option, f"{text!r} is not a configuration of the design; expected one of {names}, "
+                                                 f"or {2 * n} joint values {','.join(joint_columns(n))}")])
+    values = parse_number_list(text, option, 2 * n, source, f"the joint values {','.join(joint_columns(n))}")
+    rho_mm, alpha_deg = values[0::2], values[1::2]
+    if any(a != round(a) for a in alpha_deg):
+        home = design.joints.home
+        suspicions = [p for p in joint_unit_suspicions(design, np.array([home.rho_mm, rho_mm], dtype=float),
+                                                       np.array([home.alpha_deg, alpha_deg], dtype=float))
+                      if p.field == "alpha<i>_deg"]
+        refuse_suspicious_units(source, [Problem(option, p.message.replace("the file must give", f"{option} takes"))
+                                         for p in suspicions], units_as_written)
+    return text, joint_values_from_lists(design, rho_mm, alpha_deg, source, option)
+
+
 def joint_columns(n: int) -> list[str]:
     cols = []
     for i in range(1, n + 1):

@@ -1,0 +1,369 @@
+"""A safe joint path: JSON, words, markdown with figures, and the interactive page."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .markdown import finite_or_null, folder_name, report_dir, table, write_report
+
+MARGIN_MEANING = ("the smallest rotation of one tube, the others held, before the branch the robot is on ends "
+                  "(null: none within a turn)")
+STATUS_WORDS = {"straight": "safe (straight)", "found": "safe path found", "impossible": "no safe path exists",
+                "not found": "no safe path found (not a proof)"}
+
+
+def _round(values, digits=3) -> list[float]:
+    return [round(float(v), digits) for v in values]
+
+
+def _snap_record(snap, jump_mm: float) -> dict:
+    return {"segment": snap.segment + 1, "fraction": round(snap.fraction, 4), "rho_mm": _round(snap.rho),
+            "alpha_deg": _round(np.degrees(snap.alpha), 2), "energy_released_mJ": finite_or_null(snap.energy_released),
+            "tip_jump_mm": jump_mm}
+
+
+def _check_record(check, length: float) -> dict:
+    least, k = check.least_margin
+    if check.snaps:  # the margin is the robot's only up to the first snap
+        first = check.snaps[0]
+        before = (check.sample_segment < first.segment) | ((check.sample_segment == first.segment)
+                                                           & (check.sample_fraction <= first.fraction))
+        if before.any():
+            k = int(np.flatnonzero(before)[np.argmin(check.margin_deg[before])])
+            least = float(check.margin_deg[k])
+    return {
+        "waypoints": [{"rho_mm": _round(r), "alpha_deg": _round(a, 2)} for r, a in zip(check.rho_mm, check.alpha_deg)],
+        "length": round(length, 3),
+        "snaps": [_snap_record(s, j) for s, j in zip(check.snaps, check.tip_jumps_mm)],
+        "least_margin_deg": finite_or_null(least),
+        "least_margin_at": {"segment": int(check.sample_segment[k]) + 1, "fraction": round(float(check.sample_fraction[k]), 4),
+                            "rho_mm": _round(check.sample_rho_mm[k]), "alpha_deg": _round(check.sample_alpha_deg[k], 2)},
+        "tip_end_mm": _round(check.tip_mm[-1]),
+        "samples": len(check.margin_deg),
+    }
+
+
+def _proof_record(answer) -> dict | None:
+    b = answer.barrier
+    if b is None:
+        return None
+    return {"barrier_deg": b.barrier_deg, "least_coupling_ratio": round(b.least_ratio, 4),
+            "least_ratio_rho_mm": _round(b.least_ratio_rho_mm), "start_turn": b.start_turn,
+            "end_turns": b.end_turns, "end_margins_deg": [finite_or_null(round(m, 2)) for m in b.end_margins_deg],
+            "openings": b.openings, "grid_mm": b.grid_mm}
+
+
+def path_payload(design, answer, start_label: str, end_label: str) -> dict:
+    names = [t.name for t in design.tubes]
+    payload = {
+        "design": design.name,
+        "mechanics": answer.mechanics,
+        "search_mechanics": answer.search_mechanics,
+        "status": answer.status,
+        "safe": answer.safe,
+        "from": {"label": start_label, "rho_mm": _round(answer.start_rho_mm), "alpha_deg": _round(answer.start_alpha_deg, 2)},
+        "to": {"label": end_label, "rho_mm": _round(answer.end_rho_mm), "alpha_deg": _round(answer.end_alpha_deg, 2)},
+        "target_mm": None if answer.target_mm is None else _round(answer.target_mm),
+        "ik_solutions_tried": answer.solutions_tried,
+        "snap_margin_deg": answer.margin_deg,
+        "margin_meaning": MARGIN_MEANING,
+        "metric": {"mm_per_deg": answer.mm_per_deg,
+                   "meaning": f"length = sum over segments of sqrt(sum drho^2 + ({answer.mm_per_deg:g} mm/deg x dalpha)^2) [mm]"},
+        "tubes": names,
+        "path": None if answer.path is None else _check_record(answer.path, answer.length),
+        "straight": _check_record(answer.straight, answer.straight_length),
+        "proof": _proof_record(answer),
+        "nearest": None if answer.nearest is None else {
+            "rho_mm": _round(answer.nearest["rho_mm"]), "alpha_deg": _round(answer.nearest["alpha_deg"], 2),
+            "margin_deg": finite_or_null(answer.nearest["margin_deg"]), "distance": round(answer.nearest["distance"], 3)},
+        "searched": answer.searched,
+    }
+    payload["verdict"] = verdict(payload)
+    return payload
+
+
+def _joints(rho, alpha) -> str:
+    return f"rho = ({', '.join(f'{v:g}' for v in rho)}) mm, alpha = ({', '.join(f'{v:g}' for v in alpha)}) deg"
+
+
+def _margin(value) -> str:
+    return "no fold within a turn" if value is None else f"{value:.1f} deg"
+
+
+def straight_words(payload: dict) -> str:
+    s = payload["straight"]
+    if not s["snaps"]:
+        return (f"The straight path (length {s['length']:.1f}) does not snap; its least margin is "
+                f"{_margin(s['least_margin_deg'])}.")
+    first = s["snaps"][0]
+    released = "" if first["energy_released_mJ"] is None else f", releasing {first['energy_released_mJ']:.3g} mJ"
+    more = "" if len(s["snaps"]) == 1 else f" ({len(s['snaps'])} snaps in all)"
+    return (f"The straight path (length {s['length']:.1f}) snaps {100 * first['fraction']:.0f} % of the way, at "
+            f"{_joints(first['rho_mm'], first['alpha_deg'])}{released}; the tip jumps {first['tip_jump_mm']:.1f} mm{more}.")
+
+
+def proof_words(payload: dict) -> str:
+    p = payload["proof"]
+    if p is None:
+        return payload["searched"].get("stopped", "")
+    apart = "180 deg" if p["barrier_deg"] == 180.0 else "0 deg"
+    ends = ", ".join(f"turn {t} ({_margin(m)} from a fold)" for t, m in zip(p["end_turns"], p["end_margins_deg"]))
+    text = (f"At every translation the limits allow (checked every {p['grid_mm']:g} mm), the tubes' bending coupling is at "
+            f"least {p['least_coupling_ratio']:.2f} times the torsional stiffness of their transmissions in series "
+            f"(|A|/c, least at rho = ({', '.join(f'{v:g}' for v in p['least_ratio_rho_mm'])}) mm), so no equilibrium with "
+            f"their curves {apart} apart (mod 360) is stable: on a path that never snaps the relative twist never "
+            f"passes it. The robot starts on turn {p['start_turn']}; at the end the stable equilibria are on {ends}.")
+    if p["openings"]:
+        text += " A way would open with " + "; or ".join(p["openings"]) + "."
+    else:
+        text += " No single translation limit, widened inside the joint space, opens a way."
+    return text
+
+
+def verdict(payload: dict) -> str:
+    status = payload["status"]
+    margin = payload["snap_margin_deg"]
+    if status == "straight":
+        return (f"The straight path is safe: it never snaps and keeps at least {_margin(payload['path']['least_margin_deg'])} "
+                f"to a fold ({margin:g} deg asked), length {payload['path']['length']:.1f}.")
+    if status == "found":
+        p = payload["path"]
+        at = p["least_margin_at"]
+        return (f"Safe path found: {len(p['waypoints'])} waypoints, length {p['length']:.1f} (straight: "
+                f"{payload['straight']['length']:.1f}); it never snaps, and its least margin is {_margin(p['least_margin_deg'])} "
+                f"({margin:g} deg asked), on segment {at['segment']} at {_joints(at['rho_mm'], at['alpha_deg'])}. "
+                + straight_words(payload))
+    nearest = payload["nearest"]
+    near = "" if nearest is None else (
+        f" The safe configuration found nearest the end: {_joints(nearest['rho_mm'], nearest['alpha_deg'])}, "
+        f"{_margin(nearest['margin_deg'])} from a fold, {nearest['distance']:.1f} away.")
+    if status == "impossible":
+        return (f"No safe path exists within the joint limits under the {payload['search_mechanics']} model. "
+                + proof_words(payload) + near)
+    return (f"No safe path found, and this is not a proof that none exists: {payload['searched'].get('stopped', '')}."
+            + near)
+
+
+def headline_rows(payload: dict) -> list[list[str]]:
+    rows = []
+    for name, rec in (("planned", payload["path"]), ("straight", payload["straight"])):
+        if rec is None or (name == "planned" and payload["status"] == "straight"):
+            continue
+        rows.append([name, str(len(rec["waypoints"])), f"{rec['length']:.1f}", str(len(rec["snaps"])),
+                     _margin(rec["least_margin_deg"]), ", ".join(f"{v:.1f}" for v in rec["tip_end_mm"])])
+    return rows
+
+
+HEADLINE_HEADER = ["path", "waypoints", "length", "snaps", "least margin (before any snap)", "tip at the end [mm]"]
+
+
+def waypoint_rows(payload: dict) -> list[list[str]]:
+    rec = payload["path"]
+    if rec is None:
+        return []
+    return [[str(k + 1), ", ".join(f"{v:g}" for v in w["rho_mm"]), ", ".join(f"{v:g}" for v in w["alpha_deg"])]
+            for k, w in enumerate(rec["waypoints"])]
+
+
+def _moving_joints(answer) -> tuple[int, int]:
+    """The two joints (q order: rho then alpha) that move most along both paths, in units of the metric."""
+    n = len(answer.start_rho_mm)
+    paths = [answer.straight] + ([answer.path] if answer.path is not None else [])
+    span = np.zeros(2 * n)
+    for check in paths:
+        q = np.concatenate([check.rho_mm, check.alpha_deg], axis=1)
+        span = np.maximum(span, np.ptp(q, axis=0) * np.concatenate([np.ones(n), np.full(n, answer.mm_per_deg)]))
+    order = np.argsort(-span, kind="stable")
+    return tuple(sorted(int(j) for j in order[:2]))
+
+
+def _joint_label(j: int, n: int, names) -> str:
+    return (f"translation rho{j + 1} of {names[j]} [mm]" if j < n else f"rotation alpha{j - n + 1} of {names[j - n]} [deg]")
+
+
+def snap_region(design, answer, joints: tuple[int, int], cells: int = 41):
+    """Where, in the plane of two joints (the others at the end's values), the straight path from the start's
+    state snaps (eq. 3): grids (cells, cells) of the two joints and a boolean (cells, cells)."""
+    from ..analysis.safe_path import start_state
+    from ..analysis.workspace import joint_bounds
+    from ..core.equilibrium import branch_states
+
+    robot = design.robot
+    n = robot.n
+    rho_bounds, alpha_bounds = joint_bounds(design)
+    low = np.concatenate([rho_bounds[:, 0], alpha_bounds[:, 0]])
+    high = np.concatenate([rho_bounds[:, 1], alpha_bounds[:, 1]])
+    a, b = joints
+    xs, ys = np.linspace(low[a], high[a], cells), np.linspace(low[b], high[b], cells)
+    X, Y = np.meshgrid(xs, ys)
+    q = np.tile(np.concatenate([answer.end_rho_mm, answer.end_alpha_deg]), (X.size, 1))
+    q[:, a], q[:, b] = X.ravel(), Y.ravel()
+    home = design.joints.home
+    psi = start_state(robot, home.rho_mm, home.alpha_deg, answer.start_rho_mm, answer.start_alpha_deg)
+    start = np.concatenate([answer.start_rho_mm, answer.start_alpha_deg])
+    rho, alpha = robot.joints(np.stack([np.tile(start[:n], (len(q), 1)), q[:, :n]]),
+                              np.radians(np.stack([np.tile(start[n:], (len(q), 1)), q[:, n:]])))
+    from ..core.joints import in_joint_space
+
+    inside = in_joint_space(np.array([t.L for t in robot.nominal.tubes]), robot.nominal.preshaped_lengths, rho[1])
+    snapped = np.zeros(len(q), dtype=bool)
+    if inside.any():
+        _, snaps = branch_states(robot.tubes, rho[:, inside], alpha[:, inside], np.tile(psi, (int(inside.sum()), 1)))
+        snapped[np.flatnonzero(inside)[[s.path_index for s in snaps]]] = True
+    return X, Y, snapped.reshape(X.shape), (~inside).reshape(X.shape)
+
+
+def report_name(payload: dict) -> str:
+    """The run's file names: path_<from>_to_<to> (a configuration's name or its joint values)."""
+    return folder_name(f"path_{payload['from']['label']}_to_{payload['to']['label']}")
+
+
+def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[str, Path]]:
+    """The path in the plane of the joints it moves with the snap region, the margin along both paths, and the
+    tip's trajectory: (caption, file) each."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    from ..analysis.bifurcation import snap_tips
+    from .figures import save_figure
+
+    n = len(design.tubes)
+    names = [t.name for t in design.tubes]
+    out = []
+    a, b = _moving_joints(answer)
+    paths = [("straight path", answer.straight, "#d95f02", "--")]
+    if answer.path is not None and answer.status != "straight":
+        paths.append(("planned path" if answer.safe else "path eq. (3) gave (not safe)", answer.path, "#1b9e77", "-"))
+
+    fig, ax = plt.subplots(figsize=(7.5, 5.6))
+    if answer.mechanics != "rigid":
+        X, Y, snapped, outside = snap_region(design, answer, (a, b))
+        ax.contourf(X, Y, snapped.astype(float), levels=[0.5, 1.5], colors=["#f4cae4"])
+        if outside.any():
+            ax.contourf(X, Y, outside.astype(float), levels=[0.5, 1.5], colors=["#d9d9d9"])
+    for label, check, colour, style in paths:
+        q = np.concatenate([check.rho_mm, check.alpha_deg], axis=1)
+        qs = np.concatenate([check.sample_rho_mm, check.sample_alpha_deg], axis=1)
+        ax.plot(qs[:, a], qs[:, b], style, color=colour, lw=2.2, label=label)
+        ax.plot(q[1:-1, a], q[1:-1, b], "o", color=colour, ms=6, label=f"{label}: waypoints" if len(q) > 2 else None)
+        for s in check.snaps:
+            qq = np.concatenate([s.rho, np.degrees(s.alpha)])  # the joints as the robot has them
+            ax.plot(qq[a], qq[b], "X", color="#b3005c", ms=11, label=f"{label}: snap")
+    start = np.concatenate([answer.start_rho_mm, answer.start_alpha_deg])
+    end = np.concatenate([answer.end_rho_mm, answer.end_alpha_deg])
+    ax.plot(start[a], start[b], "s", color="black", ms=8, label="start")
+    ax.plot(end[a], end[b], "*", color="black", ms=14, label="end")
+    handles, labels = ax.get_legend_handles_labels()
+    seen = {}
+    for h, l in zip(handles, labels):
+        seen.setdefault(l, h)
+    if answer.mechanics != "rigid":
+        seen["straight from the start snaps here (eq. 3)"] = Patch(color="#f4cae4")
+        if outside.any():
+            seen["outside the joint space"] = Patch(color="#d9d9d9")
+    ax.margins(x=0.03, y=0.03)  # a path along a limit stays in sight, off the frame
+    others = [j for j in range(2 * n) if j not in (a, b)]
+    ax.set_xlabel(_joint_label(a, n, names))
+    ax.set_ylabel(_joint_label(b, n, names))
+    held = "" if not others else "; shading with the other joints at the end's values"
+    ax.set_title(f"{design.name}: the path in the two joints it moves most{held}", fontsize=10)
+    fig.legend(list(seen.values()), list(seen.keys()), loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
+    out.append(("The path in the joints it moves most", save_figure(fig, folder / f"{name}_joints.png")))
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.4))
+    top = 0.0
+    for label, check, colour, style in paths:
+        metric = np.concatenate([check.sample_rho_mm, check.sample_alpha_deg * answer.mm_per_deg], axis=1)
+        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(metric, axis=0), axis=1))])
+        margin = np.minimum(check.margin_deg, 360.0)
+        if check.snaps:
+            first = check.snaps[0]
+            keep = (check.sample_segment < first.segment) | ((check.sample_segment == first.segment)
+                                                             & (check.sample_fraction <= first.fraction))
+            ax.plot(along[keep], margin[keep], style, color=colour, lw=2, label=f"{label} (until its snap)")
+            where = along[keep][-1] if keep.any() else 0.0
+            ax.axvline(where, color="#b3005c", ls=":", lw=1.5, label=f"{label}: snap")
+        else:
+            ax.plot(along, margin, style, color=colour, lw=2, label=label)
+        top = max(top, float(np.max(margin)))
+    ax.axhline(answer.margin_deg, color="black", lw=1, ls="-.", label=f"margin asked ({answer.margin_deg:g} deg)")
+    ax.set_xlabel(f"length along the path [mm; {answer.mm_per_deg:g} mm per deg of rotation]")
+    ax.set_ylabel("snap margin [deg] (360: none within a turn)")
+    ax.set_ylim(0, min(370.0, top * 1.08 + 5))
+    ax.set_title(f"{design.name}: snap margin along the paths ({answer.mechanics} model)", fontsize=10)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, fontsize=8, frameon=False)
+    fig.tight_layout()
+    out.append(("Snap margin along the paths", save_figure(fig, folder / f"{name}_margin.png")))
+
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 4.6))
+    for ax, (i, j) in zip(axes, ((0, 2), (1, 2))):
+        for label, check, colour, style in paths:
+            ax.plot(check.tip_mm[:, i], check.tip_mm[:, j], style, color=colour, lw=2, label=f"tip along the {label}")
+            for snap in check.snaps:
+                before, after = snap_tips(design.robot.tubes, snap)
+                ax.annotate("", xy=(after[i], after[j]), xytext=(before[i], before[j]),
+                            arrowprops=dict(arrowstyle="->", color="#b3005c", lw=1.8))
+                ax.plot([before[i]], [before[j]], "o", color="#b3005c", ms=5, label="the tip's jump at a snap")
+            ax.plot(check.tip_mm[0, i], check.tip_mm[0, j], "s", color="black", ms=7, label="tip at the start")
+            ax.plot(check.tip_mm[-1, i], check.tip_mm[-1, j], "*", color=colour, ms=12, label=f"tip at the end ({label})")
+        ax.set_xlabel(f"{'xyz'[i]} [mm] (base frame)")
+        ax.set_ylabel(f"{'xyz'[j]} [mm]")
+        ax.set_aspect("equal", adjustable="datalim")
+    handles, labels = axes[0].get_legend_handles_labels()
+    seen = dict(zip(labels, handles))
+    fig.legend(list(seen.values()), list(seen.keys()), loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.suptitle(f"{design.name}: the tip's trajectory along the paths ({answer.mechanics} model)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.1, 1, 0.95))
+    out.append(("The tip's trajectory", save_figure(fig, folder / f"{name}_tip.png")))
+    plt.close("all")
+    return out
+
+
+def write_path_report(design, answer, payload: dict, root) -> Path:
+    folder = report_dir(root, design.name)
+    name = report_name(payload)
+    figures = write_path_figures(design, answer, folder, name)
+    sections = [("Verdict", payload["verdict"]),
+                ("Paths", table(HEADLINE_HEADER, headline_rows(payload)))]
+    if payload["path"] is not None and payload["status"] != "straight":
+        sections.append(("Waypoints", ("Commanded joints, in the order the robot moves through them, straight moves "
+                                       "between them.\n\n" + table(["waypoint", "rho [mm]", "alpha [deg]"],
+                                                                   waypoint_rows(payload)))))
+    sections.append(("Method", (
+        f"The robot is followed from the state it is in at `{payload['from']['label']}` (reached from home along a "
+        f"straight path) by forward kinematics' continuation under the {payload['mechanics']} model. A path is safe when it "
+        f"never snaps and every sample (every 0.5 deg / 0.25 mm; 5 deg / 2.5 mm under the rod model) keeps the margin: "
+        f"{MARGIN_MEANING}. The search runs on eq. (3): the straight path, then each joint group in turn and retracting "
+        f"before turning, then a lattice search over joint values and branches, shortened. {payload['metric']['meaning']}. "
+        f"Searched: {payload['searched']}.")))
+    for caption, path in figures:
+        sections.append((caption, f"![{caption}]({path.name})"))
+    return write_report(folder / f"{name}.md",
+                        f"Safe path: {design.name}", sections)
+
+
+def write_path_page(design, answer, payload: dict, root) -> Path:
+    """The interactive page: the verdict and the table, then the planned path frame by frame (as fk's page)."""
+    from ..analysis.bifurcation import margins_and_snaps
+    from ..analysis.safe_path import PAGE_STEP_DEG, PAGE_STEP_MM, page_kinematics
+    from .html import figure_html, html_table, note_html, path_figure, write_page
+
+    folder = report_dir(root, design.name)
+    sections = [("Verdict", note_html(payload["verdict"], "verdict")),
+                ("Paths", html_table(HEADLINE_HEADER, headline_rows(payload)))]
+    if payload["path"] is not None and payload["status"] != "straight":
+        sections.append(("Waypoints", html_table(["waypoint", "rho [mm]", "alpha [deg]"], waypoint_rows(payload))))
+    shown = answer.path if answer.path is not None else answer.straight
+    labels, fk = page_kinematics(design, answer.mechanics, shown, PAGE_STEP_DEG, PAGE_STEP_MM)
+    margin, snaps = margins_and_snaps(fk)
+    which = "planned" if shown is answer.path and answer.status != "straight" else "straight"
+    sections.append(("Along the path", figure_html(path_figure(
+        design, labels, fk, margin, snaps, f"{design.name}: the {which} path, frame by frame ({answer.mechanics} model)"),
+        "path")))
+    return write_page(folder / f"{report_name(payload)}.html", f"Safe path: {design.name}", sections, payload)
