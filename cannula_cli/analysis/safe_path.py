@@ -63,6 +63,7 @@ PAGE_STEP_MM = 2.5
 BRANCH_KEY_RAD = 0.05  # equilibria at one lattice node closer than this are one branch
 EXPANSION_BATCH = 96  # lattice nodes expanded per batch of continuation
 DEFAULT_SEARCH_SECONDS = 60.0  # CPU time before the lattice search gives up
+OTHER_MODEL_CHECKS = 4  # eq. (3)'s safe paths checked under another model (the rod model) before giving up
 SHORTER_SEARCH_SECONDS = 10.0  # ... when a path is known and the search looks for a shorter one
 CHECK_SNAP_RESOLUTION_RAD = np.radians(0.05)  # a move's check needs whether it snaps, not where to 0.003 deg
 PROOF_GRID_MM = 0.25  # translations sampled this finely for the proof's bound on A(rho)
@@ -257,9 +258,9 @@ def candidate_paths(robot: Cannula, start_q: np.ndarray, end_q: np.ndarray, rho_
     return unique
 
 
-def first_safe_candidate(robot: Cannula, candidates: list[np.ndarray], start_psi: np.ndarray, margin_deg: float,
-                         mm_per_deg: float) -> list[tuple[np.ndarray, np.ndarray]] | None:
-    """The shortest of the candidate paths (``candidate_paths``) whose every move is safe, as (q, psi) waypoints,
+def safe_candidate_paths(robot: Cannula, candidates: list[np.ndarray], start_psi: np.ndarray, margin_deg: float,
+                         mm_per_deg: float) -> list[list[tuple[np.ndarray, np.ndarray]]]:
+    """The candidate paths (``candidate_paths``) whose every move is safe, shortest first, as (q, psi) waypoints;
     the moves of all candidates checked a step at a time in one batch."""
     n = robot.n
     alive = list(range(len(candidates)))
@@ -278,11 +279,8 @@ def first_safe_candidate(robot: Cannula, candidates: list[np.ndarray], start_psi
             else:
                 alive.remove(k)
         step += 1
-    if not alive:
-        return None
-    lengths = [path_length(candidates[k][:, :n], candidates[k][:, n:], mm_per_deg) for k in alive]
-    best = alive[int(np.argmin(lengths))]
-    return list(zip(candidates[best], psi[best]))
+    alive.sort(key=lambda k: path_length(candidates[k][:, :n], candidates[k][:, n:], mm_per_deg))
+    return [list(zip(candidates[k], psi[k])) for k in alive]
 
 
 def lattice_levels(low: np.ndarray, high: np.ndarray, start: np.ndarray, end: np.ndarray, n: int,
@@ -620,36 +618,44 @@ def plan_safe_path(design: Design, start_rho_mm, start_alpha_deg, end_rho_mm, en
     start_q, end_q = np.concatenate([start_rho, start_alpha]), np.concatenate([end_rho, end_alpha])
     psi = start_state(robot, home.rho_mm, home.alpha_deg, start_rho, start_alpha)
     tell("trying each joint in turn, and retracting before turning")
-    chain = first_safe_candidate(robot, candidate_paths(robot, start_q, end_q, rho_bounds[:, 0], rho_bounds[:, 1]), psi,
-                                 margin_deg + GUARD_DEG, mm_per_deg)
+    guarded = margin_deg + GUARD_DEG
+    found_by_groups = safe_candidate_paths(robot, candidate_paths(robot, start_q, end_q, rho_bounds[:, 0], rho_bounds[:, 1]),
+                                           psi, guarded, mm_per_deg)
     bound, budget = np.inf, seconds
-    if chain is not None:
-        chain = shortened(robot, chain, margin_deg + GUARD_DEG)
-        bound, budget = _chain_length(chain, n, mm_per_deg), min(seconds, SHORTER_SEARCH_SECONDS)
+    paths = []  # safe on eq. (3), shortest first: each then checked under the mechanics asked
+    if found_by_groups:
+        paths.append(shortened(robot, found_by_groups[0], guarded))
+        bound, budget = _chain_length(paths[0], n, mm_per_deg), min(seconds, SHORTER_SEARCH_SECONDS)
     levels = lattice_levels(low, high, start_q, end_q, n)
     tell(f"searching a lattice of {' x '.join(str(len(v)) for v in levels)} joint values"
-         + ("" if chain is None else " for a shorter path"))
+         + ("" if not paths else " for a shorter path"))
     found, answer.searched, nearest = lattice_search(robot, levels, start_q, psi, end_q, margin_deg, mm_per_deg, budget,
                                                      bound)
-    answer.searched["one_group_at_a_time"] = chain is not None
+    answer.searched["one_group_at_a_time"] = bool(found_by_groups)
     if found is not None:
         tell(f"shortening a path of {len(found)} waypoints")
-        found = shortened(robot, found, margin_deg + GUARD_DEG)
-        if chain is None or _chain_length(found, n, mm_per_deg) < bound:
-            chain = found
-    if chain is not None:
+        paths.append(shortened(robot, found, guarded))
+    paths.sort(key=lambda chain: _chain_length(chain, n, mm_per_deg))
+    paths += found_by_groups  # as moved, unshortened: farther from every fold, for a model eq. (3) only approximates
+    tried = 0
+    for chain in paths[:1 if mechanics == "transmission" else OTHER_MODEL_CHECKS]:
         waypoints = np.array([q for q, _ in chain])
-        tell(f"checking the path of {len(chain)} waypoints under the {mechanics} model")
+        tried += 1
+        tell(f"checking a path of {len(chain)} waypoints under the {mechanics} model")
         check = check_path(robot, mechanics, home.rho_mm, home.alpha_deg, waypoints[:, :n], waypoints[:, n:], *steps)
-        answer.path, answer.length = check, path_length(check.rho_mm, check.alpha_deg, mm_per_deg)
+        if answer.path is None or _is_safe(check, margin_deg):
+            answer.path, answer.length = check, path_length(check.rho_mm, check.alpha_deg, mm_per_deg)
         if _is_safe(check, margin_deg):
             answer.status = "found"
+            answer.searched["paths_checked"] = tried
             return answer
+    if answer.path is not None:
         answer.status = "not found"
-        least, k = check.least_margin
+        least, k = answer.path.least_margin
+        answer.searched["paths_checked"] = tried
         answer.searched["stopped"] = (
-            f"the path eq. (3) gives snaps under the {mechanics} model" if check.snaps else
-            f"the path eq. (3) gives comes {least:.1f} deg from a fold under the {mechanics} model") + " (drawn, not safe)"
+            f"{tried} path(s) safe under eq. (3) checked under the {mechanics} model: the shortest "
+            + ("snaps there" if answer.path.snaps else f"comes {least:.1f} deg from a fold there") + " (drawn, not safe)")
         return answer
     q_near, psi_near = nearest
     rho_near, alpha_near = (v[0] for v in _true_joints(robot, q_near[None, :n], q_near[None, n:]))

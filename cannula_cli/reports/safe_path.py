@@ -14,13 +14,14 @@ STATUS_WORDS = {"straight": "safe (straight)", "found": "safe path found", "impo
                 "not found": "no safe path found (not a proof)"}
 
 
-def _round(values, digits=3) -> list[float]:
-    return [round(float(v), digits) for v in values]
+def _numbers(values) -> list[float]:
+    """Numbers for JSON, as computed (the words round them)."""
+    return [float(v) for v in values]
 
 
 def _snap_record(snap, jump_mm: float) -> dict:
-    return {"segment": snap.segment + 1, "fraction": round(snap.fraction, 4), "rho_mm": _round(snap.rho),
-            "alpha_deg": _round(np.degrees(snap.alpha), 2), "energy_released_mJ": finite_or_null(snap.energy_released),
+    return {"segment": snap.segment + 1, "fraction": float(snap.fraction), "rho_mm": _numbers(snap.rho),
+            "alpha_deg": _numbers(np.degrees(snap.alpha)), "energy_released_mJ": finite_or_null(snap.energy_released),
             "tip_jump_mm": jump_mm}
 
 
@@ -34,13 +35,13 @@ def _check_record(check, length: float) -> dict:
             k = int(np.flatnonzero(before)[np.argmin(check.margin_deg[before])])
             least = float(check.margin_deg[k])
     return {
-        "waypoints": [{"rho_mm": _round(r), "alpha_deg": _round(a, 2)} for r, a in zip(check.rho_mm, check.alpha_deg)],
-        "length": round(length, 3),
+        "waypoints": [{"rho_mm": _numbers(r), "alpha_deg": _numbers(a)} for r, a in zip(check.rho_mm, check.alpha_deg)],
+        "length": float(length),
         "snaps": [_snap_record(s, j) for s, j in zip(check.snaps, check.tip_jumps_mm)],
         "least_margin_deg": finite_or_null(least),
-        "least_margin_at": {"segment": int(check.sample_segment[k]) + 1, "fraction": round(float(check.sample_fraction[k]), 4),
-                            "rho_mm": _round(check.sample_rho_mm[k]), "alpha_deg": _round(check.sample_alpha_deg[k], 2)},
-        "tip_end_mm": _round(check.tip_mm[-1]),
+        "least_margin_at": {"segment": int(check.sample_segment[k]) + 1, "fraction": float(check.sample_fraction[k]),
+                            "rho_mm": _numbers(check.sample_rho_mm[k]), "alpha_deg": _numbers(check.sample_alpha_deg[k])},
+        "tip_end_mm": _numbers(check.tip_mm[-1]),
         "samples": len(check.margin_deg),
     }
 
@@ -49,9 +50,9 @@ def _proof_record(answer) -> dict | None:
     b = answer.barrier
     if b is None:
         return None
-    return {"barrier_deg": b.barrier_deg, "least_coupling_ratio": round(b.least_ratio, 4),
-            "least_ratio_rho_mm": _round(b.least_ratio_rho_mm), "start_turn": b.start_turn,
-            "end_turns": b.end_turns, "end_margins_deg": [finite_or_null(round(m, 2)) for m in b.end_margins_deg],
+    return {"barrier_deg": b.barrier_deg, "least_coupling_ratio": b.least_ratio,
+            "least_ratio_rho_mm": _numbers(b.least_ratio_rho_mm), "start_turn": b.start_turn,
+            "end_turns": b.end_turns, "end_margins_deg": [finite_or_null(m) for m in b.end_margins_deg],
             "openings": b.openings, "grid_mm": b.grid_mm}
 
 
@@ -63,9 +64,9 @@ def path_payload(design, answer, start_label: str, end_label: str) -> dict:
         "search_mechanics": answer.search_mechanics,
         "status": answer.status,
         "safe": answer.safe,
-        "from": {"label": start_label, "rho_mm": _round(answer.start_rho_mm), "alpha_deg": _round(answer.start_alpha_deg, 2)},
-        "to": {"label": end_label, "rho_mm": _round(answer.end_rho_mm), "alpha_deg": _round(answer.end_alpha_deg, 2)},
-        "target_mm": None if answer.target_mm is None else _round(answer.target_mm),
+        "from": {"label": start_label, "rho_mm": _numbers(answer.start_rho_mm), "alpha_deg": _numbers(answer.start_alpha_deg)},
+        "to": {"label": end_label, "rho_mm": _numbers(answer.end_rho_mm), "alpha_deg": _numbers(answer.end_alpha_deg)},
+        "target_mm": None if answer.target_mm is None else _numbers(answer.target_mm),
         "ik_solutions_tried": answer.solutions_tried,
         "snap_margin_deg": answer.margin_deg,
         "margin_meaning": MARGIN_MEANING,
@@ -76,8 +77,8 @@ def path_payload(design, answer, start_label: str, end_label: str) -> dict:
         "straight": _check_record(answer.straight, answer.straight_length),
         "proof": _proof_record(answer),
         "nearest": None if answer.nearest is None else {
-            "rho_mm": _round(answer.nearest["rho_mm"]), "alpha_deg": _round(answer.nearest["alpha_deg"], 2),
-            "margin_deg": finite_or_null(answer.nearest["margin_deg"]), "distance": round(answer.nearest["distance"], 3)},
+            "rho_mm": _numbers(answer.nearest["rho_mm"]), "alpha_deg": _numbers(answer.nearest["alpha_deg"]),
+            "margin_deg": finite_or_null(answer.nearest["margin_deg"]), "distance": float(answer.nearest["distance"])},
         "searched": answer.searched,
     }
     payload["verdict"] = verdict(payload)
@@ -179,6 +180,15 @@ def _moving_joints(answer) -> tuple[int, int]:
     return tuple(sorted(int(j) for j in order[:2]))
 
 
+def _joint_range(design, j: int) -> tuple[float, float]:
+    """Joint j's limits (q order) [mm or deg]."""
+    from ..analysis.workspace import joint_bounds
+
+    rho_bounds, alpha_bounds = joint_bounds(design)
+    bounds = np.concatenate([rho_bounds, alpha_bounds])
+    return float(bounds[j, 0]), float(bounds[j, 1])
+
+
 def _joint_label(j: int, n: int, names) -> str:
     return (f"translation rho{j + 1} of {names[j]} [mm]" if j < n else f"rotation alpha{j - n + 1} of {names[j - n]} [deg]")
 
@@ -266,7 +276,10 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
         seen["straight from the start snaps here (eq. 3)"] = Patch(color="#f4cae4")
         if outside.any():
             seen["outside the joint space"] = Patch(color="#d9d9d9")
-    ax.margins(x=0.03, y=0.03)  # a path along a limit stays in sight, off the frame
+    for axis, j in ((ax.set_xlim, a), (ax.set_ylim, b)):  # a path along a limit stays in sight, off the frame
+        lo, hi = _joint_range(design, j)
+        pad = 0.03 * max(hi - lo, 1e-6)
+        axis(lo - pad, hi + pad)
     others = [j for j in range(2 * n) if j not in (a, b)]
     ax.set_xlabel(_joint_label(a, n, names))
     ax.set_ylabel(_joint_label(b, n, names))

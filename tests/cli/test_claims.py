@@ -19,6 +19,7 @@ from tests.conftest import DESIGNS, ROOT
 
 WEBSTER = str(DESIGNS / "webster2008.toml")
 MEASURED = str(ROOT / "examples" / "webster2008_measured.csv")
+PROTOTYPE = str(ROOT / "examples" / "snapping_prototype.toml")
 
 
 def run(*args, wide=True):
@@ -155,6 +156,29 @@ def simulate_claims(tmp_path):
     assert f"{len(measured)} measured rows at {visited} visited configurations" in text
 
 
+def path_claims(tmp_path):
+    """The printed length is the written file's rows' length in the stated metric and the least margin the JSON's;
+    the straight path's snap is where and what fk finds along the same two configurations."""
+    out = tmp_path / "path.csv"
+    args = ("path", PROTOTYPE, "--to", "30,0,40,270", "-o", out)
+    p = payload(*args)
+    text = words(*args)
+    with open(out, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    rho = np.array([[float(r[f"rho{i}_mm"]) for i in (1, 2)] for r in rows])
+    alpha = np.array([[float(r[f"alpha{i}_deg"]) for i in (1, 2)] for r in rows])
+    step = np.concatenate([np.diff(rho, axis=0), p["metric"]["mm_per_deg"] * np.diff(alpha, axis=0)], axis=1)
+    length = float(np.sum(np.linalg.norm(step, axis=1)))
+    assert p["path"]["length"] == pytest.approx(length, rel=1e-9)
+    assert f"length {length:.1f}" in text
+    assert f"least margin is {p['path']['least_margin_deg']:.1f} deg" in text
+    snap = payload("fk", PROTOTYPE, "--rho", "30,40", "--alpha", "0,270")["snaps"][0]
+    straight = p["straight"]["snaps"][0]
+    assert straight["alpha_deg"][1] == pytest.approx(snap["alpha_deg"][1], abs=0.05)
+    assert straight["energy_released_mJ"] == pytest.approx(snap["energy_released_mJ"], rel=1e-2)
+    assert f"releasing {snap['energy_released_mJ']:.3g} mJ" in text
+
+
 def effects_claims(tmp_path):
     """The listed effects are the registry's, with their parameters for the design's tubes."""
     from cannula_cli.core.effects import EFFECTS
@@ -167,7 +191,7 @@ def effects_claims(tmp_path):
 CLAIMS = {"fk": fk_claims, "tolerance": tolerance_claims, "bifurcation": bifurcation_claims, "calibrate": calibrate_claims,
           "compare": compare_claims, "diagnose": diagnose_claims, "ik": ik_claims, "optimize": optimize_claims,
           "plan": plan_claims, "review": review_claims, "check": check_claims, "simulate": simulate_claims,
-          "effects": effects_claims}
+          "effects": effects_claims, "path": path_claims}
 SLOW = {"optimize", "review", "compare", "diagnose"}
 
 
