@@ -153,15 +153,21 @@ def stability(result: ForwardKinematics, k: int = -1):
 
 
 def ik(design: Design | str | Path, target_mm, direction=None, start: str = "home", mechanics: str | None = None, starts: int = 8,
-       seed: int = 0, tolerance_mm: float = 0.01):
+       seed: int = 0, tolerance_mm: float = 0.01, safe_paths: bool = False, snap_margin_deg: float = 5.0):
     """Joint values that put the tip at ``target_mm`` [mm, base frame] (``analysis.inverse.IkResult``), with the
     robot starting from the named configuration ``start``; each solution says whether the straight joint path from
-    there reaches it without snapping."""
+    there reaches it without snapping, and with ``safe_paths`` one reached only through a snap carries the path
+    that reaches it without (``analysis.safe_path.with_safe_paths``, keeping ``snap_margin_deg``)."""
     design = _loaded(design)
     from .analysis.inverse import solve_ik
 
     values = design.named_configuration(start)
-    return solve_ik(design, target_mm, direction, (values.rho_mm, values.alpha_deg), mechanics, starts, seed, tolerance_mm)
+    result = solve_ik(design, target_mm, direction, (values.rho_mm, values.alpha_deg), mechanics, starts, seed, tolerance_mm)
+    if safe_paths:
+        from .analysis.safe_path import with_safe_paths
+
+        result = with_safe_paths(design, result, snap_margin_deg)
+    return result
 
 
 def path(design: Design | str | Path, start="home", end=None, target_mm=None, mechanics: str | None = None,

@@ -53,6 +53,7 @@ class IkSolution:
     path: str  # reachable, through a snap, another branch (module docstring)
     path_tip_mm: np.ndarray  # where the straight path from the start leaves the tip
     path_snaps: int
+    safe_path: object | None = None  # through a snap: ``analysis.safe_path.SafePath`` to this solution, where one was sought
 
 
 @dataclass

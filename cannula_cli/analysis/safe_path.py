@@ -719,3 +719,27 @@ def page_kinematics(design: Design, mechanics: str, check: PathCheck, step_deg: 
     alpha = np.concatenate([np.asarray(home.alpha_deg, dtype=float)[None], np.array(alpha)])
     fk = design.robot.with_mechanics(mechanics).forward_kinematics(rho, np.radians(alpha))
     return ["home"] + labels, fk
+
+
+def with_safe_paths(design: Design, result, margin_deg: float = SNAP_MARGIN_DEG, mm_per_deg: float = MM_PER_DEG,
+                    seconds: float = DEFAULT_SEARCH_SECONDS):
+    """An IK result (``analysis.inverse.IkResult``) whose solutions reached only through a snap carry the safe path
+    to them (``plan_safe_path`` from the result's start), kept only where it ends with the tip at the solution's
+    (the same equilibrium, not another at the same joints): else a SafePath with status "not found" saying so."""
+    import dataclasses
+
+    out = []
+    for solution in result.solutions:
+        if solution.path != "through a snap":
+            out.append(solution)
+            continue
+        answer = plan_safe_path(design, result.start_rho_mm, result.start_alpha_deg, solution.rho_mm, solution.alpha_deg,
+                                result.mechanics, margin_deg, mm_per_deg, seconds)
+        if answer.safe and np.linalg.norm(answer.path.tip_mm[-1] - solution.tip_mm) > max(10 * result.tolerance_mm, 1e-3):
+            answer.status = "not found"
+            answer.searched["stopped"] = ("the safe path found ends on another equilibrium at these joints, with the tip "
+                                          f"{np.linalg.norm(answer.path.tip_mm[-1] - solution.tip_mm):.1f} mm from this "
+                                          "solution's")
+        out.append(dataclasses.replace(solution, safe_path=answer))
+    result.solutions = out
+    return result

@@ -21,6 +21,7 @@ def ik(
     starts: Annotated[int, typer.Option("--starts", help="Random starts inside the joint limits, besides --from.")] = 8,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the random starts.")] = 0,
     tolerance_mm: Annotated[float, typer.Option("--tolerance-mm", help="How close the tip must come to count as reached [mm].")] = 0.01,
+    snap_margin_deg: Annotated[float, typer.Option("--snap-margin-deg", help="For a solution reached only through a snap: the margin to every fold the safe path to it keeps [deg] (as cannula path).")] = 5.0,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Write the best solution of each reached target as a configuration file (fk --configs reads it).")] = None,
     json_out: JsonFlag = False,
     report: ReportFlag = False,
@@ -34,21 +35,23 @@ def ik(
     Lists the distinct solutions with their snap margins, and says for each
     whether the robot, moved from --from along a straight joint path, gets
     there without snapping (reachable), only through a snap, or ends on
-    another equilibrium. A target no solution reaches gets the nearest point
-    found and its distance, and the exit code is 1.
+    another equilibrium; for one reached only through a snap, the safe path
+    to it (as cannula path plans it), or why there is none. A target no
+    solution reaches gets the nearest point found and its distance, and the
+    exit code is 1.
     """
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
         raise typer.Exit(_run(design, target, targets, direction, start, model, starts, seed, tolerance_mm, out, json_out,
-                              report, reports_dir))
+                              report, reports_dir, snap_margin_deg))
 
 
 def _run(design_path, target, targets_path, direction, start, model, starts, seed, tolerance_mm, out, json_out,
-         report, reports_dir) -> int:
+         report, reports_dir, snap_margin_deg=5.0) -> int:
 
     import numpy as np
 
-    from ..analysis.inverse import solve_ik
+    from .. import api
     from ..reports.ik import ik_payload, write_ik_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -80,13 +83,13 @@ def _run(design_path, target, targets_path, direction, start, model, starts, see
             unit = np.array(parse_number_list(direction, "--direction", 3, source, "dx, dy, dz in the base frame"))
         point, unit = checked_target(point, unit, source, "--target", "--direction")
         goals = [Target("target", point, unit)]
-    from_values = design.named_configuration(start)
+    check_range(source, "--snap-margin-deg", snap_margin_deg, 0.0, 90.0, "deg")
     results = []
     with progress_reporter("ik") as tell:
         for k, goal in enumerate(goals):
             tell(f"target {k + 1} of {len(goals)} ({goal.label})", k / len(goals))
-            results.append((goal, solve_ik(design, goal.point_mm, goal.direction, (from_values.rho_mm, from_values.alpha_deg),
-                                           mechanics, starts, seed, tolerance_mm)))
+            results.append((goal, api.ik(design, goal.point_mm, goal.direction, start, mechanics, starts, seed, tolerance_mm,
+                                         safe_paths=True, snap_margin_deg=snap_margin_deg)))
     payload = ik_payload(design, start, results)
     if out is not None:
         reached = [(goal, r.solutions[0]) for goal, r in results if r.reached]
@@ -103,6 +106,8 @@ def _run(design_path, target, targets_path, direction, start, model, starts, see
 
 def _print_human(payload, report_path) -> None:
     from rich.table import Table
+
+    from ..reports.ik import safe_path_words
 
     out = console()
     out.print(styled(payload['design'], "bold"), f": inverse kinematics, {payload['mechanics']} model, "
@@ -125,7 +130,7 @@ def _print_human(payload, report_path) -> None:
                 table.add_column(col, justify="right", overflow="fold")
         for s in t["solutions"]:
             margin = "none" if s["margin_deg"] is None else f"{s['margin_deg']:.1f}"
-            path = s["path"] + (f" ({s['path_snaps']})" if s["path_snaps"] > 1 else "")
+            path = s["path"] + (f" ({s['path_snaps']})" if s["path_snaps"] > 1 else "") + safe_path_words(s["safe_path"])
             table.add_row(_fmt(s["rho_mm"]), _fmt(s["alpha_deg"]), f"{s['error_mm']:.2g}", margin, path)
         out.print(table)
     if payload.get("configurations_file"):

@@ -49,3 +49,22 @@ def test_bad_input_exits_2_with_the_option_named(tmp_path):
     bad.write_text("x_mm,y_mm,z_mm,dx\n1,2,3,4\n")
     result = runner.invoke(app, ["ik", WEBSTER, "--targets", str(bad)])
     assert result.exit_code == 2 and "dx, dy, dz" in result.output
+
+
+def test_a_solution_reached_only_through_a_snap_carries_a_safe_path_fk_follows_to_it(tmp_path):
+    prototype = str(DESIGNS.parent / "examples" / "snapping_prototype.toml")
+    target = "39.9399,-12.2598,110.8009"  # the tip at (30, 40) mm, (0, 270) deg: the straight way there snaps
+    payload = json.loads(runner.invoke(app, ["ik", prototype, "--target", target, "--json"]).stdout)
+    snapping = [s for s in payload["targets"][0]["solutions"] if s["path"] == "through a snap"]
+    assert snapping and all(s["safe_path"] is not None for s in snapping)
+    for s in snapping:
+        safe = s["safe_path"]
+        assert safe["status"] == "found"
+        rows = tmp_path / "safe.csv"
+        rows.write_text("config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg\n" + "".join(
+            f"w{k},{r[0]!r},{a[0]!r},{r[1]!r},{a[1]!r}\n" for k, (r, a) in enumerate(zip(safe["rho_mm"], safe["alpha_deg"]))))
+        followed = json.loads(runner.invoke(app, ["fk", prototype, "--configs", str(rows), "--json", "--no-stability"]).stdout)
+        assert followed["snaps"] == []
+        np.testing.assert_allclose(followed["configurations"][-1]["tip_mm"], s["tip_mm"], atol=0.01)
+    reachable = [s for s in payload["targets"][0]["solutions"] if s["path"] == "reachable"]
+    assert all(s["safe_path"] is None for s in reachable)
