@@ -82,7 +82,8 @@ def plan(design: Design | str | Path, effects: list[str], budget: int = 10, nois
     result = plan_for_effects(design, list(effects), budget, noise_mm, candidates, seed, markers=chosen,
                               margin_deg=snap_margin_deg)
     if revisits:
-        result = dataclasses.replace(result, revisits=plan_revisits(design, result.rho_mm, result.alpha_deg, revisits))
+        result = dataclasses.replace(result, revisits=plan_revisits(design, result.rho_mm, result.alpha_deg, revisits,
+                                                                    result.routes))
     return result
 
 

@@ -71,6 +71,13 @@ class Candidates:
     snapping: int
     near_a_fold: int
     outside_joint_space: int = 0
+    # per kept configuration: None (the straight path from home and back), or the safe route's waypoints there and
+    # back (K, 2n) [mm, deg] where the straight path snaps (``analysis.safe_path.routes_from_home``)
+    routes: list | None = None
+
+    @property
+    def routed(self) -> int:
+        return sum(r is not None for r in self.routes or [])
 
 
 def path_mechanics(design: Design) -> str:
@@ -78,36 +85,57 @@ def path_mechanics(design: Design) -> str:
     return "rigid" if design.model.effective_mechanics == "rigid" else "transmission"
 
 
-def safe_candidates(design: Design, count: int, seed: int = 0, margin_deg: float = SNAP_MARGIN_DEG) -> Candidates:
+def safe_candidates(design: Design, count: int, seed: int = 0, margin_deg: float = SNAP_MARGIN_DEG,
+                    routes: bool = False) -> Candidates:
     """``candidate_configurations`` the robot reaches from home and leaves for home without a snap, each at least
-    ``margin_deg`` from a fold (eq. 3 with the design's calibrated joints; the rigid model never snaps)."""
+    ``margin_deg`` from a fold (eq. 3 with the design's calibrated joints; the rigid model never snaps). With
+    ``routes``, one whose straight path snaps is kept where a safe route there and back exists (one joint group at
+    a time, or retracting first: ``analysis.safe_path.routes_from_home``), with that route."""
     rho, alpha = candidate_configurations(design, count, seed)
     outside = count - len(rho)
     if len(rho) == 0:
-        return Candidates(rho, alpha, np.zeros(0), 0, 0, outside)
+        return Candidates(rho, alpha, np.zeros(0), 0, 0, outside, [])
     visit = visits_from_home(design, rho, alpha, path_mechanics(design), back_home=True)
-    snapped, margin = visit.snapped, visit.margin_deg
+    snapped, margin = visit.snapped, visit.margin_deg.copy()
     near = ~snapped & (margin < margin_deg)
     keep = ~snapped & ~near
-    return Candidates(rho[keep], alpha[keep], margin[keep], int(snapped.sum()), int(near.sum()), outside)
+    way = [None] * len(rho)
+    if routes and snapped.any():
+        from .safe_path import routes_from_home
+
+        for k, route in zip(np.flatnonzero(snapped), routes_from_home(design, rho[snapped], alpha[snapped], margin_deg)):
+            if route is not None:
+                way[k], margin[k], keep[k] = route[:2], route[2], True
+    return Candidates(rho[keep], alpha[keep], margin[keep], int(snapped.sum()), int(near.sum()), outside,
+                      [way[k] for k in np.flatnonzero(keep)])
 
 
 def default_markers(n: int) -> list[Marker]:
     return [Marker("tip", tube=n - 1)] + [Marker(f"end{i + 1}", tube=i) for i in range(n - 1)]
 
 
-def plan_data(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: list[Marker], labels=None) -> MeasurementSet:
-    """A measurement set with no positions: home, config 1, home, config 2, ... each with ``markers``."""
+def plan_data(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: list[Marker], labels=None,
+              routes=None) -> MeasurementSet:
+    """A measurement set with no positions: home, config 1, home, config 2, ... each with ``markers``; a
+    configuration with a route (``Candidates.routes``) is reached and left through its waypoints."""
     home_rho, home_alpha = np.array(design.joints.home.rho_mm), np.array(design.joints.home.alpha_deg)
+    n = len(home_rho)
     W = len(rho)
     labels = labels or [f"plan_{k + 1}" for k in range(W)]
-    rows_rho, rows_alpha, names, measured = [], [], [], []
+    routes = routes or [None] * W
+    rows_rho, rows_alpha, names, measured, at = [], [], [], [], []
     for k in range(W):
-        rows_rho += [home_rho, rho[k]]
-        rows_alpha += [home_alpha, alpha_deg[k]]
-        names += [f"home before {labels[k]}", labels[k]]
-        measured += [False, True]
-    waypoint = np.repeat(np.arange(1, 2 * W, 2), len(markers))
+        there, back = routes[k] if routes[k] is not None else (np.zeros((0, 2 * n)), np.zeros((0, 2 * n)))
+        rows_rho += [home_rho] + [q[:n] for q in there]
+        rows_alpha += [home_alpha] + [q[n:] for q in there]
+        names += [f"home before {labels[k]}"] + [f"on the way to {labels[k]}"] * len(there)
+        measured += [False] * (1 + len(there))
+        at.append(len(rows_rho))
+        rows_rho += [rho[k]] + [q[:n] for q in back]
+        rows_alpha += [alpha_deg[k]] + [q[n:] for q in back]
+        names += [labels[k]] + [f"on the way back from {labels[k]}"] * len(back)
+        measured += [True] + [False] * len(back)
+    waypoint = np.repeat(np.array(at, dtype=int), len(markers))
     return MeasurementSet("plan", names, np.array(rows_rho, dtype=float), np.array(rows_alpha, dtype=float),
                           np.array(measured), waypoint, [m for _ in range(W) for m in markers],
                           np.zeros((len(waypoint), 3)), np.zeros(len(waypoint), dtype=int))
@@ -185,13 +213,20 @@ class Plan:
     candidates: Candidates  # what the plan chose from
     not_identifiable: dict[str, str] = dataclasses.field(default_factory=dict)  # parameter: why the plan cannot fix it
     revisits: Revisits | None = None  # configurations measured again from both sides (``plan_revisits``)
+    routes: list | None = None  # per planned configuration: None (straight from home and back) or its safe route
+
+    @property
+    def routed(self) -> list[int]:
+        """The planned configurations (0-based) reached by a safe route because the straight path snaps."""
+        return [k for k, r in enumerate(self.routes or []) if r is not None]
 
 
 def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: float = 0.5, candidates: int = 200,
                      seed: int = 0, random_draws: int = 20, markers: list[Marker] | None = None,
-                     margin_deg: float = SNAP_MARGIN_DEG) -> Plan:
+                     margin_deg: float = SNAP_MARGIN_DEG, routes: bool = True) -> Plan:
     """The best ``budget`` configurations to identify ``effects``' parameters (module docstring), measured at
-    ``markers`` (default: the tip and every tube's end), among the safe candidates (``safe_candidates``)."""
+    ``markers`` (default: the tip and every tube's end), among the safe candidates (``safe_candidates``; with
+    ``routes``, also those a safe route reaches where the straight path snaps)."""
     from .diagnosis import mechanics_for, parameters_for
 
     n = len(design.tubes)
@@ -200,7 +235,7 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
     if not names:
         raise ValueError(f"the effects {effects} have no parameters for {n} tubes")
     values = nominal_values(design.robot.nominal, names)
-    drawn = safe_candidates(design, candidates, seed, margin_deg)
+    drawn = safe_candidates(design, candidates, seed, margin_deg, routes)
     if len(drawn.rho_mm) == 0:
         raise ValueError(f"none of {candidates} drawn configurations is reached from home without a snap and "
                          f"{margin_deg:g} deg from a fold ({drawn.outside_joint_space} outside the joint space, "
@@ -208,7 +243,7 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
                          "(--candidates), widen the joint limits or lower the margin (--snap-margin-deg)")
     rho, alpha = drawn.rho_mm, drawn.alpha_deg
     markers = markers or default_markers(n)
-    data = plan_data(design, rho, alpha, markers)
+    data = plan_data(design, rho, alpha, markers, routes=drawn.routes)
     J = point_jacobian(design, data, mechanics, names, values) / noise_mm
     per_config = J.reshape(len(rho), len(markers) * 3, -1)
     infos = np.einsum("kmi,kmj->kij", per_config, per_config)
@@ -232,7 +267,8 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
         random_scores.append(log_det(marginal_information(infos[pick].sum(axis=0), P)))
     return Plan(rho[chosen], alpha[chosen], markers, names, gains[-1],
                 {k: None if k in loose else float(np.sqrt(max(covariance[i, i], 0.0))) for i, k in enumerate(names)},
-                float(np.median(random_scores)), gains, drawn.margin_deg[chosen], drawn, not_identifiable=loose)
+                float(np.median(random_scores)), gains, drawn.margin_deg[chosen], drawn, not_identifiable=loose,
+                routes=[drawn.routes[k] for k in chosen])
 
 
 REVISIT_OVERSHOOT_MM = 5.0  # how far past a configuration a revisit from the other side goes before turning back
@@ -251,11 +287,13 @@ class Revisits:
     passed_over: int
 
 
-def plan_revisits(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, count: int) -> Revisits:
+def plan_revisits(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, count: int, routes: list | None = None) -> Revisits:
     """The first ``count`` planned configurations (in plan order) that can be revisited from both sides: from
     home (the first visit's direction), and from beyond (each joint that moves from home carried on by
     ``REVISIT_OVERSHOOT_MM`` or ``_DEG`` within its limits, then back), the way home -> beyond -> the
-    configuration -> home inside the joint space and without a snap (eq. 3 with the design's calibrated joints)."""
+    configuration -> home inside the joint space and without a snap (eq. 3 with the design's calibrated joints);
+    a configuration with a safe route (``Plan.routes``) is revisited along it: home -> its waypoints there ->
+    beyond -> the configuration -> its waypoints back -> home."""
     n = len(design.tubes)
     home_rho, home_alpha = np.array(design.joints.home.rho_mm, dtype=float), np.array(design.joints.home.alpha_deg, dtype=float)
     rho_bounds, alpha_bounds = joint_bounds(design)
@@ -265,9 +303,16 @@ def plan_revisits(design: Design, rho: np.ndarray, alpha_deg: np.ndarray, count:
     if len(rho) == 0:
         return Revisits(np.zeros(0, dtype=int), np.zeros((0, n)), np.zeros((0, n)), 0)
     inside = np.array([not joint_space_violations(design.robot.nominal, r) for r in beyond_rho], dtype=bool)
-    home_r, home_a = np.broadcast_to(home_rho, rho.shape), np.broadcast_to(home_alpha, rho.shape)
-    _, _, _, snapped = followed_paths(design, np.stack([home_r, beyond_rho, rho, home_r]),
-                                      np.stack([home_a, beyond_alpha, alpha_deg, home_a]), path_mechanics(design))
+    routes = routes or [None] * len(rho)
+    home_q = np.concatenate([home_rho, home_alpha])
+    ways = []
+    for k, route in enumerate(routes):
+        there, back = route if route is not None else (np.zeros((0, 2 * n)), np.zeros((0, 2 * n)))
+        ways.append(np.concatenate([[home_q], there, [np.concatenate([beyond_rho[k], beyond_alpha[k]])],
+                                    [np.concatenate([rho[k], alpha_deg[k]])], back, [home_q]]))
+    W = max(len(w) for w in ways)
+    ways = np.stack([np.concatenate([w, np.repeat(w[-1:], W - len(w), axis=0)]) for w in ways], axis=1)  # (W, K, 2n)
+    _, _, _, snapped = followed_paths(design, ways[..., :n], ways[..., n:], path_mechanics(design))
     fit = inside & ~snapped
     chosen = np.flatnonzero(fit)[:count]
     looked_at = chosen[-1] + 1 if len(chosen) == count and count > 0 else len(rho)
@@ -309,10 +354,11 @@ def separating_configurations(design: Design, first, second, count: int, noise_m
 
 
 def write_plan_csv(path, design: Design, rho: np.ndarray, alpha_deg: np.ndarray, markers: list[Marker], prefix: str = "plan",
-                   revisits: Revisits | None = None) -> None:
-    """The plan in the measurement format, positions left empty for the lab; home waypoints between configurations,
-    then the ``revisits``: each configuration again from home (``<label>_again``) and from beyond it (a waypoint
-    there, then ``<label>_from_beyond``), with the same joint values as written the first time."""
+                   revisits: Revisits | None = None, routes: list | None = None) -> None:
+    """The plan in the measurement format, positions left empty for the lab; home waypoints between configurations
+    (and a configuration's safe route, ``Plan.routes``, as waypoints there and back), then the ``revisits``: each
+    configuration again from home (``<label>_again``) and from beyond it (a waypoint there, then
+    ``<label>_from_beyond``), with the same joint values as written the first time."""
     import csv
 
     n = len(design.tubes)
@@ -326,17 +372,22 @@ def write_plan_csv(path, design: Design, rho: np.ndarray, alpha_deg: np.ndarray,
         writer = csv.writer(handle)
         writer.writerow(header)
 
-        def visit(label, r, a, via=None):
+        def visit(label, r, a, via=None, route=None):
             writer.writerow(["", *home, "", "", "", ""])
+            for q in (route[0] if route is not None else []):
+                writer.writerow(["", *joints(q[:n], q[n:]), "", "", "", ""])
             if via is not None:
                 writer.writerow(["", *joints(*via), "", "", "", ""])
             for m in markers:
                 writer.writerow([label, *joints(r, a), m.name, "", "", ""])
+            for q in (route[1] if route is not None else []):
+                writer.writerow(["", *joints(q[:n], q[n:]), "", "", "", ""])
 
         for k in range(len(rho)):
-            visit(f"{prefix}_{k + 1}", rho[k], alpha_deg[k])
+            visit(f"{prefix}_{k + 1}", rho[k], alpha_deg[k], route=None if routes is None else routes[k])
         if revisits is not None:
             for j, k in enumerate(revisits.index):
-                visit(f"{prefix}_{k + 1}_again", rho[k], alpha_deg[k])
+                route = None if routes is None else routes[k]
+                visit(f"{prefix}_{k + 1}_again", rho[k], alpha_deg[k], route=route)
                 visit(f"{prefix}_{k + 1}_from_beyond", rho[k], alpha_deg[k],
-                      via=(revisits.beyond_rho_mm[j], revisits.beyond_alpha_deg[j]))
+                      via=(revisits.beyond_rho_mm[j], revisits.beyond_alpha_deg[j]), route=route)

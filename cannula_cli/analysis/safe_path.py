@@ -258,29 +258,79 @@ def candidate_paths(robot: Cannula, start_q: np.ndarray, end_q: np.ndarray, rho_
     return unique
 
 
-def safe_candidate_paths(robot: Cannula, candidates: list[np.ndarray], start_psi: np.ndarray, margin_deg: float,
-                         mm_per_deg: float) -> list[list[tuple[np.ndarray, np.ndarray]]]:
-    """The candidate paths (``candidate_paths``) whose every move is safe, shortest first, as (q, psi) waypoints;
-    the moves of all candidates checked a step at a time in one batch."""
-    n = robot.n
-    alive = list(range(len(candidates)))
-    psi = {k: [np.asarray(start_psi, dtype=float)] for k in alive}
+def followed_chains(robot: Cannula, chains: list[np.ndarray], start_psi: np.ndarray, margin_deg: float) -> list[list | None]:
+    """Each path of waypoints (K, 2n) [mm, deg] followed move by move from its start state (``start_psi`` (n,) for
+    all, or (C, n) one each), every move checked by ``safe_moves``: the states at its waypoints, or None where a
+    move is not safe. The moves of all paths are checked a step at a time in one batch."""
+    start_psi = np.asarray(start_psi, dtype=float)
+    starts = np.broadcast_to(start_psi, (len(chains), start_psi.shape[-1]))
+    states: list[list | None] = [[starts[k]] for k in range(len(chains))]
     step = 1
     while True:
-        moving = [k for k in alive if len(candidates[k]) > step]
+        moving = [k for k in range(len(chains)) if states[k] is not None and len(chains[k]) > step]
         if not moving:
-            break
-        q0 = np.array([candidates[k][step - 1] for k in moving])
-        q1 = np.array([candidates[k][step] for k in moving])
-        ok, ends = safe_moves(robot, q0, q1, np.array([psi[k][-1] for k in moving]), margin_deg)
+            return states
+        q0 = np.array([chains[k][step - 1] for k in moving])
+        q1 = np.array([chains[k][step] for k in moving])
+        ok, ends = safe_moves(robot, q0, q1, np.array([states[k][-1] for k in moving]), margin_deg)
         for k, good, end in zip(moving, ok, ends):
             if good:
-                psi[k].append(end)
+                states[k].append(end)
             else:
-                alive.remove(k)
+                states[k] = None
         step += 1
+
+
+def safe_candidate_paths(robot: Cannula, candidates: list[np.ndarray], start_psi: np.ndarray, margin_deg: float,
+                         mm_per_deg: float) -> list[list[tuple[np.ndarray, np.ndarray]]]:
+    """The candidate paths (``candidate_paths``) whose every move is safe, shortest first, as (q, psi) waypoints."""
+    n = robot.n
+    states = followed_chains(robot, candidates, start_psi, margin_deg)
+    alive = [k for k in range(len(candidates)) if states[k] is not None]
     alive.sort(key=lambda k: path_length(candidates[k][:, :n], candidates[k][:, n:], mm_per_deg))
-    return [list(zip(candidates[k], psi[k])) for k in alive]
+    return [list(zip(candidates[k], states[k])) for k in alive]
+
+
+def routes_from_home(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, margin_deg: float = SNAP_MARGIN_DEG,
+                     mm_per_deg: float = MM_PER_DEG) -> list[tuple[np.ndarray, np.ndarray, float] | None]:
+    """For configurations (N, n) [mm, deg]: a safe way from home there and back, each way one of
+    ``candidate_paths`` (one joint group at a time, or retracting first; eq. 3), the shortest whose way back (the
+    same waypoints reversed, from the state it arrives in) is safe too. Each as (waypoints there, waypoints back)
+    (K, 2n) between home and the configuration, exclusive, and the margin [deg] where it arrives; None where no
+    candidate is safe both ways."""
+    robot = design.robot
+    n = robot.n
+    home = design.joints.home
+    home_q = np.concatenate([home.rho_mm, home.alpha_deg]).astype(float)
+    rho_bounds, _ = joint_bounds(design)
+    psi_home = start_state(robot, home.rho_mm, home.alpha_deg, home.rho_mm, home.alpha_deg)
+    chains, owner = [], []
+    for k in range(len(rho_mm)):
+        for chain in candidate_paths(robot, home_q, np.concatenate([rho_mm[k], alpha_deg[k]]), rho_bounds[:, 0], rho_bounds[:, 1]):
+            chains.append(chain)
+            owner.append(k)
+    guarded = margin_deg + GUARD_DEG
+    there = followed_chains(robot, chains, psi_home, guarded)
+    forward = [c for c in range(len(chains)) if there[c] is not None]
+    back = followed_chains(robot, [chains[c][::-1] for c in forward], np.array([there[c][-1] for c in forward]), guarded) \
+        if forward else []
+    out: list[tuple[np.ndarray, np.ndarray, float] | None] = [None] * len(rho_mm)
+    best = [np.inf] * len(rho_mm)
+    arrival: dict[int, np.ndarray] = {}
+    for c, states in zip(forward, back):
+        if states is None:
+            continue
+        k = owner[c]
+        length = 2 * path_length(chains[c][:, :n], chains[c][:, n:], mm_per_deg)
+        if length < best[k]:
+            best[k], out[k], arrival[k] = length, (chains[c][1:-1], chains[c][::-1][1:-1]), there[c][-1]
+    if arrival:  # each route's margin where it arrives, on the branch it arrives on
+        ks = sorted(arrival)
+        rho, alpha = _true_joints(robot, rho_mm[ks], alpha_deg[ks])
+        margin = np.degrees(np.min(fold_distances(robot.tubes, rho, alpha, np.array([arrival[k] for k in ks])), axis=(1, 2)))
+        for k, m in zip(ks, margin):
+            out[k] = out[k] + (float(m),)
+    return out
 
 
 def lattice_levels(low: np.ndarray, high: np.ndarray, start: np.ndarray, end: np.ndarray, n: int,

@@ -67,17 +67,25 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
     except ValueError as exc:
         where = "--candidates" if "drawn configurations" in str(exc) else "--effects"
         raise SpecError(source, [Problem(where, str(exc))]) from None
-    write_plan_csv(out, design, result.rho_mm, result.alpha_deg, result.markers, revisits=result.revisits)
+    write_plan_csv(out, design, result.rho_mm, result.alpha_deg, result.markers, revisits=result.revisits,
+                   routes=result.routes)
     again = result.revisits
     payload = {
         "design": design.name, "effects": names, "parameters": result.names, "budget": budget,
-        "configurations": [{"rho_mm": r.tolist(), "alpha_deg": a.tolist(), "snap_margin_deg": float(m)}
-                           for r, a, m in zip(result.rho_mm, result.alpha_deg, result.margin_deg)],
+        "configurations": [{"rho_mm": r.tolist(), "alpha_deg": a.tolist(), "snap_margin_deg": float(m),
+                            "route": None if w is None else {"there": w[0].tolist(), "back": w[1].tolist()}}
+                           for r, a, m, w in zip(result.rho_mm, result.alpha_deg, result.margin_deg,
+                                                 result.routes or [None] * len(result.rho_mm))],
+        "route_meaning": ("a configuration whose straight path from home or back snaps, reached and left by a safe "
+                          "route instead (one joint group at a time, or retracting first; rows 'there' and 'back' "
+                          "are [rho1, ..., alpha1, ...] in mm and deg, written as waypoint rows of the plan)"),
         "snap_margin_deg": snap_margin_deg,
         "planned": len(result.rho_mm),
         "left_out": {"outside_joint_space": result.candidates.outside_joint_space,
-                     "snap_on_the_way": result.candidates.snapping, "near_a_fold": result.candidates.near_a_fold,
-                     "drawn": candidates},
+                     "snap_on_the_way": result.candidates.snapping - result.candidates.routed,
+                     "near_a_fold": result.candidates.near_a_fold, "drawn": candidates},
+        "routed_candidates": result.candidates.routed,
+        "routed_planned": len(result.routed),
         "markers": [m.name for m in result.markers],
         "criterion": result.criterion, "random_criterion": result.random_criterion,
         "criterion_description": "log det of the effects' Fisher information with the measurement frame marginalised",
@@ -103,11 +111,14 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
     c.print(styled(design.name, "bold"), f": {planned} configurations for {', '.join(names)} (markers {', '.join(payload['markers'])}, noise {noise_mm:g} mm)", sep="")
     left = payload["left_out"]
     c.print(f"chosen among the drawn configurations reached from home and back without a snap and at least "
-            f"{snap_margin_deg:g} deg from a fold ({left['snap_on_the_way']} left out for a snap on the way, "
+            f"{snap_margin_deg:g} deg from a fold ({payload['routed_candidates']} whose straight path snaps kept with a "
+            f"safe route instead, {left['snap_on_the_way']} left out for a snap on the way with none found, "
             f"{left['near_a_fold']} for a fold nearer, {left['outside_joint_space']} outside the joint space)")
     for k, conf in enumerate(payload["configurations"]):
         margin = "no fold within a turn" if not math.isfinite(conf["snap_margin_deg"]) else f"{conf['snap_margin_deg']:.1f} deg to a fold"
-        c.print(f"  {k + 1}: rho = {conf['rho_mm']} mm, alpha = {conf['alpha_deg']} deg ({margin})")
+        route = "" if conf["route"] is None else (f"; by a safe route of {len(conf['route']['there'])} waypoint(s) there "
+                                                  f"and {len(conf['route']['back'])} back: the straight path snaps")
+        c.print(f"  {k + 1}: rho = {conf['rho_mm']} mm, alpha = {conf['alpha_deg']} deg ({margin}{route})")
     c.print(f"criterion (log det, frame marginalised): {result.criterion:.2f}; the same number of random configurations: {result.random_criterion:.2f}")
     for name, std in result.expected_std.items():
         if std is None:

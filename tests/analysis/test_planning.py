@@ -76,9 +76,10 @@ def test_a_candidate_a_model_cannot_solve_is_left_out_of_the_suggestion_and_its_
 
 
 def test_every_planned_configuration_is_reached_and_left_without_a_snap_and_away_from_a_fold(webster_design):
-    """On the prototype, whose random configurations often snap on the way from home: the plan leaves those out,
-    and forward kinematics (its own continuation) confirms the straight path from home to each planned
-    configuration and back does not snap, and that each sits at least the margin from a fold (its stability)."""
+    """On the prototype, whose random configurations often snap on the way from home: the plan reaches those by a
+    safe route or leaves them out, and forward kinematics (its own continuation) confirms that the way from home to
+    each planned configuration and back, as planned (straight, or through its route's waypoints), does not snap,
+    that each sits at least the margin from a fold (its stability), and that a routed one's straight path snaps."""
     from cannula_cli.core.differential import configuration_stability
     from cannula_cli.core.forward import forward_kinematics
 
@@ -86,12 +87,22 @@ def test_every_planned_configuration_is_reached_and_left_without_a_snap_and_away
     assert plan.candidates.snapping > 5  # the filter had work to do
     assert np.all(plan.margin_deg >= 10.0)
     robot = webster_design.robot
-    home_rho, home_alpha = np.array(webster_design.joints.home.rho_mm), np.radians(webster_design.joints.home.alpha_deg)
-    for rho, alpha in zip(plan.rho_mm, np.radians(plan.alpha_deg)):
-        rho_path, alpha_path = robot.joints(np.stack([home_rho, rho, home_rho]), np.stack([home_alpha, alpha, home_alpha]))
+    n = robot.n
+    home_rho, home_alpha = np.array(webster_design.joints.home.rho_mm), np.array(webster_design.joints.home.alpha_deg)
+    for rho, alpha, route in zip(plan.rho_mm, plan.alpha_deg, plan.routes):
+        there, back = route if route is not None else (np.zeros((0, 2 * n)), np.zeros((0, 2 * n)))
+        rows = np.concatenate([[np.concatenate([home_rho, home_alpha])], there, [np.concatenate([rho, alpha])], back,
+                               [np.concatenate([home_rho, home_alpha])]])
+        rho_path, alpha_path = robot.joints(rows[:, :n], np.radians(rows[:, n:]))
         fk = forward_kinematics(robot.tubes, rho_path, alpha_path)
-        assert not fk.snaps, (rho, np.degrees(alpha))
-        assert np.degrees(configuration_stability(fk, 1).margin_rad) >= 10.0 - 1e-3  # from fk's own equilibrium
+        assert not fk.snaps, (rho, alpha)
+        at = 1 + len(there)
+        assert np.degrees(configuration_stability(fk, at).margin_rad) >= 10.0 - 1e-3  # from fk's own equilibrium
+        if route is not None:
+            rho_path, alpha_path = robot.joints(np.stack([home_rho, rho, home_rho]), np.radians(np.stack([home_alpha, alpha, home_alpha])))
+            assert forward_kinematics(robot.tubes, rho_path, alpha_path).snaps, "a route only where the straight way snaps"
+    without = plan_for_effects(webster_design, ["angle_offset"], budget=6, candidates=80, margin_deg=10.0, routes=False)
+    assert without.routed == [] and without.candidates.routed == 0
 
 
 def test_revisits_from_both_sides_measure_the_rig_s_floor_and_its_hysteresis(tmp_path):
@@ -110,7 +121,7 @@ def test_revisits_from_both_sides_measure_the_rig_s_floor_and_its_hysteresis(tmp
     plan = api.plan(design, ["backlash"], budget=6, candidates=60, revisits=3)
     assert len(plan.revisits.index) == 3 and plan.revisits.passed_over == 0
     plan_file = tmp_path / "plan.csv"
-    write_plan_csv(plan_file, design, plan.rho_mm, plan.alpha_deg, plan.markers, revisits=plan.revisits)
+    write_plan_csv(plan_file, design, plan.rho_mm, plan.alpha_deg, plan.markers, revisits=plan.revisits, routes=plan.routes)
     jitter_mm, out = 0.02, tmp_path / "measured.csv"
     result = CliRunner().invoke(app, ["simulate", str(DESIGNS / "webster2008.toml"), str(plan_file), "-o", str(out),
                                       "--effects", "backlash", "--set", "alpha2_backlash_deg=4", "--noise-mm",
