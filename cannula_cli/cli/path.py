@@ -113,7 +113,7 @@ def _print_human(payload: dict, asked_for_file: bool) -> None:
     out.print(styled(payload["design"], "bold"), f": path from {payload['from']['label']} to {payload['to']['label']}, "
               f"{payload['mechanics']} model, margin {payload['snap_margin_deg']:g} deg: ", styled(STATUS_WORDS[payload["status"]], colour), sep="")
     out.print(payload["verdict"], markup=False, highlight=False)
-    table = Table(title="the paths (length: " + payload["metric"]["meaning"] + ")")
+    table = Table(title="the paths (" + payload["metric"]["meaning"] + ")")
     for col in HEADLINE_HEADER:
         table.add_column(col, justify="right" if col != "path" else "left", overflow="fold")
     for row in headline_rows(payload):

@@ -86,7 +86,8 @@ def path_payload(design, answer, start_label: str, end_label: str) -> dict:
 
 
 def _joints(rho, alpha) -> str:
-    return f"rho = ({', '.join(f'{v:g}' for v in rho)}) mm, alpha = ({', '.join(f'{v:g}' for v in alpha)}) deg"
+    return (f"rho = ({', '.join(f'{v:.2f}'.rstrip('0').rstrip('.') for v in rho)}) mm, "
+            f"alpha = ({', '.join(f'{v:.1f}'.rstrip('0').rstrip('.') for v in alpha)}) deg")
 
 
 def _margin(value) -> str:
@@ -139,7 +140,7 @@ def verdict(payload: dict) -> str:
     nearest = payload["nearest"]
     near = "" if nearest is None else (
         f" The safe configuration found nearest the end: {_joints(nearest['rho_mm'], nearest['alpha_deg'])}, "
-        f"{_margin(nearest['margin_deg'])} from a fold, {nearest['distance']:.1f} away.")
+        f"{_margin(nearest['margin_deg'])} from a fold, {nearest['distance']:.1f} mm from the end in the path metric.")
     if status == "impossible":
         return (f"No safe path exists within the joint limits under the {payload['search_mechanics']} model. "
                 + proof_words(payload) + near)
