@@ -207,10 +207,12 @@ def _branch_key(psi: np.ndarray) -> tuple:
 def _least_coupled_translation(robot: Cannula, rho_low: np.ndarray, rho_high: np.ndarray) -> np.ndarray:
     """The commanded translation (n,) [mm] inside the limits and the joint space where the tubes' bending
     couplings sum least (eq. 3's A_ab): where turning them costs the least twist, on a grid of up to 9 values a
-    joint."""
+    joint and ``TRANSLATION_GRID`` in all."""
     L = np.array([t.L for t in robot.nominal.tubes])
     d = robot.nominal.preshaped_lengths
-    axes = [np.linspace(lo, hi, 9) if hi > lo else np.array([lo]) for lo, hi in zip(rho_low, rho_high)]
+    moving = max(1, int(np.sum(rho_high > rho_low)))
+    per_axis = max(2, min(9, int(TRANSLATION_GRID ** (1.0 / moving))))
+    axes = [np.linspace(lo, hi, per_axis) if hi > lo else np.array([lo]) for lo, hi in zip(rho_low, rho_high)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(rho_low))
     rho = robot.joints(grid, np.zeros_like(grid))[0]
     inside = in_joint_space(L, d, rho)
@@ -220,18 +222,35 @@ def _least_coupled_translation(robot: Cannula, rho_low: np.ndarray, rho_high: np
     return grid[inside][int(np.argmin(total))]
 
 
+TRANSLATION_GRID = 4096  # translations tried for the least coupled one at most
+ALL_ORDERS_UP_TO = 4  # groups whose every order is tried (4! = 24); more: the few orders an operator would try
+
+
+def _orders(count: int) -> list[tuple[int, ...]]:
+    """Orders of moving ``count`` groups: every one for a few, else forward, backward and each group first or
+    last with the others in order."""
+    from itertools import permutations
+
+    if count <= ALL_ORDERS_UP_TO:
+        return list(permutations(range(count)))
+    forward = tuple(range(count))
+    orders = {forward, forward[::-1]}
+    for g in forward:
+        rest = tuple(i for i in forward if i != g)
+        orders |= {(g,) + rest, rest + (g,)}
+    return sorted(orders)
+
+
 def candidate_paths(robot: Cannula, start_q: np.ndarray, end_q: np.ndarray, rho_low: np.ndarray,
                     rho_high: np.ndarray) -> list[np.ndarray]:
     """Paths an operator would try, as waypoints (K, 2n) [mm, deg]: the joints moved one group at a time (all
-    translations together, each tube's rotation alone) in every order, and retracting to the least coupled
-    translation first (``_least_coupled_translation``), turning there (together, or one tube at a time in
-    every order) and returning."""
-    from itertools import permutations
-
+    translations together, each tube's rotation alone) in every order (``_orders``), and retracting to the least
+    coupled translation first (``_least_coupled_translation``), turning there (together, or one tube at a time
+    in every order) and returning."""
     n = robot.n
     groups = [np.arange(n)] + [np.array([n + i]) for i in range(n)]
     out = []
-    for order in permutations(range(len(groups))):
+    for order in _orders(len(groups)):
         q, chain = start_q.copy(), [start_q.copy()]
         for g in order:
             if np.any(q[groups[g]] != end_q[groups[g]]):
@@ -244,7 +263,7 @@ def candidate_paths(robot: Cannula, start_q: np.ndarray, end_q: np.ndarray, rho_
         retracted = np.concatenate([rho_free, start_q[n:]])
         turned = np.concatenate([rho_free, end_q[n:]])
         out.append(np.array([start_q, retracted, turned, end_q]))
-        for order in permutations(range(n)):
+        for order in _orders(n):
             q, chain = retracted.copy(), [start_q, retracted]
             for i in order:
                 q = q.copy()

@@ -164,3 +164,29 @@ def test_turning_every_tube_alike_turns_the_path():
     snaps, margin = independently_followed(design, np.concatenate([[[30.0, 40.0]], answer.path.rho_mm]),
                                            np.concatenate([[[0.0, 0.0]], shifted]))
     assert not snaps and margin >= MARGIN_DEG
+
+
+@pytest.mark.slow
+def test_under_the_rod_model_the_path_holds_where_eq3_s_shortest_snaps():
+    """The prototype to alpha2 = 300 deg under the rod model: the straight path snaps (at 291 deg); the path found
+    is followed again by the rod model's continuation at 1 deg steps through samples 2.5 deg / 1.25 mm apart, and
+    every sample's rod-model margin measured."""
+    from cannula_cli.core.cosserat import follow_rod_path
+    from cannula_cli.core.differential import rod_fold_distances
+
+    design = load_design(PROTOTYPE)
+    answer = plan_safe_path(design, [30, 40], [0, 0], [30, 40], [0, 300], "distributed", MARGIN_DEG)
+    assert answer.straight.snaps and answer.status == "found", answer.searched
+    rows_rho, rows_alpha = [np.array(design.joints.home.rho_mm, float)], [np.array(design.joints.home.alpha_deg, float)]
+    p_rho, p_alpha = answer.path.rho_mm, answer.path.alpha_deg
+    for k in range(len(p_rho) - 1):
+        pieces = int(np.ceil(max(np.max(np.abs(p_alpha[k + 1] - p_alpha[k])) / 2.5, np.max(np.abs(p_rho[k + 1] - p_rho[k])) / 1.25, 1)))
+        for t in np.linspace(0, 1, pieces + 1)[(0 if k == 0 else 1):]:
+            rows_rho.append(p_rho[k] + t * (p_rho[k + 1] - p_rho[k]))
+            rows_alpha.append(p_alpha[k] + t * (p_alpha[k + 1] - p_alpha[k]))
+    rho, alpha = design.robot.joints(np.array(rows_rho), np.radians(rows_alpha))
+    path = follow_rod_path(design.robot.tubes, rho, alpha, "distributed", max_step_rad=np.radians(1.0))
+    assert not [s for s in path.snaps if s.segment >= 1]
+    margins = [np.degrees(np.min(rod_fold_distances(design.robot.tubes, rho[k], alpha[k], path.x[k])))
+               for k in range(1, len(rho))]
+    assert min(margins) >= MARGIN_DEG

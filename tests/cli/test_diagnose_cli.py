@@ -117,7 +117,9 @@ def test_plan_takes_the_rigs_markers_and_a_snap_margin(tmp_path):
     payload = json.loads(result.stdout)
     assert payload["markers"] == ["tip", "s=15"] and payload["snap_margin_deg"] == 8.0
     assert all(c["snap_margin_deg"] is None or c["snap_margin_deg"] >= 8.0 for c in payload["configurations"])
-    assert payload["left_out"]["snap_on_the_way"] > 0
+    # the rule had work to do: candidates whose straight path snaps, each kept with a safe route or left out
+    assert payload["routed_candidates"] + payload["left_out"]["snap_on_the_way"] > 0
+    assert payload["routed_planned"] == sum(c["route"] is not None for c in payload["configurations"])
     measured_rows = [line.split(",") for line in out.read_text().splitlines()[1:] if line.split(",")[0]]
     assert sorted({row[5] for row in measured_rows}) == ["s=15", "tip"]
     for args, expected in ((("--markers", "tip,tool"), "--markers: the tool marker's offset from the tip is not known"),
