@@ -310,10 +310,25 @@ def safe_candidate_paths(robot: Cannula, candidates: list[np.ndarray], start_psi
     return [list(zip(candidates[k], states[k])) for k in alive]
 
 
+def few_candidate_paths(robot: Cannula, start_q: np.ndarray, end_q: np.ndarray, rho_low: np.ndarray,
+                        rho_high: np.ndarray) -> list[np.ndarray]:
+    """The three paths an operator tries first, as waypoints (K, 2n) [mm, deg]: translate then turn, turn then
+    translate, and retract to the least coupled translation, turn, and return (``candidate_paths`` has every
+    order; this is for many configurations at once)."""
+    n = robot.n
+    turned = np.concatenate([start_q[:n], end_q[n:]])
+    translated = np.concatenate([end_q[:n], start_q[n:]])
+    out = [np.array([start_q, translated, end_q]), np.array([start_q, turned, end_q])]
+    rho_free = _least_coupled_translation(robot, rho_low, rho_high)
+    if rho_free is not None:
+        out.append(np.array([start_q, np.concatenate([rho_free, start_q[n:]]), np.concatenate([rho_free, end_q[n:]]), end_q]))
+    return out
+
+
 def routes_from_home(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, margin_deg: float = SNAP_MARGIN_DEG,
                      mm_per_deg: float = MM_PER_DEG) -> list[tuple[np.ndarray, np.ndarray, float] | None]:
     """For configurations (N, n) [mm, deg]: a safe way from home there and back, each way one of
-    ``candidate_paths`` (one joint group at a time, or retracting first; eq. 3), the shortest whose way back (the
+    ``few_candidate_paths`` (translate or turn first, or retract first; eq. 3), the shortest whose way back (the
     same waypoints reversed, from the state it arrives in) is safe too. Each as (waypoints there, waypoints back)
     (K, 2n) between home and the configuration, exclusive, and the margin [deg] where it arrives; None where no
     candidate is safe both ways."""
@@ -325,7 +340,8 @@ def routes_from_home(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, 
     psi_home = start_state(robot, home.rho_mm, home.alpha_deg, home.rho_mm, home.alpha_deg)
     chains, owner = [], []
     for k in range(len(rho_mm)):
-        for chain in candidate_paths(robot, home_q, np.concatenate([rho_mm[k], alpha_deg[k]]), rho_bounds[:, 0], rho_bounds[:, 1]):
+        for chain in few_candidate_paths(robot, home_q, np.concatenate([rho_mm[k], alpha_deg[k]]), rho_bounds[:, 0],
+                                         rho_bounds[:, 1]):
             chains.append(chain)
             owner.append(k)
     guarded = margin_deg + GUARD_DEG
