@@ -22,7 +22,7 @@ def save_figure(fig, path) -> Path:
     return path
 
 
-MAX_NAMED_SHAPES = 4  # configurations a shape plot names one by one in its legend
+MAX_NAMED_SHAPES = 20  # configurations a shape plot names one by one in its legend, each in a colour of its own
 
 
 def merged_shapes(shapes):
@@ -39,68 +39,112 @@ def merged_shapes(shapes):
     return merged
 
 
+def configuration_colours(count: int):
+    """One colour per configuration: categorical up to ``MAX_NAMED_SHAPES`` (tab20's dark shades first, so
+    neighbours differ), a sequential map beyond (with a colour bar)."""
+    if count <= 10:
+        return [plt.get_cmap("tab10")(k) for k in range(count)]
+    if count <= MAX_NAMED_SHAPES:
+        return [plt.get_cmap("tab20")(k) for k in list(range(0, 20, 2)) + list(range(1, 20, 2))][:count]
+    return [plt.get_cmap("viridis")(k / (count - 1)) for k in range(count)]
+
+
+def tube_widths(n: int) -> list[float]:
+    """Line width [pt] of each tube, outermost widest, so that every tube shows on both sides of the one inside."""
+    return [3.0 + 8.0 * (n - i) / n for i in range(n)]
+
+
 def plot_shapes(shapes, tube_names, title: str, path) -> Path:
     """3-D view and two projections of one or more backbones; each tube's extent drawn.
 
-    ``shapes`` is a list of (label, Shape).
-    """
+    ``shapes`` is a list of (label, Shape). One configuration is drawn a colour per tube; several a colour per
+    configuration, the tubes told apart by width (the outer ones paler), each named in the legend."""
+    from matplotlib import patheffects
+
     shapes = merged_shapes(shapes)
-    few = len(shapes) <= MAX_NAMED_SHAPES  # more would fill the figure with legend: the title says how many
-    if not few:
-        title += f" ({len(shapes)} configurations, each tip marked)"
-    fig = plt.figure(figsize=(16, 6.8))
-    grid = fig.add_gridspec(1, 3, width_ratios=[1.25, 1.0, 1.0], wspace=0.45)
+    several = len(shapes) > 1
+    named = len(shapes) <= MAX_NAMED_SHAPES
+    n = len(tube_names)
+    widths = tube_widths(n)
+    colours = configuration_colours(len(shapes))
+    # each side view as wide as its data at the scale of z (at least a third of z's), so that neither the panel
+    # nor its axis is left empty; the figure as wide as the panels then need
+    all_p = np.concatenate([s.p for _, s in shapes])
+    low, high = all_p.min(axis=0), all_p.max(axis=0)
+    pad = 0.05 * max(high[2] - low[2], 1.0)  # room for the tubes' widths and the markers at the ends
+    z_span = high[2] - low[2] + 2 * pad
+    side_span = [max(high[k] - low[k] + 2 * pad, z_span / 3) for k in (0, 1)]
+    ratios = [1.4, side_span[0] / z_span, side_span[1] / z_span]
+    fig = plt.figure(figsize=(min(18.0, max(11.0, 2.0 + 5.0 * sum(ratios))), 6.8))
+    grid = fig.add_gridspec(1, 3, width_ratios=ratios, wspace=0.3, left=0.02, right=0.98)
     ax3 = fig.add_subplot(grid[0], projection="3d")
     ax_xz = fig.add_subplot(grid[1])
     ax_yz = fig.add_subplot(grid[2])
-    n = len(tube_names)
-    styles = ["-", "--", ":", "-."]
     for c, (label, shape) in enumerate(shapes):
-        # outer tubes first and thickest, so every inner tube shows where it emerges
-        for i in range(n):
-            mask = shape.s <= shape.end_s[i] + 1e-9
-            p = shape.p[mask]
-            width = 1.5 + 2.5 * (n - i) * min(1.0, 5.0 / n)  # outer tubes drawn thicker, the outermost at most 14 pt
-            colour = TUBE_COLOURS[i % len(TUBE_COLOURS)]
-            tube_label = f"tube {i + 1} ({tube_names[i]})" if c == 0 else None
-            ls = styles[c % len(styles)]
-            ax3.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=width, ls=ls, label=tube_label, zorder=2 + i)
-            ax_xz.plot(p[:, 0], p[:, 2], color=colour, lw=width, ls=ls, zorder=2 + i, label=tube_label)
-            ax_yz.plot(p[:, 1], p[:, 2], color=colour, lw=width, ls=ls, zorder=2 + i)
+        for i in range(n):  # outer tubes first and widest, each outlined, so every inner tube shows where it emerges
+            p = shape.p[shape.s <= shape.end_s[i] + 1e-9]
+            if several:  # the configuration's colour, paler for the outer tubes
+                paleness = 0.55 * (n - 1 - i) / max(n - 1, 1)
+                colour = tuple(np.asarray(colours[c][:3]) * (1 - paleness) + paleness)
+            else:
+                colour = TUBE_COLOURS[i % len(TUBE_COLOURS)]
+            outline = [patheffects.Stroke(linewidth=widths[i] + 1.5, foreground="0.15"), patheffects.Normal()]
+            tube_label = f"tube {i + 1} ({tube_names[i]})" if not several and c == 0 else None
+            ax3.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=0.5 * widths[i], zorder=2 + i)
+            for ax, (a, b) in ((ax_xz, (0, 2)), (ax_yz, (1, 2))):
+                ax.plot(p[:, a], p[:, b], color=colour, lw=widths[i], solid_capstyle="butt", path_effects=outline,
+                        zorder=2 + i + c * n, label=tube_label if ax is ax_xz else None)
+        end_colour = [TUBE_COLOURS[i % len(TUBE_COLOURS)] for i in range(n)] if not several else [colours[c]] * n
+        for i in range(n - 1):  # the innermost tube's end is the tip
             end = shape.ends[i]
-            end_label = f"distal end of tube {i + 1}" if c == 0 else None
-            ax_xz.plot(end[0], end[2], "|", color=colour, ms=12, mew=2, zorder=10, label=end_label)
-            ax_yz.plot(end[1], end[2], "|", color=colour, ms=12, mew=2, zorder=10)
+            end_label = (f"distal end of tube {i + 1}" if not several else "distal end of a tube") \
+                if c == 0 and (not several or i == 0) else None
+            for ax, (a, b) in ((ax_xz, (0, 2)), (ax_yz, (1, 2))):
+                ax.plot(end[a], end[b], "o", mfc="white", mec=end_colour[i], mew=2, ms=7, zorder=100,
+                        label=end_label if ax is ax_xz else None)
         tip = shape.T_tip[:3, 3]
-        marker = "o^sDvP*X"[c % 8]
-        ax3.scatter(*tip, color="k", marker=marker, s=30)
-        ax_xz.plot(tip[0], tip[2], "k" + marker, ms=5, label=f"tip at {label}" if few else None)
-        ax_yz.plot(tip[1], tip[2], "k" + marker, ms=5)
-    if 1 < len(shapes) and few:  # which line style is which configuration
-        for c, (label, _) in enumerate(shapes):
-            ax_xz.plot([], [], color="0.3", lw=2, ls=styles[c % len(styles)], label=f"configuration: {label}")
-    all_p = np.concatenate([s.p for _, s in shapes])
+        tip_colour = colours[c] if several else "k"
+        ax3.scatter(*tip, color=tip_colour, edgecolor="k", marker="o", s=30)
+        for ax, (a, b) in ((ax_xz, (0, 2)), (ax_yz, (1, 2))):
+            ax.plot(tip[a], tip[b], "o", mfc=tip_colour, mec="k", ms=6, zorder=101,
+                    label=("tip" if several else f"tip at {label}") if c == 0 and ax is ax_xz else None)
+    legend_axes = ax_xz
+    if several:  # the key: which colour is which configuration, which width which tube
+        for i in range(n):
+            ax_xz.plot([], [], color="0.6", lw=widths[i], solid_capstyle="butt", label=f"tube {i + 1} ({tube_names[i]})"
+                       + (", widest" if i == 0 else ", narrowest" if i == n - 1 else ""))
+        if named:
+            for c, (label, _) in enumerate(shapes):
+                ax_xz.plot([], [], color=colours[c], lw=4, label=label)
+        else:
+            mappable = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(1, len(shapes)))
+            fig.colorbar(mappable, ax=ax_yz, fraction=0.05, label="configuration (order given)")
+            title += f" ({len(shapes)} configurations, coloured in the order given)"
     span = max(np.ptp(all_p, axis=0).max(), 1.0)
-    centre = 0.5 * (all_p.max(axis=0) + all_p.min(axis=0))
+    centre = 0.5 * (high + low)
     for setter, k in ((ax3.set_xlim, 0), (ax3.set_ylim, 1), (ax3.set_zlim, 2)):
         setter(centre[k] - span / 2, centre[k] + span / 2)
     ax3.set_xlabel("x [mm]")
     ax3.set_ylabel("y [mm]")
     ax3.set_zlabel("z [mm]", labelpad=2)
-    ax3.set_box_aspect(None, zoom=0.85)  # room for the z label beside the next panel
+    ax3.set_box_aspect(None, zoom=1.0)
     ax3.set_title("3-D shape (base frame)")
-    for ax, xl, name in ((ax_xz, "x [mm]", "side view, x-z"), (ax_yz, "y [mm]", "side view, y-z")):
+    for k, (ax, xl, name) in enumerate(((ax_xz, "x [mm]", "side view, x-z"), (ax_yz, "y [mm]", "side view, y-z"))):
         ax.set_xlabel(xl)
         ax.set_ylabel("z [mm]")
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlim(centre[k] - side_span[k] / 2, centre[k] + side_span[k] / 2)
+        ax.set_ylim(low[2] - pad, high[2] + pad)
+        ax.set_aspect("equal", adjustable="box")
         ax.grid(True, alpha=0.3)
         ax.set_title(name)
     # one legend, below the side views, so that it covers no tube
-    handles, names = ax_xz.get_legend_handles_labels()
-    legend = fig.legend(handles, names, loc="lower center", bbox_to_anchor=(0.6, 0.0), fontsize=7, ncol=3, frameon=False)
-    for line in legend.get_lines():  # a thick tube's sample would cover its label
-        line.set_linewidth(min(line.get_linewidth(), 4.0))
-    fig.subplots_adjust(bottom=0.1 + 0.035 * int(np.ceil(len(names) / 3)))
+    handles, names = legend_axes.get_legend_handles_labels()
+    ncol = 3 if max(len(s) for s in names) < 45 else 2
+    legend = fig.legend(handles, names, loc="lower center", bbox_to_anchor=(0.5, 0.0), fontsize=7, ncol=ncol,
+                        frameon=False)
+    for line in legend.get_lines():  # a thick tube's sample would cover its label; halved, the widths still rank
+        line.set_linewidth(max(0.5 * line.get_linewidth(), 1.5))
+    fig.subplots_adjust(bottom=0.1 + 0.03 * int(np.ceil(len(names) / ncol)))
     fig.suptitle(title)
     return save_figure(fig, path)
 
