@@ -108,7 +108,7 @@ def plot_tube_set(review: Review, path) -> Path:
     ax_cs.set_xlabel("[mm]")
     ax_cs.set_ylabel("[mm]")
     ax_cs.set_title("cross-section to scale")
-    ax_cs.legend(fontsize=7, loc="upper right")
+    ax_cs.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the rings, over none
     fig.suptitle(f"{design.name}: the tube set")
     fig.tight_layout()
     return save_figure(fig, path)
@@ -127,18 +127,24 @@ def plot_workspace(review: Review, path) -> Path:
     fig, axes = plt.subplots(1, 3, figsize=(15, 5.6), layout="constrained")
     margin = np.minimum(w.margin_deg, 360.0) if w.margin_deg is not None else np.full(len(w.tip_mm), 360.0)
     points = None
+    low, high = w.tip_mm.min(axis=0), w.tip_mm.max(axis=0)
+    pad = 0.04 * float(np.max(high - low))
     for ax, (a, b) in zip(axes, ((0, 1), (0, 2), (1, 2))):
+        # a red ring (red is in no part of viridis) under each sample reached through a snap: the ring shows, the
+        # sample's colour stays uncovered
+        ax.plot(w.tip_mm[w.snapped, a], w.tip_mm[w.snapped, b], "o", ms=5.5, mfc="none", mew=0.8, color="#e41a1c",
+                label="a snap on the way from home (ringed)", zorder=1)
         points = ax.scatter(w.tip_mm[:, a], w.tip_mm[:, b], c=margin, s=3, cmap="viridis", vmin=0.0, vmax=360.0,
-                            label="reached from home (colour: snap margin)")
-        # magenta is in no part of viridis: the crosses stay visible on its yellow end as on its purple one
-        ax.plot(w.tip_mm[w.snapped, a], w.tip_mm[w.snapped, b], "x", ms=3.5, mew=0.9, color="#e7298a",
-                label="a snap on the way from home")
+                            label="reached from home (colour: snap margin)", zorder=2)
         ax.set_xlabel(f"tip {'xyz'[a]} [mm]")
         ax.set_ylabel(f"tip {'xyz'[b]} [mm]")
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlim(low[a] - pad, high[a] + pad)
+        ax.set_ylim(low[b] - pad, high[b] + pad)
+        ax.set_aspect("equal", adjustable="box")  # to scale, the panel as tall as the data rather than the axis
         ax.grid(True, alpha=0.3)
         ax.set_title(f"{'xyz'[a]}-{'xyz'[b]} projection (base frame)")
-    axes[0].legend(fontsize=7, markerscale=3, loc="best")
+    handles, names = axes[0].get_legend_handles_labels()
+    fig.legend(handles[::-1], names[::-1], fontsize=8, markerscale=2, loc="outside lower center", ncol=2)
     fig.colorbar(points, ax=list(axes), label="snap margin [deg] (360: none within a turn)", shrink=0.85)
     fig.suptitle(f"{review.design.name}: tip positions of {len(w.tip_mm)} joint values drawn inside the joint limits, "
                  f"each reached from home ({review.mechanics} model);\ncolour: the smallest rotation of one tube, the "
