@@ -119,6 +119,14 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, s
         else:
             beyond = (f"\n(beta = {1000 * cf.beta:.2f} 1/m: it would snap beyond a critical overlap of "
                       f"{cf.critical_overlap_mm:.1f} mm)" if np.isfinite(cf.critical_overlap_mm) else "")
+    notes = []
+    if cf is None and l2.size:
+        notes.append("no closed form: the corrected eq. (11) holds for two tubes of one curved section each")
+        bracket = overlap_bracket(snap_map)
+        if bracket is not None and bracket[0] is not None:
+            ax.axvline(bracket[1], color="grey", ls=":", label=f"shortest swept overlap that snaps, {bracket[1]:.1f} mm")
+        notes.append("critical overlap " + critical_overlap_words(snap_map, cf))
+        notes.append(_monotone_words(l2, up))
     if fit is not None:
         ax.plot(fit.l2_mm, fit.observed_deg, "k^", label="observed snaps")
     ax.axhline(180, color="grey", lw=0.5)
@@ -133,7 +141,7 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, s
     ax.set_xlabel(f"curved overlap l2 of tube {snap_map.rotate + 1} and tube {snap_map.against + 1} [mm]")
     ax.set_ylabel(f"relative rotation alpha{snap_map.rotate + 1} - alpha{snap_map.against + 1} at the snap [deg]")
     ax.set_title(f"{design.name}{f' ({stage})' if stage else ''}: where {names[snap_map.rotate]} snaps against "
-                 f"{names[snap_map.against]}")
+                 f"{names[snap_map.against]}" + "".join(f"\n{n}" for n in notes if n), fontsize=9 if notes else None)
     ax.grid(True, alpha=0.3)
     if ax.get_legend_handles_labels()[0]:  # below the axes: snaps can fill any corner of them
         ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, frameon=False)
@@ -141,31 +149,49 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, s
     return save_figure(fig, path)
 
 
+def _monotone_words(l2_mm, snap_deg) -> str:
+    """What a snap curve does that the two-tube closed form's (monotone) does not: an earliest snap inside the
+    sweep, in words (empty where the curve is monotone)."""
+    finite = np.isfinite(snap_deg)
+    l2_mm, snap_deg = np.asarray(l2_mm)[finite], np.asarray(snap_deg)[finite]
+    if len(snap_deg) < 3:
+        return ""
+    k = int(np.argmin(snap_deg))
+    if 0 < k < len(snap_deg) - 1 and min(snap_deg[0], snap_deg[-1]) - snap_deg[k] > 1.0:
+        return (f"not monotone: the earliest snap, at {snap_deg[k]:.0f} deg, is at l2 = {l2_mm[k]:.0f} mm, later at "
+                f"shorter and longer overlaps")
+    return ""
+
+
 def plot_landscapes(design, snap_map: SnapMap, relative_degs, path) -> Path:
-    """Energy over (psi_against, psi_rotate) at chosen relative rotations (Fig. 5), rotating up."""
+    """Energy over (psi_against, psi_rotate) at chosen relative rotations (Fig. 5), rotating up, on one colour
+    scale so that the panels compare."""
     entry = snap_map.entries[landscape_index(snap_map)]
     r, a = snap_map.rotate, snap_map.against
     cols = len(relative_degs)
-    fig, axes = plt.subplots(1, cols, figsize=(4.2 * cols, 4.4), squeeze=False)
-    for ax, rel in zip(axes[0], relative_degs):
-        land = energy_landscape(snap_map, rel)
+    lands = [energy_landscape(snap_map, rel) for rel in relative_degs]
+    levels = np.linspace(min(float(np.min(land.energy_mJ)) for land in lands),
+                         max(float(np.max(land.energy_mJ)) for land in lands), 31)
+    fig, axes = plt.subplots(1, cols, figsize=(3.9 * cols + 1.2, 4.6), squeeze=False, layout="constrained")
+    cs = None
+    for ax, land in zip(axes[0], lands):
         A, R = np.meshgrid(np.degrees(land.psi_against), np.degrees(land.psi_rotate), indexing="xy")
-        cs = ax.contourf(A, R, land.energy_mJ, levels=30, cmap="viridis")
-        ax.contour(A, R, land.energy_mJ, levels=30, colors="k", linewidths=0.2)
+        cs = ax.contourf(A, R, land.energy_mJ, levels=levels, cmap="viridis")
+        ax.contour(A, R, land.energy_mJ, levels=levels, colors="k", linewidths=0.2)
         ax.plot(np.degrees(land.robot_psi[a]), np.degrees(land.robot_psi[r]), "r*", ms=14, label="robot (continuation)")
         for q in land.saddles:
             ax.plot(np.degrees(q[a]), np.degrees(q[r]), "wX", ms=9, mec="k", label="saddle")
         for q in land.other_minima:
             ax.plot(np.degrees(q[a]), np.degrees(q[r]), "wo", ms=7, mec="k", label="other minimum")
-        handles, labels = ax.get_legend_handles_labels()
-        unique = dict(zip(labels, handles))
-        ax.legend(unique.values(), unique.keys(), fontsize=7, loc="lower right")
         ax.set_xlabel(f"psi{a + 1} [deg]")
         ax.set_ylabel(f"psi{r + 1} [deg]")
         ax.set_title(f"alpha{r + 1} - alpha{a + 1} = {land.relative_deg:.0f} deg")
-        fig.colorbar(cs, ax=ax, label="energy, eq. (3) [mJ]", shrink=0.8)
+    fig.colorbar(cs, ax=list(axes[0]), label="energy, eq. (3) [mJ] (one scale for all panels)", shrink=0.85)
+    unique = {}
+    for ax in axes[0]:  # one legend under the panels: on them it would cover contours
+        unique.update(zip(*ax.get_legend_handles_labels()[::-1]))
+    fig.legend(unique.values(), unique.keys(), fontsize=8, loc="outside lower center", ncol=len(unique))
     fig.suptitle(f"{design.name}: energy landscape at l2 = {entry.l2_mm:.1f} mm while rotating up")
-    fig.tight_layout()
     return save_figure(fig, path)
 
 
@@ -187,7 +213,7 @@ def plot_hysteresis(design, snap_map: SnapMap, path) -> Path:
     ax.set_ylabel(f"relative tube angle psi{r + 1} - psi{a + 1} at the curves [deg]")
     ax.set_title(f"{design.name}: hysteresis at l2 = {entry.l2_mm:.1f} mm")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, frameon=False)  # snap lines cross any corner
     return save_figure(fig, path)
 
 
@@ -196,7 +222,7 @@ def plot_tip_path(design, snap_map: SnapMap, path) -> Path:
     entry = snap_map.entries[p]
     steps = int(round(snap_map.max_deg / snap_map.step_deg))
     tips = snap_map.tips[:, p]
-    fig, ax = plt.subplots(figsize=(6.5, 6))
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
     ax.plot(tips[: steps + 1, 0], tips[: steps + 1, 1], "-", color="#d62728", label="tip, rotating up")
     ax.plot(tips[steps:, 0], tips[steps:, 1], "-", color="#1f77b4", lw=1, label="tip, rotating back down")
     for angle, part, colour, name in ((entry.snap_alpha_deg, slice(0, steps + 1), "#d62728", "up"), (entry.return_alpha_deg, slice(steps, None), "#1f77b4", "down")):
@@ -209,10 +235,14 @@ def plot_tip_path(design, snap_map: SnapMap, path) -> Path:
         ax.plot(*seg[j, :2], "o", color=colour, label=f"snap {name}: tip jumps {jumps[j]:.1f} mm")
     ax.set_xlabel("tip x [mm]")
     ax.set_ylabel("tip y [mm]")
-    ax.set_aspect("equal", adjustable="datalim")
+    low, high = tips[:, :2].min(axis=0), tips[:, :2].max(axis=0)
+    pad = 0.05 * float(np.max(high - low))
+    ax.set_xlim(low[0] - pad, high[0] + pad)
+    ax.set_ylim(low[1] - pad, high[1] + pad)
+    ax.set_aspect("equal", adjustable="box")  # to scale, the panel as wide as the path rather than the axis
     ax.grid(True, alpha=0.3)
     ax.set_title(f"{design.name}: tip path seen from above, l2 = {entry.l2_mm:.1f} mm")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, frameon=False)
     return save_figure(fig, path)
 
 
@@ -224,15 +254,45 @@ def plot_beta_fit(design, fit: BetaFit, path) -> Path:
     ax.plot(fit.l2_mm, fit.observed_deg, "ko", label="observed snaps")
     ax.plot(fine, np.degrees(snap_relative_angle(fine, fit.beta_per_m * 1e-3)), "-", color="#d62728",
             label=f"fit: beta = {fit.beta_per_m:.2f} +- {fit.ci95_per_m:.2f} 1/m (95 %)")
-    for b, style in ((fit.beta_per_m - fit.ci95_per_m, ":"), (fit.beta_per_m + fit.ci95_per_m, ":")):
-        ax.plot(fine, np.degrees(snap_relative_angle(fine, b * 1e-3)), style, color="#d62728", lw=0.8)
+    low, high = (np.degrees(snap_relative_angle(fine, b * 1e-3)) for b in (fit.beta_per_m - fit.ci95_per_m,
+                                                                           fit.beta_per_m + fit.ci95_per_m))
+    ax.fill_between(fine, low, high, color="#d62728", alpha=0.15, lw=0,
+                    label=f"the curve at beta's 95 % interval ({beta_band_words(fit)})")
     ax.axvline(fit.critical_overlap_mm, color="grey", ls="--", label=f"predicted critical overlap {fit.critical_overlap_mm:.1f} mm")
     ax.set_xlabel("curved overlap l2 [mm]")
     ax.set_ylabel("relative rotation at the snap [deg]")
     ax.set_title(f"{design.name}: bifurcation parameter fitted to observed snaps")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="lower right")  # the observed snaps climb from lower left to upper right
     return save_figure(fig, path)
+
+
+def outside_band(fit: BetaFit) -> np.ndarray:
+    """(P,) True where an observed snap lies outside the curves of beta's 95 % interval."""
+    from ..core.two_tube import snap_relative_angle
+
+    low, high = (np.degrees(snap_relative_angle(fit.l2_mm, b * 1e-3)) for b in (fit.beta_per_m - fit.ci95_per_m,
+                                                                                fit.beta_per_m + fit.ci95_per_m))
+    return (fit.observed_deg < np.minimum(low, high)) | (fit.observed_deg > np.maximum(low, high))
+
+
+def beta_band_words(fit: BetaFit) -> str:
+    """How many observed snaps lie outside the band, in words."""
+    return f"{int(np.sum(outside_band(fit)))} of {len(fit.l2_mm)} snaps outside"
+
+
+def misfit_words(fit: BetaFit) -> str:
+    """The residuals' trend in words: a run of one sign at each end is a misfit of the closed form's shape, not
+    scatter (scatter changes sign about every other point)."""
+    order = np.argsort(fit.l2_mm)
+    residual = fit.residuals_deg[order]
+    signs = np.sign(residual[residual != 0])
+    runs = 1 + int(np.sum(signs[1:] != signs[:-1])) if len(signs) else 0
+    text = (f"Residuals (predicted minus observed) from {residual[0]:+.1f} deg at l2 = {fit.l2_mm[order][0]:.1f} mm to "
+            f"{residual[-1]:+.1f} deg at {fit.l2_mm[order][-1]:.1f} mm, in {runs} run{'s' if runs != 1 else ''} of one sign")
+    if len(signs) >= 5 and runs <= 2:
+        return text + ": a systematic misfit of the curve's shape, not scatter about it."
+    return text + "."
 
 
 def fit_payload(fit: BetaFit, expected=None) -> dict:
@@ -317,7 +377,7 @@ def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, lan
         text = (
             f"beta = {fit.beta_per_m:.2f} 1/m, 95 % interval +-{fit.ci95_per_m:.2f} 1/m (least squares on the corrected eq. (11), "
             f"Student's t on the Jacobian's standard error, as nlinfit); predicted critical overlap {fit.critical_overlap_mm:.2f} mm; "
-            f"RMS residual {fit.rms_deg:.2f} deg."
+            f"RMS residual {fit.rms_deg:.2f} deg; {beta_band_words(fit)} the band of that interval. {misfit_words(fit)}"
         )
         if "expected_range_per_m" in fit_info:
             low, high = fit_info["expected_range_per_m"]
