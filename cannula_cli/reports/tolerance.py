@@ -45,6 +45,50 @@ def headline_parameters(result: Propagation) -> list[str]:
     return two_tube or [n for n in names if n.startswith(("beta_", "B_"))][:4] or names[:4]
 
 
+_PARAMETER_WORDS = {"b1": "b1 = c3/c1, eq. (7)", "b2": "b2 = c1/c2, torsional stiffness ratio",
+                    "beta": "the bifurcation parameter beta", "B": "the bending stiffness ratio B",
+                    "critical_overlap": "the critical overlap", "snap_full_overlap": "the snap at full overlap"}
+_QUANTITY_WORDS = {"E_GPa": "Young's modulus", "G_GPa": "shear modulus", "poisson": "Poisson's ratio",
+                   "od_mm": "outer diameter", "id_mm": "inner diameter", "transmission_mm": "transmission length",
+                   "length_mm": "length", "curvature_per_mm": "curvature"}
+
+
+def parameter_symbol(name: str) -> str:
+    """A parameter's symbol without its unit: "beta", "beta (tubes 1-2)", "c2"."""
+    base = name
+    for suffix in ("_Nmm_per_rad", "_per_m", "_mm", "_deg"):
+        base = base.removesuffix(suffix)
+    stem, _, pair = base.rpartition("_")
+    if stem and len(pair) == 2 and pair.isdigit():
+        return f"{stem} (tubes {pair[0]}-{pair[1]})"
+    return base
+
+
+def parameter_words(name: str) -> str:
+    """A parameter in words with its unit, for a title: "the bifurcation parameter beta [1/m]"."""
+    symbol = parameter_symbol(name)
+    stem, _, pair = symbol.partition(" (")
+    if stem in _PARAMETER_WORDS:
+        words = _PARAMETER_WORDS[stem] + (f" ({pair}" if pair else "")
+    elif stem.startswith("c") and stem[1:].isdigit():
+        words = f"torsional stiffness c{stem[1:]} of tube {stem[1:]}'s transmission"
+    else:
+        words = symbol
+    return f"{words} [{unit_of(name)}]"
+
+
+def quantity_words(quantity) -> str:
+    """A toleranced quantity in words with its unit: "tube 2 (wire) Young's modulus [GPa]"."""
+    field = quantity.key[1]
+    unit = "" if quantity.unit == "-" else f" [{quantity.unit}]"
+    return quantity.name.removesuffix(field) + _QUANTITY_WORDS.get(field, field) + unit
+
+
+def share_words(share: float) -> str:
+    """A share of variance, to the digit that keeps a small one from reading 0 %."""
+    return f"{100 * share:.0f} %" if share >= 0.01 else f"{100 * share:.1f} %"
+
+
 def plot_tornado(design, result: Propagation, names, path) -> Path:
     """Each tolerance moved to its low and its high end alone: the signed change of each parameter
     (first order, eq. 13), largest at the top; tolerances below 0.1 % of the variance left out."""
@@ -54,7 +98,8 @@ def plot_tornado(design, result: Propagation, names, path) -> Path:
     shown = max(sum(1 for v in result.contributions[n].values() if v >= 0.001) for n in names)
     columns = min(2, len(names))  # two panels a row: each needs the width of its long tolerance labels
     rows = int(np.ceil(len(names) / columns))
-    fig, axes = plt.subplots(rows, columns, figsize=(7.0 * columns, (0.42 * shown + 1.6) * rows + 0.8), squeeze=False)
+    fig, axes = plt.subplots(rows, columns, figsize=(7.5 * columns, (0.42 * shown + 1.6) * rows + 1.2), squeeze=False,
+                             layout="constrained")
     for ax in axes.flat[len(names):]:
         ax.set_visible(False)
     for ax, name in zip(axes.flat, names):
@@ -68,15 +113,14 @@ def plot_tornado(design, result: Propagation, names, path) -> Path:
         ax.barh(y, high, color="#ff7f0e", label="quantity at the high end")
         ax.axvline(0, color="k", lw=0.8)
         ax.set_yticks(y)
-        ax.set_yticklabels([f"{q} ({100 * shares[q]:.0f} %)" for q in order], fontsize=9)
-        ax.set_xlabel(f"change of {name} [{unit_of(name)}]")
-        ax.set_title(name, fontsize=11)
+        ax.set_yticklabels([f"{quantity_words(quantities[index[q]])} ({share_words(shares[q])})" for q in order], fontsize=9)
+        ax.set_xlabel(f"change of {parameter_symbol(name)} [{unit_of(name)}]")
+        ax.set_title(parameter_words(name), fontsize=11)
         ax.grid(True, axis="x", alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=9, frameon=False)
+    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=9, frameon=False)
     fig.suptitle(f"{design.name}: what each tolerance does to each parameter\n(first order, eq. 13; "
-                 f"share of variance in brackets, below 0.1 % left out)", fontsize=11)
-    fig.tight_layout(rect=(0, 0.5 / fig.get_figheight(), 1, 1))
+                 f"share of variance in brackets, tolerances below 0.1 % of it left out)", fontsize=12)
     return save_figure(fig, path)
 
 
@@ -86,11 +130,22 @@ def unit_of(name: str) -> str:
         if name.endswith(suffix):
             return unit
     return "-"
+
+
+def density_unit(unit: str) -> str:
+    """The unit of a probability density over a quantity of ``unit``: per (1/m) is m."""
+    if unit == "-":
+        return "-"
+    return unit[2:] if unit.startswith("1/") else f"1/{unit}"
+
+
 HISTOGRAM_QUANTILES = (0.005, 0.995)  # a ratio of random stiffnesses has heavy tails: the axes show the middle 99 %
 
 
 def plot_histograms(design, result: Propagation, names, path) -> Path:
-    fig, axes = plt.subplots(1, len(names), figsize=(4.6 * len(names), 4.4), squeeze=False)
+    """The Monte Carlo samples of each parameter, with the first-order range, the samples' own and the paper's drawn
+    as bars above them, one height each, so that none hides another."""
+    fig, axes = plt.subplots(1, len(names), figsize=(4.8 * len(names), 4.8), squeeze=False, layout="constrained")
     low_q, high_q = HISTOGRAM_QUANTILES
     for ax, name in zip(axes[0], names):
         r = result.parameter(name)
@@ -98,26 +153,30 @@ def plot_histograms(design, result: Propagation, names, path) -> Path:
         v = v[np.isfinite(v)]
         lo, hi = np.quantile(v, [low_q, high_q])
         lo, hi = min(lo, r.low), max(hi, r.high)
-        if name in PAPER_RANGES:
-            lo, hi = min(lo, PAPER_RANGES[name][0]), max(hi, PAPER_RANGES[name][1])
+        paper = PAPER_RANGES.get(name) if design.name == "webster2008" else None
+        if paper:
+            lo, hi = min(lo, paper[0]), max(hi, paper[1])
         outside = float(np.mean((v < lo) | (v > hi)))
-        ax.hist(v[(v >= lo) & (v <= hi)], bins=80, range=(lo, hi), density=True, color="#9ecae1",
-                label=f"Monte Carlo ({len(v):,} samples; {100 * outside:.1f} % beyond the axis)")
-        ax.axvspan(r.low, r.high, color="#d62728", alpha=0.15, label="first order, +-1 sigma")
-        ax.axvline(r.mc_low, color="k", ls="--", lw=0.8, label="Monte Carlo 15.9-84.1 %")
-        ax.axvline(r.mc_high, color="k", ls="--", lw=0.8)
-        if name in PAPER_RANGES:
-            for x in PAPER_RANGES[name]:
-                ax.axvline(x, color="#2ca02c", lw=1.2, label="paper's range" if x == PAPER_RANGES[name][0] else None)
+        heights, _, _ = ax.hist(v[(v >= lo) & (v <= hi)], bins=80, range=(lo, hi), density=True, color="#9ecae1",
+                                label=f"Monte Carlo ({len(v):,} samples; {100 * outside:.1f} % beyond the axis)")
+        top = float(np.max(heights))
+        bars = [((r.low, r.high), "#d62728", "first order, +-1 sigma"),
+                ((r.mc_low, r.mc_high), "k", "Monte Carlo, 15.9 to 84.1 %")]
+        if paper:
+            bars.append((paper, "#2ca02c", "the paper's range (Sec. VI-B)"))
+        for k, ((a, b), colour, label) in enumerate(bars):
+            y = top * (1.1 + 0.1 * k)
+            ax.plot([a, b], [y, y], "-", color=colour, lw=2.5, label=label, solid_capstyle="butt")
+            ax.plot([a, b], [y, y], "|", color=colour, ms=10, mew=2)
         unit = unit_of(name)
         ax.set_xlim(lo, hi)
-        ax.set_xlabel(f"{name} [{unit or '-'}]")
-        ax.set_ylabel(f"probability density [per {unit}]" if unit and unit != "-" else "probability density")
-        ax.set_title(name, fontsize=10)
+        ax.set_ylim(0, top * (1.15 + 0.1 * len(bars)))
+        ax.set_xlabel(f"{parameter_symbol(name)} [{unit}]")
+        ax.set_ylabel(f"probability density [{density_unit(unit)}]")
+        ax.set_title(parameter_words(name), fontsize=10)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=9, frameon=False)
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=9, frameon=False)
     fig.suptitle(f"{design.name}: parameter distributions from the tolerances (axes: the middle 99 % of the samples)")
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
     return save_figure(fig, path)
 
 
