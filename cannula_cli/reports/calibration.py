@@ -220,27 +220,31 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
     variables = point_variables(data)
     names = np.array([m.name for m in data.markers])
     fig, axes = plt.subplots(len(results), len(variables), figsize=(4.0 * len(variables), 3.4 * len(results) + 0.6),
-                             squeeze=False, layout="constrained")
+                             squeeze=False, layout="constrained", sharey="row")
     for row, result in enumerate(results):
         for col, v in enumerate(variables):
             ax = axes[row, col]
             for k, marker in enumerate(data.marker_names):
                 mask = names == marker
+                # hollow and half-transparent: many points share a joint value, and each stays countable
                 ax.plot(v.values[mask], result.after.distances_mm[mask], MARKER_STYLES[k % len(MARKER_STYLES)],
-                        color=TUBE_COLOURS[k % len(TUBE_COLOURS)], ms=4, label=marker)
+                        color=TUBE_COLOURS[k % len(TUBE_COLOURS)], ms=5, mfc="none", mew=1.0, alpha=0.7, label=marker)
             if noise_mm is not None:
                 ax.axhspan(0.0, NOISE_DISTANCE_95 * noise_mm, color="0.85", zorder=0,
                            label=f"noise alone (95 % below {NOISE_DISTANCE_95 * noise_mm:.2f} mm)")
             ax.set_xlabel(v.label)
-            ax.set_ylabel("point error of the fitted model [mm]")
-            ax.set_title(labels[row] if labels else f"{result.mechanics} model", fontsize=9)
+            if col == 0:
+                ax.set_ylabel("point error of the fitted model [mm]")
+            model = labels[row] if labels else f"{result.mechanics} model"
+            ax.set_title(f"{model}: against {v.label.rpartition(' [')[0]}", fontsize=9)
             ax.grid(True, alpha=0.3)
             ax.set_ylim(bottom=0)
     # one legend for the figure, below the panels: inside one it would cover points
     handles, names_shown = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, names_shown, loc="outside lower center", ncol=len(names_shown), fontsize=8, title="marker",
                title_fontsize=8)
-    fig.suptitle(f"{design.name}: each model's error at every measured point against the joint variables")
+    fig.suptitle(f"{design.name}: each model's error at every measured point against the joint variables"
+                 + ("\n(each row on its own error scale)" if len(results) > 1 else ""))
     return save_figure(fig, path)
 
 
@@ -303,7 +307,7 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
     # the worst configuration, and the worst at another translation (Fig. 9 shows one of each)
     other = [label for label in ordered[1:] if not np.allclose(rho_of[label], rho_of[ordered[0]])]
     worst_labels = (ordered[:1] + (other[:1] if other else ordered[1:2]))[:count]
-    fig, axes = plt.subplots(len(worst_labels), 2, figsize=(11, 5.0 * len(worst_labels)), squeeze=False)
+    fig, axes = plt.subplots(len(worst_labels), 2, figsize=(8.5, 5.0 * len(worst_labels)), squeeze=False)
     styles = ["-", "--", ":", "-."]
     for row, label in enumerate(worst_labels):
         k = data.labels.index(label)
@@ -322,12 +326,12 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
         error = measured - predicted
         span = float(np.ptp(np.concatenate([measured, predicted]), axis=0).max()) or 1.0
         largest = float(np.max(np.linalg.norm(error, axis=1))) or 1e-9
-        magnify = 10.0 ** np.floor(np.log10(max(0.08 * span / largest, 1.0)))
+        magnify = magnification(0.15 * span / largest)  # the largest arrow about a seventh of the shape
         for ax, (a, b) in zip(axes[row], ((0, 2), (1, 2))):
-            ax.plot(measured[:, a], measured[:, b], "ko", ms=6, mfc="none", mew=1.5, label="measured")
+            ax.plot(measured[:, a], measured[:, b], "ko", ms=5, mfc="none", mew=1.2, label="measured", zorder=3)
             ax.quiver(predicted[:, a], predicted[:, b], magnify * error[:, a], magnify * error[:, b], angles="xy",
-                      scale_units="xy", scale=1.0, color="#d62728", width=0.004,
-                      label=f"error of the {best.mechanics} model x {magnify:g}")
+                      scale_units="xy", scale=1.0, color="#ff7f0e", units="dots", width=3.0, headwidth=3.5, zorder=4,
+                      label=f"error of the {best.mechanics} model, drawn x {magnify:g}")
             names_here = [m.name for m, keep in zip(data.markers, mask) if keep]
             seen = set()
             for j, (name, point) in enumerate(zip(names_here, measured)):
@@ -338,16 +342,31 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
                             fontsize=7)
             ax.set_xlabel(f"{'xyz'[a]} [mm] (base frame)")
             ax.set_ylabel(f"{'xyz'[b]} [mm] (base frame)")
-            ax.set_aspect("equal", adjustable="datalim")
+            low, high = ax.dataLim.x0, ax.dataLim.x1
+            pad = 0.06 * (ax.dataLim.y1 - ax.dataLim.y0)  # room for the markers' names
+            ax.set_xlim(low - pad, high + pad)
+            ax.set_aspect("equal", adjustable="box")  # to scale, the panel as wide as the shapes rather than the axis
             ax.grid(True, alpha=0.3)
-            rho = ", ".join(f"{v:g}" for v in data.rho_mm[k])
-            alpha = ", ".join(f"{v:g}" for v in data.alpha_deg[k])
-            ax.set_title(f"{label}: rho = [{rho}] mm, alpha = [{alpha}] deg ({'xyz'[a]}-{'xyz'[b]} view)", fontsize=9)
-            ax.legend(fontsize=7)
+            ax.set_title(f"{label}, {'xyz'[a]}-{'xyz'[b]} view", fontsize=9)
+        # the row's legend beside its right panel, under the joint values: inside either panel it would cover the
+        # shape's base or its tip
+        rho = ", ".join(f"{v:g}" for v in data.rho_mm[k])
+        alpha = ", ".join(f"{v:g}" for v in data.alpha_deg[k])
+        axes[row, 1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.03, 1.0), title_fontsize=8,
+                            title=f"{label}:\nrho = [{rho}] mm, alpha = [{alpha}] deg", alignment="left")
     fig.suptitle(f"{design.name}: measured against calibrated shapes at the worst configuration"
                  + (" (top) and the worst at another translation (bottom)" if len(worst_labels) > 1 else ""))
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def magnification(factor: float) -> float:
+    """The largest of 1, 2, 5, 10, 20, ... not above ``factor`` (at least 1): arrows drawn that many times their
+    length."""
+    if factor <= 1.0:
+        return 1.0
+    decade = 10.0 ** np.floor(np.log10(factor))
+    return float(max(step * decade for step in (1, 2, 5) if step * decade <= factor))
 
 
 def _parameter_rows(result: CalibrationResult) -> list[list]:
