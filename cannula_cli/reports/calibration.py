@@ -210,17 +210,19 @@ def _noise_level(result: CalibrationResult) -> float | None:
 
 
 def plot_residuals(design, results: list[CalibrationResult], path, labels: list[str] | None = None,
-                   noise_mm: float | None = None) -> Path:
+                   noise_mm: float | None = None, one_scale: bool = False) -> Path:
     """Error of every point of each fitted model against every joint and derived variable, per model (or
     ``labels``), with the band the noise alone fills (``noise_mm`` per coordinate: 95 % of its point distances lie
-    below 2.80 sigma)."""
+    below 2.80 sigma). Each row has its own error scale, or all one with ``one_scale`` (rows to compare, as a
+    diagnosis's before and after)."""
     from .figures import TUBE_COLOURS, save_figure, plt  # matplotlib loads only when a figure is drawn
 
     data = results[0].data
     variables = point_variables(data)
     names = np.array([m.name for m in data.markers])
     fig, axes = plt.subplots(len(results), len(variables), figsize=(4.0 * len(variables), 3.4 * len(results) + 0.6),
-                             squeeze=False, layout="constrained", sharey="row")
+                             squeeze=False, layout="constrained",
+                             sharey="all" if one_scale else "row")
     for row, result in enumerate(results):
         for col, v in enumerate(variables):
             ax = axes[row, col]
@@ -244,7 +246,8 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
     fig.legend(handles, names_shown, loc="outside lower center", ncol=len(names_shown), fontsize=8, title="marker",
                title_fontsize=8)
     fig.suptitle(f"{design.name}: each model's error at every measured point against the joint variables"
-                 + ("\n(each row on its own error scale)" if len(results) > 1 else ""))
+                 + (("\n(one error scale for all rows)" if one_scale else "\n(each row on its own error scale)")
+                    if len(results) > 1 else ""))
     return save_figure(fig, path)
 
 

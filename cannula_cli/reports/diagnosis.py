@@ -312,7 +312,7 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
     residual_labels = ["before: design model"] + ([f"after: + {', '.join(diagnosis.recommended)}"] if len(diagnosis.steps) > 1 else [])
     noise_mm = None if diagnosis.noise_rms_mm is None else diagnosis.noise_rms_mm / np.sqrt(3.0)
     figures.append(("residuals", plot_residuals(design, residual_fits, folder / f"{stem}_residuals.png", residual_labels,
-                                                noise_mm)))
+                                                noise_mm, one_scale=True)))
     if diagnosis.dependence:
         figures.append(("where the rest lives", plot_where_the_rest_lives(design, data, diagnosis,
                                                                          folder / f"{stem}_where_the_rest_lives.png")))

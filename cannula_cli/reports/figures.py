@@ -22,6 +22,21 @@ def save_figure(fig, path) -> Path:
     return path
 
 
+def plain_log_axis(axis) -> None:
+    """A log axis's tick labels as plain numbers (0.6, not 6x10^-1), on the ticks matplotlib would label."""
+    from matplotlib.ticker import LogFormatter
+
+    class PlainLogFormatter(LogFormatter):
+        def _num_to_string(self, x, vmin, vmax):
+            return f"{x:g}"
+
+    axis.set_major_formatter(PlainLogFormatter())
+    axis.set_minor_formatter(PlainLogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.4)))
+
+
+MAX_LABELLED_CONFIGURATIONS = 40  # configurations named one by one on an axis; beyond, every k-th
+
+
 MAX_NAMED_SHAPES = 20  # configurations a shape plot names one by one in its legend, each in a colour of its own
 
 
@@ -165,14 +180,20 @@ def plot_error_falling(title: str, labels: list[str], train_mm, heldout_mm, per_
     bars.set_xticks(x)
     bars.set_xticklabels(labels, rotation=20, ha="right", fontsize=8)
     bars.set_ylabel("RMS point error [mm]")
-    bars.set_title("per model", fontsize=9)
+    bars.set_title("per model" + ("\n(one model: give more designs or effects\nto see the error fall)" if K == 1 else ""),
+                   fontsize=9)
     bars.grid(True, axis="y", alpha=0.3)
     order = np.argsort(np.asarray(per_configuration_mm)[0])[::-1]  # the first model's worst configuration first
     for k in range(K):
         lines.plot(np.arange(len(order)), np.asarray(per_configuration_mm)[k][order], "o-", ms=3, lw=1,
                    color=TUBE_COLOURS[k % len(TUBE_COLOURS)], label=labels[k])
     lines.set_yscale("log")
-    lines.set_xlabel(f"configuration ({len(order)}, worst for '{labels[0]}' first)")
+    plain_log_axis(lines.yaxis)
+    every = int(np.ceil(len(order) / MAX_LABELLED_CONFIGURATIONS))
+    lines.set_xticks(np.arange(0, len(order), every))
+    lines.set_xticklabels([configuration_labels[k] for k in order[::every]], rotation=90, fontsize=6)
+    lines.set_xlabel(f"configuration ({len(order)}, worst for '{labels[0]}' first"
+                     + (f", every {every}th named" if every > 1 else "") + ")")
     lines.set_ylabel("held-out RMS error [mm] (log scale)")
     left_out = int(np.sum((~np.isfinite(np.asarray(per_configuration_mm, dtype=float))).any(axis=0)))
     lines.set_title("per configuration" + (f" ({left_out} not drawn: held out, a model predicted them on another branch)"
