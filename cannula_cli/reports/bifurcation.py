@@ -107,18 +107,14 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, s
     if np.any(np.isfinite(down)):
         ax.plot(l2, down, "s", ms=4, color="#1f77b4", label="return snap, rotating back down")
     cf = snap_map.closed_form
-    beyond = ""
-    if cf is not None and l2.size:
+    snaps = bool(np.any(np.isfinite(up)))
+    if cf is not None and l2.size and snaps:
         fine = np.linspace(l2.min(), l2.max(), 400)
         if np.any(np.isfinite(cf.snap_deg(fine))):
             ax.plot(fine, cf.snap_deg(fine), "-", color="k", lw=1,
                     label=f"closed form, corrected eq. (11), beta = {1000 * cf.beta:.2f} 1/m")
             ax.plot(fine, 360 - cf.snap_deg(fine), "--", color="k", lw=1, label="closed form, 360 deg minus it")
-        if l2.min() <= cf.critical_overlap_mm <= l2.max() or np.any(np.isfinite(up)):
-            ax.axvline(cf.critical_overlap_mm, color="grey", ls=":", label=f"critical overlap {cf.critical_overlap_mm:.1f} mm")
-        else:
-            beyond = (f"\n(beta = {1000 * cf.beta:.2f} 1/m: it would snap beyond a critical overlap of "
-                      f"{cf.critical_overlap_mm:.1f} mm)" if np.isfinite(cf.critical_overlap_mm) else "")
+        ax.axvline(cf.critical_overlap_mm, color="grey", ls=":", label=f"critical overlap {cf.critical_overlap_mm:.1f} mm")
     notes = []
     if cf is None and l2.size:
         notes.append("no closed form: the corrected eq. (11) holds for two tubes of one curved section each")
@@ -130,13 +126,25 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, s
     if fit is not None:
         ax.plot(fit.l2_mm, fit.observed_deg, "k^", label="observed snaps")
     ax.axhline(180, color="grey", lw=0.5)
-    if l2.size and not np.any(np.isfinite(up)):
-        # nothing snaps: say so over the overlaps swept (and keep the axes on them, not on the critical overlap)
-        ax.set_xlim(l2.min() - 1.0, max(l2.max(), l2.min() + 1.0) + 1.0)
+    if l2.size and not snaps:
+        # nothing snaps: the overlaps swept, and where the closed form puts the first snap beyond them (near enough
+        # to draw beside them)
+        notes.insert(0, f"no snap at overlaps {l2.min():.1f}-{l2.max():.1f} mm within a full turn")
+        ax.axvspan(l2.min(), max(l2.max(), l2.min() + 0.5), color="#1f77b4", alpha=0.15,
+                   label="overlaps swept: no snap within a full turn")
+        right = max(l2.max(), l2.min() + 1.0) + 1.0
+        critical = cf.critical_overlap_mm if cf is not None else float("nan")
+        if np.isfinite(critical) and l2.max() < critical <= 3.0 * max(l2.max(), 1.0):
+            right = critical + 0.25 * (critical - l2.min())
+            fine = np.linspace(critical, right, 200)
+            ax.plot(fine, cf.snap_deg(fine), "-", color="k", lw=1,
+                    label=f"closed form, corrected eq. (11), beta = {1000 * cf.beta:.2f} 1/m")
+            ax.plot(fine, 360 - cf.snap_deg(fine), "--", color="k", lw=1, label="closed form, 360 deg minus it")
+            ax.axvline(critical, color="grey", ls=":", label=f"critical overlap {critical:.1f} mm (closed form)")
+        elif np.isfinite(critical):
+            notes.append(f"beta = {1000 * cf.beta:.2f} 1/m: the first snap beyond a critical overlap of {critical:.1f} mm")
+        ax.set_xlim(l2.min() - 1.0, right)
         ax.set_ylim(0.0, 360.0)
-        ax.text(0.5, 0.5, f"no snap at overlaps {l2.min():.1f}-{l2.max():.1f} mm within a full turn{beyond}",
-                transform=ax.transAxes, ha="center", va="center", fontsize=11,
-                bbox=dict(facecolor="white", edgecolor="none", alpha=0.9))
     names = [t.name for t in design.tubes]
     ax.set_xlabel(f"curved overlap l2 of tube {snap_map.rotate + 1} and tube {snap_map.against + 1} [mm]")
     ax.set_ylabel(f"relative rotation alpha{snap_map.rotate + 1} - alpha{snap_map.against + 1} at the snap [deg]")

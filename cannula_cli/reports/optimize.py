@@ -56,8 +56,15 @@ def requirement_names(result) -> list[str]:
     return names
 
 
+def screened(result, evaluation):
+    """The screening evaluation of the candidate with ``evaluation``'s values (None if the search never screened
+    it): the yield on the samples every candidate shares."""
+    return next((e for _, e in result.history if e.values == evaluation.values), None)
+
+
 def plot_history(design, result, path) -> Path:
-    """The yield of every candidate the search screened, in order, with the best so far."""
+    """The yield of every candidate the search screened, in order, with the best so far (all on the screening
+    samples; the optimised design's yield on the full sample is said in the legend)."""
     from .figures import save_figure, plt
 
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
@@ -72,19 +79,21 @@ def plot_history(design, result, path) -> Path:
     for y in ys:
         best = max(best, y)
         running.append(best)
-    ax.step(xs, running, where="post", color="black", linewidth=1.2, label="best so far")
+    full = result.best.yield_share if result.best.feasible else 0.0
+    ax.step(xs, running, where="post", color="black", linewidth=1.2,
+            label=f"best so far (the optimised design: {full:.3f} on all {result.settings.samples} samples)")
     ax.set_xlabel("candidate evaluated (in search order)")
-    ax.set_ylabel(f"yield on {result.screen_samples} samples [-]")
+    ax.set_ylabel(f"yield on the {result.screen_samples} screening samples [-]")
     ax.set_ylim(-0.05, 1.05)
     ax.set_title(f"{design.name}: robust optimisation, yield of each candidate")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, fontsize=8, frameon=False)  # below: covers nothing
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=8, frameon=False)  # below: covers nothing
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, path)
 
 
 def plot_tradeoff(design, result, path) -> Path:
-    """Yield against each cost, over the candidates screened."""
+    """Yield against each cost, over the candidates screened, every yield on the same screening samples."""
     from .figures import save_figure, plt
 
     fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.8))
@@ -93,11 +102,12 @@ def plot_tradeoff(design, result, path) -> Path:
                            (axes[1], "length_mm", "sum of tube lengths [mm]")):
         ax.scatter([e.cost[key] for e in valid], [e.yield_share for e in valid], s=16, color="tab:blue", label="candidates")
         for e, name, marker in ((result.start, "start", "s"), (result.best, "optimised", "*")):
-            if e.feasible:
-                ax.scatter([e.cost[key]], [e.yield_share], s=90, marker=marker, edgecolor="black",
-                           label=f"{name} ({result.settings.samples} samples)")
+            seen = screened(result, e)
+            if e.feasible and seen is not None and seen.feasible:
+                ax.scatter([seen.cost[key]], [seen.yield_share], s=90, marker=marker, edgecolor="black",
+                           label=f"{name} ({e.yield_share:.3f} on all {result.settings.samples} samples)")
         ax.set_xlabel(label)
-        ax.set_ylabel("yield [-]")
+        ax.set_ylabel(f"yield on the {result.screen_samples} screening samples [-]", fontsize=8)
         ax.set_ylim(-0.05, 1.05)
         ax.grid(alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
@@ -108,21 +118,37 @@ def plot_tradeoff(design, result, path) -> Path:
 
 
 def plot_sensitivity(design, result, path) -> Path | None:
-    """The yield gained by halving each tolerance, largest first."""
+    """The yield gained by halving each tolerance, largest first, with its paired 95 % interval; a gain whose
+    interval holds zero drawn pale (halving that tolerance may change nothing)."""
+    from .tolerance import quantity_words
+
     rows = [r for r in result.sensitivity][:10]
     if not rows:
         return None
     from .figures import save_figure, plt
 
-    fig, ax = plt.subplots(figsize=(8.0, 0.45 * len(rows) + 1.6))
-    ax.barh(range(len(rows)), [100.0 * r["gain"] for r in rows], color="tab:green", label="yield gained")
-    ax.set_yticks(range(len(rows)))
-    ax.set_yticklabels([r["quantity"] for r in rows], fontsize=8)
+    fig, ax = plt.subplots(figsize=(8.0, 0.45 * len(rows) + 2.0))
+    y = np.arange(len(rows))
+    gain = np.array([100.0 * r["gain"] for r in rows])
+    low = np.array([100.0 * r["gain_ci95"][0] for r in rows])
+    high = np.array([100.0 * r["gain_ci95"][1] for r in rows])
+    significant = np.array([r["significant"] for r in rows])
+    for mask, colour, label in ((significant, "tab:green", "gain, its 95 % interval clear of zero"),
+                                (~significant, "#b7dfb7", "gain within the sampling noise (interval holds zero)")):
+        if mask.any():
+            ax.barh(y[mask], gain[mask], color=colour, label=label)
+    finite = np.isfinite(low) & np.isfinite(high)
+    ax.errorbar(gain[finite], y[finite], xerr=[gain[finite] - low[finite], high[finite] - gain[finite]], fmt="none",
+                ecolor="k", elinewidth=1, capsize=3, label="95 % interval (paired samples)")
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_yticks(y)
+    ax.set_yticklabels([quantity_words(r["quantity"], r["unit"]) for r in rows], fontsize=8)
     ax.invert_yaxis()
     ax.set_xlabel("yield gained by halving the tolerance [percentage points]")
     ax.set_title(f"{design.name} (optimised): which tolerance limits the yield")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=8, frameon=False)  # below: covers nothing
     ax.grid(axis="x", alpha=0.3)
+    fig.tight_layout()
     return save_figure(fig, path)
 
 

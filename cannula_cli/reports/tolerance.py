@@ -77,11 +77,11 @@ def parameter_words(name: str) -> str:
     return f"{words} [{unit_of(name)}]"
 
 
-def quantity_words(quantity) -> str:
-    """A toleranced quantity in words with its unit: "tube 2 (wire) Young's modulus [GPa]"."""
-    field = quantity.key[1]
-    unit = "" if quantity.unit == "-" else f" [{quantity.unit}]"
-    return quantity.name.removesuffix(field) + _QUANTITY_WORDS.get(field, field) + unit
+def quantity_words(name: str, unit: str) -> str:
+    """A toleranced quantity (``Quantity.name``, "tube 2 (wire) E_GPa") in words with its unit: "tube 2 (wire)
+    Young's modulus [GPa]"."""
+    field = name.rpartition(" ")[2]
+    return name.removesuffix(field) + _QUANTITY_WORDS.get(field, field) + ("" if unit == "-" else f" [{unit}]")
 
 
 def share_words(share: float) -> str:
@@ -113,7 +113,7 @@ def plot_tornado(design, result: Propagation, names, path) -> Path:
         ax.barh(y, high, color="#ff7f0e", label="quantity at the high end")
         ax.axvline(0, color="k", lw=0.8)
         ax.set_yticks(y)
-        ax.set_yticklabels([f"{quantity_words(quantities[index[q]])} ({share_words(shares[q])})" for q in order], fontsize=9)
+        ax.set_yticklabels([f"{quantity_words(q, quantities[index[q]].unit)} ({share_words(shares[q])})" for q in order], fontsize=9)
         ax.set_xlabel(f"change of {parameter_symbol(name)} [{unit_of(name)}]")
         ax.set_title(parameter_words(name), fontsize=11)
         ax.grid(True, axis="x", alpha=0.3)
