@@ -125,7 +125,7 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, s
         notes.append(_monotone_words(l2, up))
     if fit is not None:
         ax.plot(fit.l2_mm, fit.observed_deg, "k^", label="observed snaps")
-    ax.axhline(180, color="grey", lw=0.5)
+    ax.axhline(180, color="grey", lw=0.5, label="180 deg, where the closed form's snaps begin")
     if l2.size and not snaps:
         # nothing snaps: the overlaps swept, and where the closed form puts the first snap beyond them (near enough
         # to draw beside them)

@@ -358,7 +358,8 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
         axes[row, 1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.03, 1.0), title_fontsize=8,
                             title=f"{label}:\nrho = [{rho}] mm, alpha = [{alpha}] deg", alignment="left")
     fig.suptitle(f"{design.name}: measured against calibrated shapes at the worst configuration"
-                 + (" (top) and the worst at another translation (bottom)" if len(worst_labels) > 1 else ""))
+                 + (" (top) and the worst at another translation (bottom)" if len(worst_labels) > 1 else "")
+                 + "\n(each panel to scale, x and z alike)")
     fig.tight_layout()
     return save_figure(fig, path)
 

@@ -295,7 +295,8 @@ def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
     ax.set_xlabel("held-out RMS error [mm]" + (" (log scale)" if wide else ""))
     gone = [s.effects[-1] for s in ranking if s not in shown]
     ax.set_title(f"{design.name}: first step's candidates" + (f" ({', '.join(gone)} diverged: not shown)" if gone else ""), fontsize=10)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.06 - 0.5 / fig.get_figheight()), ncol=2,
+              frameon=False)  # below: the design model's line crosses any corner
     fig.tight_layout()
     return save_figure(fig, path)
 

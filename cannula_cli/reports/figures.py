@@ -73,7 +73,7 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
     """3-D view and two projections of one or more backbones; each tube's extent drawn.
 
     ``shapes`` is a list of (label, Shape). One configuration is drawn a colour per tube; several a colour per
-    configuration, the tubes told apart by width (the outer ones paler), each named in the legend."""
+    configuration, the tubes told apart by their outlined widths, each named in the legend."""
     from matplotlib import patheffects
 
     shapes = merged_shapes(shapes)
@@ -82,13 +82,13 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
     n = len(tube_names)
     widths = tube_widths(n)
     colours = configuration_colours(len(shapes))
-    # each side view as wide as its data at the scale of z (at least a third of z's), so that neither the panel
-    # nor its axis is left empty; the figure as wide as the panels then need
+    # each side view as wide as its data at the scale of z (at least a sixth of z's, room for its ticks), so that
+    # neither the panel nor its axis is left empty; the figure as wide as the panels then need
     all_p = np.concatenate([s.p for _, s in shapes])
     low, high = all_p.min(axis=0), all_p.max(axis=0)
     pad = 0.05 * max(high[2] - low[2], 1.0)  # room for the tubes' widths and the markers at the ends
     z_span = high[2] - low[2] + 2 * pad
-    side_span = [max(high[k] - low[k] + 2 * pad, z_span / 3) for k in (0, 1)]
+    side_span = [max(high[k] - low[k] + 2 * pad, z_span / 6) for k in (0, 1)]
     ratios = [1.4, side_span[0] / z_span, side_span[1] / z_span]
     fig = plt.figure(figsize=(min(18.0, max(11.0, 2.0 + 5.0 * sum(ratios))), 6.8))
     grid = fig.add_gridspec(1, 3, width_ratios=ratios, wspace=0.3, left=0.02, right=0.98)
@@ -98,11 +98,7 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
     for c, (label, shape) in enumerate(shapes):
         for i in range(n):  # outer tubes first and widest, each outlined, so every inner tube shows where it emerges
             p = shape.p[shape.s <= shape.end_s[i] + 1e-9]
-            if several:  # the configuration's colour, paler for the outer tubes
-                paleness = 0.55 * (n - 1 - i) / max(n - 1, 1)
-                colour = tuple(np.asarray(colours[c][:3]) * (1 - paleness) + paleness)
-            else:
-                colour = TUBE_COLOURS[i % len(TUBE_COLOURS)]
+            colour = colours[c] if several else TUBE_COLOURS[i % len(TUBE_COLOURS)]
             outline = [patheffects.Stroke(linewidth=widths[i] + 1.5, foreground="0.15"), patheffects.Normal()]
             tube_label = f"tube {i + 1} ({tube_names[i]})" if not several and c == 0 else None
             ax3.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=0.5 * widths[i], zorder=2 + i)

@@ -84,7 +84,7 @@ def plot_history(design, result, path) -> Path:
             label=f"best so far (the optimised design: {full:.3f} on all {result.settings.samples} samples)")
     ax.set_xlabel("candidate evaluated (in search order)")
     ax.set_ylabel(f"yield on the {result.screen_samples} screening samples [-]")
-    ax.set_ylim(-0.05, 1.05)
+    ax.set_ylim(bottom=-0.02)
     ax.set_title(f"{design.name}: robust optimisation, yield of each candidate")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=8, frameon=False)  # below: covers nothing
     ax.grid(alpha=0.3)
@@ -108,7 +108,6 @@ def plot_tradeoff(design, result, path) -> Path:
                            label=f"{name} ({e.yield_share:.3f} on all {result.settings.samples} samples)")
         ax.set_xlabel(label)
         ax.set_ylabel(f"yield on the {result.screen_samples} screening samples [-]", fontsize=8)
-        ax.set_ylim(-0.05, 1.05)
         ax.grid(alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)  # below: covers nothing

@@ -166,8 +166,7 @@ def plot_histograms(design, result: Propagation, names, path) -> Path:
             bars.append((paper, "#2ca02c", "the paper's range (Sec. VI-B)"))
         for k, ((a, b), colour, label) in enumerate(bars):
             y = top * (1.1 + 0.1 * k)
-            ax.plot([a, b], [y, y], "-", color=colour, lw=2.5, label=label, solid_capstyle="butt")
-            ax.plot([a, b], [y, y], "|", color=colour, ms=10, mew=2)
+            ax.plot([a, b], [y, y], "-|", color=colour, lw=2.5, ms=10, mew=2, label=label, solid_capstyle="butt")
         unit = unit_of(name)
         ax.set_xlim(lo, hi)
         ax.set_ylim(0, top * (1.15 + 0.1 * len(bars)))
