@@ -9,7 +9,7 @@ import numpy as np
 
 from ..analysis.bifurcation import BetaFit, SnapMap, energy_landscape, landscape_index
 from .figures import save_figure, plt
-from .markdown import report_dir, run_name, table, write_report
+from .markdown import report_dir, run_name, table, verdict_section, write_report
 
 
 def _num(x):
@@ -74,6 +74,44 @@ def critical_overlap_words(snap_map: SnapMap, cf) -> str:
     if bracket[0] is None:
         return f"below the swept range: the shortest swept overlap, {bracket[1]:.1f} mm, already snaps"
     return f"between {bracket[0]:.1f} and {bracket[1]:.1f} mm (the swept overlaps either side of the first snap)"
+
+
+def sweep_headline(snap: dict) -> tuple[str, list[str], list[list[str]]]:
+    """The verdict of a sweep (``snap_map_payload``) in words, with its table of headline numbers (the report and the
+    page open with it)."""
+    rows = snap["map"]
+    overlaps = [r["l2_mm"] for r in rows]
+    snapping = [r for r in rows if r["snap_alpha_deg"] is not None]
+    if not rows:
+        return f"No overlap of {snap['rotate']} and {snap['against']} could be swept.", ["quantity", "value"], []
+    swept = f"{min(overlaps):.1f} to {max(overlaps):.1f} mm"
+    if not snapping:
+        sentence = (f"{snap['rotate']} does not snap against {snap['against']} at any curved overlap swept ({swept}) "
+                    f"within {snap['max_relative_deg']:g} deg; critical overlap {snap['critical_overlap_words']}.")
+    else:
+        energy = max(snapping, key=lambda r: r["energy_released_mJ"])
+        sentence = (f"{snap['rotate']} snaps against {snap['against']} at {len(snapping)} of the {len(rows)} curved "
+                    f"overlaps swept ({swept}), the shortest {min(r['l2_mm'] for r in snapping):.1f} mm; critical overlap "
+                    f"{snap['critical_overlap_words']}. The largest snap, at {energy['l2_mm']:.1f} mm, comes at "
+                    f"{energy['snap_alpha_deg']:.1f} deg, releases {energy['energy_released_mJ']:.3g} mJ and throws the "
+                    f"tip {energy['tip_jump_mm']:.1f} mm"
+                    + (f"; turning back, it returns at {energy['return_alpha_deg']:.1f} deg."
+                       if energy["return_alpha_deg"] is not None else "."))
+
+    def shown(value, spec, unit=""):
+        return "-" if value is None else f"{value:{spec}}{unit}"
+
+    table_rows = [["beta (closed form, two tubes) [1/m]", shown(snap["beta_per_m"], ".3f") if snap["beta_per_m"] is not None
+                   else "no closed form here"],
+                  ["b1 [1/m], b2", "-" if snap["b1_per_m"] is None else f"{snap['b1_per_m']:.3f}, {snap['b2']:.3f}"],
+                  ["critical overlap", snap["critical_overlap_words"]],
+                  ["shortest swept overlap that snaps [mm]", shown(snap["shortest_snapping_overlap_mm"], ".1f")],
+                  ["overlaps swept [mm]", swept]]
+    if snapping:
+        jump = max(snapping, key=lambda r: r["tip_jump_mm"])
+        table_rows += [["largest energy released [mJ] (at l2 [mm])", f"{energy['energy_released_mJ']:.3g} ({energy['l2_mm']:.1f})"],
+                       ["largest tip jump [mm] (at l2 [mm])", f"{jump['tip_jump_mm']:.1f} ({jump['l2_mm']:.1f})"]]
+    return sentence[0].upper() + sentence[1:], ["quantity", "value"], table_rows
 
 
 def comparison_payload(distributed: SnapMap, transmission: SnapMap) -> dict:
@@ -334,6 +372,7 @@ def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, lan
     stem = bifurcation_name(snap_map, fit_path)
     sections = []
     if snap_map is not None:
+        sections.append(verdict_section(*sweep_headline(snap_map_payload(design, snap_map))))
         plot_snap_map(design, snap_map, folder / f"{stem}_snap_map.png", fit)
         cf = snap_map.closed_form
         summary = (
@@ -400,12 +439,12 @@ def write_bifurcation_page(design, snap_map: SnapMap, payload: dict, root) -> Pa
     """The interactive page of a sweep (``reports.html``): the snap map, hoverable, and the turn through the snap
     of the overlap that releases the most energy, frame by frame."""
     from ..analysis.bifurcation import snap_sweep
-    from .html import figure_html, path_figure, snap_map_figure, write_page
+    from .html import figure_html, path_figure, snap_map_figure, verdict_html, write_page
     from .markdown import report_dir
 
     folder = report_dir(root, design.name)
     snap = snap_map_payload(design, snap_map)
-    sections = [("Snap map", figure_html(snap_map_figure(snap, f"{design.name}: where {snap['rotate']} snaps against "
+    sections = [verdict_html(*sweep_headline(snap)), ("Snap map", figure_html(snap_map_figure(snap, f"{design.name}: where {snap['rotate']} snaps against "
                                                                f"{snap['against']} ({snap['mechanics']} model)"), "snap-map"))]
     sweep = snap_sweep(design, snap_map)
     if sweep is not None:

@@ -9,7 +9,7 @@ import numpy as np
 from ..analysis.calibration import CalibrationResult, ErrorSummary, b_values_of_torsion_scales, fitted_backbone, identifiability
 from ..analysis.residuals import configuration_errors, failure_summary, point_variables
 from ..core.parameters import parameter_label
-from .markdown import finite_or_null, report_dir, run_name, table, write_report
+from .markdown import finite_or_null, report_dir, run_name, table, verdict_section, write_report
 
 LOSS_WORDS = {
     "distance": "sum of Euclidean distances over all markers (the paper's objective, Sec. VI-D)",
@@ -396,6 +396,31 @@ def comparison_rows(results: list[CalibrationResult]) -> list[list]:
     return rows
 
 
+def calibration_headline(results: list[CalibrationResult], payload: dict) -> tuple[str, list[str], list[list]]:
+    """The verdict of a calibration in words, the best model's error against the noise (judged as the diagnosis
+    judges its final model, ``analysis.diagnosis.UNEXPLAINED_FACTOR``), with the models' table (the report and the
+    page open with it)."""
+    from ..analysis.diagnosis import UNEXPLAINED_FACTOR
+
+    best = min(results, key=lambda r: r.after.mean_mm)
+    fitted = ", ".join(f"{parameter_label(p.name)} = {p.value:.4g} ({p.interval_text})" for p in best.parameters)
+    sentence = (f"The {best.mechanics} model{' fits best' if len(results) > 1 else ''}: mean tip error {best.before.mean_tip_mm:.2f} mm before the fit, "
+                f"{best.after.mean_tip_mm:.2f} mm (max {best.after.max_tip_mm:.2f}) after"
+                + (f"; fitted {fitted}" if fitted else "; nothing fitted but the frames") + ".")
+    noise = payload["noise_estimate"]
+    if noise["used_mm"] is None:
+        sentence += " The noise is unknown (no --noise-mm, no repeated measurements): whether what is left is noise cannot be said."
+    else:
+        noise_rms = float(np.sqrt(3.0) * noise["used_mm"])
+        rms = float(np.sqrt(np.mean(best.after.distances_mm ** 2)))
+        ratio = rms / noise_rms
+        sentence += (f" Its RMS point error, {rms:.3f} mm, is {ratio:.2f} times the noise ({noise_rms:.3f} mm RMS, "
+                     f"{noise['words'].removeprefix('noise ')}): "
+                     + ("at the noise, nothing left to model." if ratio <= UNEXPLAINED_FACTOR else
+                        "above the noise, the model misses something (cannula diagnose looks for what)."))
+    return sentence, COMPARISON_HEADER, comparison_rows(results)
+
+
 COMPARISON_HEADER = ["model", "tip before: mean (max) [mm]", "tip after: mean (max) [mm]", "all markers after: mean [mm]",
                      "fitted", "frame rotation moved [deg]", "frame origin moved [mm]"]
 
@@ -447,7 +472,7 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
         "shapes": plot_worst_shapes(design, results, folder / f"{stem}_worst_shapes.png"),
     }
     data = results[0].data
-    sections = [("Data", (
+    sections = [verdict_section(*calibration_headline(results, payload)), ("Data", (
         f"`{data.source}`: {data.configuration_count} measured configurations, {len(data.markers)} points "
         f"(markers {', '.join(data.marker_names)}), {len(data.labels) - data.configuration_count} unmeasured waypoints, "
         f"visited in row order. " + (
@@ -468,8 +493,6 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
         "the loss adds them up. 95 % intervals: Gauss-Newton covariance of the weighed residuals with Student-t quantiles."
         + (f" The {payload['started_from'].removeprefix('the ')}." if payload.get("started_from") else "")
     )))
-    if len(results) > 1:
-        sections.append(("Models side by side", table(COMPARISON_HEADER, comparison_rows(results))))
     for result, model in zip(results, payload["models"]):
         text = [table(["parameter", "start", "fitted", "95 % interval", "range from tolerances", "inside?"], _parameter_rows(result)), ""]
         if len(result.parameters) > 1:
@@ -509,10 +532,10 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
 def write_calibration_page(design, results: list[CalibrationResult], payload: dict, root) -> Path:
     """The interactive page of a calibration (``reports.html``): per model, each measured point against the
     prediction before and after the fit, the errors magnified."""
-    from .html import figure_html, html_table, measurements_figure, note_html, write_page
+    from .html import figure_html, html_table, measurements_figure, note_html, verdict_html, write_page
 
     folder = report_dir(root, design.name)
-    sections = []
+    sections = [verdict_html(*calibration_headline(results, payload))]
     for k, result in enumerate(results):
         figure, scale = measurements_figure(result, f"{design.name}: {Path(result.data.source).name}, measured and predicted "
                                                     f"({result.mechanics} model)")

@@ -12,7 +12,7 @@ from ..analysis.heldout import SCHEME
 from ..analysis.residuals import marker_words
 from .calibration import plot_residuals
 from .figures import save_figure, plt
-from .markdown import finite_or_null, report_dir, run_name, table, write_report
+from .markdown import finite_or_null, report_dir, run_name, table, verdict_section, write_report
 
 
 def paper_equivalents(score: Score) -> dict[str, float]:
@@ -301,6 +301,16 @@ def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
     return save_figure(fig, path)
 
 
+def diagnosis_headline(diagnosis: Diagnosis, payload: dict) -> tuple[str, list[str], list[list]]:
+    """The verdict of a diagnosis in words (what to add, why, where it stopped, against the noise), with the ladder's
+    table (the report and the page open with it)."""
+    sentence = ("Recommended: " + (", ".join(diagnosis.recommended) if diagnosis.recommended else "nothing") + ". "
+                + " ".join(diagnosis.explanations) + f" Stopped: {diagnosis.stop_reason}."
+                + (f" Unexplained: the final held-out error is {diagnosis.unexplained_ratio:.2f} times the noise."
+                   if diagnosis.unexplained else ""))
+    return (sentence, *ladder_rows(payload))
+
+
 def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, root) -> Path:
     folder = report_dir(root, design.name)
     stem = run_name("diagnosis", data.source)
@@ -319,23 +329,18 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
                                                                          folder / f"{stem}_where_the_rest_lives.png")))
     if diagnosis.signatures:
         figures.append(("the rest's shape", plot_rest_signatures(design, diagnosis, folder / f"{stem}_rest_signature.png")))
-    step_header, step_rows = ladder_rows(payload)
     ranking_header, ranking = candidate_rows(payload)
     directions = ", ".join(f"{name} {100 * share:.0f} %" for name, share in diagnosis.residual_directions.items())
     noise = (f"{diagnosis.noise_rms_mm:.3f} mm RMS ({diagnosis.noise_source})" if diagnosis.noise_rms_mm is not None
              else diagnosis.noise_source)
     sections = [
+        verdict_section(*diagnosis_headline(diagnosis, payload)),
         ("The error falling", f"![the ladder: training and held-out error per step and per configuration]({ladder.name})"),
         ("Data and method", (
             f"`{data.source}`: {data.configuration_count} configurations, {len(data.markers)} points. Errors are RMS point "
             f"distances. Noise: {noise}. Held-out error: {payload['crossvalidation']}. Criterion: {payload['criterion']}. "
             "An effect is added when it lowers the held-out error by at least 5 % and a one-sided Wilcoxon test on the "
             "configurations' held-out errors gives p < 0.05.")),
-        ("Verdict", ("**Recommended: " + (", ".join(diagnosis.recommended) if diagnosis.recommended else "nothing") + ".** "
-                     + " ".join(diagnosis.explanations) + f" Stopped: {diagnosis.stop_reason}."
-                     + (f" **Unexplained: the final held-out error is {diagnosis.unexplained_ratio:.2f} times the noise.**"
-                        if diagnosis.unexplained else ""))),
-        ("Ladder", table(step_header, step_rows)),
         ("First step's candidates", table(ranking_header, ranking) if ranking else "No candidate was fitted (the verdict says why)."),
         ("Where the design model's residual points", f"Share of the squared residual: {directions}."),
         ("The rig's repeatability", (diagnosis.repeatability.words[0].upper() + diagnosis.repeatability.words[1:] + "."
@@ -353,21 +358,26 @@ def write_diagnosis_report(design, data, diagnosis: Diagnosis, payload: dict, ro
 def write_diagnosis_page(design, data, diagnosis: Diagnosis, payload: dict, root) -> Path:
     """The interactive page of a diagnosis (``reports.html``): the ladder's held-out error per configuration, and
     the measured points against the design model's and the final model's predictions."""
-    from .html import figure_html, html_table, ladder_figure, measurements_figure, note_html, write_page
+    from .html import error_scale, figure_html, html_table, ladder_figure, measurements_figure, note_html, verdict_html, \
+        write_page
 
     folder = report_dir(root, design.name)
     labels, configurations, errors = ladder_by_configuration(data, diagnosis)
     steps = [{"label": label, "heldout_error_mm": s.heldout_error_mm, "heldout_by_configuration_mm": row.tolist()}
              for label, s, row in zip(labels, diagnosis.steps, errors)]
-    header, rows = ladder_rows(payload)
-    sections = [("The error falling", figure_html(ladder_figure(
-        steps, configurations, f"{design.name}: held-out error per configuration at each step of the diagnosis"), "ladder")
-        + html_table(header, rows))]
-    for k, (title, score) in enumerate((("The design model", diagnosis.steps[0]), ("The final model", diagnosis.final))):
-        if k == 1 and len(diagnosis.steps) == 1:
-            break
-        figure, scale = measurements_figure(score.fit, f"{design.name}: {title.lower()}, measured and predicted")
-        sections.append((title, note_html(f'errors after its fit drawn {scale:g} times their size')
+    sections = [verdict_html(*diagnosis_headline(diagnosis, payload)), ("The error falling", figure_html(ladder_figure(
+        steps, configurations, f"{design.name}: held-out error per configuration at each step of the diagnosis",
+        diagnosis.noise_rms_mm, diagnosis.noise_source.split(";")[0].split(":")[0]), "ladder"))]
+    ranking_header, ranking = candidate_rows(payload)
+    sections.append(("First step's candidates", html_table(ranking_header, ranking) if ranking else
+                     note_html("No candidate was fitted (the verdict says why).")))
+    models = [("The design model", diagnosis.steps[0])] + ([("The final model", diagnosis.final)] if len(diagnosis.steps) > 1 else [])
+    # one magnification for both, the design model's: the final model's smaller errors then look smaller
+    scale = error_scale(diagnosis.steps[0].fit)
+    for k, (title, score) in enumerate(models):
+        figure, _ = measurements_figure(score.fit, f"{design.name}: {title.lower()}, measured and predicted", scale)
+        sections.append((title, note_html(f'errors after its fit drawn {scale:g} times their size'
+                                          + (", as for both models" if len(models) > 1 else ""))
                          + figure_html(figure, f"measured-{k + 1}")))
     return write_page(folder / f"{run_name('diagnosis', data.source)}.html", f"Diagnosis: {design.name} on {Path(data.source).name}", sections,
                       {**payload, "ladder_by_configuration": {"configurations": configurations, "steps": steps}})

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..analysis.bifurcation import snap_tip_jump
 from ..core.forward import ForwardKinematics
-from .markdown import finite_or_null, report_dir, table, write_report
+from .markdown import finite_or_null, report_dir, table, verdict_section, write_report
 
 
 def link_records(configuration, tube_names) -> list[dict]:
@@ -193,11 +193,32 @@ def _margin_text(rec) -> str:
             "- none within a turn)." + translation)
 
 
+def fk_headline(payload: dict) -> tuple[str, list[str], list[list[str]]]:
+    """The verdict of an fk run in words, with its table of configurations (the report and the page open with it)."""
+    records = payload["configurations"]
+    stable = sum(rec["stable"] for rec in records)
+    snaps = payload["snaps"]
+    n = len(records)
+    sentence = (f"{n} configuration{'s' if n != 1 else ''} under the {payload['mechanics']} model, each reached from "
+                f"home: {stable} stable" + ("" if stable == n else f", {n - stable} NOT stable")
+                + (f"; {len(snaps)} snap{'s' if len(snaps) != 1 else ''} on the way (up to "
+                   f"{max(s['energy_released_mJ'] for s in snaps):.3g} mJ released, the tip jumping up to "
+                   f"{max(s['tip_jump_mm'] for s in snaps):.1f} mm)" if snaps else "; no snap on the way"))
+    margins = [(rec["stability"]["margin_deg"], rec["label"]) for rec in records if "stability" in rec]
+    finite = [m for m in margins if m[0] is not None]
+    if finite:
+        margin, label = min(finite)
+        sentence += f"; the smallest snap margin {margin:.1f} deg, at {label}"
+    elif margins:
+        sentence += "; no tube meets a fold within a turn of any configuration"
+    return sentence + ".", CONFIGURATION_HEADER, configuration_rows([(rec["label"], rec) for rec in records])
+
+
 def write_fk_report(design, path, result, show, root, stability=None) -> Path:
     folder = report_dir(root, design.name)
     plot = write_fk_plot(design, result, path.labels, show, folder / "fk_shape.png")
     payload = fk_payload(design, path, result, show, stability=stability)
-    sections = [("Model", (
+    sections = [verdict_section(*fk_headline(payload)), ("Model", (
         f"Mechanics model: **{result.mechanics}**. Each configuration is reached from home along a straight "
         "line in joint space, by continuation (the robot stays in the local energy minimum it came from)."
     ))]
@@ -239,15 +260,14 @@ def write_fk_page(design, path, result: ForwardKinematics, show, root, payload: 
     """The interactive page of an fk run (``reports.html``): the shown configurations to scale, and the path
     frame by frame with its snaps and the snap margin at every waypoint."""
     from ..analysis.bifurcation import margins_and_snaps
-    from .html import figure_html, html_table, path_figure, shapes_figure, write_page
+    from .html import figure_html, path_figure, shapes_figure, verdict_html, write_page
 
     folder = report_dir(root, design.name)
     names = [t.name for t in design.tubes]
     shapes = shapes_for(result, path.labels, show)
-    sections = [("Shapes", figure_html(shapes_figure(design, shapes, f"{design.name}: the shape under the {result.mechanics} "
+    sections = [verdict_html(*fk_headline(payload)),
+                ("Shapes", figure_html(shapes_figure(design, shapes, f"{design.name}: the shape under the {result.mechanics} "
                                                                      "model, to scale (each tube its outer diameter)"), "shapes"))]
-    rows = configuration_rows([(rec["label"], rec) for rec in payload["configurations"]])
-    sections.append(("Configurations", html_table(CONFIGURATION_HEADER, rows)))
     if len(result.configurations) > 1:
         margin, snaps = margins_and_snaps(result)
         sections.append(("Along the path", figure_html(path_figure(

@@ -31,6 +31,8 @@ PLOTLY_JS = "plotly.min.js"
 TUBE_SIDES = 10  # facets around each tube's surface
 SLIDER_POINT_MM = 2.0  # backbone samples of the path's frames: about one every 2 mm
 ERROR_MAGNIFICATION_LIMIT = 1000.0
+SNAP_COLOURS = ["#e7298a", "#1b9e77", "#7570b3", "#e6ab02", "#a6761d", "#666666"]  # one per snap on a path
+SNAP_DASHES = ["dash", "dot", "dashdot"]
 MAX_SHAPES = 8  # configurations drawn as surfaces on one page (each a few hundred kB)
 FIGURE_CONFIG = {"displaylogo": False, "responsive": True}
 
@@ -80,27 +82,42 @@ def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
     go = _plotly()
     fig = go.Figure()
     merged = merged_shapes(shapes)
-    if len(merged) > MAX_SHAPES:
-        chosen = np.unique(np.linspace(0, len(merged) - 1, MAX_SHAPES).round().astype(int))
-        title += f" ({len(chosen)} of {len(merged)} configurations, evenly chosen)"
-        merged = [merged[k] for k in chosen]
+    surfaces = len(merged) <= MAX_SHAPES  # more would make the page tens of megabytes: lines, every one drawn
+    if not surfaces:
+        title += f"<br><sup>{len(merged)} configurations, drawn as lines (their width: the tube's diameter, not to scale)</sup>"
+    widths = _line_widths(design)
+    several = len(merged) > 1
     for c, (label, shape) in enumerate(merged):
-        short = label.split(" (")[0]  # the name; the joint values a label may carry go to the legend and hover
+        short = label.split(" (")[0]  # the name; the joint values a label may carry go to the hover
         for i, tube in enumerate(design.tubes):
             mask = shape.s <= shape.end_s[i] + 1e-9
-            vertices, triangles = _tube_surface(shape.p[mask], shape.R[mask], tube.od_mm / 2)
-            fig.add_trace(go.Mesh3d(x=vertices[:, 0], y=vertices[:, 1], z=vertices[:, 2], i=triangles[:, 0],
-                                    j=triangles[:, 1], k=triangles[:, 2], color=TUBE_COLOURS[i % len(TUBE_COLOURS)],
-                                    flatshading=False, name=f"{_tube_label(design, i)}, od {tube.od_mm:g} mm",
-                                    legendgroup=f"tube {i}", showlegend=c == 0, hovertext=f"{short}: {_tube_label(design, i)}",
-                                    hoverinfo="text"))
+            colour = TUBE_COLOURS[i % len(TUBE_COLOURS)]
+            if surfaces:
+                vertices, triangles = _tube_surface(shape.p[mask], shape.R[mask], tube.od_mm / 2)
+                fig.add_trace(go.Mesh3d(x=vertices[:, 0], y=vertices[:, 1], z=vertices[:, 2], i=triangles[:, 0],
+                                        j=triangles[:, 1], k=triangles[:, 2], color=colour, flatshading=False,
+                                        name=f"{_tube_label(design, i)}, od {tube.od_mm:g} mm", legendgroup=f"tube {i}",
+                                        showlegend=c == 0, hovertext=f"{short}: {_tube_label(design, i)}", hoverinfo="text"))
+            else:
+                p = shape.p[mask]
+                fig.add_trace(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="lines", line=dict(color=colour, width=widths[i]),
+                                           name=f"{_tube_label(design, i)}, od {tube.od_mm:g} mm", legendgroup=f"tube {i}",
+                                           showlegend=c == 0, hovertext=f"{short}: {_tube_label(design, i)}", hoverinfo="text"))
         tip = shape.T_tip[:3, 3]
-        fig.add_trace(go.Scatter3d(x=[tip[0]], y=[tip[1]], z=[tip[2]], mode="markers+text", text=[short],
-                                   textposition="top center", marker=dict(size=3, color="black"),
-                                   name=f"{label}: tip ({tip[0]:.2f}, {tip[1]:.2f}, {tip[2]:.2f}) mm"))
+        # the name on hover, not as text beside the tip: many tips' names collide
+        fig.add_trace(go.Scatter3d(x=[tip[0]], y=[tip[1]], z=[tip[2]], mode="markers", legendgroup="tips",
+                                   marker=dict(size=6, color="black", symbol="circle"), name="tips (hover for each)",
+                                   showlegend=c == 0, hovertext=f"{label}<br>tip ({tip[0]:.2f}, {tip[1]:.2f}, {tip[2]:.2f}) mm",
+                                   hoverinfo="text"))
     fig.update_layout(title=title, scene=_scene(np.concatenate([shape.p for _, shape in merged])),
-                      legend=dict(font=dict(size=10)), margin=dict(l=0, r=0, t=50, b=0), height=640)
+                      legend=dict(font=dict(size=10), orientation="h", x=0.0, y=0.0, yanchor="top") if several
+                      else dict(font=dict(size=10)), margin=dict(l=0, r=0, t=50, b=40), height=680)
     return fig
+
+
+def _line_widths(design) -> list[float]:
+    """Line widths [px] of the tubes drawn as lines: wider for a wider tube, so that each shows round the next."""
+    return [2.0 + 10.0 * (t.od_mm / max(u.od_mm for u in design.tubes)) ** 2 for t in design.tubes]
 
 
 def _thinned(shape) -> tuple[np.ndarray, np.ndarray]:
@@ -124,7 +141,7 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
     go = _plotly()
     W = len(fk.configurations)
     n = len(design.tubes)
-    widths = [2.0 + 10.0 * (t.od_mm / max(u.od_mm for u in design.tubes)) ** 2 for t in design.tubes]
+    widths = _line_widths(design)
     margin = np.minimum(np.asarray(margin_deg, dtype=float), 360.0)
     after: dict[int, list[dict]] = {}  # the first waypoint past each snap: the snaps on the way there
     for s in snaps:
@@ -143,13 +160,15 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
                                line=dict(color="#888888", width=2, dash="dot")), row=1, col=1)
     x = np.arange(W)
     fig.add_trace(go.Scatter(x=x, y=margin, mode="lines+markers", name="snap margin [deg]", marker=dict(size=4),
-                             line=dict(color="#1b9e77"), customdata=np.array(labels)[:, None],
-                             hovertemplate="%{customdata[0]}<br>margin %{y:.1f} deg<extra></extra>"), row=1, col=2)
-    for k, group in after.items():
-        for s in group:
-            fig.add_trace(go.Scatter(x=[k - 0.5, k - 0.5], y=[0.0, 360.0], mode="lines", showlegend=True,
-                                     name=f"snap before {labels[k]}: {_snap_words(s)}",
-                                     line=dict(color="#e7298a", dash="dash")), row=1, col=2)
+                             line=dict(color="#1b9e77"),
+                             customdata=np.column_stack([labels, [margin_words(m) for m in margin]]),
+                             hovertemplate="%{customdata[0]}<br>%{customdata[1]}<extra></extra>"), row=1, col=2)
+    for q, (k, s) in enumerate((k, s) for k, group in after.items() for s in group):
+        # a colour and dash of its own per snap, so that the legend tells them apart
+        fig.add_trace(go.Scatter(x=[k - 0.5, k - 0.5], y=[0.0, 360.0], mode="lines", showlegend=True,
+                                 name=f"snap before {labels[k]}: {_snap_words(s)}",
+                                 line=dict(color=SNAP_COLOURS[q % len(SNAP_COLOURS)], width=2,
+                                           dash=SNAP_DASHES[q // len(SNAP_COLOURS) % len(SNAP_DASHES)])), row=1, col=2)
     fig.add_trace(go.Scatter(x=[0], y=[margin[0]], mode="markers", name="this waypoint",
                              marker=dict(size=12, color="#d95f02", symbol="diamond")), row=1, col=2)
     marker_trace = len(fig.data) - 1
@@ -167,12 +186,14 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
     fig.update_layout(
         title=dict(text=title + "<br><sup>left: the shape at the waypoint (line width: tube diameter, not to scale); "
                    "right: the snap margin along the path</sup>", y=0.965, yanchor="top"),
-        height=760, margin=dict(l=0, r=10, t=150, b=150),
+        height=820, margin=dict(l=0, r=10, t=150, b=230),
         scene=_scene(everything),
-        sliders=[dict(active=0, steps=steps, currentvalue=dict(prefix="waypoint: "), pad=dict(t=30), x=0.02, len=0.94)],
+        sliders=[dict(active=0, steps=steps, currentvalue=dict(prefix="waypoint: "), pad=dict(t=110), x=0.02, len=0.94)],
         annotations=_frame_note(labels[0], after.get(0), margin[0]),
-        legend=dict(font=dict(size=10), orientation="h", x=0.0, y=-0.32, xanchor="left", yanchor="top"))
-    fig.update_xaxes(title_text="waypoint", row=1, col=2)
+        legend=dict(font=dict(size=10), orientation="h", x=0.0, y=-0.45, xanchor="left", yanchor="top"))
+    every = max(1, int(np.ceil(W / 12)))  # the slider's labels on the axis, a dozen at most
+    fig.update_xaxes(title_text="waypoint (as the slider names it)", tickvals=list(x[::every]),
+                     ticktext=[labels[k] for k in x[::every]], tickangle=-45, row=1, col=2)
     fig.update_yaxes(title_text="snap margin [deg] (360: none within a turn)", range=[0, 370], row=1, col=2)
     return fig
 
@@ -181,8 +202,13 @@ def _snap_words(snap: dict) -> str:
     return f"{snap['energy_released_mJ']:.3g} mJ released, the tip jumped {snap['tip_jump_mm']:.1f} mm"
 
 
+def margin_words(margin_deg: float) -> str:
+    """A snap margin in words: its degrees, or that no fold lies within a turn (a margin capped at 360 deg)."""
+    return "no fold within a turn of any tube" if margin_deg >= 360.0 else f"snap margin {margin_deg:.1f} deg"
+
+
 def _frame_note(label: str, snaps: list[dict] | None, margin: float) -> list[dict]:
-    text = f"<b>{html.escape(label)}</b>: snap margin {margin:.1f} deg"
+    text = f"<b>{html.escape(label)}</b>: {margin_words(margin)}"
     for snap in snaps or []:
         text += f"<br><b>snapped</b> on the way here: {_snap_words(snap)}"
     return [dict(text=text, xref="paper", yref="paper", x=0.0, y=1.04, xanchor="left", yanchor="bottom", showarrow=False, align="left",
@@ -216,9 +242,12 @@ def snap_map_figure(snap_payload: dict, title: str):
     fig.add_trace(go.Scatter(x=overlap, y=column("return_alpha_deg"), mode="markers+lines",
                              name="snap turning back down (continuation)", customdata=custom, hovertemplate=hover,
                              marker=dict(size=6, color="#7570b3", symbol="square")))
-    if snap_payload.get("beta_per_m") is not None:
-        fig.add_trace(go.Scatter(x=overlap, y=column("closed_form_snap_alpha_deg"), mode="lines",
-                                 name="closed form, eq. (11)", line=dict(color="black", dash="dash"), hoverinfo="skip"))
+    if snap_payload.get("beta_per_m") is not None:  # eq. (11) and, by symmetry, the return at 360 deg minus it
+        closed = column("closed_form_snap_alpha_deg")
+        fig.add_trace(go.Scatter(x=overlap, y=closed, mode="lines", name="closed form, eq. (11), turning up",
+                                 line=dict(color="black", dash="dash"), hoverinfo="skip"))
+        fig.add_trace(go.Scatter(x=overlap, y=360.0 - closed, mode="lines", name="closed form, turning back: 360 deg minus it",
+                                 line=dict(color="black", dash="dot"), hoverinfo="skip"))
     if snap_payload.get("critical_overlap_mm") is not None:
         fig.add_vline(x=snap_payload["critical_overlap_mm"], line=dict(color="#999999", dash="dot"),
                       annotation_text=f"critical overlap {snap_payload['critical_overlap_mm']:.1f} mm")
@@ -262,29 +291,44 @@ def error_magnification(errors_mm: np.ndarray, extent_mm: float) -> float:
     return float(decade * max(m for m in (1, 2, 5) if m * decade <= wanted * (1 + 1e-12)))
 
 
-def measurements_figure(result, title: str):
+def _measured_in_base(result) -> np.ndarray:
+    """The measured points (M, 3) [mm] in the base frame, through each point's fitted session frame."""
+    data = result.data
+    return np.einsum("mji,mj->mi", np.stack([f.R for f in result.frames])[data.point_session],
+                     data.position_mm - np.stack([f.translation_mm for f in result.frames])[data.point_session])
+
+
+def error_scale(result) -> float:
+    """The magnification ``measurements_figure`` draws a calibration's errors after the fit with."""
+    measured = _measured_in_base(result)
+    return error_magnification(result.residuals_in_base(), float(np.max(np.ptp(measured, axis=0))) if len(measured) else 1.0)
+
+
+def measurements_figure(result, title: str, scale: float | None = None):
     """Each measured point against the model's prediction before and after the fit (base frame), with the
-    errors after the fit drawn magnified (the factor in the legend)."""
+    errors after the fit drawn magnified (the factor in the legend; ``scale`` where figures that compare share
+    one)."""
     go = _plotly()
     data = result.data
-    measured = np.einsum("mji,mj->mi", np.stack([f.R for f in result.frames])[data.point_session],
-                         data.position_mm - np.stack([f.translation_mm for f in result.frames])[data.point_session])
-    predicted_after = measured - result.residuals_in_base()
+    measured = _measured_in_base(result)
+    after = measured - result.residuals_in_base()
     before = result.prediction_before.p_base
-    after = predicted_after
-    extent = float(np.max(np.ptp(measured, axis=0))) if len(measured) else 1.0
-    scale = error_magnification(measured - after, extent)
+    scale = error_scale(result) if scale is None else scale
     labels = np.array([f"{data.labels[w]} {m.name}" for w, m in zip(data.point_waypoint, data.markers)])
     fig = go.Figure()
+    # the measured points small and grey, the predictions larger open rings around them: neither hides the other,
+    # and each is big enough to hover
     fig.add_trace(go.Scatter3d(x=measured[:, 0], y=measured[:, 1], z=measured[:, 2], mode="markers", name="measured",
-                               marker=dict(size=4, color="black"), text=labels,
+                               marker=dict(size=3, color="#555555"), text=labels,
                                hovertemplate="%{text}<br>measured (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
     fig.add_trace(go.Scatter3d(x=before[:, 0], y=before[:, 1], z=before[:, 2], mode="markers",
                                name=f"predicted before the fit (mean tip error {result.before.mean_tip_mm:.2f} mm)",
-                               marker=dict(size=3, color="#d95f02", symbol="diamond-open")))
+                               marker=dict(size=7, color="#d95f02", symbol="diamond-open"), text=labels,
+                               hovertemplate="%{text}<br>predicted before (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
     fig.add_trace(go.Scatter3d(x=after[:, 0], y=after[:, 1], z=after[:, 2], mode="markers",
                                name=f"predicted after the fit (mean tip error {result.after.mean_tip_mm:.2f} mm)",
-                               marker=dict(size=3, color="#1b9e77", symbol="circle-open")))
+                               marker=dict(size=7, color="#1b9e77", symbol="circle-open"), text=labels,
+                               hovertemplate="%{text}<br>predicted after (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
     tips = after + scale * (measured - after)
     xs, ys, zs = (np.column_stack([after[:, k], tips[:, k], np.full(len(after), np.nan)]).ravel() for k in range(3))
     fig.add_trace(go.Scatter3d(x=xs, y=ys, z=zs, mode="lines", line=dict(color="#e7298a", width=3),
@@ -295,15 +339,23 @@ def measurements_figure(result, title: str):
     return fig, scale
 
 
-def ladder_figure(steps: list[dict], configurations: list[str], title: str):
-    """The diagnosis ladder: each step's held-out RMS error per configuration [mm]."""
+def ladder_figure(steps: list[dict], configurations: list[str], title: str, noise_rms_mm: float | None = None,
+                  noise_words: str = ""):
+    """The diagnosis ladder: each step's held-out RMS error per configuration [mm], with the noise level."""
     go = _plotly()
     fig = go.Figure()
     for s in steps:
         fig.add_trace(go.Scatter(x=configurations, y=s["heldout_by_configuration_mm"], mode="lines+markers",
                                  name=f"{s['label']} (held-out RMS {s['heldout_error_mm']:.3f} mm)"))
-    fig.update_layout(title=title, height=460, hovermode="x unified", xaxis_title="measured configuration",
-                      yaxis_title="held-out RMS error of the configuration's points [mm]", legend=dict(font=dict(size=10)))
+    if noise_rms_mm is not None:
+        fig.add_trace(go.Scatter(x=[configurations[0], configurations[-1]], y=[noise_rms_mm, noise_rms_mm], mode="lines",
+                                 line=dict(color="#d62728", dash="dash"), hoverinfo="skip",
+                                 name=f"noise {noise_rms_mm:.3f} mm RMS ({noise_words})"))
+    fig.update_layout(title=title, height=520, hovermode="x unified", xaxis_title="measured configuration",
+                      yaxis_title="held-out RMS error of the configuration's points [mm]",
+                      legend=dict(font=dict(size=10), orientation="h", y=-0.45, yanchor="top"),
+                      margin=dict(b=170))
+    fig.update_xaxes(tickangle=-90, tickfont=dict(size=9), automargin=True)  # every name, none over its neighbour
     return fig
 
 
@@ -314,12 +366,19 @@ def figure_html(fig, div_id: str) -> str:
 STYLE = """body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:1.5em auto;max-width:1280px;color:#222;padding:0 1em}
 h1{font-size:1.6em}h2{font-size:1.25em;margin-top:2em;border-bottom:1px solid #ccc}
 table{border-collapse:collapse;margin:0.6em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:0.92em}
-th{background:#f0f0f0}.pass{color:#1b7e3a;font-weight:bold}.fail{color:#b30000;font-weight:bold}p.note{color:#555}"""
+th{background:#f0f0f0}.pass{color:#1b7e3a;font-weight:bold}.fail{color:#b30000;font-weight:bold}p.note{color:#555}
+p.verdict{font-size:1.08em;font-weight:600}"""
 
 
 def note_html(text: str, css: str = "note") -> str:
     """A paragraph of plain text (names from a user's files among it), escaped."""
     return f'<p class="{css}">{html.escape(text)}</p>'
+
+
+def verdict_html(sentence: str, header: list[str], rows: list[list]) -> tuple[str, str]:
+    """The section a page opens with: the verdict and headline table of its markdown report
+    (``markdown.verdict_section``)."""
+    return "Verdict", note_html(sentence, "verdict") + html_table(header, rows)
 
 
 def html_table(header: list[str], rows: list[list]) -> str:

@@ -23,6 +23,12 @@ def table(header: list[str], rows: list[list]) -> str:
     return "\n".join(lines)
 
 
+def verdict_section(sentence: str, header: list[str], rows: list[list]) -> tuple[str, str]:
+    """The section a report opens with: its verdict in words and its headline table (its page opens with the same,
+    ``html.verdict_html``, from the same sentence and rows)."""
+    return "Verdict", sentence + "\n\n" + table(header, rows)
+
+
 def report_dir(root: str | Path, design_name: str) -> Path:
     """``root/<design name>``: the name made a safe folder name (``folder_name``), always inside ``root``."""
     path = Path(root) / folder_name(design_name)

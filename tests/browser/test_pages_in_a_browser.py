@@ -14,6 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cannula_cli.cli.app import app
+from tests.cli.test_pages import VERDICT_CASES, _markdown_verdict
 from tests.conftest import DESIGNS
 
 pytestmark = pytest.mark.slow
@@ -134,4 +135,39 @@ def test_the_review_page_works_in_a_browser(browser, tmp_path, name):
                              ("return_alpha_deg", "snap coming back", ".2f"),
                              ("energy_released_mJ", "energy released", ".3g"), ("tip_jump_mm", "tip jump", ".2f")):
         assert f"{words} {cell[key]:{spec}}" in shown, (key, shown)  # an energy to three significant digits
+    page.close()
+
+
+@pytest.mark.parametrize("command, args, stem, opening", VERDICT_CASES, ids=["fk", "bifurcation", "calibrate", "diagnose"])
+def test_each_commands_page_opens_with_its_verdict_in_a_browser(browser, tmp_path, command, args, stem, opening):
+    """The page of fk, bifurcation --sweep, calibrate and diagnose opens, with no console error, on the verdict
+    sentence and headline table of its markdown report, seen at the top of the window, and its figures draw."""
+    result = CliRunner().invoke(app, [str(a) for a in args] + ["--html", "--report", "-q", "--reports-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    folder = tmp_path / stem.split("/")[0]
+    report = (folder / ("fk.md" if command == "fk" else f"{stem.split('/')[1]}.md")).read_text()
+    sentence, rows = _markdown_verdict(report)
+    assert sentence.startswith(opening)
+    page = browser.new_page(viewport={"width": 1300, "height": 900})
+    errors = []
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto((tmp_path / f"{stem}.html").as_uri())
+    page.wait_for_function("() => [...document.querySelectorAll('.js-plotly-plot')].every(d => d._fullLayout)")
+    page.wait_for_timeout(500)
+    assert errors == []
+    assert page.locator("h2").first.text_content() == "Verdict"
+    verdict = page.locator("p.verdict")
+    assert verdict.text_content() == sentence
+    box = verdict.bounding_box()
+    assert box is not None and box["y"] + box["height"] < 900  # in the first screen, above every figure
+    cells = page.locator("#section-verdict table tbody tr").evaluate_all(
+        "rows => rows.map(r => [...r.querySelectorAll('td')].map(c => c.textContent))")
+    assert cells == rows
+    shot = page.screenshot(full_page=True)
+    _keep(f"{command}_page.png", shot)
+    for div in page.evaluate("() => [...document.querySelectorAll('.js-plotly-plot')].map(d => d.id)"):
+        element = page.locator(f"#{div}")
+        element.scroll_into_view_if_needed()
+        assert _drawn(element.screenshot()), div
     page.close()

@@ -45,9 +45,12 @@ def test_json_has_before_after_parameters_and_nuisance(compared):
 def test_report_has_the_comparison_and_every_plot(compared):
     payload, folder = compared
     report = (folder / "reports" / "webster2008" / "calibration_shape.md").read_text()  # named by its data: shape.csv
-    for heading in ("## Models side by side", "## rigid model", "## transmission model", "**Where it fails.**",
+    for heading in ("## Verdict", "## rigid model", "## transmission model", "**Where it fails.**",
                     "sum of Euclidean distances", "## Error of every configuration after fitting"):
         assert heading in report
+    # the report opens with its verdict and the models side by side
+    assert report.index("## Verdict") < report.index("The transmission model fits best") < report.index("| model |") \
+        < report.index("## Data")
     for png in ("calibration_shape_errors.png", "calibration_shape_residuals.png", "calibration_shape_worst_shapes.png"):
         assert (folder / "reports" / "webster2008" / png).stat().st_size > 10_000
         assert f"]({png})" in report

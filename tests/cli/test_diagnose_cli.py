@@ -45,8 +45,11 @@ def test_json_has_steps_ranking_and_recommendation(diagnosed):
 def test_report_has_the_ladder_and_every_plot(diagnosed):
     _, folder = diagnosed
     text = (folder / "reports" / "webster2008" / "diagnosis_offset.md").read_text()  # named by its data: offset.csv
-    for part in ("## Verdict", "## Ladder", "## First step's candidates", "## Design-file snippet"):
+    for part in ("## Verdict", "## First step's candidates", "## Design-file snippet"):
         assert part in text
+    # the report opens with its verdict and the ladder's table
+    assert text.index("## Verdict") < text.index("Recommended: angle_offset.") < text.index("| step |") \
+        < text.index("## The error falling")
     for png in ("diagnosis_offset_ladder.png", "diagnosis_offset_ranking.png", "diagnosis_offset_residuals.png"):
         assert (folder / "reports" / "webster2008" / png).stat().st_size > 10_000 and f"]({png})" in text
 

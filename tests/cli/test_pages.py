@@ -3,6 +3,7 @@ and carries the numbers the command prints with --json (the browser checks are i
 
 import json
 import re
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -50,6 +51,54 @@ def test_the_page_carries_the_commands_numbers(tmp_path, command, args, page, fi
             assert data[key] == value, key
     for div in figures:
         assert f'id="{div}"' in text
+
+
+def _markdown_verdict(report: str) -> tuple[str, list[list[str]]]:
+    """The sentence and the table rows of a markdown report's opening Verdict section."""
+    assert report.split("\n## ")[1].startswith("Verdict"), "the report opens with its verdict"
+    section = report.split("## Verdict\n\n", 1)[1].split("\n## ", 1)[0]
+    sentence, table = section.split("\n\n", 1)
+    rows = [[cell.strip().replace("\\|", "|") for cell in line.strip().strip("|").split(" | ")]
+            for line in table.strip().splitlines()[2:]]
+    return sentence, rows
+
+
+def _page_verdict(text: str) -> tuple[str, list[list[str]]]:
+    """The sentence and the table rows of a page's first section, which must be its verdict."""
+    import html
+
+    first = re.search(r'<section id="section-([^"]+)"><h2>[^<]*</h2>\n(.*?)\n</section>', text, re.S)
+    assert first.group(1) == "verdict", "the page opens with its verdict"
+    sentence = html.unescape(re.search(r'<p class="verdict">(.*?)</p>', first.group(2), re.S).group(1))
+    rows = [[html.unescape(c) for c in re.findall(r"<td>(.*?)</td>", row, re.S)]
+            for row in re.findall(r"<tr>(.*?)</tr>", first.group(2).split("<tbody>", 1)[1], re.S)]
+    return sentence, rows
+
+
+VERDICT_CASES = [
+    ("fk", ["fk", DESIGNS / "three_tube.toml", "--configs", ROOT / "examples" / "three_tube_path.csv"], "three_tube/fk",
+     "18 configurations under the transmission model"),
+    ("bifurcation", ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4"], "webster2008/bifurcation_sweep",
+     "Tube 2 (wire) snaps against tube 1 (tube)"),
+    pytest.param("calibrate", ["calibrate", DESIGNS / "webster2008.toml", MEASURED],
+                 "webster2008/calibration_webster2008_measured", "The transmission model: mean tip error",
+                 marks=pytest.mark.slow),
+    pytest.param("diagnose", ["diagnose", DESIGNS / "webster2008.toml", MEASURED, "--max-steps", "1"],
+                 "webster2008/diagnosis_webster2008_measured", "Recommended: angle_offset.", marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize("command, args, stem, opening", VERDICT_CASES, ids=["fk", "bifurcation", "calibrate", "diagnose"])
+def test_the_page_opens_with_the_reports_verdict_and_headline_table(tmp_path, command, args, stem, opening):
+    """The markdown report and the page open with one verdict sentence and one headline table, cell for cell."""
+    result = CliRunner().invoke(app, [str(a) for a in args] + ["--html", "--report", "-q", "--reports-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    report = next(p for p in (tmp_path / stem.split("/")[0]).glob("*.md")
+                  if p.stem == Path(stem).name or (command == "fk" and p.name == "fk.md")).read_text()
+    sentence, rows = _markdown_verdict(report)
+    assert sentence.startswith(opening), sentence
+    assert (sentence, rows) == _page_verdict((tmp_path / f"{stem}.html").read_text())
+    assert rows and all(len(row) > 1 for row in rows)
 
 
 def test_a_page_without_a_sweep_is_refused(tmp_path):
