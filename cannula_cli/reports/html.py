@@ -264,13 +264,15 @@ def workspace_figure(workspace, title: str):
     tip = workspace.tip_mm
     fig = go.Figure()
     fig.add_trace(go.Scatter3d(x=tip[:, 0], y=tip[:, 1], z=tip[:, 2], mode="markers", name="reached from home",
-                               marker=dict(size=2, color=margin, colorscale="Viridis", cmin=0, cmax=360,
+                               marker=dict(size=4, color=margin, colorscale="Viridis", cmin=0, cmax=360,
                                            colorbar=dict(title="snap margin [deg]", x=1.0)),
                                customdata=np.column_stack([margin, workspace.rho_mm, workspace.alpha_deg]),
-                               hovertemplate="margin %{customdata[0]:.1f} deg<extra></extra>"))
+                               text=[margin_words(m) for m in margin], hovertemplate="%{text}<extra></extra>"))
     snapped = workspace.snapped
+    # a red ring round each sample reached through a snap (red is in no part of viridis), its colour left to show
     fig.add_trace(go.Scatter3d(x=tip[snapped, 0], y=tip[snapped, 1], z=tip[snapped, 2], mode="markers",
-                               name="a snap on the way from home", marker=dict(size=3, color="#e7298a", symbol="x")))
+                               name="a snap on the way from home (ringed)", hoverinfo="skip",
+                               marker=dict(size=8, color="#e41a1c", symbol="circle-open")))
     fig.update_layout(title=title, scene=_scene(tip), height=600, margin=dict(l=0, r=0, t=50, b=0),
                       legend=dict(font=dict(size=10), x=0.0, y=1.0))
     return fig
@@ -319,7 +321,7 @@ def measurements_figure(result, title: str, scale: float | None = None):
     # the measured points small and grey, the predictions larger open rings around them: neither hides the other,
     # and each is big enough to hover
     fig.add_trace(go.Scatter3d(x=measured[:, 0], y=measured[:, 1], z=measured[:, 2], mode="markers", name="measured",
-                               marker=dict(size=3, color="#555555"), text=labels,
+                               marker=dict(size=4, color="#555555"), text=labels,
                                hovertemplate="%{text}<br>measured (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
     fig.add_trace(go.Scatter3d(x=before[:, 0], y=before[:, 1], z=before[:, 2], mode="markers",
                                name=f"predicted before the fit (mean tip error {result.before.mean_tip_mm:.2f} mm)",
