@@ -9,7 +9,7 @@ import numpy as np
 from ..analysis.calibration import CalibrationResult, ErrorSummary, b_values_of_torsion_scales, fitted_backbone, identifiability
 from ..analysis.residuals import configuration_errors, failure_summary, point_variables
 from ..core.parameters import parameter_label
-from .markdown import finite_or_null, report_dir, run_name, table, write_report
+from .markdown import finite_or_null, report_dir, run_name, table, verdict_section, write_report
 
 LOSS_WORDS = {
     "distance": "sum of Euclidean distances over all markers (the paper's objective, Sec. VI-D)",
@@ -210,37 +210,44 @@ def _noise_level(result: CalibrationResult) -> float | None:
 
 
 def plot_residuals(design, results: list[CalibrationResult], path, labels: list[str] | None = None,
-                   noise_mm: float | None = None) -> Path:
+                   noise_mm: float | None = None, one_scale: bool = False) -> Path:
     """Error of every point of each fitted model against every joint and derived variable, per model (or
     ``labels``), with the band the noise alone fills (``noise_mm`` per coordinate: 95 % of its point distances lie
-    below 2.80 sigma)."""
+    below 2.80 sigma). Each row has its own error scale, or all one with ``one_scale`` (rows to compare, as a
+    diagnosis's before and after)."""
     from .figures import TUBE_COLOURS, save_figure, plt  # matplotlib loads only when a figure is drawn
 
     data = results[0].data
     variables = point_variables(data)
     names = np.array([m.name for m in data.markers])
     fig, axes = plt.subplots(len(results), len(variables), figsize=(4.0 * len(variables), 3.4 * len(results) + 0.6),
-                             squeeze=False, layout="constrained")
+                             squeeze=False, layout="constrained",
+                             sharey="all" if one_scale else "row")
     for row, result in enumerate(results):
         for col, v in enumerate(variables):
             ax = axes[row, col]
             for k, marker in enumerate(data.marker_names):
                 mask = names == marker
+                # hollow and half-transparent: many points share a joint value, and each stays countable
                 ax.plot(v.values[mask], result.after.distances_mm[mask], MARKER_STYLES[k % len(MARKER_STYLES)],
-                        color=TUBE_COLOURS[k % len(TUBE_COLOURS)], ms=4, label=marker)
+                        color=TUBE_COLOURS[k % len(TUBE_COLOURS)], ms=5, mfc="none", mew=1.0, alpha=0.7, label=marker)
             if noise_mm is not None:
                 ax.axhspan(0.0, NOISE_DISTANCE_95 * noise_mm, color="0.85", zorder=0,
                            label=f"noise alone (95 % below {NOISE_DISTANCE_95 * noise_mm:.2f} mm)")
             ax.set_xlabel(v.label)
-            ax.set_ylabel("point error of the fitted model [mm]")
-            ax.set_title(labels[row] if labels else f"{result.mechanics} model", fontsize=9)
+            if col == 0:
+                ax.set_ylabel("point error of the fitted model [mm]")
+            model = labels[row] if labels else f"{result.mechanics} model"
+            ax.set_title(f"{model}: against {v.label.rpartition(' [')[0]}", fontsize=9)
             ax.grid(True, alpha=0.3)
             ax.set_ylim(bottom=0)
     # one legend for the figure, below the panels: inside one it would cover points
     handles, names_shown = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, names_shown, loc="outside lower center", ncol=len(names_shown), fontsize=8, title="marker",
                title_fontsize=8)
-    fig.suptitle(f"{design.name}: each model's error at every measured point against the joint variables")
+    fig.suptitle(f"{design.name}: each model's error at every measured point against the joint variables"
+                 + (("\n(one error scale for all rows)" if one_scale else "\n(each row on its own error scale)")
+                    if len(results) > 1 else ""))
     return save_figure(fig, path)
 
 
@@ -303,7 +310,7 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
     # the worst configuration, and the worst at another translation (Fig. 9 shows one of each)
     other = [label for label in ordered[1:] if not np.allclose(rho_of[label], rho_of[ordered[0]])]
     worst_labels = (ordered[:1] + (other[:1] if other else ordered[1:2]))[:count]
-    fig, axes = plt.subplots(len(worst_labels), 2, figsize=(11, 5.0 * len(worst_labels)), squeeze=False)
+    fig, axes = plt.subplots(len(worst_labels), 2, figsize=(8.5, 5.0 * len(worst_labels)), squeeze=False)
     styles = ["-", "--", ":", "-."]
     for row, label in enumerate(worst_labels):
         k = data.labels.index(label)
@@ -322,12 +329,12 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
         error = measured - predicted
         span = float(np.ptp(np.concatenate([measured, predicted]), axis=0).max()) or 1.0
         largest = float(np.max(np.linalg.norm(error, axis=1))) or 1e-9
-        magnify = 10.0 ** np.floor(np.log10(max(0.08 * span / largest, 1.0)))
+        magnify = magnification(0.15 * span / largest)  # the largest arrow about a seventh of the shape
         for ax, (a, b) in zip(axes[row], ((0, 2), (1, 2))):
-            ax.plot(measured[:, a], measured[:, b], "ko", ms=6, mfc="none", mew=1.5, label="measured")
+            ax.plot(measured[:, a], measured[:, b], "ko", ms=5, mfc="none", mew=1.2, label="measured", zorder=3)
             ax.quiver(predicted[:, a], predicted[:, b], magnify * error[:, a], magnify * error[:, b], angles="xy",
-                      scale_units="xy", scale=1.0, color="#d62728", width=0.004,
-                      label=f"error of the {best.mechanics} model x {magnify:g}")
+                      scale_units="xy", scale=1.0, color="#ff7f0e", units="dots", width=3.0, headwidth=3.5, zorder=4,
+                      label=f"error of the {best.mechanics} model, drawn x {magnify:g}")
             names_here = [m.name for m, keep in zip(data.markers, mask) if keep]
             seen = set()
             for j, (name, point) in enumerate(zip(names_here, measured)):
@@ -338,16 +345,32 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
                             fontsize=7)
             ax.set_xlabel(f"{'xyz'[a]} [mm] (base frame)")
             ax.set_ylabel(f"{'xyz'[b]} [mm] (base frame)")
-            ax.set_aspect("equal", adjustable="datalim")
+            low, high = ax.dataLim.x0, ax.dataLim.x1
+            pad = 0.06 * (ax.dataLim.y1 - ax.dataLim.y0)  # room for the markers' names
+            ax.set_xlim(low - pad, high + pad)
+            ax.set_aspect("equal", adjustable="box")  # to scale, the panel as wide as the shapes rather than the axis
             ax.grid(True, alpha=0.3)
-            rho = ", ".join(f"{v:g}" for v in data.rho_mm[k])
-            alpha = ", ".join(f"{v:g}" for v in data.alpha_deg[k])
-            ax.set_title(f"{label}: rho = [{rho}] mm, alpha = [{alpha}] deg ({'xyz'[a]}-{'xyz'[b]} view)", fontsize=9)
-            ax.legend(fontsize=7)
+            ax.set_title(f"{label}, {'xyz'[a]}-{'xyz'[b]} view", fontsize=9)
+        # the row's legend beside its right panel, under the joint values: inside either panel it would cover the
+        # shape's base or its tip
+        rho = ", ".join(f"{v:g}" for v in data.rho_mm[k])
+        alpha = ", ".join(f"{v:g}" for v in data.alpha_deg[k])
+        axes[row, 1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.03, 1.0), title_fontsize=8,
+                            title=f"{label}:\nrho = [{rho}] mm, alpha = [{alpha}] deg", alignment="left")
     fig.suptitle(f"{design.name}: measured against calibrated shapes at the worst configuration"
-                 + (" (top) and the worst at another translation (bottom)" if len(worst_labels) > 1 else ""))
+                 + (" (top) and the worst at another translation (bottom)" if len(worst_labels) > 1 else "")
+                 + "\n(each panel to scale, x and z alike)")
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def magnification(factor: float) -> float:
+    """The largest of 1, 2, 5, 10, 20, ... not above ``factor`` (at least 1): arrows drawn that many times their
+    length."""
+    if factor <= 1.0:
+        return 1.0
+    decade = 10.0 ** np.floor(np.log10(factor))
+    return float(max(step * decade for step in (1, 2, 5) if step * decade <= factor))
 
 
 def _parameter_rows(result: CalibrationResult) -> list[list]:
@@ -371,6 +394,31 @@ def comparison_rows(results: list[CalibrationResult]) -> list[list]:
         rows.append([r.mechanics, f"{r.before.mean_tip_mm:.2f} ({r.before.max_tip_mm:.2f})", f"{r.after.mean_tip_mm:.2f} ({r.after.max_tip_mm:.2f})",
                      f"{r.after.mean_mm:.2f}", params, f"{r.rotation_moved_deg:.1f}", f"{r.origin_moved_mm:.2f}"])
     return rows
+
+
+def calibration_headline(results: list[CalibrationResult], payload: dict) -> tuple[str, list[str], list[list]]:
+    """The verdict of a calibration in words, the best model's error against the noise (judged as the diagnosis
+    judges its final model, ``analysis.diagnosis.UNEXPLAINED_FACTOR``), with the models' table (the report and the
+    page open with it)."""
+    from ..analysis.diagnosis import UNEXPLAINED_FACTOR
+
+    best = min(results, key=lambda r: r.after.mean_mm)
+    fitted = ", ".join(f"{parameter_label(p.name)} = {p.value:.4g} ({p.interval_text})" for p in best.parameters)
+    sentence = (f"The {best.mechanics} model{' fits best' if len(results) > 1 else ''}: mean tip error {best.before.mean_tip_mm:.2f} mm before the fit, "
+                f"{best.after.mean_tip_mm:.2f} mm (max {best.after.max_tip_mm:.2f}) after"
+                + (f"; fitted {fitted}" if fitted else "; nothing fitted but the frames") + ".")
+    noise = payload["noise_estimate"]
+    if noise["used_mm"] is None:
+        sentence += " The noise is unknown (no --noise-mm, no repeated measurements): whether what is left is noise cannot be said."
+    else:
+        noise_rms = float(np.sqrt(3.0) * noise["used_mm"])
+        rms = float(np.sqrt(np.mean(best.after.distances_mm ** 2)))
+        ratio = rms / noise_rms
+        sentence += (f" Its RMS point error, {rms:.3f} mm, is {ratio:.2f} times the noise ({noise_rms:.3f} mm RMS, "
+                     f"{noise['words'].removeprefix('noise ')}): "
+                     + ("at the noise, nothing left to model." if ratio <= UNEXPLAINED_FACTOR else
+                        "above the noise, the model misses something (cannula diagnose looks for what)."))
+    return sentence, COMPARISON_HEADER, comparison_rows(results)
 
 
 COMPARISON_HEADER = ["model", "tip before: mean (max) [mm]", "tip after: mean (max) [mm]", "all markers after: mean [mm]",
@@ -424,7 +472,7 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
         "shapes": plot_worst_shapes(design, results, folder / f"{stem}_worst_shapes.png"),
     }
     data = results[0].data
-    sections = [("Data", (
+    sections = [verdict_section(*calibration_headline(results, payload)), ("Data", (
         f"`{data.source}`: {data.configuration_count} measured configurations, {len(data.markers)} points "
         f"(markers {', '.join(data.marker_names)}), {len(data.labels) - data.configuration_count} unmeasured waypoints, "
         f"visited in row order. " + (
@@ -445,8 +493,6 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
         "the loss adds them up. 95 % intervals: Gauss-Newton covariance of the weighed residuals with Student-t quantiles."
         + (f" The {payload['started_from'].removeprefix('the ')}." if payload.get("started_from") else "")
     )))
-    if len(results) > 1:
-        sections.append(("Models side by side", table(COMPARISON_HEADER, comparison_rows(results))))
     for result, model in zip(results, payload["models"]):
         text = [table(["parameter", "start", "fitted", "95 % interval", "range from tolerances", "inside?"], _parameter_rows(result)), ""]
         if len(result.parameters) > 1:
@@ -486,10 +532,10 @@ def write_calibration_report(design, results: list[CalibrationResult], payload: 
 def write_calibration_page(design, results: list[CalibrationResult], payload: dict, root) -> Path:
     """The interactive page of a calibration (``reports.html``): per model, each measured point against the
     prediction before and after the fit, the errors magnified."""
-    from .html import figure_html, html_table, measurements_figure, note_html, write_page
+    from .html import figure_html, html_table, measurements_figure, note_html, verdict_html, write_page
 
     folder = report_dir(root, design.name)
-    sections = []
+    sections = [verdict_html(*calibration_headline(results, payload))]
     for k, result in enumerate(results):
         figure, scale = measurements_figure(result, f"{design.name}: {Path(result.data.source).name}, measured and predicted "
                                                     f"({result.mechanics} model)")
