@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .markdown import finite_or_null, folder_name, report_dir, table, write_report
+from .markdown import finite_or_null, folder_name, report_dir, table, verdict_section, write_report
 
 MARGIN_MEANING = ("the smallest rotation of one tube, the others held, before the branch the robot is on ends "
                   "(null: none within a turn)")
@@ -317,7 +317,7 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
 
     fig, axes = plt.subplots(1, 2, figsize=(9.0, 4.6))
     for ax, (i, j) in zip(axes, ((0, 2), (1, 2))):
-        for label, check, colour, style in paths:
+        for q, (label, check, colour, style) in enumerate(paths):
             ax.plot(check.tip_mm[:, i], check.tip_mm[:, j], style, color=colour, lw=2, label=f"tip along the {label}")
             for snap in check.snaps:
                 before, after = snap_tips(design.robot.tubes, snap)
@@ -325,10 +325,13 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
                             arrowprops=dict(arrowstyle="->", color="#b3005c", lw=1.8))
                 ax.plot([before[i]], [before[j]], "o", color="#b3005c", ms=5, label="the tip's jump at a snap")
             ax.plot(check.tip_mm[0, i], check.tip_mm[0, j], "s", color="black", ms=7, label="tip at the start")
-            ax.plot(check.tip_mm[-1, i], check.tip_mm[-1, j], "*", color=colour, ms=12, label=f"tip at the end ({label})")
+            # the straight path's end drawn larger: where both paths end alike, it shows round the planned one's
+            ax.plot(check.tip_mm[-1, i], check.tip_mm[-1, j], "*", color=colour, ms=18 if q == 0 else 10,
+                    label=f"tip at the end ({label})")
         ax.set_xlabel(f"{'xyz'[i]} [mm] (base frame)")
         ax.set_ylabel(f"{'xyz'[j]} [mm]")
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"seen along {'yx'[i]}: the {'xyz'[i]}-{'xyz'[j]} plane, to scale", fontsize=9)
+        ax.set_aspect("equal", adjustable="box")  # to scale, the panel as wide as its data
     handles, labels = axes[0].get_legend_handles_labels()
     seen = dict(zip(labels, handles))
     fig.legend(list(seen.values()), list(seen.keys()), loc="lower center", ncol=3, fontsize=8, frameon=False)
@@ -343,8 +346,7 @@ def write_path_report(design, answer, payload: dict, root) -> Path:
     folder = report_dir(root, design.name)
     name = report_name(payload)
     figures = write_path_figures(design, answer, folder, name)
-    sections = [("Verdict", payload["verdict"]),
-                ("Paths", table(HEADLINE_HEADER, headline_rows(payload)))]
+    sections = [verdict_section(payload["verdict"], HEADLINE_HEADER, headline_rows(payload))]
     if payload["path"] is not None and payload["status"] != "straight":
         sections.append(("Waypoints", ("Commanded joints, in the order the robot moves through them, straight moves "
                                        "between them.\n\n" + table(["waypoint", "rho [mm]", "alpha [deg]"],
@@ -366,11 +368,10 @@ def write_path_page(design, answer, payload: dict, root) -> Path:
     """The interactive page: the verdict and the table, then the planned path frame by frame (as fk's page)."""
     from ..analysis.bifurcation import margins_and_snaps
     from ..analysis.safe_path import PAGE_STEP_DEG, PAGE_STEP_MM, page_kinematics
-    from .html import figure_html, html_table, note_html, path_figure, write_page
+    from .html import figure_html, html_table, path_figure, verdict_html, write_page
 
     folder = report_dir(root, design.name)
-    sections = [("Verdict", note_html(payload["verdict"], "verdict")),
-                ("Paths", html_table(HEADLINE_HEADER, headline_rows(payload)))]
+    sections = [verdict_html(payload["verdict"], HEADLINE_HEADER, headline_rows(payload))]
     if payload["path"] is not None and payload["status"] != "straight":
         sections.append(("Waypoints", html_table(["waypoint", "rho [mm]", "alpha [deg]"], waypoint_rows(payload))))
     shown = answer.path if answer.path is not None else answer.straight

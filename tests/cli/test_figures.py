@@ -244,6 +244,7 @@ COMMANDS = [
     ("tolerance", DESIGNS / "webster2008.toml", "--report"),
     ("calibrate", DESIGNS / "webster2008.toml", EXAMPLES / "webster2008_measured.csv", "--model", "rigid,transmission", "--report"),
     ("compare", EXAMPLES / "webster2008_measured.csv", DESIGNS / "webster2008.toml", "--report"),
+    ("path", DESIGNS / "webster2008.toml", "--to", "30,0,40,270", "--report"),
 ]
 
 

@@ -34,6 +34,8 @@ CASES = [
      ["shapes", "path"]),
     ("bifurcation", ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4"], "webster2008/bifurcation_sweep.html",
      ["snap-map", "path"]),
+    ("path", ["path", DESIGNS / "webster2008.toml", "--to", "30,0,40,270"], "webster2008/path_home_to_30_0_40_270.html",
+     ["path"]),
     pytest.param("calibrate", ["calibrate", DESIGNS / "webster2008.toml", MEASURED], "webster2008/calibration_webster2008_measured.html",
                  ["measured-1"], marks=pytest.mark.slow),
     pytest.param("diagnose", ["diagnose", DESIGNS / "webster2008.toml", MEASURED, "--max-steps", "1"],
@@ -41,7 +43,7 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("command, args, page, figures", CASES, ids=["fk", "bifurcation", "calibrate", "diagnose"])
+@pytest.mark.parametrize("command, args, page, figures", CASES, ids=["fk", "bifurcation", "path", "calibrate", "diagnose"])
 def test_the_page_carries_the_commands_numbers(tmp_path, command, args, page, figures):
     payload = _run(tmp_path, *args)
     assert payload["page"] == str(tmp_path / page)
@@ -80,6 +82,8 @@ VERDICT_CASES = [
      "18 configurations under the transmission model"),
     ("bifurcation", ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4"], "webster2008/bifurcation_sweep",
      "Tube 2 (wire) snaps against tube 1 (tube)"),
+    ("path", ["path", DESIGNS / "webster2008.toml", "--to", "30,0,40,270"], "webster2008/path_home_to_30_0_40_270",
+     "Safe path found: 4 waypoints"),
     pytest.param("calibrate", ["calibrate", DESIGNS / "webster2008.toml", MEASURED],
                  "webster2008/calibration_webster2008_measured", "The transmission model: mean tip error",
                  marks=pytest.mark.slow),
@@ -88,7 +92,7 @@ VERDICT_CASES = [
 ]
 
 
-@pytest.mark.parametrize("command, args, stem, opening", VERDICT_CASES, ids=["fk", "bifurcation", "calibrate", "diagnose"])
+@pytest.mark.parametrize("command, args, stem, opening", VERDICT_CASES, ids=["fk", "bifurcation", "path", "calibrate", "diagnose"])
 def test_the_page_opens_with_the_reports_verdict_and_headline_table(tmp_path, command, args, stem, opening):
     """The markdown report and the page open with one verdict sentence and one headline table, cell for cell."""
     result = CliRunner().invoke(app, [str(a) for a in args] + ["--html", "--report", "-q", "--reports-dir", str(tmp_path)])
