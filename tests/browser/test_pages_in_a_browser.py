@@ -14,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cannula_cli.cli.app import app
-from tests.cli.test_pages import VERDICT_CASES, _markdown_verdict
+from tests.cli.test_pages import VERDICT_CASES, VERDICT_IDS, _markdown_verdict
 from tests.conftest import DESIGNS
 
 pytestmark = pytest.mark.slow
@@ -138,7 +138,7 @@ def test_the_review_page_works_in_a_browser(browser, tmp_path, name):
     page.close()
 
 
-@pytest.mark.parametrize("command, args, stem, opening", VERDICT_CASES, ids=["fk", "bifurcation", "calibrate", "diagnose"])
+@pytest.mark.parametrize("command, args, stem, opening", VERDICT_CASES, ids=VERDICT_IDS)
 def test_each_commands_page_opens_with_its_verdict_in_a_browser(browser, tmp_path, command, args, stem, opening):
     """The page of fk, bifurcation --sweep, calibrate and diagnose opens, with no console error, on the verdict
     sentence and headline table of its markdown report, seen at the top of the window, and its figures draw."""

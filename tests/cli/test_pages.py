@@ -92,7 +92,10 @@ VERDICT_CASES = [
 ]
 
 
-@pytest.mark.parametrize("command, args, stem, opening", VERDICT_CASES, ids=["fk", "bifurcation", "path", "calibrate", "diagnose"])
+VERDICT_IDS = [case.values[0] if hasattr(case, "values") else case[0] for case in VERDICT_CASES]
+
+
+@pytest.mark.parametrize("command, args, stem, opening", VERDICT_CASES, ids=VERDICT_IDS)
 def test_the_page_opens_with_the_reports_verdict_and_headline_table(tmp_path, command, args, stem, opening):
     """The markdown report and the page open with one verdict sentence and one headline table, cell for cell."""
     result = CliRunner().invoke(app, [str(a) for a in args] + ["--html", "--report", "-q", "--reports-dir", str(tmp_path)])
