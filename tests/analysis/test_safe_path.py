@@ -138,6 +138,7 @@ def test_three_tubes_a_path_round_a_snap():
     np.testing.assert_allclose(answer.path.alpha_deg[-1], end_alpha)
 
 
+@pytest.mark.slow
 def test_a_wire_with_two_curved_sections(tmp_path):
     """Two curved sections of the wire: the planner and the proof see the coupling link by link."""
     design = prototype_with(tmp_path, """[[tubes.sections]]
@@ -155,6 +156,7 @@ curvature_per_mm = 0.0100""")
     assert not snaps and margin >= MARGIN_DEG
 
 
+@pytest.mark.slow
 def test_turning_every_tube_alike_turns_the_path():
     """No loads: only relative rotations matter, so the same moves shifted by a common rotation are as safe."""
     design = load_design(PROTOTYPE)

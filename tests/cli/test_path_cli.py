@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from cannula_cli.cli.app import app
@@ -58,6 +59,7 @@ def test_the_rigid_model_takes_the_straight_path(tmp_path):
     assert payload["path"]["least_margin_deg"] is None  # no fold within a turn, ever
 
 
+@pytest.mark.slow
 def test_a_tip_target_is_reached_along_a_safe_path(tmp_path):
     tip = json.loads(invoke("fk", PROTOTYPE, "--rho", "30,60", "--alpha", "0,300", "--json", "--no-stability").stdout)
     target = ",".join(f"{v:.4f}" for v in tip["configurations"][-1]["tip_mm"])
