@@ -119,7 +119,8 @@ def test_revisits_from_both_sides_measure_the_rig_s_floor_and_its_hysteresis(tmp
 
     design = api.load(DESIGNS / "webster2008.toml")
     plan = api.plan(design, ["backlash"], budget=6, candidates=60, revisits=3)
-    assert len(plan.revisits.index) == 3 and plan.revisits.passed_over == 0
+    # three revisited; the planned configurations passed over before the last of them counted
+    assert len(plan.revisits.index) == 3 and plan.revisits.passed_over == plan.revisits.index[-1] + 1 - 3
     plan_file = tmp_path / "plan.csv"
     write_plan_csv(plan_file, design, plan.rho_mm, plan.alpha_deg, plan.markers, revisits=plan.revisits, routes=plan.routes)
     jitter_mm, out = 0.02, tmp_path / "measured.csv"
