@@ -81,7 +81,7 @@ class Barrier:
     start_turn: int
     end_turns: list[int]
     end_margins_deg: list[float]  # each end equilibrium's margin, in the order of end_turns
-    openings: list[str]  # which widened translation limit would open a way, in words
+    openings: list[dict]  # each translation limit that, moved (tube, "upper"/"lower", moved_to_mm), opens a way
     grid_mm: float
 
 
@@ -655,7 +655,8 @@ def two_tube_barrier(robot: Cannula, rho_low: np.ndarray, rho_high: np.ndarray, 
                 low[j] = high[j] = v
                 slice_ratio, _ = ratios(_translation_grid(low, high, PROOF_GRID_MM))
                 if len(slice_ratio) and np.any(sign * slice_ratio < 1.0):
-                    openings.append(f"rho{j + 1}'s {side} limit moved to {v:g} mm (there |A| / c falls below 1)")
+                    openings.append({"tube": j, "limit": side, "moved_to_mm": float(v),
+                                     "fixed_by_the_design": bool(rho_high[j] - rho_low[j] <= 1e-9)})
                     break
     return Barrier(float(np.degrees(barrier)), float(sign * ratio[k]), grid[k], start_turn, turns, margins, openings,
                    PROOF_GRID_MM)

@@ -198,8 +198,8 @@ def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: s
 
 
 UnitsAsWrittenFlag = Annotated[bool, typer.Option("--units-as-written", help=(
-    "Read a measurement file whose numbers look like radians or metres as degrees and millimetres all the same "
-    "(refused otherwise); every result repeats the warning."))]
+    "Read a file's joint values, or those given on the command line (--alpha, --from, --to), that look like radians "
+    "or metres as degrees and millimetres all the same (refused otherwise); every result repeats the warning."))]
 QuietFlag = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr (errors and warnings still go there).")]
 _QUIET = {"on": False}
 

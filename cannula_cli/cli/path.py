@@ -40,7 +40,8 @@ def path(
     joint group at a time, retracting before turning, or a lattice search
     over joint values and branches. Exit code 0: a safe path (straight or
     planned); 1: none exists within the limits (proved: the proof is printed,
-    with the limit that closes the way); 3: none found, which is not a proof.
+    with the limit that closes the way); 3: none found, which is not a proof,
+    or a --target no inverse-kinematics solution reaches.
     """
     set_quiet(quiet)
     with user_errors(effects_from, load_effects=True):
@@ -53,7 +54,7 @@ def _run(design_path, start, end, target, model, snap_margin_deg, mm_per_deg, ma
     import numpy as np
 
     from .. import api
-    from ..reports.safe_path import path_payload, write_path_page, write_path_report
+    from ..reports.safe_path import path_payload, waypoint_labels, write_path_page, write_path_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
     from ..specs.output import check_output_path, check_reports_dir, write_text_atomic
@@ -84,12 +85,19 @@ def _run(design_path, start, end, target, model, snap_margin_deg, mm_per_deg, ma
                           None if point is not None else (end_values.rho_mm, end_values.alpha_deg), point, mechanics,
                           snap_margin_deg, mm_per_deg, max_seconds, tell)
     if answer is None:
-        console().print(styled("not reached", "red"), f": no inverse-kinematics solution puts the tip at {end_label} mm")
+        verdict = (f"No inverse-kinematics solution from {start_label} puts the tip at the target "
+                   f"({', '.join(f'{v:g}' for v in point)}) mm within the joint limits: there is nothing to plan a path to.")
+        if json_out:
+            emit_json({"design": design.name, "mechanics": mechanics, "status": "target not reached", "safe": False,
+                       "from": {"label": start_label}, "target_mm": [float(v) for v in point], "verdict": verdict})
+        else:
+            console().print(styled(design.name, "bold"), ": path from ", start_label, " to the tip target: ",
+                            styled("target not reached", "red"), sep="")
+            console().print(verdict, markup=False, highlight=False)
         return EXIT_NOT_FOUND
     payload = path_payload(design, answer, start_label, end_label)
     if out is not None and answer.path is not None and answer.safe:
-        rows = len(answer.path.rho_mm)
-        labels = ["from " + start_label] + [f"waypoint {k}" for k in range(1, rows - 1)] + ["to " + end_label]
+        labels = waypoint_labels(payload)
         write_text_atomic(out, configurations_csv_text(len(design.tubes), labels, answer.path.rho_mm, answer.path.alpha_deg))
         payload["path_file"] = str(out)
     if report:
@@ -120,7 +128,7 @@ def _print_human(payload: dict, asked_for_file: bool) -> None:
         table.add_row(*row)
     out.print(table)
     rows = waypoint_rows(payload)
-    if rows and payload["status"] == "found":
+    if rows and (payload["status"] == "found" or payload["target_mm"] is not None):
         waypoints = Table(title="waypoints (commanded; straight moves between them)")
         for col in ("waypoint", "rho [mm]", "alpha [deg]"):
             waypoints.add_column(col, justify="right")

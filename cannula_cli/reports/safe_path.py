@@ -39,8 +39,9 @@ def _check_record(check, length: float) -> dict:
         "length": float(length),
         "snaps": [_snap_record(s, j) for s, j in zip(check.snaps, check.tip_jumps_mm)],
         "least_margin_deg": finite_or_null(least),
-        "least_margin_at": {"segment": int(check.sample_segment[k]) + 1, "fraction": float(check.sample_fraction[k]),
-                            "rho_mm": _numbers(check.sample_rho_mm[k]), "alpha_deg": _numbers(check.sample_alpha_deg[k])},
+        "least_margin_at": None if not np.isfinite(least) else {
+            "segment": int(check.sample_segment[k]) + 1, "fraction": float(check.sample_fraction[k]),
+            "rho_mm": _numbers(check.sample_rho_mm[k]), "alpha_deg": _numbers(check.sample_alpha_deg[k])},
         "tip_end_mm": _numbers(check.tip_mm[-1]),
         "samples": len(check.margin_deg),
     }
@@ -94,6 +95,19 @@ def _margin(value) -> str:
     return "no fold within a turn" if value is None else f"{value:.1f} deg"
 
 
+def waypoint_labels(payload: dict) -> list[str]:
+    """The path's waypoints as the path file names them: from <start>, waypoint 1, ..., to <end>."""
+    count = len(payload["path"]["waypoints"]) if payload["path"] is not None else 2
+    return ([f"from {payload['from']['label']}"] + [f"waypoint {k}" for k in range(1, count - 1)]
+            + [f"to {payload['to']['label']}"])
+
+
+def _where(payload: dict, at: dict) -> str:
+    labels = ["the start"] + waypoint_labels(payload)[1:-1] + ["the end"]
+    k = at["segment"]
+    return f"between {labels[k - 1]} and {labels[k]}, at {_joints(at['rho_mm'], at['alpha_deg'])}"
+
+
 def straight_words(payload: dict) -> str:
     s = payload["straight"]
     if not s["snaps"]:
@@ -106,19 +120,29 @@ def straight_words(payload: dict) -> str:
             f"{_joints(first['rho_mm'], first['alpha_deg'])}{released}; the tip jumps {first['tip_jump_mm']:.1f} mm{more}.")
 
 
+def opening_words(opening: dict, tubes: list[str]) -> str:
+    i = opening["tube"]
+    text = (f"tube {i + 1} ({tubes[i]})'s translation rho{i + 1} reaching {opening['moved_to_mm']:g} mm "
+            f"(its {opening['limit']} limit moved there")
+    return text + (", a change of the rig: the design holds this tube fixed)" if opening["fixed_by_the_design"] else ")")
+
+
 def proof_words(payload: dict) -> str:
     p = payload["proof"]
     if p is None:
         return payload["searched"].get("stopped", "")
     apart = "180 deg" if p["barrier_deg"] == 180.0 else "0 deg"
-    ends = ", ".join(f"turn {t} ({_margin(m)} from a fold)" for t, m in zip(p["end_turns"], p["end_margins_deg"]))
-    text = (f"At every translation the limits allow (checked every {p['grid_mm']:g} mm), the tubes' bending coupling is at "
-            f"least {p['least_coupling_ratio']:.2f} times the torsional stiffness of their transmissions in series "
-            f"(|A|/c, least at rho = ({', '.join(f'{v:g}' for v in p['least_ratio_rho_mm'])}) mm), so no equilibrium with "
-            f"their curves {apart} apart (mod 360) is stable: on a path that never snaps the relative twist never "
-            f"passes it. The robot starts on turn {p['start_turn']}; at the end the stable equilibria are on {ends}.")
+    ends = ", ".join(f"{t} turn(s) ({_margin(m)} from a fold)" for t, m in zip(p["end_turns"], p["end_margins_deg"]))
+    text = (f"At every translation the limits allow (checked every {p['grid_mm']:g} mm), the bending coupling of the "
+            f"curved overlap is at least {p['least_coupling_ratio']:.2f} times the torsional stiffness of the two "
+            f"transmissions in series (A/c, eq. 11's lambda; least at rho = "
+            f"({', '.join(f'{v:g}' for v in p['least_ratio_rho_mm'])}) mm). Above 1, no equilibrium with the curves "
+            f"{apart} apart is stable, so the tubes cannot untwist through it without a snap: the number of turns "
+            f"their curves are wound relative to each other stays as it is. The robot starts at "
+            f"{p['start_turn']} turn(s); at the end every stable equilibrium is at {ends}.")
     if p["openings"]:
-        text += " A way would open with " + "; or ".join(p["openings"]) + "."
+        text += (" A way opens where A/c falls below 1: with " + "; or ".join(opening_words(o, payload["tubes"])
+                                                                             for o in p["openings"]) + ".")
     else:
         text += " No single translation limit, widened inside the joint space, opens a way."
     return text
@@ -127,25 +151,43 @@ def proof_words(payload: dict) -> str:
 def verdict(payload: dict) -> str:
     status = payload["status"]
     margin = payload["snap_margin_deg"]
+    end = ("" if payload["target_mm"] is None else
+           f" The tip reaches its target at {_joints(payload['to']['rho_mm'], payload['to']['alpha_deg'])}.")
     if status == "straight":
-        return (f"The straight path is safe: it never snaps and keeps at least {_margin(payload['path']['least_margin_deg'])} "
-                f"to a fold ({margin:g} deg asked), length {payload['path']['length']:.1f}.")
+        least = payload["path"]["least_margin_deg"]
+        keeps = ("no fold comes within a turn anywhere on it" if least is None else
+                 f"it keeps at least {least:.1f} deg to a fold ({margin:g} deg asked)")
+        return f"The straight path is safe: it never snaps and {keeps}; length {payload['path']['length']:.1f}." + end
     if status == "found":
         p = payload["path"]
-        at = p["least_margin_at"]
         return (f"Safe path found: {len(p['waypoints'])} waypoints, length {p['length']:.1f} (straight: "
                 f"{payload['straight']['length']:.1f}); it never snaps, and its least margin is {_margin(p['least_margin_deg'])} "
-                f"({margin:g} deg asked), on segment {at['segment']} at {_joints(at['rho_mm'], at['alpha_deg'])}. "
-                + straight_words(payload))
+                f"({margin:g} deg asked), {_where(payload, p['least_margin_at'])}. " + straight_words(payload) + end)
     nearest = payload["nearest"]
     near = "" if nearest is None else (
-        f" The safe configuration found nearest the end: {_joints(nearest['rho_mm'], nearest['alpha_deg'])}, "
-        f"{_margin(nearest['margin_deg'])} from a fold, {nearest['distance']:.1f} mm from the end in the path metric.")
+        f" The safe configuration the lattice search reached nearest the end (its joint values 5 mm and 30 deg apart, "
+        f"or coarser): {_joints(nearest['rho_mm'], nearest['alpha_deg'])}, {_margin(nearest['margin_deg'])} from a "
+        f"fold, {nearest['distance']:.1f} mm from the end in the path metric.")
     if status == "impossible":
+        stopped = payload["searched"].get("stopped")
+        if payload["proof"] is None and stopped:  # the start itself is nearer a fold than the margin
+            return (f"No path from the start keeps the margin: {stopped[0].upper() + stopped[1:]} ({margin:g} deg asked); "
+                    f"a smaller --snap-margin-deg lets the search try. " + straight_words(payload))
         return (f"No safe path exists within the joint limits under the {payload['search_mechanics']} model. "
-                + proof_words(payload) + near)
-    return (f"No safe path found, and this is not a proof that none exists: {payload['searched'].get('stopped', '')}."
-            + near)
+                + proof_words(payload) + " " + straight_words(payload) + near)
+    return (f"No safe path found, and this is not a proof that none exists: {payload['searched'].get('stopped', '')}. "
+            + straight_words(payload) + near)
+
+
+def searched_words(searched: dict) -> str:
+    """What the search did, in words."""
+    if "levels" not in searched:
+        return searched.get("stopped", "the straight path")
+    levels = " x ".join(str(v) for v in searched["levels"])
+    return (f"a lattice of {levels} joint values: {searched['nodes_reached']} nodes (joint values and branch) reached, "
+            f"{searched['moves_followed']} moves followed, {searched['cpu_seconds']:g} s of CPU; it stopped because it "
+            f"{'reached the end' if searched['stopped'] == 'reached the end' else searched['stopped']}"
+            + ("; a path moving one joint group at a time was safe" if searched.get("one_group_at_a_time") else ""))
 
 
 def headline_rows(payload: dict) -> list[list[str]]:
@@ -165,20 +207,33 @@ def waypoint_rows(payload: dict) -> list[list[str]]:
     rec = payload["path"]
     if rec is None:
         return []
-    return [[str(k + 1), ", ".join(f"{v:g}" for v in w["rho_mm"]), ", ".join(f"{v:g}" for v in w["alpha_deg"])]
-            for k, w in enumerate(rec["waypoints"])]
+    return [[label, ", ".join(f"{v:g}" for v in w["rho_mm"]), ", ".join(f"{v:g}" for v in w["alpha_deg"])]
+            for label, w in zip(waypoint_labels(payload), rec["waypoints"])]
 
 
-def _moving_joints(answer) -> tuple[int, int]:
-    """The two joints (q order: rho then alpha) that move most along both paths, in units of the metric."""
+def _moving_joints(design, answer) -> tuple[int, int]:
+    """The two joints (q order: rho then alpha) to draw the paths in: first where the planned path departs most
+    from the straight one (its travel beyond the straight path's, in the metric), then the one either path moves
+    most; a joint the limits hold fixed never, and among joints neither path moves a translation first (the limit
+    that closes a way is a translation's)."""
     n = len(answer.start_rho_mm)
-    paths = [answer.straight] + ([answer.path] if answer.path is not None else [])
-    span = np.zeros(2 * n)
-    for check in paths:
-        q = np.concatenate([check.rho_mm, check.alpha_deg], axis=1)
-        span = np.maximum(span, np.ptp(q, axis=0) * np.concatenate([np.ones(n), np.full(n, answer.mm_per_deg)]))
-    order = np.argsort(-span, kind="stable")
-    return tuple(sorted(int(j) for j in order[:2]))
+    weights = np.concatenate([np.ones(n), np.full(n, answer.mm_per_deg)])
+
+    def travel(check):
+        q = np.concatenate([check.sample_rho_mm, check.sample_alpha_deg], axis=1)
+        return np.sum(np.abs(np.diff(q, axis=0)), axis=0) * weights
+
+    straight = travel(answer.straight)
+    planned = travel(answer.path) if answer.path is not None and answer.status != "straight" else straight
+    free = [j for j in range(2 * n) if np.ptp(_joint_range(design, j)) > 1e-9]
+
+    def score(j, extra):
+        return (extra[j] if extra is not None else 0.0, max(planned[j], straight[j]), j < n, np.ptp(_joint_range(design, j)))
+
+    first = max(free, key=lambda j: score(j, planned - straight)) if free else 0
+    rest = [j for j in free if j != first]
+    second = max(rest, key=lambda j: score(j, None)) if rest else (first + 1) % (2 * n)
+    return tuple(sorted((first, second)))
 
 
 def _joint_range(design, j: int) -> tuple[float, float]:
@@ -246,7 +301,7 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
     n = len(design.tubes)
     names = [t.name for t in design.tubes]
     out = []
-    a, b = _moving_joints(answer)
+    a, b = _moving_joints(design, answer)
     paths = [("straight path", answer.straight, "#d95f02", "--")]
     if answer.path is not None and answer.status != "straight":
         paths.append(("planned path" if answer.safe else "path eq. (3) gave (not safe)", answer.path, "#1b9e77", "-"))
@@ -268,13 +323,17 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
     start = np.concatenate([answer.start_rho_mm, answer.start_alpha_deg])
     end = np.concatenate([answer.end_rho_mm, answer.end_alpha_deg])
     ax.plot(start[a], start[b], "s", color="black", ms=8, label="start")
-    ax.plot(end[a], end[b], "*", color="black", ms=14, label="end")
+    ax.plot(end[a], end[b], "*", color="black", ms=14, label="end", zorder=1)  # under a snap's X drawn at it
+    if answer.nearest is not None:
+        near = np.concatenate([answer.nearest["rho_mm"], answer.nearest["alpha_deg"]])
+        ax.plot(near[a], near[b], "D", color="#7570b3", ms=8, label="the safe configuration found nearest the end")
     handles, labels = ax.get_legend_handles_labels()
     seen = {}
     for h, l in zip(handles, labels):
         seen.setdefault(l, h)
     if answer.mechanics != "rigid":
-        seen["straight from the start snaps here (eq. 3)"] = Patch(color="#f4cae4")
+        if snapped.any():
+            seen["reached straight from the start only through a snap (eq. 3)"] = Patch(color="#f4cae4")
         if outside.any():
             seen["outside the joint space"] = Patch(color="#d9d9d9")
     for axis, j in ((ax.set_xlim, a), (ax.set_ylim, b)):  # a path along a limit stays in sight, off the frame
@@ -285,7 +344,7 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
     ax.set_xlabel(_joint_label(a, n, names))
     ax.set_ylabel(_joint_label(b, n, names))
     held = "" if not others else "; shading with the other joints at the end's values"
-    ax.set_title(f"{design.name}: the path in the two joints it moves most{held}", fontsize=10)
+    ax.set_title(f"{design.name}: the paths in two of the joints they move{held}", fontsize=10)
     fig.legend(list(seen.values()), list(seen.keys()), loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.tight_layout(rect=(0, 0.14, 1, 1))
     out.append(("The path in the joints it moves most", save_figure(fig, folder / f"{name}_joints.png")))
@@ -351,13 +410,18 @@ def write_path_report(design, answer, payload: dict, root) -> Path:
         sections.append(("Waypoints", ("Commanded joints, in the order the robot moves through them, straight moves "
                                        "between them.\n\n" + table(["waypoint", "rho [mm]", "alpha [deg]"],
                                                                    waypoint_rows(payload)))))
-    sections.append(("Method", (
-        f"The robot is followed from the state it is in at `{payload['from']['label']}` (reached from home along a "
-        f"straight path) by forward kinematics' continuation under the {payload['mechanics']} model. A path is safe when it "
+    method = (
+        f"The robot is followed from the state it is in at `{payload['from']['label']}`"
+        + ("" if payload["from"]["label"] == "home" else " (reached from home along a straight path)")
+        + f" by forward kinematics' continuation under the {payload['mechanics']} model. A path is safe when it "
         f"never snaps and every sample (every 0.5 deg / 0.25 mm; 5 deg / 2.5 mm under the rod model) keeps the margin: "
-        f"{MARGIN_MEANING}. The search runs on eq. (3): the straight path, then each joint group in turn and retracting "
-        f"before turning, then a lattice search over joint values and branches, shortened. {payload['metric']['meaning']}. "
-        f"Searched: {payload['searched']}.")))
+        f"{MARGIN_MEANING.replace(' (null: none within a turn)', '')}. The search runs on eq. (3): the straight path, "
+        f"then each joint group in turn and retracting before turning, then a lattice search over joint values and "
+        f"branches, shortened. {payload['metric']['meaning']}. Searched: {searched_words(payload['searched'])}.")
+    if payload["proof"] is not None:
+        method += (" Why none exists: the argument of the verdict for two tubes under eq. (3) (docs/models.md, "
+                   "\"Snap margin, and when no safe path exists\").")
+    sections.append(("Method", method))
     for caption, path in figures:
         sections.append((caption, f"![{caption}]({path.name})"))
     return write_report(folder / f"{name}.md",

@@ -81,10 +81,9 @@ def test_limits_that_keep_the_overlap_above_critical_prove_that_no_safe_path_exi
     # opening it names is where the overlap reaches eq. (11)'s critical overlap (lambda = 1), to the grid
     assert barrier.least_ratio_rho_mm[1] == pytest.approx(70.0)
     critical = closed_form_for(design.robot.tubes).critical_overlap_mm
-    opening = [o for o in barrier.openings if o.startswith("rho2's upper")]
-    assert opening
-    rho2 = float(opening[0].split("moved to ")[1].split(" mm")[0])
-    assert 122.3 - rho2 == pytest.approx(critical, abs=barrier.grid_mm)
+    opening = [o for o in barrier.openings if o["tube"] == 1 and o["limit"] == "upper"]
+    assert opening and not opening[0]["fixed_by_the_design"]
+    assert 122.3 - opening[0]["moved_to_mm"] == pytest.approx(critical, abs=barrier.grid_mm)
     # the end's only stable equilibrium is a turn away: found also by Newton from a dense set of starts
     assert barrier.start_turn == 0 and barrier.end_turns == [1]
     assert answer.searched["complete"], "the lattice search ran to its end without finding a path"

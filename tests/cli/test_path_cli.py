@@ -49,7 +49,8 @@ def test_limits_that_close_the_way_exit_1_with_the_proof_and_the_limit_to_widen(
     assert result.exit_code == 1, result.output
     text = " ".join(result.stdout.split())
     assert "No safe path exists within the joint limits" in text
-    assert "rho2's upper limit moved to" in text and "no path file written" in text
+    assert "tube 2 (wire)'s translation rho2 reaching 94.25 mm (its upper limit moved there)" in text
+    assert "no path file written" in text
     assert not (tmp_path / "none.csv").exists()
 
 
@@ -85,3 +86,10 @@ def test_bad_input_is_named(tmp_path):
         assert result.exit_code == 2, (args, result.output)
         assert words in " ".join(result.output.split()), (args, result.output)
         assert "Traceback" not in result.output
+
+
+def test_an_unreachable_target_is_said_in_json_too(tmp_path):
+    result = invoke("path", PROTOTYPE, "--target", "1,2,3", "--json", "-q")
+    assert result.exit_code == 3
+    payload = json.loads(result.stdout)
+    assert payload["status"] == "target not reached" and not payload["safe"] and "nothing to plan" in payload["verdict"]
