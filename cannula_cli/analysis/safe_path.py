@@ -666,6 +666,25 @@ def _is_safe(check: PathCheck, margin_deg: float) -> bool:
     return not check.snaps and check.least_margin[0] >= margin_deg
 
 
+NEAREST_BISECTIONS = 8  # the nearest safe configuration refined along the straight move to the end to 1/256 of it
+
+
+def toward(robot: Cannula, q: np.ndarray, psi: np.ndarray, end_q: np.ndarray, margin_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """The farthest point of the straight move from q (with equilibrium psi) toward ``end_q`` that the robot
+    reaches safely (``safe_moves``, bisected): a safe configuration nearer the end than a lattice node."""
+    low, high = 0.0, 1.0
+    best = (np.asarray(q, dtype=float), np.asarray(psi, dtype=float))
+    for _ in range(NEAREST_BISECTIONS):
+        t = 0.5 * (low + high)
+        goal = q + t * (end_q - q)
+        ok, psi_end = safe_moves(robot, q[None], goal[None], psi[None], margin_deg)
+        if ok[0]:
+            low, best = t, (goal, psi_end[0])
+        else:
+            high = t
+    return best
+
+
 def _chain_length(chain, n: int, mm_per_deg: float) -> float:
     q = np.array([q for q, _ in chain])
     return path_length(q[:, :n], q[:, n:], mm_per_deg)
@@ -743,7 +762,7 @@ def plan_safe_path(design: Design, start_rho_mm, start_alpha_deg, end_rho_mm, en
             f"{tried} path(s) safe under eq. (3) checked under the {mechanics} model: the shortest "
             + ("snaps there" if answer.path.snaps else f"comes {least:.1f} deg from a fold there") + " (drawn, not safe)")
         return answer
-    q_near, psi_near = nearest
+    q_near, psi_near = toward(robot, *nearest, end_q, margin_deg + GUARD_DEG)
     rho_near, alpha_near = (v[0] for v in _true_joints(robot, q_near[None, :n], q_near[None, n:]))
     answer.nearest = {"rho_mm": q_near[:n], "alpha_deg": q_near[n:],
                       "margin_deg": float(np.degrees(np.min(fold_distances(robot.tubes, rho_near[None], alpha_near[None], psi_near[None])))),

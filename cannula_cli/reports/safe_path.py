@@ -165,9 +165,9 @@ def verdict(payload: dict) -> str:
                 f"({margin:g} deg asked), {_where(payload, p['least_margin_at'])}. " + straight_words(payload) + end)
     nearest = payload["nearest"]
     near = "" if nearest is None else (
-        f" The safe configuration the lattice search reached nearest the end (its joint values 5 mm and 30 deg apart, "
-        f"or coarser): {_joints(nearest['rho_mm'], nearest['alpha_deg'])}, {_margin(nearest['margin_deg'])} from a "
-        f"fold, {nearest['distance']:.1f} mm from the end in the path metric.")
+        f" The safe configuration found nearest the end (the lattice search's nearest, then straight toward the end "
+        f"as far as the robot stays safe): {_joints(nearest['rho_mm'], nearest['alpha_deg'])}, "
+        f"{_margin(nearest['margin_deg'])} from a fold, {nearest['distance']:.1f} mm from the end in the path metric.")
     if status == "impossible":
         stopped = payload["searched"].get("stopped")
         if payload["proof"] is None and stopped:  # the start itself is nearer a fold than the margin

@@ -88,6 +88,8 @@ def test_limits_that_keep_the_overlap_above_critical_prove_that_no_safe_path_exi
     assert barrier.start_turn == 0 and barrier.end_turns == [1]
     assert answer.searched["complete"], "the lattice search ran to its end without finding a path"
     assert answer.nearest is not None and answer.nearest["margin_deg"] >= MARGIN_DEG
+    # refined toward the end beyond the lattice's nearest node (30 deg apart: 8.5 mm away in the metric)
+    assert answer.nearest["distance"] < 7.0
 
 
 def test_the_end_s_equilibria_are_every_stable_one_newton_finds(tmp_path):
