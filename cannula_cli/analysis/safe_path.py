@@ -204,10 +204,10 @@ def _branch_key(psi: np.ndarray) -> tuple:
     return tuple(np.round(np.asarray(psi) / BRANCH_KEY_RAD).astype(np.int64).tolist())
 
 
-def _least_coupled_translation(robot: Cannula, rho_low: np.ndarray, rho_high: np.ndarray) -> np.ndarray:
+def _least_coupled_translation(robot: Cannula, rho_low: np.ndarray, rho_high: np.ndarray) -> np.ndarray | None:
     """The commanded translation (n,) [mm] inside the limits and the joint space where the tubes' bending
     couplings sum least (eq. 3's A_ab): where turning them costs the least twist, on a grid of up to 9 values a
-    joint and ``TRANSLATION_GRID`` in all."""
+    joint and ``TRANSLATION_GRID`` in all; None where no translation of the grid is reachable."""
     L = np.array([t.L for t in robot.nominal.tubes])
     d = robot.nominal.preshaped_lengths
     moving = max(1, int(np.sum(rho_high > rho_low)))
@@ -241,13 +241,11 @@ def _orders(count: int) -> list[tuple[int, ...]]:
     return sorted(orders)
 
 
-def candidate_paths(robot: Cannula, start_q: np.ndarray, end_q: np.ndarray, rho_low: np.ndarray,
-                    rho_high: np.ndarray) -> list[np.ndarray]:
+def candidate_paths(n: int, start_q: np.ndarray, end_q: np.ndarray, rho_free: np.ndarray | None) -> list[np.ndarray]:
     """Paths an operator would try, as waypoints (K, 2n) [mm, deg]: the joints moved one group at a time (all
     translations together, each tube's rotation alone) in every order (``_orders``), and retracting to the least
-    coupled translation first (``_least_coupled_translation``), turning there (together, or one tube at a time
-    in every order) and returning."""
-    n = robot.n
+    coupled translation ``rho_free`` first (``_least_coupled_translation``; None: none), turning there (together,
+    or one tube at a time in every order) and returning."""
     groups = [np.arange(n)] + [np.array([n + i]) for i in range(n)]
     out = []
     for order in _orders(len(groups)):
@@ -258,7 +256,6 @@ def candidate_paths(robot: Cannula, start_q: np.ndarray, end_q: np.ndarray, rho_
                 q[groups[g]] = end_q[groups[g]]
                 chain.append(q)
         out.append(np.array(chain))
-    rho_free = _least_coupled_translation(robot, rho_low, rho_high)
     if rho_free is not None:
         retracted = np.concatenate([rho_free, start_q[n:]])
         turned = np.concatenate([rho_free, end_q[n:]])
@@ -310,16 +307,13 @@ def safe_candidate_paths(robot: Cannula, candidates: list[np.ndarray], start_psi
     return [list(zip(candidates[k], states[k])) for k in alive]
 
 
-def few_candidate_paths(robot: Cannula, start_q: np.ndarray, end_q: np.ndarray, rho_low: np.ndarray,
-                        rho_high: np.ndarray) -> list[np.ndarray]:
+def few_candidate_paths(n: int, start_q: np.ndarray, end_q: np.ndarray, rho_free: np.ndarray | None) -> list[np.ndarray]:
     """The three paths an operator tries first, as waypoints (K, 2n) [mm, deg]: translate then turn, turn then
-    translate, and retract to the least coupled translation, turn, and return (``candidate_paths`` has every
-    order; this is for many configurations at once)."""
-    n = robot.n
+    translate, and retract to the least coupled translation ``rho_free``, turn, and return (``candidate_paths``
+    has every order; this is for many configurations at once)."""
     turned = np.concatenate([start_q[:n], end_q[n:]])
     translated = np.concatenate([end_q[:n], start_q[n:]])
     out = [np.array([start_q, translated, end_q]), np.array([start_q, turned, end_q])]
-    rho_free = _least_coupled_translation(robot, rho_low, rho_high)
     if rho_free is not None:
         out.append(np.array([start_q, np.concatenate([rho_free, start_q[n:]]), np.concatenate([rho_free, end_q[n:]]), end_q]))
     return out
@@ -338,10 +332,10 @@ def routes_from_home(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, 
     home_q = np.concatenate([home.rho_mm, home.alpha_deg]).astype(float)
     rho_bounds, _ = joint_bounds(design)
     psi_home = start_state(robot, home.rho_mm, home.alpha_deg, home.rho_mm, home.alpha_deg)
+    rho_free = _least_coupled_translation(robot, rho_bounds[:, 0], rho_bounds[:, 1])  # one for every configuration
     chains, owner = [], []
     for k in range(len(rho_mm)):
-        for chain in few_candidate_paths(robot, home_q, np.concatenate([rho_mm[k], alpha_deg[k]]), rho_bounds[:, 0],
-                                         rho_bounds[:, 1]):
+        for chain in few_candidate_paths(n, home_q, np.concatenate([rho_mm[k], alpha_deg[k]]), rho_free):
             chains.append(chain)
             owner.append(k)
     guarded = margin_deg + GUARD_DEG
@@ -400,7 +394,7 @@ class _Node:
 
 def lattice_search(robot: Cannula, levels: list[np.ndarray], start_q: np.ndarray, start_psi: np.ndarray,
                    end_q: np.ndarray, margin_deg: float, mm_per_deg: float, seconds: float = DEFAULT_SEARCH_SECONDS,
-                   bound: float = np.inf, progress=None) -> tuple[list[tuple[np.ndarray, np.ndarray]] | None, dict, tuple[np.ndarray, np.ndarray] | None]:
+                   bound: float = np.inf) -> tuple[list[tuple[np.ndarray, np.ndarray]] | None, dict, tuple[np.ndarray, np.ndarray] | None]:
     """A* over (lattice joint vector, branch) from the start to the end's joint values, every move checked
     by ``safe_moves``; nodes are expanded in batches (one continuation call each), none whose path would be
     longer than ``bound`` (a path known already). Returns the path as
@@ -420,6 +414,7 @@ def lattice_search(robot: Cannula, levels: list[np.ndarray], start_q: np.ndarray
     nodes: dict[tuple, _Node] = {}
     first = (start_index, _branch_key(start_psi))
     nodes[first] = _Node(0.0, start_index, np.asarray(start_psi, dtype=float), None)
+
     def estimate(q):  # A*: no path is shorter than the straight line in the metric
         return float(np.linalg.norm((q - end_q) * weights))
 
@@ -428,7 +423,7 @@ def lattice_search(robot: Cannula, levels: list[np.ndarray], start_q: np.ndarray
     settled: set = set()
     moves = 0
     began = time.process_time()
-    nearest_key, nearest_distance = first, float(np.linalg.norm((q_of(start_index) - end_q) * weights))
+    nearest_key, nearest_distance = first, estimate(q_of(start_index))
     reason = ("every lattice node the robot reaches safely was visited" if not np.isfinite(bound) else
               "every lattice node reached safely on a path shorter than the one known was visited")
     found = None
@@ -473,17 +468,15 @@ def lattice_search(robot: Cannula, levels: list[np.ndarray], start_q: np.ndarray
             index = index_of(ends[k])
             key = (index, _branch_key(new_psi[k]))
             cost = nodes[parents[k]].cost + float(np.linalg.norm((ends[k] - starts[k]) * weights))
-            if cost + estimate(ends[k]) > bound:
+            remaining = estimate(ends[k])
+            if cost + remaining > bound:
                 continue
             if key not in nodes or cost < nodes[key].cost - 1e-12:
                 nodes[key] = _Node(cost, index, new_psi[k], parents[k])
-                heapq.heappush(heap, (cost + estimate(ends[k]), counter, key))
+                heapq.heappush(heap, (cost + remaining, counter, key))
                 counter += 1
-                distance = float(np.linalg.norm((ends[k] - end_q) * weights))
-                if distance < nearest_distance:
-                    nearest_key, nearest_distance = key, distance
-        if progress is not None:
-            progress(len(settled))
+                if remaining < nearest_distance:
+                    nearest_key, nearest_distance = key, remaining
     searched = {"levels": [len(v) for v in levels], "nodes_reached": len(nodes), "nodes_expanded": len(settled),
                 "moves_followed": moves, "cpu_seconds": round(time.process_time() - began, 2),
                 "stopped": "reached the end" if found is not None else reason,
@@ -724,8 +717,9 @@ def plan_safe_path(design: Design, start_rho_mm, start_alpha_deg, end_rho_mm, en
     psi = start_state(robot, home.rho_mm, home.alpha_deg, start_rho, start_alpha)
     tell("trying each joint in turn, and retracting before turning")
     guarded = margin_deg + GUARD_DEG
-    found_by_groups = safe_candidate_paths(robot, candidate_paths(robot, start_q, end_q, rho_bounds[:, 0], rho_bounds[:, 1]),
-                                           psi, guarded, mm_per_deg)
+    rho_free = _least_coupled_translation(robot, rho_bounds[:, 0], rho_bounds[:, 1])
+    found_by_groups = safe_candidate_paths(robot, candidate_paths(n, start_q, end_q, rho_free), psi, guarded,
+                                           mm_per_deg)
     bound, budget = np.inf, seconds
     paths = []  # safe on eq. (3), shortest first: each then checked under the mechanics asked
     if found_by_groups:
@@ -766,7 +760,7 @@ def plan_safe_path(design: Design, start_rho_mm, start_alpha_deg, end_rho_mm, en
     rho_near, alpha_near = (v[0] for v in _true_joints(robot, q_near[None, :n], q_near[None, n:]))
     answer.nearest = {"rho_mm": q_near[:n], "alpha_deg": q_near[n:],
                       "margin_deg": float(np.degrees(np.min(fold_distances(robot.tubes, rho_near[None], alpha_near[None], psi_near[None])))),
-                      "distance": float(np.linalg.norm((q_near - end_q) * np.concatenate([np.ones(n), np.full(n, mm_per_deg)])))}
+                      "distance": path_length(np.stack([q_near[:n], end_rho]), np.stack([q_near[n:], end_alpha]), mm_per_deg)}
     barrier = None if robot.needs_rod_model or mechanics != "transmission" else two_tube_barrier(
         robot, rho_bounds[:, 0], rho_bounds[:, 1], psi, end_rho, end_alpha, margin_deg)
     answer.status = "impossible" if barrier is not None else "not found"

@@ -225,10 +225,11 @@ def _moving_joints(design, answer) -> tuple[int, int]:
 
     straight = travel(answer.straight)
     planned = travel(answer.path) if answer.path is not None and answer.status != "straight" else straight
-    free = [j for j in range(2 * n) if np.ptp(_joint_range(design, j)) > 1e-9]
+    span = np.ptp(_joint_ranges(design), axis=1)
+    free = [j for j in range(2 * n) if span[j] > 1e-9]
 
     def score(j, extra):
-        return (extra[j] if extra is not None else 0.0, max(planned[j], straight[j]), j < n, np.ptp(_joint_range(design, j)))
+        return (extra[j] if extra is not None else 0.0, max(planned[j], straight[j]), j < n, span[j])
 
     first = max(free, key=lambda j: score(j, planned - straight)) if free else 0
     rest = [j for j in free if j != first]
@@ -236,13 +237,11 @@ def _moving_joints(design, answer) -> tuple[int, int]:
     return tuple(sorted((first, second)))
 
 
-def _joint_range(design, j: int) -> tuple[float, float]:
-    """Joint j's limits (q order) [mm or deg]."""
+def _joint_ranges(design) -> np.ndarray:
+    """Every joint's limits (2n, 2), q order: rho [mm], then alpha [deg]."""
     from ..analysis.workspace import joint_bounds
 
-    rho_bounds, alpha_bounds = joint_bounds(design)
-    bounds = np.concatenate([rho_bounds, alpha_bounds])
-    return float(bounds[j, 0]), float(bounds[j, 1])
+    return np.concatenate(joint_bounds(design))
 
 
 def _joint_label(j: int, n: int, names) -> str:
@@ -253,14 +252,12 @@ def snap_region(design, answer, joints: tuple[int, int], cells: int = 41):
     """Where, in the plane of two joints (the others at the end's values), the straight path from the start's
     state snaps (eq. 3): grids (cells, cells) of the two joints and a boolean (cells, cells)."""
     from ..analysis.safe_path import start_state
-    from ..analysis.workspace import joint_bounds
     from ..core.equilibrium import branch_states
+    from ..core.joints import in_joint_space
 
     robot = design.robot
     n = robot.n
-    rho_bounds, alpha_bounds = joint_bounds(design)
-    low = np.concatenate([rho_bounds[:, 0], alpha_bounds[:, 0]])
-    high = np.concatenate([rho_bounds[:, 1], alpha_bounds[:, 1]])
+    low, high = _joint_ranges(design).T
     a, b = joints
     xs, ys = np.linspace(low[a], high[a], cells), np.linspace(low[b], high[b], cells)
     X, Y = np.meshgrid(xs, ys)
@@ -271,8 +268,6 @@ def snap_region(design, answer, joints: tuple[int, int], cells: int = 41):
     start = np.concatenate([answer.start_rho_mm, answer.start_alpha_deg])
     rho, alpha = robot.joints(np.stack([np.tile(start[:n], (len(q), 1)), q[:, :n]]),
                               np.radians(np.stack([np.tile(start[n:], (len(q), 1)), q[:, n:]])))
-    from ..core.joints import in_joint_space
-
     inside = in_joint_space(np.array([t.L for t in robot.nominal.tubes]), robot.nominal.preshaped_lengths, rho[1])
     snapped = np.zeros(len(q), dtype=bool)
     if inside.any():
@@ -336,8 +331,9 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
             seen["reached straight from the start only through a snap (eq. 3)"] = Patch(color="#f4cae4")
         if outside.any():
             seen["outside the joint space"] = Patch(color="#d9d9d9")
+    ranges = _joint_ranges(design)
     for axis, j in ((ax.set_xlim, a), (ax.set_ylim, b)):  # a path along a limit stays in sight, off the frame
-        lo, hi = _joint_range(design, j)
+        lo, hi = ranges[j]
         pad = 0.03 * max(hi - lo, 1e-6)
         axis(lo - pad, hi + pad)
     others = [j for j in range(2 * n) if j not in (a, b)]

@@ -63,28 +63,36 @@ def target_from_flags(design: Design, rho: str | None, alpha: str | None, design
     is held to the joint-unit rule of files (``measurements.joint_unit_suspicions``) where a given rotation is not a
     whole number of degrees ("--alpha 0,3.49" looks like radians; "--alpha 0,5" is five degrees), unless
     ``units_as_written``."""
-    from .measurements import joint_unit_suspicions, refuse_suspicious_units
-
     n = len(design.tubes)
     home = design.joints.home
     rho_mm = parse_number_list(rho, "--rho", n, design_path) if rho is not None else home.rho_mm
     alpha_deg = parse_number_list(alpha, "--alpha", n, design_path) if alpha is not None else home.alpha_deg
-    if alpha is not None and any(a != round(a) for a in alpha_deg):
-        both_alpha = np.array([home.alpha_deg, alpha_deg], dtype=float)
-        both_rho = np.array([home.rho_mm, rho_mm], dtype=float)
-        suspicions = [p for p in joint_unit_suspicions(design, both_rho, both_alpha) if p.field == "alpha<i>_deg"]
-        refuse_suspicious_units(design_path, [Problem("--alpha", p.message.replace("the file must give", "--alpha takes"))
-                                              for p in suspicions], units_as_written)
+    if alpha is not None:
+        refuse_radian_looking(design, rho_mm, alpha_deg, "--alpha", design_path, units_as_written)
     return joint_values_from_lists(design, rho_mm, alpha_deg, design_path, "--rho/--alpha")
+
+
+def refuse_radian_looking(design: Design, rho_mm, alpha_deg, option: str, source: str, units_as_written: bool) -> None:
+    """The joint-unit rule of files (``measurements.joint_unit_suspicions``) for joints given on the command line,
+    on the path from home to them, where a rotation is not a whole number of degrees ("0,3.49" looks like radians;
+    "0,5" is five degrees): a SpecError naming ``option`` unless ``units_as_written``."""
+    from .measurements import joint_unit_suspicions, refuse_suspicious_units
+
+    if all(a == round(a) for a in alpha_deg):
+        return
+    home = design.joints.home
+    suspicions = [p for p in joint_unit_suspicions(design, np.array([home.rho_mm, rho_mm], dtype=float),
+                                                   np.array([home.alpha_deg, alpha_deg], dtype=float))
+                  if p.field == "alpha<i>_deg"]
+    refuse_suspicious_units(source, [Problem(option, p.message.replace("the file must give", f"{option} takes"))
+                                     for p in suspicions], units_as_written)
 
 
 def configuration_from_text(design: Design, text: str, option: str, source: str,
                             units_as_written: bool = False) -> tuple[str, JointValues]:
     """``home``, a named configuration of the design, or joint values ``rho1,alpha1,rho2,alpha2,...`` [mm, deg]
     (a configuration file's column order), checked against the joint limits and, beside home, the joint-unit
-    rule of files (a rotation of a fraction of a degree inside +-2 pi looks like radians); (label, values)."""
-    from .measurements import joint_unit_suspicions, refuse_suspicious_units
-
+    rule of files (``refuse_radian_looking``); (label, values)."""
     names = ["home"] + list(design.joints.configurations)
     text = text.strip()
     if text in names:
@@ -95,13 +103,7 @@ def configuration_from_text(design: Design, text: str, option: str, source: str,
                                                  f"or {2 * n} joint values {','.join(joint_columns(n))}")])
     values = parse_number_list(text, option, 2 * n, source, f"the joint values {','.join(joint_columns(n))}")
     rho_mm, alpha_deg = values[0::2], values[1::2]
-    if any(a != round(a) for a in alpha_deg):
-        home = design.joints.home
-        suspicions = [p for p in joint_unit_suspicions(design, np.array([home.rho_mm, rho_mm], dtype=float),
-                                                       np.array([home.alpha_deg, alpha_deg], dtype=float))
-                      if p.field == "alpha<i>_deg"]
-        refuse_suspicious_units(source, [Problem(option, p.message.replace("the file must give", f"{option} takes"))
-                                         for p in suspicions], units_as_written)
+    refuse_radian_looking(design, rho_mm, alpha_deg, option, source, units_as_written)
     return text, joint_values_from_lists(design, rho_mm, alpha_deg, source, option)
 
 
