@@ -28,7 +28,7 @@ from ..core import two_tube
 from ..core.cosserat import follow_rod_path, integrate
 from ..core.energy import energy
 from ..core.equilibrium import coupling_at, follow_paths
-from ..core.forward import tip_positions
+from ..core.forward import snap_tip_jump, snap_tips, tip_positions
 from ..core.joints import joint_space_violations
 from ..core.links import links_from_translations
 from ..core.parameters import two_tube_values
@@ -277,21 +277,6 @@ def _rod_sweep(tubes, rho_path, alpha_path, step_rad, progress):
 
 def _relative_deg(snap, rotate, against) -> float:
     return float(np.degrees(snap.alpha[rotate] - snap.alpha[against]))
-
-
-def snap_tips(tubes, snap) -> tuple[np.ndarray, np.ndarray]:
-    """The tip (3,) [mm] just before and just after a snap: the rod model records its tips, eq. (4) gives the arc
-    models'."""
-    if snap.tip_before is not None:
-        return snap.tip_before, snap.tip_after
-    return (tip_positions(tubes, snap.rho[None], snap.psi_before[None])[0],
-            tip_positions(tubes, snap.rho[None], snap.psi_after[None])[0])
-
-
-def snap_tip_jump(tubes, snap) -> float:
-    """How far the tip jumps at a snap [mm] (``snap_tips``)."""
-    before, after = snap_tips(tubes, snap)
-    return float(np.linalg.norm(after - before))
 
 
 @dataclass(frozen=True)

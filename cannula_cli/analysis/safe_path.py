@@ -524,7 +524,7 @@ def check_path(robot: Cannula, mechanics: str, home_rho_mm, home_alpha_deg, rho_
     """Forward kinematics' continuation along home -> the path's waypoints (W, n) [mm, deg], each segment
     sampled ``step_deg`` / ``step_mm`` apart, under ``mechanics``: snaps, tips and every sample's margin."""
     from ..core.differential import configuration_stability
-    from .bifurcation import snap_tip_jump
+    from ..core.forward import snap_tip_jump
 
     rho_mm, alpha_deg = np.asarray(rho_mm, dtype=float), np.asarray(alpha_deg, dtype=float)
     n = rho_mm.shape[1]

@@ -7,24 +7,67 @@ from typing import Annotated, Optional
 
 import typer
 
+from typer.core import TyperGroup
+
 from .. import __version__
-from . import bifurcation as bifurcation_command
-from . import calibrate as calibrate_command
-from . import check as check_command
-from . import compare as compare_command
-from . import diagnose as diagnose_command
-from . import effects as effects_command
-from . import fk as fk_command
-from . import ik as ik_command
-from . import optimize as optimize_command
-from . import path as path_command
-from . import plan as plan_command
-from . import review as review_command
-from . import simulate as simulate_command
-from . import tolerance as tolerance_command
+
+# name: (module under cannula_cli.cli, its function, or None for a sub-app named ``app``, short help)
+COMMANDS: dict[str, tuple[str, str | None, str]] = {
+    "fk": ("fk", "fk", "Links, arcs, tube angles, shape and tip pose along a joint path (eqs. 1-4)."),
+    "ik": ("ik", "ik", "Inverse kinematics: joint values that put the tip at a target, and whether the robot gets there without snapping."),
+    "path": ("path", "path", "A joint path between two configurations that never snaps, or the proof that none does."),
+    "optimize": ("optimize", "optimize", "Robust design optimisation: a tube set that reaches its targets without snapping for the tubes you will get."),
+    "check": ("check", "check", "Validate design files and apply the design rules (a CI gate)."),
+    "bifurcation": ("bifurcation", "bifurcation", "Where the tube set snaps: rotation sweeps by continuation, the closed form, fits to observed snaps."),
+    "tolerance": ("tolerance", "tolerance", "Propagate manufacturing tolerances to b1, b2, beta, B and the predictions (eqs. 12-13)."),
+    "calibrate": ("calibrate", "calibrate", "Fit model parameters and measurement frames to measured points and poses."),
+    "compare": ("compare", "compare", "One measurement file under several designs: the error falling through the loop."),
+    "diagnose": ("diagnose", "diagnose", "Find the physical effect the model misses, cross-validated, and add it."),
+    "review": ("review", "review", "The whole design review as one markdown document with its plots."),
+    "plan": ("plan", "plan", "The configurations to measure so that listed effects can be identified."),
+    "simulate": ("simulate", "simulate", "Write a measurement file from any model and hidden effect (rehearse a protocol)."),
+    "effects": ("effects", None, "List the effects cannula knows; check one of your own before trusting it."),
+}
+
+
+def load_command(name: str):
+    """The click command ``name``, its module imported now: a command's options name registries (effects,
+    parameters) whose modules load numpy, so each loads only when that command runs or shows its help."""
+    import importlib
+
+    module_name, function, short_help = COMMANDS[name]
+    module = importlib.import_module(f"{__package__}.{module_name}")
+    if function is None:
+        command = typer.main.get_command(module.app)
+    else:
+        single = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
+        single.command(name, short_help=short_help)(getattr(module, function))
+        command = typer.main.get_command(single)
+    command.name = name
+    command.short_help = short_help
+    return command
+
+
+class CommandsOnDemand(TyperGroup):
+    """The ``cannula`` group: lists its commands from ``COMMANDS`` and imports one only when it is used."""
+
+    def list_commands(self, ctx) -> list[str]:
+        return list(COMMANDS)
+
+    def get_command(self, ctx, cmd_name: str):
+        if cmd_name not in self.commands and cmd_name in COMMANDS:
+            self.commands[cmd_name] = load_command(cmd_name)
+        return self.commands.get(cmd_name)
+
+    def format_commands(self, ctx, formatter) -> None:
+        rows = [(name, short_help) for name, (_, _, short_help) in COMMANDS.items()]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
 
 app = typer.Typer(
     name="cannula",
+    cls=CommandsOnDemand,
     help=(
         "Design and analysis of concentric-tube robots (active cannulas), after Webster, Romano and "
         "Cowan, 'Kinematics and Calibration of Active Cannulas'. Units: mm, degrees, GPa, 1/mm."
@@ -47,22 +90,6 @@ def root(
     version: Annotated[Optional[bool], typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")] = None,
 ) -> None:
     """Concentric-tube robot design tool."""
-
-
-app.command("fk", short_help="Links, arcs, tube angles, shape and tip pose along a joint path (eqs. 1-4).")(fk_command.fk)
-app.command("ik", short_help="Inverse kinematics: joint values that put the tip at a target, and whether the robot gets there without snapping.")(ik_command.ik)
-app.command("path", short_help="A joint path between two configurations that never snaps, or the proof that none does.")(path_command.path)
-app.command("optimize", short_help="Robust design optimisation: a tube set that reaches its targets without snapping for the tubes you will get.")(optimize_command.optimize)
-app.command("check", short_help="Validate design files and apply the design rules (a CI gate).")(check_command.check)
-app.command("bifurcation", short_help="Where the tube set snaps: rotation sweeps by continuation, the closed form, fits to observed snaps.")(bifurcation_command.bifurcation)
-app.command("tolerance", short_help="Propagate manufacturing tolerances to b1, b2, beta, B and the predictions (eqs. 12-13).")(tolerance_command.tolerance)
-app.command("calibrate", short_help="Fit model parameters and measurement frames to measured points and poses.")(calibrate_command.calibrate)
-app.command("compare", short_help="One measurement file under several designs: the error falling through the loop.")(compare_command.compare)
-app.command("diagnose", short_help="Find the physical effect the model misses, cross-validated, and add it.")(diagnose_command.diagnose)
-app.command("review", short_help="The whole design review as one markdown document with its plots.")(review_command.review)
-app.command("plan", short_help="The configurations to measure so that listed effects can be identified.")(plan_command.plan)
-app.add_typer(effects_command.app, name="effects", short_help="List the effects cannula knows; check one of your own before trusting it.")
-app.command("simulate", short_help="Write a measurement file from any model and hidden effect (rehearse a protocol).")(simulate_command.simulate)
 
 
 def main() -> None:

@@ -186,3 +186,18 @@ def tip_positions_of_sets(tube_sets, rho: np.ndarray, theta: np.ndarray) -> np.n
     from .compiled_transmission import pack_tubes, tip_poses
 
     return tip_poses(pack_tubes(tube_sets), rho, theta)[:, :3, 3]
+
+
+def snap_tips(tubes, snap) -> tuple[np.ndarray, np.ndarray]:
+    """The tip (3,) [mm] just before and just after a snap: the rod model records its tips, eq. (4) gives the arc
+    models'."""
+    if snap.tip_before is not None:
+        return snap.tip_before, snap.tip_after
+    return (tip_positions(tubes, snap.rho[None], snap.psi_before[None])[0],
+            tip_positions(tubes, snap.rho[None], snap.psi_after[None])[0])
+
+
+def snap_tip_jump(tubes, snap) -> float:
+    """How far the tip jumps at a snap [mm] (``snap_tips``)."""
+    before, after = snap_tips(tubes, snap)
+    return float(np.linalg.norm(after - before))

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.bifurcation import snap_tip_jump
+from ..core.forward import snap_tip_jump
 from ..core.forward import ForwardKinematics
 from .markdown import finite_or_null, report_dir, table, verdict_section, write_report
 

@@ -290,7 +290,7 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
-    from ..analysis.bifurcation import snap_tips
+    from ..core.forward import snap_tips
     from .figures import save_figure
 
     n = len(design.tubes)

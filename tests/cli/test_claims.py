@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cannula_cli.cli.app import app
+from cannula_cli.cli.app import COMMANDS, app
 from tests.conftest import DESIGNS, ROOT
 
 WEBSTER = str(DESIGNS / "webster2008.toml")
@@ -196,8 +196,7 @@ SLOW = {"optimize", "review", "compare", "diagnose"}
 
 
 def test_every_command_has_its_claims_checked():
-    commands = {c.name or c.callback.__name__ for c in app.registered_commands} | {g.name for g in app.registered_groups}
-    assert commands == set(CLAIMS), commands ^ set(CLAIMS)
+    assert set(COMMANDS) == set(CLAIMS), set(COMMANDS) ^ set(CLAIMS)
 
 
 @pytest.mark.parametrize("command", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW else c for c in CLAIMS])

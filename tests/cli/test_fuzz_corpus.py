@@ -7,11 +7,10 @@ import random
 import shutil
 
 import pytest
-import typer.main
 from hypothesis import HealthCheck, given, settings, strategies as st
 from typer.testing import CliRunner
 
-from cannula_cli.cli.app import app
+from cannula_cli.cli.app import app, load_command
 from tests.conftest import DESIGNS, PAPER_DATA, ROOT
 
 runner = CliRunner()
@@ -37,10 +36,9 @@ NOT_FUZZED = {"--effects-from", "--scheduler"}  # Python files a user runs, and 
 
 
 def _options():
-    command = typer.main.get_command(app)
     pairs = []
     for name in BASE:
-        for param in command.commands[name].params:
+        for param in load_command(name).params:
             if param.param_type_name == "option" and not param.is_flag and param.opts[0] not in NOT_FUZZED:
                 pairs.append((name, param.opts[0]))
     return pairs
