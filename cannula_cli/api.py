@@ -13,14 +13,48 @@ its nominal and calibrated tubes, mechanics, parameter values and loads.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from .core.effects import effect, parameter
-from .core.forward import ForwardKinematics
-from .specs.design import Design
 from .specs.errors import SpecError
-from .specs.loading import load_design
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from .core.forward import ForwardKinematics
+    from .specs.design import Design
+
+# The registries, types and helpers the commands name, each loaded from its module on first use (``__getattr__``),
+# so that importing the API costs nothing until a name is used: ``cannula --help`` and a command's help stay fast.
+NAMES = {
+    "effect": "core.effects", "parameter": "core.effects", "EFFECTS": "core.effects", "EffectError": "core.effects",
+    "Loads": "core.loads", "checked_mechanics": "core.parameters", "parameter_forms": "core.parameters",
+    "parameter_label": "core.parameters", "available_parameters": "core.parameters",
+    "parameter_conflicts": "core.parameters", "Design": "specs.design", "ForwardKinematics": "core.forward",
+    "LOSSES": "analysis.calibration", "check_parameter_names": "analysis.calibration",
+    "fit_defaults": "analysis.calibration", "b_values_of_torsion_scales": "analysis.calibration",
+    "FRAME_MODES": "analysis.observation", "STAGES": "analysis.review", "ReviewCounts": "analysis.review",
+    "DaskExecutor": "analysis.distribute", "measurement_table": "analysis.simulation",
+    "write_plan_csv": "analysis.planning", "separating_configurations": "analysis.planning",
+    "session_folds": "analysis.session_folds", "check_effect": "analysis.effect_checks",
+    "effects_of": "analysis.effect_checks", "design_variables": "analysis.optimize",
+    "design_with_values": "analysis.optimize", "joint_bounds": "analysis.workspace",
+}
+
+
+def __getattr__(name: str):
+    if name not in NAMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(f"{__package__}.{NAMES[name]}"), name)
+
+
+def announce_first_compile(callback) -> None:
+    """``callback()`` is called once, before the first numerical kernel of this version is compiled (a few
+    seconds; later runs load them from the cache)."""
+    from .core import compile_cache
+
+    compile_cache.on_first_compile = callback
 
 
 def load_effects(path: str | Path) -> list[str]:
@@ -33,11 +67,19 @@ def load_effects(path: str | Path) -> list[str]:
 
 def load(path: str | Path) -> Design:
     """A design file, validated (``SpecError`` if it is not a valid design)."""
+    from .specs.loading import load_design
+
     return load_design(path)
 
 
+def _is_design(design) -> bool:
+    from .specs.design import Design
+
+    return isinstance(design, Design)
+
+
 def _loaded(design: Design | str | Path) -> Design:
-    return design if isinstance(design, Design) else load_design(design)
+    return design if _is_design(design) else load(design)
 
 
 def check(design: Design | str | Path):
@@ -46,7 +88,7 @@ def check(design: Design | str | Path):
     from .analysis.checks import FileCheck, check_design_file
     from .analysis.design_rules import all_rules
 
-    if not isinstance(design, Design):
+    if not _is_design(design):
         return check_design_file(design)
     rules = all_rules(design)
     return FileCheck(design.name, "pass" if all(r.passed for r in rules) else "fail", rules)
@@ -59,7 +101,7 @@ def review(design: Design | str | Path, mechanics: str | None = None, counts=Non
     file's own path when one is given); ``progress(stage)`` is told each stage."""
     from .analysis.review import ReviewCounts, review_design
 
-    if design_path is None and not isinstance(design, Design):
+    if design_path is None and not _is_design(design):
         design_path = design
     design = _loaded(design)
     return review_design(design, design_path if design_path is not None else Path(design.name + ".toml"),
@@ -95,6 +137,8 @@ def simulate(design: Design | str | Path, path_file: str | Path, effects: list[s
     of the design's ``[calibration]``) would give along a configuration, plan or measurement file
     (``analysis.simulation.Simulation``: its rows and the truth). ``mechanics`` defaults to the simplest model
     that has the design's and the effects'."""
+    import numpy as np
+
     from .analysis.observation import NO_TOOL, Tool
     from .analysis.simulation import simulate_path_file
     from .core.parameters import mechanics_for
@@ -118,6 +162,8 @@ def fk(design: Design | str | Path, rho_mm=None, alpha_deg=None, mechanics: str 
     ``mechanics``: rigid, transmission or distributed (default: the design's, with its effects); ``loads``
     (``core.loads.Loads``) in place of the design's.
     """
+    import numpy as np
+
     design = _loaded(design)
     home = design.joints.home
     n = len(design.tubes)
@@ -145,12 +191,27 @@ def jacobian(result: ForwardKinematics, k: int = -1, marker: str = "tip") -> np.
     return configuration_jacobian(result, k % len(result.configurations), None if point.name == "tip" else (point.tube, point.s_mm))
 
 
-def stability(result: ForwardKinematics, k: int = -1):
+def stability(result: ForwardKinematics, k: int = -1, rho_bounds_mm=None):
     """How far configuration k of an ``fk`` result is from a snap (``core.differential.Stability``): the smallest
-    Hessian eigenvalue of eq. (3) and each tube's rotation, either way, to the next fold [rad]."""
+    Hessian eigenvalue of eq. (3) and each tube's rotation, either way, to the next fold [rad]; with
+    ``rho_bounds_mm`` (n, 2), each tube's translation to the next fold within them (eq. 3)."""
     from .core.differential import configuration_stability
 
-    return configuration_stability(result, k % len(result.configurations))
+    return configuration_stability(result, k % len(result.configurations), rho_bounds_mm)
+
+
+def predictions(design: Design | str | Path, labels, rho_mm, alpha_deg, markers: list[str], mechanics: str | None = None,
+                loads=None):
+    """What the model predicts, without noise and in the base frame, at ``markers`` of each configuration of a
+    path followed in order from home (labels, rho (W, n) [mm], alpha (W, n) [deg]): the measurement file's
+    header and rows (docs/formats.md)."""
+    from .analysis.simulation import measurement_table, simulate as run
+
+    design = _loaded(design)
+    values = design.calibration.parameters if design.calibration is not None else {}
+    rows = [(label, r, a, markers) for label, r, a in zip(labels, rho_mm, alpha_deg)]
+    return measurement_table(run(design, rows, mechanics or design.model.effective_mechanics, values, loads, 0.0, 0.0),
+                             len(design.tubes))
 
 
 def ik(design: Design | str | Path, target_mm, direction=None, start: str = "home", mechanics: str | None = None, starts: int = 8,
@@ -195,13 +256,35 @@ def path(design: Design | str | Path, start="home", end=None, target_mm=None, me
 
 
 def snap_map(design: Design | str | Path, rotate: int | None = None, against: int = 0, step_deg: float = 1.0,
-             max_deg: float = 360.0, mechanics: str = "transmission"):
+             max_deg: float = 360.0, mechanics: str = "transmission", overlaps_mm=None, progress=None):
     """Where the robot snaps: tube ``rotate`` (0-based, default the innermost) turned against tube ``against``
-    up to ``max_deg`` and back, at every overlap its translation limits reach (``analysis.bifurcation.SnapMap``)."""
+    up to ``max_deg`` and back, at each of ``overlaps_mm`` (default: every overlap its translation limits reach,
+    ``overlaps``) (``analysis.bifurcation.SnapMap``); ``progress(f)`` hears the fraction done."""
     design = _loaded(design)
     from .analysis.bifurcation import design_snap_map
 
-    return design_snap_map(design, rotate, against, step_deg=step_deg, max_deg=max_deg, mechanics=mechanics)
+    return design_snap_map(design, rotate, against, overlaps_mm, step_deg=step_deg, max_deg=max_deg, mechanics=mechanics,
+                           progress=progress)
+
+
+def overlaps(design: Design | str | Path, rotate: int, against: int) -> list[float]:
+    """The curved overlaps [mm] of tubes ``rotate`` and ``against`` (0-based) that ``snap_map`` sweeps by default:
+    those that translating tube ``rotate`` within its limits reaches (empty: none)."""
+    design = _loaded(design)
+    from .analysis.bifurcation import design_overlaps
+
+    return design_overlaps(design, design.robot.tubes, rotate, against)
+
+
+def beta_fit(observations):
+    """Eq. (11)'s beta fitted to observed snaps (``specs.observations.SnapObservations``, or a file of them, as
+    ``bifurcation --fit`` reads) by least squares (``analysis.bifurcation.BetaFit``)."""
+    from .analysis.bifurcation import fit_beta
+    from .specs.observations import read_snap_observations
+
+    if isinstance(observations, (str, Path)):
+        observations = read_snap_observations(observations)
+    return fit_beta(observations.l2_mm, observations.alpha2_snap_deg, observations.alpha1_deg)
 
 
 def tolerance(design: Design | str | Path, samples: int = 0, seed: int = 0, distribution: str = "paper"):
@@ -216,6 +299,24 @@ def tolerance(design: Design | str | Path, samples: int = 0, seed: int = 0, dist
         return None
     result = propagate_linear(quantities, distribution)
     return propagate_monte_carlo(result, samples, seed) if samples else result
+
+
+def tip_spread(propagation, samples: int, seed: int = 0, mechanics: str = "transmission", progress=None, executor=None):
+    """The tip's spread [mm] at each named configuration of the design by Monte Carlo through the forward
+    kinematics, for the tolerances of a ``tolerance`` result (``analysis.tolerance.tip_spread``); ``progress(f)``
+    hears the fraction done, ``executor`` (``analysis.distribute``) shares the samples out."""
+    from .analysis.tolerance import tip_spread as run
+
+    return run(propagation.quantities, samples, seed, propagation.distribution, mechanics, progress=progress,
+               executor=executor)
+
+
+def snap_yield(propagation, samples: int, seed: int = 0, executor=None):
+    """The share of tube sets made within the tolerances of a ``tolerance`` result that never snap within the
+    joint limits (``analysis.tolerance.SnapYield``)."""
+    from .analysis.tolerance import snap_yield as run
+
+    return run(propagation.quantities, samples, seed, propagation.distribution, executor=executor)
 
 
 def measurements(design: Design | str | Path, path: str | Path, allow_outside_limits: bool = False, units_as_written: bool = False,
@@ -262,7 +363,7 @@ def compare(measurements: str | Path, designs: list, noise_mm: float | None = No
         raise SpecError(str(measurements), [Problem("designs", "name at least one design file")])
     models = []
     for design in designs:
-        name = design.name if isinstance(design, Design) else Path(design).name
+        name = design.name if _is_design(design) else Path(design).name
         design = _loaded(design)
         label = design.name if design.name not in [m[0] for m in models] else f"{design.name} ({name})"
         models.append((label, design, read_measurements(design, measurements, units_as_written=units_as_written)))

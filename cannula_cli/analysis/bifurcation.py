@@ -21,14 +21,12 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.optimize import brentq, least_squares
-from scipy.stats import t as student_t
 
 from ..core import two_tube
-from ..core.cosserat import follow_rod_path, integrate
+from ..core.differential import margins_and_snaps
 from ..core.energy import energy
 from ..core.equilibrium import coupling_at, follow_paths
-from ..core.forward import snap_tip_jump, snap_tips, tip_positions
+from ..core.forward import snap_tip_jump, tip_positions
 from ..core.joints import joint_space_violations
 from ..core.links import links_from_translations
 from ..core.parameters import two_tube_values
@@ -82,6 +80,8 @@ def rho_for_overlaps(tubes: TubeSet, home_rho, r: int, a: int, overlaps_mm, rho_
         elif abs(v[hi] - overlap) < 1e-12:
             solution = x[hi]
         else:
+            from scipy.optimize import brentq
+
             solution = brentq(lambda q: overlap_at(q) - overlap, x[hi - 1], x[hi], xtol=1e-10)
         rho = home_rho.copy()
         rho[r] = solution
@@ -261,6 +261,8 @@ def sweep_snaps(
 
 def _rod_sweep(tubes, rho_path, alpha_path, step_rad, progress):
     """The distributed model's sweep: each overlap's path followed by the rod model."""
+    from ..core.cosserat import follow_rod_path, integrate
+
     W, N, n = rho_path.shape
     psi, tips, snaps = np.empty((W, N, n)), np.empty((W, N, 3)), []
     for p in range(N):
@@ -298,6 +300,9 @@ def fit_beta(l2_mm, alpha2_snap_deg, alpha1_deg=None, beta0_per_m: float = -40.0
     The 95 % interval is Student's t times the standard error from the
     Jacobian at the optimum, as nlinfit/nlparci compute it.
     """
+    from scipy.optimize import least_squares
+    from scipy.stats import t as student_t
+
     l2 = np.asarray(l2_mm, dtype=float)
     observed = np.asarray(alpha2_snap_deg, dtype=float)
     offset = np.zeros_like(l2) if alpha1_deg is None else np.asarray(alpha1_deg, dtype=float)
@@ -439,16 +444,3 @@ def snap_sweep(design: Design, snap_map: SnapMap, step_deg: float = SWEEP_STEP_D
     fk = design.robot.forward_kinematics(path.rho_mm, path.alpha_rad, snap_map.mechanics)
     margin, snaps = margins_and_snaps(fk)
     return SnapSweep(snap_map.rotate, snap_map.against, entry.l2_mm, path, fk, margin, snaps)
-
-
-def margins_and_snaps(fk: ForwardKinematics) -> tuple[np.ndarray, list[dict]]:
-    """Along a forward-kinematics path: each waypoint's snap margin [deg] (the smallest rotation of one tube, the
-    others held, before its branch ends; inf: none within a turn), and each snap past the lead-in (the waypoint
-    it happened after, its joint values, the energy it released and the tip's jump)."""
-    from ..core.differential import configuration_stability
-
-    margin = np.degrees([configuration_stability(fk, k).margin_rad for k in range(len(fk.configurations))])
-    snaps = [{"after_waypoint": int(s.segment), "alpha_deg": np.degrees(s.alpha).tolist(),
-              "energy_released_mJ": float(s.energy_released), "tip_jump_mm": snap_tip_jump(fk.tubes, s)}
-             for s in fk.snaps if not s.on_lead_in]
-    return margin, snaps

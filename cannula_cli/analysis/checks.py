@@ -49,7 +49,7 @@ class FileCheck:
 
 
 def check_design_file(path) -> FileCheck:
-    from ..specs.loading import load_design, read_toml
+    from ..specs.loading import load_design, measurement_files, read_toml
     from ..specs.toml_lines import index_lines, line_of
 
     try:
@@ -58,8 +58,6 @@ def check_design_file(path) -> FileCheck:
         return FileCheck(str(path), "invalid", errors=exc.lines())
     _, text = read_toml(path)
     index = index_lines(text)
-    from .review import measurement_files
-
     missing = [(i, f) for i, f in enumerate(measurement_files(design, path)) if not f.is_file()]
     if missing:
         return FileCheck(str(path), "invalid", errors=[

@@ -34,7 +34,7 @@ from scipy import stats
 from ..core.continuation import BRANCH_JUMP_LIMIT_RAD
 from ..core.cosserat import load_compiled_kernels
 from ..core.effects import EFFECTS
-from ..core.parameters import effect_parameters, effects_of_mechanics, data_can_tell, mechanics_for, nominal_values, null_value
+from ..core.parameters import effects_of_mechanics, mechanics_for, nominal_values, null_value, parameters_for
 from ..specs.design import Design
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationOptions, CalibrationResult, calibrate, solved_one_by_one
@@ -55,15 +55,6 @@ PLAUSIBLE_SCALE = (0.5, 2.0)  # a tube's stiffness or curvature differs from its
 PLAUSIBLE_TORSION_SCALE = 0.2  # a transmission five times softer in torsion than its material is not the material
 CURVED_TORSION_STARTS = (30.0, 10.0, 3.0, 1.0, 0.3)  # decades where torsion in the curved sections acts
 DIVERGED_FACTOR = 1e3  # held-out residuals this many times the training ones even after an exact refit
-
-
-def parameters_for(effects: list[str], n: int, data: MeasurementSet | None = None) -> list[str]:
-    """The parameters of a set of effects; with ``data``, without those the measured path cannot tell from the
-    others (``core.parameters.data_can_tell``: the backlash of an actuator that never reverses is a zero offset)."""
-    names = effect_parameters(effects, n)
-    if data is None:
-        return names
-    return [name for name in names if data_can_tell(name, data.rho_mm, data.alpha_deg)]
 
 
 @dataclass

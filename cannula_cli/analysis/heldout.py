@@ -29,7 +29,8 @@ from scipy import optimize
 
 from ..core.continuation import BRANCH_JUMP_LIMIT_RAD, LEAD_IN_SEGMENT
 from ..core.linalg import lstsq
-from ..core.parameters import LOAD_PARAMETERS, is_additive
+from ..core.parameter_names import LOAD_PARAMETERS
+from ..core.parameters import is_additive
 from ..specs.measurements import MeasurementSet
 from .calibration import CalibrationOptions, CalibrationResult, calibrate, calibration_problem
 

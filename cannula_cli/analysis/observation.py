@@ -363,7 +363,7 @@ def rig_repeatability(data: MeasurementSet) -> Repeatability:
     (the sign of each joint's last move): the means of opposite approaches differ by the hysteresis, those of
     one approach by the rest.
     """
-    from ..core.parameters import move_directions
+    from ..core.parameter_names import move_directions
 
     jitter = noise_from_repeats(data)
     jitter_mm = jitter.sigma_mm if jitter.source == "repeated frames within a visit" else None

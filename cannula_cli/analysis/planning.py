@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.differential import SNAP_MARGIN_DEG
 from ..core.joints import joint_space_violations
 from ..core.linalg import pinv
 from ..core.parameters import nominal_values
@@ -56,7 +57,6 @@ def candidate_configurations(design: Design, count: int, seed: int = 0) -> tuple
     return np.round(rho[keep], 2), alpha[keep]
 
 
-SNAP_MARGIN_DEG = 5.0  # the least rotation of any one tube from a planned configuration to a fold
 
 
 @dataclass(frozen=True)
@@ -227,7 +227,7 @@ def plan_for_effects(design: Design, effects: list[str], budget: int, noise_mm: 
     """The best ``budget`` configurations to identify ``effects``' parameters (module docstring), measured at
     ``markers`` (default: the tip and every tube's end), among the safe candidates (``safe_candidates``; with
     ``routes``, also those a safe route reaches where the straight path snaps)."""
-    from .diagnosis import mechanics_for, parameters_for
+    from ..core.parameters import mechanics_for, parameters_for
 
     n = len(design.tubes)
     mechanics = mechanics_for(effects)

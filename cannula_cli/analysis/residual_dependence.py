@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.parameters import move_directions
+from ..core.parameter_names import move_directions
 from ..specs.measurements import MeasurementSet
 from .residuals import Variable, marker_words, point_variables
 

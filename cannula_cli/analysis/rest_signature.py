@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from ..core.parameters import move_directions
+from ..core.parameter_names import move_directions
 from ..specs.measurements import MeasurementSet
 from .residuals import marker_words
 
@@ -324,11 +324,11 @@ def effect_matches(design, data: MeasurementSet, final, noise, effects: list[str
     its fit: one Jacobian of the final model with the effect's parameters added at their null values, under the
     final model's mechanics (an effect that needs other mechanics, or the rod model where the fit did not solve
     it, is left out: its derivative there is not the final model's). Best match first."""
-    from ..core.parameters import LOAD_PARAMETERS, mechanics_for, nominal_values, null_value
+    from ..core.parameter_names import LOAD_PARAMETERS
+    from ..core.parameters import mechanics_for, nominal_values, null_value, parameters_for
     from .calibration import CalibrationOptions
     from .calibration.coordinates import parameter_bounds, u_from_values
     from .calibration.problem import calibration_problem
-    from .diagnosis import parameters_for
 
     fit = final.fit
     if fit.coordinates is None or fit.block_jacobian is None:

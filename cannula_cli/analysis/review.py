@@ -14,6 +14,7 @@ from pathlib import Path
 from ..core.forward import ForwardKinematics
 from ..core.parameters import nominal_values
 from ..specs.design import Design
+from ..specs.loading import measurement_files
 from ..specs.paths import JointPath, path_from_home
 from .bifurcation import SnapMap, SnapSweep, design_overlaps, design_snap_map, snap_sweep
 from .calibration import CalibrationOptions, CalibrationResult, calibrate
@@ -86,12 +87,6 @@ def strain_margins(design: Design) -> list[StrainMargin]:
         StrainMargin(i, q, bending_strain(t.od_mm, s.curvature_per_mm), t.material.max_strain)
         for i, t in enumerate(design.tubes) for q, s in enumerate(t.sections) if s.curvature_per_mm != 0
     ]
-
-
-def measurement_files(design: Design, design_path: str | Path) -> list[Path]:
-    """The design's [measurements] files, relative to the design file."""
-    folder = Path(design_path).resolve().parent
-    return [(folder / p) if not Path(p).is_absolute() else Path(p) for p in design.measurements]
 
 
 def review_design(design: Design, design_path: str | Path, mechanics: str, counts: ReviewCounts = ReviewCounts(),

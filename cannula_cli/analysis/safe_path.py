@@ -39,12 +39,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.continuation import Snap
-from ..core.differential import fold_distances
+from ..core.differential import SNAP_MARGIN_DEG, fold_distances
 from ..core.equilibrium import branch_states, coupling_at
 from ..core.joints import in_joint_space
 from ..core.model import Cannula
 from ..specs.design import Design
-from .planning import SNAP_MARGIN_DEG
 from .workspace import joint_bounds
 
 MM_PER_DEG = 0.2  # default metric: five degrees of rotation cost as much as a millimetre of translation

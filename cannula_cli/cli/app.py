@@ -30,12 +30,21 @@ COMMANDS: dict[str, tuple[str, str | None, str]] = {
 }
 
 
+_announce_compiles = False  # the command line (``main``) says so on stderr; the API and tests stay silent
+
+
 def load_command(name: str):
     """The click command ``name``, its module imported now: a command's options name registries (effects,
     parameters) whose modules load numpy, so each loads only when that command runs or shows its help."""
     import importlib
 
     module_name, function, short_help = COMMANDS[name]
+    if _announce_compiles:
+        from .. import api
+
+        api.announce_first_compile(lambda: print(
+            "cannula: compiling the numerical kernels of this version (once; later runs load them from the cache)",
+            file=sys.stderr, flush=True))
     module = importlib.import_module(f"{__package__}.{module_name}")
     if function is None:
         command = typer.main.get_command(module.app)
@@ -93,11 +102,8 @@ def root(
 
 
 def main() -> None:
-    from ..core import compile_cache
-
-    compile_cache.on_first_compile = lambda: print(
-        "cannula: compiling the numerical kernels of this version (once; later runs load them from the cache)",
-        file=sys.stderr, flush=True)
+    global _announce_compiles
+    _announce_compiles = True
     try:
         app()
     except BrokenPipeError:

@@ -72,7 +72,7 @@ def parse_range(text: str, source: str) -> list[float]:
 
 def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_deg, landscapes, model, json_out, report, reports_dir,
          html_page=False):
-    from ..analysis.bifurcation import design_overlaps, design_snap_map, fit_beta
+    from .. import api
     from ..reports.bifurcation import comparison_payload, fit_payload, snap_map_payload, write_bifurcation_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -108,7 +108,7 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
     snap_map = None
     if sweep:
         overlaps = parse_range(overlap, source) if overlap else None
-        swept = overlaps if overlaps is not None else design_overlaps(design, design.robot.tubes, r, a)
+        swept = overlaps if overlaps is not None else api.overlaps(design, r, a)
         if not swept:
             low, high = design.joints.limits.rho_mm[r] if design.joints.limits.rho_mm else (0.0, design.tubes[r].transmission_mm)
             raise SpecError(source, [Problem("--overlap", (
@@ -121,12 +121,12 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
                 f"at most {MAX_SWEEP_WAYPOINTS[mechanics]:,} under the {mechanics} model: a coarser --step, a smaller "
                 "--max-angle or fewer overlaps (--overlap START:STOP:STEP)"))])
         with progress_reporter("bifurcation") as tell:
-            snap_map = design_snap_map(design, r, a, overlaps, max_deg, step_deg,
-                                       progress=lambda f: tell("sweeping the overlaps", f), mechanics=mechanics)
+            snap_map = api.snap_map(design, r, a, step_deg, max_deg, mechanics, overlaps,
+                                    progress=lambda f: tell("sweeping the overlaps", f))
         payload.update(snap_map_payload(design, snap_map))
         if mechanics == "distributed":
             # the same sweep under eq. (3), side by side: what the curved sections' twist changes
-            lumped = design_snap_map(design, r, a, overlaps, max_deg, step_deg, mechanics="transmission")
+            lumped = api.snap_map(design, r, a, step_deg, max_deg, "transmission", overlaps)
             payload["comparison"] = comparison_payload(snap_map, lumped)
     fit = None
     fit_info = None
@@ -134,7 +134,7 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
         if n != 2:
             raise SpecError(source, [Problem("--fit", f"the closed form (eq. 11) is for 2 tubes; this design has {n}")])
         observations = read_snap_observations(fit_path)
-        fit = fit_beta(observations.l2_mm, observations.alpha2_snap_deg, observations.alpha1_deg)
+        fit = api.beta_fit(observations)
         fit_info = fit_payload(fit, expected_beta_range(design))
         payload["fit"] = fit_info
     report_path = None
@@ -152,14 +152,11 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
 
 def expected_beta_range(design):
     """First-order beta range from the design's tolerances, if the tolerance analysis applies."""
-    try:
-        from ..analysis.tolerance import propagate_linear, quantities_from_design
-    except ImportError:  # pragma: no cover
+    from .. import api
+
+    result = api.tolerance(design)
+    if result is None:
         return None
-    quantities = quantities_from_design(design)
-    if quantities is None:
-        return None
-    result = propagate_linear(quantities)
     beta = result.parameter("beta_per_m")
     return beta.low, beta.high
 

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from ..core.parameters import parameter_forms
+from ..api import parameter_forms
 
 from .common import (HtmlFlag, UnitsAsWrittenFlag, check_range, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, console, emit_json, progress_reporter,
                      resolve_model, set_quiet, user_errors, styled)
@@ -71,7 +71,7 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
          reports_dir, noise_deg=None, frame="fit", allow_outside_limits=False, session_folds=True, units_as_written=False,
          html_page=False):
     from .. import api
-    from ..analysis.calibration import LOSSES, check_parameter_names, fit_defaults
+    from ..api import LOSSES, check_parameter_names, fit_defaults
     from ..reports.calibration import calibration_payload, write_calibration_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -94,7 +94,7 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
     if loss not in LOSSES:
         raise SpecError(source, [Problem("--loss", f"{loss!r}: expected one of {', '.join(LOSSES)}")])
     check_noise_options(noise_mm, noise_deg, source)
-    from ..analysis.observation import FRAME_MODES
+    from ..api import FRAME_MODES
 
     if frame not in FRAME_MODES:
         raise SpecError(source, [Problem("--frame", f"{frame!r}: expected one of {', '.join(FRAME_MODES)}: {FRAME_MODES_HELP}")])
@@ -129,7 +129,7 @@ def _run(design_path, measurements, model, fit, loss, noise_mm, rotation_bound, 
                 raise SpecError(str(measurements), [Problem("", str(exc))]) from None
     folds = []
     if session_folds and len(data.sessions) > 1 and frame == "fit":
-        from ..analysis.session_folds import session_folds as leave_sessions_out
+        from ..api import session_folds as leave_sessions_out
 
         with progress_reporter("calibrate") as tell:
             for k, result in enumerate(results):
@@ -179,11 +179,11 @@ def _save(design_path, out_path, result, measurements, held=None):
 def _print(out, design, data, results, payload):
     from rich.table import Table
 
-    from ..analysis.calibration import b_values_of_torsion_scales
+    from ..api import b_values_of_torsion_scales
     from ..reports.calibration import (COMPARISON_HEADER, FRAME_MODE_WORDS, SAME_FIT, comparison_rows, error_rows,
                                        frame_words, weighting_words)
 
-    from ..core.parameters import parameter_label
+    from ..api import parameter_label
 
     out.print(styled(design.name, "bold"), f": {data.configuration_count} configurations, {len(data.markers)} points "
               f"({', '.join(data.marker_names)}) from {data.source}; loss: {payload['loss_description']}", sep="")

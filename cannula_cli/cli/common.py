@@ -38,7 +38,7 @@ def error(message: str) -> None:
 def user_errors(effects_from: list[Path] | None = None, load_effects: bool = False):
     """Turn invalid input into a message on stderr and exit code 2 (never a traceback). With ``load_effects``, first
     the user effects every predicting command takes: installed ones and the ``--effects-from`` files."""
-    from ..core.effects import EffectError
+    from ..api import EffectError
     from ..specs.errors import SpecError
 
     try:
@@ -78,7 +78,7 @@ def emit_json(payload) -> None:
 
 
 def resolve_model(option: str | None, design, source: str) -> str:
-    from ..core.parameters import checked_mechanics
+    from ..api import checked_mechanics
     from ..specs.errors import Problem, SpecError
 
     if option is None:
@@ -178,7 +178,7 @@ def styled(text: str, style: str):
 
 def loads_from(design, gravity: str | None, tip_force: str | None, tip_moment: str | None, source: str):
     """The loads of a run: the design's [model] loads, each overridden by its flag."""
-    from ..core.loads import Loads
+    from ..api import Loads
     from ..specs.paths import parse_number_list
 
     from ..specs.design import load_problem
@@ -285,7 +285,7 @@ def executor_from_options(workers: int | None, scheduler: str | None, source: st
         except ImportError:
             raise SpecError(source, [Problem("--scheduler", "needs dask.distributed: pip install '.[distributed]' in the cannula "
                                                             "repository (or pip install 'dask[distributed]')")]) from None
-        from ..analysis.distribute import DaskExecutor
+        from ..api import DaskExecutor
 
         @contextlib.contextmanager
         def dask():

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from ..core.effects import EFFECTS
+from ..api import EFFECTS
 from .calibrate import MeasurementsArg, check_noise_options, report_rows
 from .common import (HtmlFlag, UnitsAsWrittenFlag, MAX_WORKERS, check_range, EffectsFromOption, DesignArg, JsonFlag, QuietFlag, ReportFlag, ReportsDirOption, SchedulerOption, console,
                      emit_json, executor_from_options, progress_reporter, set_quiet, user_errors, styled)
@@ -50,7 +50,7 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
          json_out, report, reports_dir, noise_deg=None, allow_outside_limits=False, where=False, scheduler=None, units_as_written=False,
          html_page=False):
     from .. import api
-    from ..core.effects import EFFECTS
+    from ..api import EFFECTS
     from ..specs.design import unknown_effect_message
     from ..reports.diagnosis import diagnosis_payload, write_diagnosis_report
     from ..specs.errors import Problem, SpecError
@@ -116,7 +116,7 @@ def _run(design_path, measurements, noise_mm, folds, seed, max_steps, effects, w
 
 def _suggest(design, result, count, noise_mm, plan_out, source):
     """Configurations separating the two leading candidates of the last ranking, written as a plan."""
-    from ..analysis.planning import separating_configurations, write_plan_csv
+    from ..api import separating_configurations, write_plan_csv
     from ..specs.errors import Problem, SpecError
 
     ranking = next((r for r in reversed(result.rankings) if len(r) >= 2), None)

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (EXIT_CHECK_FAILED, DesignArg, EffectsFromOption, JsonFlag, console, emit_json, user_errors)
+from .common import (EXIT_CHECK_FAILED, DesignArg, JsonFlag, console, emit_json, user_errors)
 
 app = typer.Typer(help="The effects cannula knows: built in, installed, or in a file of your own (docs/extending.md).",
                   no_args_is_help=True, add_completion=False, rich_markup_mode=None)
@@ -24,7 +24,7 @@ def check(
     """Check each effect a file defines on a design: null values change nothing, every parameter moves something,
     bounds contain the null values, nothing raises or gives NaN at the bounds and joint limits. Exit 1 if any fails."""
     with user_errors():
-        from ..analysis.effect_checks import check_effect, effects_of
+        from ..api import check_effect, effects_of
         from ..specs.errors import Problem, SpecError
         from ..specs.loading import load_design
         from ..specs.plugins import load_effects_file
@@ -56,7 +56,7 @@ def list_effects(effects_from: Annotated[Optional[list[Path]], typer.Option(
         "built-in ones; repeatable.")] = None, json_out: JsonFlag = False) -> None:
     """Every effect cannula knows here, with its layer, parameters and where it is defined."""
     with user_errors():
-        from ..core.effects import EFFECTS
+        from ..api import EFFECTS
         from ..specs.plugins import load_user_effects
 
         load_user_effects(effects_from)

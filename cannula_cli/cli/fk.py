@@ -70,7 +70,7 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
     mechanics = resolve_model(model, design, source)
     loads = loads_from(design, gravity, tip_force, tip_moment, source)
     marker_names = _check_csv_output(design, design_path, configs, csv_out, markers, source)
-    point = _jacobian_point(design, jacobian_marker, source)
+    _check_jacobian_marker(design, jacobian_marker, source)
     from ..specs.output import check_output_path, check_reports_dir
 
     if plot is not None:
@@ -100,15 +100,11 @@ def _run(design_path, rho, alpha, config, configs, model, gravity, tip_force, ti
         _write_predictions(design, path, mechanics, loads, marker_names, csv_out)
     if plot is not None:
         write_fk_plot(design, result, path.labels, show, plot)
-    from ..core.differential import configuration_jacobian, configuration_stability
-
-    from ..analysis.workspace import joint_bounds
-
-    rho_bounds = joint_bounds(design)[0] + (rho_true[show] - path.rho_mm[show])[:, None, :].transpose(0, 2, 1) \
+    rho_bounds = api.joint_bounds(design)[0] + (rho_true[show] - path.rho_mm[show])[:, None, :].transpose(0, 2, 1) \
         if stability else None  # the limits as the robot has them (calibrated offsets applied)
-    margins = [configuration_stability(result, k, rho_bounds[q]) for q, k in enumerate(show)] if stability else None
+    margins = [api.stability(result, k, rho_bounds[q]) for q, k in enumerate(show)] if stability else None
     report_path = write_fk_report(design, path, result, show, reports_dir, margins) if report else None
-    jacobians = [configuration_jacobian(result, k, point) for k in show] if jacobian else None
+    jacobians = [api.jacobian(result, k, jacobian_marker.strip()) for k in show] if jacobian else None
     payload = fk_payload(design, path, result, show, loads, margins, jacobians)
     if jacobian:
         for record in payload["configurations"]:
@@ -198,8 +194,8 @@ def _print_human(payload, design, plot, report_path):
         out.print(f"interactive page written to {payload['page']}")
 
 
-def _jacobian_point(design, text: str, source: str):
-    """(tube, s_mm) of the point --jacobian differentiates; None for the tip."""
+def _check_jacobian_marker(design, text: str, source: str) -> None:
+    """The point --jacobian differentiates, checked: tip, end<i> or s=<mm> (not the tool, unknown to the design)."""
     from ..specs.errors import Problem, SpecError
     from ..specs.measurements import parse_marker
 
@@ -209,7 +205,6 @@ def _jacobian_point(design, text: str, source: str):
             raise ValueError("the tool marker's offset is not known to the design; use tip")
     except ValueError as exc:
         raise SpecError(source, [Problem("--jacobian-marker", str(exc))]) from None
-    return None if marker.name == "tip" else (marker.tube, marker.s_mm)
 
 
 def _fold(deg) -> str:
@@ -247,12 +242,10 @@ def _write_predictions(design, path, mechanics, loads, marker_names, csv_out) ->
     import csv
     import io
 
-    from ..analysis.simulation import measurement_table, simulate
+    from .. import api
     from ..specs.output import write_text_atomic
 
-    values = design.calibration.parameters if design.calibration is not None else {}
-    rows = [(label, r, a, marker_names) for label, r, a in zip(path.labels, path.rho_mm, path.alpha_deg)]
-    header, cells = measurement_table(simulate(design, rows, mechanics, values, loads, 0.0, 0.0), len(design.tubes))
+    header, cells = api.predictions(design, path.labels, path.rho_mm, path.alpha_deg, marker_names, mechanics, loads)
     text = io.StringIO()
     csv.writer(text, lineterminator="\n").writerows([header] + cells)
     write_text_atomic(csv_out, text.getvalue())

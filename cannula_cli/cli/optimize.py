@@ -51,8 +51,7 @@ def optimize(
 
 def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_samples, snap_free, seed, workers, scheduler,
          out, json_out, report, reports_dir) -> int:
-
-    from ..analysis.optimize import design_variables, design_with_values, optimize_design, settings_for
+    from .. import api
     from ..reports.optimize import optimize_payload, write_optimize_report
     from ..specs.design import OPTIMIZE_OBJECTIVES
     from ..specs.errors import Problem, SpecError
@@ -83,7 +82,7 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
             names.append(path.strip())
             bounds[path.strip()] = tuple(low_high)
     try:
-        variables = design_variables(design, names, bounds)
+        variables = api.design_variables(design, names, bounds)
     except ValueError as exc:
         raise SpecError(source, [Problem("--vary" if vary else "optimize.vary", str(exc))]) from None
     if not variables:
@@ -95,12 +94,12 @@ def _run(design_path, targets_path, vary, objective, min_yield, samples, screen_
         check_output_path(out, "--out", [design_path] + ([targets_path] if targets_path else []), (".toml",), source)
     if report:
         check_reports_dir(reports_dir, source)
-    settings = settings_for(design, goals, samples, seed, snap_free)
     with executor_from_options(workers, scheduler, source) as executor, progress_reporter("optimize") as tell:
         tell(f"{len(variables)} variables, {len(goals)} targets, {samples} samples")
-        result = optimize_design(design, variables, settings, objective, min_yield, screen_samples=screen_samples,
-                                 executor=executor, progress=tell)
-    optimised = design_with_values(design, variables, result.best.values) if result.best.feasible else design
+        result = api.optimize(design, bounds if names is not None else None, targets_path, objective,
+                              min_yield, samples, seed, snap_free, screen_samples=screen_samples, executor=executor,
+                              progress=tell)
+    optimised = api.design_with_values(design, variables, result.best.values) if result.best.feasible else design
     if out is not None and result.best.feasible:
         edits = []
         for v, value in zip(variables, result.best.values):

@@ -37,9 +37,9 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
          revisits=0):
     import math
 
-    from ..core.effects import EFFECTS
+    from ..api import EFFECTS
     from .. import api
-    from ..analysis.planning import write_plan_csv
+    from ..api import write_plan_csv
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
 
@@ -126,7 +126,7 @@ def _run(design_path, effects, budget, noise_mm, candidates, seed, out, json_out
         else:
             c.print(f"  expected standard error of {name}: {std:.3g}")
     if payload["revisits"]:
-        c.print(f"revisited at the end, each from home and from beyond it (the rig's repeatability and hysteresis): "
+        c.print("revisited at the end, each from home and from beyond it (the rig's repeatability and hysteresis): "
                 + ", ".join(r["config"] for r in payload["revisits"])
                 + (f" ({again.passed_over} planned configurations passed over: the way from beyond leaves the joint "
                    "space or snaps)" if again.passed_over else ""))

@@ -34,7 +34,7 @@ def review(
     rule passes, 1 when one fails (as `cannula check`), 2 when a file is invalid.
     """
     from .. import api
-    from ..analysis.review import STAGES, ReviewCounts
+    from ..api import STAGES, ReviewCounts
     from ..reports.review import write_review, write_review_page
     from ..specs.errors import SpecError
     from ..specs.loading import load_design

@@ -47,10 +47,10 @@ def _run(design_path, path_file, out, markers, noise_mm, noise_deg, model, effec
     import json
 
     from .. import api
-    from ..analysis.simulation import measurement_table
-    from ..core.effects import EFFECTS
+    from ..api import measurement_table
+    from ..api import EFFECTS
     from ..specs.design import unknown_effect_message
-    from ..core.parameters import available_parameters, parameter_conflicts
+    from ..api import available_parameters, parameter_conflicts
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
     from ..specs.output import check_output_path, write_text_atomic

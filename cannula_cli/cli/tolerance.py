@@ -36,7 +36,7 @@ def tolerance(
 
 def _run(design_path, samples, tip_samples, seed, distribution, model, json_out, report, reports_dir, snap_yield_samples=0,
          workers=None, scheduler=None):
-    from ..analysis.tolerance import propagate_linear, propagate_monte_carlo, quantities_from_design, snap_yield, tip_spread
+    from .. import api
     from ..reports.tolerance import tolerance_payload, write_tolerance_report
     from ..specs.errors import Problem, SpecError
     from ..specs.loading import load_design
@@ -54,24 +54,22 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     check_range(source, "--samples", samples, 0, 10_000_000)
     check_range(source, "--tip-samples", tip_samples, 0, 100_000)
     check_range(source, "--snap-yield", snap_yield_samples, 0, 2_000)
-    quantities = quantities_from_design(design)
-    if quantities is None:
+    if api.tolerance(design) is None:
         raise SpecError(source, [Problem("tolerance", "no quantity in the design carries a tolerance; add tolerance = {...} to tubes, materials or sections")])
     with executor_from_options(workers, scheduler, source) as executor, progress_reporter("tolerance") as tell:
         tell("first order (eq. 13)")
-        result = propagate_linear(quantities, distribution)
+        result = api.tolerance(design, 0, seed, distribution)
         if samples:
             tell(f"Monte Carlo, {samples} samples")
-            result = propagate_monte_carlo(result, samples, seed)
+            result = api.tolerance(design, samples, seed, distribution)  # the first order again beside it: microseconds
         spread = None
         if tip_samples:
-            spread = tip_spread(quantities, tip_samples, seed, distribution, mechanics,
-                                progress=lambda f: tell(f"tip spread, {tip_samples} samples through the forward kinematics", f),
-                                executor=executor)
+            spread = api.tip_spread(result, tip_samples, seed, mechanics, executor=executor,
+                                    progress=lambda f: tell(f"tip spread, {tip_samples} samples through the forward kinematics", f))
         yield_result = None
         if snap_yield_samples and len(design.tubes) > 1:
             tell(f"snap yield, {snap_yield_samples} manufactured tube sets")
-            yield_result = snap_yield(quantities, snap_yield_samples, seed, distribution, executor=executor)
+            yield_result = api.snap_yield(result, snap_yield_samples, seed, executor=executor)
     payload = tolerance_payload(design, result, spread)
     if yield_result is not None:
         payload["snap_yield"] = {
@@ -89,7 +87,7 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     from rich.table import Table
 
     out = console()
-    out.print(styled(design.name, "bold"), f": {len(quantities.items)} toleranced quantities; {payload['convention']}", sep="")
+    out.print(styled(design.name, "bold"), f": {len(result.quantities.items)} toleranced quantities; {payload['convention']}", sep="")
     t = Table(title="Parameters (first order, eq. 13, and Monte Carlo)")
     for col in ("parameter", "nominal", "sigma", "range (first order)", "range (Monte Carlo)", "dominant tolerance"):
         t.add_column(col, justify="left" if col in ("parameter", "dominant tolerance") else "right", overflow="fold")

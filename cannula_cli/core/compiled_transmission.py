@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .compiled import CACHE_COMPILED, njit
-from .continuation import BRANCH_JUMP_LIMIT_RAD, MAX_FALLS_PER_STEP
-from .equilibrium import FALL_ITERATIONS, NEWTON_STEP_BOUND_RAD, NEWTON_TOL_RAD, STABILITY_FACTOR
-from .equilibrium import NEWTON_ITERATIONS as FALL_POLISH_ITERATIONS  # descend_to_minimum's final Newton polish
+from .continuation import (BRANCH_JUMP_LIMIT_RAD, FALL_ITERATIONS, MAX_FALLS_PER_STEP, NEWTON_STEP_BOUND_RAD, NEWTON_TOL_RAD,
+                           STABILITY_FACTOR)
+from .continuation import NEWTON_ITERATIONS as FALL_POLISH_ITERATIONS  # descend_to_minimum's final Newton polish
 from .tubes import TubeSet
 
 CHUNK = 65_536  # configurations per compiled call of a large batch

@@ -34,6 +34,13 @@ DEFAULT_SNAP_RESOLUTION_RAD = 5e-5  # 0.003 deg: a snap map agrees with eq. (11)
 LEAD_IN_SEGMENT = -1
 # folds crossed within one continuation step before the engine stops looking (a step of 2 deg holds one or two)
 MAX_FALLS_PER_STEP = 64
+# the equilibrium solvers' settings, shared by the numpy reference (core.equilibrium) and the compiled loop
+NEWTON_TOL_RAD = 1e-10
+NEWTON_STEP_BOUND_RAD = 0.5  # the largest Newton step of any tube angle
+NEWTON_ITERATIONS = 30  # also the polish of where a fall lands
+FALL_ITERATIONS = 500  # the descent's cap
+STABILITY_FACTOR = 1e-12  # a Hessian eigenvalue above this times the softest tube's scale is stable
+CONTINUATION_NEWTON_ITERATIONS = 8
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,9 @@ FOLD_SEARCH_RAD = 2.0 * np.pi  # a branch that survives a whole turn either way 
 FOLD_SEARCH_STEP_RAD = np.radians(5.0)  # continuation step of the search; bisection locates the fold to 0.003 deg
 
 
+SNAP_MARGIN_DEG = 5.0  # the least rotation of any one tube from a planned configuration to a fold
+
+
 def tip_poses(tubes: TubeSet, rho: np.ndarray, psi: np.ndarray, marker: tuple | None = None) -> np.ndarray:
     """Tip poses (..., 4, 4) of eq. (4) at translations and tube angles (..., n); with ``marker`` = (tube, s_mm),
     the frame of that marker instead (a tube's distal end, tube 0-based, or arc length s_mm with tube None)."""
@@ -316,3 +319,16 @@ def configuration_stability(fk, k: int, rho_bounds: np.ndarray | None = None) ->
         return Stability(None, np.full((n, 2), np.inf))
     fold_mm = None if rho_bounds is None else translation_fold_distances(fk.tubes, c.rho, c.alpha, c.theta, rho_bounds)
     return Stability(float(c.hessian_min_eig), fold_distances(fk.tubes, c.rho, c.alpha, c.theta)[0], fold_mm)
+
+
+def margins_and_snaps(fk) -> tuple[np.ndarray, list[dict]]:
+    """Along a forward-kinematics path: each waypoint's snap margin [deg] (the smallest rotation of one tube, the
+    others held, before its branch ends; inf: none within a turn), and each snap past the lead-in (the waypoint
+    it happened after, its joint values, the energy it released and the tip's jump)."""
+    from .forward import snap_tip_jump
+
+    margin = np.degrees([configuration_stability(fk, k).margin_rad for k in range(len(fk.configurations))])
+    snaps = [{"after_waypoint": int(s.segment), "alpha_deg": np.degrees(s.alpha).tolist(),
+              "energy_released_mJ": float(s.energy_released), "tip_jump_mm": snap_tip_jump(fk.tubes, s)}
+             for s in fk.snaps if not s.on_lead_in]
+    return margin, snaps

@@ -44,8 +44,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .loads import Loads
-from .parameters import (GRAVITY_PARAMETERS, STAGE_ECCENTRICITY_PARAMETERS, STAGE_TILT_PARAMETERS, TIP_FORCE_PARAMETERS,
-                         TOOL_OFFSET_PARAMETERS, TRACKER_SCALE_PARAMETER, Parameter, move_directions, parameter_info)
+from .parameter_names import (GRAVITY_PARAMETERS, STAGE_ECCENTRICITY_PARAMETERS, STAGE_TILT_PARAMETERS, TIP_FORCE_PARAMETERS,
+                              TOOL_OFFSET_PARAMETERS, TRACKER_SCALE_PARAMETER, Parameter, built_in_parameter, move_directions)
 from .kinematics import Exits
 from .tubes import TubeSet
 
@@ -135,7 +135,7 @@ def _scaled(kind: str):
     def apply(tubes: TubeSet, values: dict[str, float]) -> TubeSet:
         out = list(tubes.tubes)
         for name, value in values.items():
-            i = parameter_info(name).tube
+            i = built_in_parameter(name).tube
             t = out[i]
             if kind == "bending":
                 out[i] = dataclasses.replace(t, E=t.E * value)
@@ -165,7 +165,7 @@ def _offsets(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
     rotation (``alpha<i>_offset_deg``)."""
     rho, alpha = rho.copy(), alpha.copy()
     for name, v in values.items():
-        info = parameter_info(name)
+        info = built_in_parameter(name)
         if info.kind == "rho_offset":
             rho[..., info.tube] += v
         elif info.kind == "base_offset":
@@ -181,7 +181,7 @@ def _backlash(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
     for name, v in values.items():
         if v == 0:
             continue
-        info = parameter_info(name)
+        info = built_in_parameter(name)
         joint = rho if info.kind == "rho_backlash" else alpha
         half = 0.5 * (v if info.kind == "rho_backlash" else np.radians(v))
         joint[..., info.tube] -= half * move_directions(joint[..., info.tube])
@@ -200,7 +200,7 @@ def _friction(rho: np.ndarray, alpha: np.ndarray, values: dict[str, float]):
     for name, v in values.items():
         if v == 0:
             continue
-        info = parameter_info(name)
+        info = built_in_parameter(name)
         rotation = info.kind == "alpha_friction"
         given, joint = (alpha_given, alpha) if rotation else (rho_given, rho)
         relative = given[..., info.tube] - given[..., info.tube - 1]
@@ -232,7 +232,7 @@ def _graded(tubes: TubeSet, values: dict[str, float]) -> TubeSet:
     curvature only where it was held against it; a relaxed or re-set tube changes along its length."""
     out = list(tubes.tubes)
     for name, g in values.items():  # split at g = 0 too: a batch of robots shares one count of sections
-        i = parameter_info(name).tube
+        i = built_in_parameter(name).tube
         t = out[i]
         lengths, curvatures = [], []
         for length, k in zip(t.section_lengths, t.section_curvatures):
@@ -282,7 +282,7 @@ def _clearance(p: np.ndarray, R: np.ndarray, markers, rho: np.ndarray, alpha: np
     i - 1: once per relative turn); the tilt the play also allows is left out."""
     p = p.copy()
     for name, fraction in values.items():
-        i = parameter_info(name).tube
+        i = built_in_parameter(name).tube
         beyond = exits.marker_s_mm > exits.s_mm[:, i] + 1e-9
         offset = fraction * exits.play_mm[i] * exits.frames[:, i, :3, 0]
         p[beyond] += offset[beyond]
@@ -393,7 +393,7 @@ class Registry:
             if any(p.name == name for p in effect.declared):
                 return f"effect {effect.name!r}"
         try:
-            parameter_info(name, user=False)
+            built_in_parameter(name)
             return "cannula's built-in parameters"
         except ValueError:
             return None

@@ -23,10 +23,16 @@ import numpy as np
 
 from .continuation import (
     BRANCH_JUMP_LIMIT_RAD,
+    CONTINUATION_NEWTON_ITERATIONS,
     DEFAULT_MAX_STEP_MM,
     DEFAULT_MAX_STEP_RAD,
     DEFAULT_SNAP_RESOLUTION_RAD,
+    FALL_ITERATIONS,
     LEAD_IN_SEGMENT,
+    NEWTON_ITERATIONS,
+    NEWTON_STEP_BOUND_RAD,
+    NEWTON_TOL_RAD,
+    STABILITY_FACTOR,
     Segment,
     Snap,
     follow_branches,
@@ -35,12 +41,6 @@ from .energy import Coupling, coupling_from_links, energy, energy_gradient_and_h
 from .links import links_from_translations
 from .tubes import TubeSet
 
-NEWTON_TOL_RAD = 1e-10
-NEWTON_STEP_BOUND_RAD = 0.5  # the largest Newton step of any tube angle
-NEWTON_ITERATIONS = 30  # also the polish of where a fall lands
-FALL_ITERATIONS = 500  # the descent's cap
-STABILITY_FACTOR = 1e-12  # a Hessian eigenvalue above this times the softest tube's scale is stable
-CONTINUATION_NEWTON_ITERATIONS = 8
 COMPILED_BATCH = 16
 COMPILED_WAYPOINTS = 16
 

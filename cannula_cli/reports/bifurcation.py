@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.bifurcation import BetaFit, SnapMap, energy_landscape, landscape_index
-from .figures import save_figure, plt
 from .markdown import report_dir, run_name, table, verdict_section, write_report
 
 
@@ -136,6 +135,8 @@ def comparison_payload(distributed: SnapMap, transmission: SnapMap) -> dict:
 def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, stage: str | None = None) -> Path:
     """Where a tube pair snaps over the overlaps swept, against the closed form; ``stage`` names which design it is
     in the title (e.g. the start and the optimised design, which share a name). The legend lists what is drawn."""
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
+
     fig, ax = plt.subplots(figsize=(8, 5.5))
     l2 = np.array([e.l2_mm for e in snap_map.entries])
     up = np.array([e.snap_alpha_deg for e in snap_map.entries])
@@ -212,6 +213,8 @@ def _monotone_words(l2_mm, snap_deg) -> str:
 def plot_landscapes(design, snap_map: SnapMap, relative_degs, path) -> Path:
     """Energy over (psi_against, psi_rotate) at chosen relative rotations (Fig. 5), rotating up, on one colour
     scale so that the panels compare."""
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
+
     entry = snap_map.entries[landscape_index(snap_map)]
     r, a = snap_map.rotate, snap_map.against
     cols = len(relative_degs)
@@ -242,6 +245,8 @@ def plot_landscapes(design, snap_map: SnapMap, relative_degs, path) -> Path:
 
 
 def plot_hysteresis(design, snap_map: SnapMap, path) -> Path:
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
+
     p = landscape_index(snap_map)
     entry = snap_map.entries[p]
     r, a = snap_map.rotate, snap_map.against
@@ -264,6 +269,8 @@ def plot_hysteresis(design, snap_map: SnapMap, path) -> Path:
 
 
 def plot_tip_path(design, snap_map: SnapMap, path) -> Path:
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
+
     p = landscape_index(snap_map)
     entry = snap_map.entries[p]
     steps = int(round(snap_map.max_deg / snap_map.step_deg))
@@ -293,6 +300,8 @@ def plot_tip_path(design, snap_map: SnapMap, path) -> Path:
 
 
 def plot_beta_fit(design, fit: BetaFit, path) -> Path:
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
+
     from ..core.two_tube import snap_relative_angle
 
     fig, ax = plt.subplots(figsize=(7.5, 5))

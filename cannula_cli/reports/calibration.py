@@ -215,7 +215,8 @@ def plot_residuals(design, results: list[CalibrationResult], path, labels: list[
     ``labels``), with the band the noise alone fills (``noise_mm`` per coordinate: 95 % of its point distances lie
     below 2.80 sigma). Each row has its own error scale, or all one with ``one_scale`` (rows to compare, as a
     diagnosis's before and after)."""
-    from .figures import TUBE_COLOURS, save_figure, plt  # matplotlib loads only when a figure is drawn
+    from .drawing import TUBE_COLOURS
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
 
     data = results[0].data
     variables = point_variables(data)
@@ -257,7 +258,8 @@ NOISE_DISTANCE_95 = 2.7955  # the 95 % quantile of |n| for n ~ N(0, sigma^2 I_3)
 def plot_errors(design, results: list[CalibrationResult], path) -> Path:
     """Mean and max error per marker before and after fitting, per model: positions, and orientations
     where they were measured (a second panel)."""
-    from .figures import TUBE_COLOURS, save_figure, plt  # matplotlib loads only when a figure is drawn
+    from .drawing import TUBE_COLOURS
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
 
     markers = results[0].data.marker_names
     oriented = [m for m in markers if m in results[0].after.per_marker_deg]
@@ -301,7 +303,8 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
     (the lowest mean error); each model's shape is mapped through its own
     fitted frame first. The worst configurations are those of the first model.
     """
-    from .figures import TUBE_COLOURS, save_figure, plt  # matplotlib loads only when a figure is drawn
+    from .drawing import TUBE_COLOURS
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
 
     data = results[0].data
     best = min(results, key=lambda r: r.after.mean_mm)

@@ -11,7 +11,6 @@ from ..analysis.diagnosis import Diagnosis, Score, signature_words
 from ..analysis.heldout import SCHEME
 from ..analysis.residuals import marker_words
 from .calibration import plot_residuals
-from .figures import save_figure, plt
 from .markdown import finite_or_null, report_dir, run_name, table, verdict_section, write_report
 
 
@@ -200,6 +199,8 @@ def ladder_by_configuration(data, diagnosis: Diagnosis) -> tuple[list[str], list
 def plot_where_the_rest_lives(design, data, diagnosis: Diagnosis, path, count: int = 3) -> Path:
     """The final model's held-out residual size [mm] per configuration against the variables it follows most
     (``analysis.residual_dependence``), one panel each, with the noise level."""
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
+
     from ..analysis.residual_dependence import move_variables
     from ..analysis.residuals import point_variables
 
@@ -235,6 +236,8 @@ def plot_where_the_rest_lives(design, data, diagnosis: Diagnosis, path, count: i
 def plot_rest_signatures(design, diagnosis: Diagnosis, path, count: int = 3) -> Path:
     """The final rest per configuration against the variables of its strongest signatures (``rest_signature``),
     one panel each: each component of the rest as points, the signature's fit as a line through them."""
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
+
     from matplotlib.lines import Line2D
 
     shown = (diagnosis.strong_signatures or diagnosis.signatures)[:count]
@@ -280,6 +283,8 @@ def signature_rows(diagnosis: Diagnosis, count: int = 6) -> tuple[list[str], lis
 
 
 def plot_ranking(design, diagnosis: Diagnosis, path) -> Path:
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
+
     ranking = diagnosis.ranking
     fig, ax = plt.subplots(figsize=(7.5, 0.45 * max(len(ranking), 1) + 1.6))
     shown = [s for s in ranking if not s.diverged and np.isfinite(s.heldout_error_mm)]

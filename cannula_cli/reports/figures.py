@@ -10,8 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-TUBE_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
-                "#17becf"]  # one for each of the ten tubes a design may have
+from .drawing import TUBE_COLOURS, merged_shapes  # noqa: E402
 
 
 def save_figure(fig, path) -> Path:
@@ -38,20 +37,6 @@ MAX_LABELLED_CONFIGURATIONS = 40  # configurations named one by one on an axis; 
 
 
 MAX_NAMED_SHAPES = 20  # configurations a shape plot names one by one in its legend, each in a colour of its own
-
-
-def merged_shapes(shapes):
-    """(label, Shape) pairs with configurations of the same shape merged into one, under every name they have
-    ("home = full_overlap")."""
-    merged: list[tuple[str, object]] = []
-    for label, shape in shapes:
-        same = next((k for k, (_, other) in enumerate(merged) if other.p.shape == shape.p.shape
-                     and np.allclose(other.p, shape.p, atol=1e-6)), None)
-        if same is None:
-            merged.append((label, shape))
-        else:
-            merged[same] = (f"{merged[same][0]} = {label}", merged[same][1])
-    return merged
 
 
 def configuration_colours(count: int):

@@ -259,7 +259,7 @@ def configuration_rows(records: list[tuple[str, dict]]) -> list[list[str]]:
 def write_fk_page(design, path, result: ForwardKinematics, show, root, payload: dict) -> Path:
     """The interactive page of an fk run (``reports.html``): the shown configurations to scale, and the path
     frame by frame with its snaps and the snap margin at every waypoint."""
-    from ..analysis.bifurcation import margins_and_snaps
+    from ..core.differential import margins_and_snaps
     from .html import figure_html, path_figure, shapes_figure, verdict_html, write_page
 
     folder = report_dir(root, design.name)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .figures import TUBE_COLOURS, merged_shapes
+from .drawing import TUBE_COLOURS, merged_shapes
 
 PLOTLY_JS = "plotly.min.js"
 TUBE_SIDES = 10  # facets around each tube's surface

@@ -10,7 +10,8 @@ from matplotlib.patches import Circle, Rectangle
 from ..analysis.review import Review, model_parameters
 from .bifurcation import plot_snap_map, snap_map_payload
 from .calibration import plot_residuals, plot_worst_shapes
-from .figures import TUBE_COLOURS, save_figure, plot_shapes, plt
+from .drawing import TUBE_COLOURS
+from .figures import save_figure, plot_shapes, plt
 from .fk import CONFIGURATION_HEADER, configuration_record, configuration_rows
 from .markdown import report_dir, table, write_report
 from .tolerance import headline_parameters, plot_tornado

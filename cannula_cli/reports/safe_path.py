@@ -426,7 +426,7 @@ def write_path_report(design, answer, payload: dict, root) -> Path:
 
 def write_path_page(design, answer, payload: dict, root) -> Path:
     """The interactive page: the verdict and the table, then the planned path frame by frame (as fk's page)."""
-    from ..analysis.bifurcation import margins_and_snaps
+    from ..core.differential import margins_and_snaps
     from ..analysis.safe_path import PAGE_STEP_DEG, PAGE_STEP_MM, page_kinematics
     from .html import figure_html, html_table, path_figure, verdict_html, write_page
 

@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.tolerance import Propagation
-from .figures import save_figure, plt
 from .markdown import report_dir, table, write_report
 
 PAPER_RANGES = {"b1_per_m": (3.36, 7.06), "b2": (3.14, 8.45), "beta_per_m": (-41.45, -29.41), "B": (0.630, 4.33)}
@@ -92,6 +91,8 @@ def share_words(share: float) -> str:
 def plot_tornado(design, result: Propagation, names, path) -> Path:
     """Each tolerance moved to its low and its high end alone: the signed change of each parameter
     (first order, eq. 13), largest at the top; tolerances below 0.1 % of the variance left out."""
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
+
     quantities = result.quantities.items
     index = {q.name: k for k, q in enumerate(quantities)}
     parameter_names = list(result.contributions)
@@ -145,6 +146,8 @@ HISTOGRAM_QUANTILES = (0.005, 0.995)  # a ratio of random stiffnesses has heavy 
 def plot_histograms(design, result: Propagation, names, path) -> Path:
     """The Monte Carlo samples of each parameter, with the first-order range, the samples' own and the paper's drawn
     as bars above them, one height each, so that none hides another."""
+    from .figures import save_figure, plt  # matplotlib loads only when a figure is drawn
+
     fig, axes = plt.subplots(1, len(names), figsize=(4.8 * len(names), 4.8), squeeze=False, layout="constrained")
     low_q, high_q = HISTOGRAM_QUANTILES
     for ax, name in zip(axes[0], names):

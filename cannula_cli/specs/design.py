@@ -332,7 +332,8 @@ def calibration_range(name: str) -> tuple[float, float]:
     """The values a saved calibration parameter may take: what a fit can reach (a scale or ratio within a thousand
     times either way, an offset or load within ten times the bound a fit gives it, a user parameter within its
     declared bounds)."""
-    from ..core.parameters import LOG_PARAMETERS, parameter_info
+    from ..core.parameter_names import LOG_PARAMETERS
+    from ..core.parameters import parameter_info
 
     if name in LOG_PARAMETERS:
         return LOG_PARAMETERS[name]

@@ -114,3 +114,9 @@ def joint_values_from_lists(design: Design, rho_mm, alpha_deg, source: str, what
     except FieldError as exc:
         raise SpecError(source, [Problem(format_path(exc.path), exc.message)]) from None
     return values
+
+
+def measurement_files(design: Design, design_path: str | Path) -> list[Path]:
+    """The design's [measurements] files, relative to the design file."""
+    folder = Path(design_path).resolve().parent
+    return [(folder / p) if not Path(p).is_absolute() else Path(p) for p in design.measurements]

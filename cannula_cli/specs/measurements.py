@@ -42,11 +42,9 @@ from .csv_files import finite_or_none, plain_csv_columns, read_csv_table, read_c
 from .design import JOINT_BOUND, Design, JointValues
 from .errors import FieldError, Problem, SpecError
 from ..core.joints import in_joint_space
-from .paths import joint_columns
+from .columns import (OPTIONAL_COLUMNS, POSITION_COLUMNS, QUATERNION_COLUMNS, UNITS_FLAG, joint_columns,
+                      joint_unit_suspicions, refuse_suspicious_units, refused)
 
-POSITION_COLUMNS = ["x_mm", "y_mm", "z_mm"]
-QUATERNION_COLUMNS = ["qw", "qx", "qy", "qz"]
-OPTIONAL_COLUMNS = QUATERNION_COLUMNS + ["sigma_mm", "session", "valid"]
 QUATERNION_NORM_TOLERANCE = 1e-2  # trackers write unit quaternions to a few digits
 _JOINT_COLUMN = re.compile(r"^(rho|alpha)(\d+)_(mm|deg)$")
 _END = re.compile(r"^end(\d+)$")
@@ -386,7 +384,7 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
             hint = ("every measured row has a problem, so --skip-bad-rows would leave nothing" if every_row else
                     "calibrate and diagnose --skip-bad-rows leave such rows out, each listed")
             shown = shown[:listed] + [Problem("", f"... and {rest} more problems ({hint})")]
-        raise SpecError(str(path), [_refused(p) for p in suspicions] + shown)
+        raise SpecError(str(path), [refused(p) for p in suspicions] + shown)
     if not points:
         raise SpecError(str(path), [Problem("", "no measured points in the file" + (" after leaving rows out" if skipped else ""))])
     measured = np.zeros(len(labels), dtype=bool)
@@ -413,35 +411,6 @@ def read_measurements(design: Design, path: str | Path, skip_bad_rows: bool = Fa
     )
 
 
-METRES_BELOW_MM = 1.0  # every translation under 1 mm on a robot whose limits reach 20 mm or more: metres
-UNITS_FLAG = "--units-as-written"
-
-
-def joint_unit_suspicions(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray) -> list[Problem]:
-    """Joint values that look like radians or metres although the file says degrees and millimetres, each with
-    the conversion that fixes it (the one rule of every file of joint values: measurements, paths, plans)."""
-    out = []
-    span = float(np.ptp(alpha_deg)) if alpha_deg.size else 0.0
-    if span > 0.5 and float(np.max(np.abs(alpha_deg))) <= 2 * np.pi + 1e-9:
-        out.append(Problem("alpha<i>_deg", (
-            f"every rotation lies within +-2 pi although the path turns (they span {span:.3g}): they look like "
-            f"radians; the file must give degrees (multiply by 180/pi = 57.296)")))
-    limits = design.joints.limits.rho_mm
-    reach_mm = max(high for _, high in limits) if limits else max(t.transmission_mm for t in design.tubes)
-    largest = float(np.max(np.abs(rho_mm))) if rho_mm.size else 0.0
-    if 0 < largest < METRES_BELOW_MM and reach_mm >= 20 * METRES_BELOW_MM:
-        out.append(Problem("rho<i>_mm", (
-            f"every translation lies within {largest:.3g} although the design's translations reach {reach_mm:g} mm: "
-            f"they look like metres; the file must give millimetres (multiply by 1000)")))
-    return out
-
-
-def refuse_suspicious_units(path, suspicions: list[Problem], units_as_written: bool) -> None:
-    """SpecError with the conversion and the flag where ``suspicions`` are not waived by ``units_as_written``."""
-    if suspicions and not units_as_written:
-        raise SpecError(str(path), [_refused(p) for p in suspicions])
-
-
 def _unit_suspicions(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, position_mm: np.ndarray) -> list[Problem]:
     """Numbers that look like radians or metres although the file says degrees and millimetres, each with
     the conversion that fixes it: the joints' (``joint_unit_suspicions``) and the measured points'."""
@@ -460,11 +429,6 @@ def _unit_suspicions(design: Design, rho_mm: np.ndarray, alpha_deg: np.ndarray, 
             f"the measured points spread over {measured:.3g} only, where the robot's tip moves {predicted_mm:.0f} mm "
             f"between these configurations: they look like metres; the file must give millimetres (multiply by 1000)")))
     return out
-
-
-def _refused(suspicion: Problem) -> Problem:
-    return Problem(suspicion.field, (f"{suspicion.message}; or give {UNITS_FLAG} to read the numbers as degrees and "
-                                     "millimetres all the same"))
 
 
 def _units_read_as_written(path: Path, suspicions: list[Problem], units_as_written: bool) -> list[tuple[str, Problem]]:

@@ -15,6 +15,7 @@ import numpy as np
 
 from .design import Design, JointValues
 from .errors import Problem, SpecError
+from .columns import OPTIONAL_COLUMNS, POSITION_COLUMNS, joint_columns, joint_unit_suspicions, refuse_suspicious_units
 from .csv_files import finite_number, read_csv_rows
 from .loading import joint_values_from_lists
 
@@ -76,7 +77,6 @@ def refuse_radian_looking(design: Design, rho_mm, alpha_deg, option: str, source
     """The joint-unit rule of files (``measurements.joint_unit_suspicions``) for joints given on the command line,
     on the path from home to them, where a rotation is not a whole number of degrees ("0,3.49" looks like radians;
     "0,5" is five degrees): a SpecError naming ``option`` unless ``units_as_written``."""
-    from .measurements import joint_unit_suspicions, refuse_suspicious_units
 
     if all(a == round(a) for a in alpha_deg):
         return
@@ -107,13 +107,6 @@ def configuration_from_text(design: Design, text: str, option: str, source: str,
     return text, joint_values_from_lists(design, rho_mm, alpha_deg, source, option)
 
 
-def joint_columns(n: int) -> list[str]:
-    cols = []
-    for i in range(1, n + 1):
-        cols += [f"rho{i}_mm", f"alpha{i}_deg"]
-    return cols
-
-
 @dataclass(frozen=True)
 class PathRow:
     """One row of a path: its label and joint values, and the markers measured there.
@@ -133,7 +126,6 @@ def read_path_csv(design: Design, path: str | Path, units_as_written: bool = Fal
     measurement or plan file, whose consecutive rows of one configuration are one visit with their
     markers (its positions and other columns are not read). Joint values that look like radians or metres are
     refused as a measurement file's are (``measurements.joint_unit_suspicions``), unless ``units_as_written``."""
-    from .measurements import OPTIONAL_COLUMNS, POSITION_COLUMNS, joint_unit_suspicions, refuse_suspicious_units
 
     path = Path(path)
     n = len(design.tubes)

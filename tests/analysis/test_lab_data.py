@@ -153,7 +153,8 @@ def test_a_tool_screwed_on_the_tip_is_recovered_as_the_tool_offset_effect(tmp_pa
     """The tracker follows a point on a tool fixed to the tip, but the rows say ``tip``: the tool_offset
     effect puts that point at p_tip + R_tip o (the tip frame, the wire's material frame) and a fit recovers o."""
     from cannula_cli.core.effects import EFFECTS
-    from cannula_cli.core.parameters import TOOL_OFFSET_PARAMETERS, effect_parameters
+    from cannula_cli.core.parameter_names import TOOL_OFFSET_PARAMETERS
+    from cannula_cli.core.parameters import effect_parameters
 
     assert effect_parameters(["tool_offset"], 3) == list(TOOL_OFFSET_PARAMETERS) and "tool_offset" in EFFECTS
     design = load_design(DESIGNS / design_file)

@@ -8,7 +8,6 @@ until it has one here.
 import csv
 import json
 import math
-import re
 
 import numpy as np
 import pytest

@@ -157,7 +157,7 @@ def test_the_snippet_copies_as_valid_toml_on_a_narrow_terminal(tmp_path):
 def test_reports_of_runs_on_other_data_or_in_another_mode_never_share_a_file(tmp_path):
     """Two diagnoses on different data wrote one diagnosis.md (the .md and .html of one folder could describe
     different data); a sweep's and a fit's bifurcation reports were one bifurcation.md."""
-    from tests.conftest import PAPER_DATA, ROOT
+    from tests.conftest import ROOT
 
     measured = tmp_path / "copy_of_measured.csv"
     measured.write_text((ROOT / "examples" / "webster2008_measured.csv").read_text())

@@ -110,7 +110,8 @@ def test_newton_stops_within_its_tolerance_of_the_exact_equilibrium(prototype):
     tried for speed, failed this: 4 of 4,000 ended 1.0-2.6e-10 away, the first steps' rate not the asymptotic
     one.)"""
     from cannula_cli.core import compiled_transmission as compiled
-    from cannula_cli.core.equilibrium import NEWTON_TOL_RAD, newton_equilibria
+    from cannula_cli.core.continuation import NEWTON_TOL_RAD
+    from cannula_cli.core.equilibrium import newton_equilibria
 
     rng = np.random.default_rng(4)
     N = 4000

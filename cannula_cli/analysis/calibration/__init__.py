@@ -38,9 +38,9 @@ from .losses import LOSSES
 from .options import CalibrationOptions, fit_defaults
 from .prediction import Prediction, predict_many, solved_one_by_one
 from .problem import CalibrationProblem, calibration_problem
-from .result import (CalibrationResult, ErrorSummary, FittedParameter, b_values_of_torsion_scales, error_summary,
-                     expected_ranges, fitted_backbone, identifiability)
-from .strategy import OrientationWeighting, calibrate, start_grid, variance_components
+from .result import (CalibrationResult, ErrorSummary, FittedParameter, OrientationWeighting, b_values_of_torsion_scales,
+                     error_summary, expected_ranges, fitted_backbone, identifiability)
+from .strategy import calibrate, start_grid, variance_components
 
 __all__ = [
     "LOSSES", "PAPER_ROTATION_BOUND_RAD", "CalibrationOptions", "fit_defaults", "Prediction", "predict_many", "solved_one_by_one",

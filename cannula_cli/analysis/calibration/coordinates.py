@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...core.parameters import (LOG_PARAMETERS, additive_bound, additive_scale, available_parameters, is_additive,
-                                parameter_conflicts, parameter_info, why_not_a_parameter)
+from ...core.parameter_names import LOG_PARAMETERS
+from ...core.parameters import additive_bound, additive_scale, available_parameters, is_additive, parameter_conflicts, parameter_info, why_not_a_parameter
 from ..observation import Frame, Nuisance
 
 PAPER_ROTATION_BOUND_RAD = 0.349  # +-20 deg as a rotation vector, Sec. VI-D footnote 2

@@ -22,7 +22,8 @@ from ...core.forward import uses_rod_model
 from ...core.kinematics import Exits, exit_arc_lengths, exits_from_points, marker_frames, marker_tubes, tube_exits
 from ...core.loads import NO_LOADS, Loads
 from ...core.model import Cannula
-from ...core.parameters import LOAD_PARAMETERS, checked_mechanics
+from ...core.parameter_names import LOAD_PARAMETERS
+from ...core.parameters import checked_mechanics
 from ...core.tubes import TubeSet
 from ...specs.measurements import MeasurementSet
 

@@ -16,7 +16,8 @@ import numpy as np
 
 from ...core.loads import Loads
 from ...core.model import Cannula
-from ...core.parameters import LOAD_PARAMETERS, default_parameters, nominal_values
+from ...core.parameter_names import LOAD_PARAMETERS
+from ...core.parameters import default_parameters, nominal_values
 from ...core.tubes import TubeSet
 from ...specs.design import Design
 from ...specs.measurements import MeasurementSet

@@ -18,8 +18,8 @@ from scipy.spatial.transform import Rotation
 from ...core.kinematics import backbone_shape
 from ...core import linalg
 from ...core.links import links_from_translations
-from ...core.parameters import (LOG_PARAMETERS, additive_scale, first_curvature, is_additive, nominal_values, null_value,
-                                parameter_info, parameter_label, tubes_with_parameters)
+from ...core.parameter_names import LOG_PARAMETERS
+from ...core.parameters import additive_scale, first_curvature, is_additive, nominal_values, null_value, parameter_info, parameter_label, tubes_with_parameters
 from ...core.tubes import TubeSet
 from ...specs.design import Design, tolerance_interval
 from ...specs.measurements import MeasurementSet
@@ -30,7 +30,20 @@ from .prediction import Prediction
 
 if TYPE_CHECKING:
     from .problem import CalibrationProblem
-    from .strategy import OrientationWeighting
+
+
+@dataclass(frozen=True)
+class OrientationWeighting:
+    """How measured orientations were weighed against positions (``strategy._estimated_orientation_weight``)."""
+
+    sigma_deg: float  # the orientation noise per axis the fit used, beside the positions' stated noise
+    floor_deg: float  # the least it could be: the tracker's repeatability, from repeated frames
+    floor_source: str
+    position_scatter_mm: float  # what the residuals show: per coordinate (variance components, typical sigma_mm)
+    orientation_scatter_deg: float  # and per axis
+    iterations: int
+    positions_only: "CalibrationResult"  # the fit of the positions alone, beside the joint fit
+    solution: object = field(repr=False)
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,6 @@ checks its end against the whole path (``_local_fit``).
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import optimize
@@ -26,7 +25,7 @@ from .losses import DISTANCE_LOSS_SCALE, finite_blocks, loss_jacobian, loss_resi
 from .options import CalibrationOptions
 from .prediction import PredictionCache
 from .problem import CalibrationProblem, calibration_problem
-from .result import CalibrationResult, fit_result
+from .result import CalibrationResult, OrientationWeighting, fit_result
 
 
 def start_grid(parameter_count: int, seed: int = 0) -> np.ndarray:
@@ -99,20 +98,6 @@ def calibrate(design: Design, data: MeasurementSet, options: CalibrationOptions 
 ORIENTATION_REWEIGHTS = 8  # refits at most while the orientations' weight settles
 ORIENTATION_WEIGHT_SETTLED = 0.05  # relative change of the orientation sigma that ends the reweighting
 ORIENTATION_FLOOR_DEG = 0.01  # the least orientation sigma when no repeats say how well the tracker resolves
-
-
-@dataclass(frozen=True)
-class OrientationWeighting:
-    """How measured orientations were weighed against positions (``_estimated_orientation_weight``)."""
-
-    sigma_deg: float  # the orientation noise per axis the fit used, beside the positions' stated noise
-    floor_deg: float  # the least it could be: the tracker's repeatability, from repeated frames
-    floor_source: str
-    position_scatter_mm: float  # what the residuals show: per coordinate (variance components, typical sigma_mm)
-    orientation_scatter_deg: float  # and per axis
-    iterations: int
-    positions_only: "CalibrationResult"  # the fit of the positions alone, beside the joint fit
-    solution: object = field(repr=False)
 
 
 def variance_components(blocks: np.ndarray, J_blocks: np.ndarray, is_orientation: np.ndarray) -> tuple[float, float]:
