@@ -207,9 +207,10 @@ def test_clearance_moves_what_lies_beyond_the_bore_by_its_share_of_the_play_alon
 
 @pytest.mark.parametrize("effect, physics", [
     ("stage_wobble", wobbling_stage()),
-    ("friction", rubbing_tubes()),
-    ("tracker_scale", {"tracker_scale": 1.012}),
-    ("clearance", {"bore_offset_mm": 0.8 * PLAY_MM}),  # 0.16 mm: seen by a tracker of 0.02 mm (below)
+    pytest.param("friction", rubbing_tubes(), marks=pytest.mark.slow),
+    pytest.param("tracker_scale", {"tracker_scale": 1.012}, marks=pytest.mark.slow),
+    # 0.16 mm: seen by a tracker of 0.02 mm (below); the bore's own test finds it in the default suite
+    pytest.param("clearance", {"bore_offset_mm": 0.8 * PLAY_MM}, marks=pytest.mark.slow),
     ("precurvature_grade", "graded"),
 ])
 def test_each_rig_effect_is_found_as_itself_and_the_error_falls_to_the_noise(tmp_path, effect, physics):

@@ -49,6 +49,7 @@ def independently_followed(design, rho_mm, alpha_deg, step_deg=0.25, step_mm=0.1
     return snaps, float(margin.min())
 
 
+@pytest.mark.slow  # the CLI's path test follows the same path in the default suite
 def test_a_safe_path_round_the_prototype_s_snap_never_snaps_and_keeps_its_margin():
     design = load_design(PROTOTYPE)
     answer = plan_safe_path(design, [30, 40], [0, 0], [30, 40], [0, 270], "transmission", MARGIN_DEG)

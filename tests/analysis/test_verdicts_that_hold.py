@@ -24,8 +24,9 @@ NOISE_MM = 0.1
 
 
 def _fold_angle_deg(tubes, rho2: float, alpha1: float) -> float:
-    """The wire angle [deg] at which the prototype, the tube at alpha1, first snaps turning the wire up from alpha1."""
-    a2 = alpha1 + np.arange(0.0, 360.0, 0.05)
+    """The wire angle [deg] at which the prototype, the tube at alpha1, first snaps turning the wire up from alpha1
+    (the continuation locates it by bisection, to 0.003 deg, however far apart the waypoints are)."""
+    a2 = alpha1 + np.array([0.0, 359.95])
     rho = np.tile([30.0, rho2], (len(a2), 1))
     alpha = np.column_stack([np.full(len(a2), alpha1), a2])
     snaps = [s for s in forward_kinematics(tubes, rho, np.radians(alpha), "transmission").snaps if not s.on_lead_in]
