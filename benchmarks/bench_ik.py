@@ -4,7 +4,9 @@ CPU time (time.process_time), so other load on the machine does not count.
 - The tip Jacobian (transmission model, 2 tubes) against the fk it differentiates: a warm-started equilibrium
   of eq. (3) and the tip pose at one configuration. Target: at most 2 times that fk.
 - IK per target (2 tubes, reachable targets made by fk from random joint values, 0.01 mm): transmission
-  model target 20 ms, rod model 200 ms; with the default 8 random starts and with the start alone.
+  model target 10 ms, rod model 200 ms; with the default 8 random starts and with the start alone.
+- A tracking step (``api.ik_track``): from the last solution to a target 0.05 mm on, as a control loop
+  following a moving target asks; target 1 ms.
 """
 
 import sys
@@ -57,7 +59,7 @@ for _ in range(10):
     r = np.array([30.0, rng.uniform(42.0, 98.0)])
     a = np.array([rng.uniform(-60.0, 60.0), rng.uniform(-120.0, 120.0)])
     targets.append(api.fk(design, rho_mm=r, alpha_deg=a).configurations[-1].T_tip[:3, 3])
-for mechanics, target_s, count in (("transmission", 0.020, 10), ("distributed", 0.200, 2)):
+for mechanics, target_s, count in (("transmission", 0.010, 10), ("distributed", 0.200, 2)):
     t = time.process_time()
     solve_ik(design, targets[-1], starts=1, mechanics=mechanics)  # loads the compiled kernels once per process
     figures.add(f"first IK of the process ({mechanics} model, compiled kernels loaded)", f"{time.process_time() - t:.2f} s")
@@ -67,4 +69,15 @@ for mechanics, target_s, count in (("transmission", 0.020, 10), ("distributed", 
         per = (time.process_time() - t) / count
         figures.add(f"IK per reachable target, 2 tubes, {mechanics} model, 0.01 mm, {starts} random starts "
                     f"({reached}/{count} reached)", f"{1e3 * per:.0f} ms", f"{1e3 * target_s:g} ms", per <= target_s)
+solution = api.ik(design, targets[0], starts=0).best
+direction = np.array([0.3, -0.2, 0.5]) / np.linalg.norm([0.3, -0.2, 0.5])
+api.ik_track(design, solution, targets[0])
+steps, step = 500, solution
+t = time.process_time()
+for k in range(steps):
+    step = api.ik_track(design, step, targets[0] + 0.05 * (k + 1) * direction)
+per = (time.process_time() - t) / steps
+figures.add(f"IK tracking step, 2 tubes, transmission model: the target moved 0.05 mm from the last solution "
+            f"({steps} steps, 25 mm in all; the last {'reached' if step.reached else 'NOT reached'})",
+            f"{1e3 * per:.2f} ms", "1 ms", per <= 0.001)
 figures.finish()

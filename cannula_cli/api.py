@@ -232,6 +232,15 @@ def ik(design: Design | str | Path, target_mm, direction=None, start: str = "hom
     return result
 
 
+def ik_track(design: Design | str | Path, previous, target_mm, mechanics: str | None = None, tolerance_mm: float = 0.01):
+    """One step of a control loop whose target moves: the joints that put the tip at ``target_mm`` [mm, base
+    frame] from ``previous`` (an ``ik`` solution or the last step), on the branch the robot is on
+    (``analysis.inverse.TrackStep``). No random starts and no path check (``ik`` does both)."""
+    from .analysis.inverse import track_target
+
+    return track_target(_loaded(design), previous, target_mm, mechanics, tolerance_mm)
+
+
 def path(design: Design | str | Path, start="home", end=None, target_mm=None, mechanics: str | None = None,
          margin_deg: float = 5.0, mm_per_deg: float = 0.2, seconds: float = 60.0, progress=None):
     """``cannula path``: a joint path from ``start`` to ``end`` (each "home", a configuration of the design, or
@@ -400,5 +409,5 @@ def optimize(design: Design | str | Path, vary: dict[str, tuple[float, float]] |
     return optimize_design(design, variables, settings, objective, min_yield, **options)
 
 
-__all__ = ["SpecError", "effect", "parameter", "load_effects", "load", "check", "review", "fk", "jacobian", "stability", "ik", "snap_map",
+__all__ = ["SpecError", "effect", "parameter", "load_effects", "load", "check", "review", "fk", "jacobian", "stability", "ik", "ik_track", "snap_map",
            "tolerance", "measurements", "calibrate", "compare", "diagnose", "optimize", "plan", "simulate"]

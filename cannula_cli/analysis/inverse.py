@@ -29,6 +29,7 @@ from ..core.differential import fold_distances, rigid_jacobian, rod_jacobian, ti
 from ..core.equilibrium import follow_paths
 from ..core.joints import joint_space_violations
 from ..core.model import Cannula
+from ..core.parameters import observes
 from ..specs.design import Design
 from .workspace import joint_bounds
 
@@ -54,6 +55,7 @@ class IkSolution:
     path_tip_mm: np.ndarray  # where the straight path from the start leaves the tip
     path_snaps: int
     safe_path: object | None = None  # through a snap: ``analysis.safe_path.SafePath`` to this solution, where one was sought
+    state: np.ndarray | None = None  # the equilibrium it was found on: tube angles [rad] (eq. 3), shooting unknowns (rods)
 
 
 @dataclass
@@ -341,6 +343,30 @@ def descend_compiled(tube_sets, rows, q0, psi0, targets, directions, bounds_low,
     return _descend(descent, q0, psi0, targets, directions, bounds_low, bounds_high, tolerance_mm, max_iterations)
 
 
+def _tracked_descents(robot: Cannula, q0: np.ndarray, states: np.ndarray, target, low, high, tolerance_mm: float,
+                      max_iterations: int = MAX_ITERATIONS):
+    """``_descend`` of each start (S, 2n) under eq. (3), one compiled call each (``core.compiled_tracking``): joints,
+    tube angles, tip poses (S, 4, 4) and the iterations each took. None where the compiled loop does not apply (joint corrections) or a
+    start is no stable equilibrium inside the joint space (the numpy driver then takes every start)."""
+    from ..core.compiled_tracking import track
+    from ..core.compiled_transmission import pack_tubes
+
+    n = robot.n
+    if observes(dict(robot.parameters), n, ("joints",)):
+        return None
+    tubes = robot.tubes
+    packed, lengths = pack_tubes(tubes), [t.L for t in tubes.tubes]
+    scale = np.concatenate([np.ones(n), np.full(n, 10.0)])  # a radian of rotation weighs as 10 mm of travel
+    limit = np.concatenate([np.full(n, MAX_STEP_MM), np.full(n, np.radians(MAX_STEP_DEG))])
+    qs, psis, taken = np.empty_like(q0), np.empty_like(states), np.empty(len(q0), dtype=int)
+    for k in range(len(q0)):
+        qs[k], psis[k], _, taken[k] = track(packed, lengths, tubes.preshaped_lengths, q0[k], states[k], target, low,
+                                            high, scale, limit, max_iterations, 0.1 * tolerance_mm)
+        if taken[k] < 0:
+            return None
+    return qs, psis, tip_poses(tubes, qs[:, :n], psis), taken
+
+
 def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = None, mechanics: str | None = None,
              starts: int = 8, seed: int = 0, tolerance_mm: float = TOLERANCE_MM) -> IkResult:
     """Joint values that put the tip at ``target_mm`` (base frame), optionally pointing along ``direction``.
@@ -386,10 +412,13 @@ def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = No
                                 np.tile(aim, (S, 1)), low, high, tolerance_mm)
     else:
         S = len(candidates)
-        qs, psis, Ts = descend_compiled(
-            [robot.tubes], np.zeros(S, dtype=np.int64), np.array(candidates),
-            _start_states(robot, design.joints.home, np.array(candidates)), np.tile(target, (S, 1)), np.tile(aim, (S, 1)),
-            low, high, tolerance_mm, lambda rho, alpha: _true_joints(robot, np.concatenate([rho, alpha], axis=1)))
+        states = _start_states(robot, design.joints.home, np.array(candidates))
+        tracked = None if unit is not None else _tracked_descents(robot, np.array(candidates), states, target, low, high,
+                                                                   tolerance_mm)
+        qs, psis, Ts = tracked[:3] if tracked is not None else descend_compiled(
+            [robot.tubes], np.zeros(S, dtype=np.int64), np.array(candidates), states, np.tile(target, (S, 1)),
+            np.tile(aim, (S, 1)), low, high, tolerance_mm,
+            lambda rho, alpha: _true_joints(robot, np.concatenate([rho, alpha], axis=1)))
     found = [(float(np.linalg.norm(T[:3, 3] - target)), q, state, T) for q, state, T in zip(qs, psis, Ts)]
     found.sort(key=lambda item: item[0])
     distinct = []
@@ -498,8 +527,61 @@ def _checked(design, robot: Cannula, start_rho, start_alpha, found, target, unit
             path = "another branch"
         direction_error = None if unit is None else float(np.degrees(np.arccos(np.clip(T[:3, 2] @ unit, -1.0, 1.0))))
         out.append(IkSolution(qk[:n], np.degrees(qk[n:]), T[:3, 3], float(error), direction_error, float(margins[k]),
-                              path, np.asarray(path_tips[k]), int(path_snaps[k])))
+                              path, np.asarray(path_tips[k]), int(path_snaps[k]), state=np.array(state)))
     return out
 
 
-__all__ = ["IkSolution", "IkResult", "solve_ik"]
+@dataclass(frozen=True)
+class TrackStep:
+    """Where one step of ``track_target`` leaves the robot: commanded joints, the equilibrium it is on (as
+    ``IkSolution.state``), the tip, its distance to the target and the iterations taken."""
+
+    rho_mm: np.ndarray
+    alpha_deg: np.ndarray
+    state: np.ndarray
+    tip_mm: np.ndarray
+    error_mm: float
+    reached: bool
+    iterations: int
+
+
+def track_target(design: Design, previous, target_mm, mechanics: str | None = None, tolerance_mm: float = TOLERANCE_MM,
+                 max_iterations: int = MAX_ITERATIONS) -> TrackStep:
+    """One step of a control loop following a moving target: damped least squares from ``previous`` (an
+    ``IkSolution`` or the last ``TrackStep``: its joints and the equilibrium it is on) to ``target_mm`` [mm, base
+    frame], staying on that branch. No random starts and no path check: the robot moves a little from where it
+    is. Under eq. (3) with no joint corrections the whole descent is one compiled call
+    (``core.compiled_tracking``); otherwise the descent of ``solve_ik``."""
+    robot = design.robot.with_mechanics(mechanics or design.robot.mechanics)
+    n = robot.n
+    if previous.state is None:
+        raise ValueError("the previous solution carries no equilibrium state; track from an IkSolution or a TrackStep")
+    q0 = np.concatenate([np.asarray(previous.rho_mm, dtype=float), np.radians(previous.alpha_deg)])
+    state = np.asarray(previous.state, dtype=float)
+    target = np.asarray(target_mm, dtype=float)
+    rho_bounds, alpha_bounds = joint_bounds(design)
+    low = np.concatenate([rho_bounds[:, 0], np.radians(alpha_bounds[:, 0])])
+    high = np.concatenate([rho_bounds[:, 1], np.radians(alpha_bounds[:, 1])])
+    tracked = None
+    if robot.mechanics == "transmission" and not robot.needs_rod_model:
+        tracked = _tracked_descents(robot, q0[None], state[None], target, low, high, tolerance_mm, max_iterations)
+        if tracked is None and not observes(dict(robot.parameters), n, ("joints",)):
+            raise ValueError("the previous solution is no stable equilibrium inside the joint space of this design")
+    if tracked is not None:
+        q, state, tip, iterations = tracked[0][0], tracked[1][0], tracked[2][0, :3, 3], int(tracked[3][0])
+    else:
+        if robot.needs_rod_model:
+            descent = _RodDescent(robot)
+        elif robot.mechanics == "rigid":
+            descent = _RigidDescent(robot)
+        else:
+            descent = _CompiledDescent([robot.tubes], np.zeros(1, dtype=np.int64), high,
+                                       lambda rho, alpha: _true_joints(robot, np.concatenate([rho, alpha], axis=1)))
+        qs, states, Ts = _descend(descent, q0[None], state[None], target[None], np.full((1, 3), np.nan), low, high,
+                                  tolerance_mm, max_iterations)
+        q, state, tip, iterations = qs[0], states[0], Ts[0, :3, 3], -1
+    error = float(np.linalg.norm(tip - target))
+    return TrackStep(q[:n], np.degrees(q[n:]), state, tip, error, error <= tolerance_mm, iterations)
+
+
+__all__ = ["IkSolution", "IkResult", "TrackStep", "solve_ik", "track_target"]
