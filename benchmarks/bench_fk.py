@@ -13,7 +13,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from page import ROOT, Figures, cpu_of  # noqa: E402
+from page import ROOT, Figures, cpu_of, paired_cpu_of  # noqa: E402
 
 from cannula_cli.core.compiled_transmission import pack_tubes, warm_poses  # noqa: E402
 from cannula_cli.core.energy import coupling_from_links  # noqa: E402
@@ -158,17 +158,18 @@ def main():
         packed = pack_tubes(tubes)
         warm_poses(packed, rho_b[:10], alpha_b2[:10], psi0[:10])  # load the compiled code
         t_ref = cpu_of(reference, 2)
-        t_fast = cpu_of(lambda: warm_poses(packed, rho_b, alpha_b2, psi0), 3)
         line(f"batch incl. links and tip pose, {name}, numpy reference", N / t_ref, "configs/s", "-", True)
         row = f"batch incl. links and tip pose, {name}, compiled"
         if tubes.n == 2:
             floor = floor_two_tubes(tubes)
             floor(rho_b[:10], alpha_b2[:10], psi0[:10])
-            t_floor = cpu_of(lambda: floor(rho_b, alpha_b2, psi0), 3)
+            t_floor, t_fast = paired_cpu_of(lambda: floor(rho_b, alpha_b2, psi0),
+                                            lambda: warm_poses(packed, rho_b, alpha_b2, psi0))
             line("  floor: a plain compiled loop for 2 one-section tubes", N / t_floor, "configs/s", "-", True)
-            ok = N / t_fast >= target and t_fast <= 1.5 * t_floor
-            line(row + f" ({t_fast / t_floor:.2f} x the floor)", N / t_fast, "configs/s", f">= {target:,}, <= 1.5 x floor", ok)
+            ok = N / t_fast >= target and t_fast <= 1.3 * t_floor
+            line(row + f" ({t_fast / t_floor:.2f} x the floor)", N / t_fast, "configs/s", f">= {target:,}, <= 1.3 x floor", ok)
         else:
+            t_fast = cpu_of(lambda: warm_poses(packed, rho_b, alpha_b2, psi0), 3)
             line(row, N / t_fast, "configs/s", f">= {target:,}", N / t_fast >= target)
 
     # peak memory of a batch of 1e6 configurations (inputs, outputs and the compiled loop's chunks), in a fresh process

@@ -23,6 +23,19 @@ def cpu_of(fn, repeat: int = 3) -> float:
     return min(times)
 
 
+def paired_cpu_of(first, second, rounds: int = 5) -> tuple[float, float]:
+    """Best CPU times [s] of two jobs timed in turn, ``rounds`` times each: a figure set beside its floor sees
+    the same state of a shared machine (run one after the other, a load that comes and goes would bias the
+    ratio)."""
+    times_first, times_second = [], []
+    for _ in range(rounds):
+        for job, times in ((first, times_first), (second, times_second)):
+            started = time.process_time()
+            job()
+            times.append(time.process_time() - started)
+    return min(times_first), min(times_second)
+
+
 class Figures:
     """One benchmark's figures: ``add`` prints each beside its target; ``finish`` writes the table with
     ``--write``."""

@@ -146,6 +146,22 @@ def _gradient_hessian(psi, alpha, c, A, n, g, H):
 
 
 @njit(cache=CACHE_COMPILED, inline='always')
+def _hessian(psi, c, A, n, H):
+    """The Hessian of ``_gradient_hessian`` alone (the cosines only): where only stability is asked."""
+    for i in range(n):
+        for b in range(n):
+            H[i, b] = 0.0
+        H[i, i] = c[i]
+    for a in range(n):
+        for b in range(a + 1, n):
+            co = A[a, b] * np.cos(psi[a] - psi[b])
+            H[a, a] += co
+            H[b, b] += co
+            H[a, b] -= co
+            H[b, a] -= co
+
+
+@njit(cache=CACHE_COMPILED, inline='always')
 def _solve(H, rhs, n, out, work):
     """H out = rhs by Gaussian elimination with partial pivoting (Cramer for 2 x 2); a singular system gives out = 0."""
     if n == 2:
@@ -210,56 +226,21 @@ def _smallest_eigenvalue(H, n):
 
 
 @njit(cache=CACHE_COMPILED, inline='always')
-def _arc_pose(chi, gamma, length, T):
-    """exp(l xi) of a constant-curvature arc (core.kinematics.transform_from_arc) into T (4, 4)."""
-    kappa = np.sqrt(chi * chi + gamma * gamma)
-    angle = kappa * length
-    if kappa > 0.0:
-        dx, dy = chi / kappa, gamma / kappa
-    else:
-        dx, dy = 1.0, 0.0
-    s, c = np.sin(angle), np.cos(angle)
-    if angle != 0.0:
-        sinc = s / angle
-        half = 0.5 * angle
-        sinc_half = np.sin(half) / half
-    else:
-        sinc = 1.0
-        sinc_half = 1.0
-    one_minus_cos_over_kappa = length * angle * 0.5 * sinc_half * sinc_half
-    v = 1.0 - c
-    T[0, 0] = c + dy * dy * v
-    T[0, 1] = -dx * dy * v
-    T[0, 2] = dx * s
-    T[1, 0] = -dx * dy * v
-    T[1, 1] = c + dx * dx * v
-    T[1, 2] = dy * s
-    T[2, 0] = -dx * s
-    T[2, 1] = -dy * s
-    T[2, 2] = c
-    T[0, 3] = dx * one_minus_cos_over_kappa
-    T[1, 3] = dy * one_minus_cos_over_kappa
-    T[2, 3] = length * sinc
-    T[3, 0] = 0.0
-    T[3, 1] = 0.0
-    T[3, 2] = 0.0
-    T[3, 3] = 1.0
-
-
-@njit(cache=CACHE_COMPILED, inline='always')
 def _tip_pose(theta, K, n, m, ell, present, k, out, R, p, arc, R_new, trig):
     """Eq. (2) per link and the product of eq. (4) to the tip, into out (4, 4), the rotation the innermost tube's
-    material frame (``core.kinematics``) (rotation and position composed
-    as 3 x 3 and 3-vectors: the 4 x 4 product's bottom row is constant). R, p, arc, R_new: scratch space."""
-    for a in range(3):
-        p[a] = 0.0
-        for b in range(3):
-            R[a, b] = 1.0 if a == b else 0.0
+    material frame (``core.kinematics``). Each link's exp(l xi) is the constant-curvature arc of
+    ``core.kinematics.transform_from_arc``, composed as a 3 x 3 rotation and a position held in scalars (the
+    4 x 4 product's bottom row is constant; registers, not memory). R, p, arc, R_new: unused scratch space,
+    kept in the signature its callers share."""
     cos_theta = trig[0]
     sin_theta = trig[1]
     for i in range(n):
         cos_theta[i] = np.cos(theta[i])
         sin_theta[i] = np.sin(theta[i])
+    r00, r01, r02 = 1.0, 0.0, 0.0
+    r10, r11, r12 = 0.0, 1.0, 0.0
+    r20, r21, r22 = 0.0, 0.0, 1.0
+    x, y, z = 0.0, 0.0, 0.0
     for j in range(m):
         W = 0.0
         chi = 0.0
@@ -275,24 +256,46 @@ def _tip_pose(theta, K, n, m, ell, present, k, out, R, p, arc, R_new, trig):
         else:
             chi = 0.0
             gamma = 0.0
-        _arc_pose(chi, gamma, ell[j], arc)
-        for a in range(3):
-            p[a] += R[a, 0] * arc[0, 3] + R[a, 1] * arc[1, 3] + R[a, 2] * arc[2, 3]
-            for b in range(3):
-                R_new[a, b] = R[a, 0] * arc[0, b] + R[a, 1] * arc[1, b] + R[a, 2] * arc[2, b]
-        for a in range(3):
-            for b in range(3):
-                R[a, b] = R_new[a, b]
+        length = ell[j]
+        kappa = np.sqrt(chi * chi + gamma * gamma)
+        angle = kappa * length
+        if kappa > 0.0:
+            dx, dy = chi / kappa, gamma / kappa
+        else:
+            dx, dy = 1.0, 0.0
+        # the half angle's sine and cosine give the rest: two trigonometric calls, and 1 - cos without cancellation
+        half = 0.5 * angle
+        s_half, c_half = np.sin(half), np.cos(half)
+        sn = 2.0 * s_half * c_half
+        v = 2.0 * s_half * s_half
+        cs = 1.0 - v
+        if angle != 0.0:
+            sinc = sn / angle
+            sinc_half = s_half / half
+        else:
+            sinc = 1.0
+            sinc_half = 1.0
+        lateral = length * angle * 0.5 * sinc_half * sinc_half  # (1 - cos) / kappa
+        lx, ly, lz = dx * lateral, dy * lateral, length * sinc
+        a00, a01, a02 = cs + dy * dy * v, -dx * dy * v, dx * sn
+        a10, a11, a12 = a01, cs + dx * dx * v, dy * sn
+        a20, a21, a22 = -dx * sn, -dy * sn, cs
+        x += r00 * lx + r01 * ly + r02 * lz
+        y += r10 * lx + r11 * ly + r12 * lz
+        z += r20 * lx + r21 * ly + r22 * lz
+        r00, r01, r02 = (r00 * a00 + r01 * a10 + r02 * a20, r00 * a01 + r01 * a11 + r02 * a21,
+                         r00 * a02 + r01 * a12 + r02 * a22)
+        r10, r11, r12 = (r10 * a00 + r11 * a10 + r12 * a20, r10 * a01 + r11 * a11 + r12 * a21,
+                         r10 * a02 + r11 * a12 + r12 * a22)
+        r20, r21, r22 = (r20 * a00 + r21 * a10 + r22 * a20, r20 * a01 + r21 * a11 + r22 * a21,
+                         r20 * a02 + r21 * a12 + r22 * a22)
     # the tip frame is the innermost tube's material frame: the backbone frame turned by its angle
     c_n = cos_theta[n - 1]
     s_n = sin_theta[n - 1]
-    for a in range(3):
-        out[a, 0] = c_n * R[a, 0] + s_n * R[a, 1]
-        out[a, 1] = c_n * R[a, 1] - s_n * R[a, 0]
-        out[a, 2] = R[a, 2]
-        out[a, 3] = p[a]
-        out[3, a] = 0.0
-    out[3, 3] = 1.0
+    out[0, 0], out[0, 1], out[0, 2], out[0, 3] = c_n * r00 + s_n * r01, c_n * r01 - s_n * r00, r02, x
+    out[1, 0], out[1, 1], out[1, 2], out[1, 3] = c_n * r10 + s_n * r11, c_n * r11 - s_n * r10, r12, y
+    out[2, 0], out[2, 1], out[2, 2], out[2, 3] = c_n * r20 + s_n * r21, c_n * r21 - s_n * r20, r22, z
+    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
 @njit(cache=CACHE_COMPILED)
@@ -334,7 +337,7 @@ def _warm_newton(alpha, psi0, c, n, max_iter, psi, A, g, H, delta, work):
         d = abs(psi[i] - psi0[i])
         if d > jump:
             jump = d
-    _gradient_hessian(psi, alpha, c, A, n, g, H)
+    _hessian(psi, c, A, n, H)
     softest = np.inf
     for i in range(n):
         tube_scale = c[i]
@@ -379,13 +382,17 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
     start, ell, present, k, points = link_buffers(n, section_start)
     A, g, H, delta, work = _step_buffers(n)
     R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
+    s = tube_set[0] if N else 0
+    K_s, c_s, offsets_s, curvatures_s = K[s], c[s], offsets[s], curvatures[s]
     for t in range(N):
-        s = tube_set[t]
-        ok, m = _warm_step(rho[t], alpha[t], psi0[t], K[s], c[s], offsets[s], curvatures[s], section_start, n, max_iter,
+        if tube_set[t] != s:  # a batch of one tube set (the usual case) takes its rows once
+            s = tube_set[t]
+            K_s, c_s, offsets_s, curvatures_s = K[s], c[s], offsets[s], curvatures[s]
+        ok, m = _warm_step(rho[t], alpha[t], psi0[t], K_s, c_s, offsets_s, curvatures_s, section_start, n, max_iter,
                            psi_out[t], start, ell, present, k, A, g, H, delta, work, points)
         ok_out[t] = ok
         if with_pose:
-            _tip_pose(psi_out[t], K[s], n, m, ell, present, k, pose_out[t], R, p, arc, R_new, trig)
+            _tip_pose(psi_out[t], K_s, n, m, ell, present, k, pose_out[t], R, p, arc, R_new, trig)
 
 
 @njit(cache=CACHE_COMPILED, inline='always')
