@@ -105,14 +105,22 @@ def floor_two_tubes(tubes):
 FIGURES = Figures("bench_fk", "Forward kinematics and the batch")
 
 
-def process_cpu(arguments: list[str]) -> float:
-    """CPU time [s] of one ``cannula`` process with these arguments."""
+def process_times(arguments: list[str]) -> tuple[float, float]:
+    """(CPU time, wall time) [s] of one ``cannula`` process with these arguments."""
     import resource
+    import time
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.perf_counter()
     subprocess.run([str(Path(sys.executable).with_name("cannula")), *arguments], capture_output=True, check=True)
+    wall = time.perf_counter() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, wall
+
+
+def process_cpu(arguments: list[str]) -> float:
+    """CPU time [s] of one ``cannula`` process with these arguments."""
+    return process_times(arguments)[0]
 
 
 def line(name, value, unit, target, ok):
@@ -214,8 +222,10 @@ def main():
 
     help_cpu = min(process_cpu(["--help"]) for _ in range(5))
     line("`cannula --help` process, CPU", help_cpu, "s", "<= 0.3 s", help_cpu <= 0.3)
-    fk_cpu = min(process_cpu(["fk", str(ROOT / "designs/webster2008.toml")]) for _ in range(3))
-    line("cold `cannula fk designs/webster2008.toml` process, CPU", fk_cpu, "s", "<= 1 s", fk_cpu <= 1.0)
+    runs = [process_times(["fk", str(ROOT / "designs/webster2008.toml")]) for _ in range(5)]
+    fk_cpu, fk_wall = min(cpu for cpu, _ in runs), min(wall for _, wall in runs)
+    line("cold `cannula fk designs/webster2008.toml` process, CPU", fk_cpu, "s", "<= 0.5 s", fk_cpu <= 0.5)
+    line("... its wall time (best of 5)", fk_wall, "s", "<= 0.5 s", fk_wall <= 0.5)
     FIGURES.finish()
 
 

@@ -119,18 +119,18 @@ def main(quick: bool) -> None:
     run("simulate", str(DESIGN), str(paths[1_000]), "--markers", "tip,end1,s=15,s=60", *HIDDEN, "--set",
         "alpha2_offset_deg=6", "--noise-deg", "0.5", "-o", str(tracked), "--quiet")
     cpu, memory, out = run("diagnose", str(DESIGN), str(tracked), "--noise-mm", "0.1", "--json", "--quiet")
-    line("diagnose 1,000 configurations x 4 markers with orientations, every candidate, CPU with its workers", cpu, 300.0,
+    line("diagnose 1,000 configurations x 4 markers with orientations, every candidate, CPU with its workers", cpu, 120.0,
          extra=f" ({memory:.0f} MB peak; recommended: {', '.join(json.loads(out)['recommended']) or 'nothing'})")
 
     cpu, _, _ = run("calibrate", str(DESIGN), str(ROOT / "examples" / "webster2008_measured.csv"), "--quiet")
-    line("a cold calibrate of examples/webster2008_measured.csv (31 configurations, 3 markers), CPU", cpu, 1.5)
+    line("a cold calibrate of examples/webster2008_measured.csv (31 configurations, 3 markers), CPU", cpu, 1.0)
 
     if not quick:
         cpu, memory, out = run("calibrate", str(DESIGN), str(big), "--json", "--quiet")
         b1 = json.loads(out)["parameters"]["b1_per_m"]
-        line("calibrate 100,000 configurations x 4 markers with orientations, CPU", cpu / 60, 15.0, "min",
+        line("calibrate 100,000 configurations x 4 markers with orientations, CPU", cpu / 60, 4.0, "min",
              extra=f" (b1 {b1['value']:.4f} ({b1['ci95_low']:.4f}-{b1['ci95_high']:.4f}), 6.0 hidden)")
-        line("... its peak memory", memory / 1024, 4.0, "GB")
+        line("... its peak memory", memory / 1024, 2.0, "GB")
     FIGURES.finish()
     shutil.rmtree(folder)
 
