@@ -310,7 +310,9 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
     # the worst configuration, and the worst at another translation (Fig. 9 shows one of each)
     other = [label for label in ordered[1:] if not np.allclose(rho_of[label], rho_of[ordered[0]])]
     worst_labels = (ordered[:1] + (other[:1] if other else ordered[1:2]))[:count]
-    fig, axes = plt.subplots(len(worst_labels), 2, figsize=(8.5, 5.0 * len(worst_labels)), squeeze=False)
+    # compressed: panels to scale sit as close as their labels let them, not in cells as wide as the figure
+    fig, axes = plt.subplots(len(worst_labels), 2, figsize=(8.5, 5.0 * len(worst_labels)), squeeze=False,
+                             layout="compressed")
     styles = ["-", "--", ":", "-."]
     for row, label in enumerate(worst_labels):
         k = data.labels.index(label)
@@ -357,10 +359,9 @@ def plot_worst_shapes(design, results: list[CalibrationResult], path, count: int
         alpha = ", ".join(f"{v:g}" for v in data.alpha_deg[k])
         axes[row, 1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.03, 1.0), title_fontsize=8,
                             title=f"{label}:\nrho = [{rho}] mm, alpha = [{alpha}] deg", alignment="left")
-    fig.suptitle(f"{design.name}: measured against calibrated shapes at the worst configuration"
+    fig.suptitle(f"{design.name}: measured against calibrated shapes\nat the worst configuration"
                  + (" (top) and the worst at another translation (bottom)" if len(worst_labels) > 1 else "")
-                 + "\n(each panel to scale, x and z alike)")
-    fig.tight_layout()
+                 + "\n(each panel to scale, x and z alike)", fontsize=10)
     return save_figure(fig, path)
 
 

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
+from matplotlib.transforms import Bbox  # noqa: E402
 
 TUBE_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
                 "#17becf"]  # one for each of the ten tubes a design may have
@@ -40,17 +43,56 @@ MAX_LABELLED_CONFIGURATIONS = 40  # configurations named one by one on an axis; 
 MAX_NAMED_SHAPES = 20  # configurations a shape plot names one by one in its legend, each in a colour of its own
 
 
-def merged_shapes(shapes):
-    """(label, Shape) pairs with configurations of the same shape merged into one, under every name they have
-    ("home = full_overlap")."""
-    merged: list[tuple[str, object]] = []
-    for label, shape in shapes:
-        same = next((k for k, (_, other) in enumerate(merged) if other.p.shape == shape.p.shape
-                     and np.allclose(other.p, shape.p, atol=1e-6)), None)
+class ShownShape(NamedTuple):
+    """A configuration a shape plot draws: its name, its ``core.kinematics.Shape`` and, where the caller has
+    them, its joint values (rho [mm], alpha [deg])."""
+
+    label: str
+    shape: object
+    rho_mm: tuple[float, ...] | None = None
+    alpha_deg: tuple[float, ...] | None = None
+
+    @property
+    def joints(self) -> str:
+        """The joint values in words ("rho = [30, 40] mm, alpha = [0, 0] deg"), empty without them."""
+        if self.rho_mm is None:
+            return ""
+        return f"rho = [{_listed(self.rho_mm)}] mm, alpha = [{_listed(self.alpha_deg)}] deg"
+
+    @property
+    def described(self) -> str:
+        """The name with its joint values ("home (rho = [30, 40] mm, alpha = [0, 0] deg)")."""
+        return f"{self.label} ({self.joints})" if self.joints else self.label
+
+    @property
+    def joint_columns(self) -> str:
+        """The joint values as a legend titled by ``JOINT_COLUMNS`` lists them ("30, 40 | 0, 0")."""
+        return f"{_listed(self.rho_mm)} | {_listed(self.alpha_deg)}" if self.joints else ""
+
+
+JOINT_COLUMNS = "rho [mm] | alpha [deg]"
+
+
+def _listed(values) -> str:
+    return ", ".join(f"{v:g}" for v in np.round(np.asarray(values, dtype=float), 3))
+
+
+def merged_shapes(shapes) -> list[ShownShape]:
+    """``ShownShape`` items (or (label, Shape) pairs) with configurations of the same shape merged into one,
+    under every name they have ("home = full_overlap"), their joint values said once where they are the same."""
+    merged: list[ShownShape] = []
+    for item in shapes:
+        item = ShownShape(*item)
+        same = next((k for k, other in enumerate(merged) if other.shape.p.shape == item.shape.p.shape
+                     and np.allclose(other.shape.p, item.shape.p, atol=1e-6)), None)
         if same is None:
-            merged.append((label, shape))
-        else:
-            merged[same] = (f"{merged[same][0]} = {label}", merged[same][1])
+            merged.append(item)
+            continue
+        first = merged[same]
+        if first.joints == item.joints:
+            merged[same] = first._replace(label=f"{first.label} = {item.label}")
+        else:  # the same shape at other joint values (a turn further): each name with its own
+            merged[same] = ShownShape(f"{first.described} = {item.described}", first.shape)
     return merged
 
 
@@ -69,11 +111,16 @@ def tube_widths(n: int) -> list[float]:
     return [3.0 + 8.0 * (n - i) / n for i in range(n)]
 
 
-def plot_shapes(shapes, tube_names, title: str, path) -> Path:
-    """3-D view and two projections of one or more backbones; each tube's extent drawn.
+SHAPE_PANEL_IN = 5.0  # height of the side views' axes [in]; their widths and the 3-D panel follow from it
+SHAPE_GAP_IN = 0.75  # between panels: room for a side view's tick labels and axis label [in]
 
-    ``shapes`` is a list of (label, Shape). One configuration is drawn a colour per tube; several a colour per
-    configuration, the tubes told apart by their outlined widths, each named in the legend."""
+
+def plot_shapes(shapes, tube_names, title: str, path) -> Path:
+    """3-D view and two projections of one or more backbones, all to scale; each tube's extent drawn.
+
+    ``shapes`` is a list of ``ShownShape`` (or (label, Shape) pairs). One configuration is drawn a colour per
+    tube; several a colour per configuration, the tubes told apart by their outlined widths, each named in a
+    legend of its own with its joint values."""
     from matplotlib import patheffects
 
     shapes = merged_shapes(shapes)
@@ -83,19 +130,18 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
     widths = tube_widths(n)
     colours = configuration_colours(len(shapes))
     # each side view as wide as its data at the scale of z (at least a sixth of z's, room for its ticks), so that
-    # neither the panel nor its axis is left empty; the figure as wide as the panels then need
-    all_p = np.concatenate([s.p for _, s in shapes])
+    # neither the panel nor its axis is left empty
+    all_p = np.concatenate([s.shape.p for s in shapes])
     low, high = all_p.min(axis=0), all_p.max(axis=0)
     pad = 0.05 * max(high[2] - low[2], 1.0)  # room for the tubes' widths and the markers at the ends
     z_span = high[2] - low[2] + 2 * pad
     side_span = [max(high[k] - low[k] + 2 * pad, z_span / 6) for k in (0, 1)]
-    ratios = [1.4, side_span[0] / z_span, side_span[1] / z_span]
-    fig = plt.figure(figsize=(min(18.0, max(11.0, 2.0 + 5.0 * sum(ratios))), 6.8))
-    grid = fig.add_gridspec(1, 3, width_ratios=ratios, wspace=0.3, left=0.02, right=0.98)
-    ax3 = fig.add_subplot(grid[0], projection="3d")
-    ax_xz = fig.add_subplot(grid[1])
-    ax_yz = fig.add_subplot(grid[2])
-    for c, (label, shape) in enumerate(shapes):
+    fig = plt.figure()
+    ax3 = fig.add_axes((0.0, 0.0, 0.5, 0.5), projection="3d")  # placed by _lay_out_shape_panels
+    ax_xz = fig.add_axes((0.5, 0.0, 0.2, 0.5))
+    ax_yz = fig.add_axes((0.75, 0.0, 0.2, 0.5))
+    for c, shown in enumerate(shapes):
+        shape = shown.shape
         for i in range(n):  # outer tubes first and widest, each outlined, so every inner tube shows where it emerges
             p = shape.p[shape.s <= shape.end_s[i] + 1e-9]
             colour = colours[c] if several else TUBE_COLOURS[i % len(TUBE_COLOURS)]
@@ -118,28 +164,33 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
         ax3.scatter(*tip, color=tip_colour, edgecolor="k", marker="o", s=30)
         for ax, (a, b) in ((ax_xz, (0, 2)), (ax_yz, (1, 2))):
             ax.plot(tip[a], tip[b], "o", mfc=tip_colour, mec="k", ms=6, zorder=101,
-                    label=("tip" if several else f"tip at {label}") if c == 0 and ax is ax_xz else None)
-    legend_axes = ax_xz
-    if several:  # the key: which colour is which configuration, which width which tube
+                    label="tip" if c == 0 and ax is ax_xz else None)
+    key, key_names = ax_xz.get_legend_handles_labels()
+    configurations, configuration_names, heading = [], [], None
+    if several:  # the key: which width is which tube; a legend of its own: which colour which configuration
         for i in range(n):
-            ax_xz.plot([], [], color="0.6", lw=widths[i], solid_capstyle="butt", label=f"tube {i + 1} ({tube_names[i]})"
-                       + (", widest" if i == 0 else ", narrowest" if i == n - 1 else ""))
+            key.append(plt.Line2D([], [], color="0.6", lw=widths[i], solid_capstyle="butt"))
+            key_names.append(f"tube {i + 1} ({tube_names[i]})" + (", widest" if i == 0 else ", narrowest" if i == n - 1 else ""))
         if named:
-            for c, (label, _) in enumerate(shapes):
-                ax_xz.plot([], [], color=colours[c], lw=4, label=label)
+            tabled = all(s.joints for s in shapes)
+            heading = f"configuration: {JOINT_COLUMNS}" if tabled else "configuration"
+            configurations = [plt.Line2D([], [], color=colours[c], lw=4) for c in range(len(shapes))]
+            configuration_names = [f"{s.label}: {s.joint_columns}" if tabled else s.described for s in shapes]
         else:
-            mappable = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(1, len(shapes)))
-            fig.colorbar(mappable, ax=ax_yz, fraction=0.05, label="configuration (order given)")
             title += f" ({len(shapes)} configurations, coloured in the order given)"
-    span = max(np.ptp(all_p, axis=0).max(), 1.0)
+    # the 3-D box to scale, each axis as long as its data (at least 0.4 of the longest, so that it reads as 3-D)
+    spans = np.ptp(all_p, axis=0) + 2 * pad
+    spans = np.maximum(spans, 0.4 * spans.max())
     centre = 0.5 * (high + low)
     for setter, k in ((ax3.set_xlim, 0), (ax3.set_ylim, 1), (ax3.set_zlim, 2)):
-        setter(centre[k] - span / 2, centre[k] + span / 2)
+        setter(centre[k] - spans[k] / 2, centre[k] + spans[k] / 2)
+    ax3.set_box_aspect(spans)
+    for axis, span in zip((ax3.xaxis, ax3.yaxis, ax3.zaxis), spans):  # fewer ticks on a shorter axis: none crowd
+        axis.set_major_locator(MaxNLocator(max(3, int(round(8 * span / spans.max())))))
     ax3.set_xlabel("x [mm]")
     ax3.set_ylabel("y [mm]")
-    ax3.set_zlabel("z [mm]", labelpad=2)
-    ax3.set_box_aspect(None, zoom=1.0)
-    ax3.set_title("3-D shape (base frame)")
+    ax3.set_zlabel("z [mm]", labelpad=6)
+    ax3.set_title("3-D shape (base frame, to scale)")
     for k, (ax, xl, name) in enumerate(((ax_xz, "x [mm]", "side view, x-z"), (ax_yz, "y [mm]", "side view, y-z"))):
         ax.set_xlabel(xl)
         ax.set_ylabel("z [mm]")
@@ -148,16 +199,89 @@ def plot_shapes(shapes, tube_names, title: str, path) -> Path:
         ax.set_aspect("equal", adjustable="box")
         ax.grid(True, alpha=0.3)
         ax.set_title(name)
-    # one legend, below the side views, so that it covers no tube
-    handles, names = legend_axes.get_legend_handles_labels()
-    ncol = 3 if max(len(s) for s in names) < 45 else 2
-    legend = fig.legend(handles, names, loc="lower center", bbox_to_anchor=(0.5, 0.0), fontsize=7, ncol=ncol,
-                        frameon=False)
-    for line in legend.get_lines():  # a thick tube's sample would cover its label; halved, the widths still rank
-        line.set_linewidth(max(0.5 * line.get_linewidth(), 1.5))
-    fig.subplots_adjust(bottom=0.1 + 0.03 * int(np.ceil(len(names) / ncol)))
+    _lay_out_shape_panels(fig, ax3, (ax_xz, ax_yz), [SHAPE_PANEL_IN * w / z_span for w in side_span],
+                          right=1.3 if several and not named else 0.3)
+    if several and not named:  # a colour bar right of the side views for the order of many configurations
+        box = ax_yz.get_position()
+        cax = fig.add_axes((box.x1 + 0.2 / fig.get_figwidth(), box.y0, 0.15 / fig.get_figwidth(), box.height))
+        fig.colorbar(plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(1, len(shapes))), cax=cax,
+                     label="configuration (order given)")
+    # the legends below the panels, so that they cover no tube: the key, then the configurations
+    below = min(ax.get_tightbbox().y0 for ax in fig.axes) / fig.dpi - 0.1  # [in] from the figure's bottom
+    legends = [fig.legend(key, key_names, loc="upper left", fontsize=7, frameon=False, bbox_to_anchor=(0.2, below),
+                          bbox_transform=fig.dpi_scale_trans)]
+    _thin_legend_lines(legends[0])
+    if configurations:
+        fig.canvas.draw()
+        right = legends[0].get_window_extent().x1 / fig.dpi + 0.3
+        longest = max(len(name) for name in configuration_names)
+        columns = int(max(1, min(3, (fig.get_figwidth() - right) // (0.065 * longest + 0.5))))
+        legends.append(fig.legend(configurations, configuration_names, title=heading, title_fontsize=7, fontsize=7,
+                                  frameon=False, ncol=columns, loc="upper left", alignment="left",
+                                  bbox_to_anchor=(right, below), bbox_transform=fig.dpi_scale_trans))
+    fig.canvas.draw()
+    _grow_bottom(fig, 0.1 - min(legend.get_window_extent().y0 for legend in legends) / fig.dpi)
     fig.suptitle(title)
     return save_figure(fig, path)
+
+
+def _thin_legend_lines(legend) -> None:
+    """A thick tube's sample would cover its label; halved, the widths still rank."""
+    for line in legend.get_lines():
+        line.set_linewidth(max(0.5 * line.get_linewidth(), 1.5))
+
+
+def _grow_bottom(fig, inches: float) -> None:
+    """Room of ``inches`` added under a figure laid out in inches: its axes and the legends anchored in inches
+    (``fig.dpi_scale_trans``) stay where they are over what is added."""
+    if inches <= 0:
+        return
+    width, height = fig.get_size_inches()
+    boxes = [(ax, ax.get_position()) for ax in fig.axes]
+    fig.set_size_inches(width, height + inches)
+    for ax, box in boxes:
+        ax.set_position((box.x0, (box.y0 * height + inches) / (height + inches), box.width, box.height * height / (height + inches)))
+    for legend in fig.legends:
+        anchor = legend.get_bbox_to_anchor().transformed(fig.dpi_scale_trans.inverted())
+        legend.set_bbox_to_anchor((anchor.x0, anchor.y0 + inches), transform=fig.dpi_scale_trans)
+
+
+def _lay_out_shape_panels(fig, ax3, sides, side_widths_in: list[float], right: float) -> None:
+    """The 3-D panel drawn as tall as the side views and the side views right beside what it draws: an Axes3D
+    draws its box inside its square, so the square is scaled and moved until the box, with its ticks and labels,
+    is where the panels need it (sizes in inches, the figure as large as they make it)."""
+    height, gap, left, top, bottom = SHAPE_PANEL_IN, SHAPE_GAP_IN, 0.2, 0.8, 0.7
+    below = 0.55  # the side views' x tick labels and axis label [in]
+    fig.set_size_inches(30.0, 12.0)  # room to draw the 3-D panel at any size while it is measured
+    size = 1.2 * height
+
+    def drawn() -> tuple[float, float, float, float]:
+        """What the 3-D panel draws (its panes, axes, ticks and labels), as x0, y0, width, height from its square's
+        corner [in]."""
+        fig.canvas.draw()
+        box = Bbox.union([part.get_window_extent() if part is axis.pane else part.get_tightbbox()
+                          for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis) for part in (axis, axis.pane)])
+        corner = ax3.get_position().transformed(fig.transFigure)
+        return ((box.x0 - corner.x0) / fig.dpi, (box.y0 - corner.y0) / fig.dpi, box.width / fig.dpi,
+                box.height / fig.dpi)
+
+    def place(ax, x, y, w, h, width, total_height):
+        ax.set_position((x / width, y / total_height, w / width, h / total_height))
+
+    place(ax3, 0.0, 0.0, size, size, 30.0, 12.0)
+    size *= (height + below) / drawn()[3]  # from the side views' x axis labels to their frames' top
+    place(ax3, 0.0, 0.0, size, size, 30.0, 12.0)
+    x0, y0, w3, h3 = drawn()
+    width = left + w3 + sum(gap + w for w in side_widths_in) + right
+    total = bottom + height + top
+    fig.set_size_inches(width, total)
+    place(ax3, left - x0, bottom - below - y0, size, size, width, total)
+    ax3.title.set_y((y0 + h3 + 0.1) / size)  # over what it draws, as high as the side views' titles
+    x = left + w3
+    for ax, w in zip(sides, side_widths_in):
+        x += gap
+        place(ax, x, bottom, w, height, width, total)
+        x += w
 
 
 def plot_error_falling(title: str, labels: list[str], train_mm, heldout_mm, per_configuration_mm, configuration_labels,

@@ -148,20 +148,17 @@ def fk_payload(design, path, result: ForwardKinematics, show, loads=None, stabil
 
 
 def shapes_for(result: ForwardKinematics, labels, show):
-    """(label with its joint values, shape) of each configuration shown."""
-    out = []
-    for k in show:
-        c = result.configurations[k]
-        joints = (f"rho = [{', '.join(f'{v:g}' for v in c.rho)}] mm, "
-                  f"alpha = [{', '.join(f'{v:g}' for v in np.round(np.degrees(c.alpha), 3))}] deg")
-        out.append((f"{labels[k]} ({joints})", result.shape(k)))
-    return out
+    """Each configuration shown as ``figures.ShownShape``: its name, shape and joint values."""
+    from .figures import ShownShape
+
+    return [ShownShape(labels[k], result.shape(k), tuple(result.configurations[k].rho),
+                       tuple(np.degrees(result.configurations[k].alpha))) for k in show]
 
 
 def write_fk_plot(design, result, labels, show, path) -> Path:
     names = [t.name for t in design.tubes]
     shown = shapes_for(result, labels, show)
-    title = f"{design.name}: shape under the {result.mechanics} model" + (f" at {shown[0][0]}" if len(shown) == 1 else "")
+    title = f"{design.name}: shape under the {result.mechanics} model" + (f" at {shown[0].described}" if len(shown) == 1 else "")
     from .figures import plot_shapes  # matplotlib loads only when a plot is drawn
 
     return plot_shapes(shown, names, title, path)

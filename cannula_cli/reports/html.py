@@ -77,7 +77,7 @@ def _scene(points: np.ndarray, frame: str = "base frame") -> dict:
 
 
 def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
-    """The backbones (label, ``core.kinematics.Shape``) to scale: each tube a surface of its outer diameter from
+    """The backbones (``figures.ShownShape`` items, or (label, Shape) pairs) to scale: each tube a surface of its outer diameter from
     the base to its distal end, the tip marked; one legend entry per configuration and tube."""
     go = _plotly()
     fig = go.Figure()
@@ -87,8 +87,8 @@ def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
         title += f"<br><sup>{len(merged)} configurations, drawn as lines (their width: the tube's diameter, not to scale)</sup>"
     widths = _line_widths(design)
     several = len(merged) > 1
-    for c, (label, shape) in enumerate(merged):
-        short = label.split(" (")[0]  # the name; the joint values a label may carry go to the hover
+    for c, shown in enumerate(merged):
+        label, shape, short = shown.described, shown.shape, shown.label  # the joint values go to the tip's hover
         for i, tube in enumerate(design.tubes):
             mask = shape.s <= shape.end_s[i] + 1e-9
             colour = TUBE_COLOURS[i % len(TUBE_COLOURS)]
@@ -109,7 +109,7 @@ def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
                                    marker=dict(size=6, color="black", symbol="circle"), name="tips (hover for each)",
                                    showlegend=c == 0, hovertext=f"{label}<br>tip ({tip[0]:.2f}, {tip[1]:.2f}, {tip[2]:.2f}) mm",
                                    hoverinfo="text"))
-    fig.update_layout(title=title, scene=_scene(np.concatenate([shape.p for _, shape in merged])),
+    fig.update_layout(title=title, scene=_scene(np.concatenate([shown.shape.p for shown in merged])),
                       legend=dict(font=dict(size=10), orientation="h", x=0.0, y=0.0, yanchor="top") if several
                       else dict(font=dict(size=10)), margin=dict(l=0, r=0, t=50, b=40), height=680)
     return fig

@@ -10,7 +10,7 @@ from matplotlib.patches import Circle, Rectangle
 from ..analysis.review import Review, model_parameters
 from .bifurcation import plot_snap_map, snap_map_payload
 from .calibration import plot_residuals, plot_worst_shapes
-from .figures import TUBE_COLOURS, save_figure, plot_shapes, plt
+from .figures import TUBE_COLOURS, ShownShape, save_figure, plot_shapes, plt
 from .fk import CONFIGURATION_HEADER, configuration_record, configuration_rows
 from .markdown import report_dir, table, write_report
 from .tolerance import headline_parameters, plot_tornado
@@ -173,6 +173,12 @@ def sweep_payload(review: Review) -> dict | None:
             "margin_deg": sweep.margin_deg.tolist(), "snaps": sweep.snaps}
 
 
+def named_shapes(review: Review) -> list[ShownShape]:
+    """The review's named configurations as its shape plots draw them, each with its joint values."""
+    return [ShownShape(name, fk.shape(len(fk.configurations) - 1), tuple(fk.configurations[-1].rho),
+                       tuple(np.degrees(fk.configurations[-1].alpha))) for name, fk in review.shapes.items()]
+
+
 def write_review_page(review: Review, root, payload: dict) -> Path:
     """The interactive review page (``reports.html``) beside review.md, from the same payload."""
     from .html import (figure_html, html_table, measurements_figure, note_html, path_figure, shapes_figure,
@@ -186,7 +192,7 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
     sections = [("Summary", note_html(f'{verdict.upper()}: {sum(r.passed for r in review.rules)} of '
                                       f'{len(review.rules)} design rules pass ({review.mechanics} model, parameters '
                                       f'{payload["parameters_source"]}).', verdict) + html_table(RULE_HEADER, rule_rows(review)))]
-    shapes = [(name, fk.shape(len(fk.configurations) - 1)) for name, fk in review.shapes.items()]
+    shapes = named_shapes(review)
     sections.append(("Shapes at the named configurations",
                      figure_html(shapes_figure(design, shapes, f"{design.name}: the named configurations to scale, each "
                                                                 f"tube its outer diameter ({review.mechanics} model)"),
@@ -221,8 +227,7 @@ def write_review(review: Review, root) -> Path:
     folder = report_dir(root, design.name)
     figures = {"tube set": plot_tube_set(review, folder / "review_tubes.png"),
                "workspace": plot_workspace(review, folder / "review_workspace.png")}
-    shapes = [(name, fk.shape(len(fk.configurations) - 1))
-              for name, fk in review.shapes.items()]
+    shapes = named_shapes(review)
     figures["shapes"] = plot_shapes(shapes, [t.name for t in design.tubes],
                                     f"{design.name}: shape at each named configuration ({review.mechanics} model)",
                                     folder / "review_shapes.png")

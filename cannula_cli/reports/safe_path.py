@@ -370,7 +370,10 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
     fig.tight_layout()
     out.append(("Snap margin along the paths", save_figure(fig, folder / f"{name}_margin.png")))
 
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 4.6))
+    tips = np.concatenate([check.tip_mm for _, check, _, _ in paths])
+    # each panel as wide as its data at one scale, the two side by side (compressed: no gap between them)
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 4.6), layout="compressed",
+                             gridspec_kw={"width_ratios": np.maximum(np.ptp(tips[:, :2], axis=0), 1.0).tolist()})
     for ax, (i, j) in zip(axes, ((0, 2), (1, 2))):
         for q, (label, check, colour, style) in enumerate(paths):
             ax.plot(check.tip_mm[:, i], check.tip_mm[:, j], style, color=colour, lw=2, label=f"tip along the {label}")
@@ -389,9 +392,8 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
         ax.set_aspect("equal", adjustable="box")  # to scale, the panel as wide as its data
     handles, labels = axes[0].get_legend_handles_labels()
     seen = dict(zip(labels, handles))
-    fig.legend(list(seen.values()), list(seen.keys()), loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.legend(list(seen.values()), list(seen.keys()), loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(f"{design.name}: the tip's trajectory along the paths ({answer.mechanics} model)", fontsize=10)
-    fig.tight_layout(rect=(0, 0.1, 1, 0.95))
     out.append(("The tip's trajectory", save_figure(fig, folder / f"{name}_tip.png")))
     plt.close("all")
     return out

@@ -22,6 +22,7 @@ from tests.conftest import DESIGNS, ROOT
 
 MAX_PIXELS = 3000  # at the reports' 130 dpi
 MAX_EMPTY_SHARE = 0.4  # of an axis's range that its data may leave empty
+MAX_GAP_SHARE = 0.06  # of a figure's width that a blank band between its panels may take
 SHORTEST_AXIS_PX = 150  # an axis this short is as narrow as its ticks allow: what its data leave empty is not checked
 EXAMPLES = ROOT / "examples"
 # a field name with its unit (beta_12_per_m, E_GPa, curvature_per_mm): a column of a file, not words for a reader
@@ -197,6 +198,27 @@ def _scale_problems(fig: Figure, axes: list[Axes]) -> list[str]:
     return problems
 
 
+def _widest_blank_band(fig: Figure, renderer) -> float:
+    """The share of the figure's width taken by its widest band of blank columns between panels (over the rows
+    the panels take: a 3-D panel drawn small in its square, or side views far from it, leave one)."""
+    axes = [ax for ax in fig.axes if ax.get_visible() and ax.get_label() != "<colorbar>"]
+    if len(axes) < 2:
+        return 0.0
+    pixels = np.asarray(renderer.buffer_rgba())[..., :3].astype(float) / 255.0
+    height = pixels.shape[0]
+    boxes = [ax.get_window_extent(renderer) for ax in axes]
+    top, bottom = max(b.y1 for b in boxes), min(b.y0 for b in boxes)
+    rows = pixels[max(0, int(height - top)):int(height - bottom)]
+    blank = np.all(rows > 0.97, axis=(0, 2))
+    drawn = np.flatnonzero(~blank)
+    if not len(drawn):
+        return 0.0
+    inside = blank[drawn[0]:drawn[-1] + 1]
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
+    runs = edges[1::2] - edges[::2]
+    return float(runs.max() / pixels.shape[1]) if len(runs) else 0.0
+
+
 def figure_problems(fig: Figure) -> list[str]:
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
@@ -232,6 +254,9 @@ def figure_problems(fig: Figure) -> list[str]:
         for ax in axes:
             if box.overlaps(ax.get_window_extent(renderer)):
                 problems.append(f"a figure legend overlaps axes {ax.get_title()!r}")
+    gap = _widest_blank_band(fig, renderer)
+    if gap > MAX_GAP_SHARE:
+        problems.append(f"a blank band {100 * gap:.0f} % of the figure's width between its panels")
     problems += [f"an identifier where words belong: {t!r}" for t in _texts_read(fig, axes) if IDENTIFIER.search(t)]
     problems += _unnamed_series(fig)
     problems += sorted(set(_scale_problems(fig, axes)))
@@ -422,3 +447,50 @@ def test_the_check_sees_panels_that_compare_on_different_scales():
         fig.colorbar(ax.contourf(grid, grid, size * np.add.outer(grid ** 2, grid ** 2)), ax=ax, label="energy [mJ]")
     assert any("colour bars" in p for p in figure_problems(fig))
     plt.close(fig)
+
+
+def test_the_check_sees_a_blank_band_between_panels():
+    """Two narrow panels to scale in cells as wide as the figure (the 3-D shape beside its side views, the tip's
+    trajectory in two planes) leave a blank band between them, which is reported; set side by side, they pass."""
+    plt, fig, axes = _figure(2)
+    fig.set_size_inches(10.0, 4.0)
+    t = np.linspace(0.0, 1.0, 20)
+    for ax in axes:
+        ax.plot(0.1 * t, t, "-", label="shape")
+        ax.set_aspect("equal", adjustable="box")
+    axes[0].legend(loc="upper center", bbox_to_anchor=(0.5, -0.2))
+    fig.subplots_adjust(bottom=0.3)
+    assert any("blank band" in p for p in figure_problems(fig))
+    plt.close(fig)
+
+    plt, fig, axes = _figure(2)
+    fig.set_size_inches(3.0, 4.0)
+    for ax in axes:
+        ax.plot(0.4 * t, t, "-", label="shape")
+        ax.set_aspect("equal", adjustable="box")
+    axes[0].legend(loc="upper center", bbox_to_anchor=(0.5, -0.25))
+    fig.subplots_adjust(bottom=0.35, wspace=0.9)
+    assert not any("blank band" in p for p in figure_problems(fig)), figure_problems(fig)
+    plt.close(fig)
+
+
+def test_a_shape_plots_legend_says_each_configuration_and_its_joint_values_once(tmp_path, monkeypatch):
+    """fk --configs with a configuration given twice (out and back): one legend entry names both, with their joint
+    values once, under a title that gives the units once; every configuration drawn is in that legend."""
+    configs = tmp_path / "configs.csv"
+    configs.write_text("config,rho1_mm,alpha1_deg,rho2_mm,alpha2_deg\nout,30,0,40,0\nturned,30,0,60,120\nback,30,0,40,0\n")
+    legends = []
+    original = Figure.savefig
+
+    def kept(fig, path, *args, **kwargs):
+        legends.extend(fig.legends)
+        return original(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", kept)
+    result = CliRunner().invoke(app, ["fk", str(DESIGNS / "webster2008.toml"), "--configs", str(configs), "--report",
+                                      "-q", "--reports-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    titled = [legend for legend in legends if "configuration" in legend.get_title().get_text()]
+    assert len(titled) == 1
+    assert titled[0].get_title().get_text() == "configuration: rho [mm] | alpha [deg]"
+    assert [t.get_text() for t in titled[0].get_texts()] == ["out = back: 30, 40 | 0, 0", "turned: 30, 60 | 0, 120"]
