@@ -57,7 +57,7 @@ class ShownShape(NamedTuple):
         """The joint values in words ("rho = [30, 40] mm, alpha = [0, 0] deg"), empty without them."""
         if self.rho_mm is None:
             return ""
-        return f"rho = [{_listed(self.rho_mm)}] mm, alpha = [{_listed(self.alpha_deg)}] deg"
+        return f"rho = [{listed(self.rho_mm)}] mm, alpha = [{listed(self.alpha_deg)}] deg"
 
     @property
     def described(self) -> str:
@@ -67,13 +67,14 @@ class ShownShape(NamedTuple):
     @property
     def joint_columns(self) -> str:
         """The joint values as a legend titled by ``JOINT_COLUMNS`` lists them ("30, 40 | 0, 0")."""
-        return f"{_listed(self.rho_mm)} | {_listed(self.alpha_deg)}" if self.joints else ""
+        return f"{listed(self.rho_mm)} | {listed(self.alpha_deg)}" if self.joints else ""
 
 
 JOINT_COLUMNS = "rho [mm] | alpha [deg]"
 
 
-def _listed(values) -> str:
+def listed(values) -> str:
+    """Joint values as a reader reads them: "30, 40" (to a thousandth, no trailing zeros)."""
     return ", ".join(f"{v:g}" for v in np.round(np.asarray(values, dtype=float), 3))
 
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .figures import TUBE_COLOURS, merged_shapes
+from .figures import TUBE_COLOURS, listed, merged_shapes
 
 PLOTLY_JS = "plotly.min.js"
 TUBE_SIDES = 10  # facets around each tube's surface
@@ -33,6 +33,7 @@ SLIDER_POINT_MM = 2.0  # backbone samples of the path's frames: about one every 
 ERROR_MAGNIFICATION_LIMIT = 1000.0
 SNAP_COLOURS = ["#e7298a", "#1b9e77", "#7570b3", "#e6ab02", "#a6761d", "#666666"]  # one per snap on a path
 SNAP_DASHES = ["dash", "dot", "dashdot"]
+HOVER_MARKER_PX = 6  # the smallest 3-D marker: one a pointer finds to hover (the predictions ring it, 4 px wider)
 MAX_SHAPES = 8  # configurations drawn as surfaces on one page (each a few hundred kB)
 FIGURE_CONFIG = {"displaylogo": False, "responsive": True}
 
@@ -106,7 +107,7 @@ def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
         tip = shape.T_tip[:3, 3]
         # the name on hover, not as text beside the tip: many tips' names collide
         fig.add_trace(go.Scatter3d(x=[tip[0]], y=[tip[1]], z=[tip[2]], mode="markers", legendgroup="tips",
-                                   marker=dict(size=6, color="black", symbol="circle"), name="tips (hover for each)",
+                                   marker=dict(size=HOVER_MARKER_PX, color="black", symbol="circle"), name="tips (hover for each)",
                                    showlegend=c == 0, hovertext=f"{label}<br>tip ({tip[0]:.2f}, {tip[1]:.2f}, {tip[2]:.2f}) mm",
                                    hoverinfo="text"))
     fig.update_layout(title=title, scene=_scene(np.concatenate([shown.shape.p for shown in merged])),
@@ -263,16 +264,19 @@ def workspace_figure(workspace, title: str):
     margin = np.minimum(workspace.margin_deg, 360.0) if workspace.margin_deg is not None else np.full(len(workspace.tip_mm), 360.0)
     tip = workspace.tip_mm
     fig = go.Figure()
-    fig.add_trace(go.Scatter3d(x=tip[:, 0], y=tip[:, 1], z=tip[:, 2], mode="markers", name="reached from home",
-                               marker=dict(size=4, color=margin, colorscale="Viridis", cmin=0, cmax=360,
-                                           colorbar=dict(title="snap margin [deg]", x=1.0)),
-                               customdata=np.column_stack([margin, workspace.rho_mm, workspace.alpha_deg]),
-                               text=[margin_words(m) for m in margin], hovertemplate="%{text}<extra></extra>"))
     snapped = workspace.snapped
+    words = [f"{margin_words(m)}<br>rho = [{', '.join(f'{v:.1f}' for v in r)}] mm, "
+             f"alpha = [{', '.join(f'{v:.1f}' for v in a)}] deg<br>"
+             f"tip ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) mm" + ("<br>a snap on the way from home" if s else "")
+             for m, r, a, p, s in zip(margin, workspace.rho_mm, workspace.alpha_deg, tip, snapped)]
+    fig.add_trace(go.Scatter3d(x=tip[:, 0], y=tip[:, 1], z=tip[:, 2], mode="markers", name="reached from home",
+                               marker=dict(size=HOVER_MARKER_PX, color=margin, colorscale="Viridis", cmin=0, cmax=360,
+                                           colorbar=dict(title="snap margin [deg]", x=1.0)),
+                               text=words, hovertemplate="%{text}<extra></extra>"))
     # a red ring round each sample reached through a snap (red is in no part of viridis), its colour left to show
     fig.add_trace(go.Scatter3d(x=tip[snapped, 0], y=tip[snapped, 1], z=tip[snapped, 2], mode="markers",
                                name="a snap on the way from home (ringed)", hoverinfo="skip",
-                               marker=dict(size=8, color="#e41a1c", symbol="circle-open")))
+                               marker=dict(size=HOVER_MARKER_PX + 4, color="#e41a1c", symbol="circle-open")))
     fig.update_layout(title=title, scene=_scene(tip), height=600, margin=dict(l=0, r=0, t=50, b=0),
                       legend=dict(font=dict(size=10), x=0.0, y=1.0))
     return fig
@@ -321,15 +325,15 @@ def measurements_figure(result, title: str, scale: float | None = None):
     # the measured points small and grey, the predictions larger open rings around them: neither hides the other,
     # and each is big enough to hover
     fig.add_trace(go.Scatter3d(x=measured[:, 0], y=measured[:, 1], z=measured[:, 2], mode="markers", name="measured",
-                               marker=dict(size=4, color="#555555"), text=labels,
+                               marker=dict(size=HOVER_MARKER_PX, color="#555555"), text=labels,
                                hovertemplate="%{text}<br>measured (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
     fig.add_trace(go.Scatter3d(x=before[:, 0], y=before[:, 1], z=before[:, 2], mode="markers",
                                name=f"predicted before the fit (mean tip error {result.before.mean_tip_mm:.2f} mm)",
-                               marker=dict(size=7, color="#d95f02", symbol="diamond-open"), text=labels,
+                               marker=dict(size=HOVER_MARKER_PX + 4, color="#d95f02", symbol="diamond-open"), text=labels,
                                hovertemplate="%{text}<br>predicted before (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
     fig.add_trace(go.Scatter3d(x=after[:, 0], y=after[:, 1], z=after[:, 2], mode="markers",
                                name=f"predicted after the fit (mean tip error {result.after.mean_tip_mm:.2f} mm)",
-                               marker=dict(size=7, color="#1b9e77", symbol="circle-open"), text=labels,
+                               marker=dict(size=HOVER_MARKER_PX + 4, color="#1b9e77", symbol="circle-open"), text=labels,
                                hovertemplate="%{text}<br>predicted after (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
     tips = after + scale * (measured - after)
     xs, ys, zs = (np.column_stack([after[:, k], tips[:, k], np.full(len(after), np.nan)]).ravel() for k in range(3))

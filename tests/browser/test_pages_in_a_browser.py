@@ -1,6 +1,7 @@
 """The interactive pages in a real browser (headless Chromium, driven by Playwright): every bundled design's
 review page opens from disk with no console error, its 3-D view and snap map draw, moving the slider to the snap
-redraws the shape, and a hover on the snap map shows the numbers the page's JSON has for that point.
+redraws the shape, a hover on the snap map shows the numbers the page's JSON has for that point, and a hover on a
+3-D marker (a tip, a workspace sample) shows what it is.
 
 Chromium is Debian's (``.ci/run`` installs it); these cases skip only where it is missing outside CI."""
 
@@ -21,6 +22,7 @@ pytestmark = pytest.mark.slow
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 SMALL = ("--workspace-samples", "150", "--monte-carlo", "0", "--snap-step", "2")
 SHOTS = os.environ.get("CANNULA_SCREENSHOTS")  # a folder to keep the screenshots in, to look at them
+SMALLEST_MARKER_PX = 6  # a 3-D marker a pointer finds without hunting for it
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +65,64 @@ def _keep(name: str, png: bytes) -> None:
             f.write(png)
 
 
+# each point of the 3-D traces of a name (x, y, z [mm]) and where the page draws it (window px): through the scene's
+# camera (model, view and projection of its WebGL plot) onto the scene's rectangle
+PROJECT = """([div, name]) => {
+    const d = document.getElementById(div), out = [];
+    const times = (m, v) => [0, 1, 2, 3].map(i => m[i] * v[0] + m[4 + i] * v[1] + m[8 + i] * v[2] + m[12 + i] * v[3]);
+    for (const trace of d._fullData.filter(t => t.name === name)) {
+        const scene = d._fullLayout[trace.scene]._scene, camera = scene.glplot.cameraParams, scale = scene.dataScale;
+        const box = scene.container.getBoundingClientRect();
+        trace.x.forEach((x, k) => {
+            const q = times(camera.projection, times(camera.view, times(camera.model,
+                [x * scale[0], trace.y[k] * scale[1], trace.z[k] * scale[2], 1])));
+            out.push([box.left + (1 + q[0] / q[3]) / 2 * box.width, box.top + (1 - q[1] / q[3]) / 2 * box.height,
+                      x, trace.y[k], trace.z[k]]);
+        });
+    }
+    return out;
+}"""
+
+
+def hover_a_3d_marker(page, div: str, name: str) -> tuple[np.ndarray, str]:
+    """Move the pointer onto the marker of the 3-D traces ``name`` farthest on screen from every other 3-D marker
+    of the figure (so that none covers it); its x, y, z [mm] and the hover label's text, "" if none shows."""
+    from playwright.sync_api import TimeoutError as NoLabel
+
+    page.locator(f"#{div}").scroll_into_view_if_needed()
+    page.wait_for_timeout(300)
+    points = np.array(page.evaluate(PROJECT, [div, name]))
+    names = page.evaluate(f"() => [...new Set(document.getElementById('{div}')._fullData"
+                          ".filter(t => t.type === 'scatter3d' && t.mode.includes('markers')).map(t => t.name))]")
+    every = np.concatenate([np.array(page.evaluate(PROJECT, [div, other])).reshape(-1, 5) for other in names])
+    distance = np.sort(np.linalg.norm(points[:, None, :2] - every[None, :, :2], axis=-1), axis=1)
+    # the nearest but itself (a ring round it is at 0: never the one chosen)
+    k = int(np.argmax(distance[:, 1])) if distance.shape[1] > 1 else 0
+    page.mouse.move(float(points[k, 0]) - 40, float(points[k, 1]) - 40)
+    page.mouse.move(float(points[k, 0]), float(points[k, 1]), steps=4)
+    try:
+        page.wait_for_selector(f"#{div} .hovertext", timeout=3000)
+    except NoLabel:
+        return points[k, 2:], ""
+    return points[k, 2:], page.locator(f"#{div} .hovertext").first.text_content()
+
+
+def assert_names_the_tip(shown: str, tip: np.ndarray, tips: dict[str, list]) -> None:
+    """The hover label ``shown`` over the tip at ``tip`` names each configuration there and gives the tip."""
+    here = [label for label, at in tips.items() if np.allclose(at, tip, atol=1e-6)]
+    assert here, (tip, tips)
+    assert all(label in shown for label in here), (here, shown)
+    assert f"tip ({tip[0]:.2f}, {tip[1]:.2f}, {tip[2]:.2f}) mm" in shown, shown
+
+
+def assert_3d_markers_are_large_enough(page) -> None:
+    """Every 3-D marker on the page at least ``SMALLEST_MARKER_PX`` across."""
+    sizes = page.evaluate("() => [...document.querySelectorAll('.js-plotly-plot')].flatMap(d => d._fullData"
+                          ".filter(t => t.type === 'scatter3d' && t.mode.includes('markers'))"
+                          ".map(t => [d.id, t.name, Math.min(...[].concat(t.marker.size))]))")
+    assert sizes and all(size >= SMALLEST_MARKER_PX for _, _, size in sizes), sizes
+
+
 @pytest.mark.parametrize("name", ["webster2008", "three_tube"])
 def test_the_review_page_works_in_a_browser(browser, tmp_path, name):
     result = CliRunner().invoke(app, ["review", str(DESIGNS / f"{name}.toml"), *SMALL, "--html", "--json", "-q",
@@ -90,6 +150,16 @@ def test_the_review_page_works_in_a_browser(browser, tmp_path, name):
         shot = element.screenshot()
         _keep(f"{name}_{div}.png", shot)
         assert _drawn(shot), div
+
+    # a hover on a 3-D marker shows what it is: a configuration's tip, a workspace sample
+    tip, shown = hover_a_3d_marker(page, "shapes", "tips (hover for each)")
+    _keep(f"{name}_shapes_hover.png", page.locator("#shapes").screenshot())
+    assert_names_the_tip(shown, tip, {label: record["tip_mm"] for label, record in data["configurations"].items()})
+    sample, shown = hover_a_3d_marker(page, "workspace", "reached from home")
+    _keep(f"{name}_workspace_hover.png", page.locator("#workspace").screenshot())
+    assert "snap margin" in shown or "no fold within a turn" in shown, shown
+    assert f"tip ({sample[0]:.2f}, {sample[1]:.2f}, {sample[2]:.2f}) mm" in shown, shown
+    assert_3d_markers_are_large_enough(page)
 
     # the slider: the waypoint before the snap, then the one after it; the shape changes and the page says so
     sweep = data["sweep"]
@@ -170,4 +240,28 @@ def test_each_commands_page_opens_with_its_verdict_in_a_browser(browser, tmp_pat
         element = page.locator(f"#{div}")
         element.scroll_into_view_if_needed()
         assert _drawn(element.screenshot()), div
+    page.close()
+
+
+def test_a_hover_on_a_tip_of_the_fk_page_names_the_configuration(browser, tmp_path):
+    """fk --configs draws every configuration as lines beyond eight: a hover on a tip names the configurations
+    there, with their joint values and the tip the page's JSON has for them."""
+    result = CliRunner().invoke(app, ["fk", str(DESIGNS / "three_tube.toml"), "--configs",
+                                      str(DESIGNS.parent / "examples" / "three_tube_path.csv"), "--html", "-q",
+                                      "--reports-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    page_path = tmp_path / "three_tube" / "fk.html"
+    data = json.loads(re.search(r'id="cannula-data">(.*?)</script>', page_path.read_text(), re.S).group(1)
+                      .replace("<\\/", "</"))
+    page = browser.new_page(viewport={"width": 1300, "height": 900})
+    page.goto(page_path.as_uri())
+    page.wait_for_function("() => [...document.querySelectorAll('.js-plotly-plot')].every(d => d._fullLayout)")
+    page.wait_for_timeout(1000)
+    tip, shown = hover_a_3d_marker(page, "shapes", "tips (hover for each)")
+    _keep("fk_shapes_hover.png", page.locator("#shapes").screenshot())
+    records = {rec["label"]: rec for rec in data["configurations"]}
+    assert_names_the_tip(shown, tip, {label: rec["tip_mm"] for label, rec in records.items()})
+    here = next(rec for rec in records.values() if np.allclose(rec["tip_mm"], tip, atol=1e-6))
+    assert f"alpha = [{', '.join(f'{a:g}' for a in here['alpha_deg'])}] deg" in shown, shown
+    assert_3d_markers_are_large_enough(page)
     page.close()
