@@ -81,8 +81,6 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
 
     source = str(design_path)
     design = load_design(design_path)
-    if html_page and not sweep:
-        raise SpecError(source, [Problem("--html", "the page shows a snap map: add --sweep")])
     if report or html_page:
         from ..specs.output import check_reports_dir
 
@@ -143,7 +141,7 @@ def _run(design_path, sweep, fit_path, overlap, rotate, against, step_deg, max_d
     if html_page:
         from ..reports.bifurcation import write_bifurcation_page
 
-        payload["page"] = str(write_bifurcation_page(design, snap_map, payload, reports_dir))
+        payload["page"] = str(write_bifurcation_page(design, snap_map, payload, reports_dir, fit, fit_info, fit_path))
     if json_out:
         emit_json(payload)
         return

@@ -292,18 +292,31 @@ def plot_tip_path(design, snap_map: SnapMap, path) -> Path:
     return save_figure(fig, path)
 
 
-def plot_beta_fit(design, fit: BetaFit, path) -> Path:
+def beta_fit_curves(fit: BetaFit) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The fitted eq. (11) over the observed overlaps from the critical one: overlaps (400,) [mm], the snap angle
+    at beta and at either end of its 95 % interval [deg] (what the figure and the page draw)."""
     from ..core.two_tube import snap_relative_angle
 
-    fig, ax = plt.subplots(figsize=(7.5, 5))
     fine = np.linspace(min(fit.l2_mm.min(), fit.critical_overlap_mm), fit.l2_mm.max() * 1.05, 400)
+    curve, low, high = (np.degrees(snap_relative_angle(fine, b * 1e-3)) for b in (
+        fit.beta_per_m, fit.beta_per_m - fit.ci95_per_m, fit.beta_per_m + fit.ci95_per_m))
+    return fine, curve, low, high
+
+
+def beta_fit_label(fit: BetaFit) -> str:
+    return f"fit: beta = {fit.beta_per_m:.2f} +- {fit.ci95_per_m:.2f} 1/m (95 %)"
+
+
+def beta_band_label(fit: BetaFit) -> str:
+    return f"the curve at beta's 95 % interval ({beta_band_words(fit)})"
+
+
+def plot_beta_fit(design, fit: BetaFit, path) -> Path:
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    fine, curve, low, high = beta_fit_curves(fit)
     ax.plot(fit.l2_mm, fit.observed_deg, "ko", label="observed snaps")
-    ax.plot(fine, np.degrees(snap_relative_angle(fine, fit.beta_per_m * 1e-3)), "-", color="#d62728",
-            label=f"fit: beta = {fit.beta_per_m:.2f} +- {fit.ci95_per_m:.2f} 1/m (95 %)")
-    low, high = (np.degrees(snap_relative_angle(fine, b * 1e-3)) for b in (fit.beta_per_m - fit.ci95_per_m,
-                                                                           fit.beta_per_m + fit.ci95_per_m))
-    ax.fill_between(fine, low, high, color="#d62728", alpha=0.15, lw=0,
-                    label=f"the curve at beta's 95 % interval ({beta_band_words(fit)})")
+    ax.plot(fine, curve, "-", color="#d62728", label=beta_fit_label(fit))
+    ax.fill_between(fine, low, high, color="#d62728", alpha=0.15, lw=0, label=beta_band_label(fit))
     ax.axvline(fit.critical_overlap_mm, color="grey", ls="--", label=f"predicted critical overlap {fit.critical_overlap_mm:.1f} mm")
     ax.set_xlabel("curved overlap l2 [mm]")
     ax.set_ylabel("relative rotation at the snap [deg]")
@@ -327,18 +340,58 @@ def beta_band_words(fit: BetaFit) -> str:
     return f"{int(np.sum(outside_band(fit)))} of {len(fit.l2_mm)} snaps outside"
 
 
-def misfit_words(fit: BetaFit) -> str:
-    """The residuals' trend in words: a run of one sign at each end is a misfit of the closed form's shape, not
-    scatter (scatter changes sign about every other point)."""
-    order = np.argsort(fit.l2_mm)
-    residual = fit.residuals_deg[order]
+def residual_runs(fit: BetaFit) -> tuple[int, bool]:
+    """How many runs of one sign the residuals make in the order of the overlaps, and whether that is a systematic
+    misfit of the closed form's shape: a run of one sign at each end, not scatter (scatter changes sign about every
+    other point)."""
+    residual = fit.residuals_deg[np.argsort(fit.l2_mm)]
     signs = np.sign(residual[residual != 0])
     runs = 1 + int(np.sum(signs[1:] != signs[:-1])) if len(signs) else 0
+    return runs, len(signs) >= 5 and runs <= 2
+
+
+def misfit_words(fit: BetaFit) -> str:
+    """The residuals' trend in words (``residual_runs``)."""
+    order = np.argsort(fit.l2_mm)
+    residual = fit.residuals_deg[order]
+    runs, systematic = residual_runs(fit)
     text = (f"Residuals (predicted minus observed) from {residual[0]:+.1f} deg at l2 = {fit.l2_mm[order][0]:.1f} mm to "
             f"{residual[-1]:+.1f} deg at {fit.l2_mm[order][-1]:.1f} mm, in {runs} run{'s' if runs != 1 else ''} of one sign")
-    if len(signs) >= 5 and runs <= 2:
+    if systematic:
         return text + ": a systematic misfit of the curve's shape, not scatter about it."
     return text + "."
+
+
+def fit_headline(fit: BetaFit, info: dict) -> tuple[str, list[str], list[list[str]]]:
+    """The verdict of a fit of beta (``fit_payload``) in words, with its table of headline numbers (the report and
+    the page open with it)."""
+    n = len(fit.l2_mm)
+    outside = int(np.sum(outside_band(fit)))
+    runs, systematic = residual_runs(fit)
+    sentence = (f"Beta fitted to {n} observed snaps: {fit.beta_per_m:.2f} +- {fit.ci95_per_m:.2f} 1/m (95 %), no snap "
+                f"below a curved overlap of {fit.critical_overlap_mm:.1f} mm. RMS residual {fit.rms_deg:.2f} deg; {outside} "
+                f"of {n} snaps lie outside the curves of that interval"
+                + (", and the residuals keep one sign at each end (a systematic misfit of the curve's shape, not scatter)"
+                   if systematic else "") + ".")
+    rows = [["beta fitted [1/m] (95 % interval)", f"{fit.beta_per_m:.2f} ({info['ci95_low_per_m']:.2f} to "
+                                                  f"{info['ci95_high_per_m']:.2f})"],
+            ["critical overlap predicted, -1/beta [mm]", f"{fit.critical_overlap_mm:.2f}"],
+            ["RMS residual [deg]", f"{fit.rms_deg:.2f}"],
+            ["observed snaps outside the interval's curves", f"{outside} of {n}"],
+            ["runs of one sign in the residuals", f"{runs}" + (" (systematic)" if systematic else " (scatter)")]]
+    if "expected_range_per_m" in info:
+        low, high = info["expected_range_per_m"]
+        where = "inside" if info["inside_expected_range"] else "OUTSIDE"
+        sentence += f" The fit is {where} the range the design's tolerances predict ({low:.2f} to {high:.2f} 1/m)."
+        rows.append(["beta from the design's tolerances [1/m] (first order, +-1 sigma)", f"{low:.2f} to {high:.2f}: fit {where}"])
+    return sentence, ["quantity", "value"], rows
+
+
+def bifurcation_headline(snap: dict | None, fit: BetaFit | None, fit_info: dict | None):
+    """The verdict of a sweep (``snap_map_payload``), a fit, or both: their sentences and their rows, in that
+    order."""
+    parts = ([sweep_headline(snap)] if snap is not None else []) + ([fit_headline(fit, fit_info)] if fit is not None else [])
+    return " ".join(part[0] for part in parts), ["quantity", "value"], [row for part in parts for row in part[2]]
 
 
 def fit_payload(fit: BetaFit, expected=None) -> dict:
@@ -370,9 +423,9 @@ def bifurcation_name(snap_map, fit_path) -> str:
 def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, landscapes_deg, fit_path=None) -> Path:
     folder = report_dir(root, design.name)
     stem = bifurcation_name(snap_map, fit_path)
-    sections = []
+    sections = [verdict_section(*bifurcation_headline(None if snap_map is None else snap_map_payload(design, snap_map),
+                                                      fit, fit_info))]
     if snap_map is not None:
-        sections.append(verdict_section(*sweep_headline(snap_map_payload(design, snap_map))))
         plot_snap_map(design, snap_map, folder / f"{stem}_snap_map.png", fit)
         cf = snap_map.closed_form
         summary = (
@@ -435,20 +488,32 @@ def write_bifurcation_report(design, snap_map, payload, fit, fit_info, root, lan
     return write_report(folder / f"{stem}.md", f"Snapping: {design.name}", sections)
 
 
-def write_bifurcation_page(design, snap_map: SnapMap, payload: dict, root) -> Path:
-    """The interactive page of a sweep (``reports.html``): the snap map, hoverable, and the turn through the snap
-    of the overlap that releases the most energy, frame by frame."""
+def write_bifurcation_page(design, snap_map: SnapMap | None, payload: dict, root, fit: BetaFit | None = None,
+                           fit_info: dict | None = None, fit_path=None) -> Path:
+    """The interactive page of a sweep, a fit or both (``reports.html``), named as the report: the snap map,
+    hoverable, and the turn through the snap of the overlap that releases the most energy, frame by frame; the
+    fitted curve over the observed snaps, each with its residual on hover."""
     from ..analysis.bifurcation import snap_sweep
-    from .html import figure_html, path_figure, snap_map_figure, verdict_html, write_page
+    from .html import beta_fit_figure, figure_html, html_table, path_figure, snap_map_figure, verdict_html, write_page
     from .markdown import report_dir
 
     folder = report_dir(root, design.name)
-    snap = snap_map_payload(design, snap_map)
-    sections = [verdict_html(*sweep_headline(snap)), ("Snap map", figure_html(snap_map_figure(snap, f"{design.name}: where {snap['rotate']} snaps against "
-                                                               f"{snap['against']} ({snap['mechanics']} model)"), "snap-map"))]
-    sweep = snap_sweep(design, snap_map)
-    if sweep is not None:
-        sections.append(("Turning through a snap", figure_html(path_figure(
-            design, sweep.path.labels, sweep.fk, sweep.margin_deg, sweep.snaps,
-            f"{design.name}: {snap['rotate']} turned at {sweep.l2_mm:.1f} mm overlap ({sweep.fk.mechanics} model)"), "path")))
-    return write_page(folder / f"{bifurcation_name(snap_map, None)}.html", f"Snapping: {design.name}", sections, payload)
+    snap = None if snap_map is None else snap_map_payload(design, snap_map)
+    sections = [verdict_html(*bifurcation_headline(snap, fit, fit_info))]
+    if snap_map is not None:
+        sections.append(("Snap map", figure_html(snap_map_figure(snap, f"{design.name}: where {snap['rotate']} snaps "
+                                                                       f"against {snap['against']} ({snap['mechanics']} model)"),
+                                                 "snap-map")))
+        sweep = snap_sweep(design, snap_map)
+        if sweep is not None:
+            sections.append(("Turning through a snap", figure_html(path_figure(
+                design, sweep.path.labels, sweep.fk, sweep.margin_deg, sweep.snaps,
+                f"{design.name}: {snap['rotate']} turned at {sweep.l2_mm:.1f} mm overlap ({sweep.fk.mechanics} model)"), "path")))
+    if fit is not None:
+        fine, curve, low, high = beta_fit_curves(fit)
+        rows = [[f"{p['l2_mm']:.1f}", f"{p['observed_deg']:.1f}", f"{p['residual_deg']:+.2f}"] for p in fit_info["points"]]
+        sections.append(("Fit of beta to observed snaps", figure_html(beta_fit_figure(
+            fit_info, outside_band(fit), (fine, curve, low, high), (beta_fit_label(fit), beta_band_label(fit)),
+            f"{design.name}: the bifurcation parameter fitted to observed snaps"), "beta-fit")
+            + html_table(["l2 [mm]", "observed [deg]", "residual [deg]"], rows)))
+    return write_page(folder / f"{bifurcation_name(snap_map, fit_path)}.html", f"Snapping: {design.name}", sections, payload)

@@ -11,6 +11,7 @@ same payload the command prints with ``--json``. Figures:
   marked with its energy and tip jump, the snap margin along the way;
 - ``snap_map_figure``: snap angles over the curved overlap, hoverable, the
   closed form beside the continuation;
+- ``beta_fit_figure``: observed snaps over the fitted closed form and its band;
 - ``workspace_figure``: tips coloured by their snap margin;
 - ``measurements_figure``: measured points against the prediction before and
   after calibration, error vectors magnified;
@@ -255,6 +256,33 @@ def snap_map_figure(snap_payload: dict, title: str):
     fig.update_layout(title=title, height=480, hovermode="closest", legend=dict(font=dict(size=10)),
                       xaxis_title="curved overlap l2 [mm]",
                       yaxis_title=f"relative rotation of {snap_payload['rotate']} against {snap_payload['against']} [deg]")
+    return fig
+
+
+def beta_fit_figure(fit_payload: dict, outside: np.ndarray, curves, names: tuple[str, str], title: str):
+    """The observed snaps (``reports.bifurcation.fit_payload``) over the fitted eq. (11) and the band of beta's
+    95 % interval (``curves``: overlaps [mm], the curve and the band's two edges [deg]); each snap's residual on
+    hover, those outside the band said so."""
+    go = _plotly()
+    fine, curve, low, high = curves
+    points = fit_payload["points"]
+    fig = go.Figure()
+    fig.add_trace(go.Scatter(x=fine, y=np.minimum(low, high), mode="lines", line=dict(width=0), hoverinfo="skip",
+                             showlegend=False))
+    fig.add_trace(go.Scatter(x=fine, y=np.maximum(low, high), mode="lines", line=dict(width=0), fill="tonexty",
+                             fillcolor="rgba(214, 39, 40, 0.15)", name=names[1], hoverinfo="skip"))
+    fig.add_trace(go.Scatter(x=fine, y=curve, mode="lines", line=dict(color="#d62728"), name=names[0], hoverinfo="skip"))
+    fig.add_trace(go.Scatter(
+        x=[q["l2_mm"] for q in points], y=[q["observed_deg"] for q in points], mode="markers", name="observed snaps",
+        marker=dict(size=9, color="black"),
+        text=[f"overlap {q['l2_mm']:.1f} mm<br>observed {q['observed_deg']:.1f} deg<br>residual (predicted minus "
+              f"observed) {q['residual_deg']:+.2f} deg" + ("<br>outside the band" if out else "")
+              for q, out in zip(points, outside)],
+        hovertemplate="%{text}<extra></extra>"))
+    fig.add_vline(x=fit_payload["critical_overlap_mm"], line=dict(color="#999999", dash="dash"),
+                  annotation_text=f"predicted critical overlap {fit_payload['critical_overlap_mm']:.1f} mm")
+    fig.update_layout(title=title, height=480, hovermode="closest", legend=dict(font=dict(size=10)),
+                      xaxis_title="curved overlap l2 [mm]", yaxis_title="relative rotation at the snap [deg]")
     return fig
 
 

@@ -1,4 +1,4 @@
-"""`--html` on fk, bifurcation, calibrate and diagnose: a page beside the report that loads nothing from the network
+"""`--html` on fk, bifurcation, path, calibrate and diagnose: a page beside the report that loads nothing from the network
 and carries the numbers the command prints with --json (the browser checks are in tests/browser)."""
 
 import json
@@ -12,6 +12,7 @@ from cannula_cli.cli.app import app
 from tests.conftest import DESIGNS, ROOT
 
 MEASURED = ROOT / "examples" / "webster2008_measured.csv"
+SNAPS = ROOT / "tests" / "data" / "table1_bifurcation.csv"
 
 
 def _page(folder, name):
@@ -34,6 +35,8 @@ CASES = [
      ["shapes", "path"]),
     ("bifurcation", ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4"], "webster2008/bifurcation_sweep.html",
      ["snap-map", "path"]),
+    ("bifurcation-fit", ["bifurcation", DESIGNS / "webster2008.toml", "--fit", SNAPS],
+     "webster2008/bifurcation_fit_table1_bifurcation.html", ["beta-fit"]),
     ("path", ["path", DESIGNS / "webster2008.toml", "--to", "30,0,40,270"], "webster2008/path_home_to_30_0_40_270.html",
      ["path"]),
     pytest.param("calibrate", ["calibrate", DESIGNS / "webster2008.toml", MEASURED], "webster2008/calibration_webster2008_measured.html",
@@ -43,7 +46,8 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("command, args, page, figures", CASES, ids=["fk", "bifurcation", "path", "calibrate", "diagnose"])
+@pytest.mark.parametrize("command, args, page, figures", CASES,
+                         ids=[case.values[0] if hasattr(case, "values") else case[0] for case in CASES])
 def test_the_page_carries_the_commands_numbers(tmp_path, command, args, page, figures):
     payload = _run(tmp_path, *args)
     assert payload["page"] == str(tmp_path / page)
@@ -82,6 +86,8 @@ VERDICT_CASES = [
      "18 configurations under the transmission model"),
     ("bifurcation", ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4"], "webster2008/bifurcation_sweep",
      "Tube 2 (wire) snaps against tube 1 (tube)"),
+    ("bifurcation-fit", ["bifurcation", DESIGNS / "webster2008.toml", "--fit", SNAPS],
+     "webster2008/bifurcation_fit_table1_bifurcation", "Beta fitted to 7 observed snaps"),
     ("path", ["path", DESIGNS / "webster2008.toml", "--to", "30,0,40,270"], "webster2008/path_home_to_30_0_40_270",
      "Safe path found: 4 waypoints"),
     pytest.param("calibrate", ["calibrate", DESIGNS / "webster2008.toml", MEASURED],
@@ -108,10 +114,18 @@ def test_the_page_opens_with_the_reports_verdict_and_headline_table(tmp_path, co
     assert rows and all(len(row) > 1 for row in rows)
 
 
-def test_a_page_without_a_sweep_is_refused(tmp_path):
-    result = CliRunner().invoke(app, ["bifurcation", str(DESIGNS / "webster2008.toml"), "--fit",
-                                      str(ROOT / "tests" / "data" / "table1_bifurcation.csv"), "--html"])
-    assert result.exit_code == 2 and "--html" in result.output and "--sweep" in result.output
+def test_a_sweep_and_a_fit_open_with_one_verdict_of_both(tmp_path):
+    """bifurcation --sweep --fit: the report and its page open with the sweep's verdict and then the fit's, their
+    rows one table, cell for cell the same."""
+    args = ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "8", "--fit", SNAPS]
+    result = CliRunner().invoke(app, [str(a) for a in args] + ["--html", "--report", "-q", "--reports-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    stem = tmp_path / "webster2008" / "bifurcation_sweep_fit_table1_bifurcation"
+    sentence, rows = _markdown_verdict(stem.with_suffix(".md").read_text())
+    assert sentence.startswith("Tube 2 (wire) snaps against tube 1 (tube)") and " Beta fitted to 7 observed snaps" in sentence
+    names = [row[0] for row in rows]
+    assert "critical overlap" in names and "beta fitted [1/m] (95 % interval)" in names
+    assert (sentence, rows) == _page_verdict(stem.with_suffix(".html").read_text())
 
 
 HOSTILE = ['tube<script>alert(3)</script>', 'wire" onmouseover="alert(4)" x="', "a & b </script><img src=x onerror=alert(5)>"]
