@@ -431,7 +431,7 @@ class SnapSweep:
     path: JointPath  # commanded joint values
     fk: ForwardKinematics
     margin_deg: np.ndarray  # (W,) the smallest rotation of one tube, the others held, before its branch ends (inf: none)
-    snaps: list[dict]  # after_waypoint, alpha_deg (commanded), energy_released_mJ, tip_jump_mm
+    snaps: list[dict]  # after_waypoint, fraction (of that segment), alpha_deg (commanded), energy_released_mJ, tip_jump_mm
 
 
 def snap_sweep(design: Design, snap_map: SnapMap, step_deg: float = SWEEP_STEP_DEG) -> SnapSweep | None:
@@ -459,11 +459,12 @@ def snap_sweep(design: Design, snap_map: SnapMap, step_deg: float = SWEEP_STEP_D
 def margins_and_snaps(fk: ForwardKinematics) -> tuple[np.ndarray, list[dict]]:
     """Along a forward-kinematics path: each waypoint's snap margin [deg] (the smallest rotation of one tube, the
     others held, before its branch ends; inf: none within a turn), and each snap past the lead-in (the waypoint
-    it happened after, its joint values, the energy it released and the tip's jump)."""
+    it happened after and how far along the segment from it, its joint values, the energy it released and the
+    tip's jump)."""
     from ..core.differential import configuration_stability
 
     margin = np.degrees([configuration_stability(fk, k).margin_rad for k in range(len(fk.configurations))])
-    snaps = [{"after_waypoint": int(s.segment), "alpha_deg": np.degrees(s.alpha).tolist(),
+    snaps = [{"after_waypoint": int(s.segment), "fraction": float(s.fraction), "alpha_deg": np.degrees(s.alpha).tolist(),
               "energy_released_mJ": float(s.energy_released), "tip_jump_mm": snap_tip_jump(fk.tubes, s)}
              for s in fk.snaps if not s.on_lead_in]
     return margin, snaps

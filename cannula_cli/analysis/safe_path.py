@@ -142,9 +142,18 @@ class SafePath:
 def path_length(rho_mm: np.ndarray, alpha_deg: np.ndarray, mm_per_deg: float = MM_PER_DEG) -> float:
     """The joint-space length of a path of waypoints (W, n) [mm, deg]: the sum over its straight segments of
     sqrt(sum drho^2 + (mm_per_deg dalpha)^2) [mm]."""
+    return float(lengths_along(rho_mm, alpha_deg, mm_per_deg)[-1])
+
+
+def lengths_along(rho_mm: np.ndarray, alpha_deg: np.ndarray, mm_per_deg: float = MM_PER_DEG) -> np.ndarray:
+    """The length (``path_length``) from the first waypoint to each (W,) [mm].
+
+    >>> lengths_along(np.array([[30.0, 40.0], [30.0, 43.0]]), np.array([[0.0, 0.0], [0.0, 20.0]]), 0.2)
+    array([0., 5.])
+    """
     d_rho = np.diff(np.asarray(rho_mm, dtype=float), axis=0)
     d_alpha = np.diff(np.asarray(alpha_deg, dtype=float), axis=0) * mm_per_deg
-    return float(np.sum(np.sqrt(np.sum(d_rho**2, axis=-1) + np.sum(d_alpha**2, axis=-1))))
+    return np.concatenate([[0.0], np.cumsum(np.sqrt(np.sum(d_rho**2, axis=-1) + np.sum(d_alpha**2, axis=-1)))])
 
 
 def start_state(robot: Cannula, home_rho_mm, home_alpha_deg, rho_mm, alpha_deg) -> np.ndarray:

@@ -494,7 +494,8 @@ def write_bifurcation_page(design, snap_map: SnapMap | None, payload: dict, root
     hoverable, and the turn through the snap of the overlap that releases the most energy, frame by frame; the
     fitted curve over the observed snaps, each with its residual on hover."""
     from ..analysis.bifurcation import snap_sweep
-    from .html import beta_fit_figure, figure_html, html_table, path_figure, snap_map_figure, verdict_html, write_page
+    from .html import (along_the_turn, beta_fit_figure, figure_html, html_table, path_figure, snap_map_figure,
+                       verdict_html, write_page)
     from .markdown import report_dir
 
     folder = report_dir(root, design.name)
@@ -508,7 +509,8 @@ def write_bifurcation_page(design, snap_map: SnapMap | None, payload: dict, root
         if sweep is not None:
             sections.append(("Turning through a snap", figure_html(path_figure(
                 design, sweep.path.labels, sweep.fk, sweep.margin_deg, sweep.snaps,
-                f"{design.name}: {snap['rotate']} turned at {sweep.l2_mm:.1f} mm overlap ({sweep.fk.mechanics} model)"), "path")))
+                f"{design.name}: {snap['rotate']} turned at {sweep.l2_mm:.1f} mm overlap ({sweep.fk.mechanics} model)",
+                along_the_turn(design, sweep)), "path")))
     if fit is not None:
         fine, curve, low, high = beta_fit_curves(fit)
         rows = [[f"{p['l2_mm']:.1f}", f"{p['observed_deg']:.1f}", f"{p['residual_deg']:+.2f}"] for p in fit_info["points"]]

@@ -23,6 +23,7 @@ from __future__ import annotations
 import html
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -135,15 +136,47 @@ def _tube_lines(design, shape):
     return [p[s <= end + 1e-9] for end in shape.end_s]
 
 
-def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: list[dict], title: str):
+class PathAxis(NamedTuple):
+    """What the path view's right-hand panel counts along its x axis: the slider's own quantity, or the length
+    along the path: each waypoint's value (W,), the axis title, and a waypoint's value in words (a format)."""
+
+    values: np.ndarray
+    title: str
+    words: str
+
+
+def along_the_path(fk, mm_per_deg: float | None = None) -> PathAxis:
+    """The length along a path's waypoints in the joint-space metric of ``cannula path`` (``lengths_along``)."""
+    from ..analysis.safe_path import MM_PER_DEG, lengths_along
+
+    mm_per_deg = MM_PER_DEG if mm_per_deg is None else mm_per_deg
+    values = lengths_along([c.rho for c in fk.configurations], [np.degrees(c.alpha) for c in fk.configurations], mm_per_deg)
+    return PathAxis(values, f"length along the path [mm] ({mm_per_deg:g} mm per deg of rotation)",
+                    "{:.1f} mm along the path")
+
+
+def along_the_turn(design, sweep) -> PathAxis:
+    """The rotated tube's rotation against the other of a sweep through a snap (``analysis.bifurcation.SnapSweep``),
+    as its slider names the frames [deg]."""
+    alpha = sweep.path.alpha_deg
+    return PathAxis(alpha[:, sweep.rotate] - alpha[:, sweep.against],
+                    f"rotation of {_tube_label(design, sweep.rotate)} against {_tube_label(design, sweep.against)} [deg]",
+                    "turned {:.0f} deg")
+
+
+def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: list[dict], title: str,
+                along: PathAxis | None = None):
     """The robot along a joint path, one frame per waypoint with a slider; beside it the snap margin along the
-    way. A frame just after a snap says the energy it released and how far the tip jumped."""
+    way, against ``along`` (by default the length along the path). A frame just after a snap says the energy it
+    released and how far the tip jumped; each snap is drawn where it happened along the way."""
     from plotly.subplots import make_subplots
 
     go = _plotly()
     W = len(fk.configurations)
     n = len(design.tubes)
     widths = _line_widths(design)
+    along = along_the_path(fk) if along is None else along
+    x = np.asarray(along.values, dtype=float)
     margin = np.minimum(np.asarray(margin_deg, dtype=float), 360.0)
     after: dict[int, list[dict]] = {}  # the first waypoint past each snap: the snaps on the way there
     for s in snaps:
@@ -160,25 +193,26 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
                                    line=dict(color=TUBE_COLOURS[i % len(TUBE_COLOURS)], width=widths[i])), row=1, col=1)
     fig.add_trace(go.Scatter3d(x=tips[:1, 0], y=tips[:1, 1], z=tips[:1, 2], mode="lines", name="the tip's path",
                                line=dict(color="#888888", width=2, dash="dot")), row=1, col=1)
-    x = np.arange(W)
     fig.add_trace(go.Scatter(x=x, y=margin, mode="lines+markers", name="snap margin [deg]", marker=dict(size=4),
                              line=dict(color="#1b9e77"),
-                             customdata=np.column_stack([labels, [margin_words(m) for m in margin]]),
-                             hovertemplate="%{customdata[0]}<br>%{customdata[1]}<extra></extra>"), row=1, col=2)
+                             text=[f"{label}<br>{along.words.format(v)}<br>{margin_words(m)}"
+                                   for label, v, m in zip(labels, x, margin)],
+                             hovertemplate="%{text}<extra></extra>"), row=1, col=2)
     for q, (k, s) in enumerate((k, s) for k, group in after.items() for s in group):
-        # a colour and dash of its own per snap, so that the legend tells them apart
-        fig.add_trace(go.Scatter(x=[k - 0.5, k - 0.5], y=[0.0, 360.0], mode="lines", showlegend=True,
-                                 name=f"snap before {labels[k]}: {_snap_words(s)}",
+        # where along the segment it snapped, a colour and dash of its own per snap, so that the legend tells them apart
+        at = x[k - 1] + s["fraction"] * (x[k] - x[k - 1])
+        fig.add_trace(go.Scatter(x=[at, at], y=[0.0, 360.0], mode="lines", showlegend=True,
+                                 name=f"snap before {labels[k]}: {_snap_words(s)}", hoverinfo="skip",
                                  line=dict(color=SNAP_COLOURS[q % len(SNAP_COLOURS)], width=2,
                                            dash=SNAP_DASHES[q // len(SNAP_COLOURS) % len(SNAP_DASHES)])), row=1, col=2)
-    fig.add_trace(go.Scatter(x=[0], y=[margin[0]], mode="markers", name="this waypoint",
+    fig.add_trace(go.Scatter(x=[x[0]], y=[margin[0]], mode="markers", name="this waypoint",
                              marker=dict(size=12, color="#d95f02", symbol="diamond")), row=1, col=2)
     marker_trace = len(fig.data) - 1
     frames, steps = [], []
     for k in range(W):
         data = [go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2]) for p in lines[k]]
         data.append(go.Scatter3d(x=tips[: k + 1, 0], y=tips[: k + 1, 1], z=tips[: k + 1, 2]))
-        data.append(go.Scatter(x=[k], y=[margin[k]]))
+        data.append(go.Scatter(x=[x[k]], y=[margin[k]]))
         label = labels[k] + (" (just snapped)" if k in after else "")
         frames.append(go.Frame(name=str(k), data=data, traces=list(range(n + 1)) + [marker_trace],
                                layout=dict(annotations=_frame_note(labels[k], after.get(k), margin[k]))))
@@ -193,9 +227,7 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
         sliders=[dict(active=0, steps=steps, currentvalue=dict(prefix="waypoint: "), pad=dict(t=110), x=0.02, len=0.94)],
         annotations=_frame_note(labels[0], after.get(0), margin[0]),
         legend=dict(font=dict(size=10), orientation="h", x=0.0, y=-0.45, xanchor="left", yanchor="top"))
-    every = max(1, int(np.ceil(W / 12)))  # the slider's labels on the axis, a dozen at most
-    fig.update_xaxes(title_text="waypoint (as the slider names it)", tickvals=list(x[::every]),
-                     ticktext=[labels[k] for k in x[::every]], tickangle=-45, row=1, col=2)
+    fig.update_xaxes(title_text=along.title, row=1, col=2)
     fig.update_yaxes(title_text="snap margin [deg] (360: none within a turn)", range=[0, 370], row=1, col=2)
     return fig
 

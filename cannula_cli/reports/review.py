@@ -181,7 +181,7 @@ def named_shapes(review: Review) -> list[ShownShape]:
 
 def write_review_page(review: Review, root, payload: dict) -> Path:
     """The interactive review page (``reports.html``) beside review.md, from the same payload."""
-    from .html import (figure_html, html_table, measurements_figure, note_html, path_figure, shapes_figure,
+    from .html import (along_the_turn, figure_html, html_table, measurements_figure, note_html, path_figure, shapes_figure,
                        snap_map_figure, workspace_figure, write_page)
 
     design = review.design
@@ -204,8 +204,8 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
                  "steps; move the slider to follow it.")
         sections.append(("Turning through a snap", note_html(words) + figure_html(path_figure(
             design, review.sweep.path.labels, review.sweep.fk, review.sweep.margin_deg, review.sweep.snaps,
-            f"{design.name}: {sweep['rotate']} turned at {sweep['l2_mm']:.1f} mm overlap ({review.sweep.fk.mechanics} model)"),
-            "path")))
+            f"{design.name}: {sweep['rotate']} turned at {sweep['l2_mm']:.1f} mm overlap ({review.sweep.fk.mechanics} model)",
+            along_the_turn(design, review.sweep)), "path")))
     for m, snap in zip(review.snap_maps, snaps):
         sections.append((f"Snap map, {snap['rotate']} against {snap['against']}", figure_html(snap_map_figure(
             snap, f"{design.name}: where {snap['rotate']} snaps against {snap['against']} ({snap['mechanics']} model)"),

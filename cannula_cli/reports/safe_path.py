@@ -291,6 +291,7 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
     from matplotlib.patches import Patch
 
     from ..analysis.bifurcation import snap_tips
+    from ..analysis.safe_path import lengths_along
     from .figures import save_figure
 
     n = len(design.tubes)
@@ -348,8 +349,7 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
     fig, ax = plt.subplots(figsize=(7.5, 4.4))
     top = 0.0
     for label, check, colour, style in paths:
-        metric = np.concatenate([check.sample_rho_mm, check.sample_alpha_deg * answer.mm_per_deg], axis=1)
-        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(metric, axis=0), axis=1))])
+        along = lengths_along(check.sample_rho_mm, check.sample_alpha_deg, answer.mm_per_deg)
         margin = np.minimum(check.margin_deg, 360.0)
         if check.snaps:
             first = check.snaps[0]
@@ -430,7 +430,7 @@ def write_path_page(design, answer, payload: dict, root) -> Path:
     """The interactive page: the verdict and the table, then the planned path frame by frame (as fk's page)."""
     from ..analysis.bifurcation import margins_and_snaps
     from ..analysis.safe_path import PAGE_STEP_DEG, PAGE_STEP_MM, page_kinematics
-    from .html import figure_html, html_table, path_figure, verdict_html, write_page
+    from .html import along_the_path, figure_html, html_table, path_figure, verdict_html, write_page
 
     folder = report_dir(root, design.name)
     sections = [verdict_html(payload["verdict"], HEADLINE_HEADER, headline_rows(payload))]
@@ -441,6 +441,6 @@ def write_path_page(design, answer, payload: dict, root) -> Path:
     margin, snaps = margins_and_snaps(fk)
     which = "planned" if shown is answer.path and answer.status != "straight" else "straight"
     sections.append(("Along the path", figure_html(path_figure(
-        design, labels, fk, margin, snaps, f"{design.name}: the {which} path, frame by frame ({answer.mechanics} model)"),
-        "path")))
+        design, labels, fk, margin, snaps, f"{design.name}: the {which} path, frame by frame ({answer.mechanics} model)",
+        along_the_path(fk, answer.mm_per_deg)), "path")))
     return write_page(folder / f"{report_name(payload)}.html", f"Safe path: {design.name}", sections, payload)

@@ -5,6 +5,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -204,3 +205,62 @@ def test_names_from_a_design_file_reach_a_page_as_text_never_as_code(tmp_path, c
     written = (tmp_path / page).read_text()
     assert "alert(3)" in written or "alert(4)" in written  # the names are there, as text
     assert_runs_only_its_own_code(tmp_path / page)
+
+
+def _plotly_figure(text: str, div: str) -> tuple[list[dict], dict]:
+    """The traces and layout a page hands ``Plotly.newPlot`` for ``div``."""
+    start = re.search(r'Plotly\.newPlot\(\s*"' + re.escape(div) + r'",\s*', text).end()
+    decoder = json.JSONDecoder()
+    traces, end = decoder.raw_decode(text, start)
+    layout, _ = decoder.raw_decode(text, text.index("{", end))
+    return traces, layout
+
+
+def _values(array) -> np.ndarray:
+    """A plotly array as numbers: a list, or the typed array plotly writes numpy's as ({"dtype", "bdata"})."""
+    if isinstance(array, dict):
+        import base64
+
+        return np.frombuffer(base64.b64decode(array["bdata"]), dtype=np.dtype(array["dtype"])).astype(float)
+    return np.array(array, dtype=float)
+
+
+def _margin_axis(text: str) -> tuple[np.ndarray, str, list[str], list[tuple[str, float]]]:
+    """The path view's margin against its x axis: the x of each waypoint, the axis title, the slider's labels, and
+    each snap's line (the waypoint it comes before, its x)."""
+    traces, layout = _plotly_figure(text, "path")
+    margin = next(t for t in traces if t.get("name") == "snap margin [deg]")
+    snaps = [(t["name"].split(":")[0].removeprefix("snap before "), float(_values(t["x"])[0])) for t in traces
+             if t.get("name", "").startswith("snap before ")]
+    return (_values(margin["x"]), layout["xaxis"]["title"]["text"],
+            [step["label"].removesuffix(" (just snapped)") for step in layout["sliders"][0]["steps"]], snaps)
+
+
+def test_the_path_views_x_axis_is_the_quantity_its_slider_shows(tmp_path):
+    """A turn through a snap: the margin's x axis is the rotation the slider names each frame by ("185 deg"), the
+    snap drawn between the frames it falls between; a path of named configurations (fk --configs) or a planned
+    path: the length along it in cannula path's metric [mm], recomputed from the joint values."""
+    from cannula_cli.specs.loading import load_design
+
+    _run(tmp_path, "bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4")
+    x, title, labels, snaps = _margin_axis((tmp_path / "webster2008" / "bifurcation_sweep.html").read_text())
+    assert title == "rotation of tube 2 (wire) against tube 1 (tube) [deg]"
+    assert labels[0] == "home" and x[1:] == pytest.approx([float(label.removesuffix(" deg")) for label in labels[1:]])
+    assert snaps and all(x[labels.index(label) - 1] <= at <= x[labels.index(label)] for label, at in snaps)
+
+    configs = ROOT / "examples" / "three_tube_path.csv"
+    payload = _run(tmp_path, "fk", DESIGNS / "three_tube.toml", "--configs", configs)
+    x, title, labels, snaps = _margin_axis(Path(payload["page"]).read_text())
+    assert title == "length along the path [mm] (0.2 mm per deg of rotation)"
+    home = load_design(DESIGNS / "three_tube.toml").joints.home
+    joints = np.vstack([np.concatenate([home.rho_mm, home.alpha_deg])]
+                       + [np.loadtxt(configs, delimiter=",", skiprows=1, usecols=range(1, 7))[:, [0, 2, 4, 1, 3, 5]]])
+    steps = np.diff(joints, axis=0) * np.array([1, 1, 1, 0.2, 0.2, 0.2])
+    assert labels[0] == "home" and x == pytest.approx(np.concatenate([[0.0], np.cumsum(np.linalg.norm(steps, axis=1))]))
+    assert len(snaps) == len(payload["snaps"]) and len({at for _, at in snaps}) == len(snaps)  # two in one segment apart
+    assert all(x[labels.index(label) - 1] <= at <= x[labels.index(label)] for label, at in snaps)
+
+    payload = _run(tmp_path, "path", DESIGNS / "webster2008.toml", "--to", "30,0,40,270")
+    x, title, labels, _ = _margin_axis(Path(payload["page"]).read_text())
+    assert title == "length along the path [mm] (0.2 mm per deg of rotation)"
+    assert x[0] == 0.0 and np.all(np.diff(x) >= 0) and x[-1] == pytest.approx(payload["path"]["length"])
