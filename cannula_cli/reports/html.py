@@ -65,18 +65,22 @@ def _tube_surface(p: np.ndarray, R: np.ndarray, radius: float) -> tuple[np.ndarr
     return vertices, triangles
 
 
-def _scene(points: np.ndarray, frame: str = "base frame") -> dict:
-    """A 3-D scene to scale around ``points`` (K, 3) [mm]: every axis spans the same length, so that a millimetre
-    is as long along each; the grid lines are the scale."""
+def _scene(points: np.ndarray, frame: str = "base frame", tight: bool = False) -> dict:
+    """A 3-D scene to scale around ``points`` (K, 3) [mm]: a millimetre as long along each axis; the grid lines are
+    the scale. A cube as long as the longest span, or ``tight``: each axis as long as its data (at least 0.4 of the
+    longest, so that it reads as 3-D), so that a flat cloud of points (a workspace) spreads over the scene."""
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     points = points[np.all(np.isfinite(points), axis=1)]
     low, high = (points.min(axis=0), points.max(axis=0)) if len(points) else (np.zeros(3), np.ones(3))
-    half = 0.55 * max(float(np.max(high - low)), 1.0)
+    span = np.maximum(high - low, 1.0)
+    half = 0.55 * (np.maximum(span, 0.4 * span.max()) if tight else np.full(3, span.max()))
     middle = 0.5 * (low + high)
     axis = dict(showbackground=True, backgroundcolor="#f6f6f6", gridcolor="#d0d0d0")
-    return dict(**{f"{a}axis": dict(title=f"{a} [mm] ({frame})" if a == "x" else f"{a} [mm]", range=[m - half, m + half], **axis)
-                   for a, m in zip("xyz", middle)},
-                aspectmode="cube", camera=dict(eye=dict(x=1.7, y=-1.7, z=0.9), up=dict(x=0, y=0, z=1)))
+    shape = (dict(aspectmode="manual", aspectratio=dict(zip("xyz", (half / half.max()).tolist())),
+                  camera=dict(eye=dict(x=1.1, y=-1.1, z=0.7), up=dict(x=0, y=0, z=1))) if tight else
+             dict(aspectmode="cube", camera=dict(eye=dict(x=1.7, y=-1.7, z=0.9), up=dict(x=0, y=0, z=1))))
+    return dict(**{f"{a}axis": dict(title=f"{a} [mm] ({frame})" if a == "x" else f"{a} [mm]", range=[m - h, m + h], **axis)
+                   for a, m, h in zip("xyz", middle, half)}, **shape)
 
 
 def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
@@ -337,7 +341,7 @@ def workspace_figure(workspace, title: str):
     fig.add_trace(go.Scatter3d(x=tip[snapped, 0], y=tip[snapped, 1], z=tip[snapped, 2], mode="markers",
                                name="a snap on the way from home (ringed)", hoverinfo="skip",
                                marker=dict(size=HOVER_MARKER_PX + 4, color="#e41a1c", symbol="circle-open")))
-    fig.update_layout(title=title, scene=_scene(tip), height=600, margin=dict(l=0, r=0, t=50, b=0),
+    fig.update_layout(title=title, scene=_scene(tip, tight=True), height=600, margin=dict(l=0, r=0, t=50, b=0),
                       legend=dict(font=dict(size=10), x=0.0, y=1.0))
     return fig
 

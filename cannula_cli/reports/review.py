@@ -191,7 +191,9 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
     verdict = "pass" if review.passed else "fail"
     sections = [("Summary", note_html(f'{verdict.upper()}: {sum(r.passed for r in review.rules)} of '
                                       f'{len(review.rules)} design rules pass ({review.mechanics} model, parameters '
-                                      f'{payload["parameters_source"]}).', verdict) + html_table(RULE_HEADER, rule_rows(review)))]
+                                      f'{payload["parameters_source"]}).', verdict)
+                            + note_html("Key numbers: " + "; ".join(key_facts(review, payload)) + ".")
+                            + html_table(RULE_HEADER, rule_rows(review)))]
     shapes = named_shapes(review)
     sections.append(("Shapes at the named configurations",
                      figure_html(shapes_figure(design, shapes, f"{design.name}: the named configurations to scale, each "
@@ -222,6 +224,28 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
     return write_page(folder / "review.html", f"Design review: {design.name}", sections, data)
 
 
+def key_facts(review: Review, payload: dict, strong=str, code=str) -> list[str]:
+    """The review's key numbers in words, as its summary and its page give them (``strong`` and ``code`` mark
+    what markdown sets in bold and as code)."""
+    facts = []
+    if payload["critical_overlap_words"] is not None:
+        facts.append(f"critical overlap {payload['critical_overlap_words']}")
+    if review.snap_free_within_limits is not None:
+        facts.append("snap-free within the joint limits" if review.snap_free_within_limits else strong("snaps within the joint limits"))
+    if review.strains:
+        worst = min(review.strains, key=lambda s: s.margin)
+        facts.append(f"least strain margin {100 * worst.margin:.2f} % (tube {worst.tube + 1}, section {worst.section + 1})")
+    if review.tolerance is not None and "beta_per_m" in review.tolerance.contributions:
+        beta = review.tolerance.parameter("beta_per_m")
+        facts.append(f"beta {beta.low:.1f} to {beta.high:.1f} 1/m from the tolerances, dominated by "
+                     f"{review.tolerance.dominant_words('beta_per_m')}")
+    ext = review.workspace.extent_mm
+    facts.append("tip workspace x " + ", y ".join(f"{lo:.0f} to {hi:.0f}" for lo, hi in (ext["x"], ext["y"])) + f", z {ext['z'][0]:.0f} to {ext['z'][1]:.0f} mm")
+    for path, c in review.calibrations:
+        facts.append(f"calibrated on {code(Path(path).name)}: mean tip error {c.before.mean_tip_mm:.2f} -> {c.after.mean_tip_mm:.2f} mm")
+    return facts
+
+
 def write_review(review: Review, root) -> Path:
     design = review.design
     folder = report_dir(root, design.name)
@@ -245,22 +269,7 @@ def write_review(review: Review, root) -> Path:
                f"(the rules of `cannula check`).", ""]
     summary.append(table(RULE_HEADER, [[rule, "**FAIL**" if result == "FAIL" else result, numbers]
                                        for rule, result, numbers in rule_rows(review)]))
-    facts = []
-    if payload["critical_overlap_words"] is not None:
-        facts.append(f"critical overlap {payload['critical_overlap_words']}")
-    if review.snap_free_within_limits is not None:
-        facts.append("snap-free within the joint limits" if review.snap_free_within_limits else "**snaps within the joint limits**")
-    if review.strains:
-        worst = min(review.strains, key=lambda s: s.margin)
-        facts.append(f"least strain margin {100 * worst.margin:.2f} % (tube {worst.tube + 1}, section {worst.section + 1})")
-    if review.tolerance is not None and "beta_per_m" in review.tolerance.contributions:
-        beta = review.tolerance.parameter("beta_per_m")
-        facts.append(f"beta {beta.low:.1f} to {beta.high:.1f} 1/m from the tolerances, dominated by "
-                     f"{review.tolerance.dominant_words('beta_per_m')}")
-    ext = review.workspace.extent_mm
-    facts.append("tip workspace x " + ", y ".join(f"{lo:.0f} to {hi:.0f}" for lo, hi in (ext["x"], ext["y"])) + f", z {ext['z'][0]:.0f} to {ext['z'][1]:.0f} mm")
-    for path, c in review.calibrations:
-        facts.append(f"calibrated on `{Path(path).name}`: mean tip error {c.before.mean_tip_mm:.2f} -> {c.after.mean_tip_mm:.2f} mm")
+    facts = key_facts(review, payload, strong=lambda text: f"**{text}**", code=lambda text: f"`{text}`")
     summary += ["", "Key numbers: " + "; ".join(facts) + "."]
 
     params = payload["parameters"]

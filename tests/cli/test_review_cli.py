@@ -163,6 +163,12 @@ def test_the_page_opens_offline_and_has_the_reports_numbers(reviewed):
     tables = _html_tables(text)
     assert tables[0] == _markdown_table(markdown, "## Summary")
     assert tables[1] == _markdown_table(markdown, "## Shapes at the named configurations")
+    # the page states the report's verdict in words: pass or fail, and its key numbers (snapping among them)
+    import html
+
+    notes = [html.unescape(n) for n in re.findall(r'<p class="[a-z]+">(.*?)</p>', text.split("</section>")[0], re.S)]
+    key = next(line for line in markdown.splitlines() if line.startswith("Key numbers: "))
+    assert notes[0].startswith(("PASS: ", "FAIL: ")) and key.replace("**", "").replace("`", "") in notes
     # the snap map's hover values are the bifurcation command's JSON cells
     entry = next(e for e in data["snap_maps"][0]["map"] if e["snap_alpha_deg"] is not None)
     assert {"l2_mm", "snap_alpha_deg", "return_alpha_deg", "energy_released_mJ", "tip_jump_mm",
