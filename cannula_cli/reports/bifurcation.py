@@ -155,12 +155,11 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, s
         ax.axvline(cf.critical_overlap_mm, color="grey", ls=":", label=f"critical overlap {cf.critical_overlap_mm:.1f} mm")
     notes = []
     if cf is None and l2.size:
-        notes.append("no closed form: the corrected eq. (11) holds for two tubes of one curved section each")
         bracket = overlap_bracket(snap_map)
         if bracket is not None and bracket[0] is not None:
             ax.axvline(bracket[1], color="grey", ls=":", label=f"shortest swept overlap that snaps, {bracket[1]:.1f} mm")
-        notes.append("critical overlap " + critical_overlap_words(snap_map, cf))
-        notes.append(_monotone_words(l2, up))
+        no_closed_form, monotone = closed_form_notes(snap_map)
+        notes += [no_closed_form, "critical overlap " + critical_overlap_words(snap_map, cf), monotone]
     if fit is not None:
         ax.plot(fit.l2_mm, fit.observed_deg, "k^", label="observed snaps")
     ax.axhline(180, color="grey", lw=0.5, label="180 deg, where the closed form's snaps begin")
@@ -193,6 +192,22 @@ def plot_snap_map(design, snap_map: SnapMap, path, fit: BetaFit | None = None, s
         ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, frameon=False)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def closed_form_notes(snap_map: SnapMap) -> list[str]:
+    """What a snap map without the closed form says in words beside its critical overlap: why there is none, and
+    what its curve does that the closed form's would not (empty where it is monotone); none with a closed form."""
+    if snap_map.closed_form is not None or not snap_map.entries:
+        return []
+    l2 = np.array([e.l2_mm for e in snap_map.entries])
+    up = np.array([e.snap_alpha_deg for e in snap_map.entries])
+    return ["no closed form: the corrected eq. (11) holds for two tubes of one curved section each", _monotone_words(l2, up)]
+
+
+def snap_map_words(snap_map: SnapMap, snap: dict) -> str:
+    """A snap map's critical overlap and what its figure notes, as a sentence for a page."""
+    words = "; ".join(n for n in [f"critical overlap {snap['critical_overlap_words']}"] + closed_form_notes(snap_map) if n)
+    return words[0].upper() + words[1:] + "."
 
 
 def _monotone_words(l2_mm, snap_deg) -> str:
@@ -494,17 +509,17 @@ def write_bifurcation_page(design, snap_map: SnapMap | None, payload: dict, root
     hoverable, and the turn through the snap of the overlap that releases the most energy, frame by frame; the
     fitted curve over the observed snaps, each with its residual on hover."""
     from ..analysis.bifurcation import snap_sweep
-    from .html import (along_the_turn, beta_fit_figure, figure_html, html_table, path_figure, snap_map_figure,
-                       verdict_html, write_page)
+    from .html import (along_the_turn, beta_fit_figure, figure_html, html_table, note_html, path_figure,
+                       snap_map_figure, verdict_html, write_page)
     from .markdown import report_dir
 
     folder = report_dir(root, design.name)
     snap = None if snap_map is None else snap_map_payload(design, snap_map)
     sections = [verdict_html(*bifurcation_headline(snap, fit, fit_info))]
     if snap_map is not None:
-        sections.append(("Snap map", figure_html(snap_map_figure(snap, f"{design.name}: where {snap['rotate']} snaps "
-                                                                       f"against {snap['against']} ({snap['mechanics']} model)"),
-                                                 "snap-map")))
+        sections.append(("Snap map", note_html(snap_map_words(snap_map, snap)) + figure_html(snap_map_figure(
+            snap, f"{design.name}: where {snap['rotate']} snaps against {snap['against']} ({snap['mechanics']} model)"),
+            "snap-map")))
         sweep = snap_sweep(design, snap_map)
         if sweep is not None:
             sections.append(("Turning through a snap", figure_html(path_figure(

@@ -8,7 +8,7 @@ import numpy as np
 from matplotlib.patches import Circle, Rectangle
 
 from ..analysis.review import Review, model_parameters
-from .bifurcation import plot_snap_map, snap_map_payload
+from .bifurcation import plot_snap_map, snap_map_payload, snap_map_words
 from .calibration import plot_residuals, plot_worst_shapes
 from .figures import TUBE_COLOURS, ShownShape, save_figure, plot_shapes, plt
 from .fk import CONFIGURATION_HEADER, configuration_record, configuration_rows
@@ -209,7 +209,7 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
             f"{design.name}: {sweep['rotate']} turned at {sweep['l2_mm']:.1f} mm overlap ({review.sweep.fk.mechanics} model)",
             along_the_turn(design, review.sweep)), "path")))
     for m, snap in zip(review.snap_maps, snaps):
-        sections.append((f"Snap map, {snap['rotate']} against {snap['against']}", figure_html(snap_map_figure(
+        sections.append((f"Snap map, {snap['rotate']} against {snap['against']}", note_html(snap_map_words(m, snap)) + figure_html(snap_map_figure(
             snap, f"{design.name}: where {snap['rotate']} snaps against {snap['against']} ({snap['mechanics']} model)"),
             f"snap-map-{m.rotate + 1}-{m.against + 1}")))
     w = payload["workspace"]
