@@ -421,7 +421,7 @@ class SnapSweep:
     path: JointPath  # commanded joint values
     fk: ForwardKinematics
     margin_deg: np.ndarray  # (W,) the smallest rotation of one tube, the others held, before its branch ends (inf: none)
-    snaps: list[dict]  # after_waypoint, alpha_deg (commanded), energy_released_mJ, tip_jump_mm
+    snaps: list[dict]  # after_waypoint, fraction (of that segment), alpha_deg (commanded), energy_released_mJ, tip_jump_mm
 
 
 def snap_sweep(design: Design, snap_map: SnapMap, step_deg: float = SWEEP_STEP_DEG) -> SnapSweep | None:

@@ -11,6 +11,7 @@ same payload the command prints with ``--json``. Figures:
   marked with its energy and tip jump, the snap margin along the way;
 - ``snap_map_figure``: snap angles over the curved overlap, hoverable, the
   closed form beside the continuation;
+- ``beta_fit_figure``: observed snaps over the fitted closed form and its band;
 - ``workspace_figure``: tips coloured by their snap margin;
 - ``measurements_figure``: measured points against the prediction before and
   after calibration, error vectors magnified;
@@ -22,6 +23,7 @@ from __future__ import annotations
 import html
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -33,6 +35,7 @@ SLIDER_POINT_MM = 2.0  # backbone samples of the path's frames: about one every 
 ERROR_MAGNIFICATION_LIMIT = 1000.0
 SNAP_COLOURS = ["#e7298a", "#1b9e77", "#7570b3", "#e6ab02", "#a6761d", "#666666"]  # one per snap on a path
 SNAP_DASHES = ["dash", "dot", "dashdot"]
+HOVER_MARKER_PX = 6  # the smallest 3-D marker: one a pointer finds to hover (the predictions ring it, 4 px wider)
 MAX_SHAPES = 8  # configurations drawn as surfaces on one page (each a few hundred kB)
 FIGURE_CONFIG = {"displaylogo": False, "responsive": True}
 
@@ -62,22 +65,26 @@ def _tube_surface(p: np.ndarray, R: np.ndarray, radius: float) -> tuple[np.ndarr
     return vertices, triangles
 
 
-def _scene(points: np.ndarray, frame: str = "base frame") -> dict:
-    """A 3-D scene to scale around ``points`` (K, 3) [mm]: every axis spans the same length, so that a millimetre
-    is as long along each; the grid lines are the scale."""
+def _scene(points: np.ndarray, frame: str = "base frame", tight: bool = False) -> dict:
+    """A 3-D scene to scale around ``points`` (K, 3) [mm]: a millimetre as long along each axis; the grid lines are
+    the scale. A cube as long as the longest span, or ``tight``: each axis as long as its data (at least 0.4 of the
+    longest, so that it reads as 3-D), so that a flat cloud of points (a workspace) spreads over the scene."""
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     points = points[np.all(np.isfinite(points), axis=1)]
     low, high = (points.min(axis=0), points.max(axis=0)) if len(points) else (np.zeros(3), np.ones(3))
-    half = 0.55 * max(float(np.max(high - low)), 1.0)
+    span = np.maximum(high - low, 1.0)
+    half = 0.55 * (np.maximum(span, 0.4 * span.max()) if tight else np.full(3, span.max()))
     middle = 0.5 * (low + high)
     axis = dict(showbackground=True, backgroundcolor="#f6f6f6", gridcolor="#d0d0d0")
-    return dict(**{f"{a}axis": dict(title=f"{a} [mm] ({frame})" if a == "x" else f"{a} [mm]", range=[m - half, m + half], **axis)
-                   for a, m in zip("xyz", middle)},
-                aspectmode="cube", camera=dict(eye=dict(x=1.7, y=-1.7, z=0.9), up=dict(x=0, y=0, z=1)))
+    shape = (dict(aspectmode="manual", aspectratio=dict(zip("xyz", (half / half.max()).tolist())),
+                  camera=dict(eye=dict(x=1.1, y=-1.1, z=0.7), up=dict(x=0, y=0, z=1))) if tight else
+             dict(aspectmode="cube", camera=dict(eye=dict(x=1.7, y=-1.7, z=0.9), up=dict(x=0, y=0, z=1))))
+    return dict(**{f"{a}axis": dict(title=f"{a} [mm] ({frame})" if a == "x" else f"{a} [mm]", range=[m - h, m + h], **axis)
+                   for a, m, h in zip("xyz", middle, half)}, **shape)
 
 
 def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
-    """The backbones (label, ``core.kinematics.Shape``) to scale: each tube a surface of its outer diameter from
+    """The backbones (``figures.ShownShape`` items, or (label, Shape) pairs) to scale: each tube a surface of its outer diameter from
     the base to its distal end, the tip marked; one legend entry per configuration and tube."""
     go = _plotly()
     fig = go.Figure()
@@ -87,8 +94,8 @@ def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
         title += f"<br><sup>{len(merged)} configurations, drawn as lines (their width: the tube's diameter, not to scale)</sup>"
     widths = _line_widths(design)
     several = len(merged) > 1
-    for c, (label, shape) in enumerate(merged):
-        short = label.split(" (")[0]  # the name; the joint values a label may carry go to the hover
+    for c, shown in enumerate(merged):
+        label, shape, short = shown.described, shown.shape, shown.label  # the joint values go to the tip's hover
         for i, tube in enumerate(design.tubes):
             mask = shape.s <= shape.end_s[i] + 1e-9
             colour = TUBE_COLOURS[i % len(TUBE_COLOURS)]
@@ -106,10 +113,10 @@ def shapes_figure(design, shapes: list[tuple[str, object]], title: str):
         tip = shape.T_tip[:3, 3]
         # the name on hover, not as text beside the tip: many tips' names collide
         fig.add_trace(go.Scatter3d(x=[tip[0]], y=[tip[1]], z=[tip[2]], mode="markers", legendgroup="tips",
-                                   marker=dict(size=6, color="black", symbol="circle"), name="tips (hover for each)",
+                                   marker=dict(size=HOVER_MARKER_PX, color="black", symbol="circle"), name="tips (hover for each)",
                                    showlegend=c == 0, hovertext=f"{label}<br>tip ({tip[0]:.2f}, {tip[1]:.2f}, {tip[2]:.2f}) mm",
                                    hoverinfo="text"))
-    fig.update_layout(title=title, scene=_scene(np.concatenate([shape.p for _, shape in merged])),
+    fig.update_layout(title=title, scene=_scene(np.concatenate([shown.shape.p for shown in merged])),
                       legend=dict(font=dict(size=10), orientation="h", x=0.0, y=0.0, yanchor="top") if several
                       else dict(font=dict(size=10)), margin=dict(l=0, r=0, t=50, b=40), height=680)
     return fig
@@ -133,15 +140,47 @@ def _tube_lines(design, shape):
     return [p[s <= end + 1e-9] for end in shape.end_s]
 
 
-def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: list[dict], title: str):
+class PathAxis(NamedTuple):
+    """What the path view's right-hand panel counts along its x axis: the slider's own quantity, or the length
+    along the path: each waypoint's value (W,), the axis title, and a waypoint's value in words (a format)."""
+
+    values: np.ndarray
+    title: str
+    words: str
+
+
+def along_the_path(fk, mm_per_deg: float | None = None) -> PathAxis:
+    """The length along a path's waypoints in the joint-space metric of ``cannula path`` (``lengths_along``)."""
+    from ..analysis.safe_path import MM_PER_DEG, lengths_along
+
+    mm_per_deg = MM_PER_DEG if mm_per_deg is None else mm_per_deg
+    values = lengths_along([c.rho for c in fk.configurations], [np.degrees(c.alpha) for c in fk.configurations], mm_per_deg)
+    return PathAxis(values, f"length along the path [mm] ({mm_per_deg:g} mm per deg of rotation)",
+                    "{:.1f} mm along the path")
+
+
+def along_the_turn(design, sweep) -> PathAxis:
+    """The rotated tube's rotation against the other of a sweep through a snap (``analysis.bifurcation.SnapSweep``),
+    as its slider names the frames [deg]."""
+    alpha = sweep.path.alpha_deg
+    return PathAxis(alpha[:, sweep.rotate] - alpha[:, sweep.against],
+                    f"rotation of {_tube_label(design, sweep.rotate)} against {_tube_label(design, sweep.against)} [deg]",
+                    "turned {:.0f} deg")
+
+
+def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: list[dict], title: str,
+                along: PathAxis | None = None):
     """The robot along a joint path, one frame per waypoint with a slider; beside it the snap margin along the
-    way. A frame just after a snap says the energy it released and how far the tip jumped."""
+    way, against ``along`` (by default the length along the path). A frame just after a snap says the energy it
+    released and how far the tip jumped; each snap is drawn where it happened along the way."""
     from plotly.subplots import make_subplots
 
     go = _plotly()
     W = len(fk.configurations)
     n = len(design.tubes)
     widths = _line_widths(design)
+    along = along_the_path(fk) if along is None else along
+    x = np.asarray(along.values, dtype=float)
     margin = np.minimum(np.asarray(margin_deg, dtype=float), 360.0)
     after: dict[int, list[dict]] = {}  # the first waypoint past each snap: the snaps on the way there
     for s in snaps:
@@ -158,25 +197,26 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
                                    line=dict(color=TUBE_COLOURS[i % len(TUBE_COLOURS)], width=widths[i])), row=1, col=1)
     fig.add_trace(go.Scatter3d(x=tips[:1, 0], y=tips[:1, 1], z=tips[:1, 2], mode="lines", name="the tip's path",
                                line=dict(color="#888888", width=2, dash="dot")), row=1, col=1)
-    x = np.arange(W)
     fig.add_trace(go.Scatter(x=x, y=margin, mode="lines+markers", name="snap margin [deg]", marker=dict(size=4),
                              line=dict(color="#1b9e77"),
-                             customdata=np.column_stack([labels, [margin_words(m) for m in margin]]),
-                             hovertemplate="%{customdata[0]}<br>%{customdata[1]}<extra></extra>"), row=1, col=2)
+                             text=[f"{label}<br>{along.words.format(v)}<br>{margin_words(m)}"
+                                   for label, v, m in zip(labels, x, margin)],
+                             hovertemplate="%{text}<extra></extra>"), row=1, col=2)
     for q, (k, s) in enumerate((k, s) for k, group in after.items() for s in group):
-        # a colour and dash of its own per snap, so that the legend tells them apart
-        fig.add_trace(go.Scatter(x=[k - 0.5, k - 0.5], y=[0.0, 360.0], mode="lines", showlegend=True,
-                                 name=f"snap before {labels[k]}: {_snap_words(s)}",
+        # where along the segment it snapped, a colour and dash of its own per snap, so that the legend tells them apart
+        at = x[k - 1] + s["fraction"] * (x[k] - x[k - 1])
+        fig.add_trace(go.Scatter(x=[at, at], y=[0.0, 360.0], mode="lines", showlegend=True,
+                                 name=f"snap before {labels[k]}: {_snap_words(s)}", hoverinfo="skip",
                                  line=dict(color=SNAP_COLOURS[q % len(SNAP_COLOURS)], width=2,
                                            dash=SNAP_DASHES[q // len(SNAP_COLOURS) % len(SNAP_DASHES)])), row=1, col=2)
-    fig.add_trace(go.Scatter(x=[0], y=[margin[0]], mode="markers", name="this waypoint",
+    fig.add_trace(go.Scatter(x=[x[0]], y=[margin[0]], mode="markers", name="this waypoint",
                              marker=dict(size=12, color="#d95f02", symbol="diamond")), row=1, col=2)
     marker_trace = len(fig.data) - 1
     frames, steps = [], []
     for k in range(W):
         data = [go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2]) for p in lines[k]]
         data.append(go.Scatter3d(x=tips[: k + 1, 0], y=tips[: k + 1, 1], z=tips[: k + 1, 2]))
-        data.append(go.Scatter(x=[k], y=[margin[k]]))
+        data.append(go.Scatter(x=[x[k]], y=[margin[k]]))
         label = labels[k] + (" (just snapped)" if k in after else "")
         frames.append(go.Frame(name=str(k), data=data, traces=list(range(n + 1)) + [marker_trace],
                                layout=dict(annotations=_frame_note(labels[k], after.get(k), margin[k]))))
@@ -191,9 +231,7 @@ def path_figure(design, labels: list[str], fk, margin_deg: np.ndarray, snaps: li
         sliders=[dict(active=0, steps=steps, currentvalue=dict(prefix="waypoint: "), pad=dict(t=110), x=0.02, len=0.94)],
         annotations=_frame_note(labels[0], after.get(0), margin[0]),
         legend=dict(font=dict(size=10), orientation="h", x=0.0, y=-0.45, xanchor="left", yanchor="top"))
-    every = max(1, int(np.ceil(W / 12)))  # the slider's labels on the axis, a dozen at most
-    fig.update_xaxes(title_text="waypoint (as the slider names it)", tickvals=list(x[::every]),
-                     ticktext=[labels[k] for k in x[::every]], tickangle=-45, row=1, col=2)
+    fig.update_xaxes(title_text=along.title, row=1, col=2)
     fig.update_yaxes(title_text="snap margin [deg] (360: none within a turn)", range=[0, 370], row=1, col=2)
     return fig
 
@@ -257,23 +295,53 @@ def snap_map_figure(snap_payload: dict, title: str):
     return fig
 
 
+def beta_fit_figure(fit_payload: dict, outside: np.ndarray, curves, names: tuple[str, str], title: str):
+    """The observed snaps (``reports.bifurcation.fit_payload``) over the fitted eq. (11) and the band of beta's
+    95 % interval (``curves``: overlaps [mm], the curve and the band's two edges [deg]); each snap's residual on
+    hover, those outside the band said so."""
+    go = _plotly()
+    fine, curve, low, high = curves
+    points = fit_payload["points"]
+    fig = go.Figure()
+    fig.add_trace(go.Scatter(x=fine, y=np.minimum(low, high), mode="lines", line=dict(width=0), hoverinfo="skip",
+                             showlegend=False))
+    fig.add_trace(go.Scatter(x=fine, y=np.maximum(low, high), mode="lines", line=dict(width=0), fill="tonexty",
+                             fillcolor="rgba(214, 39, 40, 0.15)", name=names[1], hoverinfo="skip"))
+    fig.add_trace(go.Scatter(x=fine, y=curve, mode="lines", line=dict(color="#d62728"), name=names[0], hoverinfo="skip"))
+    fig.add_trace(go.Scatter(
+        x=[q["l2_mm"] for q in points], y=[q["observed_deg"] for q in points], mode="markers", name="observed snaps",
+        marker=dict(size=9, color="black"),
+        text=[f"overlap {q['l2_mm']:.1f} mm<br>observed {q['observed_deg']:.1f} deg<br>residual (predicted minus "
+              f"observed) {q['residual_deg']:+.2f} deg" + ("<br>outside the band" if out else "")
+              for q, out in zip(points, outside)],
+        hovertemplate="%{text}<extra></extra>"))
+    fig.add_vline(x=fit_payload["critical_overlap_mm"], line=dict(color="#999999", dash="dash"),
+                  annotation_text=f"predicted critical overlap {fit_payload['critical_overlap_mm']:.1f} mm")
+    fig.update_layout(title=title, height=480, hovermode="closest", legend=dict(font=dict(size=10)),
+                      xaxis_title="curved overlap l2 [mm]", yaxis_title="relative rotation at the snap [deg]")
+    return fig
+
+
 def workspace_figure(workspace, title: str):
     """Tip positions coloured by snap margin, those reached through a snap marked."""
     go = _plotly()
     margin = np.minimum(workspace.margin_deg, 360.0) if workspace.margin_deg is not None else np.full(len(workspace.tip_mm), 360.0)
     tip = workspace.tip_mm
     fig = go.Figure()
-    fig.add_trace(go.Scatter3d(x=tip[:, 0], y=tip[:, 1], z=tip[:, 2], mode="markers", name="reached from home",
-                               marker=dict(size=4, color=margin, colorscale="Viridis", cmin=0, cmax=360,
-                                           colorbar=dict(title="snap margin [deg]", x=1.0)),
-                               customdata=np.column_stack([margin, workspace.rho_mm, workspace.alpha_deg]),
-                               text=[margin_words(m) for m in margin], hovertemplate="%{text}<extra></extra>"))
     snapped = workspace.snapped
+    words = [f"{margin_words(m)}<br>rho = [{', '.join(f'{v:.1f}' for v in r)}] mm, "
+             f"alpha = [{', '.join(f'{v:.1f}' for v in a)}] deg<br>"
+             f"tip ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) mm" + ("<br>a snap on the way from home" if s else "")
+             for m, r, a, p, s in zip(margin, workspace.rho_mm, workspace.alpha_deg, tip, snapped)]
+    fig.add_trace(go.Scatter3d(x=tip[:, 0], y=tip[:, 1], z=tip[:, 2], mode="markers", name="reached from home",
+                               marker=dict(size=HOVER_MARKER_PX, color=margin, colorscale="Viridis", cmin=0, cmax=360,
+                                           colorbar=dict(title="snap margin [deg]", x=1.0)),
+                               text=words, hovertemplate="%{text}<extra></extra>"))
     # a red ring round each sample reached through a snap (red is in no part of viridis), its colour left to show
     fig.add_trace(go.Scatter3d(x=tip[snapped, 0], y=tip[snapped, 1], z=tip[snapped, 2], mode="markers",
                                name="a snap on the way from home (ringed)", hoverinfo="skip",
-                               marker=dict(size=8, color="#e41a1c", symbol="circle-open")))
-    fig.update_layout(title=title, scene=_scene(tip), height=600, margin=dict(l=0, r=0, t=50, b=0),
+                               marker=dict(size=HOVER_MARKER_PX + 4, color="#e41a1c", symbol="circle-open")))
+    fig.update_layout(title=title, scene=_scene(tip, tight=True), height=600, margin=dict(l=0, r=0, t=50, b=0),
                       legend=dict(font=dict(size=10), x=0.0, y=1.0))
     return fig
 
@@ -321,15 +389,15 @@ def measurements_figure(result, title: str, scale: float | None = None):
     # the measured points small and grey, the predictions larger open rings around them: neither hides the other,
     # and each is big enough to hover
     fig.add_trace(go.Scatter3d(x=measured[:, 0], y=measured[:, 1], z=measured[:, 2], mode="markers", name="measured",
-                               marker=dict(size=4, color="#555555"), text=labels,
+                               marker=dict(size=HOVER_MARKER_PX, color="#555555"), text=labels,
                                hovertemplate="%{text}<br>measured (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
     fig.add_trace(go.Scatter3d(x=before[:, 0], y=before[:, 1], z=before[:, 2], mode="markers",
                                name=f"predicted before the fit (mean tip error {result.before.mean_tip_mm:.2f} mm)",
-                               marker=dict(size=7, color="#d95f02", symbol="diamond-open"), text=labels,
+                               marker=dict(size=HOVER_MARKER_PX + 4, color="#d95f02", symbol="diamond-open"), text=labels,
                                hovertemplate="%{text}<br>predicted before (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
     fig.add_trace(go.Scatter3d(x=after[:, 0], y=after[:, 1], z=after[:, 2], mode="markers",
                                name=f"predicted after the fit (mean tip error {result.after.mean_tip_mm:.2f} mm)",
-                               marker=dict(size=7, color="#1b9e77", symbol="circle-open"), text=labels,
+                               marker=dict(size=HOVER_MARKER_PX + 4, color="#1b9e77", symbol="circle-open"), text=labels,
                                hovertemplate="%{text}<br>predicted after (%{x:.2f}, %{y:.2f}, %{z:.2f}) mm<extra></extra>"))
     tips = after + scale * (measured - after)
     xs, ys, zs = (np.column_stack([after[:, k], tips[:, k], np.full(len(after), np.nan)]).ravel() for k in range(3))

@@ -8,9 +8,9 @@ import numpy as np
 from matplotlib.patches import Circle, Rectangle
 
 from ..analysis.review import Review, model_parameters
-from .bifurcation import plot_snap_map, snap_map_payload
+from .bifurcation import plot_snap_map, snap_map_payload, snap_map_words
 from .calibration import plot_residuals, plot_worst_shapes
-from .drawing import TUBE_COLOURS
+from .drawing import TUBE_COLOURS, ShownShape
 from .figures import save_figure, plot_shapes, plt
 from .fk import CONFIGURATION_HEADER, configuration_record, configuration_rows
 from .markdown import report_dir, table, write_report
@@ -174,9 +174,15 @@ def sweep_payload(review: Review) -> dict | None:
             "margin_deg": sweep.margin_deg.tolist(), "snaps": sweep.snaps}
 
 
+def named_shapes(review: Review) -> list[ShownShape]:
+    """The review's named configurations as its shape plots draw them, each with its joint values."""
+    return [ShownShape(name, fk.shape(len(fk.configurations) - 1), tuple(fk.configurations[-1].rho),
+                       tuple(np.degrees(fk.configurations[-1].alpha))) for name, fk in review.shapes.items()]
+
+
 def write_review_page(review: Review, root, payload: dict) -> Path:
     """The interactive review page (``reports.html``) beside review.md, from the same payload."""
-    from .html import (figure_html, html_table, measurements_figure, note_html, path_figure, shapes_figure,
+    from .html import (along_the_turn, figure_html, html_table, measurements_figure, note_html, path_figure, shapes_figure,
                        snap_map_figure, workspace_figure, write_page)
 
     design = review.design
@@ -186,8 +192,10 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
     verdict = "pass" if review.passed else "fail"
     sections = [("Summary", note_html(f'{verdict.upper()}: {sum(r.passed for r in review.rules)} of '
                                       f'{len(review.rules)} design rules pass ({review.mechanics} model, parameters '
-                                      f'{payload["parameters_source"]}).', verdict) + html_table(RULE_HEADER, rule_rows(review)))]
-    shapes = [(name, fk.shape(len(fk.configurations) - 1)) for name, fk in review.shapes.items()]
+                                      f'{payload["parameters_source"]}).', verdict)
+                            + note_html("Key numbers: " + "; ".join(key_facts(review, payload)) + ".")
+                            + html_table(RULE_HEADER, rule_rows(review)))]
+    shapes = named_shapes(review)
     sections.append(("Shapes at the named configurations",
                      figure_html(shapes_figure(design, shapes, f"{design.name}: the named configurations to scale, each "
                                                                 f"tube its outer diameter ({review.mechanics} model)"),
@@ -199,10 +207,10 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
                  "steps; move the slider to follow it.")
         sections.append(("Turning through a snap", note_html(words) + figure_html(path_figure(
             design, review.sweep.path.labels, review.sweep.fk, review.sweep.margin_deg, review.sweep.snaps,
-            f"{design.name}: {sweep['rotate']} turned at {sweep['l2_mm']:.1f} mm overlap ({review.sweep.fk.mechanics} model)"),
-            "path")))
+            f"{design.name}: {sweep['rotate']} turned at {sweep['l2_mm']:.1f} mm overlap ({review.sweep.fk.mechanics} model)",
+            along_the_turn(design, review.sweep)), "path")))
     for m, snap in zip(review.snap_maps, snaps):
-        sections.append((f"Snap map, {snap['rotate']} against {snap['against']}", figure_html(snap_map_figure(
+        sections.append((f"Snap map, {snap['rotate']} against {snap['against']}", note_html(snap_map_words(m, snap)) + figure_html(snap_map_figure(
             snap, f"{design.name}: where {snap['rotate']} snaps against {snap['against']} ({snap['mechanics']} model)"),
             f"snap-map-{m.rotate + 1}-{m.against + 1}")))
     w = payload["workspace"]
@@ -217,13 +225,34 @@ def write_review_page(review: Review, root, payload: dict) -> Path:
     return write_page(folder / "review.html", f"Design review: {design.name}", sections, data)
 
 
+def key_facts(review: Review, payload: dict, strong=str, code=str) -> list[str]:
+    """The review's key numbers in words, as its summary and its page give them (``strong`` and ``code`` mark
+    what markdown sets in bold and as code)."""
+    facts = []
+    if payload["critical_overlap_words"] is not None:
+        facts.append(f"critical overlap {payload['critical_overlap_words']}")
+    if review.snap_free_within_limits is not None:
+        facts.append("snap-free within the joint limits" if review.snap_free_within_limits else strong("snaps within the joint limits"))
+    if review.strains:
+        worst = min(review.strains, key=lambda s: s.margin)
+        facts.append(f"least strain margin {100 * worst.margin:.2f} % (tube {worst.tube + 1}, section {worst.section + 1})")
+    if review.tolerance is not None and "beta_per_m" in review.tolerance.contributions:
+        beta = review.tolerance.parameter("beta_per_m")
+        facts.append(f"beta {beta.low:.1f} to {beta.high:.1f} 1/m from the tolerances, dominated by "
+                     f"{review.tolerance.dominant_words('beta_per_m')}")
+    ext = review.workspace.extent_mm
+    facts.append("tip workspace x " + ", y ".join(f"{lo:.0f} to {hi:.0f}" for lo, hi in (ext["x"], ext["y"])) + f", z {ext['z'][0]:.0f} to {ext['z'][1]:.0f} mm")
+    for path, c in review.calibrations:
+        facts.append(f"calibrated on {code(Path(path).name)}: mean tip error {c.before.mean_tip_mm:.2f} -> {c.after.mean_tip_mm:.2f} mm")
+    return facts
+
+
 def write_review(review: Review, root) -> Path:
     design = review.design
     folder = report_dir(root, design.name)
     figures = {"tube set": plot_tube_set(review, folder / "review_tubes.png"),
                "workspace": plot_workspace(review, folder / "review_workspace.png")}
-    shapes = [(name, fk.shape(len(fk.configurations) - 1))
-              for name, fk in review.shapes.items()]
+    shapes = named_shapes(review)
     figures["shapes"] = plot_shapes(shapes, [t.name for t in design.tubes],
                                     f"{design.name}: shape at each named configuration ({review.mechanics} model)",
                                     folder / "review_shapes.png")
@@ -241,22 +270,7 @@ def write_review(review: Review, root) -> Path:
                f"(the rules of `cannula check`).", ""]
     summary.append(table(RULE_HEADER, [[rule, "**FAIL**" if result == "FAIL" else result, numbers]
                                        for rule, result, numbers in rule_rows(review)]))
-    facts = []
-    if payload["critical_overlap_words"] is not None:
-        facts.append(f"critical overlap {payload['critical_overlap_words']}")
-    if review.snap_free_within_limits is not None:
-        facts.append("snap-free within the joint limits" if review.snap_free_within_limits else "**snaps within the joint limits**")
-    if review.strains:
-        worst = min(review.strains, key=lambda s: s.margin)
-        facts.append(f"least strain margin {100 * worst.margin:.2f} % (tube {worst.tube + 1}, section {worst.section + 1})")
-    if review.tolerance is not None and "beta_per_m" in review.tolerance.contributions:
-        beta = review.tolerance.parameter("beta_per_m")
-        facts.append(f"beta {beta.low:.1f} to {beta.high:.1f} 1/m from the tolerances, dominated by "
-                     f"{review.tolerance.dominant_words('beta_per_m')}")
-    ext = review.workspace.extent_mm
-    facts.append("tip workspace x " + ", y ".join(f"{lo:.0f} to {hi:.0f}" for lo, hi in (ext["x"], ext["y"])) + f", z {ext['z'][0]:.0f} to {ext['z'][1]:.0f} mm")
-    for path, c in review.calibrations:
-        facts.append(f"calibrated on `{Path(path).name}`: mean tip error {c.before.mean_tip_mm:.2f} -> {c.after.mean_tip_mm:.2f} mm")
+    facts = key_facts(review, payload, strong=lambda text: f"**{text}**", code=lambda text: f"`{text}`")
     summary += ["", "Key numbers: " + "; ".join(facts) + "."]
 
     params = payload["parameters"]

@@ -290,6 +290,7 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
+    from ..analysis.safe_path import lengths_along
     from ..core.forward import snap_tips
     from .figures import save_figure
 
@@ -348,8 +349,7 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
     fig, ax = plt.subplots(figsize=(7.5, 4.4))
     top = 0.0
     for label, check, colour, style in paths:
-        metric = np.concatenate([check.sample_rho_mm, check.sample_alpha_deg * answer.mm_per_deg], axis=1)
-        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(metric, axis=0), axis=1))])
+        along = lengths_along(check.sample_rho_mm, check.sample_alpha_deg, answer.mm_per_deg)
         margin = np.minimum(check.margin_deg, 360.0)
         if check.snaps:
             first = check.snaps[0]
@@ -370,7 +370,10 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
     fig.tight_layout()
     out.append(("Snap margin along the paths", save_figure(fig, folder / f"{name}_margin.png")))
 
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 4.6))
+    tips = np.concatenate([check.tip_mm for _, check, _, _ in paths])
+    # each panel as wide as its data at one scale, the two side by side (compressed: no gap between them)
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 4.6), layout="compressed",
+                             gridspec_kw={"width_ratios": np.maximum(np.ptp(tips[:, :2], axis=0), 1.0).tolist()})
     for ax, (i, j) in zip(axes, ((0, 2), (1, 2))):
         for q, (label, check, colour, style) in enumerate(paths):
             ax.plot(check.tip_mm[:, i], check.tip_mm[:, j], style, color=colour, lw=2, label=f"tip along the {label}")
@@ -389,9 +392,8 @@ def write_path_figures(design, answer, folder: Path, name: str) -> list[tuple[st
         ax.set_aspect("equal", adjustable="box")  # to scale, the panel as wide as its data
     handles, labels = axes[0].get_legend_handles_labels()
     seen = dict(zip(labels, handles))
-    fig.legend(list(seen.values()), list(seen.keys()), loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.legend(list(seen.values()), list(seen.keys()), loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(f"{design.name}: the tip's trajectory along the paths ({answer.mechanics} model)", fontsize=10)
-    fig.tight_layout(rect=(0, 0.1, 1, 0.95))
     out.append(("The tip's trajectory", save_figure(fig, folder / f"{name}_tip.png")))
     plt.close("all")
     return out
@@ -428,7 +430,7 @@ def write_path_page(design, answer, payload: dict, root) -> Path:
     """The interactive page: the verdict and the table, then the planned path frame by frame (as fk's page)."""
     from ..core.differential import margins_and_snaps
     from ..analysis.safe_path import PAGE_STEP_DEG, PAGE_STEP_MM, page_kinematics
-    from .html import figure_html, html_table, path_figure, verdict_html, write_page
+    from .html import along_the_path, figure_html, html_table, path_figure, verdict_html, write_page
 
     folder = report_dir(root, design.name)
     sections = [verdict_html(payload["verdict"], HEADLINE_HEADER, headline_rows(payload))]
@@ -439,6 +441,6 @@ def write_path_page(design, answer, payload: dict, root) -> Path:
     margin, snaps = margins_and_snaps(fk)
     which = "planned" if shown is answer.path and answer.status != "straight" else "straight"
     sections.append(("Along the path", figure_html(path_figure(
-        design, labels, fk, margin, snaps, f"{design.name}: the {which} path, frame by frame ({answer.mechanics} model)"),
-        "path")))
+        design, labels, fk, margin, snaps, f"{design.name}: the {which} path, frame by frame ({answer.mechanics} model)",
+        along_the_path(fk, answer.mm_per_deg)), "path")))
     return write_page(folder / f"{report_name(payload)}.html", f"Safe path: {design.name}", sections, payload)

@@ -1,10 +1,11 @@
-"""`--html` on fk, bifurcation, calibrate and diagnose: a page beside the report that loads nothing from the network
+"""`--html` on fk, bifurcation, path, calibrate and diagnose: a page beside the report that loads nothing from the network
 and carries the numbers the command prints with --json (the browser checks are in tests/browser)."""
 
 import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -12,6 +13,7 @@ from cannula_cli.cli.app import app
 from tests.conftest import DESIGNS, ROOT
 
 MEASURED = ROOT / "examples" / "webster2008_measured.csv"
+SNAPS = ROOT / "tests" / "data" / "table1_bifurcation.csv"
 
 
 def _page(folder, name):
@@ -34,6 +36,8 @@ CASES = [
      ["shapes", "path"]),
     ("bifurcation", ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4"], "webster2008/bifurcation_sweep.html",
      ["snap-map", "path"]),
+    ("bifurcation-fit", ["bifurcation", DESIGNS / "webster2008.toml", "--fit", SNAPS],
+     "webster2008/bifurcation_fit_table1_bifurcation.html", ["beta-fit"]),
     ("path", ["path", DESIGNS / "webster2008.toml", "--to", "30,0,40,270"], "webster2008/path_home_to_30_0_40_270.html",
      ["path"]),
     pytest.param("calibrate", ["calibrate", DESIGNS / "webster2008.toml", MEASURED], "webster2008/calibration_webster2008_measured.html",
@@ -43,7 +47,8 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("command, args, page, figures", CASES, ids=["fk", "bifurcation", "path", "calibrate", "diagnose"])
+@pytest.mark.parametrize("command, args, page, figures", CASES,
+                         ids=[case.values[0] if hasattr(case, "values") else case[0] for case in CASES])
 def test_the_page_carries_the_commands_numbers(tmp_path, command, args, page, figures):
     payload = _run(tmp_path, *args)
     assert payload["page"] == str(tmp_path / page)
@@ -82,6 +87,8 @@ VERDICT_CASES = [
      "18 configurations under the transmission model"),
     ("bifurcation", ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4"], "webster2008/bifurcation_sweep",
      "Tube 2 (wire) snaps against tube 1 (tube)"),
+    ("bifurcation-fit", ["bifurcation", DESIGNS / "webster2008.toml", "--fit", SNAPS],
+     "webster2008/bifurcation_fit_table1_bifurcation", "Beta fitted to 7 observed snaps"),
     ("path", ["path", DESIGNS / "webster2008.toml", "--to", "30,0,40,270"], "webster2008/path_home_to_30_0_40_270",
      "Safe path found: 4 waypoints"),
     pytest.param("calibrate", ["calibrate", DESIGNS / "webster2008.toml", MEASURED],
@@ -108,10 +115,18 @@ def test_the_page_opens_with_the_reports_verdict_and_headline_table(tmp_path, co
     assert rows and all(len(row) > 1 for row in rows)
 
 
-def test_a_page_without_a_sweep_is_refused(tmp_path):
-    result = CliRunner().invoke(app, ["bifurcation", str(DESIGNS / "webster2008.toml"), "--fit",
-                                      str(ROOT / "tests" / "data" / "table1_bifurcation.csv"), "--html"])
-    assert result.exit_code == 2 and "--html" in result.output and "--sweep" in result.output
+def test_a_sweep_and_a_fit_open_with_one_verdict_of_both(tmp_path):
+    """bifurcation --sweep --fit: the report and its page open with the sweep's verdict and then the fit's, their
+    rows one table, cell for cell the same."""
+    args = ["bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "8", "--fit", SNAPS]
+    result = CliRunner().invoke(app, [str(a) for a in args] + ["--html", "--report", "-q", "--reports-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    stem = tmp_path / "webster2008" / "bifurcation_sweep_fit_table1_bifurcation"
+    sentence, rows = _markdown_verdict(stem.with_suffix(".md").read_text())
+    assert sentence.startswith("Tube 2 (wire) snaps against tube 1 (tube)") and " Beta fitted to 7 observed snaps" in sentence
+    names = [row[0] for row in rows]
+    assert "critical overlap" in names and "beta fitted [1/m] (95 % interval)" in names
+    assert (sentence, rows) == _page_verdict(stem.with_suffix(".html").read_text())
 
 
 HOSTILE = ['tube<script>alert(3)</script>', 'wire" onmouseover="alert(4)" x="', "a & b </script><img src=x onerror=alert(5)>"]
@@ -190,3 +205,62 @@ def test_names_from_a_design_file_reach_a_page_as_text_never_as_code(tmp_path, c
     written = (tmp_path / page).read_text()
     assert "alert(3)" in written or "alert(4)" in written  # the names are there, as text
     assert_runs_only_its_own_code(tmp_path / page)
+
+
+def _plotly_figure(text: str, div: str) -> tuple[list[dict], dict]:
+    """The traces and layout a page hands ``Plotly.newPlot`` for ``div``."""
+    start = re.search(r'Plotly\.newPlot\(\s*"' + re.escape(div) + r'",\s*', text).end()
+    decoder = json.JSONDecoder()
+    traces, end = decoder.raw_decode(text, start)
+    layout, _ = decoder.raw_decode(text, text.index("{", end))
+    return traces, layout
+
+
+def _values(array) -> np.ndarray:
+    """A plotly array as numbers: a list, or the typed array plotly writes numpy's as ({"dtype", "bdata"})."""
+    if isinstance(array, dict):
+        import base64
+
+        return np.frombuffer(base64.b64decode(array["bdata"]), dtype=np.dtype(array["dtype"])).astype(float)
+    return np.array(array, dtype=float)
+
+
+def _margin_axis(text: str) -> tuple[np.ndarray, str, list[str], list[tuple[str, float]]]:
+    """The path view's margin against its x axis: the x of each waypoint, the axis title, the slider's labels, and
+    each snap's line (the waypoint it comes before, its x)."""
+    traces, layout = _plotly_figure(text, "path")
+    margin = next(t for t in traces if t.get("name") == "snap margin [deg]")
+    snaps = [(t["name"].split(":")[0].removeprefix("snap before "), float(_values(t["x"])[0])) for t in traces
+             if t.get("name", "").startswith("snap before ")]
+    return (_values(margin["x"]), layout["xaxis"]["title"]["text"],
+            [step["label"].removesuffix(" (just snapped)") for step in layout["sliders"][0]["steps"]], snaps)
+
+
+def test_the_path_views_x_axis_is_the_quantity_its_slider_shows(tmp_path):
+    """A turn through a snap: the margin's x axis is the rotation the slider names each frame by ("185 deg"), the
+    snap drawn between the frames it falls between; a path of named configurations (fk --configs) or a planned
+    path: the length along it in cannula path's metric [mm], recomputed from the joint values."""
+    from cannula_cli.specs.loading import load_design
+
+    _run(tmp_path, "bifurcation", DESIGNS / "webster2008.toml", "--sweep", "--step", "4")
+    x, title, labels, snaps = _margin_axis((tmp_path / "webster2008" / "bifurcation_sweep.html").read_text())
+    assert title == "rotation of tube 2 (wire) against tube 1 (tube) [deg]"
+    assert labels[0] == "home" and x[1:] == pytest.approx([float(label.removesuffix(" deg")) for label in labels[1:]])
+    assert snaps and all(x[labels.index(label) - 1] <= at <= x[labels.index(label)] for label, at in snaps)
+
+    configs = ROOT / "examples" / "three_tube_path.csv"
+    payload = _run(tmp_path, "fk", DESIGNS / "three_tube.toml", "--configs", configs)
+    x, title, labels, snaps = _margin_axis(Path(payload["page"]).read_text())
+    assert title == "length along the path [mm] (0.2 mm per deg of rotation)"
+    home = load_design(DESIGNS / "three_tube.toml").joints.home
+    joints = np.vstack([np.concatenate([home.rho_mm, home.alpha_deg])]
+                       + [np.loadtxt(configs, delimiter=",", skiprows=1, usecols=range(1, 7))[:, [0, 2, 4, 1, 3, 5]]])
+    steps = np.diff(joints, axis=0) * np.array([1, 1, 1, 0.2, 0.2, 0.2])
+    assert labels[0] == "home" and x == pytest.approx(np.concatenate([[0.0], np.cumsum(np.linalg.norm(steps, axis=1))]))
+    assert len(snaps) == len(payload["snaps"]) and len({at for _, at in snaps}) == len(snaps)  # two in one segment apart
+    assert all(x[labels.index(label) - 1] <= at <= x[labels.index(label)] for label, at in snaps)
+
+    payload = _run(tmp_path, "path", DESIGNS / "webster2008.toml", "--to", "30,0,40,270")
+    x, title, labels, _ = _margin_axis(Path(payload["page"]).read_text())
+    assert title == "length along the path [mm] (0.2 mm per deg of rotation)"
+    assert x[0] == 0.0 and np.all(np.diff(x) >= 0) and x[-1] == pytest.approx(payload["path"]["length"])
