@@ -116,6 +116,31 @@ def _true_joints(robot: Cannula, q: np.ndarray):
     return rho[0], alpha[0]
 
 
+def _true_joint_map(robot: Cannula):
+    """``_true_joints`` as the descents call it: commanded (rho, alpha) (S, n) each -> the robot's."""
+    return lambda rho, alpha: _true_joints(robot, np.concatenate([rho, alpha], axis=1))
+
+
+def _joint_limits(design: Design) -> tuple[np.ndarray, np.ndarray]:
+    """The lower and upper bounds (2n,) of the joints q = (rho [mm], alpha [rad])."""
+    rho_bounds, alpha_bounds = joint_bounds(design)
+    return (np.concatenate([rho_bounds[:, 0], np.radians(alpha_bounds[:, 0])]),
+            np.concatenate([rho_bounds[:, 1], np.radians(alpha_bounds[:, 1])]))
+
+
+def _step_scale_and_limit(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each joint's weight in a step (a radian of rotation weighs as 10 mm of travel) and its largest step."""
+    return (np.concatenate([np.ones(n), np.full(n, 10.0)]),
+            np.concatenate([np.full(n, MAX_STEP_MM), np.full(n, np.radians(MAX_STEP_DEG))]))
+
+
+def _compiled_tracking_applies(robot: Cannula) -> bool:
+    """Whether the compiled descent (``core.compiled_tracking``) takes the robot's steps: eq. (3) without loads
+    that need the rod model and without corrections of the joints (the compiled loop cannot apply them)."""
+    return (robot.mechanics == "transmission" and not robot.needs_rod_model
+            and not observes(dict(robot.parameters), robot.n, ("joints",)))
+
+
 def _residual_derivative(T: np.ndarray, J: np.ndarray, weight: np.ndarray) -> np.ndarray:
     """d (-residual) / dq (K, 6, 2n), the residual (target - tip, weight (direction - tip axis z)), from tip poses
     T (K, 4, 4) and Jacobians J (K, 6, 2n) (``core.differential``: linear rows, then angular omega): dz/dq =
@@ -291,8 +316,7 @@ def _descend(descent, q0, states, targets, directions, bounds_low, bounds_high, 
     directions = np.asarray(directions, dtype=float)
     pointed = np.all(np.isfinite(directions), axis=1)
     unit = np.where(pointed[:, None], directions / np.linalg.norm(np.where(pointed[:, None], directions, 1.0), axis=1)[:, None], 0.0)
-    limit = np.concatenate([np.full(n, MAX_STEP_MM), np.full(n, np.radians(MAX_STEP_DEG))])
-    scale = np.concatenate([np.ones(n), np.full(n, 10.0)])  # a radian of rotation weighs as 10 mm of travel
+    scale, limit = _step_scale_and_limit(n)
     free = bounds_high > bounds_low + 1e-12
     weight = DIRECTION_WEIGHT_MM * pointed[:, None]
 
@@ -345,19 +369,16 @@ def descend_compiled(tube_sets, rows, q0, psi0, targets, directions, bounds_low,
 
 def _tracked_descents(robot: Cannula, q0: np.ndarray, states: np.ndarray, target, low, high, tolerance_mm: float,
                       max_iterations: int = MAX_ITERATIONS):
-    """``_descend`` of each start (S, 2n) under eq. (3), one compiled call each (``core.compiled_tracking``): joints,
-    tube angles, tip poses (S, 4, 4) and the iterations each took. None where the compiled loop does not apply (joint corrections) or a
-    start is no stable equilibrium inside the joint space (the numpy driver then takes every start)."""
+    """``_descend`` of each start (S, 2n) under eq. (3), one compiled call each (``core.compiled_tracking``, where
+    ``_compiled_tracking_applies``): joints, tube angles, tip poses (S, 4, 4) and the iterations each took. None
+    where a start is no stable equilibrium inside the joint space."""
     from ..core.compiled_tracking import track
     from ..core.compiled_transmission import pack_tubes
 
     n = robot.n
-    if observes(dict(robot.parameters), n, ("joints",)):
-        return None
     tubes = robot.tubes
     packed, lengths = pack_tubes(tubes), [t.L for t in tubes.tubes]
-    scale = np.concatenate([np.ones(n), np.full(n, 10.0)])  # a radian of rotation weighs as 10 mm of travel
-    limit = np.concatenate([np.full(n, MAX_STEP_MM), np.full(n, np.radians(MAX_STEP_DEG))])
+    scale, limit = _step_scale_and_limit(n)
     qs, psis, taken = np.empty_like(q0), np.empty_like(states), np.empty(len(q0), dtype=int)
     for k in range(len(q0)):
         qs[k], psis[k], _, taken[k] = track(packed, lengths, tubes.preshaped_lengths, q0[k], states[k], target, low,
@@ -379,9 +400,7 @@ def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = No
     target = np.asarray(target_mm, dtype=float)
     unit = None if direction is None else np.asarray(direction, dtype=float) / np.linalg.norm(direction)
     start_rho, start_alpha = (np.array(v, dtype=float) for v in (start or (design.joints.home.rho_mm, design.joints.home.alpha_deg)))
-    rho_bounds, alpha_bounds = joint_bounds(design)
-    low = np.concatenate([rho_bounds[:, 0], np.radians(alpha_bounds[:, 0])])
-    high = np.concatenate([rho_bounds[:, 1], np.radians(alpha_bounds[:, 1])])
+    low, high = _joint_limits(design)
     rng = np.random.default_rng(seed)
     candidates = [np.concatenate([start_rho, np.radians(start_alpha)])]
     for _ in range(starts):
@@ -413,12 +432,11 @@ def solve_ik(design: Design, target_mm, direction=None, start: tuple | None = No
     else:
         S = len(candidates)
         states = _start_states(robot, design.joints.home, np.array(candidates))
-        tracked = None if unit is not None else _tracked_descents(robot, np.array(candidates), states, target, low, high,
-                                                                   tolerance_mm)
+        compiled = unit is None and _compiled_tracking_applies(robot)
+        tracked = _tracked_descents(robot, np.array(candidates), states, target, low, high, tolerance_mm) if compiled else None
         qs, psis, Ts = tracked[:3] if tracked is not None else descend_compiled(
             [robot.tubes], np.zeros(S, dtype=np.int64), np.array(candidates), states, np.tile(target, (S, 1)),
-            np.tile(aim, (S, 1)), low, high, tolerance_mm,
-            lambda rho, alpha: _true_joints(robot, np.concatenate([rho, alpha], axis=1)))
+            np.tile(aim, (S, 1)), low, high, tolerance_mm, _true_joint_map(robot))
     found = [(float(np.linalg.norm(T[:3, 3] - target)), q, state, T) for q, state, T in zip(qs, psis, Ts)]
     found.sort(key=lambda item: item[0])
     distinct = []
@@ -462,8 +480,7 @@ def _eq3_seeds(robot: Cannula, candidates: np.ndarray, target, unit, low, high) 
     S = len(candidates)
     qs, psis, Ts = descend_compiled(
         [robot.tubes], np.zeros(S, dtype=np.int64), candidates, psi0, np.tile(target, (S, 1)),
-        np.tile(np.full(3, np.nan) if unit is None else unit, (S, 1)), low, high, TOLERANCE_MM,
-        lambda r, a: _true_joints(robot, np.concatenate([r, a], axis=1)))
+        np.tile(np.full(3, np.nan) if unit is None else unit, (S, 1)), low, high, TOLERANCE_MM, _true_joint_map(robot))
     errors = np.linalg.norm(Ts[:, :3, 3] - target, axis=1)
     seeds: list[tuple[np.ndarray, np.ndarray]] = []
     for k in np.argsort(errors):
@@ -559,26 +576,21 @@ def track_target(design: Design, previous, target_mm, mechanics: str | None = No
     q0 = np.concatenate([np.asarray(previous.rho_mm, dtype=float), np.radians(previous.alpha_deg)])
     state = np.asarray(previous.state, dtype=float)
     target = np.asarray(target_mm, dtype=float)
-    rho_bounds, alpha_bounds = joint_bounds(design)
-    low = np.concatenate([rho_bounds[:, 0], np.radians(alpha_bounds[:, 0])])
-    high = np.concatenate([rho_bounds[:, 1], np.radians(alpha_bounds[:, 1])])
-    tracked = None
-    if robot.mechanics == "transmission" and not robot.needs_rod_model:
+    low, high = _joint_limits(design)
+    if _compiled_tracking_applies(robot):
         tracked = _tracked_descents(robot, q0[None], state[None], target, low, high, tolerance_mm, max_iterations)
-        if tracked is None and not observes(dict(robot.parameters), n, ("joints",)):
+        if tracked is None:
             raise ValueError("the previous solution is no stable equilibrium inside the joint space of this design")
-    if tracked is not None:
         q, state, tip, iterations = tracked[0][0], tracked[1][0], tracked[2][0, :3, 3], int(tracked[3][0])
     else:
+        args = (q0[None], state[None], target[None], np.full((1, 3), np.nan), low, high, tolerance_mm)
         if robot.needs_rod_model:
-            descent = _RodDescent(robot)
+            qs, states, Ts = _descend(_RodDescent(robot), *args, max_iterations)
         elif robot.mechanics == "rigid":
-            descent = _RigidDescent(robot)
-        else:
-            descent = _CompiledDescent([robot.tubes], np.zeros(1, dtype=np.int64), high,
-                                       lambda rho, alpha: _true_joints(robot, np.concatenate([rho, alpha], axis=1)))
-        qs, states, Ts = _descend(descent, q0[None], state[None], target[None], np.full((1, 3), np.nan), low, high,
-                                  tolerance_mm, max_iterations)
+            qs, states, Ts = _descend(_RigidDescent(robot), *args, max_iterations)
+        else:  # eq. (3) with the robot's joint corrections: the numpy driver of the same descent
+            qs, states, Ts = descend_compiled([robot.tubes], np.zeros(1, dtype=np.int64), *args, _true_joint_map(robot),
+                                              max_iterations)
         q, state, tip, iterations = qs[0], states[0], Ts[0, :3, 3], -1
     error = float(np.linalg.norm(tip - target))
     return TrackStep(q[:n], np.degrees(q[n:]), state, tip, error, error <= tolerance_mm, iterations)

@@ -6,28 +6,28 @@ import sys
 from typing import Annotated, Optional
 
 import typer
-
 from typer.core import TyperGroup
 
 from .. import __version__
 
-# name: (module under cannula_cli.cli, its function, or None for a sub-app named ``app``, short help)
-COMMANDS: dict[str, tuple[str, str | None, str]] = {
-    "fk": ("fk", "fk", "Links, arcs, tube angles, shape and tip pose along a joint path (eqs. 1-4)."),
-    "ik": ("ik", "ik", "Inverse kinematics: joint values that put the tip at a target, and whether the robot gets there without snapping."),
-    "path": ("path", "path", "A joint path between two configurations that never snaps, or the proof that none does."),
-    "optimize": ("optimize", "optimize", "Robust design optimisation: a tube set that reaches its targets without snapping for the tubes you will get."),
-    "check": ("check", "check", "Validate design files and apply the design rules (a CI gate)."),
-    "bifurcation": ("bifurcation", "bifurcation", "Where the tube set snaps: rotation sweeps by continuation, the closed form, fits to observed snaps."),
-    "tolerance": ("tolerance", "tolerance", "Propagate manufacturing tolerances to b1, b2, beta, B and the predictions (eqs. 12-13)."),
-    "calibrate": ("calibrate", "calibrate", "Fit model parameters and measurement frames to measured points and poses."),
-    "compare": ("compare", "compare", "One measurement file under several designs: the error falling through the loop."),
-    "diagnose": ("diagnose", "diagnose", "Find the physical effect the model misses, cross-validated, and add it."),
-    "review": ("review", "review", "The whole design review as one markdown document with its plots."),
-    "plan": ("plan", "plan", "The configurations to measure so that listed effects can be identified."),
-    "simulate": ("simulate", "simulate", "Write a measurement file from any model and hidden effect (rehearse a protocol)."),
-    "effects": ("effects", None, "List the effects cannula knows; check one of your own before trusting it."),
+# name: short help; each command is the function of that name in the module of that name (cannula_cli.cli.<name>)
+COMMANDS: dict[str, str] = {
+    "fk": "Links, arcs, tube angles, shape and tip pose along a joint path (eqs. 1-4).",
+    "ik": "Inverse kinematics: joint values that put the tip at a target, and whether the robot gets there without snapping.",
+    "path": "A joint path between two configurations that never snaps, or the proof that none does.",
+    "optimize": "Robust design optimisation: a tube set that reaches its targets without snapping for the tubes you will get.",
+    "check": "Validate design files and apply the design rules (a CI gate).",
+    "bifurcation": "Where the tube set snaps: rotation sweeps by continuation, the closed form, fits to observed snaps.",
+    "tolerance": "Propagate manufacturing tolerances to b1, b2, beta, B and the predictions (eqs. 12-13).",
+    "calibrate": "Fit model parameters and measurement frames to measured points and poses.",
+    "compare": "One measurement file under several designs: the error falling through the loop.",
+    "diagnose": "Find the physical effect the model misses, cross-validated, and add it.",
+    "review": "The whole design review as one markdown document with its plots.",
+    "plan": "The configurations to measure so that listed effects can be identified.",
+    "simulate": "Write a measurement file from any model and hidden effect (rehearse a protocol).",
+    "effects": "List the effects cannula knows; check one of your own before trusting it.",
 }
+GROUPS = frozenset({"effects"})  # commands with sub-commands: the module's Typer ``app``
 
 
 _announce_compiles = False  # the command line (``main``) says so on stderr; the API and tests stay silent
@@ -38,19 +38,19 @@ def load_command(name: str):
     parameters) whose modules load numpy, so each loads only when that command runs or shows its help."""
     import importlib
 
-    module_name, function, short_help = COMMANDS[name]
+    short_help = COMMANDS[name]
     if _announce_compiles:
         from .. import api
 
         api.announce_first_compile(lambda: print(
             "cannula: compiling the numerical kernels of this version (once; later runs load them from the cache)",
             file=sys.stderr, flush=True))
-    module = importlib.import_module(f"{__package__}.{module_name}")
-    if function is None:
+    module = importlib.import_module(f"{__package__}.{name}")
+    if name in GROUPS:
         command = typer.main.get_command(module.app)
     else:
         single = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
-        single.command(name, short_help=short_help)(getattr(module, function))
+        single.command(name, short_help=short_help)(getattr(module, name))
         command = typer.main.get_command(single)
     command.name = name
     command.short_help = short_help
@@ -69,9 +69,8 @@ class CommandsOnDemand(TyperGroup):
         return self.commands.get(cmd_name)
 
     def format_commands(self, ctx, formatter) -> None:
-        rows = [(name, short_help) for name, (_, _, short_help) in COMMANDS.items()]
         with formatter.section("Commands"):
-            formatter.write_dl(rows)
+            formatter.write_dl(list(COMMANDS.items()))
 
 
 app = typer.Typer(

@@ -54,11 +54,11 @@ def _run(design_path, samples, tip_samples, seed, distribution, model, json_out,
     check_range(source, "--samples", samples, 0, 10_000_000)
     check_range(source, "--tip-samples", tip_samples, 0, 100_000)
     check_range(source, "--snap-yield", snap_yield_samples, 0, 2_000)
-    if api.tolerance(design) is None:
+    result = api.tolerance(design, 0, seed, distribution)
+    if result is None:
         raise SpecError(source, [Problem("tolerance", "no quantity in the design carries a tolerance; add tolerance = {...} to tubes, materials or sections")])
     with executor_from_options(workers, scheduler, source) as executor, progress_reporter("tolerance") as tell:
         tell("first order (eq. 13)")
-        result = api.tolerance(design, 0, seed, distribution)
         if samples:
             tell(f"Monte Carlo, {samples} samples")
             result = api.tolerance(design, samples, seed, distribution)  # the first order again beside it: microseconds

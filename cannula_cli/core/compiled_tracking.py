@@ -25,7 +25,7 @@ MAX_DAMPING = 1e8
 
 @njit(cache=CACHE_COMPILED)
 def _settle(q, psi_from, psi_to, tip, check_joints, L, d, K, c, offsets, curvatures, section_start, n, start, ell,
-            present, k, A, g, H, delta, work, points, R, p, arc, R_new, trig, pose):
+            present, k, A, g, H, delta, work, points, trig, pose):
     """The equilibrium warm-started from psi_from at commanded joints q (2n,) = (rho [mm], alpha [rad]) into
     psi_to, and the tip (3,) there; whether it is a nearby stable minimum (and, with ``check_joints``, inside
     the reachable joint space)."""
@@ -41,7 +41,7 @@ def _settle(q, psi_from, psi_to, tip, check_joints, L, d, K, c, offsets, curvatu
                 return False
     ok, m = _warm_step(rho, q[n:], psi_from, K, c, offsets, curvatures, section_start, n, SETTLE_ITERATIONS, psi_to,
                        start, ell, present, k, A, g, H, delta, work, points)
-    _tip_pose(psi_to, K, n, m, ell, present, k, pose, R, p, arc, R_new, trig)
+    _tip_pose(psi_to, K, n, m, ell, present, k, pose, trig)
     for i in range(3):
         tip[i] = pose[i, 3]
     return ok
@@ -57,12 +57,12 @@ def _track(q0, psi0, target, low, high, scale, limit, L, d, K, c, offsets, curva
     size = 2 * n
     start, ell, present, k, points = link_buffers(n, section_start)
     A, g, H, delta, work = _step_buffers(n)
-    R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
+    trig = np.empty((2, n))
     pose = np.empty((4, 4))
     for i in range(size):
         q[i] = min(max(q0[i], low[i]), high[i])
     if not _settle(q, psi0, psi, tip, True, L, d, K, c, offsets, curvatures, section_start, n, start, ell, present, k,
-                   A, g, H, delta, work, points, R, p, arc, R_new, trig, pose):
+                   A, g, H, delta, work, points, trig, pose):
         return -1
     J = np.zeros((3, size))
     e, e_trial = np.empty(3), np.empty(3)
@@ -91,7 +91,7 @@ def _track(q0, psi0, target, low, high, scale, limit, L, d, K, c, offsets, curva
                 h = NUDGE if q[j] + NUDGE <= high[j] else -NUDGE
                 nudged[j] += h
                 _settle(nudged, psi, psi_nudged, tip_nudged, False, L, d, K, c, offsets, curvatures, section_start, n,
-                        start, ell, present, k, A, g, H, delta, work, points, R, p, arc, R_new, trig, pose)
+                        start, ell, present, k, A, g, H, delta, work, points, trig, pose)
                 for i in range(3):
                     J[i, j] = (tip_nudged[i] - tip[i]) / h / scale[j]
             stale = False
@@ -126,7 +126,7 @@ def _track(q0, psi0, target, low, high, scale, limit, L, d, K, c, offsets, curva
         for a in range(size):
             trial[a] = min(max(q[a] + step[a] * shrink, low[a]), high[a])
         ok = _settle(trial, psi, psi_trial, tip_trial, True, L, d, K, c, offsets, curvatures, section_start, n, start,
-                     ell, present, k, A, g, H, delta, work, points, R, p, arc, R_new, trig, pose)
+                     ell, present, k, A, g, H, delta, work, points, trig, pose)
         err2_trial = 0.0
         for i in range(3):
             e_trial[i] = target[i] - tip_trial[i]

@@ -226,12 +226,12 @@ def _smallest_eigenvalue(H, n):
 
 
 @njit(cache=CACHE_COMPILED, inline='always')
-def _tip_pose(theta, K, n, m, ell, present, k, out, R, p, arc, R_new, trig):
+def _tip_pose(theta, K, n, m, ell, present, k, out, trig):
     """Eq. (2) per link and the product of eq. (4) to the tip, into out (4, 4), the rotation the innermost tube's
     material frame (``core.kinematics``). Each link's exp(l xi) is the constant-curvature arc of
     ``core.kinematics.transform_from_arc``, composed as a 3 x 3 rotation and a position held in scalars (the
-    4 x 4 product's bottom row is constant; registers, not memory). R, p, arc, R_new: unused scratch space,
-    kept in the signature its callers share."""
+    4 x 4 product's bottom row is constant; registers, not memory); trig: scratch space for the tubes' cosines
+    and sines."""
     cos_theta = trig[0]
     sin_theta = trig[1]
     for i in range(n):
@@ -381,7 +381,7 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
     N, n = rho.shape
     start, ell, present, k, points = link_buffers(n, section_start)
     A, g, H, delta, work = _step_buffers(n)
-    R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
+    trig = np.empty((2, n))
     s = tube_set[0] if N else 0
     K_s, c_s, offsets_s, curvatures_s = K[s], c[s], offsets[s], curvatures[s]
     for t in range(N):
@@ -392,7 +392,7 @@ def _warm_steps(rho, alpha, psi0, tube_set, K, c, offsets, curvatures, section_s
                            psi_out[t], start, ell, present, k, A, g, H, delta, work, points)
         ok_out[t] = ok
         if with_pose:
-            _tip_pose(psi_out[t], K_s, n, m, ell, present, k, pose_out[t], R, p, arc, R_new, trig)
+            _tip_pose(psi_out[t], K_s, n, m, ell, present, k, pose_out[t], trig)
 
 
 @njit(cache=CACHE_COMPILED, inline='always')
@@ -543,11 +543,11 @@ def _advance_segments(rho_path, alpha_path, index, psi, substeps, min_dt, segmen
 def _tip_poses(rho, theta, tube_set, K, offsets, curvatures, section_start, out):
     N, n = rho.shape
     start, ell, present, k, points = link_buffers(n, section_start)
-    R, p, arc, R_new, trig = np.empty((3, 3)), np.empty(3), np.empty((4, 4)), np.empty((3, 3)), np.empty((2, n))
+    trig = np.empty((2, n))
     for t in range(N):
         s = tube_set[t]
         m = links_kernel(rho[t], offsets[s], curvatures[s], section_start, n, start, ell, present, k, points)
-        _tip_pose(theta[t], K[s], n, m, ell, present, k, out[t], R, p, arc, R_new, trig)
+        _tip_pose(theta[t], K[s], n, m, ell, present, k, out[t], trig)
 
 
 def _tube_rows(packed: PackedTubes, N: int, tube_set) -> np.ndarray:
